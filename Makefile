@@ -1,0 +1,38 @@
+# driftnav — two set-up commands: `make demo` and `make test` (see README.md).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+DEMO_DIR ?= demo-output
+
+.PHONY: demo test install bench chromium clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# Headless Chromium renders the offline HTML maps in the tests (Debian's package; root only).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null 2>&1 || \
+	  echo "note: chromium not installed; the HTML map rendering test will be skipped"; }
+
+demo: $(STAMP)
+	$(VENV)/bin/driftnav demo --out $(DEMO_DIR)
+
+test: $(STAMP) chromium
+	$(PY) -m pytest -q -p no:cacheprovider
+
+bench: $(STAMP)
+	$(PY) -m pip install -q -e '.[bench]'
+	$(PY) benchmarks/solve.py
+	$(PY) benchmarks/ingest.py
+	$(PY) benchmarks/catalog.py
+	$(PY) benchmarks/daily.py
+
+clean:
+	rm -rf $(VENV) $(DEMO_DIR) .pytest_cache

@@ -1,0 +1,1 @@
+"""driftnav stages: ingest -> solve -> deploy -> assimilate, as plain Prefect-free functions."""

@@ -1,0 +1,98 @@
+"""Shared vocabulary of the pipeline: tide phases, path variants, policy parameters.
+
+One definition each, imported by ingest, solve, flows and (later) deploy and hardware.
+Times are timezone-aware UTC ``datetime`` objects; speeds m/s; durations seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from datetime import datetime, timezone
+
+
+def _utc(t: datetime | str) -> datetime:
+    if isinstance(t, str):
+        t = datetime.fromisoformat(t.replace("Z", "+00:00"))
+    if t.tzinfo is None:
+        raise ValueError(f"time {t!r} has no timezone; driftnav stores UTC-aware times")
+    return t.astimezone(timezone.utc)
+
+
+@dataclass(frozen=True)
+class TidePhase:
+    """A tide phase: a name, the representative time of its flow field, and the window
+    [valid_from, valid_to) during which a drifter uses the policy built from it (UTC)."""
+
+    name: str
+    time: datetime
+    valid_from: datetime
+    valid_to: datetime
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "time", _utc(self.time))
+        object.__setattr__(self, "valid_from", _utc(self.valid_from))
+        object.__setattr__(self, "valid_to", _utc(self.valid_to))
+        if not self.valid_from <= self.time < self.valid_to:
+            raise ValueError(
+                f"tide phase {self.name!r}: time {self.time} outside its validity window "
+                f"[{self.valid_from}, {self.valid_to})"
+            )
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "time": self.time.isoformat(),
+            "valid_from": self.valid_from.isoformat(),
+            "valid_to": self.valid_to.isoformat(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TidePhase":
+        return cls(d["name"], d["time"], d["valid_from"], d["valid_to"])
+
+
+@dataclass(frozen=True)
+class PathVariant:
+    """A path choice at a fork: region expressions over named GIS layers (SPEC §5)
+    for the shore target, the centre target and the avoid (land) set of V_center."""
+
+    name: str
+    t_shore: str
+    t_center: str
+    avoid: str = "R1"
+
+
+@dataclass(frozen=True)
+class PolicyParams:
+    """Controller and solver parameters of one policy (SPEC §4, §6).
+
+    a_shore: worst push toward the bank used for V_shore (m/s, with b̄ = 0);
+    a_center: drifter propulsion ā for V_center (m/s); b_center: disturbance b̄ (m/s);
+    v_center_threshold_s / v_shore_threshold_s: the controller's 8 s / 300 s thresholds;
+    horizon_*_s: solve horizons (s), V = inf beyond; accuracy: solver accuracy level;
+    paper_mode: V_center without the avoid set, as in the paper, for comparison.
+    """
+
+    a_shore: float = 0.5
+    a_center: float = 0.6
+    b_center: float = 0.1
+    v_center_threshold_s: float = 8.0
+    v_shore_threshold_s: float = 300.0
+    horizon_shore_s: float = 600.0
+    horizon_center_s: float = 900.0
+    accuracy: str = "high"
+    paper_mode: bool = False
+
+    def __post_init__(self) -> None:
+        for k in ("a_shore", "a_center", "v_center_threshold_s", "v_shore_threshold_s",
+                  "horizon_shore_s", "horizon_center_s"):
+            if not getattr(self, k) > 0:
+                raise ValueError(f"policy parameter {k} must be positive, got {getattr(self, k)}")
+        if not 0 <= self.b_center < self.a_center:
+            raise ValueError(
+                f"policy parameter b_center (disturbance {self.b_center} m/s) must be >= 0 and "
+                f"smaller than a_center (propulsion {self.a_center} m/s)"
+            )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
