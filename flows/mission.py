@@ -1,0 +1,82 @@
+"""The manual mission flow: build (or reuse) exactly the policies a mission needs — its path
+variants x the day's tide phases — and register the mission and its assignment in the catalog."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from prefect import flow
+from prefect.artifacts import create_markdown_artifact
+from prefect.runtime import flow_run
+
+from flows.daily import default_region_path, make_task_runner, summary_markdown, summary_rows, today_in
+from flows.policies import build_policies
+from flows.register import code_version, register_policies
+from flows.workspace import Workspace
+from tasks.mission import Mission, load_mission, parse_assignments
+
+
+def resolve_mission(name: str, region: str | None, date: str | None, assignments: dict | None) -> Mission:
+    """A mission from explicit assignments, else from a file / embedded mission called ``name``;
+    ``region`` and ``date`` given here override the file's."""
+    if assignments:
+        return Mission(name=name, region_path=region, date=date, assignment=parse_assignments(assignments))
+    m = load_mission(name)
+    return Mission(name=m.name, region_path=region or m.region_path, date=date or m.date, assignment=m.assignment)
+
+
+@flow(name="mission", log_prints=True)
+def mission(
+    name: str,
+    region: str | None = None,
+    date: str | None = None,
+    assignments: dict | None = None,
+    n_phases: int | None = None,
+    resolution: float | None = None,
+    out: str | None = None,
+    forecast_url: str | None = None,
+    progress: bool | None = None,
+) -> dict:
+    """Mission ``name`` (an embedded mission, a YAML path, or a new name with ``assignments``
+    such as ``{"east": 10, "west": 20}``) on ``date`` (YYYY-MM-DD, region's local day)."""
+    from catalog import Catalog
+    from tasks.ingest.region import RegionConfig
+
+    t_start = time.perf_counter()
+    m = resolve_mission(name, region, date, assignments)
+    region_path = m.region_path or default_region_path()
+    cfg = RegionConfig.load(region_path)
+    day = m.date or today_in(cfg.timezone)
+    ws = Workspace.at(out)
+    built = build_policies(region_path=region_path, date=day, ws=ws, variants=m.variants, n_phases=n_phases,
+                           resolution=resolution, thresholds=None, forecast_url=forecast_url, progress=progress)
+    cat = Catalog(ws.catalog_root)
+    run_id = str(flow_run.id or "")
+    ids = register_policies(cat, built, flow_run_id=run_id)
+    policies: dict = {}
+    for p in ids["policies"]:
+        policies.setdefault(p["variant"], {})[p["phase"]] = p["policy"]
+    record = Path(ws.run_dir(cfg.region_id, day)) / "missions" / f"{m.name}.json"
+    record.parent.mkdir(parents=True, exist_ok=True)
+    tmp = record.with_suffix(".json.tmp")
+    tmp.write_text(m.to_json(policies))
+    tmp.replace(record)
+    phases = built["inputs"]["phases"]
+    mission_id = cat.register(str(record), "mission", region=cfg.region_id, crs=built["inputs"]["crs"],
+                              bbox=tuple(built["inputs"]["bbox"]), time_start=phases[0]["valid_from"],
+                              time_end=phases[-1]["valid_to"], mission=m.name, flow_run_id=run_id,
+                              code_version=code_version(), properties={"counts": m.counts(), "date": day},
+                              derived_from=[p["policy"] for p in ids["policies"]])
+    rows = summary_rows(built)
+    built["timings"]["total"] = time.perf_counter() - t_start
+    counts = ", ".join(f"{n} drifters {v}" for v, n in m.counts().items())
+    create_markdown_artifact(markdown=summary_markdown(f"mission {m.name} ({counts})", built, rows),
+                             key="mission-summary", description=f"mission {m.name} {day}")
+    return {"mission": m.name, "mission_id": mission_id, "date": day, "counts": m.counts(),
+            "assignment": m.assignment, "policies": policies, "record": str(record),
+            "workspace": str(ws.root), "catalog": ws.catalog_root, "rows": rows, "timings": built["timings"]}
+
+
+def run_mission(*, dask_address: str | None = None, workers: int | None = None, **params) -> dict:
+    return mission.with_options(task_runner=make_task_runner(dask_address, workers))(**params)

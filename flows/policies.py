@@ -1,0 +1,88 @@
+"""The stages that build a set of policies, shared by the ``daily`` and ``mission`` flows:
+pull -> ingest -> solve (fan-out over tide phase x path variant) -> plot.
+
+Runs inside a flow (tasks are submitted to the flow's task runner). Returns only paths and small
+dicts. The deploy stage (signed policy files to the gateway) will follow ``solve`` here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+from prefect.futures import as_completed
+
+from flows import tasks as T
+from flows.progress import stage_progress
+from flows.workspace import Workspace
+from tasks.ingest.region import RegionConfig
+
+
+def policy_params(region: RegionConfig, thresholds: dict | None) -> dict:
+    """The region's PolicyParams with CLI/flow overrides (e.g. v_shore_threshold_s) applied."""
+    params = region.policy
+    if thresholds:
+        unknown = set(thresholds) - set(params.to_dict())
+        if unknown:
+            raise ValueError(f"unknown policy parameter(s) {sorted(unknown)}; known: {sorted(params.to_dict())}")
+        params = replace(params, **thresholds)
+    return params.to_dict()
+
+
+def build_policies(
+    *,
+    region_path: str,
+    date: str,
+    ws: Workspace,
+    variants: list[str] | None,
+    n_phases: int | None,
+    resolution: float | None,
+    thresholds: dict | None,
+    forecast_url: str | None,
+    progress: bool | None = None,
+) -> dict:
+    """Pull, ingest and solve every (tide phase x path variant) of ``variants`` for one day."""
+    timings: dict[str, float] = {}
+    region = RegionConfig.load(region_path)  # fails early, before anything is written
+    chosen = list(region.path_variants) if not variants else list(variants)
+    unknown = [v for v in chosen if v not in region.path_variants]
+    if unknown:
+        raise ValueError(f"unknown path variant(s) {unknown} for region {region.region_id!r}; "
+                         f"configured: {list(region.path_variants)}")
+    params = policy_params(region, thresholds)
+
+    t0 = time.perf_counter()
+    forecast = T.pull_forecast.submit(region_path, date, forecast_url, str(ws.cache_dir)).result()
+    timings["pull"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    run_dir = ws.run_dir(region.region_id, date)
+    inputs = T.ingest.submit(region_path, forecast["path"], date, resolution, n_phases, str(run_dir)).result()
+    timings["ingest"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    jobs = [(p["name"], v) for v in chosen for p in inputs["phases"]]
+    futures = [T.solve_policy.submit(inputs["inputs_path"], ph, v, params, str(run_dir / "policies"))
+               for ph, v in jobs]
+    results, errors = [], []
+    with stage_progress(f"solve {len(jobs)} policies", len(jobs), enabled=progress) as advance:
+        for fut in as_completed(futures):
+            try:
+                results.append(fut.result())
+            except Exception as exc:  # keep the others running; report the first cause below
+                errors.append(exc)
+            advance()
+    if errors:
+        raise errors[0]
+    timings["solve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    order = {job: i for i, job in enumerate(jobs)}
+    results.sort(key=lambda r: order[(r["phase"], r["variant"])])
+    plots = [T.plot_policy.submit(r["path"], r["variant"], r["phase"]) for r in results]
+    for r, fut in zip(results, plots):
+        r["figure"] = fut.result()
+    timings["plot"] = time.perf_counter() - t0
+    return {"region_id": region.region_id, "region_path": region_path, "date": date,
+            "forecast": forecast, "inputs": inputs, "policies": results, "params": params,
+            "variants": chosen, "timings": timings}

@@ -1,0 +1,51 @@
+"""Registration of a run's products in the catalog, with lineage — done by the flow process
+only (the catalog's single writer), after every stage has succeeded, so a failed run registers
+nothing and a rerun registers the same content-addressed ids."""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+
+from tasks.solve import SOLVER_VERSION
+
+
+def code_version() -> str:
+    return f"driftnav {version('driftnav')} solver {SOLVER_VERSION}"
+
+
+def register_policies(cat, built: dict, *, flow_run_id: str | None) -> dict:
+    """Register forecast, layers, config, regrid, masks, policies and figures; return their ids."""
+    inputs, forecast = built["inputs"], built["forecast"]
+    region, crs, bbox = built["region_id"], inputs["crs"], tuple(inputs["bbox"])
+    common = {"region": region, "crs": crs, "flow_run_id": flow_run_id, "code_version": code_version()}
+    phases = inputs["phases"]
+    day = (phases[0]["valid_from"], phases[-1]["valid_to"])
+    ids: dict = {}
+    ids["config"] = cat.register(built["region_path"], "config", **common,
+                                 properties={"what": "region config"})
+    ids["layers"] = cat.register(inputs["layers_path"], "layers", bbox=bbox, **common,
+                                 properties={"what": "GIS layers (GeoPackage)"})
+    ids["forecast"] = cat.register(forecast["path"], "forecast", time_start=day[0], time_end=day[1],
+                                   **common, properties={"source": forecast["source"]})
+    ids["regrid"] = cat.register(inputs["inputs_path"], "regrid", bbox=bbox, time_start=day[0],
+                                 time_end=day[1], **common,
+                                 derived_from=[ids["forecast"], ids["layers"], ids["config"]],
+                                 properties={"phases": [p["name"] for p in phases], "date": built["date"]})
+    ids["mask"] = cat.register(inputs["masks_path"], "mask", bbox=bbox, **common,
+                               derived_from=[ids["layers"], ids["config"]],
+                               properties={"variants": built["variants"]})
+    by_phase = {p["name"]: p for p in phases}
+    ids["policies"] = []
+    for r in built["policies"]:
+        ph = by_phase[r["phase"]]
+        pid = cat.register(r["path"], "policy", bbox=bbox, time_start=ph["valid_from"], time_end=ph["valid_to"],
+                           tide_phase=r["phase"], path_variant=r["variant"], **common,
+                           derived_from=[ids["regrid"], ids["mask"]],
+                           properties={"cache_key": r["key"], "date": built["date"], **{
+                               k: built["params"][k] for k in ("v_shore_threshold_s", "v_center_threshold_s",
+                                                               "a_shore", "a_center", "b_center")}})
+        fid = cat.register(r["figure"], "figure", bbox=bbox, time_start=ph["valid_from"], time_end=ph["valid_to"],
+                           tide_phase=r["phase"], path_variant=r["variant"], **common, derived_from=[pid],
+                           properties={"what": "policy plot"})
+        ids["policies"].append({"phase": r["phase"], "variant": r["variant"], "policy": pid, "figure": fid})
+    return ids

@@ -1,0 +1,63 @@
+"""Rasterise GIS layers onto the solve grid, and export masks as GeoTIFF for GIS users.
+
+Solver arrays are ``[iy, ix]`` with y up; rasterio works north-up, so the one flip happens in
+``grid.from_raster``/``grid.to_raster``. Obstacles are burnt with ``all_touched=True`` (a cell
+touched by an obstacle counts as obstacle: conservative); water and lanes with cell-centre
+semantics (a cell belongs when its centre lies inside).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import rasterio
+from rasterio import features
+
+from tasks.grid import Grid
+from tasks.ingest.layers import read_layer
+
+
+def rasterize_gdf(gdf, grid: Grid, *, all_touched: bool) -> np.ndarray:
+    """Boolean mask ``[iy, ix]`` (y up) of the union of ``gdf``'s geometries on ``grid``.
+    ``gdf`` must already be in ``grid.crs`` (a GeoDataFrame or a sequence of geometries)."""
+    crs = getattr(gdf, "crs", None)
+    if crs is not None and crs.to_epsg() != grid.epsg:
+        raise ValueError(f"layer CRS {crs.to_string()} differs from grid CRS {grid.crs}; reproject first")
+    geoms = [g for g in getattr(gdf, "geometry", gdf) if g is not None and not g.is_empty]
+    if not geoms:
+        return np.zeros(grid.shape, dtype=bool)
+    raster = features.rasterize(((g, 1) for g in geoms), out_shape=grid.shape, transform=grid.transform,
+                                fill=0, all_touched=all_touched, dtype="uint8")
+    return grid.from_raster(raster.astype(bool))
+
+
+def rasterize_layers(region, grid: Grid) -> dict[str, np.ndarray]:
+    """All of ``region``'s layers on ``grid``: name -> bool ``[iy, ix]`` (obstacles all-touched,
+    water and lanes by cell centre)."""
+    out = {}
+    for name in region.layer_names:
+        gdf = read_layer(region.layers_path, name, grid.crs)
+        out[name] = rasterize_gdf(gdf, grid, all_touched=name in region.obstacle_layers)
+    return out
+
+
+def write_geotiff(mask: np.ndarray, grid: Grid, path: str | Path) -> Path:
+    """Write a mask ``[iy, ix]`` (y up) as a north-up uint8 GeoTIFF (1 = in the set) with the
+    grid's CRS and transform; atomic (temp file in the same folder, then rename)."""
+    path = Path(path)
+    data = grid.to_raster(np.asarray(mask)).astype("uint8")
+    fd, tmp = tempfile.mkstemp(suffix=".tif.part", dir=path.parent)
+    os.close(fd)
+    try:
+        with rasterio.open(tmp, "w", driver="GTiff", width=grid.nx, height=grid.ny, count=1,
+                           dtype="uint8", crs=grid.crs, transform=grid.transform, nodata=None,
+                           compress="deflate") as dst:
+            dst.write(data, 1)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

@@ -1,0 +1,383 @@
+"""A region: its GIS layers, CRS, grid, path variants, tide phases, forecast source, policy and
+synthetic-forecast settings, loaded from one YAML file. Nothing downstream knows which region
+it is: a second region is a second GeoPackage and a second YAML file.
+
+Units: metres (projected CRS), m/s, m³/s, seconds; times UTC (``timezone`` only fixes the
+operational day and schedules).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+import yaml
+from pyproj import CRS
+
+from tasks.grid import Grid
+from tasks.ingest import expressions
+from tasks.vocab import PathVariant, PolicyParams
+
+DATA_DIR = Path(__file__).with_name("data")
+
+
+def default_region_path() -> Path:
+    """The embedded (stylised) Walnut Grove fork region config."""
+    return DATA_DIR / "walnut_grove.yaml"
+
+
+@dataclass(frozen=True)
+class ForecastSettings:
+    """Where the flow forecast comes from: ``url`` None -> the synthetic generator."""
+
+    url: str | None = None
+    format: str = "auto"
+    allow_nan_repair: bool = False
+    sha256: str | None = None
+
+
+@dataclass(frozen=True)
+class TidePhaseSettings:
+    """Either ``count`` equal windows over the day, or explicit ``times`` (local ``HH:MM`` or
+    ISO datetimes with offset) with optional ``names``."""
+
+    count: int | None = None
+    times: tuple[str, ...] | None = None
+    names: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class TidalConstituent:
+    amplitude_m3s: float
+    phase_deg: float
+
+
+@dataclass(frozen=True)
+class OpenSection:
+    """An open boundary section of the water on the grid edge; ``at`` (x, y) m is a point
+    on/near it; ``outflow_share``: the fraction of Q_total leaving (+) or entering (−)."""
+
+    name: str
+    at: tuple[float, float]
+    outflow_share: float
+
+
+@dataclass(frozen=True)
+class SyntheticSettings:
+    """Settings of the synthetic REALM stand-in (tasks/ingest/synthetic.py)."""
+
+    river_discharge_m3s: float
+    m2: TidalConstituent
+    s2: TidalConstituent
+    depth_m: float
+    model_resolution_m: float
+    sections: tuple[OpenSection, ...]
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    region_id: str
+    name: str
+    crs: str
+    layers_path: Path
+    water_layer: str
+    obstacle_layers: tuple[str, ...]
+    lane_layers: tuple[str, ...]
+    resolution_m: float
+    bounds: tuple[float, float, float, float] | None
+    bounds_margin_m: float
+    path_variants: dict[str, PathVariant]
+    tide_phases: TidePhaseSettings
+    timezone: str
+    forecast: ForecastSettings
+    policy: PolicyParams
+    synthetic: SyntheticSettings | None
+    source_path: Path | None = field(default=None, compare=False)
+
+    @property
+    def layer_names(self) -> tuple[str, ...]:
+        """Every layer the region uses: water, obstacles, lanes."""
+        return (self.water_layer, *self.obstacle_layers, *self.lane_layers)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "RegionConfig":
+        """Load and validate a region YAML; relative paths resolve against its folder.
+        ValueError names the bad key."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"region config {str(path)!r} does not exist")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"region config {str(path)!r} is not valid YAML: {exc}") from None
+        return cls.from_dict(data, base_dir=path.parent, source_path=path.resolve())
+
+    @classmethod
+    def from_dict(cls, data: dict, *, base_dir: str | Path = ".", source_path: Path | None = None) -> "RegionConfig":
+        """Validate a parsed config mapping (see :meth:`load`)."""
+        if not isinstance(data, dict):
+            raise ValueError("region config must be a mapping of keys to values")
+        known = {f.name for f in fields(cls)} - {"source_path"}
+        _no_unknown(data, known, "region config")
+        for key in ("region_id", "crs", "layers_path", "water_layer"):
+            if key not in data:
+                raise ValueError(f"region config: missing required key {key!r}")
+        region_id = _str(data, "region_id", "region config")
+        if not region_id.replace("_", "").replace("-", "").isalnum():
+            raise ValueError(f"region config key 'region_id' must be letters, digits, '_' or '-', got {region_id!r}")
+        crs = _crs(data["crs"])
+        layers_path = Path(_str(data, "layers_path", "region config"))
+        if not layers_path.is_absolute():
+            layers_path = (Path(base_dir) / layers_path).resolve()
+        from tasks.ingest.layers import list_layers
+
+        try:
+            available = list_layers(layers_path)
+        except ValueError as exc:
+            raise ValueError(f"region config key 'layers_path': {exc}") from None
+        water = _str(data, "water_layer", "region config")
+        obstacles = _str_list(data.get("obstacle_layers", []), "obstacle_layers")
+        if "lane_layers" in data:
+            lanes = _str_list(data["lane_layers"], "lane_layers")
+        else:
+            lanes = tuple(n for n in available if n != water and n not in obstacles)
+        for key, names in (("water_layer", (water,)), ("obstacle_layers", obstacles), ("lane_layers", lanes)):
+            for n in names:
+                if n not in available:
+                    raise ValueError(f"region config key {key!r}: layer {n!r} not in {str(layers_path)!r} (have {available})")
+        all_layers = (water, *obstacles, *lanes)
+        if len(set(all_layers)) != len(all_layers):
+            raise ValueError(f"region config: a layer is listed twice among water/obstacle/lane layers: {all_layers}")
+        resolution = _pos(data.get("resolution_m", 10.0), "resolution_m")
+        bounds = None
+        if data.get("bounds") is not None:
+            b = data["bounds"]
+            if not (isinstance(b, (list, tuple)) and len(b) == 4 and all(_is_num(v) for v in b)):
+                raise ValueError(f"region config key 'bounds' must be [xmin, ymin, xmax, ymax] in metres, got {b!r}")
+            bounds = tuple(float(v) for v in b)
+            if not (bounds[2] > bounds[0] and bounds[3] > bounds[1]):
+                raise ValueError(f"region config key 'bounds' needs xmax > xmin and ymax > ymin, got {bounds}")
+        margin = float(data.get("bounds_margin_m", 100.0))
+        if not (_is_num(data.get("bounds_margin_m", 100.0)) and margin >= 0):
+            raise ValueError(f"region config key 'bounds_margin_m' must be a number >= 0, got {data.get('bounds_margin_m')!r}")
+        tz = data.get("timezone", "UTC")
+        try:
+            ZoneInfo(str(tz))
+        except (ZoneInfoNotFoundError, ValueError):
+            raise ValueError(f"region config key 'timezone': unknown time zone {tz!r}") from None
+        return cls(
+            region_id=region_id,
+            name=str(data.get("name", region_id)),
+            crs=crs,
+            layers_path=layers_path,
+            water_layer=water,
+            obstacle_layers=obstacles,
+            lane_layers=lanes,
+            resolution_m=resolution,
+            bounds=bounds,
+            bounds_margin_m=margin,
+            path_variants=_variants(data.get("path_variants", {}), all_layers),
+            tide_phases=_tide_phases(data.get("tide_phases", {"count": 12})),
+            timezone=str(tz),
+            forecast=_forecast(data.get("forecast") or {}),
+            policy=_policy(data.get("policy") or {}),
+            synthetic=_synthetic(data["synthetic"]) if data.get("synthetic") is not None else None,
+            source_path=source_path,
+        )
+
+
+def region_grid(region: RegionConfig, resolution: float | None = None) -> Grid:
+    """The solve grid of ``region`` at ``resolution`` metres (default ``region.resolution_m``):
+    the configured bounds, else the water layer's bounds plus ``bounds_margin_m``; the origin
+    is snapped to a multiple of the cell size so grids of one region line up."""
+    res = region.resolution_m if resolution is None else resolution
+    if region.bounds is not None:
+        bounds = region.bounds
+    else:
+        from tasks.ingest.layers import read_layer
+
+        water = read_layer(region.layers_path, region.water_layer, region.crs)
+        if water.empty:
+            raise ValueError(f"region {region.region_id!r}: water layer {region.water_layer!r} is empty")
+        xmin, ymin, xmax, ymax = (float(v) for v in water.total_bounds)
+        m = region.bounds_margin_m
+        bounds = (xmin - m, ymin - m, xmax + m, ymax + m)
+    return Grid.from_bounds(bounds, res, region.crs)
+
+
+# --- validation helpers ----------------------------------------------------------------------
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _no_unknown(d: dict, known: set[str], where: str) -> None:
+    for k in d:
+        if k not in known:
+            raise ValueError(f"{where}: unknown key {k!r} (expected one of {sorted(known)})")
+
+
+def _str(d: dict, key: str, where: str) -> str:
+    v = d[key]
+    if not isinstance(v, str) or not v:
+        raise ValueError(f"{where} key {key!r} must be a non-empty string, got {v!r}")
+    return v
+
+
+def _str_list(v, key: str) -> tuple[str, ...]:
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) and s for s in v):
+        raise ValueError(f"region config key {key!r} must be a list of layer names, got {v!r}")
+    return tuple(v)
+
+
+def _pos(v, key: str) -> float:
+    if not _is_num(v) or not v > 0:
+        raise ValueError(f"region config key {key!r} must be a positive number, got {v!r}")
+    return float(v)
+
+
+def _crs(v) -> str:
+    try:
+        crs = CRS.from_user_input(v)
+    except Exception:
+        raise ValueError(f"region config key 'crs': cannot parse CRS {v!r}") from None
+    epsg = crs.to_epsg()
+    if epsg is None:
+        raise ValueError(f"region config key 'crs': {v!r} has no EPSG code")
+    if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
+        raise ValueError(f"region config key 'crs': {v!r} must be a projected CRS in metres")
+    return f"EPSG:{epsg}"
+
+
+def _variants(d, layers: tuple[str, ...]) -> dict[str, PathVariant]:
+    if not isinstance(d, dict) or not d:
+        raise ValueError("region config key 'path_variants' must map variant names to {t_shore, t_center, avoid}")
+    out = {}
+    for name, spec in d.items():
+        where = f"region config key 'path_variants.{name}'"
+        if not isinstance(spec, dict):
+            raise ValueError(f"{where} must be a mapping with t_shore, t_center, avoid")
+        _no_unknown(spec, {"t_shore", "t_center", "avoid"}, where)
+        for key in ("t_shore", "t_center"):
+            if key not in spec:
+                raise ValueError(f"{where}: missing key {key!r}")
+        spec = {"avoid": layers[1] if len(layers) > 1 else layers[0], **spec}
+        for key in ("t_shore", "t_center", "avoid"):
+            try:
+                used = expressions.names(spec[key])
+            except ValueError as exc:
+                raise ValueError(f"{where}.{key}: {exc}") from None
+            for n in used:
+                if n not in layers:
+                    raise ValueError(f"{where}.{key}: unknown layer {n!r} in {spec[key]!r} (known: {list(layers)})")
+        out[str(name)] = PathVariant(str(name), spec["t_shore"], spec["t_center"], spec["avoid"])
+    return out
+
+
+def _tide_phases(d) -> TidePhaseSettings:
+    where = "region config key 'tide_phases'"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be {{count: N}} or {{times: [...]}}")
+    _no_unknown(d, {"count", "times"}, where)
+    if ("count" in d) == ("times" in d):
+        raise ValueError(f"{where} needs exactly one of 'count' or 'times'")
+    if "count" in d:
+        c = d["count"]
+        if not isinstance(c, int) or isinstance(c, bool) or c < 1:
+            raise ValueError(f"region config key 'tide_phases.count' must be a positive integer, got {c!r}")
+        return TidePhaseSettings(count=c)
+    t = d["times"]
+    if isinstance(t, dict):
+        names, times = tuple(str(k) for k in t), tuple(str(v) for v in t.values())
+    elif isinstance(t, list) and t:
+        names, times = None, tuple(str(v) for v in t)
+    else:
+        raise ValueError(f"region config key 'tide_phases.times' must be a non-empty list or name->time mapping, got {t!r}")
+    from tasks.ingest.tides import parse_time_spec
+
+    for s in times:
+        try:
+            parse_time_spec(s)
+        except ValueError as exc:
+            raise ValueError(f"region config key 'tide_phases.times': {exc}") from None
+    return TidePhaseSettings(times=times, names=names)
+
+
+def _forecast(d) -> ForecastSettings:
+    where = "region config key 'forecast'"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a mapping (url, format, allow_nan_repair, sha256)")
+    _no_unknown(d, {"url", "format", "allow_nan_repair", "sha256"}, where)
+    url = d.get("url")
+    if url is not None and (not isinstance(url, str) or not url):
+        raise ValueError(f"region config key 'forecast.url' must be a URL string or null, got {url!r}")
+    fmt = d.get("format", "auto")
+    if fmt not in ("auto", "cf_grid", "ugrid"):
+        raise ValueError(f"region config key 'forecast.format' must be auto, cf_grid or ugrid, got {fmt!r}")
+    repair = d.get("allow_nan_repair", False)
+    if not isinstance(repair, bool):
+        raise ValueError(f"region config key 'forecast.allow_nan_repair' must be true/false, got {repair!r}")
+    sha = d.get("sha256")
+    if sha is not None and not (isinstance(sha, str) and len(sha) == 64):
+        raise ValueError(f"region config key 'forecast.sha256' must be a 64-hex-digit string, got {sha!r}")
+    return ForecastSettings(url, fmt, repair, sha)
+
+
+def _policy(d) -> PolicyParams:
+    if not isinstance(d, dict):
+        raise ValueError("region config key 'policy' must be a mapping of PolicyParams fields")
+    _no_unknown(d, {f.name for f in fields(PolicyParams)}, "region config key 'policy'")
+    try:
+        return PolicyParams(**d)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"region config key 'policy': {exc}") from None
+
+
+def _synthetic(d) -> SyntheticSettings:
+    where = "region config key 'synthetic'"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a mapping")
+    req = ("river_discharge_m3s", "m2", "s2", "depth_m", "model_resolution_m", "sections")
+    _no_unknown(d, set(req), where)
+    for k in req:
+        if k not in d:
+            raise ValueError(f"{where}: missing key {k!r}")
+    if not _is_num(d["river_discharge_m3s"]):
+        raise ValueError(f"region config key 'synthetic.river_discharge_m3s' must be a number (m3/s), got {d['river_discharge_m3s']!r}")
+
+    def constituent(key):
+        c = d[key]
+        if not isinstance(c, dict):
+            raise ValueError(f"region config key 'synthetic.{key}' must be {{amplitude_m3s, phase_deg}}")
+        _no_unknown(c, {"amplitude_m3s", "phase_deg"}, f"region config key 'synthetic.{key}'")
+        a, p = c.get("amplitude_m3s"), c.get("phase_deg", 0.0)
+        if not _is_num(a) or a < 0:
+            raise ValueError(f"region config key 'synthetic.{key}.amplitude_m3s' must be a number >= 0, got {a!r}")
+        if not _is_num(p):
+            raise ValueError(f"region config key 'synthetic.{key}.phase_deg' must be a number, got {p!r}")
+        return TidalConstituent(float(a), float(p))
+
+    secs = d["sections"]
+    if not isinstance(secs, dict) or len(secs) < 2:
+        raise ValueError(f"region config key 'synthetic.sections' must map at least two section names to {{at, outflow_share}}")
+    sections = []
+    for name, s in secs.items():
+        w = f"region config key 'synthetic.sections.{name}'"
+        if not isinstance(s, dict):
+            raise ValueError(f"{w} must be {{at: [x, y], outflow_share: f}}")
+        _no_unknown(s, {"at", "outflow_share"}, w)
+        at, share = s.get("at"), s.get("outflow_share")
+        if not (isinstance(at, (list, tuple)) and len(at) == 2 and all(_is_num(v) for v in at)):
+            raise ValueError(f"{w}.at must be [x, y] in metres, got {at!r}")
+        if not _is_num(share):
+            raise ValueError(f"{w}.outflow_share must be a number, got {share!r}")
+        sections.append(OpenSection(str(name), (float(at[0]), float(at[1])), float(share)))
+    total = sum(s.outflow_share for s in sections)
+    if abs(total) > 1e-9:
+        raise ValueError(f"region config key 'synthetic.sections': outflow shares must sum to 0 (mass conservation), got {total:g}")
+    return SyntheticSettings(float(d["river_discharge_m3s"]), constituent("m2"), constituent("s2"),
+                             _pos(d["depth_m"], "synthetic.depth_m"),
+                             _pos(d["model_resolution_m"], "synthetic.model_resolution_m"), tuple(sections))

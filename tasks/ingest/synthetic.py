@@ -1,0 +1,333 @@
+"""Synthetic tidal flow forecast: a stand-in for REALM, written as an upstream model would.
+
+Physics: depth-averaged, incompressible, irrotational flow through the water polygon. The
+volume-flux streamfunction ψ (m³/s) lives on cell *corners*; it is constant along each bank
+(each connected land component), jumps across every open section on the grid edge by the
+discharge through it, and is harmonic in the water (finite-volume Laplacian solved with
+scipy.sparse; zero normal derivative across open sections). Walking the grid edge
+counter-clockwise, ψ after an open section minus ψ before it is the discharge *leaving*
+through it, which fixes every bank value from the configured shares (at the Walnut Grove fork:
+west bank 0, island (1 − f)·Q, east bank Q). Land components that do not reach the grid edge
+(islands) are single unknowns of the linear system (one node, zero net circulation).
+
+Velocities at cell centres (m/s) are the curl of ψ over depth with the corner stencil
+``u = μx δy ψ / h``, ``v = −μy δx ψ / h``, so the corner-box divergence
+``μy δx u + μx δy v`` is exactly zero and the face fluxes through banks vanish.
+
+Tides: Q_total(t) = Q_river + A_M2 cos(ω_M2 t − φ_M2) + A_S2 cos(ω_S2 t − φ_S2), t in seconds
+since 1970-01-01 UTC, periods 12.4206 h and 12.0 h; with a fixed branch split the whole field
+scales with Q_total, so Q_total < 0 reverses the flow (northward on the Sacramento).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy import ndimage
+
+from tasks.grid import Grid
+
+M2_PERIOD_S = 12.4206 * 3600.0
+S2_PERIOD_S = 12.0 * 3600.0
+SOURCE = "driftnav synthetic REALM stand-in"
+
+
+def discharge(settings, times_s) -> np.ndarray:
+    """Q_total (m³/s, positive = downstream as configured) at ``times_s`` (s since 1970 UTC)."""
+    t = np.asarray(times_s, dtype=np.float64)
+    q = np.full(t.shape, settings.river_discharge_m3s, dtype=np.float64)
+    for c, period in ((settings.m2, M2_PERIOD_S), (settings.s2, S2_PERIOD_S)):
+        omega = 2.0 * math.pi / period
+        # reduce t modulo the period first so that large epoch times keep full precision
+        q += c.amplitude_m3s * np.cos(omega * np.mod(t, period) - math.radians(c.phase_deg))
+    return q
+
+
+def _ring(ny: int, nx: int) -> list[tuple[int, int]]:
+    """Grid-edge cells (iy, ix) in counter-clockwise order (y up), starting at the SW corner."""
+    ring = [(0, ix) for ix in range(nx)]
+    ring += [(iy, nx - 1) for iy in range(1, ny)]
+    ring += [(ny - 1, ix) for ix in range(nx - 2, -1, -1)]
+    ring += [(iy, 0) for iy in range(ny - 2, 0, -1)]
+    return ring
+
+
+def bank_values(water: np.ndarray, grid: Grid, sections) -> tuple[np.ndarray, dict[int, float], dict[str, list]]:
+    """Land component labels (8-connected, 0 = water), ψ per edge-touching component for unit
+    Q_total, and the grid-edge cells of each matched open section."""
+    ny, nx = water.shape
+    if ny < 3 or nx < 3:
+        raise ValueError(f"grid {grid.shape} too small for a flow solve (need at least 3 x 3 cells)")
+    labels, _ = ndimage.label(~water, structure=np.ones((3, 3), dtype=int))
+    ring = _ring(ny, nx)
+    lab = [int(labels[c]) for c in ring]
+    if all(v == 0 for v in lab):
+        raise ValueError("the water covers the whole grid edge: no bank to anchor the streamfunction")
+    k0 = next(k for k, v in enumerate(lab) if v != 0)
+    ring, lab = ring[k0:] + ring[:k0], lab[k0:] + lab[:k0]
+    runs = []  # [is_water, [cells]]
+    for cell, v in zip(ring, lab):
+        w = v == 0
+        if runs and runs[-1][0] == w and (w or labels[runs[-1][1][-1]] == v):
+            runs[-1][1].append(cell)
+        else:
+            runs.append([w, [cell]])
+    openings = [r[1] for r in runs if r[0]]
+    if len(openings) != len(sections):
+        raise ValueError(f"the water meets the grid edge in {len(openings)} open sections but "
+                         f"{len(sections)} are configured ({[s.name for s in sections]})")
+    xs, ys = grid.x, grid.y
+    tol = max(5 * max(grid.dx, grid.dy), 100.0)
+    matched: dict[str, list] = {}
+    share_of_run = {}
+    for s in sections:
+        d = [min(math.hypot(xs[ix] - s.at[0], ys[iy] - s.at[1]) for iy, ix in cells) for cells in openings]
+        k = int(np.argmin(d))
+        if d[k] > tol:
+            raise ValueError(f"open section {s.name!r} at {s.at}: no water on the grid edge within {tol:g} m")
+        if k in share_of_run:
+            raise ValueError(f"open sections {share_of_run[k][0]!r} and {s.name!r} match the same opening")
+        share_of_run[k] = (s.name, s.outflow_share)
+        matched[s.name] = openings[k]
+    psi: dict[int, float] = {}
+    current, k_open = 0.0, 0
+    for is_water, cells in runs:
+        if is_water:
+            current += share_of_run[k_open][1]
+            k_open += 1
+            continue
+        comp = int(labels[cells[0]])
+        if comp in psi and abs(psi[comp] - current) > 1e-9:
+            raise ValueError(f"bank component {comp} gets two streamfunction values ({psi[comp]:g}, {current:g}): "
+                             "the open-section shares are inconsistent with the geometry")
+        psi[comp] = current
+    return labels, psi, matched
+
+
+def streamfunction(water: np.ndarray, grid: Grid, sections) -> np.ndarray:
+    """ψ on cell corners, shape (ny+1, nx+1) (corner (J, I) at x0 + I·dx, y0 + J·dy), for
+    Q_total = 1 m³/s; NaN at corners touching no water."""
+    water = np.asarray(water, dtype=bool)
+    ny, nx = water.shape
+    labels, ring_psi, _ = bank_values(water, grid, sections)
+    pad_lab = np.full((ny + 2, nx + 2), -1, dtype=np.int64)  # -1 = outside the grid
+    pad_lab[1:-1, 1:-1] = labels
+    # the four cells around corner (J, I): (J-1, I-1), (J-1, I), (J, I-1), (J, I) -> padded +1
+    around = np.stack([pad_lab[:-1, :-1], pad_lab[:-1, 1:], pad_lab[1:, :-1], pad_lab[1:, 1:]])
+    touches_water = (around == 0).any(axis=0)
+    land_max = around.max(axis=0)
+    land_min = np.where(around > 0, around, np.iinfo(np.int64).max).min(axis=0)
+    bank = land_max > 0
+    if np.any(bank & touches_water & (land_min != land_max)):
+        J, I = np.argwhere(bank & touches_water & (land_min != land_max))[0]
+        raise ValueError(f"two banks meet at corner ({grid.x0 + I * grid.dx:g}, {grid.y0 + J * grid.dy:g}) m: "
+                         "a channel narrower than one cell; use a finer model resolution")
+    comp = np.where(bank, land_max, 0)
+    islands = sorted(set(np.unique(comp[bank & touches_water]).tolist()) - set(ring_psi))
+    idx = np.full(comp.shape, -1, dtype=np.int64)
+    free = touches_water & ~bank
+    n_free = int(free.sum())
+    idx[free] = np.arange(n_free)
+    for k, c in enumerate(islands):
+        idx[comp == c] = n_free + k
+    n = n_free + len(islands)
+    fixed = np.zeros(comp.shape)
+    for c, val in ring_psi.items():
+        fixed[comp == c] = val
+    is_fixed = bank & np.isin(comp, list(ring_psi))
+
+    rows, cols, vals = [], [], []
+    rhs = np.zeros(n)
+    wet = np.pad(water, 1).astype(np.float64)  # padded: outside the grid is dry
+    # x-edges (J, I)-(J, I+1) border cells (J-1, I) and (J, I): padded wet[J, I+1], wet[J+1, I+1]
+    wx = 0.5 * (wet[:-1, 1:-1] + wet[1:, 1:-1]) * (grid.dy / grid.dx)  # shape (ny+1, nx)
+    # y-edges (J, I)-(J+1, I) border cells (J, I-1) and (J, I): padded wet[J+1, I], wet[J+1, I+1]
+    wy = 0.5 * (wet[1:-1, :-1] + wet[1:-1, 1:]) * (grid.dx / grid.dy)  # shape (ny, nx+1)
+    for w, a_sl, b_sl in ((wx, (slice(None), slice(0, nx)), (slice(None), slice(1, nx + 1))),
+                          (wy, (slice(0, ny), slice(None)), (slice(1, ny + 1), slice(None)))):
+        ia, ib = idx[a_sl].ravel(), idx[b_sl].ravel()
+        fa, fb = is_fixed[a_sl].ravel(), is_fixed[b_sl].ravel()
+        va, vb = fixed[a_sl].ravel(), fixed[b_sl].ravel()
+        ww = w.ravel()
+        use = (ww > 0) & ~(ia == ib)  # skip dry edges and edges inside one island node
+        for (i_u, i_o, f_o, v_o) in ((ia, ib, fb, vb), (ib, ia, fa, va)):
+            m = use & (i_u >= 0)
+            rows.append(i_u[m]); cols.append(i_u[m]); vals.append(ww[m])
+            mo = m & (i_o >= 0)
+            rows.append(i_u[mo]); cols.append(i_o[mo]); vals.append(-ww[mo])
+            md = m & (i_o < 0) & f_o
+            np.add.at(rhs, i_u[md], ww[md] * v_o[md])
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    sol = spla.spsolve(A.tocsc(), rhs) if n else np.zeros(0)
+    psi = np.where(is_fixed, fixed, np.nan)
+    psi[idx >= 0] = sol[idx[idx >= 0]]
+    psi[~touches_water] = np.nan
+    return psi
+
+
+def unit_velocity(psi: np.ndarray, grid: Grid, depth_m: float, water: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centre (u, v) in m/s per unit Q_total, ``[iy, ix]`` y up, NaN on land."""
+    p = np.nan_to_num(psi)
+    u = (p[1:, :-1] + p[1:, 1:] - p[:-1, :-1] - p[:-1, 1:]) / (2.0 * grid.dy * depth_m)
+    v = -(p[:-1, 1:] + p[1:, 1:] - p[:-1, :-1] - p[1:, :-1]) / (2.0 * grid.dx * depth_m)
+    u[~water] = np.nan
+    v[~water] = np.nan
+    return u, v
+
+
+def face_velocity(psi: np.ndarray, grid: Grid, depth_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Staggered face velocities per unit Q_total (m/s): U (ny, nx+1) normal to x-faces,
+    V (ny+1, nx) normal to y-faces; the cell-centre field is their two-face average."""
+    p = np.nan_to_num(psi)
+    U = (p[1:, :] - p[:-1, :]) / (grid.dy * depth_m)
+    V = -(p[:, 1:] - p[:, :-1]) / (grid.dx * depth_m)
+    return U, V
+
+
+def model_grid(region, resolution: float | None = None) -> Grid:
+    """The synthetic model's grid: the region grid at the model resolution."""
+    from tasks.ingest.region import region_grid
+
+    res = resolution if resolution is not None else region.synthetic.model_resolution_m
+    return region_grid(region, res)
+
+
+def model_water(region, grid: Grid) -> np.ndarray:
+    """Water cells of the model (cell-centre semantics), ``[iy, ix]`` y up."""
+    from tasks.ingest.layers import read_layer
+    from tasks.ingest.rasterize import rasterize_gdf
+
+    return rasterize_gdf(read_layer(region.layers_path, region.water_layer, grid.crs), grid, all_touched=False)
+
+
+def forecast_times(region, date, hours=(-2, 26), step_s: int = 3600) -> np.ndarray:
+    """Output times (int64 s since 1970 UTC): local day start + hours[0] .. + hours[1], every step_s."""
+    from tasks.ingest.tides import day_window
+
+    if not (isinstance(step_s, int) and step_s > 0):
+        raise ValueError(f"step_s must be a positive integer number of seconds, got {step_s!r}")
+    h0, h1 = hours
+    if not h1 > h0:
+        raise ValueError(f"hours must be (start, end) with end > start, got {hours!r}")
+    start, _ = day_window(date, region.timezone)
+    t0 = int(start.timestamp()) + int(round(h0 * 3600))
+    t1 = int(start.timestamp()) + int(round(h1 * 3600))
+    return np.arange(t0, t1 + 1, step_s, dtype=np.int64)
+
+
+def simulate(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
+    """(grid, water, times_s, u, v): u, v float64 (time, iy, ix) y up, m/s, NaN on land."""
+    if region.synthetic is None:
+        raise ValueError(f"region {region.region_id!r} has no 'synthetic' settings; cannot generate a forecast")
+    s = region.synthetic
+    grid = model_grid(region, resolution)
+    water = model_water(region, grid)
+    psi = streamfunction(water, grid, s.sections)
+    u1, v1 = unit_velocity(psi, grid, s.depth_m, water)
+    times = forecast_times(region, date, hours, step_s)
+    q = discharge(s, times)[:, None, None]
+    return grid, water, times, q * u1, q * v1
+
+
+def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_s=3600,
+                   format: str = "cf_grid") -> Path:
+    """Write the synthetic forecast for local day ``date`` to ``path`` (atomic) and return it.
+
+    ``cf_grid``: dims (time, y, x), **y descending** (north-up), x/y in metres, time in
+    "seconds since 1970-01-01T00:00:00Z", u/v float32 m s-1 with NaN fill on land, a ``crs``
+    grid-mapping variable. ``ugrid``: the same water cells as a UGRID quad mesh (u/v on faces).
+    Content depends only on the inputs (no wall-clock time)."""
+    import xarray as xr
+
+    if format not in ("cf_grid", "ugrid"):
+        raise ValueError(f"format must be 'cf_grid' or 'ugrid', got {format!r}")
+    grid, water, times, u, v = simulate(region, date, resolution=resolution, hours=hours, step_s=step_s)
+    s = region.synthetic
+    time = xr.DataArray(times, dims="time", attrs={
+        "standard_name": "time", "long_name": "time", "axis": "T",
+        "units": "seconds since 1970-01-01T00:00:00Z", "calendar": "standard"})
+    common = {"units": "m s-1", "grid_mapping": "crs"}
+    gattrs = {
+        "Conventions": "CF-1.8" + (" UGRID-1.0" if format == "ugrid" else ""),
+        "title": f"Synthetic depth-averaged tidal flow, {region.name}",
+        "source": SOURCE,
+        "institution": "driftnav (synthetic; stands in for the REALM Delta model)",
+        "references": "Weekly et al., IEEE Trans. Robotics 2014 (REALM flow fields)",
+        "stylised": "true",
+        "comment": "streamfunction flow through the stylised water polygon, M2+S2 tidal modulation",
+        "region_id": region.region_id,
+        "forecast_date": str(date),
+        "depth_m": float(s.depth_m),
+        "river_discharge_m3s": float(s.river_discharge_m3s),
+        "section_outflow_shares": ", ".join(f"{x.name}={x.outflow_share:g}" for x in s.sections),
+    }
+    crs = grid.crs_variable()
+    if format == "cf_grid":
+        x = xr.DataArray(grid.x, dims="x", attrs={"standard_name": "projection_x_coordinate", "units": "m", "axis": "X"})
+        y = xr.DataArray(grid.y[::-1], dims="y", attrs={"standard_name": "projection_y_coordinate", "units": "m", "axis": "Y"})
+        ds = xr.Dataset(
+            {"u": (("time", "y", "x"), grid.to_raster(u).astype(np.float32),
+                   {**common, "standard_name": "eastward_sea_water_velocity", "long_name": "depth-averaged eastward velocity"}),
+             "v": (("time", "y", "x"), grid.to_raster(v).astype(np.float32),
+                   {**common, "standard_name": "northward_sea_water_velocity", "long_name": "depth-averaged northward velocity"}),
+             "crs": crs},
+            coords={"time": time, "y": y, "x": x}, attrs=gattrs)
+    else:
+        ds = _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common)
+    enc = {name: {"_FillValue": np.float32(np.nan), "zlib": True, "complevel": 4} for name in ("u", "v")}
+    enc["time"] = {"dtype": "int64", "_FillValue": None}
+    for c in ("x", "y", "node_x", "node_y", "face_x", "face_y"):
+        if c in ds.variables:
+            enc[c] = {"_FillValue": None}
+    return _atomic_netcdf(ds, Path(path), enc)
+
+
+def _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common):
+    import xarray as xr
+
+    ny, nx = grid.shape
+    jj, ii = np.nonzero(water)
+    corner_id = np.full((ny + 1, nx + 1), -1, dtype=np.int64)
+    used = np.zeros((ny + 1, nx + 1), dtype=bool)
+    for dj, di in ((0, 0), (0, 1), (1, 1), (1, 0)):
+        used[jj + dj, ii + di] = True
+    J, I = np.nonzero(used)
+    corner_id[J, I] = np.arange(J.size)
+    faces = np.stack([corner_id[jj, ii], corner_id[jj, ii + 1], corner_id[jj + 1, ii + 1], corner_id[jj + 1, ii]], axis=1)
+    attrs_u = {**common, "mesh": "mesh", "location": "face", "coordinates": "face_x face_y"}
+    return xr.Dataset(
+        {"mesh": ((), np.int32(0), {"cf_role": "mesh_topology", "topology_dimension": 2,
+                                    "node_coordinates": "node_x node_y", "face_node_connectivity": "face_nodes",
+                                    "face_coordinates": "face_x face_y", "face_dimension": "nMesh_face"}),
+         "face_nodes": (("nMesh_face", "nMax_face_nodes"), faces.astype(np.int32),
+                        {"cf_role": "face_node_connectivity", "start_index": np.int32(0)}),
+         "u": (("time", "nMesh_face"), u[:, jj, ii].astype(np.float32),
+               {**attrs_u, "standard_name": "eastward_sea_water_velocity"}),
+         "v": (("time", "nMesh_face"), v[:, jj, ii].astype(np.float32),
+               {**attrs_u, "standard_name": "northward_sea_water_velocity"}),
+         "crs": crs},
+        coords={"time": time,
+                "node_x": ("nMesh_node", grid.x0 + I * grid.dx, {"standard_name": "projection_x_coordinate", "units": "m"}),
+                "node_y": ("nMesh_node", grid.y0 + J * grid.dy, {"standard_name": "projection_y_coordinate", "units": "m"}),
+                "face_x": ("nMesh_face", grid.x[ii], {"standard_name": "projection_x_coordinate", "units": "m"}),
+                "face_y": ("nMesh_face", grid.y[jj], {"standard_name": "projection_y_coordinate", "units": "m"})},
+        attrs=gattrs)
+
+
+def _atomic_netcdf(ds, path: Path, encoding: dict) -> Path:
+    fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

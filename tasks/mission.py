@@ -1,0 +1,100 @@
+"""A mission: which drifter takes which path variant, on which region and day.
+
+A mission file (YAML) names the region config, the day and the assignment, e.g. the paper's
+Walnut Grove path-selection test: 10 drifters down the Georgiana Slough (``east``), 20 down the
+Sacramento (``west``). Assignments are counts (drifters numbered ``fsn-01``, ``fsn-02``, ... in
+order) or explicit drifter ids.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+EMBEDDED_MISSIONS = Path(__file__).parent / "ingest" / "data" / "missions"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    region_path: str | None
+    date: str | None
+    assignment: dict[str, str] = field(default_factory=dict)  # drifter id -> path variant
+
+    def __post_init__(self) -> None:
+        if not _NAME.match(self.name):
+            raise ValueError(f"mission name {self.name!r} must be letters, digits, '.', '_' or '-'")
+        if not self.assignment:
+            raise ValueError(f"mission {self.name!r} assigns no drifter to any path variant")
+
+    @property
+    def variants(self) -> list[str]:
+        return sorted(set(self.assignment.values()))
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for v in self.assignment.values():
+            out[v] = out.get(v, 0) + 1
+        return dict(sorted(out.items()))
+
+    def to_json(self, policies: dict) -> str:
+        """The mission record as it is stored in the catalog (deterministic: sorted keys)."""
+        return json.dumps({"name": self.name, "date": self.date, "assignment": self.assignment,
+                           "counts": self.counts(), "policies": policies}, sort_keys=True, indent=1)
+
+
+def parse_assignments(spec: dict) -> dict[str, str]:
+    """``{variant: count | [drifter ids] | "fsn-11..fsn-30"}`` -> ``{drifter id: variant}``."""
+    out: dict[str, str] = {}
+    next_no = 1
+    for variant, who in spec.items():
+        if isinstance(who, str) and who.strip().isdigit():
+            who = int(who)
+        if isinstance(who, int):
+            if who < 1:
+                raise ValueError(f"assignment {variant}: drifter count must be >= 1, got {who}")
+            ids = []
+            for _ in range(who):
+                while f"fsn-{next_no:02d}" in out:
+                    next_no += 1
+                ids.append(f"fsn-{next_no:02d}")
+                next_no += 1
+        elif isinstance(who, str) and ".." in who:
+            m = re.fullmatch(r"([A-Za-z-]*)(\d+)\.\.([A-Za-z-]*)(\d+)", who.strip())
+            if not m or m.group(1) != m.group(3):
+                raise ValueError(f"assignment {variant}: cannot read drifter range {who!r} (e.g. fsn-11..fsn-30)")
+            width = len(m.group(2))
+            ids = [f"{m.group(1)}{i:0{width}d}" for i in range(int(m.group(2)), int(m.group(4)) + 1)]
+        elif isinstance(who, (list, tuple)):
+            ids = [str(w) for w in who]
+        else:
+            raise ValueError(f"assignment {variant}: expected a count, a list of drifter ids or a range, got {who!r}")
+        for d in ids:
+            if d in out:
+                raise ValueError(f"drifter {d} is assigned twice ({out[d]} and {variant})")
+            out[d] = str(variant)
+    return out
+
+
+def load_mission(name_or_path: str) -> Mission:
+    """A mission from a YAML file path, or by name from the embedded missions."""
+    path = Path(name_or_path)
+    if not path.exists():
+        path = EMBEDDED_MISSIONS / f"{name_or_path}.yaml"
+        if not path.exists():
+            known = sorted(p.stem for p in EMBEDDED_MISSIONS.glob("*.yaml"))
+            raise ValueError(f"no mission file {name_or_path!r} (embedded missions: {known})")
+    doc = yaml.safe_load(path.read_text()) or {}
+    if "assignments" not in doc:
+        raise ValueError(f"mission file {path} has no 'assignments' section")
+    region = doc.get("region")
+    if region and not Path(region).is_absolute() and (path.parent / region).exists():
+        region = str((path.parent / region).resolve())
+    return Mission(name=str(doc.get("name", path.stem)), region_path=region,
+                   date=str(doc["date"]) if doc.get("date") else None,
+                   assignment=parse_assignments(doc["assignments"]))

@@ -1,0 +1,125 @@
+"""One policy solve as a self-contained job: an inputs file in, a policy file out.
+
+The job is keyed by the *content* of what it reads (flow of its tide phase, the masks of its path
+variant, the grid, the parameters, the solver version), so a rerun finds an existing policy and
+solves nothing, and a rerun after a crash redoes only what is missing. Policy files are written
+atomically by ``write_policy``; a file that exists is complete. Orchestrators (``flows/``) call
+this with paths and small parameters, never with arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from tasks.grid import Grid
+from tasks.vocab import PolicyParams, TidePhase
+
+
+def _phase_of(inputs: xr.Dataset, phase: str) -> TidePhase:
+    if phase not in list(inputs["phase"].values):
+        raise ValueError(f"tide phase {phase!r} is not in the inputs (have {list(inputs['phase'].values)})")
+    sel = inputs.sel(phase=phase)
+    iso = lambda v: np.datetime_as_string(np.datetime64(v.values, "s"), unit="s") + "+00:00"  # noqa: E731
+    return TidePhase(phase, iso(sel["phase_time"]), iso(sel["valid_from"]), iso(sel["valid_to"]))
+
+
+def _variant_masks(inputs: xr.Dataset, variant: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    names = [f"t_shore_{variant}", f"t_center_{variant}", f"avoid_{variant}"]
+    missing = [n for n in names if n not in inputs]
+    if missing:
+        raise ValueError(f"path variant {variant!r} has no masks in the inputs (missing {missing})")
+    return tuple(np.ascontiguousarray(inputs[n].values.astype(bool)) for n in names)  # type: ignore[return-value]
+
+
+def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: PolicyParams) -> str:
+    """SHA-256 over everything that determines the policy of (phase, variant): flow (m/s, [iy, ix])
+    of that phase, the variant's masks, grid, parameters, tide-phase window, region, solver version."""
+    from tasks.solve import SOLVER_VERSION
+
+    h = hashlib.sha256()
+    meta = {
+        "solver_version": SOLVER_VERSION,
+        "region_id": str(inputs.attrs.get("region_id", "")),
+        "grid": Grid.from_attrs(inputs.attrs).to_attrs(),
+        "params": params.to_dict(),
+        "tide_phase": _phase_of(inputs, phase).to_dict(),
+        "variant": variant,
+    }
+    h.update(json.dumps(meta, sort_keys=True).encode())
+    sel = inputs.sel(phase=phase)
+    for name in ("u", "v"):
+        h.update(np.ascontiguousarray(sel[name].values, dtype=np.float64).tobytes())
+    for m in _variant_masks(inputs, variant):
+        h.update(np.packbits(m).tobytes())
+    return h.hexdigest()
+
+
+def policy_path(out_dir: str | Path, region_id: str, variant: str, phase: str, key: str) -> Path:
+    """Where the policy of this content key lives: the name says what it is, the key makes it unique."""
+    return Path(out_dir) / f"policy_{region_id}_{variant}_{phase}_{key[:16]}.nc"
+
+
+def solve_policy_job(
+    inputs_path: str | Path,
+    phase: str,
+    variant: str,
+    params: PolicyParams,
+    out_dir: str | Path,
+    *,
+    parallel: bool = False,
+    progress: bool = False,
+) -> dict:
+    """Solve V_shore, V_center and bearing for one (tide phase, path variant), or reuse the file.
+
+    Returns a small dict (path, cache key, whether it was cached, solve seconds) — the only thing
+    an orchestrator needs to hand on. ``parallel=False`` uses the serial ``nogil`` kernels, which
+    is what several dask threads running solves at once need.
+    """
+    from tasks.ingest.inputs import read_inputs
+    from tasks.solve.policy import build_policy, read_policy, write_policy
+
+    inputs = read_inputs(inputs_path)
+    key = policy_cache_key(inputs, phase, variant, params)
+    region_id = str(inputs.attrs.get("region_id", "region"))
+    path = policy_path(out_dir, region_id, variant, phase, key)
+    if path.exists():
+        try:
+            read_policy(path)
+            return {"path": str(path), "key": key, "cached": True, "seconds": 0.0,
+                    "phase": phase, "variant": variant}
+        except (OSError, ValueError):
+            path.unlink()  # unreadable leftover: solve again
+    grid = Grid.from_attrs(inputs.attrs)
+    t_shore, t_center, avoid = _variant_masks(inputs, variant)
+    sel = inputs.sel(phase=phase)
+    t0 = time.perf_counter()
+    ds = build_policy(
+        grid=grid,
+        u=np.ascontiguousarray(sel["u"].values, dtype=np.float64),
+        v=np.ascontiguousarray(sel["v"].values, dtype=np.float64),
+        t_shore=t_shore,
+        t_center=t_center,
+        avoid=avoid,
+        params=params,
+        tide_phase=_phase_of(inputs, phase),
+        path_variant=variant,
+        region_id=region_id,
+        provenance={
+            "cache_key": key,
+            "forecast_sha256": str(inputs.attrs.get("forecast_sha256", "")),
+            "layers_sha256": str(inputs.attrs.get("layers_sha256", "")),
+        },
+        progress=progress,
+        parallel=parallel,
+    )
+    seconds = time.perf_counter() - t0
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    write_policy(ds, path)
+    return {"path": str(path), "key": key, "cached": False, "seconds": seconds,
+            "phase": phase, "variant": variant}

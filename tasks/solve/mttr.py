@@ -1,0 +1,217 @@
+"""Minimum time to reach (MTTR) a target set under a steady flow, via dφ/dτ = min(0, Ĥ).
+
+SPEC §3: φ(x, 0) = signed distance to the target (negative inside, zero set on cell faces),
+H(x, p) = p·w(x) − s|p| with s = ā − b̄, local Lax–Friedrichs, upwind ENO/WENO derivatives,
+TVD Runge–Kutta, CFL-limited constant step (the flow is steady). V(x) is the first time φ(x, ·)
+crosses zero, interpolated linearly inside the step. Memory is O(grid): a few padded copies
+of φ, no time history.
+
+Work is spent only on *active* cells. A cell leaves the active list for good when it is held by
+the avoid constraint (φ == g; exact) or lies more than ``band`` cells behind the front
+(φ < −band·max(dx, dy)); the band is wide enough that V changes by far less than the scheme's
+error (tests/test_solve_mttr.py measures it against ``band=None``, which freezes nothing).
+The solve stops at the horizon, when no active cell is left unreached (V cannot change any
+more; exact), or when a step reaches no new cell and changes φ nowhere.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+
+from tasks.solve import levelset
+from tasks.solve.signed_distance import signed_distance
+
+ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's with_accuracy
+    "low": (1, 1),
+    "medium": (2, 2),
+    "high": (3, 3),
+    "very_high": (5, 3),
+}
+DEFAULT_BAND_CELLS = 12.0
+DEFAULT_CFL = 0.75
+
+
+def _spacing(spacing) -> tuple[float, float]:
+    if np.ndim(spacing) == 0:
+        dy = dx = float(spacing)
+    else:
+        sp = tuple(float(v) for v in np.asarray(spacing, dtype=float).ravel())
+        if len(sp) != 2:
+            raise ValueError(f"spacing must be a float or (dy, dx) in metres, got {spacing!r}")
+        dy, dx = sp
+    if not (math.isfinite(dy) and math.isfinite(dx) and dy > 0 and dx > 0):
+        raise ValueError(f"spacing must be positive and finite (metres), got {spacing!r}")
+    return dy, dx
+
+
+def _mask(name: str, m, shape=None) -> np.ndarray:
+    a = np.asarray(m)
+    if a.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D [iy, ix] mask, got shape {a.shape}")
+    if a.dtype != bool:
+        if not np.isin(a, (0, 1)).all():
+            raise ValueError(f"{name} must be a boolean mask (0/1 values), got dtype {a.dtype}")
+        a = a.astype(bool)
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name} has shape {a.shape}, expected {shape} (the target's shape)")
+    return a
+
+
+def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, accuracy):
+    """Validate and normalise the arguments of :func:`mttr`; every error names its argument."""
+    target = _mask("target", target)
+    if not target.any():
+        raise ValueError("target is empty: no cell to reach")
+    try:
+        u, v = flow
+    except (TypeError, ValueError):
+        raise ValueError("flow must be a pair (u, v) of [iy, ix] arrays in m/s") from None
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    for name, a in (("flow u", u), ("flow v", v)):
+        if a.shape != target.shape:
+            raise ValueError(f"{name} has shape {a.shape}, expected {target.shape} (the target's shape)")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name} contains NaN or inf ({int((~np.isfinite(a)).sum())} cells); "
+                             "repair the flow before solving")
+    dy, dx = _spacing(spacing)
+    control = float(control)
+    disturbance = float(disturbance)
+    if not (math.isfinite(control) and control > 0):
+        raise ValueError(f"control (ā, m/s) must be positive and finite, got {control}")
+    if not (math.isfinite(disturbance) and disturbance >= 0):
+        raise ValueError(f"disturbance (b̄, m/s) must be >= 0 and finite, got {disturbance}")
+    if disturbance >= control:
+        raise ValueError(f"disturbance b̄={disturbance} m/s must be smaller than control ā={control} m/s "
+                         "(the effective control ā − b̄ must be positive)")
+    horizon = float(horizon)
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon must be positive and finite (seconds), got {horizon}")
+    if avoid is not None:
+        avoid = _mask("avoid", avoid, target.shape)
+        avoid = avoid & ~target
+        if not avoid.any():
+            avoid = None
+    if accuracy not in ACCURACY:
+        raise ValueError(f"accuracy must be one of {sorted(ACCURACY)}, got {accuracy!r}")
+    return target, np.ascontiguousarray(u), np.ascontiguousarray(v), (dy, dx), control - disturbance, horizon, avoid
+
+
+def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None,
+         accuracy="high", parallel=True, progress=None, cfl=DEFAULT_CFL,
+         band=DEFAULT_BAND_CELLS) -> np.ndarray:
+    """Minimum time (s) to reach ``target`` with propulsion ``control`` against ``disturbance``.
+
+    target: bool ``[iy, ix]`` (y increases with the row index); flow: (u, v) m/s, u toward +x
+    (east), v toward +y (north); spacing: metres, float or (dy, dx); control ā, disturbance b̄:
+    m/s, the solve uses s = ā − b̄ (the game equals a one-player problem for this dynamics);
+    horizon: s; avoid: optional bool mask the trajectory may not enter (reach–avoid, cells that
+    are also target count as target). accuracy: "low" | "medium" | "high" | "very_high"
+    (upwind1+Euler, ENO2+RK2, WENO3+RK3, WENO5+RK3). parallel: numba prange kernel for one
+    interactive solve; ``False`` gives the serial ``nogil`` kernel that concurrent threads must
+    use. progress: rich bar on a TTY unless False. band: cells behind the front still updated
+    (None = all). Returns float64 seconds: 0 in the target, inf where not reached by ``horizon``.
+    """
+    target, u, v, (dy, dx), s, horizon, avoid = check_inputs(
+        target, flow, spacing, control, disturbance, horizon, avoid, accuracy)
+    if not (math.isfinite(cfl) and 0 < cfl <= 1):
+        raise ValueError(f"cfl must be in (0, 1], got {cfl}")
+    if band is not None and not band > 0:
+        raise ValueError(f"band must be positive (cells) or None, got {band}")
+    phi0 = signed_distance(target, (dy, dx))
+    g = None
+    if avoid is not None:
+        g = -signed_distance(avoid, (dy, dx))
+        phi0 = np.maximum(phi0, g)
+    band_m = np.inf if band is None else float(band) * max(dx, dy)
+    scheme, stages = ACCURACY[accuracy]
+    show = progress is not False and sys.stderr.isatty()
+    V, _ = solve_phi(phi0, g, u, v, s, (dy, dx), horizon, scheme, stages, cfl=cfl, band=band_m,
+                     parallel=parallel, progress=show)
+    return V
+
+
+def time_step(u, v, s, spacing, cfl) -> float:
+    """CFL-limited step (s): cfl / max over cells of (|u|+s)/dx + (|v|+s)/dy."""
+    dy, dx = spacing
+    rate = float(np.max((np.abs(u) + s) / dx + (np.abs(v) + s) / dy))
+    return cfl / rate
+
+
+def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT_CFL,
+              band=np.inf, parallel=True, progress=False):
+    """Run the scheme from initial data ``phi0`` (m) with optional avoid constraint ``g``
+    (φ ≥ g, m). Returns (V seconds, number of steps). This is the kernel path the NumPy
+    oracle in tests/solve_oracle.py reproduces."""
+    dy, dx = spacing
+    ny, nx = phi0.shape
+    G = levelset.GHOST
+    phi = np.zeros((ny + 2 * G, nx + 2 * G))
+    phi[G:-G, G:-G] = phi0
+    phi_a = phi.copy()
+    phi_b = phi.copy()
+    has_g = g is not None
+    g_arr = np.ascontiguousarray(g, dtype=np.float64) if has_g else np.zeros((1, 1))
+    V = np.full((ny, nx), np.inf)
+    V[phi0 < 0] = 0.0
+    act_y, act_x = np.nonzero(np.ones((ny, nx), dtype=bool))
+    act_y = act_y.astype(np.int64)
+    act_x = act_x.astype(np.int64)
+    n, unreached = levelset.compact_active(phi, phi_a, phi_b, g_arr, has_g, band, V, act_y, act_x, act_y.size)
+    dt_max = time_step(u, v, s, spacing, cfl)
+    inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
+    nchunk = 0
+    if parallel:
+        import numba
+
+        nchunk = 8 * numba.get_num_threads()
+
+    def stage(src, dst, base, ca, cb, dt, final, t):
+        if parallel:
+            return levelset.stage_parallel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s,
+                                           inv_dx, inv_dy, dt, final, V, t, act_y, act_x, n, nchunk)
+        return levelset.stage_serial(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s,
+                                     inv_dx, inv_dy, dt, final, V, t, act_y, act_x, n)
+
+    bar = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(transient=True)
+        bar.start()
+        task = bar.add_task("MTTR solve", total=horizon)
+    t = 0.0
+    steps = 0
+    tol = 1e-12 * max(dx, dy)
+    try:
+        while t < horizon and n > 0 and unreached > 0:
+            dt = min(dt_max, horizon - t)
+            reached_before = unreached
+            if stages == 1:
+                dmax = stage(phi, phi_a, phi, 0.0, 1.0, dt, True, t)
+            elif stages == 2:
+                stage(phi, phi_a, phi, 0.0, 1.0, dt, False, t)
+                dmax = stage(phi_a, phi, phi, 0.5, 0.5, dt, True, t)
+            else:
+                stage(phi, phi_a, phi, 0.0, 1.0, dt, False, t)
+                stage(phi_a, phi_b, phi, 0.75, 0.25, dt, False, t)
+                dmax = stage(phi_b, phi, phi, 1.0 / 3.0, 2.0 / 3.0, dt, True, t)
+            if stages == 1:
+                # Euler wrote into phi_a while reading phi: swap so phi holds the new values
+                # (frozen cells hold equal values in both buffers).
+                phi, phi_a = phi_a, phi
+            t = horizon if dt < dt_max else (steps + 1) * dt_max
+            steps += 1
+            n, unreached = levelset.compact_active(phi, phi_a, phi_b, g_arr, has_g, band, V,
+                                                   act_y, act_x, n)
+            if bar is not None:
+                bar.update(task, completed=min(t, horizon))
+            if unreached == reached_before and dmax <= tol:
+                break
+    finally:
+        if bar is not None:
+            bar.stop()
+    return V, steps

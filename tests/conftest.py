@@ -1,0 +1,22 @@
+"""Shared test set-up. Prefect gets a private PREFECT_HOME and no telemetry; flow tests ask for
+the one session-scoped ``prefect_harness`` (a temporary Prefect server, started once)."""
+
+import os
+import tempfile
+
+import pytest
+
+os.environ["PREFECT_HOME"] = tempfile.mkdtemp(prefix="driftnav-prefect-home-")
+os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+os.environ.pop("PREFECT_API_URL", None)
+os.environ.pop("DRIFTNAV_CATALOG", None)
+os.environ.pop("DRIFTNAV_HOME", None)
+
+
+@pytest.fixture(scope="session")
+def prefect_harness():
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=180):
+        yield

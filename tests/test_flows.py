@@ -1,0 +1,163 @@
+"""The daily and mission flows end to end on the embedded Walnut Grove scenario (coarse grid),
+under one session-scoped Prefect test server."""
+
+from __future__ import annotations
+
+import hashlib
+import http.server
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.usefixtures("prefect_harness")
+
+COARSE = {"resolution": 40.0, "n_phases": 2, "date": "2026-06-03"}
+
+
+def sha(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run(ws, **kw):
+    from flows.daily import run_daily
+
+    return run_daily(workers=2, out=str(ws), progress=False, **{**COARSE, **kw})
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    ws = tmp_path_factory.mktemp("ws-a")
+    return ws, run(ws)
+
+
+def test_daily_end_to_end(first_run):
+    import catalog as catalog_mod
+    from catalog import Catalog
+    from tasks.ingest.region import RegionConfig, default_region_path
+    from tasks.solve.jobs import solve_policy_job
+
+    ws, result = first_run
+    region = RegionConfig.load(default_region_path())
+    rows = result["rows"]
+    assert {(r["variant"], r["phase"]) for r in rows} == {(v, p) for v in region.path_variants for p in ("p00", "p01")}
+    assert not any(r["cached"] for r in rows)
+    cat = Catalog(result["catalog"])
+    policies = cat.search(kind="policy")
+    assert len(policies) == 2 * len(region.path_variants)
+    # the validity windows of the phases tile the operational day (24 h on 2026-06-03)
+    windows = sorted({(r["valid_from"], r["valid_to"]) for r in rows})
+    assert windows[0][1] == windows[1][0]
+    span = np.datetime64(windows[-1][1][:19]) - np.datetime64(windows[0][0][:19])
+    assert span == np.timedelta64(24, "h")
+    # lineage of every policy reaches its forecast and the GIS layers
+    for pid in policies["id"]:
+        kinds = set(cat.lineage(pid)["kind"])
+        assert {"regrid", "mask", "forecast", "layers"} <= kinds
+    # the orchestrated policy is byte-identical to the plain function run outside Prefect
+    r0 = rows[0]
+    from tasks.vocab import PolicyParams
+
+    direct = solve_policy_job(result["inputs"], r0["phase"], r0["variant"],
+                              PolicyParams(**{**region.policy.to_dict()}), ws / "direct")
+    assert not direct["cached"] and sha(direct["path"]) == sha(r0["path"])
+    assert catalog_mod is not None
+
+
+def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
+    import tasks.solve.policy as policy_mod
+
+    def must_not_solve(*a, **k):
+        raise AssertionError("a cached policy was solved again")
+
+    monkeypatch.setattr(policy_mod, "build_policy", must_not_solve)
+    ws, result = first_run
+    again = run(ws)
+    assert all(r["cached"] for r in again["rows"])
+    assert [sha(r["path"]) for r in again["rows"]] == [sha(r["path"]) for r in result["rows"]]
+    assert again["ids"]["policies"] == result["ids"]["policies"]
+
+
+def test_crash_in_one_solve_then_rerun_matches_uninterrupted(first_run, tmp_path, monkeypatch):
+    import tasks.solve.policy as policy_mod
+    from catalog import Catalog
+
+    real = policy_mod.build_policy
+
+    def flaky(**kw):
+        if kw["path_variant"] == "east" and kw["tide_phase"].name == "p01":
+            raise RuntimeError("injected solver crash east/p01")
+        return real(**kw)
+
+    monkeypatch.setattr(policy_mod, "build_policy", flaky)
+    with pytest.raises(RuntimeError, match="injected solver crash east/p01"):
+        run(tmp_path)
+    assert not (tmp_path / "catalog" / "catalog.duckdb").exists() or Catalog(str(tmp_path / "catalog")).search(kind="policy").empty
+    monkeypatch.setattr(policy_mod, "build_policy", real)
+    rerun = run(tmp_path)
+    solved = [r for r in rerun["rows"] if not r["cached"]]
+    assert [(r["variant"], r["phase"]) for r in solved] == [("east", "p01")]
+    _, uninterrupted = first_run
+    assert sorted(sha(r["path"]) for r in rerun["rows"]) == sorted(sha(r["path"]) for r in uninterrupted["rows"])
+    assert sorted(p["policy"] for p in rerun["ids"]["policies"]) == sorted(p["policy"] for p in uninterrupted["ids"]["policies"])
+
+
+def test_bad_region_config_fails_early_and_writes_nothing(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("region_id: nowhere\ncrs: EPSG:32610\n")
+    with pytest.raises(ValueError, match="layers"):
+        run(tmp_path / "ws", region=str(bad))
+    assert not (tmp_path / "ws" / "catalog").exists()
+
+
+def test_bad_forecast_url_fails_early_and_writes_nothing(tmp_path):
+    served = tmp_path / "www"
+    served.mkdir()
+    handler = lambda *a, **k: http.server.SimpleHTTPRequestHandler(*a, directory=str(served), **k)  # noqa: E731
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/no-such-forecast.nc"
+        with pytest.raises(ValueError, match="not found"):
+            run(tmp_path / "ws", forecast_url=url)
+    finally:
+        server.shutdown()
+    assert not (tmp_path / "ws" / "catalog").exists()
+
+
+def test_mission_reuses_daily_policies_and_registers_assignment(first_run):
+    from catalog import Catalog
+    from flows.mission import run_mission
+
+    ws, daily_result = first_run
+    result = run_mission(workers=2, name="walnut-grove-split", out=str(ws), resolution=COARSE["resolution"],
+                         n_phases=COARSE["n_phases"], progress=False)
+    assert result["counts"] == {"east": 10, "west": 20}
+    assert len(result["assignment"]) == 30 and len(set(result["assignment"])) == 30
+    assert all(r["cached"] for r in result["rows"])  # the daily run already built them
+    cat = Catalog(result["catalog"])
+    missions = cat.search(kind="mission")
+    assert list(missions["id"]) == [result["mission_id"]]
+    parents = cat.lineage(result["mission_id"])
+    daily_ids = {p["policy"] for p in daily_result["ids"]["policies"]}
+    assert daily_ids <= set(parents["id"])
+    record = cat.open(result["mission_id"])
+    assert record["counts"] == {"east": 10, "west": 20}
+    assert set(record["policies"]) == {"east", "west"}
+
+
+def test_prefect_yaml_names_real_flows():
+    from prefect import Flow
+    import importlib
+
+    doc = yaml.safe_load((Path(__file__).parents[1] / "prefect.yaml").read_text())
+    names = {d["name"] for d in doc["deployments"]}
+    assert names == {"daily", "mission"}
+    for d in doc["deployments"]:
+        module, attr = d["entrypoint"].split(":")
+        obj = getattr(importlib.import_module(module.removesuffix(".py").replace("/", ".")), attr)
+        assert isinstance(obj, Flow) and obj.name == d["name"]
+    daily = next(d for d in doc["deployments"] if d["name"] == "daily")
+    assert daily["schedules"][0]["timezone"] == "America/Los_Angeles"

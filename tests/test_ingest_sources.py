@@ -1,0 +1,175 @@
+"""fetch(): a real HTTP server on 127.0.0.1, a SHA-256 verified cache, retries, clear errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+sys.path.insert(0, str(Path(__file__).parent))
+from http_server import http_server  # noqa: E402,F401  (pytest fixture)
+
+from tasks.ingest.sources import SourceError, fetch, fetch_with_info, netcdf_problem  # noqa: E402
+
+
+def _payload(n: int = 300_000, seed: int = 0) -> bytes:
+    return np.random.default_rng(seed).integers(0, 256, n, dtype=np.uint8).tobytes()
+
+
+def _write_netcdf(path: Path, fmt: str = "NETCDF4") -> bytes:
+    t = np.arange(6)
+    ds = xr.Dataset({"u": (("time", "y", "x"), np.random.default_rng(1).random((6, 80, 90)))},
+                    coords={"time": t})
+    ds.to_netcdf(path, format=fmt)
+    return path.read_bytes()
+
+
+def _cache_clean(cache: Path) -> list[str]:
+    """Names of leftover temp files (there must be none after a fetch returns or raises)."""
+    return sorted(p.name for p in cache.rglob("*") if p.name.endswith(".part")
+                  or p.name.startswith(".index-"))
+
+
+def test_pull_then_cache_hit_makes_no_request(http_server, tmp_path):
+    data = _payload()
+    (http_server.root / "f.bin").write_bytes(data)
+    cache = tmp_path / "cache"
+    path, info = fetch_with_info(http_server.url("f.bin"), cache, backoff_s=0)
+    assert path.read_bytes() == data
+    assert info["cached"] is False and info["attempts"] == 1
+    digest = hashlib.sha256(data).hexdigest()
+    assert info["sha256"] == digest and path == cache / "sha256" / f"{digest}.bin"
+    index = json.loads((cache / "index.json").read_text())
+    assert index[http_server.url("f.bin")]["sha256"] == digest
+    n_requests = len(http_server.requests)
+    assert n_requests >= 1
+    path2, info2 = fetch_with_info(http_server.url("f.bin"), cache)
+    assert path2 == path and info2["cached"] is True and info2["attempts"] == 0
+    assert len(http_server.requests) == n_requests  # nothing reached the server
+    assert _cache_clean(cache) == []
+
+
+def test_expected_hash_already_stored_is_a_hit_without_request(http_server, tmp_path):
+    data = _payload(seed=3)
+    (http_server.root / "a.bin").write_bytes(data)
+    cache = tmp_path / "cache"
+    fetch(http_server.url("a.bin"), cache)
+    n = len(http_server.requests)
+    # same content under another URL: content-addressed, no transfer when the digest is known
+    _, info = fetch_with_info(http_server.url("mirror/a.bin"), cache,
+                              sha256=hashlib.sha256(data).hexdigest())
+    assert info["cached"] is True and len(http_server.requests) == n
+
+
+def test_truncated_netcdf_is_rejected_retried_and_resumed(http_server, tmp_path):
+    data = _write_netcdf(http_server.root / "fc.nc")
+    http_server.truncate_next = 1
+    cache = tmp_path / "cache"
+    path, info = fetch_with_info(http_server.url("fc.nc"), cache, backoff_s=0)
+    assert path.read_bytes() == data
+    assert info["attempts"] == 2
+    gets = http_server.data_gets("fc.nc")
+    assert gets[0] is None  # first attempt: one plain GET, cut off half-way
+    # second attempt resumed with a Range request from where the cut-off transfer stopped
+    assert 0 < info["resumed_bytes"] <= len(data) // 2
+    assert any(r is not None and r.startswith(f"bytes={info['resumed_bytes']}-") for r in gets[1:])
+    assert netcdf_problem(path) is None
+    assert _cache_clean(cache) == []
+
+
+def test_truncation_without_range_support_restarts(http_server, tmp_path):
+    data = _write_netcdf(http_server.root / "fc.nc")
+    http_server.honour_range = False
+    http_server.truncate_next = 1
+    path, info = fetch_with_info(http_server.url("fc.nc"), tmp_path / "c", backoff_s=0)
+    assert path.read_bytes() == data and info["attempts"] == 2 and info["resumed_bytes"] == 0
+    # the Range request was answered with the whole file (200): fsspec refuses it, and the
+    # fetch falls back to a fresh whole-file GET within the same attempt
+    gets = http_server.data_gets("fc.nc")
+    assert gets[-1] is None and any(r is not None for r in gets)
+
+
+def test_corrupt_body_rejected_by_sidecar_hash_then_retried(http_server, tmp_path):
+    data = _payload(seed=5)
+    (http_server.root / "g.bin").write_bytes(data)
+    (http_server.root / "g.bin.sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  g.bin\n")
+    http_server.corrupt_next = 1
+    cache = tmp_path / "cache"
+    path, info = fetch_with_info(http_server.url("g.bin"), cache, backoff_s=0)
+    assert path.read_bytes() == data and info["attempts"] == 2
+    assert len(list((cache / "sha256").iterdir())) == 1  # the corrupt body never became an entry
+
+
+def test_corrupt_every_time_names_hash_mismatch_and_leaves_nothing(http_server, tmp_path):
+    data = _payload(seed=6)
+    (http_server.root / "h.bin").write_bytes(data)
+    http_server.corrupt_next = 10
+    cache = tmp_path / "cache"
+    with pytest.raises(SourceError, match=r"after 3 attempt\(s\); last cause: sha256 mismatch"):
+        fetch(http_server.url("h.bin"), cache, sha256=hashlib.sha256(data).hexdigest(),
+              retries=2, backoff_s=0)
+    assert len(http_server.data_gets("h.bin")) == 3
+    assert list((cache / "sha256").iterdir()) == [] and _cache_clean(cache) == []
+    assert not (cache / "index.json").exists()
+
+
+def test_corrupt_netcdf_without_hash_rejected_by_structure(http_server, tmp_path):
+    _write_netcdf(http_server.root / "bad.nc", fmt="NETCDF3_CLASSIC")
+    http_server.corrupt_next = 5
+    with pytest.raises(SourceError, match="not a netCDF/HDF5 file"):
+        fetch(http_server.url("bad.nc"), tmp_path / "c", retries=1, backoff_s=0)
+
+
+def test_404_is_a_clear_error_without_retries(http_server, tmp_path):
+    url = http_server.url("missing.nc")
+    with pytest.raises(SourceError, match="not found") as exc:
+        fetch(url, tmp_path / "c", retries=3, backoff_s=0)
+    assert url in str(exc.value)
+    assert len(http_server.data_gets("missing.nc")) <= 1  # HEAD + at most the GET fallback
+    assert _cache_clean(tmp_path / "c") == []
+
+
+def test_connection_refused_names_last_cause(tmp_path):
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens there now
+    with pytest.raises(SourceError, match=r"after 2 attempt\(s\); last cause: .*"):
+        fetch(f"http://127.0.0.1:{port}/x.nc", tmp_path / "c", retries=1, backoff_s=0)
+
+
+def test_local_paths_and_file_urls_are_cached_and_invalidated_on_change(tmp_path):
+    src = tmp_path / "src.nc"
+    data = _write_netcdf(src)
+    cache = tmp_path / "cache"
+    p1, i1 = fetch_with_info(src, cache)
+    p2, i2 = fetch_with_info(f"file://{src}", cache)
+    assert p1 == p2 and p1.read_bytes() == data and i1["cached"] is False and i2["cached"] is True
+    _write_netcdf(src, fmt="NETCDF3_CLASSIC")  # the source changed: not a stale hit
+    p3, i3 = fetch_with_info(src, cache)
+    assert i3["cached"] is False and p3 != p1 and p3.read_bytes() == src.read_bytes()
+
+
+def test_truncated_local_classic_netcdf_detected_from_header(tmp_path):
+    src = tmp_path / "c.nc"
+    data = _write_netcdf(src, fmt="NETCDF3_CLASSIC")
+    assert netcdf_problem(src) is None
+    src.write_bytes(data[: int(len(data) * 0.8)])
+    assert "truncated netCDF" in netcdf_problem(src)
+    with pytest.raises(SourceError, match="truncated netCDF"):
+        fetch(src, tmp_path / "cache", retries=0)
+    assert _cache_clean(tmp_path / "cache") == []
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="sha256"):
+        fetch("/nonexistent", "/tmp/x-cache-unused", sha256="abc")
+    with pytest.raises(ValueError, match="retries"):
+        fetch("/nonexistent", "/tmp/x-cache-unused", retries=-1)
