@@ -14,7 +14,7 @@ import yaml
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
 
-COARSE = {"resolution": 40.0, "n_phases": 2, "date": "2026-06-03"}
+COARSE = {"resolution": 20.0, "n_phases": 2, "date": "2026-06-03"}
 
 
 def sha(path) -> str:

@@ -178,7 +178,7 @@ class RegionConfig:
             resolution_m=resolution,
             bounds=bounds,
             bounds_margin_m=margin,
-            path_variants=_variants(data.get("path_variants", {}), all_layers),
+            path_variants=_variants(data.get("path_variants", {}), all_layers, obstacles),
             tide_phases=_tide_phases(data.get("tide_phases", {"count": 12})),
             timezone=str(tz),
             forecast=_forecast(data.get("forecast") or {}),
@@ -252,27 +252,30 @@ def _crs(v) -> str:
     return f"EPSG:{epsg}"
 
 
-def _variants(d, layers: tuple[str, ...]) -> dict[str, PathVariant]:
+def _variants(d, layers: tuple[str, ...], obstacles: tuple[str, ...]) -> dict[str, PathVariant]:
     if not isinstance(d, dict) or not d:
         raise ValueError("region config key 'path_variants' must map variant names to {t_shore, t_center, avoid}")
     out = {}
     for name, spec in d.items():
-        where = f"region config key 'path_variants.{name}'"
+        where = f"region config key 'path_variants.{name}"
         if not isinstance(spec, dict):
-            raise ValueError(f"{where} must be a mapping with t_shore, t_center, avoid")
-        _no_unknown(spec, {"t_shore", "t_center", "avoid"}, where)
+            raise ValueError(f"{where}' must be a mapping with t_shore, t_center, avoid")
+        _no_unknown(spec, {"t_shore", "t_center", "avoid"}, where + "'")
         for key in ("t_shore", "t_center"):
             if key not in spec:
-                raise ValueError(f"{where}: missing key {key!r}")
-        spec = {"avoid": layers[1] if len(layers) > 1 else layers[0], **spec}
+                raise ValueError(f"{where}': missing key {key!r}")
+        if "avoid" not in spec:
+            if not obstacles:
+                raise ValueError(f"{where}': no 'avoid' expression and no obstacle_layers to default to")
+            spec = {**spec, "avoid": " | ".join(obstacles)}  # default: every obstacle is land
         for key in ("t_shore", "t_center", "avoid"):
             try:
                 used = expressions.names(spec[key])
             except ValueError as exc:
-                raise ValueError(f"{where}.{key}: {exc}") from None
+                raise ValueError(f"{where}.{key}': {exc}") from None
             for n in used:
                 if n not in layers:
-                    raise ValueError(f"{where}.{key}: unknown layer {n!r} in {spec[key]!r} (known: {list(layers)})")
+                    raise ValueError(f"{where}.{key}': unknown layer {n!r} in {spec[key]!r} (known: {list(layers)})")
         out[str(name)] = PathVariant(str(name), spec["t_shore"], spec["t_center"], spec["avoid"])
     return out
 

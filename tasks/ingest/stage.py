@@ -23,11 +23,23 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def layers_sha256(path: str | Path) -> str:
+    """SHA-256 of a GIS layers source: one file (GeoPackage), or a folder of layer files
+    (GeoJSON/Shapefile parts), hashed by relative name and content in sorted order."""
+    path = Path(path)
+    if path.is_file():
+        return file_sha256(path)
+    h = hashlib.sha256()
+    for f in sorted(p for p in path.rglob("*") if p.is_file()):
+        h.update(str(f.relative_to(path)).encode() + b"\0" + file_sha256(f).encode())
+    return h.hexdigest()
+
+
 def region_fingerprint(region) -> str:
-    """SHA-256 of what defines a region: its config file and its GIS layers file."""
+    """SHA-256 of what defines a region: its config file and its GIS layers."""
     h = hashlib.sha256()
     h.update(Path(region.source_path).read_bytes())
-    h.update(file_sha256(region.layers_path).encode())
+    h.update(layers_sha256(region.layers_path).encode())
     return h.hexdigest()
 
 
@@ -90,7 +102,7 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         ds = read_inputs(inputs_path)
     else:
         ds = build_inputs(region, forecast_path, date, resolution=resolution, n_phases=n_phases)
-        ds.attrs["layers_sha256"] = file_sha256(region.layers_path)
+        ds.attrs["layers_sha256"] = layers_sha256(region.layers_path)
         write_inputs(ds, inputs_path)
         ds = read_inputs(inputs_path)
     if not masks_path.exists():
@@ -116,5 +128,5 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         "phases": phases,
         "variants": list(region.path_variants),
         "layers_path": str(region.layers_path),
-        "layers_sha256": file_sha256(region.layers_path),
+        "layers_sha256": layers_sha256(region.layers_path),
     }

@@ -37,6 +37,7 @@ from tasks.grid import Grid
 M2_PERIOD_S = 12.4206 * 3600.0
 S2_PERIOD_S = 12.0 * 3600.0
 SOURCE = "driftnav synthetic REALM stand-in"
+GENERATOR_VERSION = "1"  # bump when the generated content changes (part of cache keys)
 
 
 def discharge(settings, times_s) -> np.ndarray:
@@ -106,7 +107,8 @@ def bank_values(water: np.ndarray, grid: Grid, sections) -> tuple[np.ndarray, di
         comp = int(labels[cells[0]])
         if comp in psi and abs(psi[comp] - current) > 1e-9:
             raise ValueError(f"bank component {comp} gets two streamfunction values ({psi[comp]:g}, {current:g}): "
-                             "the open-section shares are inconsistent with the geometry")
+                             "the open-section shares are inconsistent with the geometry, or a channel only one "
+                             "cell wide lets two banks touch diagonally (use a finer model resolution)")
         psi[comp] = current
     return labels, psi, matched
 

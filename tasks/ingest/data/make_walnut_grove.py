@@ -39,7 +39,8 @@ LAT, LON = 38.24, -121.52
 HALF_SAC = 90.0  # half width of the Sacramento, m
 HALF_SLOUGH = 25.0  # half width of the Georgiana Slough, m
 REACH = 2100.0  # reaches run +-2100 m north/south of the fork (region bounds: +-2000 m)
-LANE_START = 700.0  # lanes start 700 m upstream (north) of the fork
+LANE_START = 700.0
+JUNCTION_ROUNDING = 30.0  # m, radius of the rounded bank corners at the fork  # lanes start 700 m upstream (north) of the fork
 CRS = "EPSG:32610"
 STYLISED_NOTE = "stylised geometry (straight reaches, constant widths); not a survey"
 
@@ -60,16 +61,18 @@ def build_layers() -> dict[str, gpd.GeoDataFrame]:
     slough_line = LineString([P(40, 30), P(250, -150), P(450, -500), P(560, -1000),
                               P(580, -1400), P(580, -REACH)])
     slough = slough_line.buffer(HALF_SLOUGH, cap_style="flat", join_style="round")
-    channels = unary_union([sac, slough])
+    # round the land corners at the junction (closing by 30 m): banks are not knife edges, and a
+    # sharp wedge makes a potential-flow speed singularity at its tip
+    channels = unary_union([sac, slough]).buffer(JUNCTION_ROUNDING, quad_segs=16).buffer(-JUNCTION_ROUNDING, quad_segs=16)
     pier = box(*P(-HALF_SAC, 1200), *P(-HALF_SAC + 40, 1230))
     vegetation = Point(P(HALF_SAC, -900)).buffer(25.0).intersection(channels)
     water = channels.difference(pier).difference(vegetation)
     land = box(*P(-600, -REACH - 200), *P(1100, REACH + 200)).difference(channels)
 
     # The slough mouth on the east bank: the east lane occupies the river down to its lower end.
-    mouth = slough.difference(sac).intersection(LineString([P(HALF_SAC, -500), P(HALF_SAC, 500)]))
+    slough_out = channels.difference(sac)  # all water east of the Sacramento (fillets included)
+    mouth = slough_out.intersection(LineString([P(HALF_SAC, -500), P(HALF_SAC, 500)]))
     y_split = mouth.bounds[1] - fy
-    slough_out = slough.difference(sac)
     west_lane = water.intersection(unary_union([
         box(*P(-HALF_SAC, y_split), *P(0, LANE_START)), box(*P(-HALF_SAC, -REACH), *P(HALF_SAC, y_split))]))
     east_lane = water.intersection(unary_union([box(*P(0, y_split), *P(HALF_SAC, LANE_START)), slough_out]))

@@ -1,0 +1,176 @@
+"""The solver's inputs for one region, day and grid: masks and flow per tide phase.
+
+One ``xarray.Dataset`` on the solve grid (``y``/``x`` cell centres in metres, y ascending, so
+arrays are ``[iy, ix]`` with y up): every layer as ``mask_<layer>``, ``water``, per path variant
+``t_shore_<v>``/``t_center_<v>``/``avoid_<v>`` (uint8), and ``u``/``v`` (m/s, float64) on
+(``phase``, ``y``, ``x``) with the phase times and validity windows (UTC) as coordinates.
+The flow is read through ``tasks.ingest.adapters`` (the same path as real model output),
+validated, interpolated linearly in time to each phase's representative time, and set to 0
+outside the water. Same inputs -> same bytes on disk.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from tasks.grid import Grid
+from tasks.ingest.expressions import variant_masks
+from tasks.ingest.rasterize import rasterize_layers
+from tasks.ingest.region import region_grid
+from tasks.ingest.tides import day_window, region_phases
+
+TIME_UNITS = "seconds since 1970-01-01"  # CF: UTC when no offset is given
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _utc64(t) -> np.datetime64:
+    return np.datetime64(t.replace(tzinfo=None), "ns")
+
+
+def interpolate_in_time(times: np.ndarray, field: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Linear interpolation of ``field`` (time, ...) given at ``times`` (datetime64, increasing)
+    to ``at`` (datetime64); ValueError outside the range. An exact time hit returns that step
+    bit-for-bit (no NaN pollution from the unused neighbour)."""
+    t = times.astype("datetime64[ns]").astype(np.int64)
+    q = np.asarray(at).astype("datetime64[ns]").astype(np.int64)
+    if t.size == 0 or np.any(np.diff(t) <= 0):
+        raise ValueError("forecast times must be non-empty and strictly increasing")
+    out = np.empty((q.size,) + field.shape[1:], dtype=np.float64)
+    for k, tq in enumerate(q):
+        if not t[0] <= tq <= t[-1]:
+            raise ValueError(f"phase time {np.datetime64(tq, 'ns')} outside the forecast times "
+                             f"{times[0]} .. {times[-1]}")
+        j = int(np.searchsorted(t, tq, side="right")) - 1
+        if t[j] == tq:
+            out[k] = field[j]
+        else:
+            a = (tq - t[j]) / (t[j + 1] - t[j])
+            out[k] = (1.0 - a) * field[j] + a * field[j + 1]
+    return out
+
+
+def build_inputs(region, forecast_path, date, *, resolution: float | None = None,
+                 n_phases: int | None = None) -> xr.Dataset:
+    """Masks and per-phase flow of ``region`` for local day ``date`` (YYYY-MM-DD, region time
+    zone) on the region grid at ``resolution`` metres (default: the config's). ``n_phases``
+    overrides the config's tide phases with that many equal windows."""
+    from tasks.ingest import adapters
+
+    forecast_path = Path(forecast_path)
+    grid = region_grid(region, resolution)
+    layers = rasterize_layers(region, grid)
+    water = layers[region.water_layer]
+    phases = region_phases(region, date, n_phases)
+    start, end = day_window(date, region.timezone)
+
+    fc = adapters.open_forecast(forecast_path, grid=grid, format=region.forecast.format)
+    fc, report = adapters.validate_forecast(fc, water=water, start=start, end=end,
+                                            allow_nan_repair=region.forecast.allow_nan_repair)
+    u_src = np.asarray(fc["u"].transpose("time", "y", "x").values, dtype=np.float64)
+    v_src = np.asarray(fc["v"].transpose("time", "y", "x").values, dtype=np.float64)
+    if u_src.shape[1:] != grid.shape or v_src.shape[1:] != grid.shape:
+        raise ValueError(f"forecast on grid {u_src.shape[1:]} does not match the solve grid {grid.shape}")
+    if "y" in fc.coords and not np.allclose(fc["y"].values, grid.y):
+        raise ValueError("forecast y coordinates differ from the solve grid's (expected ascending cell centres)")
+    if "x" in fc.coords and not np.allclose(fc["x"].values, grid.x):
+        raise ValueError("forecast x coordinates differ from the solve grid's")
+    times = fc["time"].values.astype("datetime64[ns]")
+    at = np.array([_utc64(p.time) for p in phases])
+    u = interpolate_in_time(times, u_src, at)
+    v = interpolate_in_time(times, v_src, at)
+    if np.any(~np.isfinite(u[:, water])) or np.any(~np.isfinite(v[:, water])):
+        raise ValueError("forecast flow is not finite inside the water after validation")
+    u[:, ~water] = 0.0
+    v[:, ~water] = 0.0
+
+    coords = grid.coords()
+    coords.update({
+        "phase": ("phase", np.array([p.name for p in phases], dtype=object), {"long_name": "tide phase"}),
+        "phase_time": ("phase", at, {"long_name": "representative time of the phase's flow field (UTC)"}),
+        "valid_from": ("phase", np.array([_utc64(p.valid_from) for p in phases]), {"long_name": "start of validity (UTC)"}),
+        "valid_to": ("phase", np.array([_utc64(p.valid_to) for p in phases]), {"long_name": "end of validity, exclusive (UTC)"}),
+    })
+    mask_attrs = lambda desc: {"long_name": desc, "flag_values": np.array([0, 1], dtype=np.uint8),  # noqa: E731
+                               "flag_meanings": "outside inside", "grid_mapping": "crs"}
+    data = {}
+    for name, m in layers.items():
+        data[f"mask_{name}"] = (("y", "x"), m.astype(np.uint8), mask_attrs(f"layer {name} rasterised"))
+    data["water"] = (("y", "x"), water.astype(np.uint8), mask_attrs(f"water (layer {region.water_layer})"))
+    for vname, variant in region.path_variants.items():
+        t_shore, t_center, avoid = variant_masks(variant, layers)
+        data[f"t_shore_{vname}"] = (("y", "x"), t_shore.astype(np.uint8), mask_attrs(f"T_shore = {variant.t_shore}"))
+        data[f"t_center_{vname}"] = (("y", "x"), t_center.astype(np.uint8), mask_attrs(f"T_center = {variant.t_center}"))
+        data[f"avoid_{vname}"] = (("y", "x"), avoid.astype(np.uint8), mask_attrs(f"avoid = {variant.avoid}"))
+    flow = {"units": "m s-1", "grid_mapping": "crs"}
+    data["u"] = (("phase", "y", "x"), u, {**flow, "standard_name": "eastward_sea_water_velocity"})
+    data["v"] = (("phase", "y", "x"), v, {**flow, "standard_name": "northward_sea_water_velocity"})
+    data["crs"] = grid.crs_variable()
+    attrs = {
+        "Conventions": "CF-1.8",
+        "title": f"driftnav solver inputs, {region.name}",
+        "region_id": region.region_id,
+        "region_name": region.name,
+        "date": str(date),
+        "timezone": region.timezone,
+        **grid.to_attrs(),
+        "forecast_sha256": _sha256(forecast_path),
+        "forecast_format": str(fc.attrs.get("source_format", region.forecast.format)),
+        "forecast_repair": json.dumps(report, sort_keys=True, default=str),
+        "tide_phases": json.dumps([p.to_dict() for p in phases]),
+        "path_variants": json.dumps({k: {"t_shore": p.t_shore, "t_center": p.t_center, "avoid": p.avoid}
+                                     for k, p in region.path_variants.items()}, sort_keys=True),
+        "layers": json.dumps(list(region.layer_names)),
+    }
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def write_inputs(ds: xr.Dataset, path) -> Path:
+    """Write ``ds`` as CF netCDF-4, atomically (temp file in the same folder, then rename);
+    times as int64 seconds since 1970 UTC. Deterministic: no wall-clock time in the file."""
+    path = Path(path)
+    enc = {}
+    for name, var in ds.variables.items():
+        if np.issubdtype(var.dtype, np.datetime64):
+            ns = var.values.astype("datetime64[ns]").astype(np.int64)
+            # whole seconds as seconds; otherwise (e.g. 24 h / 7 windows) exact microseconds
+            units = TIME_UNITS if np.all(ns % 1_000_000_000 == 0) else TIME_UNITS.replace("seconds", "microseconds")
+            enc[name] = {"units": units, "calendar": "standard", "dtype": "int64", "_FillValue": None}
+        elif var.dtype.kind == "f":
+            enc[name] = {"zlib": True, "complevel": 4, "_FillValue": None} if var.ndim else {"_FillValue": None}
+        elif var.dtype.kind in "ui" and var.ndim >= 2:
+            enc[name] = {"zlib": True, "complevel": 4}
+    fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_inputs(path) -> xr.Dataset:
+    """Read an inputs file fully into memory (the file is closed on return); ValueError if it
+    is not one (no grid description)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"inputs file {str(path)!r} does not exist")
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        ds = ds.load()
+    Grid.from_attrs(ds.attrs)
+    return ds
