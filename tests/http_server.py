@@ -2,7 +2,8 @@
 
 Serves files from a folder on an ephemeral port, logs every request, and can be told to
 misbehave for the next N data responses: ``truncate`` (announce the full Content-Length, send
-half, drop the connection) or ``corrupt`` (full length, flipped bytes). Range requests are
+half, drop the connection), ``corrupt`` (full length, flipped bytes) or ``unavailable``
+(503). Range requests are
 honoured (206 + Content-Range) unless ``honour_range`` is False. Sidecar ``*.sha256`` files are
 never tampered with.
 """
@@ -26,12 +27,14 @@ class TestHTTPServer:
         self.requests: list[tuple[str, str, str | None]] = []
         self.truncate_next = 0
         self.corrupt_next = 0
+        self.unavailable_next = 0
         self.honour_range = True
         self._lock = threading.Lock()
         handler = type("Handler", (_Handler,), {"server_state": self})
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), handler)
         self.httpd.daemon_threads = True
-        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05},
+                                       daemon=True)
         self.thread.start()
 
     @property
@@ -86,6 +89,13 @@ class _Handler(BaseHTTPRequestHandler):
                 return
             status = 206
         payload = data[start:end]
+        if body and not name.endswith(".sha256"):
+            with st._lock:
+                unavailable = st.unavailable_next > 0
+                st.unavailable_next -= unavailable
+            if unavailable:
+                self.send_error(503, "Service Unavailable")
+                return
         truncate = corrupt = False
         if body and not name.endswith(".sha256"):
             with st._lock:

@@ -125,6 +125,17 @@ def test_corrupt_netcdf_without_hash_rejected_by_structure(http_server, tmp_path
         fetch(http_server.url("bad.nc"), tmp_path / "c", retries=1, backoff_s=0)
 
 
+def test_server_error_is_retried(http_server, tmp_path):
+    data = _payload(seed=8)
+    (http_server.root / "s.bin").write_bytes(data)
+    http_server.unavailable_next = 2
+    path, info = fetch_with_info(http_server.url("s.bin"), tmp_path / "c", backoff_s=0)
+    assert path.read_bytes() == data and info["attempts"] == 3
+    http_server.unavailable_next = 5
+    with pytest.raises(SourceError, match="last cause: .*503"):
+        fetch(http_server.url("s.bin"), tmp_path / "c2", retries=1, backoff_s=0)
+
+
 def test_404_is_a_clear_error_without_retries(http_server, tmp_path):
     url = http_server.url("missing.nc")
     with pytest.raises(SourceError, match="not found") as exc:
@@ -173,3 +184,13 @@ def test_bad_arguments():
         fetch("/nonexistent", "/tmp/x-cache-unused", sha256="abc")
     with pytest.raises(ValueError, match="retries"):
         fetch("/nonexistent", "/tmp/x-cache-unused", retries=-1)
+
+
+def test_s3_without_s3fs_says_what_to_install(tmp_path):
+    try:
+        import s3fs  # noqa: F401
+    except ImportError:
+        with pytest.raises(SourceError, match="pip install s3fs"):
+            fetch("s3://bucket/forecast.nc", tmp_path / "c")
+    else:
+        pytest.skip("s3fs is installed; s3:// goes through fsspec like http")

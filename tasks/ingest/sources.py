@@ -88,7 +88,7 @@ def fetch_with_info(url: str | os.PathLike, cache_dir: str | os.PathLike, *,
     ext = _extension(url)
     local_stamp = _local_stamp(url)
 
-    hit = None if refresh else _lookup(cache, url, expected, local_stamp, ext)
+    hit = None if refresh else _lookup(cache, url, expected, local_stamp)
     if hit is not None:
         path, entry = hit
         return path, {"url": url, "sha256": entry["sha256"], "size": entry["size"],
@@ -225,7 +225,7 @@ def _record(cache: Path, url: str, entry: dict) -> None:
             Path(tmp).unlink(missing_ok=True)
 
 
-def _lookup(cache: Path, url: str, expected: str | None, stamp, ext: str):
+def _lookup(cache: Path, url: str, expected: str | None, stamp):
     if expected is not None:
         for cand in (cache / "sha256").glob(f"{expected}*"):
             if cand.name.split(".")[0] == expected and not cand.name.endswith(".part"):
