@@ -91,9 +91,9 @@ class Grid:
     @property
     def transform(self):
         """rasterio ``Affine`` of the **north-up** raster view (row 0 = north)."""
-        from rasterio.transform import from_origin
+        from affine import Affine
 
-        return from_origin(self.x0, self.y0 + self.ny * self.dy, self.dx, self.dy)
+        return Affine(self.dx, 0.0, self.x0, 0.0, -self.dy, self.y0 + self.ny * self.dy)
 
     def bbox_lonlat(self) -> tuple[float, float, float, float]:
         """(lon_min, lat_min, lon_max, lat_max) in degrees (EPSG:4326) of the grid edges."""
