@@ -24,7 +24,7 @@ deployments:
     work_pool:
       name: driftnav
   - name: mission
-    description: Prepare a mission (manual trigger), e.g. parameters {"name": "walnut-grove-split"}.
+    description: "Prepare a mission (manual trigger), e.g. parameters {\"name\": \"walnut-grove-split\"}."
     entrypoint: flows/mission.py:mission
     parameters: {}
     work_pool:

@@ -23,6 +23,5 @@ from .tables import FIXES, VELOCITIES, InvalidRowsError
 
 __all__ = [
     "Batch", "Catalog", "CatalogBusyError", "CorruptArtifactError", "FIXES", "InvalidRowsError",
-    "KINDS", "Store", "UnknownAssetError", "VELOCITIES", "get_catalog", "lineage", "open",
-    "search", "sql",
-]
+    "KINDS", "Store", "UnknownAssetError", "VELOCITIES", "get_catalog", "lineage", "search", "sql",
+]  # `open` is deliberately not in __all__: `from catalog import *` must not shadow builtins.open

@@ -22,13 +22,13 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterable
 
 import pandas as pd
 
 from . import index as ix
 from . import tables
 from .store import CorruptArtifactError, Store, artifact_suffix, sha256_bytes
+from tasks.ncio import NETCDF_LOCK
 
 DEFAULT_ROOT = "./driftnav-data"
 ENV_VAR = "DRIFTNAV_CATALOG"
@@ -219,6 +219,30 @@ class Batch:
         return row["id"]
 
 
+def dataset_metadata(ds) -> dict:
+    """Catalog metadata found in a driftnav dataset's attributes (docs/interfaces.md): ``grid_*``
+    -> crs and bbox (grid edges, metres); ``region_id``; ``tide_phase``/``path_variant``;
+    ``valid_from``/``valid_to`` -> time range, else the range of a ``time`` coordinate (CF times
+    decode to naive UTC). Missing attributes are simply left out."""
+    from tasks.grid import Grid
+
+    attrs = dict(ds.attrs)
+    meta: dict = {}
+    if "grid_crs" in attrs:
+        grid = Grid.from_attrs(attrs)
+        meta["crs"], meta["bbox"] = grid.crs, grid.bounds
+    for src, dst in (("region_id", "region"), ("tide_phase", "tide_phase"), ("path_variant", "path_variant")):
+        if attrs.get(src) not in (None, ""):
+            meta[dst] = str(attrs[src])
+    if attrs.get("valid_from") and attrs.get("valid_to"):
+        meta["time_start"], meta["time_end"] = to_utc(str(attrs["valid_from"])), to_utc(str(attrs["valid_to"]))
+    elif "time" in ds.coords and ds["time"].size:
+        t = pd.to_datetime(ds["time"].values.ravel())
+        t = t.tz_localize("UTC") if t.tz is None else t.tz_convert("UTC")
+        meta["time_start"], meta["time_end"] = t.min(), t.max()
+    return meta
+
+
 def canonical_json(obj) -> bytes:
     """Sorted-key compact JSON: equal records give equal bytes, hence equal ids."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str).encode()
@@ -285,6 +309,9 @@ class Catalog:
     def _download_db(self, force: bool = False) -> None:
         fs = self.store.fs
         if not fs.exists(self._remote_db):
+            if os.path.exists(self.db_path):
+                os.unlink(self.db_path)  # a stale cache of a catalog that no longer exists
+            self._cached_ukey = None
             return
         ukey = fs.ukey(self._remote_db)
         if not force and ukey == self._cached_ukey and os.path.exists(self.db_path):
@@ -328,6 +355,16 @@ class Catalog:
         dict/list stored as canonical JSON (deployment and mission records)."""
         with self.batch() as b:
             return b.register_bytes(data, kind, suffix=suffix, **meta)
+
+    def register_dataset(self, path, kind: str, **meta) -> str:
+        """:meth:`register` a netCDF file, taking region, CRS, bbox, time range, tide phase and
+        path variant from its attributes (:func:`dataset_metadata`); explicit ``meta`` wins."""
+        import xarray as xr
+
+        with NETCDF_LOCK, xr.open_dataset(path) as ds:
+            derived = dataset_metadata(ds)
+        derived.update({k: v for k, v in meta.items() if v is not None})
+        return self.register(path, kind, **derived)
 
     def _row(self, kind, sha, uri, size, suffix, *, region=None, crs=None, bbox=None,
              bbox_lonlat=None, time_start=None, time_end=None, tide_phase=None, path_variant=None,
@@ -376,8 +413,8 @@ class Catalog:
                flow_run_id=None) -> pd.DataFrame:
         """Assets matching every given filter, ordered by ``time_start``.
 
-        ``time``: (start, end) pair, one instant, or a date (the whole UTC day) — assets whose
-        [time_start, time_end] overlaps it. ``bbox``: (xmin, ymin, xmax, ymax) — assets whose box
+        ``time``: (start, end) pair (an end given as a date includes that whole UTC day), one
+        instant, or a date (the whole UTC day) — assets whose [time_start, time_end] overlaps it. ``bbox``: (xmin, ymin, xmax, ymax) — assets whose box
         intersects it, in metres of the assets' region CRS (``bbox_crs="native"``; only compare
         within one CRS, e.g. with ``region=``) or degrees (``bbox_crs="lonlat"``). ``kind`` may be
         a list. ``properties`` comes back as dicts."""
@@ -397,7 +434,8 @@ class Catalog:
             df = con.execute("SELECT * FROM assets WHERE id = ?", [str(asset_id)]).fetchdf()
         if df.empty:
             raise UnknownAssetError(f"no asset {asset_id!r} in catalog {self.root}")
-        return ix.decode_properties(df).iloc[0].to_dict()
+        row = ix.decode_properties(df).iloc[0].to_dict()
+        return {k: (None if not isinstance(v, (dict, list)) and pd.isna(v) else v) for k, v in row.items()}
 
     def verify(self, asset_id: str) -> bool:
         """True when the stored bytes still hash to the recorded SHA-256."""
@@ -434,11 +472,63 @@ class Catalog:
             return con.execute(query, params or []).fetchdf()
 
     # --- row tables ----------------------------------------------------------------------
+    def passive(self, bbox=None, time=None, *, table: str = "velocities", bbox_crs: str = "native",
+                tide_phase=None, drifter=None, region=None, mission=None, columns=None) -> pd.DataFrame:
+        """Passive rows inside a box during one or more time windows — "all passive velocities
+        inside this box during the ebb last week". ``table="fixes"`` keeps ``mode = 'drift'``
+        fixes only (motors off: water measurements); velocities are passive by construction.
+
+        ``bbox``: (xmin, ymin, xmax, ymax) metres in the region CRS (``bbox_crs="native"``, columns
+        x/y) or degrees (``"lonlat"``, columns lon/lat). ``time``: a (start, end) pair, a date,
+        or a list of (start, end) windows (e.g. each ebb of a week): rows with start <= time <= end.
+        The windows become OR-ed range filters and a ``date IN (…)`` partition filter, which
+        DuckDB pushes into the Parquet scan (row-group min/max pruning); a join with a window
+        table would scan everything."""
+        if table not in tables.SCHEMAS:
+            raise ValueError(f"table must be one of {sorted(tables.SCHEMAS)}, got {table!r}")
+        if bbox_crs not in ("native", "lonlat"):
+            raise ValueError(f"bbox_crs must be 'native' or 'lonlat', got {bbox_crs!r}")
+        names = [f.name for f in tables.SCHEMAS[table]] + ["date"]
+        cols = names if columns is None else list(columns)
+        unknown = [c for c in cols if c not in names]
+        if unknown:
+            raise ValueError(f"columns {unknown} are not in table {table} ({names})")
+        where, params = [], []
+        if table == "fixes":
+            where.append("mode = 'drift'")
+        box = check_bbox(bbox)
+        if box is not None:
+            cx, cy = ("x", "y") if bbox_crs == "native" else ("lon", "lat")
+            where.append(f"{cx} BETWEEN ? AND ? AND {cy} BETWEEN ? AND ?")
+            params += [box[0], box[2], box[1], box[3]]
+        if time is not None:
+            windows = ([time_window(w) for w in time]
+                       if isinstance(time, list) and time and isinstance(time[0], (tuple, list)) else [time_window(time)])
+            days = sorted({str(d.date()) for a, b in windows for d in pd.date_range(a.floor("D"), b.floor("D"), freq="D")})
+            where.append('"date" IN (' + ", ".join("?::DATE" for _ in days) + ")")
+            params += days
+            where.append("(" + " OR ".join("(time >= ? AND time <= ?)" for _ in windows) + ")")
+            for a, b in windows:
+                params += [a.floor("us").to_pydatetime(), b.floor("us").to_pydatetime()]
+        for col, val in (("tide_phase", _name(tide_phase)), ("drifter", drifter), ("region", region), ("mission", mission)):
+            if val is not None:
+                if col not in names:
+                    raise ValueError(f"table {table} has no column {col}")
+                where.append(f"{col} = ?")
+                params.append(str(val))
+        sql = f"SELECT {', '.join(chr(34) + c + chr(34) for c in cols)} FROM {table}"
+        if where:
+            sql += " WHERE " + " AND ".join(where)
+        return self.sql(sql + " ORDER BY time, drifter", params)
+
     def append_fixes(self, df: pd.DataFrame, *, crs=None, flow_run_id=None, code_version=None,
                      derived_from=(), properties=None) -> list[str]:
         """Validate GPS fixes (schema :data:`catalog.tables.FIXES`), write one Parquet file per
         UTC date atomically and register each as a ``fixes`` asset, all in one transaction.
-        Any invalid row rejects the whole frame (:class:`catalog.tables.InvalidRowsError`)."""
+        Any invalid row rejects the whole frame (:class:`catalog.tables.InvalidRowsError`).
+        ``crs``: the region CRS of x/y (metres); without it only the lon/lat box is indexed.
+        Returns the asset ids (one per UTC date); the same rows appended again give the same
+        files and ids (no duplicates)."""
         return self._append("fixes", df, crs, flow_run_id, code_version, derived_from, properties)
 
     def append_velocities(self, df: pd.DataFrame, *, crs=None, flow_run_id=None, code_version=None,
@@ -486,11 +576,12 @@ def decode_bytes(data: bytes, name: str):
         import netCDF4
         import xarray as xr
 
-        nc = netCDF4.Dataset("in-memory.nc", mode="r", memory=data)
-        try:
-            ds = xr.open_dataset(xr.backends.NetCDF4DataStore(nc)).load()
-        finally:
-            nc.close()
+        with NETCDF_LOCK:
+            nc = netCDF4.Dataset("in-memory.nc", mode="r", memory=data)
+            try:
+                ds = xr.open_dataset(xr.backends.NetCDF4DataStore(nc)).load()
+            finally:
+                nc.close()
         return ds
     if suffix == ".parquet":
         import pyarrow.parquet as pq

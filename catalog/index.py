@@ -40,6 +40,7 @@ SCHEMA_VERSION = "1"
 KINDS = (
     "forecast", "regrid", "mask", "policy", "policy_file", "deployment", "mission",
     "log_chunk", "fixes", "velocities", "analysis", "figure",
+    "layers", "config",  # the GIS layers and region config a run read: lineage ends there
 )
 
 ASSET_COLUMNS = [
@@ -97,7 +98,8 @@ def check_kind(kind: str) -> str:
 
 def connect_with_retry(path: str, *, read_only: bool, timeout: float = 30.0) -> duckdb.DuckDBPyConnection:
     """Open the DuckDB file, retrying with jittered exponential back-off (5 ms doubling to
-    250 ms) while another process holds its lock; :class:`CatalogBusyError` after ``timeout`` s."""
+    250 ms) while another process holds its lock; :class:`CatalogBusyError` after ``timeout`` s.
+    Hand-written because DuckDB fails at once on a held lock and has no wait option."""
     deadline = time.monotonic() + timeout
     delay = 0.005
     while True:
@@ -117,6 +119,9 @@ def connect_with_retry(path: str, *, read_only: bool, timeout: float = 30.0) -> 
 
 
 def create_schema(con: duckdb.DuckDBPyConnection) -> None:
+    """Create the tables if missing (idempotent; cheap no-op on an existing catalog)."""
+    if con.execute("SELECT count(*) FROM duckdb_tables() WHERE table_name = 'assets'").fetchone()[0]:
+        return
     for stmt in _DDL:
         con.execute(stmt)
     con.execute("INSERT INTO meta VALUES ('schema_version', ?) ON CONFLICT DO NOTHING", [SCHEMA_VERSION])
@@ -134,7 +139,7 @@ def create_table_views(con: duckdb.DuckDBPyConnection, store) -> None:
         names = ", ".join(f'"{c}"' for c, _ in cols)
         pattern_key = f"tables/{name}/date=*/*.parquet"
         if store.glob(pattern_key):
-            glob = store.url(pattern_key)
+            glob = store.full_path(pattern_key) if store.is_local else store.url(pattern_key)
             body = (f"SELECT {names}, \"date\" FROM read_parquet({_sql_str(glob)}, "
                     "hive_partitioning = true, hive_types = {'date': DATE})")
         else:
@@ -213,7 +218,7 @@ def search_sql(*, kind=None, time=None, bbox=None, bbox_crs="native", limit=None
     if time is not None:
         start, end = time
         where.append("time_start <= ? AND time_end >= ?")
-        params += [end.to_pydatetime(), start.to_pydatetime()]
+        params += [end.floor("us").to_pydatetime(), start.floor("us").to_pydatetime()]
     if bbox is not None:
         cols = ("xmin", "ymin", "xmax", "ymax") if bbox_crs == "native" else ("lon_min", "lat_min", "lon_max", "lat_max")
         x0, y0, x1, y1 = cols

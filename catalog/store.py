@@ -9,9 +9,9 @@ Layout under the store root::
 Why content addressing: the same bytes always land at the same key, so storing an artifact twice
 is a no-op, a key can never point at different bytes, and a reader can check what it got.
 
-Atomicity: on a local filesystem every write goes to a temporary name in the destination folder
-and is then renamed (``os.replace``), so a half-written object is never visible under its final
-name. On an object store a single ``put`` is atomic (the object appears only when complete).
+Atomicity: on a local filesystem every write goes to a temporary name on the same filesystem
+(the destination folder, or ``objects/.staging`` while a file is hashed during its copy) and is
+then renamed (``os.replace``), so a half-written object is never visible under its final name. On an object store a single ``put`` is atomic (the object appears only when complete).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ class Store:
         """Full URL of a key relative to the root (``objects/ab/abcd….nc``)."""
         full = self.full_path(key)
         if self.is_local:
-            return Path(full).as_uri()
+            return "file://" + full  # not percent-encoded: keys contain '=' (hive partitions)
         return f"{self.protocol}://{full.lstrip('/')}" if self.protocol != "memory" else f"memory://{full}"
 
     def full_path(self, key: str) -> str:
@@ -100,14 +100,42 @@ class Store:
     # --- writing --------------------------------------------------------------------------
     def put_file(self, path: str | os.PathLike, suffix: str | None = None) -> tuple[str, str]:
         """Copy a local file into the store; returns ``(sha256, uri)``. Idempotent: an object
-        already present is not rewritten."""
+        already present is not rewritten.
+
+        Locally the file is hashed *while* it is copied to a temporary name and then renamed to
+        its hash, so the name always matches the bytes even if the source changes meanwhile."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"put_file: path {str(path)!r} is not an existing file")
-        sha = sha256_file(path)
-        key = self.object_key(sha, artifact_suffix(path) if suffix is None else suffix)
-        if not self.fs.exists(self.full_path(key)):
-            self._put_local_file(path, key)
+        suffix = artifact_suffix(path) if suffix is None else suffix
+        if not self.is_local:
+            sha = sha256_file(path)
+            key = self.object_key(sha, suffix)
+            if not self.fs.exists(self.full_path(key)):
+                self.fs.put_file(str(path), self.full_path(key))  # one PUT
+            return sha, self.url(key)
+        staging = os.path.join(self.path, "objects", ".staging")
+        os.makedirs(staging, exist_ok=True)
+        tmp = os.path.join(staging, f".tmp-{uuid.uuid4().hex}")
+        h = hashlib.sha256()
+        try:
+            with open(path, "rb") as src, open(tmp, "wb") as dst:
+                for block in iter(lambda: src.read(CHUNK), b""):
+                    h.update(block)
+                    dst.write(block)
+                dst.flush()
+                os.fsync(dst.fileno())
+            sha = h.hexdigest()
+            key = self.object_key(sha, suffix)
+            dest = self.full_path(key)
+            if os.path.exists(dest):
+                os.unlink(tmp)
+            else:
+                os.makedirs(os.path.dirname(dest), exist_ok=True)
+                os.replace(tmp, dest)  # same filesystem: atomic
+        except BaseException:
+            _unlink_quietly(tmp)
+            raise
         return sha, self.url(key)
 
     def put_bytes(self, data: bytes, suffix: str = "") -> tuple[str, str]:
@@ -140,30 +168,6 @@ class Store:
         else:
             self.fs.pipe_file(dest, data)  # one PUT: the object appears only when complete
         return self.url(key)
-
-    def put_local_file_at(self, local: str | os.PathLike, key: str) -> str:
-        """Move/copy a finished local file to ``key`` atomically; returns the URI."""
-        self._put_local_file(Path(local), key)
-        return self.url(key)
-
-    def _put_local_file(self, path: Path, key: str) -> None:
-        dest = self.full_path(key)
-        if self.is_local:
-            folder = os.path.dirname(dest)
-            os.makedirs(folder, exist_ok=True)
-            tmp = os.path.join(folder, f".tmp-{uuid.uuid4().hex}")
-            try:
-                with open(path, "rb") as src, open(tmp, "wb") as dst:
-                    for block in iter(lambda: src.read(CHUNK), b""):
-                        dst.write(block)
-                    dst.flush()
-                    os.fsync(dst.fileno())
-                os.replace(tmp, dest)
-            except BaseException:
-                _unlink_quietly(tmp)
-                raise
-        else:
-            self.fs.put_file(str(path), dest)
 
     # --- reading --------------------------------------------------------------------------
     def exists(self, uri: str) -> bool:

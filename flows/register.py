@@ -14,7 +14,13 @@ def code_version() -> str:
 
 
 def register_policies(cat, built: dict, *, flow_run_id: str | None) -> dict:
-    """Register forecast, layers, config, regrid, masks, policies and figures; return their ids."""
+    """Register forecast, layers, config, regrid, masks, policies and figures in one catalog
+    transaction (a reader sees the whole run or none of it); return their ids."""
+    with cat.batch() as batch:
+        return _register(batch, built, flow_run_id=flow_run_id)
+
+
+def _register(cat, built: dict, *, flow_run_id: str | None) -> dict:
     inputs, forecast = built["inputs"], built["forecast"]
     region, crs, bbox = built["region_id"], inputs["crs"], tuple(inputs["bbox"])
     common = {"region": region, "crs": crs, "flow_run_id": flow_run_id, "code_version": code_version()}

@@ -25,6 +25,7 @@ from tasks.ingest.expressions import variant_masks
 from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
 from tasks.ingest.tides import day_window, region_phases
+from tasks.ncio import NETCDF_LOCK
 
 TIME_UNITS = "seconds since 1970-01-01"  # CF: UTC when no offset is given
 
@@ -156,7 +157,8 @@ def write_inputs(ds: xr.Dataset, path) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
     os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
+        with NETCDF_LOCK:
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -170,7 +172,7 @@ def read_inputs(path) -> xr.Dataset:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"inputs file {str(path)!r} does not exist")
-    with xr.open_dataset(path, engine="netcdf4") as ds:
+    with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
         ds = ds.load()
     Grid.from_attrs(ds.attrs)
     return ds

@@ -28,6 +28,7 @@ import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from tasks.ncio import NETCDF_LOCK
 
 CHUNK_BYTES = 4 * 2**20
 _NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf", ".h5", ".hdf5")
@@ -179,7 +180,7 @@ def netcdf_problem(path: str | os.PathLike) -> str | None:
     elif head != b"\x89HDF\r\n\x1a\n":
         return "not a netCDF/HDF5 file (bad magic bytes)"
     try:
-        with netCDF4.Dataset(path) as nc:
+        with NETCDF_LOCK, netCDF4.Dataset(path) as nc:
             for var in _walk_variables(nc):
                 if var.size:
                     var.set_auto_mask(False)

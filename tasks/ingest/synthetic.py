@@ -33,6 +33,7 @@ import scipy.sparse.linalg as spla
 from scipy import ndimage
 
 from tasks.grid import Grid
+from tasks.ncio import NETCDF_LOCK
 
 M2_PERIOD_S = 12.4206 * 3600.0
 S2_PERIOD_S = 12.0 * 3600.0
@@ -327,7 +328,8 @@ def _atomic_netcdf(ds, path: Path, encoding: dict) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
     os.close(fd)
     try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+        with NETCDF_LOCK:
+            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

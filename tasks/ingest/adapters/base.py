@@ -22,6 +22,7 @@ import scipy.sparse as sp
 import xarray as xr
 
 from tasks.grid import Grid
+from tasks.ncio import NETCDF_LOCK
 
 
 class ForecastError(ValueError):
@@ -99,7 +100,7 @@ def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
     if problem is not None:
         raise ForecastError(f"forecast file {p} is corrupt or truncated: {problem}")
     try:
-        with xr.open_dataset(p, engine="netcdf4", decode_timedelta=False) as ds:
+        with NETCDF_LOCK, xr.open_dataset(p, engine="netcdf4", decode_timedelta=False) as ds:
             return ds.load()
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         raise ForecastError(f"forecast file {p} could not be read: {exc}") from None

@@ -1,0 +1,144 @@
+"""STAC export read back with pystac, and the typer CLI (ls, show, sql, export-stac, map)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+
+import numpy as np
+import pandas as pd
+import pystac
+import pytest
+from typer.testing import CliRunner
+
+from catalog import Catalog
+from catalog.cli import app
+from catalog.stac import export_stac, stac_id
+
+from test_catalog_maps import analytic_policy  # noqa: E402  (tests/ is on sys.path under pytest)
+
+UTC = dt.timezone.utc
+CRS = "EPSG:32610"
+
+
+@pytest.fixture()
+def populated(tmp_path):
+    """A small catalog: forecast -> policy (a real policy dataset) -> deployment -> mission."""
+    cat = Catalog(tmp_path / "store")
+    fc = tmp_path / "fc.nc"
+    analytic_policy().drop_vars(["bearing"]).to_netcdf(fc)
+    pol = tmp_path / "pol.nc"
+    analytic_policy().to_netcdf(pol)
+    pol2 = tmp_path / "pol2.nc"
+    analytic_policy("east", "flood-1", shift=100.0).to_netcdf(pol2)
+    bbox = (620000.0, 4230000.0, 622000.0, 4231000.0)
+    ids = {"forecast": cat.register(fc, "forecast", region="walnut_grove", crs=CRS, bbox=bbox,
+                                    time_start=dt.datetime(2026, 6, 3, tzinfo=UTC), time_end=dt.datetime(2026, 6, 4, tzinfo=UTC))}
+    ids["policy"] = cat.register(pol, "policy", region="walnut_grove", crs=CRS, bbox=bbox, tide_phase="ebb-1",
+                                 path_variant="west", time_start="2026-06-03T10:00:00Z", time_end="2026-06-03T16:00:00Z",
+                                 derived_from=[(ids["forecast"], "flow")], flow_run_id="daily-1")
+    ids["policy2"] = cat.register(pol2, "policy", region="walnut_grove", crs=CRS, bbox=bbox, tide_phase="flood-1",
+                                  path_variant="east", time_start="2026-06-03T16:00:00Z", time_end="2026-06-03T22:00:00Z",
+                                  derived_from=[(ids["forecast"], "flow")], flow_run_id="daily-1")
+    ids["deployment"] = cat.register_bytes({"drifter": "17"}, "deployment", drifter=17,
+                                           time_start="2026-06-03T09:00:00Z", time_end="2026-06-03T23:00:00Z",
+                                           derived_from=[ids["policy"], ids["policy2"]])
+    ids["mission"] = cat.register_bytes({"mission": "m-0603"}, "mission", mission="m-0603",
+                                        derived_from=[(ids["deployment"], "includes")])
+    n = 30
+    cat.append_fixes(pd.DataFrame({
+        "drifter": np.repeat(["17", "18"], n), "boot_id": "b1", "seq": np.arange(2 * n, dtype="int64"),
+        "time": pd.Timestamp("2026-06-03T10:00:00Z") + pd.to_timedelta(np.tile(np.arange(n) * 2, 2), unit="s"),
+        "x": np.r_[np.linspace(620100, 621900, n), np.linspace(620100, 621900, n)],
+        "y": np.r_[np.full(n, 4230450.0), np.full(n, 4230550.0)], "lon": -121.6, "lat": 38.2,
+        "mode": "drift", "hdop": np.ones(2 * n, "float32"), "region": "walnut_grove", "mission": "m-0603",
+        "qc_flag": np.ones(2 * n, "uint8")}), crs=CRS)
+    return cat, ids
+
+
+def test_stac_export_reads_back(populated, tmp_path):
+    cat, ids = populated
+    path = export_stac(cat, tmp_path / "stac")
+    root = pystac.Catalog.from_file(str(path))
+    colls = {c.id: c for c in root.get_children()}
+    assert set(colls) == {"forecast", "policy", "deployment", "mission", "fixes"}
+    items = {i.id: i for i in root.get_items(recursive=True)}
+    assert set(items) - {i for i in items if i.startswith("fixes-")} == {stac_id(v) for v in ids.values()}
+    pol = items[stac_id(ids["policy"])]
+    row = cat.get(ids["policy"])
+    assert pol.bbox == pytest.approx([row["lon_min"], row["lat_min"], row["lon_max"], row["lat_max"]])
+    assert pol.geometry["type"] == "Polygon"
+    assert pol.datetime is None
+    assert pd.Timestamp(pol.properties["start_datetime"]) == row["time_start"]
+    assert pol.properties["proj:code"] == "EPSG:32610"
+    assert pol.properties["proj:bbox"] == pytest.approx([620000.0, 4230000.0, 622000.0, 4231000.0])
+    assert pol.assets["data"].href == row["uri"]
+    assert pol.assets["data"].extra_fields["file:checksum"] == "1220" + row["sha256"]
+    assert pol.properties["driftnav:tide_phase"] == "ebb-1"
+    parents = [lk.target.id if hasattr(lk.target, "id") else lk.get_href() for lk in pol.get_links("derived_from")]
+    assert len(parents) == 1
+    dep = items[stac_id(ids["deployment"])]
+    assert len(dep.get_links("derived_from")) == 2
+    assert dep.geometry is None and dep.bbox is None
+    coll = colls["policy"]
+    assert coll.extent.spatial.bboxes[0] == pytest.approx(pol.bbox)
+    assert coll.extent.temporal.intervals[0][0] == pd.Timestamp("2026-06-03T10:00:00Z").to_pydatetime()
+    assert coll.extent.temporal.intervals[0][1] == pd.Timestamp("2026-06-03T22:00:00Z").to_pydatetime()
+    # self-contained: every link between catalog files is relative
+    for f in (tmp_path / "stac").rglob("*.json"):
+        for link in json.loads(f.read_text()).get("links", []):
+            assert not link["href"].startswith(("/", "file:", "http")), (f, link)
+    for it in items.values():
+        d = it.to_dict()
+        assert d["type"] == "Feature" and "assets" in d and d["stac_version"]
+
+
+def test_cli(populated, tmp_path):
+    cat, ids = populated
+    runner = CliRunner()
+    base = ["--catalog", cat.root]
+    r = runner.invoke(app, base + ["ls"])
+    assert r.exit_code == 0, r.output
+    for v in ids.values():
+        assert v in r.output
+    r = runner.invoke(app, base + ["ls", "--kind", "policy"])
+    assert r.exit_code == 0 and ids["policy"] in r.output and ids["forecast"] not in r.output
+    r = runner.invoke(app, base + ["ls", "--since", "2026-06-03T17:00:00Z", "--kind", "policy"])
+    assert ids["policy2"] in r.output and ids["policy"] not in r.output
+    r = runner.invoke(app, base + ["ls", "--region", "nowhere"])
+    assert r.exit_code == 0 and "0 asset(s)" in r.output
+    r = runner.invoke(app, base + ["ls", "--kind", "tracks"])
+    assert r.exit_code == 2 and "unknown asset kind" in r.output
+
+    r = runner.invoke(app, base + ["show", ids["deployment"]])
+    assert r.exit_code == 0, r.output
+    assert "derived from" in r.output and ids["policy"] in r.output and ids["forecast"] in r.output
+    assert "used by" in r.output and ids["mission"] in r.output
+    r = runner.invoke(app, base + ["show", "policy:0000000000000000"])
+    assert r.exit_code == 1 and "no asset" in r.output
+
+    r = runner.invoke(app, base + ["sql", "SELECT kind, count(*) AS n FROM assets GROUP BY kind ORDER BY kind"])
+    assert r.exit_code == 0 and "5 row(s)" in r.output
+    r = runner.invoke(app, base + ["sql", "DELETE FROM assets"])
+    assert r.exit_code == 2 and "read-only" in r.output
+    assert len(cat.search()) == 6
+
+    r = runner.invoke(app, base + ["export-stac", str(tmp_path / "stac")])
+    assert r.exit_code == 0 and (tmp_path / "stac" / "catalog.json").exists()
+
+    r = runner.invoke(app, base + ["map", ids["policy"], "-o", str(tmp_path / "p.html")])
+    assert r.exit_code == 0, r.output
+    html = (tmp_path / "p.html").read_text()
+    assert 'id="danger"' in html and "ebb-1" in html
+    r = runner.invoke(app, base + ["map", ids["mission"], "-o", str(tmp_path / "m.html")])
+    assert r.exit_code == 0, r.output
+    html = (tmp_path / "m.html").read_text()
+    assert 'id="p0-danger"' in html and 'id="p1-danger"' in html and "flood-1" in html and "ebb-1" in html
+    assert html.count('class="track"') == 2  # the mission's fixes drawn as tracks
+    r = runner.invoke(app, base + ["map", ids["forecast"], "-o", str(tmp_path / "f.html")])
+    assert r.exit_code == 2 and "is a forecast" in r.output and not (tmp_path / "f.html").exists()
+    lonely = cat.register_bytes({"mission": "empty"}, "mission")
+    r = runner.invoke(app, base + ["map", lonely, "-o", str(tmp_path / "e.html")])
+    assert r.exit_code == 2 and "no policy in its lineage" in r.output
+    r = runner.invoke(app, base + ["map", ids["forecast"]])
+    assert r.exit_code != 0  # -o is required
