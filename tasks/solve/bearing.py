@@ -18,8 +18,10 @@ def _partial(V: np.ndarray, axis: int, h: float) -> np.ndarray:
     o = np.moveaxis(out, axis, 0)  # a view: writing o fills out
     fwd = np.full(Vp.shape, np.nan)
     bwd = np.full(Vp.shape, np.nan)
-    fwd[:-1] = (Vp[1:] - Vp[:-1]) / h
-    bwd[1:] = (Vp[1:] - Vp[:-1]) / h
+    with np.errstate(invalid="ignore"):  # inf - inf: no difference there, NaN below
+        diff = (Vp[1:] - Vp[:-1]) / h
+    fwd[:-1] = diff
+    bwd[1:] = diff
     fwd[~np.isfinite(fwd)] = np.nan
     bwd[~np.isfinite(bwd)] = np.nan
     both = np.isfinite(fwd) & np.isfinite(bwd)

@@ -9,6 +9,11 @@ Arrays are padded by ``GHOST`` = 3 cells on every side (WENO5's reach); the ghos
 refilled before every stage by extrapolating away from zero (as hj_reachability's default), so
 no front enters through the domain edge. Padded index (j, i) = (iy + 3, ix + 3).
 
+Active cells are kept as runs (row, x0, x1) of consecutive cells, so the inner loop is
+contiguous and LLVM vectorises it (unsigned indices, numpy error model, no per-cell branches).
+Every stage reads one buffer and writes another (Jacobi), so the result does not depend on the
+order of cells or on the number of threads.
+
 Scheme codes: 1 first-order upwind, 2 ENO2, 3 WENO3, 5 WENO5 (Osher & Fedkiw §3.4, ε relative).
 """
 
@@ -18,73 +23,191 @@ import numpy as np
 from numba import njit, prange
 
 GHOST = 3
+# Unsigned offsets: numba wraps negative signed indices with a select that keeps LLVM from
+# vectorising the serial row loop; unsigned indices have no wraparound.
+_U1, _U2, _U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 
 
 @njit(cache=True, inline="always")
 def _weno5(v1, v2, v3, v4, v5):
-    p1 = v1 / 3.0 - 7.0 * v2 / 6.0 + 11.0 * v3 / 6.0
-    p2 = -v2 / 6.0 + 5.0 * v3 / 6.0 + v4 / 3.0
-    p3 = v3 / 3.0 + 5.0 * v4 / 6.0 - v5 / 6.0
-    s1 = 13.0 / 12.0 * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
-    s2 = 13.0 / 12.0 * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
-    s3 = 13.0 / 12.0 * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
-    m = max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5)
-    eps = 1e-6 * m + 1e-99
-    a1 = 0.1 / (s1 + eps) ** 2
-    a2 = 0.6 / (s2 + eps) ** 2
-    a3 = 0.3 / (s3 + eps) ** 2
-    return (a1 * p1 + a2 * p2 + a3 * p3) / (a1 + a2 + a3)
+    """Jiang–Peng WENO5 from the five differences v1..v5 (unscaled), ε = 1e-6·max v_k².
+
+    The normalised weights α_k / Σα with α_k = d_k / q_k, q_k = (S_k + ε)², are written over
+    the common denominator q1·q2·q3, so one WENO costs one division instead of four (the
+    products stay far from under/overflow for φ differences between 1e-30 m and 1e6 m; all
+    differences zero gives 0/0, caught by the select). Equal to the textbook form in real
+    arithmetic; tests/solve_oracle.py uses the textbook form.
+    """
+    p1 = v1 * (1.0 / 3.0) - v2 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
+    p2 = v2 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v4 * (1.0 / 3.0)
+    p3 = v3 * (1.0 / 3.0) + v4 * (5.0 / 6.0) - v5 * (1.0 / 6.0)
+    s1 = (13.0 / 12.0) * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
+    s2 = (13.0 / 12.0) * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
+    s3 = (13.0 / 12.0) * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
+    eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5)
+    q1 = (s1 + eps) ** 2
+    q2 = (s2 + eps) ** 2
+    q3 = (s3 + eps) ** 2
+    a1 = 0.1 * q2 * q3
+    a2 = 0.6 * q1 * q3
+    a3 = 0.3 * q1 * q2
+    den = a1 + a2 + a3
+    return (a1 * p1 + a2 * p2 + a3 * p3) / (den if den > 0.0 else 1.0)
 
 
 @njit(cache=True, inline="always")
 def _weno3(v1, v2, v3):
-    q0 = 0.5 * (3.0 * v2 - v1)
-    q1 = 0.5 * (v2 + v3)
-    m = max(v1 * v1, v2 * v2, v3 * v3)
-    eps = 1e-6 * m + 1e-99
-    a0 = (1.0 / 3.0) / ((v2 - v1) ** 2 + eps) ** 2
-    a1 = (2.0 / 3.0) / ((v3 - v2) ** 2 + eps) ** 2
-    return (a0 * q0 + a1 * q1) / (a0 + a1)
+    """Third-order WENO (two 2-point stencils, linear weights 1/3, 2/3), ε = 1e-6·max v_k²,
+    weights over a common denominator as in :func:`_weno5`."""
+    eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3)
+    q0 = ((v2 - v1) ** 2 + eps) ** 2
+    q1 = ((v3 - v2) ** 2 + eps) ** 2
+    a0 = (1.0 / 3.0) * q1
+    a1 = (2.0 / 3.0) * q0
+    den = a0 + a1
+    return (a0 * 0.5 * (3.0 * v2 - v1) + a1 * 0.5 * (v2 + v3)) / (den if den > 0.0 else 1.0)
 
 
 @njit(cache=True, inline="always")
-def _eno2(d, a, b):
-    c = a if abs(a) <= abs(b) else b
-    return d, c
+def _weno5_both(v1, v2, v3, v4, v5):
+    """(WENO5 of v1..v5, WENO5 of v5..v1) sharing smoothness indicators and ε.
+
+    Along x, p⁻ at cell k and p⁺ at cell k−1 use the same five differences in opposite order,
+    so one evaluation serves both (S1 and S3 swap roles)."""
+    s1 = (13.0 / 12.0) * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
+    s2 = (13.0 / 12.0) * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
+    s3 = (13.0 / 12.0) * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
+    eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5)
+    q1 = (s1 + eps) ** 2
+    q2 = (s2 + eps) ** 2
+    q3 = (s3 + eps) ** 2
+    q12 = q1 * q2
+    q13 = q1 * q3
+    q23 = q2 * q3
+    p1 = v1 * (1.0 / 3.0) - v2 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
+    p2 = v2 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v4 * (1.0 / 3.0)
+    p3 = v3 * (1.0 / 3.0) + v4 * (5.0 / 6.0) - v5 * (1.0 / 6.0)
+    a1, a2, a3 = 0.1 * q23, 0.6 * q13, 0.3 * q12
+    den = a1 + a2 + a3
+    fwd = (a1 * p1 + a2 * p2 + a3 * p3) / (den if den > 0.0 else 1.0)
+    r1 = v5 * (1.0 / 3.0) - v4 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
+    r2 = v4 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v2 * (1.0 / 3.0)
+    r3 = v3 * (1.0 / 3.0) + v2 * (5.0 / 6.0) - v1 * (1.0 / 6.0)
+    b1, b2, b3 = 0.1 * q12, 0.6 * q13, 0.3 * q23
+    den = b1 + b2 + b3
+    rev = (b1 * r1 + b2 * r2 + b3 * r3) / (den if den > 0.0 else 1.0)
+    return fwd, rev
 
 
 @njit(cache=True, inline="always")
-def upwind_pair(scheme, fm3, fm2, fm1, f0, fp1, fp2, fp3, inv_h):
-    """Left/right one-sided derivatives (p⁻, p⁺) at the centre of a 7-point line stencil."""
-    if scheme == 5:
-        pm = _weno5(fm2 - fm3, fm1 - fm2, f0 - fm1, fp1 - f0, fp2 - fp1)
-        pp = _weno5(fp3 - fp2, fp2 - fp1, fp1 - f0, f0 - fm1, fm1 - fm2)
-    elif scheme == 3:
-        pm = _weno3(fm1 - fm2, f0 - fm1, fp1 - f0)
-        pp = _weno3(fp2 - fp1, fp1 - f0, f0 - fm1)
-    elif scheme == 2:
-        d, c = _eno2(f0 - fm1, f0 - 2.0 * fm1 + fm2, fp1 - 2.0 * f0 + fm1)
-        pm = d + 0.5 * c
-        d, c = _eno2(fp1 - f0, fp1 - 2.0 * f0 + fm1, fp2 - 2.0 * fp1 + f0)
-        pp = d - 0.5 * c
-    else:
-        pm = f0 - fm1
-        pp = fp1 - f0
-    return pm * inv_h, pp * inv_h
+def _pair_w5(fm3, fm2, fm1, f0, fp1, fp2, fp3):
+    return (_weno5(fm2 - fm3, fm1 - fm2, f0 - fm1, fp1 - f0, fp2 - fp1),
+            _weno5(fp3 - fp2, fp2 - fp1, fp1 - f0, f0 - fm1, fm1 - fm2))
 
 
 @njit(cache=True, inline="always")
-def _rate(scheme, src, j, i, wxv, wyv, s, inv_dx, inv_dy):
-    """min(0, Ĥ) at padded cell (j, i): LLF numerical Hamiltonian, dissipation included."""
-    pxm, pxp = upwind_pair(scheme, src[j, i - 3], src[j, i - 2], src[j, i - 1], src[j, i],
-                           src[j, i + 1], src[j, i + 2], src[j, i + 3], inv_dx)
-    pym, pyp = upwind_pair(scheme, src[j - 3, i], src[j - 2, i], src[j - 1, i], src[j, i],
-                           src[j + 1, i], src[j + 2, i], src[j + 3, i], inv_dy)
+def _pair_w3(fm3, fm2, fm1, f0, fp1, fp2, fp3):
+    return _weno3(fm1 - fm2, f0 - fm1, fp1 - f0), _weno3(fp2 - fp1, fp1 - f0, f0 - fm1)
+
+
+@njit(cache=True, inline="always")
+def _smaller(a, b):
+    """The second difference of smaller magnitude (ENO choice); a tie |a| == |b| gives the mean,
+    so the choice is mirror-symmetric (a = −b gives 0)."""
+    if abs(a) < abs(b):
+        return a
+    if abs(b) < abs(a):
+        return b
+    return 0.5 * (a + b)
+
+
+@njit(cache=True, inline="always")
+def _pair_e2(fm3, fm2, fm1, f0, fp1, fp2, fp3):
+    a = f0 - 2.0 * fm1 + fm2
+    b = fp1 - 2.0 * f0 + fm1
+    c = fp2 - 2.0 * fp1 + f0
+    return (f0 - fm1) + 0.5 * _smaller(a, b), (fp1 - f0) - 0.5 * _smaller(b, c)
+
+
+@njit(cache=True, inline="always")
+def _pair_u1(fm3, fm2, fm1, f0, fp1, fp2, fp3):
+    return f0 - fm1, fp1 - f0
+
+
+@njit(cache=True, inline="always")
+def _update(pxm, pxp, pym, pyp, inv_dx, inv_dy, wxv, wyv, s, old, cur, ca, cb, dt):
+    """ca·old + cb·(cur + dt·min(0, Ĥ)) with the LLF numerical Hamiltonian Ĥ."""
+    pxm *= inv_dx
+    pxp *= inv_dx
+    pym *= inv_dy
+    pyp *= inv_dy
     px = 0.5 * (pxm + pxp)
     py = 0.5 * (pym + pyp)
     h = px * wxv + py * wyv - s * np.sqrt(px * px + py * py)
     h += 0.5 * (abs(wxv) + s) * (pxp - pxm) + 0.5 * (abs(wyv) + s) * (pyp - pym)
-    return min(0.0, h)
+    return ca * old + cb * (cur + dt * min(0.0, h))
+
+
+@njit(cache=True, inline="always")
+def _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt, iy, x0, x1):
+    """One stage on the run of active cells ix in [x0, x1) of row iy (one branch-free loop
+    per scheme so that LLVM can vectorise it)."""
+    j = np.uint64(iy + GHOST)
+    uy = np.uint64(iy)
+    if scheme == 5:
+        # x: one shared evaluation per interface k in [x0, x1] gives p⁻(k) and p⁺(k − 1)
+        m = x1 - x0 + 1
+        fx = np.empty(m)
+        rx = np.empty(m)
+        for k in range(m):
+            i = np.uint64(x0 + k + GHOST)
+            f, r = _weno5_both(src[j, i - _U2] - src[j, i - _U3], src[j, i - _U1] - src[j, i - _U2],
+                               src[j, i] - src[j, i - _U1], src[j, i + _U1] - src[j, i],
+                               src[j, i + _U2] - src[j, i + _U1])
+            fx[k] = f
+            rx[k] = r
+        for k in range(m - 1):
+            ix = x0 + k
+            i = np.uint64(ix + GHOST)
+            ux = np.uint64(ix)
+            pym, pyp = _pair_w5(src[j - _U3, i], src[j - _U2, i], src[j - _U1, i], src[j, i],
+                                src[j + _U1, i], src[j + _U2, i], src[j + _U3, i])
+            new = _update(fx[k], rx[k + 1], pym, pyp, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
+                          base[j, i], src[j, i], ca, cb, dt)
+            dst[j, i] = max(new, g[uy, ux]) if has_g else new
+    elif scheme == 3:
+        for ix in range(x0, x1):
+            i = np.uint64(ix + GHOST)
+            ux = np.uint64(ix)
+            pxm, pxp = _pair_w3(src[j, i - _U3], src[j, i - _U2], src[j, i - _U1], src[j, i],
+                                src[j, i + _U1], src[j, i + _U2], src[j, i + _U3])
+            pym, pyp = _pair_w3(src[j - _U3, i], src[j - _U2, i], src[j - _U1, i], src[j, i],
+                                src[j + _U1, i], src[j + _U2, i], src[j + _U3, i])
+            new = _update(pxm, pxp, pym, pyp, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
+                          base[j, i], src[j, i], ca, cb, dt)
+            dst[j, i] = max(new, g[uy, ux]) if has_g else new
+    elif scheme == 2:
+        for ix in range(x0, x1):
+            i = np.uint64(ix + GHOST)
+            ux = np.uint64(ix)
+            pxm, pxp = _pair_e2(src[j, i - _U3], src[j, i - _U2], src[j, i - _U1], src[j, i],
+                                src[j, i + _U1], src[j, i + _U2], src[j, i + _U3])
+            pym, pyp = _pair_e2(src[j - _U3, i], src[j - _U2, i], src[j - _U1, i], src[j, i],
+                                src[j + _U1, i], src[j + _U2, i], src[j + _U3, i])
+            new = _update(pxm, pxp, pym, pyp, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
+                          base[j, i], src[j, i], ca, cb, dt)
+            dst[j, i] = max(new, g[uy, ux]) if has_g else new
+    else:
+        for ix in range(x0, x1):
+            i = np.uint64(ix + GHOST)
+            ux = np.uint64(ix)
+            pxm, pxp = _pair_u1(src[j, i - _U3], src[j, i - _U2], src[j, i - _U1], src[j, i],
+                                src[j, i + _U1], src[j, i + _U2], src[j, i + _U3])
+            pym, pyp = _pair_u1(src[j - _U3, i], src[j - _U2, i], src[j - _U1, i], src[j, i],
+                                src[j + _U1, i], src[j + _U2, i], src[j + _U3, i])
+            new = _update(pxm, pxp, pym, pyp, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
+                          base[j, i], src[j, i], ca, cb, dt)
+            dst[j, i] = max(new, g[uy, ux]) if has_g else new
 
 
 @njit(cache=True, nogil=True)
@@ -114,92 +237,76 @@ def fill_ghosts(a):
             a[nyp - g - 1 + k, i] = x1 + s1 * d1 * k
 
 
-@njit(cache=True, inline="always")
-def _cell_stage(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-                final, V, t, iy, ix):
-    """One stage at one cell: dst = ca·base + cb·(src + dt·min(0, Ĥ(src))), then max(·, g).
-
-    On the ``final`` stage dst is base (pointwise in-place is safe: only base[j, i] is read);
-    returns the decrease of φ over the step and records the zero crossing time in V.
-    """
-    j = iy + GHOST
-    i = ix + GHOST
-    old = base[j, i]
-    r = _rate(scheme, src, j, i, wx[iy, ix], wy[iy, ix], s, inv_dx, inv_dy)
-    new = ca * old + cb * (src[j, i] + dt * r)
-    if has_g:
-        gv = g[iy, ix]
-        if new < gv:
-            new = gv
-    dst[j, i] = new
-    if final:
-        if old > 0.0 and new <= 0.0:
-            V[iy, ix] = t + dt * old / (old - new)
-        return old - new
-    return 0.0
-
-
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "nsz"})
 def stage_serial(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-                 final, V, t, act_y, act_x, n):
-    """Serial ``nogil`` stage over the first ``n`` active cells; returns max φ decrease."""
+                 run_y, run_x0, run_x1, nrun):
+    """dst = ca·base + cb·(src + dt·min(0, Ĥ(src))), then max(·, g), on the active runs.
+
+    Serial and ``nogil``: the kernel concurrent (dask-thread) callers use."""
     fill_ghosts(src)
-    dmax = 0.0
-    for k in range(n):
-        d = _cell_stage(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy,
-                        dt, final, V, t, act_y[k], act_x[k])
-        if d > dmax:
-            dmax = d
-    return dmax
+    for r in range(nrun):
+        _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+             run_y[r], run_x0[r], run_x1[r])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "nsz"})
 def stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-                   final, V, t, act_y, act_x, n, nchunk):
-    """Same as :func:`stage_serial`, the active list split into ``nchunk`` prange chunks."""
+                   run_y, run_x0, run_x1, nrun):
+    """Same as :func:`stage_serial` with a prange over the runs (one interactive solve only:
+    numba's workqueue layer is not safe for concurrent callers)."""
     fill_ghosts(src)
-    part = np.zeros(nchunk)
-    size = (n + nchunk - 1) // nchunk
-    for c in prange(nchunk):
-        lo = c * size
-        hi = min(n, lo + size)
-        dmax = 0.0
-        for k in range(lo, hi):
-            d = _cell_stage(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy,
-                            dt, final, V, t, act_y[k], act_x[k])
-            if d > dmax:
-                dmax = d
-        part[c] = dmax
-    return part.max() if nchunk > 0 else 0.0
+    for r in prange(nrun):
+        _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+             run_y[r], run_x0[r], run_x1[r])
 
 
 @njit(cache=True, nogil=True)
-def compact_active(phi, phi_a, phi_b, g, has_g, band, V, act_y, act_x, n):
-    """Drop cells that can no longer influence V from the active list (in place, order kept).
+def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1, nrun,
+                out_y, out_x0, out_x1):
+    """After a step from ``old`` to ``new``: record zero crossings in V (time linearly
+    interpolated inside the step), measure the largest decrease of φ, and rebuild the runs
+    of active cells into out_* without the cells that freeze now.
 
     A cell freezes when it lies more than ``band`` metres behind the front (φ < −band) or when
     the avoid constraint holds it (φ == g: min(0, ·) ≤ 0 then keeps it at g exactly). Its value
-    is copied into the stage buffers so neighbours read the same number in every stage.
-    Returns (new n, number of active cells not reached yet).
+    is copied into the other buffers so neighbours read the same number in every stage.
+    Returns (number of runs, active cells not reached yet, max decrease of φ).
     """
     m = 0
     unreached = 0
-    for k in range(n):
-        iy = act_y[k]
-        ix = act_x[k]
+    dmax = 0.0
+    for r in range(nrun):
+        iy = run_y[r]
         j = iy + GHOST
-        i = ix + GHOST
-        v = phi[j, i]
-        frozen = v < -band
-        if has_g and v == g[iy, ix]:
-            frozen = True
-        if frozen:
-            phi_a[j, i] = v
-            phi_b[j, i] = v
-        else:
-            act_y[m] = iy
-            act_x[m] = ix
+        start = -1
+        for ix in range(run_x0[r], run_x1[r]):
+            i = ix + GHOST
+            o = old[j, i]
+            nv = new[j, i]
+            if o > 0.0 and nv <= 0.0:
+                V[iy, ix] = t + dt * o / (o - nv)
+            if o - nv > dmax:
+                dmax = o - nv
+            frozen = nv < -band
+            if has_g and nv == g[iy, ix]:
+                frozen = True
+            if frozen:
+                old[j, i] = nv
+                other[j, i] = nv
+                if start >= 0:
+                    out_y[m] = iy
+                    out_x0[m] = start
+                    out_x1[m] = ix
+                    m += 1
+                    start = -1
+            else:
+                if start < 0:
+                    start = ix
+                if V[iy, ix] == np.inf:
+                    unreached += 1
+        if start >= 0:
+            out_y[m] = iy
+            out_x0[m] = start
+            out_x1[m] = run_x1[r]
             m += 1
-            if V[iy, ix] == np.inf:
-                unreached += 1
-    return m, unreached
+    return m, unreached, dmax

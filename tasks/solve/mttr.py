@@ -30,7 +30,7 @@ ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's wi
     "high": (3, 3),
     "very_high": (5, 3),
 }
-DEFAULT_BAND_CELLS = 12.0
+DEFAULT_BAND_CELLS = 20.0
 DEFAULT_CFL = 0.75
 
 
@@ -63,6 +63,8 @@ def _mask(name: str, m, shape=None) -> np.ndarray:
 def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, accuracy):
     """Validate and normalise the arguments of :func:`mttr`; every error names its argument."""
     target = _mask("target", target)
+    if min(target.shape) < 2:
+        raise ValueError(f"target must be at least 2 x 2 cells, got shape {target.shape}")
     if not target.any():
         raise ValueError("target is empty: no cell to reach")
     try:
@@ -151,30 +153,30 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     G = levelset.GHOST
     phi = np.zeros((ny + 2 * G, nx + 2 * G))
     phi[G:-G, G:-G] = phi0
-    phi_a = phi.copy()
-    phi_b = phi.copy()
+    bufs = [phi, phi.copy(), phi.copy()]
     has_g = g is not None
     g_arr = np.ascontiguousarray(g, dtype=np.float64) if has_g else np.zeros((1, 1))
     V = np.full((ny, nx), np.inf)
     V[phi0 < 0] = 0.0
-    act_y, act_x = np.nonzero(np.ones((ny, nx), dtype=bool))
-    act_y = act_y.astype(np.int64)
-    act_x = act_x.astype(np.int64)
-    n, unreached = levelset.compact_active(phi, phi_a, phi_b, g_arr, has_g, band, V, act_y, act_x, act_y.size)
+    cap = ny * (nx // 2 + 1)  # most runs a row can split into, times rows
+    runs = [np.zeros(cap, dtype=np.int32) for _ in range(3)]
+    spare = [np.zeros(cap, dtype=np.int32) for _ in range(3)]
+    runs[0][:ny] = np.arange(ny)
+    runs[1][:ny] = 0
+    runs[2][:ny] = nx
+    # A zero-length "step" from phi0 to itself: freezes what is frozen from the start.
+    nrun, unreached, _ = levelset.finish_step(bufs[0], bufs[0], bufs[1], g_arr, has_g, band, V, 0.0,
+                                              0.0, *runs, ny, *spare)
+    for b in bufs[1:]:
+        b[...] = bufs[0]
+    runs, spare = spare, runs
     dt_max = time_step(u, v, s, spacing, cfl)
     inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
-    nchunk = 0
-    if parallel:
-        import numba
+    kernel = levelset.stage_parallel if parallel else levelset.stage_serial
 
-        nchunk = 8 * numba.get_num_threads()
-
-    def stage(src, dst, base, ca, cb, dt, final, t):
-        if parallel:
-            return levelset.stage_parallel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s,
-                                           inv_dx, inv_dy, dt, final, V, t, act_y, act_x, n, nchunk)
-        return levelset.stage_serial(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s,
-                                     inv_dx, inv_dy, dt, final, V, t, act_y, act_x, n)
+    def stage(src, dst, base, ca, cb, dt):
+        kernel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s, inv_dx, inv_dy, dt,
+               runs[0], runs[1], runs[2], nrun)
 
     bar = None
     if progress:
@@ -187,29 +189,31 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     steps = 0
     tol = 1e-12 * max(dx, dy)
     try:
-        while t < horizon and n > 0 and unreached > 0:
+        while t < horizon and nrun > 0 and unreached > 0:
             dt = min(dt_max, horizon - t)
-            reached_before = unreached
+            before = unreached
+            p0, p1, p2 = bufs
             if stages == 1:
-                dmax = stage(phi, phi_a, phi, 0.0, 1.0, dt, True, t)
+                stage(p0, p1, p0, 0.0, 1.0, dt)
+                new, other = p1, p2
             elif stages == 2:
-                stage(phi, phi_a, phi, 0.0, 1.0, dt, False, t)
-                dmax = stage(phi_a, phi, phi, 0.5, 0.5, dt, True, t)
+                stage(p0, p1, p0, 0.0, 1.0, dt)
+                stage(p1, p2, p0, 0.5, 0.5, dt)
+                new, other = p2, p1
             else:
-                stage(phi, phi_a, phi, 0.0, 1.0, dt, False, t)
-                stage(phi_a, phi_b, phi, 0.75, 0.25, dt, False, t)
-                dmax = stage(phi_b, phi, phi, 1.0 / 3.0, 2.0 / 3.0, dt, True, t)
-            if stages == 1:
-                # Euler wrote into phi_a while reading phi: swap so phi holds the new values
-                # (frozen cells hold equal values in both buffers).
-                phi, phi_a = phi_a, phi
+                stage(p0, p1, p0, 0.0, 1.0, dt)
+                stage(p1, p2, p0, 0.75, 0.25, dt)
+                stage(p2, p1, p0, 1.0 / 3.0, 2.0 / 3.0, dt)
+                new, other = p1, p2
+            nrun, unreached, dmax = levelset.finish_step(p0, new, other, g_arr, has_g, band, V, t, dt,
+                                                         runs[0], runs[1], runs[2], nrun, *spare)
+            runs, spare = spare, runs
+            bufs = [new, p0, other]  # new values become the base; p0 is a free buffer now
             t = horizon if dt < dt_max else (steps + 1) * dt_max
             steps += 1
-            n, unreached = levelset.compact_active(phi, phi_a, phi_b, g_arr, has_g, band, V,
-                                                   act_y, act_x, n)
             if bar is not None:
                 bar.update(task, completed=min(t, horizon))
-            if unreached == reached_before and dmax <= tol:
+            if unreached == before and dmax <= tol:
                 break
     finally:
         if bar is not None:

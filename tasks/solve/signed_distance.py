@@ -2,25 +2,60 @@
 
 A mask cell belongs to its set as a whole square, so the distance from a cell centre is the
 distance to the nearest *square*, not to the nearest masked centre (that would shift the
-boundary by half a cell). scipy's exact Euclidean distance transform finds the nearest masked
-centre; the box distance to that cell is then taken. This is exact along straight (axis-aligned)
-boundaries and within a few hundredths of a cell near corners, where the nearest centre and the
-nearest square can differ (measured in tests/test_solve_signed_distance.py).
+boundary by half a cell). Hand-written (numba) rather than scipy.ndimage's exact EDT: the EDT
+measures centre to centre, and taking the box distance to its nearest-centre feature is off by
+up to ~0.2 cell where equidistant centres tie (the tie-break is not mirror-symmetric, which
+breaks the solver's rotation invariance). The squared face distance is separable —
+d² = min over rows r of (row gap to r)² + (column gap within row r)² with gaps
+max(k·h − h/2, 0) — so one scan per row and a pruned scan per column give it exactly.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
+from numba import njit
 
 
-def _box_distance(mask_from: np.ndarray, dy: float, dx: float) -> np.ndarray:
-    """Distance (m) from each cell centre outside ``mask_from`` to the nearest square of it."""
-    _, (iy, ix) = ndimage.distance_transform_edt(~mask_from, sampling=(dy, dx), return_indices=True)
-    yy, xx = np.indices(mask_from.shape)
-    ey = np.maximum(np.abs(yy - iy) * dy - 0.5 * dy, 0.0)
-    ex = np.maximum(np.abs(xx - ix) * dx - 0.5 * dx, 0.0)
-    return np.hypot(ey, ex)
+@njit(cache=True, nogil=True)
+def _face_distance(mask, dy, dx):
+    """Distance (m) from every cell centre to the nearest square of ``mask`` (0 inside)."""
+    ny, nx = mask.shape
+    big = np.inf
+    gx = np.empty((ny, nx))  # squared x-gap to the nearest masked cell of the same row
+    for r in range(ny):
+        last = -1
+        for i in range(nx):
+            if mask[r, i]:
+                last = i
+            gx[r, i] = big if last < 0 else max((i - last) * dx - 0.5 * dx, 0.0) ** 2
+        last = -1
+        for i in range(nx - 1, -1, -1):
+            if mask[r, i]:
+                last = i
+            if last >= 0:
+                d = max((last - i) * dx - 0.5 * dx, 0.0) ** 2
+                if d < gx[r, i]:
+                    gx[r, i] = d
+    out = np.empty((ny, nx))
+    for i in range(nx):
+        for r in range(ny):
+            best = gx[r, i]
+            k = 1
+            while True:
+                gy = (k * dy - 0.5 * dy) ** 2
+                if gy >= best or (r - k < 0 and r + k >= ny):
+                    break
+                if r - k >= 0:
+                    c = gy + gx[r - k, i]
+                    if c < best:
+                        best = c
+                if r + k < ny:
+                    c = gy + gx[r + k, i]
+                    if c < best:
+                        best = c
+                k += 1
+            out[r, i] = np.sqrt(best)
+    return out
 
 
 def signed_distance(mask: np.ndarray, spacing: tuple[float, float]) -> np.ndarray:
@@ -30,13 +65,13 @@ def signed_distance(mask: np.ndarray, spacing: tuple[float, float]) -> np.ndarra
     boundary gets ±half a cell. An all-True mask gives a large negative constant (−(extent)),
     an all-False one a large positive constant, so the result stays finite.
     """
-    mask = np.asarray(mask, dtype=bool)
+    mask = np.ascontiguousarray(mask, dtype=bool)
     dy, dx = float(spacing[0]), float(spacing[1])
     big = mask.shape[0] * dy + mask.shape[1] * dx
     if not mask.any():
         return np.full(mask.shape, big)
     if mask.all():
         return np.full(mask.shape, -big)
-    out = _box_distance(mask, dy, dx)
-    inside = _box_distance(~mask, dy, dx)
+    out = _face_distance(mask, dy, dx)
+    inside = _face_distance(~mask, dy, dx)
     return np.where(mask, -inside, out)

@@ -1,0 +1,68 @@
+"""A picture of one policy: V_shore and V_center with the controller's threshold contours,
+bearing arrows and the masks (PNG, for humans checking a policy; not read by any machine)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_policy(ds, path, *, arrows: int = 25) -> Path:
+    """Write a two-panel PNG of policy ``ds`` to ``path`` (atomic); returns the path.
+
+    Left: V_shore (s) with the danger contour V_shore = v_shore_threshold_s. Right: V_center (s)
+    with the target contour V_center = v_center_threshold_s and about ``arrows``² heading arrows
+    (compass bearings: 0° = +y north, 90° = +x east). Land/avoid cells grey, axes in metres.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = ds["x"].values
+    y = ds["y"].values
+    ext = [x[0] - 0.5 * (x[1] - x[0] if x.size > 1 else 1), x[-1] + 0.5 * (x[1] - x[0] if x.size > 1 else 1),
+           y[0] - 0.5 * (y[1] - y[0] if y.size > 1 else 1), y[-1] + 0.5 * (y[1] - y[0] if y.size > 1 else 1)]
+    avoid = ds["avoid"].values.astype(bool)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6), constrained_layout=True)
+    for ax, name, thr_key, color in ((axes[0], "v_shore", "v_shore_threshold_s", "red"),
+                                     (axes[1], "v_center", "v_center_threshold_s", "green")):
+        V = ds[name].values.astype(float)
+        shown = np.where(np.isfinite(V), V, np.nan)
+        im = ax.imshow(shown, origin="lower", extent=ext, cmap="viridis", interpolation="nearest")
+        fig.colorbar(im, ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
+        ax.imshow(np.where(avoid, 1.0, np.nan), origin="lower", extent=ext, cmap="Greys",
+                  vmin=0, vmax=2, alpha=0.6, interpolation="nearest")
+        thr = float(ds.attrs.get(thr_key, np.nan))
+        finite = np.where(np.isfinite(V), V, 1e30)
+        if np.isfinite(thr) and (finite < thr).any() and (finite > thr).any():
+            ax.contour(x, y, finite, levels=[thr], colors=color, linewidths=1.2)
+        ax.set_title(f"{name}, contour at {thr:g} s")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+    brg = ds["bearing"].values
+    sy = max(1, brg.shape[0] // arrows)
+    sx = max(1, brg.shape[1] // arrows)
+    b = np.radians(brg[::sy, ::sx])
+    X, Y = np.meshgrid(x[::sx], y[::sy])
+    ok = np.isfinite(b)
+    axes[1].quiver(X[ok], Y[ok], np.sin(b[ok]), np.cos(b[ok]), color="white", scale=arrows * 1.5,
+                   width=0.003)
+    fig.suptitle(str(ds.attrs.get("title", "policy")))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=90, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)
+    return path

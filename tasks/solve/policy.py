@@ -1,0 +1,156 @@
+"""Navigation policy of one tide phase and path variant: V_shore, V_center, bearing (SPEC §4).
+
+The policy is an ``xarray.Dataset`` on the solve grid (``[y, x]``, y ascending = north,
+metres in ``grid.crs``), written as CF-1.8 netCDF. It carries everything needed to use and to
+reproduce it (grid, tide-phase window, parameters, solver version, provenance) and nothing that
+changes from run to run (no wall-clock times, no run ids): the same inputs give the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from tasks.grid import Grid
+from tasks.solve.bearing import bearing
+from tasks.solve.mttr import mttr
+from tasks.vocab import PolicyParams, TidePhase
+from tasks.ncio import NETCDF_LOCK
+
+POLICY_VARIABLES = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")
+
+
+def _mask(name: str, m, grid: Grid) -> np.ndarray:
+    a = np.asarray(m)
+    if a.shape != grid.shape:
+        raise ValueError(f"{name} has shape {a.shape}, expected the grid shape {grid.shape} ([iy, ix])")
+    return a.astype(bool)
+
+
+def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyParams,
+                 tide_phase: TidePhase, path_variant: str, region_id: str, provenance=None,
+                 progress=False, parallel=True) -> xr.Dataset:
+    """Solve V_shore and V_center and assemble the policy Dataset.
+
+    u, v: flow (m/s, east/north, ``[iy, ix]`` with y up); t_shore, t_center, avoid: bool masks
+    on ``grid``. V_shore: MTTR to t_shore with ā = params.a_shore, b̄ = 0, no avoid set (the time
+    a worst push needs to put the drifter ashore). V_center: MTTR to t_center with
+    ā = a_center, b̄ = b_center, through water only (avoid) unless ``params.paper_mode``.
+    bearing: compass degrees of the optimal heading from V_center. ``parallel=False`` uses the
+    serial nogil kernel (required when several threads solve at once).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    for name, a in (("u", u), ("v", v)):
+        if a.shape != grid.shape:
+            raise ValueError(f"flow {name} has shape {a.shape}, expected the grid shape {grid.shape}")
+    t_shore = _mask("t_shore", t_shore, grid)
+    t_center = _mask("t_center", t_center, grid)
+    avoid = _mask("avoid", avoid, grid)
+    spacing = grid.spacing
+    v_shore = mttr(t_shore, (u, v), spacing=spacing, control=params.a_shore, disturbance=0.0,
+                   horizon=params.horizon_shore_s, accuracy=params.accuracy, parallel=parallel,
+                   progress=progress)
+    v_center = mttr(t_center, (u, v), spacing=spacing, control=params.a_center,
+                    disturbance=params.b_center, horizon=params.horizon_center_s,
+                    avoid=None if params.paper_mode else avoid, accuracy=params.accuracy,
+                    parallel=parallel, progress=progress)
+    brg = bearing(v_center, spacing)
+    return assemble_policy(grid=grid, v_shore=v_shore, v_center=v_center, bearing_deg=brg,
+                           t_shore=t_shore, t_center=t_center, avoid=avoid, params=params,
+                           tide_phase=tide_phase, path_variant=path_variant, region_id=region_id,
+                           provenance=provenance)
+
+
+def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, avoid, params,
+                    tide_phase, path_variant, region_id, provenance=None) -> xr.Dataset:
+    """The policy Dataset from already solved arrays (no solving; see :func:`build_policy`)."""
+    dims = ("y", "x")
+    gm = {"grid_mapping": "crs"}
+
+    def mask_var(m, long_name):
+        return xr.Variable(dims, np.asarray(m, dtype=np.uint8),
+                           {"long_name": long_name, "flag_values": np.array([0, 1], dtype=np.uint8),
+                            "flag_meanings": "outside inside", **gm})
+
+    data = {
+        "v_shore": xr.Variable(dims, np.asarray(v_shore, dtype=np.float64), {
+            "long_name": "minimum time for a worst-case push to reach the shore target",
+            "units": "s", "comment": "inf: not reached within horizon_shore_s", **gm}),
+        "v_center": xr.Variable(dims, np.asarray(v_center, dtype=np.float64), {
+            "long_name": "minimum time to reach the centre target under the worst disturbance",
+            "units": "s", "comment": "inf: not reached within horizon_center_s", **gm}),
+        "bearing": xr.Variable(dims, np.asarray(bearing_deg, dtype=np.float64), {
+            "long_name": "optimal heading toward the centre target, clockwise from grid north",
+            "units": "degree", "comment": "NaN where v_center is 0, inf or its gradient vanishes",
+            **gm}),
+        "t_shore": mask_var(t_shore, "shore target set"),
+        "t_center": mask_var(t_center, "centre target set"),
+        "avoid": mask_var(avoid, "avoid set of v_center (land)"),
+        "crs": grid.crs_variable(),
+    }
+    attrs = {
+        "Conventions": "CF-1.8",
+        "title": f"driftnav navigation policy {region_id} / {path_variant} / {tide_phase.name}",
+        "region_id": str(region_id),
+        "path_variant": str(path_variant),
+        "tide_phase": tide_phase.name,
+        "tide_time": tide_phase.time.isoformat(),
+        "valid_from": tide_phase.valid_from.isoformat(),
+        "valid_to": tide_phase.valid_to.isoformat(),
+    }
+    for k, val in params.to_dict().items():
+        attrs[k] = int(val) if isinstance(val, bool) else val
+    from tasks.solve import SOLVER_VERSION
+
+    attrs["solver_version"] = SOLVER_VERSION
+    attrs.update(grid.to_attrs())
+    attrs["provenance"] = json.dumps(provenance or {}, sort_keys=True, default=str)
+    return xr.Dataset(data, coords=grid.coords(), attrs=attrs)
+
+
+def write_policy(ds: xr.Dataset, path) -> Path:
+    """Write a policy as netCDF4 atomically (temp file in the same directory, then os.replace).
+
+    Encoding is fixed (zlib level 4, no _FillValue on data, no time stamps), so identical
+    datasets give identical bytes."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    enc = {}
+    for name in ds.data_vars:
+        if ds[name].ndim == 2:
+            enc[name] = {"zlib": True, "complevel": 4, "shuffle": True, "_FillValue": None}
+        else:
+            enc[name] = {"_FillValue": None}
+    for name in ds.coords:
+        enc[name] = {"_FillValue": None}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with NETCDF_LOCK:  # netCDF-C/HDF5 are not thread-safe (tasks.ncio)
+            ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=enc)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_policy(path) -> xr.Dataset:
+    """Load a policy file into memory (file closed afterwards); ValueError if it is not one."""
+    path = Path(path)
+    try:
+        with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as src:
+            ds = src.load()
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path} is not a readable netCDF policy file: {exc}") from None
+    missing = [n for n in POLICY_VARIABLES if n not in ds]
+    if missing or "solver_version" not in ds.attrs:
+        raise ValueError(f"{path} is not a driftnav policy file (missing {missing or ['solver_version']})")
+    return ds
