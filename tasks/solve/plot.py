@@ -17,17 +17,22 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     with the target contour V_center = v_center_threshold_s and about ``arrows``² heading arrows
     (compass bearings: 0° = +y north, 90° = +x east). Land/avoid cells grey, axes in metres.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # The object API (Figure + Agg canvas), not pyplot: pyplot's global figure state is not
+    # thread-safe, and dask threads plot several policies at once.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     x = ds["x"].values
     y = ds["y"].values
     ext = [x[0] - 0.5 * (x[1] - x[0] if x.size > 1 else 1), x[-1] + 0.5 * (x[1] - x[0] if x.size > 1 else 1),
            y[0] - 0.5 * (y[1] - y[0] if y.size > 1 else 1), y[-1] + 0.5 * (y[1] - y[0] if y.size > 1 else 1)]
     avoid = ds["avoid"].values.astype(bool)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 6), constrained_layout=True)
+    aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)  # height / width of the domain
+    height = 8.0 if aspect >= 1 else max(3.5, 5.5 * aspect + 1.5)
+    panel = min(6.0, height / max(aspect, 1e-9))
+    fig = Figure(figsize=(2 * panel + 3.2, height), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
     for ax, name, thr_key, color in ((axes[0], "v_shore", "v_shore_threshold_s", "red"),
                                      (axes[1], "v_center", "v_center_threshold_s", "green")):
         V = ds[name].values.astype(float)
@@ -63,6 +68,4 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    finally:
-        plt.close(fig)
     return path
