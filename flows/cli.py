@@ -33,18 +33,22 @@ def _thresholds(v_shore: Optional[float], v_center: Optional[float]) -> dict | N
 
 
 def _print_summary(result: dict, title: str) -> None:
+    """One screen: a row per policy (fits 80 columns), then the stage wall times."""
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
-    table = Table(title=title)
-    for col in ("variant", "phase", "valid from (UTC)", "cached", "solve s", "danger %", "target %", "reach centre %"):
-        table.add_column(col, justify="right" if col not in ("variant", "phase") else "left")
+    console = Console(width=None if sys.stdout.isatty() else 100)
+    table = Table(title=title, title_justify="left")
+    for col in ("variant", "phase", "valid (UTC)", "cached", "solve s", "danger %", "target %", "reach %"):
+        table.add_column(col, justify="left" if col in ("variant", "phase", "valid (UTC)") else "right")
     for r in result["rows"]:
-        table.add_row(r["variant"], r["phase"], r["valid_from"][:16].replace("T", " "), "yes" if r["cached"] else "no",
-                      f"{r['seconds']:.1f}", f"{100 * r['danger_frac']:.1f}", f"{100 * r['target_frac']:.1f}",
+        window = f"{r['valid_from'][5:16].replace('T', ' ')}-{r['valid_to'][11:16]}"
+        table.add_row(r["variant"], r["phase"], window, "yes" if r["cached"] else "no", f"{r['seconds']:.1f}",
+                      f"{100 * r['danger_frac']:.1f}", f"{100 * r['target_frac']:.1f}",
                       f"{100 * r['reach_center_frac']:.1f}")
     console.print(table)
+    console.print("danger/target %: share of water cells in the controller's D / L regions (SPEC §6); "
+                  "reach %: water cells that can reach the centre (V_center finite).")
     t = result["timings"]
     console.print("stage wall times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()))
 
@@ -167,8 +171,16 @@ def demo(
     result = run_daily(out=out, date=DEMO_DATE, n_phases=phases, resolution=resolution)
     _print_summary(result, f"driftnav demo: daily policies, Walnut Grove, {DEMO_DATE}")
     _print_locations(result)
-    first = result["ids"]["policies"][0]["policy"]
-    print(f"offline map        : driftnav catalog --catalog {result['catalog']} map {first} -o {out}/policy-map.html")
+    from pathlib import Path
+
+    import catalog as catalog_api
+    from catalog.maps import policy_map
+
+    first = result["ids"]["policies"][0]
+    html = policy_map(catalog_api.Catalog(result["catalog"]).open(first["policy"]), Path(out) / "policy-map.html",
+                      title=f"Walnut Grove {DEMO_DATE} {first['variant']} {first['phase']}")
+    print(f"offline map        : {Path(html).resolve()}  (open in a browser; no network needed)")
+    print(f"more maps          : driftnav catalog --catalog {result['catalog']} map ID -o FILE.html")
 
 
 def main() -> None:

@@ -73,7 +73,7 @@ class PolicyParams:
     paper_mode: V_center without the avoid set, as in the paper, for comparison.
     """
 
-    a_shore: float = 0.5
+    a_shore: float = 0.1
     a_center: float = 0.6
     b_center: float = 0.1
     v_center_threshold_s: float = 8.0

@@ -17,9 +17,9 @@ path_variants:                        # SPEC §5, paper Fig. 4
 tide_phases: {count: 12}
 forecast: {url: null, format: auto, allow_nan_repair: false}   # url null -> synthetic forecast
 policy:
-  a_shore: 0.5
-  a_center: 0.6
-  b_center: 0.1
+  a_shore: 0.1             # worst cross push toward a bank (wind), m/s: danger band ~30 m at 300 s
+  a_center: 0.6            # propulsion ā, m/s
+  b_center: 0.1            # disturbance b̄, m/s
   v_center_threshold_s: 8.0
   v_shore_threshold_s: 300.0
   horizon_shore_s: 600.0
