@@ -4,7 +4,7 @@ Artifacts live in a content-addressed fsspec store (:mod:`catalog.store`), metad
 an embedded DuckDB file (:mod:`catalog.index`), GPS fixes and passive velocities in hive-
 partitioned Parquet (:mod:`catalog.tables`). The contract: ``catalog.search``, ``catalog.open``,
 ``catalog.lineage``, ``catalog.sql`` on the default catalog (``$DRIFTNAV_CATALOG`` or
-``./driftnav-data``), and :class:`catalog.Catalog` for an explicit root.
+``./driftnav-data/catalog``), and :class:`catalog.Catalog` for an explicit root.
 """
 
 from .api import (

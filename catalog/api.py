@@ -3,7 +3,7 @@
 Everything is in UTC, metres (region CRS bboxes) and degrees (lon/lat bboxes). ``Catalog(root)``
 keeps artifacts in a content-addressed :class:`~catalog.store.Store` and their metadata in the
 DuckDB index (:mod:`catalog.index`). Module-level ``search/open/lineage/sql`` use the default
-catalog: env ``DRIFTNAV_CATALOG`` (a path or an fsspec URL), else ``./driftnav-data``.
+catalog: env ``DRIFTNAV_CATALOG`` (a path or an fsspec URL), else ``./driftnav-data/catalog``.
 
 Remote roots (``s3://…``): artifacts and Parquet go to the object store directly; DuckDB cannot
 write a database file on an object store, so the index file is downloaded to a local cache,
@@ -30,7 +30,7 @@ from . import tables
 from .store import CorruptArtifactError, Store, artifact_suffix, sha256_bytes
 from tasks.ncio import NETCDF_LOCK
 
-DEFAULT_ROOT = "./driftnav-data"
+DEFAULT_ROOT = "./driftnav-data/catalog"  # the workspace default of flows/
 ENV_VAR = "DRIFTNAV_CATALOG"
 DB_NAME = "catalog.duckdb"
 
@@ -608,7 +608,7 @@ _CATALOGS: dict[str, Catalog] = {}
 
 
 def get_catalog(root=None) -> Catalog:
-    """The catalog at ``root``, else ``$DRIFTNAV_CATALOG``, else ``./driftnav-data`` (cached)."""
+    """The catalog at ``root``, else ``$DRIFTNAV_CATALOG``, else ``./driftnav-data/catalog`` (cached)."""
     root = str(root if root is not None else os.environ.get(ENV_VAR, DEFAULT_ROOT))
     key = root if "://" in root else os.path.abspath(root)
     if key not in _CATALOGS:

@@ -1,7 +1,7 @@
 """``driftnav catalog …``: list, show (with lineage), SQL, STAC export and offline maps.
 
 A typer ``app``; ``flows/cli.py`` mounts it as ``driftnav catalog``. The catalog root comes from
-``--catalog`` or env ``DRIFTNAV_CATALOG`` (else ``./driftnav-data``). Times print in UTC.
+``--catalog`` or env ``DRIFTNAV_CATALOG`` (else ``./driftnav-data/catalog``). Times print in UTC.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ LS_COLUMNS = ["id", "kind", "time_start", "time_end", "region", "tide_phase", "p
 @app.callback()
 def main(ctx: typer.Context,
          catalog: Optional[str] = typer.Option(None, "--catalog", envvar=ENV_VAR,
-                                               help="catalog root: a folder or fsspec URL (default ./driftnav-data)")):
+                                               help="catalog root: a folder or fsspec URL (default ./driftnav-data/catalog)")):
     """Work with the driftnav data catalog."""
     ctx.obj = {"root": catalog}
 

@@ -25,11 +25,10 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from tasks.atomic import atomic_output
 
 MAX_ARROWS_PER_AXIS = 28
 SVG_WIDTH_PX = 960
@@ -338,16 +337,8 @@ def _document(title: str, svg_layers: list[str], frame: _Frame, legend: str, met
 
 def _write_atomic(text: str, out_html) -> Path:
     out = Path(out_html)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".html", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_output(out, ".html") as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
     return out
 
 

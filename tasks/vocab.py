@@ -6,7 +6,7 @@ Times are timezone-aware UTC ``datetime`` objects; speeds m/s; durations seconds
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 
 

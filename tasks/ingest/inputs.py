@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,7 @@ from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
 from tasks.ingest.tides import day_window, region_phases
 from tasks.ncio import NETCDF_LOCK
+from tasks.atomic import atomic_output
 
 TIME_UNITS = "seconds since 1970-01-01"  # CF: UTC when no offset is given
 
@@ -154,15 +153,8 @@ def write_inputs(ds: xr.Dataset, path) -> Path:
             enc[name] = {"zlib": True, "complevel": 4, "_FillValue": None} if var.ndim else {"_FillValue": None}
         elif var.dtype.kind in "ui" and var.ndim >= 2:
             enc[name] = {"zlib": True, "complevel": 4}
-    fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
-    os.close(fd)
-    try:
-        with NETCDF_LOCK:
-            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_output(path, ".nc.part") as tmp, NETCDF_LOCK:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
     return path
 
 

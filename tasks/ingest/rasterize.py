@@ -8,14 +8,13 @@ semantics (a cell belongs when its centre lies inside).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import rasterio
 from rasterio import features
 
+from tasks.atomic import atomic_output
 from tasks.grid import Grid
 from tasks.ingest.layers import read_layer
 
@@ -49,15 +48,8 @@ def write_geotiff(mask: np.ndarray, grid: Grid, path: str | Path) -> Path:
     grid's CRS and transform; atomic (temp file in the same folder, then rename)."""
     path = Path(path)
     data = grid.to_raster(np.asarray(mask)).astype("uint8")
-    fd, tmp = tempfile.mkstemp(suffix=".tif.part", dir=path.parent)
-    os.close(fd)
-    try:
-        with rasterio.open(tmp, "w", driver="GTiff", width=grid.nx, height=grid.ny, count=1,
-                           dtype="uint8", crs=grid.crs, transform=grid.transform, nodata=None,
-                           compress="deflate") as dst:
-            dst.write(data, 1)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_output(path, ".tif.part") as tmp, rasterio.open(
+            tmp, "w", driver="GTiff", width=grid.nx, height=grid.ny, count=1, dtype="uint8", crs=grid.crs,
+            transform=grid.transform, nodata=None, compress="deflate") as dst:
+        dst.write(data, 1)
     return path

@@ -22,9 +22,6 @@ scales with Q_total, so Q_total < 0 reverses the flow (northward on the Sacramen
 from __future__ import annotations
 
 import math
-import os
-import tempfile
-from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +31,7 @@ from scipy import ndimage
 
 from tasks.grid import Grid
 from tasks.ncio import NETCDF_LOCK
+from tasks.atomic import atomic_output
 
 M2_PERIOD_S = 12.4206 * 3600.0
 S2_PERIOD_S = 12.0 * 3600.0
@@ -325,13 +323,6 @@ def _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common):
 
 
 def _atomic_netcdf(ds, path: Path, encoding: dict) -> Path:
-    fd, tmp = tempfile.mkstemp(suffix=".nc.part", dir=path.parent)
-    os.close(fd)
-    try:
-        with NETCDF_LOCK:
-            ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_output(path, ".nc.part") as tmp, NETCDF_LOCK:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
     return path

@@ -3,11 +3,10 @@ bearing arrows and the masks (PNG, for humans checking a policy; not read by any
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+from tasks.atomic import atomic_output
 
 
 def plot_policy(ds, path, *, arrows: int = 25) -> Path:
@@ -58,14 +57,6 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
                    width=0.003)
     fig.suptitle(str(ds.attrs.get("title", "policy")))
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path, ".png") as tmp:
         fig.savefig(tmp, dpi=90, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path

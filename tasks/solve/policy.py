@@ -9,8 +9,6 @@ changes from run to run (no wall-clock times, no run ids): the same inputs give 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,7 @@ from tasks.solve.bearing import bearing
 from tasks.solve.mttr import mttr
 from tasks.vocab import PolicyParams, TidePhase
 from tasks.ncio import NETCDF_LOCK
+from tasks.atomic import atomic_output
 
 POLICY_VARIABLES = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")
 
@@ -129,16 +128,8 @@ def write_policy(ds: xr.Dataset, path) -> Path:
             enc[name] = {"_FillValue": None}
     for name in ds.coords:
         enc[name] = {"_FillValue": None}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with NETCDF_LOCK:  # netCDF-C/HDF5 are not thread-safe (tasks.ncio)
-            ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=enc)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_output(path, ".tmp") as tmp, NETCDF_LOCK:  # HDF5 is not thread-safe (tasks.ncio)
+        ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=enc)
     return path
 
 
