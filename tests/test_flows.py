@@ -161,3 +161,21 @@ def test_prefect_yaml_names_real_flows():
         assert isinstance(obj, Flow) and obj.name == d["name"]
     daily = next(d for d in doc["deployments"] if d["name"] == "daily")
     assert daily["schedules"][0]["timezone"] == "America/Los_Angeles"
+
+
+def test_daily_on_an_existing_dask_scheduler(first_run, tmp_path):
+    """``--dask-address``: the solves go to a running dask.distributed scheduler (here a
+    thread-based LocalCluster on 127.0.0.1, so its workers share this process's Prefect server)."""
+    from distributed import LocalCluster
+
+    from flows.daily import run_daily
+
+    _, reference = first_run
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, scheduler_port=0,
+                      dashboard_address=None, protocol="tcp", host="127.0.0.1") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        result = run_daily(dask_address=cluster.scheduler_address, out=str(tmp_path), progress=False, **COARSE)
+        with cluster.get_client() as client:
+            prefixes = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
+        assert prefixes, "no task reached the external scheduler"
+    assert sorted(sha(r["path"]) for r in result["rows"]) == sorted(sha(r["path"]) for r in reference["rows"])
