@@ -80,8 +80,10 @@ def build_policies(
     order = {job: i for i, job in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["phase"], r["variant"])])
     plots = [T.plot_policy.submit(r["path"], r["variant"], r["phase"]) for r in results]
-    for r, fut in zip(results, plots):
-        r["figure"] = fut.result()
+    with stage_progress(f"plot {len(plots)} policies", len(plots), enabled=progress) as advance:
+        for r, fut in zip(results, plots):
+            r["figure"] = fut.result()
+            advance()
     timings["plot"] = time.perf_counter() - t0
     return {"region_id": region.region_id, "region_path": region_path, "date": date,
             "forecast": forecast, "inputs": inputs, "policies": results, "params": params,
