@@ -8,6 +8,6 @@ whenever the numerics change). Arrays are ``[iy, ix]`` with y increasing with th
 from tasks.solve.bearing import bearing
 from tasks.solve.mttr import mttr
 
-SOLVER_VERSION = "mttr-1.0"
+SOLVER_VERSION = "mttr-1.1"
 
 __all__ = ["mttr", "bearing", "SOLVER_VERSION"]

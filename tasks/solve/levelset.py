@@ -12,7 +12,11 @@ no front enters through the domain edge. Padded index (j, i) = (iy + 3, ix + 3).
 Active cells are kept as runs (row, x0, x1) of consecutive cells, so the inner loop is
 contiguous and LLVM vectorises it (unsigned indices, numpy error model, no per-cell branches).
 Every stage reads one buffer and writes another (Jacobi), so the result does not depend on the
-order of cells or on the number of threads.
+order of cells or on the number of threads. The runs are processed in contiguous chunks (one
+per prange iteration, about equal cells each), in row order inside a chunk, so WENO5 evaluates
+each x and y interface once for both of its neighbours. The last RK stage of a step also does
+the step's bookkeeping (crossing times, counts, the next runs; :func:`compact_runs` gathers
+them), which :func:`finish_step` does as a separate pass.
 
 Scheme codes: 1 first-order upwind, 2 ENO2, 3 WENO3, 5 WENO5 (Osher & Fedkiw §3.4, ε relative).
 """
@@ -210,6 +214,130 @@ def _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt
             dst[j, i] = max(new, g[uy, ux]) if has_g else new
 
 
+@njit(cache=True, inline="always")
+def _row5(src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt, iy, x0, x1,
+          fx, rx, yf, ytag):
+    """WENO5 stage on the run [x0, x1) of row iy, sharing WENO evaluations in both directions.
+
+    x: one :func:`_weno5_both` per interface k in [x0, x1] gives p⁻(k) and p⁺(k − 1).
+    y: the evaluation on the five differences D(iy−1..iy+3) gives p⁺_y(iy) and p⁻_y(iy + 1);
+    the latter is kept in ``yf[ix]`` (tagged ``ytag[ix] = iy + 1``) for the next row of the
+    same chunk, and recomputed (with the same function, so bit-identical) where no previous
+    row left it. fx, rx, yf, ytag: per-chunk scratch of length ≥ nx + 1."""
+    j = np.uint64(iy + GHOST)
+    uy = np.uint64(iy)
+    m = x1 - x0 + 1
+    for k in range(m):
+        i = np.uint64(x0 + k + GHOST)
+        f, r = _weno5_both(src[j, i - _U2] - src[j, i - _U3], src[j, i - _U1] - src[j, i - _U2],
+                           src[j, i] - src[j, i - _U1], src[j, i + _U1] - src[j, i],
+                           src[j, i + _U2] - src[j, i + _U1])
+        fx[k] = f
+        rx[k] = r
+    for ix in range(x0, x1):
+        if ytag[ix] != iy:
+            i = np.uint64(ix + GHOST)
+            f, r = _weno5_both(src[j - _U2, i] - src[j - _U3, i], src[j - _U1, i] - src[j - _U2, i],
+                               src[j, i] - src[j - _U1, i], src[j + _U1, i] - src[j, i],
+                               src[j + _U2, i] - src[j + _U1, i])
+            yf[ix] = f
+    nxt = iy + 1
+    for k in range(m - 1):
+        ix = x0 + k
+        i = np.uint64(ix + GHOST)
+        ux = np.uint64(ix)
+        f, r = _weno5_both(src[j - _U1, i] - src[j - _U2, i], src[j, i] - src[j - _U1, i],
+                           src[j + _U1, i] - src[j, i], src[j + _U2, i] - src[j + _U1, i],
+                           src[j + _U3, i] - src[j + _U2, i])
+        pym = yf[ux]
+        yf[ux] = f
+        ytag[ux] = nxt
+        new = _update(fx[k], rx[k + 1], pym, r, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
+                      base[j, i], src[j, i], ca, cb, dt)
+        dst[j, i] = max(new, g[uy, ux]) if has_g else new
+
+
+@njit(cache=True, inline="always")
+def _finish_row(old, new, g, has_g, band, V, t, dt, iy, x0, x1, sub_x0, sub_x1, m0, tol):
+    """The per-cell part of :func:`finish_step` on one freshly computed run (fused into the
+    last RK stage): crossing times into V, the sub-runs of cells that stay active into
+    sub_*[m0:], nothing written into the φ buffers (see :func:`compact_runs`).
+    Returns (sub-runs, active cells not reached yet, cells whose φ decreased by more than tol);
+    the last is 0 exactly when finish_step's max decrease is ≤ tol (tol ≥ 0)."""
+    j = np.uint64(iy + GHOST)
+    uy = np.uint64(iy)
+    nb = -band
+    unreached = 0
+    ndec = 0
+    # branch-free pass (vectorises): crossings, counts
+    for ix in range(x0, x1):
+        i = np.uint64(ix + GHOST)
+        ux = np.uint64(ix)
+        o = old[j, i]
+        nv = new[j, i]
+        d = o - nv
+        vv = V[uy, ux]
+        vv = t + dt * o / d if (o > 0.0) & (nv <= 0.0) else vv
+        V[uy, ux] = vv
+        ndec += d > tol
+        if has_g:
+            unreached += (vv == np.inf) & (not (nv < nb)) & (nv != g[uy, ux])
+        else:
+            unreached += (vv == np.inf) & (not (nv < nb))
+    # sub-runs (freezing cells are few: the branch is predictable)
+    start = -1
+    n = 0
+    for ix in range(x0, x1):
+        nv = new[j, np.uint64(ix + GHOST)]
+        frozen = nv < nb
+        if has_g and nv == g[uy, np.uint64(ix)]:
+            frozen = True
+        if frozen:
+            if start >= 0:
+                sub_x0[m0 + n] = start
+                sub_x1[m0 + n] = ix
+                n += 1
+                start = -1
+        elif start < 0:
+            start = ix
+    if start >= 0:
+        sub_x0[m0 + n] = start
+        sub_x1[m0 + n] = x1
+        n += 1
+    return n, unreached, ndec
+
+
+@njit(cache=True, inline="always")
+def _chunk(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+           run_y, run_x0, run_x1, r0, r1, final, V, t, band, slot, cnt, sub_x0, sub_x1, tol):
+    """Runs r0..r1-1 in order (one chunk: rows ascending, so WENO5 shares y evaluations).
+    With ``final`` (last RK stage) each run is followed by :func:`_finish_row` on it, with
+    base as the old values. Returns (unreached, cells decreased by more than tol) over the
+    chunk (0 unless final)."""
+    nx = wx.shape[1]
+    fx = np.empty(nx + 1)
+    rx = np.empty(nx + 1)
+    yf = np.empty(nx)
+    ytag = np.full(nx, -1, dtype=np.int64)
+    unreached = 0
+    ndec = 0
+    for r in range(r0, r1):
+        iy, x0, x1 = run_y[r], run_x0[r], run_x1[r]
+        if scheme == 5:
+            _row5(src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+                  iy, x0, x1, fx, rx, yf, ytag)
+        else:
+            _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+                 iy, x0, x1)
+        if final:
+            n, u, d = _finish_row(base, dst, g, has_g, band, V, t, dt, iy, x0, x1, sub_x0,
+                                  sub_x1, slot[r], tol)
+            cnt[r] = n
+            unreached += u
+            ndec += d
+    return unreached, ndec
+
+
 @njit(cache=True, nogil=True)
 def fill_ghosts(a):
     """Extrapolate away from zero into the 3 ghost layers of padded ``a`` (in place)."""
@@ -237,27 +365,130 @@ def fill_ghosts(a):
             a[nyp - g - 1 + k, i] = x1 + s1 * d1 * k
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "nsz"})
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "nsz", "contract"})
 def stage_serial(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-                 run_y, run_x0, run_x1, nrun):
+                 run_y, run_x0, run_x1, nrun, nchunk=1):
     """dst = ca·base + cb·(src + dt·min(0, Ĥ(src))), then max(·, g), on the active runs.
 
     Serial and ``nogil``: the kernel concurrent (dask-thread) callers use."""
     fill_ghosts(src)
+    _chunk(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+           run_y, run_x0, run_x1, 0, nrun, False, np.zeros((1, 1)), 0.0, 0.0,
+           np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
+           np.zeros(1, dtype=np.int32), np.zeros(1, dtype=np.int32), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _bounds(run_x0, run_x1, nrun, nchunk):
+    """Chunk c = runs bounds[c]..bounds[c+1]-1, split so that chunks hold about equal cells."""
+    total = 0
     for r in range(nrun):
-        _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-             run_y[r], run_x0[r], run_x1[r])
+        total += run_x1[r] - run_x0[r]
+    bounds = np.empty(nchunk + 1, dtype=np.int64)
+    bounds[0] = 0
+    c = 1
+    acc = 0
+    for r in range(nrun):
+        acc += run_x1[r] - run_x0[r]
+        while c < nchunk and acc * nchunk >= total * c:
+            bounds[c] = r + 1
+            c += 1
+    while c <= nchunk:
+        bounds[c] = nrun
+        c += 1
+    return bounds
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "nsz"})
+@njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "nsz", "contract"})
 def stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-                   run_y, run_x0, run_x1, nrun):
-    """Same as :func:`stage_serial` with a prange over the runs (one interactive solve only:
-    numba's workqueue layer is not safe for concurrent callers)."""
+                   run_y, run_x0, run_x1, nrun, nchunk):
+    """Same as :func:`stage_serial` with a prange over chunks of runs (one interactive solve
+    only: numba's thread pool is not safe for concurrent callers). The runs are split into
+    ``nchunk`` contiguous chunks, each processed in row order by one thread."""
+    nchunk = max(1, min(nrun, nchunk))
     fill_ghosts(src)
-    for r in prange(nrun):
-        _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
-             run_y[r], run_x0[r], run_x1[r])
+    dV = np.zeros((1, 1))
+    dI = np.zeros(1, dtype=np.int64)
+    dJ = np.zeros(1, dtype=np.int32)
+    bounds = _bounds(run_x0, run_x1, nrun, nchunk)
+    for c in prange(nchunk):
+        _chunk(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+               run_y, run_x0, run_x1, bounds[c], bounds[c + 1], False,
+               dV, 0.0, 0.0, dI, dI, dJ, dJ, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _slots(run_x0, run_x1, nrun, slot):
+    """slot[r]: where run r's sub-runs go (a run of length L splits into ≤ (L + 1) // 2)."""
+    m = 0
+    for r in range(nrun):
+        slot[r] = m
+        m += (run_x1[r] - run_x0[r] + 1) // 2
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "nsz", "contract"})
+def final_stage_serial(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+                       run_y, run_x0, run_x1, nrun, nchunk, V, t, band, slot, cnt, sub_x0, sub_x1, tol):
+    """Last RK stage (as :func:`stage_serial`, base = the step's old values) fused with the
+    per-cell part of :func:`finish_step`; :func:`compact_runs` completes the step.
+    Returns (active cells not reached yet, cells whose φ decreased by more than tol ≥ 0)."""
+    fill_ghosts(src)
+    _slots(run_x0, run_x1, nrun, slot)
+    return _chunk(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+                  run_y, run_x0, run_x1, 0, nrun, True, V, t, band, slot, cnt, sub_x0, sub_x1,
+                  tol)
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "nsz", "contract"})
+def final_stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy,
+                         dt, run_y, run_x0, run_x1, nrun, nchunk, V, t, band, slot, cnt, sub_x0,
+                         sub_x1, tol):
+    """:func:`final_stage_serial` with a prange over chunks of runs."""
+    nchunk = max(1, min(nrun, nchunk))
+    fill_ghosts(src)
+    _slots(run_x0, run_x1, nrun, slot)
+    unr = np.zeros(nchunk, dtype=np.int64)
+    dm = np.zeros(nchunk, dtype=np.int64)
+    bounds = _bounds(run_x0, run_x1, nrun, nchunk)
+    for c in prange(nchunk):
+        u, d = _chunk(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt,
+                      run_y, run_x0, run_x1, bounds[c], bounds[c + 1], True,
+                      V, t, band, slot, cnt, sub_x0, sub_x1, tol)
+        unr[c] = u
+        dm[c] = d
+    unreached = 0
+    ndec = 0
+    for c in range(nchunk):
+        unreached += unr[c]
+        ndec += dm[c]
+    return unreached, ndec
+
+
+@njit(cache=True, nogil=True)
+def compact_runs(old, new, other, run_y, run_x0, run_x1, nrun, slot, cnt, sub_x0, sub_x1,
+                 out_y, out_x0, out_x1):
+    """Finish a fused step: gather the sub-runs into out_* (the order of :func:`finish_step`)
+    and copy the value of every cell that froze (the gaps between sub-runs) into old and other,
+    so neighbours read the same number in every stage. Returns the number of runs."""
+    m = 0
+    for r in range(nrun):
+        iy = run_y[r]
+        j = iy + GHOST
+        prev = run_x0[r]
+        for k in range(slot[r], slot[r] + cnt[r]):
+            a = sub_x0[k]
+            for ix in range(prev, a):
+                old[j, ix + GHOST] = new[j, ix + GHOST]
+                other[j, ix + GHOST] = new[j, ix + GHOST]
+            out_y[m] = iy
+            out_x0[m] = a
+            out_x1[m] = sub_x1[k]
+            m += 1
+            prev = sub_x1[k]
+        for ix in range(prev, run_x1[r]):
+            old[j, ix + GHOST] = new[j, ix + GHOST]
+            other[j, ix + GHOST] = new[j, ix + GHOST]
+    return m
 
 
 @njit(cache=True, nogil=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import sys
 
+import numba
 import numpy as np
 
 from tasks.solve import levelset
@@ -173,10 +174,25 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     dt_max = time_step(u, v, s, spacing, cfl)
     inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
     kernel = levelset.stage_parallel if parallel else levelset.stage_serial
+    nchunk = 4 * numba.get_num_threads() if parallel else 1
+
+    final_kernel = levelset.final_stage_parallel if parallel else levelset.final_stage_serial
+    slot = np.zeros(cap, dtype=np.int64)
+    cnt = np.zeros(cap, dtype=np.int64)
+    sub = (np.zeros(cap, dtype=np.int32), np.zeros(cap, dtype=np.int32))
 
     def stage(src, dst, base, ca, cb, dt):
         kernel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s, inv_dx, inv_dy, dt,
-               runs[0], runs[1], runs[2], nrun)
+               runs[0], runs[1], runs[2], nrun, nchunk)
+
+    def final_stage(src, dst, base, ca, cb, dt, t, other):
+        """Last stage fused with the step's bookkeeping (as levelset.finish_step)."""
+        unr, ndec = final_kernel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s, inv_dx,
+                                 inv_dy, dt, runs[0], runs[1], runs[2], nrun, nchunk, V, t, band,
+                                 slot, cnt, *sub, tol)
+        m = levelset.compact_runs(base, dst, other, runs[0], runs[1], runs[2], nrun, slot, cnt,
+                                  *sub, *spare)
+        return m, unr, ndec
 
     bar = None
     if progress:
@@ -194,26 +210,25 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
             before = unreached
             p0, p1, p2 = bufs
             if stages == 1:
-                stage(p0, p1, p0, 0.0, 1.0, dt)
                 new, other = p1, p2
+                res = final_stage(p0, p1, p0, 0.0, 1.0, dt, t, other)
             elif stages == 2:
                 stage(p0, p1, p0, 0.0, 1.0, dt)
-                stage(p1, p2, p0, 0.5, 0.5, dt)
                 new, other = p2, p1
+                res = final_stage(p1, p2, p0, 0.5, 0.5, dt, t, other)
             else:
                 stage(p0, p1, p0, 0.0, 1.0, dt)
                 stage(p1, p2, p0, 0.75, 0.25, dt)
-                stage(p2, p1, p0, 1.0 / 3.0, 2.0 / 3.0, dt)
                 new, other = p1, p2
-            nrun, unreached, dmax = levelset.finish_step(p0, new, other, g_arr, has_g, band, V, t, dt,
-                                                         runs[0], runs[1], runs[2], nrun, *spare)
+                res = final_stage(p2, p1, p0, 1.0 / 3.0, 2.0 / 3.0, dt, t, other)
+            nrun, unreached, ndec = res  # ndec: cells whose φ fell by more than tol
             runs, spare = spare, runs
             bufs = [new, p0, other]  # new values become the base; p0 is a free buffer now
             t = horizon if dt < dt_max else (steps + 1) * dt_max
             steps += 1
             if bar is not None:
                 bar.update(task, completed=min(t, horizon))
-            if unreached == before and dmax <= tol:
+            if unreached == before and ndec == 0:
                 break
     finally:
         if bar is not None:
