@@ -23,6 +23,7 @@ import uuid
 from pathlib import Path
 
 import fsspec
+from tasks.atomic import current_umask
 
 CHUNK = 1 << 20  # bytes read per hashing step
 
@@ -161,6 +162,7 @@ class Store:
                     f.write(data)
                     f.flush()
                     os.fsync(f.fileno())
+                os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; objects are shared
                 os.replace(tmp, dest)
             except BaseException:
                 _unlink_quietly(tmp)

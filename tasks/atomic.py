@@ -12,6 +12,13 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+def current_umask() -> int:
+    """The process umask (read by setting and restoring it; there is no getter)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_output(path, suffix: str = ".part"):
     """Yield a temporary path beside ``path``; on normal exit it is renamed to ``path``, on an
@@ -22,6 +29,7 @@ def atomic_output(path, suffix: str = ".part"):
     os.close(fd)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; products are for sharing
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

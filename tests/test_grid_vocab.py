@@ -67,3 +67,22 @@ def test_policy_params_validate():
         PolicyParams(a_center=0.5, b_center=0.5)
     with pytest.raises(ValueError, match="horizon_shore_s"):
         PolicyParams(horizon_shore_s=0)
+
+
+def test_atomic_output_is_all_or_nothing_and_readable_by_others(tmp_path):
+    import os
+    import stat
+
+    from tasks.atomic import atomic_output, current_umask
+
+    target = tmp_path / "product.txt"
+    with pytest.raises(RuntimeError):
+        with atomic_output(target) as tmp:
+            open(tmp, "w").write("half")
+            raise RuntimeError("crash while writing")
+    assert not target.exists() and os.listdir(tmp_path) == []
+    with atomic_output(target) as tmp:
+        open(tmp, "w").write("whole")
+        assert not target.exists()
+    assert target.read_text() == "whole" and os.listdir(tmp_path) == ["product.txt"]
+    assert stat.S_IMODE(target.stat().st_mode) == 0o666 & ~current_umask()

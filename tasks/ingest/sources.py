@@ -29,6 +29,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 from tasks.ncio import NETCDF_LOCK
+from tasks.atomic import current_umask
 
 CHUNK_BYTES = 4 * 2**20
 _NETCDF_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf", ".h5", ".hdf5")
@@ -134,6 +135,7 @@ def fetch_with_info(url: str | os.PathLike, cache_dir: str | os.PathLike, *,
                 last_cause = f"{type(exc).__name__}: {exc}"
                 continue
             final = cache / "sha256" / f"{digest}{ext}"
+            os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600
             os.replace(tmp, final)
             _record(cache, url, {"sha256": digest, "size": size,
                                  "path": str(final.relative_to(cache)),

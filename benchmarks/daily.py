@@ -1,0 +1,165 @@
+"""Wall time of the daily flow on the embedded scenario, split into stages, and the cost of the
+orchestration (Prefect + dask) measured against the same work run as plain function calls.
+
+    .venv/bin/python benchmarks/daily.py                      # 2 m cells, 12 phases x 2 variants
+    .venv/bin/python benchmarks/daily.py --resolution 5 --phases 4 --scaling-only
+
+Prints tables: (1) stages of the flow run and of the plain run, overhead = flow - plain;
+(2) solve throughput with 1 and 2 dask worker threads and the peak resident memory of each.
+Each run uses a fresh workspace so nothing is served from the policy cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+# Run as a script, sys.path[0] is benchmarks/, whose catalog.py would shadow the catalog package.
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != ROOT / "benchmarks"]
+os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+
+import psutil  # noqa: E402
+
+DATE = "2026-06-03"
+
+
+class PeakRSS:
+    """Peak resident set size (MiB) of this process while the block runs (sampled every 50 ms)."""
+
+    def __enter__(self):
+        self.proc, self.peak, self._stop = psutil.Process(), 0, threading.Event()
+        self.base = self.proc.memory_info().rss
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+        return self
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self.proc.memory_info().rss)
+            time.sleep(0.05)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._t.join()
+        self.peak = max(self.peak, self.proc.memory_info().rss)
+
+    @property
+    def peak_mib(self) -> float:
+        return self.peak / 2**20
+
+    @property
+    def growth_mib(self) -> float:
+        return (self.peak - self.base) / 2**20
+
+
+def plain_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
+    """The daily work without Prefect or dask: same functions, a thread pool for the solves."""
+    from flows.policies import policy_params
+    from tasks.ingest.region import RegionConfig, default_region_path
+    from tasks.ingest.stage import obtain_forecast, prepare_inputs
+    from tasks.solve.jobs import solve_policy_job
+    from tasks.solve.plot import plot_policy
+    from tasks.solve.policy import read_policy
+    from tasks.vocab import PolicyParams
+
+    region_path = str(default_region_path())
+    region = RegionConfig.load(region_path)
+    t = {}
+    t0 = time.perf_counter()
+    fc = obtain_forecast(region_path, DATE, None, str(ws / "cache"))
+    t["pull"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    inp = prepare_inputs(region_path, fc["path"], DATE, resolution, phases, str(ws / "run"))
+    t["ingest"] = time.perf_counter() - t0
+    params = PolicyParams(**policy_params(region, None))
+    jobs = [(p["name"], v) for v in region.path_variants for p in inp["phases"]]
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(workers) as pool:
+        results = list(pool.map(lambda j: solve_policy_job(inp["inputs_path"], j[0], j[1], params,
+                                                           ws / "run" / "policies"), jobs))
+    t["solve"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for r in results:
+        plot_policy(read_policy(r["path"]), Path(r["path"]).with_suffix(".png"))
+    t["plot"] = time.perf_counter() - t0
+    t["total"] = sum(t.values())
+    return {"timings": t, "n": len(jobs), "solve_s": sum(r["seconds"] for r in results),
+            "cells": int(inp["grid"]["grid_nx"]) * int(inp["grid"]["grid_ny"])}
+
+
+def flow_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
+    from flows.daily import run_daily
+
+    t0 = time.perf_counter()
+    r = run_daily(workers=workers, out=str(ws), date=DATE, resolution=resolution, n_phases=phases, progress=False)
+    r["wall"] = time.perf_counter() - t0
+    return r
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) the numba kernels once, outside every measurement."""
+    import numpy as np
+
+    from tasks.solve import mttr
+
+    tgt = np.zeros((16, 16), bool)
+    tgt[8, 8] = True
+    for acc in ("high", "very_high"):
+        mttr(tgt, (np.zeros((16, 16)), np.zeros((16, 16))), spacing=1.0, control=1.0, horizon=5.0,
+             accuracy=acc, parallel=False)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--resolution", type=float, default=2.0)
+    ap.add_argument("--phases", type=int, default=12)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--scaling-resolution", type=float, default=5.0)
+    ap.add_argument("--scaling-phases", type=int, default=4)
+    ap.add_argument("--scaling-only", action="store_true")
+    a = ap.parse_args()
+    from prefect.testing.utilities import prefect_test_harness
+
+    warm_up()
+    tmp = Path(tempfile.mkdtemp(prefix="driftnav-bench-daily-"))
+    print(f"# daily benchmark {time.strftime('%Y-%m-%d %H:%M')} on {os.cpu_count()} cores, workspace {tmp}")
+    t0 = time.perf_counter()
+    with prefect_test_harness(server_startup_timeout=180):
+        print(f"ephemeral Prefect test server start: {time.perf_counter() - t0:.1f} s (one-off per process, "
+              "not part of a served run)")
+        if not a.scaling_only:
+            with PeakRSS() as mem_f:
+                f = flow_run(tmp / "flow", a.resolution, a.phases, a.workers)
+            with PeakRSS() as mem_p:
+                p = plain_run(tmp / "plain", a.resolution, a.phases, a.workers)
+            print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants = {p['n']} policies, "
+                  f"{p['cells']} cells, {a.workers} workers")
+            print(f"{'stage':<10}{'flow s':>10}{'plain s':>10}")
+            for k in ("pull", "ingest", "solve", "plot", "register"):
+                print(f"{k:<10}{f['timings'].get(k, 0.0):>10.1f}{p['timings'].get(k, 0.0):>10.1f}")
+            print(f"{'total':<10}{f['wall']:>10.1f}{p['timings']['total']:>10.1f}")
+            over = f["wall"] - p["timings"]["total"] - f["timings"].get("register", 0.0)
+            print(f"orchestration overhead (flow - plain - register): {over:.1f} s = {100 * over / f['wall']:.1f} % "
+                  f"of the flow; sum of solve times {p['solve_s']:.1f} s; peak RSS flow {mem_f.peak_mib:.0f} MiB, "
+                  f"plain {mem_p.peak_mib:.0f} MiB")
+        print(f"\n## solve scaling at {a.scaling_resolution:g} m, {a.scaling_phases} phases x 2 variants (plain runs)")
+        print(f"{'workers':>8}{'solve s':>10}{'speed-up':>10}{'peak RSS MiB':>14}{'growth MiB':>12}")
+        base = None
+        for w in (1, 2):
+            with PeakRSS() as mem:
+                s = plain_run(tmp / f"scale{w}", a.scaling_resolution, a.scaling_phases, w)
+            base = base or s["timings"]["solve"]
+            print(f"{w:>8}{s['timings']['solve']:>10.1f}{base / s['timings']['solve']:>10.2f}"
+                  f"{mem.peak_mib:>14.0f}{mem.growth_mib:>12.0f}")
+
+
+if __name__ == "__main__":
+    main()
