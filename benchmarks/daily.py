@@ -82,14 +82,15 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
     params = PolicyParams(**policy_params(region, None))
     jobs = [(p["name"], v) for v in region.path_variants for p in inp["phases"]]
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(workers) as pool:
-        results = list(pool.map(lambda j: solve_policy_job(inp["inputs_path"], j[0], j[1], params,
-                                                           ws / "run" / "policies"), jobs))
-    t["solve"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for r in results:
+
+    def solve_and_plot(job):
+        r = solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies")
         plot_policy(read_policy(r["path"]), Path(r["path"]).with_suffix(".png"))
-    t["plot"] = time.perf_counter() - t0
+        return r
+
+    with ThreadPoolExecutor(workers) as pool:
+        results = list(pool.map(solve_and_plot, jobs))
+    t["solve+plot"] = time.perf_counter() - t0
     t["total"] = sum(t.values())
     return {"timings": t, "n": len(jobs), "solve_s": sum(r["seconds"] for r in results),
             "cells": int(inp["grid"]["grid_nx"]) * int(inp["grid"]["grid_ny"])}
@@ -143,7 +144,7 @@ def main() -> None:
             print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants = {p['n']} policies, "
                   f"{p['cells']} cells, {a.workers} workers")
             print(f"{'stage':<10}{'flow s':>10}{'plain s':>10}")
-            for k in ("pull", "ingest", "solve", "plot", "register"):
+            for k in ("pull", "ingest", "solve+plot", "register"):
                 print(f"{k:<10}{f['timings'].get(k, 0.0):>10.1f}{p['timings'].get(k, 0.0):>10.1f}")
             print(f"{'total':<10}{f['wall']:>10.1f}{p['timings']['total']:>10.1f}")
             over = f["wall"] - p["timings"]["total"] - f["timings"].get("register", 0.0)
@@ -151,13 +152,13 @@ def main() -> None:
                   f"of the flow; sum of solve times {p['solve_s']:.1f} s; peak RSS flow {mem_f.peak_mib:.0f} MiB, "
                   f"plain {mem_p.peak_mib:.0f} MiB")
         print(f"\n## solve scaling at {a.scaling_resolution:g} m, {a.scaling_phases} phases x 2 variants (plain runs)")
-        print(f"{'workers':>8}{'solve s':>10}{'speed-up':>10}{'peak RSS MiB':>14}{'growth MiB':>12}")
+        print(f"{'workers':>8}{'solve+plot s':>13}{'speed-up':>10}{'peak RSS MiB':>14}{'growth MiB':>12}")
         base = None
         for w in (1, 2):
             with PeakRSS() as mem:
                 s = plain_run(tmp / f"scale{w}", a.scaling_resolution, a.scaling_phases, w)
-            base = base or s["timings"]["solve"]
-            print(f"{w:>8}{s['timings']['solve']:>10.1f}{base / s['timings']['solve']:>10.2f}"
+            base = base or s["timings"]["solve+plot"]
+            print(f"{w:>8}{s['timings']['solve+plot']:>13.1f}{base / s['timings']['solve+plot']:>10.2f}"
                   f"{mem.peak_mib:>14.0f}{mem.growth_mib:>12.0f}")
 
 

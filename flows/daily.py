@@ -46,6 +46,15 @@ def make_task_runner(dask_address: str | None = None, workers: int | None = None
     address = dask_address or os.environ.get("DRIFTNAV_DASK_ADDRESS")
     if address:
         return DaskTaskRunner(address=address)
+    # A worker in this process samples every thread's stack (profiler, 10 ms) and the GIL
+    # (1 ms); both take the GIL from the solver threads between kernel calls and cost ~35 % of
+    # the solve time here (benchmarks/daily.py). An operator's thread cluster does not need them.
+    import dask
+
+    dask.config.set({"distributed.worker.profile.enabled": False,
+                     "distributed.admin.system-monitor.gil.enabled": False,
+                     "distributed.admin.tick.interval": "500ms",
+                     "distributed.worker.memory.monitor-interval": "1s"})
     n = workers or int(os.environ.get("DRIFTNAV_WORKERS", 0)) or os.cpu_count() or 1
     return DaskTaskRunner(cluster_kwargs={"n_workers": 1, "threads_per_worker": n, "processes": False,
                                           "dashboard_address": None})

@@ -1,5 +1,5 @@
 """The stages that build a set of policies, shared by the ``daily`` and ``mission`` flows:
-pull -> ingest -> solve (fan-out over tide phase x path variant) -> plot.
+pull -> ingest -> solve + plot (fan-out over tide phase x path variant).
 
 Runs inside a flow (tasks are submitted to the flow's task runner). Returns only paths and small
 dicts. The deploy stage (signed policy files to the gateway) will follow ``solve`` here.
@@ -74,17 +74,10 @@ def build_policies(
             advance()
     if errors:
         raise errors[0]
-    timings["solve"] = time.perf_counter() - t0
+    timings["solve+plot"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
     order = {job: i for i, job in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["phase"], r["variant"])])
-    plots = [T.plot_policy.submit(r["path"], r["variant"], r["phase"]) for r in results]
-    with stage_progress(f"plot {len(plots)} policies", len(plots), enabled=progress) as advance:
-        for r, fut in zip(results, plots):
-            r["figure"] = fut.result()
-            advance()
-    timings["plot"] = time.perf_counter() - t0
     return {"region_id": region.region_id, "region_path": region_path, "date": date,
             "forecast": forecast, "inputs": inputs, "policies": results, "params": params,
             "variants": chosen, "timings": timings}

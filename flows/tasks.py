@@ -36,20 +36,23 @@ def ingest(region_path: str, forecast_path: str, date: str, resolution: float | 
 
 @task(name="solve-policy", task_run_name="solve-{variant}-{phase}", cache_policy=NO_CACHE)
 def solve_policy(inputs_path: str, phase: str, variant: str, params: dict, out_dir: str) -> dict:
-    """V_shore, V_center (reach–avoid) and bearing of one (tide phase, path variant)."""
+    """V_shore, V_center (reach–avoid) and bearing of one (tide phase, path variant), and its
+    picture. Plotting here, in the solve's own thread, overlaps the GIL-bound matplotlib work
+    with the other threads' nogil solves; a separate parallel plot stage measured twice as slow
+    as plotting serially."""
     from tasks.solve.jobs import solve_policy_job
 
-    return solve_policy_job(inputs_path, phase, variant, PolicyParams(**params), out_dir, parallel=False)
+    result = solve_policy_job(inputs_path, phase, variant, PolicyParams(**params), out_dir, parallel=False)
+    result["figure"] = plot_policy_file(result["path"])
+    return result
 
 
-@task(name="plot-policy", task_run_name="plot-{variant}-{phase}", cache_policy=NO_CACHE)
-def plot_policy(policy_path: str, variant: str, phase: str) -> str:
+def plot_policy_file(policy_path: str) -> str:
     """A PNG of the policy beside its file (skipped when it exists: same name, same content)."""
-    from tasks.solve.plot import plot_policy as _plot
+    from tasks.solve.plot import plot_policy
+    from tasks.solve.policy import read_policy
 
     png = Path(policy_path).with_suffix(".png")
     if not png.exists():
-        from tasks.solve.policy import read_policy
-
-        _plot(read_policy(policy_path), png)
+        plot_policy(read_policy(policy_path), png)
     return str(png)
