@@ -12,15 +12,9 @@ import hashlib
 import json
 from pathlib import Path
 
+from tasks.ingest.sources import sha256_file
+
 INGEST_VERSION = "1"
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def layers_sha256(path: str | Path) -> str:
@@ -28,10 +22,10 @@ def layers_sha256(path: str | Path) -> str:
     (GeoJSON/Shapefile parts), hashed by relative name and content in sorted order."""
     path = Path(path)
     if path.is_file():
-        return file_sha256(path)
+        return sha256_file(path)
     h = hashlib.sha256()
     for f in sorted(p for p in path.rglob("*") if p.is_file()):
-        h.update(str(f.relative_to(path)).encode() + b"\0" + file_sha256(f).encode())
+        h.update(str(f.relative_to(path)).encode() + b"\0" + sha256_file(f).encode())
     return h.hexdigest()
 
 
@@ -72,7 +66,7 @@ def obtain_forecast(region_path: str, date: str, forecast_url: str | None, cache
             path.parent.mkdir(parents=True, exist_ok=True)
             synthetic.write_forecast(region, date, path)
         source = f"synthetic:{region.region_id}"
-    return {"path": str(path), "sha256": file_sha256(path), "source": source}
+    return {"path": str(path), "sha256": sha256_file(path), "source": source}
 
 
 def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: float | None,
@@ -90,7 +84,7 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
 
     region = RegionConfig.load(region_path)
     key = hashlib.sha256(
-        json.dumps({"forecast": file_sha256(forecast_path), "region": region_fingerprint(region),
+        json.dumps({"forecast": sha256_file(forecast_path), "region": region_fingerprint(region),
                     "date": date, "resolution": resolution, "n_phases": n_phases,
                     "ingest": INGEST_VERSION}, sort_keys=True).encode()
     ).hexdigest()
