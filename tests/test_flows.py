@@ -34,7 +34,6 @@ def first_run(tmp_path_factory):
 
 
 def test_daily_end_to_end(first_run):
-    import catalog as catalog_mod
     from catalog import Catalog
     from tasks.ingest.region import RegionConfig, default_region_path
     from tasks.solve.jobs import solve_policy_job
@@ -60,10 +59,9 @@ def test_daily_end_to_end(first_run):
     r0 = rows[0]
     from tasks.vocab import PolicyParams
 
-    direct = solve_policy_job(result["inputs"], r0["phase"], r0["variant"],
-                              PolicyParams(**{**region.policy.to_dict()}), ws / "direct")
+    direct = solve_policy_job(result["inputs"], r0["phase"], r0["variant"], PolicyParams(**region.policy.to_dict()),
+                              ws / "direct")
     assert not direct["cached"] and sha(direct["path"]) == sha(r0["path"])
-    assert catalog_mod is not None
 
 
 def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
