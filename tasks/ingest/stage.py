@@ -98,7 +98,6 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         ds = build_inputs(region, forecast_path, date, resolution=resolution, n_phases=n_phases)
         ds.attrs["layers_sha256"] = layers_sha256(region.layers_path)
         write_inputs(ds, inputs_path)
-        ds = read_inputs(inputs_path)
     if not masks_path.exists():
         mask_vars = [n for n in ds.data_vars if ds[n].dims == ("y", "x") and n not in ("u", "v")]
         masks = xr.Dataset({n: ds[n] for n in mask_vars}, attrs=dict(ds.attrs))

@@ -37,6 +37,24 @@ def _variant_masks(inputs: xr.Dataset, variant: str) -> tuple[np.ndarray, np.nda
     return tuple(np.ascontiguousarray(inputs[n].values.astype(bool)) for n in names)  # type: ignore[return-value]
 
 
+def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.Dataset:
+    """The slice of an inputs file one job needs: flow (m/s, ``[iy, ix]``) of ``phase``, its
+    window, and the masks of ``variant`` — not every phase (at 2 m cells the whole file is
+    ~0.2 GB, read once per job under the netCDF lock)."""
+    from tasks.ncio import NETCDF_LOCK
+
+    names = ["u", "v", "phase_time", "valid_from", "valid_to",
+             f"t_shore_{variant}", f"t_center_{variant}", f"avoid_{variant}"]
+    with NETCDF_LOCK, xr.open_dataset(inputs_path, engine="netcdf4") as ds:
+        Grid.from_attrs(ds.attrs)
+        if phase not in list(ds["phase"].values):
+            raise ValueError(f"tide phase {phase!r} is not in the inputs (have {list(ds['phase'].values)})")
+        missing = [n for n in names[5:] if n not in ds]
+        if missing:
+            raise ValueError(f"path variant {variant!r} has no masks in the inputs (missing {missing})")
+        return ds[names].sel(phase=[phase]).load()
+
+
 def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: PolicyParams) -> str:
     """SHA-256 over everything that determines the policy of (phase, variant): flow (m/s, [iy, ix])
     of that phase, the variant's masks, grid, parameters, tide-phase window, region, solver version."""
@@ -81,10 +99,9 @@ def solve_policy_job(
     an orchestrator needs to hand on. ``parallel=False`` uses the serial ``nogil`` kernels, which
     is what several dask threads running solves at once need.
     """
-    from tasks.ingest.inputs import read_inputs
     from tasks.solve.policy import build_policy, read_policy, write_policy
 
-    inputs = read_inputs(inputs_path)
+    inputs = read_phase_inputs(inputs_path, phase, variant)
     key = policy_cache_key(inputs, phase, variant, params)
     region_id = str(inputs.attrs.get("region_id", "region"))
     path = policy_path(out_dir, region_id, variant, phase, key)
