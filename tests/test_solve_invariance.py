@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+import pytest
 
 from tasks.solve import bearing, mttr
 
@@ -72,8 +74,33 @@ def test_disturbance_equals_reduced_control():
     assert np.abs(a[f] - b[f]).max() < 1e-12
 
 
-def test_serial_and_parallel_kernels_agree():
-    target, u, v = _problem()
-    a = mttr(target, (u, v), spacing=1.0, control=1.0, horizon=60, parallel=True)
-    b = mttr(target, (u, v), spacing=1.0, control=1.0, horizon=60, parallel=False)
-    assert np.array_equal(a, b)
+@pytest.mark.parametrize("accuracy", ["low", "medium", "high", "very_high"])
+def test_serial_and_parallel_kernels_agree_for_any_thread_count(accuracy):
+    """Tall enough for several parallel chunks, with an avoid set that splits rows into several
+    runs. Bitwise where no evaluation is shared between rows; WENO5 recomputes a shared y
+    evaluation where a chunk starts, which may round differently (levelset's docstring), so
+    there the bound is 1e-12 s; a repeated solve is always bit-identical."""
+    rng = np.random.default_rng(5)
+    ny, nx = 150, 70
+    yy, xx = np.indices((ny, nx))
+    target = np.hypot(xx - 30.5, yy - 70.2) < 6
+    avoid = (rng.random((ny, nx)) < 0.03) & ~target
+    u = 0.35 * np.sin(0.21 * xx + 0.4)
+    v = 0.25 * np.cos(0.17 * yy) - 0.1
+    kw = dict(spacing=1.0, control=1.0, horizon=40, avoid=avoid, accuracy=accuracy)
+    serial = mttr(target, (u, v), parallel=False, **kw)
+    assert np.array_equal(mttr(target, (u, v), parallel=False, **kw), serial)
+    reached = np.isfinite(serial)
+    assert reached.mean() > 0.2  # the front went somewhere
+    threads = numba.get_num_threads()
+    try:
+        for n in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS), threads}):
+            numba.set_num_threads(n)
+            par = mttr(target, (u, v), parallel=True, **kw)
+            assert np.array_equal(np.isfinite(par), reached), n
+            if accuracy == "very_high":
+                assert np.abs(par[reached] - serial[reached]).max() < 1e-12, n
+            else:
+                assert np.array_equal(par, serial), n
+    finally:
+        numba.set_num_threads(threads)

@@ -12,9 +12,14 @@ no front enters through the domain edge. Padded index (j, i) = (iy + 3, ix + 3).
 Active cells are kept as runs (row, x0, x1) of consecutive cells, so the inner loop is
 contiguous and LLVM vectorises it (unsigned indices, numpy error model, no per-cell branches).
 Every stage reads one buffer and writes another (Jacobi), so the result does not depend on the
-order of cells or on the number of threads. The runs are processed in contiguous chunks (one
-per prange iteration, about equal cells each), in row order inside a chunk, so WENO5 evaluates
-each x and y interface once for both of its neighbours. The last RK stage of a step also does
+order of cells. The runs are processed in contiguous chunks (one per prange iteration, about
+equal cells each), in row order inside a chunk, so WENO5 evaluates each x and y interface once
+for both of its neighbours (a y evaluation is recomputed at the first row of a chunk).
+Reproducibility: one kernel with one thread count gives bit-identical results. With WENO5 the
+serial and parallel kernels, or different thread counts, may differ in the last bits (about
+1e-14 s): LLVM contracts multiply-adds (``fastmath`` "contract", worth ~10 %) differently in
+vectorised and scalar code, and a recomputed y evaluation takes the other path. The daily flow
+always uses the serial kernel, so its policies are byte-identical run to run. The last RK stage of a step also does
 the step's bookkeeping (crossing times, counts, the next runs; :func:`compact_runs` gathers
 them), which :func:`finish_step` does as a separate pass.
 
@@ -269,6 +274,7 @@ def _finish_row(old, new, g, has_g, band, V, t, dt, iy, x0, x1, sub_x0, sub_x1, 
     nb = -band
     unreached = 0
     ndec = 0
+    nfrozen = 0
     # branch-free pass (vectorises): crossings, counts
     for ix in range(x0, x1):
         i = np.uint64(ix + GHOST)
@@ -281,10 +287,16 @@ def _finish_row(old, new, g, has_g, band, V, t, dt, iy, x0, x1, sub_x0, sub_x1, 
         V[uy, ux] = vv
         ndec += d > tol
         if has_g:
-            unreached += (vv == np.inf) & (not (nv < nb)) & (nv != g[uy, ux])
+            frozen = (nv < nb) | (nv == g[uy, ux])
         else:
-            unreached += (vv == np.inf) & (not (nv < nb))
-    # sub-runs (freezing cells are few: the branch is predictable)
+            frozen = nv < nb
+        nfrozen += frozen
+        unreached += (vv == np.inf) & (not frozen)
+    if nfrozen == 0:  # the usual case: the run stays whole
+        sub_x0[m0] = x0
+        sub_x1[m0] = x1
+        return 1, unreached, ndec
+    # sub-runs (a few cells freeze per step: the branches are predictable)
     start = -1
     n = 0
     for ix in range(x0, x1):

@@ -174,7 +174,7 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     dt_max = time_step(u, v, s, spacing, cfl)
     inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
     kernel = levelset.stage_parallel if parallel else levelset.stage_serial
-    nchunk = 4 * numba.get_num_threads() if parallel else 1
+    nchunk = numba.get_num_threads() if parallel else 1
 
     final_kernel = levelset.final_stage_parallel if parallel else levelset.final_stage_serial
     slot = np.zeros(cap, dtype=np.int64)
