@@ -12,7 +12,10 @@ our cell centres, extrapolate-away-from-zero boundaries (hj's default, as ours).
 time comes from ``jax.lax.scan`` over ``hj.step`` with outer steps of 0.999·dt (one internal RK3
 step each) and linear interpolation of the first sign change, O(grid) carry.
 
-ns/cell/step = wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
+Each solver's worker process compiles and warms up, then times --reps (ours, default 5) or
+--hj-reps (hj, default 3) identical solves; wall is their median (this machine is shared and
+noisy: single runs varied by 30 %), min–max is shown beside it.
+ns/cell/step = median wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
 the target interior here). Peak memory = peak RSS of the worker process minus its RSS just
 before the solve (each solver runs in its own process). Error = max |V − V_exact| over cells
 with V_exact ≤ 7 s outside the target (the mask staircase dominates both solvers' error).
@@ -20,7 +23,7 @@ with V_exact ≤ 7 s outside the target (the mask staircase dominates both solve
 Also times one realistic solve: a 750 × 1000 river-like raster (2 m cells, ~20 % water),
 V_shore horizon 600 s, a_shore 0.5 m/s, currents ~1 m/s, serial nogil kernel.
 
-Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--markdown FILE]
+Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--reps 5] [--hj-reps 3] [--markdown FILE]
 """
 
 from __future__ import annotations
@@ -93,7 +96,7 @@ def peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def worker_ours(n, parallel):
+def worker_ours(n, parallel, reps):
     from tasks.solve.mttr import DEFAULT_CFL, solve_phi, time_step
     from tasks.solve.signed_distance import signed_distance
 
@@ -105,14 +108,17 @@ def worker_ours(n, parallel):
     for _ in range(2):  # warm-up: numba cache, thread pool
         solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, band=band, parallel=parallel)
     base = rss_mb()
-    t0 = time.perf_counter()
-    V, steps = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, band=band, parallel=parallel)
-    wall = time.perf_counter() - t0
-    return {"wall": wall, "steps": steps, "err": max_error(V, X, Y, target), "mem": peak_mb() - base,
+    walls = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        V, steps = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, band=band, parallel=parallel)
+        walls.append(time.perf_counter() - t0)
+    return {"wall": float(np.median(walls)), "walls": walls, "steps": steps,
+            "err": max_error(V, X, Y, target), "mem": peak_mb() - base,
             "dt": time_step(u, v, S, (h, h), DEFAULT_CFL)}
 
 
-def worker_hj(n):
+def worker_hj(n, reps):
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -172,11 +178,13 @@ def worker_hj(n):
     x0 = jnp.asarray(phi0.T)  # hj indexes [ix, iy] (state order x, y)
     compiled = run.lower(x0).compile()
     base = rss_mb()
-    t0 = time.perf_counter()
-    V = np.asarray(compiled(x0).block_until_ready()).T
-    wall = time.perf_counter() - t0
-    return {"wall": wall, "steps": steps, "err": max_error(V, X, Y, target), "mem": peak_mb() - base,
-            "dt": dt}
+    walls = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        V = np.asarray(compiled(x0).block_until_ready()).T
+        walls.append(time.perf_counter() - t0)
+    return {"wall": float(np.median(walls)), "walls": walls, "steps": steps,
+            "err": max_error(V, X, Y, target), "mem": peak_mb() - base, "dt": dt}
 
 
 def river_raster(ny=750, nx=1000, h=2.0):
@@ -239,6 +247,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[201, 501, 1001])
     ap.add_argument("--markdown", type=Path, help="also write the table (markdown) to this file")
+    ap.add_argument("--reps", type=int, default=5, help="timed solves per size for ours (median reported)")
+    ap.add_argument("--hj-reps", type=int, default=3, help="timed solves per size for hj_reachability")
     ap.add_argument("--no-hj", action="store_true", help="skip hj_reachability")
     ap.add_argument("--no-river", action="store_true", help="skip the realistic river solve")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
@@ -248,32 +258,33 @@ def main():
         if kind == "river":
             res = worker_river()
         elif kind == "hj":
-            res = worker_hj(int(a.worker[1]))
+            res = worker_hj(int(a.worker[1]), int(a.worker[2]))
         else:
-            res = worker_ours(int(a.worker[1]), parallel=(kind == "ours"))
+            res = worker_ours(int(a.worker[1]), parallel=(kind == "ours"), reps=int(a.worker[2]))
         print(json.dumps(res))
         return
 
     use_hj = not a.no_hj and hj_available()
     rows = []
     for n in a.sizes:
-        res = {"ours (parallel)": run_worker(["ours", str(n)]),
-               "ours (serial nogil)": run_worker(["serial", str(n)])}
+        res = {"ours (parallel)": run_worker(["ours", str(n), str(a.reps)]),
+               "ours (serial nogil)": run_worker(["serial", str(n), str(a.reps)])}
         if use_hj:
-            res["hj_reachability 0.7.0"] = run_worker(["hj", str(n)])
+            res["hj_reachability 0.7.0"] = run_worker(["hj", str(n), str(a.hj_reps)])
         for name, r in res.items():
             if "error" in r:
-                rows.append(f"| {n}² | {name} | failed: {r['error']} | | | | |")
+                rows.append(f"| {n}² | {name} | failed: {r['error']} | | | | | |")
                 continue
             ns = r["wall"] / (n * n * r["steps"]) * 1e9
-            rows.append(f"| {n}² | {name} | {r['wall']:.2f} | {r['steps']} | {ns:.1f} | {r['err']:.4f} | {r['mem']:.0f} |")
+            spread = f"{min(r['walls']):.3f}–{max(r['walls']):.3f} ({len(r['walls'])})"
+            rows.append(f"| {n}² | {name} | {r['wall']:.3f} | {spread} | {r['steps']} | {ns:.1f} | {r['err']:.4f} | {r['mem']:.0f} |")
         ours = [r["wall"] for k, r in res.items() if k.startswith("ours") and "error" not in r]
         if use_hj and "error" not in res["hj_reachability 0.7.0"] and ours:
             sp = res["hj_reachability 0.7.0"]["wall"] / min(ours)
-            rows.append(f"| {n}² | speed-up, faster of ours vs hj | {sp:.1f}× | | | | |")
+            rows.append(f"| {n}² | speed-up (medians), faster of ours vs hj | {sp:.1f}× | | | | | |")
         print("\n".join(rows[-4:]), flush=True)
-    head = ["| grid | solver | wall (s) | RK3 steps | ns/cell/step | max err (s) | peak mem Δ (MB) |",
-            "|---|---|---|---|---|---|---|"]
+    head = ["| grid | solver | wall, median (s) | min–max (runs) | RK3 steps | ns/cell/step | max err (s) | peak mem Δ (MB) |",
+            "|---|---|---|---|---|---|---|---|"]
     table = "\n".join(head + rows)
     river = ""
     if not a.no_river:
@@ -296,10 +307,9 @@ def main():
         date = subprocess.run(["date", "-u"], capture_output=True, text=True).stdout.strip()
         text = (f"## Solver\n\nMachine: `{cpu}`, {os.cpu_count()} CPUs visible, Python {platform.python_version()}; "
                 f"date: {date}. Command: `.venv/bin/python benchmarks/solve.py --markdown {a.markdown}`.\n"
-                "Preliminary: other jobs shared the 2 cores during this run.\n\n"
                 "Problem and definitions: see the docstring of benchmarks/solve.py (WENO5 + TVD-RK3, LLF, "
                 "CFL 0.75, float64, disk target r = 10 m in 100 m × 100 m, w = (0.5, 0.2) m/s, s = 1 m/s, "
-                "horizon 8 s; ns/cell/step = wall / (n² × RK3 steps)).\n\n" + HJ_NOTE + "\n\n" + table + "\n\n"
+                "horizon 8 s; wall = median of the timed runs; ns/cell/step = wall / (n² × RK3 steps)).\n\n" + HJ_NOTE + "\n\n" + table + "\n\n"
                 + river + "\n")
         a.markdown.parent.mkdir(parents=True, exist_ok=True)
         a.markdown.write_text(text)

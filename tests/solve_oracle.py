@@ -48,9 +48,11 @@ def _weno3(v1, v2, v3):
     return (a0 * 0.5 * (3 * v2 - v1) + a1 * 0.5 * (v2 + v3)) / (a0 + a1)
 
 
-def _pick(a, b):
-    """ENO choice: smaller magnitude; a tie gives the mean (mirror-symmetric)."""
-    return np.where(np.abs(a) < np.abs(b), a, np.where(np.abs(b) < np.abs(a), b, 0.5 * (a + b)))
+def _pick(a, b, tie):
+    """ENO choice: smaller magnitude; magnitudes within ``tie`` give the mean (mirror-symmetric,
+    and the same choice whatever the rounding of a and b)."""
+    return np.where(np.abs(a) < np.abs(b) - tie, a,
+                    np.where(np.abs(b) < np.abs(a) - tie, b, 0.5 * (a + b)))
 
 
 def one_sided(scheme: int, a: np.ndarray, axis: int, h: float):
@@ -69,8 +71,9 @@ def one_sided(scheme: int, a: np.ndarray, axis: int, h: float):
         pm = _weno3(fm1 - fm2, f0 - fm1, fp1 - f0)
         pp = _weno3(fp2 - fp1, fp1 - f0, f0 - fm1)
     elif scheme == 2:
-        pm = (f0 - fm1) + 0.5 * _pick(f0 - 2 * fm1 + fm2, fp1 - 2 * f0 + fm1)
-        pp = (fp1 - f0) - 0.5 * _pick(fp1 - 2 * f0 + fm1, fp2 - 2 * fp1 + f0)
+        tie = 1e-13 * (np.abs(fm1) + np.abs(f0) + np.abs(fp1))
+        pm = (f0 - fm1) + 0.5 * _pick(f0 - 2 * fm1 + fm2, fp1 - 2 * f0 + fm1, tie)
+        pp = (fp1 - f0) - 0.5 * _pick(fp1 - 2 * f0 + fm1, fp2 - 2 * fp1 + f0, tie)
     else:
         pm, pp = f0 - fm1, fp1 - f0
     return pm * (1.0 / h), pp * (1.0 / h)  # same rounding as the kernel (ENO choices are discrete)

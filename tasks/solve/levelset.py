@@ -120,12 +120,14 @@ def _pair_w3(fm3, fm2, fm1, f0, fp1, fp2, fp3):
 
 
 @njit(cache=True, inline="always")
-def _smaller(a, b):
-    """The second difference of smaller magnitude (ENO choice); a tie |a| == |b| gives the mean,
-    so the choice is mirror-symmetric (a = −b gives 0)."""
-    if abs(a) < abs(b):
+def _smaller(a, b, tie):
+    """The second difference of smaller magnitude (ENO choice). Magnitudes within ``tie`` (m,
+    a few hundred ulps of φ) count as a tie and give the mean, so the choice is
+    mirror-symmetric (a = −b gives 0) and does not flip with the rounding of a and b (which
+    differs with multiply-add contraction: a flip changes the derivative by O(h))."""
+    if abs(a) < abs(b) - tie:
         return a
-    if abs(b) < abs(a):
+    if abs(b) < abs(a) - tie:
         return b
     return 0.5 * (a + b)
 
@@ -135,7 +137,8 @@ def _pair_e2(fm3, fm2, fm1, f0, fp1, fp2, fp3):
     a = f0 - 2.0 * fm1 + fm2
     b = fp1 - 2.0 * f0 + fm1
     c = fp2 - 2.0 * fp1 + f0
-    return (f0 - fm1) + 0.5 * _smaller(a, b), (fp1 - f0) - 0.5 * _smaller(b, c)
+    tie = 1e-13 * (abs(fm1) + abs(f0) + abs(fp1))
+    return (f0 - fm1) + 0.5 * _smaller(a, b, tie), (fp1 - f0) - 0.5 * _smaller(b, c, tie)
 
 
 @njit(cache=True, inline="always")
@@ -553,3 +556,107 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
             out_x1[m] = run_x1[r]
             m += 1
     return m, unreached, dmax
+
+
+# --- the time loop, compiled -------------------------------------------------------------------
+# At small grids (≈ 200², well under a millisecond per step) the interpreter's per-step work —
+# a handful of dispatcher calls with ~25 arguments each — cost several percent of a solve; here
+# a whole solve (or a slice of steps between progress-bar updates) is one call (measured: 8 µs
+# less per step). It lives in this file on purpose: numba's cache tracks the source file of the
+# cached function only, and these functions inline the kernels above, so a separate module
+# would keep stale machine code after an edit here.
+# State (owned by tasks.solve.mttr.solve_phi): ``bufs`` (3, ny+6, nx+6) padded φ buffers (m),
+# ``order`` their indices (base, scratch, scratch), ``runs`` (2, 3, cap) the active runs
+# (row, x0, x1) in ``runs[which]`` and spare space in the other half.
+
+@njit(inline="always")
+def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v,
+           s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0, sub_x1,
+           nchunk, max_steps):
+    """Up to ``max_steps`` RK steps of size min(dt_max, horizon − t) s. Returns
+    (t, steps, nrun, unreached, which, done): done when the horizon is reached, no run is
+    left, every active cell is reached, or a step reached no new cell and lowered φ nowhere
+    (by more than ``tol`` m)."""
+    done = False
+    for _ in range(max_steps):
+        if not (t < horizon and nrun > 0 and unreached > 0):
+            done = True
+            break
+        dt = min(dt_max, horizon - t)
+        before = unreached
+        r = runs[which]
+        sp = runs[1 - which]
+        p0 = bufs[order[0]]
+        p1 = bufs[order[1]]
+        p2 = bufs[order[2]]
+        if stages == 1:
+            src, dst, other, ca, cb = p0, p1, p2, 0.0, 1.0
+        elif stages == 2:
+            _stage(parallel, scheme, p0, p1, p0, 0.0, 1.0, g, has_g, u, v, s, inv_dx, inv_dy, dt,
+                   r, nrun, nchunk)
+            src, dst, other, ca, cb = p1, p2, p1, 0.5, 0.5
+        else:
+            _stage(parallel, scheme, p0, p1, p0, 0.0, 1.0, g, has_g, u, v, s, inv_dx, inv_dy, dt,
+                   r, nrun, nchunk)
+            _stage(parallel, scheme, p1, p2, p0, 0.75, 0.25, g, has_g, u, v, s, inv_dx, inv_dy, dt,
+                   r, nrun, nchunk)
+            src, dst, other, ca, cb = p2, p1, p2, 1.0 / 3.0, 2.0 / 3.0
+        if parallel:
+            unreached, ndec = final_stage_parallel(
+                scheme, src, dst, p0, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt, r[0], r[1],
+                r[2], nrun, nchunk, V, t, band, slot, cnt, sub_x0, sub_x1, tol)
+        else:
+            unreached, ndec = final_stage_serial(
+                scheme, src, dst, p0, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt, r[0], r[1],
+                r[2], nrun, nchunk, V, t, band, slot, cnt, sub_x0, sub_x1, tol)
+        nrun = compact_runs(p0, dst, other, r[0], r[1], r[2], nrun, slot, cnt, sub_x0,
+                                     sub_x1, sp[0], sp[1], sp[2])
+        which = 1 - which
+        # the new values become the base; the old base is scratch now
+        i_new = order[1] if stages != 2 else order[2]
+        i_other = order[2] if stages != 2 else order[1]
+        order[1] = order[0]
+        order[0] = i_new
+        order[2] = i_other
+        t = horizon if dt < dt_max else (steps + 1) * dt_max
+        steps += 1
+        if unreached == before and ndec == 0:
+            done = True
+            break
+    return t, steps, nrun, unreached, which, done
+
+
+@njit(inline="always")
+def _stage(parallel, scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt, r,
+           nrun, nchunk):
+    if parallel:
+        stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy,
+                                dt, r[0], r[1], r[2], nrun, nchunk)
+    else:
+        stage_serial(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy,
+                              dt, r[0], r[1], r[2], nrun, nchunk)
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def advance_serial(scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v, s,
+                   inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0,
+                   sub_x1, max_steps):
+    """:func:`_steps` with the serial ``nogil`` kernels (what concurrent dask threads run)."""
+    return _steps(False, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u,
+                  v, s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
+                  sub_x0, sub_x1, 1, max_steps)
+
+
+@njit(cache=True, error_model="numpy")
+def advance_parallel(scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v,
+                     s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
+                     sub_x0, sub_x1, nchunk, max_steps):
+    """:func:`_steps` with the prange kernels (``nchunk`` chunks, one interactive solve)."""
+    return _steps(True, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u,
+                  v, s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
+                  sub_x0, sub_x1, nchunk, max_steps)
+
+
+def empty_runs(cap: int) -> np.ndarray:
+    """(2, 3, cap) int32: two sets of runs (row, x0, x1), current and spare."""
+    return np.zeros((2, 3, cap), dtype=np.int32)

@@ -152,85 +152,49 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     dy, dx = spacing
     ny, nx = phi0.shape
     G = levelset.GHOST
-    phi = np.zeros((ny + 2 * G, nx + 2 * G))
-    phi[G:-G, G:-G] = phi0
-    bufs = [phi, phi.copy(), phi.copy()]
+    bufs = np.zeros((3, ny + 2 * G, nx + 2 * G))
+    bufs[0, G:-G, G:-G] = phi0
     has_g = g is not None
     g_arr = np.ascontiguousarray(g, dtype=np.float64) if has_g else np.zeros((1, 1))
     V = np.full((ny, nx), np.inf)
     V[phi0 < 0] = 0.0
     cap = ny * (nx // 2 + 1)  # most runs a row can split into, times rows
-    runs = [np.zeros(cap, dtype=np.int32) for _ in range(3)]
-    spare = [np.zeros(cap, dtype=np.int32) for _ in range(3)]
-    runs[0][:ny] = np.arange(ny)
-    runs[1][:ny] = 0
-    runs[2][:ny] = nx
+    runs = levelset.empty_runs(cap)
+    runs[0, 0, :ny] = np.arange(ny)
+    runs[0, 1, :ny] = 0
+    runs[0, 2, :ny] = nx
     # A zero-length "step" from phi0 to itself: freezes what is frozen from the start.
     nrun, unreached, _ = levelset.finish_step(bufs[0], bufs[0], bufs[1], g_arr, has_g, band, V, 0.0,
-                                              0.0, *runs, ny, *spare)
-    for b in bufs[1:]:
-        b[...] = bufs[0]
-    runs, spare = spare, runs
+                                              0.0, *runs[0], ny, *runs[1])
+    bufs[1] = bufs[0]
+    bufs[2] = bufs[0]
+    which = 1  # the current runs are runs[1]
+    order = np.array([0, 1, 2], dtype=np.int64)  # buffer indices: base, scratch, scratch
     dt_max = time_step(u, v, s, spacing, cfl)
-    inv_dx, inv_dy = 1.0 / dx, 1.0 / dy
-    kernel = levelset.stage_parallel if parallel else levelset.stage_serial
-    nchunk = numba.get_num_threads() if parallel else 1
-
-    final_kernel = levelset.final_stage_parallel if parallel else levelset.final_stage_serial
     slot = np.zeros(cap, dtype=np.int64)
     cnt = np.zeros(cap, dtype=np.int64)
-    sub = (np.zeros(cap, dtype=np.int32), np.zeros(cap, dtype=np.int32))
+    sub_x0 = np.zeros(cap, dtype=np.int32)
+    sub_x1 = np.zeros(cap, dtype=np.int32)
+    tol = 1e-12 * max(dx, dy)  # "φ did not change": no cell lowered by more than this (m)
+    nchunk = numba.get_num_threads() if parallel else 1
 
-    def stage(src, dst, base, ca, cb, dt):
-        kernel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s, inv_dx, inv_dy, dt,
-               runs[0], runs[1], runs[2], nrun, nchunk)
+    def run(t, steps, nrun, unreached, which, max_steps):
+        common = (scheme, stages, bufs, order, runs, which, nrun, unreached, g_arr, has_g, u, v, s,
+                  1.0 / dx, 1.0 / dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0,
+                  sub_x1)
+        if parallel:
+            return levelset.advance_parallel(*common, nchunk, max_steps)
+        return levelset.advance_serial(*common, max_steps)
 
-    def final_stage(src, dst, base, ca, cb, dt, t, other):
-        """Last stage fused with the step's bookkeeping (as levelset.finish_step)."""
-        unr, ndec = final_kernel(scheme, src, dst, base, ca, cb, g_arr, has_g, u, v, s, inv_dx,
-                                 inv_dy, dt, runs[0], runs[1], runs[2], nrun, nchunk, V, t, band,
-                                 slot, cnt, *sub, tol)
-        m = levelset.compact_runs(base, dst, other, runs[0], runs[1], runs[2], nrun, slot, cnt,
-                                  *sub, *spare)
-        return m, unr, ndec
+    if not progress:  # the whole solve in one compiled call
+        _, steps, *_ = run(0.0, 0, nrun, unreached, which, np.iinfo(np.int64).max)
+        return V, steps
+    from rich.progress import Progress
 
-    bar = None
-    if progress:
-        from rich.progress import Progress
-
-        bar = Progress(transient=True)
-        bar.start()
+    t, steps, done = 0.0, 0, False
+    with Progress(transient=True) as bar:
         task = bar.add_task("MTTR solve", total=horizon)
-    t = 0.0
-    steps = 0
-    tol = 1e-12 * max(dx, dy)
-    try:
-        while t < horizon and nrun > 0 and unreached > 0:
-            dt = min(dt_max, horizon - t)
-            before = unreached
-            p0, p1, p2 = bufs
-            if stages == 1:
-                new, other = p1, p2
-                res = final_stage(p0, p1, p0, 0.0, 1.0, dt, t, other)
-            elif stages == 2:
-                stage(p0, p1, p0, 0.0, 1.0, dt)
-                new, other = p2, p1
-                res = final_stage(p1, p2, p0, 0.5, 0.5, dt, t, other)
-            else:
-                stage(p0, p1, p0, 0.0, 1.0, dt)
-                stage(p1, p2, p0, 0.75, 0.25, dt)
-                new, other = p1, p2
-                res = final_stage(p2, p1, p0, 1.0 / 3.0, 2.0 / 3.0, dt, t, other)
-            nrun, unreached, ndec = res  # ndec: cells whose φ fell by more than tol
-            runs, spare = spare, runs
-            bufs = [new, p0, other]  # new values become the base; p0 is a free buffer now
-            t = horizon if dt < dt_max else (steps + 1) * dt_max
-            steps += 1
-            if bar is not None:
-                bar.update(task, completed=min(t, horizon))
-            if unreached == before and ndec == 0:
-                break
-    finally:
-        if bar is not None:
-            bar.stop()
+        while not done:  # slices of 16 steps between updates of the bar
+            t, steps, nrun, unreached, which, done = run(t, steps, nrun, unreached, which, 16)
+            bar.update(task, completed=min(t, horizon))
     return V, steps
