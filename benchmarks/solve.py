@@ -12,9 +12,11 @@ our cell centres, extrapolate-away-from-zero boundaries (hj's default, as ours).
 time comes from ``jax.lax.scan`` over ``hj.step`` with outer steps of 0.999·dt (one internal RK3
 step each) and linear interpolation of the first sign change, O(grid) carry.
 
-Each solver's worker process compiles and warms up, then times --reps (ours, default 5) or
---hj-reps (hj, default 3) identical solves; wall is their median (this machine is shared and
-noisy: single runs varied by 30 %), min–max is shown beside it.
+Each solver lives in its own worker process (compiled and warmed up first) and the driver runs
+--rounds rounds (default 5): a round times one solve of each solver, back to back, so that a
+burst of load from the machine's neighbours hits all of them alike (single runs here varied by
+30 %). wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
+the medians and the median (min–max) of the per-round ratios hj / faster of ours.
 ns/cell/step = median wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
 the target interior here). Peak memory = peak RSS of the worker process minus its RSS just
 before the solve (each solver runs in its own process). Error = max |V − V_exact| over cells
@@ -23,7 +25,7 @@ with V_exact ≤ 7 s outside the target (the mask staircase dominates both solve
 Also times one realistic solve: a 750 × 1000 river-like raster (2 m cells, ~20 % water),
 V_shore horizon 600 s, a_shore 0.5 m/s, currents ~1 m/s, serial nogil kernel.
 
-Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--reps 5] [--hj-reps 3] [--markdown FILE]
+Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--rounds 5] [--markdown FILE]
 """
 
 from __future__ import annotations
@@ -96,7 +98,8 @@ def peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def worker_ours(n, parallel, reps):
+def setup_ours(n, parallel):
+    """Compile and warm up; returns (one timed solve -> seconds, summary dict after the runs)."""
     from tasks.solve.mttr import DEFAULT_CFL, solve_phi, time_step
     from tasks.solve.signed_distance import signed_distance
 
@@ -108,17 +111,22 @@ def worker_ours(n, parallel, reps):
     for _ in range(2):  # warm-up: numba cache, thread pool
         solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, band=band, parallel=parallel)
     base = rss_mb()
-    walls = []
-    for _ in range(reps):
+    out = {}
+
+    def run():
         t0 = time.perf_counter()
-        V, steps = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, band=band, parallel=parallel)
-        walls.append(time.perf_counter() - t0)
-    return {"wall": float(np.median(walls)), "walls": walls, "steps": steps,
-            "err": max_error(V, X, Y, target), "mem": peak_mb() - base,
-            "dt": time_step(u, v, S, (h, h), DEFAULT_CFL)}
+        out["V"], out["steps"] = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, band=band,
+                                           parallel=parallel)
+        return time.perf_counter() - t0
+
+    def summary():
+        return {"steps": out["steps"], "err": max_error(out["V"], X, Y, target),
+                "mem": peak_mb() - base, "dt": dt}
+
+    return run, summary
 
 
-def worker_hj(n, reps):
+def setup_hj(n):
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -178,13 +186,18 @@ def worker_hj(n, reps):
     x0 = jnp.asarray(phi0.T)  # hj indexes [ix, iy] (state order x, y)
     compiled = run.lower(x0).compile()
     base = rss_mb()
-    walls = []
-    for _ in range(reps):
+    out = {}
+
+    def run_once():
         t0 = time.perf_counter()
-        V = np.asarray(compiled(x0).block_until_ready()).T
-        walls.append(time.perf_counter() - t0)
-    return {"wall": float(np.median(walls)), "walls": walls, "steps": steps,
-            "err": max_error(V, X, Y, target), "mem": peak_mb() - base, "dt": dt}
+        out["V"] = np.asarray(compiled(x0).block_until_ready()).T
+        return time.perf_counter() - t0
+
+    def summary():
+        return {"steps": steps, "err": max_error(out["V"], X, Y, target), "mem": peak_mb() - base,
+                "dt": dt}
+
+    return run_once, summary
 
 
 def river_raster(ny=750, nx=1000, h=2.0):
@@ -225,11 +238,66 @@ def worker_river():
 
 
 def run_worker(args):
+    """One-shot worker (the river solve): run it, return its JSON line."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", *args]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=3600)
     if out.returncode != 0:
         return {"error": (out.stderr or out.stdout).strip().splitlines()[-1:]}
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def serve(kind, n):
+    """Persistent worker: set up, say "ready", then time one solve per "run" line on stdin;
+    "done" prints the summary (steps, error, peak memory) and exits."""
+    run, summary = setup_hj(n) if kind == "hj" else setup_ours(n, parallel=(kind == "ours"))
+    print(json.dumps({"ready": True}), flush=True)
+    for line in sys.stdin:
+        if line.strip() == "run":
+            print(json.dumps({"wall": run()}), flush=True)
+        else:
+            print(json.dumps(summary()), flush=True)
+            return
+
+
+class Worker:
+    """A solver in its own process (own numba/jax state, own peak-memory count), driven round
+    by round so that every solver's k-th run happens next to the others' k-th run."""
+
+    def __init__(self, kind, n):
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", kind, str(n)]
+        self.p = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                  cwd=ROOT)
+        self.walls = []
+        self.error = None
+        self._read()
+
+    def _read(self):
+        line = self.p.stdout.readline()
+        if not line:
+            self.error = f"worker exited with {self.p.wait()}"
+            return None
+        return json.loads(line)
+
+    def ask(self, word):
+        if self.error:
+            return None
+        self.p.stdin.write(word + "\n")
+        self.p.stdin.flush()
+        return self._read()
+
+    def run(self):
+        r = self.ask("run")
+        if r is not None:
+            self.walls.append(r["wall"])
+            return r["wall"]
+        return None
+
+    def finish(self):
+        r = self.ask("done")
+        self.p.wait()
+        if r is None:
+            return {"error": self.error}
+        return {"wall": float(np.median(self.walls)), "walls": self.walls, **r}
 
 
 def hj_available():
@@ -247,30 +315,32 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[201, 501, 1001])
     ap.add_argument("--markdown", type=Path, help="also write the table (markdown) to this file")
-    ap.add_argument("--reps", type=int, default=5, help="timed solves per size for ours (median reported)")
-    ap.add_argument("--hj-reps", type=int, default=3, help="timed solves per size for hj_reachability")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="timed rounds per size; a round runs each solver once, back to back")
     ap.add_argument("--no-hj", action="store_true", help="skip hj_reachability")
     ap.add_argument("--no-river", action="store_true", help="skip the realistic river solve")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
-        kind = a.worker[0]
-        if kind == "river":
-            res = worker_river()
-        elif kind == "hj":
-            res = worker_hj(int(a.worker[1]), int(a.worker[2]))
+        if a.worker[0] == "river":
+            print(json.dumps(worker_river()))
         else:
-            res = worker_ours(int(a.worker[1]), parallel=(kind == "ours"), reps=int(a.worker[2]))
-        print(json.dumps(res))
+            serve(a.worker[0], int(a.worker[1]))
         return
 
     use_hj = not a.no_hj and hj_available()
     rows = []
     for n in a.sizes:
-        res = {"ours (parallel)": run_worker(["ours", str(n), str(a.reps)]),
-               "ours (serial nogil)": run_worker(["serial", str(n), str(a.reps)])}
+        workers = {"ours (parallel)": Worker("ours", n), "ours (serial nogil)": Worker("serial", n)}
         if use_hj:
-            res["hj_reachability 0.7.0"] = run_worker(["hj", str(n), str(a.hj_reps)])
+            workers["hj_reachability 0.7.0"] = Worker("hj", n)
+        ratios = []  # per round: hj / faster of ours, runs taken back to back
+        for _ in range(a.rounds):
+            walls = {k: w.run() for k, w in workers.items()}
+            ours_r = [t for k, t in walls.items() if k.startswith("ours") and t is not None]
+            if use_hj and walls.get("hj_reachability 0.7.0") is not None and ours_r:
+                ratios.append(walls["hj_reachability 0.7.0"] / min(ours_r))
+        res = {k: w.finish() for k, w in workers.items()}
         for name, r in res.items():
             if "error" in r:
                 rows.append(f"| {n}² | {name} | failed: {r['error']} | | | | | |")
@@ -281,7 +351,9 @@ def main():
         ours = [r["wall"] for k, r in res.items() if k.startswith("ours") and "error" not in r]
         if use_hj and "error" not in res["hj_reachability 0.7.0"] and ours:
             sp = res["hj_reachability 0.7.0"]["wall"] / min(ours)
-            rows.append(f"| {n}² | speed-up (medians), faster of ours vs hj | {sp:.1f}× | | | | | |")
+            rr = f"{np.median(ratios):.1f}× ({min(ratios):.1f}–{max(ratios):.1f})" if ratios else "–"
+            rows.append(f"| {n}² | speed-up vs hj: of the medians {sp:.1f}×; per round, median (min–max) "
+                        f"{rr} | | | | | | |")
         print("\n".join(rows[-4:]), flush=True)
     head = ["| grid | solver | wall, median (s) | min–max (runs) | RK3 steps | ns/cell/step | max err (s) | peak mem Δ (MB) |",
             "|---|---|---|---|---|---|---|---|"]

@@ -19,9 +19,11 @@ Reproducibility: one kernel with one thread count gives bit-identical results. W
 serial and parallel kernels, or different thread counts, may differ in the last bits (about
 1e-14 s): LLVM contracts multiply-adds (``fastmath`` "contract", worth ~10 %) differently in
 vectorised and scalar code, and a recomputed y evaluation takes the other path. The daily flow
-always uses the serial kernel, so its policies are byte-identical run to run. The last RK stage of a step also does
-the step's bookkeeping (crossing times, counts, the next runs; :func:`compact_runs` gathers
-them), which :func:`finish_step` does as a separate pass.
+always uses the serial kernel, so its policies are byte-identical run to run.
+
+The last RK stage of a step also does the step's bookkeeping (crossing times, counts, the next
+runs; :func:`compact_runs` gathers them), which :func:`finish_step` does as a separate pass.
+The time loop itself is compiled too (:func:`advance_serial`, :func:`advance_parallel`).
 
 Scheme codes: 1 first-order upwind, 2 ENO2, 3 WENO3, 5 WENO5 (Osher & Fedkiw §3.4, ε relative).
 """
@@ -569,6 +571,7 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 # ``order`` their indices (base, scratch, scratch), ``runs`` (2, 3, cap) the active runs
 # (row, x0, x1) in ``runs[which]`` and spare space in the other half.
 
+
 @njit(inline="always")
 def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v,
            s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0, sub_x1,
@@ -609,8 +612,8 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
             unreached, ndec = final_stage_serial(
                 scheme, src, dst, p0, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt, r[0], r[1],
                 r[2], nrun, nchunk, V, t, band, slot, cnt, sub_x0, sub_x1, tol)
-        nrun = compact_runs(p0, dst, other, r[0], r[1], r[2], nrun, slot, cnt, sub_x0,
-                                     sub_x1, sp[0], sp[1], sp[2])
+        nrun = compact_runs(p0, dst, other, r[0], r[1], r[2], nrun, slot, cnt, sub_x0, sub_x1,
+                            sp[0], sp[1], sp[2])
         which = 1 - which
         # the new values become the base; the old base is scratch now
         i_new = order[1] if stages != 2 else order[2]
@@ -630,11 +633,11 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
 def _stage(parallel, scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt, r,
            nrun, nchunk):
     if parallel:
-        stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy,
-                                dt, r[0], r[1], r[2], nrun, nchunk)
+        stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt,
+                       r[0], r[1], r[2], nrun, nchunk)
     else:
-        stage_serial(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy,
-                              dt, r[0], r[1], r[2], nrun, nchunk)
+        stage_serial(scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, inv_dy, dt,
+                     r[0], r[1], r[2], nrun, nchunk)
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
