@@ -15,7 +15,8 @@ step each) and linear interpolation of the first sign change, O(grid) carry.
 Each solver lives in its own worker process (compiled and warmed up first) and the driver runs
 --rounds rounds (default 5): a round times one solve of each solver, back to back, so that a
 burst of load from the machine's neighbours hits all of them alike (single runs here varied by
-30 %). wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
+30 %), with a 1 s pause before each run so that no solver's idle-spinning threads overlap the
+next one's run. wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
 the medians and the median (min–max) of the per-round ratios hj / faster of ours.
 ns/cell/step = median wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
 the target interior here). Peak memory = peak RSS of the worker process minus its RSS just
@@ -45,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 L, R, W, S, HORIZON = 100.0, 10.0, (0.5, 0.2), 1.0, 8.0
+SETTLE_S = 1.0  # pause before each timed run (OpenMP and XLA threads spin for a while after work)
 HJ_NOTE = (
     "What ran for hj_reachability 0.7.0 (jax CPU, `jax_enable_x64`): a custom `hj.Dynamics` with "
     "H(p) = p·w − s|p| and `partial_max_magnitudes` = |w| + s; `SolverSettings.with_accuracy(\"very_high\", "
@@ -286,6 +288,7 @@ class Worker:
         return self._read()
 
     def run(self):
+        time.sleep(SETTLE_S)  # let the previous solver's spinning worker threads go idle
         r = self.ask("run")
         if r is not None:
             self.walls.append(r["wall"])
