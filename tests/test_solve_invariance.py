@@ -104,3 +104,20 @@ def test_serial_and_parallel_kernels_agree_for_any_thread_count(accuracy):
                 assert np.array_equal(par, serial), n
     finally:
         numba.set_num_threads(threads)
+
+
+def test_progress_bar_slices_give_the_same_solve():
+    """With a progress bar the compiled loop runs 16 steps per call; the state carried between
+    calls (buffers, runs, time, counts) must make that identical to one call for the whole solve."""
+    from tasks.solve.mttr import solve_phi
+    from tasks.solve.signed_distance import signed_distance
+
+    target, u, v = _problem()
+    phi0 = signed_distance(target, (1.0, 1.0))
+    for parallel in (False, True):
+        whole, n_whole = solve_phi(phi0, None, u, v, 1.0, (1.0, 1.0), 60.0, 5, 3, band=20.0,
+                                   parallel=parallel, progress=False)
+        sliced, n_sliced = solve_phi(phi0, None, u, v, 1.0, (1.0, 1.0), 60.0, 5, 3, band=20.0,
+                                     parallel=parallel, progress=True)
+        assert n_whole == n_sliced > 16  # several slices
+        assert np.array_equal(whole, sliced)
