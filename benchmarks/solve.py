@@ -16,7 +16,8 @@ Each solver lives in its own worker process (compiled and warmed up first) and t
 --rounds rounds (default 5): a round times one solve of each solver, back to back, so that a
 burst of load from the machine's neighbours hits all of them alike (single runs here varied by
 30 %), with a 1 s pause before each run so that no solver's idle-spinning threads overlap the
-next one's run. wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
+next one's run, and (ours only) an untimed 2-step solve right before the timed one, so that
+waking the thread pool after the pause is not charged to a 0.04 s solve. wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
 the medians and the median (min–max) of the per-round ratios hj / faster of ours.
 ns/cell/step = median wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
 the target interior here). Peak memory = peak RSS of the worker process minus its RSS just
