@@ -40,36 +40,9 @@ _U1, _U2, _U3 = np.uint64(1), np.uint64(2), np.uint64(3)
 
 
 @njit(cache=True, inline="always")
-def _weno5(v1, v2, v3, v4, v5):
-    """Jiang–Peng WENO5 from the five differences v1..v5 (unscaled), ε = 1e-6·max v_k².
-
-    The normalised weights α_k / Σα with α_k = d_k / q_k, q_k = (S_k + ε)², are written over
-    the common denominator q1·q2·q3, so one WENO costs one division instead of four (the
-    products stay far from under/overflow for φ differences between 1e-30 m and 1e6 m; all
-    differences zero gives 0/0, caught by the select). Equal to the textbook form in real
-    arithmetic; tests/solve_oracle.py uses the textbook form.
-    """
-    p1 = v1 * (1.0 / 3.0) - v2 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
-    p2 = v2 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v4 * (1.0 / 3.0)
-    p3 = v3 * (1.0 / 3.0) + v4 * (5.0 / 6.0) - v5 * (1.0 / 6.0)
-    s1 = (13.0 / 12.0) * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
-    s2 = (13.0 / 12.0) * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
-    s3 = (13.0 / 12.0) * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
-    eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5)
-    q1 = (s1 + eps) ** 2
-    q2 = (s2 + eps) ** 2
-    q3 = (s3 + eps) ** 2
-    a1 = 0.1 * q2 * q3
-    a2 = 0.6 * q1 * q3
-    a3 = 0.3 * q1 * q2
-    den = a1 + a2 + a3
-    return (a1 * p1 + a2 * p2 + a3 * p3) / (den if den > 0.0 else 1.0)
-
-
-@njit(cache=True, inline="always")
 def _weno3(v1, v2, v3):
     """Third-order WENO (two 2-point stencils, linear weights 1/3, 2/3), ε = 1e-6·max v_k²,
-    weights over a common denominator as in :func:`_weno5`."""
+    weights over a common denominator as in :func:`_weno5_both`."""
     eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3)
     q0 = ((v2 - v1) ** 2 + eps) ** 2
     q1 = ((v3 - v2) ** 2 + eps) ** 2
@@ -81,10 +54,15 @@ def _weno3(v1, v2, v3):
 
 @njit(cache=True, inline="always")
 def _weno5_both(v1, v2, v3, v4, v5):
-    """(WENO5 of v1..v5, WENO5 of v5..v1) sharing smoothness indicators and ε.
+    """(WENO5 of v1..v5, WENO5 of v5..v1) sharing smoothness indicators and ε: Jiang–Peng
+    WENO5 from five differences (unscaled), ε = 1e-6·max v_k².
 
-    Along x, p⁻ at cell k and p⁺ at cell k−1 use the same five differences in opposite order,
-    so one evaluation serves both (S1 and S3 swap roles)."""
+    p⁻ at cell k and p⁺ at cell k−1 use the same five differences in opposite order, so one
+    evaluation serves both (S1 and S3 swap roles). The normalised weights α_k / Σα with
+    α_k = d_k / q_k, q_k = (S_k + ε)², are written over the common denominator q1·q2·q3, so
+    each WENO costs one division instead of four (the products stay far from under/overflow
+    for φ differences between 1e-30 m and 1e6 m; all differences zero gives 0/0, caught by the
+    select). Equal to the textbook form in real arithmetic; tests/solve_oracle.py uses that."""
     s1 = (13.0 / 12.0) * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
     s2 = (13.0 / 12.0) * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
     s3 = (13.0 / 12.0) * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
@@ -108,12 +86,6 @@ def _weno5_both(v1, v2, v3, v4, v5):
     den = b1 + b2 + b3
     rev = (b1 * r1 + b2 * r2 + b3 * r3) / (den if den > 0.0 else 1.0)
     return fwd, rev
-
-
-@njit(cache=True, inline="always")
-def _pair_w5(fm3, fm2, fm1, f0, fp1, fp2, fp3):
-    return (_weno5(fm2 - fm3, fm1 - fm2, f0 - fm1, fp1 - f0, fp2 - fp1),
-            _weno5(fp3 - fp2, fp2 - fp1, fp1 - f0, f0 - fm1, fm1 - fm2))
 
 
 @njit(cache=True, inline="always")
@@ -164,32 +136,11 @@ def _update(pxm, pxp, pym, pyp, inv_dx, inv_dy, wxv, wyv, s, old, cur, ca, cb, d
 
 @njit(cache=True, inline="always")
 def _row(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, inv_dx, inv_dy, dt, iy, x0, x1):
-    """One stage on the run of active cells ix in [x0, x1) of row iy (one branch-free loop
-    per scheme so that LLVM can vectorise it)."""
+    """One stage on the run of active cells ix in [x0, x1) of row iy, schemes 1–3 (one
+    branch-free loop per scheme so that LLVM can vectorise it; WENO5 is :func:`_row5`)."""
     j = np.uint64(iy + GHOST)
     uy = np.uint64(iy)
-    if scheme == 5:
-        # x: one shared evaluation per interface k in [x0, x1] gives p⁻(k) and p⁺(k − 1)
-        m = x1 - x0 + 1
-        fx = np.empty(m)
-        rx = np.empty(m)
-        for k in range(m):
-            i = np.uint64(x0 + k + GHOST)
-            f, r = _weno5_both(src[j, i - _U2] - src[j, i - _U3], src[j, i - _U1] - src[j, i - _U2],
-                               src[j, i] - src[j, i - _U1], src[j, i + _U1] - src[j, i],
-                               src[j, i + _U2] - src[j, i + _U1])
-            fx[k] = f
-            rx[k] = r
-        for k in range(m - 1):
-            ix = x0 + k
-            i = np.uint64(ix + GHOST)
-            ux = np.uint64(ix)
-            pym, pyp = _pair_w5(src[j - _U3, i], src[j - _U2, i], src[j - _U1, i], src[j, i],
-                                src[j + _U1, i], src[j + _U2, i], src[j + _U3, i])
-            new = _update(fx[k], rx[k + 1], pym, pyp, inv_dx, inv_dy, wx[uy, ux], wy[uy, ux], s,
-                          base[j, i], src[j, i], ca, cb, dt)
-            dst[j, i] = max(new, g[uy, ux]) if has_g else new
-    elif scheme == 3:
+    if scheme == 3:
         for ix in range(x0, x1):
             i = np.uint64(ix + GHOST)
             ux = np.uint64(ix)
