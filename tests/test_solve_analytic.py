@@ -159,13 +159,15 @@ def test_error_per_accuracy_and_observed_order():
 
 @pytest.mark.parametrize("accuracy", ["medium", "very_high"])
 def test_narrow_band_does_not_change_result(accuracy):
-    """Freezing cells 20 cells behind the front (the default) vs freezing nothing."""
+    """The default narrow band (cells 20 cells behind the front freeze, φ0 clamped 32–64 cells
+    ahead of it) vs updating every cell of the unclamped problem."""
     X, Y, h = centres(200)
     c, r, w, s = (50.0, 50.0), 10.0, (0.5, 0.2), 1.0
     target = np.hypot(X - c[0], Y - c[1]) <= r
     flow = (np.full(X.shape, w[0]), np.full(X.shape, w[1]))
     Vb = mttr(target, flow, spacing=h, control=s, horizon=60, accuracy=accuracy)
-    Vf = mttr(target, flow, spacing=h, control=s, horizon=60, accuracy=accuracy, band=None)
+    Vf = mttr(target, flow, spacing=h, control=s, horizon=60, accuracy=accuracy, band=None,
+              ahead=None)
     assert (np.isfinite(Vb) == np.isfinite(Vf)).all()
     f = np.isfinite(Vf)
     diff = np.abs(Vb[f] - Vf[f]).max()
@@ -177,6 +179,10 @@ def test_narrow_band_does_not_change_result(accuracy):
     Vn = mttr(target, flow, spacing=h, control=s, horizon=60, accuracy=accuracy, band=2)
     g = np.isfinite(Vn) & f
     assert np.abs(Vn[g] - Vf[g]).max() > 0.05
+    # ... and so does a clamp too close ahead of the front (10 cells → C = 8 m = 16 cells)
+    Va = mttr(target, flow, spacing=h, control=s, horizon=60, accuracy=accuracy, band=None,
+              ahead=10)
+    assert np.abs(Va[f] - Vf[f]).max() > 1e-7
 
 
 def test_rectangular_cells_and_flow_direction():

@@ -8,14 +8,14 @@ from hypothesis import given, settings, strategies as st
 
 from solve_oracle import oracle_solve
 from tasks.solve import mttr
-from tasks.solve.mttr import ACCURACY, solve_phi
+from tasks.solve.mttr import ACCURACY, ahead_level, clamp_ahead, solve_phi
 from tasks.solve.signed_distance import signed_distance
 
 
 @st.composite
 def problems(draw):
-    ny = draw(st.integers(5, 14))
-    nx = draw(st.integers(5, 14))
+    ny = draw(st.integers(5, 32))
+    nx = draw(st.integers(5, 32))
     seed = draw(st.integers(0, 2**31 - 1))
     rng = np.random.default_rng(seed)
     target = rng.random((ny, nx)) < draw(st.floats(0.03, 0.3))
@@ -34,7 +34,12 @@ def problems(draw):
     acc = draw(st.sampled_from(sorted(ACCURACY)))
     band = draw(st.sampled_from([np.inf, 2.0, 5.0]))
     horizon = draw(st.floats(1.0, 30.0))
-    return target, avoid, (dy, dx), u, v, s, acc, band, horizon
+    # clamp level ahead of the front (tasks.solve.mttr.clamp_ahead): None or 2–8 cells, so that
+    # tiles of these small grids go dormant and wake up during the solve
+    flat = draw(st.sampled_from([None, 2.0, 4.0, 8.0]))
+    if flat is not None:
+        flat = ahead_level((dy, dx), flat)
+    return target, avoid, (dy, dx), u, v, s, acc, band, horizon, flat
 
 
 def _compare(Va, Vb):
@@ -47,17 +52,20 @@ def _compare(Va, Vb):
 @settings(max_examples=60, deadline=None)
 @given(problems())
 def test_kernel_equals_oracle(p):
-    target, avoid, spacing, u, v, s, acc, band, horizon = p
+    target, avoid, spacing, u, v, s, acc, band, horizon, flat = p
     phi0 = signed_distance(target, spacing)
     g = None
     if avoid is not None and avoid.any():
         g = -signed_distance(avoid, spacing)
         phi0 = np.maximum(phi0, g)
+    if flat is not None:  # the oracle updates every cell of the clamped problem
+        phi0, g = clamp_ahead(phi0, g, flat)
     scheme, stages = ACCURACY[acc]
     band_m = band * max(spacing)
     Vo, no = oracle_solve(phi0, g, u, v, s, spacing, horizon, scheme, stages, band=band_m)
     for parallel in (False, True):
-        Vk, nk = solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, band=band_m, parallel=parallel)
+        Vk, nk = solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, band=band_m,
+                           flat=np.inf if flat is None else flat, parallel=parallel)
         assert nk == no
         _compare(Vo, Vk)
 

@@ -511,6 +511,139 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
     return m, unreached, dmax
 
 
+# --- the narrow band ahead of the front: dormant tiles -----------------------------------------
+# tasks.solve.mttr clamps φ0 (and g) at a power of two ``flat`` = C some 32–64 cells ahead of the
+# front. Where a cell and everything within one step's reach (3 stages × 3 cells) is exactly C,
+# the step leaves it at exactly C (all differences vanish, so Ĥ = 0, and a·C + b·C rounds to C
+# for the RK weights because C is a power of two). Such cells are skipped without changing a bit
+# of the result: the grid is cut into TILE × TILE tiles, a tile is *hot* once any of its cells is
+# below C (monotone: φ only decreases), *awake* when it or one of its 8 neighbours is hot, and
+# only awake tiles are in the runs. TILE ≥ 9, so a dormant tile's cells see only cells at C for a
+# whole step. The solver checks the awake, not yet hot tiles after every step and rebuilds the
+# runs of the tile rows where a tile woke up. With flat = inf every tile is hot from the start.
+
+TILE = 9
+
+
+@njit(cache=True, inline="always")
+def _is_frozen(p, g, has_g, band, iy, ix):
+    return (p < -band) or (has_g and p == g[iy, ix])
+
+
+@njit(cache=True, nogil=True)
+def tiles_init(base, g, has_g, band, flat, hot, awake, free):
+    """Fill hot / awake (uint8 [ty, tx]) and free (non-frozen cells per tile) from the padded
+    initial φ ``base`` (m); returns the number of non-frozen cells in dormant tiles."""
+    nty, ntx = hot.shape
+    ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
+    hot[:] = 0
+    awake[:] = 0
+    free[:] = 0
+    for iy in range(ny):
+        ty = iy // TILE
+        for ix in range(nx):
+            p = base[iy + GHOST, ix + GHOST]
+            tx = ix // TILE
+            if p < flat:
+                hot[ty, tx] = 1
+            if not _is_frozen(p, g, has_g, band, iy, ix):
+                free[ty, tx] += 1
+    asleep = 0
+    for ty in range(nty):
+        for tx in range(ntx):
+            for a in range(max(0, ty - 1), min(nty, ty + 2)):
+                for b in range(max(0, tx - 1), min(ntx, tx + 2)):
+                    if hot[a, b]:
+                        awake[ty, tx] = 1
+            if not awake[ty, tx]:
+                asleep += free[ty, tx]
+    return asleep
+
+
+@njit(cache=True, nogil=True)
+def _wake(base, flat, hot, awake, free, dirty):
+    """After a step: mark awake tiles that now hold a cell below ``flat`` hot and wake their
+    neighbours (their tile rows become ``dirty``). Returns (tiles woken, their free cells)."""
+    nty, ntx = hot.shape
+    ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
+    for ty in range(nty):
+        for tx in range(ntx):
+            if awake[ty, tx] and not hot[ty, tx]:
+                found = False
+                for iy in range(ty * TILE, min(ny, ty * TILE + TILE)):
+                    for ix in range(tx * TILE, min(nx, tx * TILE + TILE)):
+                        if base[iy + GHOST, ix + GHOST] < flat:
+                            found = True
+                if found:
+                    hot[ty, tx] = 2  # new: wake the neighbours below
+    woken = 0
+    freed = 0
+    for ty in range(nty):
+        for tx in range(ntx):
+            if hot[ty, tx] == 2:
+                hot[ty, tx] = 1
+                for a in range(max(0, ty - 1), min(nty, ty + 2)):
+                    for b in range(max(0, tx - 1), min(ntx, tx + 2)):
+                        if not awake[a, b]:
+                            awake[a, b] = 1
+                            dirty[a] = 1
+                            woken += 1
+                            freed += free[a, b]
+    return woken, freed
+
+
+@njit(cache=True, nogil=True)
+def rebuild_runs(base, g, has_g, band, awake, dirty, in_y, in_x0, in_x1, nin, out_y, out_x0,
+                 out_x1):
+    """Runs (row order) of the non-frozen cells of awake tiles: copied from in_* for clean tile
+    rows, rebuilt from the padded base φ for ``dirty`` ones (cleared here). Returns their count."""
+    nty, ntx = awake.shape
+    ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
+    r = 0
+    m = 0
+    for ty in range(nty):
+        y_end = min(ny, ty * TILE + TILE)
+        if not dirty[ty]:
+            while r < nin and in_y[r] < y_end:
+                out_y[m] = in_y[r]
+                out_x0[m] = in_x0[r]
+                out_x1[m] = in_x1[r]
+                m += 1
+                r += 1
+            continue
+        dirty[ty] = 0
+        while r < nin and in_y[r] < y_end:
+            r += 1
+        for iy in range(ty * TILE, y_end):
+            start = -1
+            for tx in range(ntx):
+                x_end = min(nx, tx * TILE + TILE)
+                if not awake[ty, tx]:
+                    if start >= 0:
+                        out_y[m] = iy
+                        out_x0[m] = start
+                        out_x1[m] = tx * TILE
+                        m += 1
+                        start = -1
+                    continue
+                for ix in range(tx * TILE, x_end):
+                    if _is_frozen(base[iy + GHOST, ix + GHOST], g, has_g, band, iy, ix):
+                        if start >= 0:
+                            out_y[m] = iy
+                            out_x0[m] = start
+                            out_x1[m] = ix
+                            m += 1
+                            start = -1
+                    elif start < 0:
+                        start = ix
+            if start >= 0:
+                out_y[m] = iy
+                out_x0[m] = start
+                out_x1[m] = nx
+                m += 1
+    return m
+
+
 # --- the time loop, compiled -------------------------------------------------------------------
 # At small grids (≈ 200², well under a millisecond per step) the interpreter's per-step work —
 # a handful of dispatcher calls with ~25 arguments each — cost several percent of a solve; here
@@ -526,11 +659,15 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 @njit(inline="always")
 def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v,
            s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0, sub_x1,
-           nchunk, max_steps):
+           tiles, nchunk, max_steps):
     """Up to ``max_steps`` RK steps of size min(dt_max, horizon − t) s. Returns
     (t, steps, nrun, unreached, which, done): done when the horizon is reached, no run is
-    left, every active cell is reached, or a step reached no new cell and lowered φ nowhere
-    (by more than ``tol`` m)."""
+    left, every cell that can still change is reached, or a step reached no new cell and
+    lowered φ nowhere (by more than ``tol`` m). ``unreached`` counts the cells of dormant tiles
+    too (``asleep[0]`` of them). tiles = (flat, hot, awake, free, dirty, asleep), see
+    :func:`tiles_init` (one tuple: CPython passes calls of more than 30 arguments as *args,
+    which numba cannot inline)."""
+    flat, hot, awake, free, dirty, asleep = tiles
     done = False
     for _ in range(max_steps):
         if not (t < horizon and nrun > 0 and unreached > 0):
@@ -566,6 +703,16 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
         nrun = compact_runs(p0, dst, other, r[0], r[1], r[2], nrun, slot, cnt, sub_x0, sub_x1,
                             sp[0], sp[1], sp[2])
         which = 1 - which
+        if asleep[0] > 0:  # dormant tiles left: wake those the front's neighbourhood reaches
+            woken, freed = _wake(dst, flat, hot, awake, free, dirty)
+            if woken > 0:
+                asleep[0] -= freed
+                ra = runs[which]
+                rb = runs[1 - which]
+                nrun = rebuild_runs(dst, g, has_g, band, awake, dirty, ra[0], ra[1], ra[2], nrun,
+                                    rb[0], rb[1], rb[2])
+                which = 1 - which
+        unreached += asleep[0]
         # the new values become the base; the old base is scratch now
         i_new = order[1] if stages != 2 else order[2]
         i_other = order[2] if stages != 2 else order[1]
@@ -594,21 +741,21 @@ def _stage(parallel, scheme, src, dst, base, ca, cb, g, has_g, u, v, s, inv_dx, 
 @njit(nogil=True, cache=True, error_model="numpy")
 def advance_serial(scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v, s,
                    inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0,
-                   sub_x1, max_steps):
+                   sub_x1, tiles, max_steps):
     """:func:`_steps` with the serial ``nogil`` kernels (what concurrent dask threads run)."""
     return _steps(False, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u,
                   v, s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
-                  sub_x0, sub_x1, 1, max_steps)
+                  sub_x0, sub_x1, tiles, 1, max_steps)
 
 
 @njit(cache=True, error_model="numpy")
 def advance_parallel(scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u, v,
                      s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
-                     sub_x0, sub_x1, nchunk, max_steps):
+                     sub_x0, sub_x1, tiles, nchunk, max_steps):
     """:func:`_steps` with the prange kernels (``nchunk`` chunks, one interactive solve)."""
     return _steps(True, scheme, stages, bufs, order, runs, which, nrun, unreached, g, has_g, u,
                   v, s, inv_dx, inv_dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt,
-                  sub_x0, sub_x1, nchunk, max_steps)
+                  sub_x0, sub_x1, tiles, nchunk, max_steps)
 
 
 def empty_runs(cap: int) -> np.ndarray:

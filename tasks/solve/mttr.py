@@ -8,8 +8,11 @@ of φ, no time history.
 
 Work is spent only on *active* cells. A cell leaves the active list for good when it is held by
 the avoid constraint (φ == g; exact) or lies more than ``band`` cells behind the front
-(φ < −band·max(dx, dy)); the band is wide enough that V changes by far less than the scheme's
-error (tests/test_solve_mttr.py measures it against ``band=None``, which freezes nothing).
+(φ < −band·max(dx, dy)). Ahead of the front, φ0 is clamped at a level C ``ahead`` cells or more
+away (:func:`clamp_ahead`), and cells whose neighbourhood is still exactly C are skipped (exact
+for the clamped problem). Both bands are wide enough that V changes by far less than the
+scheme's error (tests/test_solve_analytic.py measures it against ``band=None, ahead=None``,
+which updates every cell).
 The solve stops at the horizon, when no active cell is left unreached (V cannot change any
 more; exact), or when a step reaches no new cell and changes φ nowhere.
 """
@@ -32,6 +35,7 @@ ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's wi
     "very_high": (5, 3),
 }
 DEFAULT_BAND_CELLS = 20.0
+DEFAULT_AHEAD_CELLS = 40.0
 DEFAULT_CFL = 0.75
 
 
@@ -105,7 +109,7 @@ def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, ac
 
 def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None,
          accuracy="high", parallel=True, progress=None, cfl=DEFAULT_CFL,
-         band=DEFAULT_BAND_CELLS) -> np.ndarray:
+         band=DEFAULT_BAND_CELLS, ahead=DEFAULT_AHEAD_CELLS) -> np.ndarray:
     """Minimum time (s) to reach ``target`` with propulsion ``control`` against ``disturbance``.
 
     target: bool ``[iy, ix]`` (y increases with the row index); flow: (u, v) m/s, u toward +x
@@ -116,7 +120,9 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     (upwind1+Euler, ENO2+RK2, WENO3+RK3, WENO5+RK3). parallel: numba prange kernel for one
     interactive solve; ``False`` gives the serial ``nogil`` kernel that concurrent threads must
     use. progress: rich bar on a TTY unless False. band: cells behind the front still updated
-    (None = all). Returns float64 seconds: 0 in the target, inf where not reached by ``horizon``.
+    (None = all). ahead: cells ahead of the front that are updated (at least; φ0 is clamped at
+    :func:`ahead_level`; None = no clamp, every cell is updated). Returns float64 seconds: 0 in
+    the target, inf where not reached by ``horizon``.
     """
     target, u, v, (dy, dx), s, horizon, avoid = check_inputs(
         target, flow, spacing, control, disturbance, horizon, avoid, accuracy)
@@ -124,17 +130,53 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
         raise ValueError(f"cfl must be in (0, 1], got {cfl}")
     if band is not None and not band > 0:
         raise ValueError(f"band must be positive (cells) or None, got {band}")
+    if ahead is not None and not (math.isfinite(ahead) and ahead >= 10):
+        raise ValueError(f"ahead must be at least 10 (cells) or None, got {ahead}")
     phi0 = signed_distance(target, (dy, dx))
     g = None
     if avoid is not None:
         g = -signed_distance(avoid, (dy, dx))
         phi0 = np.maximum(phi0, g)
     band_m = np.inf if band is None else float(band) * max(dx, dy)
+    flat = np.inf
+    if ahead is not None:
+        flat = ahead_level((dy, dx), ahead)
+        phi0, g = clamp_ahead(phi0, g, flat)
     scheme, stages = ACCURACY[accuracy]
     show = progress is not False and sys.stderr.isatty()
     V, _ = solve_phi(phi0, g, u, v, s, (dy, dx), horizon, scheme, stages, cfl=cfl, band=band_m,
-                     parallel=parallel, progress=show)
+                     flat=flat, parallel=parallel, progress=show)
     return V
+
+
+def ahead_level(spacing, cells=DEFAULT_AHEAD_CELLS) -> float:
+    """The level C (m) at which φ0 is clamped: the smallest 2^k or 1.5·2^k at or above ``cells``
+    cells (so 1 to 1.5 times that far ahead of the front). Of that form because the RK stages
+    then keep C exact — a·C + b·C rounds to C for the weights (0, 1), (1/2, 1/2), (3/4, 1/4),
+    (1/3, 2/3), with or without a fused multiply-add — which lets the solver skip flat cells."""
+    dy, dx = spacing
+    want = cells * max(dx, dy)
+    k = math.floor(math.log2(want))
+    for c in (2.0 ** k, 1.5 * 2.0 ** k, 2.0 ** (k + 1)):
+        if c >= want:
+            return float(c)
+    raise AssertionError("unreachable")  # 2^(k+1) > want by the choice of k
+
+
+def clamp_ahead(phi0, g, flat):
+    """(min(φ0, C), min(g, C)): the narrow band ahead of the front.
+
+    For this Hamiltonian (degree one in p) and min(0, ·), every level set of φ moves on its
+    own, so a nondecreasing function of φ0 has the same zero level set at every time; the clamp
+    only changes how the scheme sees the far field. The scheme smears the kink at C, and that
+    reaches back to the front: measured over ~270 steps, max |ΔV| is 1e-5 s with C 32 cells
+    ahead, 2e-7 s at 40 cells, 2e-8 s at 48, 2e-12 s at 64 (the default is ≥ 40 cells;
+    tests/test_solve_ahead.py and test_solve_analytic.py bound it). In exchange the solver
+    skips every cell that is still flat at C."""
+    phi0 = np.minimum(phi0, flat)
+    if g is not None:
+        g = np.minimum(g, flat)
+    return phi0, g
 
 
 def time_step(u, v, s, spacing, cfl) -> float:
@@ -145,10 +187,12 @@ def time_step(u, v, s, spacing, cfl) -> float:
 
 
 def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT_CFL,
-              band=np.inf, parallel=True, progress=False):
+              band=np.inf, flat=np.inf, parallel=True, progress=False):
     """Run the scheme from initial data ``phi0`` (m) with optional avoid constraint ``g``
     (φ ≥ g, m). Returns (V seconds, number of steps). This is the kernel path the NumPy
-    oracle in tests/solve_oracle.py reproduces."""
+    oracle in tests/solve_oracle.py reproduces. ``flat`` (m): the value phi0 and g are clamped
+    at (a power of two, see :func:`clamp_ahead`); cells whose neighbourhood is all at ``flat``
+    are skipped, which changes no bit of V (levelset.tiles_init). inf: nothing is skipped."""
     dy, dx = spacing
     ny, nx = phi0.shape
     G = levelset.GHOST
@@ -168,7 +212,15 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
                                               0.0, *runs[0], ny, *runs[1])
     bufs[1] = bufs[0]
     bufs[2] = bufs[0]
-    which = 1  # the current runs are runs[1]
+    tile_shape = (-(-ny // levelset.TILE), -(-nx // levelset.TILE))
+    hot = np.zeros(tile_shape, dtype=np.uint8)
+    awake = np.zeros(tile_shape, dtype=np.uint8)
+    free = np.zeros(tile_shape, dtype=np.int64)
+    dirty = np.ones(tile_shape[0], dtype=np.uint8)
+    asleep = np.array([levelset.tiles_init(bufs[0], g_arr, has_g, band, flat, hot, awake, free)])
+    nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band, awake, dirty, *runs[1], nrun,
+                                 *runs[0])
+    which = 0  # the current runs are runs[0]
     order = np.array([0, 1, 2], dtype=np.int64)  # buffer indices: base, scratch, scratch
     dt_max = time_step(u, v, s, spacing, cfl)
     slot = np.zeros(cap, dtype=np.int64)
@@ -181,7 +233,7 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     def run(t, steps, nrun, unreached, which, max_steps):
         common = (scheme, stages, bufs, order, runs, which, nrun, unreached, g_arr, has_g, u, v, s,
                   1.0 / dx, 1.0 / dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0,
-                  sub_x1)
+                  sub_x1, (float(flat), hot, awake, free, dirty, asleep))
         if parallel:
             return levelset.advance_parallel(*common, nchunk, max_steps)
         return levelset.advance_serial(*common, max_steps)
