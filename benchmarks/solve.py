@@ -19,8 +19,12 @@ burst of load from the machine's neighbours hits all of them alike (single runs 
 next one's run, and (ours only) an untimed 2-step solve right before the timed one, so that
 waking the thread pool after the pause is not charged to a 0.04 s solve. wall is the median over rounds, min–max beside it; the speed-up row gives the ratio of
 the medians and the median (min–max) of the per-round ratios hj / faster of ours.
-ns/cell/step = median wall / (cells × RK3 steps), over all n² cells (our active-cell list skips only
-the target interior here). Peak memory = peak RSS of the worker process minus its RSS just
+Ours runs twice: "full grid" updates every cell outside the frozen band (20 cells behind the
+front; here that skips little more than the target interior), so it compares the kernels;
+"narrow band" is what ``tasks.solve.mttr`` does by default: φ0 also clamped ≥ 40 cells ahead of
+the front (tasks.solve.mttr.clamp_ahead) and the cells still flat at the clamp skipped (exact for
+the clamped problem); its "max ΔV" column is max |V_band − V_full| over reached cells.
+ns/cell/step = median wall / (n² cells × RK3 steps), over all n² cells for every solver. Peak memory = peak RSS of the worker process minus its RSS just
 before the solve (each solver runs in its own process). Error = max |V − V_exact| over cells
 with V_exact ≤ 7 s outside the target (the mask staircase dominates both solvers' error).
 
@@ -58,7 +62,10 @@ HJ_NOTE = (
     "linearly in the scan carry (O(grid)); jit-compiled ahead of the timed call (`lower().compile()`). "
     "Ours: `tasks.solve.mttr.solve_phi` with the WENO5 + TVD-RK3 kernel (accuracy \"very_high\"), "
     "parallel = numba prange over rows (2 threads), serial = the nogil kernel; two warm-up calls "
-    "first. The error column is max |V − exact| (the mask staircase dominates it); both solvers agree to the digits shown."
+    "first. \"Full grid\" updates every cell outside the frozen band 20 cells behind the front (the kernels "
+    "compared); \"narrow band\" also clamps φ0 at `ahead_level(h, 40)` and skips the cells still flat there, as "
+    "`tasks.solve.mttr.mttr` does by default; its ΔV column is the change against the full grid. "
+    "The error column is max |V − exact| (the mask staircase dominates it); all solvers agree to the digits shown."
 )
 
 
@@ -101,33 +108,45 @@ def peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def setup_ours(n, parallel):
-    """Compile and warm up; returns (one timed solve -> seconds, summary dict after the runs)."""
-    from tasks.solve.mttr import DEFAULT_CFL, solve_phi, time_step
+def setup_ours(n, parallel, ahead):
+    """Compile and warm up; returns (one timed solve -> seconds, summary dict after the runs).
+    ahead: False = every cell outside the frozen band is updated (the kernel on the full grid);
+    True = the default narrow band ahead of the front too (φ0 clamped ≥ 40 cells ahead)."""
+    from tasks.solve.mttr import (DEFAULT_AHEAD_CELLS, DEFAULT_CFL, ahead_level, clamp_ahead,
+                                  solve_phi, time_step)
     from tasks.solve.signed_distance import signed_distance
 
     X, Y, h, target = problem(n)
     u, v = np.full(X.shape, W[0]), np.full(X.shape, W[1])
-    phi0 = signed_distance(target, (h, h))
+    phi_full = signed_distance(target, (h, h))
+    flat = ahead_level((h, h), DEFAULT_AHEAD_CELLS) if ahead else np.inf
+    phi0 = clamp_ahead(phi_full, None, flat)[0] if ahead else phi_full
     band = 20.0 * h
     dt = time_step(u, v, S, (h, h), DEFAULT_CFL)
+    kw = dict(band=band, flat=flat, parallel=parallel)
     for _ in range(2):  # warm-up: numba cache, thread pool
-        solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, band=band, parallel=parallel)
+        solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, **kw)
     base = rss_mb()
     out = {}
 
     def run():
         # untimed 2-step solve first: wakes the thread pool (asleep after the settle pause) so
         # that a 0.04 s solve is not charged the wake-up; hj's runs are long enough not to care
-        solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, band=band, parallel=parallel)
+        solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, **kw)
         t0 = time.perf_counter()
-        out["V"], out["steps"] = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, band=band,
-                                           parallel=parallel)
+        out["V"], out["steps"] = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, **kw)
         return time.perf_counter() - t0
 
     def summary():
-        return {"steps": out["steps"], "err": max_error(out["V"], X, Y, target),
-                "mem": peak_mb() - base, "dt": dt}
+        res = {"steps": out["steps"], "err": max_error(out["V"], X, Y, target),
+               "mem": peak_mb() - base, "dt": dt}
+        if ahead:  # what the clamp changes: max |ΔV| against the full-grid solve
+            Vf, _ = solve_phi(phi_full, None, u, v, S, (h, h), HORIZON, 5, 3, band=band,
+                              parallel=parallel)
+            f = np.isfinite(Vf)
+            same = bool((np.isfinite(out["V"]) == f).all())
+            res["dV"] = float(np.abs(out["V"][f] - Vf[f]).max()) if same else float("inf")
+        return res
 
     return run, summary
 
@@ -255,7 +274,10 @@ def run_worker(args):
 def serve(kind, n):
     """Persistent worker: set up, say "ready", then time one solve per "run" line on stdin;
     "done" prints the summary (steps, error, peak memory) and exits."""
-    run, summary = setup_hj(n) if kind == "hj" else setup_ours(n, parallel=(kind == "ours"))
+    if kind == "hj":
+        run, summary = setup_hj(n)
+    else:
+        run, summary = setup_ours(n, parallel=kind.startswith("ours"), ahead=kind.endswith("band"))
     print(json.dumps({"ready": True}), flush=True)
     for line in sys.stdin:
         if line.strip() == "run":
@@ -318,6 +340,9 @@ def hj_available():
     return True
 
 
+HJ = "hj_reachability 0.7.0"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="*", default=[201, 501, 1001])
@@ -338,32 +363,44 @@ def main():
     use_hj = not a.no_hj and hj_available()
     rows = []
     for n in a.sizes:
-        workers = {"ours (parallel)": Worker("ours", n), "ours (serial nogil)": Worker("serial", n)}
+        workers = {"ours, full grid (parallel)": Worker("ours", n),
+                   "ours, full grid (serial nogil)": Worker("serial", n),
+                   "ours, narrow band (parallel)": Worker("ours-band", n),
+                   "ours, narrow band (serial nogil)": Worker("serial-band", n)}
         if use_hj:
-            workers["hj_reachability 0.7.0"] = Worker("hj", n)
-        ratios = []  # per round: hj / faster of ours, runs taken back to back
+            workers[HJ] = Worker("hj", n)
+        groups = {"full grid": [k for k in workers if "full" in k],
+                  "narrow band": [k for k in workers if "band" in k]}
+        ratios = {g: [] for g in groups}  # per round: hj / faster of ours, runs back to back
         for _ in range(a.rounds):
             walls = {k: w.run() for k, w in workers.items()}
-            ours_r = [t for k, t in walls.items() if k.startswith("ours") and t is not None]
-            if use_hj and walls.get("hj_reachability 0.7.0") is not None and ours_r:
-                ratios.append(walls["hj_reachability 0.7.0"] / min(ours_r))
+            for g, names in groups.items():
+                ours_r = [walls[k] for k in names if walls[k] is not None]
+                if use_hj and walls.get(HJ) is not None and ours_r:
+                    ratios[g].append(walls[HJ] / min(ours_r))
         res = {k: w.finish() for k, w in workers.items()}
+        first = len(rows)
         for name, r in res.items():
             if "error" in r:
-                rows.append(f"| {n}² | {name} | failed: {r['error']} | | | | | |")
+                rows.append(f"| {n}² | {name} | failed: {r['error']} | | | | | | |")
                 continue
             ns = r["wall"] / (n * n * r["steps"]) * 1e9
             spread = f"{min(r['walls']):.3f}–{max(r['walls']):.3f} ({len(r['walls'])})"
-            rows.append(f"| {n}² | {name} | {r['wall']:.3f} | {spread} | {r['steps']} | {ns:.1f} | {r['err']:.4f} | {r['mem']:.0f} |")
-        ours = [r["wall"] for k, r in res.items() if k.startswith("ours") and "error" not in r]
-        if use_hj and "error" not in res["hj_reachability 0.7.0"] and ours:
-            sp = res["hj_reachability 0.7.0"]["wall"] / min(ours)
-            rr = f"{np.median(ratios):.1f}× ({min(ratios):.1f}–{max(ratios):.1f})" if ratios else "–"
-            rows.append(f"| {n}² | speed-up vs hj: of the medians {sp:.1f}×; per round, median (min–max) "
-                        f"{rr} | | | | | | |")
-        print("\n".join(rows[-4:]), flush=True)
-    head = ["| grid | solver | wall, median (s) | min–max (runs) | RK3 steps | ns/cell/step | max err (s) | peak mem Δ (MB) |",
-            "|---|---|---|---|---|---|---|---|"]
+            dv = f"{r['dV']:.1e}" if "dV" in r else "–"
+            rows.append(f"| {n}² | {name} | {r['wall']:.3f} | {spread} | {r['steps']} | {ns:.1f} | {r['err']:.4f} | {dv} | {r['mem']:.0f} |")
+        if use_hj and "error" not in res[HJ]:
+            parts = []
+            for g, names in groups.items():
+                ours = [res[k]["wall"] for k in names if "error" not in res[k]]
+                if ours and ratios[g]:
+                    rr = ratios[g]
+                    parts.append(f"{g} {res[HJ]['wall'] / min(ours):.1f}× (per round {np.median(rr):.1f}×, "
+                                 f"{min(rr):.1f}–{max(rr):.1f})")
+            rows.append(f"| {n}² | **speed-up vs hj** (ratio of medians; per-round median, min–max): "
+                        f"{'; '.join(parts)} | | | | | | | |")
+        print("\n".join(rows[first:]), flush=True)
+    head = ["| grid | solver | wall, median (s) | min–max (runs) | RK3 steps | ns/cell/step | max err (s) | max ΔV vs full grid (s) | peak mem Δ (MB) |",
+            "|---|---|---|---|---|---|---|---|---|"]
     table = "\n".join(head + rows)
     river = ""
     if not a.no_river:
