@@ -21,8 +21,8 @@ waking the thread pool after the pause is not charged to a 0.04 s solve. wall is
 the medians and the median (min–max) of the per-round ratios hj / faster of ours.
 Ours runs twice: "full grid" updates every cell outside the frozen band (20 cells behind the
 front; here that skips little more than the target interior), so it compares the kernels;
-"narrow band" is what ``tasks.solve.mttr`` does by default: φ0 also clamped ≥ 40 cells ahead of
-the front (tasks.solve.mttr.clamp_ahead) and the cells still flat at the clamp skipped (exact for
+"narrow band" is what ``tasks.solve.mttr`` does by default: φ0 also clamped ahead of the front,
+ahead_cells(steps) = 31 / 36 / 39 cells here (tasks.solve.mttr.clamp_ahead) and the cells still flat at the clamp skipped (exact for
 the clamped problem); its "max ΔV" column is max |V_band − V_full| over reached cells.
 ns/cell/step = median wall / (n² cells × RK3 steps), over all n² cells for every solver. Peak memory = peak RSS of the worker process minus its RSS just
 before the solve (each solver runs in its own process). Error = max |V − V_exact| over cells
@@ -63,7 +63,7 @@ HJ_NOTE = (
     "Ours: `tasks.solve.mttr.solve_phi` with the WENO5 + TVD-RK3 kernel (accuracy \"very_high\"), "
     "parallel = numba prange over rows (2 threads), serial = the nogil kernel; two warm-up calls "
     "first. \"Full grid\" updates every cell outside the frozen band 20 cells behind the front (the kernels "
-    "compared); \"narrow band\" also clamps φ0 at `ahead_level(h, 40)` and skips the cells still flat there, as "
+    "compared); \"narrow band\" also clamps φ0 at `ahead_level(h, ahead_cells(steps))` and skips the cells still flat there, as "
     "`tasks.solve.mttr.mttr` does by default; its ΔV column is the change against the full grid. "
     "The error column is max |V − exact| (the mask staircase dominates it); all solvers agree to the digits shown."
 )
@@ -111,18 +111,19 @@ def peak_mb():
 def setup_ours(n, parallel, ahead):
     """Compile and warm up; returns (one timed solve -> seconds, summary dict after the runs).
     ahead: False = every cell outside the frozen band is updated (the kernel on the full grid);
-    True = the default narrow band ahead of the front too (φ0 clamped ≥ 40 cells ahead)."""
-    from tasks.solve.mttr import (DEFAULT_AHEAD_CELLS, DEFAULT_CFL, ahead_level, clamp_ahead,
-                                  solve_phi, time_step)
+    True = the default narrow band ahead of the front too (φ0 clamped ahead_cells(steps) ahead)."""
+    from tasks.solve.mttr import (DEFAULT_CFL, ahead_cells, ahead_level, clamp_ahead, solve_phi,
+                                  time_step)
     from tasks.solve.signed_distance import signed_distance
 
     X, Y, h, target = problem(n)
     u, v = np.full(X.shape, W[0]), np.full(X.shape, W[1])
     phi_full = signed_distance(target, (h, h))
-    flat = ahead_level((h, h), DEFAULT_AHEAD_CELLS) if ahead else np.inf
-    phi0 = clamp_ahead(phi_full, None, flat)[0] if ahead else phi_full
     band = 20.0 * h
     dt = time_step(u, v, S, (h, h), DEFAULT_CFL)
+    # as mttr(ahead="auto"): the clamp distance grows with the step count
+    flat = ahead_level((h, h), ahead_cells(int(np.ceil(HORIZON / dt)))) if ahead else np.inf
+    phi0 = clamp_ahead(phi_full, None, flat)[0] if ahead else phi_full
     kw = dict(band=band, flat=flat, parallel=parallel)
     for _ in range(2):  # warm-up: numba cache, thread pool
         solve_phi(phi0, None, u, v, S, (h, h), 2 * dt, 5, 3, **kw)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from tasks.solve import levelset, mttr
-from tasks.solve.mttr import ACCURACY, ahead_level, clamp_ahead, solve_phi
+from tasks.solve.mttr import ACCURACY, ahead_level, clamp_ahead, kept_exact, solve_phi
 from tasks.solve.signed_distance import signed_distance
 
 
@@ -63,17 +63,20 @@ def test_skipping_flat_cells_is_exact(accuracy):
             assert np.array_equal(Vs, Vf)
 
 
-def test_clamp_level_is_far_enough_ahead_and_kept_exact_by_the_rk_stages():
-    seen = set()
+def test_clamp_level_is_just_far_enough_ahead_and_kept_exact_by_the_rk_stages():
+    from fractions import Fraction
+
     for spacing in ((1.0, 0.8), (0.1, 0.1), (0.3, 2.5), (7.0, 7.0), (0.2, 0.2), (0.4975, 0.4975)):
-        for cells in (10, 40, 48):
+        for cells in (10, 31.3, 40, 48):
             C = ahead_level(spacing, cells)
-            assert cells * max(spacing) <= C < 1.5 * cells * max(spacing) + 1e-12
-            m, _ = np.frexp(C)
-            seen.add(float(m))
+            want = cells * max(spacing)
+            assert want <= C <= 1.016 * want
             for a, b in ((0.0, 1.0), (0.75, 0.25), (1.0 / 3.0, 2.0 / 3.0), (0.5, 0.5)):
                 assert a * C + b * C == C  # the RK stages keep flat cells exactly flat
-    assert seen == {0.5, 0.75}  # C = 2^k or 1.5·2^k
+                assert float(Fraction(a) * Fraction(C) + Fraction(b * C)) == C  # fma(a, C, b·C)
+    # the check can fail: many values are not kept exact by (1/3, 2/3)
+    bad = [c for c in np.linspace(1.0, 2.0, 101) if not kept_exact(float(c))]
+    assert len(bad) > 20 and not kept_exact(1.05)
 
 
 def test_ahead_changes_v_far_less_than_the_scheme_error_with_avoid():

@@ -8,6 +8,6 @@ whenever the numerics change). Arrays are ``[iy, ix]`` with y increasing with th
 from tasks.solve.bearing import bearing
 from tasks.solve.mttr import mttr
 
-SOLVER_VERSION = "mttr-1.2"  # 1.2: ENO2 near-ties; 512-bit vectors (last-bit changes)
+SOLVER_VERSION = "mttr-1.3"  # 1.3: narrow band ahead (φ0 clamped ≥ 40 cells ahead; ΔV ≲ 2e-7 s)
 
 __all__ = ["mttr", "bearing", "SOLVER_VERSION"]

@@ -35,7 +35,6 @@ ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's wi
     "very_high": (5, 3),
 }
 DEFAULT_BAND_CELLS = 20.0
-DEFAULT_AHEAD_CELLS = 40.0
 DEFAULT_CFL = 0.75
 
 
@@ -109,7 +108,7 @@ def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, ac
 
 def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None,
          accuracy="high", parallel=True, progress=None, cfl=DEFAULT_CFL,
-         band=DEFAULT_BAND_CELLS, ahead=DEFAULT_AHEAD_CELLS) -> np.ndarray:
+         band=DEFAULT_BAND_CELLS, ahead="auto") -> np.ndarray:
     """Minimum time (s) to reach ``target`` with propulsion ``control`` against ``disturbance``.
 
     target: bool ``[iy, ix]`` (y increases with the row index); flow: (u, v) m/s, u toward +x
@@ -121,8 +120,9 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     interactive solve; ``False`` gives the serial ``nogil`` kernel that concurrent threads must
     use. progress: rich bar on a TTY unless False. band: cells behind the front still updated
     (None = all). ahead: cells ahead of the front that are updated (at least; φ0 is clamped at
-    :func:`ahead_level`; None = no clamp, every cell is updated). Returns float64 seconds: 0 in
-    the target, inf where not reached by ``horizon``.
+    :func:`ahead_level`): "auto" = :func:`ahead_cells` of the solve's step count, a number ≥ 10,
+    or None = no clamp, every cell is updated. Returns float64 seconds: 0 in the target, inf
+    where not reached by ``horizon``.
     """
     target, u, v, (dy, dx), s, horizon, avoid = check_inputs(
         target, flow, spacing, control, disturbance, horizon, avoid, accuracy)
@@ -130,8 +130,9 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
         raise ValueError(f"cfl must be in (0, 1], got {cfl}")
     if band is not None and not band > 0:
         raise ValueError(f"band must be positive (cells) or None, got {band}")
-    if ahead is not None and not (math.isfinite(ahead) and ahead >= 10):
-        raise ValueError(f"ahead must be at least 10 (cells) or None, got {ahead}")
+    if not (ahead is None or ahead == "auto" or (isinstance(ahead, (int, float))
+                                                and math.isfinite(ahead) and ahead >= 10)):
+        raise ValueError(f'ahead must be "auto", a number of cells >= 10, or None, got {ahead!r}')
     phi0 = signed_distance(target, (dy, dx))
     g = None
     if avoid is not None:
@@ -140,6 +141,9 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     band_m = np.inf if band is None else float(band) * max(dx, dy)
     flat = np.inf
     if ahead is not None:
+        if ahead == "auto":
+            steps = math.ceil(horizon / time_step(u, v, s, (dy, dx), cfl))
+            ahead = ahead_cells(steps)
         flat = ahead_level((dy, dx), ahead)
         phi0, g = clamp_ahead(phi0, g, flat)
     scheme, stages = ACCURACY[accuracy]
@@ -149,18 +153,48 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     return V
 
 
-def ahead_level(spacing, cells=DEFAULT_AHEAD_CELLS) -> float:
-    """The level C (m) at which φ0 is clamped: the smallest 2^k or 1.5·2^k at or above ``cells``
-    cells (so 1 to 1.5 times that far ahead of the front). Of that form because the RK stages
-    then keep C exact — a·C + b·C rounds to C for the weights (0, 1), (1/2, 1/2), (3/4, 1/4),
-    (1/3, 2/3), with or without a fused multiply-add — which lets the solver skip flat cells."""
+def ahead_cells(steps: int) -> float:
+    """Cells between the front and the clamp level for a solve of ``steps`` RK steps:
+    max(24, 8.4 + 5.45·ln steps) — 31 cells at 58 steps, 39 at 270, 46 at 1000.
+
+    A fit, not a bound: the clamp's effect on V decays exponentially with the distance (about
+    ×0.58 per cell) and grows with the step count; with this rule the measured max |ΔV| stays
+    at 1e-6 s or below, against scheme errors of 0.1 s (see :func:`clamp_ahead`)."""
+    return max(24.0, 8.4 + 5.45 * math.log(max(int(steps), 1)))
+
+
+def ahead_level(spacing, cells) -> float:
+    """The level C (m) at which φ0 is clamped: the smallest j/64·2^k (64 ≤ j ≤ 128) at or above
+    ``cells`` cells (so within 1.6 % of it) that the RK stages keep exact — a·C + b·C rounds
+    to C for the weights (0, 1), (1/2, 1/2), (3/4, 1/4), (1/3, 2/3), with or without a fused
+    multiply-add (:func:`kept_exact`) — which is what lets the solver skip flat cells."""
     dy, dx = spacing
     want = cells * max(dx, dy)
     k = math.floor(math.log2(want))
-    for c in (2.0 ** k, 1.5 * 2.0 ** k, 2.0 ** (k + 1)):
-        if c >= want:
-            return float(c)
-    raise AssertionError("unreachable")  # 2^(k+1) > want by the choice of k
+    for j in range(64, 129):
+        c = math.ldexp(j, k - 6)
+        if c >= want and kept_exact(c):
+            return c
+    raise AssertionError("unreachable: a power of two is always kept exact")
+
+
+_RK_WEIGHTS = ((0.0, 1.0), (0.5, 0.5), (0.75, 0.25), (1.0 / 3.0, 2.0 / 3.0))
+
+
+def kept_exact(c: float) -> bool:
+    """Whether a·c + b·c == c in float64 for every RK stage's weights (a, b), evaluated as
+    a·c + b·c, fma(a, c, b·c) or fma(b, c, a·c) (numba may contract either way); the fused forms
+    are emulated exactly with fractions (round once)."""
+    from fractions import Fraction
+
+    for a, b in _RK_WEIGHTS:
+        if a * c + b * c != c:
+            return False
+        if float(Fraction(a) * Fraction(c) + Fraction(b * c)) != c:
+            return False
+        if float(Fraction(b) * Fraction(c) + Fraction(a * c)) != c:
+            return False
+    return True
 
 
 def clamp_ahead(phi0, g, flat):
@@ -168,11 +202,23 @@ def clamp_ahead(phi0, g, flat):
 
     For this Hamiltonian (degree one in p) and min(0, ·), every level set of φ moves on its
     own, so a nondecreasing function of φ0 has the same zero level set at every time; the clamp
-    only changes how the scheme sees the far field. The scheme smears the kink at C, and that
-    reaches back to the front: measured over ~270 steps, max |ΔV| is 1e-5 s with C 32 cells
-    ahead, 2e-7 s at 40 cells, 2e-8 s at 48, 2e-12 s at 64 (the default is ≥ 40 cells;
-    tests/test_solve_ahead.py and test_solve_analytic.py bound it). In exchange the solver
-    skips every cell that is still flat at C."""
+    only changes how the scheme sees the far field. The scheme smears the kink at C, and a
+    little of that reaches back to the front. Measured max |ΔV| (s), WENO5 + RK3, as
+    "problem (steps): clamp distance in cells → ΔV":
+
+    - disk, w = (0.5, 0.2) m/s, s = 1 m/s, 201² (58): 16 → 4e-5, 32 → 5e-8, auto 31 → 9e-8
+    - the same at 501² (145): 20 → 1e-4, 40 → 3e-7, auto 36 → 1e-6
+    - the same at 1001² (289): 40 → 2e-8
+    - disk, w = (0.9, 0), 201² (234): 24 → 2e-5, 32 → 5e-7, auto 38 → 6e-8
+    - disk, w = (0.5, 0.2), 201², horizon 40 s (290): 32 → 9e-7, auto 39 → 7e-8
+    - swirl + island, 120 × 150 (267; largest at the west edge): 32 → 1e-5, auto 39 → 3e-7,
+      48 → 2e-8, 64 → 2e-12
+    - disk, w = (1.5, 0), underactuated, 501² (468): 32 → 1e-6, auto 42 → 3e-8
+    - disk, w = (0.9, 0), 501² (582): 32 → 1e-6, auto 43 → 1e-8
+    - river 375 × 500, 4 m cells, horizon 600 s (512): 24 → 4e-4, 32 → 0, auto 42 → 0
+
+    In exchange the solver skips every cell that is still flat at C; tests/test_solve_ahead.py
+    and test_solve_analytic.py bound the change."""
     phi0 = np.minimum(phi0, flat)
     if g is not None:
         g = np.minimum(g, flat)
