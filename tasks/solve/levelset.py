@@ -24,6 +24,8 @@ always uses the serial kernel, so its policies are byte-identical run to run.
 The last RK stage of a step also does the step's bookkeeping (crossing times, counts, the next
 runs; :func:`compact_runs` gathers them), which :func:`finish_step` does as a separate pass.
 The time loop itself is compiled too (:func:`advance_serial`, :func:`advance_parallel`).
+Ahead of the front, cells still flat at the clamp level of tasks.solve.mttr.clamp_ahead sit in
+dormant tiles outside the runs (:func:`tiles_init`, :func:`rebuild_runs`): exact, see there.
 
 Scheme codes: 1 first-order upwind, 2 ENO2, 3 WENO3, 5 WENO5 (Osher & Fedkiw §3.4, ε relative).
 """
