@@ -97,10 +97,20 @@ def test_ahead_changes_v_far_less_than_the_scheme_error_with_avoid():
     assert np.abs(V32[f] - Vn[f]).max() > 1e-6
 
 
-@pytest.mark.parametrize("ahead", [0, 5, -3, float("nan"), float("inf")])
+@pytest.mark.parametrize("ahead", [0, 5, -3, float("nan"), float("inf"), True, "far"])
 def test_bad_ahead_is_named(ahead):
     target = np.zeros((8, 8), bool)
     target[3:5, 3:5] = True
     flow = (np.zeros((8, 8)), np.zeros((8, 8)))
     with pytest.raises(ValueError, match="ahead"):
         mttr(target, flow, spacing=1.0, control=1.0, horizon=5.0, ahead=ahead)
+
+
+def test_solve_phi_refuses_unclamped_data_or_an_inexact_level():
+    phi0, g, u, v, spacing = _problem()
+    flat = ahead_level(spacing, 14)
+    pc, gc = clamp_ahead(phi0, g, flat)
+    with pytest.raises(ValueError, match="clamped"):
+        solve_phi(phi0, gc, u, v, 0.9, spacing, 5.0, 5, 3, flat=flat)
+    with pytest.raises(ValueError, match="clamp level"):
+        solve_phi(np.minimum(pc, 10.5), gc, u, v, 0.9, spacing, 5.0, 5, 3, flat=10.5 * 1.05)

@@ -20,6 +20,7 @@ more; exact), or when a step reaches no new cell and changes φ nowhere.
 from __future__ import annotations
 
 import math
+import numbers
 import sys
 
 import numba
@@ -130,8 +131,9 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
         raise ValueError(f"cfl must be in (0, 1], got {cfl}")
     if band is not None and not band > 0:
         raise ValueError(f"band must be positive (cells) or None, got {band}")
-    if not (ahead is None or ahead == "auto" or (isinstance(ahead, (int, float))
-                                                and math.isfinite(ahead) and ahead >= 10)):
+    if not (ahead is None or (isinstance(ahead, str) and ahead == "auto")
+            or (isinstance(ahead, numbers.Real) and not isinstance(ahead, bool)
+                and math.isfinite(ahead) and ahead >= 10)):
         raise ValueError(f'ahead must be "auto", a number of cells >= 10, or None, got {ahead!r}')
     phi0 = signed_distance(target, (dy, dx))
     g = None
@@ -241,6 +243,12 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     are skipped, which changes no bit of V (levelset.tiles_init). inf: nothing is skipped."""
     dy, dx = spacing
     ny, nx = phi0.shape
+    if flat != np.inf:  # skipping is exact only for data clamped at a level the RK keeps exact
+        if not (flat > 0 and kept_exact(float(flat))):
+            raise ValueError(f"flat={flat!r} m is not a clamp level: use ahead_level()")
+        if np.max(phi0) > flat or (g is not None and np.max(g) > flat):
+            raise ValueError(f"phi0 and g must be clamped at flat={flat} m (clamp_ahead) "
+                             "before cells flat at it can be skipped")
     G = levelset.GHOST
     bufs = np.zeros((3, ny + 2 * G, nx + 2 * G))
     bufs[0, G:-G, G:-G] = phi0
