@@ -514,10 +514,11 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 
 
 # --- the narrow band ahead of the front: dormant tiles -----------------------------------------
-# tasks.solve.mttr clamps φ0 (and g) at a power of two ``flat`` = C some 32–64 cells ahead of the
-# front. Where a cell and everything within one step's reach (3 stages × 3 cells) is exactly C,
-# the step leaves it at exactly C (all differences vanish, so Ĥ = 0, and a·C + b·C rounds to C
-# for the RK weights because C is a power of two). Such cells are skipped without changing a bit
+# tasks.solve.mttr clamps φ0 (and g) at a level ``flat`` = C some 24–55 cells ahead of the front
+# (mttr.ahead_cells). Where a cell and everything within one step's reach (3 stages × 3 cells) is
+# exactly C, the step leaves it at exactly C: all differences vanish, so Ĥ = 0, and a·C + b·C
+# rounds to C for every RK stage's weights, fused or not (mttr.ahead_level picks C so; solve_phi
+# refuses any other level). Such cells are skipped without changing a bit
 # of the result: the grid is cut into TILE × TILE tiles, a tile is *hot* once any of its cells is
 # below C (monotone: φ only decreases), *awake* when it or one of its 8 neighbours is hot, and
 # only awake tiles are in the runs. TILE ≥ 9, so a dormant tile's cells see only cells at C for a

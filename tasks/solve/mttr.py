@@ -239,8 +239,9 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     """Run the scheme from initial data ``phi0`` (m) with optional avoid constraint ``g``
     (φ ≥ g, m). Returns (V seconds, number of steps). This is the kernel path the NumPy
     oracle in tests/solve_oracle.py reproduces. ``flat`` (m): the value phi0 and g are clamped
-    at (a power of two, see :func:`clamp_ahead`); cells whose neighbourhood is all at ``flat``
-    are skipped, which changes no bit of V (levelset.tiles_init). inf: nothing is skipped."""
+    at (from :func:`ahead_level`, see :func:`clamp_ahead`); cells whose neighbourhood is all at
+    ``flat`` are skipped, which changes no bit of V (levelset.tiles_init). inf: nothing is
+    skipped."""
     dy, dx = spacing
     ny, nx = phi0.shape
     if flat != np.inf:  # skipping is exact only for data clamped at a level the RK keeps exact
