@@ -434,6 +434,21 @@ def final_stage_parallel(scheme, src, dst, base, ca, cb, g, has_g, wx, wy, s, in
     return unreached, ndec
 
 
+@njit(cache=True, inline="always")
+def _is_frozen(p, g, has_g, band, iy, ix):
+    """The freeze rule of :func:`finish_step` for one cell of value p (m)."""
+    return (p < -band) or (has_g and p == g[iy, ix])
+
+
+@njit(cache=True, inline="always")
+def _emit_run(out_y, out_x0, out_x1, m, iy, x0, x1):
+    """Append the run (iy, x0, x1) at index m; returns m + 1."""
+    out_y[m] = iy
+    out_x0[m] = x0
+    out_x1[m] = x1
+    return m + 1
+
+
 @njit(cache=True, nogil=True)
 def compact_runs(old, new, other, run_y, run_x0, run_x1, nrun, slot, cnt, sub_x0, sub_x1,
                  out_y, out_x0, out_x1):
@@ -450,10 +465,7 @@ def compact_runs(old, new, other, run_y, run_x0, run_x1, nrun, slot, cnt, sub_x0
             for ix in range(prev, a):
                 old[j, ix + GHOST] = new[j, ix + GHOST]
                 other[j, ix + GHOST] = new[j, ix + GHOST]
-            out_y[m] = iy
-            out_x0[m] = a
-            out_x1[m] = sub_x1[k]
-            m += 1
+            m = _emit_run(out_y, out_x0, out_x1, m, iy, a, sub_x1[k])
             prev = sub_x1[k]
         for ix in range(prev, run_x1[r]):
             old[j, ix + GHOST] = new[j, ix + GHOST]
@@ -488,17 +500,11 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
                 V[iy, ix] = t + dt * o / (o - nv)
             if o - nv > dmax:
                 dmax = o - nv
-            frozen = nv < -band
-            if has_g and nv == g[iy, ix]:
-                frozen = True
-            if frozen:
+            if _is_frozen(nv, g, has_g, band, iy, ix):
                 old[j, i] = nv
                 other[j, i] = nv
                 if start >= 0:
-                    out_y[m] = iy
-                    out_x0[m] = start
-                    out_x1[m] = ix
-                    m += 1
+                    m = _emit_run(out_y, out_x0, out_x1, m, iy, start, ix)
                     start = -1
             else:
                 if start < 0:
@@ -506,10 +512,7 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
                 if V[iy, ix] == np.inf:
                     unreached += 1
         if start >= 0:
-            out_y[m] = iy
-            out_x0[m] = start
-            out_x1[m] = run_x1[r]
-            m += 1
+            m = _emit_run(out_y, out_x0, out_x1, m, iy, start, run_x1[r])
     return m, unreached, dmax
 
 
@@ -526,11 +529,6 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 # runs of the tile rows where a tile woke up. With flat = inf every tile is hot from the start.
 
 TILE = 9
-
-
-@njit(cache=True, inline="always")
-def _is_frozen(p, g, has_g, band, iy, ix):
-    return (p < -band) or (has_g and p == g[iy, ix])
 
 
 @njit(cache=True, nogil=True)
@@ -563,6 +561,16 @@ def tiles_init(base, g, has_g, band, flat, hot, awake, free):
     return asleep
 
 
+@njit(cache=True, inline="always")
+def _tile_below(base, flat, ty, tx, ny, nx):
+    """Whether tile (ty, tx) of the padded φ ``base`` holds a cell below ``flat``."""
+    for iy in range(ty * TILE, min(ny, ty * TILE + TILE)):
+        for ix in range(tx * TILE, min(nx, tx * TILE + TILE)):
+            if base[iy + GHOST, ix + GHOST] < flat:
+                return True
+    return False
+
+
 @njit(cache=True, nogil=True)
 def _wake(base, flat, hot, awake, free, dirty):
     """After a step: mark awake tiles that now hold a cell below ``flat`` hot and wake their
@@ -571,14 +579,8 @@ def _wake(base, flat, hot, awake, free, dirty):
     ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
     for ty in range(nty):
         for tx in range(ntx):
-            if awake[ty, tx] and not hot[ty, tx]:
-                found = False
-                for iy in range(ty * TILE, min(ny, ty * TILE + TILE)):
-                    for ix in range(tx * TILE, min(nx, tx * TILE + TILE)):
-                        if base[iy + GHOST, ix + GHOST] < flat:
-                            found = True
-                if found:
-                    hot[ty, tx] = 2  # new: wake the neighbours below
+            if awake[ty, tx] and not hot[ty, tx] and _tile_below(base, flat, ty, tx, ny, nx):
+                hot[ty, tx] = 2  # new: wake the neighbours below
     woken = 0
     freed = 0
     for ty in range(nty):
@@ -608,10 +610,7 @@ def rebuild_runs(base, g, has_g, band, awake, dirty, in_y, in_x0, in_x1, nin, ou
         y_end = min(ny, ty * TILE + TILE)
         if not dirty[ty]:
             while r < nin and in_y[r] < y_end:
-                out_y[m] = in_y[r]
-                out_x0[m] = in_x0[r]
-                out_x1[m] = in_x1[r]
-                m += 1
+                m = _emit_run(out_y, out_x0, out_x1, m, in_y[r], in_x0[r], in_x1[r])
                 r += 1
             continue
         dirty[ty] = 0
@@ -623,27 +622,18 @@ def rebuild_runs(base, g, has_g, band, awake, dirty, in_y, in_x0, in_x1, nin, ou
                 x_end = min(nx, tx * TILE + TILE)
                 if not awake[ty, tx]:
                     if start >= 0:
-                        out_y[m] = iy
-                        out_x0[m] = start
-                        out_x1[m] = tx * TILE
-                        m += 1
+                        m = _emit_run(out_y, out_x0, out_x1, m, iy, start, tx * TILE)
                         start = -1
                     continue
                 for ix in range(tx * TILE, x_end):
                     if _is_frozen(base[iy + GHOST, ix + GHOST], g, has_g, band, iy, ix):
                         if start >= 0:
-                            out_y[m] = iy
-                            out_x0[m] = start
-                            out_x1[m] = ix
-                            m += 1
+                            m = _emit_run(out_y, out_x0, out_x1, m, iy, start, ix)
                             start = -1
                     elif start < 0:
                         start = ix
             if start >= 0:
-                out_y[m] = iy
-                out_x0[m] = start
-                out_x1[m] = nx
-                m += 1
+                m = _emit_run(out_y, out_x0, out_x1, m, iy, start, nx)
     return m
 
 

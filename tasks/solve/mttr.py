@@ -273,6 +273,8 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     free = np.zeros(tile_shape, dtype=np.int64)
     dirty = np.ones(tile_shape[0], dtype=np.uint8)
     asleep = np.array([levelset.tiles_init(bufs[0], g_arr, has_g, band, flat, hot, awake, free)])
+    # every tile row is dirty: the runs of the awake tiles, from the freeze rule (finish_step's
+    # runs in runs[1] are not read; finish_step is here for V, the counts and the frozen copies)
     nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band, awake, dirty, *runs[1], nrun,
                                  *runs[0])
     which = 0  # the current runs are runs[0]
