@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from tasks.solve import levelset, mttr
-from tasks.solve.mttr import ACCURACY, ahead_level, clamp_ahead, kept_exact, solve_phi
+from tasks.solve.mttr import (ACCURACY, DEFAULT_CFL, ahead_level, clamp_ahead, kept_exact, solve_phi,
+                              time_step)
 from tasks.solve.signed_distance import signed_distance
 
 
@@ -35,7 +36,7 @@ def _dormant_at_start(phi0, g, band, flat):
     hot, awake = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
     free = np.zeros(shape, np.int64)
     asleep = levelset.tiles_init(pad, g, True, band, flat, hot, awake, free)
-    return asleep, int(awake.sum()), awake.size
+    return asleep, int((awake > 0).sum()), awake.size
 
 
 @pytest.mark.parametrize("accuracy", sorted(ACCURACY))
@@ -114,3 +115,108 @@ def test_solve_phi_refuses_unclamped_data_or_an_inexact_level():
         solve_phi(phi0, gc, u, v, 0.9, spacing, 5.0, 5, 3, flat=flat)
     with pytest.raises(ValueError, match="clamp level"):
         solve_phi(np.minimum(pc, 10.5), gc, u, v, 0.9, spacing, 5.0, 5, 3, flat=10.5 * 1.05)
+
+
+def _reach(a, b):
+    """Cell offsets one RK3 step of stencils of radius 3 (one cross per stage) can reach."""
+    return -(-abs(a) // 3) + -(-abs(b) // 3) <= 3
+
+
+@pytest.mark.parametrize("accuracy", sorted(ACCURACY))
+def test_one_step_changes_only_cells_within_its_reach(accuracy):
+    """The premise of the dormant tiles: from data flat at C but for one lowered cell, a step
+    changes no cell outside the staircase diamond ⌈|a|/3⌉ + ⌈|b|/3⌉ ≤ 3 around it."""
+    rng = np.random.default_rng(3)
+    n, h, G = 41, 0.5, levelset.GHOST
+    C = ahead_level((h, h), 10)
+    phi0 = np.full((n, n), C)
+    phi0[20, 20] = C - 4.0
+    u, v = rng.uniform(-0.5, 0.5, (n, n)), rng.uniform(-0.5, 0.5, (n, n))
+    scheme, stages = ACCURACY[accuracy]
+    dt = time_step(u, v, 1.0, (h, h), DEFAULT_CFL)
+    # one step through the compiled loop, every cell in the runs, nothing skipped or frozen
+    bufs = np.zeros((3, n + 2 * G, n + 2 * G))
+    bufs[:, G:-G, G:-G] = phi0
+    runs = levelset.empty_runs(n * (n // 2 + 1))
+    runs[0, 0, :n], runs[0, 1, :n], runs[0, 2, :n] = np.arange(n), 0, n
+    shape = (-(-n // levelset.TILE),) * 2
+    cap = runs.shape[2]
+    z64, z32 = np.zeros(cap, np.int64), np.zeros(cap, np.int32)
+    tiles = (np.inf, np.ones(shape, np.uint8), np.ones(shape, np.uint8),
+             np.zeros(shape, np.int64), np.zeros(shape[0], np.uint8), np.zeros(1, np.int64),
+             np.zeros(shape[0] * shape[1], np.int64), np.zeros(1, np.int64),
+             np.zeros(shape[0] * shape[1], np.int64))
+    out = levelset.advance_serial(scheme, stages, bufs, np.array([0, 1, 2]), runs, 0, n, n * n,
+                                  np.zeros((1, 1)), False, u, v, 1.0, 1 / h, 1 / h, dt, dt, 0.0,
+                                  0, np.full((n, n), np.inf), np.inf, 0.0, z64, z64.copy(), z32,
+                                  z32.copy(), tiles, 1)
+    assert out[1] == 1  # one step
+    new = bufs[1 if stages != 2 else 2, G:-G, G:-G]
+    changed = np.argwhere(new != phi0) - 20
+    radius = {1: 1, 2: 2, 3: 2, 5: 3}[scheme]  # the scheme's stencil
+    assert all(_reach(a, b) for a, b in changed)
+    # not vacuous: the step changed the cross of the first stage at least (farther out the
+    # changes can round away: tiny WENO weights of stencils across the pit)
+    assert len(changed) >= 4 * radius and np.abs(changed).max() >= radius
+
+
+def test_tile_wake_stencil_is_the_step_reach_between_tiles():
+    """levelset._tile_near against a brute force over every pair of cells of two tiles."""
+    T = levelset.TILE
+    for da in range(-6, 7):
+        for db in range(-6, 7):
+            brute = any(_reach(da * T + i - k, db * T + j - m)
+                        for i in range(T) for j in range(T) for k in range(T) for m in range(T))
+            assert levelset._tile_near(da, db) == brute, (da, db)
+
+
+def _mask_of(runs_y, runs_x0, runs_x1, n, shape):
+    m = np.zeros(shape, bool)
+    for y, a, b in zip(runs_y[:n], runs_x0[:n], runs_x1[:n]):
+        assert not m[y, a:b].any()  # disjoint
+        m[y, a:b] = True
+    return m
+
+
+def _runs_of(mask):
+    ys, x0s, x1s = [], [], []
+    for y, row in enumerate(mask):
+        d = np.diff(np.concatenate([[0], row.astype(np.int8), [0]]))
+        for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+            ys.append(y), x0s.append(a), x1s.append(b)
+    return np.array(ys, np.int32), np.array(x0s, np.int32), np.array(x1s, np.int32)
+
+
+def test_rebuild_runs_merges_new_tiles_into_the_runs():
+    """Random tiles woken (awake = 2) into random runs: the result is the runs, in row order and
+    maximal, of the non-frozen cells of every awake tile (brute force over the cell mask)."""
+    rng = np.random.default_rng(7)
+    T, G = levelset.TILE, levelset.GHOST
+    for trial in range(40):
+        ny, nx = rng.integers(5, 40, size=2)
+        shape = (-(-ny // T), -(-nx // T))
+        awake = rng.choice(np.array([0, 1, 2], np.uint8), size=shape, p=[0.4, 0.4, 0.2])
+        phi = rng.uniform(-3.0, 3.0, (ny, nx))
+        g = np.full((ny, nx), -np.inf)
+        has_g = bool(trial % 2)
+        frozen = phi < -2.0
+        if has_g:  # some cells held by the avoid constraint (φ == g)
+            hold = rng.random((ny, nx)) < 0.1
+            g[hold] = phi[hold]
+            frozen |= hold
+        tiles = np.repeat(np.repeat(awake, T, 0), T, 1)[:ny, :nx]
+        old = _runs_of((tiles == 1) & ~frozen)
+        dirty = (awake == 2).any(axis=1).astype(np.uint8) | (rng.random(shape[0]) < 0.2)
+        base = np.zeros((ny + 2 * G, nx + 2 * G))
+        base[G:-G, G:-G] = phi
+        cap = ny * (nx // 2 + 1)
+        out = np.zeros((3, cap), np.int32)
+        aw = awake.copy()
+        m = levelset.rebuild_runs(base, g, has_g, 2.0, aw, dirty, *old, len(old[0]), *out)
+        want = (tiles > 0) & ~frozen
+        assert np.array_equal(_mask_of(*out, m, (ny, nx)), want)
+        got = np.array([(y, a, b) for y, a, b in zip(*out[:, :m])])
+        ref = np.array(list(zip(*_runs_of(want))))
+        assert np.array_equal(got.reshape(-1, 3), ref.reshape(-1, 3))  # row order, maximal
+        assert not dirty.any() and set(np.unique(aw)) <= {0, 1}
+        assert np.array_equal(aw > 0, awake > 0)

@@ -518,23 +518,43 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 
 # --- the narrow band ahead of the front: dormant tiles -----------------------------------------
 # tasks.solve.mttr clamps φ0 (and g) at a level ``flat`` = C some 24–55 cells ahead of the front
-# (mttr.ahead_cells). Where a cell and everything within one step's reach (3 stages × 3 cells) is
-# exactly C, the step leaves it at exactly C: all differences vanish, so Ĥ = 0, and a·C + b·C
-# rounds to C for every RK stage's weights, fused or not (mttr.ahead_level picks C so; solve_phi
-# refuses any other level). Such cells are skipped without changing a bit
-# of the result: the grid is cut into TILE × TILE tiles, a tile is *hot* once any of its cells is
-# below C (monotone: φ only decreases), *awake* when it or one of its 8 neighbours is hot, and
-# only awake tiles are in the runs. TILE ≥ 9, so a dormant tile's cells see only cells at C for a
-# whole step. The solver checks the awake, not yet hot tiles after every step and rebuilds the
-# runs of the tile rows where a tile woke up. With flat = inf every tile is hot from the start.
+# (mttr.ahead_cells). Where a cell and everything within one step's reach is exactly C, the step
+# leaves it at exactly C: all differences vanish, so Ĥ = 0, and a·C + b·C rounds to C for every
+# RK stage's weights, fused or not (mttr.ahead_level picks C so; solve_phi refuses any other
+# level). A stage reads a cross of radius GHOST = 3, so a step (≤ 3 stages) reaches the cells
+# (a, b) with ⌈|a|/3⌉ + ⌈|b|/3⌉ ≤ 3: a staircase diamond, 9 cells along the axes, 6 + 3 on the
+# diagonals. Such cells are skipped without changing a bit of the result: the grid is cut into
+# TILE × TILE tiles, a tile is *hot* once any of its cells is below C (monotone: φ only
+# decreases), *awake* when a hot tile lies within one step's reach of it (:func:`_tile_near`),
+# and only awake tiles are in the runs, so a dormant tile's cells see only cells at C for a whole
+# step. The solver checks the awake, not yet hot tiles after every step and rebuilds the runs of
+# the tile rows where a tile woke up. With flat = inf every tile is hot from the start.
+# TILE = 3 (25 tiles around a hot one) keeps the awake cells within about one cell of the exact
+# reach: measured on the benchmark's disk, 15 % fewer cell-steps than 9 × 9 tiles with their
+# 8 neighbours at 201², 10 % at 501² (the exact reach would save 17.5 % and 12 %). With 9× more
+# tiles the bookkeeping has to stay local: :func:`_wake` looks only at candidate tiles and
+# :func:`rebuild_runs` merges new tiles into the runs (scanning every tile, and every cell of
+# the dirty rows, cost 4–5 % of a 201² step each); together about 5 % of a step now.
 
-TILE = 9
+TILE = 3
+_STAGES = 3
+_WAKE_R = (_STAGES * GHOST - 1) // TILE + 1  # farthest tile offset a step can reach
+
+
+@njit(cache=True, inline="always")
+def _tile_near(da, db):
+    """Whether a hot tile at tile offset (da, db) can reach a cell of this tile in one step:
+    the closest cells of the two tiles lie ⌈|a|/3⌉ + ⌈|b|/3⌉ ≤ 3 apart (see above)."""
+    ma = TILE * (abs(da) - 1) + 1 if da != 0 else 0
+    mb = TILE * (abs(db) - 1) + 1 if db != 0 else 0
+    return (ma + GHOST - 1) // GHOST + (mb + GHOST - 1) // GHOST <= _STAGES
 
 
 @njit(cache=True, nogil=True)
 def tiles_init(base, g, has_g, band, flat, hot, awake, free):
     """Fill hot / awake (uint8 [ty, tx]) and free (non-frozen cells per tile) from the padded
-    initial φ ``base`` (m); returns the number of non-frozen cells in dormant tiles."""
+    initial φ ``base`` (m); returns the number of non-frozen cells in dormant tiles. Awake tiles
+    are marked 2, "not in the runs yet", for the first :func:`rebuild_runs`."""
     nty, ntx = hot.shape
     ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
     hot[:] = 0
@@ -549,16 +569,51 @@ def tiles_init(base, g, has_g, band, flat, hot, awake, free):
                 hot[ty, tx] = 1
             if not _is_frozen(p, g, has_g, band, iy, ix):
                 free[ty, tx] += 1
+    dirty = np.empty(nty, dtype=np.uint8)  # scratch: every tile row is rebuilt at the start
+    woken = np.empty(nty * ntx, dtype=np.int64)  # scratch: tiles_frontier lists the candidates
+    for ty in range(nty):
+        for tx in range(ntx):
+            if hot[ty, tx]:
+                _wake_around(awake, free, dirty, ty, tx, woken, 0)
     asleep = 0
     for ty in range(nty):
         for tx in range(ntx):
-            for a in range(max(0, ty - 1), min(nty, ty + 2)):
-                for b in range(max(0, tx - 1), min(ntx, tx + 2)):
-                    if hot[a, b]:
-                        awake[ty, tx] = 1
             if not awake[ty, tx]:
                 asleep += free[ty, tx]
     return asleep
+
+
+@njit(cache=True, nogil=True)
+def tiles_frontier(hot, awake, cand):
+    """The awake tiles not hot yet, as ids ty·ntx + tx, into ``cand``; returns their count.
+    Only these can turn hot in the next step, so :func:`_wake` looks at them and no others."""
+    nty, ntx = hot.shape
+    n = 0
+    for ty in range(nty):
+        for tx in range(ntx):
+            if awake[ty, tx] and not hot[ty, tx]:
+                cand[n] = ty * ntx + tx
+                n += 1
+    return n
+
+
+@njit(cache=True, inline="always")
+def _wake_around(awake, free, dirty, ty, tx, out, n):
+    """Wake every tile that a step from hot tile (ty, tx) can reach: awake = 2 (not in the runs
+    yet), its tile row dirty, its id ty·ntx + tx appended to out[n:]. Returns (tiles woken,
+    their free cells)."""
+    nty, ntx = awake.shape
+    woken = 0
+    freed = 0
+    for a in range(max(0, ty - _WAKE_R), min(nty, ty + _WAKE_R + 1)):
+        for b in range(max(0, tx - _WAKE_R), min(ntx, tx + _WAKE_R + 1)):
+            if not awake[a, b] and _tile_near(a - ty, b - tx):
+                awake[a, b] = 2
+                dirty[a] = 1
+                out[n + woken] = a * ntx + b
+                woken += 1
+                freed += free[a, b]
+    return woken, freed
 
 
 @njit(cache=True, inline="always")
@@ -572,36 +627,55 @@ def _tile_below(base, flat, ty, tx, ny, nx):
 
 
 @njit(cache=True, nogil=True)
-def _wake(base, flat, hot, awake, free, dirty):
-    """After a step: mark awake tiles that now hold a cell below ``flat`` hot and wake their
-    neighbours (their tile rows become ``dirty``). Returns (tiles woken, their free cells)."""
-    nty, ntx = hot.shape
+def _wake(base, flat, hot, awake, free, dirty, cand, ncand, newhot):
+    """After a step: the candidate tiles (``cand[:ncand[0]]``, awake and not hot) that now hold
+    a cell below ``flat`` turn hot and wake the tiles around them (:func:`_wake_around`), which
+    become candidates. Updates ncand[0]; ``newhot``: scratch as long as cand. Returns (tiles
+    woken, their free cells)."""
+    ntx = hot.shape[1]
     ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
-    for ty in range(nty):
-        for tx in range(ntx):
-            if awake[ty, tx] and not hot[ty, tx] and _tile_below(base, flat, ty, tx, ny, nx):
-                hot[ty, tx] = 2  # new: wake the neighbours below
+    keep = 0
+    nh = 0
+    for k in range(ncand[0]):
+        c = cand[k]
+        ty, tx = c // ntx, c % ntx
+        if _tile_below(base, flat, ty, tx, ny, nx):
+            hot[ty, tx] = 1
+            newhot[nh] = c
+            nh += 1
+        else:
+            cand[keep] = c
+            keep += 1
     woken = 0
     freed = 0
-    for ty in range(nty):
-        for tx in range(ntx):
-            if hot[ty, tx] == 2:
-                hot[ty, tx] = 1
-                for a in range(max(0, ty - 1), min(nty, ty + 2)):
-                    for b in range(max(0, tx - 1), min(ntx, tx + 2)):
-                        if not awake[a, b]:
-                            awake[a, b] = 1
-                            dirty[a] = 1
-                            woken += 1
-                            freed += free[a, b]
+    for k in range(nh):
+        # the tiles it wakes were dormant, so all at flat: candidates, not hot
+        w, f = _wake_around(awake, free, dirty, newhot[k] // ntx, newhot[k] % ntx, cand, keep)
+        keep += w
+        woken += w
+        freed += f
+    ncand[0] = keep
     return woken, freed
+
+
+@njit(cache=True, inline="always")
+def _join(cs, ce, a, b, out_y, out_x0, out_x1, m, iy):
+    """Add [a, b) (a ≥ the previous start) to the open run [cs, ce) of row iy: extend it when
+    they touch, else close it and open [a, b). Returns (cs, ce, m)."""
+    if cs >= 0 and a <= ce:
+        return cs, max(ce, b), m
+    if cs >= 0:
+        m = _emit_run(out_y, out_x0, out_x1, m, iy, cs, ce)
+    return a, b, m
 
 
 @njit(cache=True, nogil=True)
 def rebuild_runs(base, g, has_g, band, awake, dirty, in_y, in_x0, in_x1, nin, out_y, out_x0,
                  out_x1):
-    """Runs (row order) of the non-frozen cells of awake tiles: copied from in_* for clean tile
-    rows, rebuilt from the padded base φ for ``dirty`` ones (cleared here). Returns their count."""
+    """The runs (row order) after tiles woke up: those of clean tile rows copied from in_*; in
+    ``dirty`` tile rows (cleared here), in_*'s runs merged with the non-frozen cells (freeze rule
+    on the padded base φ) of the tiles marked awake = 2, which become 1. O(runs + new tiles),
+    not O(cells of the dirty rows). Returns the number of runs."""
     nty, ntx = awake.shape
     ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
     r = 0
@@ -614,26 +688,28 @@ def rebuild_runs(base, g, has_g, band, awake, dirty, in_y, in_x0, in_x1, nin, ou
                 r += 1
             continue
         dirty[ty] = 0
-        while r < nin and in_y[r] < y_end:
-            r += 1
         for iy in range(ty * TILE, y_end):
-            start = -1
-            for tx in range(ntx):
-                x_end = min(nx, tx * TILE + TILE)
-                if not awake[ty, tx]:
-                    if start >= 0:
-                        m = _emit_run(out_y, out_x0, out_x1, m, iy, start, tx * TILE)
-                        start = -1
+            cs, ce = -1, -1
+            tx = 0
+            while True:
+                while tx < ntx and awake[ty, tx] != 2:
+                    tx += 1
+                old = r < nin and in_y[r] == iy
+                if not old and tx == ntx:
+                    break
+                if old and (tx == ntx or in_x0[r] < tx * TILE):
+                    cs, ce, m = _join(cs, ce, in_x0[r], in_x1[r], out_y, out_x0, out_x1, m, iy)
+                    r += 1
                     continue
-                for ix in range(tx * TILE, x_end):
-                    if _is_frozen(base[iy + GHOST, ix + GHOST], g, has_g, band, iy, ix):
-                        if start >= 0:
-                            m = _emit_run(out_y, out_x0, out_x1, m, iy, start, ix)
-                            start = -1
-                    elif start < 0:
-                        start = ix
-            if start >= 0:
-                m = _emit_run(out_y, out_x0, out_x1, m, iy, start, nx)
+                for ix in range(tx * TILE, min(nx, tx * TILE + TILE)):
+                    if not _is_frozen(base[iy + GHOST, ix + GHOST], g, has_g, band, iy, ix):
+                        cs, ce, m = _join(cs, ce, ix, ix + 1, out_y, out_x0, out_x1, m, iy)
+                tx += 1
+            if cs >= 0:
+                m = _emit_run(out_y, out_x0, out_x1, m, iy, cs, ce)
+        for tx in range(ntx):
+            if awake[ty, tx] == 2:
+                awake[ty, tx] = 1
     return m
 
 
@@ -657,10 +733,10 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
     (t, steps, nrun, unreached, which, done): done when the horizon is reached, no run is
     left, every cell that can still change is reached, or a step reached no new cell and
     lowered φ nowhere (by more than ``tol`` m). ``unreached`` counts the cells of dormant tiles
-    too (``asleep[0]`` of them). tiles = (flat, hot, awake, free, dirty, asleep), see
-    :func:`tiles_init` (one tuple: CPython passes calls of more than 30 arguments as *args,
+    too (``asleep[0]`` of them). tiles = (flat, hot, awake, free, dirty, asleep, cand, ncand,
+    newhot), see :func:`tiles_init` and :func:`_wake` (one tuple: CPython passes calls of more than 30 arguments as *args,
     which numba cannot inline)."""
-    flat, hot, awake, free, dirty, asleep = tiles
+    flat, hot, awake, free, dirty, asleep, cand, ncand, newhot = tiles
     done = False
     for _ in range(max_steps):
         if not (t < horizon and nrun > 0 and unreached > 0):
@@ -697,7 +773,7 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
                             sp[0], sp[1], sp[2])
         which = 1 - which
         if asleep[0] > 0:  # dormant tiles left: wake those the front's neighbourhood reaches
-            woken, freed = _wake(dst, flat, hot, awake, free, dirty)
+            woken, freed = _wake(dst, flat, hot, awake, free, dirty, cand, ncand, newhot)
             if woken > 0:
                 asleep[0] -= freed
                 ra = runs[which]
