@@ -9,7 +9,8 @@ from tasks.solve.bearing import bearing
 from tasks.solve.mttr import mttr
 
 # 1.3: narrow band ahead (φ0 clamped ahead_cells(steps) cells ahead; ΔV ≤ 1e-6 s).
-# 1.4: 3 × 3 dormant tiles: other runs, so V changes in the last bits (≤ 1e-14 s).
+# 1.4: 3 × 3 dormant tiles (other runs) and WENO5 in neighbour differences: V changes in the
+# last bits only (≤ 1e-14 s).
 SOLVER_VERSION = "mttr-1.4"
 
 __all__ = ["mttr", "bearing", "SOLVER_VERSION"]

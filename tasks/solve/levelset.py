@@ -64,10 +64,21 @@ def _weno5_both(v1, v2, v3, v4, v5):
     α_k = d_k / q_k, q_k = (S_k + ε)², are written over the common denominator q1·q2·q3, so
     each WENO costs one division instead of four (the products stay far from under/overflow
     for φ differences between 1e-30 m and 1e6 m; all differences zero gives 0/0, caught by the
-    select). Equal to the textbook form in real arithmetic; tests/solve_oracle.py uses that."""
-    s1 = (13.0 / 12.0) * (v1 - 2.0 * v2 + v3) ** 2 + 0.25 * (v1 - 4.0 * v2 + 3.0 * v3) ** 2
-    s2 = (13.0 / 12.0) * (v2 - 2.0 * v3 + v4) ** 2 + 0.25 * (v2 - v4) ** 2
-    s3 = (13.0 / 12.0) * (v3 - 2.0 * v4 + v5) ** 2 + 0.25 * (3.0 * v3 - 4.0 * v4 + v5) ** 2
+    select). The kernel is bound by its count of vector operations (not by the divisions:
+    trading one for three multiplies made it slower), so everything is written in the four
+    differences of neighbouring v and the result as v3 + weighted corrections: about 7 of some
+    80 operations fewer than with the textbook coefficients, 5 % off a solve (measured). Equal
+    to the textbook form in real arithmetic; tests/solve_oracle.py uses that."""
+    c0 = v1 - v2
+    da = v2 - v3
+    db = v3 - v4
+    c1 = v4 - v5
+    t1 = c0 - da
+    t2 = da - db
+    t3 = db - c1
+    s1 = (13.0 / 12.0) * t1 * t1 + 0.25 * (t1 - 2.0 * da) ** 2
+    s2 = (13.0 / 12.0) * t2 * t2 + 0.25 * (da + db) ** 2
+    s3 = (13.0 / 12.0) * t3 * t3 + 0.25 * (t3 + 2.0 * db) ** 2
     eps = 1e-6 * max(v1 * v1, v2 * v2, v3 * v3, v4 * v4, v5 * v5)
     q1 = (s1 + eps) ** 2
     q2 = (s2 + eps) ** 2
@@ -75,18 +86,21 @@ def _weno5_both(v1, v2, v3, v4, v5):
     q12 = q1 * q2
     q13 = q1 * q3
     q23 = q2 * q3
-    p1 = v1 * (1.0 / 3.0) - v2 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
-    p2 = v2 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v4 * (1.0 / 3.0)
-    p3 = v3 * (1.0 / 3.0) + v4 * (5.0 / 6.0) - v5 * (1.0 / 6.0)
-    a1, a2, a3 = 0.1 * q23, 0.6 * q13, 0.3 * q12
-    den = a1 + a2 + a3
-    fwd = (a1 * p1 + a2 * p2 + a3 * p3) / (den if den > 0.0 else 1.0)
-    r1 = v5 * (1.0 / 3.0) - v4 * (7.0 / 6.0) + v3 * (11.0 / 6.0)
-    r2 = v4 * (-1.0 / 6.0) + v3 * (5.0 / 6.0) + v2 * (1.0 / 3.0)
-    r3 = v3 * (1.0 / 3.0) + v2 * (5.0 / 6.0) - v1 * (1.0 / 6.0)
-    b1, b2, b3 = 0.1 * q12, 0.6 * q13, 0.3 * q23
-    den = b1 + b2 + b3
-    rev = (b1 * r1 + b2 * r2 + b3 * r3) / (den if den > 0.0 else 1.0)
+    # candidate stencils minus v3, in the differences c0, da, db, c1 (fewer operations than
+    # the textbook coefficients of v1..v5); linear weights ×10: (1, 6, 3)
+    e1 = c0 * (1.0 / 3.0) - da * (5.0 / 6.0)
+    e2 = da * (-1.0 / 6.0) - db * (1.0 / 3.0)
+    e3 = c1 * (1.0 / 6.0) - db * (2.0 / 3.0)
+    f1 = db * (5.0 / 6.0) - c1 * (1.0 / 3.0)
+    f2 = db * (1.0 / 6.0) + da * (1.0 / 3.0)
+    f3 = da * (2.0 / 3.0) - c0 * (1.0 / 6.0)
+    a2 = 6.0 * q13
+    a3 = 3.0 * q12
+    b3 = 3.0 * q23
+    den = q23 + a2 + a3
+    fwd = v3 + (q23 * e1 + a2 * e2 + a3 * e3) / (den if den > 0.0 else 1.0)
+    den = q12 + a2 + b3
+    rev = v3 + (q12 * f1 + a2 * f2 + b3 * f3) / (den if den > 0.0 else 1.0)
     return fwd, rev
 
 
