@@ -548,7 +548,7 @@ def finish_step(old, new, other, g, has_g, band, V, t, dt, run_y, run_x0, run_x1
 # 8 neighbours at 201², 10 % at 501² (the exact reach would save 17.5 % and 12 %). With 9× more
 # tiles the bookkeeping has to stay local: :func:`_wake` looks only at candidate tiles and
 # :func:`rebuild_runs` merges new tiles into the runs (scanning every tile, and every cell of
-# the dirty rows, cost 4–5 % of a 201² step each); together about 5 % of a step now.
+# the dirty rows, cost 3–5 % of a 201² step each); together about 6 % of a step now.
 
 TILE = 3
 _STAGES = 3
@@ -748,8 +748,8 @@ def _steps(parallel, scheme, stages, bufs, order, runs, which, nrun, unreached, 
     left, every cell that can still change is reached, or a step reached no new cell and
     lowered φ nowhere (by more than ``tol`` m). ``unreached`` counts the cells of dormant tiles
     too (``asleep[0]`` of them). tiles = (flat, hot, awake, free, dirty, asleep, cand, ncand,
-    newhot), see :func:`tiles_init` and :func:`_wake` (one tuple: CPython passes calls of more than 30 arguments as *args,
-    which numba cannot inline)."""
+    newhot), see :func:`tiles_init` and :func:`_wake` (one tuple: CPython passes calls of more
+    than 30 arguments as *args, which numba cannot inline)."""
     flat, hot, awake, free, dirty, asleep, cand, ncand, newhot = tiles
     done = False
     for _ in range(max_steps):
