@@ -29,14 +29,12 @@ def _problem():
 
 
 def _dormant_at_start(phi0, g, band, flat):
-    shape = (-(-phi0.shape[0] // levelset.TILE), -(-phi0.shape[1] // levelset.TILE))
     G = levelset.GHOST
     pad = np.zeros((phi0.shape[0] + 2 * G, phi0.shape[1] + 2 * G))
     pad[G:-G, G:-G] = phi0
-    hot, awake = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
-    free = np.zeros(shape, np.int64)
-    asleep = levelset.tiles_init(pad, g, True, band, flat, hot, awake, free)
-    return asleep, int((awake > 0).sum()), awake.size
+    tiles = levelset.tiles_state(pad, g, True, band, flat)
+    awake = tiles[2]
+    return int(tiles[5][0]), int((awake > 0).sum()), awake.size
 
 
 @pytest.mark.parametrize("accuracy", sorted(ACCURACY))
@@ -139,13 +137,9 @@ def test_one_step_changes_only_cells_within_its_reach(accuracy):
     bufs[:, G:-G, G:-G] = phi0
     runs = levelset.empty_runs(n * (n // 2 + 1))
     runs[0, 0, :n], runs[0, 1, :n], runs[0, 2, :n] = np.arange(n), 0, n
-    shape = (-(-n // levelset.TILE),) * 2
     cap = runs.shape[2]
     z64, z32 = np.zeros(cap, np.int64), np.zeros(cap, np.int32)
-    tiles = (np.inf, np.ones(shape, np.uint8), np.ones(shape, np.uint8),
-             np.zeros(shape, np.int64), np.zeros(shape[0], np.uint8), np.zeros(1, np.int64),
-             np.zeros(shape[0] * shape[1], np.int64), np.zeros(1, np.int64),
-             np.zeros(shape[0] * shape[1], np.int64))
+    tiles = levelset.tiles_state(bufs[0], np.zeros((1, 1)), False, np.inf, np.inf)  # all hot
     out = levelset.advance_serial(scheme, stages, bufs, np.array([0, 1, 2]), runs, 0, n, n * n,
                                   np.zeros((1, 1)), False, u, v, 1.0, 1 / h, 1 / h, dt, dt, 0.0,
                                   0, np.full((n, n), np.inf), np.inf, 0.0, z64, z64.copy(), z32,

@@ -611,6 +611,23 @@ def tiles_frontier(hot, awake, cand):
     return n
 
 
+def tiles_state(base, g, has_g, band, flat):
+    """The dormant-tile state that :func:`_steps` takes as ``tiles``, from the padded initial φ
+    ``base`` (m): (flat, hot, awake, free, dirty, asleep, cand, ncand, newhot), with every tile
+    row dirty and every awake tile new, so that :func:`rebuild_runs` from no runs gives the first
+    runs. flat = inf: every tile hot, nothing asleep."""
+    ny, nx = base.shape[0] - 2 * GHOST, base.shape[1] - 2 * GHOST
+    shape = (-(-ny // TILE), -(-nx // TILE))
+    hot = np.zeros(shape, dtype=np.uint8)
+    awake = np.zeros(shape, dtype=np.uint8)
+    free = np.zeros(shape, dtype=np.int64)
+    dirty = np.ones(shape[0], dtype=np.uint8)
+    asleep = np.array([tiles_init(base, g, has_g, band, flat, hot, awake, free)])
+    cand = np.empty(hot.size, dtype=np.int64)  # the tiles that can turn hot next (:func:`_wake`)
+    ncand = np.array([tiles_frontier(hot, awake, cand)])
+    return (float(flat), hot, awake, free, dirty, asleep, cand, ncand, np.empty_like(cand))
+
+
 @njit(cache=True, inline="always")
 def _wake_around(awake, free, dirty, ty, tx, out, n):
     """Wake every tile that a step from hot tile (ty, tx) can reach: awake = 2 (not in the runs

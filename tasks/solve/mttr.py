@@ -267,19 +267,12 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
                                               0.0, *runs[0], ny, *runs[1])
     bufs[1] = bufs[0]
     bufs[2] = bufs[0]
-    tile_shape = (-(-ny // levelset.TILE), -(-nx // levelset.TILE))
-    hot = np.zeros(tile_shape, dtype=np.uint8)
-    awake = np.zeros(tile_shape, dtype=np.uint8)
-    free = np.zeros(tile_shape, dtype=np.int64)
-    dirty = np.ones(tile_shape[0], dtype=np.uint8)
-    asleep = np.array([levelset.tiles_init(bufs[0], g_arr, has_g, band, flat, hot, awake, free)])
-    cand = np.empty(hot.size, dtype=np.int64)  # the tiles that can turn hot next (levelset._wake)
-    ncand = np.array([levelset.tiles_frontier(hot, awake, cand)])
-    newhot = np.empty_like(cand)  # scratch
+    tiles = levelset.tiles_state(bufs[0], g_arr, has_g, band, flat)
     # every tile row is dirty and every awake tile new: the runs of the awake tiles' non-frozen
     # cells, built from no runs (finish_step's in runs[1] are not used; finish_step is here for
     # V, the counts and the frozen copies)
-    nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band, awake, dirty, *runs[1], 0, *runs[0])
+    nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band, tiles[2], tiles[4], *runs[1], 0,
+                                 *runs[0])
     which = 0  # the current runs are runs[0]
     order = np.array([0, 1, 2], dtype=np.int64)  # buffer indices: base, scratch, scratch
     dt_max = time_step(u, v, s, spacing, cfl)
@@ -293,7 +286,7 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     def run(t, steps, nrun, unreached, which, max_steps):
         common = (scheme, stages, bufs, order, runs, which, nrun, unreached, g_arr, has_g, u, v, s,
                   1.0 / dx, 1.0 / dy, dt_max, horizon, t, steps, V, band, tol, slot, cnt, sub_x0,
-                  sub_x1, (float(flat), hot, awake, free, dirty, asleep, cand, ncand, newhot))
+                  sub_x1, tiles)
         if parallel:
             return levelset.advance_parallel(*common, nchunk, max_steps)
         return levelset.advance_serial(*common, max_steps)
