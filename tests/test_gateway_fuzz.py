@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import not_a_server_error
 
 from fleet_support import Gateway
@@ -27,11 +27,21 @@ def gw(tmp_path_factory):
     g.stop()
 
 
-@schema.parametrize()
-@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
-def test_no_server_errors(case, gw):
-    token = gw.tokens["fsn-01"] if case.path.startswith("/v1/drifters") or case.path.startswith("/v1/blobs") \
-        and case.method == "GET" else gw.operator
-    response = case.call(base_url=gw.url, headers={"Authorization": f"Bearer {token}"}, timeout=10)
-    case.validate_response(response, checks=[not_a_server_error])
-    assert response.status_code < 500
+OPERATIONS = [r.ok() for r in schema.get_all_operations()]
+
+
+# One test per operation, by label, rather than ``@schema.parametrize()``: that gives all its
+# items one node id, which pytest-xdist (make test) collapses into a single test, so only the
+# first operation would be fuzzed.
+@pytest.mark.parametrize("operation", OPERATIONS, ids=[op.label for op in OPERATIONS])
+def test_no_server_errors(operation, gw):
+    @given(case=operation.as_strategy())
+    @settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+    def fuzz(case):
+        drifter = case.path.startswith("/v1/drifters") or (case.path.startswith("/v1/blobs") and case.method == "GET")
+        token = gw.tokens["fsn-01"] if drifter else gw.operator
+        response = case.call(base_url=gw.url, headers={"Authorization": f"Bearer {token}"}, timeout=10)
+        case.validate_response(response, checks=[not_a_server_error])
+        assert response.status_code < 500
+
+    fuzz()

@@ -35,6 +35,19 @@ def tail(path: Path, n: int = 40) -> str:
     return "\n".join(path.read_text(errors="replace").splitlines()[-n:]) if path.exists() else ""
 
 
+class RetryBusy(httpx.HTTPTransport):
+    """Retries 429/502/503 with back-off, as Prefect's own client does: a Prefect server on
+    SQLite answers 503 while its database is locked by a write, which happens on a busy machine."""
+
+    def handle_request(self, request):
+        for attempt in range(6):
+            response = super().handle_request(request)
+            if response.status_code not in (429, 502, 503) or attempt == 5:
+                return response
+            response.close()
+            time.sleep(0.25 * 2 ** attempt)
+
+
 class Served:
     """A Prefect server and ``driftnav serve`` in subprocesses, and a REST client for both."""
 
@@ -47,7 +60,7 @@ class Served:
                         PREFECT_SERVER_ANALYTICS_ENABLED="false", PREFECT_LOGGING_LEVEL="INFO",
                         PREFECT_RUNNER_POLL_FREQUENCY="1")  # the runner looks for new runs every 1 s, not 10
         self.procs: list[subprocess.Popen] = []
-        self.http = httpx.Client(base_url=self.api, timeout=10.0)
+        self.http = httpx.Client(base_url=self.api, timeout=10.0, transport=RetryBusy())
 
     def start(self, name: str, *args: str, cwd: Path = ROOT) -> subprocess.Popen:
         log = open(self.tmp / f"{name}.log", "wb")
