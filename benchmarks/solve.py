@@ -35,7 +35,7 @@ V_shore horizon 600 s, a_shore 0.5 m/s, currents ~1 m/s, serial nogil kernel.
 whole run. --pairs measures only the kernel choice, in one process (see run_pairs).
 
 Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--rounds 5] [--markdown FILE]
-      [--contended] [--pairs]
+      [--contended] [--pairs [--repeat 3]]
 """
 
 from __future__ import annotations
@@ -281,32 +281,46 @@ def run_worker(args):
 
 def serve_pairs(n):
     """Worker of --pairs: the narrow-band solve with each kernel choice in this one process;
-    per "run" line, one timed solve of each, back to back (default, serial, prange)."""
-    runs = {k: setup_ours(n, parallel=KERNELS[k], ahead=True)[0] for k in ("auto", "serial", "prange")}
+    per "run K1 K2 ..." line, one timed solve of each, back to back in that order."""
+    runs = {k: setup_ours(n, parallel=KERNELS[k.removesuffix("_again")], ahead=True)[0] for k in PAIR_KERNELS}
     print(json.dumps({"ready": True}), flush=True)
     for line in sys.stdin:
-        if line.strip() != "run":
+        words = line.split()
+        if not words or words[0] != "run":
             return
-        print(json.dumps({k: run() for k, run in runs.items()}), flush=True)
+        print(json.dumps({k: runs[k]() for k in words[1:]}), flush=True)
+
+
+# --pairs: the kernels of a round; "serial_again" is a second, identical serial solver, the A/A
+# control: serial_again / serial is the noise floor of a single comparison on this machine (under a
+# competitor it spans as much as default / serial does). The order rotates from round to round, so
+# that none is always the first solve after the competitor starts.
+PAIR_KERNELS = ("auto", "serial", "prange", "serial_again")
+PAIR_ORDERS = tuple(PAIR_KERNELS[i:] + PAIR_KERNELS[:i] for i in range(len(PAIR_KERNELS)))
 
 
 def run_pairs(a):
     """--pairs: kernel choice vs serial in one process, solves a fraction of a second apart,
-    each round once on the machine as it is and once with a competitor started for it; prints
-    the median of the per-round ratios (the table's rounds sit seconds apart in separate
-    processes, which a shared machine's load changes in between)."""
+    each round once on the machine as it is and once with a competitor started for it. A round
+    times each kernel --repeat times, interleaved, and keeps each kernel's median; the table
+    gives the median of the per-round ratios and their range, beside the A/A control (the
+    table's rounds sit seconds apart in separate processes, which a shared machine's load
+    changes in between)."""
     for n in a.sizes:
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "pairs", str(n)]
         w = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
         json.loads(w.stdout.readline())
         got = {"as is": [], "contended": []}
-        for _ in range(a.rounds):
+        for i in range(a.rounds):
             for cond in got:
                 comp = start_competitor() if cond == "contended" else None
                 try:
-                    w.stdin.write("run\n")
-                    w.stdin.flush()
-                    got[cond].append(json.loads(w.stdout.readline()))
+                    reps = []
+                    for j in range(a.repeat):
+                        w.stdin.write("run " + " ".join(PAIR_ORDERS[(i + j) % len(PAIR_ORDERS)]) + "\n")
+                        w.stdin.flush()
+                        reps.append(json.loads(w.stdout.readline()))
+                    got[cond].append({k: float(np.median([r[k] for r in reps])) for k in PAIR_KERNELS})
                 finally:
                     if comp is not None:
                         comp.kill()
@@ -315,11 +329,15 @@ def run_pairs(a):
         w.stdin.flush()
         w.wait()
         for cond, rows in got.items():
-            t = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-            ra, rp = t["auto"] / t["serial"], t["prange"] / t["serial"]
+            t = {k: np.array([r[k] for r in rows]) for k in PAIR_KERNELS}
+
+            def ratio(k):
+                r = t[k] / t["serial"]
+                return f"{np.median(r):.2f} ({r.min():.2f}–{r.max():.2f})"
+
             print(f"| {n}² | {cond} | {np.median(t['auto']):.3f} | {np.median(t['serial']):.3f} | "
-                  f"{np.median(t['prange']):.3f} | {np.median(ra):.2f} ({ra.min():.2f}–{ra.max():.2f}) | "
-                  f"{np.median(rp):.2f} ({rp.min():.2f}–{rp.max():.2f}) | {len(rows)} |", flush=True)
+                  f"{np.median(t['prange']):.3f} | {ratio('auto')} | {ratio('serial_again')} | {ratio('prange')} | "
+                  f"{len(rows)} × {a.repeat} |", flush=True)
 
 
 def serve(kind, n):
@@ -410,6 +428,8 @@ def main():
     ap.add_argument("--pairs", action="store_true",
                     help="only the kernel choice: default vs serial vs prange in one process, "
                          "quiet and contended rounds alternating (a markdown table on stdout)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="--pairs: solves of each kernel per round (interleaved; the round keeps the median)")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -424,7 +444,8 @@ def main():
 
     if a.pairs:
         print("| grid | machine | default (s) | serial (s) | prange (s) | default / serial, per round "
-              "(min–max) | prange / serial | rounds |\n|---|---|---|---|---|---|---|---|")
+              "(min–max) | A/A: serial again / serial | prange / serial | rounds × repeats |\n"
+              "|---|---|---|---|---|---|---|---|---|")
         run_pairs(a)
         return
     use_hj = not a.no_hj and hj_available()

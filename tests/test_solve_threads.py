@@ -33,6 +33,13 @@ def test_a_busy_process_elsewhere_is_seen(competitor):
     assert 1 <= free_cores() <= usable_cores() - 1 or usable_cores() == 1
 
 
+def test_the_cheap_snapshot_counts_what_the_scan_counts(competitor):
+    """``own=1`` (the caller alone, no /proc/self/task scan) sees the same competitor as the
+    full scan while this process's kernel threads sleep."""
+    assert [busy_elsewhere(own=1) >= 1 for _ in range(20)] == [True] * 20
+    assert free_cores(own=1) <= usable_cores() - 1 or usable_cores() == 1
+
+
 def test_own_threads_are_not_counted_as_busy_elsewhere():
     """The caller's own runnable thread is not "elsewhere": with nothing else running, all
     usable cores are free; in any case the snapshot never exceeds the machine's threads."""
@@ -52,7 +59,7 @@ def test_pool_workers_never_oversubscribe_the_cores():
 
 
 def test_choice_backs_off_after_a_parallel_slice_slower_than_serial(monkeypatch):
-    monkeypatch.setattr(M, "free_cores", lambda: 2)
+    monkeypatch.setattr(M, "free_cores", lambda own=None: 2)
     pick = M._KernelChoice()
     assert pick.threads(2) == 2
     pick.record(False, 1e-3)  # a serial slice: 1 ms per step
@@ -67,9 +74,9 @@ def test_choice_backs_off_after_a_parallel_slice_slower_than_serial(monkeypatch)
 
 
 def test_choice_follows_the_free_cores(monkeypatch):
-    monkeypatch.setattr(M, "free_cores", lambda: 1)
+    monkeypatch.setattr(M, "free_cores", lambda own=None: 1)
     assert M._KernelChoice().threads(2) == 1
-    monkeypatch.setattr(M, "free_cores", lambda: 3)
+    monkeypatch.setattr(M, "free_cores", lambda own=None: 3)
     assert M._KernelChoice().threads(2) == 2  # never more than numba's threads
 
 

@@ -302,7 +302,10 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
 
     def run(at, parallel_kernel, nthreads, max_steps):
         if parallel_kernel:
-            return levelset.advance_parallel(problem, work, tiles, at, nthreads, max_steps)
+            try:
+                return levelset.advance_parallel(problem, work, tiles, at, nthreads, max_steps)
+            finally:
+                _POOL["last_parallel"] = time.perf_counter()
         return levelset.advance_serial(problem, work, tiles, at, max_steps)
 
     if parallel != "auto" and not progress:  # the whole solve in one compiled call
@@ -346,6 +349,13 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
 # a slice.
 SLICE_S = 0.005
 
+# When this process last ran a parallel kernel (perf_counter s; process-wide, as numba's thread
+# pool is). libgomp's workers spin for ~4-9 ms after a parallel region (measured, threads.py):
+# until POOL_SPIN_S after one, the snapshot must count this process's runnable threads; later it
+# may take them to be the caller alone (tasks.solve.threads.busy_elsewhere's ``own``).
+_POOL = {"last_parallel": -math.inf}
+POOL_SPIN_S = 0.05
+
 
 class _KernelChoice:
     """parallel="auto": the thread count of the next slice. Parallel on the cores no other
@@ -363,7 +373,8 @@ class _KernelChoice:
         if self.backoff > 0:
             self.backoff -= 1
             return 1
-        return min(most, free_cores())
+        pool_asleep = time.perf_counter() - _POOL["last_parallel"] > POOL_SPIN_S
+        return min(most, free_cores(1 if pool_asleep else None))
 
     def record(self, parallel_kernel: bool, per_step: float) -> None:
         if not parallel_kernel:

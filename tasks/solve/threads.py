@@ -31,8 +31,23 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
+_LOADAVG = {"fd": None}  # /proc/loadavg, opened on first use and kept open (see _runnable_threads)
+
+
+def _runnable_threads() -> int:
+    """Runnable threads of the machine right now, the caller included (/proc/loadavg's 4th field,
+    a snapshot, not the 1-minute average). The file stays open and is re-read with pread at offset
+    0 (the kernel regenerates it): 7 µs, where open + read + close took 40 µs on the project's
+    2-core EPYC — and the snapshot is taken before every slice of an "auto" solve."""
+    if _LOADAVG["fd"] is None:
+        _LOADAVG["fd"] = os.open("/proc/loadavg", os.O_RDONLY | os.O_CLOEXEC)
+    return int(os.pread(_LOADAVG["fd"], 128, 0).split()[3].split(b"/")[0])
+
+
 def _running_here() -> int:
-    """Runnable threads of this process, the caller included (/proc/self/task/*/stat state R)."""
+    """Runnable threads of this process, the caller included (/proc/self/task/*/stat state R).
+    ~150 µs with numba's pool alive (a file per thread): only worth it while the kernel's own
+    threads may still be spinning (see :func:`busy_elsewhere`)."""
     n = 0
     for entry in os.scandir("/proc/self/task"):
         try:
@@ -45,25 +60,29 @@ def _running_here() -> int:
     return max(n, 1)
 
 
-def busy_elsewhere() -> int | None:
+def busy_elsewhere(own: int | None = None) -> int | None:
     """Runnable threads of *other* processes right now, on the cores this process can use:
-    runnable threads of the machine (/proc/loadavg's 4th field, a snapshot, not the 1-minute
-    average) minus this process's (its own idle-spinning kernel threads do not count), minus
-    the cores outside this process's affinity set. None where /proc is not available."""
+    runnable threads of the machine minus this process's, minus the cores outside this
+    process's affinity set. None where /proc is not available.
+
+    ``own``: this process's runnable threads when the caller knows them — 1 (itself) when its
+    kernel threads have been idle long enough to have stopped spinning; then nothing is scanned
+    (7 µs instead of ~200 µs), and any other thread of this process counts as busy, which errs
+    toward the serial kernel. None: counted from /proc/self/task, so that the kernel's own
+    spinning workers right after a parallel slice are not taken for a competitor."""
     try:
-        with open("/proc/loadavg") as f:
-            running = int(f.read().split()[3].split("/")[0])
-        mine = _running_here()
+        running = _runnable_threads()
+        mine = _running_here() if own is None else max(1, int(own))
     except (OSError, ValueError, IndexError):
         return None
     outside = max(0, (os.cpu_count() or 1) - usable_cores())
     return max(0, running - mine - outside)
 
 
-def free_cores() -> int:
+def free_cores(own: int | None = None) -> int:
     """Usable cores not taken by another process's runnable thread right now (≥ 1: the caller
-    has one). Without /proc: every usable core."""
-    busy = busy_elsewhere()
+    has one); ``own`` as in :func:`busy_elsewhere`. Without /proc: every usable core."""
+    busy = busy_elsewhere(own)
     cores = usable_cores()
     return cores if busy is None else max(1, cores - busy)
 
