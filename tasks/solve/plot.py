@@ -22,6 +22,9 @@ def save_png(fig, path, *, dpi: int = 110, tight: bool = True) -> Path:
     return path
 
 
+LAND_GREY = np.array([0.59, 0.59, 0.59])  # matplotlib's "Greys" at 0.5, the land colour
+
+
 def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     """Write a two-panel PNG of policy ``ds`` to ``path`` (atomic); returns the path.
 
@@ -30,9 +33,16 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     (compass bearings: 0° = +y north, 90° = +x east). Land/avoid cells grey, axes in metres.
     """
     # The object API (Figure + Agg canvas), not pyplot: pyplot's global figure state is not
-    # thread-safe, and dask threads plot several policies at once.
+    # thread-safe, and dask threads plot several policies at once. Drawing holds the GIL, so the
+    # daily flow's second worker waits for it: a fixed layout (constrained layout took 40 % of a
+    # plot) and one image per panel, the land composited in NumPy (two images per panel before),
+    # cut a plot at 5 m from 1.2-1.5 s to ~0.6 s (docs/benchmarks.md, issue 13).
+    from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     x = ds["x"].values
     y = ds["y"].values
@@ -42,22 +52,27 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)  # height / width of the domain
     height = 8.0 if aspect >= 1 else max(3.5, 5.5 * aspect + 1.5)
     panel = min(6.0, height / max(aspect, 1e-9))
-    fig = Figure(figsize=(2 * panel + 3.2, height), constrained_layout=True)
+    fig = Figure(figsize=(2 * panel + 3.2, height))
+    fig.subplots_adjust(left=0.07, right=0.97, bottom=0.08, top=0.92, wspace=0.3)
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
+    cmap = colormaps["viridis"]
     for ax, name, thr_key, color in ((axes[0], "v_shore", "v_shore_threshold_s", "red"),
                                      (axes[1], "v_center", "v_center_threshold_s", "green")):
         V = ds[name].values.astype(float)
-        shown = np.where(np.isfinite(V), V, np.nan)
-        im = ax.imshow(shown, origin="lower", extent=ext, cmap="viridis", interpolation="nearest")
-        fig.colorbar(im, ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
-        ax.imshow(np.where(avoid, 1.0, np.nan), origin="lower", extent=ext, cmap="Greys",
-                  vmin=0, vmax=2, alpha=0.6, interpolation="nearest")
+        fin = np.isfinite(V)
+        norm = Normalize(*(np.min(V[fin]), np.max(V[fin])) if fin.any() else (0.0, 1.0))
+        rgb = np.ones(V.shape + (3,))  # blank (white) where V is inf or NaN
+        rgb[fin] = cmap(norm(V[fin]))[:, :3]
+        rgb[avoid] = 0.4 * rgb[avoid] + 0.6 * LAND_GREY  # land drawn over V at 60 % opacity
+        ax.imshow(rgb, origin="lower", extent=ext, interpolation="nearest")
+        fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
         thr = float(ds.attrs.get(thr_key, np.nan))
-        finite = np.where(np.isfinite(V), V, 1e30)
+        finite = np.where(fin, V, 1e30)
         if np.isfinite(thr) and (finite < thr).any() and (finite > thr).any():
             ax.contour(x, y, finite, levels=[thr], colors=color, linewidths=1.2)
         ax.set_title(f"{name}, contour at {thr:g} s")
+        ax.xaxis.set_major_locator(MaxNLocator(4))  # UTM eastings: 4 labels fit side by side
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     brg = ds["bearing"].values
