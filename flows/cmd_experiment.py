@@ -89,12 +89,15 @@ def experiment_cmd(
             cands = {"paper": {}}
         else:
             cands = X.threshold_candidates(setup.region.policy)
-            if quick:
-                cands = {k: v for k, v in list(cands.items())[:3]}
+            if quick:   # the paper's, the derived one, the first wind-aware one
+                keep = list(cands)[:2] + [k for k in cands if k.startswith("wind")][:1]
+                cands = {k: cands[k] for k in keep}
         pts = X.sweep(setups, run_dir, grid=grid, east=n[0], west=n[1], hours=1.25, seed=seed, thresholds=cands)
         for p in pts:
             typer.echo(f"{p.factor:>14} {p.value:6g} {p.thresholds:>16}  assigned {p.assigned}/{p.drifters} "
-                       f"grounded {p.grounded} motor_on {100 * p.motor_on:5.1f}% cycles {p.cycles}")
+                       f"grounded {p.grounded} motor_on {100 * p.motor_on:5.1f}% cycles {p.cycles} "
+                       f"bound {100 * p.bound_r_motor:5.1f}% (in C, from the release) {100 * p.bound_c_motor:5.1f}% "
+                       f"(in C) {100 * p.bound_motor:5.1f}% (banks)")
         f = F.sweep_figure(pts, figures / ("sweep.png" if name == "sweep" else "thresholds.png"),
                            title=f"Robustness sweep ({'quick' if quick else 'full'}, seed {seed})")
         (run_dir).mkdir(parents=True, exist_ok=True)
@@ -107,6 +110,10 @@ def experiment_cmd(
             for k, t in ch["table"].items():
                 typer.echo(f"{k:>16}: motor_on {100 * t['motor_on']:.1f}% cut {100 * t['cut']:.0f}% holds={t['holds']} "
                            f"grounded {t['grounded']} success {t['success']}/{t['drifters']}")
+            for k, b in ch["bound"].items():
+                typer.echo(f"{'bound ' + k:>16}: motor_on {100 * b['motor_on']:.1f}% cut {100 * b['cut']:.0f}% "
+                           f"(lateral balance on the paper runs' tracks; "
+                           f"{ {'thresholds': 'inside C: any ON-OFF thresholds', 'thresholds_release': 'inside C from the release points', 'any': 'bank to bank: any controller'}[k]})")
             line = X.thresholds_line(ch, cands)
     _copy_to_workspace(figures, work / "figures")
     typer.echo(f"wall {time.perf_counter() - t0:.0f} s")

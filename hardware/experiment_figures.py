@@ -119,7 +119,10 @@ def path_figure(setup, result: dict, path, *, title: str):
 
 def sweep_figure(points, path, *, title: str):
     """Success rate and motor-on fraction against each swept factor, one line per threshold
-    setting (the baseline point drawn at each factor's first value)."""
+    setting (the baseline point drawn at each factor's first value); under the motor-on curves
+    the motor-time bounds on the first setting's tracks (dash-dot: inside C from the release,
+    any ON-OFF thresholds; dashed: the same from anywhere across the channel; dotted: bank to
+    bank, any controller — experiments.motor_time_bound)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -130,7 +133,9 @@ def sweep_figure(points, path, *, title: str):
     factors = list(SWEEP)
     fig, axes = plt.subplots(2, len(factors), figsize=(3.0 * len(factors), 5.5), squeeze=False)
     labels = sorted({p.thresholds for p in points}, key=lambda s: (s != "paper", s))
+    bounds = []
     for j, f in enumerate(factors):
+        first = None
         for lab in labels:
             mine = [p for p in points if p.thresholds == lab]
             base = [p for p in mine if p.factor == "baseline"]
@@ -142,12 +147,23 @@ def sweep_figure(points, path, *, title: str):
             xs = [q[0] for q in pts]
             axes[0, j].plot(xs, [100 * q[1].success for q in pts], "o-", label=lab, ms=3)
             axes[1, j].plot(xs, [100 * q[1].motor_on for q in pts], "o-", label=lab, ms=3)
+            if lab == labels[0]:
+                first = pts
+        bounds = []
+        for key, style, name in (("bound_r_motor", "k-.", "bound: any thresholds, same release"),
+                                 ("bound_c_motor", "k--", "bound: any thresholds, any start"),
+                                 ("bound_motor", "k:", "bound: any controller")):
+            if first and all(np.isfinite(getattr(q[1], key)) for q in first):
+                bounds += axes[1, j].plot([q[0] for q in first], [100 * getattr(q[1], key) for q in first], style,
+                                          lw=1, label=name)
         axes[0, j].set_title(f, fontsize=9)
         axes[1, j].set_xlabel(f)
         axes[0, j].set_ylim(-5, 105)
     axes[0, 0].set_ylabel("in assigned branch (%)")
     axes[1, 0].set_ylabel("motor on (%)")
     axes[0, -1].legend(fontsize=7)
+    if bounds:
+        axes[1, -1].legend(handles=bounds, fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save_png(fig, path)

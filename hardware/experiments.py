@@ -24,6 +24,11 @@ Thresholds: the solver's V maps do not depend on the controller thresholds (they
 L and D, SPEC §6), so :func:`signed_files` re-stamps ``v_shore_threshold_s`` /
 ``v_center_threshold_s`` on the solved policies instead of solving again; the policy id then
 names the source policy and the header carries the thresholds the controller uses.
+
+Motor-time bound (experiment 4's independent truth, :func:`motor_time_bound`): the lateral
+displacement balance across the channel gives the least motor time any controller (or any
+ON-OFF thresholds, inside the path's water C) needs in the same wind, so a threshold search can
+be read against what is attainable at all (docs/benchmarks.md, "Experiment 4 revisited").
 """
 
 from __future__ import annotations
@@ -456,6 +461,15 @@ QUICK_SWEEP = {"wind_m_s": [3.0, 6.0], "gps_noise_m": [10.0], "forecast_error": 
 
 @dataclass
 class SweepPoint:
+    """One run of the sweep. ``bound_motor``: the lateral-balance lower bound on the motor-on
+    fraction of any controller that keeps the same drifters off the banks in the same wind with
+    the same thrust (:func:`motor_time_bound`, bank to bank); ``bound_c_motor``: the same inside
+    the path's water C, the bound for every ON-OFF threshold setting of the SPEC §6 automaton
+    (any thresholds switch the motors on in T_shore); ``bound_r_motor``: that one from the
+    drifters' release points instead of anywhere across the channel; ``thrust_efficiency``: the
+    share of the thrust that worked against the push (:func:`motor_time_bound`). NaN if not
+    computed."""
+
     factor: str
     value: float
     thresholds: str
@@ -465,6 +479,10 @@ class SweepPoint:
     motor_on: float
     cycles: int
     drift_fixes: float
+    bound_motor: float = float("nan")
+    bound_c_motor: float = float("nan")
+    thrust_efficiency: float = float("nan")
+    bound_r_motor: float = float("nan")
 
     @property
     def success(self) -> float:
@@ -486,15 +504,24 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
     """One factor at a time around the baseline (``SWEEP``'s first values: 3 m/s cross-wind,
     3 m GPS noise, truth = forecast, ā = 0.6 m/s, 10 m policies; ``setups``: resolution ->
     Setup): path selection with ``east`` + ``west`` controlled drifters. ``thresholds``: label ->
-    {v_shore_threshold_s, v_center_threshold_s}, each run on the same points (same seed, same
-    truth). Returns a flat list of points."""
+    {v_shore_threshold_s, v_center_threshold_s} or a wind-aware rule (:func:`rule_thresholds`),
+    each run on the same points (same seed, same truth). Returns a flat list of points, each
+    with its motor-time bounds (:func:`motor_time_bound`)."""
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
     thresholds = thresholds or {"paper": {}}
     base_res = SWEEP["resolution_m"][0]
     key = Ed25519PrivateKey.generate()
-    files = {(res, lab): signed_files(s, key, **th) for res, s in setups.items() for lab, th in thresholds.items()}
+    signed: dict = {}
+
+    def files_for(res, th):
+        k = (res, tuple(sorted(th.items())))
+        if k not in signed:
+            signed[k] = signed_files(setups[res], key, **th)
+        return signed[k]
     truths: dict = {}
+    geoms: dict = {}
+    corridors: dict = {}
     out = []
     for factor, value in sweep_points(grid or SWEEP):
         over = {"wind_m_s": SWEEP["wind_m_s"][0]}
@@ -509,13 +536,51 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
             over[factor] = value
         s = setups[res]
         start, rel = path_start(s, hours)
-        for lab, th in thresholds.items():
+        for lab, rule in thresholds.items():
+            wind = over.get("wind_m_s", SWEEP["wind_m_s"][0])
+            th = rule_thresholds(rule, push_m_s=math.hypot(*run_push(RunSpec({}, hours, start, rel, wind_m_s=wind),
+                                                                       PATH_WIND_FROM_DEG)))
             spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
                            wind_from_deg=PATH_WIND_FROM_DEG, seed=seed, **over, **th)
-            r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files[(res, lab)], key=key)
+            r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th), key=key)
+            flow = spec.truth or s.flow
+            if id(flow) not in geoms:
+                geoms[id(flow)] = channel_geometry(flow)
+            g = geoms[id(flow)]
+            for v in set(spec.assignment.values()):
+                if (id(flow), res, v) not in corridors:
+                    corridors[(id(flow), res, v)] = policy_corridor(s, v, flow, g)
+            kw = dict(push=run_push(spec, r["wind_from_deg"]), geometry=g,
+                      thrust_m_s=spec.thrust_m_s or float(s.region.policy.a_center))
+            banks = motor_time_bound(flow, r["tracks"], **kw)
+            kw["corridors"] = {d: corridors[(id(flow), res, v)] for d, v in spec.assignment.items()}
+            in_c = motor_time_bound(flow, r["tracks"], **kw)
+            in_c_rel = motor_time_bound(flow, r["tracks"], **kw, from_release=True)
             out.append(SweepPoint(factor, float(value), lab, r["drifters"], r["assigned"], r["grounded"],
-                                  r["motor_on"], r["cycles"], r["drift_fixes"]))
+                                  r["motor_on"], r["cycles"], r["drift_fixes"], banks["fraction"], in_c["fraction"],
+                                  in_c["efficiency"], in_c_rel["fraction"]))
     return out
+
+
+def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry):
+    """:func:`mask_corridor` of the path's water C (SPEC §6, :func:`hardware.regions.path_water`
+    of the variant's T_shore and avoid set, the same in every tide phase) on ``flow``'s grid."""
+    from hardware.regions import path_water
+    from tasks.grid import Grid
+    from tasks.solve.policy import read_policy
+
+    ds = read_policy(setup.policy_paths[variant][0])
+    c = path_water(ds["t_shore"].values.astype(bool), ds["avoid"].values.astype(bool))
+    return mask_corridor(flow, geometry, c, Grid.from_attrs(ds.attrs))
+
+
+def run_push(spec: RunSpec, wind_from_deg: float) -> tuple[float, float]:
+    """The wind push (east, north) m/s the simulator applied in ``spec`` with the wind from
+    ``wind_from_deg`` (what :func:`run` returns): SimConfig.wind_push, the one definition."""
+    from hardware.sim import SimConfig
+
+    return SimConfig(start=spec.start, hours=spec.hours, drifters=1, release=spec.release, wind_speed_m_s=spec.wind_m_s,
+                     wind_from_deg=float(wind_from_deg)).wind_push
 
 
 def sweep_line(pts: list[SweepPoint], label: str = "paper") -> str:
@@ -527,6 +592,246 @@ def sweep_line(pts: list[SweepPoint], label: str = "paper") -> str:
 
 
 # --- experiment 4: thresholds ---------------------------------------------------------------
+# The motor-time bound: an independent truth for what any ON-OFF setting can save. Across a
+# channel, the drifter's lateral coordinate s obeys ds/dt = p_perp + thrust_perp (the current runs
+# along the channel, the disturbance b averages out), and a drifter kept off the banks moves at
+# most the channel's width W across it, so the thrust must take out the rest of the push:
+#     a_bar * T_motor >= |integral of p_perp dt| - W      (lateral displacement balance)
+# whatever the controller (thresholds, hysteresis, anything that runs the motors at a_bar).
+def lateral_bound_s(p_perp_m_s, dt_s: float, width_m: float, thrust_m_s: float) -> float:
+    """Least motor time (s) that keeps a drifter inside a channel ``width_m`` metres wide while
+    a push ``p_perp_m_s`` (m/s, samples every ``dt_s`` seconds, signed: + toward the right
+    bank) acts across it, with the motors' speed ``thrust_m_s`` (m/s):
+    max(0, |sum p_perp dt| - W) / a_bar."""
+    push = abs(float(np.sum(np.asarray(p_perp_m_s, dtype=float))) * float(dt_s))
+    return max(0.0, push - float(width_m)) / float(thrust_m_s)
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelGeometry:
+    """Per cell of a truth :class:`hardware.sim.Flow` grid (``[iy, ix]``): the unit cross-channel
+    normal (east, north components; pointing to the right bank looking downstream, i.e. the
+    channel axis — the principal axis of the flow over all frames — turned 90 degrees clockwise
+    from its downstream sense, that of the mean flow), and along that normal through the cell
+    centre the water's extent: ``right_m`` / ``left_m`` metres to the right / left bank (to
+    within ``step_m``); ``width_m`` = their sum."""
+
+    normal_e: np.ndarray
+    normal_n: np.ndarray
+    right_m: np.ndarray
+    left_m: np.ndarray
+    step_m: float
+
+    @property
+    def width_m(self) -> np.ndarray:
+        return self.right_m + self.left_m
+
+
+def _cells(flow):
+    iy, ix = np.nonzero(flow.water)
+    return iy, ix, flow.x0 + (ix + 0.5) * flow.dx, flow.y0 + (iy + 0.5) * flow.dy
+
+
+def _lookup(mask, x0, y0, dx, dy, px, py):
+    """mask[iy, ix] at points (metres), False outside the grid."""
+    ny, nx = mask.shape
+    jx = np.floor((px - x0) / dx).astype(int)
+    jy = np.floor((py - y0) / dy).astype(int)
+    inside = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+    out = np.zeros(px.shape, dtype=bool)
+    out[inside] = mask[jy[inside], jx[inside]]
+    return out
+
+
+def channel_geometry(flow, *, step_m: float | None = None, max_m: float = 1500.0) -> ChannelGeometry:
+    """The cross-channel normal and the water's extent along it for every water cell of
+    ``flow`` (see :class:`ChannelGeometry`); from the flow's own frames and water mask, not from
+    the policies (the bound must not depend on what the controller is given). ``step_m``
+    (default a quarter cell) is the resolution; reaches longer than ``max_m`` are cut there."""
+    u, v = np.asarray(flow.u, float), np.asarray(flow.v, float)
+    suu, svv, suv = (u * u).sum(0), (v * v).sum(0), (u * v).sum(0)
+    th = 0.5 * np.arctan2(2.0 * suv, suu - svv)            # principal axis, angle from east
+    ae, an = np.cos(th), np.sin(th)
+    sgn = np.where(u.mean(0) * ae + v.mean(0) * an < 0.0, -1.0, 1.0)
+    ae, an = ae * sgn, an * sgn                             # downstream
+    ne, nn = an, -ae                                        # right of downstream
+    step = float(step_m or 0.25 * min(flow.dx, flow.dy))
+    iy, ix, cx, cy = _cells(flow)
+    ex, ey = ne[iy, ix], nn[iy, ix]
+    reach = np.full((2, len(ix)), float(max_m))
+    for k, sign in enumerate((1.0, -1.0)):
+        alive = np.ones(len(ix), dtype=bool)
+        for j in range(1, int(max_m / step) + 1):
+            if not alive.any():
+                break
+            r = j * step
+            wet = _lookup(flow.water, flow.x0, flow.y0, flow.dx, flow.dy, cx + sign * r * ex, cy + sign * r * ey)
+            stop = alive & ~wet
+            reach[k, stop] = r - 0.5 * step                 # the face lies between the two samples
+            alive &= wet
+    right, left = np.zeros(flow.shape), np.zeros(flow.shape)
+    right[iy, ix], left[iy, ix] = reach[0], reach[1]
+    return ChannelGeometry(np.where(flow.water, ne, 0.0), np.where(flow.water, nn, 0.0), right, left, step)
+
+
+def mask_corridor(flow, geometry: ChannelGeometry, mask, grid) -> tuple[np.ndarray, np.ndarray]:
+    """Where a mask (bool ``[iy, ix]`` on ``grid``, e.g. a policy's C) lies across the channel:
+    per water cell of ``flow``, the offsets (m, + toward the right bank, from the middle of the
+    water chord along the normal through the cell) of the first and last point of the chord in
+    the mask — the hull of the mask's part of that cross-section. Cells whose chord misses the
+    mask get an empty corridor (lo > hi)."""
+    g = geometry
+    iy, ix, cx, cy = _cells(flow)
+    ex, ey = g.normal_e[iy, ix], g.normal_n[iy, ix]
+    r_right, r_left = g.right_m[iy, ix], g.left_m[iy, ix]
+    mid = 0.5 * (r_right - r_left)                          # the chord's middle, from the cell
+    lo = np.full(len(ix), np.inf)
+    hi = np.full(len(ix), -np.inf)
+    m = np.asarray(mask, dtype=bool)
+    top = float(max(r_right.max(), r_left.max())) if len(ix) else 0.0
+    for r in np.arange(-top, top + g.step_m, g.step_m):
+        on = (r <= r_right) & (-r <= r_left)
+        if not on.any():
+            continue
+        hit = on & _lookup(m, grid.x0, grid.y0, grid.dx, grid.dy, cx + r * ex, cy + r * ey)
+        lo[hit] = np.minimum(lo[hit], r - mid[hit])
+        hi[hit] = np.maximum(hi[hit], r - mid[hit])
+    out_lo, out_hi = np.full(flow.shape, np.inf), np.full(flow.shape, -np.inf)
+    out_lo[iy, ix], out_hi[iy, ix] = lo, hi
+    return out_lo, out_hi
+
+
+def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: float, *, block: int = 5,
+                     smooth: int = 31, reset_ratio: float = 1.5, ds_m: float = 1.0,
+                     start_m: float | None = None) -> float:
+    """Least motor time (s) that keeps a drifter inside a corridor across the channel while the
+    cross push ``p_perp_m_s`` (m/s, per fix, + toward the right bank) acts, with motors of speed
+    ``thrust_m_s`` (m/s): the lateral balance of :func:`lateral_bound_s` for a corridor that
+    changes along the way. ``lo_m`` / ``hi_m`` (per fix, m, + toward the right bank): the
+    corridor's edges in the channel's centre-line frame (bank to bank: -W/2, +W/2); ``width_m``:
+    the channel's width (m, per fix) — it only marks junctions. There the drifter's offset is
+    s = P(t) - C(t) (P the push integral, C the thrust integral) and the motor time is at least
+    the total variation of C over ā. Exact minimum over every C (no rate limit: a relaxation),
+    by a value function over z = s - P on a ``ds_m`` grid; free start anywhere in the corridor.
+    Edges and width are running medians over ``smooth`` fixes (the chord through the mouth of a
+    side inlet runs up the inlet: no room a drifter can use and come back from), the widest
+    extent in each ``block`` of fixes; where the width jumps by more than ``reset_ratio`` from one
+    block to the next (a junction, a branch mouth: the centre line is not continuous there) the
+    drifter may restart anywhere in the corridor for free. Constant corridor of width W and
+    constant push: max(0, |p T| - W) / ā. ``start_m``: start at this offset (m, same frame)
+    instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line)."""
+    p = np.asarray(p_perp_m_s, dtype=float)
+    series = [np.asarray(a, dtype=float) for a in (lo_m, hi_m, width_m)]
+    n = len(p)
+    if n == 0:
+        return 0.0
+    if n > smooth:
+        h = smooth // 2
+
+        def med(a):
+            pad = np.concatenate([np.full(h, a[0]), a, np.full(h, a[-1])])
+            return np.median(np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1), axis=1)
+
+        series = [med(a) for a in series]
+    lo_f, hi_f, w_f = series
+    edges = list(range(0, n, block)) + [n]
+    nb = len(edges) - 1
+    bp = np.array([p[edges[k]:edges[k + 1]].sum() * dt_s for k in range(nb)])
+    blo = np.array([lo_f[edges[k]:edges[k + 1]].min() for k in range(nb)])
+    bhi = np.array([hi_f[edges[k]:edges[k + 1]].max() for k in range(nb)])
+    bw = np.array([w_f[edges[k]:edges[k + 1]].max() for k in range(nb)])
+    ok = np.isfinite(blo) & np.isfinite(bhi) & (bhi >= blo)
+    if not ok.any():
+        return 0.0
+    blo, bhi = np.where(ok, blo, -np.inf), np.where(ok, bhi, np.inf)   # no corridor there: no constraint
+    P = np.cumsum(bp)                       # push integral at the end of each block (m)
+    lo, hi = blo - P, bhi - P               # the corridor in z = s - P
+    zmin, zmax = lo[ok].min(), hi[ok].max()
+    if start_m is not None:
+        zmin, zmax = min(zmin, float(start_m)), max(zmax, float(start_m))
+    z = np.arange(np.floor(zmin / ds_m) - 1, np.ceil(zmax / ds_m) + 2) * ds_m
+    k = np.arange(len(z)) * ds_m
+    first = int(np.argmax(ok))
+    if start_m is None:                     # free start anywhere in the first corridor
+        V = np.where((z >= blo[first] - 0.5 * ds_m) & (z <= bhi[first] + 0.5 * ds_m), 0.0, np.inf)
+    else:                                   # from the start offset (z = s before any push)
+        V = np.abs(z - float(start_m))
+        V = np.where(V <= 0.5 * ds_m, 0.0, np.inf)
+        if not np.isfinite(V).any():
+            V[int(np.argmin(np.abs(z - float(start_m))))] = 0.0
+    for j in range(first, nb):
+        if j > first and max(bw[j], bw[j - 1]) > reset_ratio * min(bw[j], bw[j - 1]):
+            V = np.full_like(V, V.min())    # a junction: restart anywhere at no cost
+        V = np.minimum.accumulate(V - k) + k                 # thrust moves z at cost |dz|
+        V = (np.minimum.accumulate((V + k)[::-1]) - k[::-1])[::-1]
+        V = np.where((z >= lo[j] - 0.5 * ds_m) & (z <= hi[j] + 0.5 * ds_m), V, np.inf)   # in the corridor now
+    return float(V.min()) / float(thrust_m_s)
+
+
+def motor_time_bound(flow, tracks, *, push, thrust_m_s: float, period_s: float = 2.0,
+                     geometry: ChannelGeometry | None = None, corridors: dict | None = None,
+                     from_release: bool = False, margin_m: float = 0.0) -> dict:
+    """The lateral-balance lower bound (:func:`corridor_bound_s`) for every drifter of
+    ``tracks`` (a Simulation's tracks: true positions every ``period_s`` s): p_perp = the wind
+    push ``push`` ((east, north) m/s, :attr:`hardware.sim.SimConfig.wind_push`) on the
+    cross-channel normal of the cell under the drifter, over its fixes until it grounds or
+    leaves the water. The corridor: bank to bank (any controller that keeps it off the land), or
+    ``corridors[drifter]`` = (lo, hi) per flow cell (:func:`mask_corridor`, e.g. of the drifter's
+    policy's C: any ON-OFF thresholds, SPEC §6, switch the motors on in T_shore, outside C).
+    ``from_release``: the drifter starts where its track starts (not anywhere across the
+    channel): the bound for the same release. ``margin_m``: widen each corridor by this much on
+    both sides (within the banks), e.g. the metres a drifter goes into T_shore before a fix
+    shows it there (GPS error, the fix period).
+    What the bound leaves out makes it lower still: the current (along the channel), the
+    zero-mean disturbance, any margin to the banks. Returns ``bound_s`` (sum over drifters),
+    ``time_s`` (their time in the run: rows x period, as motor_on counts), ``fraction``
+    (bound_s / time_s), ``per_drifter`` (drifter -> (bound s, time s, push integral m)) and
+    ``efficiency``: the mean share of the thrust, over the actuated fixes (``thrust`` > 0,
+    ``heading``), that worked across the channel against the push (1 = straight across; NaN
+    without actuation) — set by the bearing map, not by the thresholds."""
+    g = geometry or channel_geometry(flow)
+    pe, pn = float(push[0]), float(push[1])
+    ny, nx = flow.shape
+    per, eff = {}, []
+    for d, t in tracks.groupby("drifter", sort=True):
+        x, y = t["x"].to_numpy(float), t["y"].to_numpy(float)
+        afloat = ~np.cumsum(t["grounded"].to_numpy(bool)).astype(bool)
+        ix = np.floor((x - flow.x0) / flow.dx).astype(int)
+        iy = np.floor((y - flow.y0) / flow.dy).astype(int)
+        ok = afloat & (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        ok[ok] = flow.water[iy[ok], ix[ok]]
+        ok = np.cumprod(ok).astype(bool)        # up to the first fix off the water or the grid
+        jy, jx = iy[ok], ix[ok]
+        p_perp = pe * g.normal_e[jy, jx] + pn * g.normal_n[jy, jx]
+        w = g.width_m[jy, jx]
+        if corridors is not None and d in corridors:
+            clo, chi = corridors[d]
+            lo = np.maximum(clo[jy, jx] - margin_m, -0.5 * w)
+            hi = np.minimum(chi[jy, jx] + margin_m, 0.5 * w)
+        else:
+            lo, hi = -0.5 * w, 0.5 * w
+        start = None
+        if from_release and len(jx):
+            cx = flow.x0 + (jx[0] + 0.5) * flow.dx
+            cy = flow.y0 + (jy[0] + 0.5) * flow.dy
+            ne, nn = g.normal_e[jy[0], jx[0]], g.normal_n[jy[0], jx[0]]
+            start = 0.5 * (g.left_m[jy[0], jx[0]] - g.right_m[jy[0], jx[0]]) + (x[ok][0] - cx) * ne + (y[ok][0] - cy) * nn
+        b = corridor_bound_s(p_perp, lo, hi, w, period_s, thrust_m_s, start_m=start)
+        per[d] = (b, len(t) * period_s, float(np.sum(p_perp)) * period_s)
+        if "thrust" in t and "heading" in t:
+            th = t["thrust"].to_numpy(float)[ok]
+            on = th > 0
+            if on.any():
+                h = np.radians(t["heading"].to_numpy(float)[ok][on])
+                against = -np.sign(np.sum(p_perp)) * (np.sin(h) * g.normal_e[jy, jx][on] + np.cos(h) * g.normal_n[jy, jx][on])
+                eff.append((float(np.sum(against)), int(on.sum())))
+    bound = sum(v[0] for v in per.values())
+    total = sum(v[1] for v in per.values())
+    n_on = sum(e[1] for e in eff)
+    return {"bound_s": bound, "time_s": total, "fraction": bound / total if total else 0.0, "per_drifter": per,
+            "efficiency": sum(e[0] for e in eff) / n_on if n_on else float("nan")}
+
+
 def derived_v_shore_threshold(params, *, period_s: float = 2.0, missed_periods: int = 2, gps_noise_m: float = 3.0,
                               k_sigma: float = 3.0) -> float:
     """A V_shore threshold from the disturbance bound and the fix period instead of the paper's
@@ -538,16 +843,43 @@ def derived_v_shore_threshold(params, *, period_s: float = 2.0, missed_periods: 
     return float((missed_periods + 1) * period_s + k_sigma * gps_noise_m / float(params.a_shore))
 
 
+def rule_thresholds(rule: dict, *, push_m_s: float) -> dict:
+    """The thresholds a setting gives for a day whose forecast wind pushes a drifter at
+    ``push_m_s`` (m/s, leeway x wind speed): a fixed setting ({v_shore_threshold_s,
+    v_center_threshold_s}) as it is; a wind-aware one also carries ``calm_v_shore_threshold_s``
+    and ``calm_push_m_s`` and uses the calm threshold while the push is at most ``calm_push_m_s``."""
+    th = {k: float(rule[k]) for k in ("v_shore_threshold_s", "v_center_threshold_s") if k in rule}
+    if "calm_v_shore_threshold_s" in rule and push_m_s <= float(rule["calm_push_m_s"]) + 1e-12:
+        th["v_shore_threshold_s"] = float(rule["calm_v_shore_threshold_s"])
+    return th
+
+
+def wind_aware_threshold(params, *, calm_v_shore_threshold_s: float) -> dict:
+    """A wind-aware V_shore threshold from the bounds the maps were solved with: V_shore's time
+    is a worst case only while the real push toward the bank is at most a_shore, and V_center's
+    way back (the bearing the motors follow) is guaranteed only while the disturbance is at most
+    b̄ = b_center. On a day whose forecast wind pushes less than both (leeway x speed <=
+    min(a_shore, b_center)), the controller may wait until ``calm_v_shore_threshold_s``; above
+    it the disturbance-bound threshold of :func:`derived_v_shore_threshold` holds. Seconds."""
+    return {"v_shore_threshold_s": float(round(derived_v_shore_threshold(params))), "v_center_threshold_s": 8.0,
+            "calm_v_shore_threshold_s": float(calm_v_shore_threshold_s),
+            "calm_push_m_s": float(min(params.a_shore, params.b_center))}
+
+
 def threshold_candidates(params) -> dict:
     """label -> thresholds: the paper's (300 s, 8 s), the derived V_shore threshold τ, a search
-    below it (τ/2, τ/4: how much of the margin is needed) and τ with a wider L (12 s). A wider L
-    alone (30 s) was tried and grounds drifters: the motors stop before the drifter is back in
+    below it (τ/2, τ/4: how much of the margin is needed), τ with a wider L (12 s), and a
+    wind-aware setting (:func:`wind_aware_threshold`: τ/4 on days whose forecast push is within
+    the maps' bounds, τ above; τ/8 there grounds drifters at 3 m/s, docs/benchmarks.md). A wider
+    L alone (30 s) was tried and grounds drifters: the motors stop before the drifter is back in
     the centre strip."""
     tau = round(derived_v_shore_threshold(params))
     c = {"paper": {"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}}
     for vs in (tau, round(tau / 2), round(tau / 4)):
         c[f"vs{vs:g}-vc8"] = {"v_shore_threshold_s": float(vs), "v_center_threshold_s": 8.0}
     c[f"vs{tau:g}-vc12"] = {"v_shore_threshold_s": float(tau), "v_center_threshold_s": 12.0}
+    calm = round(tau / 4)
+    c[f"wind{calm:g}-{tau:g}"] = wind_aware_threshold(params, calm_v_shore_threshold_s=float(calm))
     return c
 
 
@@ -556,7 +888,11 @@ def choose_thresholds(pts: list[SweepPoint], *, baseline: str = "paper", cut: fl
     holds: 0 groundings at every point where the baseline has 0 (a point where the paper's
     thresholds ground too, e.g. too coarse a policy grid, is reported, not held against a
     candidate that grounds no more there) and success >= the baseline's at every point. The
-    chosen one: the largest cut among those that hold, if it is >= ``cut``; else None."""
+    chosen one: the largest cut among those that hold, if it is >= ``cut``; else None.
+    ``bound``: the mean over the baseline's points of the motor-time bounds (on its own tracks)
+    and the cut they would give — "thresholds" (inside C: no ON-OFF setting can use less),
+    "thresholds_release" (the same from the release points) and "any" (bank to bank: no
+    controller at all can)."""
     labs = sorted({p.thresholds for p in pts})
     base = {(p.factor, p.value): p for p in pts if p.thresholds == baseline}
     base_motor = float(np.mean([p.motor_on for p in base.values()]))
@@ -573,10 +909,30 @@ def choose_thresholds(pts: list[SweepPoint], *, baseline: str = "paper", cut: fl
                       "unsafe_points": [f"{p.factor}={p.value:g}" for p in mine if p.grounded]}
     ok = [lab for lab in labs if lab != baseline and table[lab]["holds"] and table[lab]["cut"] >= cut]
     best = max(ok, key=lambda lab: table[lab]["cut"]) if ok else None
-    return {"table": table, "chosen": best, "baseline": baseline}
+    bound = {}
+    for key, name in (("bound_r_motor", "thresholds_release"), ("bound_c_motor", "thresholds"),
+                      ("bound_motor", "any")):
+        vals = [getattr(p, key) for p in base.values()]
+        if vals and all(np.isfinite(vals)):
+            m = float(np.mean(vals))
+            bound[name] = {"motor_on": m, "cut": 1.0 - m / base_motor if base_motor > 0 else 0.0}
+    return {"table": table, "chosen": best, "baseline": baseline, "bound": bound}
+
+
+def _bound_fields(choice: dict) -> str:
+    b = choice.get("bound", {})
+    return "".join(f" {k}={100 * b[n]['cut']:.0f}%" for k, n in (("bound_cut", "thresholds"),
+                                                                  ("release_bound_cut", "thresholds_release"),
+                                                                  ("any_controller_cut", "any")) if n in b)
 
 
 def thresholds_line(choice: dict, candidates: dict) -> str:
+    """The experiment's last line; ``bound_cut`` / ``any_controller_cut``: the largest cut the
+    motor-time bounds leave to any ON-OFF thresholds / to any controller (choose_thresholds)."""
+    return _thresholds_line(choice, candidates) + _bound_fields(choice)
+
+
+def _thresholds_line(choice: dict, candidates: dict) -> str:
     b = choice["chosen"]
     if b is None:
         tab = choice["table"]
@@ -591,6 +947,8 @@ def thresholds_line(choice: dict, candidates: dict) -> str:
                     f"grounded={tab[best]['grounded']}")
     t = choice["table"][b]
     th = candidates[b]
-    return (f"experiment=thresholds chosen={b} v_shore={th['v_shore_threshold_s']:g}s v_center={th['v_center_threshold_s']:g}s "
+    calm = (f" calm_v_shore={th['calm_v_shore_threshold_s']:g}s calm_push={th['calm_push_m_s']:g}m/s"
+            if "calm_v_shore_threshold_s" in th else "")
+    return (f"experiment=thresholds chosen={b} v_shore={th['v_shore_threshold_s']:g}s v_center={th['v_center_threshold_s']:g}s{calm} "
             f"cut={100 * t['cut']:.0f}% grounded={t['grounded']} success={t['success']}/{t['drifters']} "
             f"baseline_success={choice['table'][choice['baseline']]['success']}/{t['drifters']}")

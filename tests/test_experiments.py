@@ -145,3 +145,28 @@ def test_daily_artifact_section_embeds_the_experiment_figures(tmp_path):
     data = re.findall(r"!\[([\w-]+)\]\(data:image/png;base64,([A-Za-z0-9+/=]+)\)", md)
     assert [d[0] for d in data] == ["fig6-obstacle-track", "sweep"] and str(tmp_path) not in md
     assert Image.open(io.BytesIO(base64.b64decode(data[0][1]))).width == THUMB_PX
+
+
+def test_wind_aware_rule_and_the_bound_fields_of_the_last_line():
+    from tasks.vocab import PolicyParams
+
+    p = PolicyParams(a_shore=0.1, b_center=0.1)
+    rule = X.wind_aware_threshold(p, calm_v_shore_threshold_s=24.0)
+    assert rule["calm_push_m_s"] == pytest.approx(0.1)            # min(a_shore, b_center)
+    assert rule["v_shore_threshold_s"] == round(X.derived_v_shore_threshold(p))
+    # leeway 0.03: 3 m/s pushes 0.09 m/s (within the maps' bounds), 5 m/s 0.15 (beyond)
+    assert X.rule_thresholds(rule, push_m_s=0.03 * 3.0)["v_shore_threshold_s"] == 24.0
+    assert X.rule_thresholds(rule, push_m_s=0.03 * 5.0)["v_shore_threshold_s"] == rule["v_shore_threshold_s"]
+    assert X.rule_thresholds({"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}, push_m_s=1.0) == \
+        {"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}
+    P = X.SweepPoint
+    pts = [P("baseline", 0, "paper", 10, 10, 0, 0.20, 5, 0.8, 0.02, 0.10, 1.0, 0.12),
+           P("wind_m_s", 7, "paper", 10, 10, 0, 0.30, 5, 0.7, 0.15, 0.20, 1.0, 0.24),
+           P("baseline", 0, "a", 10, 10, 0, 0.15, 5, 0.9), P("wind_m_s", 7, "a", 10, 10, 0, 0.28, 5, 0.7)]
+    ch = X.choose_thresholds(pts)
+    assert ch["bound"]["thresholds"]["cut"] == pytest.approx(1 - 0.15 / 0.25)
+    assert ch["bound"]["thresholds_release"]["cut"] == pytest.approx(1 - 0.18 / 0.25)
+    assert ch["bound"]["any"]["cut"] == pytest.approx(1 - 0.085 / 0.25)
+    line = X.thresholds_line(ch, {"paper": {}, "a": {}})
+    assert line.startswith("experiment=thresholds chosen=none best_holding=a cut=14%")
+    assert line.endswith("bound_cut=40% release_bound_cut=28% any_controller_cut=66%")
