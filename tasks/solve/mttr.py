@@ -319,7 +319,8 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
         bar.start()
         task = bar.add_task("MTTR solve", total=horizon)
     most = numba.get_num_threads()
-    k = 2  # steps in the next slice ("auto": about SLICE_S of wall, from the last slice)
+    per_step = None  # wall per step of the last slice (s); the first slice is 2 steps
+    serial_run = 0  # serial slices in a row ("auto"): each one twice as long, up to SERIAL_SLICE_S
     pick = _KernelChoice()
     try:
         done = False
@@ -327,6 +328,9 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
             if parallel == "auto":
                 nthreads = pick.threads(most)
                 kernel = nthreads >= 2
+                serial_run = 0 if kernel else serial_run + 1
+                wall = SLICE_S if kernel else min(SERIAL_SLICE_S, SLICE_S * 2.0 ** (serial_run - 1))
+                k = 2 if per_step is None else max(1, min(256, int(wall / max(per_step, 1e-7))))
             else:
                 nthreads, kernel, k = most, parallel, 16  # progress bar only: fixed slices
             t0, steps0 = time.perf_counter(), at.steps
@@ -334,7 +338,6 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
                 at, done = run(at, kernel, nthreads, k)
             per_step = (time.perf_counter() - t0) / max(1, at.steps - steps0)
             pick.record(kernel, per_step)
-            k = max(1, min(256, int(SLICE_S / max(per_step, 1e-7))))
             if bar is not None:
                 bar.update(task, completed=min(at.t, horizon))
     finally:
@@ -343,11 +346,16 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     return V, at.steps
 
 
-# Slices of the compiled loop between decisions (parallel="auto"): about SLICE_S of wall each,
-# so that a competitor that starts mid-solve costs at most one slice at the parallel kernel's
-# contended speed, while a decision (~20-50 µs: two /proc reads and a call) stays about 1 % of
-# a slice.
+# Slices of the compiled loop between decisions (parallel="auto"): a parallel slice is about
+# SLICE_S of wall, so that a competitor that starts mid-solve costs at most one slice at the
+# parallel kernel's contended speed. Serial slices in a row double from SLICE_S up to
+# SERIAL_SLICE_S: they risk nothing, and a slice costs ~0.14 ms of its own (the call into the
+# compiled loop; the snapshot is 7 µs), measured 6 % of a 501² solve in 5 ms slices and < 1 % in
+# 20 ms ones (docs/benchmarks.md, issue 13, 2026-12-20); a snapshot that saw a passing blip
+# costs one short serial slice, a competitor that stays costs 1 %, and one that leaves is
+# noticed within SERIAL_SLICE_S.
 SLICE_S = 0.005
+SERIAL_SLICE_S = 0.02
 
 # When this process last ran a parallel kernel (perf_counter s; process-wide, as numba's thread
 # pool is). libgomp's workers spin for ~4-9 ms after a parallel region (measured, threads.py):
