@@ -519,8 +519,10 @@ def run_sizes(a, use_hj):
                   "narrow band": [k for k in workers if "band" in k]}
         ratios = {g: [] for g in groups}  # per round: hj / default of ours, runs back to back
         vs_serial = {g: [] for g in groups}  # per round: default / serial
-        for _ in range(a.rounds):
-            walls = {k: w.run() for k, w in workers.items()}
+        solvers = list(workers)
+        for i in range(a.rounds):  # the order rotates, so that no solver always runs first
+            order = solvers[i % len(solvers):] + solvers[:i % len(solvers)]
+            walls = {k: workers[k].run() for k in order}
             for g, names in groups.items():
                 default, serial = walls[names[0]], walls[names[1]]
                 if default is not None and serial is not None:
