@@ -33,7 +33,7 @@ demo: $(STAMP)
 	$(VENV)/bin/driftnav demo
 
 test: $(STAMP) chromium postgresql
-	$(PY) -m pytest -q -p no:cacheprovider -n auto --maxprocesses 4 --dist loadgroup
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --maxprocesses 4 --dist loadgroup --durations=15
 
 bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[bench]'
