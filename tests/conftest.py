@@ -2,11 +2,13 @@
 the one session-scoped ``prefect_harness`` (a temporary Prefect server, started once).
 
 ``make test`` runs the suite on pytest-xdist workers, one per core up to 4 (``-n auto
---maxprocesses 4 --dist loadgroup``): about 1.7x faster on the 2-core machine, where most of the
+--maxprocesses 4 --dist loadgroup``; 227 s warm on the 2-core EPYC, docs/benchmarks.md), where most of the
 time is servers starting and end-to-end runs. Each test module stays on one worker (its
 module-scoped fixtures are built once), and every module that needs the Prefect harness runs on
 the same worker, so the harness starts once per run, not once per worker (it is the most
-expensive set-up of the suite). A plain ``pytest`` (one process) runs the same tests.
+expensive set-up of the suite). A plain ``pytest`` (one process) runs the same tests. On a fresh
+clone numba compiles the solver kernels first (39 s serial + 42 s parallel on the 2-core EPYC),
+in whichever worker solves first, sometimes in both at once.
 
 OpenMP's workers wait passively here (``OMP_WAIT_POLICY``, set before any test imports numba):
 the tests force the prange kernels (``parallel=True``) to check them, and with another worker
@@ -28,27 +30,17 @@ os.environ.pop("DRIFTNAV_HOME", None)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-# The longest groups start first, on different workers (pytest-xdist hands out groups in the
-# order of the collection): the Prefect group (~2 min on the 2-core machine) and the served-run
-# module, which starts its own real ``prefect server`` (~1.5 min).
-FIRST = ("prefect", "test_served")
-
-
 def pytest_collection_modifyitems(config, items):
     """xdist groups: the module by default (the whole module on one worker, so its fixtures are
     built once), "prefect" for every module with a test that uses the session's Prefect harness
-    (one harness per run); the groups of FIRST move to the front."""
+    (one harness per run). pytest-xdist hands the groups out largest first (by test count), not
+    in collection order."""
     with_prefect = {item.module.__name__ for item in items
                     if "prefect_harness" in getattr(item, "fixturenames", ())}
-    group = {}
     for item in items:
-        mark = item.get_closest_marker("xdist_group")
-        if mark is None:
+        if item.get_closest_marker("xdist_group") is None:
             name = item.module.__name__
-            mark = pytest.mark.xdist_group("prefect" if name in with_prefect else name)
-            item.add_marker(mark)
-        group[item.nodeid] = mark.args[0] if mark.args else mark.kwargs.get("name")
-    items.sort(key=lambda item: FIRST.index(group[item.nodeid]) if group[item.nodeid] in FIRST else len(FIRST))
+            item.add_marker(pytest.mark.xdist_group("prefect" if name in with_prefect else name))
 
 
 @pytest.fixture(scope="session")
