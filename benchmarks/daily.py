@@ -5,7 +5,9 @@ orchestration (Prefect + dask) measured against the same work run as plain funct
     .venv/bin/python benchmarks/daily.py --resolution 5 --phases 4 --scaling-only
 
 Prints tables: (1) stages of the flow run and of the plain run, overhead = flow - plain;
-(2) solve throughput with 1 and 2 dask worker threads and the peak resident memory of each.
+(2) solve throughput with 1 and 2 worker threads (plain runs, ``--scaling-repeat`` rounds of
+1 then 2 workers, before the Prefect test server starts; medians and the per-round range)
+and the peak resident memory of each.
 Each run uses a fresh workspace so nothing is served from the policy cache.
 """
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import threading
@@ -126,6 +129,7 @@ def main() -> None:
     ap.add_argument("--scaling-resolution", type=float, default=5.0)
     ap.add_argument("--scaling-phases", type=int, default=4)
     ap.add_argument("--scaling-only", action="store_true")
+    ap.add_argument("--scaling-repeat", type=int, default=3, help="rounds of (1 worker, 2 workers)")
     a = ap.parse_args()
     from prefect.testing.utilities import prefect_test_harness
 
@@ -141,34 +145,47 @@ def main() -> None:
     print(f"threads x workers: 1 kernel thread per solve (serial nogil, parallel=False) x {n} dask worker "
           f"threads = {n} <= {usable_cores()} usable cores (flows/daily.py make_task_runner, "
           f"tasks.solve.threads.pool_workers; --workers {a.workers} asked)")
+    # The scaling runs are plain calls: they run before the Prefect test server starts, whose
+    # process and background loops would otherwise share the 2 cores with them (measured
+    # 2026-12-21: 2-worker wall 6.7-8.3 s inside the harness against 5.9-6.5 s outside).
+    print(f"\n## solve scaling at {a.scaling_resolution:g} m, {a.scaling_phases} phases x 2 variants (plain runs, "
+          f"{a.scaling_repeat} rounds of 1 then 2 workers; medians)")
+    print(f"{'workers':>8}{'solve+plot s':>13}{'speed-up':>10}{'per round':>18}{'peak RSS MiB':>14}{'growth MiB':>12}")
+    walls: dict = {1: [], 2: []}
+    mems: dict = {1: [], 2: []}
+    for k in range(a.scaling_repeat):
+        for w in (1, 2):
+            with PeakRSS() as mem:
+                s = plain_run(tmp / f"scale{w}-{k}", a.scaling_resolution, a.scaling_phases, w)
+            walls[w].append(s["timings"]["solve+plot"])
+            mems[w].append((mem.peak_mib, mem.growth_mib))
+    per_round = [one / two for one, two in zip(walls[1], walls[2])]
+    base = statistics.median(walls[1])
+    for w in (1, 2):
+        med = statistics.median(walls[w])
+        rounds = "" if w == 1 else f"{min(per_round):.2f}-{max(per_round):.2f}"
+        print(f"{w:>8}{med:>13.1f}{base / med:>10.2f}{rounds:>18}{max(m[0] for m in mems[w]):>14.0f}"
+              f"{max(m[1] for m in mems[w]):>12.0f}")
+    if a.scaling_only:
+        return
     t0 = time.perf_counter()
     with prefect_test_harness(server_startup_timeout=180):
         print(f"ephemeral Prefect test server start: {time.perf_counter() - t0:.1f} s (one-off per process, "
               "not part of a served run)")
-        if not a.scaling_only:
-            with PeakRSS() as mem_f:
-                f = flow_run(tmp / "flow", a.resolution, a.phases, a.workers)
-            with PeakRSS() as mem_p:
-                p = plain_run(tmp / "plain", a.resolution, a.phases, a.workers)
-            print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants = {p['n']} policies, "
-                  f"{p['cells']} cells, {a.workers} workers")
-            print(f"{'stage':<10}{'flow s':>10}{'plain s':>10}")
-            for k in ("pull", "ingest", "solve+plot", "register"):
-                print(f"{k:<10}{f['timings'].get(k, 0.0):>10.1f}{p['timings'].get(k, 0.0):>10.1f}")
-            print(f"{'total':<10}{f['wall']:>10.1f}{p['timings']['total']:>10.1f}")
-            over = f["wall"] - p["timings"]["total"] - f["timings"].get("register", 0.0)
-            print(f"orchestration overhead (flow - plain - register): {over:.1f} s = {100 * over / f['wall']:.1f} % "
-                  f"of the flow; sum of solve times {p['solve_s']:.1f} s; peak RSS flow {mem_f.peak_mib:.0f} MiB, "
-                  f"plain {mem_p.peak_mib:.0f} MiB")
-        print(f"\n## solve scaling at {a.scaling_resolution:g} m, {a.scaling_phases} phases x 2 variants (plain runs)")
-        print(f"{'workers':>8}{'solve+plot s':>13}{'speed-up':>10}{'peak RSS MiB':>14}{'growth MiB':>12}")
-        base = None
-        for w in (1, 2):
-            with PeakRSS() as mem:
-                s = plain_run(tmp / f"scale{w}", a.scaling_resolution, a.scaling_phases, w)
-            base = base or s["timings"]["solve+plot"]
-            print(f"{w:>8}{s['timings']['solve+plot']:>13.1f}{base / s['timings']['solve+plot']:>10.2f}"
-                  f"{mem.peak_mib:>14.0f}{mem.growth_mib:>12.0f}")
+        with PeakRSS() as mem_f:
+            f = flow_run(tmp / "flow", a.resolution, a.phases, a.workers)
+        with PeakRSS() as mem_p:
+            p = plain_run(tmp / "plain", a.resolution, a.phases, a.workers)
+        print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants = {p['n']} policies, "
+              f"{p['cells']} cells, {a.workers} workers")
+        print(f"{'stage':<10}{'flow s':>10}{'plain s':>10}")
+        for k in ("pull", "ingest", "solve+plot", "register"):
+            print(f"{k:<10}{f['timings'].get(k, 0.0):>10.1f}{p['timings'].get(k, 0.0):>10.1f}")
+        print(f"{'total':<10}{f['wall']:>10.1f}{p['timings']['total']:>10.1f}")
+        over = f["wall"] - p["timings"]["total"] - f["timings"].get("register", 0.0)
+        print(f"orchestration overhead (flow - plain - register): {over:.1f} s = {100 * over / f['wall']:.1f} % "
+              f"of the flow; sum of solve times {p['solve_s']:.1f} s; peak RSS flow {mem_f.peak_mib:.0f} MiB, "
+              f"plain {mem_p.peak_mib:.0f} MiB")
 
 
 if __name__ == "__main__":
