@@ -32,7 +32,7 @@ postgresql:
 demo: $(STAMP)
 	$(VENV)/bin/driftnav demo
 
-# tasks.warm compiles the numba kernels into their caches first, side by side (about 45 s on a
+# tasks.warm compiles the numba kernels into their caches first, side by side (47-81 s on a
 # fresh checkout of the 2-core machine, 3 s when warm), instead of inside the tests' first solves.
 test: $(STAMP) chromium postgresql
 	$(PY) -m tasks.warm
