@@ -75,6 +75,7 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
             ax.contour(x, y, finite, levels=[thr], colors=color, linewidths=1.2)
         ax.set_title(f"{name}, contour at {thr:g} s", y=1.0, pad=6.0)
         ax.xaxis.set_major_locator(MaxNLocator(4))  # UTM eastings: 4 labels fit side by side
+        ax.ticklabel_format(style="plain", useOffset=False)  # whole metres, not 4.2355 x 1e6
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
     brg = ds["bearing"].values
