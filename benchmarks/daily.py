@@ -2,7 +2,7 @@
 orchestration (Prefect + dask) measured against the same work run as plain function calls.
 
     .venv/bin/python benchmarks/daily.py                      # 2 m cells, 12 phases x 2 variants
-    .venv/bin/python benchmarks/daily.py --resolution 5 --phases 4 --scaling-only
+    .venv/bin/python benchmarks/daily.py --scaling-only --scaling-repeat 5    # 1 vs 2 workers at 5 m
 
 Prints tables: (1) stages of the flow run and of the plain run, overhead = flow - plain;
 (2) solve throughput with 1 and 2 worker threads (plain runs, ``--scaling-repeat`` rounds of
