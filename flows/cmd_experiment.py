@@ -113,7 +113,7 @@ def experiment_cmd(
             for k, b in ch["bound"].items():
                 typer.echo(f"{'bound ' + k:>16}: motor_on {100 * b['motor_on']:.1f}% cut {100 * b['cut']:.0f}% "
                            f"(lateral balance on the paper runs' tracks; "
-                           f"{ {'thresholds': 'inside C: any ON-OFF thresholds', 'thresholds_release': 'inside C from the release points', 'any': 'bank to bank: any controller'}[k]})")
+                           f"{ {'thresholds': 'inside C, where ON-OFF thresholds keep them', 'thresholds_release': 'inside C from the release points', 'any': 'bank to bank'}[k]})")
             line = X.thresholds_line(ch, cands)
     _copy_to_workspace(figures, work / "figures")
     typer.echo(f"wall {time.perf_counter() - t0:.0f} s")

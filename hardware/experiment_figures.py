@@ -120,9 +120,9 @@ def path_figure(setup, result: dict, path, *, title: str):
 def sweep_figure(points, path, *, title: str):
     """Success rate and motor-on fraction against each swept factor, one line per threshold
     setting (the baseline point drawn at each factor's first value); under the motor-on curves
-    the motor-time bounds on the first setting's tracks (dash-dot: inside C from the release,
-    any ON-OFF thresholds; dashed: the same from anywhere across the channel; dotted: bank to
-    bank, any controller — experiments.motor_time_bound)."""
+    the motor-time bounds on the first setting's tracks (dash-dot: inside C, where ON-OFF
+    thresholds keep the drifters, from the release; dashed: the same from anywhere across the
+    channel; dotted: bank to bank — experiments.motor_time_bound)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -150,9 +150,9 @@ def sweep_figure(points, path, *, title: str):
             if lab == labels[0]:
                 first = pts
         bounds = []
-        for key, style, name in (("bound_r_motor", "k-.", "bound: any thresholds, same release"),
-                                 ("bound_c_motor", "k--", "bound: any thresholds, any start"),
-                                 ("bound_motor", "k:", "bound: any controller")):
+        for key, style, name in (("bound_r_motor", "k-.", "bound: in C, from the release"),
+                                 ("bound_c_motor", "k--", "bound: in C, any start"),
+                                 ("bound_motor", "k:", "bound: bank to bank")):
             if first and all(np.isfinite(getattr(q[1], key)) for q in first):
                 bounds += axes[1, j].plot([q[0] for q in first], [100 * getattr(q[1], key) for q in first], style,
                                           lw=1, label=name)

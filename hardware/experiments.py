@@ -26,9 +26,10 @@ L and D, SPEC §6), so :func:`signed_files` re-stamps ``v_shore_threshold_s`` /
 names the source policy and the header carries the thresholds the controller uses.
 
 Motor-time bound (experiment 4's independent truth, :func:`motor_time_bound`): the lateral
-displacement balance across the channel gives the least motor time any controller (or any
-ON-OFF thresholds, inside the path's water C) needs in the same wind, so a threshold search can
-be read against what is attainable at all (docs/benchmarks.md, "Experiment 4 revisited").
+displacement balance across the channel, read off a run's own tracks, gives the least motor time
+those drifters could have used on the path they took while staying off the banks (or inside the
+path's water C, where any ON-OFF thresholds keep them), so a threshold search can be read
+against what is attainable (docs/benchmarks.md, "Experiment 4: the bound corrected").
 """
 
 from __future__ import annotations
@@ -462,13 +463,13 @@ QUICK_SWEEP = {"wind_m_s": [3.0, 6.0], "gps_noise_m": [10.0], "forecast_error": 
 @dataclass
 class SweepPoint:
     """One run of the sweep. ``bound_motor``: the lateral-balance lower bound on the motor-on
-    fraction of any controller that keeps the same drifters off the banks in the same wind with
-    the same thrust (:func:`motor_time_bound`, bank to bank); ``bound_c_motor``: the same inside
-    the path's water C, the bound for every ON-OFF threshold setting of the SPEC §6 automaton
-    (any thresholds switch the motors on in T_shore); ``bound_r_motor``: that one from the
-    drifters' release points instead of anywhere across the channel; ``thrust_efficiency``: the
-    share of the thrust that worked against the push (:func:`motor_time_bound`). NaN if not
-    computed."""
+    fraction, on this run's tracks, of any thrust history that keeps the same drifters off the
+    banks against the push they met (:func:`motor_time_bound`, bank to bank; never above
+    ``motor_on``); ``bound_c_motor``: the same inside the path's water C, where every ON-OFF
+    threshold setting of the SPEC §6 automaton keeps them (any thresholds switch the motors on
+    in T_shore); ``bound_r_motor``: that one from the drifters' release points instead of
+    anywhere across the channel; ``thrust_efficiency``: the share of the thrust that worked
+    against the push (:func:`motor_time_bound`). NaN if not computed."""
 
     factor: str
     value: float
@@ -550,8 +551,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
             for v in set(spec.assignment.values()):
                 if (id(flow), res, v) not in corridors:
                     corridors[(id(flow), res, v)] = policy_corridor(s, v, flow, g)
-            kw = dict(push=run_push(spec, r["wind_from_deg"]), geometry=g,
-                      thrust_m_s=spec.thrust_m_s or float(s.region.policy.a_center))
+            kw = dict(geometry=g, thrust_m_s=spec.thrust_m_s or float(s.region.policy.a_center))
             banks = motor_time_bound(flow, r["tracks"], **kw)
             kw["corridors"] = {d: corridors[(id(flow), res, v)] for d, v in spec.assignment.items()}
             in_c = motor_time_bound(flow, r["tracks"], **kw)
@@ -592,12 +592,14 @@ def sweep_line(pts: list[SweepPoint], label: str = "paper") -> str:
 
 
 # --- experiment 4: thresholds ---------------------------------------------------------------
-# The motor-time bound: an independent truth for what any ON-OFF setting can save. Across a
-# channel, the drifter's lateral coordinate s obeys ds/dt = p_perp + thrust_perp (the current runs
-# along the channel, the disturbance b averages out), and a drifter kept off the banks moves at
-# most the channel's width W across it, so the thrust must take out the rest of the push:
+# The motor-time bound: an independent truth for what an ON-OFF setting can save. Across a
+# channel, the drifter's lateral coordinate s obeys ds/dt = p_perp + thrust_perp (p_perp: all
+# that moves it across besides the thrust — wind, current, disturbance — read off its track),
+# and a drifter kept off the banks moves at most the channel's width W across it, so the thrust
+# must take out the rest of the push:
 #     a_bar * T_motor >= |integral of p_perp dt| - W      (lateral displacement balance)
-# whatever the controller (thresholds, hysteresis, anything that runs the motors at a_bar).
+# whatever the controller (thresholds, hysteresis, anything that runs the motors at a_bar) that
+# meets the same push; on the run it is read from, a true lower bound of its motor time.
 def lateral_bound_s(p_perp_m_s, dt_s: float, width_m: float, thrust_m_s: float) -> float:
     """Least motor time (s) that keeps a drifter inside a channel ``width_m`` metres wide while
     a push ``p_perp_m_s`` (m/s, samples every ``dt_s`` seconds, signed: + toward the right
@@ -703,7 +705,7 @@ def mask_corridor(flow, geometry: ChannelGeometry, mask, grid) -> tuple[np.ndarr
 
 def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: float, *, block: int = 5,
                      smooth: int = 31, reset_ratio: float = 1.5, ds_m: float = 1.0,
-                     start_m: float | None = None) -> float:
+                     start_m: float | None = None, through_m=None) -> float:
     """Least motor time (s) that keeps a drifter inside a corridor across the channel while the
     cross push ``p_perp_m_s`` (m/s, per fix, + toward the right bank) acts, with motors of speed
     ``thrust_m_s`` (m/s): the lateral balance of :func:`lateral_bound_s` for a corridor that
@@ -719,7 +721,10 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
     block to the next (a junction, a branch mouth: the centre line is not continuous there) the
     drifter may restart anywhere in the corridor for free. Constant corridor of width W and
     constant push: max(0, |p T| - W) / ā. ``start_m``: start at this offset (m, same frame)
-    instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line)."""
+    instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line).
+    ``through_m`` (per fix, m, same frame): a path the corridor must keep after the smoothing —
+    the drifter's own offsets, so that the thrust history it really had stays feasible and the
+    result never exceeds its motor time."""
     p = np.asarray(p_perp_m_s, dtype=float)
     series = [np.asarray(a, dtype=float) for a in (lo_m, hi_m, width_m)]
     n = len(p)
@@ -734,6 +739,12 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
 
         series = [med(a) for a in series]
     lo_f, hi_f, w_f = series
+    if through_m is not None:               # where there is a corridor, it holds the path (and the
+        path = np.asarray(through_m, dtype=float)   # offset after each fix's step: a block ends there)
+        after = np.r_[path[1:], path[-1:]]
+        has = np.isfinite(lo_f) & np.isfinite(hi_f) & (hi_f >= lo_f)
+        lo_f = np.where(has, np.minimum(lo_f, np.minimum(path, after)), lo_f)
+        hi_f = np.where(has, np.maximum(hi_f, np.maximum(path, after)), hi_f)
     edges = list(range(0, n, block)) + [n]
     nb = len(edges) - 1
     bp = np.array([p[edges[k]:edges[k + 1]].sum() * dt_s for k in range(nb)])
@@ -768,41 +779,64 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
     return float(V.min()) / float(thrust_m_s)
 
 
-def motor_time_bound(flow, tracks, *, push, thrust_m_s: float, period_s: float = 2.0,
+def motor_time_bound(flow, tracks, *, thrust_m_s: float, period_s: float = 2.0,
                      geometry: ChannelGeometry | None = None, corridors: dict | None = None,
                      from_release: bool = False, margin_m: float = 0.0) -> dict:
-    """The lateral-balance lower bound (:func:`corridor_bound_s`) for every drifter of
-    ``tracks`` (a Simulation's tracks: true positions every ``period_s`` s): p_perp = the wind
-    push ``push`` ((east, north) m/s, :attr:`hardware.sim.SimConfig.wind_push`) on the
-    cross-channel normal of the cell under the drifter, over its fixes until it grounds or
-    leaves the water. The corridor: bank to bank (any controller that keeps it off the land), or
+    """The lateral-balance bound (:func:`corridor_bound_s`) for every drifter of ``tracks`` (a
+    Simulation's tracks: true positions every ``period_s`` s, ``thrust`` m/s and ``heading``
+    compass degrees as commanded at each fix and held to the next), over its fixes until it
+    grounds or leaves the water.
+
+    Everything comes from the drifter's own track, so that on that track the result is a true
+    lower bound of its motor time (a certificate; ``tests/test_thresholds_bound.py`` checks it
+    against simulated runs): the lateral coordinate σ is the sum of its steps along the local
+    cross-channel normal n (:func:`channel_geometry`), the push across is what moved it besides
+    the thrust (step·n − thrust·(sin h, cos h)·n·period: wind, current, disturbance alike), and
+    the corridor's edges are placed in that same frame (the chord's middle moves across where
+    the channel widens on one side, e.g. at the Georgiana's mouth: measured from the chord's
+    middle the drifter would seem to move when it does not, which made the first form of this
+    bound, built on the wind push alone, exceed real runs' motor time by up to 30 %). For another
+    controller on the same day it is an estimate: its track meets a slightly different push.
+
+    The corridor: bank to bank (any controller that keeps the drifter off the land), or
     ``corridors[drifter]`` = (lo, hi) per flow cell (:func:`mask_corridor`, e.g. of the drifter's
-    policy's C: any ON-OFF thresholds, SPEC §6, switch the motors on in T_shore, outside C).
-    ``from_release``: the drifter starts where its track starts (not anywhere across the
-    channel): the bound for the same release. ``margin_m``: widen each corridor by this much on
-    both sides (within the banks), e.g. the metres a drifter goes into T_shore before a fix
-    shows it there (GPS error, the fix period).
-    What the bound leaves out makes it lower still: the current (along the channel), the
-    zero-mean disturbance, any margin to the banks. Returns ``bound_s`` (sum over drifters),
-    ``time_s`` (their time in the run: rows x period, as motor_on counts), ``fraction``
-    (bound_s / time_s), ``per_drifter`` (drifter -> (bound s, time s, push integral m)) and
-    ``efficiency``: the mean share of the thrust, over the actuated fixes (``thrust`` > 0,
-    ``heading``), that worked across the channel against the push (1 = straight across; NaN
-    without actuation) — set by the bearing map, not by the thresholds."""
+    policy's C: any ON-OFF thresholds, SPEC §6, switch the motors on in T_shore, outside C),
+    always widened to hold the drifter's own positions. ``from_release``: start where the track
+    starts, not anywhere across the channel. ``margin_m``: widen each corridor by this much on
+    both sides (within the banks). Returns ``bound_s`` (sum over drifters), ``time_s`` (their
+    time in the run: rows x period, as motor_on counts), ``fraction`` (bound_s / time_s),
+    ``per_drifter`` (drifter -> (bound s, time s, push integral m, motor s)) and ``efficiency``:
+    the mean share of the thrust, over the actuated fixes, that worked across the channel
+    against the push (1 = straight across; NaN without actuation) — set by the bearing map, not
+    by the thresholds."""
     g = geometry or channel_geometry(flow)
-    pe, pn = float(push[0]), float(push[1])
     ny, nx = flow.shape
     per, eff = {}, []
     for d, t in tracks.groupby("drifter", sort=True):
         x, y = t["x"].to_numpy(float), t["y"].to_numpy(float)
+        thrust = t["thrust"].to_numpy(float) if "thrust" in t else np.zeros(len(t))
+        heading = np.radians(np.nan_to_num(t["heading"].to_numpy(float))) if "heading" in t else np.zeros(len(t))
         afloat = ~np.cumsum(t["grounded"].to_numpy(bool)).astype(bool)
         ix = np.floor((x - flow.x0) / flow.dx).astype(int)
         iy = np.floor((y - flow.y0) / flow.dy).astype(int)
         ok = afloat & (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         ok[ok] = flow.water[iy[ok], ix[ok]]
         ok = np.cumprod(ok).astype(bool)        # up to the first fix off the water or the grid
-        jy, jx = iy[ok], ix[ok]
-        p_perp = pe * g.normal_e[jy, jx] + pn * g.normal_n[jy, jx]
+        m = int(ok.sum())
+        motor = float(np.sum(thrust[:m] > 0)) * period_s
+        if m == 0:
+            per[d] = (0.0, len(t) * period_s, 0.0, motor)
+            continue
+        jy, jx = iy[:m], ix[:m]
+        ne, nn = g.normal_e[jy, jx], g.normal_n[jy, jx]
+        th_n = thrust[:m] * (np.sin(heading[:m]) * ne + np.cos(heading[:m]) * nn)     # m/s across, + right
+        step_n = np.zeros(m)
+        step_n[:-1] = np.diff(x[:m]) * ne[:-1] + np.diff(y[:m]) * nn[:-1]
+        push_n = step_n / period_s - np.where(np.arange(m) < m - 1, th_n, 0.0)      # all but the thrust
+        sigma = np.r_[0.0, np.cumsum(step_n[:-1])]                                  # own lateral frame
+        cx, cy = flow.x0 + (jx + 0.5) * flow.dx, flow.y0 + (jy + 0.5) * flow.dy
+        off = 0.5 * (g.left_m[jy, jx] - g.right_m[jy, jx]) + (x[:m] - cx) * ne + (y[:m] - cy) * nn
+        shift = sigma - off                     # chord-middle frame -> own frame, per fix
         w = g.width_m[jy, jx]
         if corridors is not None and d in corridors:
             clo, chi = corridors[d]
@@ -810,21 +844,13 @@ def motor_time_bound(flow, tracks, *, push, thrust_m_s: float, period_s: float =
             hi = np.minimum(chi[jy, jx] + margin_m, 0.5 * w)
         else:
             lo, hi = -0.5 * w, 0.5 * w
-        start = None
-        if from_release and len(jx):
-            cx = flow.x0 + (jx[0] + 0.5) * flow.dx
-            cy = flow.y0 + (jy[0] + 0.5) * flow.dy
-            ne, nn = g.normal_e[jy[0], jx[0]], g.normal_n[jy[0], jx[0]]
-            start = 0.5 * (g.left_m[jy[0], jx[0]] - g.right_m[jy[0], jx[0]]) + (x[ok][0] - cx) * ne + (y[ok][0] - cy) * nn
-        b = corridor_bound_s(p_perp, lo, hi, w, period_s, thrust_m_s, start_m=start)
-        per[d] = (b, len(t) * period_s, float(np.sum(p_perp)) * period_s)
-        if "thrust" in t and "heading" in t:
-            th = t["thrust"].to_numpy(float)[ok]
-            on = th > 0
-            if on.any():
-                h = np.radians(t["heading"].to_numpy(float)[ok][on])
-                against = -np.sign(np.sum(p_perp)) * (np.sin(h) * g.normal_e[jy, jx][on] + np.cos(h) * g.normal_n[jy, jx][on])
-                eff.append((float(np.sum(against)), int(on.sum())))
+        b = corridor_bound_s(push_n, lo + shift, hi + shift, w, period_s, thrust_m_s,
+                             start_m=0.0 if from_release else None, through_m=sigma)
+        per[d] = (b, len(t) * period_s, float(np.sum(push_n)) * period_s, motor)
+        on = thrust[:m] > 0
+        if on.any():
+            against = -np.sign(np.sum(push_n)) * th_n[on] / thrust[:m][on]
+            eff.append((float(np.sum(against)), int(on.sum())))
     bound = sum(v[0] for v in per.values())
     total = sum(v[1] for v in per.values())
     n_on = sum(e[1] for e in eff)
@@ -868,18 +894,18 @@ def wind_aware_threshold(params, *, calm_v_shore_threshold_s: float) -> dict:
 
 def threshold_candidates(params) -> dict:
     """label -> thresholds: the paper's (300 s, 8 s), the derived V_shore threshold τ, a search
-    below it (τ/2, τ/4: how much of the margin is needed), τ with a wider L (12 s), and a
-    wind-aware setting (:func:`wind_aware_threshold`: τ/4 on days whose forecast push is within
-    the maps' bounds, τ above; τ/8 there grounds drifters at 3 m/s, docs/benchmarks.md). A wider
-    L alone (30 s) was tried and grounds drifters: the motors stop before the drifter is back in
-    the centre strip."""
+    below it (τ/2, τ/4, 3τ/4: how much of the margin is needed), τ with a wider L (12 s), and
+    wind-aware settings (:func:`wind_aware_threshold`: τ/4 or τ/2 on days whose forecast push is
+    within the maps' bounds, τ above; τ/8 there grounds drifters at 3 m/s, docs/benchmarks.md).
+    A wider L alone (30 s) was tried and grounds drifters: the motors stop before the drifter is
+    back in the centre strip; a narrower one (4 s) and 150 s cut less (docs/benchmarks.md)."""
     tau = round(derived_v_shore_threshold(params))
     c = {"paper": {"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}}
-    for vs in (tau, round(tau / 2), round(tau / 4)):
+    for vs in (tau, round(tau / 2), round(tau / 4), round(0.75 * tau)):
         c[f"vs{vs:g}-vc8"] = {"v_shore_threshold_s": float(vs), "v_center_threshold_s": 8.0}
     c[f"vs{tau:g}-vc12"] = {"v_shore_threshold_s": float(tau), "v_center_threshold_s": 12.0}
-    calm = round(tau / 4)
-    c[f"wind{calm:g}-{tau:g}"] = wind_aware_threshold(params, calm_v_shore_threshold_s=float(calm))
+    for calm in (round(tau / 4), round(tau / 2)):
+        c[f"wind{calm:g}-{tau:g}"] = wind_aware_threshold(params, calm_v_shore_threshold_s=float(calm))
     return c
 
 
@@ -889,10 +915,11 @@ def choose_thresholds(pts: list[SweepPoint], *, baseline: str = "paper", cut: fl
     thresholds ground too, e.g. too coarse a policy grid, is reported, not held against a
     candidate that grounds no more there) and success >= the baseline's at every point. The
     chosen one: the largest cut among those that hold, if it is >= ``cut``; else None.
-    ``bound``: the mean over the baseline's points of the motor-time bounds (on its own tracks)
-    and the cut they would give — "thresholds" (inside C: no ON-OFF setting can use less),
-    "thresholds_release" (the same from the release points) and "any" (bank to bank: no
-    controller at all can)."""
+    ``bound``: the mean over the baseline's points of the motor-time bounds (on its own tracks:
+    what those drifters could have saved on the paths they took, an estimate for another
+    setting, whose drifters meet a slightly different push) and the cut they would give —
+    "thresholds" (inside C, where any ON-OFF setting keeps them), "thresholds_release" (the same
+    from the release points) and "any" (bank to bank: any controller)."""
     labs = sorted({p.thresholds for p in pts})
     base = {(p.factor, p.value): p for p in pts if p.thresholds == baseline}
     base_motor = float(np.mean([p.motor_on for p in base.values()]))
@@ -927,8 +954,9 @@ def _bound_fields(choice: dict) -> str:
 
 
 def thresholds_line(choice: dict, candidates: dict) -> str:
-    """The experiment's last line; ``bound_cut`` / ``any_controller_cut``: the largest cut the
-    motor-time bounds leave to any ON-OFF thresholds / to any controller (choose_thresholds)."""
+    """The experiment's last line; ``bound_cut`` / ``release_bound_cut`` / ``any_controller_cut``:
+    the cut the motor-time bounds on the paper runs' tracks would give inside C / inside C from
+    the releases / bank to bank (:func:`choose_thresholds`)."""
     return _thresholds_line(choice, candidates) + _bound_fields(choice)
 
 

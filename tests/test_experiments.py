@@ -87,6 +87,28 @@ def test_passive_drifters_ground_or_follow_the_main_branch(runs):
     assert pas["assigned"] < len(assign)
 
 
+def test_the_motor_time_bound_never_exceeds_a_real_runs_motor_time(setup, runs):
+    """Experiment 4's bound on the controlled run's own tracks (the simulator's wind, current,
+    disturbance and GPS noise; the real controller): for every drifter, bank to bank, inside its
+    path's water C and inside C from its release, at most its motor time — and not trivially
+    0: in this wind each one is pushed 140-270 m toward the east across its 1.25 h."""
+    assign, ctl, _ = runs
+    flow = setup.flow
+    g = X.channel_geometry(flow)
+    corr = {d: X.policy_corridor(setup, v, flow, g) for d, v in assign.items()}
+    kw = dict(geometry=g, thrust_m_s=float(setup.region.policy.a_center))
+    forms = {"banks": X.motor_time_bound(flow, ctl["tracks"], **kw),
+             "in C": X.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr),
+             "in C from the release": X.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr, from_release=True)}
+    for name, b in forms.items():
+        for d, (bound_s, _t, push_m, motor_s) in b["per_drifter"].items():
+            print(name, d, assign[d], round(bound_s), round(motor_s), round(push_m))
+            assert bound_s <= motor_s + 1e-6, (name, d)
+    rel = forms["in C from the release"]["per_drifter"]
+    assert all(v[0] >= 0.3 * v[3] for v in rel.values())            # most of the motor time is the push
+    assert all(rel[d][0] >= forms["banks"]["per_drifter"][d][0] - 1e-6 for d in rel)   # C is inside the banks
+
+
 def test_branch_oracle_reads_the_last_position():
     import pandas as pd
 
