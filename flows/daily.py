@@ -136,7 +136,8 @@ def daily(
                              key="daily-summary", description=f"daily policies {built['region_id']} {date}")
     return {"region_id": built["region_id"], "date": date, "workspace": str(ws.root),
             "catalog": ws.catalog_root, "ids": ids, "rows": rows, "timings": built["timings"],
-            "inputs": built["inputs"]["inputs_path"], "forecast": built["forecast"]}
+            "inputs": built["inputs"]["inputs_path"], "forecast": built["forecast"],
+            "warnings": built["inputs"].get("warnings", [])}
 
 
 def run_daily(*, dask_address: str | None = None, workers: int | None = None, **params) -> dict:

@@ -78,7 +78,8 @@ def mission(
                              key="mission-summary", description=f"mission {m.name} {day}")
     return {"mission": m.name, "mission_id": mission_id, "date": day, "counts": m.counts(),
             "assignment": m.assignment, "policies": policies, "record": str(record),
-            "workspace": str(ws.root), "catalog": ws.catalog_root, "rows": rows, "timings": built["timings"]}
+            "workspace": str(ws.root), "catalog": ws.catalog_root, "rows": rows, "timings": built["timings"],
+            "warnings": built["inputs"].get("warnings", [])}
 
 
 def run_mission(*, dask_address: str | None = None, workers: int | None = None, **params) -> dict:

@@ -31,12 +31,18 @@ def pull_forecast(region_path: str, date: str, forecast_url: str | None, cache_d
 def ingest(region_path: str, forecast_path: str, date: str, resolution: float | None,
            n_phases: int | None, run_dir: str, allow_partial: bool | None = None,
            forecast_sha256: str | None = None, forecast_source: str | None = None) -> dict:
-    """Rasterise the GIS layers, regrid the forecast, choose tide phases -> inputs + masks files."""
+    """Rasterise the GIS layers, regrid the forecast, choose tide phases -> inputs + masks files;
+    its warnings go to the run's log."""
+    from prefect import get_run_logger
+
     from tasks.ingest.stage import prepare_inputs
 
-    return prepare_inputs(region_path, forecast_path, date, resolution, n_phases, run_dir,
-                          allow_partial=allow_partial, forecast_sha256=forecast_sha256,
-                          forecast_source=forecast_source)
+    out = prepare_inputs(region_path, forecast_path, date, resolution, n_phases, run_dir,
+                         allow_partial=allow_partial, forecast_sha256=forecast_sha256,
+                         forecast_source=forecast_source)
+    for line in out.get("warnings", []):
+        get_run_logger().warning(line)
+    return out
 
 
 @task(name="solve-policy", task_run_name="solve-{variant}-{phase}", cache_policy=NO_CACHE)

@@ -59,3 +59,5 @@ def print_summary(result: dict, title: str, console: Console | None = None) -> N
     console.print("danger/target %: share of water cells in the controller's D / L regions (SPEC §6); "
                   "reach %: water cells that can reach the centre (V_center finite).")
     console.print("stage wall times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in result["timings"].items()))
+    for w in result.get("warnings", []):            # one line each on stderr, not wrapped by the console
+        print(f"warning: {w}", file=sys.stderr)

@@ -73,9 +73,11 @@ def summary_markdown(title: str, built: dict, rows: list[dict], *, max_plots: in
     f = built["forecast"]
     lines = [f"# {title}", "",
              f"Region **{built['region_id']}**, day **{built['date']}**, forecast `{f['source']}` "
-             f"(sha256 `{f['sha256'][:12]}`).", "",
-             "| variant | phase | cached | solve s | danger % | target % | reach centre % |",
-             "|---|---|---|---|---|---|---|"]
+             f"(sha256 `{f['sha256'][:12]}`).", ""]
+    for w in built.get("inputs", {}).get("warnings", []):      # e.g. a path too narrow for the cells
+        lines += [f"**Warning:** {w}", ""]
+    lines += ["| variant | phase | cached | solve s | danger % | target % | reach centre % |",
+              "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['variant']} | {r['phase']} | {'yes' if r['cached'] else 'no'} | {r['seconds']:.1f} | "
                      f"{100 * r['danger_frac']:.1f} | {100 * r['target_frac']:.1f} | "

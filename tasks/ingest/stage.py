@@ -93,8 +93,9 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
     source ``obtain_forecast`` returned (the file is then not hashed again; errors name the
     source URL, not the cached copy). Returns paths and the small facts the flow needs
     downstream: tide phases (dicts), path variants, grid attributes, bbox (region CRS metres),
-    the layers' SHA-256 and the ingest report (``forecast_report``: units, steps checked, NaN
-    repairs, implausible values found/repaired, ``uncovered`` phases).
+    the layers' SHA-256, the ingest report (``forecast_report``: units, steps checked, NaN
+    repairs, implausible values found/repaired, ``uncovered`` phases) and ``warnings`` (lines:
+    a path variant's water too narrow for the solve cells, :mod:`tasks.ingest.path_width`).
     """
     import xarray as xr
 
@@ -129,6 +130,9 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
             masks["crs"] = ds["crs"]
         write_inputs(masks, masks_path)
     grid = Grid.from_attrs(ds.attrs)
+    from tasks.ingest.path_width import path_width_warnings
+
+    warnings = path_width_warnings(ds, list(region.path_variants), float(grid.dx))
     iso = lambda v: str(v)[:19] + "+00:00"  # noqa: E731  (datetime64 -> ISO UTC)
     phases = [
         {"name": str(p), "time": iso(ds["phase_time"].values[i]),
@@ -147,4 +151,5 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         "layers_path": str(region.layers_path),
         "layers_sha256": layers_sha256(region.layers_path),
         "forecast_report": json.loads(ds.attrs.get("forecast_repair", "{}")),
+        "warnings": warnings,   # one line each (tasks.ingest.path_width): what makes these policies unsafe to run
     }
