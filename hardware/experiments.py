@@ -704,22 +704,25 @@ def mask_corridor(flow, geometry: ChannelGeometry, mask, grid) -> tuple[np.ndarr
 
 
 def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: float, *, block: int = 5,
-                     smooth: int = 31, reset_ratio: float = 1.5, ds_m: float = 1.0,
+                     smooth: int = 31, reset_ratio: float | None = None, ds_m: float = 1.0,
                      start_m: float | None = None, through_m=None) -> float:
     """Least motor time (s) that keeps a drifter inside a corridor across the channel while the
     cross push ``p_perp_m_s`` (m/s, per fix, + toward the right bank) acts, with motors of speed
     ``thrust_m_s`` (m/s): the lateral balance of :func:`lateral_bound_s` for a corridor that
     changes along the way. ``lo_m`` / ``hi_m`` (per fix, m, + toward the right bank): the
-    corridor's edges in the channel's centre-line frame (bank to bank: -W/2, +W/2); ``width_m``:
-    the channel's width (m, per fix) — it only marks junctions. There the drifter's offset is
+    corridor's edges in the drifter's lateral frame (bank to bank on a centre line: -W/2, +W/2);
+    ``width_m``: the channel's width (m, per fix) — it only marks junctions. There the drifter's offset is
     s = P(t) - C(t) (P the push integral, C the thrust integral) and the motor time is at least
     the total variation of C over ā. Exact minimum over every C (no rate limit: a relaxation),
     by a value function over z = s - P on a ``ds_m`` grid; free start anywhere in the corridor.
     Edges and width are running medians over ``smooth`` fixes (the chord through the mouth of a
     side inlet runs up the inlet: no room a drifter can use and come back from), the widest
-    extent in each ``block`` of fixes; where the width jumps by more than ``reset_ratio`` from one
-    block to the next (a junction, a branch mouth: the centre line is not continuous there) the
-    drifter may restart anywhere in the corridor for free. Constant corridor of width W and
+    extent in each ``block`` of fixes. ``reset_ratio`` (default None: never): where the width
+    jumps by more than this from one block to the next, the drifter may restart anywhere in the
+    corridor for free — needed only when the edges are given from the chord's middle, which
+    jumps at a junction; :func:`motor_time_bound` places them in the drifter's own frame, and a
+    free restart there would let it cross the channel at the fork for nothing (measured: 6.6
+    against 7.6 % at the sweep's baseline). Constant corridor of width W and
     constant push: max(0, |p T| - W) / ā. ``start_m``: start at this offset (m, same frame)
     instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line).
     ``through_m`` (per fix, m, same frame): a path the corridor must keep after the smoothing —
@@ -771,7 +774,7 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
         if not np.isfinite(V).any():
             V[int(np.argmin(np.abs(z - float(start_m))))] = 0.0
     for j in range(first, nb):
-        if j > first and max(bw[j], bw[j - 1]) > reset_ratio * min(bw[j], bw[j - 1]):
+        if reset_ratio is not None and j > first and max(bw[j], bw[j - 1]) > reset_ratio * min(bw[j], bw[j - 1]):
             V = np.full_like(V, V.min())    # a junction: restart anywhere at no cost
         V = np.minimum.accumulate(V - k) + k                 # thrust moves z at cost |dz|
         V = (np.minimum.accumulate((V + k)[::-1]) - k[::-1])[::-1]
