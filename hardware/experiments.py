@@ -721,8 +721,9 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
     jumps by more than this from one block to the next, the drifter may restart anywhere in the
     corridor for free — needed only when the edges are given from the chord's middle, which
     jumps at a junction; :func:`motor_time_bound` places them in the drifter's own frame, and a
-    free restart there would let it cross the channel at the fork for nothing (measured: 6.6
-    against 7.6 % at the sweep's baseline). Constant corridor of width W and
+    free restart there would let it cross the channel at the fork for nothing (the sweep's
+    baseline run with 96 s: 6.6 % of its time with restarts, 7.6 % without, motor on 8.6 %).
+    Constant corridor of width W and
     constant push: max(0, |p T| - W) / ā. ``start_m``: start at this offset (m, same frame)
     instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line).
     ``through_m`` (per fix, m, same frame): a path the corridor must keep after the smoothing —
@@ -791,14 +792,16 @@ def motor_time_bound(flow, tracks, *, thrust_m_s: float, period_s: float = 2.0,
     grounds or leaves the water.
 
     Everything comes from the drifter's own track, so that on that track the result is a true
-    lower bound of its motor time (a certificate; ``tests/test_thresholds_bound.py`` checks it
-    against simulated runs): the lateral coordinate σ is the sum of its steps along the local
+    lower bound of its motor time (a certificate: ``tests/test_experiments.py`` checks it on a
+    simulated run, ``tests/test_thresholds_bound.py`` on analytic tracks): the lateral
+    coordinate σ is the sum of its steps along the local
     cross-channel normal n (:func:`channel_geometry`), the push across is what moved it besides
     the thrust (step·n − thrust·(sin h, cos h)·n·period: wind, current, disturbance alike), and
     the corridor's edges are placed in that same frame (the chord's middle moves across where
     the channel widens on one side, e.g. at the Georgiana's mouth: measured from the chord's
     middle the drifter would seem to move when it does not, which made the first form of this
-    bound, built on the wind push alone, exceed real runs' motor time by up to 30 %). For another
+    bound, built on the wind push alone, exceed 54 of 120 real drifter-runs' motor time, by up
+    to 43 %). For another
     controller on the same day it is an estimate: its track meets a slightly different push.
 
     The corridor: bank to bank (any controller that keeps the drifter off the land), or
