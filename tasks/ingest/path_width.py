@@ -5,12 +5,12 @@ outside T_shore and the avoid set) is one or two cells across, a GPS fix decides
 the danger region" and "back at the centre" by which cell it falls in, and the bearings come
 from a front one cell wide. The robustness sweep of issue 18 measured it: 20 m policies of the
 embedded Walnut Grove junction (the Georgiana's path water 1 cell across at its narrowest) put
-6 of 10 drifters into their branch and ground 4 with any thresholds; at 10 m (3 cells) 10 of 10,
-none grounded. The width is measured along the path: the widest route through C between the
+6 of 10 drifters into their branch and ground 4 with any thresholds; at 10 m (3.6 cells) 10 of
+10, none grounded. The width is measured along the path: the widest route through C between the
 places where the path's centre strip T_center leaves the grid (its open sections), and that
 route's narrowest point (a bottleneck: the largest width w such that the points at least w/2
-cells from anything outside C still connect those ends). Written here because no GIS library measures a
-raster corridor's bottleneck; scipy's distance transform and labelling do the work.
+cells from anything outside C still connect those ends). Written here because no GIS library
+measures a raster corridor's bottleneck; scipy's distance transform and labelling do the work.
 
 Masks are bool ``[iy, ix]`` on the solve grid; widths are in cells (times the cell size for
 metres).

@@ -151,5 +151,5 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         "layers_path": str(region.layers_path),
         "layers_sha256": layers_sha256(region.layers_path),
         "forecast_report": json.loads(ds.attrs.get("forecast_repair", "{}")),
-        "warnings": warnings,   # one line each (tasks.ingest.path_width): what makes these policies unsafe to run
+        "warnings": warnings,   # one line each (tasks.ingest.path_width): e.g. a path too narrow for its cells
     }
