@@ -73,18 +73,20 @@ def forecast(tmp_path_factory):
     return str(default_region_path()), obtain_forecast(str(default_region_path()), "2026-06-03", None, str(cache))["path"]
 
 
-@pytest.mark.parametrize("resolution, warned", [(20.0, ["east"]), (10.0, [])])
+@pytest.mark.parametrize("resolution, warned", [(20.0, True), (10.0, False)])
 def test_the_pipeline_warns_for_the_embedded_junction_at_20_m_only(forecast, tmp_path, resolution, warned):
     from tasks.ingest.stage import prepare_inputs
 
     region_path, fc = forecast
     out = prepare_inputs(region_path, fc, "2026-06-03", resolution, 2, str(tmp_path))
     print(out["warnings"])
-    lines = {v: [w for w in out["warnings"] if w.startswith(f"path variant {v!r}")] for v in ("east", "west")}
     if not warned:
         assert out["warnings"] == []
-    else:   # the Georgiana's path: 1 cell; the Sacramento's (2.8 cells at 20 m) is warned too
-        assert len(lines["east"]) == 1 and "narrows to 1.0 cells (20 m) at 20 m cells" in lines["east"][0]
+        return
+    lines = {v: [w for w in out["warnings"] if w.startswith(f"path variant {v!r}")] for v in ("east", "west")}
+    assert len(lines["east"]) == 1 and "narrows to 1.0 cells (20 m) at 20 m cells" in lines["east"][0]
+    assert len(lines["west"]) == 1 and "narrows to 2.8 cells" in lines["west"][0]   # the Sacramento's path
+    assert len(out["warnings"]) == 2
 
 
 def test_summary_and_cli_carry_the_warnings(tmp_path, capsys):
