@@ -703,34 +703,31 @@ def mask_corridor(flow, geometry: ChannelGeometry, mask, grid) -> tuple[np.ndarr
     return out_lo, out_hi
 
 
-def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: float, *, block: int = 5,
-                     smooth: int = 31, reset_ratio: float | None = None, ds_m: float = 1.0,
+def corridor_bound_s(p_perp_m_s, lo_m, hi_m, dt_s: float, thrust_m_s: float, *, block: int = 5,
+                     smooth: int = 31, ds_m: float = 1.0,
                      start_m: float | None = None, through_m=None) -> float:
     """Least motor time (s) that keeps a drifter inside a corridor across the channel while the
     cross push ``p_perp_m_s`` (m/s, per fix, + toward the right bank) acts, with motors of speed
     ``thrust_m_s`` (m/s): the lateral balance of :func:`lateral_bound_s` for a corridor that
     changes along the way. ``lo_m`` / ``hi_m`` (per fix, m, + toward the right bank): the
-    corridor's edges in the drifter's lateral frame (bank to bank on a centre line: -W/2, +W/2);
-    ``width_m``: the channel's width (m, per fix) — it only marks junctions. There the drifter's offset is
-    s = P(t) - C(t) (P the push integral, C the thrust integral) and the motor time is at least
+    corridor's edges in the drifter's lateral frame (bank to bank on a centre line: -W/2, +W/2).
+    There the drifter's offset is s = P(t) - C(t) (P the push integral, C the thrust integral) and the motor time is at least
     the total variation of C over ā. Exact minimum over every C (no rate limit: a relaxation),
     by a value function over z = s - P on a ``ds_m`` grid; free start anywhere in the corridor.
-    Edges and width are running medians over ``smooth`` fixes (the chord through the mouth of a
+    Edges are running medians over ``smooth`` fixes (the chord through the mouth of a
     side inlet runs up the inlet: no room a drifter can use and come back from), the widest
-    extent in each ``block`` of fixes. ``reset_ratio`` (default None: never): where the width
-    jumps by more than this from one block to the next, the drifter may restart anywhere in the
-    corridor for free — needed only when the edges are given from the chord's middle, which
-    jumps at a junction; :func:`motor_time_bound` places them in the drifter's own frame, and a
-    free restart there would let it cross the channel at the fork for nothing (the sweep's
-    baseline run with 96 s: 6.6 % of its time with restarts, 7.6 % without, motor on 8.6 %).
-    Constant corridor of width W and
+    extent in each ``block`` of fixes. No free restart where the width jumps (a junction): the
+    first form had one, for edges given from the chord's middle, which jumps there; in the
+    drifter's own frame (:func:`motor_time_bound`) it would only let the drifter cross the
+    channel at the fork for nothing (the sweep's baseline run with 96 s: 6.6 % of its time with
+    restarts, 7.6 % without, motor on 8.6 %). Constant corridor of width W and
     constant push: max(0, |p T| - W) / ā. ``start_m``: start at this offset (m, same frame)
     instead of anywhere (e.g. the release point: then W/2 instead of W from the centre line).
     ``through_m`` (per fix, m, same frame): a path the corridor must keep after the smoothing —
     the drifter's own offsets, so that the thrust history it really had stays feasible and the
     result never exceeds its motor time."""
     p = np.asarray(p_perp_m_s, dtype=float)
-    series = [np.asarray(a, dtype=float) for a in (lo_m, hi_m, width_m)]
+    series = [np.asarray(a, dtype=float) for a in (lo_m, hi_m)]
     n = len(p)
     if n == 0:
         return 0.0
@@ -742,7 +739,7 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
             return np.median(np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1), axis=1)
 
         series = [med(a) for a in series]
-    lo_f, hi_f, w_f = series
+    lo_f, hi_f = series
     if through_m is not None:               # where there is a corridor, it holds the path (and the
         path = np.asarray(through_m, dtype=float)   # offset after each fix's step: a block ends there)
         after = np.r_[path[1:], path[-1:]]
@@ -754,7 +751,6 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
     bp = np.array([p[edges[k]:edges[k + 1]].sum() * dt_s for k in range(nb)])
     blo = np.array([lo_f[edges[k]:edges[k + 1]].min() for k in range(nb)])
     bhi = np.array([hi_f[edges[k]:edges[k + 1]].max() for k in range(nb)])
-    bw = np.array([w_f[edges[k]:edges[k + 1]].max() for k in range(nb)])
     ok = np.isfinite(blo) & np.isfinite(bhi) & (bhi >= blo)
     if not ok.any():
         return 0.0
@@ -775,8 +771,6 @@ def corridor_bound_s(p_perp_m_s, lo_m, hi_m, width_m, dt_s: float, thrust_m_s: f
         if not np.isfinite(V).any():
             V[int(np.argmin(np.abs(z - float(start_m))))] = 0.0
     for j in range(first, nb):
-        if reset_ratio is not None and j > first and max(bw[j], bw[j - 1]) > reset_ratio * min(bw[j], bw[j - 1]):
-            V = np.full_like(V, V.min())    # a junction: restart anywhere at no cost
         V = np.minimum.accumulate(V - k) + k                 # thrust moves z at cost |dz|
         V = (np.minimum.accumulate((V + k)[::-1]) - k[::-1])[::-1]
         V = np.where((z >= lo[j] - 0.5 * ds_m) & (z <= hi[j] + 0.5 * ds_m), V, np.inf)   # in the corridor now
@@ -850,7 +844,7 @@ def motor_time_bound(flow, tracks, *, thrust_m_s: float, period_s: float = 2.0,
             hi = np.minimum(chi[jy, jx] + margin_m, 0.5 * w)
         else:
             lo, hi = -0.5 * w, 0.5 * w
-        b = corridor_bound_s(push_n, lo + shift, hi + shift, w, period_s, thrust_m_s,
+        b = corridor_bound_s(push_n, lo + shift, hi + shift, period_s, thrust_m_s,
                              start_m=0.0 if from_release else None, through_m=sigma)
         per[d] = (b, len(t) * period_s, float(np.sum(push_n)) * period_s, motor)
         on = thrust[:m] > 0

@@ -88,7 +88,7 @@ def test_bound_is_push_minus_width_over_thrust(push_e):
     assert got["per_drifter"]["fsn-01"][2] == pytest.approx(push_e * (T - PERIOD), rel=1e-9)   # the push, read off
     # the corridor form itself is exact: constant push and width
     n = int(T / PERIOD)
-    assert X.corridor_bound_s(np.full(n, p), np.full(n, -W / 2), np.full(n, W / 2), np.full(n, W), PERIOD, 0.6) \
+    assert X.corridor_bound_s(np.full(n, p), np.full(n, -W / 2), np.full(n, W / 2), PERIOD, 0.6) \
         == pytest.approx(expect, abs=1e-6)
     assert X.lateral_bound_s(np.full(n, p), PERIOD, W, 0.6) == pytest.approx(expect, abs=1e-6)
 
@@ -97,11 +97,11 @@ def test_no_motor_time_when_the_width_absorbs_the_push_and_a_reversal_costs_less
     n = int(T / PERIOD)
     w = np.full(n, W)
     # 0.02 m/s for an hour: 72 m < 90 m
-    assert X.corridor_bound_s(np.full(n, 0.02), -w / 2, w / 2, w, PERIOD, 0.6) == 0.0
+    assert X.corridor_bound_s(np.full(n, 0.02), -w / 2, w / 2, PERIOD, 0.6) == 0.0
     # +0.15 m/s for half an hour, then -0.15: 270 m each way; the drifter ends the first half
     # at the right bank and then has the whole width to drift back: (270 - 90) + (270 - 90)
     q = np.r_[np.full(n // 2, 0.15), np.full(n - n // 2, -0.15)]
-    assert X.corridor_bound_s(q, -w / 2, w / 2, w, PERIOD, 0.6) == pytest.approx(2 * (270 - 90) / 0.6, abs=1e-6)
+    assert X.corridor_bound_s(q, -w / 2, w / 2, PERIOD, 0.6) == pytest.approx(2 * (270 - 90) / 0.6, abs=1e-6)
 
 
 def test_a_narrower_corridor_inside_the_channel_gives_its_own_width():
@@ -139,7 +139,7 @@ def test_from_the_release_the_drifter_has_the_half_width_toward_the_bank():
     n = int(T / PERIOD)
     w = np.full(n, W)
     # released 30 m left of the centre line: 75 m to the right bank
-    assert X.corridor_bound_s(np.full(n, 0.15), -w / 2, w / 2, w, PERIOD, 0.6, start_m=-30.0) \
+    assert X.corridor_bound_s(np.full(n, 0.15), -w / 2, w / 2, PERIOD, 0.6, start_m=-30.0) \
         == pytest.approx((0.15 * T - 75.0) / 0.6, abs=1e-6)
 
 
