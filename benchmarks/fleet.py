@@ -160,7 +160,7 @@ def main() -> None:
         t = time.perf_counter()
         region, forecast, date, paths = build_policies(work)
         print(f"policies built in {time.perf_counter() - t:.1f} s (20 m, 4 phases, west)")
-        from hardware.gateway.loopback import run_loopback
+        from tasks.simulate.loopback import run_loopback
 
         res = run_loopback(work / "loop", policy_paths=paths, forecast_path=forecast, region=region, date=date,
                            drifters=20, minutes=minutes, upload_every_s=120.0, p_drop=0.25, p_lost_reply=0.15,

@@ -143,7 +143,7 @@ def sim_speed(drifters: int, hours: float, work: Path) -> dict:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
     from hardware.policy_file import encode
-    from hardware.sim import SimConfig, flow_bearing, load_flow, simulate, summary_line
+    from tasks.simulate.sim import SimConfig, flow_bearing, load_flow, simulate, summary_line
     from tasks.ingest import build_inputs
     from tasks.ingest.inputs import write_inputs
     from tasks.ingest.region import RegionConfig, default_region_path

@@ -1,14 +1,14 @@
 """Twin experiment of the assimilation (issue 16): does feeding passive drift back help?
 
-Truth (``tasks.assimilate.twin``): the synthetic forecast's flow with another branch split at the
+Truth (``tasks.simulate.twin``): the synthetic forecast's flow with another branch split at the
 fork (Georgiana Slough 38 % instead of 25 %) and a smooth along-channel perturbation (20 % of the
 rms unit flow), both carried by the tidal discharge; on day 2 the truth's river discharge is
 5 % higher than the forecast's and the perturbation has moved 150 m (things day 1 cannot know).
 
-Drifters: ``hardware.sim`` — the real controller on the real signed policy files (solved from
+Drifters: ``tasks.simulate.sim`` — the real controller on the real signed policy files (solved from
 the *forecast* of day 1 with the daily stages), moving in the *truth*, GPS noise 3 m, dropouts,
 outliers; batches released through the day so that every tide phase is sampled. ``--standin``
-uses the labelled stand-in tracks of ``tasks.assimilate.twin.standin_logs`` instead.
+uses the labelled stand-in tracks of ``tasks.simulate.twin.standin_logs`` instead.
 
 Pipeline: ``tasks.assimilate.pipeline.assimilate_day`` (parse -> QC -> passive velocities ->
 superobs -> 3D-Var -> analysis file in the catalog), then ``feedback.apply_corrections`` on the
@@ -40,7 +40,7 @@ DATE1, DATE2 = "2026-06-03", "2026-06-04"
 
 
 def scores(region, grid, water, times, fc, truth, an_uv, vel, date):
-    from tasks.assimilate import twin
+    from tasks.simulate import twin
 
     m = twin.near_obs_mask(grid, water, vel["x"], vel["y"], 100.0)
     P = lambda uv: twin.phase_fields(uv[0], uv[1], times, region, date)  # noqa: E731
@@ -53,13 +53,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer policies/drifters/hours (under 3 minutes)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--standin", action="store_true", help="stand-in tracks instead of hardware.sim")
+    ap.add_argument("--standin", action="store_true", help="stand-in tracks instead of tasks.simulate.sim")
     ap.add_argument("--workspace", default=None, help="work folder (default: a new temporary folder)")
     args = ap.parse_args(argv)
     t_all = time.perf_counter()
 
-    from tasks.assimilate import twin
-    from tasks.assimilate.twin import build_policies, sim_logs
+    from tasks.simulate import twin
+    from tasks.simulate.twin import build_policies, sim_logs
     from tasks.assimilate.analysis import analyse, corrected
     from tasks.assimilate.feedback import apply_corrections, read_correction, read_forecast_arrays, write_cf_grid
     from tasks.assimilate.parse import parse_logs
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
 
     t = time.perf_counter()
     if args.standin:
-        from hardware.sim import default_release
+        from tasks.simulate.sim import default_release
 
         logs = twin.standin_logs(grid, water, times, truth[0], truth[1], start=start + timedelta(hours=1),
                                  hours=22.0, drifters=cfg["batches"] * cfg["drifters"],
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
         log_dir.mkdir(exist_ok=True)
         for d, b in logs.items():
             (log_dir / f"{d}.jsonl").write_bytes(b)
-        sim_summary = [{"drifters": len(logs), "source": "stand-in tracks (tasks.assimilate.twin.standin_logs)"}]
+        sim_summary = [{"drifters": len(logs), "source": "stand-in tracks (tasks.simulate.twin.standin_logs)"}]
         timings["tracks"] = time.perf_counter() - t
     else:
         policies = build_policies(region_path, fc1, ws, DATE1, resolution=cfg["resolution"], n_phases=cfg["n_phases"],
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
 
     p = res["passive"]
     print(f"twin experiment ({'quick' if args.quick else 'full'}, seed {args.seed}, "
-          f"{'stand-in tracks' if args.standin else 'hardware.sim + real controller'}), region {region.region_id}, "
+          f"{'stand-in tracks' if args.standin else 'tasks.simulate.sim + real controller'}), region {region.region_id}, "
           f"days {DATE1} / {DATE2}, workspace {ws}")
     print(f"truth: shares {dict(spec.shares)}, perturbation {spec.perturbation:g} x rms unit flow, "
           f"day-2 river x{spec.river_factor[1]:g}, shift {spec.shift_per_day_m:g} m")

@@ -1,6 +1,6 @@
 """``driftnav experiment NAME [--quick] [--seed S]`` (issue 18): the paper's field tests in
-simulation. Thin wrapper over ``hardware.experiments`` (the runs) and
-``hardware.experiment_figures`` / ``tasks.solve.figures`` (the PNGs); the last output line is
+simulation. Thin wrapper over ``tasks.simulate.experiments`` (the runs) and
+``tasks.simulate.figures`` / ``tasks.solve.figures`` (the PNGs); the last output line is
 machine-readable (``experiment=NAME key=value ...``)."""
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ def experiment_cmd(
     if name not in NAMES:
         _fail(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)} (NAME)")
     from flows.workspace import Workspace
-    from hardware import experiment_figures as F
-    from hardware import experiments as X
+    from tasks.simulate import figures as F
+    from tasks.simulate import experiments as X
 
     try:
         figures.mkdir(parents=True, exist_ok=True)
@@ -123,8 +123,8 @@ def experiment_cmd(
 def _policy_figures(setup, figures: Path, start) -> list[Path]:
     """Fig. 1-4 of the paper for the setup's day: the flow and bearing of the phase that serves
     the experiment's start (UTC), T_shore/T_center of both variants, the regions R1-R6."""
-    from hardware import experiment_figures as F
-    from hardware import experiments as X
+    from tasks.simulate import figures as F
+    from tasks.simulate import experiments as X
     from tasks.solve import figures as P
 
     pols = {v: F.policy_at(setup, v, start) for v in setup.policy_paths}

@@ -1,5 +1,5 @@
 """CLI of the on-board side (issue 14): ``driftnav keys new``, ``driftnav policy pack|verify`` and
-``driftnav simulate``. Thin wrappers: the work is in ``hardware.policy_file`` and ``hardware.sim``."""
+``driftnav simulate``. Thin wrappers: the work is in ``hardware.policy_file`` and ``tasks.simulate.sim``."""
 
 from __future__ import annotations
 
@@ -164,7 +164,7 @@ def simulate_cmd(
 
     from flows.workspace import Workspace
     from hardware.policy_file import encode
-    from hardware.sim import SimConfig, default_release, drifter_ids, load_flow, simulate, summary_line
+    from tasks.simulate.sim import SimConfig, default_release, drifter_ids, load_flow, simulate, summary_line
     from tasks.grid import Grid
     from tasks.ingest.region import RegionConfig, default_region_path
     from tasks.solve.policy import read_policy

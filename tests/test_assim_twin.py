@@ -9,7 +9,7 @@ from datetime import timedelta
 import numpy as np
 import pytest
 
-from tasks.assimilate import twin
+from tasks.simulate import twin
 from tasks.ingest.region import RegionConfig, stylised_region_path
 
 DATE = "2026-06-03"

@@ -1,4 +1,4 @@
-"""Issue 18's headline outcomes at small size (hardware/experiments.py): on the embedded
+"""Issue 18's headline outcomes at small size (tasks/simulate/experiments.py): on the embedded
 Walnut Grove junction, 10 m policies from the pipeline's stage functions, a handful of drifters
 released upstream of the fork at the day's strongest ebb in a moderate (3 m/s) westerly:
 
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from hardware import experiments as X
+from tasks.simulate import experiments as X
 
 
 HOURS = 1.25

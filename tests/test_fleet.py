@@ -1,4 +1,4 @@
-"""End to end on loopback: gateway + 20 simulated drifters (hardware.sim, the real controller
+"""End to end on loopback: gateway + 20 simulated drifters (tasks.simulate.sim, the real controller
 and fix log) with real agents over links that drop requests and lose replies, deploy of real
 policies and collect into the catalog (one collect crashing half-way, rerun): every fix
 produced is collected exactly once."""
@@ -9,7 +9,7 @@ import hw_support as hw
 
 
 def test_twenty_drifters_every_fix_collected_exactly_once(tmp_path):
-    from hardware.gateway.loopback import run_loopback
+    from tasks.simulate.loopback import run_loopback
 
     # the first two tide phases cover the 6 simulated minutes; fewer files, fewer downloads
     res = run_loopback(tmp_path, policy_paths=list(hw.policy_paths("west"))[:2], forecast_path=hw.forecast_path(),

@@ -1,4 +1,4 @@
-"""The drifter simulator (hardware/sim.py): physics against closed-form drift, thrust and
+"""The drifter simulator (tasks/simulate/sim.py): physics against closed-form drift, thrust and
 grounding times on hand-made fields; the step-by-step API equals the run-all function; the logs
 are valid fix-log lines; and the must-show cross-wind run on the embedded scenario (real
 pipeline policies, 20 m): controlled drifters do not ground in 2 h, passive ones do."""
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hardware.fixlog import parse_line
-from hardware.sim import (Flow, Simulation, SimConfig, default_release, flow_bearing, load_flow, simulate,
+from tasks.simulate.sim import (Flow, Simulation, SimConfig, default_release, flow_bearing, load_flow, simulate,
                           summary_line)
 from tests import hw_support as S
 

@@ -1,4 +1,4 @@
-"""The motor-time bound of experiment 4 (hardware/experiments.py) against the analytic case of
+"""The motor-time bound of experiment 4 (tasks/simulate/experiments.py) against the analytic case of
 the lateral displacement balance: a straight channel of width W (metres) along the flow, a
 constant wind push p (m/s) straight across it, thrust ā (m/s), T seconds in the channel. Any
 controller that keeps the drifter in the channel runs the motors at least (p T - W) / ā seconds
@@ -13,8 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hardware import experiments as X
-from hardware.sim import Flow
+from tasks.simulate import experiments as X
+from tasks.simulate.sim import Flow
 
 DX = 10.0          # m, cell size
 NX, NY = 15, 220   # cells; water in columns 3..11 (9 cells = 90 m), the channel runs north

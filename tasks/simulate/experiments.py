@@ -5,7 +5,7 @@ Shore-side code (it prepares policies with the pipeline's stage functions, runs 
 the assimilation, and uses pandas), unlike the rest of ``hardware/`` that runs on a drifter.
 
 Every experiment runs the drifters' real code: signed policy files decoded on board, the real
-:class:`hardware.controller.Controller` in :class:`hardware.sim.Simulation`. Path selection also
+:class:`hardware.controller.Controller` in :class:`tasks.simulate.sim.Simulation`. Path selection also
 runs end to end (:func:`path_selection_e2e`): policies from the daily flow's stage functions,
 packed and published with the mission's assignment through a real gateway
 (:mod:`hardware.gateway`, SQLite, on 127.0.0.1), installed by real :class:`hardware.agent.Agent`
@@ -94,7 +94,7 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     from datetime import datetime as _dt
     import xarray as xr
 
-    from hardware.sim import load_flow
+    from tasks.simulate.sim import load_flow
     from tasks.ingest import build_inputs
     from tasks.ingest.inputs import write_inputs
     from tasks.ingest.region import RegionConfig, default_region_path
@@ -194,7 +194,7 @@ def cross_wind_from(flow, point, when, *, toward: str = "right") -> float:
     """Wind "from" bearing (deg) across the channel at ``point``: toward the bank on the
     ``toward`` hand looking along the truth flow at ``when`` (right = east bank in a northward
     flood)."""
-    from hardware.sim import flow_bearing
+    from tasks.simulate.sim import flow_bearing
 
     b = flow_bearing(flow, *point, when)
     return (b - 90.0) % 360.0 if toward == "right" else (b + 90.0) % 360.0
@@ -229,7 +229,7 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     branch), ``tracks`` and the wind used."""
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-    from hardware.sim import SimConfig, simulate
+    from tasks.simulate.sim import SimConfig, simulate
 
     flow = spec.truth or setup.flow
     if files is None:
@@ -260,7 +260,7 @@ def mission_assignment(east: int, west: int) -> dict:
 # --- experiment 1: obstacle avoidance -------------------------------------------------------
 def obstacle_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
     """(start, release) of the obstacle test: the day's strongest northward flood at the release."""
-    from hardware.sim import default_release
+    from tasks.simulate.sim import default_release
 
     rel = default_release(setup.region, setup.grid)
     return pick_start(setup.flow, rel, hours=min(hours, 2.0), toward_deg=0.0, date=setup.date,
@@ -272,7 +272,7 @@ def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, w
     """Paper §IV-A / Fig. 6: drifters released mid-channel (the lanes' common centre strip) at the
     strongest northward flood of the day, a steady cross-wind toward the east bank; controlled
     (the ``west`` policies) and passive drifters in the same wind, flow and seed."""
-    from hardware.sim import default_release
+    from tasks.simulate.sim import default_release
 
     start, rel = obstacle_start(setup, hours)
     assign = {f"fsn-{k:02d}": "west" for k in range(1, drifters + 1)}
@@ -291,7 +291,7 @@ def obstacle_line(r: dict) -> str:
 
 # --- experiment 2: path selection -----------------------------------------------------------
 def path_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
-    from hardware.sim import default_release
+    from tasks.simulate.sim import default_release
 
     rel = default_release(setup.region, setup.grid)
     return pick_start(setup.flow, rel, hours=min(hours, 1.0), toward_deg=180.0, date=setup.date,
@@ -345,7 +345,7 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     from hardware.gateway.app import create_app
     from hardware.gateway.server import BackgroundServer
     from hardware.policy_file import generate_keypair, load_signing_key
-    from hardware.sim import Simulation, SimConfig
+    from tasks.simulate.sim import Simulation, SimConfig
     from tasks.assimilate.collect import collect
     from tasks.assimilate.pipeline import assimilate_day
     from tasks.deploy.publish import GatewayTarget, deploy
@@ -437,8 +437,8 @@ def _variant_of(data: bytes) -> str:
 def truth_flow(setup: Setup, perturbation: float, georgiana_share: float | None = None):
     """A truth that differs from the forecast (the twin's: a smooth along-channel perturbation of
     relative rms ``perturbation`` and, if given, another Georgiana share), as a Flow."""
-    from hardware.sim import Flow
-    from tasks.assimilate.twin import TruthSpec, flows
+    from tasks.simulate.sim import Flow
+    from tasks.simulate.twin import TruthSpec, flows
 
     shares = () if georgiana_share is None else (("sacramento_downstream", 1.0 - georgiana_share),
                                                  ("georgiana_slough", georgiana_share))
@@ -577,7 +577,7 @@ def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry)
 def run_push(spec: RunSpec, wind_from_deg: float) -> tuple[float, float]:
     """The wind push (east, north) m/s the simulator applied in ``spec`` with the wind from
     ``wind_from_deg`` (what :func:`run` returns): SimConfig.wind_push, the one definition."""
-    from hardware.sim import SimConfig
+    from tasks.simulate.sim import SimConfig
 
     return SimConfig(start=spec.start, hours=spec.hours, drifters=1, release=spec.release, wind_speed_m_s=spec.wind_m_s,
                      wind_from_deg=float(wind_from_deg)).wind_push
@@ -611,7 +611,7 @@ def lateral_bound_s(p_perp_m_s, dt_s: float, width_m: float, thrust_m_s: float) 
 
 @dataclass(frozen=True, eq=False)
 class ChannelGeometry:
-    """Per cell of a truth :class:`hardware.sim.Flow` grid (``[iy, ix]``): the unit cross-channel
+    """Per cell of a truth :class:`tasks.simulate.sim.Flow` grid (``[iy, ix]``): the unit cross-channel
     normal (east, north components; pointing to the right bank looking downstream, i.e. the
     channel axis — the principal axis of the flow over all frames — turned 90 degrees clockwise
     from its downstream sense, that of the mean flow), and along that normal through the cell

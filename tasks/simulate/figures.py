@@ -128,7 +128,7 @@ def sweep_figure(points, path, *, title: str):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hardware.experiments import SWEEP
+    from tasks.simulate.experiments import SWEEP
 
     factors = list(SWEEP)
     fig, axes = plt.subplots(2, len(factors), figsize=(3.0 * len(factors), 5.5), squeeze=False)

@@ -1,5 +1,5 @@
 """A whole fleet link on loopback, for the end-to-end test and ``benchmarks/fleet.py``: a
-gateway (thread, SQLite), deploy of real policies, N simulated drifters (``hardware.sim``: the
+gateway (thread, SQLite), deploy of real policies, N simulated drifters (``tasks.simulate.sim``: the
 real controller writing the real fix log) each with a real :class:`hardware.agent.Agent` over a
 lossy link, and collect into a catalog, with one collect crashing half-way and rerun.
 
@@ -55,7 +55,7 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
     from hardware.gateway.app import Limits, create_app
     from hardware.gateway.server import BackgroundServer
     from hardware.policy_file import generate_keypair
-    from hardware.sim import SimConfig, Simulation, drifter_ids, load_flow
+    from tasks.simulate.sim import SimConfig, Simulation, drifter_ids, load_flow
     from tasks.assimilate.collect import collect
     from tasks.deploy.publish import GatewayTarget, deploy
     from tasks.solve.policy import read_policy

@@ -7,7 +7,7 @@ cos(2 pi x / L) with p = 0 on every bank (so it is divergence-free and does not 
 scaled to ``perturbation`` times the rms speed of the unit flow, and modulated by the same
 tidal discharge Q(t) as the rest of the flow.
 
-Tracks: :func:`sim_logs` runs ``hardware.sim`` (the real controller on the real signed policy
+Tracks: :func:`sim_logs` runs ``tasks.simulate.sim`` (the real controller on the real signed policy
 files that :func:`build_policies` solves from the forecast with the daily stages) in releases
 spread over the day; :func:`standin_logs` is a clearly labelled stand-in (the twin benchmark's
 ``--standin``, and tests that need no controller): drifters integrate the truth flow (Heun,
@@ -142,7 +142,7 @@ def standin_logs(grid, water, times_s, u, v, *, start: datetime, hours: float, d
     boots = {d: f"{rng.integers(0, 2**63):016x}{rng.integers(0, 2**63):016x}" for d in ids}
     seq = np.zeros(n, dtype=np.int64)
     lines: dict[str, list[str]] = {d: [] for d in ids}
-    dt = period_s  # one Heun step per fix, as hardware.sim
+    dt = period_s  # one Heun step per fix, as tasks.simulate.sim
     steps_per_fix = int(round(period_s / dt))
     ny, nx = grid.shape
 
@@ -299,12 +299,12 @@ def build_policies(region_path, forecast_path, ws, date, *, resolution, n_phases
 
 
 def sim_logs(region, truth_path, policies, ws, *, batches, drifters, hours, seed, start, span_h: float = 22.0):
-    """Run hardware.sim in ``batches`` releases spread over ``span_h`` hours from ``start`` + 1 h
+    """Run tasks.simulate.sim in ``batches`` releases spread over ``span_h`` hours from ``start`` + 1 h
     (UTC), ``drifters`` each for ``hours``; returns (log folder, the sim summaries)."""
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
     from hardware.policy_file import encode
-    from hardware.sim import SimConfig, default_release, load_flow, simulate
+    from tasks.simulate.sim import SimConfig, default_release, load_flow, simulate
     from tasks.grid import Grid
 
     key = Ed25519PrivateKey.generate()
