@@ -251,7 +251,7 @@ def main(argv=None) -> int:
     def open_cf():
         return open_forecast(cf_path, grid=grid)
 
-    from tasks.hashing import sha256_file
+    from catalog.hashing import sha256_file
     from tasks.ingest.qc import Screen
 
     def open_screened():

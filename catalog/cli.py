@@ -211,7 +211,7 @@ def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset
              force: bool = typer.Option(False, "--force", help="Replace OUT if it exists."),
              catalog: Optional[str] = _root_option()):
     """Copy an artifact's verified bytes to a file (written atomically)."""
-    from tasks.atomic import atomic_output
+    from catalog.atomic import atomic_output
 
     if out.exists() and not force:
         _fail(f"{out} exists; pass --force to replace it, or choose another -o", 2)

@@ -24,7 +24,7 @@ from pathlib import Path
 from . import index as ix
 from .store import upload_whole
 from .writer_lock import LockLostError, WriterLock, create_exclusive
-from tasks.atomic import probe_writable
+from catalog.atomic import probe_writable
 
 DB_NAME = "catalog.duckdb"
 LOCK_NAME = DB_NAME + ".lock"

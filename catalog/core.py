@@ -113,7 +113,7 @@ class Catalog:
         ``meta`` wins."""
         import xarray as xr
 
-        from tasks.ncio import NETCDF_LOCK
+        from catalog.ncio import NETCDF_LOCK
 
         with NETCDF_LOCK, xr.open_dataset(path) as ds:
             derived = dataset_metadata(ds)

@@ -11,7 +11,7 @@ import json
 
 import pandas as pd
 
-from tasks.ncio import NETCDF_LOCK
+from catalog.ncio import NETCDF_LOCK
 
 from .store import artifact_suffix
 

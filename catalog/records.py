@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from hardware.policy_attrs import grid_attrs
+
 from . import index as ix
 from .args import bbox_to_lonlat, check_bbox, derived_edges, name_of, normalise_crs, to_utc
 from .formats import media_type_of
@@ -65,13 +67,11 @@ def dataset_metadata(ds) -> dict:
     -> crs and bbox (grid edges, metres); ``region_id``; ``tide_phase``/``path_variant``;
     ``valid_from``/``valid_to`` -> time range, else the range of a ``time`` coordinate (CF times
     decode to naive UTC). Missing attributes are simply left out."""
-    from tasks.grid import Grid
-
     attrs = dict(ds.attrs)
     meta: dict = {}
     if "grid_crs" in attrs:
-        grid = Grid.from_attrs(attrs)
-        meta["crs"], meta["bbox"] = grid.crs, grid.bounds
+        crs, grid = grid_attrs(attrs)
+        meta["crs"], meta["bbox"] = crs, grid.bounds
     for src, dst in (("region_id", "region"), ("tide_phase", "tide_phase"), ("path_variant", "path_variant")):
         if attrs.get(src) not in (None, ""):
             meta[dst] = str(attrs[src])

@@ -26,8 +26,8 @@ import uuid
 from pathlib import Path
 
 import fsspec
-from tasks.atomic import current_umask
-from tasks.hashing import sha256_file  # the project's one file SHA-256 (re-exported here)
+from catalog.atomic import current_umask
+from catalog.hashing import sha256_file  # the project's one file SHA-256 (re-exported here)
 
 CHUNK = 1 << 20  # bytes read per hashing step
 

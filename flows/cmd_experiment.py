@@ -138,7 +138,7 @@ def _policy_figures(setup, figures: Path, start) -> list[Path]:
 def _copy_to_workspace(figures: Path, dest: Path) -> None:
     """The experiments' PNGs also go to ``<workspace>/experiments/figures``, where the daily flow's
     markdown artifact picks them up (tasks.report.experiment_figures_markdown)."""
-    from tasks.atomic import atomic_output
+    from catalog.atomic import atomic_output
 
     dest.mkdir(parents=True, exist_ok=True)
     names = ("fig1-flow", "fig2-targets", "fig3-bearing", "fig4-regions", "fig6-obstacle-track",

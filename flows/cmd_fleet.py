@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
 
         limits = Limits(rate=rate, burst=burst)
         if openapi is not None:
-            from tasks.atomic import atomic_output
+            from catalog.atomic import atomic_output
 
             with atomic_output(openapi) as tmp:
                 Path(tmp).write_text(openapi_document(create_app("sqlite:///:memory:", limits=limits)))

@@ -1,14 +1,25 @@
-"""CLI of the on-board side (issue 14): ``driftnav keys new``, ``driftnav policy pack|verify`` and
-``driftnav simulate``. Thin wrappers: the work is in ``hardware.policy_file`` and ``tasks.simulate.sim``."""
+"""CLI of the on-board side: ``driftnav keys new``, ``driftnav policy pack|verify`` and
+``driftnav simulate``. Thin: they parse and call ``hardware.policy_file`` and ``tasks.simulate.scenario``."""
 
 from __future__ import annotations
 
-import json
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Optional
 
 import typer
+
+from flows.workspace import Workspace
+from hardware.policy_attrs import read_attrs
+from hardware.policy_file import (PolicyRejected, decode, encode, generate_keypair, key_id, load_public_key,
+                                  load_signing_key, read_header)
+from catalog.atomic import atomic_output
+from tasks.ingest.region import RegionConfig, default_region_path
+from tasks.mission import load_mission
+from tasks.simulate.sim import drifter_ids, summary_line
+
+# The CLI imports every command module when it starts; what loads Prefect, xarray or the numba
+# kernels (seconds each) is imported inside the command that needs it.
 
 keys_app = typer.Typer(help="Ed25519 signing keys for policy files.", no_args_is_help=True)
 policy_app = typer.Typer(help="Signed policy files: what a drifter loads.", no_args_is_help=True)
@@ -32,8 +43,6 @@ def _utc_arg(s: str, flag: str) -> datetime:
 @keys_app.command("new")
 def keys_new(directory: Path = typer.Argument(..., help="Folder for signing.key (0600) and signing.pub.")):
     """Write a new Ed25519 key pair: DIR/signing.key (mode 0600) and DIR/signing.pub."""
-    from hardware.policy_file import generate_keypair, key_id, load_public_key
-
     try:
         priv, pub = generate_keypair(directory)
     except FileExistsError as exc:
@@ -50,9 +59,7 @@ def policy_pack(
     expires: Optional[str] = typer.Option(None, "--expires", help="Expiry, ISO 8601 UTC (default: 1 day after the policy's last window, or after now if later)."),
 ):
     """Sign and pack a policy netCDF into the file a drifter loads."""
-    from hardware.policy_file import encode, load_signing_key, read_header
-    from tasks.atomic import atomic_output
-    from tasks.solve.policy import read_policy
+    from tasks.solve.policy import read_policy  # heavy: xarray + the solver's kernels
 
     try:
         ds = read_policy(policy)
@@ -62,9 +69,7 @@ def policy_pack(
     now = datetime.now(timezone.utc).replace(microsecond=0)
     ver = version if version is not None else int(now.strftime("%Y%m%d%H%M"))
     if expires is None:
-        from hardware.policy_file import _windows
-
-        last = max(datetime.fromisoformat(b.replace("Z", "+00:00")) for _, b in _windows(ds.attrs))
+        last = read_attrs(ds.attrs).windows[-1][1]
         exp = max(last, now) + timedelta(days=1)
     else:
         exp = _utc_arg(expires, "--expires")
@@ -87,8 +92,6 @@ def policy_verify(
     region: Optional[str] = typer.Option(None, "--region", help="Region id the drifter is in."),
 ):
     """Verify a policy file as a drifter would: exit 0 with a one-line summary, or 1 and the reason."""
-    from hardware.policy_file import PolicyRejected, decode, load_public_key
-
     try:
         pub = load_public_key(pubkey)
         data = file.read_bytes()
@@ -106,23 +109,6 @@ def policy_verify(
 
 
 # --- simulate ----------------------------------------------------------------------------------
-def _policy_files(run_dir: Path, region_id: str, variant: str, resolution: float) -> list[Path]:
-    """The day's policy netCDFs of one variant at one resolution: one per tide phase (the newest
-    file where a phase was solved more than once, e.g. with other thresholds)."""
-    from tasks.solve.policy import read_policy
-
-    best: dict[str, Path] = {}
-    for p in sorted((run_dir / "policies").glob(f"policy_{region_id}_{variant}_*.nc"), key=lambda q: q.stat().st_mtime):
-        try:
-            ds = read_policy(p)
-        except ValueError:
-            continue
-        if abs(float(ds.attrs["grid_dx"]) - resolution) > 1e-9 or ds.attrs.get("path_variant") != variant:
-            continue
-        best[str(ds.attrs["tide_phase"])] = p
-    return [best[k] for k in sorted(best)]
-
-
 def _parse_release(spec: str) -> tuple[float, float, float | None]:
     try:
         xy, _, r = spec.partition(":")
@@ -160,14 +146,9 @@ def simulate_cmd(
 ):
     """Simulate drifters running the real controller on the day's signed policies; print
     ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S``."""
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
-    from flows.workspace import Workspace
-    from hardware.policy_file import encode
-    from tasks.simulate.sim import SimConfig, default_release, drifter_ids, load_flow, simulate, summary_line
-    from tasks.grid import Grid
-    from tasks.ingest.region import RegionConfig, default_region_path
-    from tasks.solve.policy import read_policy
+    from flows.daily import run_daily  # heavy: Prefect
+    from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
+    from tasks.simulate.scenario import day_policy_files, run_day
 
     region_path = region or str(default_region_path())
     try:
@@ -177,8 +158,6 @@ def simulate_cmd(
     if variant and mission:
         _fail("give --variant or --mission, not both")
     if mission:
-        from tasks.mission import load_mission
-
         try:
             m = load_mission(mission)
         except (OSError, ValueError) as exc:
@@ -199,65 +178,35 @@ def simulate_cmd(
         _fail(f"mission variant(s) {unknown} not in the region's {list(cfg.path_variants)}")
     res = float(resolution or cfg.resolution_m)
     ws = Workspace.at(workspace)
-    run_dir = ws.run_dir(cfg.region_id, date)
+    policy_dir = ws.run_dir(cfg.region_id, date) / "policies"
     needed = sorted(set(assignment.values()))
-    found = {v: _policy_files(run_dir, cfg.region_id, v, res) for v in needed}
+    found = {v: day_policy_files(policy_dir, cfg.region_id, v, res) for v in needed}
     missing = [v for v, fs in found.items() if not fs]
     if missing:
-        from flows.daily import run_daily
-
         typer.echo(f"building the {date} policies of {missing} at {res:g} m with the daily flow ...", err=True)
         run_daily(region=region_path, date=date, n_phases=phases, resolution=res, variants=missing, out=str(ws.root))
-        found.update({v: _policy_files(run_dir, cfg.region_id, v, res) for v in missing})
+        found.update({v: day_policy_files(policy_dir, cfg.region_id, v, res) for v in missing})
         if any(not found[v] for v in missing):
-            _fail(f"the daily flow left no policies of {missing} in {run_dir / 'policies'}")
-    datasets = {v: [read_policy(p) for p in fs] for v, fs in found.items()}
-    first = datasets[needed[0]][0]
-    grid = Grid.from_attrs(first.attrs)
-    windows = sorted(datetime.fromisoformat(ds.attrs["valid_from"]) for dss in datasets.values() for ds in dss)
+            _fail(f"the daily flow left no policies of {missing} in {policy_dir}")
     if start is None:
-        t0 = windows[0]
+        t0 = None
     elif len(start) <= 5 and ":" in start:
         t0 = _utc_arg(f"{date}T{start}+00:00", "--start")
     else:
         t0 = _utc_arg(start, "--start")
+    point, radius = (None, None)
     if release:
-        rx, ry, rr = _parse_release(release)
-    else:
-        (rx, ry), rr = default_release(cfg, grid), None
+        rx, ry, radius = _parse_release(release)
+        point = (rx, ry)
     ws_speed, w_from = _parse_wind(wind) if wind else (0.0, 0.0)
-    # sign with a throw-away key: the drifters verify exactly what a deployment would give them
-    key = Ed25519PrivateKey.generate()
-    created = t0 - timedelta(hours=1)
-    expires = t0 + timedelta(hours=hours, days=1)
-    files = {v: [encode(ds, signing_key=key, policy_version=1, expires=expires, created=created) for ds in dss]
-             for v, dss in datasets.items()}
     if truth is None:
-        from tasks.ingest.stage import obtain_forecast
-
         truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:
-        flow = load_flow(truth, region=cfg)
-        conf = SimConfig(start=t0, hours=hours, drifters=len(assignment), release=(rx, ry),
-                         release_radius_m=20.0 if rr is None else rr, wind_speed_m_s=ws_speed,
-                         wind_from_deg=w_from, passive=passive, seed=seed)
-        out.mkdir(parents=True, exist_ok=True)
-        ids = list(assignment)
-        result = simulate(flow, {i: files[assignment[i]] for i in ids}, conf, trusted_keys=[key],
-                          log_dir=out / "logs", ids=ids, region_id=cfg.region_id)
+        summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
+                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed)
     except ValueError as exc:
         _fail(str(exc))
-    from tasks.atomic import atomic_output
-
-    with atomic_output(out / "tracks.parquet") as tmp:
-        result.tracks.to_parquet(tmp, index=False)
-    s = {**result.summary, "start": t0.isoformat(), "release": [rx, ry], "wind": [ws_speed, w_from],
-         "passive": passive, "seed": seed, "variants": dict(sorted({v: sum(1 for a in assignment.values() if a == v)
-                                                                     for v in needed}.items())),
-         "policies": {v: [str(p) for p in fs] for v, fs in found.items()}, "truth": str(truth)}
-    with atomic_output(out / "summary.json") as tmp:
-        Path(tmp).write_text(json.dumps(s, indent=1, sort_keys=True, default=str))
-    typer.echo(summary_line(result.summary))
+    typer.echo(summary_line(summary))
 
 
 def register(app: typer.Typer) -> None:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import psutil
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 
-# The temporary names of the writers that publish by rename (tasks.atomic.atomic_output:
+# The temporary names of the writers that publish by rename (catalog.atomic.atomic_output:
 # mkstemp with prefix ".<final name>." and a suffix such as ".part", ".nc.part", ".png"; and the
 # fetches of tasks.ingest.sources: ".fetch-<8 random>.part"). mkstemp's random part is 8 of
 # [a-z0-9_]. tests/test_flows_zombies.py checks the pattern against the real writers.

@@ -13,7 +13,7 @@ from flows.daily import make_task_runner, thread_cluster_settings, today_in
 from flows.policies import build_policies
 from flows.workspace import Workspace
 from flows.zombies import guarded_run
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 from tasks.lineage import code_version, register_policies
 from tasks.mission import Mission, load_mission, parse_assignments
 from tasks.report import policy_rows, summary_markdown

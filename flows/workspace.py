@@ -10,7 +10,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from tasks.atomic import probe_writable
+from catalog.atomic import probe_writable
 
 
 @dataclass(frozen=True)

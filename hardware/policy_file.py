@@ -50,6 +50,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.policy_attrs import GridSpec, read_attrs, utc as _utc
+
 MAGIC = b"DNPOLICY"
 FORMAT_VERSION = 1
 PREFIX = struct.Struct("<8sHH8sI")  # magic, format, flags, key id, header length
@@ -75,31 +77,6 @@ class PolicyRejected(ValueError):
         super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
         self.detail = detail
-
-
-@dataclass(frozen=True)
-class GridSpec:
-    """The policy grid (metres, projected CRS): west/south edges x0/y0, cell sizes dx/dy,
-    columns nx, rows ny; arrays are ``[iy, ix]`` with y increasing with the row index."""
-
-    x0: float
-    y0: float
-    dx: float
-    dy: float
-    nx: int
-    ny: int
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.ny, self.nx)
-
-    def cell(self, x: float, y: float) -> tuple[int, int] | None:
-        """(iy, ix) of the cell holding point (x, y) metres, or None outside the grid."""
-        fx = (x - self.x0) / self.dx
-        fy = (y - self.y0) / self.dy
-        if not (0.0 <= fx < self.nx and 0.0 <= fy < self.ny):
-            return None
-        return int(fy), int(fx)
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,14 +134,6 @@ class OnboardPolicy:
 
 
 # --- helpers shared by both ends ----------------------------------------------------------
-def _utc(t) -> datetime:
-    if isinstance(t, str):
-        t = datetime.fromisoformat(t.replace("Z", "+00:00"))
-    if not isinstance(t, datetime) or t.tzinfo is None:
-        raise ValueError(f"time {t!r} must be a timezone-aware datetime (UTC)")
-    return t.astimezone(timezone.utc)
-
-
 def _iso(t: datetime) -> str:
     return _utc(t).strftime("%Y-%m-%dT%H:%M:%SZ") if _utc(t).microsecond == 0 else _utc(t).isoformat()
 
@@ -347,22 +316,6 @@ def policy_id(policy) -> str:
     return h.hexdigest()
 
 
-def _windows(attrs: dict) -> list[list[str]]:
-    """The policy's validity windows: attr ``windows`` (JSON list of [from, to]) when present,
-    else [[valid_from, valid_to]]."""
-    raw = attrs.get("windows")
-    pairs = json.loads(raw) if isinstance(raw, str) else raw
-    if not pairs:
-        pairs = [[attrs["valid_from"], attrs["valid_to"]]]
-    out = []
-    for pair in pairs:
-        a, b = _utc(pair[0]), _utc(pair[1])
-        if not a < b:
-            raise ValueError(f"policy window {pair} is empty (from must be before to)")
-        out.append([_iso(a), _iso(b)])
-    return sorted(out)
-
-
 # --- shore end --------------------------------------------------------------------------------
 def encode(policy, *, signing_key, policy_version: int, expires: datetime,
            created: datetime | None = None) -> bytes:
@@ -383,17 +336,8 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
     expires = _utc(expires)
     if not expires > created:
         raise ValueError(f"expires ({_iso(expires)}) must be after created ({_iso(created)})")
-    attrs = dict(policy.attrs)
-    missing = [k for k in ("region_id", "path_variant", "tide_phase", "tide_time", "valid_from", "valid_to",
-                           "grid_crs", "grid_x0", "grid_y0", "grid_dx", "grid_dy", "grid_nx", "grid_ny",
-                           "v_shore_threshold_s", "v_center_threshold_s", "a_center", "b_center",
-                           "a_shore", "solver_version") if k not in attrs]
-    if missing:
-        raise ValueError(f"not a driftnav policy: missing attribute(s) {missing}")
-    crs = str(attrs["grid_crs"]).upper()
-    if not crs.startswith("EPSG:"):
-        raise ValueError(f"policy grid_crs {crs!r} is not an EPSG code")
-    ny, nx = int(attrs["grid_ny"]), int(attrs["grid_nx"])
+    pa = read_attrs(policy.attrs)
+    ny, nx = pa.grid.ny, pa.grid.nx
     avoid = np.asarray(policy["avoid"].values).astype(bool)
     t_shore = np.asarray(policy["t_shore"].values).astype(bool)
     stored = ~avoid
@@ -427,19 +371,17 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
         blobs.append(blob)
         meta.append(entry)
     header = {
-        "region_id": str(attrs["region_id"]),
-        "path_variant": str(attrs["path_variant"]),
-        "epsg": int(crs.split(":")[1]),
-        "grid": {"x0": float(attrs["grid_x0"]), "y0": float(attrs["grid_y0"]), "dx": float(attrs["grid_dx"]),
-                 "dy": float(attrs["grid_dy"]), "nx": nx, "ny": ny},
-        "tide_phase": str(attrs["tide_phase"]),
-        "tide_time": _iso(_utc(attrs["tide_time"])),
-        "windows": _windows(attrs),
-        "thresholds": {"v_shore_threshold_s": float(attrs["v_shore_threshold_s"]),
-                       "v_center_threshold_s": float(attrs["v_center_threshold_s"])},
-        "a_center": float(attrs["a_center"]), "b_center": float(attrs["b_center"]),
-        "a_shore": float(attrs["a_shore"]),
-        "solver_version": str(attrs["solver_version"]),
+        "region_id": pa.region_id,
+        "path_variant": pa.variant,
+        "epsg": pa.epsg,
+        "grid": {"x0": pa.grid.x0, "y0": pa.grid.y0, "dx": pa.grid.dx, "dy": pa.grid.dy, "nx": nx, "ny": ny},
+        "tide_phase": pa.phase,
+        "tide_time": _iso(pa.tide_time),
+        "windows": [[_iso(w0), _iso(w1)] for w0, w1 in pa.windows],
+        "thresholds": {"v_shore_threshold_s": pa.v_shore_threshold_s, "v_center_threshold_s": pa.v_center_threshold_s},
+        "a_center": pa.a_center, "b_center": pa.b_center,
+        "a_shore": pa.a_shore,
+        "solver_version": pa.solver_version,
         "policy_id": policy_id(policy),
         "policy_version": int(policy_version),
         "created": _iso(created),

@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hardware.policy_attrs import grid_attrs
+
 
 @dataclass(frozen=True)
 class Grid:
@@ -162,18 +164,10 @@ class Grid:
 
     @classmethod
     def from_attrs(cls, attrs: dict) -> "Grid":
-        try:
-            return cls(
-                crs=str(attrs["grid_crs"]),
-                x0=float(attrs["grid_x0"]),
-                y0=float(attrs["grid_y0"]),
-                dx=float(attrs["grid_dx"]),
-                dy=float(attrs["grid_dy"]),
-                nx=int(attrs["grid_nx"]),
-                ny=int(attrs["grid_ny"]),
-            )
-        except KeyError as exc:
-            raise ValueError(f"dataset has no grid description: missing attribute {exc}") from None
+        """The grid of a dataset's ``grid_*`` attributes (:func:`hardware.policy_attrs.grid_attrs`,
+        the one reader); ``ValueError`` when one is missing."""
+        crs, g = grid_attrs(attrs)
+        return cls(crs=crs, x0=g.x0, y0=g.y0, dx=g.dx, dy=g.dy, nx=g.nx, ny=g.ny)
 
     def coords(self) -> dict:
         """xarray coordinates ``x``/``y`` (cell centres, metres, CF attributes)."""

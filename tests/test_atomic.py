@@ -1,4 +1,4 @@
-"""tasks.atomic: products get the user's umask, and writing one never changes the process umask
+"""catalog.atomic: products get the user's umask, and writing one never changes the process umask
 (it used to be set and restored on every call, which raced with other threads' file creation)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import os
 import stat
 import threading
 
-from tasks.atomic import atomic_output, current_umask
+from catalog.atomic import atomic_output, current_umask
 
 
 def _umask_now() -> int:

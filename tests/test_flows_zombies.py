@@ -29,7 +29,7 @@ def dead_pid() -> tuple[int, float]:
 
 
 def test_temp_pattern_matches_the_real_writers_and_nothing_else(tmp_path):
-    from tasks.atomic import atomic_output
+    from catalog.atomic import atomic_output
 
     names = []
     for final, suffix in (("policy_wg_east_p00_0123456789abcdef.nc", ".tmp"), ("inputs.nc", ".nc.part"),

@@ -73,7 +73,7 @@ def test_atomic_output_is_all_or_nothing_and_readable_by_others(tmp_path):
     import os
     import stat
 
-    from tasks.atomic import atomic_output, current_umask
+    from catalog.atomic import atomic_output, current_umask
 
     target = tmp_path / "product.txt"
     with pytest.raises(RuntimeError):

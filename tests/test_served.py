@@ -134,9 +134,9 @@ def policies_in(catalog_root: Path):
 
 
 def killed_writer(final: Path) -> Path:
-    """A real writer (tasks.atomic.atomic_output) killed with SIGKILL mid-write: returns the
+    """A real writer (catalog.atomic.atomic_output) killed with SIGKILL mid-write: returns the
     temporary file it leaves behind."""
-    code = ("import sys, time; from tasks.atomic import atomic_output\n"
+    code = ("import sys, time; from catalog.atomic import atomic_output\n"
             "with atomic_output(sys.argv[1], '.png') as tmp:\n"
             "    print(tmp, flush=True); time.sleep(120)\n")
     p = subprocess.Popen([sys.executable, "-c", code, str(final)], cwd=ROOT, stdout=subprocess.PIPE, text=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 
 from .geometry import axes, edges
 from .svg import LAYER_LABEL, LAYER_STYLE, Frame, policy_layers, tracks_layer

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 from tasks.grid import Grid
-from tasks.ncio import NETCDF_LOCK
+from catalog.ncio import NETCDF_LOCK
 
 CORRECTION_VERSION = "1"
 

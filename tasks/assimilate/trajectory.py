@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from tasks.atomic import atomic_output
-from tasks.ncio import NETCDF_LOCK
+from catalog.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK
 
 
 def write_trajectories(fixes: pd.DataFrame, path, *, crs: str, attrs: dict | None = None) -> Path:

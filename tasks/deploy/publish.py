@@ -93,7 +93,7 @@ def pack_policies(policy_paths, *, signing_key, version: int, out_dir, created: 
     """Sign every policy netCDF of ``policy_paths`` into ``out_dir/<variant>-<phase>.dnp``
     (atomic). ``expires`` defaults to the latest window end of all files + ``EXPIRY_MARGIN``."""
     from hardware.policy_file import encode, read_header
-    from tasks.atomic import atomic_output
+    from catalog.atomic import atomic_output
     from tasks.solve.policy import read_policy
 
     datasets = [read_policy(p) for p in policy_paths]

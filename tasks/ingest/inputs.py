@@ -22,8 +22,8 @@ from tasks.ingest.expressions import variant_masks
 from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
 from tasks.ingest.tides import PhaseSet, day_window, forecast_phases, region_phases
-from tasks.ncio import NETCDF_LOCK
-from tasks.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK
+from catalog.atomic import atomic_output
 
 TIME_UNITS = "seconds since 1970-01-01"  # CF: UTC when no offset is given
 
@@ -67,7 +67,7 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     the others listed in the report (``forecast_repair`` attr, key ``uncovered``).
     ``forecast_sha256``: the file's digest when the caller has it (not hashed again);
     ``forecast_source``: its URL, named in error messages instead of the cached path."""
-    from tasks.hashing import sha256_file
+    from catalog.hashing import sha256_file
     from tasks.ingest import adapters, qc
 
     forecast_path = Path(forecast_path)

@@ -14,7 +14,7 @@ import numpy as np
 import rasterio
 from rasterio import features
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 from tasks.grid import Grid
 from tasks.ingest.layers import read_layer
 

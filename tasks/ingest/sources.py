@@ -27,9 +27,9 @@ import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
-from tasks.atomic import current_umask
-from tasks.hashing import sha256_file
-from tasks.ncio import NETCDF_LOCK
+from catalog.atomic import current_umask
+from catalog.hashing import sha256_file
+from catalog.ncio import NETCDF_LOCK
 
 __all__ = ["SourceError", "fetch", "fetch_with_info", "netcdf_problem", "sha256_file"]
 

@@ -12,7 +12,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from tasks.hashing import sha256_file
+from catalog.hashing import sha256_file
 
 INGEST_VERSION = "3"  # 2: grids inside the configured bounds; forecast QC on the steps used; 3: tide phases, δ
 

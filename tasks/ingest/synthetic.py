@@ -30,8 +30,8 @@ import scipy.sparse.linalg as spla
 from scipy import ndimage
 
 from tasks.grid import Grid
-from tasks.ncio import NETCDF_LOCK
-from tasks.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK
+from catalog.atomic import atomic_output
 
 M2_PERIOD_S = 12.4206 * 3600.0
 S2_PERIOD_S = 12.0 * 3600.0

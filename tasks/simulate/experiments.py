@@ -34,13 +34,39 @@ against what is attainable (docs/benchmarks.md, "Experiment 4: the bound correct
 
 from __future__ import annotations
 
+import json
 import math
-import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import httpx
 import numpy as np
+import xarray as xr
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from hardware.agent import Agent, AgentConfig
+from hardware.gateway.admin import add_identities, add_identity
+from hardware.gateway.app import create_app
+from hardware.gateway.server import BackgroundServer
+from hardware.policy_file import generate_keypair, load_signing_key, read_header
+from hardware.regions import path_water
+from tasks.assimilate.collect import collect
+from tasks.assimilate.pipeline import assimilate_day
+from tasks.deploy.publish import GatewayTarget, deploy
+from tasks.grid import Grid
+from tasks.ingest import build_inputs
+from tasks.ingest.inputs import write_inputs
+from tasks.ingest.region import RegionConfig, default_region_path, region_grid
+from tasks.ingest.stage import obtain_forecast
+from tasks.ingest.tides import day_window
+from tasks.mission import parse_assignments
+from tasks.simulate import scenario
+from tasks.simulate.sim import Flow, SimConfig, Simulation, default_release, flow_bearing, load_flow
+from tasks.simulate.twin import TruthSpec, flows
+from tasks.solve.jobs import solve_policy_job
+from tasks.solve.policy import read_policy
+from tasks.vocab import TidePhase
 
 DATE = "2026-06-03"
 BRANCH_SECTIONS = {"west": "sacramento_downstream", "east": "georgiana_slough"}
@@ -49,8 +75,6 @@ BRANCH_RADIUS_M = 250.0
 # breeze through the Carquinez Strait); a wind across the channel toward the Sacramento side of
 # the fork is a harder case, reported separately (docs/benchmarks.md).
 PATH_WIND_FROM_DEG = 270.0
-CREATED = datetime(2026, 6, 1, tzinfo=timezone.utc)
-EXPIRES = datetime(2026, 6, 10, tzinfo=timezone.utc)
 
 
 @dataclass
@@ -71,13 +95,8 @@ class Setup:
 
     @property
     def grid(self):
-        from tasks.grid import Grid
-        from tasks.solve.policy import read_policy
-
         paths = [q for v in self.policy_paths.values() for q in v]
         if not paths:
-            from tasks.ingest.region import region_grid
-
             return region_grid(self.region, self.resolution)
         return Grid.from_attrs(read_policy(paths[0]).attrs)
 
@@ -90,17 +109,6 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     parameters (as ``driftnav daily --v-shore-threshold`` does); ``window`` (start, end UTC):
     only the phases with a window overlapping it are solved (a short run needs 1-3 of 12);
     ``variants=[]`` solves nothing (forecast, inputs and truth only)."""
-    import json
-    from datetime import datetime as _dt
-    import xarray as xr
-
-    from tasks.simulate.sim import load_flow
-    from tasks.ingest import build_inputs
-    from tasks.ingest.inputs import write_inputs
-    from tasks.ingest.region import RegionConfig, default_region_path
-    from tasks.ingest.stage import obtain_forecast
-    from tasks.solve.jobs import solve_policy_job
-
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     region_path = str(region_path or default_region_path())
@@ -111,15 +119,10 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
         write_inputs(build_inputs(region, fc, date, resolution=resolution), inp)
     with xr.open_dataset(inp) as ds:
         phases = [str(p) for p in ds["phase"].values]
-        listed = {d["name"]: d for d in json.loads(ds.attrs.get("tide_phases", "[]"))}
+        listed = {d["name"]: TidePhase.from_dict(d) for d in json.loads(ds.attrs.get("tide_phases", "[]"))}
     if window is not None:
         a, b = window
-
-        def serves(ph):
-            wins = listed.get(ph, {}).get("windows") or [[listed[ph]["valid_from"], listed[ph]["valid_to"]]]
-            return any(_dt.fromisoformat(w0) < b and a < _dt.fromisoformat(w1) for w0, w1 in wins)
-
-        phases = [ph for ph in phases if serves(ph)]
+        phases = [ph for ph in phases if any(w0 < b and a < w1 for w0, w1 in listed[ph].windows)]
     pp = region.policy if not params else replace(region.policy, **params)
     chosen = list(region.path_variants if variants is None else variants)
     paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
@@ -129,22 +132,19 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
                  v_center_threshold_s: float | None = None) -> dict:
     """variant -> the signed policy files (bytes) of every phase, thresholds re-stamped when
-    given (see the module docstring)."""
-    from hardware.policy_file import encode
-    from tasks.solve.policy import read_policy
+    given (:func:`tasks.simulate.scenario.sign`), valid from two days before the setup's day to
+    a week after it (:func:`file_validity`)."""
+    created, expires = file_validity(setup.date)
+    datasets = {v: [read_policy(p) for p in paths] for v, paths in setup.policy_paths.items()}
+    return scenario.sign(datasets, created=created, expires=expires, key=key, v_shore_threshold_s=v_shore_threshold_s,
+                         v_center_threshold_s=v_center_threshold_s).files
 
-    out = {}
-    for v, paths in setup.policy_paths.items():
-        files = []
-        for p in paths:
-            ds = read_policy(p)
-            if v_shore_threshold_s is not None:
-                ds.attrs["v_shore_threshold_s"] = float(v_shore_threshold_s)
-            if v_center_threshold_s is not None:
-                ds.attrs["v_center_threshold_s"] = float(v_center_threshold_s)
-            files.append(encode(ds, signing_key=key, policy_version=1, expires=EXPIRES, created=CREATED))
-        out[v] = files
-    return out
+
+def file_validity(date: str) -> tuple[datetime, datetime]:
+    """(created, expires) UTC of an experiment's policy files: from two days before the day
+    ``date`` (YYYY-MM-DD) to seven days after it, so an experiment runs on any day."""
+    day = datetime.fromisoformat(date).replace(tzinfo=timezone.utc)
+    return day - timedelta(days=2), day + timedelta(days=7)
 
 
 def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE, tz: str = "America/Los_Angeles",
@@ -152,8 +152,6 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
     """The start (``step_min`` steps over the local day, run inside it) that maximises the mean
     truth-flow component toward ``toward_deg`` at ``point`` (x, y metres) over ``hours``: e.g.
     the strongest flood (north, paper Fig. 6) or the strongest ebb toward the fork (Fig. 7)."""
-    from tasks.ingest.tides import day_window
-
     a, b = day_window(date, tz)
     ex, ey = math.sin(math.radians(toward_deg)), math.cos(math.radians(toward_deg))
     px, py = np.array([point[0]], float), np.array([point[1]], float)
@@ -194,8 +192,6 @@ def cross_wind_from(flow, point, when, *, toward: str = "right") -> float:
     """Wind "from" bearing (deg) across the channel at ``point``: toward the bank on the
     ``toward`` hand looking along the truth flow at ``when`` (right = east bank in a northward
     flood)."""
-    from tasks.simulate.sim import flow_bearing
-
     b = flow_bearing(flow, *point, when)
     return (b - 90.0) % 360.0 if toward == "right" else (b + 90.0) % 360.0
 
@@ -227,22 +223,17 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     motor_on, cycles, fixes, failsafe, exited), ``drift_fixes`` (fraction of fixes in drift),
     ``branches`` (drifter -> variant taken or None), ``assigned`` (count in the assigned
     branch), ``tracks`` and the wind used."""
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
-    from tasks.simulate.sim import SimConfig, simulate
-
     flow = spec.truth or setup.flow
     if files is None:
-        key = key or Ed25519PrivateKey.generate()
+        key = key or scenario.throwaway_key()
         files = signed_files(setup, key, v_shore_threshold_s=spec.v_shore_threshold_s,
                              v_center_threshold_s=spec.v_center_threshold_s)
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
-    ids = list(spec.assignment)
-    cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(ids), release=spec.release,
+    cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, wind_speed_m_s=spec.wind_m_s, wind_from_deg=wind_from,
                     gps_noise_m=spec.gps_noise_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive, seed=spec.seed)
-    res = simulate(flow, {i: files[spec.assignment[i]] for i in ids}, cfg, trusted_keys=[key.public_key()],
-                   log_dir=Path(log_dir), ids=ids, region_id=setup.region.region_id)
+    res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,
+                       region_id=setup.region.region_id)
     br = branch_outcome(setup.region, res.tracks)
     return {**res.summary, "drift_fixes": drift_fraction(res.tracks), "branches": br,
             "assigned": sum(1 for d, v in spec.assignment.items() if br.get(d) == v),
@@ -252,16 +243,12 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
 
 def mission_assignment(east: int, west: int) -> dict:
     """The paper's split, numbered as tasks.mission does: fsn-01.. east, then west."""
-    from tasks.mission import parse_assignments
-
     return parse_assignments({"east": east, "west": west})
 
 
 # --- experiment 1: obstacle avoidance -------------------------------------------------------
 def obstacle_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
     """(start, release) of the obstacle test: the day's strongest northward flood at the release."""
-    from tasks.simulate.sim import default_release
-
     rel = default_release(setup.region, setup.grid)
     return pick_start(setup.flow, rel, hours=min(hours, 2.0), toward_deg=0.0, date=setup.date,
                       tz=setup.region.timezone), rel
@@ -272,8 +259,6 @@ def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, w
     """Paper §IV-A / Fig. 6: drifters released mid-channel (the lanes' common centre strip) at the
     strongest northward flood of the day, a steady cross-wind toward the east bank; controlled
     (the ``west`` policies) and passive drifters in the same wind, flow and seed."""
-    from tasks.simulate.sim import default_release
-
     start, rel = obstacle_start(setup, hours)
     assign = {f"fsn-{k:02d}": "west" for k in range(1, drifters + 1)}
     base = RunSpec(assignment=assign, hours=hours, start=start, release=rel, wind_m_s=wind_m_s, seed=seed, **thresholds)
@@ -291,8 +276,6 @@ def obstacle_line(r: dict) -> str:
 
 # --- experiment 2: path selection -----------------------------------------------------------
 def path_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
-    from tasks.simulate.sim import default_release
-
     rel = default_release(setup.region, setup.grid)
     return pick_start(setup.flow, rel, hours=min(hours, 1.0), toward_deg=180.0, date=setup.date,
                       tz=setup.region.timezone), rel
@@ -338,18 +321,6 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     assimilate_day run on them. Returns path_selection's dict plus ``collect`` and
     ``assimilation`` (the pipeline's report) and ``passive_fixes`` (the fraction of the
     collected fixes that gave a passive velocity)."""
-    import httpx
-
-    from hardware.agent import Agent, AgentConfig
-    from hardware.gateway.admin import add_identities, add_identity
-    from hardware.gateway.app import create_app
-    from hardware.gateway.server import BackgroundServer
-    from hardware.policy_file import generate_keypair, load_signing_key
-    from tasks.simulate.sim import Simulation, SimConfig
-    from tasks.assimilate.collect import collect
-    from tasks.assimilate.pipeline import assimilate_day
-    from tasks.deploy.publish import GatewayTarget, deploy
-
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     start, rel = path_start(setup, hours)
@@ -428,8 +399,6 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
 
 
 def _variant_of(data: bytes) -> str:
-    from hardware.policy_file import read_header
-
     return str(read_header(data)["path_variant"])
 
 
@@ -437,9 +406,6 @@ def _variant_of(data: bytes) -> str:
 def truth_flow(setup: Setup, perturbation: float, georgiana_share: float | None = None):
     """A truth that differs from the forecast (the twin's: a smooth along-channel perturbation of
     relative rms ``perturbation`` and, if given, another Georgiana share), as a Flow."""
-    from tasks.simulate.sim import Flow
-    from tasks.simulate.twin import TruthSpec, flows
-
     shares = () if georgiana_share is None else (("sacramento_downstream", 1.0 - georgiana_share),
                                                  ("georgiana_slough", georgiana_share))
     spec = TruthSpec(shares=shares, perturbation=perturbation, river_factor=(1.0,))
@@ -508,8 +474,6 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
     {v_shore_threshold_s, v_center_threshold_s} or a wind-aware rule (:func:`rule_thresholds`),
     each run on the same points (same seed, same truth). Returns a flat list of points, each
     with its motor-time bounds (:func:`motor_time_bound`)."""
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     thresholds = thresholds or {"paper": {}}
     base_res = SWEEP["resolution_m"][0]
     key = Ed25519PrivateKey.generate()
@@ -565,10 +529,6 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
 def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry):
     """:func:`mask_corridor` of the path's water C (SPEC §6, :func:`hardware.regions.path_water`
     of the variant's T_shore and avoid set, the same in every tide phase) on ``flow``'s grid."""
-    from hardware.regions import path_water
-    from tasks.grid import Grid
-    from tasks.solve.policy import read_policy
-
     ds = read_policy(setup.policy_paths[variant][0])
     c = path_water(ds["t_shore"].values.astype(bool), ds["avoid"].values.astype(bool))
     return mask_corridor(flow, geometry, c, Grid.from_attrs(ds.attrs))
@@ -577,8 +537,6 @@ def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry)
 def run_push(spec: RunSpec, wind_from_deg: float) -> tuple[float, float]:
     """The wind push (east, north) m/s the simulator applied in ``spec`` with the wind from
     ``wind_from_deg`` (what :func:`run` returns): SimConfig.wind_push, the one definition."""
-    from tasks.simulate.sim import SimConfig
-
     return SimConfig(start=spec.start, hours=spec.hours, drifters=1, release=spec.release, wind_speed_m_s=spec.wind_m_s,
                      wind_from_deg=float(wind_from_deg)).wind_push
 

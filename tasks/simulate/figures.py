@@ -5,21 +5,19 @@ pandas). Axes in metres of the region's CRS (x east, y north), times UTC."""
 
 from __future__ import annotations
 
-from pathlib import Path
+import json
+from datetime import datetime
 
 import numpy as np
 
+from tasks.grid import Grid
+from tasks.simulate.experiments import SWEEP
 from tasks.solve.plot import save_png
-
+from tasks.solve.policy import read_policy
 
 
 def policy_at(setup, variant: str, when):
     """The policy netCDF of ``variant`` whose window holds ``when`` (UTC)."""
-    import json
-    from datetime import datetime
-
-    from tasks.solve.policy import read_policy
-
     for p in setup.policy_paths[variant]:
         ds = read_policy(p)
         for a, b in json.loads(ds.attrs.get("windows", "[]")) or [[ds.attrs["valid_from"], ds.attrs["valid_to"]]]:
@@ -29,8 +27,6 @@ def policy_at(setup, variant: str, when):
 
 
 def _background(ax, ds, *, v_shore_threshold_s=None, v_center_threshold_s=None):
-    from tasks.grid import Grid
-
     g = Grid.from_attrs(ds.attrs)
     ext = (g.x0, g.x0 + g.nx * g.dx, g.y0, g.y0 + g.ny * g.dy)
     land = ds["avoid"].values.astype(bool)
@@ -97,7 +93,6 @@ def path_figure(setup, result: dict, path, *, title: str):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 7), sharey=True)
-    from tasks.solve.policy import read_policy
 
     ds = read_policy(setup.policy_paths["west"][0])
     for ax, key, lab in ((axes[0], "controlled", "controlled"), (axes[1], "passive", "passive")):
@@ -127,8 +122,6 @@ def sweep_figure(points, path, *, title: str):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from tasks.simulate.experiments import SWEEP
 
     factors = list(SWEEP)
     fig, axes = plt.subplots(2, len(factors), figsize=(3.0 * len(factors), 5.5), squeeze=False)

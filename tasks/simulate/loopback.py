@@ -12,9 +12,23 @@ from __future__ import annotations
 import random
 import time
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 import httpx
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from catalog import Catalog
+from hardware.agent import Agent, AgentConfig, LossyTransport
+from hardware.gateway.admin import add_identities, add_identity
+from hardware.gateway.app import Limits, create_app
+from hardware.gateway.server import BackgroundServer
+from hardware.policy_file import generate_keypair
+from tasks.assimilate.collect import collect
+from tasks.deploy.publish import GatewayTarget, deploy
+from tasks.simulate.sim import SimConfig, Simulation, drifter_ids, load_flow
+from tasks.solve.policy import read_policy
 
 
 @dataclass
@@ -36,9 +50,6 @@ class LoopbackResult:
 def release_point(flow):
     """The water cell farthest from land or the grid edge (x, y metres, cell centre): a release
     that is in the water and not at an open boundary."""
-    import numpy as np
-    from scipy.ndimage import distance_transform_edt
-
     d = distance_transform_edt(np.pad(flow.water, 1))[1:-1, 1:-1]  # beyond the grid counts as land
     iy, ix = np.unravel_index(int(np.argmax(d)), d.shape)
     return flow.x0 + (ix + 0.5) * flow.dx, flow.y0 + (iy + 0.5) * flow.dy
@@ -49,17 +60,6 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
                  p_lost_reply: float = 0.1, seed: int = 0, crash_collect: bool = True) -> LoopbackResult:
     """Run the fleet for ``minutes`` of simulated time; links drop requests with ``p_drop`` and
     lose replies with ``p_lost_reply`` (seeded). Returns the exactly-once accounting."""
-    from catalog import Catalog
-    from hardware.agent import Agent, AgentConfig, LossyTransport
-    from hardware.gateway.admin import add_identities, add_identity
-    from hardware.gateway.app import Limits, create_app
-    from hardware.gateway.server import BackgroundServer
-    from hardware.policy_file import generate_keypair
-    from tasks.simulate.sim import SimConfig, Simulation, drifter_ids, load_flow
-    from tasks.assimilate.collect import collect
-    from tasks.deploy.publish import GatewayTarget, deploy
-    from tasks.solve.policy import read_policy
-
     t_start = time.perf_counter()
     work = Path(workdir)
     key, pub = generate_keypair(work / "keys")
@@ -141,7 +141,5 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
 
 
 def _utc(s):
-    from datetime import datetime, timezone
-
     t = datetime.fromisoformat(str(s).replace("Z", "+00:00"))
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)

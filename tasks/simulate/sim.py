@@ -30,12 +30,13 @@ API (see also docs/interfaces.md, "Hardware"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+import pandas as pd
 
 from hardware.controller import Command, Controller, ControllerConfig
 from hardware.geodesy import from_utm, utm_zone
@@ -43,6 +44,11 @@ from hardware.gps import GpsFix
 from hardware.interfaces import ManualClock, RecordingMotors
 from hardware.onboard import FixLogWriter, OnboardUnit
 from hardware.policy_file import decode
+from tasks.ingest import adapters
+from tasks.ingest.expressions import evaluate
+from tasks.ingest.rasterize import rasterize_layers
+from tasks.ingest.region import region_grid
+from tasks.ingest.synthetic import model_water
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,10 +105,6 @@ def load_flow(path, *, region, resolution: float | None = None) -> Flow:
     the region grid at ``resolution`` metres (default: the synthetic model's resolution, else the
     region's). Water = the region's water layer on that grid (cell centres) where the flow is
     finite at every time. Runs on shore (xarray)."""
-    from tasks.ingest import adapters
-    from tasks.ingest.region import region_grid
-    from tasks.ingest.synthetic import model_water
-
     res = resolution or (region.synthetic.model_resolution_m if region.synthetic else region.resolution_m)
     grid = region_grid(region, res)
     ds = adapters.open_forecast(path, grid=grid, format=region.forecast.format)
@@ -214,8 +216,6 @@ class Simulation:
         self.clock = ManualClock(self.t0, 0.0)
         cc = controller_config or ControllerConfig(period_s=config.period_s)
         if config.passive:
-            from dataclasses import replace
-
             cc = replace(cc, motors_enabled=False)
         self.units: dict[str, OnboardUnit] = {}
         for i in self.ids:
@@ -367,8 +367,6 @@ class Simulation:
     def tracks(self):
         """pandas DataFrame: drifter, t_s (s since start), x, y (true, m), fix_x, fix_y (the GPS
         fix, NaN when dropped), mode, heading (deg, NaN unless thrusting), thrust (m/s), grounded."""
-        import pandas as pd
-
         return pd.DataFrame(self._rows, columns=["drifter", "t_s", "x", "y", "fix_x", "fix_y", "mode",
                                                  "heading", "thrust", "grounded"])
 
@@ -395,11 +393,6 @@ def default_release(region, grid) -> tuple[float, float]:
     """Mid-channel upstream of the lanes: among the cells every path variant's T_center shares
     (R6 at Walnut Grove; else the first variant's T_center), the one nearest their centroid
     (a cell of the set, so in the water even where the channel bends). Metres, region CRS."""
-    import numpy as np
-
-    from tasks.ingest.expressions import evaluate
-    from tasks.ingest.rasterize import rasterize_layers
-
     layers = rasterize_layers(region, grid)
     masks = [evaluate(v.t_center, layers) for v in region.path_variants.values()]
     common = np.logical_and.reduce(masks)

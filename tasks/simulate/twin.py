@@ -26,10 +26,24 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import scipy.sparse.linalg as spla
+from pyproj import Transformer
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from hardware import fixlog
-from tasks.assimilate.analysis import build_basis, curl_cells, point_weights
+from tasks.assimilate.analysis import background_at, build_basis, curl_cells, point_weights
+from tasks.grid import Grid
+from tasks.ingest import synthetic
+from tasks.ingest.inputs import interpolate_in_time
+from tasks.ingest.region import RegionConfig
+from tasks.ingest.stage import prepare_inputs
+from tasks.ingest.synthetic import streamfunction, unit_velocity
+from tasks.ingest.tides import region_phases
+from tasks.simulate import scenario
+from tasks.simulate.sim import SimConfig
+from tasks.solve.jobs import solve_policy_job
+from tasks.solve.policy import read_policy
 
 
 @dataclass(frozen=True)
@@ -66,8 +80,6 @@ def flows(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: 
     """(grid, water, times_s, forecast (u, v), truth (u, v)) for local day ``date`` (``day``:
     0 = the assimilated day, 1 = the next): arrays (time, iy, ix) m/s, NaN on land, on the
     synthetic model grid."""
-    from tasks.ingest import synthetic
-
     grid, water, times, ub, vb = synthetic.simulate(region, date, step_s=step_s)
     treg = truth_region(region, spec, day)
     _, _, _, ut, vt = synthetic.simulate(treg, date, step_s=step_s)
@@ -82,10 +94,6 @@ def flows(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: 
 def perturbation_field(region, water, grid, spec: TruthSpec, shift_m: float = 0.0):
     """Unit-discharge velocity perturbation (m/s per m³/s): curl of p with -Laplace(p) = f on
     the water corners, p = 0 on every bank; rms = ``spec.perturbation`` x rms of the unit flow."""
-    import scipy.sparse.linalg as spla
-
-    from tasks.ingest.synthetic import streamfunction, unit_velocity
-
     basis = build_basis(water, grid)
     ny, nx = grid.shape
     yc = grid.y0 + grid.dy * np.arange(ny + 1)
@@ -106,8 +114,6 @@ def perturbation_field(region, water, grid, spec: TruthSpec, shift_m: float = 0.
 def sample(u, v, times_s, grid, water, t_s, x, y):
     """Flow (u, v) at points (x, y) and times ``t_s`` (s since 1970): masked bilinear in space,
     linear in time."""
-    from tasks.assimilate.analysis import background_at
-
     Wm, ok = point_weights(grid, water, x, y)
     tt = (np.asarray(times_s, dtype=np.int64) * 1_000_000_000).astype("datetime64[ns]")
     q = (np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64).astype("datetime64[ns]")
@@ -124,8 +130,6 @@ def standin_logs(grid, water, times_s, u, v, *, start: datetime, hours: float, d
     """Stand-in drifter logs (see the module docstring): drifter id -> fix-log bytes. Drifter k
     is released at ``start + k * release_every_s`` near ``release`` (x, y) m and runs until it
     leaves the grid, grounds, ``max_track_s`` passes or ``start + hours``."""
-    from pyproj import Transformer
-
     rng = np.random.default_rng(seed)
     inv = Transformer.from_crs(grid.crs, "EPSG:4326", always_xy=True)
     dist = ndimage.distance_transform_edt(water) * grid.dx
@@ -250,9 +254,6 @@ def velocity_calibration(vel: pd.DataFrame, u, v, times_s, grid, water) -> dict:
 
 def phase_fields(u, v, times_s, region, date):
     """The flow at the region's tide-phase times of ``date`` (linear in time): (phase, iy, ix)."""
-    from tasks.ingest.inputs import interpolate_in_time
-    from tasks.ingest.tides import region_phases
-
     phases = region_phases(region, date, None)
     at = np.array([np.datetime64(p.time.replace(tzinfo=None), "ns") for p in phases])
     tt = (np.asarray(times_s, dtype=np.int64) * 1_000_000_000).astype("datetime64[ns]")
@@ -261,8 +262,6 @@ def phase_fields(u, v, times_s, region, date):
 
 def near_obs_mask(grid, water, x, y, radius_m: float = 100.0) -> np.ndarray:
     """Water cells whose centre is within ``radius_m`` of any observation point."""
-    from scipy.spatial import cKDTree
-
     iy, ix = np.nonzero(water)
     pts = np.stack([grid.x[ix], grid.y[iy]], axis=1)
     obs = np.stack([np.asarray(x, float), np.asarray(y, float)], axis=1)
@@ -283,11 +282,6 @@ def rmse(u, v, ut, vt, mask) -> float:
 
 def build_policies(region_path, forecast_path, ws, date, *, resolution, n_phases, variant):
     """Solve the day's policies of one variant from the forecast (the daily stages, no Prefect)."""
-    from tasks.ingest.region import RegionConfig
-    from tasks.ingest.stage import prepare_inputs
-    from tasks.solve.jobs import solve_policy_job
-    from tasks.solve.policy import read_policy
-
     region = RegionConfig.load(region_path)
     run_dir = Path(ws) / "work" / region.region_id / date
     inputs = prepare_inputs(str(region_path), str(forecast_path), date, resolution, n_phases, str(run_dir))
@@ -301,25 +295,16 @@ def build_policies(region_path, forecast_path, ws, date, *, resolution, n_phases
 def sim_logs(region, truth_path, policies, ws, *, batches, drifters, hours, seed, start, span_h: float = 22.0):
     """Run tasks.simulate.sim in ``batches`` releases spread over ``span_h`` hours from ``start`` + 1 h
     (UTC), ``drifters`` each for ``hours``; returns (log folder, the sim summaries)."""
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
-    from hardware.policy_file import encode
-    from tasks.simulate.sim import SimConfig, default_release, load_flow, simulate
-    from tasks.grid import Grid
-
-    key = Ed25519PrivateKey.generate()
-    files = [encode(ds, signing_key=key, policy_version=1, expires=start + timedelta(days=3),
-                    created=start - timedelta(hours=2)) for ds in policies]
-    flow = load_flow(truth_path, region=region)
-    release = default_release(region, Grid.from_attrs(policies[0].attrs))
+    signed = scenario.sign({"all": policies}, created=start - timedelta(hours=2), expires=start + timedelta(days=3))
+    flow = scenario.truth(truth_path, region)
+    release, radius = scenario.release(region, Grid.from_attrs(policies[0].attrs), radius_m=30.0)
     log_dir = Path(ws) / "logs"
     span = span_h - hours
     summaries = []
     for b in range(batches):
         t0 = start + timedelta(hours=1 + b * span / max(batches - 1, 1))
-        conf = SimConfig(start=t0, hours=hours, drifters=drifters, release=release, release_radius_m=30.0, seed=seed + b)
-        ids = [f"tw{b:02d}-{i:02d}" for i in range(drifters)]
-        res = simulate(flow, {i: files for i in ids}, conf, trusted_keys=[key.public_key()], log_dir=log_dir, ids=ids,
-                       region_id=region.region_id)
+        conf = SimConfig(start=t0, hours=hours, drifters=drifters, release=release, release_radius_m=radius, seed=seed + b)
+        assignment = {f"tw{b:02d}-{i:02d}": "all" for i in range(drifters)}
+        res = scenario.fly(flow, signed, assignment, conf, log_dir=log_dir, region_id=region.region_id)
         summaries.append(res.summary)
     return log_dir, summaries

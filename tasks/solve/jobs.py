@@ -58,7 +58,7 @@ def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.D
     """The slice of an inputs file one job needs: flow (m/s, ``[iy, ix]``) of ``phase``, its
     window, and the masks of ``variant`` — not every phase (at 2 m cells the whole file is
     ~0.2 GB, read once per job under the netCDF lock)."""
-    from tasks.ncio import NETCDF_LOCK
+    from catalog.ncio import NETCDF_LOCK
 
     names = ["u", "v", "phase_time", "valid_from", "valid_to",
              f"t_shore_{variant}", f"t_center_{variant}", f"avoid_{variant}"]

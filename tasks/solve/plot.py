@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 
 
 def save_png(fig, path, *, dpi: int = 110, tight: bool = True) -> Path:

@@ -14,15 +14,23 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from hardware.policy_attrs import PolicyAttrs, read_attrs
+from catalog.atomic import atomic_output
 from tasks.grid import Grid
+from catalog.ncio import NETCDF_LOCK
 from tasks.solve.bearing import bearing
 from tasks.solve.mttr import mttr
 from tasks.solve.window import WindowBounds, window_bounds
 from tasks.vocab import PolicyParams, TidePhase
-from tasks.ncio import NETCDF_LOCK
-from tasks.atomic import atomic_output
 
 POLICY_VARIABLES = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")
+
+
+def policy_attrs(ds) -> PolicyAttrs:
+    """The typed attributes of a policy dataset (windows, phase, variant, grid, CRS, bounds in
+    m/s, thresholds in s): the one reader (:mod:`hardware.policy_attrs`, shared with the file the
+    drifter verifies)."""
+    return read_attrs(ds.attrs)
 
 
 def _mask(name: str, m, grid: Grid) -> np.ndarray:
@@ -146,7 +154,7 @@ def write_policy(ds: xr.Dataset, path) -> Path:
             enc[name] = {"_FillValue": None}
     for name in ds.coords:
         enc[name] = {"_FillValue": None}
-    with atomic_output(path, ".tmp") as tmp, NETCDF_LOCK:  # HDF5 is not thread-safe (tasks.ncio)
+    with atomic_output(path, ".tmp") as tmp, NETCDF_LOCK:  # HDF5 is not thread-safe (catalog.ncio)
         ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=enc)
     return path
 

@@ -23,7 +23,7 @@ import scipy.sparse as sp
 import xarray as xr
 
 from tasks.grid import Grid
-from tasks.ncio import NETCDF_LOCK
+from catalog.ncio import NETCDF_LOCK
 
 
 class ForecastError(ValueError):
@@ -80,7 +80,7 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         where = source or str(path)
         ds = load_netcdf(path)
         if sha256 is None:
-            from tasks.hashing import sha256_file
+            from catalog.hashing import sha256_file
 
             sha256 = sha256_file(path)
         digest = sha256

@@ -62,8 +62,8 @@ from scipy import ndimage
 from shapely.geometry import LineString, Point, box
 from shapely.ops import linemerge, substring, unary_union
 
-from tasks.atomic import atomic_output
-from tasks.hashing import sha256_file
+from catalog.atomic import atomic_output
+from catalog.hashing import sha256_file
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "sources"

@@ -1,0 +1,144 @@
+"""The scenario layer: the one place a simulated run's world is put together.
+
+A run needs the same few steps whoever asks for it (``driftnav simulate``, the paper's
+experiments, the assimilation twin): the day's policy datasets signed the way a deployment would
+sign them (here with a throw-away key, so the drifters verify real signatures), the truth flow the
+drifters move in, a release, and the fleet run on its assignment (drifter -> path variant). Each
+of those is a function here; callers compose them instead of writing the sequence again.
+
+Conventions: metres in the region's CRS, m/s, seconds, UTC datetimes; wind "from" bearings are
+meteorological (compass degrees the wind comes from).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+
+from hardware.policy_file import encode
+from catalog.atomic import atomic_output
+from tasks.grid import Grid
+from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
+from tasks.solve.policy import policy_attrs, read_policy
+
+DEFAULT_RELEASE_RADIUS_M = 20.0
+
+
+@dataclass(frozen=True)
+class Signed:
+    """The signed policy files of a run, per path variant (one file per tide phase), and the
+    public key the drifters trust."""
+
+    files: dict
+    public_key: Ed25519PublicKey
+
+
+def throwaway_key() -> Ed25519PrivateKey:
+    """A fresh Ed25519 key for one run: never written anywhere."""
+    return Ed25519PrivateKey.generate()
+
+
+def sign(datasets: Mapping[str, Sequence], *, created: datetime, expires: datetime,
+         key: Ed25519PrivateKey | None = None, v_shore_threshold_s: float | None = None,
+         v_center_threshold_s: float | None = None, version: int = 1) -> Signed:
+    """variant -> policy datasets (``tasks.solve.policy.read_policy``) packed into signed policy
+    files, ``created``/``expires`` UTC. Thresholds (seconds) given here are re-stamped on the
+    datasets before signing: the V maps do not depend on them (SPEC §6 only classifies L and D
+    with them), so a threshold study needs no new solve; the header then carries the thresholds
+    the controller uses."""
+    key = key or throwaway_key()
+    files = {}
+    for variant, dss in datasets.items():
+        out = []
+        for ds in dss:
+            if v_shore_threshold_s is not None:
+                ds.attrs["v_shore_threshold_s"] = float(v_shore_threshold_s)
+            if v_center_threshold_s is not None:
+                ds.attrs["v_center_threshold_s"] = float(v_center_threshold_s)
+            out.append(encode(ds, signing_key=key, policy_version=version, expires=expires, created=created))
+        files[variant] = out
+    return Signed(files, key.public_key())
+
+
+def truth(path, region, *, resolution: float | None = None) -> Flow:
+    """The flow the simulated drifters move in, read from any format ingest reads (a forecast,
+    an analysis, a model run) onto the region's grid (see :func:`tasks.simulate.sim.load_flow`)."""
+    return load_flow(path, region=region, resolution=resolution)
+
+
+def release(region, grid: Grid, point: tuple[float, float] | None = None,
+            radius_m: float | None = None) -> tuple[tuple[float, float], float]:
+    """((x, y), radius) of the release disk in metres: ``point`` if given, else mid-channel
+    upstream of the lanes (:func:`tasks.simulate.sim.default_release`); radius default 20 m."""
+    xy = point if point is not None else default_release(region, grid)
+    return (float(xy[0]), float(xy[1])), DEFAULT_RELEASE_RADIUS_M if radius_m is None else float(radius_m)
+
+
+def fly(flow: Flow, signed: Signed, assignment: Mapping[str, str], config: SimConfig, *, log_dir,
+        region_id: str) -> SimResult:
+    """Run the fleet: every drifter of ``assignment`` (drifter id -> path variant) carries its
+    variant's signed files, trusts ``signed.public_key`` and runs the real on-board code in
+    ``flow`` for ``config.hours``; logs under ``log_dir/<drifter>/``."""
+    ids = list(assignment)
+    if config.drifters != len(ids):
+        raise ValueError(f"SimConfig.drifters ({config.drifters}) differs from the assignment's {len(ids)} drifters")
+    return simulate(flow, {i: signed.files[assignment[i]] for i in ids}, config, trusted_keys=[signed.public_key],
+                    log_dir=Path(log_dir), ids=ids, region_id=region_id)
+
+
+def validity(start: datetime, hours: float, *, before: timedelta = timedelta(hours=1),
+             after: timedelta = timedelta(days=1)) -> tuple[datetime, datetime]:
+    """(created, expires) UTC for the files of a run from ``start`` for ``hours``: created
+    ``before`` the start, expiring ``after`` its end, so any day works (nothing fixed in time)."""
+    return start - before, start + timedelta(hours=hours) + after
+
+
+def day_policy_files(policy_dir, region_id: str, variant: str, resolution: float) -> list[Path]:
+    """The day's policy netCDFs of one variant at ``resolution`` metres in ``policy_dir``: one per
+    tide phase (the newest where a phase was solved more than once, e.g. with other thresholds)."""
+    best: dict[str, Path] = {}
+    for p in sorted(Path(policy_dir).glob(f"policy_{region_id}_{variant}_*.nc"), key=lambda q: q.stat().st_mtime):
+        try:
+            attrs = policy_attrs(read_policy(p))
+        except ValueError:
+            continue
+        if abs(attrs.grid.dx - resolution) > 1e-9 or attrs.variant != variant:
+            continue
+        best[attrs.phase] = p
+    return [best[k] for k in sorted(best)]
+
+
+def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapping[str, str], truth_path, out, *,
+            hours: float, start: datetime | None = None, point=None, radius_m: float | None = None,
+            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0) -> dict:
+    """``driftnav simulate``'s run: sign the day's policies (variant -> netCDF paths), read the
+    truth, release the fleet (default: mid-channel upstream of the lanes) at ``start`` (default:
+    the first policy window), fly it for ``hours``, and write ``out/tracks.parquet``,
+    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. Returns the summary dict."""
+    datasets = {v: [read_policy(p) for p in fs] for v, fs in policy_paths.items()}
+    every = [policy_attrs(ds) for dss in datasets.values() for ds in dss]
+    t0 = start or min(w[0] for a in every for w in a.windows)
+    (rx, ry), rr = release(region, Grid.from_attrs(next(iter(datasets.values()))[0].attrs), point, radius_m)
+    created, expires = validity(t0, hours)
+    signed = sign(datasets, created=created, expires=expires)
+    flow = truth(truth_path, region)
+    conf = SimConfig(start=t0, hours=hours, drifters=len(assignment), release=(rx, ry), release_radius_m=rr,
+                     wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
+    with atomic_output(out / "tracks.parquet") as tmp:
+        result.tracks.to_parquet(tmp, index=False)
+    variants = sorted(set(assignment.values()))
+    s = {**result.summary, "start": t0.isoformat(), "release": [rx, ry], "wind": [wind_m_s, wind_from_deg],
+         "passive": passive, "seed": seed,
+         "variants": {v: sum(1 for a in assignment.values() if a == v) for v in variants},
+         "policies": {v: [str(p) for p in fs] for v, fs in policy_paths.items()}, "truth": str(truth_path)}
+    with atomic_output(out / "summary.json") as tmp:
+        Path(tmp).write_text(json.dumps(s, indent=1, sort_keys=True, default=str))
+    return result.summary
