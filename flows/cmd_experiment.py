@@ -36,7 +36,7 @@ def experiment_cmd(
         _fail(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)} (NAME)")
     from flows.workspace import Workspace
     from tasks.simulate import figures as F
-    from tasks.simulate import experiments as X
+    from tasks.simulate import experiments as X, thresholds as T
 
     try:
         figures.mkdir(parents=True, exist_ok=True)
@@ -88,7 +88,7 @@ def experiment_cmd(
         if name == "sweep":
             cands = {"paper": {}}
         else:
-            cands = X.threshold_candidates(setup.region.policy)
+            cands = T.threshold_candidates(setup.region.policy)
             if quick:   # the paper's, the derived one, the first wind-aware one
                 keep = list(cands)[:2] + [k for k in cands if k.startswith("wind")][:1]
                 cands = {k: cands[k] for k in keep}
@@ -106,7 +106,7 @@ def experiment_cmd(
         if name == "sweep":
             line = X.sweep_line(pts)
         else:
-            ch = X.choose_thresholds(pts)
+            ch = T.choose_thresholds(pts)
             for k, t in ch["table"].items():
                 typer.echo(f"{k:>16}: motor_on {100 * t['motor_on']:.1f}% cut {100 * t['cut']:.0f}% holds={t['holds']} "
                            f"grounded {t['grounded']} success {t['success']}/{t['drifters']}")
@@ -114,7 +114,7 @@ def experiment_cmd(
                 typer.echo(f"{'bound ' + k:>16}: motor_on {100 * b['motor_on']:.1f}% cut {100 * b['cut']:.0f}% "
                            f"(lateral balance on the paper runs' tracks; "
                            f"{ {'thresholds': 'inside C, where ON-OFF thresholds keep them', 'thresholds_release': 'inside C from the release points', 'any': 'bank to bank'}[k]})")
-            line = X.thresholds_line(ch, cands)
+            line = T.thresholds_line(ch, cands)
     _copy_to_workspace(figures, work / "figures")
     typer.echo(f"wall {time.perf_counter() - t0:.0f} s")
     typer.echo(line)
@@ -124,7 +124,6 @@ def _policy_figures(setup, figures: Path, start) -> list[Path]:
     """Fig. 1-4 of the paper for the setup's day: the flow and bearing of the phase that serves
     the experiment's start (UTC), T_shore/T_center of both variants, the regions R1-R6."""
     from tasks.simulate import figures as F
-    from tasks.simulate import experiments as X
     from tasks.solve import figures as P
 
     pols = {v: F.policy_at(setup, v, start) for v in setup.policy_paths}

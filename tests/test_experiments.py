@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from tasks.simulate import experiments as X
+from tasks.simulate import bound as B, experiments as X, thresholds as T
 
 
 HOURS = 1.25
@@ -94,12 +94,12 @@ def test_the_motor_time_bound_never_exceeds_a_real_runs_motor_time(setup, runs):
     0: in this wind each one is pushed 140-270 m toward the east across its 1.25 h."""
     assign, ctl, _ = runs
     flow = setup.flow
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     corr = {d: X.policy_corridor(setup, v, flow, g) for d, v in assign.items()}
     kw = dict(geometry=g, thrust_m_s=float(setup.region.policy.a_center))
-    forms = {"banks": X.motor_time_bound(flow, ctl["tracks"], **kw),
-             "in C": X.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr),
-             "in C from the release": X.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr, from_release=True)}
+    forms = {"banks": B.motor_time_bound(flow, ctl["tracks"], **kw),
+             "in C": B.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr),
+             "in C from the release": B.motor_time_bound(flow, ctl["tracks"], **kw, corridors=corr, from_release=True)}
     for name, b in forms.items():
         for d, (bound_s, _t, push_m, motor_s) in b["per_drifter"].items():
             print(name, d, assign[d], round(bound_s), round(motor_s), round(push_m))
@@ -126,14 +126,14 @@ def test_derived_threshold_and_choice_rule():
     from tasks.vocab import PolicyParams
 
     p = PolicyParams(a_shore=0.1)
-    assert X.derived_v_shore_threshold(p) == pytest.approx(3 * 2.0 + 3 * 3.0 / 0.1)
-    assert X.derived_v_shore_threshold(p, gps_noise_m=6.0, period_s=1.0) == pytest.approx(3.0 + 180.0)
+    assert T.derived_v_shore_threshold(p) == pytest.approx(3 * 2.0 + 3 * 3.0 / 0.1)
+    assert T.derived_v_shore_threshold(p, gps_noise_m=6.0, period_s=1.0) == pytest.approx(3.0 + 180.0)
     P = X.SweepPoint
     pts = [P("baseline", 0, "paper", 10, 10, 0, 0.20, 5, 0.8), P("wind_m_s", 7, "paper", 10, 9, 1, 0.30, 5, 0.7),
            P("baseline", 0, "a", 10, 10, 0, 0.10, 5, 0.9), P("wind_m_s", 7, "a", 10, 9, 1, 0.25, 5, 0.7),
            P("baseline", 0, "b", 10, 10, 1, 0.05, 5, 0.9), P("wind_m_s", 7, "b", 10, 9, 1, 0.10, 5, 0.7),
            P("baseline", 0, "c", 10, 10, 0, 0.19, 5, 0.9), P("wind_m_s", 7, "c", 10, 9, 0, 0.29, 5, 0.7)]
-    ch = X.choose_thresholds(pts)
+    ch = T.choose_thresholds(pts)
     t = ch["table"]
     assert t["a"]["cut"] == pytest.approx(1 - 0.175 / 0.25) and t["a"]["holds"]
     assert not t["b"]["holds"]                     # grounds where the paper's thresholds do not
@@ -173,22 +173,22 @@ def test_wind_aware_rule_and_the_bound_fields_of_the_last_line():
     from tasks.vocab import PolicyParams
 
     p = PolicyParams(a_shore=0.1, b_center=0.1)
-    rule = X.wind_aware_threshold(p, calm_v_shore_threshold_s=24.0)
+    rule = T.wind_aware_threshold(p, calm_v_shore_threshold_s=24.0)
     assert rule["calm_push_m_s"] == pytest.approx(0.1)            # min(a_shore, b_center)
-    assert rule["v_shore_threshold_s"] == round(X.derived_v_shore_threshold(p))
+    assert rule["v_shore_threshold_s"] == round(T.derived_v_shore_threshold(p))
     # leeway 0.03: 3 m/s pushes 0.09 m/s (within the maps' bounds), 5 m/s 0.15 (beyond)
-    assert X.rule_thresholds(rule, push_m_s=0.03 * 3.0)["v_shore_threshold_s"] == 24.0
-    assert X.rule_thresholds(rule, push_m_s=0.03 * 5.0)["v_shore_threshold_s"] == rule["v_shore_threshold_s"]
-    assert X.rule_thresholds({"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}, push_m_s=1.0) == \
+    assert T.rule_thresholds(rule, push_m_s=0.03 * 3.0)["v_shore_threshold_s"] == 24.0
+    assert T.rule_thresholds(rule, push_m_s=0.03 * 5.0)["v_shore_threshold_s"] == rule["v_shore_threshold_s"]
+    assert T.rule_thresholds({"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}, push_m_s=1.0) == \
         {"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}
     P = X.SweepPoint
     pts = [P("baseline", 0, "paper", 10, 10, 0, 0.20, 5, 0.8, 0.02, 0.10, 1.0, 0.12),
            P("wind_m_s", 7, "paper", 10, 10, 0, 0.30, 5, 0.7, 0.15, 0.20, 1.0, 0.24),
            P("baseline", 0, "a", 10, 10, 0, 0.15, 5, 0.9), P("wind_m_s", 7, "a", 10, 10, 0, 0.28, 5, 0.7)]
-    ch = X.choose_thresholds(pts)
+    ch = T.choose_thresholds(pts)
     assert ch["bound"]["thresholds"]["cut"] == pytest.approx(1 - 0.15 / 0.25)
     assert ch["bound"]["thresholds_release"]["cut"] == pytest.approx(1 - 0.18 / 0.25)
     assert ch["bound"]["any"]["cut"] == pytest.approx(1 - 0.085 / 0.25)
-    line = X.thresholds_line(ch, {"paper": {}, "a": {}})
+    line = T.thresholds_line(ch, {"paper": {}, "a": {}})
     assert line.startswith("experiment=thresholds chosen=none best_holding=a cut=14%")
     assert line.endswith("bound_cut=40% release_bound_cut=28% any_controller_cut=66%")

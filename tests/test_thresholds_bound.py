@@ -1,4 +1,4 @@
-"""The motor-time bound of experiment 4 (tasks/simulate/experiments.py) against the analytic case of
+"""The motor-time bound of experiment 4 (tasks/simulate/bound.py) against the analytic case of
 the lateral displacement balance: a straight channel of width W (metres) along the flow, a
 constant wind push p (m/s) straight across it, thrust ā (m/s), T seconds in the channel. Any
 controller that keeps the drifter in the channel runs the motors at least (p T - W) / ā seconds
@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tasks.simulate import experiments as X
+from tasks.simulate import bound as B
 from tasks.simulate.sim import Flow
 
 DX = 10.0          # m, cell size
@@ -62,7 +62,7 @@ def motor_s(track: pd.DataFrame) -> float:
 
 def test_geometry_of_a_straight_channel():
     flow = straight_channel()
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     water = flow.water
     # downstream is north, so the right bank is the east one: normal (1, 0)
     assert np.allclose(g.normal_e[water], 1.0) and np.allclose(g.normal_n[water], 0.0, atol=1e-12)
@@ -75,11 +75,11 @@ def test_geometry_of_a_straight_channel():
 @pytest.mark.parametrize("push_e", [0.15, -0.15, 0.21])
 def test_bound_is_push_minus_width_over_thrust(push_e):
     flow = straight_channel()
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     track = held_track(push_e)            # motors on 40 m off the centre line (5 m from the bank)
     p = abs(push_e)
     expect = (p * T - W) / 0.6
-    got = X.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g)
+    got = B.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g)
     tol = 2 * g.step_m / 0.6 + 2 * p * PERIOD / 0.6             # the width to a step per bank, a fix of push
     assert got["bound_s"] == pytest.approx(expect, abs=tol)
     assert got["time_s"] == pytest.approx(T)
@@ -88,35 +88,35 @@ def test_bound_is_push_minus_width_over_thrust(push_e):
     assert got["per_drifter"]["fsn-01"][2] == pytest.approx(push_e * (T - PERIOD), rel=1e-9)   # the push, read off
     # the corridor form itself is exact: constant push and width
     n = int(T / PERIOD)
-    assert X.corridor_bound_s(np.full(n, p), np.full(n, -W / 2), np.full(n, W / 2), PERIOD, 0.6) \
+    assert B.corridor_bound_s(np.full(n, p), np.full(n, -W / 2), np.full(n, W / 2), PERIOD, 0.6) \
         == pytest.approx(expect, abs=1e-6)
-    assert X.lateral_bound_s(np.full(n, p), PERIOD, W, 0.6) == pytest.approx(expect, abs=1e-6)
+    assert B.lateral_bound_s(np.full(n, p), PERIOD, W, 0.6) == pytest.approx(expect, abs=1e-6)
 
 
 def test_no_motor_time_when_the_width_absorbs_the_push_and_a_reversal_costs_less():
     n = int(T / PERIOD)
     w = np.full(n, W)
     # 0.02 m/s for an hour: 72 m < 90 m
-    assert X.corridor_bound_s(np.full(n, 0.02), -w / 2, w / 2, PERIOD, 0.6) == 0.0
+    assert B.corridor_bound_s(np.full(n, 0.02), -w / 2, w / 2, PERIOD, 0.6) == 0.0
     # +0.15 m/s for half an hour, then -0.15: 270 m each way; the drifter ends the first half
     # at the right bank and then has the whole width to drift back: (270 - 90) + (270 - 90)
     q = np.r_[np.full(n // 2, 0.15), np.full(n - n // 2, -0.15)]
-    assert X.corridor_bound_s(q, -w / 2, w / 2, PERIOD, 0.6) == pytest.approx(2 * (270 - 90) / 0.6, abs=1e-6)
+    assert B.corridor_bound_s(q, -w / 2, w / 2, PERIOD, 0.6) == pytest.approx(2 * (270 - 90) / 0.6, abs=1e-6)
 
 
 def test_a_narrower_corridor_inside_the_channel_gives_its_own_width():
     flow = straight_channel()
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     from tasks.grid import Grid
 
     c = np.zeros((NY, NX), dtype=bool)
     c[:, 5:10] = True                                         # 50 m of the 90, centred
     grid = Grid(crs="EPSG:32610", x0=0.0, y0=0.0, dx=DX, dy=DX, nx=NX, ny=NY)
-    lo, hi = X.mask_corridor(flow, g, c, grid)
+    lo, hi = B.mask_corridor(flow, g, c, grid)
     inside = flow.water
     assert np.all(np.abs((hi - lo)[inside] - 50.0) <= 2 * g.step_m)
     track = held_track(0.15, on_at_m=20.0)                   # stays inside the 50 m (x 50..100)
-    got = X.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g, corridors={"fsn-01": (lo, hi)})
+    got = B.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g, corridors={"fsn-01": (lo, hi)})
     assert got["bound_s"] == pytest.approx((0.15 * T - 50.0) / 0.6, abs=2 * g.step_m / 0.6 + 1.0)
     assert got["bound_s"] <= motor_s(track) + 1e-6
 
@@ -125,21 +125,21 @@ def test_thrust_efficiency_is_the_share_across_the_channel():
     flow = straight_channel()
     # wind pushes east; thrust toward the west (270) works fully, toward 300 cos(30) of it
     for heading, share in ((270.0, 1.0), (300.0, np.cos(np.radians(30.0)))):
-        got = X.motor_time_bound(flow, held_track(0.15, heading=heading), thrust_m_s=0.6)
+        got = B.motor_time_bound(flow, held_track(0.15, heading=heading), thrust_m_s=0.6)
         assert got["efficiency"] == pytest.approx(share, abs=1e-9)
 
 
 def test_from_the_release_the_drifter_has_the_half_width_toward_the_bank():
     flow = straight_channel()
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     track = held_track(0.15)                        # toward the east (right) bank
-    got = X.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g, from_release=True)
+    got = B.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g, from_release=True)
     assert got["bound_s"] == pytest.approx((0.15 * T - W / 2) / 0.6, abs=2 * g.step_m / 0.6 + 1.0)
     assert got["bound_s"] <= motor_s(track) + 1e-6
     n = int(T / PERIOD)
     w = np.full(n, W)
     # released 30 m left of the centre line: 75 m to the right bank
-    assert X.corridor_bound_s(np.full(n, 0.15), -w / 2, w / 2, PERIOD, 0.6, start_m=-30.0) \
+    assert B.corridor_bound_s(np.full(n, 0.15), -w / 2, w / 2, PERIOD, 0.6, start_m=-30.0) \
         == pytest.approx((0.15 * T - 75.0) / 0.6, abs=1e-6)
 
 
@@ -154,8 +154,8 @@ def test_a_channel_that_widens_on_one_side_moves_the_chord_middle_not_the_drifte
     water[NY // 2:, 3:15] = True
     v = np.where(water, V_NORTH, 0.0)[None].repeat(2, axis=0)
     flow = Flow(0.0, 0.0, DX, DX, np.array([0.0, 7200.0]), np.zeros_like(v), v, water, 32610)
-    g = X.channel_geometry(flow)
+    g = B.channel_geometry(flow)
     track = held_track(0.15)                        # motors on at x = 115 m: inside both widths
-    got = X.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g)
+    got = B.motor_time_bound(flow, track, thrust_m_s=0.6, geometry=g)
     assert got["bound_s"] == pytest.approx((0.15 * T - 120.0) / 0.6, abs=2 * g.step_m / 0.6 + 1.0)
     assert got["bound_s"] <= motor_s(track) + 1e-6

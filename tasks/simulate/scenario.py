@@ -20,8 +20,8 @@ from typing import Mapping, Sequence
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
-from hardware.policy_file import encode
 from catalog.atomic import atomic_output
+from hardware.policy_file import encode
 from tasks.grid import Grid
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
 from tasks.solve.policy import policy_attrs, read_policy
