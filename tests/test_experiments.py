@@ -16,7 +16,6 @@ a drifter's last true position (the model's section points), within 250 m.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 
@@ -61,14 +60,23 @@ def test_release_is_upstream_of_the_fork_in_an_ebb(setup):
     assert rel[1] > secs["sacramento_downstream"][1] + 1000 and rel[1] > secs["georgiana_slough"][1] + 1000
 
 
-def test_controlled_drifters_never_ground_nor_take_the_other_branch(runs):
+def test_controlled_drifters_never_ground_nor_take_the_other_branch(setup, runs):
     assign, ctl, _ = runs
     print({k: ctl[k] for k in ("grounded", "motor_on", "cycles", "assigned")}, ctl["branches"])
     assert ctl["grounded"] == 0
     assert all(ctl["branches"][d] in (v, None) for d, v in assign.items())   # never the other branch
     assert ctl["assigned"] >= len(assign) - 1
     assert all(ctl["branches"][d] == "west" for d, v in assign.items() if v == "west")
-    assert 0.01 < ctl["motor_on"] < 0.6       # the motors ran, not all the time
+    # motor time read back from the tracks (rows with thrust), and bounded below by what the push
+    # across the channel demands (the lateral-balance bound, checked on analytic tracks in
+    # tests/test_thresholds_bound.py): the motors ran at least that much and only while actuating
+    t = ctl["tracks"]
+    assert ctl["motor_on"] == pytest.approx(float((t["thrust"] > 0).mean()))
+    assert set(t.loc[t["thrust"] > 0, "mode"]) == {"actuate"}
+    per = B.motor_time_bound(setup.flow, t, geometry=B.channel_geometry(setup.flow),
+                             thrust_m_s=float(setup.region.policy.a_center))["per_drifter"]
+    demanded = sum(v[0] for v in per.values()) / (HOURS * 3600.0 * len(per))
+    assert 0.0 < demanded <= ctl["motor_on"]
     assert ctl["drift_fixes"] > 0.5           # most fixes are passive data
 
 

@@ -8,7 +8,52 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import xarray as xr
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from hardware.regions import path_water
 from tasks.ingest.path_width import narrowest_cells, path_width_warnings
+
+
+def bottleneck_oracle(c, t_center) -> float:
+    """The narrowest width (cells) of the widest route through C between the pieces of T_center
+    on the grid's edge, by another road than the code's: every sub-cell of C refined 2 x 2 gets
+    its distance to the nearest sub-cell outside C by a k-d tree (nothing beyond the grid's edge
+    counts as outside), then sub-cells join a union-find in order of decreasing distance until one
+    set holds a sub-cell of every end; that set's last distance is the width."""
+    fine = np.kron(c, np.ones((2, 2), dtype=bool))
+    iy, ix = np.nonzero(fine)
+    oy, ox = np.nonzero(~fine)
+    depth, _ = cKDTree(np.c_[oy, ox]).query(np.c_[iy, ix])
+    edge = np.zeros_like(c)
+    edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
+    lab, n = ndimage.label(t_center & edge & c, structure=np.ones((3, 3)))
+    end_of = np.kron(lab, np.ones((2, 2), dtype=int))[iy, ix]
+    index = {(y, x): k for k, (y, x) in enumerate(zip(iy, ix))}
+    parent = list(range(len(iy)))
+    ends = [set() for _ in range(len(iy))]
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+    done = np.zeros(len(iy), dtype=bool)
+    for k in np.argsort(-depth, kind="stable"):
+        done[k] = True
+        if end_of[k]:
+            ends[k].add(int(end_of[k]))
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                j = index.get((iy[k] + dy, ix[k] + dx))
+                if j is not None and done[j] and root(j) != root(k):
+                    a, b = root(j), root(k)
+                    parent[a] = b
+                    ends[b] |= ends[a]
+        if len(ends[root(k)]) == n:
+            return float(depth[k])
+    return 0.0
 
 
 def lane(width: int, *, ny: int = 40, nx: int = 20, pinch: tuple[int, int, int] | None = None):
@@ -84,9 +129,14 @@ def test_the_pipeline_warns_for_the_embedded_junction_at_20_m_only(forecast, tmp
         assert out["warnings"] == []
         return
     lines = {v: [w for w in out["warnings"] if w.startswith(f"path variant {v!r}")] for v in ("east", "west")}
-    assert len(lines["east"]) == 1 and "narrows to 1.0 cells (20 m) at 20 m cells" in lines["east"][0]
-    assert len(lines["west"]) == 1 and "narrows to 2.8 cells" in lines["west"][0]   # the Sacramento's path
-    assert len(out["warnings"]) == 2
+    assert len(lines["east"]) == 1 and len(lines["west"]) == 1 and len(out["warnings"]) == 2
+    with xr.open_dataset(out["inputs_path"]) as ds:
+        masks = {k: ds[k].values.astype(bool) for k in ds.data_vars if ds[k].dims == ("y", "x")}
+    for v, (line,) in lines.items():
+        c = path_water(masks[f"t_shore_{v}"], masks[f"avoid_{v}"], masks["water"])
+        expect = bottleneck_oracle(c, masks[f"t_center_{v}"])
+        assert 0 < expect < 3
+        assert f"narrows to {expect:.1f} cells ({expect * 20.0:.0f} m) at 20 m cells" in line
 
 
 def test_summary_and_cli_carry_the_warnings(tmp_path, capsys):
