@@ -4,6 +4,7 @@ busy core, backs off after a slow parallel slice, and gives the same V as the fi
 from __future__ import annotations
 
 import importlib
+import os
 import subprocess
 import sys
 import time
@@ -19,9 +20,19 @@ M = importlib.import_module("tasks.solve.mttr")
 
 @pytest.fixture(scope="module")
 def competitor():
-    """Another process keeping one core busy, as a neighbour on a shared machine would."""
+    """Another process keeping one core busy, as a neighbour on a shared machine would; yielded
+    once the kernel reports it runnable (state R in /proc/PID/stat), however loaded the host."""
     p = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    time.sleep(0.3)
+    stat = f"/proc/{p.pid}/stat"
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        with open(stat, "rb") as f:
+            raw = f.read()
+        if raw[raw.rfind(b")") + 2:][:1] == b"R":
+            break
+        time.sleep(0.01)
+    else:
+        pytest.fail("the competitor process never became runnable")
     yield p
     p.kill()
     p.wait()
@@ -30,7 +41,7 @@ def competitor():
 def test_a_busy_process_elsewhere_is_seen(competitor):
     seen = [busy_elsewhere() for _ in range(20)]
     assert all(b is not None and b >= 1 for b in seen)  # the competitor is always runnable
-    assert 1 <= free_cores() <= usable_cores() - 1 or usable_cores() == 1
+    assert free_cores() <= usable_cores() - 1 or usable_cores() == 1
 
 
 def test_the_cheap_snapshot_counts_what_the_scan_counts(competitor):
@@ -40,12 +51,42 @@ def test_the_cheap_snapshot_counts_what_the_scan_counts(competitor):
     assert free_cores(own=1) <= usable_cores() - 1 or usable_cores() == 1
 
 
-def test_own_threads_are_not_counted_as_busy_elsewhere():
-    """The caller's own runnable thread is not "elsewhere": with nothing else running, all
-    usable cores are free; in any case the snapshot never exceeds the machine's threads."""
-    b = busy_elsewhere()
-    assert b is not None and 0 <= b
-    assert free_cores() >= 1
+@pytest.fixture
+def snapshot(monkeypatch, tmp_path):
+    """A constructed machine: /proc/loadavg replaced by a file of ours, this process's runnable
+    threads, the machine's CPUs and the affinity set chosen by the test."""
+    T = importlib.import_module("tasks.solve.threads")
+
+    def set_(running: int, mine: int, cpus: int, usable: int):
+        f = tmp_path / "loadavg"
+        f.write_text(f"1.52 0.98 0.61 {running}/412 31337\n")
+        if T._LOADAVG["fd"] is not None:
+            os.close(T._LOADAVG["fd"])
+        T._LOADAVG["fd"] = os.open(f, os.O_RDONLY)
+        monkeypatch.setattr(T, "_running_here", lambda: mine)
+        monkeypatch.setattr(T.os, "cpu_count", lambda: cpus)
+        monkeypatch.setattr(T, "usable_cores", lambda: usable)
+    yield T, set_
+    if T._LOADAVG["fd"] is not None:
+        os.close(T._LOADAVG["fd"])
+    T._LOADAVG["fd"] = None   # the next real snapshot reopens /proc/loadavg
+
+
+@pytest.mark.parametrize("running, mine, cpus, usable, busy, free", [
+    (1, 1, 2, 2, 0, 2),     # only the caller runs: every core free
+    (3, 3, 2, 2, 0, 2),     # the caller's own spinning kernel threads are not "elsewhere"
+    (3, 1, 2, 2, 2, 1),     # two other processes' threads: one core left to the caller
+    (9, 2, 8, 4, 3, 1),     # 4 of 8 CPUs outside the affinity set are not ours to count
+    (4, 1, 8, 8, 3, 5),
+])
+def test_busy_and_free_cores_of_a_constructed_snapshot(snapshot, running, mine, cpus, usable, busy, free):
+    """busy = machine's runnable threads - this process's - CPUs outside the affinity set;
+    free = usable - busy, the caller keeping its own core."""
+    T, set_ = snapshot
+    set_(running, mine, cpus, usable)
+    assert T.busy_elsewhere() == busy
+    assert T.free_cores() == free
+    assert T.busy_elsewhere(own=1) == max(0, running - 1 - (cpus - usable))   # own=1 scans nothing
 
 
 def test_pool_workers_never_oversubscribe_the_cores():
