@@ -1,25 +1,34 @@
-"""Twin experiment of the assimilation (issue 16): does feeding passive drift back help?
+"""Twin experiment of the assimilation: does feeding passive drift back help, and does the gate
+keep it from doing harm?
 
-Truth (``tasks.simulate.twin``): the synthetic forecast's flow with another branch split at the
-fork (Georgiana Slough 38 % instead of 25 %) and a smooth along-channel perturbation (20 % of the
-rms unit flow), both carried by the tidal discharge; on day 2 the truth's river discharge is
-5 % higher than the forecast's and the perturbation has moved 150 m (things day 1 cannot know).
+Truth (``--truth``): ``synthetic`` = ``tasks.simulate.twin.synthetic_truth``, an independently
+parameterised model of the channels (friction-dominated flow over a bed shoaling toward the
+banks, Georgiana Slough 33 % instead of 25 %, the tide ``--timing-error`` minutes late), not the
+forecast plus a perturbation in the analysis's basis; on day 2 its river discharge is 5 % higher
+(something day 1 cannot know). ``hydro`` = an ANUGA run of the region (``driftnav hydro run``'s
+function) with the tide lag as its ``tide_lag``.
 
-Drifters: ``tasks.simulate.sim`` — the real controller on the real signed policy files (solved from
-the *forecast* of day 1 with the daily stages), moving in the *truth*, GPS noise 3 m, dropouts,
-outliers; batches released through the day so that every tide phase is sampled. ``--standin``
-uses the labelled stand-in tracks of ``tasks.simulate.twin.standin_logs`` instead.
+Drifters: ``tasks.simulate.sim`` — the real controller on the real signed policy files (solved
+from the *forecast* of day 1 with the daily stages), moving in the truth and in the true wind
+``--wind`` (the simulator's leeway, 3 % of the wind speed), GPS noise, dropouts, outliers;
+batches released through the day. The shore side knows only a wind *forecast*
+(``--wind-forecast``, default: the true wind 20 % weaker and from 20° further clockwise).
+``--standin`` uses the labelled stand-in tracks of ``tasks.simulate.twin.standin_logs``.
 
 Pipeline: ``tasks.assimilate.pipeline.assimilate_day`` (parse -> QC -> passive velocities ->
-superobs -> 3D-Var -> analysis file in the catalog), then ``feedback.apply_corrections`` on the
-day-2 forecast (the path ``daily --assimilate`` takes).
+superobs -> 3D-Var with leeway, time shift and prior by maximum likelihood, k-fold held-out
+scores, the gate), then ``feedback.apply_corrections`` on the day-2 forecast (the path
+``daily --assimilate`` takes: the gate decides there).
 
-Scores: vector RMSE over the water cells within 100 m of a passive observation, at the tide-phase
-times of the day, analysis / forecast (day 1) and corrected / plain forecast (day 2); the same
-with the actuated fixes wrongly kept as passive; the calibration of the velocity error estimate.
-Last line: ``analysis_rmse_ratio=R1 next_day_rmse_ratio=R2``.
+Scores (vector RMSE, m/s): R1 = analysis / forecast against the truth over water cells within
+100 m of a passive observation at the day's tide-phase times; R2 = what the next daily run used
+(corrected if the gate applied the analysis, else the forecast) / the forecast, day 2, same
+cells; R3 = the held-out innovations (k-fold by drifter) of the analysis / the forecast's. Last
+line: ``analysis_rmse_ratio=R1 next_day_rmse_ratio=R2 heldout_rmse_ratio=R3 applied=yes|no``.
 
-    .venv/bin/python benchmarks/twin.py [--quick] [--seed 0] [--standin] [--workspace DIR]
+    .venv/bin/python benchmarks/twin.py [--quick] [--truth synthetic|hydro] [--wind SPEED@FROM_DEG]
+        [--timing-error MIN] [--wind-forecast SPEED@FROM_DEG] [--seed 0] [--standin] [--workspace DIR]
+        [--cache DIR]
 """
 
 from __future__ import annotations
@@ -29,19 +38,34 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from catalog import Catalog  # noqa: E402
+from tasks.assimilate import gate  # noqa: E402
+from tasks.assimilate.analysis import AnalysisSettings, analyse, corrected  # noqa: E402
+from tasks.assimilate.feedback import apply_corrections, read_correction, read_forecast_arrays, write_cf_grid  # noqa: E402
+from tasks.assimilate.parse import parse_logs  # noqa: E402
+from tasks.assimilate.passive import passive_velocities, superobs  # noqa: E402
+from tasks.assimilate.pipeline import AssimilateSettings, assimilate_day, log_files  # noqa: E402
+from tasks.assimilate.qc import qc_fixes  # noqa: E402
+from tasks.assimilate.windage import WindForecast, parse_wind  # noqa: E402
+from tasks.ingest.region import RegionConfig, default_region_path, region_grid  # noqa: E402
+from tasks.ingest.stage import obtain_forecast  # noqa: E402
+from tasks.ingest.tides import day_window  # noqa: E402
+from tasks.simulate import twin  # noqa: E402
+from tasks.simulate.sim import default_release  # noqa: E402
 
 DATE1, DATE2 = "2026-06-03", "2026-06-04"
 
 
 def scores(region, grid, water, times, fc, truth, an_uv, vel, date):
-    from tasks.simulate import twin
-
     m = twin.near_obs_mask(grid, water, vel["x"], vel["y"], 100.0)
     P = lambda uv: twin.phase_fields(uv[0], uv[1], times, region, date)  # noqa: E731
     f, t, a = P(fc), P(truth), P(an_uv)
@@ -49,48 +73,69 @@ def scores(region, grid, water, times, fc, truth, an_uv, vel, date):
     return {"cells": int(m.sum()), "rmse_forecast_ms": rf, "rmse_analysis_ms": ra, "ratio": ra / rf}
 
 
+def hydro_truth(region, date, *, tide_lag_min, wind, out_dir, quick):
+    """(path, u, v) of an ANUGA run of the region for ``date`` on the model grid (raises with
+    one line when the hydro model is not available)."""
+    try:
+        from tasks.ingest.hydro.run import run_region
+    except ImportError:
+        raise SystemExit("--truth hydro: the ANUGA truth (tasks.ingest.hydro, `driftnav hydro run`) is not "
+                         "available in this tree; use --truth synthetic") from None
+    kw = {"tide_lag": tide_lag_min, "wind": wind}
+    if quick:
+        kw["mesh_m"] = 40.0
+    res = run_region(region, date, out_dir=out_dir, **kw)
+    return res["path"]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer policies/drifters/hours (under 3 minutes)")
+    ap.add_argument("--quick", action="store_true", help="fewer policies/drifters (a few minutes)")
+    ap.add_argument("--truth", choices=("synthetic", "hydro"), default="synthetic",
+                    help="the world the drifters move in (default synthetic: tasks.simulate.twin.synthetic_truth)")
+    ap.add_argument("--wind", default="0@270", help="true wind on the drifters, SPEED@FROM_DEG (m/s @ compass from)")
+    ap.add_argument("--wind-forecast", default=None,
+                    help="the wind the shore knows, SPEED@FROM_DEG (default: true speed x 0.8, direction + 20 deg)")
+    ap.add_argument("--timing-error", type=float, default=0.0,
+                    help="minutes the truth's tide is late against the forecast's (negative: early)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--standin", action="store_true", help="stand-in tracks instead of tasks.simulate.sim")
     ap.add_argument("--workspace", default=None, help="work folder (default: a new temporary folder)")
+    ap.add_argument("--cache", default=None, help="folder for the forecast and the solved policies, reusable "
+                                                  "across runs (default: the workspace)")
     args = ap.parse_args(argv)
+    try:
+        wind_true = parse_wind(args.wind)
+        wind_fc = parse_wind(args.wind_forecast) if args.wind_forecast else WindForecast(
+            0.8 * wind_true.speed_m_s, (wind_true.from_deg + 20.0) % 360.0)
+    except ValueError as exc:
+        ap.error(f"{exc} (--wind / --wind-forecast)")
     t_all = time.perf_counter()
-
-    from tasks.simulate import twin
-    from tasks.simulate.twin import build_policies, sim_logs
-    from tasks.assimilate.analysis import analyse, corrected
-    from tasks.assimilate.feedback import apply_corrections, read_correction, read_forecast_arrays, write_cf_grid
-    from tasks.assimilate.parse import parse_logs
-    from tasks.assimilate.passive import passive_velocities, superobs
-    from tasks.assimilate.pipeline import assimilate_day, log_files
-    from tasks.assimilate.qc import qc_fixes
-    from tasks.ingest.region import RegionConfig, default_region_path, region_grid
-    from tasks.ingest.stage import obtain_forecast
-    from tasks.ingest.tides import day_window
-
     ws = Path(args.workspace or tempfile.mkdtemp(prefix="driftnav-twin-"))
     ws.mkdir(parents=True, exist_ok=True)
+    cache = Path(args.cache) if args.cache else ws
     region_path = str(default_region_path())
     region = RegionConfig.load(region_path)
-    spec = twin.TruthSpec()
+    spec = twin.TruthSpec(tide_lag_min=args.timing_error)
     cfg = dict(resolution=20.0 if args.quick else None, n_phases=4 if args.quick else None,
-               batches=8 if args.quick else 8, drifters=3 if args.quick else 6, hours=3.0 if args.quick else 3.0)
+               batches=8, drifters=3 if args.quick else 6, hours=3.0)
     timings = {}
 
     t = time.perf_counter()
-    fc1 = obtain_forecast(region_path, DATE1, None, str(ws / "cache"))["path"]
+    fc1 = obtain_forecast(region_path, DATE1, None, str(cache / "cache"))["path"]
     grid, water, times, fc, truth = twin.flows(region, DATE1, spec, day=0)
-    truth_path = write_cf_grid(ws / "truth_day1.nc", grid, times, truth[0], truth[1],
-                               attrs={"title": "twin truth day 1", "region_id": region.region_id})
+    if args.truth == "hydro":
+        truth_path = hydro_truth(region, DATE1, tide_lag_min=args.timing_error, wind=None, out_dir=cache / "hydro",
+                                 quick=args.quick)
+        truth = twin.truth_file_flow(truth_path, region, times)
+    else:
+        truth_path = write_cf_grid(ws / "truth_day1.nc", grid, times, truth[0], truth[1],
+                                   attrs={"title": "twin truth day 1", "region_id": region.region_id})
     start, _ = day_window(DATE1, region.timezone)
     timings["truth"] = time.perf_counter() - t
 
     t = time.perf_counter()
     if args.standin:
-        from tasks.simulate.sim import default_release
-
         logs = twin.standin_logs(grid, water, times, truth[0], truth[1], start=start + timedelta(hours=1),
                                  hours=22.0, drifters=cfg["batches"] * cfg["drifters"],
                                  release=default_release(region, grid), release_every_s=22 * 3600 / (cfg["batches"] * cfg["drifters"]),
@@ -99,79 +144,102 @@ def main(argv=None) -> int:
         log_dir.mkdir(exist_ok=True)
         for d, b in logs.items():
             (log_dir / f"{d}.jsonl").write_bytes(b)
-        sim_summary = [{"drifters": len(logs), "source": "stand-in tracks (tasks.simulate.twin.standin_logs)"}]
+        sim_summary = [{"drifters": len(logs), "source": "stand-in tracks (tasks.simulate.twin.standin_logs), no wind"}]
         timings["tracks"] = time.perf_counter() - t
     else:
-        policies = build_policies(region_path, fc1, ws, DATE1, resolution=cfg["resolution"], n_phases=cfg["n_phases"],
-                                  variant=next(iter(region.path_variants)))
+        policies = twin.build_policies(region_path, fc1, cache, DATE1, resolution=cfg["resolution"], n_phases=cfg["n_phases"],
+                                       variant=next(iter(region.path_variants)))
         timings["policies"] = time.perf_counter() - t
         t = time.perf_counter()
-        log_dir, sim_summary = sim_logs(region, truth_path, policies, ws, batches=cfg["batches"], drifters=cfg["drifters"],
-                                        hours=cfg["hours"], seed=args.seed, start=start)
+        log_dir, sim_summary = twin.sim_logs(region, truth_path, policies, ws, batches=cfg["batches"], drifters=cfg["drifters"],
+                                             hours=cfg["hours"], seed=args.seed, start=start,
+                                             wind_m_s=wind_true.speed_m_s, wind_from_deg=wind_true.from_deg)
         timings["sim"] = time.perf_counter() - t
 
-    # the pipeline, as `driftnav assimilate` runs it
+    # the pipeline, as `driftnav assimilate` runs it, with the shore's wind forecast
     t = time.perf_counter()
+    aset = AssimilateSettings(analysis=AnalysisSettings(wind=wind_fc))
     res = assimilate_day(region_path=region_path, date=DATE1, catalog_root=str(ws / "catalog"), out_dir=ws / "assim",
-                         forecast_path=fc1, logs=[log_dir], now="2026-06-05T00:00:00Z")
+                         forecast_path=fc1, logs=[log_dir], now="2026-06-05T00:00:00Z", settings=aset)
     timings["assimilate"] = time.perf_counter() - t
     corr = read_correction(res["analysis_path"])
+    info = json.loads(corr["attrs"]["assimilation"])
     g, ftimes, ub, vb = read_forecast_arrays(fc1, region)
-    ua, va, _ = corrected(ub, vb, corr["chi"], corr["ref_u"], corr["ref_v"], g)
-    import pandas as pd
-
-    from catalog import Catalog
-
+    ua, va, _ = corrected(ub, vb, corr["chi"], corr["ref_u"], corr["ref_v"], g, times=ftimes,
+                          time_shift_s=info.get("time_shift_s", 0.0))
     vel = Catalog(ws / "catalog").sql("SELECT * FROM velocities")
     times_s = ftimes.astype("datetime64[s]").astype(np.int64)
     s1 = scores(region, grid, water, times_s, (ub, vb), truth, (ua, va), vel, DATE1)
     calib = twin.velocity_calibration(vel, truth[0], truth[1], times, grid, water)
+    decision = gate.decide(res["analysis_path"])
 
-    # actuated segments wrongly kept: every fix counted as passive drift
+    # the previous estimator (no leeway, no time shift, fixed prior) on the same superobs, for comparison
+    t = time.perf_counter()
     files = log_files([log_dir])
     parsed = parse_logs(files, region=region)
     q = qc_fixes(parsed.fixes, region_bounds=region_grid(region).bounds, now="2026-06-05T00:00:00Z")
-    q_all = q.assign(mode="drift")
     day0, day1 = day_window(DATE1, region.timezone)
-    q_all = q_all[(q_all["time"] >= pd.Timestamp(day0)) & (q_all["time"] < pd.Timestamp(day1))].reset_index(drop=True)
-    pv_all = passive_velocities(q_all)
-    an_all = analyse(ub, vb, ftimes, g, superobs(pv_all.velocities))
-    ua_k, va_k, _ = corrected(ub, vb, an_all.chi, an_all.ref_u, an_all.ref_v, g)
-    s_kept = scores(region, grid, water, times_s, (ub, vb), truth, (ua_k, va_k), vel, DATE1)
-    calib_kept = twin.velocity_calibration(pv_all.velocities, truth[0], truth[1], times, grid, water)
+    q = q[(q["time"] >= pd.Timestamp(day0)) & (q["time"] < pd.Timestamp(day1))].reset_index(drop=True)
+    obs = superobs(passive_velocities(q).velocities)
+    plain = AnalysisSettings(tune=False, estimate_leeway=False, leeway=replace(aset.analysis.leeway, alpha0=0.0), folds=0)
+    an_old = analyse(ub, vb, ftimes, g, obs, settings=plain)
+    s_old = scores(region, grid, water, times_s, (ub, vb), truth,
+                   corrected(ub, vb, an_old.chi, an_old.ref_u, an_old.ref_v, g)[:2], vel, DATE1)
+    timings["previous estimator"] = time.perf_counter() - t
 
-    # day 2: the next daily's forecast corrected by day 1's analysis (feedback.apply_corrections)
+    # day 2: the next daily's forecast, corrected only if the gate lets the analysis through
     t = time.perf_counter()
-    fc2 = obtain_forecast(region_path, DATE2, None, str(ws / "cache"))["path"]
+    fc2 = obtain_forecast(region_path, DATE2, None, str(cache / "cache"))["path"]
     fb = apply_corrections(fc2, region=region, date=DATE2, catalog_root=str(ws / "catalog"), out_dir=ws / "cache" / "corrected")
     _, times2, ub2, vb2 = read_forecast_arrays(fc2, region)
     _, _, uc2, vc2 = read_forecast_arrays(fb["path"], region)
-    _, _, _, _, truth2 = twin.flows(region, DATE2, spec, day=1)
-    s2 = scores(region, grid, water, times2.astype("datetime64[s]").astype(np.int64), (ub2, vb2), truth2, (uc2, vc2), vel, DATE2)
+    times2_s = times2.astype("datetime64[s]").astype(np.int64)
+    if args.truth == "hydro":
+        p2 = hydro_truth(region, DATE2, tide_lag_min=args.timing_error, wind=None, out_dir=cache / "hydro", quick=args.quick)
+        truth2 = twin.truth_file_flow(p2, region, times2_s)
+    else:
+        _, _, _, _, truth2 = twin.flows(region, DATE2, spec, day=1)
+    s2 = scores(region, grid, water, times2_s, (ub2, vb2), truth2, (uc2, vc2), vel, DATE2)
+    ung = corrected(ub2, vb2, corr["chi"], corr["ref_u"], corr["ref_v"], g, times=times2,
+                    time_shift_s=info.get("time_shift_s", 0.0))
+    s2_ungated = scores(region, grid, water, times2_s, (ub2, vb2), truth2, ung[:2], vel, DATE2)
     timings["day2"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_all
 
     p = res["passive"]
+    ho = info.get("heldout", {})
+    r3 = ho.get("ratio", float("nan"))
     print(f"twin experiment ({'quick' if args.quick else 'full'}, seed {args.seed}, "
           f"{'stand-in tracks' if args.standin else 'tasks.simulate.sim + real controller'}), region {region.region_id}, "
           f"days {DATE1} / {DATE2}, workspace {ws}")
-    print(f"truth: shares {dict(spec.shares)}, perturbation {spec.perturbation:g} x rms unit flow, "
-          f"day-2 river x{spec.river_factor[1]:g}, shift {spec.shift_per_day_m:g} m")
+    print(f"truth: {args.truth} {json.dumps(spec.__dict__)}; wind on the drifters {wind_true.speed_m_s:g} m/s from "
+          f"{wind_true.from_deg:g}, shore's wind forecast {wind_fc.speed_m_s:g} m/s from {wind_fc.from_deg:g}")
     print(f"fixes {res['fixes']} (day {res['fixes_of_day']}), quarantined {res['quarantined']}, actuated {p['actuated']}, "
           f"failsafe {p['failsafe']}, guard {p['guard']}, qc {p['qc']}, velocities {res['velocities']}, superobs {res['superobs']}")
     print(f"sim: {json.dumps(sim_summary)}")
-    print(f"{'score':44s} {'cells':>6s} {'forecast':>9s} {'analysis':>9s} {'ratio':>6s}")
-    for name, sc in (("day 1 analysis vs truth", s1), ("day 2 corrected forecast vs truth", s2),
-                     ("day 1 with actuated fixes kept (wrong)", s_kept)):
-        print(f"{name:44s} {sc['cells']:6d} {sc['rmse_forecast_ms']:9.4f} {sc['rmse_analysis_ms']:9.4f} {sc['ratio']:6.3f}")
+    print(f"{'score':52s} {'cells':>6s} {'forecast':>9s} {'analysis':>9s} {'ratio':>6s}")
+    for name, sc in (("day 1 analysis vs truth (R1)", s1), ("day 1, previous estimator (no leeway/shift/ML)", s_old),
+                     ("day 2 what the next run used vs truth (R2)", s2), ("day 2 corrected, ignoring the gate", s2_ungated)):
+        print(f"{name:52s} {sc['cells']:6d} {sc['rmse_forecast_ms']:9.4f} {sc['rmse_analysis_ms']:9.4f} {sc['ratio']:6.3f}")
+    if ho.get("folds"):
+        print(f"held-out (k-fold by drifter, {ho['folds']} folds, {ho['drifters']} drifters): rms analysis "
+              f"{ho['rms_analysis_ms']:.4f} m/s vs forecast {ho['rms_forecast_ms']:.4f} m/s, ratio {r3:.3f}, "
+              f"{ho['drifters_better']}/{ho['drifters']} drifters better")
+    tu = info.get("tuned", {})
+    lw = info.get("leeway", {})
+    print(f"maximum likelihood: time shift {tu.get('time_shift_s', 0) / 60:+.0f} min, length {tu.get('length_m', 0):g} m, "
+          f"sigma_u {tu.get('sigma_u_ms', 0):g} m/s, sigma_repr {tu.get('sigma_repr_ms', 0):g} m/s; leeway alpha "
+          f"{lw.get('alpha', 0):.4f}, delta ({lw.get('delta_e_ms', 0):+.4f}, {lw.get('delta_n_ms', 0):+.4f}) m/s "
+          f"(true push {0.03 * wind_true.speed_m_s:.3f} m/s)")
     print(f"velocity error estimate: n {calib['n']}, rmse {calib['rmse_ms']:.3f} m/s, median sigma {calib['median_sigma_ms']:.3f} m/s, "
           f"within 1 sigma {100 * calib['within_1sigma']:.1f} %, within 2 sigma {100 * calib['within_2sigma']:.1f} %")
-    print(f"  (actuated kept: within 1 sigma {100 * calib_kept['within_1sigma']:.1f} %, rmse {calib_kept['rmse_ms']:.3f} m/s)")
-    a = res["analysis"]
-    print(f"bank values (m2/s per unit flow scale): background {a.get('bank_values_background')} -> analysis {a.get('bank_values_analysis')}")
+    print(f"bank values (m2/s per unit flow scale): background {info.get('bank_values_background')} -> "
+          f"analysis {info.get('bank_values_analysis')}")
+    print(f"gate: {decision.reason}")
     print(f"feedback: {fb['note']}")
     print("timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in timings.items()))
-    print(f"analysis_rmse_ratio={s1['ratio']:.3f} next_day_rmse_ratio={s2['ratio']:.3f}")
+    print(f"analysis_rmse_ratio={s1['ratio']:.3f} next_day_rmse_ratio={s2['ratio']:.3f} "
+          f"heldout_rmse_ratio={r3:.3f} applied={'yes' if decision.applied else 'no'}")
     return 0
 
 

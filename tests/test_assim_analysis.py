@@ -113,7 +113,7 @@ def test_prior_does_not_correlate_across_land():
     vb[:, :3] = np.where(water[:3], 0.0, np.nan)
     obs = pd.DataFrame({"time": pd.to_datetime(["2026-06-03T06:00"], utc=True), "x": [grid.x[5]], "y": [grid.y[30]],
                         "u": [0.0], "v": [0.8], "u_err": [0.01], "v_err": [0.01]})
-    an = A.analyse(ub, vb, times, grid, obs, settings=A.AnalysisSettings(sigma_split=1e-6, length_m=150.0), basis=basis)
+    an = A.analyse(ub, vb, times, grid, obs, settings=A.AnalysisSettings(sigma_split=1e-6, length_m=150.0, tune=False), basis=basis)
     du, dv = A.curl_cells(an.chi.ravel(), basis)
     near = np.abs(dv[28:33, 3:7]).max()
     across = np.abs(dv[28:33, 14:18]).max()

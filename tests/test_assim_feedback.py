@@ -28,7 +28,8 @@ def make_analysis(region, date, tmp, shift=0.1, seed=0):
     rng = np.random.default_rng(seed)
     iy, ix = np.nonzero(water)
     k = rng.integers(0, len(iy), 200)
-    obs = pd.DataFrame({"time": pd.to_datetime(tt[4:24][rng.integers(0, 20, 200)], utc=True),
+    obs = pd.DataFrame({"drifter": [f"d{j % 8}" for j in range(200)],  # held-out scores are by drifter
+                        "time": pd.to_datetime(tt[4:24][rng.integers(0, 20, 200)], utc=True),
                         "x": grid.x[ix[k]], "y": grid.y[iy[k]]})
     Wm, _ = A.point_weights(grid, water, obs["x"], obs["y"])
     u0, v0 = A.background_at(ub, vb, tt, Wm, obs["time"].dt.tz_localize(None).to_numpy())

@@ -34,7 +34,8 @@ Units: metres (region CRS), m/s, seconds, UTC; arrays ``[iy, ix]`` with y up, co
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import json
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -42,13 +43,24 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import ndimage
 
+from tasks.assimilate import gate, windage
+from tasks.assimilate.windage import LeewaySettings, WindForecast
 from tasks.grid import Grid
 
 
 @dataclass(frozen=True)
 class AnalysisSettings:
-    """Prior and observation-error settings (units in the names). ``sigma_repr_ms``: error of
-    a superobservation as a point value of the gridded flow (sub-grid eddies, leeway, wind)."""
+    """Prior, observation-error, leeway, timing and scoring settings (units in the names).
+
+    ``sigma_repr_ms``: error of a superobservation as a point value of the gridded flow (sub-grid
+    eddies, turbulence). With ``tune`` the prior's ``length_m`` and ``sigma_u_ms``, ``sigma_repr_ms``
+    and the forecast's time shift are chosen by maximum (type-II) likelihood of the observations,
+    coordinate-wise over the grids below (the values above are the starting point); without it
+    they are used as given, with the shift ``time_shift_min``. ``wind``/``leeway``: the shore's
+    wind forecast and the leeway priors (:mod:`tasks.assimilate.windage`); ``estimate_leeway``
+    False removes ``leeway.alpha0`` x the forecast wind instead of estimating it. ``folds``: k of
+    the k-fold by drifter that scores the analysis on drifters it did not fit (the gate's input),
+    on along-track means over ``heldout_block_s``."""
 
     length_m: float = 600.0
     sigma_u_ms: float = 0.25
@@ -56,6 +68,17 @@ class AnalysisSettings:
     sigma_repr_ms: float = 0.03
     prior_samples: int = 6
     seed: int = 0
+    wind: WindForecast = field(default_factory=WindForecast)
+    leeway: LeewaySettings = field(default_factory=LeewaySettings)
+    estimate_leeway: bool = True
+    tune: bool = True
+    time_shift_min: float = 0.0
+    shift_grid_min: tuple = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
+    length_grid_m: tuple = (300.0, 600.0, 1200.0, 2400.0, 4800.0)
+    sigma_u_grid_ms: tuple = (0.025, 0.05, 0.1, 0.2, 0.4)
+    sigma_repr_grid_ms: tuple = (0.005, 0.01, 0.02, 0.04, 0.08)
+    folds: int = 5
+    heldout_block_s: float = 300.0
 
 
 @dataclass
@@ -200,7 +223,9 @@ def reference_flow(u_b: np.ndarray, v_b: np.ndarray):
 class Analysis:
     """One day's correction: ``chi`` per unit flow scale (corners, m²/s, 0 off water),
     ``ref_u``/``ref_v`` (the reference pattern s is measured against), the scale at the
-    forecast times, and a JSON-able ``info`` (what was used, bank values before/after)."""
+    forecast times, ``time_shift_s`` (the forecast is read ``time_shift_s`` late: the analysis
+    is u_b(t - shift) + s curl chi), ``leeway`` (alpha, delta_e m/s, delta_n m/s) and a
+    JSON-able ``info`` (what was used, bank values before/after, held-out scores, the gate)."""
 
     chi: np.ndarray  # (ny+1, nx+1)
     ref_u: np.ndarray
@@ -208,6 +233,8 @@ class Analysis:
     times: np.ndarray  # datetime64[ns] forecast times
     scale: np.ndarray
     info: dict
+    time_shift_s: float = 0.0
+    leeway: tuple = (0.0, 0.0, 0.0)
 
 
 def _interp_time(times_ns: np.ndarray, values: np.ndarray, at_ns: np.ndarray) -> np.ndarray:
@@ -236,35 +263,249 @@ def background_at(u_b, v_b, times, Wm, obs_times) -> tuple[np.ndarray, np.ndarra
     return ub, vb
 
 
-def _prior_tau(A: sp.csc_matrix, basis: Basis, kappa2: float, settings: AnalysisSettings) -> float:
-    """tau such that chi_smooth ~ N(0, (tau A A)^-1) has velocity std sigma_u_ms over water
-    (a few samples chi = A^-1 w / sqrt(tau), w white)."""
+def _unit_prior_variance(A: sp.csc_matrix, basis: Basis, settings: AnalysisSettings) -> float:
+    """Mean velocity variance per component over water (m²/s² per unit 1/tau) of chi_smooth ~
+    N(0, (A A)^-1): a few samples chi = A^-1 w, w white. tau = this / sigma_u² then gives the
+    prior velocity std sigma_u."""
     rng = np.random.default_rng(settings.seed)
     lu = spla.splu(A)
     nc = basis.corner_shape[0] * basis.corner_shape[1]
-    acc, cnt = 0.0, 0
+    acc = []
     for _ in range(max(1, settings.prior_samples)):
-        z = lu.solve(rng.standard_normal(A.shape[0]))
         chi = np.zeros(nc)
-        chi[basis.free] = z
+        chi[basis.free] = lu.solve(rng.standard_normal(A.shape[0]))
         u, v = curl_cells(chi, basis)
-        acc += float(np.nanmean(u ** 2 + v ** 2) / 2.0)
-        cnt += 1
-    return (acc / cnt) / settings.sigma_u_ms ** 2
+        acc.append(float(np.nanmean(u ** 2 + v ** 2) / 2.0))
+    return float(np.mean(acc))
+
+
+def _logdet(lu) -> float:
+    """log |det| of a SuperLU factorisation (L has a unit diagonal)."""
+    return float(np.sum(np.log(np.abs(lu.U.diagonal()))))
+
+
+class _Problem:
+    """One day's 3D-Var pieces that do not depend on the hyperparameters: the observations
+    (rows u then v), the flow operator and innovation per time shift, the leeway columns, and
+    per prior length the Matérn operator, its log-determinant and its unit variance."""
+
+    def __init__(self, u_b, v_b, times, basis, Wm, obs_ns, uo, vo, meas2, drifters, settings, c_bg, F):
+        self.u_b, self.v_b, self.basis, self.s = u_b, v_b, basis, settings
+        self.t_ns = np.asarray(times).astype("datetime64[ns]").astype(np.int64)
+        self.ref_u, self.ref_v = reference_flow(u_b, v_b)
+        self.scale_f = flow_scale(u_b, v_b, self.ref_u, self.ref_v)
+        self.Wm, self.obs_ns, self.uo, self.vo, self.meas2 = Wm, obs_ns, uo, vo, meas2
+        self.drifters = drifters
+        self.n = len(uo)
+        t_s = obs_ns / 1e9
+        self.m_lee, self.sd_lee = windage.prior(settings.wind, settings.leeway)
+        self.H_lee = windage.columns(t_s, settings.wind)
+        self.lee_prior_push = self.H_lee @ self.m_lee  # (2n,) alpha0 x wind forecast
+        self.sig_b = settings.sigma_split * F
+        self._ops: dict = {}
+        self._priors: dict = {}
+
+    def operator(self, shift_s: float):
+        """(H (2n, n_corners) sparse, d (2n,)): flow correction -> observations and the
+        innovation obs - background, the background read ``shift_s`` late."""
+        key = round(float(shift_s), 3)
+        if key not in self._ops:
+            sh = int(round(shift_s * 1e9))
+            tt = (self.t_ns + sh).astype("datetime64[ns]")
+            ub, vb = background_at(self.u_b, self.v_b, tt, self.Wm, self.obs_ns.astype("datetime64[ns]"))
+            # the scale s moves with the background's own time steps: s(t - shift)
+            st = np.interp(self.obs_ns.astype(np.float64), (self.t_ns + sh).astype(np.float64), self.scale_f)
+            b = self.basis
+            H = sp.vstack([sp.diags(st) @ self.Wm @ b.Su, sp.diags(st) @ self.Wm @ b.Sv]).tocsr()
+            self._ops[key] = (H, np.concatenate([self.uo - ub, self.vo - vb]))
+        return self._ops[key]
+
+    def prior(self, length_m: float):
+        """(A, log det A, unit variance) of the Matérn operator kappa² + K for ``length_m``."""
+        key = float(length_m)
+        if key not in self._priors:
+            A = (sp.identity(len(self.basis.free)) * (8.0 / length_m ** 2) + self.basis.K_free).tocsc()
+            self._priors[key] = (A, _logdet(spla.splu(A)), _unit_prior_variance(A, self.basis, self.s))
+        return self._priors[key]
+
+    def fit(self, shift_s: float, hyper: tuple, rows: np.ndarray) -> dict:
+        """Posterior mean of (chi_smooth, beta, leeway) from observation ``rows`` with
+        hyperparameters (length_m, sigma_u_ms, sigma_repr_ms), and the log marginal likelihood
+        of those rows (up to the constant): one sparse factorisation."""
+        length_m, sigma_u, sigma_repr = hyper
+        b = self.basis
+        H, d = self.operator(shift_s)
+        r2 = np.concatenate([rows, self.n + rows])
+        Hr = H[r2]
+        dr = d[r2]
+        r = self.meas2[r2] + sigma_repr ** 2
+        Rinv = sp.diags(1.0 / r)
+        Hs = Hr[:, b.free]
+        cols = [Hr @ b.phi] if b.banks else []
+        prec = [np.full(len(b.banks), 1.0 / self.sig_b ** 2)] if b.banks else []
+        if self.s.estimate_leeway:
+            cols.append(self.H_lee[r2])
+            prec.append(1.0 / self.sd_lee ** 2)
+        dprime = dr - self.lee_prior_push[r2]  # innovation less the prior leeway
+        A, logdetA, unit_var = self.prior(length_m)
+        tau = unit_var / sigma_u ** 2
+        Qs = tau * (A @ A)
+        top = (Qs + Hs.T @ Rinv @ Hs).tocsc()
+        rhs_s = Hs.T @ (dprime / r)
+        lu = spla.splu(top)
+        nf = len(b.free)
+        x1 = lu.solve(rhs_s)
+        logdetM = _logdet(lu)
+        quad = float(rhs_s @ x1)
+        if cols:
+            # the few dense unknowns (bank values, leeway) by a Schur complement: the sparse
+            # block is factorised once, without the fill dense columns would cause
+            Hd = np.hstack(cols)
+            Pd = np.concatenate(prec)
+            O = np.asarray(Hs.T @ (Hd / r[:, None]))
+            X = lu.solve(O)
+            S = np.diag(Pd) + Hd.T @ (Hd / r[:, None]) - O.T @ X
+            rhs_d = Hd.T @ (dprime / r)
+            x2 = np.linalg.solve(S, rhs_d - O.T @ x1)
+            x1 = x1 - X @ x2
+            logdetM += float(np.linalg.slogdet(S)[1])
+            quad = float(rhs_s @ x1 + rhs_d @ x2)
+            x = np.concatenate([x1, x2])
+        else:
+            Pd = np.zeros(0)
+            x = x1
+        logdetP = nf * np.log(tau) + 2.0 * logdetA + float(np.sum(np.log(Pd)))
+        ll = -0.5 * (float(dprime @ (dprime / r)) - quad + float(np.sum(np.log(r))) + logdetM - logdetP)
+        nc = b.corner_shape[0] * b.corner_shape[1]
+        chi = np.zeros(nc)
+        chi[b.free] = x[:nf]
+        nb = len(b.banks)
+        beta = x[nf:nf + nb]
+        if nb:
+            chi = chi + b.phi @ beta
+        lee = self.m_lee + (x[nf + nb:nf + nb + 3] if self.s.estimate_leeway else 0.0)
+        return {"chi": chi, "beta": beta, "leeway": np.asarray(lee, dtype=float), "loglik": ll,
+                "shift_s": float(shift_s), "hyper": tuple(float(h) for h in hyper), "tau": float(tau)}
+
+    def predict(self, fit: dict, rows: np.ndarray) -> np.ndarray:
+        """(2m,) analysis innovations obs - (background(t - shift) + s curl chi + leeway) at rows."""
+        H, d = self.operator(fit["shift_s"])
+        r2 = np.concatenate([rows, self.n + rows])
+        return d[r2] - H[r2] @ fit["chi"] - self.H_lee[r2] @ fit["leeway"]
+
+    def forecast_innovations(self, rows: np.ndarray) -> np.ndarray:
+        """(2m,) obs - (forecast as it is + the prior leeway alpha0 x wind forecast) at rows."""
+        _, d = self.operator(0.0)
+        r2 = np.concatenate([rows, self.n + rows])
+        return d[r2] - self.lee_prior_push[r2]
+
+    def tuned_fit(self, rows: np.ndarray) -> dict:
+        """:meth:`fit` with the hyperparameters and the time shift chosen by maximum likelihood
+        of ``rows`` (coordinate ascent: shift, length, sigma_u, sigma_repr, shift again), or as
+        configured without ``tune``."""
+        s = self.s
+        hyper = [s.length_m, s.sigma_u_ms, s.sigma_repr_ms]
+        shift = 60.0 * s.time_shift_min
+        if not s.tune:
+            return self.fit(shift, tuple(hyper), rows)
+        shifts = [60.0 * m for m in s.shift_grid_min] or [shift]
+        best = None
+
+        def consider(sh, hy):
+            nonlocal best
+            f = self.fit(sh, tuple(hy), rows)
+            if best is None or f["loglik"] > best["loglik"]:
+                best = f
+            return f
+
+        for sh in shifts:
+            consider(sh, hyper)
+        for k, grid_k in ((0, s.length_grid_m), (1, s.sigma_u_grid_ms), (2, s.sigma_repr_grid_ms)):
+            base = list(best["hyper"])
+            for val in grid_k:
+                consider(best["shift_s"], base[:k] + [val] + base[k + 1:])
+        for sh in shifts:
+            consider(sh, best["hyper"])
+        return best
+
+
+def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0) -> dict:
+    """Held-out innovations, k-fold by drifter: the drifters are dealt into k folds; for each
+    fold the analysis (its maximum-likelihood tuning included) is fitted on the other folds only
+    and predicts this fold's observations; the forecast's innovations at the same observations
+    are the baseline. A drifter is never scored by a fit that used any of its observations.
+
+    Innovations are compared as along-track means over ``block_s`` seconds per drifter: the
+    observation noise (the same for both) averages down there while a flow error, correlated
+    along a track, does not — so the ratio shows the flow error instead of the noise floor.
+    Returns rms (m/s, over u and v components) of both, their ratio, per-drifter rms, folds."""
+    drifters = problem.drifters
+    ids = sorted(set(drifters.tolist())) if drifters is not None else []
+    k = min(int(folds), len(ids))
+    if k < 2:
+        return {"folds": 0, "drifters": len(ids), "reason": f"{len(ids)} drifter(s) with observations: no drifter to hold out"}
+    fold_of = {d: i % k for i, d in enumerate(ids)}
+    fold = np.array([fold_of[d] for d in drifters])
+    res_a = np.full(2 * problem.n, np.nan)
+    res_f = np.full(2 * problem.n, np.nan)
+    per_fold = []
+    for f in range(k):
+        test = np.flatnonzero(fold == f)
+        train = np.flatnonzero(fold != f)
+        fit = problem.tuned_fit(train)
+        r2 = np.concatenate([test, problem.n + test])
+        res_a[r2] = problem.predict(fit, test)
+        res_f[r2] = problem.forecast_innovations(test)
+        per_fold.append({"fold": f, "drifters": sorted(d for d in ids if fold_of[d] == f), "n_obs": int(len(test)),
+                         "time_shift_s": fit["shift_s"], "hyper": list(fit["hyper"]),
+                         "leeway": [float(x) for x in fit["leeway"]]})
+    # along-track block means: (drifter, time block) groups, u and v rows alike
+    block = np.floor(problem.obs_ns / (block_s * 1e9)).astype(np.int64)
+    _, g = np.unique(np.stack([pd.factorize(drifters)[0], block], axis=1), axis=0, return_inverse=True)
+    g = np.ravel(g)
+    ng = int(g.max()) + 1
+    cnt = np.bincount(g, minlength=ng)
+    mean = lambda res, half: np.bincount(g, res[half * problem.n:(half + 1) * problem.n], minlength=ng) / cnt  # noqa: E731
+    ba = np.concatenate([mean(res_a, 0), mean(res_a, 1)])
+    bf = np.concatenate([mean(res_f, 0), mean(res_f, 1)])
+    g_drifter = np.empty(ng, dtype=object)
+    g_drifter[g] = drifters
+    per_drifter = {}
+    gd = np.concatenate([g_drifter, g_drifter])
+    for d in ids:
+        m = gd == d
+        per_drifter[str(d)] = {"rms_analysis_ms": float(np.sqrt(np.mean(ba[m] ** 2))),
+                               "rms_forecast_ms": float(np.sqrt(np.mean(bf[m] ** 2))), "blocks": int(m.sum() // 2)}
+    ra, rf = float(np.sqrt(np.mean(ba ** 2))), float(np.sqrt(np.mean(bf ** 2)))
+    better = sum(1 for v in per_drifter.values() if v["rms_analysis_ms"] < v["rms_forecast_ms"])
+    return {"folds": k, "drifters": len(ids), "n_obs": int(problem.n), "block_s": float(block_s), "blocks": ng,
+            "rms_analysis_ms": ra, "rms_forecast_ms": rf, "ratio": ra / rf if rf > 0 else float("inf"),
+            "drifters_better": better,
+            "rms_analysis_superobs_ms": float(np.sqrt(np.mean(res_a ** 2))),
+            "rms_forecast_superobs_ms": float(np.sqrt(np.mean(res_f ** 2))),
+            "per_drifter": per_drifter, "per_fold": per_fold}
+
+
+def _settings_dict(s: AnalysisSettings) -> dict:
+    return json.loads(json.dumps(asdict(s), default=str))
 
 
 def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs: pd.DataFrame, *,
             settings: AnalysisSettings | None = None, basis: Basis | None = None) -> Analysis:
     """3D-Var of one day: background ``u_b``/``v_b`` (time, iy, ix) m/s with NaN on land at
     ``times`` (datetime64, UTC), observations ``obs`` (time, x, y, u, v, u_err, v_err: metres,
-    m/s; superobservations) -> :class:`Analysis`. No observation: chi = 0 (the forecast)."""
+    m/s; superobservations; a ``drifter`` column enables the held-out scores) ->
+    :class:`Analysis`. The leeway (alpha, delta) is estimated jointly with the flow correction,
+    the prior's parameters and the forecast's time shift by maximum likelihood; the held-out
+    scores (k-fold by drifter) and the quality gate's decision go into ``info``. No
+    observation: chi = 0 (the forecast)."""
     s = settings or AnalysisSettings()
     water = np.all(np.isfinite(u_b) & np.isfinite(v_b), axis=0)
     basis = basis or build_basis(water, grid)
     ref_u, ref_v = reference_flow(u_b, v_b)
     scale_f = flow_scale(u_b, v_b, ref_u, ref_v)
     nc = basis.corner_shape[0] * basis.corner_shape[1]
-    info: dict = {"n_obs_given": int(len(obs)), "settings": s.__dict__.copy()}
+    info: dict = {"n_obs_given": int(len(obs)), "settings": _settings_dict(s)}
 
     # background bank values: least-squares fit of u_ref on the potential-flow basis
     if basis.banks:
@@ -292,64 +533,68 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
     n_used = int(np.count_nonzero(good))
     info["n_obs_used"] = n_used
     if n_used == 0:
-        chi = np.zeros(nc)
         info["beta"] = {str(b): 0.0 for b in basis.banks}
         info["bank_values_analysis"] = info["bank_values_background"]
-        return Analysis(chi.reshape(basis.corner_shape), ref_u, ref_v, np.asarray(times), scale_f, info)
+        info["heldout"] = {"folds": 0, "drifters": 0, "reason": "no observation"}
+        info["gate"] = gate.decide_scores(info["heldout"])._asdict()
+        return Analysis(np.zeros(basis.corner_shape), ref_u, ref_v, np.asarray(times), scale_f, info)
 
     o = obs[good]
-    Wm = Wm[np.flatnonzero(good)]
-    ub, vb = background_at(u_b, v_b, times, Wm, ot[good])
-    st = _interp_time(t_ns, scale_f, ot[good].astype(np.int64))
-    d = np.concatenate([o["u"].to_numpy() - ub, o["v"].to_numpy() - vb])
-    r = np.concatenate([o["u_err"].to_numpy(), o["v_err"].to_numpy()]) ** 2 + s.sigma_repr_ms ** 2
-    Rinv = sp.diags(1.0 / r)
-    Hfull = sp.vstack([sp.diags(st) @ Wm @ basis.Su, sp.diags(st) @ Wm @ basis.Sv]).tocsr()  # (2n, nc)
-    Hs = Hfull[:, basis.free]
-    Hb = Hfull @ basis.phi if basis.banks else np.zeros((2 * n_used, 0))
-
-    kappa2 = 8.0 / s.length_m ** 2
-    A = (sp.identity(len(basis.free)) * kappa2 + basis.K_free).tocsc()
-    tau = _prior_tau(A, basis, kappa2, s)
-    Qs = (tau * (A @ A)).tocsr()
-    nb = len(basis.banks)
-    sig_b = s.sigma_split * F
-    top = Qs + (Hs.T @ Rinv @ Hs)
-    if nb:
-        off = sp.csr_matrix(Hs.T @ (Rinv @ Hb))
-        corner = np.diag(np.full(nb, 1.0 / sig_b ** 2)) + Hb.T @ (Rinv @ Hb)
-        M = sp.bmat([[top, off], [off.T, sp.csr_matrix(corner)]]).tocsc()
-        rhs = np.concatenate([Hs.T @ (Rinv @ d), Hb.T @ (Rinv @ d)])
-    else:
-        M = top.tocsc()
-        rhs = Hs.T @ (Rinv @ d)
-    xsol = spla.spsolve(M, rhs)
-    chi = np.zeros(nc)
-    chi[basis.free] = xsol[:len(basis.free)]
-    beta = xsol[len(basis.free):]
-    if nb:
-        chi = chi + basis.phi @ beta
-    resid_b = d
-    resid_a = d - Hfull @ chi
+    meas2 = np.concatenate([o["u_err"].to_numpy(), o["v_err"].to_numpy()]).astype(float) ** 2
+    drifters = o["drifter"].astype(str).to_numpy() if "drifter" in o else None
+    prob = _Problem(u_b, v_b, times, basis, Wm[np.flatnonzero(good)], ot[good].astype(np.int64),
+                    o["u"].to_numpy(dtype=float), o["v"].to_numpy(dtype=float), meas2, drifters, s, c_bg, F)
+    best = prob.tuned_fit(np.arange(n_used))
+    chi = best["chi"]
+    beta = best["beta"]
+    H, d = prob.operator(best["shift_s"])
+    resid_a = prob.predict(best, np.arange(n_used))
     info.update({
         "beta": {str(b): float(x) for b, x in zip(basis.banks, beta)},
         "bank_values_analysis": {str(b): float(c + x) for b, c, x in zip(basis.banks, c_bg, beta)},
-        "innovation_rms_ms": float(np.sqrt(np.mean(resid_b ** 2))),
+        "innovation_rms_ms": float(np.sqrt(np.mean(prob.forecast_innovations(np.arange(n_used)) ** 2))),
         "residual_rms_ms": float(np.sqrt(np.mean(resid_a ** 2))),
-        "tau": float(tau), "sigma_beta": float(sig_b),
+        "tau": best["tau"], "sigma_beta": float(prob.sig_b),
+        "tuned": {"length_m": best["hyper"][0], "sigma_u_ms": best["hyper"][1], "sigma_repr_ms": best["hyper"][2],
+                  "time_shift_s": best["shift_s"], "loglik": best["loglik"]},
+        "time_shift_s": best["shift_s"],
+        "leeway": {"alpha": float(best["leeway"][0]), "delta_e_ms": float(best["leeway"][1]),
+                   "delta_n_ms": float(best["leeway"][2]), "estimated": bool(s.estimate_leeway),
+                   "wind_forecast": [float(w) for w in s.wind.at([ot[good].astype(np.int64).mean() / 1e9])[0]]},
         "obs_time_start": str(pd.Timestamp(ot[good].min())) + "Z", "obs_time_end": str(pd.Timestamp(ot[good].max())) + "Z",
     })
-    return Analysis(chi.reshape(basis.corner_shape), ref_u, ref_v, np.asarray(times), scale_f, info)
+    info["heldout"] = kfold_scores(prob, s.folds, s.heldout_block_s)
+    info["gate"] = gate.decide_scores(info["heldout"])._asdict()
+    return Analysis(chi.reshape(basis.corner_shape), ref_u, ref_v, np.asarray(times), scale_f, info,
+                    time_shift_s=best["shift_s"], leeway=tuple(float(x) for x in best["leeway"]))
+
+
+def shift_in_time(u: np.ndarray, times, shift_s: float) -> np.ndarray:
+    """The field (time, ...) read ``shift_s`` seconds late: value at t_k - shift, linear in time
+    between steps and held at the ends."""
+    if not shift_s:
+        return u
+    t = np.asarray(times).astype("datetime64[ns]").astype(np.int64).astype(np.float64) / 1e9
+    q = np.clip(t - shift_s, t[0], t[-1])
+    k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, len(t) - 2)
+    a = ((q - t[k]) / (t[k + 1] - t[k])).reshape((-1,) + (1,) * (u.ndim - 1))
+    return (1 - a) * u[k] + a * u[k + 1]
 
 
 def corrected(u_b: np.ndarray, v_b: np.ndarray, chi: np.ndarray, ref_u: np.ndarray, ref_v: np.ndarray,
-              grid: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(u, v, s): the background (time, iy, ix) plus s(t) curl chi, s measured against the
-    stored reference; NaN on land stays NaN. Works for any day's forecast on the same grid."""
+              grid: Grid, *, times=None, time_shift_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, s): the background (time, iy, ix) read ``time_shift_s`` late (needs ``times``,
+    datetime64) plus s(t) curl chi, s measured against the stored reference; NaN on land stays
+    NaN. Works for any day's forecast on the same grid (a tide timing error persists)."""
     ny, nx = grid.shape
     if chi.shape != (ny + 1, nx + 1) or u_b.shape[1:] != (ny, nx) or ref_u.shape != (ny, nx):
         raise ValueError(f"correction on corners {chi.shape} does not fit the forecast grid {grid.shape} "
                          "(the analysis and the forecast must share the model grid)")
+    if time_shift_s:
+        if times is None:
+            raise ValueError("a correction with a time shift needs the forecast's times")
+        u_b = shift_in_time(u_b, times, time_shift_s)
+        v_b = shift_in_time(v_b, times, time_shift_s)
     Su, Sv = _stencils(grid)
     du = (Su @ chi.ravel()).reshape(ny, nx)
     dv = (Sv @ chi.ravel()).reshape(ny, nx)

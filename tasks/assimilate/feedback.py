@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from catalog.atomic import atomic_output
+from tasks.assimilate import gate
 from tasks.grid import Grid
 from catalog.ncio import NETCDF_LOCK
 
@@ -99,7 +100,7 @@ def write_analysis(path, an, u_b, v_b, grid: Grid, *, region_id: str, date: str,
     correction itself (see the module docstring)."""
     from tasks.assimilate.analysis import corrected
 
-    u, v, s = corrected(u_b, v_b, an.chi, an.ref_u, an.ref_v, grid)
+    u, v, s = corrected(u_b, v_b, an.chi, an.ref_u, an.ref_v, grid, times=an.times, time_shift_s=an.time_shift_s)
     times_s = an.times.astype("datetime64[s]").astype(np.int64)
     meta = {"title": f"driftnav analysis (forecast + passive-drifter correction), {region_id} {date}",
             "source": "driftnav tasks.assimilate (3D-Var on a velocity streamfunction)",
@@ -171,10 +172,15 @@ def apply_corrections(forecast_path, *, region, date: str, catalog_root, out_dir
                         "forecast used as it is"}
     cat = Catalog(catalog_root)
     an_path = _asset_path(cat, row)
+    decision = gate.decide(an_path)
+    if not decision.applied:
+        return {"path": str(forecast_path), "sha256": sha256_file(forecast_path), "applied": [],
+                "note": f"assimilate: analysis {row['id']} (day {row['_day']}) {decision.reason}; forecast used as it is"}
     corr = read_correction(an_path)
-    grid, times, u_b, v_b = read_forecast_arrays(forecast_path, region)
-    u, v, s = corrected(u_b, v_b, corr["chi"], corr["ref_u"], corr["ref_v"], grid)
     info = json.loads(corr["attrs"].get("assimilation", "{}"))
+    grid, times, u_b, v_b = read_forecast_arrays(forecast_path, region)
+    u, v, s = corrected(u_b, v_b, corr["chi"], corr["ref_u"], corr["ref_v"], grid, times=times,
+                        time_shift_s=float(info.get("time_shift_s", 0.0)))
     key = hashlib.sha256(f"{sha256_file(forecast_path)}|{row['sha256']}|{CORRECTION_VERSION}".encode()).hexdigest()[:16]
     out = Path(out_dir) / f"forecast_{region.region_id}_{date}_corrected_{key}.nc"
     applied = {"analysis_id": str(row["id"]), "analysis_date": str(row["_day"]), "n_obs": int(info.get("n_obs_used", 0)),

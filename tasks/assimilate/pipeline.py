@@ -24,6 +24,7 @@ import pandas as pd
 from tasks.assimilate.analysis import AnalysisSettings, analyse
 from tasks.assimilate.collect import chunks_with_fixes
 from tasks.assimilate.feedback import read_forecast_arrays, write_analysis
+from tasks.assimilate.gate import gate_attrs
 from tasks.assimilate.parse import parse_logs
 from tasks.assimilate.passive import PassiveSettings, passive_velocities, superobs
 from tasks.assimilate.qc import QcSettings, qc_fixes, summary as qc_summary
@@ -146,7 +147,7 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
     fc_sha = sha256_file(forecast_path)
     path = out / f"analysis_{region.region_id}_{date}_{fc_sha[:8]}_{_obs_key(obs)}.nc"
     write_analysis(path, an, u_b, v_b, grid, region_id=region.region_id, date=date,
-                   attrs={"forecast_sha256": fc_sha, "velocities_ids": json.dumps(vel_ids)})
+                   attrs={"forecast_sha256": fc_sha, "velocities_ids": json.dumps(vel_ids), **gate_attrs(an.info)})
 
     # 5. register with lineage
     forecast_id = cat.register(forecast_path, "forecast", region=region.region_id, crs=region.crs,

@@ -1,11 +1,11 @@
 """Twin experiment pieces: a "truth" flow that differs from the forecast, drifter logs in it,
 and the skill scores of the issue (shared by ``benchmarks/twin.py`` and the tests).
 
-Truth = the synthetic generator with other outflow shares at the fork (another branch split)
-plus a smooth along-channel perturbation: the streamfunction of -Laplace(p) = sin(2 pi y / L)
-cos(2 pi x / L) with p = 0 on every bank (so it is divergence-free and does not cross the banks),
-scaled to ``perturbation`` times the rms speed of the unit flow, and modulated by the same
-tidal discharge Q(t) as the rest of the flow.
+Truth (``--truth synthetic``, :func:`synthetic_truth`): an independently parameterised model
+of the same channels, not the forecast plus a perturbation in the analysis's basis: friction-
+dominated flow over a bed that shoals toward the banks (shear the potential-flow forecast does
+not have), another branch split, a tide timing error and a discharge error (:class:`TruthSpec`).
+Or any truth file ingest reads (``--truth hydro``: an ANUGA run), :func:`truth_file_flow`.
 
 Tracks: :func:`sim_logs` runs ``tasks.simulate.sim`` (the real controller on the real signed policy
 files that :func:`build_policies` solves from the forecast with the daily stages) in releases
@@ -26,19 +26,20 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from pyproj import Transformer
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from hardware import fixlog
-from tasks.assimilate.analysis import background_at, build_basis, curl_cells, point_weights
+from tasks.assimilate.analysis import background_at, point_weights
 from tasks.grid import Grid
 from tasks.ingest import synthetic
 from tasks.ingest.inputs import interpolate_in_time
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.stage import prepare_inputs
-from tasks.ingest.synthetic import streamfunction, unit_velocity
+from tasks.ingest.synthetic import unit_velocity
 from tasks.ingest.tides import region_phases
 from tasks.simulate import scenario
 from tasks.simulate.sim import SimConfig
@@ -48,17 +49,26 @@ from tasks.solve.policy import read_policy
 
 @dataclass(frozen=True)
 class TruthSpec:
-    """``shares``: outflow share per open section that differs from the forecast's;
-    ``perturbation``: rms of the smooth perturbation / rms of the unit flow;
-    ``wavelength_m``: its along-channel wavelength. The truth also changes from day to day
-    in ways the correction cannot know: the river discharge is ``river_factor[day]`` times the
-    forecast's, and the perturbation moves ``shift_per_day_m`` along y per day."""
+    """The synthetic truth's own parameters (``--truth synthetic``). Not the forecast generator
+    plus a perturbation in the analysis's basis: another physical model of the same channels.
 
-    shares: tuple = (("sacramento_downstream", 0.62), ("georgiana_slough", 0.38))
-    perturbation: float = 0.2
-    wavelength_m: float = 1600.0
+    The forecast is potential flow at one depth (``synthetic``); the truth is friction-dominated
+    flow over a bed that shoals toward the banks: depth h(d) = ``bank_depth_m`` + (thalweg - bank)
+    (1 - exp(-d / ``bank_slope_m``)), thalweg = ``thalweg_factor`` x the configured depth, d the
+    distance to the nearest bank; Manning's law gives a unit-width discharge q = -T grad(eta)
+    with T ∝ h^(5/3), so the volume streamfunction solves div(T^-1 grad psi) = 0 (fast
+    mid-channel, slow at the banks, shear the forecast does not have). The fork's outflow
+    ``shares`` differ from the forecast's, the tide arrives ``tide_lag_min`` late (a timing
+    error), and the discharge is ``discharge_scale`` x the forecast's; on day ``k`` the river
+    discharge is also ``river_factor[k]`` x (the truth changes in ways day 1 cannot know)."""
+
+    shares: tuple = (("sacramento_downstream", 0.67), ("georgiana_slough", 0.33))
+    bank_depth_m: float = 1.5
+    thalweg_factor: float = 1.4
+    bank_slope_m: float = 25.0
+    tide_lag_min: float = 0.0
+    discharge_scale: float = 1.0
     river_factor: tuple = (1.0, 1.05)
-    shift_per_day_m: float = 150.0
 
 
 def truth_region(region, spec: TruthSpec, day: int = 0):
@@ -76,39 +86,102 @@ def truth_region(region, spec: TruthSpec, day: int = 0):
     return replace(region, synthetic=replace(s, sections=secs, river_discharge_m3s=s.river_discharge_m3s * f))
 
 
+def truth_depth(water: np.ndarray, grid, spec: TruthSpec, depth_m: float) -> np.ndarray:
+    """Bed depth (m) of the truth per water cell ``[iy, ix]`` (see :class:`TruthSpec`)."""
+    d = ndimage.distance_transform_edt(water) * grid.dx
+    h_max = spec.thalweg_factor * depth_m
+    return np.where(water, spec.bank_depth_m + (h_max - spec.bank_depth_m) * (1.0 - np.exp(-d / spec.bank_slope_m)), np.nan)
+
+
+def friction_streamfunction(water: np.ndarray, grid, sections, depth: np.ndarray) -> np.ndarray:
+    """Volume streamfunction (m³/s per unit discharge, corners) of friction-dominated flow:
+    div(T^-1 grad psi) = 0 on the water corners with T = depth^(5/3) per cell, psi fixed on the
+    banks to the values the outflow shares give (``synthetic.bank_values``), natural (no normal
+    gradient) at open sections. Written here (not ``synthetic.streamfunction``) because the
+    generator's Laplacian has uniform weights; this one weights every corner edge by the
+    resistance of the two cells beside it."""
+    water = np.asarray(water, dtype=bool)
+    ny, nx = water.shape
+    labels, ring_psi, _ = synthetic.bank_values(water, grid, sections)
+    pad = np.full((ny + 2, nx + 2), -1, dtype=np.int64)
+    pad[1:-1, 1:-1] = labels
+    around = np.stack([pad[:-1, :-1], pad[:-1, 1:], pad[1:, :-1], pad[1:, 1:]])
+    touches = (around == 0).any(axis=0)
+    comp = np.where(around.max(axis=0) > 0, around.max(axis=0), 0)
+    islands = set(np.unique(comp[touches & (comp > 0)]).tolist()) - set(ring_psi)
+    if islands:
+        raise ValueError(f"the twin's friction truth does not handle islands (land components {sorted(islands)})")
+    fixed = np.zeros(comp.shape)
+    for c, val in ring_psi.items():
+        fixed[comp == c] = val
+    is_fixed = comp > 0
+    free = touches & ~is_fixed
+    idx = np.full(comp.shape, -1, dtype=np.int64)
+    idx[free] = np.arange(int(free.sum()))
+    res = np.pad(np.where(water, 1.0 / np.where(water, depth, 1.0) ** (5.0 / 3.0), 0.0), 1)
+    wx = 0.5 * (res[:-1, 1:-1] + res[1:, 1:-1]) * (grid.dy / grid.dx)  # (ny+1, nx)
+    wy = 0.5 * (res[1:-1, :-1] + res[1:-1, 1:]) * (grid.dx / grid.dy)  # (ny, nx+1)
+    n = int(free.sum())
+    rows, cols, vals = [], [], []
+    rhs = np.zeros(n)
+    for w, a_sl, b_sl in ((wx, (slice(None), slice(0, nx)), (slice(None), slice(1, nx + 1))),
+                          (wy, (slice(0, ny), slice(None)), (slice(1, ny + 1), slice(None)))):
+        ia, ib = idx[a_sl].ravel(), idx[b_sl].ravel()
+        fa, fb = is_fixed[a_sl].ravel(), is_fixed[b_sl].ravel()
+        va, vb = fixed[a_sl].ravel(), fixed[b_sl].ravel()
+        ww = w.ravel()
+        for i_u, i_o, f_o, v_o in ((ia, ib, fb, vb), (ib, ia, fa, va)):
+            m = (ww > 0) & (i_u >= 0)
+            rows.append(i_u[m]); cols.append(i_u[m]); vals.append(ww[m])
+            mo = m & (i_o >= 0)
+            rows.append(i_u[mo]); cols.append(i_o[mo]); vals.append(-ww[mo])
+            md = m & (i_o < 0) & f_o
+            np.add.at(rhs, i_u[md], ww[md] * v_o[md])
+    K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    psi = np.where(is_fixed, fixed, np.nan)
+    psi[free] = spla.spsolve(K.tocsc(), rhs)
+    psi[~touches] = np.nan
+    return psi
+
+
+def synthetic_truth(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: int = 3600):
+    """(grid, water, times_s, u, v) of the truth of local day ``date`` (see :class:`TruthSpec`):
+    the forecast's grid, water and times, (time, iy, ix) m/s, NaN on land."""
+    treg = truth_region(region, spec, day)
+    s = treg.synthetic
+    grid = synthetic.model_grid(region)
+    water = synthetic.model_water(region, grid)
+    h = truth_depth(water, grid, spec, s.depth_m)
+    psi = friction_streamfunction(water, grid, s.sections, h)
+    u1, v1 = unit_velocity(psi, grid, 1.0, water)
+    u1, v1 = u1 / h, v1 / h
+    times = synthetic.forecast_times(region, date, step_s=step_s)
+    q = spec.discharge_scale * synthetic.discharge(s, times - 60.0 * spec.tide_lag_min)[:, None, None]
+    return grid, water, times, q * u1, q * v1
+
+
 def flows(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: int = 3600):
     """(grid, water, times_s, forecast (u, v), truth (u, v)) for local day ``date`` (``day``:
     0 = the assimilated day, 1 = the next): arrays (time, iy, ix) m/s, NaN on land, on the
-    synthetic model grid."""
+    synthetic model grid; the truth from :func:`synthetic_truth`."""
     grid, water, times, ub, vb = synthetic.simulate(region, date, step_s=step_s)
-    treg = truth_region(region, spec, day)
-    _, _, _, ut, vt = synthetic.simulate(treg, date, step_s=step_s)
-    if spec.perturbation:
-        du, dv = perturbation_field(region, water, grid, spec, shift_m=day * spec.shift_per_day_m)
-        q = synthetic.discharge(treg.synthetic, times)[:, None, None]
-        ut = ut + q * du
-        vt = vt + q * dv
+    _, _, _, ut, vt = synthetic_truth(region, date, spec, day=day, step_s=step_s)
     return grid, water, times, (ub, vb), (ut, vt)
 
 
-def perturbation_field(region, water, grid, spec: TruthSpec, shift_m: float = 0.0):
-    """Unit-discharge velocity perturbation (m/s per m³/s): curl of p with -Laplace(p) = f on
-    the water corners, p = 0 on every bank; rms = ``spec.perturbation`` x rms of the unit flow."""
-    basis = build_basis(water, grid)
-    ny, nx = grid.shape
-    yc = grid.y0 + grid.dy * np.arange(ny + 1)
-    xc = grid.x0 + grid.dx * np.arange(nx + 1)
-    Y, X = np.meshgrid(yc, xc, indexing="ij")
-    k = 2 * np.pi / spec.wavelength_m
-    f = (np.sin(k * (Y - shift_m)) * np.cos(0.5 * k * X)).ravel()[basis.free]
-    p = np.zeros((ny + 1) * (nx + 1))
-    p[basis.free] = spla.spsolve(basis.K_free.tocsc(), f)
-    du, dv = curl_cells(p, basis)
-    s = region.synthetic
-    u1, v1 = unit_velocity(streamfunction(water, grid, s.sections), grid, s.depth_m, water)
-    r1 = np.sqrt(np.nanmean(u1[water] ** 2 + v1[water] ** 2))
-    rp = np.sqrt(np.nanmean(du[water] ** 2 + dv[water] ** 2))
-    return du * (spec.perturbation * r1 / rp), dv * (spec.perturbation * r1 / rp)
+def truth_file_flow(path, region, times_s):
+    """(u, v) (time, iy, ix) m/s, NaN on land, of a truth file in any format ingest reads
+    (e.g. an ANUGA ``.sww``), on the forecast's model grid at ``times_s`` (linear in time)."""
+    from tasks.assimilate.feedback import model_grid_of
+    from tasks.ingest import adapters
+
+    grid = model_grid_of(region)
+    ds = adapters.open_forecast(path, grid=grid)
+    u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)
+    v = np.asarray(ds["v"].transpose("time", "y", "x").values, dtype=np.float64)
+    at = (np.asarray(times_s, dtype=np.int64) * 1_000_000_000).astype("datetime64[ns]")
+    tt = ds["time"].values.astype("datetime64[ns]")
+    return interpolate_in_time(tt, u, at), interpolate_in_time(tt, v, at)
 
 
 def sample(u, v, times_s, grid, water, t_s, x, y):
@@ -292,9 +365,12 @@ def build_policies(region_path, forecast_path, ws, date, *, resolution, n_phases
     return out
 
 
-def sim_logs(region, truth_path, policies, ws, *, batches, drifters, hours, seed, start, span_h: float = 22.0):
+def sim_logs(region, truth_path, policies, ws, *, batches, drifters, hours, seed, start, span_h: float = 22.0,
+             wind_m_s: float = 0.0, wind_from_deg: float = 0.0):
     """Run tasks.simulate.sim in ``batches`` releases spread over ``span_h`` hours from ``start`` + 1 h
-    (UTC), ``drifters`` each for ``hours``; returns (log folder, the sim summaries)."""
+    (UTC), ``drifters`` each for ``hours``, in the true wind ``wind_m_s`` from ``wind_from_deg``
+    (compass; the simulator's leeway moves the drifters with it); returns (log folder, the sim
+    summaries)."""
     signed = scenario.sign({"all": policies}, created=start - timedelta(hours=2), expires=start + timedelta(days=3))
     flow = scenario.truth(truth_path, region)
     release, radius = scenario.release(region, Grid.from_attrs(policies[0].attrs), radius_m=30.0)
@@ -303,7 +379,8 @@ def sim_logs(region, truth_path, policies, ws, *, batches, drifters, hours, seed
     summaries = []
     for b in range(batches):
         t0 = start + timedelta(hours=1 + b * span / max(batches - 1, 1))
-        conf = SimConfig(start=t0, hours=hours, drifters=drifters, release=release, release_radius_m=radius, seed=seed + b)
+        conf = SimConfig(start=t0, hours=hours, drifters=drifters, release=release, release_radius_m=radius, seed=seed + b,
+                         wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg)
         assignment = {f"tw{b:02d}-{i:02d}": "all" for i in range(drifters)}
         res = scenario.fly(flow, signed, assignment, conf, log_dir=log_dir, region_id=region.region_id)
         summaries.append(res.summary)
