@@ -1,4 +1,4 @@
-"""1 million GPS fixes through parse -> QC -> passive velocities (issue 16 goal: < 10 s on 2 cores).
+"""1 million GPS fixes through parse -> QC -> passive velocities (goal: < 10 s on 2 cores).
 
 Input: 100 drifters x 10 000 fixes (2 s, 5.6 h each) as fix-log JSON Lines (``hardware.fixlog``
 layout), drifting at ~0.5 m/s with 3 m GPS noise, every tenth minute actuated, 1 % dropouts,

@@ -7,7 +7,7 @@ Parquet, and asset search over 100k catalog rows. Prints a table (median of seve
 Also times a full store verification (re-hash of every asset, ``driftnav catalog verify``) and
 one registration on a local root and on an fsspec root (writer lock + index round trip).
 Data is generated under /tmp (``--data``), never in the repository, and reused when present
-with the same sizes. Targets (issue 4): passive-fix query < 1 s on 2 cores, search < 100 ms.
+with the same sizes. Targets: passive-fix query < 1 s on 2 cores, search < 100 ms.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Ingest benchmark: rasterise a realistic polygon set onto a 1000 x 1000 grid and regrid a
-~100k-node mixed triangle/quad mesh with 24 time steps onto it (issue 3: goal < 10 s on 2 cores).
+~100k-node mixed triangle/quad mesh with 24 time steps onto it (goal < 10 s on 2 cores).
 
     .venv/bin/python benchmarks/ingest.py [--repeat 3] [--n 1000] [--nodes 100000] [--xugrid]
 

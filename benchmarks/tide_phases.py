@@ -27,7 +27,7 @@ import numpy as np
 
 
 def old_regions(ds):
-    """The rule before issue 12: L = {V_center <= 8 s} ∩ T_center (so L = T_center)."""
+    """The rule before tide-following phases: L = {V_center <= 8 s} ∩ T_center (so L = T_center)."""
     vc, vs = ds["v_center"].values, ds["v_shore"].values
     target = (vc <= float(ds.attrs["v_center_threshold_s"])) & ds["t_center"].values.astype(bool)
     danger = (vs <= float(ds.attrs["v_shore_threshold_s"])) & ~target

@@ -1,4 +1,4 @@
-"""Twin experiment of the assimilation (issue 16): does feeding passive drift back help?
+"""Twin experiment of the assimilation: does feeding passive drift back help?
 
 Truth (``tasks.simulate.twin``): the synthetic forecast's flow with another branch split at the
 fork (Georgiana Slough 38 % instead of 25 %) and a smooth along-channel perturbation (20 % of the

@@ -122,11 +122,11 @@ def daily(
         t0 = time.perf_counter()
         ids = register_policies(Catalog(ws.catalog_root), built, flow_run_id=run_id)
         built["timings"]["register"] = time.perf_counter() - t0
-        from flows.deploy_steps import deploy_stage  # the fleet link (issue 15): skipped without a gateway
+        from flows.deploy_steps import deploy_stage  # the fleet link: skipped without a gateway
         built["deploy"] = deploy_stage(date, [p["path"] for p in built["policies"]], region_path, out)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start
-    from tasks.report import experiment_figures_markdown  # issue 18: the experiments' figures, if run here
+    from tasks.report import experiment_figures_markdown  # the experiments' figures, if run in this workspace
 
     from pathlib import Path
 

@@ -69,7 +69,7 @@ def mission(
                                   time_end=phases[-1]["valid_to"], mission=m.name, flow_run_id=run_id,
                                   code_version=code_version(), properties={"counts": m.counts(), "date": day},
                                   derived_from=[p["policy"] for p in ids["policies"]])
-        from flows.deploy_steps import deploy_stage  # the fleet link (issue 15): skipped without a gateway
+        from flows.deploy_steps import deploy_stage  # the fleet link: skipped without a gateway
         built["deploy"] = deploy_stage(day, [p["path"] for p in built["policies"]], region_path, out, m.name, m.assignment)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start

@@ -4,7 +4,7 @@ LLVM tunes recent Intel server cores with "prefer-256-bit" (it avoided the clock
 vectors on older Xeons), so numba code stays on 256-bit vectors even where the CPU has AVX-512.
 For the level-set kernels (tasks/solve/levelset.py), whose inner loops are long chains of
 vectorised float64 arithmetic, dropping that preference made WENO5 solves 12–15 % faster on the
-2-core Xeon this project runs on (docs/benchmarks.md, "512-bit vectors"). The results do not
+2-core Xeon this project runs on (docs/benchmarks-history.md, "Solver"). The results do not
 change beyond the last bits (vector width only changes which cells take the scalar remainder
 loop, see levelset's note on reproducibility).
 

@@ -2,7 +2,7 @@
 the one session-scoped ``prefect_harness`` (a temporary Prefect server, started once).
 
 ``make test`` runs the suite on pytest-xdist workers, one per core up to 4 (``-n auto
---maxprocesses 4 --dist loadgroup``; 227 s warm on the 2-core EPYC, docs/benchmarks.md), where most of the
+--maxprocesses 4 --dist loadgroup``; 227 s warm on the 2-core EPYC, docs/benchmarks-history.md), where most of the
 time is servers starting and end-to-end runs. Each test module stays on one worker (its
 module-scoped fixtures are built once), and every module that needs the Prefect harness runs on
 the same worker, so the harness starts once per run, not once per worker (it is the most

@@ -113,7 +113,7 @@ def embedded_flow():
 
 
 def test_cross_wind_controlled_vs_passive(embedded_flow, tmp_path):
-    """The must-show run (docs/benchmarks.md): 4 drifters released at the default point (mid-channel
+    """The must-show run (docs/benchmarks-history.md): 4 drifters released at the default point (mid-channel
     upstream of the lanes) at 13:00 UTC, 3 m/s wind across the channel there (0.09 m/s toward the
     left bank), seed 1, west policies at 20 m: controlled for 2 h, passive for 1 h."""
     from tasks.grid import Grid

@@ -144,7 +144,7 @@ def _disk_errors(n, accuracy):
     return e.mean(), e.max()
 
 
-# Observed orders (mean error h = 2 m → 1 m, docs/benchmarks.md): low 1.3, medium 2.2, high 3.2,
+# Observed orders (mean error h = 2 m → 1 m, docs/benchmarks-history.md): low 1.3, medium 2.2, high 3.2,
 # very_high 4.0; each asserted within ±0.3 (a scheme that lost an order, or data that flatter it,
 # leaves the interval).
 ORDERS = {"low": (1.0, 1.6), "medium": (1.9, 2.5), "high": (2.9, 3.5), "very_high": (3.7, 4.3)}

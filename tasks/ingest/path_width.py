@@ -3,7 +3,7 @@
 A policy is only as good as the cells its lanes get: where the path's water C (SPEC §6: water
 outside T_shore and the avoid set) is one or two cells across, a GPS fix decides between "in
 the danger region" and "back at the centre" by which cell it falls in, and the bearings come
-from a front one cell wide. The robustness sweep of issue 18 measured it: 20 m policies of the
+from a front one cell wide. The robustness sweep (driftnav experiment sweep) measured it: 20 m policies of the
 embedded Walnut Grove junction (the Georgiana's path water 1 cell across at its narrowest) put
 6 of 10 drifters into their branch and ground 4 with any thresholds; at 10 m (3.6 cells) 10 of
 10, none grounded. The width is measured along the path: the widest route through C between the

@@ -5,7 +5,7 @@ meets (wind, current, disturbance) and its thrust; a drifter kept off the banks 
 path's water C) moves at most the channel's width across it, so the thrust must take out the rest
 of the push. :func:`motor_time_bound` reads that balance off a simulated run's own tracks, in each
 drifter's own lateral frame, and gives the least motor time those drifters could have used on the
-path they took (docs/benchmarks.md; tests/test_thresholds_bound.py checks it on analytic tracks and
+path they took (docs/benchmarks-history.md; tests/test_thresholds_bound.py checks it on analytic tracks and
 tests/test_experiments.py on a real run). Written here because no library states this bound: it is
 specific to the SPEC §6 automaton in a channel.
 

@@ -1,4 +1,4 @@
-"""The paper's field tests in simulation (issue 18): obstacle avoidance, path selection, a
+"""The paper's field tests in simulation: obstacle avoidance, path selection, a
 robustness sweep and a search for ON-OFF thresholds that use the motors less.
 
 Shore-side code (it prepares policies with the pipeline's stage functions, runs the gateway and
@@ -29,7 +29,7 @@ Motor-time bound (experiment 4's independent truth, :func:`motor_time_bound`): t
 displacement balance across the channel, read off a run's own tracks, gives the least motor time
 those drifters could have used on the path they took while staying off the banks (or inside the
 path's water C, where any ON-OFF thresholds keep them), so a threshold search can be read
-against what is attainable (docs/benchmarks.md, "Experiment 4: the bound corrected").
+against what is attainable (docs/benchmarks-history.md, "Experiment 4: the bound corrected").
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ BRANCH_SECTIONS = {"west": "sacramento_downstream", "east": "georgiana_slough"}
 BRANCH_RADIUS_M = 250.0
 # Path selection's wind blows from the west (the Delta's prevailing summer westerly, the sea
 # breeze through the Carquinez Strait); a wind across the channel toward the Sacramento side of
-# the fork is a harder case, reported separately (docs/benchmarks.md).
+# the fork is a harder case, reported separately (docs/benchmarks-history.md).
 PATH_WIND_FROM_DEG = 270.0
 
 

@@ -1,4 +1,4 @@
-"""Figures of the simulation experiments (issue 18), matplotlib PNGs for docs/figures/:
+"""Figures of the simulation experiments, matplotlib PNGs for docs/figures/:
 a drifter track over the V_shore / V_center threshold contours with its actuated segments
 (paper Fig. 6), path-selection tracks (Fig. 7) and the sweep curves. Shore-side (matplotlib,
 pandas). Axes in metres of the region's CRS (x east, y north), times UTC."""

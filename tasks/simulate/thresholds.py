@@ -46,9 +46,9 @@ def threshold_candidates(params) -> dict:
     """label -> thresholds: the paper's (300 s, 8 s), the derived V_shore threshold τ, a search
     below it (τ/2, τ/4, 3τ/4: how much of the margin is needed), τ with a wider L (12 s), and
     wind-aware settings (:func:`wind_aware_threshold`: τ/4 or τ/2 on days whose forecast push is
-    within the maps' bounds, τ above; τ/8 there grounds drifters at 3 m/s, docs/benchmarks.md).
+    within the maps' bounds, τ above; τ/8 there grounds drifters at 3 m/s, docs/benchmarks-history.md).
     A wider L alone (30 s) was tried and grounds drifters: the motors stop before the drifter is
-    back in the centre strip; a narrower one (4 s) and 150 s cut less (docs/benchmarks.md)."""
+    back in the centre strip; a narrower one (4 s) and 150 s cut less (docs/benchmarks-history.md)."""
     tau = round(derived_v_shore_threshold(params))
     c = {"paper": {"v_shore_threshold_s": 300.0, "v_center_threshold_s": 8.0}}
     for vs in (tau, round(tau / 2), round(tau / 4), round(0.75 * tau)):

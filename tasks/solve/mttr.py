@@ -351,7 +351,7 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
 # parallel kernel's contended speed. Serial slices in a row double from SLICE_S up to
 # SERIAL_SLICE_S: they risk nothing, and a slice costs ~0.14 ms of its own (the call into the
 # compiled loop; the snapshot is 7 µs), measured 6 % of a 501² solve in 5 ms slices and < 1 % in
-# 20 ms ones (docs/benchmarks.md, issue 13, 2026-12-20); a snapshot that saw a passing blip
+# 20 ms ones (docs/benchmarks-history.md, 2026-12-20); a snapshot that saw a passing blip
 # costs one short serial slice, a competitor that stays costs 1 %, and one that leaves is
 # noticed within SERIAL_SLICE_S.
 SLICE_S = 0.005

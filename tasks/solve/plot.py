@@ -36,7 +36,7 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     # thread-safe, and dask threads plot several policies at once. Drawing holds the GIL, so the
     # daily flow's second worker waits for it: a fixed layout (constrained layout took 40 % of a
     # plot) and one image per panel, the land composited in NumPy (two images per panel before),
-    # cut a plot at 5 m from 1.2-1.5 s to ~0.6 s (docs/benchmarks.md, issue 13). A title at a
+    # cut a plot at 5 m from 1.2-1.5 s to ~0.6 s (docs/benchmarks-history.md, "The solver under a busy machine"). A title at a
     # fixed height skips matplotlib's search for a free place (a tight bbox of the axes per
     # draw), and zlib level 1 writes the PNG 13 % larger in less time: 0.42 -> 0.39 s.
     from matplotlib import colormaps

@@ -1,6 +1,6 @@
 """How many threads one solve may use: the cores free right now, and the rule for thread pools.
 
-Why this exists (docs/benchmarks.md, "The parallel kernels under load"): numba's OpenMP layer
+Why this exists (docs/benchmarks-history.md, "The solver under a busy machine"): numba's OpenMP layer
 (libgomp) keeps its worker threads spinning for some milliseconds at every barrier and after
 every parallel region. A WENO5 step is three parallel regions (one per RK stage) of well under a
 millisecond at 201², each split statically between the threads. When another process keeps a
