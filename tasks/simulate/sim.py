@@ -147,6 +147,13 @@ class SimConfig:
     dt_s: float = 2.0
     seed: int = 0
     fsync_every: int = 1800  # log lines per fsync (the field default is 30; a simulated hour is 1800 fixes)
+    # the world's imperfections (scenario.World; 0 = off, the draws above unchanged when off)
+    wind_gust_m_s: float = 0.0       # rms of the wind speed's gusts (Ornstein-Uhlenbeck)
+    wind_gust_tau_s: float = 60.0    # their time scale
+    gps_correlation_s: float = 0.0   # time scale of the GPS error (AR(1) between fixes; 0 = white)
+    thrust_lag_s: float = 0.0        # the thrust vector reaches the command with this time constant
+    heading_error_deg: float = 0.0   # rms of each drifter's constant compass error
+    inertia_tau_s: float = 0.0       # the drifter's velocity relaxes to its forcing with this time constant
 
     def __post_init__(self):
         if self.start.tzinfo is None:
@@ -158,6 +165,11 @@ class SimConfig:
         k = self.period_s / self.dt_s
         if not (self.dt_s > 0 and abs(k - round(k)) < 1e-9):
             raise ValueError(f"dt_s ({self.dt_s}) must divide period_s ({self.period_s})")
+        for name in ("wind_gust_m_s", "gps_correlation_s", "thrust_lag_s", "heading_error_deg", "inertia_tau_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.wind_gust_tau_s > 0:
+            raise ValueError(f"wind_gust_tau_s must be > 0, got {self.wind_gust_tau_s}")
 
     @property
     def wind_push(self) -> tuple[float, float]:
@@ -208,6 +220,15 @@ class Simulation:
         self.b = np.zeros((2, n))
         self.heading = np.zeros(n)
         self.thrust = np.zeros(n)
+        # the world's imperfections draw from a stream of their own, so the base run's noise is the
+        # same with them on or off
+        self.world_rng = np.random.default_rng([config.seed, 1])
+        self.heading_bias = (config.heading_error_deg * self.world_rng.standard_normal(n)
+                             if config.heading_error_deg > 0 else np.zeros(n))
+        self.gust = np.zeros(n)                 # m/s added to the wind speed
+        self.gps_err = np.zeros((2, n))         # m, the fix error carried between fixes
+        self.thrust_vec = np.zeros((2, n))      # m/s east, north actually delivered (thrust lag)
+        self.vel = None                         # m/s east, north of the drifter (inertia), set at first step
         self.grounded = np.zeros(n, dtype=bool)
         self.exited = np.zeros(n, dtype=bool)
         self.t = 0.0  # seconds since start
@@ -268,11 +289,31 @@ class Simulation:
         return self.flow.velocity(x, y, self._t0_s + t)
 
     def _velocity(self, x, y, t):
+        """The forcing (m/s east, north): water + leeway x wind (gusts included) + thrust + b."""
         u, v = self._w(x, y, t)
-        we, wn = self.config.wind_push
-        h = np.radians(self.heading)
-        return (u + we + self.thrust * np.sin(h) + self.b[0],
-                v + wn + self.thrust * np.cos(h) + self.b[1])
+        c = self.config
+        we, wn = c.wind_push
+        if c.wind_gust_m_s > 0:
+            to = math.radians(c.wind_from_deg + 180.0)
+            we, wn = we + c.leeway * self.gust * math.sin(to), wn + c.leeway * self.gust * math.cos(to)
+        if c.thrust_lag_s > 0:
+            te, tn = self.thrust_vec
+        else:
+            h = np.radians(self.heading + self.heading_bias)
+            te, tn = self.thrust * np.sin(h), self.thrust * np.cos(h)
+        return u + we + te + self.b[0], v + wn + tn + self.b[1]
+
+    def _world(self, dt: float) -> None:
+        """Advance the gusts (OU, rms ``wind_gust_m_s``) and the delivered thrust (first order,
+        ``thrust_lag_s``) by ``dt`` seconds."""
+        c = self.config
+        if c.wind_gust_m_s > 0:
+            k = math.exp(-dt / c.wind_gust_tau_s)
+            self.gust = k * self.gust + c.wind_gust_m_s * math.sqrt(1 - k * k) * self.world_rng.standard_normal(self.gust.shape)
+        if c.thrust_lag_s > 0:
+            h = np.radians(self.heading + self.heading_bias)
+            target = np.vstack([self.thrust * np.sin(h), self.thrust * np.cos(h)])
+            self.thrust_vec = target + (self.thrust_vec - target) * math.exp(-dt / c.thrust_lag_s)
 
     def _physics(self, dt: float) -> None:
         c = self.config
@@ -284,17 +325,36 @@ class Simulation:
             norm = np.hypot(self.b[0], self.b[1])
             over = norm > c.disturbance_m_s
             self.b[:, over] *= c.disturbance_m_s / norm[over]
+        self._world(dt)
         live = ~(self.grounded | self.exited)
         if not live.any():
             self.t += dt
             return
         x, y = self.x[live], self.y[live]
-        keep = self.heading, self.thrust, self.b
-        self.heading, self.thrust, self.b = self.heading[live], self.thrust[live], self.b[:, live]
-        u1, v1 = self._velocity(x, y, self.t)
-        u2, v2 = self._velocity(x + dt * u1, y + dt * v1, self.t + dt)
-        self.heading, self.thrust, self.b = keep
-        nxp, nyp = x + 0.5 * dt * (u1 + u2), y + 0.5 * dt * (v1 + v2)
+        per_drifter = ("heading", "thrust", "heading_bias", "gust")
+        keep = {k: getattr(self, k) for k in per_drifter} | {"b": self.b, "thrust_vec": self.thrust_vec}
+        for k in per_drifter:
+            setattr(self, k, keep[k][live])
+        self.b, self.thrust_vec = self.b[:, live], self.thrust_vec[:, live]
+        try:
+            u1, v1 = self._velocity(x, y, self.t)
+            if c.inertia_tau_s > 0:
+                # the drifter's own velocity relaxes to the forcing (exact for a forcing held over dt)
+                if self.vel is None:
+                    self.vel = np.zeros((2, len(self.ids)))
+                    self.vel[:, live] = u1, v1
+                k = math.exp(-dt / c.inertia_tau_s)
+                old = self.vel[:, live]
+                new = np.vstack([u1, v1]) + (old - np.vstack([u1, v1])) * k
+                self.vel[:, live] = new
+                nxp, nyp = x + 0.5 * dt * (old[0] + new[0]), y + 0.5 * dt * (old[1] + new[1])
+            else:
+                u2, v2 = self._velocity(x + dt * u1, y + dt * v1, self.t + dt)
+                nxp, nyp = x + 0.5 * dt * (u1 + u2), y + 0.5 * dt * (v1 + v2)
+        finally:
+            for k in per_drifter:
+                setattr(self, k, keep[k])
+            self.b, self.thrust_vec = keep["b"], keep["thrust_vec"]
         out = self._outside(nxp, nyp)
         dry = ~out & ~self._in_water(nxp, nyp)
         idx = np.flatnonzero(live)
@@ -308,8 +368,13 @@ class Simulation:
         c = self.config
         n = len(self.ids)
         sd = c.gps_noise_m / math.sqrt(2.0)
-        fx = self.x + sd * self.rng.standard_normal(n)
-        fy = self.y + sd * self.rng.standard_normal(n)
+        e = sd * self.rng.standard_normal((2, n))
+        if c.gps_correlation_s > 0:   # AR(1): the same rms, errors correlated over gps_correlation_s
+            rho = math.exp(-c.period_s / c.gps_correlation_s)
+            e = rho * self.gps_err + math.sqrt(1 - rho * rho) * e
+        self.gps_err = e
+        fx = self.x + e[0]
+        fy = self.y + e[1]
         jump = self.rng.uniform(size=n) < c.outlier
         if jump.any():
             r = self.rng.uniform(30.0, 100.0, size=int(jump.sum()))
@@ -372,7 +437,8 @@ class Simulation:
 
     def summary(self) -> dict:
         """Counts over the run: drifters, grounded, exited, fixes (log lines), motor_on (fraction of
-        log lines with thrust), failsafe (log lines in failsafe), cycles (drift->actuate switches)."""
+        log lines with thrust), failsafe (log lines in failsafe), cycles (drift->actuate switches) and
+        switches_per_h (cycles per drifter-hour, over the periods the drifters were in the run)."""
         lines = sum(u.log.seq for u in self.units.values())
         modes = [r[6] for r in self._rows]
         thrusting = sum(1 for r in self._rows if r[8] > 0)
@@ -384,9 +450,11 @@ class Simulation:
                 cycles += 1
             if r[6] != "failsafe":
                 prev[r[0]] = r[6]
+        drifter_hours = len(self._rows) * self.config.period_s / 3600.0
         return {"drifters": len(self.ids), "grounded": int(self.grounded.sum()), "exited": int(self.exited.sum()),
                 "fixes": int(lines), "motor_on": thrusting / max(1, len(self._rows)), "failsafe": failsafe,
-                "cycles": cycles, "hours": self.t / 3600.0}
+                "cycles": cycles, "switches_per_h": cycles / drifter_hours if drifter_hours else 0.0,
+                "hours": self.t / 3600.0}
 
 
 def default_release(region, grid) -> tuple[float, float]:
