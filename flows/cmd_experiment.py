@@ -26,14 +26,20 @@ def experiment_cmd(
     region: Optional[str] = typer.Option(None, "--region", help="Region config YAML (default: the embedded Walnut Grove)."),
     date: str = typer.Option("2026-06-03", "--date", help="Operational day YYYY-MM-DD."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace (default $DRIFTNAV_HOME or ./driftnav-data); runs go to <workspace>/experiments."),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = forecast."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),
 ):
     """Run one of the paper's experiments in simulation; print its numbers, the figures written,
     and a last line ``experiment=NAME ...``."""
     from tasks.simulate.paper import SetupError, run_experiment  # heavy: the simulator, xarray, the solver's kernels
+    from tasks.simulate.scenario import World
 
     if name not in NAMES:
         _fail(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)} (NAME)")
+    try:
+        world = World.load(scenario) if scenario else World()
+    except ValueError as exc:
+        _fail(str(exc))
     ws = Workspace.at(workspace)
     work = Path(ws.root) / "experiments"
     figures = figures or work / "figures"
@@ -43,7 +49,7 @@ def experiment_cmd(
         _fail(f"cannot write figures to {figures}: {exc} (--figures)")
     try:
         line = run_experiment(name, work=work, figures=figures, quick=quick, seed=seed, region=region, date=date,
-                              echo=typer.echo)
+                              world=world, echo=typer.echo)
     except SetupError as exc:
         _fail(f"{exc} (--region / --date)", 1)
     typer.echo(line)

@@ -141,20 +141,25 @@ def simulate_cmd(
     start: Optional[str] = typer.Option(None, "--start", help="Start, ISO 8601 UTC or HH:MM (UTC on --date); default the day's first policy window."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Policy grid (m) to use or build (default: the region's)."),
     phases: Optional[int] = typer.Option(None, "--phases", help="Tide phases when the policies must be built (default: the region's)."),
-    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file (default: the day's forecast)."),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file (default: the scenario's truth, else the day's forecast)."),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind, GPS, thrust lag, compass error, inertia; docs/interfaces.md)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace with the day's policies (default $DRIFTNAV_HOME or ./driftnav-data)."),
 ):
     """Simulate drifters running the real controller on the day's signed policies; print
     ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S``."""
     from flows.daily import run_daily  # heavy: Prefect
     from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
-    from tasks.simulate.scenario import day_policy_files, run_day
+    from tasks.simulate.scenario import World, day_policy_files, run_day
 
     region_path = region or str(default_region_path())
     try:
         cfg = RegionConfig.load(region_path)
     except (OSError, ValueError) as exc:
         _fail(f"{exc} (--region)")
+    try:
+        world = World.load(scenario) if scenario else World()
+    except ValueError as exc:
+        _fail(str(exc))
     if variant and mission:
         _fail("give --variant or --mission, not both")
     if mission:
@@ -198,12 +203,16 @@ def simulate_cmd(
     if release:
         rx, ry, radius = _parse_release(release)
         point = (rx, ry)
-    ws_speed, w_from = _parse_wind(wind) if wind else (0.0, 0.0)
+    ws_speed, w_from = _parse_wind(wind) if wind else (world.wind_m_s or 0.0, world.wind_from_deg or 0.0)
+    if truth is None and world.truth != "forecast":
+        truth = Path(world.truth)
+        if not truth.exists():
+            _fail(f"the scenario's truth {world.truth!r} is neither 'forecast' nor an existing file (--scenario)")
     if truth is None:
         truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:
         summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
-                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed)
+                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed, world=world)
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(summary_line(summary))

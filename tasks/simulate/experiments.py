@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -94,6 +94,20 @@ class Setup:
     policy_paths: dict
     flow: object
     inputs_path: Path
+    world: scenario.World = field(default_factory=scenario.World)
+    truth: object = None          # the Flow the drifters meet; None: the forecast (truth = forecast)
+    truth_name: str = "forecast"  # what the experiment lines say of it
+    forecast_name: str = "synthetic"
+
+    @property
+    def truth_flow(self):
+        """The flow the drifters move in (the world's truth), never what the shore side plans with."""
+        return self.flow if self.truth is None else self.truth
+
+    def line_fields(self, wind_m_s: float, wind_from_deg: float) -> str:
+        """``truth=… forecast=… wind_error=S@DEG`` for a run with that true wind."""
+        return scenario.world_fields(self.world, truth_name=self.truth_name, forecast_name=self.forecast_name,
+                                     wind_m_s=wind_m_s, wind_from_deg=wind_from_deg)
 
     @property
     def grid(self):
@@ -104,13 +118,14 @@ class Setup:
 
 
 def prepare(work, *, region_path: str | None = None, date: str = DATE, resolution: float = 10.0,
-            variants=None, params: dict | None = None, window=None) -> Setup:
+            variants=None, params: dict | None = None, window=None, world: scenario.World | None = None) -> Setup:
     """Build (or find, by the solve jobs' content keys) the day's policies with the daily flow's
     stage functions: synthetic/configured forecast (``obtain_forecast``) -> ``build_inputs`` ->
     ``solve_policy_job`` per tide phase x variant. ``params`` override the region's policy
     parameters (as ``driftnav daily --v-shore-threshold`` does); ``window`` (start, end UTC):
     only the phases with a window overlapping it are solved (a short run needs 1-3 of 12);
-    ``variants=[]`` solves nothing (forecast, inputs and truth only)."""
+    ``variants=[]`` solves nothing (forecast, inputs and truth only); ``world``: what the drifters
+    meet (:class:`tasks.simulate.scenario.World`; default truth = forecast)."""
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     region_path = str(region_path or default_region_path())
@@ -128,7 +143,21 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     pp = region.policy if not params else replace(region.policy, **params)
     chosen = list(region.path_variants if variants is None else variants)
     paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
-    return Setup(region, region_path, date, float(resolution), work, fc, paths, load_flow(fc, region=region), inp)
+    world = world or scenario.World()
+    flow = load_flow(fc, region=region)
+    truth, truth_name = truth_of(world, region, flow)
+    return Setup(region, region_path, date, float(resolution), work, fc, paths, flow, inp, world=world, truth=truth,
+                 truth_name=truth_name, forecast_name=Path(region.forecast.url).name if region.forecast.url else "synthetic")
+
+
+def truth_of(world: scenario.World, region, forecast_flow):
+    """(truth Flow or None for the forecast itself, its name for the experiment lines)."""
+    if world.truth == "forecast":
+        return None, "forecast"
+    path = Path(world.truth)
+    if not path.exists():
+        raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast' nor an existing file (scenario.truth)")
+    return scenario.truth(path, region), path.name
 
 
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
@@ -211,7 +240,7 @@ class RunSpec:
     release_radius_m: float = 20.0
     wind_m_s: float = 0.0
     wind_from_deg: float | None = None
-    gps_noise_m: float = 3.0
+    gps_noise_m: float | None = None
     thrust_m_s: float | None = None
     passive: bool = False
     seed: int = 0
@@ -225,15 +254,17 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     motor_on, cycles, fixes, failsafe, exited), ``drift_fixes`` (fraction of fixes in drift),
     ``branches`` (drifter -> variant taken or None), ``assigned`` (count in the assigned
     branch), ``tracks`` and the wind used."""
-    flow = spec.truth or setup.flow
+    flow = spec.truth or setup.truth_flow
     if files is None:
         key = key or scenario.throwaway_key()
         files = signed_files(setup, key, v_shore_threshold_s=spec.v_shore_threshold_s,
                              v_center_threshold_s=spec.v_center_threshold_s)
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
-                    release_radius_m=spec.release_radius_m, wind_speed_m_s=spec.wind_m_s, wind_from_deg=wind_from,
-                    gps_noise_m=spec.gps_noise_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive, seed=spec.seed)
+                    release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
+                    seed=spec.seed, **{**setup.world.sim_fields(),
+                                       "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
+                                       "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
     res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,
                        region_id=setup.region.region_id)
     br = branch_outcome(setup.region, res.tracks)
@@ -256,24 +287,36 @@ def obstacle_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
                       tz=setup.region.timezone), rel
 
 
-def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, wind_m_s: float = 3.0,
+DEFAULT_WIND_M_S = 3.0   # the experiments' moderate wind where the scenario names none
+
+
+def true_wind(setup: Setup, wind_m_s: float | None) -> float:
+    """The wind speed (m/s) the drifters meet: the argument, else the scenario's, else 3 m/s."""
+    if wind_m_s is not None:
+        return float(wind_m_s)
+    return DEFAULT_WIND_M_S if setup.world.wind_m_s is None else float(setup.world.wind_m_s)
+
+
+def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, wind_m_s: float | None = None,
              seed: int = 0, **thresholds) -> dict:
     """Paper §IV-A / Fig. 6: drifters released mid-channel (the lanes' common centre strip) at the
     strongest northward flood of the day, a steady cross-wind toward the east bank; controlled
     (the ``west`` policies) and passive drifters in the same wind, flow and seed."""
     start, rel = obstacle_start(setup, hours)
     assign = {f"fsn-{k:02d}": "west" for k in range(1, drifters + 1)}
-    base = RunSpec(assignment=assign, hours=hours, start=start, release=rel, wind_m_s=wind_m_s, seed=seed, **thresholds)
+    base = RunSpec(assignment=assign, hours=hours, start=start, release=rel, wind_m_s=true_wind(setup, wind_m_s),
+                   wind_from_deg=setup.world.wind_from_deg, seed=seed, **thresholds)
     ctl = run(setup, base, Path(log_dir) / "controlled")
     pas = run(setup, replace(base, passive=True), Path(log_dir) / "passive")
-    return {"controlled": ctl, "passive": pas, "start": start, "release": rel}
+    return {"controlled": ctl, "passive": pas, "start": start, "release": rel,
+            "world": setup.line_fields(base.wind_m_s, ctl["wind_from_deg"])}
 
 
 def obstacle_line(r: dict) -> str:
     c, p = r["controlled"], r["passive"]
     return (f"experiment=obstacle grounded={c['grounded']}/{c['drifters']} motor_on={100 * c['motor_on']:.1f}% "
-            f"cycles={c['cycles']} passive_fixes={100 * c['drift_fixes']:.0f}% "
-            f"passive_grounded={p['grounded']}/{p['drifters']}")
+            f"cycles={c['cycles']} passive_fixes={100 * c['drift_fixes']:.0f}% switches_per_h={c['switches_per_h']:.1f} "
+            f"passive_grounded={p['grounded']}/{p['drifters']} {r['world']}")
 
 
 # --- experiment 2: path selection -----------------------------------------------------------
@@ -284,7 +327,7 @@ def path_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
 
 
 def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hours: float = 1.5,
-                   wind_m_s: float = 3.0, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
+                   wind_m_s: float | None = None, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
                    passive_too: bool = True, **over) -> dict:
     """Paper §IV-B / Fig. 7 in the simulator alone (no gateway): the mission's split released
     upstream of the fork at the day's strongest ebb, cross-wind toward the right bank; the same
@@ -292,29 +335,37 @@ def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hou
     thresholds)."""
     start, rel = path_start(setup, hours)
     spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
-                   wind_m_s=wind_m_s, wind_from_deg=wind_from_deg, seed=seed, **over)
+                   wind_m_s=true_wind(setup, wind_m_s), wind_from_deg=path_wind_from(setup, wind_from_deg), seed=seed,
+                   **over)
     out = {"controlled": run(setup, spec, Path(log_dir) / "controlled"), "start": start, "release": rel}
+    out["world"] = setup.line_fields(spec.wind_m_s, out["controlled"]["wind_from_deg"])
     if passive_too:
         out["passive"] = run(setup, replace(spec, passive=True), Path(log_dir) / "passive")
         out["passive_calm"] = run(setup, replace(spec, passive=True, wind_m_s=0.0), Path(log_dir) / "passive-calm")
     return out
 
 
+def path_wind_from(setup: Setup, wind_from_deg: float | None) -> float | None:
+    """Path selection's wind direction: the scenario's, else the argument (default from the west)."""
+    return setup.world.wind_from_deg if setup.world.wind_from_deg is not None else wind_from_deg
+
+
 def path_line(r: dict) -> str:
     c = r["controlled"]
     s = (f"experiment=path-selection assigned={c['assigned']}/{c['drifters']} grounded={c['grounded']} "
-         f"motor_on={100 * c['motor_on']:.1f}% passive_fixes={100 * r.get('passive_fixes', c['drift_fixes']):.0f}%")
+         f"motor_on={100 * c['motor_on']:.1f}% passive_fixes={100 * r.get('passive_fixes', c['drift_fixes']):.0f}% "
+         f"switches_per_h={c['switches_per_h']:.1f}")
     if "passive" in r:
         p = r["passive"]
         s += f" passive_main_branch={p['main_branch']}/{p['drifters']} passive_grounded={p['grounded']}"
     if "passive_calm" in r:
         p = r["passive_calm"]
         s += f" calm_passive_main_branch={p['main_branch']}/{p['drifters']} calm_passive_grounded={p['grounded']}"
-    return s
+    return s + (f" {r['world']}" if r.get("world") else "")
 
 
 def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, hours: float = 1.5,
-                       wind_m_s: float = 3.0, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
+                       wind_m_s: float | None = None, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
                        upload_every_s: float = 600.0,
                        passive_too: bool = True) -> dict:
     """Path selection through the whole system (module docstring): deploy with the mission's
@@ -325,6 +376,7 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     collected fixes that gave a passive velocity)."""
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
+    wind_m_s, wind_from_deg = true_wind(setup, wind_m_s), path_wind_from(setup, wind_from_deg)
     start, rel = path_start(setup, hours)
     assignment = mission_assignment(east, west)
     ids = list(assignment)
@@ -358,8 +410,8 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
             raise RuntimeError(f"the gateway served other variants than the mission's to {wrong}: {got}")
         wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
         cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
-                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed)
-        sim = Simulation(setup.flow, policies, cfg, trusted_keys=[pub], ids=ids,
+                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, **setup.world.sim_fields())
+        sim = Simulation(setup.truth_flow, policies, cfg, trusted_keys=[pub], ids=ids,
                          log_dirs={d: a.cfg.log_dir for d, a in agents.items()}, region_id=setup.region.region_id)
         total = int(round(hours * 3600.0 / cfg.period_s))      # GPS periods; every step a whole number of them
         every = max(1, int(round(upload_every_s / cfg.period_s)))
@@ -391,7 +443,8 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
                         out_dir=work / "assimilated", forecast_path=setup.forecast_path, known_drifters=ids)
     out = {"controlled": ctl, "start": start, "release": rel, "deploy": {"version": dep["version"],
            "files": len(dep["files"])}, "collect": col.line() if hasattr(col, "line") else str(col),
-           "assimilation": an, "passive_fixes": an["velocities"] / max(1, an["fixes_of_day"])}
+           "assimilation": an, "passive_fixes": an["velocities"] / max(1, an["fixes_of_day"]),
+           "world": setup.line_fields(wind_m_s, wind_from)}
     if passive_too:
         spec = RunSpec(assignment=assignment, hours=hours, start=start, release=rel, wind_m_s=wind_m_s,
                        wind_from_deg=wind_from, seed=seed, passive=True)
@@ -452,6 +505,7 @@ class SweepPoint:
     bound_c_motor: float = float("nan")
     thrust_efficiency: float = float("nan")
     bound_r_motor: float = float("nan")
+    switches_per_h: float = float("nan")
 
     @property
     def success(self) -> float:
@@ -505,12 +559,11 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
         start, rel = path_start(s, hours)
         for lab, rule in thresholds.items():
             wind = over.get("wind_m_s", SWEEP["wind_m_s"][0])
-            th = rule_thresholds(rule, push_m_s=math.hypot(*run_push(RunSpec({}, hours, start, rel, wind_m_s=wind),
-                                                                       PATH_WIND_FROM_DEG)))
+            th = rule_thresholds(rule, push_m_s=shore_push(s.world, wind, PATH_WIND_FROM_DEG))
             spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
                            wind_from_deg=PATH_WIND_FROM_DEG, seed=seed, **over, **th)
             r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th), key=key)
-            flow = spec.truth or s.flow
+            flow = spec.truth or s.truth_flow
             if id(flow) not in geoms:
                 geoms[id(flow)] = channel_geometry(flow)
             g = geoms[id(flow)]
@@ -524,7 +577,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
             in_c_rel = motor_time_bound(flow, r["tracks"], **kw, from_release=True)
             out.append(SweepPoint(factor, float(value), lab, r["drifters"], r["assigned"], r["grounded"],
                                   r["motor_on"], r["cycles"], r["drift_fixes"], banks["fraction"], in_c["fraction"],
-                                  in_c["efficiency"], in_c_rel["fraction"]))
+                                  in_c["efficiency"], in_c_rel["fraction"], r["switches_per_h"]))
     return out
 
 
@@ -536,18 +589,20 @@ def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry)
     return mask_corridor(flow, geometry, c, Grid.from_attrs(ds.attrs))
 
 
-def run_push(spec: RunSpec, wind_from_deg: float) -> tuple[float, float]:
-    """The wind push (east, north) m/s the simulator applied in ``spec`` with the wind from
-    ``wind_from_deg`` (what :func:`run` returns): SimConfig.wind_push, the one definition."""
-    return SimConfig(start=spec.start, hours=spec.hours, drifters=1, release=spec.release, wind_speed_m_s=spec.wind_m_s,
-                     wind_from_deg=float(wind_from_deg)).wind_push
+def shore_push(world: scenario.World, wind_m_s: float, wind_from_deg: float) -> float:
+    """The wind push (m/s) the shore side plans with when the drifters meet ``wind_m_s`` from
+    ``wind_from_deg``: leeway x the *forecast* wind of ``world`` (SPEC §9: a threshold rule never
+    reads the true wind)."""
+    return world.leeway * world.forecast_wind(wind_m_s, wind_from_deg)[0]
 
 
-def sweep_line(pts: list[SweepPoint], label: str = "paper") -> str:
+def sweep_line(pts: list[SweepPoint], label: str = "paper", world: str = "") -> str:
     p = [q for q in pts if q.thresholds == label]
     ok = sum(q.assigned for q in p)
     n = sum(q.drifters for q in p)
     return (f"experiment=sweep points={len(p)} success={ok}/{n} grounded={sum(q.grounded for q in p)} "
-            f"motor_on={100 * np.mean([q.motor_on for q in p]):.1f}% worst_success={100 * min(q.success for q in p):.0f}%")
+            f"motor_on={100 * np.mean([q.motor_on for q in p]):.1f}% worst_success={100 * min(q.success for q in p):.0f}% "
+            f"passive_fixes={100 * np.mean([q.drift_fixes for q in p]):.0f}% "
+            f"switches_per_h={np.mean([q.switches_per_h for q in p]):.1f}" + (f" {world}" if world else ""))
 
 

@@ -28,10 +28,11 @@ class SetupError(ValueError):
 
 
 def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int = 0, region: str | None = None,
-                   date: str = X.DATE, echo=print) -> str:
+                   date: str = X.DATE, world=None, echo=print) -> str:
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
-    config path (default the embedded junction); ``date``: YYYY-MM-DD. Returns the last line."""
+    config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
+    meet (:class:`tasks.simulate.scenario.World`, default truth = forecast). Returns the last line."""
     if name not in NAMES:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)}")
     work, figures = Path(work), Path(figures)
@@ -39,10 +40,12 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     t0 = time.perf_counter()
     hours = {"obstacle": 1.0 if quick else 2.0, "path-selection": 1.25 if quick else 1.5}.get(name, 1.25)
     try:
-        bare = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, variants=[])
+        bare = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, variants=[],
+                         world=world)
         start = (X.obstacle_start if name == "obstacle" else X.path_start)(bare, hours)[0]
         window = (start, start + timedelta(hours=hours))   # only the tide phases the runs need
-        setup = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, window=window)
+        setup = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, window=window,
+                          world=world)
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
     pf = _policy_figures(setup, figures, start)
@@ -75,7 +78,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
             for res in grid["resolution_m"]:
                 if res not in setups:
                     setups[float(res)] = X.prepare(work / "setup", region_path=region, date=date, resolution=float(res),
-                                                   window=window)
+                                                   window=window, world=world)
         n = (2, 3) if quick else (4, 6)
         if name == "sweep":
             cands = {"paper": {}}
@@ -96,7 +99,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
         (run_dir / "points.json").write_text(json.dumps([p.__dict__ for p in pts], indent=1))
         echo(f"figure {f}")
         if name == "sweep":
-            line = X.sweep_line(pts)
+            line = X.sweep_line(pts, world=setup.line_fields(X.SWEEP["wind_m_s"][0], X.PATH_WIND_FROM_DEG))
         else:
             ch = T.choose_thresholds(pts)
             for k, t in ch["table"].items():
@@ -106,7 +109,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                 echo(f"{'bound ' + k:>16}: motor_on {100 * b['motor_on']:.1f}% cut {100 * b['cut']:.0f}% "
                            f"(lateral balance on the paper runs' tracks; "
                            f"{ {'thresholds': 'inside C, where ON-OFF thresholds keep them', 'thresholds_release': 'inside C from the release points', 'any': 'bank to bank'}[k]})")
-            line = T.thresholds_line(ch, cands)
+            line = T.thresholds_line(ch, cands, world=setup.line_fields(X.SWEEP["wind_m_s"][0], X.PATH_WIND_FROM_DEG))
     _copy_to_workspace(figures, work / "figures")
     echo(f"wall {time.perf_counter() - t0:.0f} s")
     return line

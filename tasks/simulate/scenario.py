@@ -13,11 +13,12 @@ meteorological (compass degrees the wind comes from).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Mapping, Sequence
 
+import yaml
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from catalog.atomic import atomic_output
@@ -27,6 +28,95 @@ from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load
 from tasks.solve.policy import policy_attrs, read_policy
 
 DEFAULT_RELEASE_RADIUS_M = 20.0
+
+
+@dataclass(frozen=True)
+class World:
+    """What the simulated drifters meet, kept apart from what the shore side knows (SPEC §9).
+
+    ``truth``: the flow they move in — ``"forecast"`` (the very forecast the policies were solved
+    for: truth = forecast, not an independent world), ``"hydro"`` (the region's 2-D shallow-water
+    run, :mod:`tasks.ingest.hydro`, with ``hydro`` settings that differ from the forecast's), or a
+    path to any file ingest reads. The wind they meet: ``wind_m_s`` from ``wind_from_deg``
+    (meteorological, compass degrees; None for either: the experiment's or the command's own), gusts of rms
+    ``wind_gust_m_s`` over ``wind_gust_tau_s``; the wind the shore knows: ``wind_forecast_m_s`` /
+    ``wind_forecast_from_deg`` (None: the true wind). ``leeway`` (fraction of the wind speed),
+    GPS noise (m rms) with its correlation time (s), the thrust's lag (s) and a compass error
+    (deg rms per drifter), the drifter's inertia (s). Everything the controller, the thresholds
+    and the tide windows use comes from the forecast side, never from here."""
+
+    truth: str = "forecast"
+    wind_m_s: float | None = None
+    wind_from_deg: float | None = None
+    wind_forecast_m_s: float | None = None
+    wind_forecast_from_deg: float | None = None
+    wind_gust_m_s: float = 0.0
+    wind_gust_tau_s: float = 60.0
+    leeway: float = 0.03
+    gps_noise_m: float = 3.0
+    gps_correlation_s: float = 0.0
+    thrust_lag_s: float = 0.0
+    heading_error_deg: float = 0.0
+    inertia_tau_s: float = 0.0
+    hydro: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_mapping(cls, d: Mapping | None, *, source: str = "scenario") -> "World":
+        """A World from a mapping (a YAML ``scenario:`` section); an unknown key or a bad value is
+        one ``ValueError`` naming it."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; known: {sorted(known)}")
+        try:
+            w = cls(**d)
+            for f in fields(cls):
+                v = getattr(w, f.name)
+                if f.name not in ("truth", "hydro") and v is not None and not (isinstance(v, (int, float)) and v >= 0):
+                    raise ValueError(f"{f.name} must be a number >= 0, got {v!r}")
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from None
+        if not isinstance(w.hydro, Mapping):
+            raise ValueError(f"{source}: hydro must be a mapping of the hydro run's settings, got {w.hydro!r}")
+        return w
+
+    @classmethod
+    def load(cls, path) -> "World":
+        """A World from a YAML file: its ``scenario:`` section, or the whole file."""
+        try:
+            raw = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"cannot read the scenario {path}: {exc} (--scenario)") from None
+        if not isinstance(raw, Mapping):
+            raise ValueError(f"scenario {path}: expected a mapping of world settings (--scenario)")
+        return cls.from_mapping(raw.get("scenario", raw), source=f"scenario {path}")
+
+    def forecast_wind(self, wind_m_s: float, wind_from_deg: float) -> tuple[float, float]:
+        """(speed m/s, from deg) of the wind the shore side knows, given the true one."""
+        speed = wind_m_s if self.wind_forecast_m_s is None else self.wind_forecast_m_s
+        frm = wind_from_deg if self.wind_forecast_from_deg is None else self.wind_forecast_from_deg
+        return float(speed), float(frm)
+
+    def wind_error(self, wind_m_s: float, wind_from_deg: float) -> tuple[float, float]:
+        """(true - forecast speed m/s, true - forecast direction deg in [-180, 180))."""
+        speed, frm = self.forecast_wind(wind_m_s, wind_from_deg)
+        return wind_m_s - speed, (wind_from_deg - frm + 180.0) % 360.0 - 180.0
+
+    def sim_fields(self) -> dict:
+        """The :class:`~tasks.simulate.sim.SimConfig` fields this world sets besides the wind's speed
+        and direction, which the caller resolves (its own default where the world leaves them)."""
+        return dict(leeway=self.leeway, gps_noise_m=self.gps_noise_m, wind_gust_m_s=self.wind_gust_m_s,
+                    wind_gust_tau_s=self.wind_gust_tau_s, gps_correlation_s=self.gps_correlation_s,
+                    thrust_lag_s=self.thrust_lag_s, heading_error_deg=self.heading_error_deg,
+                    inertia_tau_s=self.inertia_tau_s)
+
+
+def world_fields(world: World, *, truth_name: str, forecast_name: str, wind_m_s: float, wind_from_deg: float) -> str:
+    """The fields every experiment line ends with: ``truth=… forecast=… wind_error=S@DEG`` (the
+    true wind minus the one the shore knew, m/s and degrees)."""
+    ds, dd = world.wind_error(wind_m_s, wind_from_deg)
+    return f"truth={truth_name} forecast={forecast_name} wind_error={ds:g}@{dd:g}"
 
 
 @dataclass(frozen=True)
@@ -115,11 +205,14 @@ def day_policy_files(policy_dir, region_id: str, variant: str, resolution: float
 
 def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapping[str, str], truth_path, out, *,
             hours: float, start: datetime | None = None, point=None, radius_m: float | None = None,
-            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0) -> dict:
+            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0,
+            world: World | None = None) -> dict:
     """``driftnav simulate``'s run: sign the day's policies (variant -> netCDF paths), read the
     truth, release the fleet (default: mid-channel upstream of the lanes) at ``start`` (default:
     the first policy window), fly it for ``hours``, and write ``out/tracks.parquet``,
-    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. Returns the summary dict."""
+    ``out/summary.json`` and the logs ``out/logs/<drifter>/``; ``world``: GPS, gusts, thrust lag,
+    compass error, inertia of the drifters (:class:`World`; its wind and truth are the caller's to
+    resolve). Returns the summary dict."""
     datasets = {v: [read_policy(p) for p in fs] for v, fs in policy_paths.items()}
     every = [policy_attrs(ds) for dss in datasets.values() for ds in dss]
     t0 = start or min(w[0] for a in every for w in a.windows)
@@ -128,7 +221,8 @@ def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapp
     signed = sign(datasets, created=created, expires=expires)
     flow = truth(truth_path, region)
     conf = SimConfig(start=t0, hours=hours, drifters=len(assignment), release=(rx, ry), release_radius_m=rr,
-                     wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed)
+                     wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed,
+                     **(world or World()).sim_fields())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)

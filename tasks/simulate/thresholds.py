@@ -103,11 +103,12 @@ def _bound_fields(choice: dict) -> str:
                                                                   ("any_controller_cut", "any")) if n in b)
 
 
-def thresholds_line(choice: dict, candidates: dict) -> str:
+def thresholds_line(choice: dict, candidates: dict, world: str = "") -> str:
     """The experiment's last line; ``bound_cut`` / ``release_bound_cut`` / ``any_controller_cut``:
     the cut the motor-time bounds on the paper runs' tracks would give inside C / inside C from
-    the releases / bank to bank (:func:`choose_thresholds`)."""
-    return _thresholds_line(choice, candidates) + _bound_fields(choice)
+    the releases / bank to bank (:func:`choose_thresholds`); ``world``: the scenario's fields
+    (:func:`tasks.simulate.scenario.world_fields`)."""
+    return _thresholds_line(choice, candidates) + _bound_fields(choice) + (f" {world}" if world else "")
 
 
 def _thresholds_line(choice: dict, candidates: dict) -> str:
