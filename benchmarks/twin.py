@@ -28,7 +28,7 @@ line: ``analysis_rmse_ratio=R1 next_day_rmse_ratio=R2 heldout_rmse_ratio=R3 appl
 
     .venv/bin/python benchmarks/twin.py [--quick] [--truth synthetic|hydro] [--wind SPEED@FROM_DEG]
         [--timing-error MIN] [--wind-forecast SPEED@FROM_DEG] [--seed 0] [--standin] [--workspace DIR]
-        [--cache DIR]
+        [--cache DIR] [--logs DIR]
 """
 
 from __future__ import annotations
@@ -73,19 +73,20 @@ def scores(region, grid, water, times, fc, truth, an_uv, vel, date):
     return {"cells": int(m.sum()), "rmse_forecast_ms": rf, "rmse_analysis_ms": ra, "ratio": ra / rf}
 
 
-def hydro_truth(region, date, *, tide_lag_min, wind, out_dir, quick):
-    """(path, u, v) of an ANUGA run of the region for ``date`` on the model grid (raises with
-    one line when the hydro model is not available)."""
+def hydro_truth(region, date, *, tide_lag_min, discharge_scale, out_dir, quick):
+    """Path of an ANUGA run of the region for local day ``date`` (``tasks.ingest.hydro.run``,
+    cached by its inputs; the tide ``tide_lag_min`` late, discharge x ``discharge_scale``, no wind
+    on the water: the wind acts on the drifters). Exits with one line when the hydro model is
+    not in this tree."""
     try:
-        from tasks.ingest.hydro.run import run_region
+        from tasks.ingest.hydro.run import run_region  # ANUGA: only for --truth hydro
     except ImportError:
         raise SystemExit("--truth hydro: the ANUGA truth (tasks.ingest.hydro, `driftnav hydro run`) is not "
                          "available in this tree; use --truth synthetic") from None
-    kw = {"tide_lag": tide_lag_min, "wind": wind}
+    kw = {"tide_lag_min": tide_lag_min, "discharge_scale": discharge_scale, "wind": None}
     if quick:
         kw["mesh_m"] = 40.0
-    res = run_region(region, date, out_dir=out_dir, **kw)
-    return res["path"]
+    return run_region(region, date, out_dir=out_dir, **kw)["path"]
 
 
 def main(argv=None) -> int:
@@ -101,6 +102,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--standin", action="store_true", help="stand-in tracks instead of tasks.simulate.sim")
     ap.add_argument("--workspace", default=None, help="work folder (default: a new temporary folder)")
+    ap.add_argument("--logs", default=None, help="drifter logs of an earlier run with the same --truth/--wind/"
+                                                 "--timing-error/--seed (its workspace's logs/): re-run only the shore side")
     ap.add_argument("--cache", default=None, help="folder for the forecast and the solved policies, reusable "
                                                   "across runs (default: the workspace)")
     args = ap.parse_args(argv)
@@ -125,8 +128,8 @@ def main(argv=None) -> int:
     fc1 = obtain_forecast(region_path, DATE1, None, str(cache / "cache"))["path"]
     grid, water, times, fc, truth = twin.flows(region, DATE1, spec, day=0)
     if args.truth == "hydro":
-        truth_path = hydro_truth(region, DATE1, tide_lag_min=args.timing_error, wind=None, out_dir=cache / "hydro",
-                                 quick=args.quick)
+        truth_path = hydro_truth(region, DATE1, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[0],
+                                 out_dir=cache, quick=args.quick)
         truth = twin.truth_file_flow(truth_path, region, times)
     else:
         truth_path = write_cf_grid(ws / "truth_day1.nc", grid, times, truth[0], truth[1],
@@ -135,7 +138,12 @@ def main(argv=None) -> int:
     timings["truth"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    if args.standin:
+    if args.logs:
+        log_dir = Path(args.logs)
+        if not log_dir.is_dir():
+            ap.error(f"--logs {args.logs!r} is not a folder of drifter logs")
+        sim_summary = [{"source": f"logs of an earlier run: {log_dir}"}]
+    elif args.standin:
         logs = twin.standin_logs(grid, water, times, truth[0], truth[1], start=start + timedelta(hours=1),
                                  hours=22.0, drifters=cfg["batches"] * cfg["drifters"],
                                  release=default_release(region, grid), release_every_s=22 * 3600 / (cfg["batches"] * cfg["drifters"]),
@@ -195,7 +203,8 @@ def main(argv=None) -> int:
     _, _, uc2, vc2 = read_forecast_arrays(fb["path"], region)
     times2_s = times2.astype("datetime64[s]").astype(np.int64)
     if args.truth == "hydro":
-        p2 = hydro_truth(region, DATE2, tide_lag_min=args.timing_error, wind=None, out_dir=cache / "hydro", quick=args.quick)
+        p2 = hydro_truth(region, DATE2, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[1],
+                         out_dir=cache, quick=args.quick)
         truth2 = twin.truth_file_flow(p2, region, times2_s)
     else:
         _, _, _, _, truth2 = twin.flows(region, DATE2, spec, day=1)

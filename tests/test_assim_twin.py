@@ -1,5 +1,7 @@
 """A small twin experiment with the real simulator and controller (the benchmark's recipe on the
-stylised fork at 20 m): the analysis beats the forecast against the truth near the drifters,
+stylised fork at 20 m): the truth is another model (friction over a shoaling bed, another split,
+the tide 20 min late) and the drifters feel a 3 m/s wind the shore knows only roughly. The
+analysis beats the forecast against the truth near the drifters, its held-out verdict agrees,
 keeping the actuated fixes is worse, and the velocity errors are calibrated."""
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ DATE = "2026-06-03"
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
+    from tasks.assimilate.analysis import AnalysisSettings
     from tasks.assimilate.feedback import write_cf_grid
-    from tasks.assimilate.pipeline import assimilate_day
+    from tasks.assimilate.pipeline import AssimilateSettings, assimilate_day
+    from tasks.assimilate.windage import WindForecast
     from tasks.ingest import synthetic
     from tasks.ingest.tides import day_window
 
@@ -27,22 +31,26 @@ def run(tmp_path_factory):
     text = stylised_region_path().read_text().replace("model_resolution_m: 10.0", "model_resolution_m: 20.0")
     cfg.write_text(text.replace("layers_path: ", f"layers_path: {stylised_region_path().parent}/"))
     region = RegionConfig.load(cfg)
-    spec = twin.TruthSpec(perturbation=0.1)
+    spec = twin.TruthSpec(tide_lag_min=20.0)
     fc = synthetic.write_forecast(region, DATE, tmp / "forecast.nc")
     grid, water, times, f, truth = twin.flows(region, DATE, spec)
     truth_path = write_cf_grid(tmp / "truth.nc", grid, times, *truth, attrs={"title": "truth"})
     policies = twin.build_policies(cfg, fc, tmp, DATE, resolution=20.0, n_phases=2, variant="west")
     start, _ = day_window(DATE, region.timezone)
     log_dir, summaries = twin.sim_logs(region, truth_path, policies, tmp, batches=3, drifters=3, hours=1.0,
-                                       seed=3, start=start + timedelta(hours=8), span_h=6.0)
+                                       seed=3, start=start + timedelta(hours=8), span_h=6.0, wind_m_s=3.0, wind_from_deg=270.0)
+    settings = AssimilateSettings(analysis=AnalysisSettings(wind=WindForecast(2.4, 290.0)))
     res = assimilate_day(region_path=str(cfg), date=DATE, catalog_root=tmp / "cat", out_dir=tmp / "out",
-                         forecast_path=fc, logs=[log_dir], now="2026-06-05T00:00:00Z")
+                         forecast_path=fc, logs=[log_dir], now="2026-06-05T00:00:00Z", settings=settings)
     return {"region": region, "grid": grid, "water": water, "times": times, "fc": f, "truth": truth, "res": res,
             "log_dir": log_dir, "tmp": tmp, "summaries": summaries}
 
 
 def test_analysis_beats_the_forecast_near_the_drifters(run):
+    import json
+
     from catalog import Catalog
+    from tasks.assimilate import gate
     from tasks.assimilate.analysis import corrected
     from tasks.assimilate.feedback import read_correction
 
@@ -50,19 +58,29 @@ def test_analysis_beats_the_forecast_near_the_drifters(run):
     assert r["passive"]["actuated"] > 0  # the real controller did actuate
     vel = Catalog(run["tmp"] / "cat").sql("SELECT * FROM velocities")
     corr = read_correction(r["analysis_path"])
-    ua, va, _ = corrected(*run["fc"], corr["chi"], corr["ref_u"], corr["ref_v"], run["grid"])
+    info = json.loads(corr["attrs"]["assimilation"])
+    tt = (run["times"] * 1_000_000_000).astype("datetime64[ns]")
+    ua, va, _ = corrected(*run["fc"], corr["chi"], corr["ref_u"], corr["ref_v"], run["grid"], times=tt,
+                          time_shift_s=info["time_shift_s"])
     m = twin.near_obs_mask(run["grid"], run["water"], vel["x"], vel["y"])
     P = lambda uv: twin.phase_fields(uv[0], uv[1], run["times"], run["region"], DATE)  # noqa: E731
     f, t, a = P(run["fc"]), P(run["truth"]), P((ua, va))
     ratio = twin.rmse(*a, *t, m) / twin.rmse(*f, *t, m)
-    assert ratio < 0.75
+    assert ratio < 0.9
+    # the gate, which never sees the truth, agrees: held-out drifters are better off too
+    assert info["heldout"]["ratio"] < 0.95 and gate.decide(r["analysis_path"]).applied
+    # the leeway was taken for wind, not water: 3 % of 3 m/s from the west is +0.09 m/s east
+    push = np.array([info["leeway"]["alpha"] * w for w in info["leeway"]["wind_forecast"]]) + \
+        [info["leeway"]["delta_e_ms"], info["leeway"]["delta_n_ms"]]
+    assert push[0] == pytest.approx(0.09, abs=0.03) and abs(push[1]) < 0.03
     calib = twin.velocity_calibration(vel, *run["truth"], run["times"], run["grid"], run["water"])
     assert 0.6 < calib["within_1sigma"] < 0.76
 
 
 def test_keeping_actuated_fixes_is_worse(run):
-    from tasks.assimilate.analysis import analyse, corrected
+    from tasks.assimilate.analysis import AnalysisSettings, analyse, corrected
     from tasks.assimilate.feedback import read_forecast_arrays
+    from tasks.assimilate.windage import WindForecast
     from tasks.assimilate.parse import parse_logs
     from tasks.assimilate.passive import passive_velocities, superobs
     from tasks.assimilate.pipeline import log_files
@@ -80,6 +98,7 @@ def test_keeping_actuated_fixes_is_worse(run):
     t = P(run["truth"])
     errs = []
     for vel in (stripped, kept):
-        an = analyse(ub, vb, ft, g, superobs(vel))
-        errs.append(twin.rmse(*P(corrected(ub, vb, an.chi, an.ref_u, an.ref_v, g)[:2]), *t, m))
+        an = analyse(ub, vb, ft, g, superobs(vel), settings=AnalysisSettings(folds=0, wind=WindForecast(2.4, 290.0)))
+        errs.append(twin.rmse(*P(corrected(ub, vb, an.chi, an.ref_u, an.ref_v, g, times=ft, time_shift_s=an.time_shift_s)[:2]),
+                              *t, m))
     assert errs[1] > 1.2 * errs[0]
