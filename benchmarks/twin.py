@@ -60,7 +60,7 @@ from tasks.ingest.region import RegionConfig, default_region_path, region_grid  
 from tasks.ingest.stage import obtain_forecast  # noqa: E402
 from tasks.ingest.tides import day_window  # noqa: E402
 from tasks.simulate import twin  # noqa: E402
-from tasks.simulate.sim import default_release  # noqa: E402
+from tasks.simulate.sim import SimConfig, default_release  # noqa: E402
 
 DATE1, DATE2 = "2026-06-03", "2026-06-04"
 
@@ -236,10 +236,13 @@ def main(argv=None) -> int:
               f"{ho['drifters_better']}/{ho['drifters']} drifters better")
     tu = info.get("tuned", {})
     lw = info.get("leeway", {})
+    wf = lw.get("wind_forecast", [0.0, 0.0])
+    push = (lw.get("alpha", 0) * wf[0] + lw.get("delta_e_ms", 0), lw.get("alpha", 0) * wf[1] + lw.get("delta_n_ms", 0))
+    true_push = SimConfig.leeway * wind_true.at([0.0])[0]  # the simulator's leeway (its default)
     print(f"maximum likelihood: time shift {tu.get('time_shift_s', 0) / 60:+.0f} min, length {tu.get('length_m', 0):g} m, "
           f"sigma_u {tu.get('sigma_u_ms', 0):g} m/s, sigma_repr {tu.get('sigma_repr_ms', 0):g} m/s; leeway alpha "
           f"{lw.get('alpha', 0):.4f}, delta ({lw.get('delta_e_ms', 0):+.4f}, {lw.get('delta_n_ms', 0):+.4f}) m/s "
-          f"(true push {0.03 * wind_true.speed_m_s:.3f} m/s)")
+          f"-> push ({push[0]:+.4f}, {push[1]:+.4f}) m/s east/north, true ({true_push[0]:+.4f}, {true_push[1]:+.4f})")
     print(f"velocity error estimate: n {calib['n']}, rmse {calib['rmse_ms']:.3f} m/s, median sigma {calib['median_sigma_ms']:.3f} m/s, "
           f"within 1 sigma {100 * calib['within_1sigma']:.1f} %, within 2 sigma {100 * calib['within_2sigma']:.1f} %")
     print(f"bank values (m2/s per unit flow scale): background {info.get('bank_values_background')} -> "

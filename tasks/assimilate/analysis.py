@@ -74,9 +74,9 @@ class AnalysisSettings:
     tune: bool = True
     time_shift_min: float = 0.0
     shift_grid_min: tuple = (-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0)
-    length_grid_m: tuple = (300.0, 600.0, 1200.0, 2400.0, 4800.0)
-    sigma_u_grid_ms: tuple = (0.025, 0.05, 0.1, 0.2, 0.4)
-    sigma_repr_grid_ms: tuple = (0.005, 0.01, 0.02, 0.04, 0.08)
+    length_grid_m: tuple = (300.0, 600.0, 1200.0, 2400.0, 4800.0, 9600.0)
+    sigma_u_grid_ms: tuple = (0.0125, 0.025, 0.05, 0.1, 0.2, 0.4)
+    sigma_repr_grid_ms: tuple = (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)
     folds: int = 5
     heldout_block_s: float = 300.0
 
@@ -426,6 +426,11 @@ class _Problem:
                 consider(best["shift_s"], base[:k] + [val] + base[k + 1:])
         for sh in shifts:
             consider(sh, best["hyper"])
+        if len(shifts) > 1:  # refine between the grid's steps around the best shift
+            step = float(np.min(np.diff(sorted(shifts))))
+            for sh in (best["shift_s"] - step / 2, best["shift_s"] + step / 2):
+                if min(shifts) <= sh <= max(shifts):
+                    consider(sh, best["hyper"])
         return best
 
 
