@@ -90,3 +90,24 @@ def test_error_estimates_are_calibrated_against_monte_carlo():
     zs = np.abs((so["u"].to_numpy() - (0.5 + 20 * np.cos(tso / 300) / 300)) / so["u_err"].to_numpy())
     assert 0.62 < np.mean(zs < 1) < 0.74 and len(so) > 1000
     assert so["u_err"].median() < v["u_err"].median() / 5
+
+
+def test_guard_follows_the_hulls_velocity_decay():
+    """After the motors stop at 0.8 m/s the hull's speed through the water decays as
+    0.8 e^(-t / 3 s) (positions integrated in closed form) over a 0.4 m/s current: with the
+    decay model (tau 3 s, tolerance 0.02 m/s) every velocity kept is within the tolerance of the
+    current, and the guard is 3 ln(40) = 11.1 s; a model that assumes a quicker hull (tau 1 s)
+    keeps fixes that still carry the thrust."""
+    n, t_stop, a, tau = 150, 60.0, 0.8, 3.0
+    t = 2.0 * np.arange(n)
+    mode = np.where((t >= 40.0) & (t < t_stop), "actuate", "drift").astype(object)
+    rel = np.where(t >= t_stop, a * tau * (1 - np.exp(-(t - t_stop) / tau)), 0.0) + a * np.clip(t - 40.0, 0, t_stop - 40.0)
+    f = frame(629000 + 0.4 * t + rel, 4233000 + 0 * t, t=t, mode=mode).assign(thrust=np.where(mode == "actuate", a, 0.0))
+    good = passive_velocities(f, settings=PassiveSettings(inertia_tau_s=tau, guard_tolerance_ms=0.02))
+    after = good.velocities[good.velocities["time"] > pd.Timestamp("2026-06-03T17:01:00Z")]
+    assert len(after) > 30 and np.abs(after["u"] - 0.4).max() <= 0.02
+    guard_s = tau * np.log(a / 0.02)
+    # the last motor fix is at 58 s; drift fixes up to 58 + 11.07 s are guarded: 60 .. 68 s
+    assert good.report["guard"] == int(np.floor(guard_s / 2.0))
+    quick = passive_velocities(f, settings=PassiveSettings(inertia_tau_s=1.0, guard_tolerance_ms=0.02))
+    assert np.abs(quick.velocities["u"] - 0.4).max() > 0.05

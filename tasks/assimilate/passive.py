@@ -1,8 +1,12 @@
 """Passive segments of GPS tracks -> velocity observations of the water, with error estimates.
 
 Only drift-mode fixes measure the water (SPEC §7, the paper's §IV): fixes in ``actuate`` or
-``failsafe`` mode are dropped, and so are the fixes within ``guard_s`` after the motors stop
-(the hull still carries the thrust's momentum). A segment is a run of consecutive usable fixes
+``failsafe`` mode are dropped, and so are the fixes of the guard after the motors stop (the hull
+still carries the thrust's momentum). The guard follows a model of that decay rather than a
+fixed time: the motors run on for ``thrust_lag_s`` after the command, then the hull's speed
+through the water relaxes as a e^(-t / tau) (first-order drag, tau = ``inertia_tau_s``, a the
+thrust of the last motor fix), so the guard is lag + tau ln(a / tol): the first fix kept moves
+at most ``guard_tolerance_ms`` against the water. ``guard_s`` set instead fixes it. A segment is a run of consecutive usable fixes
 of one series (drifter, boot): it ends at a gap longer than ``max_gap_s``, at a fix that QC
 did not pass, and at any non-drift fix.
 
@@ -41,12 +45,18 @@ USABLE_FLAGS = (1, 2)  # QARTOD pass, not evaluated
 
 @dataclass(frozen=True)
 class PassiveSettings:
-    """``guard_s``: seconds dropped after the motors stop; ``max_gap_s``: a longer gap between
-    fixes ends a segment; ``min_fixes``: a segment needs at least 4 fixes for one velocity;
+    """``guard_s``: seconds dropped after the motors stop (None: the decay model of the module
+    docstring with ``inertia_tau_s`` s, ``thrust_lag_s`` s, ``guard_tolerance_ms`` m/s and
+    ``default_thrust_ms`` where a fix has no thrust); ``max_gap_s``: a longer gap between fixes
+    ends a segment; ``min_fixes``: a segment needs at least 4 fixes for one velocity;
     ``default_sigma_m``: GPS sigma per axis when a series is too short to estimate it;
     ``sigma_model_ms``: velocity error the fixes cannot show (added in quadrature)."""
 
-    guard_s: float = 10.0
+    guard_s: float | None = None
+    inertia_tau_s: float = 2.0
+    thrust_lag_s: float = 0.0
+    guard_tolerance_ms: float = 0.02
+    default_thrust_ms: float = 1.0
     max_gap_s: float = 5.0
     min_fixes: int = 4
     default_sigma_m: float = 3.0
@@ -125,7 +135,7 @@ def passive_velocities(fixes: pd.DataFrame, *, settings: PassiveSettings | None 
     last_motor = np.maximum.accumulate(last_motor)
     has_motor = last_motor >= series_start
     since = np.where(has_motor, t - t[np.maximum(last_motor, 0)], np.inf)
-    guard = drift & (since <= s.guard_s)
+    guard = drift & (since <= guard_seconds(fixes, np.maximum(last_motor, 0), s))
     good_qc = np.isin(flag, USABLE_FLAGS) & np.isfinite(x) & np.isfinite(y)
     usable = drift & ~guard & good_qc
     report["actuated"] = int(np.count_nonzero(mode == "actuate"))
@@ -199,6 +209,19 @@ def passive_velocities(fixes: pd.DataFrame, *, settings: PassiveSettings | None 
             report["per_drifter"][str(d)] = {"fixes": int(r["fixes"]), "usable": int(r["usable"]),
                                              "not_drift": int(r["not_drift"]), "velocities": int(nv.get(d, 0))}
     return Passive(vel, segs, report)
+
+
+def guard_seconds(fixes: pd.DataFrame, last_motor: np.ndarray, s: PassiveSettings) -> np.ndarray:
+    """Guard (s) after the motor fix ``last_motor[i]`` for every fix i: ``guard_s`` if set, else
+    thrust_lag + tau ln(a / tol) with a the thrust (m/s) logged at that motor fix (the hull's
+    speed through the water decays from a to tol in that time; 0 beyond the lag if a <= tol)."""
+    if s.guard_s is not None:
+        return np.full(len(last_motor), float(s.guard_s))
+    thrust = fixes["thrust"].to_numpy(dtype=float) if "thrust" in fixes else np.full(len(fixes), np.nan)
+    a = thrust[last_motor] if len(last_motor) else np.zeros(0)
+    a = np.where(np.isfinite(a) & (a > 0), a, s.default_thrust_ms)
+    tol = max(s.guard_tolerance_ms, 1e-6)
+    return s.thrust_lag_s + s.inertia_tau_s * np.log(np.maximum(a, tol) / tol)
 
 
 def _phase_of(times: pd.DatetimeIndex, phases):
