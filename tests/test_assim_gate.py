@@ -187,3 +187,11 @@ def test_gate_rules():
     assert not gate.decide_scores({**base, "ratio": 0.97, "rms_analysis_ms": 0.0388}).applied
     assert not gate.decide_scores({**base, "drifters_better": 4}).applied
     assert "no held-out" in gate.decide_scores({"folds": 0, "reason": "no observation"}).reason
+
+
+def test_drifters_released_together_are_held_out_together():
+    t = np.array([0, 0, 0, 3000, 3100, 7200, 7200, 7300], dtype=np.int64) * 1_000_000_000
+    ids = np.array(["a", "b", "c", "d", "e", "f", "g", "h"])
+    obs_ns = np.concatenate([t, t + 60_000_000_000])  # each drifter seen twice
+    drifters = np.concatenate([ids, ids])
+    assert A.release_groups(drifters, obs_ns, 600.0) == [["a", "b", "c"], ["d", "e"], ["f", "g", "h"]]

@@ -434,11 +434,28 @@ class _Problem:
         return best
 
 
-def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0) -> dict:
-    """Held-out innovations, k-fold by drifter: the drifters are dealt into k folds; for each
-    fold the analysis (its maximum-likelihood tuning included) is fitted on the other folds only
-    and predicts this fold's observations; the forecast's innovations at the same observations
-    are the baseline. A drifter is never scored by a fit that used any of its observations.
+def release_groups(drifters: np.ndarray, obs_ns: np.ndarray, gap_s: float = 600.0) -> list[list[str]]:
+    """Drifters released together (first observations less than ``gap_s`` apart, chained),
+    in order of their first observation: they travel as a cluster, so one of them predicts
+    another too well to count as held out."""
+    first = pd.Series(obs_ns).groupby(np.asarray(drifters)).min().sort_values()
+    groups: list[list[str]] = []
+    last = None
+    for d, t0 in first.items():
+        if last is None or (t0 - last) / 1e9 > gap_s:
+            groups.append([])
+        groups[-1].append(str(d))
+        last = t0
+    return groups
+
+
+def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0, release_gap_s: float = 600.0) -> dict:
+    """Held-out innovations, k-fold by drifter: the drifters are dealt into k folds, drifters
+    released together (:func:`release_groups`) always into the same fold; for each fold the
+    analysis (its maximum-likelihood tuning included) is fitted on the other folds only and
+    predicts this fold's observations; the forecast's innovations at the same observations are
+    the baseline. A drifter is never scored by a fit that used any of its observations, nor any
+    of its release companions'.
 
     Innovations are compared as along-track means over ``block_s`` seconds per drifter: the
     observation noise (the same for both) averages down there while a flow error, correlated
@@ -446,10 +463,13 @@ def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0) -> dict:
     Returns rms (m/s, over u and v components) of both, their ratio, per-drifter rms, folds."""
     drifters = problem.drifters
     ids = sorted(set(drifters.tolist())) if drifters is not None else []
-    k = min(int(folds), len(ids))
+    groups = release_groups(drifters, problem.obs_ns, release_gap_s) if ids else []
+    if len(groups) < 2:  # all released together: hold out single drifters
+        groups = [[d] for d in ids]
+    k = min(int(folds), len(groups))
     if k < 2:
         return {"folds": 0, "drifters": len(ids), "reason": f"{len(ids)} drifter(s) with observations: no drifter to hold out"}
-    fold_of = {d: i % k for i, d in enumerate(ids)}
+    fold_of = {d: i % k for i, grp in enumerate(groups) for d in grp}
     fold = np.array([fold_of[d] for d in drifters])
     res_a = np.full(2 * problem.n, np.nan)
     res_f = np.full(2 * problem.n, np.nan)
@@ -483,7 +503,8 @@ def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0) -> dict:
                                "rms_forecast_ms": float(np.sqrt(np.mean(bf[m] ** 2))), "blocks": int(m.sum() // 2)}
     ra, rf = float(np.sqrt(np.mean(ba ** 2))), float(np.sqrt(np.mean(bf ** 2)))
     better = sum(1 for v in per_drifter.values() if v["rms_analysis_ms"] < v["rms_forecast_ms"])
-    return {"folds": k, "drifters": len(ids), "n_obs": int(problem.n), "block_s": float(block_s), "blocks": ng,
+    return {"folds": k, "drifters": len(ids), "release_groups": len(groups), "n_obs": int(problem.n),
+            "block_s": float(block_s), "blocks": ng,
             "rms_analysis_ms": ra, "rms_forecast_ms": rf, "ratio": ra / rf if rf > 0 else float("inf"),
             "drifters_better": better,
             "rms_analysis_superobs_ms": float(np.sqrt(np.mean(res_a ** 2))),
