@@ -69,3 +69,18 @@ def test_fork_truth_carries_the_shares_and_the_tide_lag():
     q = synthetic.discharge(s, times - 1800.0)
     ratio = u[:, water][:, 100] / q
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)  # the whole field follows Q(t - 30 min)
+
+
+def test_a_truth_file_is_read_back_onto_the_model_grid(tmp_path):
+    """Any file ingest reads can be the twin's truth: a written truth comes back on the model
+    grid at the forecast's times (between the file's steps: linear in time)."""
+    from tasks.assimilate.feedback import write_cf_grid
+
+    region = RegionConfig.load(stylised_region_path())
+    region = replace(region, synthetic=replace(region.synthetic, model_resolution_m=20.0))
+    grid, water, times, u, v = twin.synthetic_truth(region, "2026-06-03", twin.TruthSpec())
+    path = write_cf_grid(tmp_path / "truth.nc", grid, times, u, v, attrs={"title": "truth"})
+    half = times[:-1] + 1800
+    uu, vv = twin.truth_file_flow(path, region, half)
+    np.testing.assert_allclose(uu[:, water], 0.5 * (u[:-1] + u[1:])[:, water], atol=1e-5)  # float32 file
+    np.testing.assert_allclose(vv[:, water], 0.5 * (v[:-1] + v[1:])[:, water], atol=1e-5)
