@@ -133,7 +133,7 @@ def test_kfold_never_scores_a_drifter_it_fitted(setup):
     Wm, _ = A.point_weights(grid, water_b, obs["x"].to_numpy(), obs["y"].to_numpy())
     meas2 = np.concatenate([obs["u_err"], obs["v_err"]]).astype(float) ** 2
     prob = Recording(*fc, tt, basis, Wm, ot, obs["u"].to_numpy(), obs["v"].to_numpy(), meas2,
-                     obs["drifter"].to_numpy(), st, np.zeros(len(basis.banks)), 100.0)
+                     obs["drifter"].to_numpy(), st, 100.0)
     ho = A.kfold_scores(prob, 4)
     assert ho["folds"] == 4 and len(seen) == 4
     for f, used in zip(ho["per_fold"], seen):

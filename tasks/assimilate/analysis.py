@@ -28,6 +28,14 @@ s(t) = <u_b(t), u_ref> / <u_ref, u_ref>, u_ref = the background at its strongest
 analysis at every forecast step (and so at each tide phase) is u_b(t) + s(t) curl chi, and the
 next day's forecast is corrected with its own s(t) against the same u_ref.
 
+What the drifters measure that is not water, and what the forecast gets wrong in time: the
+leeway l = alpha W_f + delta (:mod:`tasks.assimilate.windage`, W_f the shore's wind forecast) is
+three more unknowns of the same solve; a tide timing error (no chi represents it: it is in
+quadrature with s(t)) is a shift Δ of the background, u_b(t - Δ). Δ and the prior's length,
+velocity std and representativeness error are chosen by maximum (type-II) likelihood of the
+data, from the same sparse factorisations. :func:`kfold_scores` scores the analysis on drifters
+it did not fit (k-fold by drifter), the input of the quality gate (:mod:`tasks.assimilate.gate`).
+
 Units: metres (region CRS), m/s, seconds, UTC; arrays ``[iy, ix]`` with y up, corners
 ``[J, I]`` at (x0 + I dx, y0 + J dy).
 """
@@ -289,7 +297,7 @@ class _Problem:
     (rows u then v), the flow operator and innovation per time shift, the leeway columns, and
     per prior length the Matérn operator, its log-determinant and its unit variance."""
 
-    def __init__(self, u_b, v_b, times, basis, Wm, obs_ns, uo, vo, meas2, drifters, settings, c_bg, F):
+    def __init__(self, u_b, v_b, times, basis, Wm, obs_ns, uo, vo, meas2, drifters, settings, F):
         self.u_b, self.v_b, self.basis, self.s = u_b, v_b, basis, settings
         self.t_ns = np.asarray(times).astype("datetime64[ns]").astype(np.int64)
         self.ref_u, self.ref_v = reference_flow(u_b, v_b)
@@ -530,7 +538,6 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
     basis = basis or build_basis(water, grid)
     ref_u, ref_v = reference_flow(u_b, v_b)
     scale_f = flow_scale(u_b, v_b, ref_u, ref_v)
-    nc = basis.corner_shape[0] * basis.corner_shape[1]
     info: dict = {"n_obs_given": int(len(obs)), "settings": _settings_dict(s)}
 
     # background bank values: least-squares fit of u_ref on the potential-flow basis
@@ -569,11 +576,10 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
     meas2 = np.concatenate([o["u_err"].to_numpy(), o["v_err"].to_numpy()]).astype(float) ** 2
     drifters = o["drifter"].astype(str).to_numpy() if "drifter" in o else None
     prob = _Problem(u_b, v_b, times, basis, Wm[np.flatnonzero(good)], ot[good].astype(np.int64),
-                    o["u"].to_numpy(dtype=float), o["v"].to_numpy(dtype=float), meas2, drifters, s, c_bg, F)
+                    o["u"].to_numpy(dtype=float), o["v"].to_numpy(dtype=float), meas2, drifters, s, F)
     best = prob.tuned_fit(np.arange(n_used))
     chi = best["chi"]
     beta = best["beta"]
-    H, d = prob.operator(best["shift_s"])
     resid_a = prob.predict(best, np.arange(n_used))
     info.update({
         "beta": {str(b): float(x) for b, x in zip(basis.banks, beta)},
