@@ -222,7 +222,8 @@ def main(argv=None):
         rows.append((label, med, best, len(df)))
 
     s("search: kind + drifter + one day", kind="deployment", drifter=17, time=(day2, day2 + pd.Timedelta(days=1)))
-    s("search: bbox (native) + week", bbox=(X0 + 5000, Y0 + 5000, X0 + 6000, Y0 + 6000), time=(week[0], week[1]))
+    s("search: bbox (native) + week", bbox=(X0 + 5000, Y0 + 5000, X0 + 6000, Y0 + 6000), bbox_crs="native",
+      time=(week[0], week[1]))
     s("search: kind=policy, tide phase", kind="policy", tide_phase="ebb-1", limit=1000)
 
     med, best, checks = timed(lambda: assets_cat.verify_all(), max(1, args.runs // 2))

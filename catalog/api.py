@@ -4,7 +4,8 @@
 The default catalog is ``$DRIFTNAV_CATALOG`` (a path or an fsspec URL), else
 ``./driftnav-data/catalog``; one :class:`~catalog.core.Catalog` per root is kept for the process
 (it holds no open connection, only the root's store and index settings). Units as in
-:class:`~catalog.core.Catalog`: times UTC, ``bbox`` metres of the region CRS.
+:class:`~catalog.core.Catalog`: times UTC, ``search``'s ``bbox`` lon/lat degrees (``bbox_crs="native"``:
+metres of the region CRS).
 """
 
 from __future__ import annotations
@@ -27,9 +28,12 @@ def get_catalog(root=None) -> Catalog:
     return _CATALOGS[key]
 
 
-def search(kind=None, time=None, bbox=None, region=None, drifter=None, **filters) -> pd.DataFrame:
-    """:meth:`Catalog.search` on the default catalog."""
-    return get_catalog().search(kind=kind, time=time, bbox=bbox, region=region, drifter=drifter, **filters)
+def search(kind=None, time=None, bbox=None, region=None, drifter=None, bbox_crs: str = "lonlat",
+           **filters) -> pd.DataFrame:
+    """:meth:`Catalog.search` on the default catalog: ``bbox`` in lon/lat degrees, or metres of
+    the region CRS with ``bbox_crs="native"``."""
+    return get_catalog().search(kind=kind, time=time, bbox=bbox, region=region, drifter=drifter,
+                                bbox_crs=bbox_crs, **filters)
 
 
 def open(asset_id: str):  # noqa: A001 - the contract's name

@@ -77,6 +77,29 @@ def check_bbox(bbox, name: str = "bbox") -> tuple[float, float, float, float] | 
     return b
 
 
+def parse_bbox(text: str, name: str = "--bbox") -> tuple[float, float, float, float]:
+    """``"XMIN,YMIN,XMAX,YMAX"`` (commas, spaces allowed) as four numbers, checked by :func:`check_bbox`."""
+    parts = [p for p in str(text).replace(" ", ",").split(",") if p]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 4:
+        raise ValueError(f"{name}: expected XMIN,YMIN,XMAX,YMAX (4 numbers, e.g. {name}=-121.53,38.23,-121.50,38.25), "
+                         f"got {text!r}")
+    return check_bbox(vals, name)
+
+
+def check_lonlat(bbox, name: str = "bbox") -> tuple[float, float, float, float]:
+    """``bbox`` as degrees (lon in [-180, 180], lat in [-90, 90]); a box in metres fails here with
+    a message naming ``bbox_crs="native"`` instead of silently finding nothing."""
+    x0, y0, x1, y1 = bbox
+    if not (-180 <= x0 <= 180 and -180 <= x1 <= 180 and -90 <= y0 <= 90 and -90 <= y1 <= 90):
+        raise ValueError(f"{name} {tuple(bbox)!r} is not lon/lat degrees (lon -180..180, lat -90..90); "
+                         "for metres of the region CRS pass bbox_crs='native' (CLI: --bbox-crs native)")
+    return bbox
+
+
 @functools.lru_cache(maxsize=32)
 def normalise_crs(crs: str) -> str:
     """``"EPSG:nnnn"`` when the CRS has an EPSG code, else its string form."""

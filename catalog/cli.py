@@ -5,10 +5,10 @@ A typer ``app``; ``flows/cli.py`` mounts it as ``driftnav catalog``. The catalog
 ``--catalog`` (accepted before the subcommand and on every subcommand; the latter wins), else env
 ``DRIFTNAV_CATALOG``, else ``./driftnav-data/catalog``. Times print in UTC.
 
-Errors are one line on stderr naming the cause and the flag that fixes it. Exit codes: 0 done;
-1 the catalog is in a bad state (a corrupt or missing artifact, an unknown asset id, a writer
-holding the lock); 2 a bad argument (a root with no catalog, an unknown kind or region, bad SQL,
-an existing output file without ``--force``, an output that cannot be written).
+Errors are one line on stderr naming the cause and the flag that fixes it. Exit codes (as the
+README's): 0 done; 1 the catalog is in a bad state (a corrupt or missing artifact, a writer
+holding the lock); 2 bad input (a root with no catalog, an unknown asset id, kind or region, bad
+SQL, an existing output file without ``--force``, an output that cannot be written).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.tree import Tree
 
-from .args import to_utc
+from .args import check_lonlat, parse_bbox, to_utc
 from .connection import CatalogNotFoundError, CatalogNotWritableError
 from .core import ENV_VAR, Catalog
 from .index import CatalogBusyError
@@ -44,7 +44,7 @@ ROOT_HELP = "Catalog root: a folder or fsspec URL (default $DRIFTNAV_CATALOG, el
 
 # exit code per error class (the module docstring): state of the catalog 1, bad argument 2
 _EXIT = ((CatalogNotFoundError, 2), (CatalogNotWritableError, 2), (RemoteWriteUnsupported, 2),
-         (UnknownAssetError, 1), (CorruptArtifactError, 1), (CatalogBusyError, 1), (ValueError, 2))
+         (UnknownAssetError, 2), (CorruptArtifactError, 1), (CatalogBusyError, 1), (ValueError, 2))
 
 
 def _root_option():
@@ -86,8 +86,8 @@ def _errors(output_flag: str | None = None, output: Path | None = None):
 def _cell(v) -> str:
     if v is None or (not isinstance(v, (dict, list, str)) and pd.isna(v)):
         return ""
-    if isinstance(v, pd.Timestamp):
-        return v.tz_convert("UTC").strftime("%Y-%m-%d %H:%M:%SZ")
+    if isinstance(v, pd.Timestamp):  # the index stores UTC; a naive one is a DATE column
+        return v.tz_convert("UTC").strftime("%Y-%m-%d %H:%M:%SZ") if v.tzinfo else v.strftime("%Y-%m-%d")
     return escape(str(v))
 
 
@@ -108,12 +108,22 @@ def ls(ctx: typer.Context,
        since: Optional[str] = typer.Option(None, "--since", help="ISO date/time (UTC): assets whose time range ends at or after it (untimed: registered since)."),
        region: Optional[str] = typer.Option(None, "--region", help="Only this region id (e.g. walnut_grove)."),
        drifter: Optional[str] = typer.Option(None, "--drifter", help="Only this drifter id."),
+       bbox: Optional[str] = typer.Option(None, "--bbox", metavar="XMIN,YMIN,XMAX,YMAX",
+                                          help="Only assets whose box intersects this one: lon/lat degrees "
+                                               "(e.g. --bbox=-121.53,38.23,-121.50,38.25), or metres with --bbox-crs native."),
+       bbox_crs: str = typer.Option("lonlat", "--bbox-crs", metavar="lonlat|native",
+                                    help="Units of --bbox: lonlat (WGS84 degrees) or native (metres of the region CRS)."),
        limit: int = typer.Option(200, "--limit", help="Rows shown."),
        catalog: Optional[str] = _root_option()):
     """List assets as a table."""
     with _errors():
         t = to_utc(since, "--since") if since is not None else None
-        df = _catalog(ctx, catalog).search(kind=kind, region=region, drifter=drifter)
+        box = parse_bbox(bbox, "--bbox") if bbox is not None else None
+        if bbox_crs not in ("lonlat", "native"):
+            raise ValueError(f"--bbox-crs: expected lonlat or native, got {bbox_crs!r}")
+        if box is not None and bbox_crs == "lonlat":
+            check_lonlat(box, "--bbox")
+        df = _catalog(ctx, catalog).search(kind=kind, region=region, drifter=drifter, bbox=box, bbox_crs=bbox_crs)
         if t is not None:
             untimed = df["time_end"].isna()
             df = df[(~untimed & (df["time_end"] >= t)) | (untimed & (df["created"] >= t))]
@@ -161,28 +171,56 @@ def show(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset id,
 
 
 @app.command("sql")
-def sql(ctx: typer.Context, query: str = typer.Argument(..., help="SQL over assets, lineage, fixes, velocities."),
-        max_rows: int = typer.Option(200, "--max-rows", help="Rows shown."),
+def sql(ctx: typer.Context, query: str = typer.Argument(..., help="SQL over the tables assets, lineage and the views fixes, velocities."),
+        fmt: str = typer.Option("table", "--format", help="table (for reading), csv or json (an array of objects), "
+                                "times in UTC ISO 8601.", metavar="table|csv|json"),
+        max_rows: Optional[int] = typer.Option(None, "--max-rows", help="Rows printed (default: 200 in a table, all in csv/json).",
+                                               show_default=False),
         catalog: Optional[str] = _root_option()):
-    """Run read-only SQL and print the result."""
+    """Run read-only SQL and print the result (exit 2 on a bad query, one line)."""
+    from . import sqlout
+
+    if fmt not in sqlout.FORMATS:
+        _fail(f"--format: expected one of {', '.join(sqlout.FORMATS)}, got {fmt!r}", 2)
     with _errors():
         cat = _catalog(ctx, catalog)
         try:
-            df = cat.sql(query)
+            df, types = cat.sql_typed(query)
         except (CatalogNotFoundError, CatalogBusyError):
             raise
         except Exception as exc:  # DuckDB parser/binder/permission errors: one line, no traceback
-            _fail(f"{type(exc).__name__}: {str(exc).splitlines()[0]}", 2)
-    console.print(_table(df, title=f"{len(df)} row(s)", max_rows=max_rows))
+            _fail(f"{type(exc).__name__}: {str(exc).splitlines()[0]} (the query given to catalog sql)", 2)
+    if fmt == "table":
+        limit = 200 if max_rows is None else max_rows
+        t = Table(title=f"{len(df)} row(s)", show_lines=False)
+        for c, ty in zip(df.columns, types):  # a time stays on one line
+            t.add_column(escape(str(c)), overflow="fold", no_wrap=ty.upper().startswith(("DATE", "TIMESTAMP")))
+        for row in df.head(limit).itertuples(index=False, name=None):
+            t.add_row(*(escape(sqlout.value(v, ty, "table")) for v, ty in zip(row, types)))
+        if len(df) > limit:
+            t.caption = f"{len(df) - limit} more rows not shown (--max-rows)"
+        console.print(t)
+        return
+    typer.echo(sqlout.render(df if max_rows is None else df.head(max_rows), types, fmt), nl=False)
 
 
 @app.command("export-stac")
-def export_stac_cmd(ctx: typer.Context, out_dir: Path = typer.Argument(..., help="Folder for the static STAC catalog."),
+def export_stac_cmd(ctx: typer.Context,
+                    output: Optional[Path] = typer.Option(None, "-o", "--output", metavar="DIR",
+                                                          help="Folder to write (replaced as a whole if it exists)."),
+                    out_dir: Optional[Path] = typer.Argument(None, metavar="[DIR]", show_default=False,
+                                                             help="The folder as a positional argument (the old form of -o)."),
                     catalog: Optional[str] = _root_option()):
-    """Write a self-contained static STAC catalog (one collection per kind)."""
+    """Write a self-contained static STAC catalog (one collection per kind, the assets' files
+    copied in): ``driftnav catalog export-stac -o DIR``."""
     from .stac import export_stac
 
-    with _errors("OUT_DIR", out_dir):
+    if output is not None and out_dir is not None and output != out_dir:
+        _fail(f"export-stac: two folders given ({out_dir} and -o {output}); pass only -o DIR", 2)
+    out_dir = output if output is not None else out_dir
+    if out_dir is None:
+        _fail("export-stac: no folder given; pass -o DIR", 2)
+    with _errors("-o", out_dir):
         path = export_stac(_catalog(ctx, catalog), out_dir)
     console.print(f"wrote {escape(str(path))}")
 
@@ -207,7 +245,7 @@ def verify_cmd(ctx: typer.Context,
 
 @app.command("open")
 def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset id to copy out."),
-             out: Path = typer.Option(..., "-o", "--out", help="File to write (the artifact's bytes, verified)."),
+             out: Path = typer.Option(..., "-o", "--output", "--out", help="File to write (the artifact's bytes, verified; --out: the old name)."),
              force: bool = typer.Option(False, "--force", help="Replace OUT if it exists."),
              catalog: Optional[str] = _root_option()):
     """Copy an artifact's verified bytes to a file (written atomically)."""
@@ -232,7 +270,7 @@ def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset
 @app.command("map")
 def map_cmd(ctx: typer.Context,
             asset_id: str = typer.Argument(..., help="A policy, or a mission/deployment with policies in its lineage."),
-            out: Path = typer.Option(..., "-o", "--out", help="Output HTML file."),
+            out: Path = typer.Option(..., "-o", "--output", "--out", help="HTML file to write (--out: the old name)."),
             title: Optional[str] = typer.Option(None, "--title", help="Map title."),
             catalog: Optional[str] = _root_option()):
     """Offline HTML map: a policy, or the policies linked to a mission (one shown at a time)."""

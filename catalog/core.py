@@ -8,7 +8,9 @@ A thin facade: registration records live in :mod:`catalog.records`, queries in
 Creating a ``Catalog`` touches nothing. Reads of a root without a catalog raise
 :class:`~catalog.connection.CatalogNotFoundError`; the first write creates it.
 
-Units everywhere: times UTC, ``bbox`` metres of the region CRS, ``bbox_lonlat`` degrees.
+Units everywhere: times UTC; ``bbox`` of a registration metres of the region CRS; ``bbox`` of
+:meth:`Catalog.search` degrees lon/lat unless ``bbox_crs="native"``; of :meth:`Catalog.passive`
+metres unless ``bbox_crs="lonlat"``.
 """
 
 from __future__ import annotations
@@ -122,15 +124,17 @@ class Catalog:
 
     # --- queries -------------------------------------------------------------------------
     def search(self, kind=None, time=None, bbox=None, region=None, drifter=None, tide_phase=None,
-               path_variant=None, mission=None, bbox_crs: str = "native", limit=None,
+               path_variant=None, mission=None, bbox_crs: str = "lonlat", limit=None,
                flow_run_id=None) -> pd.DataFrame:
         """Assets matching every given filter, ordered by ``time_start``.
 
         ``time``: (start, end) pair (an end given as a date includes that whole UTC day), one
         instant, or a date (the whole UTC day) — assets whose [time_start, time_end] overlaps
-        it. ``bbox``: (xmin, ymin, xmax, ymax) — assets whose box intersects it, in metres of
-        the assets' region CRS (``bbox_crs="native"``; only compare within one CRS, e.g. with
-        ``region=``) or degrees (``bbox_crs="lonlat"``). ``kind`` may be a list. A ``region``
+        it. ``bbox``: (xmin, ymin, xmax, ymax) — assets whose box intersects it, in degrees
+        lon/lat WGS84 (``bbox_crs="lonlat"``, the default, the STAC habit; a box outside
+        ±180/±90 is refused as metres given by mistake) or metres of the assets' region CRS
+        (``bbox_crs="native"``; only compare within one CRS, e.g. with ``region=``). ``kind``
+        may be a list. A ``region``
         no asset has raises :class:`~catalog.queries.UnknownRegionError` listing those that
         exist. ``properties`` comes back as dicts."""
         return queries.search(self.index, kind=kind, time=time, bbox=bbox, region=region, drifter=drifter,
@@ -185,6 +189,11 @@ class Catalog:
         ``fixes``, ``velocities`` (see :mod:`catalog.tables` for their units)."""
         return queries.sql(self.index, query, params)
 
+    def sql_typed(self, query: str, params=None) -> tuple[pd.DataFrame, list[str]]:
+        """:meth:`sql` and each result column's DuckDB type name (a DATE and a naive TIMESTAMP
+        share one pandas dtype; ``driftnav catalog sql`` prints each by its type)."""
+        return queries.sql_typed(self.index, query, params)
+
     # --- row tables ----------------------------------------------------------------------
     def passive(self, bbox=None, time=None, *, table: str = "velocities", bbox_crs: str = "native",
                 tide_phase=None, drifter=None, region=None, mission=None, columns=None) -> pd.DataFrame:
@@ -200,19 +209,21 @@ class Catalog:
         return self.sql(query, params)
 
     def append_fixes(self, df: pd.DataFrame, *, crs=None, flow_run_id=None, code_version=None,
-                     derived_from=(), properties=None) -> list[str]:
+                     derived_from=(), properties=None, parents_by_drifter=None) -> list[str]:
         """Validate GPS fixes (schema :data:`catalog.tables.FIXES`), write one Parquet file per
-        UTC date atomically and register each as a ``fixes`` asset, all in one transaction.
-        Any invalid row rejects the whole frame (:class:`catalog.tables.InvalidRowsError`).
-        ``crs``: the region CRS of x/y (metres); without it only the lon/lat box is indexed.
-        Returns the asset ids (one per UTC date); the same rows appended again give the same
+        UTC date and drifter atomically and register each as a ``fixes`` asset with its
+        ``drifter``, all in one transaction. Any invalid row rejects the whole frame
+        (:class:`catalog.tables.InvalidRowsError`). ``crs``: the region CRS of x/y (metres);
+        without it only the lon/lat box is indexed. Lineage: each asset derives from
+        ``derived_from`` and from ``parents_by_drifter[its drifter]`` ({drifter: ids}). Returns
+        the asset ids (one per date and drifter); the same rows appended again give the same
         files and ids (no duplicates)."""
         return append_table(self, "fixes", df, crs=crs, flow_run_id=flow_run_id, code_version=code_version,
-                            derived_from=derived_from, properties=properties)
+                            derived_from=derived_from, properties=properties, parents_by_drifter=parents_by_drifter)
 
     def append_velocities(self, df: pd.DataFrame, *, crs=None, flow_run_id=None, code_version=None,
-                          derived_from=(), properties=None) -> list[str]:
+                          derived_from=(), properties=None, parents_by_drifter=None) -> list[str]:
         """As :meth:`append_fixes` for passive velocities (schema :data:`catalog.tables.VELOCITIES`,
         u/v m/s east/north)."""
         return append_table(self, "velocities", df, crs=crs, flow_run_id=flow_run_id, code_version=code_version,
-                            derived_from=derived_from, properties=properties)
+                            derived_from=derived_from, properties=properties, parents_by_drifter=parents_by_drifter)

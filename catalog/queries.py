@@ -2,8 +2,10 @@
 passive-row filter on the Parquet tables. Each function takes the catalog's index connection
 provider (:mod:`catalog.connection`) and opens one read-only connection.
 
-Units: times UTC; ``bbox`` metres of the assets' region CRS (``bbox_crs="native"``) or degrees
-(``"lonlat"``); u/v of the velocities table m/s east/north.
+Units: times UTC; ``bbox`` of :func:`search` in degrees lon/lat (``bbox_crs="lonlat"``, the
+default, as STAC tools) or metres of the assets' region CRS (``"native"``); ``bbox`` of
+:func:`passive_sql` metres (``"native"``, its default: the x/y columns) or degrees (``"lonlat"``);
+u/v of the velocities table m/s east/north.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import pandas as pd
 
 from . import index as ix
 from . import tables
-from .args import check_bbox, name_of, time_window
+from .args import check_bbox, check_lonlat, name_of, time_window
 
 
 class UnknownAssetError(LookupError):
@@ -48,13 +50,17 @@ def check_region(index, region) -> None:
 
 
 def search(index, *, kind=None, time=None, bbox=None, region=None, drifter=None, tide_phase=None,
-           path_variant=None, mission=None, bbox_crs: str = "native", limit=None,
+           path_variant=None, mission=None, bbox_crs: str = "lonlat", limit=None,
            flow_run_id=None) -> pd.DataFrame:
     """See :meth:`catalog.Catalog.search`."""
     if bbox_crs not in ("native", "lonlat"):
-        raise ValueError(f"bbox_crs must be 'native' or 'lonlat', got {bbox_crs!r}")
+        raise ValueError(f"bbox_crs must be 'lonlat' (degrees, the default) or 'native' (metres of the "
+                         f"region CRS), got {bbox_crs!r}")
+    box = check_bbox(bbox)
+    if box is not None and bbox_crs == "lonlat":
+        check_lonlat(box)
     sql, params = ix.search_sql(
-        kind=kind, time=time_window(time), bbox=check_bbox(bbox), bbox_crs=bbox_crs, limit=limit,
+        kind=kind, time=time_window(time), bbox=box, bbox_crs=bbox_crs, limit=limit,
         region=region, drifter=drifter, tide_phase=name_of(tide_phase),
         path_variant=name_of(path_variant), mission=mission, flow_run_id=flow_run_id)
     with index.reader() as con:
@@ -94,10 +100,19 @@ def lineage(index, asset_id: str, *, descendants: bool = False, max_depth: int =
 
 def sql(index, query: str, params=None) -> pd.DataFrame:
     """See :meth:`catalog.Catalog.sql`."""
+    return sql_typed(index, query, params)[0]
+
+
+def sql_typed(index, query: str, params=None) -> tuple[pd.DataFrame, list[str]]:
+    """The result of :func:`sql` and each column's DuckDB type name (``"DATE"``,
+    ``"TIMESTAMP WITH TIME ZONE"``, ...): pandas gives a DATE and a naive TIMESTAMP the same
+    dtype, so whoever prints values needs the type (:mod:`catalog.sqlout`)."""
     if not isinstance(query, str) or not query.strip():
         raise ValueError("sql: query must be a non-empty SQL string")
     with index.reader(views=True) as con:
-        return con.execute(query, params or []).fetchdf()
+        cur = con.execute(query, params or [])
+        types = [str(d[1]) for d in (cur.description or [])]
+        return cur.fetchdf(), types
 
 
 def passive_sql(bbox=None, time=None, *, table: str = "velocities", bbox_crs: str = "native",

@@ -3,12 +3,16 @@
 One collection per asset kind, one item per asset: geometry/bbox in lon/lat degrees, ``datetime``
 for an instant or ``start_datetime``/``end_datetime`` for a range (the registration time when the
 asset has none), the projection extension (``proj:code`` — STAC projection v2 replaced
-``proj:epsg`` by ``proj:code``, e.g. ``"EPSG:32610"`` — and ``proj:bbox`` in metres), the asset href
-= the stored object with ``file:checksum`` (SHA-256 multihash) and ``file:size``, and ``derived_from``
-links for lineage. Saved self-contained: links between catalog files are relative, and so are
-the asset hrefs of a local store (relative to each item file, pointing at the object where the
-store is *now*, not at the recorded URI of a store that was copied or moved since), so an export
-kept next to its store survives moving both together; remote stores get their objects' URLs.
+``proj:epsg`` by ``proj:code``, e.g. ``"EPSG:32610"`` — and ``proj:bbox`` in metres), one ``data``
+asset with ``file:checksum`` (SHA-256 multihash) and ``file:size``, and ``derived_from`` links
+for lineage.
+
+Self-contained (STAC's ``SELF_CONTAINED`` catalog type): every link *and every asset href* is
+relative and stays inside ``out_dir``. Each artifact's bytes are copied next to its item
+(``<kind>/<item id>/<sha256><suffix>``, the store's name for them), checked against the recorded SHA-256 while they are
+copied (a corrupt or missing object fails the export with
+:class:`~catalog.store.CorruptArtifactError`), so the folder alone can be moved, zipped or served,
+from a local or a remote (fsspec) store alike. The cost is a second copy of the bytes.
 
 The export is built in a temporary folder next to ``out_dir`` and renamed into place, so a
 half-written STAC catalog is never visible.
@@ -16,6 +20,7 @@ half-written STAC catalog is never visible.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -25,6 +30,7 @@ from pathlib import Path
 import pandas as pd
 
 from .index import KINDS
+from .store import CHUNK, CorruptArtifactError, artifact_suffix
 
 SHA256_MULTIHASH_PREFIX = "1220"  # multihash: 0x12 = sha2-256, 0x20 = 32 bytes
 
@@ -98,6 +104,25 @@ def _extent(items):
     return pystac.Extent(pystac.SpatialExtent(spatial), pystac.TemporalExtent(interval))
 
 
+def _copy_verified(store, row: dict, dest: Path) -> None:
+    """Copy the stored object of asset ``row`` to ``dest``, hashing while copying; a missing
+    object or one whose SHA-256 differs from the recorded one is a CorruptArtifactError."""
+    where = store.location(row["uri"])
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    h = hashlib.sha256()
+    try:
+        with store.open(row["uri"]) as src, open(dest, "wb") as dst:
+            for block in iter(lambda: src.read(CHUNK), b""):
+                h.update(block)
+                dst.write(block)
+    except FileNotFoundError:
+        raise CorruptArtifactError(f"artifact {row['id']} is missing from the store: {where} does not exist "
+                                   "(check with: driftnav catalog verify); nothing exported") from None
+    if h.hexdigest() != row["sha256"]:
+        raise CorruptArtifactError(f"artifact {row['id']} is corrupt: SHA-256 of {where} is {h.hexdigest()}, "
+                                   f"catalog says {row['sha256']}; nothing exported")
+
+
 def export_stac(catalog, out_dir, *, title: str = "driftnav catalog") -> Path:
     """Write a self-contained static STAC catalog of every asset of ``catalog`` (a
     :class:`catalog.Catalog`) to ``out_dir``; returns the path of its ``catalog.json``."""
@@ -112,7 +137,7 @@ def export_stac(catalog, out_dir, *, title: str = "driftnav catalog") -> Path:
         rows = assets[assets["kind"] == kind]
         if rows.empty:
             continue
-        kind_items = [_item(r, catalog.store.location(r["uri"])) for r in rows.to_dict("records")]
+        kind_items = [_item(r, r["uri"]) for r in rows.to_dict("records")]  # href set once the item has a folder
         coll = pystac.Collection(kind, f"driftnav {kind} assets", _extent(kind_items), title=kind,
                                  license="other")
         for it in kind_items:
@@ -130,8 +155,14 @@ def export_stac(catalog, out_dir, *, title: str = "driftnav catalog") -> Path:
     tmp = Path(tempfile.mkdtemp(prefix="_stac-export-tmp-", dir=out_dir.parent))
     try:
         root.normalize_hrefs(str(tmp))
-        if catalog.store.is_local:  # tmp is a sibling of out_dir: relative paths hold after the rename
-            root.make_all_asset_hrefs_relative()
+        by_id = {r["id"]: r for r in assets.to_dict("records")}
+        for aid, it in items.items():
+            folder = Path(it.get_self_href()).parent
+            row = by_id[aid]
+            dest = folder / (row["sha256"] + artifact_suffix(row["uri"]))  # the store's name: never the item's
+            _copy_verified(catalog.store, row, dest)
+            it.assets["data"].href = str(dest)
+        root.make_all_asset_hrefs_relative()  # relative to each item: they hold after the rename
         root.save(catalog_type=pystac.CatalogType.SELF_CONTAINED)
         if out_dir.exists():
             old = out_dir.with_name(f"_stac-export-old-{os.getpid()}")

@@ -16,7 +16,8 @@ Units and conventions (every column):
 - ``qc_flag``: QARTOD flag, 1 pass, 2 not evaluated, 3 suspect, 4 fail, 9 missing.
 
 Storage: hive partitions ``tables/<name>/date=YYYY-MM-DD/part-<sha16>.parquet`` (the UTC date of
-``time``), rows sorted by ``time`` and written in small row groups so the Parquet min/max
+``time``), one file per UTC date and drifter (so each file, and the catalog asset that stands for
+it, is one drifter's day: ``catalog ls --drifter`` finds it), rows sorted by ``time`` and written in small row groups so the Parquet min/max
 statistics of ``time``/``x``/``y`` let DuckDB skip most of a day for a time-window query. The file
 name is the hash of its bytes: appending the same rows twice writes the same file once.
 
@@ -257,8 +258,9 @@ class Partition:
 
 
 def partitions(name: str, table: pa.Table) -> list[Partition]:
-    """Split a validated table by UTC date, sort each day by time, and serialise each to
-    Parquet bytes (zstd, row groups of ``ROW_GROUP_SIZE`` with statistics)."""
+    """Split a validated table by UTC date and drifter, sort each part by time (then seq), and
+    serialise each to Parquet bytes (zstd, row groups of ``ROW_GROUP_SIZE`` with statistics).
+    Parts come in (date, drifter) order."""
     from .store import sha256_bytes
 
     df = table.to_pandas()
@@ -266,12 +268,12 @@ def partitions(name: str, table: pa.Table) -> list[Partition]:
         return []
     us = table.column("time").cast(pa.int64()).to_numpy()
     days = us // 86_400_000_000  # UTC day number (partition key)
+    drifters = df["drifter"].to_numpy().astype(str)
     parts = []
-    for dnum in np.unique(days):
-        date = str(np.datetime64(int(dnum), "D"))
-        day = df[days == dnum]
-        order = np.lexsort((day["seq"].to_numpy() if "seq" in day else np.zeros(len(day)),
-                            day["drifter"].to_numpy().astype(str), day["time"].to_numpy()))
+    for dnum, drifter in sorted({(int(d), s) for d, s in zip(days, drifters)}):
+        date = str(np.datetime64(dnum, "D"))
+        day = df[(days == dnum) & (drifters == drifter)]
+        order = np.lexsort((day["seq"].to_numpy() if "seq" in day else np.zeros(len(day)), day["time"].to_numpy()))
         t = table.take(pa.array(day.index.to_numpy()[order]))
         buf = io.BytesIO()
         pq.write_table(t, buf, compression="zstd", row_group_size=ROW_GROUP_SIZE, write_statistics=True)

@@ -121,7 +121,7 @@ def test_queries_match_a_brute_force_filter(cat):
         qe = qs + dt.timedelta(hours=rng.choice([0, 6, 48]))
         kind = rng.choice([None, "deployment", "policy"])
         drifter = rng.choice([None, "12", 15])
-        got = cat.search(kind=kind, time=(qs, qe), bbox=q, drifter=drifter)
+        got = cat.search(kind=kind, time=(qs, qe), bbox=q, bbox_crs="native", drifter=drifter)
         m = (truth.x0 <= q[2]) & (truth.x1 >= q[0]) & (truth.y0 <= q[3]) & (truth.y1 >= q[1])
         m &= (truth.s <= qe) & (truth.e >= qs)
         if kind:

@@ -1,5 +1,5 @@
 """Catalog roots: a missing root is an error for readers (never an empty catalog), a copied or
-moved catalog names the files it really reads and exports STAC hrefs that follow it, and remote
+moved catalog names the files it really reads and exports a STAC folder that travels alone, and remote
 (fsspec) writers take turns behind the writer lock instead of losing each other's registrations."""
 
 from __future__ import annotations
@@ -110,22 +110,23 @@ def test_a_copied_catalog_names_the_files_it_reads(tmp_path):
     assert r.exit_code == 0 and r.output.strip() == "verified 1 asset(s): 1 ok, 0 corrupt, 0 missing"
 
 
-def test_stac_asset_hrefs_follow_a_moved_store(tmp_path):
+def test_stac_export_of_a_moved_store_travels_alone(tmp_path):
     site = tmp_path / "site"
     cat = Catalog(site / "store")
     ids = [cat.register_bytes({"i": i}, "mission", mission=f"m{i}") for i in range(3)]
     shutil.move(str(site), str(tmp_path / "moved-site"))
     moved = Catalog(tmp_path / "moved-site" / "store")
     export_stac(moved, tmp_path / "moved-site" / "stac")
-    shutil.move(str(tmp_path / "moved-site"), str(tmp_path / "final"))  # export and store move together
-    root = pystac.Catalog.from_file(str(tmp_path / "final" / "stac" / "catalog.json"))
+    shutil.move(str(tmp_path / "moved-site" / "stac"), str(tmp_path / "final"))  # the export alone moves on
+    shutil.rmtree(tmp_path / "moved-site")  # and the store is gone
+    root = pystac.Catalog.from_file(str(tmp_path / "final" / "catalog.json"))
     items = {i.id: i for i in root.get_items(recursive=True)}
     for aid, i in zip(ids, range(3)):
         item = items[stac_id(aid)]
         raw = json.loads(Path(item.get_self_href()).read_text())["assets"]["data"]["href"]
-        assert not raw.startswith(("/", "file:")), raw  # relative to the item file
+        assert raw.startswith("./") and "/" not in raw[2:], raw  # next to the item file
         target = Path(item.assets["data"].get_absolute_href())
-        assert target.is_file() and str(target).startswith(str(tmp_path / "final" / "store"))
+        assert target.is_file() and str(target).startswith(str(tmp_path / "final"))
         assert json.loads(target.read_bytes()) == {"i": i}
 
 

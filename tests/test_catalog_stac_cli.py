@@ -82,8 +82,8 @@ def test_stac_export_reads_back(populated, tmp_path):
     assert pd.Timestamp(pol.properties["start_datetime"]) == row["time_start"]
     assert pol.properties["proj:code"] == "EPSG:32610"
     assert pol.properties["proj:bbox"] == pytest.approx([620000.0, 4230000.0, 622000.0, 4231000.0])
-    assert pol.assets["data"].href == "../../../store/" + cat.store.relative_key(row["uri"])  # relative to the item
-    assert pol.assets["data"].get_absolute_href() == cat.location(ids["policy"])
+    assert pol.assets["data"].href == "./" + row["sha256"] + ".nc"  # a copy next to the item, relative
+    assert pol.assets["data"].get_absolute_href() == str(tmp_path / "stac" / "policy" / pol.id / (row["sha256"] + ".nc"))
     assert pol.assets["data"].extra_fields["file:checksum"] == "1220" + row["sha256"]
     assert pol.properties["driftnav:tide_phase"] == "ebb-1"
     parents = [lk.target.id if hasattr(lk.target, "id") else lk.get_href() for lk in pol.get_links("derived_from")]
@@ -130,13 +130,13 @@ def test_cli(populated, tmp_path):
     assert "derived from" in r.output and ids["policy"] in r.output and ids["forecast"] in r.output
     assert "used by" in r.output and ids["mission"] in r.output
     r = runner.invoke(app, base + ["show", "policy:0000000000000000"])
-    assert r.exit_code == 1 and "no asset" in r.output
+    assert r.exit_code == 2 and "no asset" in r.output  # an unknown id is bad input (README: 2)
 
     r = runner.invoke(app, base + ["sql", "SELECT kind, count(*) AS n FROM assets GROUP BY kind ORDER BY kind"])
     assert r.exit_code == 0 and "5 row(s)" in r.output
     r = runner.invoke(app, base + ["sql", "DELETE FROM assets"])
     assert r.exit_code == 2 and "read-only" in r.output
-    assert len(cat.search()) == 6
+    assert len(cat.search()) == 7  # 5 registered + one fixes file per drifter (17, 18) of 3 June
 
     r = runner.invoke(app, base + ["export-stac", str(tmp_path / "stac")])
     assert r.exit_code == 0 and (tmp_path / "stac" / "catalog.json").exists()

@@ -63,21 +63,29 @@ def test_views_exist_and_are_typed_before_any_data(cat):
 def test_bbox_time_window_query_equals_pandas_filter(cat, tmp_path):
     fixes = make_fixes()
     ids = cat.append_fixes(fixes, crs=CRS, flow_run_id="collect-1")
-    days = sorted(fixes["time"].dt.strftime("%Y-%m-%d").unique())
-    assert len(ids) == len(days) == 4
+    day_of = fixes["time"].dt.strftime("%Y-%m-%d")
+    pairs = sorted(set(zip(day_of, fixes["drifter"])))  # the truth: one file per (UTC date, drifter)
+    assert len(ids) == len(pairs) == 4 * 4
     files = sorted(p.relative_to(tmp_path / "store").as_posix() for p in (tmp_path / "store" / "tables" / "fixes").rglob("*.parquet"))
-    assert [f.split("/")[2] for f in files] == [f"date={d}" for d in days]
-    # each partition: only its day, sorted by time, registered with the right range and bbox
+    assert sorted(f.split("/")[2] for f in files) == [f"date={d}" for d, _ in pairs]
+    # each partition: one drifter's day, sorted by time, registered with the right range and bbox
     assets = cat.search(kind="fixes").set_index("id")
+    seen = []
     for aid in ids:
         part = cat.open(aid)
         assert part["time"].is_monotonic_increasing
-        assert part["time"].dt.strftime("%Y-%m-%d").nunique() == 1
+        assert part["time"].dt.strftime("%Y-%m-%d").nunique() == 1 and part["drifter"].nunique() == 1
         a = assets.loc[aid]
+        seen.append((part["time"].dt.strftime("%Y-%m-%d").iloc[0], part["drifter"].iloc[0]))
+        assert a["drifter"] == part["drifter"].iloc[0] and a["properties"]["date"] == seen[-1][0]
+        want = fixes[(day_of == seen[-1][0]) & (fixes["drifter"] == seen[-1][1])]
+        assert sorted(part["seq"]) == sorted(want["seq"])
         assert a["time_start"] == part["time"].min() and a["time_end"] == part["time"].max()
         assert a["xmin"] == part["x"].min() and a["ymax"] == part["y"].max()
         assert a["lon_min"] == part["lon"].min() and a["lat_max"] == part["lat"].max()
-        assert a["properties"]["rows"] == len(part) and a["mission"] == "m-0603" and a["drifter"] is None
+        assert a["properties"]["rows"] == len(part) and a["mission"] == "m-0603"
+    assert seen == pairs  # ids in (date, drifter) order
+    assert len(cat.search(kind="fixes", drifter="17")) == 4  # a drifter's days
     total = cat.sql("SELECT count(*) AS n FROM fixes")["n"].iloc[0]
     assert total == len(fixes)
 
@@ -100,7 +108,7 @@ def test_bbox_time_window_query_equals_pandas_filter(cat, tmp_path):
 def test_velocities_ebb_in_a_box_equals_pandas_filter(cat):
     vel = make_velocities(make_fixes(seed=3))
     ids = cat.append_velocities(vel, crs=CRS)
-    assert len(ids) == 4
+    assert len(ids) == len(set(zip(vel["time"].dt.date, vel["drifter"])))  # one per (date, drifter)
     box = (621000, 4231000, 625000, 4236000)
     got = cat.sql("SELECT drifter, time, u, v FROM velocities WHERE tide_phase = 'ebb' AND x BETWEEN ? AND ? "
                   "AND y BETWEEN ? AND ? AND \"date\" BETWEEN DATE '2026-06-03' AND DATE '2026-06-04' ORDER BY time, drifter",
@@ -111,7 +119,7 @@ def test_velocities_ebb_in_a_box_equals_pandas_filter(cat):
     assert len(got) == len(want) > 0
     np.testing.assert_array_equal(got["u"].to_numpy(), want["u"].to_numpy())
     np.testing.assert_array_equal(got["time"].to_numpy(), want["time"].to_numpy())
-    found = cat.search(kind="velocities", time=("2026-06-03", "2026-06-03"), bbox=box)
+    found = cat.search(kind="velocities", time=("2026-06-03", "2026-06-03"), bbox=box, bbox_crs="native")
     assert set(found["id"]) <= set(ids) and len(found) >= 1
 
 
@@ -162,7 +170,7 @@ def test_bad_rows_reject_the_whole_append_and_are_named(cat, tmp_path):
 
 
 def test_parquet_files_carry_the_schema_and_small_row_groups(cat, tmp_path):
-    cat.append_fixes(make_fixes(100_000, days=1))  # ~83k rows on 3 June
+    cat.append_fixes(make_fixes(100_000, days=1).assign(drifter="17"))  # ~83k rows on 3 June, one file
     f = max((tmp_path / "store" / "tables" / "fixes").rglob("*.parquet"), key=lambda p: p.stat().st_size)
     pf = pq.ParquetFile(f)
     assert pf.schema_arrow.equals(FIXES, check_metadata=False)

@@ -80,8 +80,7 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
                 parsed = parse_logs([(_name(info), data) for _, info, data in todo], region=reg,
                                     known_drifters=known_drifters)
                 if len(parsed.fixes):
-                    res.fixes_ids += cat.append_fixes(_flag_missing(parsed.fixes), crs=reg.crs,
-                                                      derived_from=[i for i, _, _ in todo])
+                    res.fixes_ids += append_fixes(cat, parsed.fixes, todo, crs=reg.crs)
                 res.fixes += len(parsed.fixes)
                 res.quarantined_at_parse += len(parsed.quarantined)
             m = c.post("/v1/chunks/collected", json={"ids": [info["chunk_id"] for info in infos]})
@@ -109,6 +108,20 @@ def _fetch(c, info) -> bytes:
     if etag and etag != hashlib.sha256(r.content).hexdigest():
         raise RuntimeError(f"chunk {info['chunk_id']}: body does not match its ETag (link corrupted it); rerun collect")
     return r.content
+
+
+def append_fixes(cat, fixes, chunks, *, crs) -> list[str]:
+    """Append parsed ``fixes`` (x/y metres in ``crs``) to the catalog's fixes table in one
+    transaction: one Parquet asset per UTC date and drifter, each derived from that drifter's
+    log chunks (``chunks``: (log_chunk id, gateway info with ``drifter``, body) triples). A
+    drifter none of the chunks names (a log whose lines carry another id) is derived from every
+    chunk, so each chunk that yielded fixes is linked to them (the exactly-once check)."""
+    by_drifter: dict[str, list[str]] = {}
+    for cid, info, _ in chunks:
+        by_drifter.setdefault(str(info["drifter"]), []).append(cid)
+    every = [cid for cid, _, _ in chunks]
+    parents = {str(d): by_drifter.get(str(d), every) for d in fixes["drifter"].unique()}
+    return cat.append_fixes(_flag_missing(fixes), crs=crs, parents_by_drifter=parents)
 
 
 def chunks_with_fixes(cat, chunk_ids) -> set[str]:
