@@ -41,17 +41,21 @@ def _iso_naive(ts: pd.Timestamp, sep: str = "T") -> str:
     return ts.strftime(f"%Y-%m-%d{sep}%H:%M:%S") + frac
 
 
-def _plain(v):
-    """A nested value (list element, struct field) as plain JSON-able Python."""
+def _plain(v, times: str | None = None):
+    """A nested value (list element, struct field) as plain JSON-able Python. ``times``: how
+    the elements of a list of DATE (``"date"``) or TIMESTAMPTZ (``"utc"``) print: DuckDB hands
+    both as naive ``datetime64`` inside lists."""
     if v is None:
         return None
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple, np.ndarray)):
-        return [_plain(x) for x in v]
+        return [_plain(x, times) for x in v]
     if isinstance(v, (pd.Timestamp, _dt.datetime, np.datetime64)):
         ts = pd.Timestamp(v)
-        return _iso_utc(ts) if ts.tzinfo is not None else _iso_naive(ts)
+        if times == "date":
+            return ts.date().isoformat()
+        return _iso_utc(ts) if ts.tzinfo is not None or times == "utc" else _iso_naive(ts)
     if isinstance(v, _dt.date):
         return v.isoformat()
     if isinstance(v, _dt.time):
@@ -88,6 +92,8 @@ def value(v, dtype: str, fmt: str):
         return None if fmt == "json" else ""
     t = dtype.upper()
     sep = " " if fmt == "table" else "T"
+    if t in ("FLOAT", "REAL", "FLOAT4") and isinstance(v, (float, np.floating)):
+        v = np.float32(v)  # rows arrive as Python floats: back to the column's width before printing
     if t == "DATE":
         out = pd.Timestamp(v).date().isoformat()
     elif t.startswith("TIMESTAMP") and ("TIME ZONE" in t or t == "TIMESTAMPTZ"):
@@ -106,7 +112,8 @@ def value(v, dtype: str, fmt: str):
             return float(text) if math.isfinite(v) else None
         out = text
     elif isinstance(v, (dict, list, tuple, np.ndarray)):
-        p = _plain(v)
+        base = t.split("[")[0] if t.endswith("]") else ""  # a list type: DATE[], TIMESTAMP WITH TIME ZONE[]
+        p = _plain(v, "date" if base == "DATE" else "utc" if "TIME ZONE" in base else None)
         if fmt == "json":
             return p
         out = json.dumps(p)

@@ -360,3 +360,54 @@ def test_a_batch_that_fails_registers_nothing(cat):
             b.register_bytes({"m": 3}, "mission")
             b.register_bytes({"m": 4}, "mission", derived_from=["mission:ffffffffffffffff"])
     assert cat.search()["id"].tolist() == [first]
+
+
+def test_a_lonlat_box_around_the_embedded_junction_finds_its_policies(cat, tmp_path, monkeypatch):
+    """The embedded region's policies are registered as the daily flow does (the grid's box in
+    metres of its UTM CRS); a lon/lat box drawn around Walnut Grove from its published
+    coordinates (38°14′33″N 121°30′42″W, the town at the Sacramento / Georgiana Slough fork),
+    the default units of search, finds them, and nothing else; the same numbers are never
+    taken for metres."""
+    from typer.testing import CliRunner
+
+    from catalog.cli import app
+    from tasks.ingest.region import RegionConfig, default_region_path, region_grid
+
+    region = RegionConfig.load(default_region_path())
+    grid = region_grid(region, 100.0)
+    ids = {}
+    for variant in ("west", "east"):
+        ds = xr.Dataset({"v_shore": (("y", "x"), np.zeros(grid.shape))}, coords=grid.coords(),
+                        attrs={**grid.to_attrs(), "region_id": region.region_id, "path_variant": variant,
+                               "tide_phase": "ebb-1", "valid_from": "2026-06-03T10:00:00+00:00",
+                               "valid_to": "2026-06-03T16:00:00+00:00"})
+        ds.to_netcdf(tmp_path / f"{variant}.nc")
+        ids[variant] = cat.register_dataset(tmp_path / f"{variant}.nc", "policy")
+    far = Grid(CRS, 551000.0, 4180000.0, 100.0, 100.0, 10, 10)  # San Francisco, 80 km west-south-west
+    write = xr.Dataset({"v_shore": (("y", "x"), np.zeros(far.shape))}, coords=far.coords(), attrs=far.to_attrs())
+    write.to_netcdf(tmp_path / "far.nc")
+    ids["far"] = cat.register_dataset(tmp_path / "far.nc", "policy", region="elsewhere")
+
+    lon, lat = -(121 + 30 / 60 + 42 / 3600), 38 + 14 / 60 + 33 / 3600
+    box = (lon - 0.01, lat - 0.01, lon + 0.01, lat + 0.01)  # about 1.7 km x 2.2 km around the town
+    assert set(cat.search(kind="policy", bbox=box)["id"]) == {ids["west"], ids["east"]}
+    assert set(cat.search(kind="policy", bbox=(-122.5, 37.7, -122.3, 37.8))["id"]) == {ids["far"]}
+    assert set(cat.search(kind="policy", bbox=(0.0, 0.0, 1.0, 1.0))["id"]) == set()
+    # native metres: the grid's own box, only with bbox_crs="native"; the degree numbers as metres find nothing
+    assert set(cat.search(kind="policy", bbox=grid.bounds, bbox_crs="native")["id"]) == {ids["west"], ids["east"]}
+    assert cat.search(kind="policy", bbox=box, bbox_crs="native").empty
+    with pytest.raises(ValueError, match="bbox_crs='native'"):
+        cat.search(kind="policy", bbox=grid.bounds)  # metres where degrees are expected: refused, not 0 rows
+    monkeypatch.setenv("DRIFTNAV_CATALOG", cat.root)
+    assert set(catalog.search(kind="policy", bbox=box)["id"]) == {ids["west"], ids["east"]}
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["ls", "--kind", "policy", "--bbox", ",".join(map(str, box)), "--catalog", cat.root])
+    assert r.exit_code == 0 and "2 asset(s)" in r.output and ids["west"] in r.output and ids["far"] not in r.output
+    r = runner.invoke(app, ["ls", "--kind", "policy", "--bbox", ",".join(map(str, grid.bounds)), "--bbox-crs", "native",
+                            "--catalog", cat.root])
+    assert r.exit_code == 0 and "2 asset(s)" in r.output
+    r = runner.invoke(app, ["ls", "--bbox", ",".join(map(str, grid.bounds)), "--catalog", cat.root])
+    assert r.exit_code == 2 and "--bbox-crs native" in r.output and len(r.output.strip().splitlines()) == 1
+    r = runner.invoke(app, ["ls", "--bbox", "1,2,3", "--catalog", cat.root])
+    assert r.exit_code == 2 and "XMIN,YMIN,XMAX,YMAX" in r.output
