@@ -197,3 +197,59 @@ def test_catalog_option_on_every_subcommand_and_open(populated, tmp_path, monkey
     assert not (tmp_path / "p2.nc").exists() and not list(tmp_path.glob(".p2.nc*"))
     r = runner.invoke(app, ["verify"] + after)
     assert r.exit_code == 1 and "1 corrupt" in r.output
+
+
+def test_stac_export_is_self_contained_and_valid(populated, tmp_path):
+    """``export-stac -o DIR``: pystac validates every object against the STAC and extension
+    schemas (bundled with pystac: no network), every asset href is relative and inside DIR, and
+    the copied bytes are the artifacts' (their SHA-256 = the item's file:checksum), so the folder
+    alone, moved away from the store, is the whole catalog."""
+    import hashlib
+    from pathlib import Path
+
+    cat, ids = populated
+    runner = CliRunner()
+    r = runner.invoke(app, ["export-stac", "-o", str(tmp_path / "stac"), "--catalog", cat.root])
+    assert r.exit_code == 0, r.output
+    shutil.move(str(tmp_path / "stac"), str(tmp_path / "elsewhere"))
+    shutil.rmtree(cat.root)  # the store is gone: the export must not need it
+    root = pystac.Catalog.from_file(str(tmp_path / "elsewhere" / "catalog.json"))
+    assert root.validate_all() == 7  # every item validated (5 registered + 2 fixes files)
+    n_assets = 0
+    for item in root.get_items(recursive=True):
+        raw = json.loads(Path(item.get_self_href()).read_text())["assets"]["data"]["href"]
+        assert raw.startswith("./") and ".." not in raw, raw
+        target = Path(item.assets["data"].get_absolute_href()).resolve()
+        assert target.is_relative_to((tmp_path / "elsewhere").resolve()) and target.is_file()
+        sha = hashlib.sha256(target.read_bytes()).hexdigest()
+        assert item.assets["data"].extra_fields["file:checksum"] == "1220" + sha
+        assert item.assets["data"].extra_fields["file:size"] == target.stat().st_size
+        n_assets += 1
+    assert n_assets == 7
+    pol = root.get_item(stac_id(ids["policy"]), recursive=True)
+    import xarray as xr
+
+    with xr.open_dataset(pol.assets["data"].get_absolute_href()) as ds:
+        assert ds.attrs["tide_phase"] == "ebb-1"  # the policy itself, readable from the export
+
+
+def test_export_stac_folder_forms_and_a_corrupt_object(populated, tmp_path):
+    cat, ids = populated
+    runner = CliRunner()
+    base = ["--catalog", cat.root]
+    r = runner.invoke(app, ["export-stac", str(tmp_path / "old-form")] + base)  # the positional folder still works
+    assert r.exit_code == 0 and (tmp_path / "old-form" / "catalog.json").is_file()
+    r = runner.invoke(app, ["export-stac", str(tmp_path / "a"), "-o", str(tmp_path / "b")] + base)
+    assert r.exit_code == 2 and "only -o" in r.output and not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    r = runner.invoke(app, ["export-stac"] + base)
+    assert r.exit_code == 2 and "-o DIR" in r.output
+    # a corrupt object fails the export (exit 1, naming the file); the previous export stays whole
+    before = sorted(p.relative_to(tmp_path / "old-form") for p in (tmp_path / "old-form").rglob("*"))
+    stored = cat.location(ids["policy2"])
+    data = bytearray(open(stored, "rb").read())
+    data[200] ^= 0xFF
+    open(stored, "wb").write(bytes(data))
+    r = runner.invoke(app, ["export-stac", "-o", str(tmp_path / "old-form")] + base)
+    assert r.exit_code == 1 and "corrupt" in r.output and stored in r.output
+    assert sorted(p.relative_to(tmp_path / "old-form") for p in (tmp_path / "old-form").rglob("*")) == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("_stac-export")] == []
