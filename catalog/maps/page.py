@@ -14,8 +14,9 @@ import numpy as np
 
 from tasks.atomic import atomic_output
 
+from . import furniture
 from .geometry import axes, edges
-from .svg import LAYER_LABEL, LAYER_STYLE, Frame, policy_layers, tracks_layer
+from .svg import LAYER_LABEL, LAYER_STYLE, MAP_BACKGROUND, Frame, policy_layers, tracks_layer
 
 
 def _template(name: str) -> str:
@@ -63,18 +64,45 @@ def _layer_toggles(with_tracks: bool) -> str:
                                        for t in LAYER_STYLE if t != "tracks" or with_tracks)
 
 
+def _coordinates_legend(frame: Frame, crs) -> str:
+    """Legend rows: the frame's corners in lon/lat and the cursor's position (filled by map.js)."""
+    rows = ""
+    if crs:
+        c = furniture.corners_lonlat(str(crs), (frame.xmin, frame.ymin, frame.xmax, frame.ymax))
+        rows = (f"<tr><td>south-west corner</td><td>{furniture.fmt_lonlat(*c['sw'])}</td></tr>"
+                f"<tr><td>north-east corner</td><td>{furniture.fmt_lonlat(*c['ne'])}</td></tr>")
+    return ('<h2>coordinates</h2><table class="meta">' + rows +
+            '<tr><td>cursor</td><td id="cursor-readout">move over the map</td></tr></table>')
+
+
 def _document(title: str, svg_layers: list[str], frame: Frame, legend: str, meta: dict) -> str:
     """The page; the SVG scales with the window (width of the main column, at most the window's
-    height, aspect kept by the viewBox) instead of a fixed pixel size."""
+    height, aspect kept by the viewBox) instead of a fixed pixel size. Around the layers: the
+    frame's paper, coordinate ticks in the margin, a scale bar and a north arrow
+    (:mod:`catalog.maps.furniture`)."""
+    crs = meta.get("crs")
+    left, top, right, bottom = furniture.margins(frame)
+    extra, fit = [], ""
+    if crs:
+        clon, clat, err = furniture.lonlat_fit(str(crs), (frame.xmin, frame.ymin, frame.xmax, frame.ymax))
+        fit = (f' data-lon-fit="{",".join(f"{c:.12g}" for c in clon)}" data-lat-fit="{",".join(f"{c:.12g}" for c in clat)}"'
+               f' data-lonlat-error-m="{err:.3f}"')
+        extra.append(furniture.north_arrow(frame, str(crs)))
     svg = (
         f'<svg id="map" xmlns="http://www.w3.org/2000/svg" '
-        f'viewBox="0 0 {frame.width:.2f} {frame.height:.2f}" preserveAspectRatio="xMidYMid meet" '
+        f'viewBox="{-left:.2f} {-top:.2f} {frame.width + left + right:.2f} {frame.height + top + bottom:.2f}" '
+        'preserveAspectRatio="xMidYMid meet" '
         f'data-xmin="{frame.xmin:.3f}" data-ymin="{frame.ymin:.3f}" data-xmax="{frame.xmax:.3f}" '
-        f'data-ymax="{frame.ymax:.3f}" data-crs="{html.escape(_fmt(meta.get("crs")))}">'
+        f'data-ymax="{frame.ymax:.3f}" data-crs="{html.escape(_fmt(crs))}"{fit}>'
         '<defs><marker id="arrowhead" viewBox="0 0 10 10" refX="9" refY="5" markerWidth="5" '
         'markerHeight="5" orient="auto-start-reverse"><path d="M0,0L10,5L0,10z" fill="#1d3557"/></marker></defs>'
-        + "".join(svg_layers) + "</svg>"
+        f'<rect id="paper" x="0" y="0" width="{frame.width:.2f}" height="{frame.height:.2f}" fill="{MAP_BACKGROUND}"/>'
+        + "".join(svg_layers)
+        + furniture.coordinate_ticks(frame) + furniture.scale_bar(frame) + "".join(extra)
+        + f'<rect id="neatline" x="0" y="0" width="{frame.width:.2f}" height="{frame.height:.2f}" fill="none" '
+        'stroke="#555" vector-effect="non-scaling-stroke"/></svg>'
     )
+    legend = legend + _coordinates_legend(frame, crs)
     meta_json = html.escape(json.dumps(meta, default=str, sort_keys=True))
     return (
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"

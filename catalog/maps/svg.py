@@ -16,16 +16,20 @@ import numpy as np
 
 from .geometry import axes, bearing_arrows, mask_rings, policy_regions
 
+# Colours: every filled region its own hue, so land and D never read alike (a field engineer
+# reads D as "keep out", land as "not water"): water light blue, land/avoid neutral grey, D red,
+# L green; the two target masks are outlines only (dashed), so they never tint what lies under them.
 LAYER_STYLE = {
     "water": "fill:#cfe8ff;stroke:#6aa9e0;",
-    "mask-t_shore": "fill:#f2a65a;fill-opacity:0.25;stroke:#c7661b;stroke-dasharray:4 3;",
-    "mask-t_center": "fill:#7ad17a;fill-opacity:0.15;stroke:#2f8f2f;stroke-dasharray:2 3;",
-    "mask-avoid": "fill:#b9a58c;fill-opacity:0.55;stroke:#7d6a50;",
-    "danger": "fill:#e0211b;fill-opacity:0.35;stroke:#c00000;",
-    "target": "fill:#17b31b;fill-opacity:0.45;stroke:#087a0b;",
+    "mask-t_shore": "fill:none;stroke:#e07b00;stroke-dasharray:4 3;",
+    "mask-t_center": "fill:none;stroke:#2f8f2f;stroke-dasharray:2 3;",
+    "mask-avoid": "fill:#8f8f8f;stroke:#5a5a5a;",  # opaque: the D under the land does not tint it
+    "danger": "fill:#e31a1c;fill-opacity:0.7;stroke:#b00000;",
+    "target": "fill:#1a9641;fill-opacity:0.7;stroke:#0b5e27;",
     "bearing": "stroke:#1d3557;",
     "tracks": "fill:none;stroke:#7b2cbf;",
 }
+MAP_BACKGROUND = "#f4f1ea"  # off the water: paper
 LAYER_LABEL = {
     "water": "water",
     "mask-t_shore": "T_shore (shore target)",
@@ -96,15 +100,17 @@ def policy_layers(ds, frame: Frame, prefix: str) -> tuple[list[str], dict]:
     water = np.asarray(ds["water"].values).astype(bool) if "water" in ds else ~avoid
 
     layers = [layer("water", prefix, f'<path d="{frame.path(mask_rings(water, x, y))}" fill-rule="evenodd"/>')]
-    for mname in ("t_shore", "t_center", "avoid"):
-        rings = mask_rings(arrays[mname].astype(bool), x, y)
-        layers.append(layer(f"mask-{mname}", prefix, f'<path d="{frame.path(rings)}" fill-rule="evenodd"/>'))
     regions = policy_regions(ds, water, v_shore_threshold_s=thr_shore, v_center_threshold_s=thr_center)
     danger, target = mask_rings(regions.danger, x, y), mask_rings(regions.target, x, y)
     layers.append(layer("danger", prefix, f'<path d="{frame.path(danger)}" fill-rule="evenodd"/>',
                         f' data-threshold-s="{thr_shore:g}" data-cells="{int(regions.danger.sum())}"'))
     layers.append(layer("target", prefix, f'<path d="{frame.path(target)}" fill-rule="evenodd"/>',
                         f' data-threshold-s="{thr_center:g}" data-cells="{int(regions.target.sum())}"'))
+    # the masks over D and L: the controller's D holds the land too (V_shore = 0 there), and
+    # land must read as land (grey), not as danger; the target masks are outlines on top
+    for mname in ("avoid", "t_shore", "t_center"):
+        rings = mask_rings(arrays[mname].astype(bool), x, y)
+        layers.append(layer(f"mask-{mname}", prefix, f'<path d="{frame.path(rings)}" fill-rule="evenodd"/>'))
     arr = bearing_arrows(arrays["bearing"].astype(float), water & ~avoid, x, y)
     x0, y0 = frame.xy(arr.x0, arr.y0)
     x1, y1 = frame.xy(arr.x1, arr.y1)

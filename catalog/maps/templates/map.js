@@ -1,5 +1,6 @@
-// driftnav offline map: layer checkboxes, the policy selector (one policy shown at a time) and
-// the URL fragment "#hide=danger,bearing&policy=1" that opens the map in that state.
+// driftnav offline map: layer checkboxes, the policy selector (one policy shown at a time), the
+// cursor's coordinates, and the URL fragment "#hide=danger,bearing&policy=1&where=SX,SY" that
+// opens the map in that state.
 (function () {
   function params() {
     var out = {};
@@ -47,6 +48,42 @@
     countArrows();
   }
   var svg = document.getElementById('map');
+  // the cursor's coordinates: SVG units are metres from the frame's north-west corner; lon/lat
+  // from the quadratic fit the page carries (data-lon-fit / data-lat-fit, catalog/maps/furniture.py)
+  var readout = document.getElementById('cursor-readout');
+  var x0 = +svg.getAttribute('data-xmin'), x1 = +svg.getAttribute('data-xmax');
+  var y0 = +svg.getAttribute('data-ymin'), y1 = +svg.getAttribute('data-ymax');
+  function coeffs(name) {
+    var s = svg.getAttribute(name);
+    return s ? s.split(',').map(Number) : null;
+  }
+  var cl = coeffs('data-lon-fit'), ca = coeffs('data-lat-fit');
+  function quad(c, u, v) { return c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v; }
+  function where(sx, sy) {
+    var e = x0 + sx, n = y1 - sy;
+    var text = 'E ' + Math.round(e).toLocaleString('en-US') + ' m, N ' + Math.round(n).toLocaleString('en-US') + ' m';
+    if (cl && ca) {
+      var u = (e - x0) / (x1 - x0), v = (n - y0) / (y1 - y0);
+      var lon = quad(cl, u, v), lat = quad(ca, u, v);
+      text += ' (' + Math.abs(lat).toFixed(5) + '°' + (lat >= 0 ? 'N' : 'S') + ' ' +
+        Math.abs(lon).toFixed(5) + '°' + (lon >= 0 ? 'E' : 'W') + ')';
+    }
+    return text;
+  }
+  if (readout && p.where) {  // "#where=SX,SY" (SVG metres from the north-west corner) opens with that readout
+    var w = p.where.split(',').map(Number);
+    if (w.length === 2 && isFinite(w[0]) && isFinite(w[1])) { readout.textContent = where(w[0], w[1]); }
+  }
+  if (readout) {
+    svg.addEventListener('mousemove', function (ev) {
+      var m = svg.getScreenCTM();
+      if (!m) { return; }
+      var pt = svg.createSVGPoint();
+      pt.x = ev.clientX; pt.y = ev.clientY;
+      var p2 = pt.matrixTransform(m.inverse());
+      readout.textContent = where(p2.x, p2.y);
+    });
+  }
   var box = svg.getBoundingClientRect();
   document.body.setAttribute('data-map-height', String(Math.round(box.height)));
   document.body.setAttribute('data-map-width', String(Math.round(box.width)));
