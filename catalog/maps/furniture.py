@@ -9,7 +9,7 @@ so one SVG unit is one metre on the ground and the scale bar is exact at any zoo
   meridian convergence (about 0.9° west at Walnut Grove in UTM 10N): found with pyproj by
   stepping north in latitude from the frame's centre, rather than from a formula per projection.
 - Coordinates: easting / northing ticks along the frame edges in whole metres (1-2-5 steps), and
-  a quadratic fit of lon/lat over the frame (pyproj at 9×9 points) that the page's script
+  a cubic fit of lon/lat over the frame (pyproj at 9×9 points) that the page's script
   evaluates under the cursor; its worst error at the fit points is recorded on the SVG
   (``data-lonlat-error-m``).
 """
@@ -66,15 +66,24 @@ def true_north_deg(crs: str, x: float, y: float) -> float:
     return math.degrees(math.atan2(x2 - x, y2 - y))
 
 
+def fit_terms(u, v) -> np.ndarray:
+    """The cubic's terms of unit coordinates (u, v): 1, u, v, u², uv, v², u³, u²v, uv², v³
+    (map.js evaluates the same, in this order)."""
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    return np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v, u ** 3, u * u * v, u * v * v, v ** 3])
+
+
 def lonlat_fit(crs: str, bounds) -> tuple[list[float], list[float], float]:
-    """Coefficients of lon and lat (degrees) as quadratics of the frame's unit coordinates
-    u = (x - xmin) / W, v = (y - ymin) / H: ``c0 + c1 u + c2 v + c3 u² + c4 u v + c5 v²``,
-    least squares on 9×9 pyproj points; and the worst error at those points in metres."""
+    """Coefficients of lon and lat (degrees) as cubics (:func:`fit_terms`) of the frame's unit
+    coordinates u = (x - xmin) / W, v = (y - ymin) / H, least squares on 9×9 pyproj points,
+    and the worst error at those points in metres. A cubic rather than pyproj in the page: the
+    map stays one offline file with no projection library (a quadratic was 1.3 m off over an
+    80 km frame)."""
     xmin, ymin, xmax, ymax = bounds
     u, v = np.meshgrid(np.linspace(0, 1, 9), np.linspace(0, 1, 9))
     u, v = u.ravel(), v.ravel()
     lon, lat = _transformer(crs).transform(xmin + u * (xmax - xmin), ymin + v * (ymax - ymin))
-    a = np.column_stack([np.ones_like(u), u, v, u * u, u * v, v * v])
+    a = fit_terms(u, v)
     clon = np.linalg.lstsq(a, lon, rcond=None)[0]
     clat = np.linalg.lstsq(a, lat, rcond=None)[0]
     dlat = (a @ clat - lat) * 111_320.0

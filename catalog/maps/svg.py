@@ -24,8 +24,8 @@ LAYER_STYLE = {
     "mask-t_shore": "fill:none;stroke:#e07b00;stroke-dasharray:4 3;",
     "mask-t_center": "fill:none;stroke:#2f8f2f;stroke-dasharray:2 3;",
     "mask-avoid": "fill:#8f8f8f;stroke:#5a5a5a;",  # opaque: the D under the land does not tint it
-    "danger": "fill:#e31a1c;fill-opacity:0.7;stroke:#b00000;",
-    "target": "fill:#1a9641;fill-opacity:0.7;stroke:#0b5e27;",
+    "danger": "fill:#e31a1c;fill-opacity:0.85;stroke:#b00000;",
+    "target": "fill:#1a9641;fill-opacity:0.85;stroke:#0b5e27;",
     "bearing": "stroke:#1d3557;",
     "tracks": "fill:none;stroke:#7b2cbf;",
 }

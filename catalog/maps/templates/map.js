@@ -49,7 +49,7 @@
   }
   var svg = document.getElementById('map');
   // the cursor's coordinates: SVG units are metres from the frame's north-west corner; lon/lat
-  // from the quadratic fit the page carries (data-lon-fit / data-lat-fit, catalog/maps/furniture.py)
+  // from the cubic fit the page carries (data-lon-fit / data-lat-fit, catalog/maps/furniture.py)
   var readout = document.getElementById('cursor-readout');
   var x0 = +svg.getAttribute('data-xmin'), x1 = +svg.getAttribute('data-xmax');
   var y0 = +svg.getAttribute('data-ymin'), y1 = +svg.getAttribute('data-ymax');
@@ -58,13 +58,17 @@
     return s ? s.split(',').map(Number) : null;
   }
   var cl = coeffs('data-lon-fit'), ca = coeffs('data-lat-fit');
-  function quad(c, u, v) { return c[0] + c[1] * u + c[2] * v + c[3] * u * u + c[4] * u * v + c[5] * v * v; }
+  function cubic(c, u, v) {  // the terms of catalog/maps/furniture.py fit_terms, in its order
+    var t = [1, u, v, u * u, u * v, v * v, u * u * u, u * u * v, u * v * v, v * v * v], s = 0;
+    for (var i = 0; i < t.length; i++) { s += c[i] * t[i]; }
+    return s;
+  }
   function where(sx, sy) {
     var e = x0 + sx, n = y1 - sy;
     var text = 'E ' + Math.round(e).toLocaleString('en-US') + ' m, N ' + Math.round(n).toLocaleString('en-US') + ' m';
     if (cl && ca) {
       var u = (e - x0) / (x1 - x0), v = (n - y0) / (y1 - y0);
-      var lon = quad(cl, u, v), lat = quad(ca, u, v);
+      var lon = cubic(cl, u, v), lat = cubic(ca, u, v);
       text += ' (' + Math.abs(lat).toFixed(5) + '°' + (lat >= 0 ? 'N' : 'S') + ' ' +
         Math.abs(lon).toFixed(5) + '°' + (lon >= 0 ? 'E' : 'W') + ')';
     }
