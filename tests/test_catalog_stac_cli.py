@@ -253,3 +253,20 @@ def test_export_stac_folder_forms_and_a_corrupt_object(populated, tmp_path):
     assert r.exit_code == 1 and "corrupt" in r.output and stored in r.output
     assert sorted(p.relative_to(tmp_path / "old-form") for p in (tmp_path / "old-form").rglob("*")) == before
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("_stac-export")] == []
+
+
+def test_map_and_open_write_to_output(populated, tmp_path):
+    """``-o``/``--output`` is the documented name of what map and open write; ``--out`` stays."""
+    cat, ids = populated
+    runner = CliRunner()
+    base = ["--catalog", cat.root]
+    for flag in ("-o", "--output", "--out"):
+        out = tmp_path / f"map{flag.strip('-')}.html"
+        r = runner.invoke(app, ["map", ids["policy"], flag, str(out)] + base)
+        assert r.exit_code == 0 and 'id="scale-bar"' in out.read_text(), (flag, r.output)
+        copy = tmp_path / f"dep{flag.strip('-')}.json"
+        r = runner.invoke(app, ["open", ids["deployment"], flag, str(copy)] + base)
+        assert r.exit_code == 0 and json.loads(copy.read_text()) == {"drifter": "17"}, (flag, r.output)
+    for cmd in ("map", "open", "export-stac"):
+        r = runner.invoke(app, [cmd, "--help"])
+        assert "--output" in r.output and "-o" in r.output
