@@ -1,4 +1,4 @@
-"""The drifter simulator (hardware/sim.py): physics against closed-form drift, thrust and
+"""The drifter simulator (tasks/simulate/sim.py): physics against closed-form drift, thrust and
 grounding times on hand-made fields; the step-by-step API equals the run-all function; the logs
 are valid fix-log lines; and the must-show cross-wind run on the embedded scenario (real
 pipeline policies, 20 m): controlled drifters do not ground in 2 h, passive ones do."""
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hardware.fixlog import parse_line
-from hardware.sim import (Flow, Simulation, SimConfig, default_release, flow_bearing, load_flow, simulate,
+from tasks.simulate.sim import (Flow, Simulation, SimConfig, default_release, flow_bearing, load_flow, simulate,
                           summary_line)
 from tests import hw_support as S
 
@@ -113,7 +113,7 @@ def embedded_flow():
 
 
 def test_cross_wind_controlled_vs_passive(embedded_flow, tmp_path):
-    """The must-show run (docs/benchmarks.md): 4 drifters released at the default point (mid-channel
+    """The must-show run (docs/benchmarks-history.md): 4 drifters released at the default point (mid-channel
     upstream of the lanes) at 13:00 UTC, 3 m/s wind across the channel there (0.09 m/s toward the
     left bank), seed 1, west policies at 20 m: controlled for 2 h, passive for 1 h."""
     from tasks.grid import Grid

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 
 from . import furniture
 from .geometry import axes, edges
