@@ -67,7 +67,15 @@ def plot_tide_phases(inputs_list, path, *, a_center: float, b_center: float, tit
     bx.axhline(0.0, color="r", lw=0.6)
     bx.set_ylabel("headway s (m/s)\nā − b̄ − δmax")
     bx.set_xlabel(f"local time ({tz.key})")
-    fig.autofmt_xdate()
+    # ticks every few hours as 06:00, 12:00, ... and the day where it starts (Thu 04 Jun), level
+    # and unambiguous (the default "06-03 06" read as month-day hour, rotated)
+    from matplotlib.dates import AutoDateLocator, ConciseDateFormatter
+
+    loc = AutoDateLocator(minticks=4, maxticks=12)
+    fmt = ConciseDateFormatter(loc, show_offset=False)
+    fmt.zero_formats = ["", "%Y", "%b", "%a %d %b", "%H:%M", "%H:%M"]
+    bx.xaxis.set_major_locator(loc)
+    bx.xaxis.set_major_formatter(fmt)
     fig.tight_layout()
     from tasks.solve.plot import save_png
 

@@ -112,6 +112,15 @@ def path_figure(setup, result: dict, path, *, title: str):
     return save_png(fig, path)
 
 
+FACTOR_LABELS = {  # the sweep's factors as axis labels, with their units
+    "wind_m_s": "wind (m/s)",
+    "gps_noise_m": "GPS noise (m, 1σ)",
+    "forecast_error": "forecast error (rms perturbation / rms flow)",  # a ratio: 0.2 = 20 % (twin.TruthSpec)
+    "thrust_m_s": "thrust (m/s)",
+    "resolution_m": "solve resolution (m)",
+}
+
+
 def sweep_figure(points, path, *, title: str):
     """Success rate and motor-on fraction against each swept factor, one line per threshold
     setting (the baseline point drawn at each factor's first value); under the motor-on curves
@@ -150,7 +159,7 @@ def sweep_figure(points, path, *, title: str):
                 bounds += axes[1, j].plot([q[0] for q in first], [100 * getattr(q[1], key) for q in first], style,
                                           lw=1, label=name)
         axes[0, j].set_title(f, fontsize=9)
-        axes[1, j].set_xlabel(f)
+        axes[1, j].set_xlabel(FACTOR_LABELS.get(f, f), fontsize=8)
         axes[0, j].set_ylim(-5, 105)
     axes[0, 0].set_ylabel("in assigned branch (%)")
     axes[1, 0].set_ylabel("motor on (%)")

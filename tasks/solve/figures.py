@@ -1,8 +1,9 @@
 """The paper's policy figures for a day's inputs and policies (matplotlib PNGs, docs/figures/):
 Fig. 1 the flow of a tide phase, Fig. 2 T_shore and T_center of both path variants, Fig. 3 the
 bearing map with a zoomed complex region (the fork), Fig. 4 the lane regions R1...R6. Axes in
-metres of the region's CRS (x east, y north; arrays ``[iy, ix]`` drawn with origin lower);
-bearings compass degrees clockwise from grid north."""
+whole metres of the region's CRS, labelled easting / northing (x east, y north; arrays
+``[iy, ix]`` drawn with origin lower; :func:`tasks.solve.plot.metre_axes`); bearings compass
+degrees clockwise from grid north."""
 
 from __future__ import annotations
 
@@ -10,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasks.solve.plot import save_png
-
+from tasks.solve.plot import metre_axes, save_png
 
 
 def _ext(g):
@@ -35,7 +35,7 @@ def flow_figure(inputs_path, phase: str, path) -> Path:
         water = ds["water"].values.astype(bool)
         when = str(ds["phase_time"].sel(phase=phase).values)[:16]
     sp = np.where(water, np.hypot(u, v), np.nan)
-    fig, ax = plt.subplots(figsize=(5.5, 8))
+    fig, ax = plt.subplots(figsize=(5.5, 8), layout="constrained")
     im = ax.imshow(sp, origin="lower", extent=_ext(g), cmap="viridis")
     k = max(1, int(round(60.0 / g.dx)))
     X, Y = np.meshgrid(g.x[::k], g.y[::k])
@@ -44,6 +44,7 @@ def flow_figure(inputs_path, phase: str, path) -> Path:
     fig.colorbar(im, ax=ax, label="speed (m/s)", shrink=0.6)
     ax.set_title(f"Flow of tide phase {phase} ({when} UTC)", fontsize=9)
     ax.set_aspect("equal")
+    metre_axes(ax, g.crs, xticks=3)  # a tall narrow panel: three eastings
     return save_png(fig, path)
 
 
@@ -65,6 +66,7 @@ def targets_figure(policies: dict, path) -> Path:
         img[ds["t_center"].values.astype(bool)] = (0.2, 0.7, 0.3)
         ax.imshow(img, origin="lower", extent=_ext(g))
         ax.set_title(f"{name}: T_shore red, T_center green, land grey", fontsize=9)
+        metre_axes(ax, g.crs, xticks=3)
     return save_png(fig, path)
 
 
@@ -107,7 +109,7 @@ def bearing_figure(ds, path, *, zoom_center=None, zoom_m: float = 250.0) -> Path
 
     g = Grid.from_attrs(ds.attrs)
     b = ds["bearing"].values
-    fig, axes = plt.subplots(1, 2, figsize=(11, 7))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 7), layout="constrained")  # room for 7-digit northings
     im = axes[0].imshow(b, origin="lower", extent=_ext(g), cmap="twilight", vmin=0, vmax=360)
     fig.colorbar(im, ax=axes[0], label="bearing (deg from north)", shrink=0.6)
     if zoom_center is None:
@@ -125,6 +127,8 @@ def bearing_figure(ds, path, *, zoom_center=None, zoom_m: float = 250.0) -> Path
     axes[1].set_ylim(cy - zoom_m, cy + zoom_m)
     axes[0].set_title(f"bearing, variant {ds.attrs.get('path_variant')}, phase {ds.attrs.get('tide_phase')}", fontsize=9)
     axes[1].set_title("zoom (arrows: heading when actuating)", fontsize=9)
+    metre_axes(axes[0], g.crs, xticks=3)
+    metre_axes(axes[1], g.crs, xticks=3)
     return save_png(fig, path)
 
 
@@ -150,4 +154,5 @@ def regions_figure(region, grid, path) -> Path:
     ax.legend(handles=[Patch(color=cmap(k), label=n) for k, n in enumerate(names, start=1)], fontsize=8, loc="best")
     ax.set_title(f"regions R1-R6 ({region.region_id})", fontsize=9)
     ax.set_aspect("equal")
+    metre_axes(ax, grid.crs, xticks=3)
     return save_png(fig, path)

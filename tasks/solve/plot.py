@@ -22,6 +22,22 @@ def save_png(fig, path, *, dpi: int = 110, tight: bool = True) -> Path:
     return path
 
 
+def metre_axes(ax, crs=None, *, xticks: int = 4) -> None:
+    """Label a map panel's axes in whole metres of its projected CRS: easting / northing with
+    the unit (and the CRS when given), tick labels like ``4,233,500`` (never matplotlib's
+    ``1e6`` offset or scientific form), at most ``xticks`` + 1 eastings so seven-digit labels
+    stay apart."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    whole = FuncFormatter(lambda v, _pos: f"{v:,.0f}")
+    ax.xaxis.set_major_locator(MaxNLocator(xticks))
+    ax.xaxis.set_major_formatter(whole)
+    ax.yaxis.set_major_formatter(whole)
+    where = f", {crs}" if crs else ""
+    ax.set_xlabel(f"easting (m{where})")
+    ax.set_ylabel(f"northing (m{where})")
+
+
 LAND_GREY = np.array([0.59, 0.59, 0.59])  # matplotlib's "Greys" at 0.5, the land colour
 
 
@@ -44,7 +60,6 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
     x = ds["x"].values
     y = ds["y"].values
@@ -74,10 +89,7 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
         if np.isfinite(thr) and (finite < thr).any() and (finite > thr).any():
             ax.contour(x, y, finite, levels=[thr], colors=color, linewidths=1.2)
         ax.set_title(f"{name}, contour at {thr:g} s", y=1.0, pad=6.0)
-        ax.xaxis.set_major_locator(MaxNLocator(4))  # UTM eastings: 4 labels fit side by side
-        ax.ticklabel_format(style="plain", useOffset=False)  # whole metres, not 4.2355 x 1e6
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        metre_axes(ax, ds.attrs.get("grid_crs"))  # UTM eastings: 4 labels fit side by side
     brg = ds["bearing"].values
     sy = max(1, brg.shape[0] // arrows)
     sx = max(1, brg.shape[1] // arrows)
