@@ -208,7 +208,7 @@ def sql(ctx: typer.Context, query: str = typer.Argument(..., help="SQL over the 
 def export_stac_cmd(ctx: typer.Context,
                     output: Optional[Path] = typer.Option(None, "-o", "--output", metavar="DIR",
                                                           help="Folder to write (replaced as a whole if it exists)."),
-                    out_dir: Optional[Path] = typer.Argument(None, metavar="[DIR]", show_default=False,
+                    out_dir: Optional[Path] = typer.Argument(None, metavar="DIR", show_default=False,
                                                              help="The folder as a positional argument (the old form of -o)."),
                     catalog: Optional[str] = _root_option()):
     """Write a self-contained static STAC catalog (one collection per kind, the assets' files
