@@ -122,6 +122,26 @@ def test_fig3_bearing_panels_are_whole_metres(tmp_path, caught):
     _no_overlap(fig.axes)
 
 
+def test_fig2_targets_panels_share_one_northing_axis(tmp_path, caught):
+    from tasks.solve.figures import targets_figure
+
+    _, water = _inputs(tmp_path)
+    g = GRID
+    pols = {}
+    for k, name in enumerate(("east", "west")):
+        ds = xr.Dataset({"avoid": (("y", "x"), (~water).astype("u1")), "t_shore": (("y", "x"), (~water).astype("u1")),
+                         "t_center": (("y", "x"), (water & (np.arange(g.nx)[None, :] % 2 == k)).astype("u1"))},
+                        coords=g.coords(), attrs=g.to_attrs())
+        pols[name] = ds
+    targets_figure(pols, tmp_path / "fig2.png")
+    (fig,) = caught
+    left, right = fig.axes
+    _assert_metre_axes(left)
+    assert right.xlabel.startswith("easting (m") and right.ylabel == "" and right.yticks == []  # shared on the left
+    _apart(right.xboxes)
+    _no_overlap(fig.axes)
+
+
 def test_policy_plot_axes_are_whole_metres(tmp_path):
     """plot_policy (the per-policy PNG) draws on its own canvas: inspect it through matplotlib's
     object API the same way, by patching Figure.savefig."""

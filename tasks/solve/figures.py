@@ -57,8 +57,9 @@ def targets_figure(policies: dict, path) -> Path:
 
     from tasks.grid import Grid
 
-    fig, axes = plt.subplots(1, len(policies), figsize=(4.5 * len(policies), 7.5), squeeze=False)
-    for ax, (name, ds) in zip(axes[0], sorted(policies.items())):
+    fig, axes = plt.subplots(1, len(policies), figsize=(4.5 * len(policies), 7.5), squeeze=False,
+                             sharey=True, layout="constrained")  # one northing axis, on the left
+    for j, (ax, (name, ds)) in enumerate(zip(axes[0], sorted(policies.items()))):
         g = Grid.from_attrs(ds.attrs)
         img = np.ones(ds["avoid"].shape + (3,))
         img[ds["avoid"].values.astype(bool)] = (0.6, 0.6, 0.6)
@@ -67,6 +68,8 @@ def targets_figure(policies: dict, path) -> Path:
         ax.imshow(img, origin="lower", extent=_ext(g))
         ax.set_title(f"{name}: T_shore red, T_center green, land grey", fontsize=9)
         metre_axes(ax, g.crs, xticks=3)
+        if j:
+            ax.set_ylabel("")
     return save_png(fig, path)
 
 
