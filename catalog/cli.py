@@ -25,6 +25,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.tree import Tree
 
+from . import sqlout
 from .args import check_lonlat, parse_bbox, to_utc
 from .connection import CatalogNotFoundError, CatalogNotWritableError
 from .core import ENV_VAR, Catalog
@@ -178,8 +179,6 @@ def sql(ctx: typer.Context, query: str = typer.Argument(..., help="SQL over the 
                                                show_default=False),
         catalog: Optional[str] = _root_option()):
     """Run read-only SQL and print the result (exit 2 on a bad query, one line)."""
-    from . import sqlout
-
     if fmt not in sqlout.FORMATS:
         _fail(f"--format: expected one of {', '.join(sqlout.FORMATS)}, got {fmt!r}", 2)
     with _errors():
