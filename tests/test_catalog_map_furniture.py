@@ -54,14 +54,19 @@ def test_north_arrow_turns_by_the_meridian_convergence(tmp_path):
 
 
 def test_coordinate_ticks_are_whole_metres_where_they_say(tmp_path):
-    assert tick_values(620000.0, 622000.0) == [620200.0 + 200 * k for k in range(9)]
-    assert tick_values(0.5, 3.7) == [1.0, 2.0, 3.0]  # never below 1 m steps
+    assert tick_values(620000.0, 622000.0, 150.0) == [620200.0 + 200 * k for k in range(9)]  # 150 -> a 200 m step
+    assert tick_values(620000.0, 622000.0, 201.0) == [620500.0, 621000.0, 621500.0]  # 201 -> 500
+    assert tick_values(0.5, 3.7, 0.2) == [1.0, 2.0, 3.0]  # never below 1 m steps
     text = policy_map(analytic_policy(), tmp_path / "p.html").read_text()
     ticks = _group(text, "coordinates")
     east = re.findall(r'data-easting="(\d+)"><line x1="([0-9.]+)"', ticks)
     north = re.findall(r'data-northing="(\d+)"><line x1="[-0-9.]+" y1="([0-9.]+)"', ticks)
-    assert [int(e) for e, _ in east] == list(range(620200, 622000, 200))
-    assert [int(n) for n, _ in north] == list(range(4230200, 4231000, 200))
+    for got, lo, hi in (([int(e) for e, _ in east], 620000, 622000), ([int(n) for n, _ in north], 4230000, 4231000)):
+        steps = set(np.diff(got))
+        assert len(got) >= 2 and len(steps) == 1, got  # evenly spaced …
+        step = steps.pop()
+        assert str(step).strip("0") in ("1", "2", "5") and all(v % step == 0 for v in got)  # … by a 1-2-5 step
+        assert got[0] - step <= lo < got[0] and got[-1] < hi <= got[-1] + step  # every tick inside, none missing
     for e, sx in east:  # SVG x = easting - xmin
         assert float(sx) == pytest.approx(int(e) - 620000.0, abs=0.01)
     for n, sy in north:  # SVG y = ymax - northing
@@ -135,6 +140,14 @@ def test_the_screen_shows_grey_land_red_danger_and_the_cursor_position(tmp_path)
     green = (g > 0.5) & (r < 0.45) & (b < 0.5)
     # the analytic channel: land 2 x 100 m, D 2 x 160 m of water, L 200 m, across a 2 km frame
     assert grey.sum() > 5000 and red.sum() > 5000 and green.sum() > 5000, (grey.sum(), red.sum(), green.sum())
+    # the browser's own layout: no coordinate labels overlap, the scale bar and the north arrow stay
+    # inside the frame, for the wide frame here and a tall narrow one (a 400 m x 4 km channel)
+    from test_catalog_maps import channel_policy
+
+    tall = policy_map(channel_policy(400.0, nx=30, ny=200), tmp_path / "tall.html")
+    for page, size in ((pm, "1400,700"), (tall, "1200,1400"), (tall, "700,500")):
+        dom = _chromium([f"--window-size={size}", "--dump-dom", page.as_uri()], tmp_path).stdout
+        assert 'data-label-overlaps="0"' in dom and 'data-furniture-outside="0"' in dom, (page.name, size)
     # the cursor readout of a point, computed by the page's script: SVG (1000, 250) = E 621000, N 4230750
     dom = _chromium(["--dump-dom", pm.as_uri() + "#where=1000,250"], tmp_path).stdout
     readout = re.search(r'id="cursor-readout">([^<]*)<', dom).group(1)

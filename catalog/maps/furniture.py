@@ -37,11 +37,26 @@ def scale_bar_length(width_m: float) -> float:
     return nice_step(width_m, 4)
 
 
-def tick_values(lo: float, hi: float, parts: int = 5) -> list[float]:
-    """Whole-metre multiples of a 1-2-5 step (at least 1 m) strictly inside (lo, hi)."""
-    step = max(1.0, nice_step(hi - lo, parts))
+def step_at_least(min_step: float) -> float:
+    """The smallest 1-2-5 number (metres, at least 1) not below ``min_step``."""
+    if min_step <= 1.0:
+        return 1.0
+    base = 10.0 ** math.floor(math.log10(min_step))
+    return min(b * base for b in (1.0, 2.0, 5.0, 10.0) if b * base >= min_step * (1 - 1e-12))
+
+
+def tick_values(lo: float, hi: float, min_step: float) -> list[float]:
+    """Whole-metre multiples of the 1-2-5 step :func:`step_at_least` ``min_step`` (metres)
+    strictly inside (lo, hi): ticks far enough apart for their labels."""
+    step = step_at_least(min_step)
     first = math.floor(lo / step + 1) * step
-    return [v for v in np.arange(first, hi, step) if lo < v < hi]
+    return [float(v) for v in np.arange(first, hi, step) if lo < v < hi]
+
+
+def label_width(text: str, fs: float) -> float:
+    """Estimated width of ``text`` at font size ``fs`` (SVG metres): 0.6 em a character, a
+    generous average for digits and separators of a sans-serif face."""
+    return 0.6 * fs * len(text)
 
 
 @functools.lru_cache(maxsize=16)
@@ -117,21 +132,22 @@ def margins(frame) -> tuple[float, float, float, float]:
 
 def scale_bar(frame) -> str:
     """``<g id="scale-bar">``: a two-segment bar of :func:`scale_bar_length` metres at the
-    frame's lower left, on a white backing."""
+    frame's lower left, its length written right of it, on a white backing."""
     length = scale_bar_length(frame.width)
     fs = font_size(frame)
-    x0, y0 = 0.04 * frame.width, frame.height - 0.04 * frame.height
-    h = fs * 0.45
+    x0, y0 = 0.8 * fs, frame.height - 0.8 * fs  # lower left corner of the bar
+    h = fs * 0.5
     label = f"{length / 1000:g} km" if length >= 1000 else f"{length:g} m"
     half = length / 2
+    pad = 0.4 * fs
+    width = length + pad + label_width(label, fs)
     return (
         f'<g id="scale-bar" data-length-m="{length:g}" {SVG_NS_TEXT} font-size="{fs:.2f}">'
-        f'<rect class="backing" x="{x0 - fs * 0.4:.2f}" y="{y0 - h - fs * 1.5:.2f}" width="{length + fs * 0.8:.2f}" '
-        f'height="{h + fs * 1.9:.2f}" fill="#ffffff" fill-opacity="0.85" stroke="none"/>'
+        f'<rect class="backing" x="{x0 - pad:.2f}" y="{y0 - h - 0.6 * fs:.2f}" width="{width + 2 * pad:.2f}" '
+        f'height="{h + 1.2 * fs:.2f}" fill="#ffffff" fill-opacity="0.85" stroke="none"/>'
         f'<rect class="bar" x="{x0:.2f}" y="{y0 - h:.2f}" width="{half:.2f}" height="{h:.2f}" fill="#111" stroke="#111"/>'
         f'<rect class="bar" x="{x0 + half:.2f}" y="{y0 - h:.2f}" width="{half:.2f}" height="{h:.2f}" fill="#fff" stroke="#111"/>'
-        f'<text x="{x0:.2f}" y="{y0 - h - fs * 0.35:.2f}" text-anchor="start">0</text>'
-        f'<text class="scale-label" x="{x0 + length:.2f}" y="{y0 - h - fs * 0.35:.2f}" text-anchor="end">{label}</text>'
+        f'<text class="scale-label" x="{x0 + length + pad:.2f}" y="{y0:.2f}" text-anchor="start">{label}</text>'
         "</g>"
     )
 
@@ -143,7 +159,7 @@ def north_arrow(frame, crs: str) -> str:
     bearing = true_north_deg(crs, cx, cy)
     fs = font_size(frame)
     size = fs * 3.0
-    px, py = frame.width - 0.05 * frame.width, 0.06 * frame.height + size * 0.6
+    px, py = frame.width - 0.9 * size, 1.0 * size  # the disc (radius 0.75 size) and the N above it inside the frame
     w = size * 0.32
     return (
         f'<g id="north-arrow" data-bearing-deg="{bearing:.4f}" transform="translate({px:.2f},{py:.2f}) '
@@ -163,12 +179,13 @@ def coordinate_ticks(frame) -> str:
     fs = font_size(frame)
     tick = fs * 0.5
     parts = [f'<g id="coordinates" {SVG_NS_TEXT} font-size="{fs:.2f}" fill="#333" stroke="none">']
-    for e in tick_values(frame.xmin, frame.xmax):
+    widest = label_width(f"{max(abs(frame.xmin), abs(frame.xmax)):,.0f}", fs)
+    for e in tick_values(frame.xmin, frame.xmax, 1.5 * widest):  # labels at least half a label apart
         sx = e - frame.xmin
         parts.append(f'<g class="tick easting" data-easting="{e:.0f}">'
                      f'<line x1="{sx:.2f}" y1="{frame.height:.2f}" x2="{sx:.2f}" y2="{frame.height + tick:.2f}" stroke="#333"/>'
                      f'<text x="{sx:.2f}" y="{frame.height + tick + fs:.2f}" text-anchor="middle">{e:,.0f}</text></g>')
-    for n in tick_values(frame.ymin, frame.ymax):
+    for n in tick_values(frame.ymin, frame.ymax, 3.0 * fs):
         sy = frame.ymax - n
         parts.append(f'<g class="tick northing" data-northing="{n:.0f}">'
                      f'<line x1="{-tick:.2f}" y1="{sy:.2f}" x2="0" y2="{sy:.2f}" stroke="#333"/>'

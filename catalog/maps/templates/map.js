@@ -88,6 +88,29 @@
       readout.textContent = where(p2.x, p2.y);
     });
   }
+  // a self-check of the drawing, as laid out by this browser: coordinate labels that overlap each
+  // other, and a scale bar or north arrow that sticks out of the frame (body data attributes)
+  function clash(a, b) { return a.left < b.right && b.left < a.right && a.top < b.bottom && b.top < a.bottom; }
+  var labels = Array.prototype.map.call(document.querySelectorAll('#coordinates text'), function (t) {
+    return t.getBoundingClientRect();
+  });
+  var overlaps = 0;
+  for (var i = 0; i < labels.length; i++) {
+    for (var j = i + 1; j < labels.length; j++) { if (clash(labels[i], labels[j])) { overlaps++; } }
+  }
+  var frame = document.getElementById('neatline');
+  var outside = 0;
+  if (frame) {
+    var f = frame.getBoundingClientRect();
+    ['scale-bar', 'north-arrow'].forEach(function (id) {
+      var el = document.getElementById(id);
+      if (!el) { return; }
+      var r = el.getBoundingClientRect();
+      if (r.left < f.left - 0.5 || r.right > f.right + 0.5 || r.top < f.top - 0.5 || r.bottom > f.bottom + 0.5) { outside++; }
+    });
+  }
+  document.body.setAttribute('data-label-overlaps', String(overlaps));
+  document.body.setAttribute('data-furniture-outside', String(outside));
   var box = svg.getBoundingClientRect();
   document.body.setAttribute('data-map-height', String(Math.round(box.height)));
   document.body.setAttribute('data-map-width', String(Math.round(box.width)));
