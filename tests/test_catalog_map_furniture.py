@@ -145,11 +145,10 @@ def test_the_screen_shows_grey_land_red_danger_and_the_cursor_position(tmp_path)
     from test_catalog_maps import channel_policy
 
     tall = policy_map(channel_policy(400.0, nx=30, ny=200), tmp_path / "tall.html")
-    for page, size in ((pm, "1400,700"), (tall, "1200,1400"), (tall, "700,500")):
-        dom = _chromium([f"--window-size={size}", "--dump-dom", page.as_uri()], tmp_path).stdout
-        assert 'data-label-overlaps="0"' in dom and 'data-furniture-outside="0"' in dom, (page.name, size)
-    # the cursor readout of a point, computed by the page's script: SVG (1000, 250) = E 621000, N 4230750
-    dom = _chromium(["--dump-dom", pm.as_uri() + "#where=1000,250"], tmp_path).stdout
+    for url, size in ((tall.as_uri(), "1200,1400"), (tall.as_uri(), "700,500"), (pm.as_uri() + "#where=1000,250", "1400,700")):
+        dom = _chromium([f"--window-size={size}", "--dump-dom", url], tmp_path).stdout
+        assert 'data-label-overlaps="0"' in dom and 'data-furniture-outside="0"' in dom, (url, size)
+    # (the last page) the cursor readout of a point, by the page's script: SVG (1000, 250) = E 621000, N 4230750
     readout = re.search(r'id="cursor-readout">([^<]*)<', dom).group(1)
     lon, lat = Transformer.from_crs(CRS, "EPSG:4326", always_xy=True).transform(621000.0, 4230750.0)
     assert readout == f"E 621,000 m, N 4,230,750 m ({lat:.5f}°N {-lon:.5f}°W)"
