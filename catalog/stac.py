@@ -29,6 +29,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from catalog.atomic import current_umask
+
 from .index import KINDS
 from .store import CHUNK, CorruptArtifactError, artifact_suffix
 
@@ -154,6 +156,7 @@ def export_stac(catalog, out_dir, *, title: str = "driftnav catalog") -> Path:
     # no '.' in the name: pystac takes a dotted last segment for a file name
     tmp = Path(tempfile.mkdtemp(prefix="_stac-export-tmp-", dir=out_dir.parent))
     try:
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes 0700; the export is meant to be shared
         root.normalize_hrefs(str(tmp))
         by_id = {r["id"]: r for r in assets.to_dict("records")}
         for aid, it in items.items():

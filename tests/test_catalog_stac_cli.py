@@ -270,3 +270,13 @@ def test_map_and_open_write_to_output(populated, tmp_path):
     for cmd in ("map", "open", "export-stac"):
         r = runner.invoke(app, [cmd, "--help"])
         assert "--output" in r.output and "-o" in r.output
+
+
+def test_stac_export_folder_follows_the_umask(populated, tmp_path):
+    import os
+
+    from catalog.atomic import current_umask
+
+    cat, _ = populated
+    export_stac(cat, tmp_path / "shared")
+    assert (tmp_path / "shared").stat().st_mode & 0o777 == 0o777 & ~current_umask()  # not mkdtemp's 0700
