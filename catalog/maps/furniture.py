@@ -61,14 +61,14 @@ def label_width(text: str, fs: float) -> float:
 
 @functools.lru_cache(maxsize=16)
 def _transformer(crs: str):
-    from pyproj import Transformer
+    from pyproj import Transformer  # heavy (PROJ database): imported when a map is first drawn
 
     return Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
 
 
 @functools.lru_cache(maxsize=16)
 def _inverse(crs: str):
-    from pyproj import Transformer
+    from pyproj import Transformer  # heavy: see _transformer
 
     return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
 
