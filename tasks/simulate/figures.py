@@ -5,24 +5,21 @@ pandas). Axes in metres of the region's CRS (x east, y north), times UTC."""
 
 from __future__ import annotations
 
-import json
-from datetime import datetime
 
 import numpy as np
 
 from tasks.grid import Grid
 from tasks.simulate.experiments import SWEEP
 from tasks.solve.plot import save_png
-from tasks.solve.policy import read_policy
+from tasks.solve.policy import policy_attrs, read_policy
 
 
 def policy_at(setup, variant: str, when):
     """The policy netCDF of ``variant`` whose window holds ``when`` (UTC)."""
     for p in setup.policy_paths[variant]:
         ds = read_policy(p)
-        for a, b in json.loads(ds.attrs.get("windows", "[]")) or [[ds.attrs["valid_from"], ds.attrs["valid_to"]]]:
-            if datetime.fromisoformat(a) <= when < datetime.fromisoformat(b):
-                return ds
+        if any(a <= when < b for a, b in policy_attrs(ds).windows):
+            return ds
     return read_policy(setup.policy_paths[variant][0])
 
 

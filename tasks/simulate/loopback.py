@@ -12,7 +12,6 @@ from __future__ import annotations
 import random
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import httpx
@@ -28,7 +27,7 @@ from hardware.policy_file import generate_keypair
 from tasks.assimilate.collect import collect
 from tasks.deploy.publish import GatewayTarget, deploy
 from tasks.simulate.sim import SimConfig, Simulation, drifter_ids, load_flow
-from tasks.solve.policy import read_policy
+from tasks.solve.policy import policy_attrs, read_policy
 
 
 @dataclass
@@ -64,7 +63,7 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
     work = Path(workdir)
     key, pub = generate_keypair(work / "keys")
     flow = load_flow(forecast_path, region=region)
-    start = min(_utc(read_policy(p).attrs["valid_from"]) for p in policy_paths)
+    start = min(policy_attrs(read_policy(p)).start for p in policy_paths)
     holder = {"now": start}
     clock = lambda: holder["now"]  # noqa: E731  the simulation's clock, shared
     db = f"sqlite:///{work / 'gateway.db'}"
@@ -138,8 +137,3 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
                               seconds=time.perf_counter() - t_start)
     finally:
         server.stop()
-
-
-def _utc(s):
-    t = datetime.fromisoformat(str(s).replace("Z", "+00:00"))
-    return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
