@@ -59,7 +59,11 @@ class ControllerConfig:
     """period_s: GPS fix period (s); missed_periods: fixes that may be missed before stale_fix;
     min_fix_quality / min_sats / max_hdop: fix acceptance; max_clock_jump_s: tolerated
     disagreement (s) between GPS time and the monotonic clock from one fix to the next;
-    motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log)."""
+    motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log);
+    return_v_center_s: a second hysteresis level on the return (s): an actuation that began in D
+    ends only where V_center <= this (0: inside T_center itself) within C, deeper than L's edge,
+    so that the drift that follows starts farther from D; None keeps SPEC §6's automaton (the
+    actuation ends on entering L)."""
 
     period_s: float = 2.0
     missed_periods: int = 2
@@ -68,6 +72,7 @@ class ControllerConfig:
     max_hdop: float = 5.0
     max_clock_jump_s: float = 1.0
     motors_enabled: bool = True  # False: a passive drifter (thrusters disabled): never actuates
+    return_v_center_s: float | None = None  # None: SPEC §6 (stop on entering L); else stop deeper (see step)
 
     @property
     def stale_after_s(self) -> float:
@@ -153,6 +158,13 @@ class Controller:
         self._regions = {id(p): controller_masks(p.v_shore, p.v_center, p.path_water,
                                                  v_shore_threshold_s=p.v_shore_threshold_s,
                                                  v_center_threshold_s=p.v_center_threshold_s) for p in pols}
+        # where an actuation ends: L (SPEC §6), or the deeper return level when configured
+        r = self.config.return_v_center_s
+        self._returns = {id(p): (self._regions[id(p)].target if r is None else
+                                 controller_masks(p.v_shore, p.v_center, p.path_water,
+                                                  v_shore_threshold_s=p.v_shore_threshold_s,
+                                                  v_center_threshold_s=min(float(r), p.v_center_threshold_s)).target)
+                         for p in pols}
         # the choice of policy changes only at a window edge or an expiry: cache it in between
         edges = {e for p in pols for w in p.windows for e in w} | {p.expires for p in pols}
         self._edges = sorted(edges)
@@ -222,7 +234,7 @@ class Controller:
             pass
         elif self._base == "drift" and regions.danger[iy, ix]:
             self._base, reason = "actuate", "enter_danger"
-        elif self._base == "actuate" and regions.target[iy, ix]:
+        elif self._base == "actuate" and self._returns[id(pol)][iy, ix]:
             self._base, reason = "drift", "reached_target"
         if self._base == "actuate":
             heading = _heading(pol, x, y, iy, ix)

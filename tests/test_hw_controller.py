@@ -247,3 +247,20 @@ def test_onboard_code_imports_no_shore_libraries():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def test_a_deeper_return_level_ends_the_actuation_inside_the_centre_strip(policy):
+    """return_v_center_s = 0: the actuation that D started goes on through L (columns 7-8) and
+    ends in T_center (column 9, V_center = 0); the danger edge and the drift after it are
+    SPEC §6's. With the default (None) the same walk stops at L's edge (column 7)."""
+    from hardware.controller import ControllerConfig
+
+    deep = Walk(Controller([policy], config=ControllerConfig(return_v_center_s=0.0)))
+    seq = [(3.5, "actuate", "enter_danger"), (6.5, "actuate", None), (7.5, "actuate", None),
+           (8.5, "actuate", None), (9.5, "drift", "reached_target"), (7.5, "drift", None),
+           (5.5, "drift", None), (3.5, "actuate", "enter_danger")]
+    for ix, mode, reason in seq:
+        c = deep.fix(ix)
+        assert (c.mode, c.reason) == (mode, reason), ix
+    paper = Walk(Controller([policy]))
+    assert [paper.fix(ix).mode for ix in (3.5, 6.5, 7.5)] == ["actuate", "actuate", "drift"]

@@ -247,6 +247,7 @@ class RunSpec:
     truth: object = None
     v_shore_threshold_s: float | None = None
     v_center_threshold_s: float | None = None
+    return_v_center_s: float | None = None
 
 
 def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
@@ -262,7 +263,7 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
-                    seed=spec.seed, **{**setup.world.sim_fields(),
+                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, **{**setup.world.sim_fields(),
                                        "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
                                        "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
     res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,
