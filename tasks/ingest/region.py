@@ -18,6 +18,7 @@ from pyproj import CRS
 
 from tasks.grid import Grid
 from tasks.ingest import expressions
+from tasks.ingest.hydro.settings import HydroSettings, parse_hydro
 from tasks.vocab import PathVariant, PolicyParams
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -128,6 +129,7 @@ class RegionConfig:
     forecast: ForecastSettings
     policy: PolicyParams
     synthetic: SyntheticSettings | None
+    hydro: HydroSettings | None = None  # the ANUGA truth model's assumptions (tasks/ingest/hydro)
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -218,6 +220,7 @@ class RegionConfig:
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
             synthetic=_synthetic(data["synthetic"]) if data.get("synthetic") is not None else None,
+            hydro=parse_hydro(data.get("hydro")),
             source_path=source_path,
         )
 
@@ -390,8 +393,8 @@ def _forecast(d) -> ForecastSettings:
     if url is not None and (not isinstance(url, str) or not url):
         raise ValueError(f"{key('url')} must be a URL string or null, got {url!r}")
     fmt = d.get("format", "auto")
-    if fmt not in ("auto", "cf_grid", "ugrid"):
-        raise ValueError(f"{key('format')} must be auto, cf_grid or ugrid, got {fmt!r}")
+    if fmt not in ("auto", "cf_grid", "ugrid", "anuga"):
+        raise ValueError(f"{key('format')} must be auto, cf_grid, ugrid or anuga, got {fmt!r}")
     flags = {}
     for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate"):
         flags[name] = d.get(name, False)

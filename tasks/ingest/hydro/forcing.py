@@ -1,0 +1,122 @@
+"""Open boundaries and wind stress of the ANUGA model, written here where ANUGA's own fall short.
+
+- :class:`DischargeBoundary`: a river discharge Q(t) (m³/s, + = into the domain, may reverse)
+  through one open section. Why not ANUGA's: ``Inflow_boundary`` is marked work in progress in
+  its source, and ``Inlet_operator`` adds the water inside the domain behind a wall, which with a
+  reversing (tidal) discharge drove 9 m/s in the strip behind it. Here the section is a real open
+  boundary: the ghost state carries the prescribed normal velocity, shared across the section in
+  proportion to the Manning conveyance of each edge (h^{5/3}: shallow margins carry less), and
+  its depth follows from the Riemann invariant leaving the domain (u_n + 2√(gh) of the interior),
+  so the condition is well posed for inflow and outflow alike (subcritical: one characteristic
+  is imposed, the other leaves).
+- tide: ANUGA's ``Transmissive_n_momentum_zero_t_momentum_set_stage_boundary`` (stage imposed,
+  normal momentum from the interior, no tangential momentum), fed with the harmonic stage.
+- :class:`WindStress`: τ = ρ_a C_d |W| W on the water (Wu 1982 drag, C_d = (0.8 + 0.065 |W|)·10⁻³).
+  Why not ``anuga.Wind_stress_operator``: its constant uses ρ_a = 1.2e-3 (g/cm³) against
+  ρ_w = 1023 (kg/m³), so its stress is ~1000× too weak (docs/hydro.md has the measured set-up).
+
+Units: m, m/s, m³/s, s; the wind is given as the vector it blows TOWARD (east, north) in m/s.
+"""
+
+from __future__ import annotations
+
+import math
+
+import anuga  # this module is the model's forcing: only imported where a model runs
+import numpy as np
+from anuga.abstract_2d_finite_volumes.generic_boundary_conditions import Boundary
+from anuga.operators.base_operator import Operator
+
+G = 9.81  # m/s², ANUGA's gravity
+RHO_AIR = 1.2  # kg/m³
+RHO_WATER = 1000.0  # kg/m³ (fresh river water)
+H_DRY = 0.01  # m: thinner water takes no forcing
+
+
+def drag_coefficient(speed_m_s: float) -> float:
+    """Wind drag coefficient at 10 m (Wu 1982), dimensionless."""
+    return (0.8 + 0.065 * speed_m_s) * 1e-3
+
+
+def wind_stress(wind_east: float, wind_north: float) -> tuple[float, float]:
+    """Surface stress (Pa) of a 10 m wind blowing toward (east, north) m/s."""
+    w = math.hypot(wind_east, wind_north)
+    c = RHO_AIR * drag_coefficient(w) * w
+    return c * wind_east, c * wind_north
+
+
+class DischargeBoundary(Boundary):
+    """Prescribed discharge ``q_of_t(t)`` (m³/s into the domain; t = model time, s) through the
+    boundary edges tagged for one section (see the module docstring)."""
+
+    def __init__(self, domain, q_of_t):
+        Boundary.__init__(self)
+        self.domain = domain
+        self.q_of_t = q_of_t
+
+    def __repr__(self):
+        return "DischargeBoundary"
+
+    def evaluate(self, vol_id=None, edge_id=None):  # pragma: no cover - ANUGA calls the segment form
+        raise NotImplementedError("DischargeBoundary is applied per segment (evaluate_segment)")
+
+    def evaluate_segment(self, domain, segment_edges):
+        if segment_edges is None or len(segment_edges) == 0:
+            return
+        ids = np.asarray(segment_edges)
+        vol, edge = domain.boundary_cells[ids], domain.boundary_edges[ids]
+        stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
+        xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
+        n1 = domain.normals[vol, 2 * edge]
+        n2 = domain.normals[vol, 2 * edge + 1]
+        length = domain.edgelengths[vol, edge]
+        z = elev.edge_values[vol, edge]
+        h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
+        qx, qy = xmom.edge_values[vol, edge], ymom.edge_values[vol, edge]
+        conv = h ** (5.0 / 3.0)
+        total = float(np.sum(conv * length))
+        q_in = float(self.q_of_t(domain.get_time()))
+        wet = h > H_DRY
+        with np.errstate(invalid="ignore", divide="ignore"):
+            un_i = np.where(wet, (n1 * qx + n2 * qy) / h, 0.0)  # interior outward normal velocity
+            ut_i = np.where(wet, (-n2 * qx + n1 * qy) / h, 0.0)
+            q_edge = q_in * conv / total if total > 0 else np.zeros_like(h)  # m²/s inward
+            un_b = np.where(wet, -q_edge / h, 0.0)
+        r_out = un_i + 2.0 * np.sqrt(G * h)  # the invariant leaving through the boundary
+        h_b = np.maximum((r_out - un_b) / 2.0, 0.0) ** 2 / G
+        ut_b = np.where(un_b < 0.0, 0.0, ut_i)  # inflow brings no tangential momentum
+        stage.boundary_values[ids] = z + h_b
+        xmom.boundary_values[ids] = h_b * (un_b * n1 - ut_b * n2)
+        ymom.boundary_values[ids] = h_b * (un_b * n2 + ut_b * n1)
+
+
+def tide_boundary(domain, stage_of_t):
+    """The harmonic stage ``stage_of_t(t)`` (m; t = model time, s) at an outflow section."""
+    return anuga.Transmissive_n_momentum_zero_t_momentum_set_stage_boundary(domain, function=stage_of_t)
+
+
+class WindStress(Operator):
+    """Adds τ/ρ_w · dt (m²/s) to the momentum of every wet triangle each step; ``wind`` =
+    (east, north) m/s it blows toward, uniform and steady over the domain."""
+
+    def __init__(self, domain, wind_east: float, wind_north: float):
+        Operator.__init__(self, domain, description="wind stress (driftnav)")
+        tx, ty = wind_stress(wind_east, wind_north)
+        self.ax, self.ay = tx / RHO_WATER, ty / RHO_WATER  # m²/s²
+        self.xmom = domain.quantities["xmomentum"].centroid_values
+        self.ymom = domain.quantities["ymomentum"].centroid_values
+
+    def __call__(self):
+        dt = self.domain.get_timestep()
+        wet = self.height_c > H_DRY
+        self.xmom[wet] += dt * self.ax
+        self.ymom[wet] += dt * self.ay
+
+    def parallel_safe(self):
+        return True
+
+    def statistics(self):
+        return f"WindStress: {self.ax * RHO_WATER:.4g}, {self.ay * RHO_WATER:.4g} Pa"
+
+    def timestepping_statistics(self):
+        return self.statistics()
