@@ -18,6 +18,7 @@ from .store import artifact_suffix
 MEDIA_TYPES = {
     ".nc": "application/x-netcdf",
     ".nc4": "application/x-netcdf",
+    ".sww": "application/x-netcdf",  # ANUGA's output (netCDF)
     ".parquet": "application/vnd.apache.parquet",
     ".json": "application/json",
     ".geojson": "application/geo+json",
@@ -40,7 +41,7 @@ def media_type_of(suffix: str) -> str:
 def decode_bytes(data: bytes, name: str):
     """Decode verified artifact bytes by the suffix of ``name`` (see :meth:`Catalog.open`)."""
     suffix = artifact_suffix(name)
-    if suffix in (".nc", ".nc4", ".cdf"):
+    if suffix in (".nc", ".nc4", ".cdf", ".sww"):
         import netCDF4
         import xarray as xr
 

@@ -41,6 +41,7 @@ KINDS = (
     "forecast", "regrid", "mask", "policy", "policy_file", "deployment", "mission",
     "log_chunk", "fixes", "velocities", "analysis", "figure",
     "layers", "config",  # the GIS layers and region config a run read: lineage ends there
+    "hydro_run",  # an ANUGA shallow-water run (.sww): the truth or a forecast
 )
 
 ASSET_COLUMNS = [

@@ -27,7 +27,7 @@ _STATE = {"debug": False}
 # Command groups that live in their own module (one per area), each with ``register(app)``.
 # Imported only when the CLI starts, so `import flows` stays cheap.
 COMMAND_MODULES: tuple[str, ...] = ("flows.cmd_fleet", "flows.cmd_tides", "flows.cmd_onboard", "flows.cmd_assimilate",
-                                     "flows.cmd_experiment")
+                                     "flows.cmd_experiment", "flows.cmd_hydro")
 
 
 @app.callback()

@@ -1,7 +1,8 @@
 """Forecast adapters: one interface (``open_forecast``), one reader per model output format.
 
-``READERS = {"cf_grid": ..., "ugrid": ...}`` (OpenDrift style); ``open_forecast(path, grid=...)``
-detects the format (a ``cf_role = "mesh_topology"`` variable means UGRID) and returns u, v
+``READERS = {"cf_grid": ..., "ugrid": ..., "anuga": ...}`` (OpenDrift style); ``open_forecast(path, grid=...)``
+detects the format (a ``cf_role = "mesh_topology"`` variable means UGRID, triangle ``volumes`` with
+``xmomentum`` an ANUGA ``.sww``) and returns u, v
 (m/s after ``tasks.ingest.qc.standardize``) on (time, y, x) of the solve grid, y up.
 ``validate_forecast`` is ``tasks.ingest.qc.validate_forecast`` (resolved on first use: qc
 imports this package's ``ForecastError``).
@@ -16,6 +17,7 @@ from tasks.ingest.adapters.base import (
 )
 from tasks.ingest.adapters import cf_grid as _cf_grid  # noqa: F401  (registers "cf_grid")
 from tasks.ingest.adapters import ugrid as _ugrid  # noqa: F401  (registers "ugrid")
+from tasks.ingest.adapters import anuga as _anuga  # noqa: F401  (registers "anuga")
 from tasks.ingest.adapters.ugrid import Mesh, UgridRegridder, get_regridder, read_mesh
 
 __all__ = ["READERS", "ForecastError", "Mesh", "UgridRegridder", "detect_format",

@@ -46,8 +46,10 @@ def reader(name: str):
 
 
 def detect_format(ds: xr.Dataset) -> str:
-    """'ugrid' when a variable has ``cf_role = "mesh_topology"`` (UGRID conventions), else
-    'cf_grid'."""
+    """'ugrid' when a variable has ``cf_role = "mesh_topology"`` (UGRID conventions), 'anuga'
+    for an ANUGA ``.sww`` (triangle ``volumes`` with ``xmomentum``), else 'cf_grid'."""
+    if "volumes" in ds.variables and "xmomentum" in ds.variables:
+        return "anuga"
     for var in ds.variables.values():
         if var.attrs.get("cf_role") == "mesh_topology":
             return "ugrid"
@@ -107,6 +109,8 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
 def describe_layout(ds: xr.Dataset) -> str:
     """What a file holds, in words, for a wrong-format message: its mesh topology (UGRID) or
     its raster velocity dims (CF grid)."""
+    if "volumes" in ds.variables and "xmomentum" in ds.variables:
+        return "an ANUGA .sww (triangle 'volumes', momentum 'xmomentum'/'ymomentum')"
     for name, var in ds.variables.items():
         if var.attrs.get("cf_role") == "mesh_topology":
             vel = [f"{n}{tuple(ds[n].dims)}" for n in ds.data_vars

@@ -53,3 +53,28 @@ synthetic:                            # REALM stand-in (tasks/ingest/synthetic.p
     sacramento_upstream: {at: [629518.0, 4235600.0], outflow_share: -1.0}
     sacramento_downstream: {at: [628900.0, 4233313.1], outflow_share: 0.75}
     georgiana_slough: {at: [629207.8, 4232300.0], outflow_share: 0.25}
+hydro:                                # the ANUGA truth model (tasks/ingest/hydro, docs/hydro.md)
+  mesh_m: 20.0                        # triangles of at most mesh_m²/2 m² (about 20 m a side)
+  friction_n: 0.025                   # Manning n, s m^-1/3
+  mean_stage_m: 0.0                   # model datum = mean stage
+  # stage at the outflow sections; phases = the synthetic discharge's minus 90° (a standing
+  # tide: the ebb flow peaks while the stage falls fastest). ASSUMED amplitudes (Walnut Grove's
+  # tidal range is about 0.6-1 m), not a fit to a gauge.
+  tide: {m2: {amplitude_m: 0.35, phase_deg: -50.0}, s2: {amplitude_m: 0.10, phase_deg: 20.0}}
+  spinup_s: 3600.0                    # from rest, inflow ramped in (half-cosine) over it; not stored
+  output_step_s: 600.0
+  # Cross sections: depth below mean stage, parabolic from bank_depth_m at the bank to
+  # thalweg_depth_m at half_width_m from it (flat beyond). ASSUMED shapes (no survey here): the
+  # Sacramento's 8 m thalweg from navigation charts of the reach, rounded; the Georgiana's depth
+  # is CALIBRATED so that it takes the configured 25 % of the flow (docs/hydro.md says how well).
+  # Channel beyond each outflow section (m) whose Manning head loss raises that outlet's stage:
+  # the downstream network sets the split at the fork. ASSUMED: both ~20 km (the Sacramento to
+  # Rio Vista, the Georgiana to the Mokelumne), read off a map.
+  continuation_m: {sacramento_downstream: 20000.0, georgiana_slough: 20000.0}
+  reaches:
+    default: {thalweg_depth_m: 8.0, bank_depth_m: 1.5, half_width_m: 75.0}      # Sacramento (and the DCC mouth)
+    georgiana:                        # the slough south of the fork
+      thalweg_depth_m: 7.0
+      bank_depth_m: 1.5
+      half_width_m: 27.5
+      polygon: [[629100.0, 4232250.0], [630000.0, 4232250.0], [630000.0, 4233340.0], [629660.0, 4233340.0], [629660.0, 4233100.0], [629100.0, 4233100.0]]

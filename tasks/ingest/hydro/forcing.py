@@ -9,8 +9,8 @@
   its depth follows from the Riemann invariant leaving the domain (u_n + 2√(gh) of the interior),
   so the condition is well posed for inflow and outflow alike (subcritical: one characteristic
   is imposed, the other leaves).
-- tide: ANUGA's ``Transmissive_n_momentum_zero_t_momentum_set_stage_boundary`` (stage imposed,
-  normal momentum from the interior, no tangential momentum), fed with the harmonic stage.
+- :class:`TideBoundary`: the harmonic stage plus the friction head of the channel's continuation
+  beyond the region (normal momentum from the interior, no tangential momentum).
 - :class:`WindStress`: τ = ρ_a C_d |W| W on the water (Wu 1982 drag, C_d = (0.8 + 0.065 |W|)·10⁻³).
   Why not ``anuga.Wind_stress_operator``: its constant uses ρ_a = 1.2e-3 (g/cm³) against
   ρ_w = 1023 (kg/m³), so its stress is ~1000× too weak (docs/hydro.md has the measured set-up).
@@ -90,9 +90,61 @@ class DischargeBoundary(Boundary):
         ymom.boundary_values[ids] = h_b * (un_b * n2 + ut_b * n1)
 
 
-def tide_boundary(domain, stage_of_t):
-    """The harmonic stage ``stage_of_t(t)`` (m; t = model time, s) at an outflow section."""
-    return anuga.Transmissive_n_momentum_zero_t_momentum_set_stage_boundary(domain, function=stage_of_t)
+class TideBoundary(Boundary):
+    """Stage at an outflow section: the tide ``stage_of_t(t)`` (m; t = model time, s) plus the
+    friction head of the channel's continuation beyond the region, ``r · Q|Q|`` with
+    ``r = n² L / (A² R^{4/3})`` (Manning over ``continuation_m`` = L metres of the section's own
+    shape: A = Σ h·dl, R = A / Σ dl from the boundary edges, Q the discharge leaving through
+    them). Normal momentum comes from the interior, tangential momentum is zero.
+
+    Why the continuation: a fork's split is set by the channels downstream, not by the few
+    hundred metres inside the region (with both outlets at one stage the short reaches' head
+    losses are millimetres, junction losses win and the Georgiana took ~5 % instead of 25 %);
+    and a stage that yields to the discharge absorbs the seiches a fixed stage would reflect.
+    ``continuation_m = 0`` is a plain stage boundary (ANUGA's
+    ``Transmissive_n_momentum_zero_t_momentum_set_stage_boundary``)."""
+
+    def __init__(self, domain, stage_of_t, *, continuation_m: float = 0.0, friction_n: float = 0.025):
+        Boundary.__init__(self)
+        self.domain = domain
+        self.stage_of_t = stage_of_t
+        self.length = float(continuation_m)
+        self.n = float(friction_n)
+        self.last_discharge = 0.0
+
+    def __repr__(self):
+        return "TideBoundary"
+
+    def evaluate(self, vol_id=None, edge_id=None):  # pragma: no cover - ANUGA calls the segment form
+        raise NotImplementedError("TideBoundary is applied per segment (evaluate_segment)")
+
+    def evaluate_segment(self, domain, segment_edges):
+        if segment_edges is None or len(segment_edges) == 0:
+            return
+        ids = np.asarray(segment_edges)
+        vol, edge = domain.boundary_cells[ids], domain.boundary_edges[ids]
+        stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
+        xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
+        n1 = domain.normals[vol, 2 * edge]
+        n2 = domain.normals[vol, 2 * edge + 1]
+        length = domain.edgelengths[vol, edge]
+        z = elev.edge_values[vol, edge]
+        h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
+        qn = n1 * xmom.edge_values[vol, edge] + n2 * ymom.edge_values[vol, edge]  # outward m²/s
+        eta = float(self.stage_of_t(domain.get_time()))
+        if self.length > 0:
+            area = float(np.sum(h * length))
+            q = float(np.sum(qn * length))
+            self.last_discharge = q
+            if area > 0:
+                radius = area / float(np.sum(length))
+                eta += self.n ** 2 * self.length * q * abs(q) / (area ** 2 * radius ** (4.0 / 3.0))
+        h_b = np.maximum(eta - z, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            scale = np.where(h > H_DRY, np.minimum(h_b / h, 1.0), 0.0)
+        stage.boundary_values[ids] = eta
+        xmom.boundary_values[ids] = qn * scale * n1
+        ymom.boundary_values[ids] = qn * scale * n2
 
 
 class WindStress(Operator):

@@ -13,6 +13,7 @@ initial stage, inflows ramped linearly from 0) is not stored: the file starts at
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -24,7 +25,7 @@ import netCDF4
 import numpy as np
 
 from tasks.atomic import atomic_output
-from tasks.ingest.hydro.forcing import DischargeBoundary, WindStress, tide_boundary
+from tasks.ingest.hydro.forcing import DischargeBoundary, TideBoundary, WindStress
 from tasks.ingest.hydro.mesh import BANK, DomainPolygon, build_domain
 from tasks.ncio import NETCDF_LOCK
 
@@ -36,6 +37,7 @@ def make_domain(dp: DomainPolygon, depth_fn, *, mesh_m: float, friction_n: float
     ``initial_stage`` (m), clock at ``t0`` (s since 1970 UTC)."""
     domain = build_domain(dp, mesh_m)
     domain.set_flow_algorithm("DE0")
+    domain.set_store(False)  # nothing is written until evolve_to_sww names the file
     domain.set_starttime(float(t0))
     gr = domain.geo_reference
     x0, y0 = gr.get_xllcorner(), gr.get_yllcorner()
@@ -46,24 +48,30 @@ def make_domain(dp: DomainPolygon, depth_fn, *, mesh_m: float, friction_n: float
     return domain
 
 
-def set_forcing(domain, *, inflow: dict, stage: dict, wind=(0.0, 0.0), ramp=None) -> None:
-    """Walls on ``bank``; ``inflow`` {tag: q(t) m³/s into the domain}; ``stage`` {tag: η(t) m};
+def set_forcing(domain, *, inflow: dict, stage: dict, wind=(0.0, 0.0), ramp=None,
+                continuation: dict | None = None, friction_n: float = 0.025) -> dict:
+    """Walls on ``bank``; ``inflow`` {tag: q(t) m³/s into the domain}; ``stage`` {tag: η(t) m}
+    with ``continuation`` {tag: metres of channel beyond the section} (Manning ``friction_n``;
+    see :class:`forcing.TideBoundary`); returns the boundaries {tag: object};
     ``wind`` (east, north) m/s toward; ``ramp`` (t_a, t_b): inflows grow linearly from 0 at t_a
     to full at t_b (a start from rest without a bore)."""
     def ramped(q):
         if ramp is None:
             return q
         a, b = ramp
-        return lambda t: q(t) * min(1.0, max(0.0, (t - a) / (b - a))) if b > a else q(t)
+        # a smooth (half-cosine) ramp: a start over several seiche periods excites none
+        return lambda t: q(t) * 0.5 * (1.0 - math.cos(math.pi * min(1.0, max(0.0, (t - a) / (b - a)))))
 
     bmap = {BANK: anuga.Reflective_boundary(domain)}
     for tag, q in inflow.items():
         bmap[tag] = DischargeBoundary(domain, ramped(q))
     for tag, eta in stage.items():
-        bmap[tag] = tide_boundary(domain, eta)
+        bmap[tag] = TideBoundary(domain, eta, continuation_m=(continuation or {}).get(tag, 0.0),
+                                 friction_n=friction_n)
     domain.set_boundary(bmap)
     if any(wind):
         WindStress(domain, float(wind[0]), float(wind[1]))
+    return bmap
 
 
 def evolve_to_sww(domain, out_path, *, t_start: float, t_end: float, output_step_s: float,
@@ -111,19 +119,36 @@ def set_threads(n: int | None) -> int:
 
 def section_discharge(domain, line, n: int = 200) -> float:
     """Discharge (m³/s) through the polyline ``line`` ((x, y) absolute points) of the current
-    state, positive to the right of the line's direction: the normal momentum (m²/s) sampled at
-    ``n`` points per segment (centroid values of the triangle holding each point) times length."""
-    gr = domain.geo_reference
-    x0, y0 = gr.get_xllcorner(), gr.get_yllcorner()
-    xm = domain.quantities["xmomentum"]
-    ym = domain.quantities["ymomentum"]
+    state, positive to the right of the line's direction: the normal momentum (m²/s, centroid
+    value of the triangle holding each of ``n`` sample points per segment) times length."""
+    from numba_celltree import CellTree2d
+
+    nodes = np.asarray(domain.get_nodes(absolute=True), dtype=np.float64)
+    tree = CellTree2d(nodes, np.asarray(domain.get_triangles(), dtype=np.int64), -1)
+    xm = domain.quantities["xmomentum"].centroid_values
+    ym = domain.quantities["ymomentum"].centroid_values
     total = 0.0
     for (ax, ay), (bx, by) in zip(line[:-1], line[1:]):
         s = (np.arange(n) + 0.5) / n
-        pts = np.column_stack([ax + s * (bx - ax) - x0, ay + s * (by - ay) - y0])
-        qx = xm.get_values(interpolation_points=pts, location="centroids")
-        qy = ym.get_values(interpolation_points=pts, location="centroids")
+        tri = tree.locate_points(np.column_stack([ax + s * (bx - ax), ay + s * (by - ay)]))
+        if (tri < 0).any():
+            raise ValueError(f"section line {line} leaves the mesh")
         length = float(np.hypot(bx - ax, by - ay))
         nx_, ny_ = (by - ay) / length, -(bx - ax) / length  # right-hand normal
-        total += float(np.sum(qx * nx_ + qy * ny_)) * length / n
+        total += float(np.sum(xm[tri] * nx_ + ym[tri] * ny_)) * length / n
     return total
+
+
+def transect(polygon, a, b, inset_m: float = 0.5) -> list[tuple[float, float]]:
+    """The longest piece of segment ``a``–``b`` ((x, y) m) inside ``polygon``, pulled in by
+    ``inset_m`` at both ends (points exactly on a wall have no triangle to sample)."""
+    from shapely.geometry import LineString
+
+    piece = LineString([a, b]).intersection(polygon)
+    parts = [g for g in getattr(piece, "geoms", [piece]) if g.geom_type == "LineString" and g.length > 2 * inset_m]
+    if not parts:
+        raise ValueError(f"the transect {a}–{b} does not cross the water")
+    line = max(parts, key=lambda g: g.length)
+    (x0, y0), (x1, y1) = line.coords[0], line.coords[-1]
+    f = inset_m / line.length
+    return [(x0 + f * (x1 - x0), y0 + f * (y1 - y0)), (x1 - f * (x1 - x0), y1 - f * (y1 - y0))]

@@ -10,6 +10,9 @@ else the reach named ``default``): depth below the mean stage
 ``d(x) = bank + (thalweg - bank) * s * (2 - s)``, ``s = min(1, distance to bank / half_width)``:
 a parabola from the bank depth at the bank to the thalweg depth at ``half_width_m`` from it, flat
 beyond (wider pools and the junction keep the thalweg depth).
+
+``continuation_m``: per outflow section, the length of channel beyond the region whose Manning
+head loss raises the outlet's stage (``forcing.TideBoundary``): what sets a fork's split.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ class HydroSettings:
     spinup_s: float = 3600.0
     output_step_s: float = 600.0
     reaches: tuple[Reach, ...] = ()
+    continuation_m: tuple[tuple[str, float], ...] = ()  # (outflow section, metres of channel beyond it)
 
     def stage(self, t_s: float) -> float:
         """Tide stage (m) at the outflow sections at ``t_s`` (s since 1970 UTC)."""
@@ -76,7 +80,8 @@ def parse_hydro(d) -> HydroSettings | None:
         return None
     if not isinstance(d, dict):
         raise ValueError("region config key 'hydro' must be a mapping (mesh_m, friction_n, tide, reaches, ...)")
-    known = {"mesh_m", "friction_n", "mean_stage_m", "tide", "spinup_s", "output_step_s", "reaches"}
+    known = {"mesh_m", "friction_n", "mean_stage_m", "tide", "spinup_s", "output_step_s", "reaches",
+             "continuation_m"}
     extra = sorted(set(d) - known)
     if extra:
         raise ValueError(f"region config key 'hydro': unknown key {extra[0]!r} (expected one of {sorted(known)})")
@@ -119,6 +124,11 @@ def parse_hydro(d) -> HydroSettings | None:
         reaches.append(Reach(str(name), thalweg, bank, _num(r.get("half_width_m"), f"{w}.half_width_m",
                                                             positive=True), poly))
     reaches.sort(key=lambda r: r.name == "default")  # polygons first, the default last
+    cont = d.get("continuation_m") or {}
+    if not isinstance(cont, dict):
+        raise ValueError("region config key 'hydro.continuation_m' must map outflow section names to "
+                         "metres of channel beyond the region")
+    cont = tuple((str(k), _num(v, f"continuation_m.{k}", nonneg=True)) for k, v in cont.items())
     return HydroSettings(
         mesh_m=_num(d.get("mesh_m", 20.0), "mesh_m", positive=True),
         friction_n=_num(d.get("friction_n", 0.025), "friction_n", positive=True),
@@ -126,4 +136,4 @@ def parse_hydro(d) -> HydroSettings | None:
         m2=consts["m2"], s2=consts["s2"],
         spinup_s=_num(d.get("spinup_s", 3600.0), "spinup_s", nonneg=True),
         output_step_s=_num(d.get("output_step_s", 600.0), "output_step_s", positive=True),
-        reaches=tuple(reaches))
+        reaches=tuple(reaches), continuation_m=cont)
