@@ -94,6 +94,7 @@ def evolve_to_sww(domain, out_path, *, t_start: float, t_end: float, output_step
             steps += int(domain.number_of_steps)
         domain.set_store(True)
         domain.initialise_storage()
+        domain.store_timestep()  # the state at t_start (evolve stores only the steps after it)
         for _ in domain.evolve(yieldstep=output_step_s, finaltime=t_end):
             pass
         steps += int(domain.number_of_steps)
