@@ -65,16 +65,17 @@ hydro:                                # the ANUGA truth model (tasks/ingest/hydr
   output_step_s: 600.0
   # Cross sections: depth below mean stage, parabolic from bank_depth_m at the bank to
   # thalweg_depth_m at half_width_m from it (flat beyond). ASSUMED shapes (no survey here): the
-  # Sacramento's 8 m thalweg from navigation charts of the reach, rounded; the Georgiana's depth
-  # is CALIBRATED so that it takes the configured 25 % of the flow (docs/hydro.md says how well).
+  # Sacramento's 8 m thalweg from navigation charts of the reach, rounded, and the Georgiana the
+  # same (its depth moves the split little: 7 -> 9 m gave 18 -> 20 %, docs/hydro.md).
   # Channel beyond each outflow section (m) whose Manning head loss raises that outlet's stage:
-  # the downstream network sets the split at the fork. ASSUMED: both ~20 km (the Sacramento to
-  # Rio Vista, the Georgiana to the Mokelumne), read off a map.
-  continuation_m: {sacramento_downstream: 20000.0, georgiana_slough: 20000.0}
+  # the downstream network sets the split at the fork. CALIBRATED effective lengths (the
+  # Georgiana's ~20 km to the Mokelumne off a map; the Sacramento's fitted so that the Georgiana
+  # takes the configured 25 %: 26.3 % at 20 m triangles, steady 350 m3/s; docs/hydro.md).
+  continuation_m: {sacramento_downstream: 40000.0, georgiana_slough: 20000.0}
   reaches:
     default: {thalweg_depth_m: 8.0, bank_depth_m: 1.5, half_width_m: 75.0}      # Sacramento (and the DCC mouth)
     georgiana:                        # the slough south of the fork
-      thalweg_depth_m: 7.0
+      thalweg_depth_m: 8.0
       bank_depth_m: 1.5
       half_width_m: 27.5
       polygon: [[629100.0, 4232250.0], [630000.0, 4232250.0], [630000.0, 4233340.0], [629660.0, 4233340.0], [629660.0, 4233100.0], [629100.0, 4233100.0]]

@@ -45,6 +45,19 @@ def wind_stress(wind_east: float, wind_north: float) -> tuple[float, float]:
     return c * wind_east, c * wind_north
 
 
+def _segment_geometry(boundary, domain, segment_edges):
+    """(ids, triangle, edge, normal x, normal y, edge length) of a boundary segment, computed on
+    the first call and kept (the mesh does not move; this is most of a Python boundary's cost)."""
+    geom = getattr(boundary, "_geom", None)
+    if geom is None or geom[0] is not segment_edges:
+        ids = np.asarray(segment_edges)
+        vol, edge = domain.boundary_cells[ids], domain.boundary_edges[ids]
+        geom = (segment_edges, ids, vol, edge, domain.normals[vol, 2 * edge].copy(),
+                domain.normals[vol, 2 * edge + 1].copy(), domain.edgelengths[vol, edge].copy())
+        boundary._geom = geom
+    return geom[1:]
+
+
 class DischargeBoundary(Boundary):
     """Prescribed discharge ``q_of_t(t)`` (m³/s into the domain; t = model time, s) through the
     boundary edges tagged for one section (see the module docstring)."""
@@ -63,13 +76,9 @@ class DischargeBoundary(Boundary):
     def evaluate_segment(self, domain, segment_edges):
         if segment_edges is None or len(segment_edges) == 0:
             return
-        ids = np.asarray(segment_edges)
-        vol, edge = domain.boundary_cells[ids], domain.boundary_edges[ids]
+        ids, vol, edge, n1, n2, length = _segment_geometry(self, domain, segment_edges)
         stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
         xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
-        n1 = domain.normals[vol, 2 * edge]
-        n2 = domain.normals[vol, 2 * edge + 1]
-        length = domain.edgelengths[vol, edge]
         z = elev.edge_values[vol, edge]
         h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
         qx, qy = xmom.edge_values[vol, edge], ymom.edge_values[vol, edge]
@@ -121,13 +130,9 @@ class TideBoundary(Boundary):
     def evaluate_segment(self, domain, segment_edges):
         if segment_edges is None or len(segment_edges) == 0:
             return
-        ids = np.asarray(segment_edges)
-        vol, edge = domain.boundary_cells[ids], domain.boundary_edges[ids]
+        ids, vol, edge, n1, n2, length = _segment_geometry(self, domain, segment_edges)
         stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
         xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
-        n1 = domain.normals[vol, 2 * edge]
-        n2 = domain.normals[vol, 2 * edge + 1]
-        length = domain.edgelengths[vol, edge]
         z = elev.edge_values[vol, edge]
         h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
         qn = n1 * xmom.edge_values[vol, edge] + n2 * ymom.edge_values[vol, edge]  # outward m²/s
