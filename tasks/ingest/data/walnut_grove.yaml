@@ -71,7 +71,7 @@ hydro:                                # the ANUGA truth model (tasks/ingest/hydr
   # the downstream network sets the split at the fork. CALIBRATED effective lengths (the
   # Georgiana's ~20 km to the Mokelumne off a map; the Sacramento's fitted so that the Georgiana
   # takes the configured 25 %: 26.3 % at 20 m triangles, steady 350 m3/s; docs/hydro.md).
-  continuation_m: {sacramento_downstream: 40000.0, georgiana_slough: 20000.0}
+  continuation_m: {sacramento_downstream: 35000.0, georgiana_slough: 20000.0}
   reaches:
     default: {thalweg_depth_m: 8.0, bank_depth_m: 1.5, half_width_m: 75.0}      # Sacramento (and the DCC mouth)
     georgiana:                        # the slough south of the fork

@@ -169,7 +169,7 @@ def build_model(region, settings: dict, t_start: float, *, threads: int | None =
 def register_run(cat, region, result: dict, *, flow_run_id: str | None = None) -> str:
     """Register the run's ``.sww`` as kind ``hydro_run`` with lineage to the region config and
     layers, in one catalog transaction; return its id. ``cat``: a ``catalog.Catalog``."""
-    from tasks.lineage import code_version
+    from tasks.lineage import code_version  # imports the solver package (numba, ~2 s): only to register
 
     common = {"region": region.region_id, "crs": region.crs, "flow_run_id": flow_run_id,
               "code_version": code_version()}
