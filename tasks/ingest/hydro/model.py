@@ -24,10 +24,10 @@ import anuga  # the model itself; only this package's run path imports this modu
 import netCDF4
 import numpy as np
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.hydro.forcing import DischargeBoundary, TideBoundary, WindStress
 from tasks.ingest.hydro.mesh import BANK, DomainPolygon, build_domain
-from tasks.ncio import NETCDF_LOCK
 
 
 def make_domain(dp: DomainPolygon, depth_fn, *, mesh_m: float, friction_n: float,
@@ -90,14 +90,12 @@ def evolve_to_sww(domain, out_path, *, t_start: float, t_end: float, output_step
         if domain.get_time() < t_start:
             domain.set_store(False)
             for _ in domain.evolve(yieldstep=t_start - domain.get_time(), finaltime=t_start):
-                pass
-            steps += int(domain.number_of_steps)
+                steps += int(domain.number_of_steps)  # ANUGA counts the steps since the last yield
         domain.set_store(True)
         domain.initialise_storage()
         domain.store_timestep()  # the state at t_start (evolve stores only the steps after it)
         for _ in domain.evolve(yieldstep=output_step_s, finaltime=t_end):
-            pass
-        steps += int(domain.number_of_steps)
+            steps += int(domain.number_of_steps)
         sww = work / "run.sww"
         with NETCDF_LOCK, netCDF4.Dataset(sww, "a") as nc:
             for k, v in (attrs or {}).items():

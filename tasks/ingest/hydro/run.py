@@ -29,7 +29,7 @@ from datetime import datetime, timezone
 from importlib.metadata import version
 from pathlib import Path
 
-from tasks.hashing import sha256_file
+from catalog.hashing import sha256_file
 from tasks.ingest.hydro.bathymetry import depth_at
 from tasks.ingest.hydro.mesh import domain_polygon
 from tasks.ingest.layers import read_layer
