@@ -69,11 +69,24 @@ def test_sww_is_detected_and_regridded_to_velocity_with_crs_and_times(sww):
     # velocity (not momentum): Manning's normal velocity of the wet strip
     assert np.nanmean(u[mid]) == pytest.approx(Q / W / h_n, rel=0.02)
     assert np.sqrt(np.nanmean(v[mid] ** 2)) < 0.05  # along the channel (the bar edge turns it a little)
-    # outside the mesh: NaN; in a triangle whose nodes are all dry (depth <= DRY_DEPTH_M): NaN;
-    # in a triangle with a wet node: the wet nodes' value (dry ones leave the stencil)
-    assert np.isnan(u[(Y < Y0 - 5) | (Y > Y0 + BAY[3] + 5)]).all()
+    # in a triangle whose nodes are all dry (depth <= DRY_DEPTH_M): NaN; in a triangle with a
+    # wet node: the wet nodes' value (dry ones leave the stencil); outside the mesh within one
+    # median edge of a node: that node's value; farther: NaN
     mesh = sww_mesh(ds, None, str(path))
     rg = get_regridder(mesh, g)
+    edges = np.hypot(*(np.stack([mesh.node_x, mesh.node_y])[:, mesh.faces]
+                       - np.stack([mesh.node_x, mesh.node_y])[:, np.roll(mesh.faces, 1, axis=1)]))
+    limit = np.median(edges)
+    d = np.hypot(X.ravel()[:, None] - mesh.node_x[None, :], Y.ravel()[:, None] - mesh.node_y[None, :])
+    nearest, dist = d.argmin(axis=1), d.min(axis=1)
+    out_far = (~rg.located & (dist > limit)).reshape(g.shape)
+    out_near = (~rg.located & (dist <= limit)).reshape(g.shape)
+    assert out_far.sum() > 100 and np.isnan(u[out_far]).all()
+    below = out_near & (Y < Y0) & (X > X0 + 200) & (X < X0 + 500)  # under the south bank, by the wet channel
+    assert below.sum() >= 10
+    with np.errstate(invalid="ignore", divide="ignore"):  # dry nodes: 0 / 0
+        node_u = ds["xmomentum"].values[-1] / (ds["stage"].values[-1] - ds["elevation"].values)
+    assert np.allclose(u[below], node_u[nearest.reshape(g.shape)[below]])
     dry_node = (ds["stage"].values[-1] - ds["elevation"].values) <= DRY_DEPTH_M
     face = rg.face_of_cell.reshape(g.shape)
     inside = face >= 0

@@ -12,6 +12,7 @@ pytest.importorskip("anuga")
 
 from catalog import Catalog  # noqa: E402
 from tasks.ingest.adapters import open_forecast  # noqa: E402
+from tasks.ingest.rasterize import rasterize_layers  # noqa: E402
 from tasks.ingest.region import RegionConfig, default_region_path, region_grid  # noqa: E402
 from tests.test_cli import cli  # noqa: E402
 
@@ -38,7 +39,9 @@ def test_hydro_run_caches_registers_and_ingests(capfd, tmp_path):
     fc = open_forecast(path, grid=g)
     assert fc.attrs["source_format"] == "anuga"
     speed = np.hypot(fc["u"].values, fc["v"].values)
-    assert np.isfinite(speed).any() and np.isnan(speed).any()  # water and land
+    water = rasterize_layers(cfg, g)[cfg.water_layer]
+    assert np.isfinite(speed[:, water]).all()  # every water cell, banks included (even at 80 m triangles)
+    assert np.isnan(speed[:, ~water]).any()  # land far from the mesh
     assert np.nanmax(speed) < 3.0
     # the day starts 2 h before local midnight (America/Los_Angeles, UTC-7 in June)
     assert str(fc["time"].values[0])[:16] == "2026-06-03T05:00"

@@ -13,8 +13,12 @@ What an ``.sww`` holds and what this reader makes of it:
 - ``time`` in seconds after the ``starttime`` attribute (s since 1970-01-01 UTC when
   ``timezone`` is UTC, as the hydro model writes it).
 Regridding is the UGRID reader's: each solve-grid cell centre takes the barycentric
-interpolation of the triangle holding it (:class:`UgridRegridder`), cells outside the mesh NaN.
-Components are along the CRS axes (grid x/y when the CRS is the grid's).
+interpolation of the triangle holding it (:class:`UgridRegridder`). A cell centre outside every
+triangle but within one median triangle edge of a node takes that nearest node's value (NaN if it
+is dry); farther out, NaN. Why: the model's domain is the water layer cleaned for meshing (a few
+metres of the banks' sub-mesh detail are gone), so without it a handful of the region's water
+cells at the banks (4 of 5,981 at 10 m, 20 m triangles) would be NaN and ingest would refuse the
+file. Components are along the CRS axes (grid x/y when the CRS is the grid's).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import json
 import numpy as np
 import pandas as pd
 import xarray as xr
+from scipy.spatial import cKDTree
 
 from tasks.grid import Grid
 from tasks.ingest.adapters.base import (
@@ -78,6 +83,22 @@ def node_velocity(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u, v, depth
 
 
+def bank_fill(mesh: Mesh, rg) -> tuple[np.ndarray, np.ndarray]:
+    """(cells, nodes): the grid cells (flat ``[iy, ix]`` indices) outside every triangle whose
+    centre lies within one median triangle edge (m) of a mesh node, and that nearest node."""
+    outside = np.nonzero(~rg.located & np.isfinite(rg.qx) & np.isfinite(rg.qy))[0]
+    if outside.size == 0:
+        return outside, outside
+    f = mesh.faces
+    ex = mesh.node_x[f] - mesh.node_x[np.roll(f, 1, axis=1)]
+    ey = mesh.node_y[f] - mesh.node_y[np.roll(f, 1, axis=1)]
+    limit = float(np.median(np.hypot(ex, ey)))
+    dist, node = cKDTree(np.column_stack([mesh.node_x, mesh.node_y])).query(
+        np.column_stack([rg.qx[outside], rg.qy[outside]]), distance_upper_bound=limit)
+    ok = np.isfinite(dist)
+    return outside[ok], node[ok]
+
+
 @reader("anuga")
 def read_anuga(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | None = None,
                assume_units: str | None = None, variables=None, screen=None) -> xr.Dataset:
@@ -110,7 +131,12 @@ def read_anuga(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | None 
     nt = u.shape[0]
     uo = rg.apply(u, "node").reshape(nt, -1)
     vo = rg.apply(v, "node").reshape(nt, -1)
-    angle = component_angle(grid, mesh.crs, "source_grid", rg.qx, rg.qy, rg.located)
+    near, node = bank_fill(mesh, rg)
+    uo[:, near] = u[:, node]
+    vo[:, near] = v[:, node]
+    valid = rg.located.copy()
+    valid[near] = True
+    angle = component_angle(grid, mesh.crs, "source_grid", rg.qx, rg.qy, valid)
     uo, vo = rotate(uo, vo, angle)
     return wrap_output(uo.reshape(nt, *grid.shape), vo.reshape(nt, *grid.shape), times, grid,
                        units="m s-1", source_crs=mesh.crs,
