@@ -8,7 +8,8 @@ from the start of its spin-up; the wall time is extrapolated to a stored 28-hour
 1 h spin-up (29 model hours) at the measured cost per model second (the step is set by the
 wave speed sqrt(g h) in the ~8 m channel and the smallest triangle, so it barely changes over a
 tide). The table gives triangles, the smallest inscribed radius, the mean time step, triangle
-steps per second, the measured wall time and the extrapolation. ``--threads`` sets ANUGA's
+steps per second (wall), the measured wall and process CPU time and both extrapolated (on a
+machine shared with other jobs the CPU time is what a core of its own would take). ``--threads`` sets ANUGA's
 OpenMP threads. Last line: ``mesh_m=M day_min=T`` for the first mesh.
 
 ``--wind-check`` also runs a closed 2 km basin, 2 m deep, under a 15 m/s wind with
@@ -53,14 +54,15 @@ def bench(mesh_m: float, model_hours: float, threads: int) -> dict:
     build_s = time.perf_counter() - t
     t0 = dom.get_time()
     with tempfile.TemporaryDirectory() as tmp:
-        wall = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         stats = model.evolve_to_sww(dom, Path(tmp) / "b.sww", t_start=t0, t_end=t0 + model_hours * 3600.0,
                                     output_step_s=600.0)
-        wall = time.perf_counter() - wall
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     steps = stats["steps"]
     return {"mesh_m": mesh_m, "triangles": stats["n_triangles"], "r_min": float(dom.radii.min()),
             "dt": model_hours * 3600.0 / steps, "rate": stats["n_triangles"] * steps / wall,
-            "build_s": build_s, "wall_s": wall, "day_min": wall / model_hours * DAY_MODEL_H / 60.0}
+            "build_s": build_s, "wall_s": wall, "cpu_s": cpu, "day_min": wall / model_hours * DAY_MODEL_H / 60.0,
+            "day_cpu_min": cpu / model_hours * DAY_MODEL_H / 60.0}
 
 
 def wind_check() -> list[tuple[str, float]]:
@@ -152,10 +154,10 @@ def main() -> None:
     print(f"model hours run: {a.model_hours:g}, OpenMP threads: {a.threads}; day = {DAY_MODEL_H:g} model h "
           "(28 h stored + 1 h spin-up), extrapolated")
     print(f"{'mesh_m':>6} {'triangles':>9} {'r_min m':>7} {'dt s':>6} {'tri-steps/s':>11} {'build s':>7} "
-          f"{'wall s':>7} {'day min':>7}")
+          f"{'wall s':>7} {'cpu s':>7} {'day min':>7} {'day cpu min':>11}")
     for r in res:
         print(f"{r['mesh_m']:6g} {r['triangles']:9d} {r['r_min']:7.2f} {r['dt']:6.3f} {r['rate']:11.3g} "
-              f"{r['build_s']:7.1f} {r['wall_s']:7.1f} {r['day_min']:7.1f}")
+              f"{r['build_s']:7.1f} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['day_min']:7.1f} {r['day_cpu_min']:11.1f}")
     print(f"mesh_m={res[0]['mesh_m']:g} day_min={res[0]['day_min']:.1f}")
 
 

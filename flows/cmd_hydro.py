@@ -23,7 +23,7 @@ def run_cmd(
     date: str = typer.Option(..., "--date", help="Operational day YYYY-MM-DD (the region's local day); the run starts 2 h before its midnight."),
     region: Optional[str] = typer.Option(None, "--region", help="Region config YAML with a 'hydro' section (default: the embedded Walnut Grove)."),
     mesh_m: Optional[float] = typer.Option(None, "--mesh-m", help="Triangle size in metres (max area mesh_m²/2; default hydro.mesh_m)."),
-    hours: float = typer.Option(28.0, "--hours", help="Model hours stored (after a 1 h spin-up that is not)."),
+    hours: float = typer.Option(28.0, "--hours", help="Model hours stored (after the spin-up, hydro.spinup_s, which is not)."),
     wind: Optional[str] = typer.Option(None, "--wind", help="Steady uniform wind SPEED@FROM_DEG: m/s at 10 m @ compass bearing it blows from (e.g. 3@270)."),
     friction: Optional[float] = typer.Option(None, "--friction", help="Manning n, s m^-1/3 (default hydro.friction_n)."),
     tide_lag: float = typer.Option(0.0, "--tide-lag", help="Minutes the tide (stage and tidal discharge) runs late."),

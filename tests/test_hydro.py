@@ -125,3 +125,28 @@ def test_domain_polygon_tags_sections_and_rejects_a_miscount():
     assert dp.sections == {"a": -1.0, "b": 1.0}
     with pytest.raises(ValueError, match=r"2 open sections but 1 are configured.*synthetic.sections"):
         domain_polygon(water, (0, -5, 500, 45), secs[:1], mesh_m=20.0)
+
+
+def test_a_reversing_discharge_passes_through_the_open_boundary():
+    """A tidal river reverses: the inflow boundary carries Q(t) = Q0 sin(2πt/T) out of the domain
+    as well as in. In a short channel the storage between the boundary and a transect is small
+    (the surface moves centimetres), so the transect's discharge follows Q(t) (continuity), and
+    the speed stays that of the flow, Q/(W h) — nothing like the 9 m/s ``Inlet_operator`` drove
+    behind its wall."""
+    L, W, depth, Q0, T = 1000.0, 100.0, 5.0, 200.0, 3600.0
+    dp = domain_polygon(box(-10, 0, L + 10, W), (0, -10, L, W + 10),
+                        [OpenSection("up", (0, 50), -1.0), OpenSection("down", (L, 50), 1.0)], mesh_m=50.0)
+    dom = make_domain(dp, lambda x, y: depth + 0 * x, mesh_m=50.0, friction_n=0.03, initial_stage=0.0, t0=0.0)
+    q_in = lambda t: Q0 * math.sin(2 * math.pi * t / T) * 0.5 * (1 - math.cos(math.pi * min(1.0, t / 900.0)))  # noqa: E731
+    set_forcing(dom, inflow={"up": q_in}, stage={"down": lambda t: 0.0})
+    seen = []
+    for t in dom.evolve(yieldstep=150.0, finaltime=1.5 * T):
+        if t >= 0.5 * T:  # the start's seiche (period 4 L / sqrt(g h) = 570 s) has died down
+            q_mid = -section_discharge(dom, [(L / 2, W - 0.5), (L / 2, 0.5)])
+            seen.append((q_mid, q_in(t)))
+            h = dom.quantities["stage"].centroid_values - dom.quantities["elevation"].centroid_values
+            speed = np.hypot(dom.quantities["xmomentum"].centroid_values, dom.quantities["ymomentum"].centroid_values) / h
+            assert speed.max() < 2 * Q0 / (W * depth)
+    q_mid, q_in = np.array(seen).T
+    assert (q_in < -0.9 * Q0).any() and (q_in > 0.9 * Q0).any()  # both directions at full strength
+    assert np.abs(q_mid - q_in).max() < 0.05 * Q0
