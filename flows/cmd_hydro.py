@@ -31,6 +31,7 @@ def run_cmd(
     out: Optional[str] = typer.Option(None, "--out", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data): the .sww goes under hydro/, the catalog is the workspace's."),
 ) -> None:
     """Run (or reuse) the model and print the path of its .sww (last line)."""
+    # the stages are imported when the command runs, so that the CLI starts fast
     from datetime import date as Date
 
     from catalog import Catalog

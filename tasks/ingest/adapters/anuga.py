@@ -105,7 +105,7 @@ def read_anuga(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | None 
     """ANUGA ``.sww`` ``ds`` -> u, v (m/s) on the solve grid (see the module docstring and
     ``base.open_forecast``). ``variables`` must be None (the pair is computed from momentum);
     ``assume_units`` must be None or a m/s spelling (the velocities are computed here in m/s)."""
-    from tasks.ingest.qc import mesh_neighbours, screen_source, speed_unit_factor
+    from tasks.ingest.qc import mesh_neighbours, screen_source, speed_unit_factor  # qc imports adapters: at call time
 
     if variables is not None:
         raise ForecastError(f"{path}: an ANUGA .sww has no velocity variables to pick; its velocity is "

@@ -20,7 +20,7 @@ path_variants:                        # SPEC §5, paper Fig. 4: west = down the 
 tide_phases: {count: 12, rule: tide, section: sacramento_upstream}   # phases follow the along-channel flow there (tasks/ingest/tides.py)
 forecast:                             # url null -> synthetic forecast (tasks/ingest/region.py ForecastSettings)
   url: null
-  format: auto                        # auto | cf_grid | ugrid
+  format: auto                        # auto | cf_grid | ugrid | anuga (a driftnav hydro run .sww)
   allow_nan_repair: false             # fill NaN/dry water cells from neighbours (at most max_repair_fraction)
   # Where a model file is silent (SCHISM out2d has no CRS and no units):
   #   crs: EPSG:32610      units: m s-1      variables: {u: depthAverageVelX, v: depthAverageVelY}

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import math
 
-import anuga  # this module is the model's forcing: only imported where a model runs
 import numpy as np
+# ANUGA (compiled, ~1 s): this module is the model's forcing, imported only where a model runs
 from anuga.abstract_2d_finite_volumes.generic_boundary_conditions import Boundary
 from anuga.operators.base_operator import Operator
 

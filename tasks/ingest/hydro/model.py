@@ -23,6 +23,7 @@ from pathlib import Path
 import anuga  # the model itself; only this package's run path imports this module
 import netCDF4
 import numpy as np
+from shapely.geometry import LineString
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK
@@ -120,7 +121,7 @@ def section_discharge(domain, line, n: int = 200) -> float:
     """Discharge (m³/s) through the polyline ``line`` ((x, y) absolute points) of the current
     state, positive to the right of the line's direction: the normal momentum (m²/s, centroid
     value of the triangle holding each of ``n`` sample points per segment) times length."""
-    from numba_celltree import CellTree2d
+    from numba_celltree import CellTree2d  # numba (~1 s to import): only when a transect is measured
 
     nodes = np.asarray(domain.get_nodes(absolute=True), dtype=np.float64)
     tree = CellTree2d(nodes, np.asarray(domain.get_triangles(), dtype=np.int64), -1)
@@ -141,8 +142,6 @@ def section_discharge(domain, line, n: int = 200) -> float:
 def transect(polygon, a, b, inset_m: float = 0.5) -> list[tuple[float, float]]:
     """The longest piece of segment ``a``–``b`` ((x, y) m) inside ``polygon``, pulled in by
     ``inset_m`` at both ends (points exactly on a wall have no triangle to sample)."""
-    from shapely.geometry import LineString
-
     piece = LineString([a, b]).intersection(polygon)
     parts = [g for g in getattr(piece, "geoms", [piece]) if g.geom_type == "LineString" and g.length > 2 * inset_m]
     if not parts:
