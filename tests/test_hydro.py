@@ -11,17 +11,15 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-pytest.importorskip("anuga")
-
-from tasks.ingest.hydro import forcing  # noqa: E402
-from tasks.ingest.hydro.mesh import domain_polygon  # noqa: E402
-from tasks.ingest.hydro.model import (  # noqa: E402
+from tasks.ingest.hydro import forcing
+from tasks.ingest.hydro.mesh import domain_polygon
+from tasks.ingest.hydro.model import (
     evolve_to_sww,
     make_domain,
     section_discharge,
     set_forcing,
 )
-from tasks.ingest.region import OpenSection  # noqa: E402
+from tasks.ingest.region import OpenSection
 
 
 def _centroids(dom):

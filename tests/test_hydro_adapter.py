@@ -12,14 +12,12 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
-pytest.importorskip("anuga")
-
-from tasks.grid import Grid  # noqa: E402
-from tasks.ingest.adapters import ForecastError, detect_format, get_regridder, load_netcdf, open_forecast  # noqa: E402
-from tasks.ingest.adapters.anuga import DRY_DEPTH_M, sww_mesh  # noqa: E402
-from tasks.ingest.hydro.mesh import domain_polygon  # noqa: E402
-from tasks.ingest.hydro.model import evolve_to_sww, make_domain, set_forcing  # noqa: E402
-from tasks.ingest.region import OpenSection  # noqa: E402
+from tasks.grid import Grid
+from tasks.ingest.adapters import ForecastError, detect_format, get_regridder, load_netcdf, open_forecast
+from tasks.ingest.adapters.anuga import DRY_DEPTH_M, sww_mesh
+from tasks.ingest.hydro.mesh import domain_polygon
+from tasks.ingest.hydro.model import evolve_to_sww, make_domain, set_forcing
+from tasks.ingest.region import OpenSection
 
 X0, Y0 = 629000.0, 4233000.0  # the channel's west end (m, EPSG:32610)
 L, W, S, N, Q = 1500.0, 100.0, 1e-4, 0.03, 200.0

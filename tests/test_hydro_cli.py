@@ -8,13 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("anuga")
-
-from catalog import Catalog  # noqa: E402
-from tasks.ingest.adapters import open_forecast  # noqa: E402
-from tasks.ingest.rasterize import rasterize_layers  # noqa: E402
-from tasks.ingest.region import RegionConfig, default_region_path, region_grid  # noqa: E402
-from tests.test_cli import cli  # noqa: E402
+from catalog import Catalog
+from tasks.ingest.adapters import open_forecast
+from tasks.ingest.rasterize import rasterize_layers
+from tasks.ingest.region import RegionConfig, default_region_path, region_grid
+from tests.test_cli import cli
 
 ARGS = ("hydro", "run", "--date", "2026-06-03", "--mesh-m", "80", "--hours", "0.25", "--wind", "3@270")
 

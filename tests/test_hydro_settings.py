@@ -10,13 +10,11 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("anuga")
-
-from tasks.ingest.hydro import forcing  # noqa: E402
-from tasks.ingest.hydro.run import build_model, cache_key, parse_wind, run_settings, wind_vector  # noqa: E402
-from tasks.ingest.hydro.settings import parse_hydro  # noqa: E402
-from tasks.ingest.region import RegionConfig, default_region_path  # noqa: E402
-from tasks.ingest.synthetic import discharge  # noqa: E402
+from tasks.ingest.hydro import forcing
+from tasks.ingest.hydro.run import build_model, cache_key, parse_wind, run_settings, wind_vector
+from tasks.ingest.hydro.settings import parse_hydro
+from tasks.ingest.region import RegionConfig, default_region_path
+from tasks.ingest.synthetic import discharge
 
 T = 1_780_500_000.0
 
