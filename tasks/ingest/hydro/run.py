@@ -16,7 +16,7 @@ The world it builds (units: m, m/s, m³/s, s; times UTC):
 - wind: uniform, steady, ``(speed, from_deg)`` compass bearing it blows FROM.
 
 The file is ``<out_dir>/hydro/<region_id>/<date>/hydro-<key>.sww`` where ``key`` hashes every
-input (region config and layers by content, the day, span, settings, code and ANUGA versions):
+input (region config and layers by content, the day, span, settings, HYDRO_VERSION and ANUGA's version):
 a second call with the same inputs returns the file without running.
 """
 
