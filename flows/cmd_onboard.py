@@ -149,7 +149,7 @@ def simulate_cmd(
     ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S``."""
     from flows.daily import run_daily  # heavy: Prefect
     from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
-    from tasks.simulate.scenario import World, day_policy_files, run_day
+    from tasks.simulate.scenario import World, day_policy_files, hydro_truth, run_day
 
     region_path = region or str(default_region_path())
     try:
@@ -204,10 +204,15 @@ def simulate_cmd(
         rx, ry, radius = _parse_release(release)
         point = (rx, ry)
     ws_speed, w_from = _parse_wind(wind) if wind else (world.wind_m_s or 0.0, world.wind_from_deg or 0.0)
-    if truth is None and world.truth != "forecast":
+    if truth is None and world.truth == "hydro":
+        try:
+            truth = hydro_truth(world, cfg, date, out_dir=ws.root)
+        except ValueError as exc:
+            _fail(f"{exc} (--scenario)")
+    elif truth is None and world.truth != "forecast":
         truth = Path(world.truth)
         if not truth.exists():
-            _fail(f"the scenario's truth {world.truth!r} is neither 'forecast' nor an existing file (--scenario)")
+            _fail(f"the scenario's truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file (--scenario)")
     if truth is None:
         truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:

@@ -27,6 +27,7 @@ def test_a_scenario_file_sets_the_world(tmp_path):
     ("scenario:\n  gps_noise_m: -1\n", ["gps_noise_m", ">= 0"]),
     ("- a\n- list\n", ["mapping"]),
     ("scenario:\n  hydro: 3\n", ["hydro", "mapping"]),
+    ("scenario:\n  truth: hydro\n  hydro: {mesh: 40}\n", ["unknown hydro setting", "mesh", "mesh_m"]),
 ])
 def test_a_bad_scenario_is_refused_in_one_line(tmp_path, text, words):
     f = tmp_path / "bad.yaml"

@@ -145,19 +145,22 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
     world = world or scenario.World()
     flow = load_flow(fc, region=region)
-    truth, truth_name = truth_of(world, region, flow)
+    truth, truth_name = truth_of(world, region, date, work)
     return Setup(region, region_path, date, float(resolution), work, fc, paths, flow, inp, world=world, truth=truth,
                  truth_name=truth_name, forecast_name=Path(region.forecast.url).name if region.forecast.url else "synthetic")
 
 
-def truth_of(world: scenario.World, region, forecast_flow):
-    """(truth Flow or None for the forecast itself, its name for the experiment lines)."""
+def truth_of(world: scenario.World, region, date: str, work):
+    """(truth Flow or None for the forecast itself, its name for the experiment lines): the
+    scenario's truth — the forecast, the region's hydro run for the day (run once and cached by its
+    inputs under ``work``; :func:`tasks.simulate.scenario.hydro_truth`), or a file."""
     if world.truth == "forecast":
         return None, "forecast"
-    path = Path(world.truth)
+    path = scenario.hydro_truth(world, region, date, out_dir=Path(work)) if world.truth == "hydro" else Path(world.truth)
     if not path.exists():
-        raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast' nor an existing file (scenario.truth)")
-    return scenario.truth(path, region), path.name
+        raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file "
+                         "(scenario.truth)")
+    return scenario.truth(path, region), "hydro" if world.truth == "hydro" else path.name
 
 
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,

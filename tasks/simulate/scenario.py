@@ -24,10 +24,12 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from catalog.atomic import atomic_output
 from hardware.policy_file import encode
 from tasks.grid import Grid
+from tasks.ingest.hydro.run import parse_wind, run_region
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
 from tasks.solve.policy import policy_attrs, read_policy
 
 DEFAULT_RELEASE_RADIUS_M = 20.0
+HYDRO_KEYS = {"mesh_m", "hours", "wind", "friction", "tide_lag_min", "discharge_scale"}  # run_region's settings
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,9 @@ class World:
             raise ValueError(f"{source}: {exc}") from None
         if not isinstance(w.hydro, Mapping):
             raise ValueError(f"{source}: hydro must be a mapping of the hydro run's settings, got {w.hydro!r}")
+        bad = sorted(set(w.hydro) - HYDRO_KEYS)
+        if bad:
+            raise ValueError(f"{source}: unknown hydro setting(s) {bad}; known: {sorted(HYDRO_KEYS)}")
         return w
 
     @classmethod
@@ -110,6 +115,19 @@ class World:
                     wind_gust_tau_s=self.wind_gust_tau_s, gps_correlation_s=self.gps_correlation_s,
                     thrust_lag_s=self.thrust_lag_s, heading_error_deg=self.heading_error_deg,
                     inertia_tau_s=self.inertia_tau_s)
+
+
+def hydro_truth(world: World, region, date: str, *, out_dir) -> Path:
+    """The ``.sww`` of the region's 2-D shallow-water run for local day ``date`` with the world's
+    ``hydro`` settings (mesh_m, hours, friction, tide_lag_min, discharge_scale; the wind is the
+    world's true wind unless ``hydro.wind`` names one), run once and cached by its inputs under
+    ``out_dir`` (:func:`tasks.ingest.hydro.run.run_region`)."""
+    settings = dict(world.hydro)
+    if "wind" not in settings and world.wind_m_s:
+        settings["wind"] = (float(world.wind_m_s), float(world.wind_from_deg or 0.0))
+    elif "wind" in settings and isinstance(settings["wind"], str):
+        settings["wind"] = parse_wind(settings["wind"])
+    return Path(run_region(region, date, out_dir=out_dir, **settings)["path"])
 
 
 def world_fields(world: World, *, truth_name: str, forecast_name: str, wind_m_s: float, wind_from_deg: float) -> str:
