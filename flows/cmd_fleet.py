@@ -1,5 +1,5 @@
 """CLI of the fleet link: ``driftnav gateway``, ``driftnav fleet add|revoke``, ``driftnav agent``,
-``driftnav deploy``, ``driftnav collect`` (issue 15). Thin: every command calls plain functions
+``driftnav deploy``, ``driftnav collect``. Thin: every command calls plain functions
 in ``hardware/`` and ``tasks/``."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The drifter agent: fetches the policies the gateway names, installs only what verifies on
-board, and forwards the controller's fix log to the gateway (issue 15).
+board, and forwards the controller's fix log to the gateway.
 
 Runs on the drifter (plain Python: httpx, tenacity, the policy-file decoder) as
 ``driftnav agent``, and in-process for many drifters in the simulator (one :class:`Agent` each).
@@ -51,6 +51,9 @@ from pathlib import Path
 from typing import Callable
 
 import httpx
+
+from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
+from hardware.gateway.schemas import StatusIn
 
 log = logging.getLogger("driftnav.agent")
 
@@ -155,18 +158,6 @@ class UploadResult:
     pending: int = 0
 
 
-class GatewayError(RuntimeError):
-    """The gateway refused a request in a way a retry will not fix (auth, conflict, limits)."""
-
-
-class GatewayBusy(RuntimeError):
-    """429 or 5xx: try again later (``retry_after`` seconds if the gateway said)."""
-
-    def __init__(self, msg: str, retry_after: float | None = None):
-        super().__init__(msg)
-        self.retry_after = retry_after
-
-
 RETRYABLE = (httpx.TransportError, GatewayBusy)
 
 
@@ -191,15 +182,14 @@ class Agent:
         for d in ("slots/a", "slots/b", "downloads", "outbox"):
             (self.state / d).mkdir(parents=True, exist_ok=True)
         config.log_dir.mkdir(parents=True, exist_ok=True)
-        self.client = httpx.Client(base_url=config.gateway.rstrip("/"), transport=transport,
-                                   timeout=config.timeout_s, verify=_tls_context(),
-                                   headers={"Authorization": f"Bearer {config.token}"})
+        self.gateway = GatewayClient(config.gateway, config.token, transport=transport, timeout=config.timeout_s,
+                                     verify=_tls_context())
         self._lock = threading.Lock()
         with self._durability():
             self.recover()
 
     def close(self) -> None:
-        self.client.close()
+        self.gateway.close()
 
     @contextlib.contextmanager
     def _durability(self):
@@ -285,8 +275,7 @@ class Agent:
     def sync_policies(self) -> SyncResult:
         """Fetch the manifest; download, verify and install the set it names if it differs from
         the installed one. Network errors propagate (the caller backs off and retries)."""
-        r = self._request("GET", f"/v1/drifters/{self.cfg.drifter}/manifest")
-        man = r.json()
+        man = self.gateway.manifest(self.cfg.drifter).model_dump(mode="json")
         seen = _read_json(self.state / "seen.json", {})
         generated = man.get("generated")
         if seen.get("manifest") and generated and _time(generated) < _time(seen["manifest"]):
@@ -370,9 +359,7 @@ class Agent:
             part.unlink()
             done = 0
         if done < size:
-            headers = {"Range": f"bytes={done}-"} if done else {}
-            with self.client.stream("GET", f"/v1/blobs/{sha}", headers=headers) as r:
-                self._check(r)
+            with self.gateway.blob_stream(sha, done) as r:
                 if done and r.status_code != 206:  # server ignored the range: start again
                     done = 0
                     part.unlink(missing_ok=True)
@@ -426,11 +413,9 @@ class Agent:
 
     def report_status(self, battery: float | None = None) -> None:
         rec = self.installed()
-        body = {"installed": [f["policy_id"] for f in rec["files"]] if rec else [],
-                "set_id": rec.get("set_id") if rec else None}
-        if battery is not None:
-            body["battery"] = battery
-        self._request("POST", f"/v1/drifters/{self.cfg.drifter}/status", json=body)
+        self.gateway.post_status(self.cfg.drifter, StatusIn(
+            installed=[f["policy_id"] for f in rec["files"]] if rec else [],
+            set_id=rec.get("set_id") if rec else None, battery=battery))
 
     # ---- store and forward ----
 
@@ -516,17 +501,15 @@ class Agent:
             for c in pending:
                 m = _CHUNK.match(c.name)
                 body = c.read_bytes()
-                r = self._request("PUT", f"/v1/drifters/{self.cfg.drifter}/chunks/{m['boot']}/{m['first']}/{m['last']}",
-                                  content=body, headers={"Content-Type": "application/octet-stream"})
-                receipt = r.json()
-                if receipt.get("sha256") != _sha(body):
-                    raise GatewayError(f"gateway acknowledged chunk {c.name} with sha256 {receipt.get('sha256')}, "
+                receipt = self.gateway.put_chunk(self.cfg.drifter, m["boot"], int(m["first"]), int(m["last"]), body)
+                if receipt.sha256 != _sha(body):
+                    raise GatewayError(f"gateway acknowledged chunk {c.name} with sha256 {receipt.sha256}, "
                                        f"not that of the bytes sent")
                 c.unlink()
                 res.chunks += 1
-                res.lines += receipt["received"]
-                res.accepted += receipt["accepted"]
-                res.quarantined += receipt["quarantined"]
+                res.lines += receipt.received
+                res.accepted += receipt.accepted
+                res.quarantined += receipt.quarantined
             if res.chunks:
                 fsync_dir(self.state / "outbox")
             self._prune_logs()
@@ -578,54 +561,6 @@ class Agent:
                         return
                     self.run_once()
             stop.wait(self.cfg.poll_s * random.uniform(0.8, 1.2))
-
-    # ---- HTTP ----
-
-    def _request(self, method: str, url: str, **kw) -> httpx.Response:
-        r = self.client.request(method, url, **kw)
-        self._check(r)
-        return r
-
-    @staticmethod
-    def _check(r: httpx.Response) -> None:
-        if r.status_code < 400:
-            return
-        if r.status_code == 429 or r.status_code >= 500:
-            ra = r.headers.get("retry-after")
-            r.read()
-            raise GatewayBusy(f"gateway answered {r.status_code} to {r.request.method} {r.request.url.path}",
-                              float(ra) if ra and ra.isdigit() else None)
-        r.read()
-        raise GatewayError(f"gateway refused {r.request.method} {r.request.url.path}: {r.status_code} {r.text[:200]}")
-
-
-class LossyTransport(httpx.BaseTransport):
-    """A cell link for the simulator and the tests: each request fails before it is sent with
-    probability ``p_drop``, or after the gateway answered (the reply lost) with ``p_lost_reply``;
-    ``down`` = True drops everything (a dead zone). Deterministic with ``seed``."""
-
-    def __init__(self, p_drop: float = 0.0, p_lost_reply: float = 0.0, seed: int = 0,
-                 inner: httpx.BaseTransport | None = None):
-        self.p_drop, self.p_lost_reply = p_drop, p_lost_reply
-        self.rng = random.Random(seed)
-        self.inner = inner or httpx.HTTPTransport(verify=_tls_context())
-        self.down = False
-        self.dropped = 0
-
-    def handle_request(self, request: httpx.Request) -> httpx.Response:
-        if self.down or self.rng.random() < self.p_drop:
-            self.dropped += 1
-            raise httpx.ConnectError("link down (simulated)", request=request)
-        response = self.inner.handle_request(request)
-        if self.rng.random() < self.p_lost_reply:
-            response.read()
-            response.close()
-            self.dropped += 1
-            raise httpx.ReadError("reply lost (simulated)", request=request)
-        return response
-
-    def close(self) -> None:
-        self.inner.close()
 
 
 @functools.cache

@@ -19,11 +19,38 @@ import threading
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
 T0 = datetime(2026, 6, 3, 12, 0, tzinfo=timezone.utc)  # the tests' "now"
+
+
+class FlakyLink(httpx.BaseTransport):
+    """A test double of a drifter's cell link: ``down`` drops every request before it is sent;
+    ``lose_every = k`` loses every k-th reply after the gateway answered (so the request took
+    effect and the agent must retry it without duplicating anything)."""
+
+    def __init__(self):
+        self.inner = httpx.HTTPTransport()
+        self.down = False
+        self.lose_every = 0
+        self.n = 0
+
+    def handle_request(self, request):
+        if self.down:
+            raise httpx.ConnectError("no coverage (test)", request=request)
+        r = self.inner.handle_request(request)
+        self.n += 1
+        if self.lose_every and self.n % self.lose_every == 0:
+            r.read()
+            r.close()
+            raise httpx.ReadError("reply lost (test)", request=request)
+        return r
+
+    def close(self):
+        self.inner.close()
 
 
 class Clock:

@@ -18,8 +18,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from fleet_support import T0, Gateway, fix_lines, pack, public_pem, publish
-from hardware.agent import Agent, AgentConfig, LossyTransport, log_path
+from fleet_support import T0, FlakyLink, Gateway, fix_lines, pack, public_pem, publish
+from hardware.agent import Agent, AgentConfig, log_path
 
 ROOT = Path(__file__).parents[1]
 STEPS = ("slot_cleared", "file_written", "file_synced", "file_renamed", "set_written", "slot_synced",
@@ -231,7 +231,7 @@ def accepted(gw, drifter):
 
 
 def test_five_days_offline_reboots_then_reconnect_no_gaps_no_duplicates(gw, tmp_path):
-    link = LossyTransport(seed=5)
+    link = FlakyLink()
     link.down = True
     state = tmp_path / "state"
     a = make_agent(gw, "fsn-o1", state, transport=link, chunk_lines=500)
@@ -246,7 +246,7 @@ def test_five_days_offline_reboots_then_reconnect_no_gaps_no_duplicates(gw, tmp_
         a.close()
         a = make_agent(gw, "fsn-o1", state, transport=link, chunk_lines=500)  # reboot
     assert len(a.pending_chunks()) == 3 * 8
-    link.down, link.p_lost_reply = False, 0.3  # back in coverage; a third of the replies get lost
+    link.down, link.lose_every = False, 3  # back in coverage; a third of the replies get lost
     for _ in range(60):
         try:
             res = a.upload_logs()
@@ -322,7 +322,7 @@ def test_agent_cli_once(gw, tmp_path):
     (state / "log").mkdir(parents=True)
     write_log(state / "log", "fsn-c1", "c" * 32, 50, T0 - timedelta(hours=1), 2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([str(ROOT / ".venv" / "bin" / "driftnav"), "agent", "--gateway", gw.url, "--drifter", "fsn-c1",
+    p = subprocess.run([str(Path(sys.executable).parent / "driftnav"), "agent", "--gateway", gw.url, "--drifter", "fsn-c1",
                         "--token-file", str(token), "--state", str(state), "--pubkey", str(pub), "--once"],
                        capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stderr[-2000:]

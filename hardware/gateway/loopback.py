@@ -33,6 +33,38 @@ class LoopbackResult:
                 f"quarantined={self.quarantined} lost={self.lost}")
 
 
+class SimulatedCellLink(httpx.BaseTransport):
+    """The simulator's model of a drifter's cellular link, a fault-injecting httpx transport:
+    each request fails before it is sent with probability ``p_drop``, or after the gateway
+    answered (the reply lost, so the request did take effect) with ``p_lost_reply``; ``down`` =
+    True drops everything (a dead zone). Deterministic with ``seed``. Written here because the
+    harness needs both failure kinds on a real HTTP exchange, which no proxy library gives
+    in-process; ``dropped`` counts the injected failures."""
+
+    def __init__(self, p_drop: float = 0.0, p_lost_reply: float = 0.0, seed: int = 0,
+                 inner: httpx.BaseTransport | None = None):
+        self.p_drop, self.p_lost_reply = p_drop, p_lost_reply
+        self.rng = random.Random(seed)
+        self.inner = inner or httpx.HTTPTransport()
+        self.down = False
+        self.dropped = 0
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        if self.down or self.rng.random() < self.p_drop:
+            self.dropped += 1
+            raise httpx.ConnectError("link down (simulated)", request=request)
+        response = self.inner.handle_request(request)
+        if self.rng.random() < self.p_lost_reply:
+            response.read()
+            response.close()
+            self.dropped += 1
+            raise httpx.ReadError("reply lost (simulated)", request=request)
+        return response
+
+    def close(self) -> None:
+        self.inner.close()
+
+
 def release_point(flow):
     """The water cell farthest from land or the grid edge (x, y metres, cell centre): a release
     that is in the water and not at an open boundary."""
@@ -50,9 +82,10 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
     """Run the fleet for ``minutes`` of simulated time; links drop requests with ``p_drop`` and
     lose replies with ``p_lost_reply`` (seeded). Returns the exactly-once accounting."""
     from catalog import Catalog
-    from hardware.agent import Agent, AgentConfig, LossyTransport
+    from hardware.agent import Agent, AgentConfig
     from hardware.gateway.admin import add_identities, add_identity
     from hardware.gateway.app import Limits, create_app
+    from hardware.gateway.client import GatewayClient
     from hardware.gateway.server import BackgroundServer
     from hardware.policy_file import generate_keypair
     from hardware.sim import SimConfig, Simulation, drifter_ids, load_flow
@@ -76,7 +109,7 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
     try:
         target = GatewayTarget(server.url, operator)
         deploy(policy_paths, date=date, out_dir=work / "deploy", target=target, signing_key=key, published=start)
-        links = {d: LossyTransport(p_drop=p_drop, p_lost_reply=p_lost_reply, seed=rng.randrange(2**31)) for d in ids}
+        links = {d: SimulatedCellLink(p_drop=p_drop, p_lost_reply=p_lost_reply, seed=rng.randrange(2**31)) for d in ids}
         agents = {d: Agent(AgentConfig(gateway=server.url, drifter=d, token=tokens[d], state_dir=work / "agents" / d,
                                        trusted_keys=[pub.read_bytes()], region_id=region.region_id, durable=False),
                            transport=links[d], clock=clock) for d in ids}
@@ -122,14 +155,9 @@ def run_loopback(workdir, *, policy_paths, forecast_path, region, date: str, dri
         collect(target, cat_root, region=region)
         produced = sum(p.read_bytes().count(b"\n") for a in agents.values() for p in a.cfg.log_dir.glob("*.jsonl"))
         df = Catalog(cat_root).sql("SELECT drifter, boot_id, seq FROM fixes") if produced else None
-        with httpx.Client(base_url=server.url, headers={"Authorization": f"Bearer {operator}"}) as c:
-            chunks = c.get("/v1/chunks", params={"limit": 1000}).json()
-            while len(chunks) % 1000 == 0 and chunks:
-                more = c.get("/v1/chunks", params={"limit": 1000, "after_id": chunks[-1]["chunk_id"]}).json()
-                if not more:
-                    break
-                chunks += more
-        quarantined = sum(ch["quarantined"] for ch in chunks)
+        with GatewayClient(server.url, operator) as c:
+            chunks = c.all_chunks()
+        quarantined = sum(ch.quarantined for ch in chunks)
         collected = len(df)
         distinct = len(df.drop_duplicates()) if collected else 0
         return LoopbackResult(produced=produced, collected=collected, duplicates=collected - distinct,

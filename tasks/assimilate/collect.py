@@ -1,5 +1,5 @@
 """Collect: the log chunks the gateway accepted since the last collection -> the catalog
-(kind ``log_chunk``, then rows of the ``fixes`` table), exactly once (issue 15).
+(kind ``log_chunk``, then rows of the ``fixes`` table), exactly once.
 
 Exactly once without a cursor of our own: the gateway marks a chunk collected only when collect
 tells it to, after the chunk is in the catalog. ``register_bytes`` of the same accepted lines
@@ -14,10 +14,11 @@ the same line rules) are counted in the result, never dropped silently.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 
 import httpx
+
+from hardware.gateway.client import GatewayClient
 
 PAGE = 200
 
@@ -37,11 +38,6 @@ class CollectResult:
                 f"quarantined={self.quarantined_at_gateway + self.quarantined_at_parse}")
 
 
-def _raise(r: httpx.Response, what: str) -> None:
-    if r.status_code >= 400:
-        raise RuntimeError(f"gateway refused {what}: {r.status_code} {r.text[:300]}")
-
-
 def collect(target, catalog_root, *, region, known_drifters=None, transport: httpx.BaseTransport | None = None,
             after_register=None, page: int = PAGE) -> CollectResult:
     """Pull every uncollected chunk from the gateway ``target`` (``tasks.deploy.publish.
@@ -57,17 +53,14 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
     reg = region if isinstance(region, RegionConfig) else RegionConfig.load(region)
     cat = Catalog(catalog_root)
     res = CollectResult()
-    with httpx.Client(base_url=target.url, headers={"Authorization": f"Bearer {target.token}"}, timeout=60,
-                      transport=transport) as c:
+    with GatewayClient(target.url, target.token, transport=transport, timeout=60) as c:
         after = 0
         while True:
-            r = c.get("/v1/chunks", params={"collected": "false", "after_id": after, "limit": page})
-            _raise(r, "the chunk list")
-            infos = r.json()
+            infos = [info.model_dump(mode="json") for info in c.chunks(collected=False, after_id=after, limit=page)]
             if not infos:
                 break
             after = infos[-1]["chunk_id"]
-            bodies = [_fetch(c, info) for info in infos]
+            bodies = [c.chunk_accepted(info["chunk_id"]) for info in infos]
             with cat.batch() as b:
                 ids = [b.register_bytes(data, "log_chunk", suffix=".jsonl", drifter=info["drifter"],
                                         region=reg.region_id, properties=_props(info))
@@ -84,8 +77,7 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
                                                       derived_from=[i for i, _, _ in todo])
                 res.fixes += len(parsed.fixes)
                 res.quarantined_at_parse += len(parsed.quarantined)
-            m = c.post("/v1/chunks/collected", json={"ids": [info["chunk_id"] for info in infos]})
-            _raise(m, "marking chunks collected")
+            c.mark_collected([info["chunk_id"] for info in infos])
             res.log_chunk_ids += ids
             res.chunks += len(infos)
             res.lines += sum(info["accepted"] for info in infos)
@@ -100,15 +92,6 @@ def _name(info) -> str:
 def _props(info) -> dict:
     return {k: info[k] for k in ("chunk_id", "boot", "first_seq", "last_seq", "received", "accepted",
                                  "quarantined", "reasons")}
-
-
-def _fetch(c, info) -> bytes:
-    r = c.get(f"/v1/chunks/{info['chunk_id']}/accepted")
-    _raise(r, f"chunk {info['chunk_id']}")
-    etag = r.headers.get("etag", "").strip('"')
-    if etag and etag != hashlib.sha256(r.content).hexdigest():
-        raise RuntimeError(f"chunk {info['chunk_id']}: body does not match its ETag (link corrupted it); rerun collect")
-    return r.content
 
 
 def chunks_with_fixes(cat, chunk_ids) -> set[str]:

@@ -1,5 +1,5 @@
 """Deploy: pack the day's policies into signed policy files and publish them, with a mission's
-assignment of drifters to path variants, on the gateway (issue 15).
+assignment of drifters to path variants, on the gateway.
 
 Plain functions over paths and small dicts (the flows' ``deploy`` stage wraps :func:`deploy`).
 Configuration: the gateway URL (``DRIFTNAV_GATEWAY_URL`` or ``--gateway``), the operator token
@@ -22,6 +22,9 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import httpx
+
+from hardware.gateway.client import GatewayClient
+from hardware.gateway.schemas import FileIn, PolicySetIn
 
 EXPIRY_MARGIN = timedelta(hours=12)
 
@@ -123,24 +126,14 @@ def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, a
                 transport: httpx.BaseTransport | None = None) -> dict:
     """Upload each file (content-addressed, so a repeat is a no-op) and publish the set.
     Returns the gateway's record of the set (id, window, counts)."""
-    with httpx.Client(base_url=target.url, headers={"Authorization": f"Bearer {target.token}"}, timeout=60,
-                      transport=transport) as c:
+    body = PolicySetIn(name=name, mission=mission, valid_from=min(f.valid_from for f in packed),
+                       valid_to=max(f.valid_to for f in packed), assignment=dict(assignment or {}),
+                       default_variant=default_variant,
+                       files=[FileIn(**{k: v for k, v in asdict(f).items() if k != "path"}) for f in packed])
+    with GatewayClient(target.url, target.token, transport=transport, timeout=60) as c:
         for f in packed:
-            r = c.put(f"/v1/blobs/{f.sha256}", content=Path(f.path).read_bytes(),
-                      headers={"Content-Type": "application/octet-stream"})
-            _raise(r, f"upload of {f.variant}/{f.phase}")
-        body = {"name": name, "mission": mission, "valid_from": min(f.valid_from for f in packed),
-                "valid_to": max(f.valid_to for f in packed), "assignment": dict(assignment or {}),
-                "default_variant": default_variant,
-                "files": [{k: v for k, v in asdict(f).items() if k != "path"} for f in packed]}
-        r = c.post("/v1/policy-sets", json=body)
-        _raise(r, "publish")
-        return r.json()
-
-
-def _raise(r: httpx.Response, what: str) -> None:
-    if r.status_code >= 400:
-        raise RuntimeError(f"gateway refused the {what}: {r.status_code} {r.text[:300]}")
+            c.put_blob(Path(f.path).read_bytes(), what=f"the upload of {f.variant}/{f.phase}")
+        return c.publish(body).model_dump(mode="json")
 
 
 def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_key, mission: str | None = None,
