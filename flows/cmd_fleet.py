@@ -90,8 +90,9 @@ def register(app: typer.Typer) -> None:
         token_file: Path = typer.Option(..., help="File with this drifter's token (driftnav fleet add)."),
         state: Path = typer.Option(..., help="State directory (slots, outbox, logs)."),
         pubkey: Optional[List[Path]] = typer.Option(None, help="Trusted policy signing key(s) (default STATE/trusted/*.pub)."),
-        region: Optional[str] = typer.Option(None, help="Accept only policies of this region id."),
-        crs: Optional[str] = typer.Option(None, help="Accept only policies in this CRS (EPSG:n)."),
+        region: Optional[str] = typer.Option(None, help="Region id this drifter is enrolled for: required on the "
+                                                        "first run, kept in STATE/enrolment.json, then optional."),
+        crs: Optional[str] = typer.Option(None, help="CRS (EPSG:n) of the enrolment (first run; default any)."),
         log_dir: Optional[Path] = typer.Option(None, help="The controller's fix logs (default STATE/log)."),
         poll: float = typer.Option(60.0, help="Seconds between polls when the link is up."),
         once: bool = typer.Option(False, "--once", help="One poll + upload, then exit (1 if the link failed)."),

@@ -25,13 +25,18 @@ of the directory)::
     seen.json           version floor and the newest manifest time seen
     downloads/          <sha256>.part: partial downloads, resumed with HTTP Range
     log/                the controller's fix logs, one file per boot (see LOG_NAME)
-    outbox/             chunks cut from the logs, deleted only after the gateway's ack
-    upload.json         how far each log file has been cut into chunks (byte offsets)
+    outbox/             chunks cut from the logs (*.chunk) and quarantine records of the
+                        lines no chunk can carry (*.quarantine), deleted after the gateway's ack
+    quarantine/         those lines in full (*.lines) and the chunks the gateway refused: kept
+    upload.json         how far each log file was cut (byte offsets) and each boot's next seq
+    enrolment.json      the region id and CRS this drifter was enrolled for (first run)
 
 A power cut at any point leaves the active slot complete and verified: the inactive slot is
-written in full before the one-line pointer is replaced. Chunks are cut at fixed byte offsets
-of the append-only log, so a chunk cut again after a crash has the same key and bytes, and the
-gateway's idempotent upload stores it once.
+written in full before the one-line pointer is replaced. Chunks and quarantine records tile the
+append-only log in order, each written atomically, so a log cut again after a crash gives the
+same keys and bytes, and the gateway's idempotent upload stores each once. No log content can
+wedge the upload: a line that cannot be keyed goes to a quarantine record, and a chunk the
+gateway refuses becomes one (with its key, so the gateway stops waiting for it).
 """
 
 from __future__ import annotations
@@ -51,9 +56,10 @@ from pathlib import Path
 from typing import Callable
 
 import httpx
+from tenacity import Retrying, retry_if_exception_type, wait_random_exponential
 
 from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
-from hardware.gateway.schemas import StatusIn
+from hardware.gateway.schemas import QuarantineRecordIn, StatusIn
 
 log = logging.getLogger("driftnav.agent")
 
@@ -62,6 +68,12 @@ LOG_NAME = "{started:%Y%m%dT%H%M%SZ}-{boot}.jsonl"  # sorts in boot order; the c
 CHUNK_LINES = 2000
 CHUNK_BYTES = 1024 * 1024  # under the gateway's 2 MiB chunk cap
 _CHUNK = re.compile(r"^(?P<log>.+)__(?P<start>\d{12})__(?P<end>\d{12})__(?P<boot>[0-9a-f]{32})__(?P<first>\d+)__(?P<last>\d+)\.chunk$")
+_QREC = re.compile(r"^(?P<log>.+)__(?P<start>\d{12})__(?P<end>\d{12})__(?P<kind>lines|refused)\.quarantine$")
+_BOOT = re.compile(r"[0-9a-f]{32}")
+MAX_SEQ = 2**62
+QUARANTINE_LINES = 1000  # lines listed per quarantine record (the rest counted): under the gateway's JSON cap
+QUARANTINE_HEAD = 256    # characters of each quarantined line that travel
+CHUNK_REFUSALS = (409, 413, 422)  # the gateway refuses this chunk itself: a retry gets the same answer
 
 
 def log_path(log_dir, boot: str, started: datetime) -> Path:
@@ -155,6 +167,7 @@ class UploadResult:
     lines: int = 0
     accepted: int = 0
     quarantined: int = 0
+    on_board_quarantined: int = 0  # lines no chunk could carry, reported in quarantine records
     pending: int = 0
 
 
@@ -179,7 +192,7 @@ class Agent:
         self.clock = clock
         self.on_step = on_step or (lambda name: None)
         self.state = config.state_dir
-        for d in ("slots/a", "slots/b", "downloads", "outbox"):
+        for d in ("slots/a", "slots/b", "downloads", "outbox", "quarantine"):
             (self.state / d).mkdir(parents=True, exist_ok=True)
         config.log_dir.mkdir(parents=True, exist_ok=True)
         self.gateway = GatewayClient(config.gateway, config.token, transport=transport, timeout=config.timeout_s,
@@ -311,6 +324,10 @@ class Agent:
             for sha in rejected:
                 (self.state / "downloads" / f"{sha}.part").unlink(missing_ok=True)
             self._remember(seen, generated)
+            try:  # the shore learns of the refusal; the next sync reports it again if this is lost
+                self.report_status(rejected=rejected)
+            except (httpx.TransportError, GatewayError, GatewayBusy) as exc:
+                log.warning("%s: could not report the rejected policies: %s", self.cfg.drifter, exc)
             return SyncResult("rejected", self._installed_shas(), rejected)
         self.install(verified, wanted, set_id=set_id, name=(man.get("now") or man.get("next"))["name"])
         self._remember(seen, generated)
@@ -411,29 +428,55 @@ class Agent:
         step("done")
         log.info("%s: installed set %s (%d files) in slot %s", self.cfg.drifter, name, len(files), target)
 
-    def report_status(self, battery: float | None = None) -> None:
+    def report_status(self, battery: float | None = None, rejected: dict[str, str] | None = None) -> None:
+        """Tell the gateway the installed policy ids, the files the last sync refused
+        (sha256 -> reason; none clears the list) and the battery (volts)."""
         rec = self.installed()
         self.gateway.post_status(self.cfg.drifter, StatusIn(
             installed=[f["policy_id"] for f in rec["files"]] if rec else [],
-            set_id=rec.get("set_id") if rec else None, battery=battery))
+            set_id=rec.get("set_id") if rec else None, battery=battery,
+            rejected={sha: reason[:300] for sha, reason in list((rejected or {}).items())[:1000]}))
 
     # ---- store and forward ----
+
+    def _cursors(self) -> tuple[dict[str, int], dict[str, int]]:
+        """``(offsets, next_seq)``: how far each log file was cut (bytes) and the first seq of
+        each boot's next chunk. Read from ``upload.json``; the outbox's names win where they
+        are further on (a crash after writing chunks, before ``upload.json``)."""
+        raw = _read_json(self.state / "upload.json", {})
+        if "logs" in raw:
+            offsets, next_seq = dict(raw["logs"]), dict(raw.get("next_seq", {}))
+        else:  # a state folder written before seq cursors were kept
+            offsets, next_seq = {k: int(v) for k, v in raw.items()}, {}
+        for p in self.state.joinpath("outbox").iterdir():
+            m = _CHUNK.match(p.name) or _QREC.match(p.name)
+            if not m:
+                continue
+            offsets[m["log"]] = max(int(offsets.get(m["log"], 0)), int(m["end"]))
+            if "boot" in m.groupdict():
+                next_seq[m["boot"]] = max(int(next_seq.get(m["boot"], 0)), int(m["last"]) + 1)
+        return offsets, next_seq
+
+    def _save_cursors(self, offsets, next_seq) -> None:
+        write_atomic(self.state / "upload.json",
+                     json.dumps({"logs": offsets, "next_seq": next_seq}, sort_keys=True).encode())
 
     @_with_durability
     def cut_chunks(self) -> int:
         """Cut the complete, not yet cut lines of every log file into outbox chunks; returns the
         number of new chunks. Deterministic in the log's bytes: re-cutting after a crash gives
-        the same chunk names and contents."""
-        cursors = _read_json(self.state / "upload.json", {})
+        the same chunk names and contents.
+
+        Lines no chunk can carry go to a quarantine record in the outbox instead (uploaded like
+        a chunk): not JSON, no valid ``boot``/``seq``, longer than a chunk may be, or a seq an
+        earlier chunk of the boot already covered. So a chunk's key ``(boot, first_seq,
+        last_seq)`` is contiguous with the boot's previous chunk and never used twice."""
+        offsets, next_seq = self._cursors()
+        before = (dict(offsets), dict(next_seq))
         outbox = self.state / "outbox"
-        ends: dict[str, int] = {}
-        for c in outbox.glob("*.chunk"):
-            m = _CHUNK.match(c.name)
-            if m:
-                ends[m["log"]] = max(ends.get(m["log"], 0), int(m["end"]))
         made = 0
         for path in sorted(self.cfg.log_dir.glob("*.jsonl")):
-            offset = max(int(cursors.get(path.name, 0)), ends.get(path.name, 0))
+            offset = int(offsets.get(path.name, 0))
             size = path.stat().st_size
             if size <= offset:
                 continue
@@ -441,67 +484,133 @@ class Agent:
                 f.seek(offset)
                 data = f.read(size - offset)
             complete = data[:data.rfind(b"\n") + 1]
+            if not complete:
+                continue
+            chunk: list[bytes] = []
+            bad: list[dict] = []
+            bad_raw: list[bytes] = []
+            state = {"boot": None, "last": -1, "start": offset, "bytes": 0}
+
+            def close(end_off: int) -> None:  # the open chunk ends at end_off
+                nonlocal made
+                if chunk:
+                    boot = state["boot"]
+                    first = int(next_seq.get(boot, 0))
+                    name = f"{path.name}__{state['start']:012d}__{end_off:012d}__{boot}__{first}__{state['last']}.chunk"
+                    write_atomic(outbox / name, b"".join(chunk), sync_dir=False)
+                    next_seq[boot] = state["last"] + 1
+                    made += 1
+                    chunk.clear()
+                if bad:
+                    self._write_quarantine(path.name, bad[0]["offset"], end_off, bad, raw=b"".join(bad_raw))
+                    bad.clear()
+                    bad_raw.clear()
+
             pos = 0
-            while pos < len(complete):
-                lines, boot, seqs, end = self._take(complete, pos)
-                start_off, end_off = offset + pos, offset + end
-                if boot is None:  # no readable line at all: name it after the log's boot
-                    m = re.search(r"([0-9a-f]{32})\.jsonl$", path.name)
-                    boot = m.group(1) if m else "0" * 32
-                    seqs = [0]
-                name = (f"{path.name}__{start_off:012d}__{end_off:012d}__{boot}__{min(seqs)}__{max(seqs)}.chunk")
-                write_atomic(outbox / name, complete[pos:end], sync_dir=False)
-                made += 1
-                pos = end
-            if made:
-                fsync_dir(outbox)
-            cursors[path.name] = offset + len(complete)
-        if made:
-            write_atomic(self.state / "upload.json", json.dumps(cursors, sort_keys=True).encode())
+            while pos < len(complete):  # chunks and runs of bad lines tile the log, in order
+                nl = complete.index(b"\n", pos) + 1
+                line, at = complete[pos:nl], offset + pos
+                reason, boot, seq = self._classify(line)
+                if reason is None and seq < int(next_seq.get(boot, 0)):
+                    reason = "seq_covered"  # a seq an earlier chunk of this boot already carried
+                if reason is not None:
+                    if chunk:
+                        close(at)
+                    bad.append(_bad_line(line, at, reason))
+                    bad_raw.append(line)
+                else:
+                    if bad or (chunk and (boot != state["boot"] or len(chunk) >= self.cfg.chunk_lines
+                                          or state["bytes"] + len(line) > self.cfg.chunk_bytes)):
+                        close(at)
+                    if not chunk:
+                        state.update(boot=boot, last=-1, start=at, bytes=0)
+                    state["last"] = max(state["last"], seq)
+                    state["bytes"] += len(line)
+                    chunk.append(line)
+                pos = nl
+            close(offset + len(complete))
+            offsets[path.name] = offset + len(complete)
+        if (offsets, next_seq) != before:
+            fsync_dir(outbox)
+            self._save_cursors(offsets, next_seq)
         return made
 
-    def _take(self, data: bytes, pos: int):
-        """Lines from ``pos`` up to the chunk limits, stopping where the boot id changes."""
-        boot, seqs, n, end = None, [], 0, pos
-        while end < len(data) and n < self.cfg.chunk_lines:
-            nl = data.index(b"\n", end) + 1
-            if n and nl - pos > self.cfg.chunk_bytes:
-                break
-            try:
-                rec = json.loads(data[end:nl])
-                b, s = rec.get("boot"), rec.get("seq")
-                ok = isinstance(b, str) and re.fullmatch(r"[0-9a-f]{32}", b) and isinstance(s, int) and s >= 0
-            except (ValueError, AttributeError):
-                ok = False
-            if ok:
-                if boot is not None and b != boot:
-                    break
-                boot = b
-                seqs.append(s)
-            end = nl
-            n += 1
-        return n, boot, seqs, end
+    def _classify(self, line: bytes) -> tuple[str | None, str | None, int]:
+        """``(reason, boot, seq)``: reason None when the line can go in a chunk. Only what the
+        chunk key needs is judged here; the gateway checks the rest of the fix-log contract."""
+        if len(line) > self.cfg.chunk_bytes:
+            return "oversize", None, -1
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            return "unparseable", None, -1
+        if not isinstance(rec, dict):
+            return "not_a_record", None, -1
+        b, s = rec.get("boot"), rec.get("seq")
+        if not (isinstance(b, str) and _BOOT.fullmatch(b) and isinstance(s, int) and not isinstance(s, bool)
+                and 0 <= s <= MAX_SEQ):
+            return "no_key", None, -1
+        return None, b, s
+
+    def _write_quarantine(self, log_name: str, start: int, end: int, bad: list[dict], *, kind: str = "lines",
+                          key: tuple | None = None, detail: str = "", raw: bytes | None = None) -> Path:
+        """An outbox record of lines no chunk carries (``kind`` "lines"), or of a chunk the
+        gateway refused ("refused", with its ``key`` = (boot, first_seq, last_seq))."""
+        rec = {"log": log_name, "start": start, "end": end, "detail": detail[:2000],
+               "lines": bad[:QUARANTINE_LINES], "omitted": max(0, len(bad) - QUARANTINE_LINES)}
+        if key is not None:
+            rec.update(boot=key[0], first_seq=key[1], last_seq=key[2])
+        path = self.state / "outbox" / f"{log_name}__{start:012d}__{end:012d}__{kind}.quarantine"
+        if raw is not None:  # the lines themselves stay on board, in full
+            write_atomic(self.state / "quarantine" / f"{path.stem}.lines", raw, sync_dir=False)
+        write_atomic(path, json.dumps(rec).encode(), sync_dir=False)
+        log.warning("%s: %d line(s) of %s [%d, %d) quarantined on board (%s)", self.cfg.drifter, len(bad), log_name,
+                    start, end, detail or ", ".join(sorted({b["reason"] for b in bad})))
+        return path
 
     def pending_chunks(self) -> list[Path]:
-        """Outbox chunks, oldest first (log file order = boot order, then byte offset)."""
+        """Outbox chunks and quarantine records, oldest first (log file order = boot order,
+        then byte offset)."""
         items = []
-        for c in self.state.joinpath("outbox").glob("*.chunk"):
-            m = _CHUNK.match(c.name)
+        for c in self.state.joinpath("outbox").iterdir():
+            m = _CHUNK.match(c.name) or _QREC.match(c.name)
             if m:
-                items.append(((m["log"], int(m["start"])), c))
+                items.append(((m["log"], int(m["start"]), c.suffix), c))
         return [c for _, c in sorted(items)]
 
     @_with_durability
     def upload_logs(self) -> UploadResult:
-        """Cut new chunks, upload the outbox oldest first, delete each chunk after its ack."""
+        """Cut new chunks, upload the outbox oldest first, delete each item after its ack.
+
+        A chunk the gateway refuses for itself (409, 413, 422: a retry cannot change the
+        answer) moves to ``quarantine/`` and is reported in a quarantine record naming its key
+        and the refusal, so the chunks after it go on; any other refusal (401/403: this
+        drifter's token; 404, a proxy in the way; 429/5xx) stops the pass (raised: the loop
+        backs off) and the outbox waits."""
         with self._lock:
             self.cut_chunks()
             res = UploadResult()
-            pending = self.pending_chunks()
-            for c in pending:
+            for c in self.pending_chunks():
+                if c.suffix == ".quarantine":
+                    self._upload_quarantine(c, res)
+                    continue
                 m = _CHUNK.match(c.name)
                 body = c.read_bytes()
-                receipt = self.gateway.put_chunk(self.cfg.drifter, m["boot"], int(m["first"]), int(m["last"]), body)
+                try:
+                    receipt = self.gateway.put_chunk(self.cfg.drifter, m["boot"], int(m["first"]), int(m["last"]),
+                                                     body)
+                except GatewayError as exc:
+                    if exc.status not in CHUNK_REFUSALS:
+                        raise
+                    bad, at = [], int(m["start"])
+                    for line in chunk_lines(body):  # a chunk is contiguous bytes of its log
+                        bad.append(_bad_line(line, at, f"refused_{exc.status}"))
+                        at += len(line) + 1
+                    q = self._write_quarantine(m["log"], int(m["start"]), int(m["end"]), bad, kind="refused",
+                                               key=(m["boot"], int(m["first"]), int(m["last"])), detail=str(exc))
+                    os.replace(c, self.state / "quarantine" / c.name)  # its bytes stay on board
+                    self._upload_quarantine(q, res)
+                    continue
                 if receipt.sha256 != _sha(body):
                     raise GatewayError(f"gateway acknowledged chunk {c.name} with sha256 {receipt.sha256}, "
                                        f"not that of the bytes sent")
@@ -510,36 +619,62 @@ class Agent:
                 res.lines += receipt.received
                 res.accepted += receipt.accepted
                 res.quarantined += receipt.quarantined
-            if res.chunks:
-                fsync_dir(self.state / "outbox")
+            fsync_dir(self.state / "outbox")
             self._prune_logs()
             res.pending = len(self.pending_chunks())
             return res
 
+    def _upload_quarantine(self, path: Path, res: UploadResult) -> None:
+        rec = QuarantineRecordIn.model_validate_json(path.read_bytes())
+        kind = path.name.rsplit("__", 1)[1].split(".")[0]
+        try:
+            self.gateway.put_quarantine(self.cfg.drifter, rec, kind=kind)
+        except GatewayError as exc:
+            if exc.status not in CHUNK_REFUSALS:
+                raise
+            log.error("%s: gateway refused quarantine record %s (%s): dropped", self.cfg.drifter, path.name, exc)
+        path.unlink()
+        res.on_board_quarantined += len(rec.lines) + rec.omitted
+
     def _prune_logs(self) -> None:
         """Delete log files of earlier boots once every line was cut and acknowledged."""
         logs = sorted(self.cfg.log_dir.glob("*.jsonl"))
-        cursors = _read_json(self.state / "upload.json", {})
-        pending = {(_CHUNK.match(c.name) or {"log": None})["log"] for c in self.state.joinpath("outbox").glob("*.chunk")}
+        offsets, next_seq = self._cursors()
+        pending = {(_CHUNK.match(c.name) or _QREC.match(c.name))["log"] for c in self.pending_chunks()}
         changed = False
         for p in logs[:-1]:
-            if p.name not in pending and int(cursors.get(p.name, 0)) >= p.stat().st_size:
+            if p.name not in pending and int(offsets.get(p.name, 0)) >= p.stat().st_size:
                 p.unlink()
-                cursors.pop(p.name, None)
+                offsets.pop(p.name, None)
                 changed = True
         if changed:
-            write_atomic(self.state / "upload.json", json.dumps(cursors, sort_keys=True).encode())
+            self._save_cursors(offsets, next_seq)
 
     # ---- the loop ----
 
     def run_once(self) -> tuple[SyncResult, UploadResult]:
-        return self.sync_policies(), self.upload_logs()
+        """One poll: sync the policies, then upload the log, the upload even when the sync
+        failed (a gateway that garbles manifests still gets the fixes); the first error is
+        raised after both were tried."""
+        errors = []
+        sync = upload = None
+        try:
+            sync = self.sync_policies()
+        except Exception as exc:  # noqa: BLE001  re-raised below, after the upload had its turn
+            errors.append(exc)
+        try:
+            upload = self.upload_logs()
+        except Exception as exc:  # noqa: BLE001
+            errors.append(exc)
+        if errors:
+            raise errors[0]
+        return sync, upload
 
     def run_forever(self, stop: threading.Event | None = None, max_cycles: int | None = None) -> None:
-        """Poll every ``poll_s`` (±20 % jitter); after failures back off exponentially with
-        full jitter (tenacity's ``wait_random_exponential``), honouring a gateway's Retry-After."""
-        from tenacity import Retrying, retry_if_exception_type, wait_random_exponential
-
+        """Poll every ``poll_s`` (±20 % jitter). Any failure (link down, a refusal, an answer
+        that does not parse) is logged and retried with exponential backoff and full jitter
+        (tenacity's ``wait_random_exponential``), honouring a gateway's Retry-After: the
+        daemon never exits on what the gateway says."""
         stop = stop or threading.Event()
         cycles = 0
         while not stop.is_set() and (max_cycles is None or cycles < max_cycles):
@@ -549,18 +684,32 @@ class Agent:
             def wait(retry_state):
                 exc = retry_state.outcome.exception()
                 extra = getattr(exc, "retry_after", None) or 0.0
-                return max(extra, backoff(retry_state))
+                return min(self.cfg.max_backoff_s, max(extra, backoff(retry_state)))
 
-            for attempt in Retrying(retry=retry_if_exception_type(RETRYABLE), wait=wait, reraise=True,
+            for attempt in Retrying(retry=retry_if_exception_type(Exception), wait=wait, reraise=True,
                                     sleep=lambda s: stop.wait(s),
-                                    before_sleep=lambda rs: log.info("%s: link down (%s), retry in %.1f s",
-                                                                     self.cfg.drifter, rs.outcome.exception(),
-                                                                     rs.next_action.sleep)):
+                                    before_sleep=lambda rs: log.warning("%s: %s: %s, retry in %.1f s",
+                                                                        self.cfg.drifter,
+                                                                        type(rs.outcome.exception()).__name__,
+                                                                        rs.outcome.exception(), rs.next_action.sleep)):
                 with attempt:
                     if stop.is_set():
                         return
                     self.run_once()
             stop.wait(self.cfg.poll_s * random.uniform(0.8, 1.2))
+
+
+def chunk_lines(body: bytes) -> list[bytes]:
+    """The lines of a chunk or log region, without their newlines."""
+    return [x for x in body.split(b"\n") if x]
+
+
+def _bad_line(line: bytes, offset: int, reason: str) -> dict:
+    """A quarantined line as the gateway's ``QuarantinedLineIn``: where it was, how long, its
+    hash and its first bytes (a 3 MiB line is reported, not sent)."""
+    raw = line.rstrip(b"\n")
+    return {"offset": offset, "length": len(raw), "reason": reason, "sha256": _sha(raw),
+            "head": raw[:QUARANTINE_HEAD].decode("utf-8", "replace")[:QUARANTINE_HEAD]}
 
 
 @functools.cache
@@ -580,10 +729,35 @@ def _time(s: str) -> datetime:
     return t if t.tzinfo else t.replace(tzinfo=timezone.utc)
 
 
+ENROLMENT = "enrolment.json"
+
+
+def enrol(state_dir, region_id: str | None = None, crs: str | None = None) -> tuple[str, str | None]:
+    """The region id and CRS (``EPSG:n``; None = any) this drifter accepts policies for. The
+    first run records them in ``STATE/enrolment.json``; later runs read them from there, and a
+    flag that disagrees is refused (ValueError, one line), as is a first run without
+    ``region_id``: a drifter must never install a policy signed for another river."""
+    path = Path(state_dir) / ENROLMENT
+    rec = _read_json(path, None)
+    if rec is None:
+        if not region_id:
+            raise ValueError(f"{state_dir} is not enrolled yet: pass --region ID (and --crs EPSG:n) on this "
+                             f"drifter's first run")
+        Path(state_dir).mkdir(parents=True, exist_ok=True)
+        write_atomic(path, json.dumps({"region": region_id, "crs": crs}).encode())
+        return region_id, crs
+    for flag, key, given in (("--region", "region", region_id), ("--crs", "crs", crs)):
+        if given is not None and given != rec.get(key):
+            raise ValueError(f"{flag} {given} disagrees with this drifter's enrolment ({key} {rec.get(key)}, in "
+                             f"{path}); drop the flag, or enrol again with a new state folder")
+    return rec["region"], rec.get("crs")
+
+
 def load_config(gateway: str, drifter: str, token_file, state_dir, *, pubkeys=(), region_id=None, crs=None,
                 log_dir=None, poll_s: float = 60.0) -> AgentConfig:
     """The agent's configuration from the CLI's files: the token file (one line), the trusted
-    public keys (PEM files; default ``STATE/trusted/*.pub``)."""
+    public keys (PEM files; default ``STATE/trusted/*.pub``), the enrolment (:func:`enrol`)."""
+    region_id, crs = enrol(state_dir, region_id, crs)
     token = Path(token_file).read_text().strip()
     if not token:
         raise ValueError(f"token file {token_file} is empty (write the token `driftnav fleet add` printed)")

@@ -307,7 +307,9 @@ def test_gateway_restarted_mid_upload(gw, tmp_path, when):
 
 
 def test_agent_cli_once(gw, tmp_path):
-    """`driftnav agent --once` as a real process: installs the set and uploads the log."""
+    """`driftnav agent --once` as a real process: refused before enrolment, then enrolled with
+    --region/--crs it installs the set and uploads the log; a later --region that disagrees
+    with the enrolment is refused."""
     from datetime import datetime, timezone
 
     now = datetime.now(timezone.utc).replace(microsecond=0)
@@ -322,12 +324,21 @@ def test_agent_cli_once(gw, tmp_path):
     (state / "log").mkdir(parents=True)
     write_log(state / "log", "fsn-c1", "c" * 32, 50, T0 - timedelta(hours=1), 2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([str(Path(sys.executable).parent / "driftnav"), "agent", "--gateway", gw.url, "--drifter", "fsn-c1",
-                        "--token-file", str(token), "--state", str(state), "--pubkey", str(pub), "--once"],
-                       capture_output=True, text=True, timeout=120, env=env)
+
+    def agent(*flags):
+        return subprocess.run([str(Path(sys.executable).parent / "driftnav"), "agent", "--gateway", gw.url,
+                               "--drifter", "fsn-c1", "--token-file", str(token), "--state", str(state),
+                               "--pubkey", str(pub), "--once", *flags],
+                              capture_output=True, text=True, timeout=120, env=env)
+    p = agent()
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--region ID" in p.stderr, p.stderr
+    p = agent("--region", "walnut_grove", "--crs", "EPSG:32610")
     assert p.returncode == 0, p.stderr[-2000:]
     line = p.stdout.strip().splitlines()[-1]
     assert line == "policies=installed installed=2 rejected=0 chunks=1 pending=0", line
+    assert json.loads((state / "enrolment.json").read_text()) == {"region": "walnut_grove", "crs": "EPSG:32610"}
+    p = agent("--region", "sacramento")
+    assert p.returncode == 2 and "disagrees" in p.stderr and p.stderr.count("\n") == 1, p.stderr
 
 
 def test_run_forever_backs_off_until_the_link_returns(gw, tmp_path):

@@ -19,7 +19,8 @@ from typing import Iterator
 import httpx
 
 from hardware.gateway.schemas import (BlobOut, ChunkInfo, ChunkReceipt, CollectedIn, CollectedOut, FleetRow,
-                                      Manifest, PolicySetIn, PolicySetOut, StatusIn)
+                                      Manifest, PolicySetIn, PolicySetOut, QuarantineReceipt, QuarantineRecordIn,
+                                      QuarantineRecordOut, StatusIn)
 
 # ---- the protocol's paths (FastAPI templates; the routes use them as they are) ----
 
@@ -29,6 +30,8 @@ POLICY_SETS = "/v1/policy-sets"
 MANIFEST = "/v1/drifters/{drifter}/manifest"
 CHUNK = "/v1/drifters/{drifter}/chunks/{boot}/{first_seq}/{last_seq}"
 STATUS = "/v1/drifters/{drifter}/status"
+QUARANTINE = "/v1/drifters/{drifter}/quarantine/{key}"
+QUARANTINE_LIST = "/v1/quarantine"
 FLEET = "/v1/fleet"
 CHUNKS = "/v1/chunks"
 CHUNK_ACCEPTED = "/v1/chunks/{chunk_id}/accepted"
@@ -37,6 +40,13 @@ CHUNKS_COLLECTED = "/v1/chunks/collected"
 AUDIT = "/v1/audit"
 
 OCTETS = {"Content-Type": "application/octet-stream"}
+
+
+def quarantine_key(log: str, start: int, end: int, kind: str) -> str:
+    """The key of a quarantine record: a hash of the log file name, the byte range it covers and
+    its kind ("lines" or "refused"); byte ranges of an append-only log never overlap, so two
+    different records never share a key."""
+    return hashlib.sha256(f"{log}:{start}:{end}:{kind}".encode()).hexdigest()
 
 
 class GatewayError(RuntimeError):
@@ -117,6 +127,13 @@ class GatewayClient:
     def post_status(self, drifter: str, status: StatusIn) -> None:
         self._call("POST", STATUS.format(drifter=drifter), json=status.model_dump(mode="json", exclude_none=True))
 
+    def put_quarantine(self, drifter: str, record: QuarantineRecordIn, kind: str = "lines") -> QuarantineReceipt:
+        """Report log lines no chunk carries; keyed by the log bytes they came from
+        (:func:`quarantine_key`), so a repeat is stored once."""
+        key = quarantine_key(record.log, record.start, record.end, kind)
+        r = self._call("PUT", QUARANTINE.format(drifter=drifter, key=key), json=record.model_dump(mode="json"))
+        return QuarantineReceipt.model_validate_json(r.content)
+
     # ---- the operator's calls ----
 
     def put_blob(self, data: bytes, what: str = "") -> BlobOut:
@@ -157,6 +174,11 @@ class GatewayClient:
         r = self._call("POST", CHUNKS_COLLECTED, "marking chunks collected",
                        json=CollectedIn(ids=list(ids)).model_dump(mode="json"))
         return CollectedOut.model_validate_json(r.content)
+
+    def quarantine(self, drifter: str | None = None, after_id: int = 0, limit: int = 100) -> list[QuarantineRecordOut]:
+        params = {"after_id": after_id, "limit": limit, **({"drifter": drifter} if drifter else {})}
+        r = self._call("GET", QUARANTINE_LIST, "the quarantine list", params=params)
+        return [QuarantineRecordOut.model_validate(x) for x in r.json()]
 
     def fleet(self) -> list[FleetRow]:
         return [FleetRow.model_validate(x) for x in self._call("GET", FLEET, "the fleet list").json()]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 
-from sqlalchemy import (BigInteger, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text,
+from sqlalchemy import (BigInteger, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text,
                         TypeDecorator, UniqueConstraint)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -103,6 +103,9 @@ class Boot(Base):
     started: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
     max_seq: Mapped[int] = mapped_column(BigInteger)
     last_t: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    # the highest last_seq of the chunks checked so far (or given up by the drifter): a chunk
+    # starting beyond covered + 1 waits (held) until the chunks before it arrive
+    covered: Mapped[int] = mapped_column(BigInteger, server_default="-1")
 
 
 class Chunk(Base):
@@ -124,6 +127,8 @@ class Chunk(Base):
     response: Mapped[str] = mapped_column(Text)
     created: Mapped[datetime] = mapped_column(UTCDateTime())
     collected: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    held: Mapped[bool] = mapped_column(Boolean, server_default="0")  # arrived ahead of a gap, not checked yet
+    held_body: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)  # its bytes while held
 
 
 class QuarantinedLine(Base):
@@ -147,6 +152,26 @@ class DrifterStatus(Base):
     battery: Mapped[float | None] = mapped_column(Float, nullable=True)
     installed: Mapped[str | None] = mapped_column(Text, nullable=True)  # JSON list of policy ids
     set_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    rejected: Mapped[str | None] = mapped_column(Text, nullable=True)  # JSON {sha256: reason} of the last sync
+
+
+class DrifterQuarantine(Base):
+    """Log lines a drifter could not put in any chunk (unparseable, oversize, or a chunk the
+    gateway refused), as the drifter reported them; ``key`` names the log bytes they came from."""
+
+    __tablename__ = "drifter_quarantine"
+    __table_args__ = (UniqueConstraint("drifter", "key", name="uq_drifter_quarantine_key"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    drifter: Mapped[str] = mapped_column(String(64), index=True)
+    key: Mapped[str] = mapped_column(String(64))
+    # a chunk the gateway refused: its key, so the chunks after it need not wait for it
+    boot: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    first_seq: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    last_seq: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    body_sha256: Mapped[str] = mapped_column(String(64))
+    lines: Mapped[int] = mapped_column(Integer)
+    record: Mapped[str] = mapped_column(Text)  # the record as uploaded (JSON)
+    created: Mapped[datetime] = mapped_column(UTCDateTime())
 
 
 class AuthEvent(Base):

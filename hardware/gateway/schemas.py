@@ -100,6 +100,8 @@ class ChunkReceipt(BaseModel):
     accepted: int
     quarantined: int
     reasons: dict[str, int]
+    held: bool = Field(default=False, description="arrived ahead of a gap in the boot's seq: stored, and "
+                                                  "checked once the chunks before it arrive")
 
 
 class ChunkInfo(ChunkReceipt):
@@ -126,6 +128,46 @@ class StatusIn(BaseModel):
     installed: list[str] = Field(default_factory=list, max_length=1000, description="installed policy ids")
     set_id: Optional[int] = Field(default=None, ge=1, le=MAX_SEQ)
     battery: Optional[float] = Field(default=None, ge=0, le=100, description="volts")
+    rejected: dict[str, Annotated[str, Field(max_length=300)]] = Field(
+        default_factory=dict, max_length=1000, description="sha256 -> why the last sync refused that policy file")
+
+
+class QuarantinedLineIn(BaseModel):
+    offset: int = Field(ge=0, le=MAX_SEQ, description="byte offset of the line in its log file")
+    length: int = Field(ge=0, le=MAX_SEQ, description="bytes, without the newline")
+    reason: str = Field(min_length=1, max_length=64)
+    sha256: str = Field(pattern=SHA256)
+    head: str = Field(max_length=512, description="the line's first bytes (UTF-8, invalid bytes replaced)")
+
+
+class QuarantineRecordIn(BaseModel):
+    """What a drifter could not upload as a chunk: the bad lines of a byte range of one log
+    file, or a whole chunk the gateway refused (``boot``/``first_seq``/``last_seq``: its key,
+    so the gateway stops waiting for it)."""
+
+    log: str = Field(min_length=1, max_length=256, description="log file name")
+    start: int = Field(ge=0, le=MAX_SEQ, description="byte range of the log file covered: start")
+    end: int = Field(ge=0, le=MAX_SEQ, description="byte range of the log file covered: end (exclusive)")
+    boot: Optional[str] = Field(default=None, pattern=BOOT)
+    first_seq: Optional[int] = Field(default=None, ge=0, le=MAX_SEQ)
+    last_seq: Optional[int] = Field(default=None, ge=0, le=MAX_SEQ)
+    detail: str = Field(default="", max_length=2000)
+    lines: list[QuarantinedLineIn] = Field(default_factory=list, max_length=1000)
+    omitted: int = Field(default=0, ge=0, le=MAX_SEQ, description="further bad lines not listed")
+
+
+class QuarantineReceipt(BaseModel):
+    id: int
+    drifter: str
+    key: str
+    lines: int
+
+
+class QuarantineRecordOut(QuarantineRecordIn):
+    id: int
+    drifter: str
+    key: str
+    created: datetime
 
 
 class FleetRow(BaseModel):
@@ -139,6 +181,8 @@ class FleetRow(BaseModel):
     battery: Optional[float]
     installed: list[str]
     set_id: Optional[int]
+    rejected: dict[str, str] = Field(default_factory=dict, description="sha256 -> reason: policies the drifter refused")
+    quarantined_on_board: int = Field(default=0, description="log lines the drifter could not upload as fixes")
 
 
 class AuthEventOut(BaseModel):

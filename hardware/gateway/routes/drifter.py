@@ -22,8 +22,10 @@ from hardware.gateway import client as paths
 from hardware.gateway.chunks import check_chunk, parse_chunk
 from hardware.gateway.deps import (ERRORS, OCTETS, Gateway, GatewayDep, Principal, path_boot,
                                    path_drifter, path_seq, path_sha, principal, read_body, refuse, status_row)
-from hardware.gateway.models import Assignment, Blob, Boot, Chunk, PolicySet, PolicySetFile, QuarantinedLine
-from hardware.gateway.schemas import ChunkReceipt, Manifest, ManifestFile, ManifestSet, StatusIn
+from hardware.gateway.models import (Assignment, Blob, Boot, Chunk, DrifterQuarantine, PolicySet, PolicySetFile,
+                                     QuarantinedLine)
+from hardware.gateway.schemas import (ChunkReceipt, Manifest, ManifestFile, ManifestSet, QuarantineReceipt,
+                                      QuarantineRecordIn, StatusIn)
 
 log = logging.getLogger("driftnav.gateway")
 
@@ -148,7 +150,8 @@ async def put_chunk(request: Request, response: Response, gw: GatewayDep, drifte
 
 
 def store_chunk(gw: Gateway, drifter, boot, first_seq, last_seq, body: bytes):
-    """Store one chunk once: ``(receipt, duplicate)``."""
+    """Store one chunk once: ``(receipt, duplicate)``. A chunk that starts beyond what the
+    boot's earlier chunks covered is held (stored, not checked) until they arrive."""
     sha = hashlib.sha256(body).hexdigest()
     with gw.read() as s:  # a repeat is answered without the write lock
         old = _chunk_by_key(s, drifter, boot, first_seq, last_seq)
@@ -157,7 +160,7 @@ def store_chunk(gw: Gateway, drifter, boot, first_seq, last_seq, body: bytes):
     lines = parse_chunk(body)  # the per-line half, outside the write lock
     for attempt in range(3):
         try:
-            return _store_chunk_once(gw, drifter, boot, first_seq, last_seq, lines, sha)
+            return _store_chunk_once(gw, drifter, boot, first_seq, last_seq, body, lines, sha)
         except IntegrityError:  # a concurrent upload of the same key or boot got in first
             if attempt == 2:
                 raise
@@ -169,7 +172,15 @@ def _chunk_by_key(s, drifter, boot, first_seq, last_seq):
                                          Chunk.last_seq == last_seq)).scalar_one_or_none()
 
 
-def _store_chunk_once(gw: Gateway, drifter, boot, first_seq, last_seq, lines, sha):
+def boot_row(s, drifter: str, boot: str) -> Boot:
+    b = s.execute(select(Boot).where(Boot.drifter == drifter, Boot.boot == boot).with_for_update()).scalar_one_or_none()
+    if b is None:
+        b = Boot(drifter=drifter, boot=boot, started=None, max_seq=-1, last_t=None, covered=-1)
+        s.add(b)
+    return b
+
+
+def _store_chunk_once(gw: Gateway, drifter, boot, first_seq, last_seq, body, lines, sha):
     with gw.write() as s, s.begin():
         old = _chunk_by_key(s, drifter, boot, first_seq, last_seq)
         if old is not None:
@@ -177,51 +188,126 @@ def _store_chunk_once(gw: Gateway, drifter, boot, first_seq, last_seq, lines, sh
                 raise HTTPException(409, detail=f"chunk {boot}/{first_seq}-{last_seq} was stored with other "
                                                 f"content (sha256 {old.body_sha256[:12]}, this {sha[:12]})")
             return ChunkReceipt(**json.loads(old.response)), True
-        b = s.execute(select(Boot).where(Boot.drifter == drifter, Boot.boot == boot).with_for_update()).scalar_one_or_none()
-        if b is None:
-            b = Boot(drifter=drifter, boot=boot, started=None, max_seq=-1, last_t=None)
-            s.add(b)
-        res = check_chunk(lines, drifter=drifter, boot=boot, first_seq=first_seq, last_seq=last_seq, now=gw.clock(),
-                          prev_max_seq=b.max_seq, prev_last_t=b.last_t, boot_started=b.started)
-        b.max_seq, b.last_t, b.started = res.max_seq, res.last_t, res.started
-        accepted = b"".join(line + b"\n" for line in res.accepted_lines)
+        b = boot_row(s, drifter, boot)
         c = Chunk(drifter=drifter, boot=boot, first_seq=first_seq, last_seq=last_seq, body_sha256=sha,
-                  received=res.received, accepted=len(res.accepted_lines), quarantined=len(res.quarantined),
-                  accepted_body=accepted, response="", created=gw.clock(), collected=None)
+                  received=len(lines), accepted=0, quarantined=0, accepted_body=b"", response="",
+                  created=gw.clock(), collected=None, held=first_seq > b.covered + 1,
+                  held_body=body if first_seq > b.covered + 1 else None)
         s.add(c)
         s.flush()
-        receipt = ChunkReceipt(chunk_id=c.id, drifter=drifter, boot=boot, first_seq=first_seq, last_seq=last_seq,
-                               sha256=sha, received=res.received, accepted=len(res.accepted_lines),
-                               quarantined=len(res.quarantined), reasons=res.reasons)
-        c.response = receipt.model_dump_json()
-        for q in res.quarantined:
-            s.add(QuarantinedLine(chunk_id=c.id, line_no=q.line_no, reason=q.reason, detail=q.detail[:2000],
-                                  line=q.line[:65536]))
-        if res.accepted_records:
-            last = res.accepted_records[-1]
-            st = status_row(s, drifter)
-            t = res.last_t
-            if st.last_fix_t is None or t >= st.last_fix_t:
-                st.last_fix_t, st.lat, st.lon = t, last.get("lat"), last.get("lon")
-                st.mode = last.get("mode")
-                if last.get("battery") is not None:
-                    st.battery = last["battery"]
+        if c.held:
+            receipt = ChunkReceipt(chunk_id=c.id, drifter=drifter, boot=boot, first_seq=first_seq, last_seq=last_seq,
+                                   sha256=sha, received=len(lines), accepted=0, quarantined=0, reasons={}, held=True)
+            c.response = receipt.model_dump_json()
+            log.info("chunk %s %s/%d-%d held: the boot is covered up to seq %d", drifter, boot, first_seq, last_seq,
+                     b.covered)
+        else:
+            receipt = _check_into(gw, s, c, b, lines)
+            release_held(gw, s, b)
         status_row(s, drifter).last_contact = gw.clock()
-    if receipt.quarantined:
-        log.info("chunk %s %s/%d-%d: %d of %d lines quarantined %s", drifter, boot, first_seq, last_seq,
-                 receipt.quarantined, receipt.received, receipt.reasons)
     return receipt, False
+
+
+def _check_into(gw: Gateway, s, c: Chunk, b: Boot, lines) -> ChunkReceipt:
+    """Check the chunk's lines against its boot's context, store the verdict, advance the boot."""
+    res = check_chunk(lines, drifter=c.drifter, boot=c.boot, first_seq=c.first_seq, last_seq=c.last_seq,
+                      now=gw.clock(), prev_max_seq=b.max_seq, prev_last_t=b.last_t, boot_started=b.started)
+    b.max_seq, b.last_t, b.started = res.max_seq, res.last_t, res.started
+    b.covered = max(b.covered, c.last_seq)
+    c.received, c.accepted, c.quarantined = res.received, len(res.accepted_lines), len(res.quarantined)
+    c.accepted_body = b"".join(line + b"\n" for line in res.accepted_lines)
+    c.held, c.held_body = False, None
+    receipt = ChunkReceipt(chunk_id=c.id, drifter=c.drifter, boot=c.boot, first_seq=c.first_seq, last_seq=c.last_seq,
+                           sha256=c.body_sha256, received=res.received, accepted=len(res.accepted_lines),
+                           quarantined=len(res.quarantined), reasons=res.reasons)
+    c.response = receipt.model_dump_json()
+    for q in res.quarantined:
+        s.add(QuarantinedLine(chunk_id=c.id, line_no=q.line_no, reason=q.reason, detail=q.detail[:2000],
+                              line=q.line[:65536]))
+    if res.accepted_records:
+        last = res.accepted_records[-1]
+        st = status_row(s, c.drifter)
+        t = res.last_t
+        if st.last_fix_t is None or t >= st.last_fix_t:
+            st.last_fix_t, st.lat, st.lon = t, last.get("lat"), last.get("lon")
+            st.mode = last.get("mode")
+            if last.get("battery") is not None:
+                st.battery = last["battery"]
+    if receipt.quarantined:
+        log.info("chunk %s %s/%d-%d: %d of %d lines quarantined %s", c.drifter, c.boot, c.first_seq, c.last_seq,
+                 receipt.quarantined, receipt.received, receipt.reasons)
+    return receipt
+
+
+def release_held(gw: Gateway, s, b: Boot) -> int:
+    """Check the held chunks of boot ``b`` that the covered range now reaches, in seq order; a
+    chunk the drifter gave up (a quarantine record with its key) covers its range too."""
+    done = 0
+    while True:
+        c = s.execute(select(Chunk).where(Chunk.drifter == b.drifter, Chunk.boot == b.boot, Chunk.held.is_(True),
+                                          Chunk.first_seq <= b.covered + 1)
+                      .order_by(Chunk.first_seq).limit(1)).scalar_one_or_none()
+        skip = s.execute(select(func.max(DrifterQuarantine.last_seq))
+                         .where(DrifterQuarantine.drifter == b.drifter, DrifterQuarantine.boot == b.boot,
+                                DrifterQuarantine.first_seq <= b.covered + 1,
+                                DrifterQuarantine.last_seq > b.covered)).scalar_one_or_none()
+        if skip is not None:
+            b.covered = skip
+            continue
+        if c is None:
+            return done
+        _check_into(gw, s, c, b, parse_chunk(bytes(c.held_body or b"")))
+        done += 1
+
+
+@router.put(paths.QUARANTINE, response_model=QuarantineReceipt,
+            responses={**ERRORS, 409: {"description": "this key was already used with another record"}})
+def put_quarantine(request: Request, record: QuarantineRecordIn, gw: GatewayDep, drifter: str = path_drifter(),
+                   key: str = path_sha(), who: Principal = Depends(principal)) -> QuarantineReceipt:
+    """Log lines the drifter could not upload as fixes (unparseable, over the chunk limit, or a
+    chunk this gateway refused), keyed by the log bytes they came from; stored once per key. A
+    record naming a refused chunk's key lets the chunks after it be checked."""
+    if who.name != drifter or who.role != "drifter":
+        refuse(gw, request, 403, f"{who.role} {who.name} may not report for {drifter}", who.name)
+    body = record.model_dump_json()
+    sha = hashlib.sha256(body.encode()).hexdigest()
+    n = len(record.lines) + record.omitted
+    ranged = record.boot is not None and record.first_seq is not None and record.last_seq is not None
+    if ranged and record.last_seq < record.first_seq:
+        raise HTTPException(422, detail=f"last_seq {record.last_seq} < first_seq {record.first_seq}")
+    with gw.write() as s, s.begin():
+        old = s.execute(select(DrifterQuarantine).where(DrifterQuarantine.drifter == drifter,
+                                                        DrifterQuarantine.key == key)).scalar_one_or_none()
+        if old is not None:
+            if old.body_sha256 != sha:
+                raise HTTPException(409, detail=f"quarantine record {key[:12]} was stored with other content")
+            return QuarantineReceipt(id=old.id, drifter=drifter, key=key, lines=old.lines)
+        q = DrifterQuarantine(drifter=drifter, key=key, body_sha256=sha, lines=n, record=body, created=gw.clock(),
+                              boot=record.boot if ranged else None, first_seq=record.first_seq if ranged else None,
+                              last_seq=record.last_seq if ranged else None)
+        s.add(q)
+        s.flush()
+        if ranged:
+            b = boot_row(s, drifter, record.boot)
+            s.flush()
+            release_held(gw, s, b)
+        status_row(s, drifter).last_contact = gw.clock()
+    log.info("quarantine record from %s: %d lines of %s [%d, %d) %s", drifter, n, record.log, record.start,
+             record.end, record.detail[:200])
+    return QuarantineReceipt(id=q.id, drifter=drifter, key=key, lines=n)
 
 
 @router.post(paths.STATUS, status_code=204, responses=ERRORS)
 def post_status(request: Request, body: StatusIn, gw: GatewayDep, drifter: str = path_drifter(),
                 who: Principal = Depends(principal)) -> Response:
-    """The drifter reports its installed policy ids (and battery)."""
+    """The drifter reports its installed policy ids, the policy files its last sync refused
+    (and why), and its battery."""
     if who.name != drifter or who.role != "drifter":
         refuse(gw, request, 403, f"{who.role} {who.name} may not report for {drifter}", who.name)
     with gw.write() as s, s.begin():
         st = status_row(s, drifter)
         st.installed, st.set_id, st.last_contact = json.dumps(body.installed), body.set_id, gw.clock()
+        st.rejected = json.dumps(body.rejected) if body.rejected else None
         if body.battery is not None:
             st.battery = body.battery
     return Response(status_code=204)
