@@ -36,12 +36,16 @@ def register(app: typer.Typer) -> None:
         port: int = typer.Option(8080, help="Port to listen on."),
         rate: float = typer.Option(20.0, help="Requests per second per drifter (average)."),
         burst: int = typer.Option(60, help="Burst of requests per drifter."),
+        anon_rate: float = typer.Option(1.0, help="Requests per second per client address without a valid token "
+                                                  "(over it: 429, no audit row)."),
+        anon_burst: int = typer.Option(30, help="Burst of requests without a valid token per client address."),
+        audit_days: float = typer.Option(30.0, help="Days a refused request stays in the audit (GET /v1/audit)."),
         openapi: Optional[Path] = typer.Option(None, help="Write the OpenAPI document to this file and exit."),
     ) -> None:
         """Run the shore gateway (HTTP): policies to the drifters, their logs back."""
         from hardware.gateway.app import Limits, create_app, openapi_document
 
-        limits = Limits(rate=rate, burst=burst)
+        limits = Limits(rate=rate, burst=burst, anon_rate=anon_rate, anon_burst=anon_burst, audit_days=audit_days)
         if openapi is not None:
             from tasks.atomic import atomic_output
 

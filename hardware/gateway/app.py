@@ -31,7 +31,8 @@ def create_app(db_url: str, *, limits: Limits = Limits(), clock: Callable[[], da
     """The gateway on the database at ``db_url`` (SQLite path/URL or PostgreSQL URL). The schema
     is upgraded to Alembic's head when the app starts (lifespan), not when it is created, so
     the OpenAPI document can be produced without a database."""
-    gw = Gateway(db_url=db_url, limits=limits, clock=clock, limiter=RateLimiter(limits.rate, limits.burst))
+    gw = Gateway(db_url=db_url, limits=limits, clock=clock, limiter=RateLimiter(limits.rate, limits.burst),
+                 anon_limiter=RateLimiter(limits.anon_rate, limits.anon_burst))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

@@ -8,10 +8,11 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from typing import Annotated, Callable, Iterator, NoReturn
 
 from fastapi import Depends, HTTPException, Path, Request
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from hardware.gateway import auth
@@ -28,13 +29,20 @@ def utcnow() -> datetime:
 
 @dataclass(frozen=True)
 class Limits:
-    """Body caps in bytes and the per-drifter rate limit (requests/s and burst)."""
+    """Body caps in bytes; the per-drifter rate limit (requests/s and burst); the per-address
+    limit on requests without a valid token (``anon_rate``/``anon_burst``: a token guesser
+    gets 429 and writes no more audit rows); how long refused requests stay in the audit
+    (``audit_days``) and how many at most (``audit_rows``)."""
 
     chunk_bytes: int = 2 * MiB
     blob_bytes: int = 64 * MiB
     json_bytes: int = 1 * MiB
     rate: float = 20.0
     burst: int = 60
+    anon_rate: float = 1.0
+    anon_burst: int = 30
+    audit_days: float = 30.0
+    audit_rows: int = 100_000
 
 
 @dataclass(frozen=True)
@@ -52,11 +60,13 @@ class Gateway:
     limits: Limits
     clock: Callable[[], datetime]
     limiter: RateLimiter
+    anon_limiter: RateLimiter
     revision: str = ""
     engine: object = None
     read: sessionmaker | None = None
     write: sessionmaker | None = None
     contact_cache: dict[str, float] = field(default_factory=dict)
+    audit_pruned: float = -1e9  # time.monotonic() of the last audit retention pass
 
 
 def gateway(request: Request) -> Gateway:
@@ -76,17 +86,43 @@ ReadSession = Annotated[Session, Depends(read_session)]
 
 
 def refuse(gw: Gateway, request: Request, status: int, reason: str, identity: str | None = None) -> NoReturn:
-    """Log and record the refusal, then raise it as the HTTP answer."""
+    """Log and record the refusal, then raise it as the HTTP answer. A 401 counts against the
+    client address's limit first: over it, the answer is 429 and nothing is written."""
+    host = request.client.host if request.client else "?"
+    if status == 401:
+        wait = gw.anon_limiter.acquire(host)
+        if wait > 0:
+            raise HTTPException(429, detail="too many requests without a valid token from this address",
+                                headers={"Retry-After": str(max(1, round(wait + 0.5)))})
     log.warning("refused %s %s %s: %s (identity %s, client %s)", status, request.method, request.url.path,
                 reason, identity, request.client.host if request.client else "?")
     try:
         with gw.write() as s, s.begin():
             s.add(AuthEvent(t=gw.clock(), status=status, method=request.method, path=request.url.path[:512],
                             identity=identity, reason=reason[:128]))
+        prune_audit(gw)
     except Exception:  # the audit row must never turn a 401 into a 500
         log.exception("could not record the refused request")
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
     raise HTTPException(status, detail=reason, headers=headers)
+
+
+def prune_audit(gw: Gateway, every_s: float = 60.0) -> int:
+    """Retention of ``auth_events``: rows older than ``audit_days`` and all but the newest
+    ``audit_rows`` go, at most once per ``every_s`` seconds; returns the rows deleted."""
+    now = time.monotonic()
+    if now - gw.audit_pruned < every_s:
+        return 0
+    gw.audit_pruned = now
+    cutoff = gw.clock() - timedelta(days=gw.limits.audit_days)
+    with gw.write() as s, s.begin():
+        n = s.execute(delete(AuthEvent).where(AuthEvent.t < cutoff)).rowcount
+        top = s.execute(select(func.max(AuthEvent.id))).scalar_one_or_none()
+        if top is not None:
+            n += s.execute(delete(AuthEvent).where(AuthEvent.id <= top - gw.limits.audit_rows)).rowcount
+    if n:
+        log.info("audit retention: %d refused-request rows deleted", n)
+    return n
 
 
 def principal(request: Request, gw: GatewayDep) -> Principal:
@@ -170,7 +206,8 @@ def path_id():
 
 ERRORS = {401: {"description": "missing, unknown or revoked token"},
           403: {"description": "a valid token asking for another's data"},
-          429: {"description": "rate limit of this drifter exceeded (Retry-After says when)"}}
+          429: {"description": "rate limit exceeded: this drifter's, or this address's requests without a valid "
+                                "token (Retry-After says when)"}}
 OCTETS = {"requestBody": {"required": True, "content": {
     "application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}}}
 

@@ -131,7 +131,8 @@ def parse_range(header: str | None, size: int):
 
 @router.put(paths.CHUNK, response_model=ChunkReceipt, openapi_extra=OCTETS,
             responses={**ERRORS, 409: {"description": "this chunk key was already used with other content"},
-                       413: {"description": "body over the chunk limit"}})
+                       413: {"description": "body over the chunk limit"},
+                       422: {"description": "empty body, or last_seq < first_seq"}})
 async def put_chunk(request: Request, response: Response, gw: GatewayDep, drifter: str = path_drifter(),
                     boot: str = path_boot(), first_seq: int = path_seq(), last_seq: int = path_seq(),
                     who: Principal = Depends(principal)) -> ChunkReceipt:
@@ -143,6 +144,8 @@ async def put_chunk(request: Request, response: Response, gw: GatewayDep, drifte
     if last_seq < first_seq:
         raise HTTPException(422, detail=f"last_seq {last_seq} < first_seq {first_seq}")
     body = await read_body(request)
+    if not body.strip():
+        raise HTTPException(422, detail="empty chunk body: a chunk carries at least one log line")
     receipt, duplicate = await run_in_threadpool(store_chunk, gw, drifter, boot, first_seq, last_seq, body)
     if duplicate:
         response.headers["X-Duplicate"] = "1"

@@ -27,6 +27,8 @@ async def put_blob(request: Request, gw: GatewayDep, sha256: str = path_sha(),
                    who: Principal = Depends(operator)) -> BlobOut:
     """Store a policy file (opaque bytes) under its SHA-256; storing it again is a no-op."""
     body = await read_body(request)
+    if not body:
+        raise HTTPException(422, detail="empty blob: a policy file is never empty")
     actual = hashlib.sha256(body).hexdigest()
     if actual != sha256:
         raise HTTPException(422, detail=f"body hashes to {actual}, not to the address {sha256}")
