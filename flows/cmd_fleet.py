@@ -41,8 +41,14 @@ def register(app: typer.Typer) -> None:
         anon_burst: int = typer.Option(30, help="Burst of requests without a valid token per client address."),
         audit_days: float = typer.Option(30.0, help="Days a refused request stays in the audit (GET /v1/audit)."),
         openapi: Optional[Path] = typer.Option(None, help="Write the OpenAPI document to this file and exit."),
+        tls_cert: Optional[Path] = typer.Option(None, help="TLS certificate chain (PEM): serve https (with --tls-key)."),
+        tls_key: Optional[Path] = typer.Option(None, help="TLS private key (PEM) of --tls-cert."),
+        forwarded_allow_ips: Optional[str] = typer.Option(
+            None, help="Behind a TLS-terminating reverse proxy: its address(es), comma-separated, whose "
+                       "X-Forwarded-For names the client (docs/fleet.md)."),
     ) -> None:
-        """Run the shore gateway (HTTP): policies to the drifters, their logs back."""
+        """Run the shore gateway: policies to the drifters, their logs back. Serve https with
+        --tls-cert/--tls-key, or plain http on 127.0.0.1 behind a reverse proxy that does TLS."""
         from hardware.gateway.app import Limits, create_app, openapi_document
 
         limits = Limits(rate=rate, burst=burst, anon_rate=anon_rate, anon_burst=anon_burst, audit_days=audit_days)
@@ -53,9 +59,14 @@ def register(app: typer.Typer) -> None:
                 Path(tmp).write_text(openapi_document(create_app("sqlite:///:memory:", limits=limits)))
             typer.echo(f"wrote {openapi}")
             return
-        from hardware.gateway.server import run
+        from hardware.gateway.server import run, tls_options
 
-        run(_db(db), host=host, port=port, limits=limits)
+        try:
+            tls_options(tls_cert, tls_key)
+        except ValueError as exc:
+            _fail(str(exc), 2)
+        run(_db(db), host=host, port=port, limits=limits, tls_cert=tls_cert, tls_key=tls_key,
+            forwarded_allow_ips=forwarded_allow_ips)
 
     @fleet.command("add")
     def fleet_add(
@@ -89,7 +100,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def agent(
-        gateway: str = typer.Option(..., help="Gateway URL, e.g. https://gw.example:8080."),
+        gateway: str = typer.Option(..., help="Gateway URL, e.g. https://gw.example:8443 (http:// only to loopback)."),
         drifter: str = typer.Option(..., help="This drifter's id."),
         token_file: Path = typer.Option(..., help="File with this drifter's token (driftnav fleet add)."),
         state: Path = typer.Option(..., help="State directory (slots, outbox, logs)."),
@@ -100,13 +111,17 @@ def register(app: typer.Typer) -> None:
         log_dir: Optional[Path] = typer.Option(None, help="The controller's fix logs (default STATE/log)."),
         poll: float = typer.Option(60.0, help="Seconds between polls when the link is up."),
         once: bool = typer.Option(False, "--once", help="One poll + upload, then exit (1 if the link failed)."),
+        ca: Optional[Path] = typer.Option(None, help="CA certificate (PEM) the gateway's TLS certificate must chain "
+                                                     "to (default: the system's CAs)."),
+        insecure_http: bool = typer.Option(False, "--insecure-http",
+                                           help="Allow http:// to a non-loopback gateway (test benches only)."),
     ) -> None:
         """Run the drifter agent: poll, verify and install policies; upload the fix log."""
         from hardware.agent import Agent, GatewayError, load_config
 
         try:
             cfg = load_config(gateway, drifter, token_file, state, pubkeys=pubkey or (), region_id=region, crs=crs,
-                              log_dir=log_dir, poll_s=poll)
+                              log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http)
         except (OSError, ValueError) as exc:
             _fail(str(exc), 2)
         a = Agent(cfg)

@@ -44,11 +44,13 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import ipaddress
 import json
 import logging
 import os
 import random
 import re
+import ssl
 import threading
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -148,6 +150,8 @@ class AgentConfig:
     max_backoff_s: float = 600.0
     timeout_s: float = 30.0
     durable: bool = True  # fsync files and directories; False only for many simulated drifters on one disk
+    ca: Path | None = None  # CA file (PEM) the gateway's TLS certificate must chain to; None = the system's
+    insecure_http: bool = False  # allow http:// to a host other than loopback (a test bench, never the field)
 
     def __post_init__(self):
         self.state_dir = Path(self.state_dir)
@@ -188,6 +192,7 @@ class Agent:
 
     def __init__(self, config: AgentConfig, *, transport: httpx.BaseTransport | None = None,
                  clock: Callable[[], datetime] = utcnow, on_step: Callable[[str], None] | None = None):
+        check_gateway_url(config.gateway, config.insecure_http)
         self.cfg = config
         self.clock = clock
         self.on_step = on_step or (lambda name: None)
@@ -196,7 +201,7 @@ class Agent:
             (self.state / d).mkdir(parents=True, exist_ok=True)
         config.log_dir.mkdir(parents=True, exist_ok=True)
         self.gateway = GatewayClient(config.gateway, config.token, transport=transport, timeout=config.timeout_s,
-                                     verify=_tls_context())
+                                     verify=tls_context(str(config.ca) if config.ca else None))
         self._lock = threading.Lock()
         with self._durability():
             self.recover()
@@ -712,12 +717,42 @@ def _bad_line(line: bytes, offset: int, reason: str) -> dict:
             "head": raw[:QUARANTINE_HEAD].decode("utf-8", "replace")[:QUARANTINE_HEAD]}
 
 
-@functools.cache
-def _tls_context():
-    """One TLS context per process (building one reads the CA bundle: ~0.1 s per client)."""
-    import ssl
+def tls_context(ca: str | None = None) -> ssl.SSLContext:
+    """The TLS context that verifies the gateway: against the CA file ``ca`` (PEM) only, or the
+    system's CA bundle; hostname checked. One per CA per process (building one reads the
+    bundle: ~0.1 s per client)."""
+    return _tls_context(ca)
 
-    return ssl.create_default_context()
+
+@functools.cache
+def _tls_context(ca: str | None) -> ssl.SSLContext:
+    if ca is not None and not Path(ca).is_file():
+        raise ValueError(f"CA file {ca} does not exist (--ca)")
+    return ssl.create_default_context(cafile=ca) if ca else ssl.create_default_context()
+
+
+def check_gateway_url(url: str, insecure_http: bool = False) -> None:
+    """Refuse a gateway URL that would send the token and the positions in clear: ``https://``
+    always, ``http://`` only to a loopback address (the simulator, a proxy on board) or with
+    ``insecure_http``."""
+    u = httpx.URL(url)
+    if u.scheme == "https":
+        return
+    if u.scheme != "http":
+        raise ValueError(f"gateway URL {url}: use https://HOST[:PORT] (--gateway)")
+    if insecure_http or _loopback(u.host):
+        return
+    raise ValueError(f"gateway URL {url} is plain http to a non-loopback host: use https:// (with --ca CA.pem "
+                     f"for a private CA), or --insecure-http on a test bench")
+
+
+def _loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def _sha(data: bytes) -> str:
@@ -754,9 +789,10 @@ def enrol(state_dir, region_id: str | None = None, crs: str | None = None) -> tu
 
 
 def load_config(gateway: str, drifter: str, token_file, state_dir, *, pubkeys=(), region_id=None, crs=None,
-                log_dir=None, poll_s: float = 60.0) -> AgentConfig:
+                log_dir=None, poll_s: float = 60.0, ca=None, insecure_http: bool = False) -> AgentConfig:
     """The agent's configuration from the CLI's files: the token file (one line), the trusted
     public keys (PEM files; default ``STATE/trusted/*.pub``), the enrolment (:func:`enrol`)."""
+    check_gateway_url(gateway, insecure_http)  # before the enrolment is written
     region_id, crs = enrol(state_dir, region_id, crs)
     token = Path(token_file).read_text().strip()
     if not token:
@@ -764,5 +800,8 @@ def load_config(gateway: str, drifter: str, token_file, state_dir, *, pubkeys=()
     keys = [Path(p).read_bytes() for p in pubkeys] or [p.read_bytes() for p in sorted(Path(state_dir, "trusted").glob("*.pub"))]
     if not keys:
         raise ValueError(f"no trusted policy key: pass --pubkey signing.pub or put it in {Path(state_dir, 'trusted')}/")
+    if ca is not None and not Path(ca).is_file():
+        raise ValueError(f"CA file {ca} does not exist (--ca)")
     return AgentConfig(gateway=gateway, drifter=drifter, token=token, state_dir=Path(state_dir), trusted_keys=keys,
-                       region_id=region_id, crs=crs, log_dir=log_dir, poll_s=poll_s)
+                       region_id=region_id, crs=crs, log_dir=log_dir, poll_s=poll_s, ca=Path(ca) if ca else None,
+                       insecure_http=insecure_http)
