@@ -59,7 +59,9 @@ from typing import Callable
 
 import httpx
 from tenacity import Retrying, retry_if_exception_type, wait_random_exponential
+from tuf.api import exceptions as tuf_exceptions
 
+from hardware import signed_set
 from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
 from hardware.gateway.schemas import QuarantineRecordIn, StatusIn
 
@@ -291,23 +293,42 @@ class Agent:
 
     @_with_durability
     def sync_policies(self) -> SyncResult:
-        """Fetch the manifest; download, verify and install the set it names if it differs from
-        the installed one. Network errors propagate (the caller backs off and retries)."""
-        man = self.gateway.manifest(self.cfg.drifter).model_dump(mode="json")
+        """Learn the set this drifter must hold, then download, verify and install it if it
+        differs from the installed one, all of it or none. Enrolled with a TUF root
+        (``STATE/trusted/root.json``) the set is the signed targets metadata
+        (``hardware.signed_set``); otherwise the gateway's unsigned manifest, each file then
+        trusted for its own signature only. Network errors propagate (the caller backs off)."""
         seen = _read_json(self.state / "seen.json", {})
-        generated = man.get("generated")
-        if seen.get("manifest") and generated and _time(generated) < _time(seen["manifest"]):
-            log.warning("%s: manifest of %s is older than one seen (%s): ignored", self.cfg.drifter, generated,
-                        seen["manifest"])
-            return SyncResult("stale_manifest", self._installed_shas())
-        wanted: dict[str, dict] = {}
-        set_id = None
-        for part in ("now", "next"):
-            s = man.get(part)
-            if s:
-                set_id = set_id or s["set_id"]
-                for f in s["files"]:
-                    wanted.setdefault(f["sha256"], f)
+        if signed_set.enrolled(self.state):
+            try:
+                signed_set.refresh(self.state, self.gateway.http, self.gateway.metadata_base_url())
+            except tuf_exceptions.DownloadHTTPError as exc:
+                if exc.status_code == 404:  # nothing signed published yet
+                    return SyncResult("no_policies", self._installed_shas())
+                raise GatewayBusy(f"metadata download failed: {exc}") from exc
+            except tuf_exceptions.DownloadLengthMismatchError as exc:
+                return self._refused({"metadata": f"endless data: {exc}"})
+            except tuf_exceptions.DownloadError as exc:  # the link, not the metadata
+                raise GatewayBusy(f"metadata download failed: {exc}") from exc
+            except tuf_exceptions.RepositoryError as exc:  # forged, rolled back, frozen or mixed
+                return self._refused({"metadata": f"{type(exc).__name__}: {exc}"})
+            signed = signed_set.signed_set(self.state, self.cfg.drifter, self.clock())
+            wanted, set_id, name, generated = signed.files, signed.version, f"targets v{signed.version}", None
+        else:
+            man = self.gateway.manifest(self.cfg.drifter).model_dump(mode="json")
+            generated = man.get("generated")
+            if seen.get("manifest") and generated and _time(generated) < _time(seen["manifest"]):
+                log.warning("%s: manifest of %s is older than one seen (%s): ignored", self.cfg.drifter, generated,
+                            seen["manifest"])
+                return SyncResult("stale_manifest", self._installed_shas())
+            wanted, set_id = {}, None
+            for part in ("now", "next"):
+                s = man.get(part)
+                if s:
+                    set_id = set_id or s["set_id"]
+                    for f in s["files"]:
+                        wanted.setdefault(f["sha256"], f)
+            name = (man.get("now") or man.get("next") or {}).get("name", "")
         if not wanted:
             return SyncResult("no_policies", self._installed_shas())
         current = self.installed()
@@ -322,24 +343,29 @@ class Agent:
             reason = self._verify(data, f, floor)
             if reason:
                 rejected[sha] = reason
-                log.warning("%s: policy %s rejected: %s", self.cfg.drifter, sha[:12], reason)
             else:
                 verified[sha] = data
         if rejected:
             for sha in rejected:
                 (self.state / "downloads" / f"{sha}.part").unlink(missing_ok=True)
             self._remember(seen, generated)
-            try:  # the shore learns of the refusal; the next sync reports it again if this is lost
-                self.report_status(rejected=rejected)
-            except (httpx.TransportError, GatewayError, GatewayBusy) as exc:
-                log.warning("%s: could not report the rejected policies: %s", self.cfg.drifter, exc)
-            return SyncResult("rejected", self._installed_shas(), rejected)
-        self.install(verified, wanted, set_id=set_id, name=(man.get("now") or man.get("next"))["name"])
+            return self._refused(rejected)
+        self.install(verified, wanted, set_id=set_id, name=name)
         self._remember(seen, generated)
         for sha in verified:
             (self.state / "downloads" / f"{sha}.part").unlink(missing_ok=True)
         self.report_status()
         return SyncResult("installed", self._installed_shas())
+
+    def _refused(self, rejected: dict[str, str]) -> SyncResult:
+        """Nothing installed; the shore learns why (the next sync reports again if this is lost)."""
+        for what, reason in rejected.items():
+            log.warning("%s: %s rejected: %s", self.cfg.drifter, what[:12], reason)
+        try:
+            self.report_status(rejected=rejected)
+        except (httpx.TransportError, GatewayError, GatewayBusy) as exc:
+            log.warning("%s: could not report the rejected policies: %s", self.cfg.drifter, exc)
+        return SyncResult("rejected", self._installed_shas(), rejected)
 
     def _remember(self, seen: dict, generated: str | None) -> None:
         new = dict(seen, floor=self.version_floor())
@@ -386,7 +412,12 @@ class Agent:
                     done = 0
                     part.unlink(missing_ok=True)
                 with open(part, "ab") as out:
+                    got = done
                     for piece in r.iter_bytes():  # as received: a dropped link keeps what came
+                        got += len(piece)
+                        if got > size:  # more than the listed length: endless data, stop here
+                            out.write(piece[:len(piece) - (got - size)])
+                            break
                         out.write(piece)
                         out.flush()
                     _fsync(out.fileno())

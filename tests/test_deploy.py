@@ -10,7 +10,8 @@ from datetime import datetime, timedelta, timezone
 import pytest
 from typer.testing import CliRunner
 
-from fleet_support import Gateway, signing_key, tiny_policy
+from fleet_support import Gateway, public_pem, signing_key, tiny_policy
+from hardware.agent import Agent, AgentConfig
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,9 @@ def test_deploy_day_with_mission_assignment(cli, monkeypatch, tmp_path):
         res = deploy_day(date="2026-06-03", out=str(ws.root), assignment={"fsn-01": "east", "fsn-02": "west"},
                          mission="split")
         assert res["set"]["files"] == 4 and res["set"]["drifters"] == 2 and res["default_variant"] is None
-        assert res["version"] // 10000 == 20260603
+        assert res["version"] == 2  # the TUF repository's counter: targets v1 was the empty set of its creation
+        repo = tmp_path / "tuf"  # next to the signing key
+        assert res["tuf"] == "root=1 targets=2 snapshot=2 timestamp=2"
         for d, v in (("fsn-01", "east"), ("fsn-02", "west")):
             with gw.client(gw.tokens[d]) as c:
                 m = c.get(f"/v1/drifters/{d}/manifest").json()
@@ -87,7 +90,24 @@ def test_deploy_day_with_mission_assignment(cli, monkeypatch, tmp_path):
         cat = Catalog(ws.catalog_root)
         kinds = cat.sql("SELECT kind, count(*) AS n FROM assets GROUP BY kind").set_index("kind")["n"].to_dict()
         assert kinds.get("policy_file") == 4 and kinds.get("deployment") == 1
+        # drifters enrolled with the repository's root install their variant from the signed set
+        agents = {}
+        for d, v in (("fsn-01", "east"), ("fsn-02", "west")):
+            state = tmp_path / "agents" / d
+            (state / "trusted").mkdir(parents=True)
+            (state / "trusted" / "root.json").write_bytes((repo / "1.root.json").read_bytes())
+            agents[d] = Agent(AgentConfig(gateway=gw.url, drifter=d, token=gw.tokens[d], state_dir=state,
+                                          trusted_keys=[public_pem()], region_id="walnut_grove", durable=False))
+            res_d = agents[d].sync_policies()
+            assert res_d.status == "installed", res_d
+            assert sorted(res_d.installed) == sorted(f["sha256"] for f in res["files"] if f["variant"] == v)
+        # a correction the same day: a higher version, installed (not refused as a rollback)
         r = CliRunner().invoke(cli, ["deploy", "--date", "2026-06-03", "--out", str(ws.root)])
         assert r.exit_code == 0 and r.output.startswith("deployed set=2 ") and "default_variant=east" in r.output
+        assert "version=3 " in r.output
+        res_d = agents["fsn-02"].sync_policies()  # no assignment now: the default variant, east
+        assert res_d.status == "installed"
+        assert {f["policy_version"] for f in agents["fsn-02"].installed()["files"]} == {3}
+        assert {f["phase"] for f in agents["fsn-02"].installed()["files"]} == {"p0", "p1"}
     finally:
         gw.stop()

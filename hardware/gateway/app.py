@@ -22,7 +22,7 @@ from hardware.gateway import client as paths
 from hardware.gateway import db
 from hardware.gateway.deps import Gateway, Limits, Principal, utcnow
 from hardware.gateway.limits import BodyCapMiddleware, RateLimiter
-from hardware.gateway.routes import drifter, meta, operator, publish
+from hardware.gateway.routes import drifter, meta, metadata, operator, publish
 
 __all__ = ["Limits", "Principal", "create_app", "openapi_document"]
 
@@ -47,7 +47,7 @@ def create_app(db_url: str, *, limits: Limits = Limits(), clock: Callable[[], da
                               "`driftnav fleet add DRIFTER` / `driftnav fleet add NAME --operator`.")
     app.state.gateway = gw
     app.add_middleware(BodyCapMiddleware, cap_for=lambda path: _cap_for(limits, path))
-    for module in (meta, publish, drifter, operator):
+    for module in (meta, publish, metadata, drifter, operator):
         app.include_router(module.router)
     return app
 

@@ -38,6 +38,7 @@ CHUNK_ACCEPTED = "/v1/chunks/{chunk_id}/accepted"
 CHUNK_QUARANTINE = "/v1/chunks/{chunk_id}/quarantine"
 CHUNKS_COLLECTED = "/v1/chunks/collected"
 AUDIT = "/v1/audit"
+METADATA = "/v1/metadata/{name}"  # the fleet's TUF metadata: N.root.json, timestamp/snapshot/targets.json
 
 OCTETS = {"Content-Type": "application/octet-stream"}
 
@@ -179,6 +180,15 @@ class GatewayClient:
         params = {"after_id": after_id, "limit": limit, **({"drifter": drifter} if drifter else {})}
         r = self._call("GET", QUARANTINE_LIST, "the quarantine list", params=params)
         return [QuarantineRecordOut.model_validate(x) for x in r.json()]
+
+    def metadata_base_url(self) -> str:
+        """Where ``tuf.ngclient`` finds the metadata (``<base>/v1/metadata/``)."""
+        return str(self.http.base_url).rstrip("/") + METADATA.format(name="")
+
+    def put_metadata(self, name: str, data: bytes) -> None:
+        """Upload one signed metadata file (operator)."""
+        self._call("PUT", METADATA.format(name=name), f"the upload of {name}", content=data,
+                   headers={"Content-Type": "application/json"})
 
     def fleet(self) -> list[FleetRow]:
         return [FleetRow.model_validate(x) for x in self._call("GET", FLEET, "the fleet list").json()]

@@ -185,3 +185,13 @@ class AuthEvent(Base):
     path: Mapped[str] = mapped_column(String(512))
     identity: Mapped[str | None] = mapped_column(String(64), nullable=True)
     reason: Mapped[str] = mapped_column(String(128))
+
+
+class TufMetadata(Base):
+    """The fleet's signed TUF metadata as the signing side uploaded it (``N.root.json``,
+    ``targets.json``, ``snapshot.json``, ``timestamp.json``); opaque to the gateway."""
+
+    __tablename__ = "tuf_metadata"
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    body: Mapped[bytes] = mapped_column(LargeBinary)
+    created: Mapped[datetime] = mapped_column(UTCDateTime())

@@ -6,9 +6,10 @@ Configuration: the gateway URL (``DRIFTNAV_GATEWAY_URL`` or ``--gateway``), the 
 (``DRIFTNAV_GATEWAY_TOKEN`` or a file named by ``DRIFTNAV_GATEWAY_TOKEN_FILE`` / ``--token-file``)
 and the Ed25519 signing key (``DRIFTNAV_SIGNING_KEY`` or ``--key``; ``driftnav keys new DIR``).
 
-Versions: a file's ``policy_version`` is ``YYYYMMDD * 10000 + minute of the UTC day it was
-published``, so every later publication of a day, and every later day, has a higher version,
-and republishing an earlier day after a later one is refused on board as a rollback.
+Versions: a file's ``policy_version`` is the TUF repository's targets version of its
+publication (``tasks.deploy.tuf_repo``: a counter kept by the signing side), so every later
+publication, a same-day correction included, is newer; without a repository (the simulator)
+``YYYYMMDD * 10000 + minute of the UTC day`` (:func:`policy_version`).
 Times: UTC; the set is valid from the earliest to the latest tide-phase window of the day and
 every file expires ``EXPIRY_MARGIN`` after the set's end.
 """
@@ -16,6 +17,7 @@ every file expires ``EXPIRY_MARGIN`` after the set's end.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 from dataclasses import asdict, dataclass
 from datetime import datetime, timedelta, timezone
@@ -27,6 +29,7 @@ from hardware.gateway.client import GatewayClient
 from hardware.gateway.schemas import FileIn, PolicySetIn
 
 EXPIRY_MARGIN = timedelta(hours=12)
+log = logging.getLogger("driftnav.deploy")
 
 
 class DeployConfigError(ValueError):
@@ -138,13 +141,32 @@ def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, a
 
 def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_key, mission: str | None = None,
            assignment: dict | None = None, published: datetime | None = None,
-           transport: httpx.BaseTransport | None = None) -> dict:
+           transport: httpx.BaseTransport | None = None, repo=None) -> dict:
     """Pack ``policy_paths`` (one day's policies) and publish them; ``assignment`` (drifter ->
     variant, from the mission) or, without one, every drifter gets the day's first variant
-    (alphabetical) as the default. Returns {set, files, version, default_variant}."""
+    (alphabetical) as the default. Returns {set, files, version, default_variant, tuf}.
+
+    With a TUF repository (``repo``; by default ``<folder of the signing key>/tuf`` when
+    ``signing_key`` is a path, created on the first deploy) the version is the repository's
+    next targets version (a counter: a same-day correction is newer), and the signed metadata
+    (targets listing every file, snapshot, timestamp) is uploaded after the set. Without one
+    (a key object and no ``repo``: the simulator) the version comes from the clock
+    (:func:`policy_version`) and drifters rely on the policy files' own signatures only."""
+    from hardware.policy_file import load_signing_key
+    from tasks.deploy import tuf_repo
+
     published = published or datetime.now(timezone.utc)
-    version = policy_version(date, published)
-    packed = pack_policies(policy_paths, signing_key=signing_key, version=version, out_dir=out_dir,
+    key = signing_key
+    if repo is None and isinstance(signing_key, (str, Path)):
+        repo = Path(signing_key).parent / "tuf"
+    if isinstance(signing_key, (str, Path)):
+        key = load_signing_key(signing_key)
+    if repo is not None and not (Path(repo) / "root.json").exists():
+        root = tuf_repo.init_repo(repo, key)
+        log.warning("new TUF repository %s: enrol every drifter with %s (STATE/trusted/root.json) and move "
+                    "%s offline", repo, root, Path(repo) / tuf_repo.ROOT_KEY)
+    version = tuf_repo.next_version(repo) if repo is not None else policy_version(date, published)
+    packed = pack_policies(policy_paths, signing_key=key, version=version, out_dir=out_dir,
                            created=published.replace(microsecond=0))
     variants = sorted({f.variant for f in packed})
     missing = sorted(set((assignment or {}).values()) - set(variants))
@@ -154,7 +176,26 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
     name = f"{date}" + (f"-{mission}" if mission else "")
     rec = publish_set(target, packed, name=name, assignment=assignment, default_variant=default, mission=mission,
                       transport=transport)
-    return {"set": rec, "files": [asdict(f) for f in packed], "version": version, "default_variant": default}
+    tuf = None
+    if repo is not None:
+        tuf_repo.publish(repo, key, [asdict(f) for f in packed], assignment=dict(assignment or {}),
+                         default_variant=default)  # metadata expiry runs on the real clock, as on board
+        upload_metadata(target, repo, transport=transport)
+        tuf = tuf_repo.describe(repo)
+    return {"set": rec, "files": [asdict(f) for f in packed], "version": version, "default_variant": default,
+            "tuf": tuf}
+
+
+def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTransport | None = None) -> None:
+    """Upload the repository's metadata: root versions first, timestamp last (a drifter that
+    fetches in between sees the old timestamp, hence the old, complete set)."""
+    from tasks.deploy import tuf_repo
+
+    files = tuf_repo.all_metadata(repo)
+    order = [n for n in files if n.endswith(".root.json")] + ["targets.json", "snapshot.json", "timestamp.json"]
+    with GatewayClient(target.url, target.token, transport=transport, timeout=60) as c:
+        for name in order:
+            c.put_metadata(name, files[name])
 
 
 def day_policy_paths(run_dir, variants: list[str] | None = None) -> list[Path]:

@@ -1,5 +1,5 @@
 """Chunks held until the gap before them fills, the drifters' own quarantine records, rejected
-policies in the drifter status.
+policies in the drifter status, the fleet's signed TUF metadata.
 
 Revision ID: 0002
 Revises: 0001
@@ -40,9 +40,15 @@ def upgrade() -> None:
         sa.Column("created", UTCDateTime(), nullable=False),
         sa.UniqueConstraint("drifter", "key", name="uq_drifter_quarantine_key"))
     op.create_index("ix_drifter_quarantine_drifter", "drifter_quarantine", ["drifter"])
+    op.create_table(
+        "tuf_metadata",
+        sa.Column("name", sa.String(64), primary_key=True),
+        sa.Column("body", sa.LargeBinary(), nullable=False),
+        sa.Column("created", UTCDateTime(), nullable=False))
 
 
 def downgrade() -> None:
+    op.drop_table("tuf_metadata")
     op.drop_index("ix_drifter_quarantine_drifter", "drifter_quarantine")
     op.drop_table("drifter_quarantine")
     with op.batch_alter_table("drifter_status") as b:
