@@ -30,7 +30,7 @@ from securesystemslib.signer import CryptoSigner, SSlibKey
 from tuf.api.metadata import MetaFile, Metadata, Root, Snapshot, TargetFile, Targets, Timestamp
 
 from hardware.signed_set import ASSIGNMENT_FIELD
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 
 ROOT_EXPIRY = timedelta(days=365)
 TARGETS_EXPIRY = timedelta(days=14)
