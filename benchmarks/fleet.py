@@ -1,26 +1,33 @@
-"""Fleet-link benchmark (issue 15), loopback only.
+"""Fleet-link load and fault benchmark, on 127.0.0.1: N drifter agent *processes* against one
+gateway *process* (``hardware.gateway.server.run``, SQLite WAL, its rate limiters on), the gateway killed
+with SIGKILL mid-run and restarted, every fix counted at its source.
 
-1. 200 drifters uploading at once: a gateway in its own process (``driftnav gateway``, SQLite
-   WAL), 200 client threads each uploading chunks of fix-log lines; prints the upload
-   throughput (fixes/s, MB/s) and the request latency (p50, p99, max).
-2. End to end: gateway + deploy of real policies (20 m, embedded region) + 20 simulated
-   drifters with real agents over links that drop requests and lose replies + collect (one
-   crashed half-way and rerun). The last line: ``produced=N collected=N duplicates=0
-   quarantined=Q lost=0``.
+Each agent process plays a drifter: its "controller" appends fixes (and now and then a garbage
+line) to the boot's log file and counts them as it writes them, before the agent could cut or
+delete anything; its real :class:`hardware.agent.Agent` uploads every ``--upload-s`` seconds,
+riding out the dead gateway with backoff. At the end every agent drains its outbox and the
+benchmark reads back from the gateway (operator API) every accepted fix and every quarantined
+line. Last line::
 
-``--quick`` (< 2 minutes on 2 busy cores): 200 x 3 chunks of 300 fixes, 20 drifters x 10 min.
-Full: 200 x 10 chunks of 1000 fixes, 20 drifters x 60 min.
+    produced=N collected=N duplicates=0 quarantined=Q lost=0 gateway_kills=K p99_ms=P
+
+``produced``: valid fixes written; ``collected``: fixes the gateway accepted (with repeats);
+``duplicates``: collected - distinct; ``quarantined``: lines set aside on board or at the
+gateway (the garbage lines); ``lost``: produced fixes not collected; ``p99_ms``: the 99th
+percentile of the chunk uploads' request latency (answered requests). ``--quick``: 6 agents,
+20 s, 1 kill (about a minute on 2 busy cores); default: 24 agents, 120 s, 3 kills.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -30,144 +37,189 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from hardware import fixlog  # noqa: E402  (after the path: the benchmark runs from a checkout)
+from hardware.agent import Agent, AgentConfig, log_path  # noqa: E402
+from hardware.gateway.admin import add_identities, add_identity  # noqa: E402
+from hardware.gateway.client import GatewayClient  # noqa: E402
+from hardware.gateway.server import free_port  # noqa: E402
 
-def upload_storm(work: Path, drifters: int, chunks: int, lines: int, deadline_s: float) -> dict:
-    from hardware import fixlog
-    from hardware.gateway.admin import add_identities
-    from hardware.gateway.server import free_port
+GARBAGE_EVERY = 40  # one unparseable line (a torn write) per this many fixes
 
-    db = f"sqlite:///{work / 'storm.db'}"
-    names = [f"fsn-{i:03d}" for i in range(drifters)]
-    tokens = add_identities(db, names)
-    port = free_port()
-    log = open(work / "gateway.log", "wb")  # a file, not a pipe nobody reads (a full pipe stalls the gateway)
-    proc = subprocess.Popen([str(ROOT / ".venv" / "bin" / "driftnav"), "gateway", "--db", db, "--port", str(port),
-                             "--rate", "1000", "--burst", "1000"], stdout=log, stderr=subprocess.STDOUT,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                time.sleep(0.1)
-        else:
-            raise RuntimeError("gateway did not start: " + (work / "gateway.log").read_text()[-2000:])
-        t_fix = datetime.now(timezone.utc) - timedelta(days=1)
-        bodies = {}
-        for n in names:  # prepared before the clock starts
-            boot = os.urandom(16).hex()
-            recs = [fixlog.format_record({"drifter": n, "boot": boot, "seq": s, "t": t_fix + timedelta(seconds=2 * s),
-                                          "lat": 38.2, "lon": -121.5, "fix": 1, "mode": "drift"})
-                     for s in range(chunks * lines)]
-            bodies[n] = [(boot, k * lines, (k + 1) * lines - 1, ("\n".join(recs[k * lines:(k + 1) * lines]) + "\n").encode())
-                         for k in range(chunks)]
-        latencies: list[float] = []
-        errors: list[str] = []
-        accepted = [0]
-        sent = [0]
-        lock = threading.Lock()
-        start = threading.Barrier(drifters + 1)
-        stop_at = [0.0]
 
-        def run(name):
-            with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {tokens[name]}"}, timeout=60) as c:
-                start.wait()
-                for boot, a, b, body in bodies[name]:
-                    if time.perf_counter() > stop_at[0]:
-                        return
-                    t = time.perf_counter()
-                    try:
-                        r = c.put(f"/v1/drifters/{name}/chunks/{boot}/{a}/{b}", content=body)
-                        ok = r.status_code == 200
-                        n_acc = r.json()["accepted"] if ok else 0
-                    except httpx.TransportError as exc:
-                        ok, n_acc = False, 0
-                        r = exc
-                    dt = time.perf_counter() - t
-                    with lock:
-                        latencies.append(dt)
-                        accepted[0] += n_acc
-                        sent[0] += len(body)
-                        if not ok:
-                            errors.append(str(getattr(r, "status_code", type(r).__name__)))
+class Timed(httpx.BaseTransport):
+    """Records the latency of every answered chunk upload (seconds)."""
 
-        threads = [threading.Thread(target=run, args=(n,)) for n in names]
-        for th in threads:
-            th.start()
-        t0 = time.perf_counter()
-        stop_at[0] = t0 + deadline_s
-        start.wait()
-        for th in threads:
-            th.join()
-        wall = time.perf_counter() - t0
-        lat = sorted(latencies)
-        return {"drifters": drifters, "requests": len(lat), "errors": len(errors),
-                "error_kinds": {e: errors.count(e) for e in sorted(set(errors))}, "fixes": accepted[0],
-                "wall_s": wall, "fixes_per_s": accepted[0] / wall, "mb_per_s": sent[0] / wall / 1e6,
-                "p50_ms": 1000 * statistics.median(lat), "p99_ms": 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))],
-                "max_ms": 1000 * lat[-1]}
-    finally:
-        proc.terminate()
+    def __init__(self):
+        self.inner = httpx.HTTPTransport()
+        self.latencies: list[float] = []
+
+    def handle_request(self, request):
+        t = time.perf_counter()
+        r = self.inner.handle_request(request)
+        if "/chunks/" in request.url.path:
+            r.read()
+            self.latencies.append(time.perf_counter() - t)
+        return r
+
+
+def agent_worker(args) -> None:
+    """One drifter process: write fixes at ``--rate`` per second, upload every ``--upload-s``
+    seconds, until ``WORK/stop`` exists; then drain and write ``WORK/<drifter>.json``."""
+    work = Path(args.work)
+    link = Timed()
+    cfg = AgentConfig(gateway=args.url, drifter=args.drifter, token=args.token, state_dir=work / args.drifter,
+                      trusted_keys=[], region_id="walnut_grove", backoff_s=0.2, max_backoff_s=2.0)
+    agent = Agent(cfg, transport=link)
+    (work / f"{args.drifter}.ready").touch()
+    while not (work / "go").exists():  # every process started: the clock starts for all at once
+        time.sleep(0.05)
+    boot = os.urandom(16).hex()
+    t0 = datetime.now(timezone.utc)
+    path = log_path(cfg.log_dir, boot, t0)
+    produced = garbage = seq = 0
+    failures = 0
+    next_upload = time.monotonic()
+    start = time.monotonic()
+    with open(path, "ab") as log:
+        while not (work / "stop").exists():
+            due = int((time.monotonic() - start) * args.rate)
+            lines = []
+            while seq < due:
+                lines.append(fixlog.format_record({
+                    "drifter": args.drifter, "boot": boot, "seq": seq, "t": t0 + timedelta(seconds=seq / args.rate),
+                    "lat": 38.24, "lon": -121.51, "fix": 1, "mode": "drift"}))
+                seq += 1
+                produced += 1
+                if seq % GARBAGE_EVERY == 0:
+                    lines.append('{"drifter": "' + args.drifter + '", torn write')
+                    garbage += 1
+            if lines:  # counted above as written: the source, before any cut or deletion
+                log.write(("\n".join(lines) + "\n").encode())
+                log.flush()
+            if time.monotonic() >= next_upload:
+                try:
+                    agent.upload_logs()
+                    failures = 0
+                except Exception:  # noqa: BLE001  the gateway is down or busy: back off, as run_forever does
+                    failures += 1
+                next_upload = time.monotonic() + min(2.0, args.upload_s * 2 ** min(failures, 3))
+            time.sleep(0.05)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:  # back in port: drain the outbox
         try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
-        errors_logged = (work / "gateway.log").read_text(errors="replace").count("Traceback")
-        if errors_logged:
-            print(f"  (gateway log: {errors_logged} tracebacks; last: "
-                  f"{(work / 'gateway.log').read_text(errors='replace').strip().splitlines()[-1][:160]})")
+            if agent.upload_logs().pending == 0:
+                break
+        except Exception:  # noqa: BLE001
+            time.sleep(0.5)
+    agent.close()
+    (work / f"{args.drifter}.json").write_text(json.dumps({
+        "produced": produced, "garbage": garbage, "pending": len(agent.pending_chunks()),
+        "latencies": link.latencies}))
 
 
-def build_policies(work: Path):
-    from tasks.ingest import build_inputs
-    from tasks.ingest.inputs import write_inputs
-    from tasks.ingest.region import RegionConfig, default_region_path
-    from tasks.ingest.synthetic import write_forecast
-    from tasks.solve.jobs import solve_policy_job
-
-    date = "2026-06-03"
-    region = RegionConfig.load(default_region_path())
-    forecast = write_forecast(region, date, work / "forecast.nc")
-    inputs = write_inputs(build_inputs(region, forecast, date, resolution=20.0, n_phases=4), work / "inputs.nc")
-    import xarray as xr
-
-    with xr.open_dataset(inputs) as ds:
-        phases = [str(p) for p in ds["phase"].values]
-    paths = [solve_policy_job(inputs, ph, "west", region.policy, work / "policies")["path"] for ph in phases]
-    return region, forecast, date, paths
+def start_gateway(db: str, port: int, log) -> subprocess.Popen:
+    """The gateway in a process of its own: ``hardware.gateway.server.run``, what ``driftnav
+    gateway`` calls, with its default limits, started without the CLI's imports (the whole
+    pipeline's: seconds on a busy machine, which a restart after SIGKILL would wait for)."""
+    code = f"from hardware.gateway.server import run; run({db!r}, port={port}, log_level='warning')"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=log, stderr=subprocess.STDOUT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    for _ in range(600):
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                return proc
+        except httpx.TransportError:
+            time.sleep(0.05)
+    raise RuntimeError("the gateway did not start")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="reduced sizes, under 2 minutes")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="6 agents, 20 s, 1 gateway kill (about a minute)")
+    ap.add_argument("--agents", type=int, help="agent processes (default 24; --quick 6)")
+    ap.add_argument("--seconds", type=float, help="seconds of fix production (default 120; --quick 20)")
+    ap.add_argument("--kills", type=int, help="SIGKILLs of the gateway (default 3; --quick 1)")
+    ap.add_argument("--rate", type=float, default=10.0, help="fixes per second per drifter")
+    ap.add_argument("--upload-s", type=float, default=0.5, help="seconds between an agent's uploads")
+    ap.add_argument("--agent-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--work", help=argparse.SUPPRESS)
+    ap.add_argument("--url", help=argparse.SUPPRESS)
+    ap.add_argument("--drifter", help=argparse.SUPPRESS)
+    ap.add_argument("--token", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    chunks, lines, minutes = (3, 300, 10.0) if args.quick else (10, 1000, 60.0)
+    if args.agent_worker:
+        return agent_worker(args)
+    n = args.agents or (6 if args.quick else 24)
+    seconds = args.seconds or (20.0 if args.quick else 120.0)
+    kills = args.kills if args.kills is not None else (1 if args.quick else 3)
     with tempfile.TemporaryDirectory(prefix="driftnav-bench-fleet-") as tmp:
         work = Path(tmp)
-        s = upload_storm(work, 200, chunks, lines, deadline_s=45.0 if args.quick else 240.0)
-        print("200 drifters uploading at once (loopback, gateway process on SQLite WAL; 2 shared cores)")
-        print(f"  {'requests':>9} {'errors':>6} {'fixes':>8} {'wall s':>7} {'fixes/s':>8} {'MB/s':>6} "
-              f"{'p50 ms':>7} {'p99 ms':>7} {'max ms':>7}")
-        print(f"  {s['requests']:>9} {s['errors']:>6} {s['fixes']:>8} {s['wall_s']:>7.1f} {s['fixes_per_s']:>8.0f} "
-              f"{s['mb_per_s']:>6.2f} {s['p50_ms']:>7.0f} {s['p99_ms']:>7.0f} {s['max_ms']:>7.0f}")
-        if s["errors"]:
-            print(f"  errors by status: {s['error_kinds']} (the agent retries these with backoff)")
-        t = time.perf_counter()
-        region, forecast, date, paths = build_policies(work)
-        print(f"policies built in {time.perf_counter() - t:.1f} s (20 m, 4 phases, west)")
-        from tasks.simulate.loopback import run_loopback
-
-        res = run_loopback(work / "loop", policy_paths=paths, forecast_path=forecast, region=region, date=date,
-                           drifters=20, minutes=minutes, upload_every_s=120.0, p_drop=0.25, p_lost_reply=0.15,
-                           seed=args.seed)
-        print(f"end to end: 20 drifters x {minutes:.0f} min simulated, {res.chunks} chunks, "
-              f"{res.dropped_requests} requests dropped by the links, {res.seconds:.1f} s")
-        print(res.line())
+        db = f"sqlite:///{work / 'gateway.db'}"
+        operator = add_identity(db, "ops", role="operator")
+        names = [f"fsn-{i:03d}" for i in range(n)]
+        tokens = add_identities(db, names)
+        port = free_port()
+        url = f"http://127.0.0.1:{port}"
+        log = open(work / "gateway.log", "ab")
+        gw = start_gateway(db, port, log)
+        workers = [subprocess.Popen([sys.executable, __file__, "--agent-worker", "--work", str(work), "--url", url,
+                                     "--drifter", d, "--token", tokens[d], "--rate", str(args.rate),
+                                     "--upload-s", str(args.upload_s)], env=dict(os.environ, PYTHONPATH=str(ROOT)))
+                   for d in names]
+        while not all((work / f"{d}.ready").exists() for d in names):
+            if any(w.poll() is not None for w in workers):
+                raise RuntimeError("an agent process exited before it was ready")
+            time.sleep(0.1)
+        (work / "go").touch()
+        t_start = time.monotonic()
+        kill_at = [seconds * (k + 1) / (kills + 1) for k in range(kills)]
+        down_s = []
+        for at in kill_at:
+            time.sleep(max(0.0, t_start + at - time.monotonic()))
+            gw.send_signal(signal.SIGKILL)  # mid-run: uploads in flight, SQLite mid-transaction
+            gw.wait()
+            t = time.monotonic()
+            time.sleep(1.0)
+            gw = start_gateway(db, port, log)
+            down_s.append(time.monotonic() - t)
+        time.sleep(max(0.0, t_start + seconds - time.monotonic()))
+        (work / "stop").touch()
+        for w in workers:
+            w.wait(timeout=300)
+        wall = time.monotonic() - t_start
+        reports = {d: json.loads((work / f"{d}.json").read_text()) for d in names}
+        with GatewayClient(url, operator, timeout=60) as c:
+            chunks = c.all_chunks()
+            keys = []
+            for ch in chunks:
+                keys += [(ch.drifter, json.loads(x)["boot"], json.loads(x)["seq"])
+                         for x in c.chunk_accepted(ch.chunk_id).splitlines()]
+            on_board = 0
+            after = 0
+            while True:
+                recs = c.quarantine(after_id=after, limit=1000)
+                if not recs:
+                    break
+                on_board += sum(len(r.lines) + r.omitted for r in recs)
+                after = recs[-1].id
+        gw.terminate()
+        gw.wait(timeout=30)
+        log.close()
+        produced = sum(r["produced"] for r in reports.values())
+        garbage = sum(r["garbage"] for r in reports.values())
+        distinct = len(set(keys))
+        quarantined = on_board + sum(ch.quarantined for ch in chunks)
+        lat = sorted(x for r in reports.values() for x in r["latencies"])
+        p99 = 1000 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else 0.0
+        print(f"{n} agent processes x {seconds:.0f} s at {args.rate:g} fixes/s, gateway process on SQLite WAL "
+              f"(rate limiters on), {kills} SIGKILL(s), wall {wall:.1f} s")
+        print(f"  {'chunks':>7} {'uploads':>8} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'garbage':>8} "
+              f"{'pending':>8} {'down s':>7}")
+        print(f"  {len(chunks):>7} {len(lat):>8} {1000 * statistics.median(lat) if lat else 0:>7.0f} {p99:>7.0f} "
+              f"{1000 * lat[-1] if lat else 0:>7.0f} {garbage:>8} {sum(r['pending'] for r in reports.values()):>8} "
+              f"{' '.join(f'{d:.1f}' for d in down_s) or '-':>7}")
+        print(f"produced={produced} collected={len(keys)} duplicates={len(keys) - distinct} quarantined={quarantined} "
+              f"lost={produced - distinct} gateway_kills={kills} p99_ms={p99:.0f}")
 
 
 if __name__ == "__main__":
