@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import signal
 import statistics
@@ -65,6 +66,7 @@ class Timed(httpx.BaseTransport):
 def agent_worker(args) -> None:
     """One drifter process: write fixes at ``--rate`` per second, upload every ``--upload-s``
     seconds, until ``WORK/stop`` exists; then drain and write ``WORK/<drifter>.json``."""
+    logging.getLogger("driftnav.agent").setLevel(logging.ERROR)  # the planted garbage would log each line
     work = Path(args.work)
     link = Timed()
     cfg = AgentConfig(gateway=args.url, drifter=args.drifter, token=args.token, state_dir=work / args.drifter,
