@@ -26,7 +26,8 @@ def _fail(msg: str, code: int = 1):
 
 
 def register(app: typer.Typer) -> None:
-    fleet = typer.Typer(help="Drifter and operator tokens of the gateway.", no_args_is_help=True)
+    fleet = typer.Typer(help="The fleet on the gateway: tokens (add, revoke) and the drifters' status (ls).",
+                        no_args_is_help=True)
     app.add_typer(fleet, name="fleet")
 
     @app.command()
@@ -97,6 +98,42 @@ def register(app: typer.Typer) -> None:
         except IdentityError as exc:
             _fail(str(exc))
         typer.echo(f"revoked {name}" if changed else f"{name} was already revoked")
+
+    @fleet.command("ls")
+    def fleet_ls(
+        gateway: Optional[str] = typer.Option(None, help="Gateway URL ($DRIFTNAV_GATEWAY_URL)."),
+        token_file: Optional[Path] = typer.Option(None, help="Operator token file ($DRIFTNAV_GATEWAY_TOKEN_FILE)."),
+        ca: Optional[Path] = typer.Option(None, help="CA certificate (PEM) of the gateway's TLS certificate."),
+        format: str = typer.Option("table", "--format", help="table (one line per drifter) or json (the API's rows)."),
+    ) -> None:
+        """Every drifter as the gateway last heard of it: last contact, position, mode, battery,
+        installed set, refused policies, lines quarantined on board."""
+        import httpx
+
+        from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
+        from tasks.deploy.publish import DeployConfigError, gateway_from_env
+
+        if format not in ("table", "json"):
+            _fail(f"--format {format}: use table or json", 2)
+        try:
+            target = gateway_from_env(gateway, str(token_file) if token_file else None)
+        except DeployConfigError as exc:
+            _fail(str(exc), 2)
+        if target is None:
+            _fail("no gateway: pass --gateway URL or set DRIFTNAV_GATEWAY_URL", 2)
+        try:
+            with GatewayClient(target.url, target.token, verify=str(ca) if ca else True) as c:
+                rows = c.fleet()
+        except httpx.TransportError as exc:
+            _fail(f"gateway {target.url} not reachable ({exc}); check --gateway / DRIFTNAV_GATEWAY_URL")
+        except (GatewayError, GatewayBusy) as exc:
+            _fail(str(exc))
+        if format == "json":
+            import json
+
+            typer.echo(json.dumps([r.model_dump(mode="json") for r in rows], indent=1))
+            return
+        typer.echo(fleet_table(rows))
 
     @app.command()
     def agent(
@@ -182,3 +219,26 @@ def register(app: typer.Typer) -> None:
         except (DeployConfigError, RuntimeError) as exc:
             _fail(str(exc), 2)
         typer.echo(res.line())
+
+
+def fleet_table(rows) -> str:
+    """``driftnav fleet ls``: one line per drifter (times UTC, position in degrees, battery in
+    volts; ``-`` where the gateway has nothing yet)."""
+    def t(x):
+        return x.strftime("%Y-%m-%dT%H:%M:%SZ") if x else "-"
+
+    head = (f"{'drifter':<12} {'last contact':<20} {'last fix':<20} {'lat':>9} {'lon':>10} {'mode':<8} "
+            f"{'battery':>7} {'set':>4} {'installed':>9} {'rejected':>8} {'quarantined':>11}")
+    out = [head]
+    for r in rows:
+        name = r.drifter + (" (revoked)" if r.revoked else "")
+        out.append(f"{name:<12} {t(r.last_contact):<20} {t(r.last_fix):<20} "
+                   f"{(f'{r.lat:.5f}' if r.lat is not None else '-'):>9} "
+                   f"{(f'{r.lon:.5f}' if r.lon is not None else '-'):>10} {(r.mode or '-'):<8} "
+                   f"{(f'{r.battery:.1f}' if r.battery is not None else '-'):>7} "
+                   f"{(str(r.set_id) if r.set_id else '-'):>4} {len(r.installed):>9} {len(r.rejected):>8} "
+                   f"{r.quarantined_on_board:>11}")
+    for r in rows:
+        for sha, why in r.rejected.items():
+            out.append(f"  {r.drifter} refused {sha[:12]}: {why}")
+    return "\n".join(out)
