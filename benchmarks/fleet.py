@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 from hardware import fixlog  # noqa: E402  (after the path: the benchmark runs from a checkout)
 from hardware.agent import Agent, AgentConfig, log_path  # noqa: E402
 from hardware.gateway.admin import add_identities, add_identity  # noqa: E402
+from hardware.gateway import client as paths  # noqa: E402
 from hardware.gateway.client import GatewayClient  # noqa: E402
 from hardware.gateway.server import free_port  # noqa: E402
 
@@ -57,7 +58,7 @@ class Timed(httpx.BaseTransport):
     def handle_request(self, request):
         t = time.perf_counter()
         r = self.inner.handle_request(request)
-        if "/chunks/" in request.url.path:
+        if request.method == "PUT" and "/chunks/" in request.url.path:
             r.read()
             self.latencies.append(time.perf_counter() - t)
         return r
@@ -128,7 +129,7 @@ def start_gateway(db: str, port: int, log) -> subprocess.Popen:
                             env=dict(os.environ, PYTHONPATH=str(ROOT)))
     for _ in range(600):
         try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+            if httpx.get(f"http://127.0.0.1:{port}{paths.HEALTH}", timeout=1).status_code == 200:
                 return proc
         except httpx.TransportError:
             time.sleep(0.05)

@@ -17,7 +17,7 @@ BOOT = "d" * 32
 
 @pytest.fixture()
 def gw(tmp_path):
-    g = Gateway("sqlite", tmp_path, limits=Limits(anon_rate=0.001, anon_burst=3, audit_days=1.0, audit_rows=4))
+    g = Gateway("sqlite", tmp_path, limits=Limits(anon_rate=0.001, anon_burst=3))
     yield g
     g.stop()
 
@@ -39,22 +39,21 @@ def test_unauthenticated_requests_are_rate_limited_per_address(gw):
     assert ok.status_code == 200  # a valid token from the same address is not held back
 
 
-def test_audit_retention_by_age_and_by_count(gw):
-    state = gw.app.state.gateway
-    state.anon_limiter.burst = 10**6  # this test is about retention, not the limiter
-    state.anon_limiter._buckets.clear()
-    for _ in range(3):
+def test_audit_retention_by_age_and_by_count(tmp_path):
+    gw = Gateway("sqlite", tmp_path, limits=Limits(audit_days=1.0, audit_rows=4, audit_prune_s=0.0))
+    try:
+        for _ in range(3):
+            httpx.get(gw.url + "/v1/fleet")
+        assert len(audit(gw)) == 3
+        gw.clock.advance(2 * 86400)  # older than audit_days
         httpx.get(gw.url + "/v1/fleet")
-    assert len(audit(gw)) == 3
-    gw.clock.advance(2 * 86400)  # older than audit_days
-    state.audit_pruned = -1e9  # the next refusal runs the retention pass
-    httpx.get(gw.url + "/v1/fleet")
-    rows = audit(gw)
-    assert len(rows) == 1 and rows[0]["t"].startswith((T0 + timedelta(days=2)).date().isoformat())
-    for _ in range(6):
-        state.audit_pruned = -1e9
-        httpx.get(gw.url + "/v1/fleet")
-    assert len(audit(gw)) == 4  # audit_rows
+        rows = audit(gw)
+        assert len(rows) == 1 and rows[0]["t"].startswith((T0 + timedelta(days=2)).date().isoformat())
+        for _ in range(6):
+            httpx.get(gw.url + "/v1/fleet")
+        assert len(audit(gw)) == 4  # audit_rows
+    finally:
+        gw.stop()
 
 
 def test_empty_bodies_are_refused_and_use_up_nothing(gw):

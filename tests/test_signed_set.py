@@ -16,7 +16,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from securesystemslib.signer import CryptoSigner, SSlibKey
 from tuf.api.metadata import Metadata
 
-from fleet_support import T0, Gateway, pack, public_pem, publish, signing_key
+from fleet_support import Gateway, pack, public_pem, publish, signing_key
 from hardware.agent import Agent, AgentConfig
 from hardware.policy_file import read_header
 from tasks.deploy import tuf_repo

@@ -32,7 +32,8 @@ class Limits:
     """Body caps in bytes; the per-drifter rate limit (requests/s and burst); the per-address
     limit on requests without a valid token (``anon_rate``/``anon_burst``: a token guesser
     gets 429 and writes no more audit rows); how long refused requests stay in the audit
-    (``audit_days``) and how many at most (``audit_rows``)."""
+    (``audit_days``) and how many at most (``audit_rows``), checked at most every
+    ``audit_prune_s`` seconds."""
 
     chunk_bytes: int = 2 * MiB
     blob_bytes: int = 64 * MiB
@@ -43,6 +44,7 @@ class Limits:
     anon_burst: int = 30
     audit_days: float = 30.0
     audit_rows: int = 100_000
+    audit_prune_s: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -107,11 +109,11 @@ def refuse(gw: Gateway, request: Request, status: int, reason: str, identity: st
     raise HTTPException(status, detail=reason, headers=headers)
 
 
-def prune_audit(gw: Gateway, every_s: float = 60.0) -> int:
+def prune_audit(gw: Gateway) -> int:
     """Retention of ``auth_events``: rows older than ``audit_days`` and all but the newest
-    ``audit_rows`` go, at most once per ``every_s`` seconds; returns the rows deleted."""
+    ``audit_rows`` go, at most once per ``audit_prune_s`` seconds; returns the rows deleted."""
     now = time.monotonic()
-    if now - gw.audit_pruned < every_s:
+    if now - gw.audit_pruned < gw.limits.audit_prune_s:
         return 0
     gw.audit_pruned = now
     cutoff = gw.clock() - timedelta(days=gw.limits.audit_days)
