@@ -152,13 +152,15 @@ def register(app: typer.Typer) -> None:
                                                      "to (default: the system's CAs)."),
         insecure_http: bool = typer.Option(False, "--insecure-http",
                                            help="Allow http:// to a non-loopback gateway (test benches only)."),
+        root: Optional[Path] = typer.Option(None, help="The fleet's TUF root (1.root.json of deploy's repository): "
+                                                       "enrols this drifter for the signed set (STATE/trusted/root.json)."),
     ) -> None:
         """Run the drifter agent: poll, verify and install policies; upload the fix log."""
         from hardware.agent import Agent, GatewayError, load_config
 
         try:
             cfg = load_config(gateway, drifter, token_file, state, pubkeys=pubkey or (), region_id=region, crs=crs,
-                              log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http)
+                              log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http, root=root)
         except (OSError, ValueError) as exc:
             _fail(str(exc), 2)
         a = Agent(cfg)

@@ -53,7 +53,7 @@ import re
 import ssl
 import threading
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -77,6 +77,7 @@ _BOOT = re.compile(r"[0-9a-f]{32}")
 MAX_SEQ = 2**62
 QUARANTINE_LINES = 1000  # lines listed per quarantine record (the rest counted): under the gateway's JSON cap
 QUARANTINE_HEAD = 256    # characters of each quarantined line that travel
+MANIFEST_CLOCK_SKEW = timedelta(minutes=5)  # an unsigned manifest dated further ahead is not believed
 CHUNK_REFUSALS = (409, 413, 422)  # the gateway refuses this chunk itself: a retry gets the same answer
 
 
@@ -317,6 +318,11 @@ class Agent:
         else:
             man = self.gateway.manifest(self.cfg.drifter).model_dump(mode="json")
             generated = man.get("generated")
+            if generated and _time(generated) > self.clock() + MANIFEST_CLOCK_SKEW:
+                # unsigned: remembering it would make every honest manifest after it look old
+                log.warning("%s: manifest dated %s is ahead of this drifter's clock: ignored", self.cfg.drifter,
+                            generated)
+                return SyncResult("stale_manifest", self._installed_shas())
             if seen.get("manifest") and generated and _time(generated) < _time(seen["manifest"]):
                 log.warning("%s: manifest of %s is older than one seen (%s): ignored", self.cfg.drifter, generated,
                             seen["manifest"])
@@ -819,12 +825,32 @@ def enrol(state_dir, region_id: str | None = None, crs: str | None = None) -> tu
     return rec["region"], rec.get("crs")
 
 
+def enrol_root(state_dir, root_file) -> None:
+    """Trust the fleet's TUF root ``root_file`` (its ``1.root.json``): copied to
+    ``STATE/trusted/root.json`` on enrolment; later the chain of rotations is followed on board
+    (``STATE/tuf/``), and a different file offered again is refused (ValueError, one line)."""
+    target = Path(state_dir) / signed_set.TRUSTED_ROOT
+    data = Path(root_file).read_bytes()
+    if target.exists():
+        if target.read_bytes() != data:
+            raise ValueError(f"--root {root_file} is not the root this drifter was enrolled with ({target}); "
+                             f"drop the flag (rotations are followed on board)")
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(target, data)
+
+
 def load_config(gateway: str, drifter: str, token_file, state_dir, *, pubkeys=(), region_id=None, crs=None,
-                log_dir=None, poll_s: float = 60.0, ca=None, insecure_http: bool = False) -> AgentConfig:
+                log_dir=None, poll_s: float = 60.0, ca=None, insecure_http: bool = False,
+                root=None) -> AgentConfig:
     """The agent's configuration from the CLI's files: the token file (one line), the trusted
     public keys (PEM files; default ``STATE/trusted/*.pub``), the enrolment (:func:`enrol`)."""
     check_gateway_url(gateway, insecure_http)  # before the enrolment is written
+    if root is not None and not Path(root).is_file():
+        raise ValueError(f"--root {root}: no such file (the fleet's 1.root.json, from deploy's TUF repository)")
     region_id, crs = enrol(state_dir, region_id, crs)
+    if root is not None:
+        enrol_root(state_dir, root)
     token = Path(token_file).read_text().strip()
     if not token:
         raise ValueError(f"token file {token_file} is empty (write the token `driftnav fleet add` printed)")

@@ -157,6 +157,11 @@ def test_flipped_byte_compromised_gateway_rollback_expiry_and_replayed_manifest(
     b = make_agent(gw, "fsn-v1", tmp_path, transport=replay)
     assert b.sync_policies().status == "stale_manifest"
     assert b.installed() == installed
+    # a manifest dated 2099 is not believed, so it cannot make the honest ones after it look old
+    future = httpx.MockTransport(lambda req: httpx.Response(200, json={**old_manifest, "generated": "2099-01-01T00:00:00Z"}))
+    assert make_agent(gw, "fsn-v1", tmp_path, transport=future).sync_policies().status == "stale_manifest"
+    assert make_agent(gw, "fsn-v1", tmp_path).sync_policies().status != "stale_manifest"
+    assert json.loads((tmp_path / "seen.json").read_text())["manifest"] < "2099"
 
 
 ZYGOTE = r"""

@@ -80,6 +80,18 @@ def enrolled_agent(fleet, drifter, state, link=None) -> Agent:
     return Agent(cfg, transport=link, clock=gw.clock)
 
 
+def test_enrolment_with_a_root_and_a_different_one_refused(fleet, tmp_path):
+    from hardware.agent import enrol_root
+
+    enrol_root(tmp_path, fleet["repo"] / "1.root.json")
+    assert (tmp_path / "trusted" / "root.json").read_bytes() == (fleet["repo"] / "1.root.json").read_bytes()
+    enrol_root(tmp_path, fleet["repo"] / "1.root.json")  # the same again: fine
+    other = tmp_path / "other.json"
+    other.write_bytes(attacker_signed((fleet["repo"] / "1.root.json").read_bytes()))
+    with pytest.raises(ValueError, match="not the root this drifter was enrolled with"):
+        enrol_root(tmp_path, other)
+
+
 def shas(files) -> list[str]:
     return sorted(hashlib.sha256(d).hexdigest() for d in files.values())
 
