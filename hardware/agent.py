@@ -1,21 +1,18 @@
 """The drifter agent: fetches the policies the gateway names, installs only what verifies on
 board, and forwards the controller's fix log to the gateway.
 
-Runs on the drifter (plain Python: httpx, tenacity, the policy-file decoder) as
+Runs on the drifter (plain Python: httpx, pydantic, tenacity, tuf, the policy-file decoder) as
 ``driftnav agent``, and in-process for many drifters in the simulator (one :class:`Agent` each).
 
-Trust. The gateway is not trusted: its manifest only says what to fetch. A file is installed
-when its length and SHA-256 match the manifest AND ``hardware.policy_file.decode`` accepts it
-with this drifter's trusted Ed25519 keys, region, CRS, clock and version floor (the lowest
-version of the installed set, or any higher floor seen before: an older file is a rollback).
-A replayed manifest older than one already seen is ignored (freeze); a frozen gateway can only
-withhold new policies, and the installed ones expire by their own signed date. python-tuf was
-considered: its metadata (versions, expiry, key thresholds, a trusted root with rotation) would
-replace the version floor and the manifest watermark, at the cost of a second signing pipeline
-(root/targets/snapshot/timestamp roles) and a dependency not installed here. With one signing
-key per fleet the signed policy header already carries what TUF would sign (version, expiry,
-hash of the arrays), so this module keeps to it; key rotation and thresholds are what TUF
-would add.
+Trust. The gateway is not trusted. A drifter enrolled with the fleet's TUF root
+(``STATE/trusted/root.json``) installs the set the signed TUF metadata lists for its variant
+(``hardware.signed_set``, python-tuf's ``ngclient``: root rotation, versions that only go up,
+a short-lived timestamp, the snapshot pinning the targets, every download bounded by a signed
+length), all of it or none. Without a root (the simulator) the gateway's unsigned manifest
+only says what to fetch. Either way a file is installed only when its length and SHA-256 match
+AND ``hardware.policy_file.decode`` accepts it with this drifter's trusted Ed25519 keys,
+region, CRS, clock and version floor (the lowest version of the installed set, or any higher
+floor seen before: an older file is a rollback). What each attack gets: docs/fleet.md.
 
 State directory (``--state DIR``), every write atomic (temp file, fsync, ``os.replace``, fsync
 of the directory)::
