@@ -156,6 +156,7 @@ def register(app: typer.Typer) -> None:
                                                        "enrols this drifter for the signed set (STATE/trusted/root.json)."),
     ) -> None:
         """Run the drifter agent: poll, verify and install policies; upload the fix log."""
+        from hardware import signed_set
         from hardware.agent import Agent, GatewayError, load_config
 
         try:
@@ -163,6 +164,9 @@ def register(app: typer.Typer) -> None:
                               log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http, root=root)
         except (OSError, ValueError) as exc:
             _fail(str(exc), 2)
+        if not signed_set.enrolled(state):
+            typer.echo("warning: no TUF root (--root): the set comes from the gateway's unsigned manifest, each "
+                       "file checked for its own signature only (docs/fleet.md)", err=True)
         a = Agent(cfg)
         try:
             if once:
@@ -170,8 +174,8 @@ def register(app: typer.Typer) -> None:
                     sync, up = a.run_once()
                 except GatewayError as exc:
                     _fail(str(exc))
-                except Exception as exc:  # link down
-                    _fail(f"gateway {gateway} not reachable: {exc}")
+                except Exception as exc:  # link down, or an answer that does not parse
+                    _fail(f"gateway {gateway} not reachable or not answering the protocol: {exc} (--gateway)")
                 typer.echo(f"policies={sync.status} installed={len(sync.installed)} rejected={len(sync.rejected)} "
                            f"chunks={up.chunks} pending={up.pending}")
                 return
