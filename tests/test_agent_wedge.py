@@ -52,29 +52,30 @@ def records(gw, drifter) -> list[dict]:
 def test_garbage_oversize_and_repeated_lines_go_to_quarantine_and_the_rest_once(gw, tmp_path):
     good = fix_lines("fsn-w1", BOOT, 300, start=T0 - timedelta(hours=1))
     oversize = json.dumps({"drifter": "fsn-w1", "boot": BOOT, "seq": 999, "junk": "x" * 20_000})
-    log = good[:50] + ["{garbage"] + good[50:150] + [oversize] + good[150:260] + [good[10], "[1, 2]"] + good[260:]
+    log = ["{torn first line"] + good[:50] + ["{garbage"] + good[50:150] + [oversize] + good[150:260] + [good[10], "[1, 2]"] + good[260:]
     state = tmp_path / "state"
     a = agent(gw, "fsn-w1", state, chunk_lines=100, chunk_bytes=16_000)
     path = log_path(a.cfg.log_dir, BOOT, T0 - timedelta(hours=1))
     path.write_text("".join(x + "\n" for x in log))
     res = a.upload_logs()
-    assert res.pending == 0 and res.on_board_quarantined == 4
-    assert sorted(accepted_seqs(gw, "fsn-w1")) == list(range(300))  # every valid fix, once
+    assert res.pending == 0 and res.on_board_quarantined == 5
+    assert sorted(accepted_seqs(gw, "fsn-w1")) == list(range(300))  # every valid fix, once (no 409 on (boot, 0, 0))
     with gw.client() as c:
         keys = sorted((ch["first_seq"], ch["last_seq"]) for ch in c.get("/v1/chunks", params={"limit": 1000}).json()
                       if ch["drifter"] == "fsn-w1")
     assert keys[0][0] == 0 and all(b[0] == a_[1] + 1 for a_, b in zip(keys, keys[1:]))  # contiguous, never reused
     got = sorted((line["reason"], line["length"]) for r in records(gw, "fsn-w1") for line in r["lines"])
-    assert got == sorted([("unparseable", len("{garbage")), ("oversize", len(oversize)),
+    assert got == sorted([("unparseable", len("{torn first line")), ("unparseable", len("{garbage")),
+                          ("oversize", len(oversize)),
                           ("seq_covered", len(good[10])), ("not_a_record", len("[1, 2]"))])
     raw = b"".join(p.read_bytes() for p in sorted((state / "quarantine").glob("*.lines")))
-    assert raw == "".join(x + "\n" for x in ["{garbage", oversize, good[10], "[1, 2]"]).encode()  # kept in full
+    assert raw == "".join(x + "\n" for x in ["{torn first line", "{garbage", oversize, good[10], "[1, 2]"]).encode()
     by_reason = {line["reason"]: line for r in records(gw, "fsn-w1") for line in r["lines"]}
     assert by_reason["oversize"]["sha256"] == hashlib.sha256(oversize.encode()).hexdigest()
     assert len(by_reason["oversize"]["head"]) <= 256
     with gw.client() as c:
         row = {r["drifter"]: r for r in c.get("/v1/fleet").json()}["fsn-w1"]
-    assert row["quarantined_on_board"] == 4
+    assert row["quarantined_on_board"] == 5
     # a reboot cuts nothing again and uploads nothing twice
     a.close()
     assert agent(gw, "fsn-w1", state, chunk_lines=100, chunk_bytes=16_000).upload_logs().chunks == 0
@@ -100,6 +101,13 @@ def test_a_refused_chunk_does_not_block_the_chunks_after_it(gw, tmp_path):
     assert {line["reason"] for line in rec["lines"]} == {"refused_413"} and len(rec["lines"]) == 50
     (kept,) = (state / "quarantine").glob("*.chunk")
     assert kept.read_bytes() == "".join(x + "\n" for x in lines[100:150]).encode()
+
+
+def test_a_policy_signed_for_another_region_is_refused(gw, tmp_path):
+    publish(gw, {("west", "p0"): pack("west", "p0", version=9, region_id="sacramento_deep_water")}, name="other",
+            assignment={"fsn-w5": "west"})
+    res = agent(gw, "fsn-w5", tmp_path).sync_policies()
+    assert res.status == "rejected" and set(res.rejected.values()) == {"wrong_region"}
 
 
 def test_rejected_policies_are_reported_and_shown_in_the_fleet(gw, tmp_path):
