@@ -132,8 +132,10 @@ def _read_json(path, default):
 @dataclass
 class AgentConfig:
     """``trusted_keys``: Ed25519 public keys (PEM/raw bytes); ``region_id``/``crs``: what this
-    drifter accepts (None = any); ``poll_s``: seconds between polls when all is well;
-    ``backoff_s``/``max_backoff_s``: the exponential backoff (with full jitter) after failures."""
+    drifter accepts (None = any: the simulator; ``driftnav agent`` always sets them from the
+    enrolment, :func:`enrol`); ``poll_s``: seconds between polls when all is well;
+    ``backoff_s``/``max_backoff_s``: the exponential backoff (with full jitter) after failures;
+    ``chunk_lines``/``chunk_bytes``: the most lines and bytes per uploaded chunk."""
 
     gateway: str
     drifter: str
@@ -173,9 +175,6 @@ class UploadResult:
     quarantined: int = 0
     on_board_quarantined: int = 0  # lines no chunk could carry, reported in quarantine records
     pending: int = 0
-
-
-RETRYABLE = (httpx.TransportError, GatewayBusy)
 
 
 def _with_durability(method):
