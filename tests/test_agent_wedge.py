@@ -163,3 +163,20 @@ def test_run_forever_survives_any_gateway_answer_and_backs_off(tmp_path):
     # the 409 set the chunk aside (a 404 or 401 would not have): its bytes stay on board
     (kept,) = [p for p in (tmp_path / "quarantine").iterdir() if p.suffix == ".chunk"]
     assert kept.read_bytes() == "".join(x + "\n" for x in fix_lines("fsn-w4", BOOT, 5, start=T0)).encode()
+
+
+def test_the_drifter_side_imports_no_shore_dependency():
+    """The agent, the client and the protocol's schemas run on the drifter: importing them
+    loads neither the gateway's server stack nor any shore package of the project."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys, hardware.agent, hardware.gateway.client, hardware.signed_set; "
+            "print(sorted(m for m in ('fastapi', 'starlette', 'sqlalchemy', 'alembic', 'uvicorn', 'tasks', "
+            "'flows', 'catalog') if m in sys.modules))")
+    root = Path(__file__).parents[1]
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=root,
+                       env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip() == "[]"
