@@ -74,6 +74,7 @@ _BOOT = re.compile(r"[0-9a-f]{32}")
 MAX_SEQ = 2**62
 QUARANTINE_LINES = 1000  # lines listed per quarantine record (the rest counted): under the gateway's JSON cap
 QUARANTINE_HEAD = 256    # characters of each quarantined line that travel
+MAX_RETRY_AFTER_S = 3600.0  # a gateway's Retry-After is honoured up to this (a hostile one says 10**9)
 MANIFEST_CLOCK_SKEW = timedelta(minutes=5)  # an unsigned manifest dated further ahead is not believed
 CHUNK_REFUSALS = (409, 413, 422)  # the gateway refuses this chunk itself: a retry gets the same answer
 
@@ -692,8 +693,8 @@ class Agent:
 
     def run_once(self) -> tuple[SyncResult, UploadResult]:
         """One poll: sync the policies, then upload the log, the upload even when the sync
-        failed (a gateway that garbles manifests still gets the fixes); the first error is
-        raised after both were tried."""
+        failed (a gateway that garbles manifests still gets the fixes); after both were tried
+        the error with the longest Retry-After is raised, else the first."""
         errors = []
         sync = upload = None
         try:
@@ -704,15 +705,16 @@ class Agent:
             upload = self.upload_logs()
         except Exception as exc:  # noqa: BLE001
             errors.append(exc)
-        if errors:
-            raise errors[0]
+        if errors:  # the one that asks to wait longest (a 429's Retry-After), else the first
+            raise max(errors, key=lambda e: getattr(e, "retry_after", None) or 0.0)
         return sync, upload
 
     def run_forever(self, stop: threading.Event | None = None, max_cycles: int | None = None) -> None:
         """Poll every ``poll_s`` (±20 % jitter). Any failure (link down, a refusal, an answer
         that does not parse) is logged and retried with exponential backoff and full jitter
-        (tenacity's ``wait_random_exponential``), honouring a gateway's Retry-After: the
-        daemon never exits on what the gateway says."""
+        (tenacity's ``wait_random_exponential``, at most ``max_backoff_s``), or a gateway's
+        Retry-After when longer (up to ``MAX_RETRY_AFTER_S``): the daemon never exits on what
+        the gateway says."""
         stop = stop or threading.Event()
         cycles = 0
         while not stop.is_set() and (max_cycles is None or cycles < max_cycles):
@@ -722,7 +724,7 @@ class Agent:
             def wait(retry_state):
                 exc = retry_state.outcome.exception()
                 extra = getattr(exc, "retry_after", None) or 0.0
-                return min(self.cfg.max_backoff_s, max(extra, backoff(retry_state)))
+                return max(min(extra, MAX_RETRY_AFTER_S), backoff(retry_state))
 
             for attempt in Retrying(retry=retry_if_exception_type(Exception), wait=wait, reraise=True,
                                     sleep=lambda s: stop.wait(s),

@@ -147,19 +147,19 @@ def test_run_forever_survives_any_gateway_answer_and_backs_off(tmp_path):
 
     def hostile(request):
         seen.append(request.url.path)
-        if len(seen) >= 3 * len(answers):
+        if len(seen) >= 2 * len(answers):
             stop.set()
         return answers[len(seen) % len(answers)]
     cfg = AgentConfig(gateway="http://127.0.0.1:9", drifter="fsn-w4", token="fsn-w4.x", state_dir=tmp_path,
-                      trusted_keys=[public_pem()], region_id="walnut_grove", durable=False, backoff_s=0.5,
-                      max_backoff_s=4.0)
+                      trusted_keys=[public_pem()], region_id="walnut_grove", durable=False, backoff_s=0.01,
+                      max_backoff_s=0.5)
     a = Agent(cfg, transport=httpx.MockTransport(hostile))
     log_path(a.cfg.log_dir, BOOT, T0).write_text("".join(x + "\n" for x in fix_lines("fsn-w4", BOOT, 5, start=T0)))
     a.run_forever(stop=stop)  # returns when stopped: nothing the gateway said ended it
-    assert len(seen) >= 3 * len(answers)
-    assert len(stop.waits) >= len(seen) // 2 - 1  # a backoff after each failed poll
-    assert all(0 <= w <= cfg.max_backoff_s for w in stop.waits)
-    assert any(w >= 1.0 for w in stop.waits)  # the 429's Retry-After was honoured
+    assert len(seen) >= 2 * len(answers)
+    assert len(stop.waits) >= len(seen) // 2 - 1  # a backoff after each failed poll (two requests each)
+    # the jittered exponential stays under max_backoff_s; the 429's Retry-After (1 s) is longer and honoured
+    assert stop.waits.count(1.0) == 2 and all(0 <= w <= 0.5 for w in stop.waits if w != 1.0), stop.waits
     # the 409 set the chunk aside (a 404 or 401 would not have): its bytes stay on board
     (kept,) = [p for p in (tmp_path / "quarantine").iterdir() if p.suffix == ".chunk"]
     assert kept.read_bytes() == "".join(x + "\n" for x in fix_lines("fsn-w4", BOOT, 5, start=T0)).encode()
