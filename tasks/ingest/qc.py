@@ -38,40 +38,16 @@ from datetime import datetime, timezone
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
+from pyproj import CRS
+from pyproj.exceptions import CRSError
+from scipy import ndimage
 
-from tasks.ingest.adapters.base import ForecastError
+from tasks.ingest.errors import ForecastError
+from tasks.ingest.units import speed_unit_factor
 
 DEFAULT_MAX_SPEED_M_S = 5.0  # above river currents (Sacramento floods ~2-3 m/s), far below glitches
 DEFAULT_SPIKE_M_S = 2.0  # a point this much faster than its neighbours' mean (synthetic max: 0.7)
 MAX_LISTED = 50  # flagged points listed by location in a report (the counts are always complete)
-
-
-# --- units -----------------------------------------------------------------------------
-
-_UNIT_FACTORS = {
-    "m s-1": 1.0, "m/s": 1.0, "m s^-1": 1.0, "m.s-1": 1.0, "ms-1": 1.0, "m s**-1": 1.0,
-    "meter second-1": 1.0, "meters second-1": 1.0, "metre second-1": 1.0,
-    "metres second-1": 1.0, "meter/second": 1.0, "meters/second": 1.0,
-    "meters per second": 1.0, "metres per second": 1.0, "m sec-1": 1.0, "mps": 1.0,
-    "cm s-1": 0.01, "cm/s": 0.01, "cm s^-1": 0.01, "cm.s-1": 0.01, "cms-1": 0.01,
-    "centimeter second-1": 0.01, "centimeters per second": 0.01,
-    "mm s-1": 0.001, "mm/s": 0.001,
-    "knot": 1852.0 / 3600.0, "knots": 1852.0 / 3600.0, "kt": 1852.0 / 3600.0,
-    "kn": 1852.0 / 3600.0,
-}
-
-
-def speed_unit_factor(units) -> float:
-    """Factor to m/s for a speed unit string. A closed table instead of udunits (cf_units is
-    not a dependency, and forecasts use a handful of spellings); ForecastError otherwise."""
-    if units is None:
-        raise ForecastError("velocity has no 'units' attribute and none is configured: set "
-                            "forecast.units in the region config (e.g. 'm s-1')")
-    key = " ".join(str(units).strip().lower().split())
-    if key not in _UNIT_FACTORS:
-        raise ForecastError(f"velocity units {units!r} are not a speed convertible to m/s "
-                            f"(accepted e.g. 'm s-1', 'm/s', 'cm/s', 'knots'; forecast.units)")
-    return _UNIT_FACTORS[key]
 
 
 # --- settings handed to the readers ----------------------------------------------------
@@ -179,7 +155,7 @@ def screen_source(u: np.ndarray, v: np.ndarray, screen: Screen | None, *, units,
     per step counts, the locations of the worst ``MAX_LISTED`` points, and whether they were
     repaired; :func:`validate_forecast` decides on the steps it needs.
     """
-    from ioos_qc.qartod import QartodFlags, gross_range_test
+    from ioos_qc.qartod import QartodFlags, gross_range_test  # heavy (pandas, numba paths): only when screening
 
     if screen is None:
         return u, v, {"screened": False}
@@ -342,9 +318,6 @@ def standardize(ds: xr.Dataset, *, water_shape: tuple[int, int] | None = None) -
     ForecastError for missing u/v, a missing/unknown CRS, units not convertible to m/s (cm/s
     and knots are converted), dims other than (time, y, x), a shape other than
     ``water_shape``, or inf values. Idempotent."""
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError
-
     missing = [n for n in ("u", "v") if n not in ds.variables]
     if missing:
         raise ForecastError(f"forecast has no velocity variable(s) {missing} "
@@ -398,8 +371,6 @@ def validate_forecast(ds: xr.Dataset, *, water: np.ndarray, times_needed=None, s
     in ``report["implausible"]``). Returns a copy with
     u, v float64 in m/s (steps not needed are returned unchecked and unrepaired).
     """
-    from scipy import ndimage
-
     water = np.asarray(water, dtype=bool)
     if not water.any():
         raise ValueError("water mask has no water cell")

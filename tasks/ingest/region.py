@@ -18,6 +18,7 @@ from pyproj import CRS
 
 from tasks.grid import Grid
 from tasks.ingest import expressions
+from tasks.ingest.units import speed_unit_factor
 from tasks.vocab import PathVariant, PolicyParams
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -408,8 +409,6 @@ def _forecast(d) -> ForecastSettings:
             raise ValueError(f"{key('crs')}: cannot parse CRS {crs!r} (e.g. EPSG:32610)") from None
     units = d.get("units")
     if units is not None:
-        from tasks.ingest.qc import speed_unit_factor
-
         try:
             speed_unit_factor(units)
         except ValueError:

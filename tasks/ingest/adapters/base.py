@@ -1,5 +1,5 @@
 """The one forecast interface: ``open_forecast`` (format dispatch), ``ForecastError``, and the
-helpers every reader shares (CRS discovery, units, vector rotation, masked application of sparse
+helpers every reader shares (CRS discovery, units check, vector rotation, masked application of sparse
 interpolation weights). Quality control lives in ``tasks.ingest.qc``.
 
 Output convention of every reader: a Dataset with ``u``, ``v`` float64 (units as in the source,
@@ -19,15 +19,18 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import scipy.sparse as sp
 import xarray as xr
+from pyproj import CRS, Transformer
+from pyproj.exceptions import CRSError
 
 from tasks.grid import Grid
+from tasks.hashing import sha256_file
+from tasks.ingest.errors import ForecastError
+from tasks.ingest.sources import netcdf_problem
+from tasks.ingest.units import speed_unit_factor
 from tasks.ncio import NETCDF_LOCK
-
-
-class ForecastError(ValueError):
-    """A forecast file or dataset is unusable; the message names the file and the problem."""
 
 
 READERS: dict[str, Callable[..., xr.Dataset]] = {}
@@ -80,8 +83,6 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         where = source or str(path)
         ds = load_netcdf(path)
         if sha256 is None:
-            from tasks.hashing import sha256_file
-
             sha256 = sha256_file(path)
         digest = sha256
     found = detect_format(ds)
@@ -124,8 +125,6 @@ def velocity_units(ds: xr.Dataset, uname: str, vname: str, assume_units: str | N
     """The units of the velocity pair: the file's (u and v must agree), else ``assume_units``
     (``forecast.units``); a file stating units whose factor to m/s differs from the configured
     one is an error. None when neither says (``qc.standardize`` then names the key to set)."""
-    from tasks.ingest.qc import speed_unit_factor
-
     units = ds[uname].attrs.get("units")
     if ds[vname].attrs.get("units") != units:
         raise ForecastError(f"{path}: {uname} units {units!r} differ from {vname} units "
@@ -161,8 +160,6 @@ def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
     """Open, fully load and close a netCDF file; ForecastError naming the file if it is
     missing, corrupt or truncated (netCDF4/HDF5 raise OSError/RuntimeError for those; classic
     files that are cut short read as zeros, so their header-implied size is checked too)."""
-    from tasks.ingest.sources import netcdf_problem
-
     p = Path(path)
     if not p.is_file():
         raise ForecastError(f"forecast file not found: {p}")
@@ -184,9 +181,6 @@ def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
 def crs_from_attrs(attrs: dict):
     """pyproj CRS from CF grid-mapping attributes (crs_wkt, spatial_ref, epsg_code, EPSG_code,
     epsg, or the CF parameters), or None when they name none."""
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError
-
     for key in ("crs_wkt", "spatial_ref", "epsg_code", "EPSG_code", "epsg"):
         value = attrs.get(key)
         if value is None or (isinstance(value, str) and not value.strip()):
@@ -209,8 +203,6 @@ def crs_from_attrs(attrs: dict):
 def reconcile_crs(found, assume_crs, what: str):
     """The CRS to use: the file's (``found``), else ``assume_crs``; ForecastError if neither,
     or if both are given and differ."""
-    from pyproj import CRS
-
     assumed = CRS.from_user_input(assume_crs) if assume_crs is not None else None
     if found is None:
         if assumed is None:
@@ -248,8 +240,6 @@ def component_angle(grid: Grid, source_crs, basis: str, qx: np.ndarray, qy: np.n
     difference of the projection), which handles any CRS pair without per-projection formulas;
     the second axis is taken perpendicular (exact for conformal projections such as UTM).
     """
-    from pyproj import CRS, Transformer
-
     src = CRS.from_user_input(source_crs)
     dst = CRS.from_user_input(grid.crs)
     if basis == "source_grid" and src.equals(dst, ignore_axis_order=True):
@@ -328,8 +318,6 @@ def apply_masked(weights: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
 
 def to_utc_datetime64(times) -> np.ndarray:
     """Decoded time coordinate -> datetime64[ns] (UTC, naive numpy)."""
-    import pandas as pd
-
     idx = pd.DatetimeIndex(pd.to_datetime(np.asarray(times)))
     if idx.tz is not None:
         idx = idx.tz_convert("UTC").tz_localize(None)
@@ -339,8 +327,6 @@ def to_utc_datetime64(times) -> np.ndarray:
 def wrap_output(u: np.ndarray, v: np.ndarray, times: np.ndarray, grid: Grid, *,
                 units: str | None, source_crs, extra_attrs: dict | None = None) -> xr.Dataset:
     """Assemble a reader's result (u, v as (time, ny, nx) arrays) with the common attrs."""
-    from pyproj import CRS
-
     coords = {"time": ("time", to_utc_datetime64(times)), **grid.coords()}
     attrs = {"units": units} if units is not None else {}
     ds = xr.Dataset(

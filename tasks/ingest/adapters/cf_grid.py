@@ -23,8 +23,10 @@ import json
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
+from pyproj import CRS, Transformer
 
 from tasks.grid import Grid
+from tasks.ingest.qc import raster_neighbours, screen_source
 from tasks.ingest.adapters.base import (
     ForecastError,
     apply_masked,
@@ -88,8 +90,6 @@ def source_crs(ds: xr.Dataset, var: xr.DataArray, xcoord: xr.DataArray, ycoord: 
     """The raster's CRS: grid_mapping variable (crs_wkt / spatial_ref / epsg_code / CF
     parameters), a conventional ``crs``/``spatial_ref`` variable, or CF lon/lat coordinates
     (taken as WGS 84, EPSG:4326), else ``assume_crs``; ForecastError when none is known."""
-    from pyproj import CRS
-
     gm = var.attrs.get("grid_mapping")
     candidates = []
     if gm:
@@ -144,10 +144,6 @@ def read_cf_grid(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | Non
                  assume_units: str | None = None, variables=None, screen=None) -> xr.Dataset:
     """CF raster ``ds`` -> u, v on the solve grid (see module docstring and
     ``base.open_forecast`` for the configured fallbacks and ``screen``)."""
-    from pyproj import Transformer
-
-    from tasks.ingest.qc import raster_neighbours, screen_source
-
     try:
         picked = pick_velocity(ds, variables, path)
         uname, vname, basis = (*picked, None) if picked else find_velocity(ds)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import xarray as xr
+from pyproj import CRS, Transformer
 
 from tasks.grid import Grid
 from tasks.ingest.adapters.base import (
@@ -47,6 +48,7 @@ from tasks.ingest.adapters.base import (
     wrap_output,
 )
 from tasks.ingest.adapters.cf_grid import find_velocity, velocity_basis
+from tasks.ingest.qc import mesh_neighbours, screen_source
 
 _UGRID_COMMON = [("mesh2d_ucx", "mesh2d_ucy"), ("depthAverageVelX", "depthAverageVelY"),
                  ("horizontalVelX", "horizontalVelY"), ("ucx", "ucy"), ("mesh2d_u1", "mesh2d_u2"),
@@ -68,8 +70,6 @@ class Mesh:
     digest: str = field(default="", init=False)
 
     def __post_init__(self) -> None:
-        from pyproj import CRS
-
         object.__setattr__(self, "crs", CRS.from_user_input(self.crs))
         h = hashlib.sha256()
         for a in (self.node_x, self.node_y, self.faces):
@@ -141,8 +141,6 @@ def read_mesh(ds: xr.Dataset, assume_crs: str | None = None) -> Mesh:
 
 
 def _mesh_crs(ds, topo, cx, cy, assume_crs=None):
-    from pyproj import CRS
-
     names = [topo.attrs.get("grid_mapping")]
     names += [v.attrs.get("grid_mapping") for v in ds.data_vars.values()]
     names += ["crs", "projected_coordinate_system", "wgs84", "spatial_ref"]
@@ -176,8 +174,7 @@ class UgridRegridder:
     builds = 0
 
     def __init__(self, mesh: Mesh | xr.Dataset, grid: Grid) -> None:
-        from numba_celltree import CellTree2d
-        from pyproj import Transformer
+        from numba_celltree import CellTree2d  # numba-compiled: loaded only when a mesh is regridded
 
         if isinstance(mesh, xr.Dataset):
             mesh = read_mesh(mesh)
@@ -272,8 +269,6 @@ def read_ugrid(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | None 
     for the configured fallbacks and ``screen``). 3-D velocities (a layer dimension) take the
     top layer (the drifters sit at the surface); recorded in attrs. SCHISM's dry flags make
     the flagged values NaN (:func:`dry_mask`)."""
-    from tasks.ingest.qc import mesh_neighbours, screen_source
-
     try:
         mesh = read_mesh(ds, assume_crs)
         picked = pick_velocity(ds, variables, path)
