@@ -80,7 +80,8 @@ def run(command, args: list[str], prog_name: str, *, debug: bool) -> int:
         if debug:
             traceback.print_exc()
         typer.echo(f"error: {one_line(exc)}" + ("" if debug else "  (--debug shows the traceback)"), err=True)
-        return EXIT_FAILED
+        code = getattr(exc, "exit_code", EXIT_FAILED)   # a refusal (tasks.solve.checks.PolicyRefused) says 2
+        return code if isinstance(code, int) else EXIT_FAILED
 
 
 def one_line_text(text: str) -> str:

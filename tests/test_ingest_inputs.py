@@ -27,7 +27,10 @@ RES = 20.0
 @pytest.fixture(scope="module")
 def region():
     r = RegionConfig.load(default_region_path())
-    return replace(r, synthetic=replace(r.synthetic, model_resolution_m=RES))
+    # window_bounds off: the clock phases exactly as configured (with δ in the bounds, windows
+    # without headway are cut into pieces: tests/test_tide_phases.py)
+    return replace(r, synthetic=replace(r.synthetic, model_resolution_m=RES),
+                   policy=replace(r.policy, window_bounds="off"))
 
 
 @pytest.fixture(scope="module")

@@ -114,6 +114,7 @@ def test_plot_policy_writes_png(tmp_path):
 # --- window bounds (issue 12 §2) and the controller regions (SPEC §6) -------------------------
 from tasks.solve.policy import assemble_policy  # noqa: E402
 from tasks.solve.summary import controller_regions, policy_summary  # noqa: E402
+from tasks.solve.checks import PolicyRefused  # noqa: E402
 from tasks.solve.window import window_bounds  # noqa: E402
 
 
@@ -154,9 +155,8 @@ def test_window_bounds_rules():
     off = PolicyParams(a_shore=0.1, a_center=0.6, b_center=0.1, window_bounds="off")
     b = window_bounds(off, 0.3, 0.2)
     assert b[:2] == (0.1, 0.1) and b.bounds_rule == "off" and b.s_worst_m_s == pytest.approx(0.2)
-    coarse = window_bounds(p, 0.55, 0.4)           # b̄ + δ >= ā: no headway -> fixed bounds, said so
-    assert coarse[:2] == (0.1, 0.1) and coarse.bounds_rule.startswith("fixed: window too coarse")
-    assert coarse.s_worst_m_s == pytest.approx(-0.05)
+    with pytest.raises(PolicyRefused, match="tide phase 'ebb1': no headway .* tide_phases"):  # b̄ + δ >= ā
+        window_bounds(p, 0.55, 0.4, phase="ebb1")                                             # never δ dropped
     with pytest.raises(ValueError, match="window_bounds"):
         PolicyParams(window_bounds="median")
 

@@ -184,17 +184,44 @@ def test_coarse_phases_are_subdivided(region):
     assert len(unsplit.phases) == 12 and not unsplit.splits
 
 
+def assert_pieces_of(ps, whole, a_minus_b: float, min_headway: float, max_splits: int):
+    """Every phase of ``whole`` is in ``ps`` as itself or as its equal pieces NAME-a, NAME-b, ...
+    tiling its window, and every piece has headway (a − b − δ > min_headway) unless its
+    phase was cut max_splits times."""
+    for p in whole:
+        pieces = [q for q in ps.phases if q.name == p.name or q.name.startswith(p.name + "-")]
+        n = ps.splits.get(p.name, 0)
+        assert len(pieces) == 2 ** n
+        assert pieces[0].valid_from == p.valid_from and pieces[-1].valid_to == p.valid_to
+        assert all(a.valid_to == b.valid_from for a, b in zip(pieces[:-1], pieces[1:]))
+        assert len({q.valid_to - q.valid_from for q in pieces}) == 1
+        for q in pieces:
+            dev = ps.deviations[ps.phases.index(q)]
+            assert a_minus_b - dev.max_m_s > min_headway or n == max_splits
+
+
 def test_clock_rule_and_override_still_work(region):
-    clock = replace(region, tide_phases=replace(region.tide_phases, rule="clock"))
+    """Clock windows stay the configured ones, cut into equal pieces where the flow changes
+    more within a window than the drifter can out-run (never solved with δ dropped)."""
+    tp = region.tide_phases
+    clock = replace(region, tide_phases=replace(tp, rule="clock"))
     ps, _ = run(clock)
-    assert ps.rule == "clock" and ps.phases == select_phases("2026-06-15", tz=TZ, count=12)
+    ab = region.policy.a_center - region.policy.b_center
+    assert ps.rule == "clock" and ps.splits and "subdivided" in ps.note
+    assert_pieces_of(ps, select_phases("2026-06-15", tz=TZ, count=12), ab, tp.min_headway_m_s, tp.max_splits)
+    off = replace(clock, policy=replace(region.policy, window_bounds="off"))  # the paper's fixed bounds: no cut
+    assert run(off)[0].phases == select_phases("2026-06-15", tz=TZ, count=12)
     ps, _ = run(region)
     g, w, t, u, v = simulate(region, "2026-06-15")
     forced = forecast_phases(region, "2026-06-15", grid=g, water=w, times_s=t, u=u, v=v, n_phases=4)
-    assert forced.rule == "clock" and forced.phases == select_phases("2026-06-15", tz=TZ, count=4)
+    assert forced.rule == "clock"
+    assert_pieces_of(forced, select_phases("2026-06-15", tz=TZ, count=4), ab, tp.min_headway_m_s, tp.max_splits)
     times = replace(region, tide_phases=replace(region.tide_phases, count=None, times=("03:00", "15:00"), names=None))
     ps, _ = run(times)
-    assert ps.rule == "times" and [p.time.hour for p in ps.phases] == [10, 22]
+    assert ps.rule == "times" and [p.time.hour for p in run(replace(times, policy=replace(
+        region.policy, window_bounds="off")))[0].phases] == [10, 22]
+    whole = select_phases("2026-06-15", tz=TZ, times=["03:00", "15:00"])
+    assert_pieces_of(ps, whole, ab, tp.min_headway_m_s, tp.max_splits)
 
 
 @pytest.mark.parametrize("tp, msg", [

@@ -112,6 +112,20 @@ class SyntheticSettings:
 
 
 @dataclass(frozen=True)
+class CheckSettings:
+    """Shares (0..1) of a path's water above which a policy is warned about before it ships
+    (``checks`` in the region config; tasks/solve/checks.py): ``max_unreachable_share`` of the
+    water from which the centre cannot be reached (V_center = inf), ``max_danger_share`` of the
+    water inside the danger region D."""
+
+    max_unreachable_share: float = 0.10  # Walnut Grove: at most 3 % of its path water at 20 m cells
+    max_danger_share: float = 0.90       # Walnut Grove: 61-73 % of its path water in D at 20 m cells
+
+    def to_dict(self) -> dict:
+        return {"max_unreachable_share": self.max_unreachable_share, "max_danger_share": self.max_danger_share}
+
+
+@dataclass(frozen=True)
 class RegionConfig:
     region_id: str
     name: str
@@ -129,6 +143,7 @@ class RegionConfig:
     forecast: ForecastSettings
     policy: PolicyParams
     synthetic: SyntheticSettings | None
+    checks: CheckSettings = field(default_factory=CheckSettings)
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -219,6 +234,7 @@ class RegionConfig:
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
             synthetic=_synthetic(data["synthetic"]) if data.get("synthetic") is not None else None,
+            checks=_checks(data.get("checks") or {}),
             source_path=source_path,
         )
 
@@ -435,6 +451,18 @@ def _forecast(d) -> ForecastSettings:
                             max_repair_fraction=float(frac),
                             variables=variables, max_speed_m_s=float(max_speed),
                             spike_m_s=None if spike is None else float(spike), **flags)
+
+
+def _checks(d) -> CheckSettings:
+    if not isinstance(d, dict):
+        raise ValueError("region config key 'checks' must be a mapping (max_unreachable_share, max_danger_share)")
+    _no_unknown(d, {f.name for f in fields(CheckSettings)}, "region config key 'checks'")
+    out = {}
+    for k, v in d.items():
+        if not (_is_num(v) and 0 <= float(v) <= 1):
+            raise ValueError(f"region config key 'checks.{k}' must be a share between 0 and 1, got {v!r}")
+        out[k] = float(v)
+    return CheckSettings(**out)
 
 
 def _policy(d) -> PolicyParams:

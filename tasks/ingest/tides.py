@@ -293,4 +293,60 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     phases = region_phases(region, date, n_phases)
     devs = [window_deviation(times_s, u, v, water, p.time.timestamp(),
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in phases]
+    phases, devs, splits = _split_without_headway(region, phases, devs, times_s, u, v, water)
+    if splits:
+        sub = ", ".join(f"{k} x{2 ** n}" for k, n in sorted(splits.items()))
+        note = "; ".join(x for x in (note, f"subdivided where a_center - b_center - delta <= "
+                                     f"{float(getattr(tp, 'min_headway_m_s', 0.05)):g} m/s: {sub}") if x)
     return PhaseSet(phases, devs, rule, note, signal, splits)
+
+
+def _split_without_headway(region, phases, devs, times_s, u, v, water):
+    """Clock and explicit-time phases whose window leaves the drifter no headway
+    (a_center - b_center - δ <= ``tide_phases.min_headway_m_s``) cut into 2, 4, ... equal
+    windows (at most 2 ** ``tide_phases.max_splits``), named ``NAME-a``, ``NAME-b``, ... as the
+    tide rule names its halves; each
+    piece's flow is taken at its centre. δ shrinks with the window, so this is the same remedy
+    as the tide rule's halving; a piece that still has no headway is refused at the solve
+    (tasks/solve/window.py), never solved with δ dropped. Returns (phases, devs, splits)."""
+    from tasks.ingest.deviation import window_deviation
+
+    p, tp = region.policy, region.tide_phases
+    if p.window_bounds == "off":
+        return phases, devs, {}
+    min_s = float(getattr(tp, "min_headway_m_s", 0.05))
+    max_splits = int(getattr(tp, "max_splits", 3))
+
+    def score(dev):
+        return dev.p95_m_s if p.window_bounds == "p95" else dev.max_m_s
+
+    out_p, out_d, splits = [], [], {}
+    for ph, dev in zip(phases, devs):
+        n, pieces = 0, [(ph, dev)]
+        while n < max_splits and any(p.a_center - p.b_center - score(d) <= min_s for _, d in pieces):
+            n += 1
+            k = 2 ** n
+            pieces = []
+            for i in range(k):
+                spans = []
+                for a, b in ph.windows:
+                    a_s, b_s = a.timestamp(), b.timestamp()
+                    lo = round(a_s + (b_s - a_s) * i / k)
+                    hi = round(a_s + (b_s - a_s) * (i + 1) / k)
+                    spans.append((lo, hi))
+                c = (spans[0][0] + spans[0][1]) // 2
+                utc = lambda x: datetime.fromtimestamp(x, timezone.utc)  # noqa: E731
+                wins = tuple((utc(lo), utc(hi)) for lo, hi in spans)
+                piece = TidePhase(f"{ph.name}-{_piece_letters(i, k)}", utc(c), wins[0][0], wins[0][1], wins)
+                pieces.append((piece, window_deviation(times_s, u, v, water, float(c), spans)))
+        if n:
+            splits[ph.name] = n
+        for piece, d in pieces:
+            out_p.append(piece)
+            out_d.append(d)
+    return out_p, out_d, splits
+
+
+def _piece_letters(i: int, k: int) -> str:
+    """a, b, ... for piece ``i`` of ``k`` (aa, ab, ... beyond 26 pieces)."""
+    return chr(ord("a") + i) if k <= 26 else chr(ord("a") + i // 26) + chr(ord("a") + i % 26)

@@ -16,6 +16,7 @@ import xarray as xr
 
 from tasks.grid import Grid
 from tasks.solve.bearing import bearing
+from tasks.solve.checks import refuse_lanes
 from tasks.solve.mttr import mttr
 from tasks.solve.window import WindowBounds, window_bounds
 from tasks.vocab import PolicyParams, TidePhase
@@ -47,6 +48,8 @@ def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyPa
 
     ``bounds`` (tasks/solve/window.py): the push of V_shore and the disturbance of V_center that
     cover the phase's window deviation δ; default: no δ known, the fixed a_shore and b_center.
+    Lanes that cannot give a safe policy (:func:`tasks.solve.checks.lane_refusals`) raise
+    :class:`tasks.solve.checks.PolicyRefused` before anything is solved.
     """
     u = np.asarray(u, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
@@ -56,6 +59,7 @@ def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyPa
     t_shore = _mask("t_shore", t_shore, grid)
     t_center = _mask("t_center", t_center, grid)
     avoid = _mask("avoid", avoid, grid)
+    refuse_lanes(t_shore, t_center, avoid, ~avoid, variant=path_variant, x=grid.x, y=grid.y)  # before solving
     spacing = grid.spacing
     if bounds is None:
         bounds = window_bounds(params)

@@ -15,15 +15,18 @@ conservative; offered for comparison, not the default. ``off`` keeps the paper's
 and b̄.
 
 If b_center + δ̂ ≥ a_center the drifter cannot make headway (s = ā − b̄ − δ̂ ≤ 0) and V_center
-would be inf everywhere. The tide rule subdivides such phases at ingest; for windows the user
-fixed (clock/times) the policy falls back to the fixed bounds and says so (``bounds_rule``).
-Speeds m/s.
+would be inf everywhere. The tide rule subdivides such phases at ingest; a window that still has
+no headway (the user fixed it: clock/times, or the splits ran out) is refused
+(:class:`tasks.solve.checks.PolicyRefused`, one line naming the phase and what to change). It
+is never solved with δ dropped: that made conservatism run backwards (a larger δ gave a
+*smaller* danger region), while with the bounds above D only grows with δ. Speeds m/s.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+from tasks.solve.checks import PolicyRefused
 from tasks.vocab import PolicyParams
 
 
@@ -35,7 +38,7 @@ class WindowBounds(NamedTuple):
     delta_max_m_s: float
     delta_p95_m_s: float
     s_worst_m_s: float            # a_center − b_center − delta_max: the headway at the worst cell
-    bounds_rule: str              # "max", "p95", "off", or "fixed: window too coarse (...)"
+    bounds_rule: str              # "max", "p95" or "off"
     phase_rule: str = "clock"
     phase_note: str = ""
 
@@ -44,9 +47,10 @@ class WindowBounds(NamedTuple):
 
 
 def window_bounds(params: PolicyParams, delta_max_m_s: float = 0.0, delta_p95_m_s: float = 0.0, *,
-                  phase_rule: str = "clock", phase_note: str = "") -> WindowBounds:
+                  phase_rule: str = "clock", phase_note: str = "", phase: str = "") -> WindowBounds:
     """The V_shore push and V_center disturbance of a phase with window deviation δ (max, p95
-    over water, m/s) under ``params.window_bounds``."""
+    over water, m/s) under ``params.window_bounds``; :class:`PolicyRefused` when the window
+    leaves no headway (b_center + δ̂ ≥ a_center). ``phase``: its name, for that message."""
     dmax, d95 = float(delta_max_m_s), float(delta_p95_m_s)
     if not (dmax >= 0 and d95 >= 0):
         raise ValueError(f"window deviation must be >= 0 m/s, got max {dmax!r}, p95 {d95!r}")
@@ -56,7 +60,10 @@ def window_bounds(params: PolicyParams, delta_max_m_s: float = 0.0, delta_p95_m_
         return WindowBounds(params.a_shore, params.b_center, dmax, d95, s_worst, "off", phase_rule, phase_note)
     d = dmax if mode == "max" else d95
     if params.b_center + d >= params.a_center:
-        rule = (f"fixed: window too coarse (b_center + delta_{mode} = {params.b_center + d:.3f} >= "
-                f"a_center = {params.a_center:g} m/s; more or shorter phases needed)")
-        return WindowBounds(params.a_shore, params.b_center, dmax, d95, s_worst, rule, phase_rule, phase_note)
+        name = f"tide phase {phase!r}" if phase else "a tide phase"
+        raise PolicyRefused(
+            f"{name}: no headway in its window (b_center + delta_{mode} = {params.b_center + d:.3f} m/s "
+            f">= a_center = {params.a_center:g} m/s: the flow changes more within the window than the "
+            f"drifter can out-run); use shorter windows (tide_phases.rule: tide subdivides them, or a "
+            f"larger tide_phases.count / --phases), or a faster drifter (policy.a_center)")
     return WindowBounds(params.a_shore + d, params.b_center + d, dmax, d95, s_worst, mode, phase_rule, phase_note)
