@@ -21,8 +21,19 @@ Failsafe causes (``Command.reason``; checked in this order): ``no_fix`` (no posi
 the monotonic clock's by more than ``max_clock_jump_s``, or goes back), ``stale_fix`` (no new fix
 for more than ``missed_periods`` GPS periods, reported by :meth:`Controller.idle`),
 ``no_policy`` (no installed policy serves the fix's UTC time or it has expired),
-``outside_grid``, ``on_land`` (the policy's avoid set), ``nan_at_cell`` (V_shore or V_center
-NaN at the cell), ``no_bearing`` (actuation needed but the bearing is undefined there).
+``outside_grid``, ``on_land`` (the policy's avoid set, farther than ``bank_cells`` from its
+water), ``nan_at_cell`` (V_shore or V_center NaN at the cell), ``no_bearing`` (actuation
+needed but the bearing is undefined there).
+
+Near the bank (SPEC §6): a fix on land within ``bank_cells`` cells of the water is most likely
+GPS noise at the bank, and switching the motors off there lets the current finish the job (a
+flood river grounded every drifter that way). The drifter instead drives away from the bank
+at full thrust toward the nearest water cell (``leave_bank``, mode actuate, so the data is not
+taken for passive drift) and stays in actuate until it reaches L, as after ``enter_danger``.
+The nearest water cell of every land cell of that band is found once per policy when it is
+installed, from the decoded masks (no shore code, no projection library). Motors-off stays the
+answer to a doubt about the policy itself (missing, corrupt, foreign, NaN) and to a fix deep
+inland.
 
 Plain Python + numpy (runs on the drifter); positions are projected with :mod:`hardware.geodesy`.
 """
@@ -59,7 +70,9 @@ class ControllerConfig:
     """period_s: GPS fix period (s); missed_periods: fixes that may be missed before stale_fix;
     min_fix_quality / min_sats / max_hdop: fix acceptance; max_clock_jump_s: tolerated
     disagreement (s) between GPS time and the monotonic clock from one fix to the next;
-    motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log)."""
+    motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log);
+    bank_cells: width (cells) of the land band next to the water where a fix means "drive back
+    to the water" rather than motors off (0: always motors off on land)."""
 
     period_s: float = 2.0
     missed_periods: int = 2
@@ -68,6 +81,7 @@ class ControllerConfig:
     max_hdop: float = 5.0
     max_clock_jump_s: float = 1.0
     motors_enabled: bool = True  # False: a passive drifter (thrusters disabled): never actuates
+    bank_cells: int = 3          # land within this many cells of the water: drive back (leave_bank)
 
     @property
     def stale_after_s(self) -> float:
@@ -83,6 +97,37 @@ class Decision(NamedTuple):
     x: float | None
     y: float | None
     policy_id: str | None
+
+
+def nearest_water(avoid: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each land cell (``avoid``, bool ``[iy, ix]``) within ``band`` cells of the water, the
+    row and column of its nearest water cell by distance between cell centres (-1 elsewhere).
+
+    Exact within the band: candidate offsets are tried nearest first, and a cell keeps the
+    first water cell it finds. Plain numpy (runs on the drifter; scipy's distance transform
+    would do the same but is not an on-board dependency)."""
+    avoid = np.asarray(avoid, dtype=bool)
+    ny, nx = avoid.shape
+    row = np.full((ny, nx), -1, dtype=np.int32)
+    col = np.full((ny, nx), -1, dtype=np.int32)
+    if band <= 0:
+        return row, col
+    offsets = sorted(((dy, dx) for dy in range(-band, band + 1) for dx in range(-band, band + 1)
+                      if 0 < dy * dy + dx * dx <= band * band), key=lambda o: (o[0] ** 2 + o[1] ** 2, o))
+    jj, ii = np.indices((ny, nx))
+    for dy, dx in offsets:
+        sj, si = jj + dy, ii + dx
+        inside = (sj >= 0) & (sj < ny) & (si >= 0) & (si < nx)
+        hit = np.zeros((ny, nx), dtype=bool)
+        hit[inside] = ~avoid[sj[inside], si[inside]]
+        new = avoid & hit & (row < 0)
+        row[new], col[new] = sj[new], si[new]
+    return row, col
+
+
+def _compass(dx: float, dy: float) -> float:
+    """Compass bearing (degrees clockwise from grid north) of the step (dx east, dy north) m."""
+    return math.degrees(math.atan2(dx, dy)) % 360.0
 
 
 def _heading(policy, x: float, y: float, iy: int, ix: int) -> float | None:
@@ -153,6 +198,8 @@ class Controller:
         self._regions = {id(p): controller_masks(p.v_shore, p.v_center, p.path_water,
                                                  v_shore_threshold_s=p.v_shore_threshold_s,
                                                  v_center_threshold_s=p.v_center_threshold_s) for p in pols}
+        # the nearest water cell of each land cell near the bank (leave_bank), once per map
+        self._shore = {id(p): nearest_water(p.avoid, self.config.bank_cells) for p in pols}
         # the choice of policy changes only at a window edge or an expiry: cache it in between
         edges = {e for p in pols for w in p.windows for e in w} | {p.expires for p in pols}
         self._edges = sorted(edges)
@@ -212,7 +259,16 @@ class Controller:
             return self._failsafe("outside_grid", x, y, pol.policy_id)
         iy, ix = cell
         if pol.avoid[iy, ix]:
-            return self._failsafe("on_land", x, y, pol.policy_id)
+            rows, cols = self._shore[id(pol)]
+            if not cfg.motors_enabled or rows[iy, ix] < 0:
+                return self._failsafe("on_land", x, y, pol.policy_id)
+            g = pol.grid
+            wx, wy = g.x0 + (cols[iy, ix] + 0.5) * g.dx, g.y0 + (rows[iy, ix] + 0.5) * g.dy
+            self._base = "actuate"          # back in the water it is in D or near it: on to L
+            cmd = Command("actuate", _compass(wx - x, wy - y), float(pol.a_center), "leave_bank")
+            self._mode, self._last_policy = cmd.mode, pol.policy_id
+            self.last = Decision(cmd, x, y, pol.policy_id)
+            return cmd
         vs, vc = float(pol.v_shore[iy, ix]), float(pol.v_center[iy, ix])
         if math.isnan(vs) or math.isnan(vc):
             return self._failsafe("nan_at_cell", x, y, pol.policy_id)

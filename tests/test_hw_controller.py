@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hardware import policy_file as pf
-from hardware.controller import FAILSAFE_REASONS, Command, Controller
+from hardware.controller import FAILSAFE_REASONS, Command, Controller, ControllerConfig, nearest_water
 from hardware.fixlog import parse_line
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix
@@ -149,8 +149,10 @@ def test_failsafe_policy_grid_land(policy):
     w.fix(6.5)
     assert w.fix(6.5, iy=25.0).reason == "outside_grid"
     _clears(w)
-    assert w.fix(0.5).reason == "on_land"
-    _clears(w)
+    inland = Walk(Controller([policy], config=ControllerConfig(bank_cells=0)))   # no bank band: all land
+    inland.fix(6.5)
+    assert inland.fix(0.5).reason == "on_land"
+    _clears(inland)
     late = Walk(Controller([policy]), t=T0 + timedelta(hours=2))        # window is over
     assert late.fix(6.5).reason == "no_policy"
     assert Walk(Controller([])).fix(6.5).reason == "no_policy"          # nothing installed
@@ -247,3 +249,90 @@ def test_onboard_code_imports_no_shore_libraries():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+# --- near the bank: drive back to the water, not motors off (SPEC §6) ----------------------------
+
+BANK = 6             # land (avoid, in T_shore) is columns 0..5 of the bank channel, water from 6
+
+
+def _bank_maps(m):
+    """A wide west bank: land columns 0..5; V_shore 250 s at column 6, 550 s at 7 (D is one column,
+    a current pushing to the bank), T_center columns 13..15, L columns 11..17, bearing east
+    west of the centre."""
+    ix = np.broadcast_to(np.arange(NX), (NY, NX)).astype(float)
+    land = ix < BANK
+    m["avoid"], m["t_shore"] = land.copy(), land.copy()
+    m["v_shore"] = np.where(land, 0.0, 250.0 + 300.0 * (ix - BANK))
+    m["t_center"] = (ix >= 13) & (ix <= 15)
+    m["v_center"] = np.where(land, np.inf, np.where(m["t_center"], 0.0, 4.0 * np.maximum(0, np.abs(ix - 14) - 1)))
+    m["bearing"] = np.where(land | m["t_center"], np.nan, np.where(ix < 14, 90.0, 270.0))
+
+
+@pytest.fixture(scope="module")
+def bank_policy():
+    return _policy([(T0, T0 + timedelta(hours=2))], edit=_bank_maps)
+
+
+def test_nearest_water_is_the_nearest_cell_centre_within_the_band():
+    rng = np.random.default_rng(3)
+    avoid = rng.random((12, 15)) < 0.6
+    row, col = nearest_water(avoid, 3)
+    jj, ii = np.indices(avoid.shape)
+    wj, wi = np.nonzero(~avoid)
+    for j, i in zip(*np.nonzero(avoid)):                       # brute force over every water cell
+        d2 = (wj - j) ** 2 + (wi - i) ** 2
+        if d2.min() <= 9:
+            assert (row[j, i] - j) ** 2 + (col[j, i] - i) ** 2 == d2.min()
+            assert not avoid[row[j, i], col[j, i]]
+        else:
+            assert row[j, i] == -1 and col[j, i] == -1
+    assert (row[~avoid] == -1).all()
+
+
+def test_noisy_fixes_along_a_bank_drive_back_to_the_water(bank_policy):
+    """Fixes scattered along the bank (GPS noise of a drifter in the water beside it): those on
+    land within 3 cells of the water give full thrust toward the water (east), those deeper
+    inland the motors-off failsafe; a passive drifter never actuates."""
+    rng = np.random.default_rng(7)
+    w = Walk(Controller([bank_policy]))
+    w.fix(8.5)
+    for _ in range(200):
+        ix, iy = BANK + rng.normal(0.0, 1.5), rng.uniform(0.5, NY - 0.5)
+        c = w.fix(ix, iy)
+        if ix < BANK - 3:                                   # more than 3 cells inland
+            assert c == Command("failsafe", None, 0.0, "on_land")
+        elif ix < BANK:                                     # the land band next to the water
+            assert (c.mode, c.reason, c.thrust) == ("actuate", "leave_bank", pytest.approx(0.6))
+            assert c.heading_deg == pytest.approx(90.0, abs=45.0 / (BANK - ix + 0.5) + 1e-9)
+        elif ix < BANK + 1:                                  # D: actuate toward the centre
+            assert c.mode == "actuate" and c.heading_deg == pytest.approx(90.0)
+        else:                                               # between D and L: as before
+            assert c.mode in ("drift", "actuate") and c.thrust in (0.0, pytest.approx(0.6))
+    passive = Walk(Controller([bank_policy], config=ControllerConfig(motors_enabled=False)))
+    assert passive.fix(BANK - 0.5).reason == "on_land"
+
+
+def _fast_river(policy, config, seed: int, steps: int = 900) -> bool:
+    """A drifter beside the bank of a fast river: the current along the bank (irrelevant to the
+    cross-bank motion) and a 0.5 m/s cross push toward the bank, which the 0.6 m/s thrust beats
+    by 0.1 m/s only; GPS noise 10 m (one cell). Integrated across the bank (x only: the maps do
+    not vary along it), 2 s per fix. True when the drifter grounds (reaches the land face)."""
+    rng = np.random.default_rng(seed)
+    w = Walk(Controller([policy], config=config))
+    x = BANK + 1.5                                          # cells, true position
+    for _ in range(steps):
+        c = w.fix(x + rng.normal(0.0, 1.0))
+        vx = -0.5 + (c.thrust * np.sin(np.radians(c.heading_deg)) if c.thrust else 0.0)
+        x += vx * 2.0 / DX
+        if x < BANK:
+            return True
+    return False
+
+
+def test_a_fast_river_grounds_with_motors_off_on_land_and_not_with_leave_bank(bank_policy):
+    seeds = range(10)
+    new = [_fast_river(bank_policy, ControllerConfig(), s) for s in seeds]
+    old = [_fast_river(bank_policy, ControllerConfig(bank_cells=0), s) for s in seeds]
+    assert sum(new) == 0
+    assert sum(old) >= 5
