@@ -176,3 +176,18 @@ def test_a_larger_delta_never_shrinks_the_danger_region():
         prev = danger
     with pytest.raises(PolicyRefused):
         window_bounds(params, 0.5, 0.5)
+
+
+def test_forced_equal_windows_get_the_fixed_bounds_every_phase_alike_and_say_so():
+    from tasks.solve.checks import fixed_bounds_warnings
+    from tasks.solve.window import FORCED_RULE
+
+    p = PolicyParams(a_shore=0.1, a_center=0.6, b_center=0.1)
+    slow, fast = window_bounds(p, 0.2, 0.1, forced=True), window_bounds(p, 1.9, 1.2, forced=True)
+    assert slow[:2] == fast[:2] == (0.1, 0.1) and slow.bounds_rule == fast.bounds_rule == FORCED_RULE
+    pols = [xr.Dataset(attrs={"bounds_rule": b.bounds_rule, "delta_max_m_s": b.delta_max_m_s, "path_variant": "east",
+                              "tide_phase": ph}) for b, ph in ((slow, "p00"), (fast, "p01"))]
+    (line,) = fixed_bounds_warnings(pols + [xr.Dataset(attrs={"bounds_rule": "max", "delta_max_m_s": 0.3})])
+    assert line.startswith("2 of 3 policies use the paper's fixed bounds (--phases N forces equal clock windows): "
+                           "the flow changes by up to 1.90 m/s within their windows (policy east/p01)")
+    assert fixed_bounds_warnings([xr.Dataset(attrs={"bounds_rule": "off", "delta_max_m_s": 0.0})]) == []

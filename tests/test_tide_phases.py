@@ -214,8 +214,8 @@ def test_clock_rule_and_override_still_work(region):
     ps, _ = run(region)
     g, w, t, u, v = simulate(region, "2026-06-15")
     forced = forecast_phases(region, "2026-06-15", grid=g, water=w, times_s=t, u=u, v=v, n_phases=4)
-    assert forced.rule == "clock"
-    assert_pieces_of(forced, select_phases("2026-06-15", tz=TZ, count=4), ab, tp.min_headway_m_s, tp.max_splits)
+    assert forced.rule == "clock" and forced.phases == select_phases("2026-06-15", tz=TZ, count=4)
+    assert forced.forced and not forced.splits        # --phases N: as asked, solved with the fixed bounds
     times = replace(region, tide_phases=replace(region.tide_phases, count=None, times=("03:00", "15:00"), names=None))
     ps, _ = run(times)
     assert ps.rule == "times" and [p.time.hour for p in run(replace(times, policy=replace(

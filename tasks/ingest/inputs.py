@@ -109,7 +109,8 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
                                times_s=times.astype("datetime64[ns]").astype(np.int64) / 1e9, u=u_src, v=v_src)
     else:
         rule = "times" if n_phases is None and region.tide_phases.count is None else "clock"
-        pset = _partial_phase_set(covered, uncovered, times, u_src, v_src, water, rule)
+        pset = _partial_phase_set(covered, uncovered, times, u_src, v_src, water, rule,
+                                  forced=n_phases is not None)
     phases = pset.phases
     at = np.array([_utc64(p.time) for p in phases])
     u = interpolate_in_time(times, u_src, at)
@@ -162,7 +163,7 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str) -> PhaseSet:
+def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str, *, forced: bool = False) -> PhaseSet:
     """The covered clock (or explicit-time) phases of a partial forecast with their δ, and a
     note naming the rest."""
     from tasks.ingest.deviation import window_deviation
@@ -172,7 +173,7 @@ def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str) -> Pha
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in covered]
     note = (f"partial forecast: built the {rule} phases it covers; uncovered: "
             + ", ".join(x["phase"] for x in uncovered))
-    return PhaseSet(covered, devs, rule, note, None, {})
+    return PhaseSet(covered, devs, rule, note, None, {}, forced=forced)
 
 
 def phase_deviation_vars(pset) -> dict:
@@ -200,6 +201,8 @@ def phase_deviation_vars(pset) -> dict:
 def phase_rule_attrs(pset) -> dict:
     """Which rule made the phases, and the note the summary shows (fallback, subdivision)."""
     attrs = {"phase_rule": pset.rule, "phase_note": pset.note}
+    if getattr(pset, "forced", False):
+        attrs["phases_forced"] = 1       # --phases N: the solve uses the paper's fixed bounds
     if pset.signal is not None:
         sig = pset.signal
         attrs["tide_section"] = json.dumps({"name": sig.name, "at": list(sig.at), "cells": sig.cells,

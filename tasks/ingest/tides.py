@@ -151,7 +151,8 @@ class PhaseSet(NamedTuple):
     rule: str                   # "tide", "clock" or "times"
     note: str                   # "" or why the rule fell back / what was subdivided
     signal: object              # tidal_signal.SectionSignal (rule tide) or None
-    splits: dict                # {label: times halved} (rule tide)
+    splits: dict                # {label: times halved} (rule tide; config clock/times: pieces)
+    forced: bool = False        # n_phases forced equal clock windows: solved with the fixed bounds
 
 
 def resolve_section(region) -> tuple[str, object]:
@@ -276,8 +277,10 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     solve grid (time, iy, ix), m/s, east/north, y up; ``water``: bool ``[iy, ix]``. The rule is
     the config's ``tide_phases.rule`` (``tide``: stages of the along-channel signal, see
     ``tasks.ingest.tidal_signal``; ``clock``: ``count`` equal windows) or explicit ``times``;
-    ``n_phases`` forces that many equal clock windows (quick runs, the paper's behaviour). A
-    signal without tide falls back to equal windows with a note, not an error."""
+    ``n_phases`` forces that many equal clock windows (quick runs, the paper's behaviour: they
+    are solved with its fixed bounds, ``forced``). Configured clock or explicit-time windows
+    without headway are cut into pieces (:func:`_split_without_headway`). A signal without tide
+    falls back to equal windows with a note, not an error."""
     from tasks.ingest.deviation import window_deviation
 
     times_s = np.asarray(times_s, dtype=np.float64)
@@ -293,6 +296,8 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     phases = region_phases(region, date, n_phases)
     devs = [window_deviation(times_s, u, v, water, p.time.timestamp(),
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in phases]
+    if n_phases is not None:     # quick runs, the paper's behaviour: its fixed bounds (window.py)
+        return PhaseSet(phases, devs, rule, note, signal, splits, forced=True)
     phases, devs, splits = _split_without_headway(region, phases, devs, times_s, u, v, water)
     if splits:
         sub = ", ".join(f"{k} x{2 ** n}" for k, n in sorted(splits.items()))

@@ -146,6 +146,23 @@ def policy_warnings(ds, *, max_unreachable_share: float, max_danger_share: float
     return out
 
 
+def fixed_bounds_warnings(policies) -> list[str]:
+    """One line for the policies of a run solved with the paper's fixed bounds (window_bounds
+    off, or ``--phases N``) although the flow changes within their windows: that change is not
+    covered by V_shore and V_center (tasks/solve/window.py)."""
+    hit = [ds for ds in policies if str(ds.attrs.get("bounds_rule", "")).startswith("off")
+           and float(ds.attrs.get("delta_max_m_s", 0.0)) > 0.0]
+    if not hit:
+        return []
+    worst = max(hit, key=lambda ds: float(ds.attrs["delta_max_m_s"]))
+    a = worst.attrs
+    how = "--phases N forces equal clock windows" if "--phases" in str(a["bounds_rule"]) else "policy.window_bounds is off"
+    return [f"{len(hit)} of {len(policies)} policies use the paper's fixed bounds ({how}): the flow changes by up "
+            f"to {float(a['delta_max_m_s']):.2f} m/s within their windows (policy {a.get('path_variant')}/"
+            f"{a.get('tide_phase')}) and their danger regions do not cover it; drop --phases (or set "
+            f"policy.window_bounds: max) for policies that hold over their windows"]
+
+
 def beside_land_warnings(policies) -> list[str]:
     """One line per path variant whose target region L lies next to land in some of its
     policies (one line, not one per policy: it is a property of the lanes and the cells)."""
@@ -176,6 +193,7 @@ def run_warnings(masks, variants, policies, *, max_unreachable_share: float, max
         out += lane_warnings(*(np.asarray(masks[f"{k}_{v}"], dtype=bool) for k in ("t_shore", "t_center", "avoid")),
                              water, variant=v, x=x, y=y)
     out += beside_land_warnings(policies)
+    out += fixed_bounds_warnings(policies)
     for ds in policies:
         out += policy_warnings(ds, max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
     return out

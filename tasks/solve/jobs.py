@@ -43,7 +43,8 @@ def phase_bounds(inputs: xr.Dataset, phase: str, params: PolicyParams):
     dmax = float(sel["delta_max"].values) if "delta_max" in inputs else 0.0
     d95 = float(sel["delta_p95"].values) if "delta_p95" in inputs else 0.0
     return window_bounds(params, dmax, d95, phase_rule=str(inputs.attrs.get("phase_rule", "clock")),
-                         phase_note=str(inputs.attrs.get("phase_note", "")), phase=phase)
+                         phase_note=str(inputs.attrs.get("phase_note", "")), phase=phase,
+                         forced=bool(int(inputs.attrs.get("phases_forced", 0))))
 
 
 def _variant_masks(inputs: xr.Dataset, variant: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

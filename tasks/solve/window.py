@@ -16,10 +16,13 @@ and b̄.
 
 If b_center + δ̂ ≥ a_center the drifter cannot make headway (s = ā − b̄ − δ̂ ≤ 0) and V_center
 would be inf everywhere. The tide rule subdivides such phases at ingest; a window that still has
-no headway (the user fixed it: clock/times, or the splits ran out) is refused
+no headway (the splits ran out) is refused
 (:class:`tasks.solve.checks.PolicyRefused`, one line naming the phase and what to change). It
 is never solved with δ dropped: that made conservatism run backwards (a larger δ gave a
-*smaller* danger region), while with the bounds above D only grows with δ. Speeds m/s.
+*smaller* danger region), while with the bounds above D only grows with δ. Configured clock
+and explicit-time windows are cut into pieces like the tide rule's (tasks/ingest/tides.py);
+N equal windows forced for a quick run (``--phases N``) are the paper's behaviour and get its
+fixed bounds, every phase alike and said so. Speeds m/s.
 """
 
 from __future__ import annotations
@@ -30,6 +33,9 @@ from tasks.solve.checks import PolicyRefused
 from tasks.vocab import PolicyParams
 
 
+FORCED_RULE = "off: --phases N equal clock windows, the paper's fixed bounds"
+
+
 class WindowBounds(NamedTuple):
     """The bounds one policy is solved with, and the δ they come from (m/s)."""
 
@@ -38,7 +44,7 @@ class WindowBounds(NamedTuple):
     delta_max_m_s: float
     delta_p95_m_s: float
     s_worst_m_s: float            # a_center − b_center − delta_max: the headway at the worst cell
-    bounds_rule: str              # "max", "p95" or "off"
+    bounds_rule: str              # "max", "p95", "off" or FORCED_RULE
     phase_rule: str = "clock"
     phase_note: str = ""
 
@@ -47,17 +53,22 @@ class WindowBounds(NamedTuple):
 
 
 def window_bounds(params: PolicyParams, delta_max_m_s: float = 0.0, delta_p95_m_s: float = 0.0, *,
-                  phase_rule: str = "clock", phase_note: str = "", phase: str = "") -> WindowBounds:
+                  phase_rule: str = "clock", phase_note: str = "", phase: str = "",
+                  forced: bool = False) -> WindowBounds:
     """The V_shore push and V_center disturbance of a phase with window deviation δ (max, p95
     over water, m/s) under ``params.window_bounds``; :class:`PolicyRefused` when the window
-    leaves no headway (b_center + δ̂ ≥ a_center). ``phase``: its name, for that message."""
+    leaves no headway (b_center + δ̂ ≥ a_center). ``phase``: its name, for that message.
+    ``forced``: the windows are N equal clock windows forced for a quick run (``--phases N``):
+    every phase of the run gets the paper's fixed bounds, said in ``bounds_rule`` (and by a
+    ``warning:`` line, tasks/solve/checks.py), so D does not depend on δ at all within the run."""
     dmax, d95 = float(delta_max_m_s), float(delta_p95_m_s)
     if not (dmax >= 0 and d95 >= 0):
         raise ValueError(f"window deviation must be >= 0 m/s, got max {dmax!r}, p95 {d95!r}")
     s_worst = params.a_center - params.b_center - dmax
     mode = params.window_bounds
-    if mode == "off":
-        return WindowBounds(params.a_shore, params.b_center, dmax, d95, s_worst, "off", phase_rule, phase_note)
+    if mode == "off" or forced:
+        rule = "off" if mode == "off" else FORCED_RULE
+        return WindowBounds(params.a_shore, params.b_center, dmax, d95, s_worst, rule, phase_rule, phase_note)
     d = dmax if mode == "max" else d95
     if params.b_center + d >= params.a_center:
         name = f"tide phase {phase!r}" if phase else "a tide phase"
