@@ -163,6 +163,18 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
+def variant_masks_at(region, cell_m: float) -> dict[str, np.ndarray]:
+    """``water`` and every path variant's ``t_shore_<v>``, ``t_center_<v>``, ``avoid_<v>`` (bool
+    ``[iy, ix]``) of ``region`` rasterised at ``cell_m`` metres: what the path-width advice is
+    checked on (tasks/ingest/path_width.py) before it suggests that resolution."""
+    grid = region_grid(region, cell_m)
+    layers = rasterize_layers(region, grid)
+    out = {"water": layers[region.water_layer]}
+    for vname, variant in region.path_variants.items():
+        out[f"t_shore_{vname}"], out[f"t_center_{vname}"], out[f"avoid_{vname}"] = variant_masks(variant, layers)
+    return out
+
+
 def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str, *, forced: bool = False) -> PhaseSet:
     """The covered clock (or explicit-time) phases of a partial forecast with their δ, and a
     note naming the rest."""

@@ -19,14 +19,15 @@ metres).
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
+
+from hardware.regions import path_water
 
 MIN_CELLS = 3  # below this many cells across, the sweep's drifters grounded (module docstring)
 
 
 def _edge_ends(t_center: np.ndarray) -> list[np.ndarray]:
     """The pieces of T_center on the grid's edge (8-connected along the edge's cells)."""
-    from scipy import ndimage
-
     edge = np.zeros_like(t_center, dtype=bool)
     edge[0, :] = edge[-1, :] = edge[:, 0] = edge[:, -1] = True
     lab, n = ndimage.label(t_center & edge, structure=np.ones((3, 3)))
@@ -76,20 +77,61 @@ def narrowest_cells(path_water: np.ndarray, t_center: np.ndarray, *, enough: flo
     return float(levels[lo])
 
 
-def path_width_warnings(masks, variants, cell_m: float, *, min_cells: int = MIN_CELLS) -> list[str]:
+def variant_width(masks, v: str, *, min_cells: int = MIN_CELLS) -> float | None:
+    """:func:`narrowest_cells` of path variant ``v`` in ``masks`` (see :func:`path_width_warnings`)."""
+    water = np.asarray(masks["water"], dtype=bool)
+    c = path_water(np.asarray(masks[f"t_shore_{v}"]), np.asarray(masks[f"avoid_{v}"]), water)
+    return narrowest_cells(c, np.asarray(masks[f"t_center_{v}"], dtype=bool), enough=min_cells)
+
+
+def nice_below(x: float) -> float:
+    """The largest of 1, 2, 2.5, 5 x 10^k not above ``x`` (a resolution a user would type)."""
+    k = 10.0 ** np.floor(np.log10(x))
+    return float(max(m * k for m in (1.0, 2.0, 2.5, 5.0) if m * k <= x + 1e-9))
+
+
+def suggested_cells(n: float, cell_m: float, min_cells: int = MIN_CELLS) -> float:
+    """A first cell size (m) for water measured ``n`` cells across at ``cell_m``: its width is
+    at least about (n + 1) cells (a cell-centre raster loses up to one cell), wanted as
+    ``min_cells`` + 1 cells, at most half the current size."""
+    return nice_below(min(cell_m / 2.0, (n + 1.0) * cell_m / (min_cells + 1.0)))
+
+
+def path_width_warnings(masks, variants, cell_m: float, *, min_cells: int = MIN_CELLS,
+                        remask=None, finest_m: float | None = None) -> list[str]:
     """One line per path variant whose water narrows below ``min_cells`` solve cells of
     ``cell_m`` metres (``masks``: mapping or Dataset with ``water``, ``t_shore_<v>``,
-    ``t_center_<v>``, ``avoid_<v>`` as an inputs file has them), naming the fix."""
-    from hardware.regions import path_water
+    ``t_center_<v>``, ``avoid_<v>`` as an inputs file has them), naming the fix.
 
+    ``remask(cell_m) -> masks``: the same masks rasterised at another cell size; with it the
+    advice is checked before it is given: the suggested cell size is halved until the path is
+    wide enough there (down to ``finest_m``, default ``cell_m / 8``), and where no cell size
+    down to that helps, the line says the lanes close the path instead of naming a resolution
+    that would warn again. Without it the suggestion is :func:`suggested_cells`, unchecked."""
     out = []
-    water = np.asarray(masks["water"], dtype=bool)
+    finest = cell_m / 8.0 if finest_m is None else finest_m
     for v in variants:
-        c = path_water(np.asarray(masks[f"t_shore_{v}"]), np.asarray(masks[f"avoid_{v}"]), water)
-        n = narrowest_cells(c, np.asarray(masks[f"t_center_{v}"], dtype=bool), enough=min_cells)
-        if n is not None and n < min_cells:
-            out.append(f"path variant {v!r}: its water narrows to {n:.1f} cells ({n * cell_m:.0f} m) at "
-                       f"{cell_m:g} m cells; paths under {min_cells} cells wide ground drifters in simulation "
-                       f"(driftnav experiment sweep) — solve finer (--resolution / resolution_m, "
-                       f"e.g. {cell_m / 2:g})")
+        n = variant_width(masks, v, min_cells=min_cells)
+        if n is None or n >= min_cells:
+            continue
+        head = (f"path variant {v!r}: its water narrows to {n:.1f} cells ({n * cell_m:.0f} m) at "
+                f"{cell_m:g} m cells; paths under {min_cells} cells wide ground drifters in simulation "
+                f"(driftnav experiment sweep)")
+        fine = suggested_cells(n, cell_m, min_cells)
+        if remask is None:
+            out.append(f"{head} — solve finer (--resolution / resolution_m, e.g. {fine:g})")
+            continue
+        passes = False
+        while fine >= finest - 1e-9:
+            m = variant_width(remask(fine), v, min_cells=min_cells)
+            if m is not None and m >= min_cells:
+                passes = True
+                break
+            fine = nice_below(fine / 2.0)
+        if passes:
+            out.append(f"{head} — solve finer (--resolution / resolution_m {fine:g}: there it is at least "
+                       f"{min_cells} cells wide)")
+        else:
+            out.append(f"{head}, and still at {nice_below(finest):g} m cells: the lanes (T_shore, the avoid "
+                       f"set) close the path — widen path_variants.{v}'s water between its centre strips")
     return out
