@@ -164,13 +164,27 @@ def test_repair_drops_the_glitch_nodes_and_reinterpolates(hecras, mesh, tmp_path
     assert report["max_speed_m_s"] < 1.5
 
 
-def test_a_moderate_isolated_spike_is_caught_by_the_spike_test(mesh, tmp_path):
+def test_a_moderate_isolated_spike_is_suspect_warned_and_kept_or_refused_if_configured(mesh, tmp_path):
+    """QARTOD: a spike is *suspect*, not *fail* (a real 4.5 m/s at a wet/dry front looks like
+    one): the run goes on with the value kept and a warning line naming the count and the worst
+    place; ``refuse_spikes`` makes it a refusal, like a gross-range fail."""
     x, y, faces, u, v = mesh
     u = u.copy()
     n = int(np.argmin(np.hypot(x - (X0 + 200), y - (Y0 + 150))))
     u[2, n] = 4.2  # below the 5 m/s gross range, 3+ m/s above its neighbours
     path = ugrid_file(tmp_path / "spike.nc", x, y, faces, u, v)
     fc = open_forecast(path, grid=GRID, screen=qc.Screen())
+    kept, report = qc.validate_forecast(fc, water=WATER, times_needed=_needed(2))
+    imp = report["implausible"]
+    assert imp["suspect"] and (imp["gross_range_values"], imp["spike_values"]) == (0, 1)
+    np.testing.assert_array_equal(kept["u"].values, fc["u"].values)          # nothing dropped
+    (line,) = qc.report_warnings(report)
+    speed = float(np.hypot(u[2, n], v[2, n]))
+    assert line.startswith("forecast: 1 values on 1 nodes in 1 step(s) are spikes more than "
+                           "forecast.spike_m_s = 2.0 m/s above their neighbours (QARTOD suspect; "
+                           f"worst {round(speed, 3):g} m/s at x={x[n]:.1f} y={y[n]:.1f}); kept")
+    assert "forecast.refuse_spikes: true" in line
+    fc = open_forecast(path, grid=GRID, screen=qc.Screen(refuse_spikes=True))
     with pytest.raises(ForecastError, match=r"1 implausible velocity values on 1 nodes .* 0 above "
                                             r"forecast.max_speed_m_s = 5 m/s, 1 spikes more than "
                                             r"forecast.spike_m_s = 2.0 m/s"):
@@ -392,6 +406,26 @@ def test_partial_day_builds_the_covered_phases(embedded, tmp_path):
                          allow_partial=True)
     assert [p["name"] for p in out["phases"]] == ["p04", "p05"]
     assert len(out["forecast_report"]["uncovered"]) == 6
+    (line,) = [w for w in out["warnings"] if w.startswith("forecast covers part of the day")]
+    assert line.startswith("forecast covers part of the day: 6 tide phase(s) not built (UTC): "
+                           "p00 [06-15 07:00, 06-15 10:00), p01 [06-15 10:00, 06-15 13:00)")
+    assert line.endswith("p07 [06-16 04:00, 06-16 07:00) (forecast.allow_partial_day / --allow-partial)")
+
+
+def test_a_forecast_for_another_day_names_the_days_it_covers_and_date(embedded, tmp_path):
+    """A forecast of 2026-06-15 (local, PDT) run for 2026-06-20: the message says which whole
+    local days it covers and suggests --date, not shorter phases."""
+    from tasks.ingest.inputs import build_inputs
+    from tasks.ingest.synthetic import write_forecast
+
+    region, date, full, _ = embedded
+    long = write_forecast(region, date, tmp_path / "long.nc", resolution=20.0, hours=(-1, 49))
+    with pytest.raises(ForecastError, match=r"none of the 8 tide phases of the requested day lies inside it .*"
+                                            r"it covers the whole local day\(s\) 2026-06-15, 2026-06-16: "
+                                            r"run with --date 2026-06-15$"):
+        build_inputs(region, long, "2026-06-20", resolution=40.0, n_phases=8)
+    assert qc.covered_days(np.array(["2026-06-15T06:00", "2026-06-16T08:00"], dtype="datetime64[ns]"),
+                           "America/Los_Angeles") == ["2026-06-15"]           # 07:00Z .. 07:00Z
 
 
 # --- config ----------------------------------------------------------------------------

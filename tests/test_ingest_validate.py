@@ -158,7 +158,17 @@ def test_truncated_or_corrupt_netcdf_names_the_file(tmp_path, fmt):
         open_forecast(cut, grid=GRID)
     junk = tmp_path / "junk.nc"
     junk.write_bytes(b"<html>404 Not Found</html>" * 10)
-    with pytest.raises(ForecastError, match=rf"{junk} is corrupt or truncated: not a netCDF"):
+    with pytest.raises(ForecastError, match=rf"forecast {junk}: unsupported format \(not netCDF"):
         open_forecast(junk, grid=GRID)
+    # a Telemac Selafin file (Fortran records: a 4-byte length 80, then the title) fetched from a
+    # URL: "unsupported", the formats that are, and the URL — not "corrupt", not the cache path
+    slf = tmp_path / "cache" / "0a1b2c.bin"
+    slf.parent.mkdir()
+    slf.write_bytes(b"\x00\x00\x00\x50" + b"TELEMAC 2D RESULTS".ljust(80) + b"\x00\x00\x00\x50" + bytes(200))
+    with pytest.raises(ForecastError) as err:
+        open_forecast(slf, grid=GRID, source="https://models.example/telemac/r2d_flood.slf")
+    msg = str(err.value)
+    assert msg.startswith("forecast https://models.example/telemac/r2d_flood.slf: unsupported format (not netCDF")
+    assert "supported: netCDF" in msg and "ugrid" in msg and "cf_grid" in msg and str(slf) not in msg
     with pytest.raises(ForecastError, match="not found"):
         open_forecast(tmp_path / "nope.nc", grid=GRID)

@@ -89,7 +89,8 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     else:  # part of the day: the configured clock phases it covers (the tide rule needs the day)
         covered, uncovered = qc.covered_phases(region_phases(region, date, n_phases), ftimes,
                                                allow_partial=partial_ok,
-                                               source=f"forecast {forecast_source or forecast_path}")
+                                               source=f"forecast {forecast_source or forecast_path}",
+                                               tz=region.timezone)
         needed = qc.times_needed(covered, ftimes)
     fc, report = qc.validate_forecast(fc, water=water, times_needed=needed,
                                       **qc.validate_options(region.forecast))

@@ -33,7 +33,8 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
+from zoneinfo import ZoneInfo
 
 import numpy as np
 import scipy.sparse as sp
@@ -55,12 +56,15 @@ MAX_LISTED = 50  # flagged points listed by location in a report (the counts are
 @dataclass(frozen=True)
 class Screen:
     """Plausibility screening of the source values (see :func:`screen_source`): speeds above
-    ``max_speed_m_s`` and spikes more than ``spike_m_s`` above the neighbours' mean are flagged;
-    with ``repair`` they are set to NaN before regridding (re-interpolated from neighbours)."""
+    ``max_speed_m_s`` (QARTOD gross range: *fail*) and spikes more than ``spike_m_s`` above the
+    neighbours' mean (QARTOD: *suspect*) are flagged; with ``repair`` both are set to NaN before
+    regridding (re-interpolated from neighbours). Unrepaired, a fail refuses the forecast and a
+    suspect spike is kept and warned about, unless ``refuse_spikes``."""
 
     max_speed_m_s: float = DEFAULT_MAX_SPEED_M_S
     spike_m_s: float | None = DEFAULT_SPIKE_M_S
     repair: bool = False
+    refuse_spikes: bool = False
 
     def __post_init__(self) -> None:
         if not self.max_speed_m_s > 0:
@@ -75,7 +79,7 @@ def open_options(settings) -> dict:
     return {"format": settings.format, "assume_crs": settings.crs,
             "assume_units": settings.units, "variables": settings.variables,
             "screen": Screen(settings.max_speed_m_s, settings.spike_m_s,
-                             settings.allow_speed_repair)}
+                             settings.allow_speed_repair, settings.refuse_spikes)}
 
 
 def validate_options(settings) -> dict:
@@ -176,7 +180,7 @@ def screen_source(u: np.ndarray, v: np.ndarray, screen: Screen | None, *, units,
     t = np.asarray(times).astype("datetime64[ns]")
     findings = {"screened": True, "max_speed_m_s": screen.max_speed_m_s,
                 "spike_m_s": screen.spike_m_s, "location": what, "repaired": bool(screen.repair),
-                "steps": {}}
+                "refuse_spikes": bool(screen.refuse_spikes), "steps": {}}
     for k in np.nonzero(flagged.any(axis=1))[0]:
         idx = np.nonzero(flagged[k])[0]
         worst = idx[np.argsort(-speed[k, idx], kind="stable")][:MAX_LISTED]
@@ -257,14 +261,33 @@ def steps_needed(times, needed) -> np.ndarray:
     return np.unique(idx)
 
 
-def covered_phases(phases, times, *, allow_partial: bool, source: str = "forecast"):
+def covered_days(times, tz: str) -> list[str]:
+    """The local days (YYYY-MM-DD in time zone ``tz``) whose whole span [00:00, 24:00) lies
+    inside the forecast's time range."""
+    t = np.asarray(times).astype("datetime64[s]")
+    zone = ZoneInfo(tz)
+    first = datetime.fromtimestamp(int(t[0].astype(np.int64)), timezone.utc).astimezone(zone).date()
+    last = datetime.fromtimestamp(int(t[-1].astype(np.int64)), timezone.utc).astimezone(zone).date()
+    out = []
+    d = first
+    while d <= last:
+        a = datetime.combine(d, datetime.min.time(), zone)
+        b = datetime.combine(d + timedelta(days=1), datetime.min.time(), zone)
+        if _utc64(a, "day") >= t[0] and _utc64(b, "day") <= t[-1]:
+            out.append(d.isoformat())
+        d += timedelta(days=1)
+    return out
+
+
+def covered_phases(phases, times, *, allow_partial: bool, source: str = "forecast", tz: str | None = None):
     """Split ``phases`` into those the forecast covers (every window inside its time range, so
     the flow and the window's deviation are known) and the rest; return (covered, uncovered),
     ``uncovered`` a list of {"phase", "windows": [[from, to] ISO UTC]}.
 
     Strict (``allow_partial`` False): any uncovered phase is a ForecastError naming the forecast
     range, the uncovered windows and the flag/key that builds the covered part. With no phase
-    covered, an error in both modes."""
+    covered, an error in both modes naming the local days (time zone ``tz``) the forecast does
+    cover, and ``--date`` to build one of them."""
     t = np.asarray(times).astype("datetime64[ns]")
     if t.size == 0:
         raise ForecastError(f"{source} has no time steps")
@@ -284,9 +307,13 @@ def covered_phases(phases, times, *, allow_partial: bool, source: str = "forecas
                           for u in uncovered[:6])
         more = f"; and {len(uncovered) - 6} more" if len(uncovered) > 6 else ""
         if not covered:
+            days = covered_days(t, tz) if tz else []
+            hint = (f"it covers the whole local day(s) {', '.join(days)}: run with --date {days[0]}"
+                    if days else "it covers no whole local day: a longer forecast, or --allow-partial "
+                    "for the phases it does cover on the day it overlaps")
             raise ForecastError(f"{source} covers {span}: none of the {len(phases)} tide phases "
-                                f"lies inside it (uncovered UTC windows: {names}{more}); shorter "
-                                "phases (driftnav daily --phases N) or a longer forecast")
+                                f"of the requested day lies inside it (uncovered UTC windows: "
+                                f"{names}{more}); {hint}")
         raise ForecastError(
             f"{source} covers {span}, {len(uncovered)} of {len(phases)} tide phases lie outside "
             f"it (UTC windows: {names}{more}); pass --allow-partial to driftnav daily (or set "
@@ -467,6 +494,10 @@ def _implausible(ds: xr.Dataset, needed_times) -> dict | None:
                "spike_m_s": findings["spike_m_s"], "steps": len(steps),
                "gross_range_values": n_gross, "spike_values": n_spike,
                "points": worst[:MAX_LISTED], "repaired": bool(findings.get("repaired"))}
+    summary["suspect"] = False
+    if not findings.get("repaired") and n_gross == 0 and not findings.get("refuse_spikes", False):
+        summary["suspect"] = True           # QARTOD: a spike is suspect, not fail: kept, warned
+        return summary
     if not findings.get("repaired"):
         top = ", ".join(f"{p['speed_m_s']:g} m/s at x={p['x']:.1f} y={p['y']:.1f}"
                         for p in worst[:3])
@@ -479,3 +510,24 @@ def _implausible(ds: xr.Dataset, needed_times) -> dict | None:
             f"(worst: {top}); set forecast.allow_speed_repair: true to drop them (they are "
             "re-interpolated from the neighbouring points)")
     return summary
+
+
+def report_warnings(report: dict) -> list[str]:
+    """The ``warning:`` lines of an ingest report (:func:`validate_forecast` plus ``uncovered``):
+    suspect spikes kept (count, worst place), and the phases a part-day forecast dropped."""
+    out = []
+    imp = report.get("implausible") or {}
+    if imp.get("suspect"):
+        p = imp["points"][0]
+        out.append(f"forecast: {imp['spike_values']} values on {len(imp['points'])} {imp['location']}s in "
+                   f"{imp['steps']} step(s) are spikes more than forecast.spike_m_s = {imp['spike_m_s']} m/s "
+                   f"above their neighbours (QARTOD suspect; worst {p['speed_m_s']:g} m/s at x={p['x']:.1f} "
+                   f"y={p['y']:.1f}); kept — set forecast.refuse_spikes: true to refuse them or "
+                   f"forecast.allow_speed_repair: true to drop them")
+    dropped = report.get("uncovered") or []
+    if dropped:
+        names = ", ".join(f"{u['phase']} [{_short(u['windows'][0][0])}, {_short(u['windows'][0][1])})"
+                          for u in dropped)
+        out.append(f"forecast covers part of the day: {len(dropped)} tide phase(s) not built (UTC): {names} "
+                   f"(forecast.allow_partial_day / --allow-partial)")
+    return out

@@ -55,6 +55,7 @@ class ForecastSettings:
     max_speed_m_s: float = 5.0
     spike_m_s: float | None = 2.0
     allow_speed_repair: bool = False
+    refuse_spikes: bool = False   # QARTOD: a spatial spike is "suspect" (warned); true: refused like a gross-range fail
     allow_partial_day: bool = False
     max_repair_fraction: float = 0.01
     assimilate: bool = False  # correct the forecast with the latest analysis (tasks.assimilate.feedback)
@@ -410,7 +411,7 @@ def _forecast(d) -> ForecastSettings:
     if fmt not in ("auto", "cf_grid", "ugrid"):
         raise ValueError(f"{key('format')} must be auto, cf_grid or ugrid, got {fmt!r}")
     flags = {}
-    for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate"):
+    for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate", "refuse_spikes"):
         flags[name] = d.get(name, False)
         if not isinstance(flags[name], bool):
             raise ValueError(f"{key(name)} must be true/false, got {flags[name]!r}")

@@ -133,8 +133,11 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
     from tasks.ingest.inputs import variant_masks_at
     from tasks.ingest.path_width import path_width_warnings
 
-    warnings = path_width_warnings(ds, list(region.path_variants), float(grid.dx),
-                                   remask=lambda cell_m: variant_masks_at(region, cell_m))
+    from tasks.ingest.qc import report_warnings
+
+    warnings = report_warnings(json.loads(ds.attrs.get("forecast_repair", "{}")))
+    warnings += path_width_warnings(ds, list(region.path_variants), float(grid.dx),
+                                    remask=lambda cell_m: variant_masks_at(region, cell_m))
     iso = lambda v: str(v)[:19] + "+00:00"  # noqa: E731  (datetime64 -> ISO UTC)
     phases = [
         {"name": str(p), "time": iso(ds["phase_time"].values[i]),

@@ -81,7 +81,7 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         ds, where, digest = path, "<in-memory dataset>", sha256 or ""
     else:
         where = source or str(path)
-        ds = load_netcdf(path)
+        ds = load_netcdf(path, source=where)
         if sha256 is None:
             sha256 = sha256_file(path)
         digest = sha256
@@ -156,24 +156,42 @@ def pick_velocity(ds: xr.Dataset, variables, path: str):
     return tuple(variables)
 
 
-def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
-    """Open, fully load and close a netCDF file; ForecastError naming the file if it is
-    missing, corrupt or truncated (netCDF4/HDF5 raise OSError/RuntimeError for those; classic
-    files that are cut short read as zeros, so their header-implied size is checked too)."""
+NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
+
+
+def supported_formats() -> str:
+    """The formats :func:`open_forecast` reads, in words (for an "unsupported" message)."""
+    return ("netCDF (classic or netCDF-4) holding a CF raster (cf_grid) or a UGRID mesh (ugrid: "
+            "SCHISM out2d, HEC-RAS/Telemac exported to UGRID)")
+
+
+def load_netcdf(path: str | os.PathLike, *, source: str | None = None) -> xr.Dataset:
+    """Open, fully load and close a netCDF file; ForecastError naming the file (``source``,
+    e.g. its URL, else the path) if it is missing, not netCDF at all ("unsupported", with the
+    supported formats), corrupt or truncated (netCDF4/HDF5 raise OSError/RuntimeError for
+    those; classic files that are cut short read as zeros, so their header-implied size is
+    checked too)."""
     p = Path(path)
+    where = source or str(p)
     if not p.is_file():
-        raise ForecastError(f"forecast file not found: {p}")
+        raise ForecastError(f"forecast file not found: {where}")
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if len(head) >= 4 and not any(head.startswith(m) for m in NETCDF_MAGIC):
+        raise ForecastError(f"forecast {where}: unsupported format (not netCDF: it starts with bytes "
+                            f"{head!r}); supported: {supported_formats()}; convert it, or point "
+                            f"forecast.url at a netCDF export")
     try:
         problem = netcdf_problem(p)
     except OSError as exc:
         problem = str(exc)
     if problem is not None:
-        raise ForecastError(f"forecast file {p} is corrupt or truncated: {problem}")
+        raise ForecastError(f"forecast file {where} is corrupt or truncated: {problem}")
     try:
         with NETCDF_LOCK, xr.open_dataset(p, engine="netcdf4", decode_timedelta=False) as ds:
             return ds.load()
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
-        raise ForecastError(f"forecast file {p} could not be read: {exc}") from None
+        raise ForecastError(f"forecast file {where} could not be read: {exc}") from None
 
 
 # --- CRS -------------------------------------------------------------------------------
