@@ -160,15 +160,21 @@ def test_truncated_or_corrupt_netcdf_names_the_file(tmp_path, fmt):
     junk.write_bytes(b"<html>404 Not Found</html>" * 10)
     with pytest.raises(ForecastError, match=rf"forecast {junk}: unsupported format \(not netCDF"):
         open_forecast(junk, grid=GRID)
-    # a Telemac Selafin file (Fortran records: a 4-byte length 80, then the title) fetched from a
-    # URL: "unsupported", the formats that are, and the URL — not "corrupt", not the cache path
-    slf = tmp_path / "cache" / "0a1b2c.bin"
-    slf.parent.mkdir()
-    slf.write_bytes(b"\x00\x00\x00\x50" + b"TELEMAC 2D RESULTS".ljust(80) + b"\x00\x00\x00\x50" + bytes(200))
+    # a file of another model format fetched from a URL (a DFS0-like binary): "unsupported", the
+    # formats that are, and the URL — not "corrupt", not the cache path
+    other = tmp_path / "cache" / "0a1b2c.bin"
+    other.parent.mkdir()
+    other.write_bytes(b"DHI_DFS_ MIKE Zero" + bytes(300))
     with pytest.raises(ForecastError) as err:
-        open_forecast(slf, grid=GRID, source="https://models.example/telemac/r2d_flood.slf")
+        open_forecast(other, grid=GRID, source="https://models.example/mike/flood.dfs0")
     msg = str(err.value)
-    assert msg.startswith("forecast https://models.example/telemac/r2d_flood.slf: unsupported format (not netCDF")
-    assert "supported: netCDF" in msg and "ugrid" in msg and "cf_grid" in msg and str(slf) not in msg
+    assert msg.startswith("forecast https://models.example/mike/flood.dfs0: unsupported format (not netCDF")
+    assert "supported: netCDF" in msg and "ugrid" in msg and "Selafin" in msg and str(other) not in msg
+    # a Selafin title record followed by garbage: read as Selafin, and its failure names the URL
+    slf = tmp_path / "cache" / "3d4e5f.bin"
+    slf.write_bytes(b"\x00\x00\x00\x50" + b"TELEMAC 2D RESULTS".ljust(80) + b"\x00\x00\x00\x50" + bytes(40))
+    with pytest.raises(ForecastError, match=r"^forecast https://models.example/r2d.slf: a Selafin file that "
+                                            r"cannot be read"):
+        open_forecast(slf, grid=GRID, source="https://models.example/r2d.slf")
     with pytest.raises(ForecastError, match="not found"):
         open_forecast(tmp_path / "nope.nc", grid=GRID)

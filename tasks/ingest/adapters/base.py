@@ -29,6 +29,7 @@ from tasks.grid import Grid
 from tasks.hashing import sha256_file
 from tasks.ingest.errors import ForecastError
 from tasks.ingest.sources import netcdf_problem
+from tasks.ingest.adapters.selafin import is_selafin, selafin_as_ugrid
 from tasks.ingest.units import speed_unit_factor
 from tasks.ncio import NETCDF_LOCK
 
@@ -81,7 +82,7 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         ds, where, digest = path, "<in-memory dataset>", sha256 or ""
     else:
         where = source or str(path)
-        ds = load_netcdf(path, source=where)
+        ds = selafin_as_ugrid(path, source=where) if is_selafin(path) else load_netcdf(path, source=where)
         if sha256 is None:
             sha256 = sha256_file(path)
         digest = sha256
@@ -97,7 +98,8 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         variables = tuple(variables)
     out = READERS[fmt](ds, grid, path=where, assume_crs=assume_crs, assume_units=assume_units,
                        variables=variables, screen=screen)
-    out.attrs.update(source_format=fmt, source_sha256=digest, source_path=where)
+    label = "selafin" if ds.attrs.get("source_file_format") == "selafin" else fmt
+    out.attrs.update(source_format=label, source_sha256=digest, source_path=where)
     out.attrs.update(grid.to_attrs())
     out["crs"] = grid.crs_variable()
     for name in ("u", "v"):
@@ -162,7 +164,8 @@ NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 def supported_formats() -> str:
     """The formats :func:`open_forecast` reads, in words (for an "unsupported" message)."""
     return ("netCDF (classic or netCDF-4) holding a CF raster (cf_grid) or a UGRID mesh (ugrid: "
-            "SCHISM out2d, HEC-RAS/Telemac exported to UGRID)")
+            "SCHISM out2d, HEC-RAS exported to UGRID), and Telemac Selafin 2-D results (.slf, "
+            "read as ugrid; forecast.crs names their CRS)")
 
 
 def load_netcdf(path: str | os.PathLike, *, source: str | None = None) -> xr.Dataset:
