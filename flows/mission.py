@@ -13,7 +13,7 @@ from flows.daily import make_task_runner, thread_cluster_settings, today_in
 from flows.policies import build_policies
 from flows.workspace import Workspace
 from flows.zombies import guarded_run
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 from tasks.lineage import code_version, register_policies
 from tasks.mission import Mission, load_mission, parse_assignments
 from tasks.report import policy_rows, summary_markdown
@@ -69,7 +69,7 @@ def mission(
                                   time_end=phases[-1]["valid_to"], mission=m.name, flow_run_id=run_id,
                                   code_version=code_version(), properties={"counts": m.counts(), "date": day},
                                   derived_from=[p["policy"] for p in ids["policies"]])
-        from flows.deploy_steps import deploy_stage  # the fleet link (issue 15): skipped without a gateway
+        from flows.deploy_steps import deploy_stage  # the fleet link: skipped without a gateway
         built["deploy"] = deploy_stage(day, [p["path"] for p in built["policies"]], region_path, out, m.name, m.assignment)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start

@@ -34,8 +34,8 @@ import numpy as np
 import xarray as xr
 from scipy import ndimage
 
+from catalog.ncio import NETCDF_LOCK
 from hardware.regions import controller_masks, path_water
-from tasks.ncio import NETCDF_LOCK
 
 MIN_CUT_OFF_SHARE = 0.01  # cut-off pieces up to 1 % of the path's water are raster slivers (Walnut Grove: 0.6 %)
 

@@ -26,12 +26,12 @@ from pyproj import CRS, Transformer
 from pyproj.exceptions import CRSError
 
 from tasks.grid import Grid
-from tasks.hashing import sha256_file
+from catalog.hashing import sha256_file
+from catalog.ncio import NETCDF_LOCK
+from tasks.ingest.adapters.selafin import is_selafin, selafin_as_ugrid
 from tasks.ingest.errors import ForecastError
 from tasks.ingest.sources import netcdf_problem
-from tasks.ingest.adapters.selafin import is_selafin, selafin_as_ugrid
 from tasks.ingest.units import speed_unit_factor
-from tasks.ncio import NETCDF_LOCK
 
 
 READERS: dict[str, Callable[..., xr.Dataset]] = {}
