@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.geodesy import utm_zone
 from hardware.policy_attrs import GridSpec, read_attrs, utc as _utc
 
 MAGIC = b"DNPOLICY"
@@ -505,6 +506,10 @@ def decode(data: bytes, *, trusted_keys, region_id: str | None = None, crs: str 
         want = int(str(crs).upper().replace("EPSG:", ""))
         if fields["epsg"] != want:
             raise PolicyRejected("wrong_crs", f"policy in EPSG:{fields['epsg']}, expected EPSG:{want}")
+    try:
+        utm_zone(fields["epsg"])            # the drifter projects its fixes with UTM only
+    except ValueError as exc:
+        raise PolicyRejected("wrong_crs", str(exc)) from None
     if fields["policy_version"] < int(min_version):
         raise PolicyRejected("rollback", f"version {fields['policy_version']} is older than {min_version} already seen")
     now = _utc(now) if now is not None else datetime.now(timezone.utc)

@@ -16,6 +16,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 import yaml
 from pyproj import CRS
 
+from hardware.geodesy import utm_zone
 from tasks.grid import Grid
 from tasks.ingest import expressions
 from tasks.ingest.units import speed_unit_factor
@@ -311,7 +312,24 @@ def _crs(v) -> str:
         raise ValueError(f"region config key 'crs': {v!r} has no EPSG code")
     if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
         raise ValueError(f"region config key 'crs': {v!r} must be a projected CRS in metres")
+    try:
+        utm_zone(epsg)                      # the drifter's rule (hardware/geodesy.py), as policy verify applies it
+    except ValueError:
+        raise ValueError(f"region config key 'crs': EPSG:{epsg} is not a WGS84 UTM zone, and the drifter "
+                         f"projects its GPS fixes on board with UTM only; use a UTM zone (e.g. crs: {_utm_for(crs)}, "
+                         f"the zone at the centre of EPSG:{epsg}'s area) — layers and forecast are reprojected "
+                         f"from their own CRS") from None
     return f"EPSG:{epsg}"
+
+
+def _utm_for(crs) -> str:
+    """The WGS84 UTM zone (EPSG code) at the centre of ``crs``'s area of use."""
+    a = crs.area_of_use
+    if a is None:
+        return "EPSG:326NN"
+    lon, lat = 0.5 * (a.west + a.east), 0.5 * (a.south + a.north)
+    zone = min(60, max(1, int((lon + 180.0) // 6) + 1))
+    return f"EPSG:{(32600 if lat >= 0 else 32700) + zone}"
 
 
 def _variants(d, layers: tuple[str, ...], obstacles: tuple[str, ...]) -> dict[str, PathVariant]:
