@@ -16,6 +16,7 @@ from rasterio import features
 
 from catalog.atomic import atomic_output
 from tasks.grid import Grid
+from tasks.ingest.lanes import derive_lanes
 from tasks.ingest.layers import read_layer
 
 
@@ -35,11 +36,15 @@ def rasterize_gdf(gdf, grid: Grid, *, all_touched: bool) -> np.ndarray:
 
 def rasterize_layers(region, grid: Grid) -> dict[str, np.ndarray]:
     """All of ``region``'s layers on ``grid``: name -> bool ``[iy, ix]`` (obstacles all-touched,
-    water and lanes by cell centre)."""
+    water and lanes by cell centre), plus the derived lanes of a region with ``lanes``."""
     out = {}
     for name in region.layer_names:
         gdf = read_layer(region.layers_path, name, grid.crs)
         out[name] = rasterize_gdf(gdf, grid, all_touched=name in region.obstacle_layers)
+    lanes = getattr(region, "lanes", None)
+    if lanes is not None:              # centre strips and bank bands from the water (tasks/ingest/lanes.py)
+        out.update(derive_lanes(out[region.water_layer], grid, lanes.sections, lanes.branches,
+                                centre_width_m=lanes.centre_width_m, bank_width_m=lanes.bank_width_m))
     return out
 
 

@@ -19,6 +19,7 @@ from pyproj import CRS
 from hardware.geodesy import utm_zone
 from tasks.grid import Grid
 from tasks.ingest import expressions
+from tasks.ingest.lanes import derived_layer_names, derived_variant_expressions
 from tasks.ingest.units import speed_unit_factor
 from tasks.vocab import PathVariant, PolicyParams
 
@@ -114,6 +115,18 @@ class SyntheticSettings:
 
 
 @dataclass(frozen=True)
+class LaneSettings:
+    """Lanes derived from the water (``lanes`` in the region config; tasks/ingest/lanes.py):
+    ``branches`` variant -> the open sections it travels between, ``sections`` name -> (x, y)
+    m (default: ``synthetic.sections``' points), centre strip and bank band widths (m)."""
+
+    branches: dict
+    sections: dict
+    centre_width_m: float = 20.0
+    bank_width_m: float = 15.0
+
+
+@dataclass(frozen=True)
 class CheckSettings:
     """Shares (0..1) of a path's water above which a policy is warned about before it ships
     (``checks`` in the region config; tasks/solve/checks.py): ``max_unreachable_share`` of the
@@ -146,6 +159,7 @@ class RegionConfig:
     policy: PolicyParams
     synthetic: SyntheticSettings | None
     checks: CheckSettings = field(default_factory=CheckSettings)
+    lanes: LaneSettings | None = None
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -202,6 +216,14 @@ class RegionConfig:
         all_layers = (water, *obstacles, *lanes)
         if len(set(all_layers)) != len(all_layers):
             raise ValueError(f"region config: a layer is listed twice among water/obstacle/lane layers: {all_layers}")
+        synthetic = _synthetic(data["synthetic"]) if data.get("synthetic") is not None else None
+        derived = _lanes(data["lanes"], synthetic) if data.get("lanes") is not None else None
+        if derived is not None:
+            if data.get("path_variants"):
+                raise ValueError("region config: give either 'lanes' (derived from the water) or "
+                                 "'path_variants' (drawn lanes), not both")
+            data = {**data, "path_variants": derived_variant_expressions(derived.branches)}
+            all_layers = (*all_layers, *derived_layer_names(derived.branches))
         resolution = _pos(data.get("resolution_m", 10.0), "resolution_m")
         bounds = None
         if data.get("bounds") is not None:
@@ -235,8 +257,9 @@ class RegionConfig:
             timezone=str(tz),
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
-            synthetic=_synthetic(data["synthetic"]) if data.get("synthetic") is not None else None,
+            synthetic=synthetic,
             checks=_checks(data.get("checks") or {}),
+            lanes=derived,
             source_path=source_path,
         )
 
@@ -470,6 +493,37 @@ def _forecast(d) -> ForecastSettings:
                             max_repair_fraction=float(frac),
                             variables=variables, max_speed_m_s=float(max_speed),
                             spike_m_s=None if spike is None else float(spike), **flags)
+
+
+def _lanes(d, synthetic) -> LaneSettings:
+    where = "region config key 'lanes'"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a mapping (branches, sections, centre_width_m, bank_width_m)")
+    _no_unknown(d, {f.name for f in fields(LaneSettings)}, where)
+    secs = d.get("sections")
+    if secs is None:
+        if synthetic is None:
+            raise ValueError(f"{where}: no 'sections' and no synthetic.sections to take them from "
+                             "(lanes.sections: {name: [x, y]})")
+        secs = {s.name: list(s.at) for s in synthetic.sections}
+    if not (isinstance(secs, dict) and all(isinstance(p, (list, tuple)) and len(p) == 2 and all(map(_is_num, p))
+                                           for p in secs.values())):
+        raise ValueError(f"{where}.sections must map section names to [x, y] (metres), got {secs!r}")
+    br = d.get("branches")
+    if not (isinstance(br, dict) and br and all(isinstance(v, list) and len(v) >= 2 for v in br.values())):
+        raise ValueError(f"{where}.branches must map variant names to the >= 2 sections they join, got {br!r}")
+    for v, names in br.items():
+        unknown = [n for n in names if n not in secs]
+        if unknown:
+            raise ValueError(f"{where}.branches.{v}: unknown section(s) {unknown} (have {sorted(secs)})")
+    widths = {}
+    for k in ("centre_width_m", "bank_width_m"):
+        if k in d:
+            if not (_is_num(d[k]) and d[k] > 0):
+                raise ValueError(f"{where}.{k} must be a positive number of metres, got {d[k]!r}")
+            widths[k] = float(d[k])
+    return LaneSettings({str(k): [str(n) for n in v] for k, v in br.items()},
+                        {str(k): (float(p[0]), float(p[1])) for k, p in secs.items()}, **widths)
 
 
 def _checks(d) -> CheckSettings:

@@ -130,6 +130,12 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
             masks["crs"] = ds["crs"]
         write_inputs(masks, masks_path)
     grid = Grid.from_attrs(ds.attrs)
+    lanes_png = out / f"lanes_{key[:16]}.png"
+    if region.lanes is not None and not lanes_png.exists():   # derived lanes: drawn for a human to check
+        from tasks.ingest.lane_plot import plot_lanes
+
+        plot_lanes(ds, list(region.path_variants), grid.x, grid.y, lanes_png,
+                   title=f"{region.region_id}: derived lanes at {grid.dx:g} m")
     from tasks.ingest.inputs import variant_masks_at
     from tasks.ingest.path_width import path_width_warnings
 
@@ -156,5 +162,6 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
         "layers_path": str(region.layers_path),
         "layers_sha256": layers_sha256(region.layers_path),
         "forecast_report": json.loads(ds.attrs.get("forecast_repair", "{}")),
+        "lanes_figure": str(lanes_png) if region.lanes is not None else None,
         "warnings": warnings,   # one line each (tasks.ingest.path_width): e.g. a path too narrow for its cells
     }

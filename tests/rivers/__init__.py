@@ -9,8 +9,9 @@ the whole pipeline (synthetic forecast, rasterising, phases, solve) runs in seco
   the island left out of T_shore.
 - :func:`fork`: a trunk from the south that splits into a north-west and a north-east branch
   (not Walnut Grove: a symmetric Y), with a path variant per branch.
-- :func:`fast_river`: the straight reach with a discharge whose current exceeds the drifter's
-  thrust over its middle.
+- :func:`fast_river`: a straight reach whose current exceeds the drifter's thrust.
+- :func:`derived`: the fork or the meander given as water and open sections only, their lanes
+  derived from the medial axis.
 
 Layers: ``water``; ``R1`` land (the bounds minus the water, obstacle layer); ``bank`` the water
 within ``bank_m`` of land; ``centre`` the centre strip; the fork adds ``west_arm``/``east_arm``
@@ -42,6 +43,8 @@ def _write(folder: Path, name: str, layers: dict, config: dict) -> Path:
         gpd.GeoDataFrame({"name": [lname]}, geometry=[geom], crs=CRS).to_file(gpkg, layer=lname, driver="GPKG")
     config = {"region_id": name, "crs": CRS, "layers_path": gpkg.name, "water_layer": "water",
               "obstacle_layers": ["R1"], "timezone": "UTC", **config}
+    if "lanes" in config:
+        config.pop("obstacle_layers")
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(config, sort_keys=False))
     return path
@@ -125,6 +128,26 @@ def meander_with_island(folder: Path, *, lane: str = "through") -> Path:
         "policy": {"accuracy": "low", "horizon_center_s": 600.0, "horizon_shore_s": 600.0},
         "synthetic": _synthetic(40.0, 0.0, {"upstream": {"at": [X0, Y0 + 110.0], "outflow_share": -1.0},
                                             "downstream": {"at": [X0 + 600.0, Y0 + 110.0], "outflow_share": 1.0}})})
+
+
+def derived(folder: Path, kind: str) -> Path:
+    """A region that gives only its water polygon and open sections: the lanes are derived
+    (tasks/ingest/lanes.py). ``kind``: "fork" (branches west/east from the trunk) or "meander"
+    (the island's channel, one variant from upstream to downstream)."""
+    if kind == "fork":
+        src = yaml.safe_load(fork(folder / "src").read_text())
+        branches = {"west": ["trunk", "northwest"], "east": ["trunk", "northeast"]}
+        water = gpd.read_file(folder / "src" / "fork.gpkg", layer="water").geometry.iloc[0]
+    elif kind == "meander":
+        src = yaml.safe_load(meander_with_island(folder / "src", lane="through").read_text())
+        branches = {"main": ["upstream", "downstream"]}
+        water = gpd.read_file(folder / "src" / "meander_through.gpkg", layer="water").geometry.iloc[0]
+    else:
+        raise ValueError(kind)
+    config = {k: src[k] for k in ("resolution_m", "bounds", "tide_phases", "policy", "synthetic")}
+    config.update(obstacle_layers=[], lane_layers=[],
+                  lanes={"branches": branches, "centre_width_m": CENTRE_M, "bank_width_m": BANK_M})
+    return _write(folder, f"derived_{kind}", {"water": water}, config)
 
 
 def fork(folder: Path) -> Path:
