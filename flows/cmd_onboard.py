@@ -141,7 +141,8 @@ def simulate_cmd(
     start: Optional[str] = typer.Option(None, "--start", help="Start, ISO 8601 UTC or HH:MM (UTC on --date); default the day's first policy window."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Policy grid (m) to use or build (default: the region's)."),
     phases: Optional[int] = typer.Option(None, "--phases", help="Tide phases when the policies must be built (default: the region's)."),
-    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file (default: the day's forecast)."),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file, read with the region's forecast keys (default: the forecast the policies were built from, from their lineage)."),
+    thrust: Optional[float] = typer.Option(None, "--thrust", help="The drifters' real propulsion, m/s (default: the policies' a_center)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace with the day's policies (default $DRIFTNAV_HOME or ./driftnav-data)."),
 ):
     """Simulate drifters running the real controller on the day's signed policies; print
@@ -199,11 +200,19 @@ def simulate_cmd(
         rx, ry, radius = _parse_release(release)
         point = (rx, ry)
     ws_speed, w_from = _parse_wind(wind) if wind else (0.0, 0.0)
+    if thrust is not None and not thrust > 0:
+        _fail(f"--thrust must be a positive speed in m/s, got {thrust:g}")
     if truth is None:
-        truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
+        from tasks.simulate.scenario import lineage_truth
+
+        truth = lineage_truth([p for fs in found.values() for p in fs], ws.cache_dir)
+        if truth is None:
+            typer.echo("the policies' forecast is not in the cache: the day's forecast is the truth", err=True)
+            truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:
         summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
-                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed)
+                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed,
+                          thrust_m_s=thrust)
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(summary_line(summary))

@@ -80,3 +80,23 @@ def test_the_lanes_plot_draws_each_variant(fork, tmp_path):
     img = imread(png)
     green = (np.abs(img[..., 0] - 0.20) < 0.02) & (np.abs(img[..., 1] - 0.60) < 0.02)
     assert img.shape[1] > img.shape[0] and green.sum() > 100       # two panels, centre strips drawn
+
+
+def test_branch_sections_come_from_the_config_or_the_derived_branches(fork, tmp_path):
+    import yaml
+
+    from tasks.simulate.experiments import region_branch_sections
+
+    path, region, grid, layers = fork
+    assert region_branch_sections(region) == {"west": "northwest", "east": "northeast"}
+    drawn = RegionConfig.load(rivers.fork(tmp_path / "drawn"))
+    with pytest.raises(ValueError, match=r"region 'fork'.*set branch_sections: \{VARIANT: SECTION\}"):
+        region_branch_sections(drawn)
+    data = yaml.safe_load(drawn.source_path.read_text())
+    data["branch_sections"] = {"west": "northwest", "east": "northeast"}
+    drawn.source_path.write_text(yaml.safe_dump(data))
+    assert region_branch_sections(RegionConfig.load(drawn.source_path)) == {"west": "northwest", "east": "northeast"}
+    data["branch_sections"] = {"west": "nowhere"}
+    drawn.source_path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match="branch_sections': unknown section"):
+        RegionConfig.load(drawn.source_path)

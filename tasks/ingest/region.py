@@ -160,6 +160,7 @@ class RegionConfig:
     synthetic: SyntheticSettings | None
     checks: CheckSettings = field(default_factory=CheckSettings)
     lanes: LaneSettings | None = None
+    branch_sections: dict | None = None   # variant -> the open section its branch leaves by
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -260,6 +261,7 @@ class RegionConfig:
             synthetic=synthetic,
             checks=_checks(data.get("checks") or {}),
             lanes=derived,
+            branch_sections=_branch_sections(data.get("branch_sections"), derived, synthetic),
             source_path=source_path,
         )
 
@@ -493,6 +495,22 @@ def _forecast(d) -> ForecastSettings:
                             max_repair_fraction=float(frac),
                             variables=variables, max_speed_m_s=float(max_speed),
                             spike_m_s=None if spike is None else float(spike), **flags)
+
+
+def _branch_sections(d, lanes, synthetic) -> dict | None:
+    """``branch_sections`` (variant -> section name where its branch leaves the region), else
+    the last section of each derived branch (``lanes.branches``), else None."""
+    if d is None:
+        return {v: names[-1] for v, names in lanes.branches.items()} if lanes is not None else None
+    known = {s.name for s in synthetic.sections} if synthetic is not None else set()
+    if lanes is not None:
+        known |= set(lanes.sections)
+    if not (isinstance(d, dict) and d and all(isinstance(s, str) for s in d.values())):
+        raise ValueError(f"region config key 'branch_sections' must map path variants to section names, got {d!r}")
+    unknown = sorted(set(d.values()) - known)
+    if unknown:
+        raise ValueError(f"region config key 'branch_sections': unknown section(s) {unknown} (have {sorted(known)})")
+    return {str(k): str(v) for k, v in d.items()}
 
 
 def _lanes(d, synthetic) -> LaneSettings:

@@ -168,10 +168,25 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
     return datetime.fromtimestamp(best[1], timezone.utc)
 
 
+def region_branch_sections(region) -> dict[str, str]:
+    """variant -> the open section its branch leaves by: the region config's ``branch_sections``
+    (or its derived lanes' last sections), else Walnut Grove's; ValueError naming the key when
+    the region has neither."""
+    if getattr(region, "branch_sections", None):
+        return dict(region.branch_sections)
+    have = {s.name for s in region.synthetic.sections} if region.synthetic is not None else set()
+    if set(BRANCH_SECTIONS.values()) <= have and set(BRANCH_SECTIONS) <= set(region.path_variants):
+        return dict(BRANCH_SECTIONS)
+    raise ValueError(f"region {region.region_id!r}: which section does each path variant's branch leave by? "
+                     f"set branch_sections: {{VARIANT: SECTION}} in the region config (sections: {sorted(have)})")
+
+
 def branch_outcome(region, tracks, branch_sections=None, radius_m: float = BRANCH_RADIUS_M) -> dict:
     """drifter -> the path variant whose branch it took (see the module docstring), or None."""
     secs = {s.name: s.at for s in region.synthetic.sections}
-    bs = branch_sections or BRANCH_SECTIONS
+    if getattr(region, "lanes", None) is not None:
+        secs.update(region.lanes.sections)
+    bs = branch_sections or region_branch_sections(region)
     last = tracks.groupby("drifter").last()
     out = {}
     for d, row in last.iterrows():

@@ -21,6 +21,7 @@ from typing import Mapping, Sequence
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from catalog.atomic import atomic_output
+from catalog.hashing import sha256_file
 from hardware.policy_file import encode
 from tasks.grid import Grid
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
@@ -113,13 +114,39 @@ def day_policy_files(policy_dir, region_id: str, variant: str, resolution: float
     return [best[k] for k in sorted(best)]
 
 
+def lineage_truth(policy_paths: Sequence[Path], cache_dir) -> Path | None:
+    """The forecast file the policies were built from: the file under ``cache_dir`` whose
+    SHA-256 is the policies' ``provenance.forecast_sha256`` (forecast cache index first, then
+    the synthetic and assimilated files), or None when it is not there any more."""
+    shas = {json.loads(read_policy(p).attrs.get("provenance", "{}")).get("forecast_sha256") for p in policy_paths}
+    shas.discard(None)
+    shas.discard("")
+    if len(shas) != 1:
+        return None
+    (want,) = shas
+    cache = Path(cache_dir)
+    index = cache / "forecasts" / "index.json"
+    if index.is_file():
+        for entry in json.loads(index.read_text()).values():
+            p = Path(entry.get("path", ""))
+            p = p if p.is_absolute() else cache / "forecasts" / p
+            if entry.get("sha256") == want and p.is_file():
+                return p
+    for p in sorted(cache.rglob("*.nc")):
+        if sha256_file(p) == want:
+            return p
+    return None
+
+
 def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapping[str, str], truth_path, out, *,
             hours: float, start: datetime | None = None, point=None, radius_m: float | None = None,
-            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0) -> dict:
+            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0,
+            thrust_m_s: float | None = None) -> dict:
     """``driftnav simulate``'s run: sign the day's policies (variant -> netCDF paths), read the
     truth, release the fleet (default: mid-channel upstream of the lanes) at ``start`` (default:
     the first policy window), fly it for ``hours``, and write ``out/tracks.parquet``,
-    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. Returns the summary dict."""
+    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. ``thrust_m_s``: the motors' real
+    speed (m/s; None: what the policies command). Returns the summary dict."""
     datasets = {v: [read_policy(p) for p in fs] for v, fs in policy_paths.items()}
     every = [policy_attrs(ds) for dss in datasets.values() for ds in dss]
     t0 = start or min(w[0] for a in every for w in a.windows)
@@ -128,7 +155,8 @@ def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapp
     signed = sign(datasets, created=created, expires=expires)
     flow = truth(truth_path, region)
     conf = SimConfig(start=t0, hours=hours, drifters=len(assignment), release=(rx, ry), release_radius_m=rr,
-                     wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed)
+                     wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed,
+                     thrust_m_s=thrust_m_s)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
@@ -136,7 +164,7 @@ def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapp
         result.tracks.to_parquet(tmp, index=False)
     variants = sorted(set(assignment.values()))
     s = {**result.summary, "start": t0.isoformat(), "release": [rx, ry], "wind": [wind_m_s, wind_from_deg],
-         "passive": passive, "seed": seed,
+         "passive": passive, "seed": seed, "thrust_m_s": thrust_m_s,
          "variants": {v: sum(1 for a in assignment.values() if a == v) for v in variants},
          "policies": {v: [str(p) for p in fs] for v, fs in policy_paths.items()}, "truth": str(truth_path)}
     with atomic_output(out / "summary.json") as tmp:

@@ -44,7 +44,7 @@ from hardware.gps import GpsFix
 from hardware.interfaces import ManualClock, RecordingMotors
 from hardware.onboard import FixLogWriter, OnboardUnit
 from hardware.policy_file import decode
-from tasks.ingest import adapters
+from tasks.ingest import adapters, qc
 from tasks.ingest.expressions import evaluate
 from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
@@ -103,11 +103,12 @@ class Flow:
 def load_flow(path, *, region, resolution: float | None = None) -> Flow:
     """Read a forecast/truth file (any format ``tasks.ingest.adapters.open_forecast`` reads) onto
     the region grid at ``resolution`` metres (default: the synthetic model's resolution, else the
-    region's). Water = the region's water layer on that grid (cell centres) where the flow is
-    finite at every time. Runs on shore (xarray)."""
+    region's), with the region's forecast keys (``forecast.crs``, ``units``, ``variables``,
+    ``format``, screening) as ingest reads it, in m/s. Water = the region's water layer on that
+    grid (cell centres) where the flow is finite at every time. Runs on shore (xarray)."""
     res = resolution or (region.synthetic.model_resolution_m if region.synthetic else region.resolution_m)
     grid = region_grid(region, res)
-    ds = adapters.open_forecast(path, grid=grid, format=region.forecast.format)
+    ds = qc.standardize(adapters.open_forecast(path, grid=grid, **qc.open_options(region.forecast)))
     u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)
     v = np.asarray(ds["v"].transpose("time", "y", "x").values, dtype=np.float64)
     times = ds["time"].values.astype("datetime64[ns]").astype(np.int64) / 1e9
