@@ -17,6 +17,8 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 
+from tasks.ingest import tidal_signal as ts
+from tasks.ingest.deviation import window_deviation
 from tasks.vocab import TidePhase
 
 _HHMM = re.compile(r"^(\d{1,2}):(\d{2})(?::(\d{2}))?$")
@@ -196,9 +198,6 @@ def _phases_from_bins(bins, start_s: float, end_s: float):
 def _tide_rule(region, count, times_s, u, v, water, grid, start, end):
     """((phases, deviations, splits) or None when the signal has no tide, signal, note): the
     tide rule of :func:`forecast_phases`, halving phases without headway (``min_headway_m_s``)."""
-    from tasks.ingest import tidal_signal as ts
-    from tasks.ingest.deviation import window_deviation
-
     tp = region.tide_phases
     name, at = resolve_section(region)
     s0, s1 = start.timestamp(), end.timestamp()
@@ -281,8 +280,6 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     are solved with its fixed bounds, ``forced``). Configured clock or explicit-time windows
     without headway are cut into pieces (:func:`_split_without_headway`). A signal without tide
     falls back to equal windows with a note, not an error."""
-    from tasks.ingest.deviation import window_deviation
-
     times_s = np.asarray(times_s, dtype=np.float64)
     tp = region.tide_phases
     start, end = day_window(date, region.timezone)
@@ -314,8 +311,6 @@ def _split_without_headway(region, phases, devs, times_s, u, v, water):
     piece's flow is taken at its centre. δ shrinks with the window, so this is the same remedy
     as the tide rule's halving; a piece that still has no headway is refused at the solve
     (tasks/solve/window.py), never solved with δ dropped. Returns (phases, devs, splits)."""
-    from tasks.ingest.deviation import window_deviation
-
     p, tp = region.policy, region.tide_phases
     if p.window_bounds == "off":
         return phases, devs, {}
