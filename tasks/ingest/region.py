@@ -19,6 +19,7 @@ from pyproj import CRS
 from hardware.geodesy import utm_zone
 from tasks.grid import Grid
 from tasks.ingest import expressions
+from tasks.ingest.hydro.settings import HydroSettings, parse_hydro
 from tasks.ingest.lanes import derived_layer_names, derived_variant_expressions
 from tasks.ingest.units import speed_unit_factor
 from tasks.vocab import PathVariant, PolicyParams
@@ -161,6 +162,7 @@ class RegionConfig:
     checks: CheckSettings = field(default_factory=CheckSettings)
     lanes: LaneSettings | None = None
     branch_sections: dict | None = None   # variant -> the open section its branch leaves by
+    hydro: HydroSettings | None = None  # the ANUGA truth model's assumptions (tasks/ingest/hydro)
     source_path: Path | None = field(default=None, compare=False)
 
     @property
@@ -262,6 +264,7 @@ class RegionConfig:
             checks=_checks(data.get("checks") or {}),
             lanes=derived,
             branch_sections=_branch_sections(data.get("branch_sections"), derived, synthetic),
+            hydro=parse_hydro(data.get("hydro")),
             source_path=source_path,
         )
 
@@ -451,8 +454,8 @@ def _forecast(d) -> ForecastSettings:
     if url is not None and (not isinstance(url, str) or not url):
         raise ValueError(f"{key('url')} must be a URL string or null, got {url!r}")
     fmt = d.get("format", "auto")
-    if fmt not in ("auto", "cf_grid", "ugrid"):
-        raise ValueError(f"{key('format')} must be auto, cf_grid or ugrid, got {fmt!r}")
+    if fmt not in ("auto", "cf_grid", "ugrid", "anuga"):
+        raise ValueError(f"{key('format')} must be auto, cf_grid, ugrid or anuga, got {fmt!r}")
     flags = {}
     for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate", "refuse_spikes"):
         flags[name] = d.get(name, False)
