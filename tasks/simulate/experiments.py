@@ -145,19 +145,22 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
     world = world or scenario.World()
     flow = load_flow(fc, region=region)
-    truth, truth_name = truth_of(world, region, flow)
+    truth, truth_name = truth_of(world, region, date, work)
     return Setup(region, region_path, date, float(resolution), work, fc, paths, flow, inp, world=world, truth=truth,
                  truth_name=truth_name, forecast_name=Path(region.forecast.url).name if region.forecast.url else "synthetic")
 
 
-def truth_of(world: scenario.World, region, forecast_flow):
-    """(truth Flow or None for the forecast itself, its name for the experiment lines)."""
+def truth_of(world: scenario.World, region, date: str, work):
+    """(truth Flow or None for the forecast itself, its name for the experiment lines): the
+    scenario's truth — the forecast, the region's hydro run for the day (run once and cached by its
+    inputs under ``work``; :func:`tasks.simulate.scenario.hydro_truth`), or a file."""
     if world.truth == "forecast":
         return None, "forecast"
-    path = Path(world.truth)
+    path = scenario.hydro_truth(world, region, date, out_dir=Path(work)) if world.truth == "hydro" else Path(world.truth)
     if not path.exists():
-        raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast' nor an existing file (scenario.truth)")
-    return scenario.truth(path, region), path.name
+        raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file "
+                         "(scenario.truth)")
+    return scenario.truth(path, region), "hydro" if world.truth == "hydro" else path.name
 
 
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
@@ -197,10 +200,25 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
     return datetime.fromtimestamp(best[1], timezone.utc)
 
 
+def region_branch_sections(region) -> dict[str, str]:
+    """variant -> the open section its branch leaves by: the region config's ``branch_sections``
+    (or its derived lanes' last sections), else Walnut Grove's; ValueError naming the key when
+    the region has neither."""
+    if getattr(region, "branch_sections", None):
+        return dict(region.branch_sections)
+    have = {s.name for s in region.synthetic.sections} if region.synthetic is not None else set()
+    if set(BRANCH_SECTIONS.values()) <= have and set(BRANCH_SECTIONS) <= set(region.path_variants):
+        return dict(BRANCH_SECTIONS)
+    raise ValueError(f"region {region.region_id!r}: which section does each path variant's branch leave by? "
+                     f"set branch_sections: {{VARIANT: SECTION}} in the region config (sections: {sorted(have)})")
+
+
 def branch_outcome(region, tracks, branch_sections=None, radius_m: float = BRANCH_RADIUS_M) -> dict:
     """drifter -> the path variant whose branch it took (see the module docstring), or None."""
     secs = {s.name: s.at for s in region.synthetic.sections}
-    bs = branch_sections or BRANCH_SECTIONS
+    if getattr(region, "lanes", None) is not None:
+        secs.update(region.lanes.sections)
+    bs = branch_sections or region_branch_sections(region)
     last = tracks.groupby("drifter").last()
     out = {}
     for d, row in last.iterrows():
@@ -247,6 +265,7 @@ class RunSpec:
     truth: object = None
     v_shore_threshold_s: float | None = None
     v_center_threshold_s: float | None = None
+    return_v_center_s: float | None = None
 
 
 def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
@@ -262,7 +281,7 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
-                    seed=spec.seed, **{**setup.world.sim_fields(),
+                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, **{**setup.world.sim_fields(),
                                        "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
                                        "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
     res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,

@@ -44,7 +44,7 @@ from hardware.gps import GpsFix
 from hardware.interfaces import ManualClock, RecordingMotors
 from hardware.onboard import FixLogWriter, OnboardUnit
 from hardware.policy_file import decode
-from tasks.ingest import adapters
+from tasks.ingest import adapters, qc
 from tasks.ingest.expressions import evaluate
 from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
@@ -103,11 +103,12 @@ class Flow:
 def load_flow(path, *, region, resolution: float | None = None) -> Flow:
     """Read a forecast/truth file (any format ``tasks.ingest.adapters.open_forecast`` reads) onto
     the region grid at ``resolution`` metres (default: the synthetic model's resolution, else the
-    region's). Water = the region's water layer on that grid (cell centres) where the flow is
-    finite at every time. Runs on shore (xarray)."""
+    region's), with the region's forecast keys (``forecast.crs``, ``units``, ``variables``,
+    ``format``, screening) as ingest reads it, in m/s. Water = the region's water layer on that
+    grid (cell centres) where the flow is finite at every time. Runs on shore (xarray)."""
     res = resolution or (region.synthetic.model_resolution_m if region.synthetic else region.resolution_m)
     grid = region_grid(region, res)
-    ds = adapters.open_forecast(path, grid=grid, format=region.forecast.format)
+    ds = qc.standardize(adapters.open_forecast(path, grid=grid, **qc.open_options(region.forecast)))
     u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)
     v = np.asarray(ds["v"].transpose("time", "y", "x").values, dtype=np.float64)
     times = ds["time"].values.astype("datetime64[ns]").astype(np.int64) / 1e9
@@ -154,6 +155,7 @@ class SimConfig:
     thrust_lag_s: float = 0.0        # the thrust vector reaches the command with this time constant
     heading_error_deg: float = 0.0   # rms of each drifter's constant compass error
     inertia_tau_s: float = 0.0       # the drifter's velocity relaxes to its forcing with this time constant
+    return_v_center_s: float | None = None  # the controller's return level (ControllerConfig; None: SPEC §6)
 
     def __post_init__(self):
         if self.start.tzinfo is None:
@@ -235,7 +237,7 @@ class Simulation:
         self.t0 = config.start.astimezone(timezone.utc)
         self._t0_s = self.t0.timestamp()
         self.clock = ManualClock(self.t0, 0.0)
-        cc = controller_config or ControllerConfig(period_s=config.period_s)
+        cc = controller_config or ControllerConfig(period_s=config.period_s, return_v_center_s=config.return_v_center_s)
         if config.passive:
             cc = replace(cc, motors_enabled=False)
         self.units: dict[str, OnboardUnit] = {}

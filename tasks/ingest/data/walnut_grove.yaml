@@ -20,7 +20,7 @@ path_variants:                        # SPEC §5, paper Fig. 4: west = down the 
 tide_phases: {count: 12, rule: tide, section: sacramento_upstream}   # phases follow the along-channel flow there (tasks/ingest/tides.py)
 forecast:                             # url null -> synthetic forecast (tasks/ingest/region.py ForecastSettings)
   url: null
-  format: auto                        # auto | cf_grid | ugrid
+  format: auto                        # auto | cf_grid | ugrid | anuga (a driftnav hydro run .sww)
   allow_nan_repair: false             # fill NaN/dry water cells from neighbours (at most max_repair_fraction)
   # Where a model file is silent (SCHISM out2d has no CRS and no units):
   #   crs: EPSG:32610      units: m s-1      variables: {u: depthAverageVelX, v: depthAverageVelY}
@@ -53,3 +53,29 @@ synthetic:                            # REALM stand-in (tasks/ingest/synthetic.p
     sacramento_upstream: {at: [629518.0, 4235600.0], outflow_share: -1.0}
     sacramento_downstream: {at: [628900.0, 4233313.1], outflow_share: 0.75}
     georgiana_slough: {at: [629207.8, 4232300.0], outflow_share: 0.25}
+hydro:                                # the ANUGA truth model (tasks/ingest/hydro, docs/hydro.md)
+  mesh_m: 20.0                        # triangles of at most mesh_m²/2 m² (about 20 m a side)
+  friction_n: 0.025                   # Manning n, s m^-1/3
+  mean_stage_m: 0.0                   # model datum = mean stage
+  # stage at the outflow sections; phases = the synthetic discharge's minus 90° (a standing
+  # tide: the ebb flow peaks while the stage falls fastest). ASSUMED amplitudes (Walnut Grove's
+  # tidal range is about 0.6-1 m), not a fit to a gauge.
+  tide: {m2: {amplitude_m: 0.35, phase_deg: -50.0}, s2: {amplitude_m: 0.10, phase_deg: 20.0}}
+  spinup_s: 3600.0                    # from rest, inflow ramped in (half-cosine) over it; not stored
+  output_step_s: 600.0
+  # Cross sections: depth below mean stage, parabolic from bank_depth_m at the bank to
+  # thalweg_depth_m at half_width_m from it (flat beyond). ASSUMED shapes (no survey here): the
+  # Sacramento's 8 m thalweg from navigation charts of the reach, rounded, and the Georgiana the
+  # same (its depth moves the split little: 7 -> 9 m gave 18 -> 20 %, docs/hydro.md).
+  # Channel beyond each outflow section (m) whose Manning head loss raises that outlet's stage:
+  # the downstream network sets the split at the fork. CALIBRATED effective lengths (the
+  # Georgiana's ~20 km to the Mokelumne off a map; the Sacramento's fitted so that the Georgiana
+  # takes the configured 25 %: 26.3 % at 20 m triangles, steady 350 m3/s; docs/hydro.md).
+  continuation_m: {sacramento_downstream: 35000.0, georgiana_slough: 20000.0}
+  reaches:
+    default: {thalweg_depth_m: 8.0, bank_depth_m: 1.5, half_width_m: 75.0}      # Sacramento (and the DCC mouth)
+    georgiana:                        # the slough south of the fork
+      thalweg_depth_m: 8.0
+      bank_depth_m: 1.5
+      half_width_m: 27.5
+      polygon: [[629100.0, 4232250.0], [630000.0, 4232250.0], [630000.0, 4233340.0], [629660.0, 4233340.0], [629660.0, 4233100.0], [629100.0, 4233100.0]]
