@@ -18,8 +18,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from fleet_support import T0, Gateway, fix_lines, pack, public_pem, publish
-from hardware.agent import Agent, AgentConfig, LossyTransport, log_path
+from fleet_support import T0, FlakyLink, Gateway, fix_lines, pack, public_pem, publish
+from hardware.agent import Agent, AgentConfig, log_path
 
 ROOT = Path(__file__).parents[1]
 STEPS = ("slot_cleared", "file_written", "file_synced", "file_renamed", "set_written", "slot_synced",
@@ -157,6 +157,11 @@ def test_flipped_byte_compromised_gateway_rollback_expiry_and_replayed_manifest(
     b = make_agent(gw, "fsn-v1", tmp_path, transport=replay)
     assert b.sync_policies().status == "stale_manifest"
     assert b.installed() == installed
+    # a manifest dated 2099 is not believed, so it cannot make the honest ones after it look old
+    future = httpx.MockTransport(lambda req: httpx.Response(200, json={**old_manifest, "generated": "2099-01-01T00:00:00Z"}))
+    assert make_agent(gw, "fsn-v1", tmp_path, transport=future).sync_policies().status == "stale_manifest"
+    assert make_agent(gw, "fsn-v1", tmp_path).sync_policies().status != "stale_manifest"
+    assert json.loads((tmp_path / "seen.json").read_text())["manifest"] < "2099"
 
 
 ZYGOTE = r"""
@@ -231,7 +236,7 @@ def accepted(gw, drifter):
 
 
 def test_five_days_offline_reboots_then_reconnect_no_gaps_no_duplicates(gw, tmp_path):
-    link = LossyTransport(seed=5)
+    link = FlakyLink()
     link.down = True
     state = tmp_path / "state"
     a = make_agent(gw, "fsn-o1", state, transport=link, chunk_lines=500)
@@ -246,7 +251,7 @@ def test_five_days_offline_reboots_then_reconnect_no_gaps_no_duplicates(gw, tmp_
         a.close()
         a = make_agent(gw, "fsn-o1", state, transport=link, chunk_lines=500)  # reboot
     assert len(a.pending_chunks()) == 3 * 8
-    link.down, link.p_lost_reply = False, 0.3  # back in coverage; a third of the replies get lost
+    link.down, link.lose_every = False, 3  # back in coverage; a third of the replies get lost
     for _ in range(60):
         try:
             res = a.upload_logs()
@@ -307,7 +312,9 @@ def test_gateway_restarted_mid_upload(gw, tmp_path, when):
 
 
 def test_agent_cli_once(gw, tmp_path):
-    """`driftnav agent --once` as a real process: installs the set and uploads the log."""
+    """`driftnav agent --once` as a real process: refused before enrolment, then enrolled with
+    --region/--crs it installs the set and uploads the log; a later --region that disagrees
+    with the enrolment is refused."""
     from datetime import datetime, timezone
 
     now = datetime.now(timezone.utc).replace(microsecond=0)
@@ -322,12 +329,21 @@ def test_agent_cli_once(gw, tmp_path):
     (state / "log").mkdir(parents=True)
     write_log(state / "log", "fsn-c1", "c" * 32, 50, T0 - timedelta(hours=1), 2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.run([str(ROOT / ".venv" / "bin" / "driftnav"), "agent", "--gateway", gw.url, "--drifter", "fsn-c1",
-                        "--token-file", str(token), "--state", str(state), "--pubkey", str(pub), "--once"],
-                       capture_output=True, text=True, timeout=120, env=env)
+
+    def agent(*flags):
+        return subprocess.run([str(Path(sys.executable).parent / "driftnav"), "agent", "--gateway", gw.url,
+                               "--drifter", "fsn-c1", "--token-file", str(token), "--state", str(state),
+                               "--pubkey", str(pub), "--once", *flags],
+                              capture_output=True, text=True, timeout=120, env=env)
+    p = agent()
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--region ID" in p.stderr, p.stderr
+    p = agent("--region", "walnut_grove", "--crs", "EPSG:32610")
     assert p.returncode == 0, p.stderr[-2000:]
     line = p.stdout.strip().splitlines()[-1]
     assert line == "policies=installed installed=2 rejected=0 chunks=1 pending=0", line
+    assert json.loads((state / "enrolment.json").read_text()) == {"region": "walnut_grove", "crs": "EPSG:32610"}
+    p = agent("--region", "sacramento")
+    assert p.returncode == 2 and "disagrees" in p.stderr and p.stderr.count("\n") == 1, p.stderr
 
 
 def test_run_forever_backs_off_until_the_link_returns(gw, tmp_path):

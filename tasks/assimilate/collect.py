@@ -1,5 +1,5 @@
 """Collect: the log chunks the gateway accepted since the last collection -> the catalog
-(kind ``log_chunk``, then rows of the ``fixes`` table), exactly once (issue 15).
+(kind ``log_chunk``, then rows of the ``fixes`` table), exactly once.
 
 Exactly once without a cursor of our own: the gateway marks a chunk collected only when collect
 tells it to, after the chunk is in the catalog. ``register_bytes`` of the same accepted lines
@@ -14,10 +14,11 @@ the same line rules) are counted in the result, never dropped silently.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 
 import httpx
+
+from hardware.gateway.client import GatewayClient
 
 PAGE = 200
 
@@ -37,11 +38,6 @@ class CollectResult:
                 f"quarantined={self.quarantined_at_gateway + self.quarantined_at_parse}")
 
 
-def _raise(r: httpx.Response, what: str) -> None:
-    if r.status_code >= 400:
-        raise RuntimeError(f"gateway refused {what}: {r.status_code} {r.text[:300]}")
-
-
 def collect(target, catalog_root, *, region, known_drifters=None, transport: httpx.BaseTransport | None = None,
             after_register=None, page: int = PAGE) -> CollectResult:
     """Pull every uncollected chunk from the gateway ``target`` (``tasks.deploy.publish.
@@ -57,17 +53,14 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
     reg = region if isinstance(region, RegionConfig) else RegionConfig.load(region)
     cat = Catalog(catalog_root)
     res = CollectResult()
-    with httpx.Client(base_url=target.url, headers={"Authorization": f"Bearer {target.token}"}, timeout=60,
-                      transport=transport) as c:
+    with GatewayClient(target.url, target.token, transport=transport, timeout=60) as c:
         after = 0
         while True:
-            r = c.get("/v1/chunks", params={"collected": "false", "after_id": after, "limit": page})
-            _raise(r, "the chunk list")
-            infos = r.json()
+            infos = [info.model_dump(mode="json") for info in c.chunks(collected=False, after_id=after, limit=page)]
             if not infos:
                 break
             after = infos[-1]["chunk_id"]
-            bodies = [_fetch(c, info) for info in infos]
+            bodies = [c.chunk_accepted(info["chunk_id"]) for info in infos]
             with cat.batch() as b:
                 ids = [b.register_bytes(data, "log_chunk", suffix=".jsonl", drifter=info["drifter"],
                                         region=reg.region_id, properties=_props(info))
@@ -80,12 +73,10 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
                 parsed = parse_logs([(_name(info), data) for _, info, data in todo], region=reg,
                                     known_drifters=known_drifters)
                 if len(parsed.fixes):
-                    res.fixes_ids += cat.append_fixes(_flag_missing(parsed.fixes), crs=reg.crs,
-                                                      derived_from=[i for i, _, _ in todo])
+                    res.fixes_ids += append_fixes(cat, parsed.fixes, todo, crs=reg.crs)
                 res.fixes += len(parsed.fixes)
                 res.quarantined_at_parse += len(parsed.quarantined)
-            m = c.post("/v1/chunks/collected", json={"ids": [info["chunk_id"] for info in infos]})
-            _raise(m, "marking chunks collected")
+            c.mark_collected([info["chunk_id"] for info in infos])
             res.log_chunk_ids += ids
             res.chunks += len(infos)
             res.lines += sum(info["accepted"] for info in infos)
@@ -102,13 +93,18 @@ def _props(info) -> dict:
                                  "quarantined", "reasons")}
 
 
-def _fetch(c, info) -> bytes:
-    r = c.get(f"/v1/chunks/{info['chunk_id']}/accepted")
-    _raise(r, f"chunk {info['chunk_id']}")
-    etag = r.headers.get("etag", "").strip('"')
-    if etag and etag != hashlib.sha256(r.content).hexdigest():
-        raise RuntimeError(f"chunk {info['chunk_id']}: body does not match its ETag (link corrupted it); rerun collect")
-    return r.content
+def append_fixes(cat, fixes, chunks, *, crs) -> list[str]:
+    """Append parsed ``fixes`` (x/y metres in ``crs``) to the catalog's fixes table in one
+    transaction: one Parquet asset per UTC date and drifter, each derived from that drifter's
+    log chunks (``chunks``: (log_chunk id, gateway info with ``drifter``, body) triples). A
+    drifter none of the chunks names (a log whose lines carry another id) is derived from every
+    chunk, so each chunk that yielded fixes is linked to them (the exactly-once check)."""
+    by_drifter: dict[str, list[str]] = {}
+    for cid, info, _ in chunks:
+        by_drifter.setdefault(str(info["drifter"]), []).append(cid)
+    every = [cid for cid, _, _ in chunks]
+    parents = {str(d): by_drifter.get(str(d), every) for d in fixes["drifter"].unique()}
+    return cat.append_fixes(_flag_missing(fixes), crs=crs, parents_by_drifter=parents)
 
 
 def chunks_with_fixes(cat, chunk_ids) -> set[str]:
