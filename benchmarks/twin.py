@@ -28,7 +28,7 @@ line: ``analysis_rmse_ratio=R1 next_day_rmse_ratio=R2 heldout_rmse_ratio=R3 appl
 
     .venv/bin/python benchmarks/twin.py [--quick] [--truth synthetic|hydro] [--wind SPEED@FROM_DEG]
         [--timing-error MIN] [--wind-forecast SPEED@FROM_DEG] [--seed 0] [--standin] [--workspace DIR]
-        [--cache DIR] [--logs DIR]
+        [--cache DIR] [--logs DIR] [--truth-files DAY1 DAY2]
 """
 
 from __future__ import annotations
@@ -102,6 +102,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--standin", action="store_true", help="stand-in tracks instead of tasks.simulate.sim")
     ap.add_argument("--workspace", default=None, help="work folder (default: a new temporary folder)")
+    ap.add_argument("--truth-files", nargs=2, default=None, metavar=("DAY1", "DAY2"),
+                    help="with --truth hydro: the two days' runs already made (any file ingest reads, e.g. the .sww "
+                         "of `driftnav hydro run`) instead of running them")
     ap.add_argument("--logs", default=None, help="drifter logs of an earlier run with the same --truth/--wind/"
                                                  "--timing-error/--seed (its workspace's logs/): re-run only the shore side")
     ap.add_argument("--cache", default=None, help="folder for the forecast and the solved policies, reusable "
@@ -127,7 +130,12 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     fc1 = obtain_forecast(region_path, DATE1, None, str(cache / "cache"))["path"]
     grid, water, times, fc, truth = twin.flows(region, DATE1, spec, day=0)
-    if args.truth == "hydro":
+    if args.truth_files and args.truth != "hydro":
+        ap.error("--truth-files goes with --truth hydro")
+    if args.truth_files:
+        truth_path = args.truth_files[0]
+        truth = twin.truth_file_flow(truth_path, region, times)
+    elif args.truth == "hydro":
         truth_path = hydro_truth(region, DATE1, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[0],
                                  out_dir=cache, quick=args.quick)
         truth = twin.truth_file_flow(truth_path, region, times)
@@ -202,7 +210,9 @@ def main(argv=None) -> int:
     _, times2, ub2, vb2 = read_forecast_arrays(fc2, region)
     _, _, uc2, vc2 = read_forecast_arrays(fb["path"], region)
     times2_s = times2.astype("datetime64[s]").astype(np.int64)
-    if args.truth == "hydro":
+    if args.truth_files:
+        truth2 = twin.truth_file_flow(args.truth_files[1], region, times2_s)
+    elif args.truth == "hydro":
         p2 = hydro_truth(region, DATE2, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[1],
                          out_dir=cache, quick=args.quick)
         truth2 = twin.truth_file_flow(p2, region, times2_s)
