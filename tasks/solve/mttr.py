@@ -30,6 +30,7 @@ import numpy as np
 
 from tasks.solve import levelset
 from tasks.solve.signed_distance import signed_distance
+from tasks.solve.sweep import solve_stationary
 from tasks.solve.threads import free_cores
 
 ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's with_accuracy
@@ -40,6 +41,7 @@ ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's wi
 }
 DEFAULT_BAND_CELLS = 20.0
 DEFAULT_CFL = 0.75
+METHODS = ("levelset", "sweep")
 
 
 def _spacing(spacing) -> tuple[float, float]:
@@ -112,7 +114,7 @@ def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, ac
 
 def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None,
          accuracy="high", parallel="auto", progress=None, cfl=DEFAULT_CFL,
-         band=DEFAULT_BAND_CELLS, ahead="auto") -> np.ndarray:
+         band=DEFAULT_BAND_CELLS, ahead="auto", method="levelset") -> np.ndarray:
     """Minimum time (s) to reach ``target`` with propulsion ``control`` against ``disturbance``.
 
     target: bool ``[iy, ix]`` (y increases with the row index); flow: (u, v) m/s, u toward +x
@@ -132,10 +134,18 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     the solve's step count, a number ≥ 10,
     or None = no clamp, every cell is updated. Returns float64 seconds: 0 in the target, inf
     where not reached by ``horizon``.
+
+    method: "levelset" (default) the time-dependent level-set solve above; "sweep" the
+    stationary solver of tasks/solve/sweep.py (s|∇V| − w·∇V = 1 solved once, first-order
+    semi-Lagrangian update in heap order; serial and ``nogil`` whatever ``parallel`` says; no
+    time steps, so ``accuracy``, ``cfl``, ``band``, ``ahead`` and ``progress`` do not apply to it,
+    though they are still checked).
     """
     target, u, v, (dy, dx), s, horizon, avoid = check_inputs(
         target, flow, spacing, control, disturbance, horizon, avoid, accuracy)
     _check_parallel(parallel)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
     if not (math.isfinite(cfl) and 0 < cfl <= 1):
         raise ValueError(f"cfl must be in (0, 1], got {cfl}")
     if band is not None and not band > 0:
@@ -144,6 +154,8 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
             or (isinstance(ahead, numbers.Real) and not isinstance(ahead, bool)
                 and math.isfinite(ahead) and ahead >= 10)):
         raise ValueError(f'ahead must be "auto", a number of cells >= 10, or None, got {ahead!r}')
+    if method == "sweep":
+        return solve_stationary(target, u, v, s, (dy, dx), horizon, avoid)[0]
     phi0 = signed_distance(target, (dy, dx))
     g = None
     if avoid is not None:

@@ -1,0 +1,687 @@
+"""Stationary MTTR: V solves s|∇V| − w·∇V = 1 (V = 0 on the target) directly, no time stepping.
+
+Within a tide phase the flow w(x) is steady, so the minimum time to reach (SPEC §3) is the
+viscosity solution of the stationary HJB above; the level-set solver (tasks/solve/levelset.py)
+reaches the same V through hundreds of time steps of φ(x, t). Here V comes from its discrete
+dynamic-programming equation, solved once:
+
+    V(x) = min over the 8 triangles (x, x + e₁, x + e₂) of the grid's 8-neighbourhood and over
+           λ ∈ [0, 1] of  τ(x_λ − x) + λ V(x + e₁) + (1 − λ) V(x + e₂),   x_λ = x + λ e₁ + (1 − λ) e₂
+
+with τ(d) the least time to move by d under dx/dt = w(x) + a, |a| ≤ s (least t > 0 with
+|d − w t| = s t, +inf where no such t: the underactuated cone). This is the semi-Lagrangian,
+first-order, monotone discretisation of the control problem (Falcone; Sethian–Vladimirsky's
+ordered upwind methods use the same local update). The minimum over λ is a convex problem
+(τ is the gauge of the convex set hull({0} ∪ disk(w, s))), so it is either an end point
+(one neighbour, ``_edge_time``) or the stationary point, where the simplex gradient p of V
+satisfies s|p| − w·p = 1 and the characteristic velocity w − s p/|p| points into the triangle
+(``_triangle``, a quadratic in V(x)).
+
+Why this scheme and not Lax–Friedrichs fast sweeping: the monotone upwind update needs no
+artificial dissipation, so it converges in one ordered pass (below) instead of O(1/h) LF
+sweeps; +inf is an ordinary value (an unreachable neighbour simply drops out of the minimum),
+which is what the underactuated case |w| > s needs — LF sweeping has to cap V and then
+mixes the cap into reachable cells through its dissipation; the avoid set is exact (a cell of
+the avoid set is never a vertex, and every triangle lies inside its three vertices' squares,
+so no characteristic crosses land); and the anisotropy (the characteristic leaves the
+gradient direction by up to 90° and beyond) is handled by the causality test of each triangle
+rather than by a sweep order.
+
+The solve order: a Dijkstra-like label-correcting loop (an indexed binary heap keyed by V).
+The cell of smallest tentative V is taken off the heap and the triangles of its neighbours
+that contain it are re-evaluated; a neighbour whose V decreases goes (back) on the heap. With
+strong anisotropy the update is not causal in V (a triangle may take a vertex of larger V), so
+a cell can come back; every re-evaluation happens with the latest values, so when the heap
+is empty every cell satisfies its update with the final values of its neighbours: the fixed
+point, the same that Gauss–Seidel sweeping converges to, at about one to two visits a cell.
+
+The target's boundary runs along cell faces (SPEC §3): a target cell is never a vertex (its
+centre is not the set's boundary). Instead a cell with a target cell among its 8 neighbours
+starts from the exact time to reach those target squares for the flow at its own centre
+(``_hit_square``: the first t with dist(x + w t, square) ≤ s t, a convex function of t), where
+the straight path to the hit point crosses no square of the avoid set; the stencil may lower
+it. So the first ring is exact for a locally uniform flow and no half-cell shift enters V.
+
+Accuracy: first order in h where V is smooth, like any monotone scheme; the mask's staircase
+(±h/2 per face) dominates both this and the level-set solver's error on mask targets
+(tests/test_solve_sweep.py measures both against the analytic disk of SPEC §3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from tasks.solve.signed_distance import signed_distance
+
+INF = np.inf
+
+# neighbour offsets (row = y, column = x): 4 axis neighbours then 4 diagonals
+_DI = np.array([0, 1, 0, -1, 1, 1, -1, -1], dtype=np.int64)
+_DJ = np.array([1, 0, -1, 0, 1, -1, 1, -1], dtype=np.int64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge_time(ex, ey, u, v, s2):
+    """Least t > 0 with |d − w t| = s t for the displacement d = (ex, ey) m, w = (u, v) m/s,
+    s2 = s² (m²/s²); inf where d lies outside the cone the flow allows (|w| ≥ s). From
+    (|w|² − s²) t² − 2 (d·w) t + |d|² = 0, in the cancellation-free form |d|² / (d·w + √D)."""
+    dw = ex * u + ey * v
+    d2 = ex * ex + ey * ey
+    disc = dw * dw - (u * u + v * v - s2) * d2
+    if disc < 0.0:
+        return INF
+    den = dw + np.sqrt(disc)
+    if den <= 0.0:
+        return INF
+    return d2 / den
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2):
+    """(V(x), λ) from the triangle whose vertex 1 is the axis neighbour x + sa·ha·ê_a (value
+    V1, s) and vertex 2 the diagonal one x + sa·ha·ê_a + sb·hb·ê_b (value V2, s), in the frame
+    (a, b) of the two grid axes: ua, ub m/s flow along them, ha, hb m spacings, sa, sb = ±1.
+    λ is the weight of vertex 1 at the point x_λ the characteristic from x reaches. (inf, −1)
+    when the stationary point is not inside the triangle (the edges cover that case).
+
+    With V(x) = V1 + δ the simplex gradient is p = (−sa·δ/ha, sb·(V2 − V1)/hb); s|p| = 1 + w·p
+    squared is a quadratic in δ; a root counts when 1 + w·p > 0 and the characteristic
+    velocity f = w − s p/|p| lies in the cone of the two edges (f = α e₁ + β e₂, α, β ≥ 0)."""
+    c = sa / ha
+    P = sb * (V2 - V1) / hb
+    K = 1.0 + ub * P
+    A = c * c * (s2 - ua * ua)
+    B = 2.0 * K * ua * c
+    C = s2 * P * P - K * K
+    best = INF
+    lam = -1.0
+    if abs(A) < 1e-14 * (c * c * s2):
+        if B == 0.0:
+            return INF, -1.0
+        r1 = -C / B
+        r2 = INF
+    else:
+        disc = B * B - 4.0 * A * C
+        if disc < 0.0:
+            return INF, -1.0
+        sq = np.sqrt(disc)
+        q = -0.5 * (B + sq) if B >= 0.0 else -0.5 * (B - sq)  # the stable pair of roots
+        r1 = q / A
+        r2 = C / q if q != 0.0 else INF
+    for k in range(2):
+        d = r1 if k == 0 else r2
+        if not np.isfinite(d):
+            continue
+        rhs = K - ua * c * d  # = s|p|
+        if rhs <= 0.0:
+            continue
+        pa = -c * d
+        fa = ua - s2 * pa / rhs
+        fb = ub - s2 * P / rhs
+        beta = sb * fb / hb
+        alpha = sa * fa / ha - beta
+        if beta < 0.0 or alpha < 0.0 or alpha + beta <= 0.0:
+            continue
+        val = V1 + d
+        if val < best:
+            best = val
+            lam = alpha / (alpha + beta)
+    return best, lam
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _segment_time(lam, ua, ub, ha, hb, sa, sb, s2):
+    """τ (s) of the displacement to λ·e₁ + (1 − λ)·e₂ of the triangle of :func:`_triangle`."""
+    return _edge_time(sa * ha, sb * hb * (1.0 - lam), ua, ub, s2)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rim(V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s, s2):
+    """min over λ ∈ [lam_lo, lam_hi] of τ(x_λ − x) + λ·V1 + (1 − λ)·V2 (s), the triangle of
+    :func:`_triangle` restricted to the part of its far edge inside the reachable set; convex
+    in λ, so the stationary point when it lies inside, else an end."""
+    best = INF
+    for lam in (lam_lo, lam_hi):
+        t = _segment_time(lam, ua, ub, ha, hb, sa, sb, s2)
+        if t < INF:
+            c = t + lam * V1 + (1.0 - lam) * V2
+            if c < best:
+                best = c
+    val, lam = _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)
+    if val < best and lam_lo < lam < lam_hi:
+        best = val
+    return best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mu_range(ua, ub, ha, hb, sa, sb, s2):
+    """(lo, hi): the weights μ ∈ [0, 1] of the diagonal vertex for which the direction
+    d(μ) = (sa·ha, sb·hb·μ) (frame of :func:`_triangle`) is one the drifter can move in:
+    within asin(s/|w|) of the flow when |w| > s, every direction otherwise. lo > hi: none.
+    The cone test d·w ≥ 0, (d·w)² ≥ (|w|² − s²)|d|² is quadratic in μ; the feasible set is an
+    interval (a convex cone cut by a segment) whose ends are among 0, 1 and the roots."""
+    w2 = ua * ua + ub * ub
+    if w2 <= s2:
+        return 0.0, 1.0
+    k = w2 - s2
+    A = ha * sa * ua  # d·w = A + Bm·μ
+    Bm = hb * sb * ub
+    qa = Bm * Bm - k * hb * hb
+    qb = 2.0 * A * Bm
+    qc = A * A - k * ha * ha
+    lo = 2.0
+    hi = -1.0
+    for m in (0.0, 1.0):
+        dw = A + Bm * m
+        if dw >= 0.0 and qa * m * m + qb * m + qc >= 0.0:
+            lo = min(lo, m)
+            hi = max(hi, m)
+    r1 = INF
+    r2 = INF
+    if abs(qa) > 1e-300:
+        disc = qb * qb - 4.0 * qa * qc
+        if disc >= 0.0:
+            sq = np.sqrt(disc)
+            r1 = (-qb - sq) / (2.0 * qa)
+            r2 = (-qb + sq) / (2.0 * qa)
+    elif qb != 0.0:
+        r1 = -qc / qb
+    for k2 in range(2):
+        m = r1 if k2 == 0 else r2
+        if 0.0 <= m <= 1.0 and A + Bm * m >= 0.0:
+            lo = min(lo, m)
+            hi = max(hi, m)
+    if lo > hi:
+        return 1.0, 0.0
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _box_distance(px, py, x0, x1, y0, y1):
+    """(distance, nearest point x, y) from (px, py) to the box [x0, x1] × [y0, y1] (m)."""
+    qx = min(max(px, x0), x1)
+    qy = min(max(py, y0), y1)
+    return np.hypot(px - qx, py - qy), qx, qy
+
+
+@njit(cache=True, nogil=True)
+def _hit_square(x0, x1, y0, y1, u, v, s):
+    """(t, qx, qy): the first time t (s) at which a drifter starting at the origin under flow
+    (u, v) m/s with control bound s m/s can be on the box [x0, x1] × [y0, y1] (m, origin
+    outside), and the point q it reaches there (inf, 0, 0 if never). f(t) = dist(w t, box) − s t
+    is convex (the distance to a convex set along a line is convex), f(0) > 0: Newton's method
+    from t = 0 increases monotonically to the least root, and f' ≥ 0 at an iterate with
+    f > 0 proves there is none."""
+    t = 0.0
+    scale = max(x1 - x0, y1 - y0)
+    for _ in range(100):
+        px = u * t
+        py = v * t
+        d, qx, qy = _box_distance(px, py, x0, x1, y0, y1)
+        f = d - s * t
+        if f <= 1e-13 * scale:
+            return t, qx, qy
+        slope = (u * (px - qx) + v * (py - qy)) / d - s
+        if slope >= 0.0:
+            return INF, 0.0, 0.0
+        t_new = t - f / slope
+        if t_new <= t:
+            return t, qx, qy
+        t = t_new
+    d, qx, qy = _box_distance(u * t, v * t, x0, x1, y0, y1)
+    return t, qx, qy
+
+
+@njit(cache=True, nogil=True)
+def _segment_enters_box(qx, qy, x0, x1, y0, y1):
+    """Whether the segment from the origin to (qx, qy) passes through the open box (slab test)."""
+    lo, hi = 0.0, 1.0
+    for k in range(2):
+        d = qx if k == 0 else qy
+        a = x0 if k == 0 else y0
+        b = x1 if k == 0 else y1
+        if d == 0.0:
+            if not (a < 0.0 < b):
+                return False
+        else:
+            ta = a / d
+            tb = b / d
+            if ta > tb:
+                ta, tb = tb, ta
+            lo = max(lo, ta)
+            hi = min(hi, tb)
+    return hi - lo > 1e-12
+
+
+@njit(cache=True, nogil=True)
+def _first_ring(V, target, avoid, u, v, s, dy, dx):
+    """V of every cell outside target and avoid with a target cell among its 8 neighbours: the
+    least hit time of those target squares under the cell's own flow whose straight path
+    crosses no avoid square of the 3 × 3 window (SPEC §3: the set's boundary is on faces)."""
+    ny, nx = V.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            if target[iy, ix] or avoid[iy, ix]:
+                continue
+            best = INF
+            for k in range(8):
+                jy = iy + _DI[k]
+                jx = ix + _DJ[k]
+                if jy < 0 or jy >= ny or jx < 0 or jx >= nx or not target[jy, jx]:
+                    continue
+                x0 = (_DJ[k] - 0.5) * dx
+                y0 = (_DI[k] - 0.5) * dy
+                t, qx, qy = _hit_square(x0, x0 + dx, y0, y0 + dy, u[iy, ix], v[iy, ix], s)
+                if not t < best:
+                    continue
+                clear = True
+                for m in range(8):
+                    my = iy + _DI[m]
+                    mx = ix + _DJ[m]
+                    if my < 0 or my >= ny or mx < 0 or mx >= nx or not avoid[my, mx]:
+                        continue
+                    bx = (_DJ[m] - 0.5) * dx
+                    by = (_DI[m] - 0.5) * dy
+                    if _segment_enters_box(qx, qy, bx, bx + dx, by, by + dy):
+                        clear = False
+                        break
+                if clear:
+                    best = t
+            V[iy, ix] = best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_up(heap, pos, V, i):
+    c = heap[i]
+    key = V.flat[c]
+    while i > 0:
+        parent = (i - 1) >> 1
+        pc = heap[parent]
+        if V.flat[pc] <= key:
+            break
+        heap[i] = pc
+        pos[pc] = i
+        i = parent
+    heap[i] = c
+    pos[c] = i
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_down(heap, pos, V, i, size):
+    c = heap[i]
+    key = V.flat[c]
+    while True:
+        left = 2 * i + 1
+        if left >= size:
+            break
+        right = left + 1
+        child = left
+        if right < size and V.flat[heap[right]] < V.flat[heap[left]]:
+            child = right
+        cc = heap[child]
+        if V.flat[cc] >= key:
+            break
+        heap[i] = cc
+        pos[cc] = i
+        i = child
+    heap[i] = c
+    pos[c] = i
+
+
+PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
+FREE, RIM, BLOCKED = 0, 1, 2  # V cell kinds: in R and solved / outside R / target, avoid
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _kind(kind, iy, ix, ny, nx):
+    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
+        return BLOCKED
+    return kind[iy, ix]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _val(V, kind, iy, ix):
+    """V of a cell inside R, inf for any other cell or outside the grid."""
+    ny, nx = V.shape
+    if iy < 0 or iy >= ny or ix < 0 or ix >= nx or kind[iy, ix] != FREE:
+        return INF
+    return V[iy, ix]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
+    """V(x) from one triangle (frame of :func:`_triangle`) whose vertices have values V1, V2
+    (s), kinds k1, k2 and reachability ψ1, ψ2 (m); b1, b2: V of the cells beyond vertex 1 and
+    beyond vertex 2 on the line of the far edge (inf: none). Both inside R with values: the
+    triangle update. One vertex outside R (RIM): V has no value there, so V is extended
+    linearly from the inside vertex and the one beyond it (constant when that has none) and
+    only the part of the far edge inside R counts, where ψ interpolated linearly is ≤ 0
+    (:func:`_rim`). A vertex on the target or the avoid set, or inside R without a value
+    yet: inf."""
+    if k1 == BLOCKED or k2 == BLOCKED:
+        return INF
+    if V1 < INF and V2 < INF:
+        return _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
+    if k1 == RIM and k2 == FREE and V2 < INF:
+        q = min(p2, 0.0)
+        V1e = 2.0 * V2 - b2 if b2 < INF else V2
+        return _rim(V1e, V2, 0.0, q / (q - p1), ua, ub, ha, hb, sa, sb, s, s2)
+    if k2 == RIM and k1 == FREE and V1 < INF:
+        q = min(p1, 0.0)
+        V2e = 2.0 * V1 - b1 if b1 < INF else V1
+        return _rim(V1, V2e, 1.0 - q / (q - p2), 1.0, ua, ub, ha, hb, sa, sb, s, s2)
+    return INF
+
+
+@njit(cache=True, nogil=True)
+def _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, Vx):
+    """Least V of cell (yy, yx) over the edge and the two triangles that contain its neighbour
+    x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s)."""
+    ny, nx = V.shape
+    s2 = s * s
+    di = _DI[k]
+    dj = _DJ[k]
+    uu = u[yy, yx]
+    vv = v[yy, yx]
+    px = psi[yy + di, yx + dj]
+    best = Vx + _edge_time(dj * dx, di * dy, uu, vv, s2)
+    if di == 0:  # x is the axis neighbour along x; the diagonals beside it
+        for sb in (-1, 1):
+            jy, jx = yy + sb, yx + dj
+            k2 = _kind(kind, jy, jx, ny, nx)
+            if k2 != BLOCKED:
+                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
+                              _val(V, kind, yy - sb, jx), _val(V, kind, yy + 2 * sb, jx),
+                              uu, vv, dx, dy, dj, sb, s, s2)
+                if c < best:
+                    best = c
+    elif dj == 0:  # axis neighbour along y
+        for sb in (-1, 1):
+            jy, jx = yy + di, yx + sb
+            k2 = _kind(kind, jy, jx, ny, nx)
+            if k2 != BLOCKED:
+                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
+                              _val(V, kind, jy, yx - sb), _val(V, kind, jy, yx + 2 * sb),
+                              vv, uu, dy, dx, di, sb, s, s2)
+                if c < best:
+                    best = c
+    else:  # x is a diagonal: the triangles with the x-axis and with the y-axis neighbour
+        k1 = _kind(kind, yy, yx + dj, ny, nx)
+        if k1 != BLOCKED:
+            c = _tri_eval(V[yy, yx + dj], k1, psi[yy, yx + dj], Vx, FREE, px,
+                          _val(V, kind, yy - di, yx + dj), _val(V, kind, yy + 2 * di, yx + dj),
+                          uu, vv, dx, dy, dj, di, s, s2)
+            if c < best:
+                best = c
+        k1 = _kind(kind, yy + di, yx, ny, nx)
+        if k1 != BLOCKED:
+            c = _tri_eval(V[yy + di, yx], k1, psi[yy + di, yx], Vx, FREE, px,
+                          _val(V, kind, yy + di, yx - dj), _val(V, kind, yy + di, yx + 2 * dj),
+                          vv, uu, dy, dx, di, dj, s, s2)
+            if c < best:
+                best = c
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _full_update(V, kind, psi, u, v, s, dy, dx, yy, yx):
+    """Least V of cell (yy, yx) over all its triangles and edges with the current values."""
+    ny, nx = V.shape
+    best = INF
+    for k in range(8):
+        jy = yy + _DI[k]
+        jx = yx + _DJ[k]
+        if 0 <= jy < ny and 0 <= jx < nx and kind[jy, jx] == FREE and V[jy, jx] < INF:
+            c = _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, V[jy, jx])
+            if c < best:
+                best = c
+    return best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lerp(p1, p2, mu):
+    """(1 − μ)·p1 + μ·p2, exact at the ends (an inf at the other end does not leak in)."""
+    if mu <= 0.0:
+        return p1
+    if mu >= 1.0:
+        return p2
+    if p1 == INF or p2 == INF:
+        return INF
+    return p1 + mu * (p2 - p1)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _psi_tri(p1, ok1, p2, ok2, ua, ub, ha, hb, sa, sb, s2):
+    """Least ψ (m) on the part of a triangle's far edge the drifter can head for (ψ linear
+    along the edge: an end of the feasible range, :func:`_mu_range`); a vertex that is not
+    usable (avoid set, outside the grid) leaves only the other vertex itself."""
+    if not (ok1 or ok2):
+        return INF
+    lo, hi = _mu_range(ua, ub, ha, hb, sa, sb, s2)
+    if lo > hi:
+        return INF
+    if ok1 and ok2:
+        return min(_lerp(p1, p2, lo), _lerp(p1, p2, hi))
+    if ok1 and lo == 0.0:
+        return p1
+    if ok2 and hi == 1.0:
+        return p2
+    return INF
+
+
+@njit(cache=True, nogil=True)
+def _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix):
+    """Least ψ of cell (iy, ix) over its 8 triangles with the current ψ of its neighbours."""
+    ny, nx = psi.shape
+    uu = u[iy, ix]
+    vv = v[iy, ix]
+    best = INF
+    for sa in (-1, 1):
+        for sb in (-1, 1):
+            # axis neighbour along x, diagonal beside it
+            jx = ix + sa
+            jy = iy + sb
+            okx = 0 <= jx < nx
+            ok1 = okx and usable[iy, jx]
+            ok2 = okx and 0 <= jy < ny and usable[jy, jx]
+            c = _psi_tri(psi[iy, jx] if ok1 else INF, ok1, psi[jy, jx] if ok2 else INF, ok2,
+                         uu, vv, dx, dy, sa, sb, s2)
+            if c < best:
+                best = c
+            # axis neighbour along y, diagonal beside it
+            jy = iy + sa
+            jx = ix + sb
+            oky = 0 <= jy < ny
+            ok1 = oky and usable[jy, ix]
+            ok2 = oky and 0 <= jx < nx and usable[jy, jx]
+            c = _psi_tri(psi[jy, ix] if ok1 else INF, ok1, psi[jy, jx] if ok2 else INF, ok2,
+                         vv, uu, dy, dx, sa, sb, s2)
+            if c < best:
+                best = c
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps):
+    """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
+    only after a neighbour changed), until a sweep changes nothing. ψ is constant along a
+    characteristic, so no order by value suits it (a heap keyed by ψ revisits cells
+    exponentially often); a sweep carries ψ along every characteristic whose direction stays in
+    its quadrant. Returns the number of sweeps."""
+    ny, nx = psi.shape
+    s2 = s * s
+    tol = 1e-12 * max(dx, dy)
+    live = free.copy()
+    sweeps = 0
+    while sweeps < max_sweeps:
+        order = sweeps % 4
+        ydir = 1 if order < 2 else -1
+        xdir = 1 if order % 2 == 0 else -1
+        changed = 0
+        for a in range(ny):
+            iy = a if ydir > 0 else ny - 1 - a
+            for b in range(nx):
+                ix = b if xdir > 0 else nx - 1 - b
+                if not live[iy, ix]:
+                    continue
+                live[iy, ix] = False
+                c = _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix)
+                if c < psi[iy, ix] - tol:
+                    psi[iy, ix] = c
+                    changed += 1
+                    for k in range(8):
+                        jy = iy + _DI[k]
+                        jx = ix + _DJ[k]
+                        if 0 <= jy < ny and 0 <= jx < nx and free[jy, jx]:
+                            live[jy, jx] = True
+        sweeps += 1
+        if changed == 0:
+            break
+    return sweeps
+
+
+@njit(cache=True, nogil=True)
+def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
+    """The label-correcting loop over V (``val``, s) in increasing order: the cells of ``free``
+    with finite V start on the heap and are the ones updated; ``kind`` and ``psi`` as in
+    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``.
+    A cell of ``near`` (within two cells of the rim) is also the cell "beyond" a vertex in
+    the rim extension of cells two away, so its change re-evaluates those in full.
+    Returns the number of cells taken off the heap."""
+    ny, nx = val.shape
+    n = ny * nx
+    heap = np.empty(n, dtype=np.int64)
+    pos = np.full(n, -1, dtype=np.int64)
+    size = 0
+    for c in range(n):
+        iy = c // nx
+        ix = c - iy * nx
+        if free[iy, ix] and val[iy, ix] < INF:
+            heap[size] = c
+            pos[c] = size
+            size += 1
+    for i in range(size // 2 - 1, -1, -1):  # heapify
+        _sift_down(heap, pos, val, i, size)
+    pops = 0
+    while size > 0:
+        c = heap[0]
+        if val.flat[c] > stop:
+            break
+        size -= 1
+        pos[c] = -1
+        if size > 0:
+            heap[0] = heap[size]
+            pos[heap[0]] = 0
+            _sift_down(heap, pos, val, 0, size)
+        pops += 1
+        iy = c // nx
+        ix = c - iy * nx
+        vx = val[iy, ix]
+        for k in range(8):
+            yy = iy - _DI[k]
+            yx = ix - _DJ[k]
+            if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
+                continue
+            cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
+            size = _lower(val, heap, pos, size, yy, yx, cand)
+        if near[iy, ix]:
+            for oy in range(-2, 3):
+                for ox in range(-2, 3):
+                    yy = iy + oy
+                    yx = ix + ox
+                    if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
+                            and 0 <= yx < nx and free[yy, yx]:
+                        cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
+                        size = _lower(val, heap, pos, size, yy, yx, cand)
+    return pops
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lower(val, heap, pos, size, yy, yx, cand):
+    """Lower V of (yy, yx) to ``cand`` if that is lower (beyond rounding), and (re)queue it."""
+    old = val[yy, yx]
+    if cand < old and old - cand > 1e-13 * cand:
+        nx = val.shape[1]
+        val[yy, yx] = cand
+        cy = yy * nx + yx
+        if pos[cy] < 0:
+            heap[size] = cy
+            pos[cy] = size
+            size += 1
+        _sift_up(heap, pos, val, pos[cy])
+    return size
+
+
+def reachability(target, u, v, s, spacing, avoid=None):
+    """ψ (m): the least signed distance to ``target`` (tasks.solve.signed_distance, negative
+    inside) that a drifter starting in a cell can reach at any time, moving with w + a,
+    |a| ≤ s, outside ``avoid``; inf on the avoid set. Where ψ ≤ 0 the target is reachable.
+
+    Why: with |w| > s, V jumps from finite to +inf across the boundary of the reachable set,
+    and an update that interpolates V between a reachable and an unreachable vertex has no
+    value to interpolate, so the computed set would shrink by about a cell per cell travelled.
+    ψ is continuous (Lipschitz) across that boundary and is linear in the offset from it
+    (the boundary is a trajectory along the edge of the cone of reachable headings), so its
+    interpolation locates the boundary inside a triangle's far edge to first order. Same
+    stencil and loop as V: ψ(x) = min(sd(x), least ψ on the part of each triangle's far edge
+    the flow lets the drifter head for).
+
+    target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m."""
+    dy, dx = spacing
+    target = np.ascontiguousarray(target, dtype=np.bool_)
+    avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
+    # clamped to [−h/2, C]: min over a path commutes with a nondecreasing clamp that keeps the
+    # sign, so the set ψ ≤ 0 and ψ below C do not change; the clamp only spares the loop the
+    # target's depth and the far field, which otherwise re-lower cells again and again
+    h = min(dx, dy)
+    psi = np.clip(signed_distance(target, (dy, dx)), -0.5 * h, PSI_CAP_CELLS * max(dx, dy))
+    psi[avoid] = np.inf
+    usable = ~avoid
+    free = usable & ~target
+    _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
+                np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000)
+    return psi
+
+
+def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
+    """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
+    ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
+    index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
+    (V, pops): V = 0 on the target, inf on the avoid set, where unreachable and where V >
+    horizon (as the level-set solver reports); pops = cells taken off the V heap.
+
+    The reachable set R is {ψ ≤ 0} (:func:`reachability`) plus the first ring's reachable
+    cells; V is solved on R only, and a triangle with one vertex outside R uses the part of
+    its far edge inside R (:func:`_rim`).
+
+    ``stop`` (s, default: no limit): the loop ends once every cell left has a tentative V
+    above it. A cell's final V may come from a neighbour of larger V (the update is not
+    causal in V under anisotropy), so only ``stop=None`` is the exact fixed point."""
+    dy, dx = spacing
+    target = np.ascontiguousarray(target, dtype=np.bool_)
+    avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    psi = reachability(target, u, v, s, (dy, dx), avoid)
+    V = np.full(target.shape, np.inf)
+    _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx))
+    V[target] = 0.0
+    inside = (psi <= 0.0) | np.isfinite(V)
+    kind = np.full(target.shape, RIM, dtype=np.int8)
+    kind[inside] = FREE
+    kind[target | avoid] = BLOCKED
+    free = kind == FREE
+    rim = kind == RIM
+    near = np.zeros_like(rim)  # FREE cells within 2 cells (Chebyshev) of a RIM cell
+    if rim.any():
+        ny, nx = rim.shape
+        pad = np.pad(rim, 2)
+        for oy in range(5):
+            for ox in range(5):
+                near |= pad[oy:oy + ny, ox:ox + nx]
+        near &= free
+    pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
+                      np.inf if stop is None else float(stop))
+    V[V > horizon] = np.inf
+    return V, int(pops)
