@@ -1,0 +1,553 @@
+"""The paper's field tests in simulation: obstacle avoidance, path selection, a
+robustness sweep and a search for ON-OFF thresholds that use the motors less.
+
+Shore-side code (it prepares policies with the pipeline's stage functions, runs the gateway and
+the assimilation, and uses pandas), unlike the rest of ``hardware/`` that runs on a drifter.
+
+Every experiment runs the drifters' real code: signed policy files decoded on board, the real
+:class:`hardware.controller.Controller` in :class:`tasks.simulate.sim.Simulation`. Path selection also
+runs end to end (:func:`path_selection_e2e`): policies from the daily flow's stage functions,
+packed and published with the mission's assignment through a real gateway
+(:mod:`hardware.gateway`, SQLite, on 127.0.0.1), installed by real :class:`hardware.agent.Agent`
+s, logs uploaded by the agents, collected into a catalog (:mod:`tasks.assimilate.collect`) and
+assimilated (:func:`tasks.assimilate.pipeline.assimilate_day`).
+
+Conventions: metres in the region's CRS, m/s, seconds, UTC; bearings in compass degrees
+clockwise from grid north; wind "from" bearings are meteorological (where it blows from).
+
+Branch outcome: a drifter "took" a branch when it left the region through that branch's open
+section (the synthetic model's sections, nearest to its last true position; ``BRANCH_SECTIONS``
+maps path variants to them) or, still inside at the end, when it lies within ``BRANCH_RADIUS_M``
+of it. Anything else (grounded, still upstream) is not a success.
+
+Thresholds: the solver's V maps do not depend on the controller thresholds (they only classify
+L and D, SPEC §6), so :func:`signed_files` re-stamps ``v_shore_threshold_s`` /
+``v_center_threshold_s`` on the solved policies instead of solving again; the policy id then
+names the source policy and the header carries the thresholds the controller uses.
+
+Motor-time bound (experiment 4's independent truth, :func:`motor_time_bound`): the lateral
+displacement balance across the channel, read off a run's own tracks, gives the least motor time
+those drifters could have used on the path they took while staying off the banks (or inside the
+path's water C, where any ON-OFF thresholds keep them), so a threshold search can be read
+against what is attainable (docs/benchmarks-history.md, "Experiment 4: the bound corrected").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import httpx
+import numpy as np
+import xarray as xr
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from hardware.agent import Agent, AgentConfig
+from hardware.gateway.admin import add_identities, add_identity
+from hardware.gateway.app import create_app
+from hardware.gateway.server import BackgroundServer
+from hardware.policy_file import generate_keypair, load_signing_key, read_header
+from hardware.regions import path_water
+from tasks.assimilate.collect import collect
+from tasks.assimilate.pipeline import assimilate_day
+from tasks.deploy.publish import GatewayTarget, deploy
+from tasks.grid import Grid
+from tasks.ingest import build_inputs
+from tasks.ingest.inputs import write_inputs
+from tasks.ingest.region import RegionConfig, default_region_path, region_grid
+from tasks.ingest.stage import obtain_forecast
+from tasks.ingest.tides import day_window
+from tasks.mission import parse_assignments
+from tasks.simulate import scenario
+from tasks.simulate.bound import ChannelGeometry, channel_geometry, mask_corridor, motor_time_bound
+from tasks.simulate.sim import Flow, SimConfig, Simulation, default_release, flow_bearing, load_flow
+from tasks.simulate.thresholds import rule_thresholds
+from tasks.simulate.twin import TruthSpec, flows
+from tasks.solve.jobs import solve_policy_job
+from tasks.solve.policy import read_policy
+from tasks.vocab import TidePhase
+
+DATE = "2026-06-03"
+BRANCH_SECTIONS = {"west": "sacramento_downstream", "east": "georgiana_slough"}
+BRANCH_RADIUS_M = 250.0
+# Path selection's wind blows from the west (the Delta's prevailing summer westerly, the sea
+# breeze through the Carquinez Strait); a wind across the channel toward the Sacramento side of
+# the fork is a harder case, reported separately (docs/benchmarks-history.md).
+PATH_WIND_FROM_DEG = 270.0
+
+
+@dataclass
+class Setup:
+    """What every experiment needs: the region (config and path), the day, the forecast file
+    (the policies' flow and, unless a run says otherwise, the truth), the policy netCDFs per
+    path variant (one per tide phase) at ``resolution`` metres, and the truth :class:`Flow`."""
+
+    region: object
+    region_path: str
+    date: str
+    resolution: float
+    work: Path
+    forecast_path: Path
+    policy_paths: dict
+    flow: object
+    inputs_path: Path
+
+    @property
+    def grid(self):
+        paths = [q for v in self.policy_paths.values() for q in v]
+        if not paths:
+            return region_grid(self.region, self.resolution)
+        return Grid.from_attrs(read_policy(paths[0]).attrs)
+
+
+def prepare(work, *, region_path: str | None = None, date: str = DATE, resolution: float = 10.0,
+            variants=None, params: dict | None = None, window=None) -> Setup:
+    """Build (or find, by the solve jobs' content keys) the day's policies with the daily flow's
+    stage functions: synthetic/configured forecast (``obtain_forecast``) -> ``build_inputs`` ->
+    ``solve_policy_job`` per tide phase x variant. ``params`` override the region's policy
+    parameters (as ``driftnav daily --v-shore-threshold`` does); ``window`` (start, end UTC):
+    only the phases with a window overlapping it are solved (a short run needs 1-3 of 12);
+    ``variants=[]`` solves nothing (forecast, inputs and truth only)."""
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    region_path = str(region_path or default_region_path())
+    region = RegionConfig.load(region_path)
+    fc = Path(obtain_forecast(region_path, date, None, str(work / "cache"))["path"])
+    inp = work / f"inputs_{region.region_id}_{date}_{resolution:g}.nc"
+    if not inp.exists():
+        write_inputs(build_inputs(region, fc, date, resolution=resolution), inp)
+    with xr.open_dataset(inp) as ds:
+        phases = [str(p) for p in ds["phase"].values]
+        listed = {d["name"]: TidePhase.from_dict(d) for d in json.loads(ds.attrs.get("tide_phases", "[]"))}
+    if window is not None:
+        a, b = window
+        phases = [ph for ph in phases if any(w0 < b and a < w1 for w0, w1 in listed[ph].windows)]
+    pp = region.policy if not params else replace(region.policy, **params)
+    chosen = list(region.path_variants if variants is None else variants)
+    paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
+    return Setup(region, region_path, date, float(resolution), work, fc, paths, load_flow(fc, region=region), inp)
+
+
+def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
+                 v_center_threshold_s: float | None = None) -> dict:
+    """variant -> the signed policy files (bytes) of every phase, thresholds re-stamped when
+    given (:func:`tasks.simulate.scenario.sign`), valid from two days before the setup's day to
+    a week after it (:func:`file_validity`)."""
+    created, expires = file_validity(setup.date)
+    datasets = {v: [read_policy(p) for p in paths] for v, paths in setup.policy_paths.items()}
+    return scenario.sign(datasets, created=created, expires=expires, key=key, v_shore_threshold_s=v_shore_threshold_s,
+                         v_center_threshold_s=v_center_threshold_s).files
+
+
+def file_validity(date: str) -> tuple[datetime, datetime]:
+    """(created, expires) UTC of an experiment's policy files: from two days before the day
+    ``date`` (YYYY-MM-DD) to seven days after it, so an experiment runs on any day."""
+    day = datetime.fromisoformat(date).replace(tzinfo=timezone.utc)
+    return day - timedelta(days=2), day + timedelta(days=7)
+
+
+def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE, tz: str = "America/Los_Angeles",
+               step_min: int = 15) -> datetime:
+    """The start (``step_min`` steps over the local day, run inside it) that maximises the mean
+    truth-flow component toward ``toward_deg`` at ``point`` (x, y metres) over ``hours``: e.g.
+    the strongest flood (north, paper Fig. 6) or the strongest ebb toward the fork (Fig. 7)."""
+    a, b = day_window(date, tz)
+    ex, ey = math.sin(math.radians(toward_deg)), math.cos(math.radians(toward_deg))
+    px, py = np.array([point[0]], float), np.array([point[1]], float)
+    best = None
+    s = a.timestamp()
+    while s + hours * 3600.0 <= b.timestamp():
+        ts = s + np.linspace(0.0, hours * 3600.0, 13)
+        comp = np.mean([float(ex * u[0] + ey * v[0]) for u, v in (flow.velocity(px, py, t) for t in ts)])
+        if best is None or comp > best[0]:
+            best = (comp, s)
+        s += 60.0 * step_min
+    return datetime.fromtimestamp(best[1], timezone.utc)
+
+
+def branch_outcome(region, tracks, branch_sections=None, radius_m: float = BRANCH_RADIUS_M) -> dict:
+    """drifter -> the path variant whose branch it took (see the module docstring), or None."""
+    secs = {s.name: s.at for s in region.synthetic.sections}
+    bs = branch_sections or BRANCH_SECTIONS
+    last = tracks.groupby("drifter").last()
+    out = {}
+    for d, row in last.iterrows():
+        if bool(row["grounded"]):
+            out[d] = None
+            continue
+        dist = {v: math.hypot(row["x"] - secs[s][0], row["y"] - secs[s][1]) for v, s in bs.items()}
+        v = min(dist, key=dist.get)
+        out[d] = v if dist[v] <= radius_m else None
+    return out
+
+
+def drift_fraction(tracks) -> float:
+    """Fraction of the GPS fixes (fixes that were received) taken in drift mode: passive data."""
+    got = tracks[np.isfinite(tracks["fix_x"].to_numpy(dtype=float))]
+    return float((got["mode"] == "drift").mean()) if len(got) else 0.0
+
+
+def cross_wind_from(flow, point, when, *, toward: str = "right") -> float:
+    """Wind "from" bearing (deg) across the channel at ``point``: toward the bank on the
+    ``toward`` hand looking along the truth flow at ``when`` (right = east bank in a northward
+    flood)."""
+    b = flow_bearing(flow, *point, when)
+    return (b - 90.0) % 360.0 if toward == "right" else (b + 90.0) % 360.0
+
+
+@dataclass
+class RunSpec:
+    """One simulated run: assignment drifter -> variant; wind m/s from ``wind_from_deg`` (None:
+    across the channel toward the right bank); GPS noise (m rms); thrust ā actually delivered (m/s,
+    None = commanded); ``truth`` a Flow differing from the forecast (None = the forecast)."""
+
+    assignment: dict
+    hours: float
+    start: datetime
+    release: tuple
+    release_radius_m: float = 20.0
+    wind_m_s: float = 0.0
+    wind_from_deg: float | None = None
+    gps_noise_m: float = 3.0
+    thrust_m_s: float | None = None
+    passive: bool = False
+    seed: int = 0
+    truth: object = None
+    v_shore_threshold_s: float | None = None
+    v_center_threshold_s: float | None = None
+
+
+def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
+    """Simulate ``spec`` on ``setup``'s policies; returns the summary (drifters, grounded,
+    motor_on, cycles, fixes, failsafe, exited), ``drift_fixes`` (fraction of fixes in drift),
+    ``branches`` (drifter -> variant taken or None), ``assigned`` (count in the assigned
+    branch), ``tracks`` and the wind used."""
+    flow = spec.truth or setup.flow
+    if files is None:
+        key = key or scenario.throwaway_key()
+        files = signed_files(setup, key, v_shore_threshold_s=spec.v_shore_threshold_s,
+                             v_center_threshold_s=spec.v_center_threshold_s)
+    wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
+    cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
+                    release_radius_m=spec.release_radius_m, wind_speed_m_s=spec.wind_m_s, wind_from_deg=wind_from,
+                    gps_noise_m=spec.gps_noise_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive, seed=spec.seed)
+    res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,
+                       region_id=setup.region.region_id)
+    br = branch_outcome(setup.region, res.tracks)
+    return {**res.summary, "drift_fixes": drift_fraction(res.tracks), "branches": br,
+            "assigned": sum(1 for d, v in spec.assignment.items() if br.get(d) == v),
+            "main_branch": sum(1 for v in br.values() if v == "west"), "tracks": res.tracks,
+            "wind_from_deg": wind_from, "log_paths": res.log_paths}
+
+
+def mission_assignment(east: int, west: int) -> dict:
+    """The paper's split, numbered as tasks.mission does: fsn-01.. east, then west."""
+    return parse_assignments({"east": east, "west": west})
+
+
+# --- experiment 1: obstacle avoidance -------------------------------------------------------
+def obstacle_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
+    """(start, release) of the obstacle test: the day's strongest northward flood at the release."""
+    rel = default_release(setup.region, setup.grid)
+    return pick_start(setup.flow, rel, hours=min(hours, 2.0), toward_deg=0.0, date=setup.date,
+                      tz=setup.region.timezone), rel
+
+
+def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, wind_m_s: float = 3.0,
+             seed: int = 0, **thresholds) -> dict:
+    """Paper §IV-A / Fig. 6: drifters released mid-channel (the lanes' common centre strip) at the
+    strongest northward flood of the day, a steady cross-wind toward the east bank; controlled
+    (the ``west`` policies) and passive drifters in the same wind, flow and seed."""
+    start, rel = obstacle_start(setup, hours)
+    assign = {f"fsn-{k:02d}": "west" for k in range(1, drifters + 1)}
+    base = RunSpec(assignment=assign, hours=hours, start=start, release=rel, wind_m_s=wind_m_s, seed=seed, **thresholds)
+    ctl = run(setup, base, Path(log_dir) / "controlled")
+    pas = run(setup, replace(base, passive=True), Path(log_dir) / "passive")
+    return {"controlled": ctl, "passive": pas, "start": start, "release": rel}
+
+
+def obstacle_line(r: dict) -> str:
+    c, p = r["controlled"], r["passive"]
+    return (f"experiment=obstacle grounded={c['grounded']}/{c['drifters']} motor_on={100 * c['motor_on']:.1f}% "
+            f"cycles={c['cycles']} passive_fixes={100 * c['drift_fixes']:.0f}% "
+            f"passive_grounded={p['grounded']}/{p['drifters']}")
+
+
+# --- experiment 2: path selection -----------------------------------------------------------
+def path_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
+    rel = default_release(setup.region, setup.grid)
+    return pick_start(setup.flow, rel, hours=min(hours, 1.0), toward_deg=180.0, date=setup.date,
+                      tz=setup.region.timezone), rel
+
+
+def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hours: float = 1.5,
+                   wind_m_s: float = 3.0, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
+                   passive_too: bool = True, **over) -> dict:
+    """Paper §IV-B / Fig. 7 in the simulator alone (no gateway): the mission's split released
+    upstream of the fork at the day's strongest ebb, cross-wind toward the right bank; the same
+    run with passive drifters. ``over``: RunSpec fields (gps_noise_m, thrust_m_s, truth,
+    thresholds)."""
+    start, rel = path_start(setup, hours)
+    spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
+                   wind_m_s=wind_m_s, wind_from_deg=wind_from_deg, seed=seed, **over)
+    out = {"controlled": run(setup, spec, Path(log_dir) / "controlled"), "start": start, "release": rel}
+    if passive_too:
+        out["passive"] = run(setup, replace(spec, passive=True), Path(log_dir) / "passive")
+        out["passive_calm"] = run(setup, replace(spec, passive=True, wind_m_s=0.0), Path(log_dir) / "passive-calm")
+    return out
+
+
+def path_line(r: dict) -> str:
+    c = r["controlled"]
+    s = (f"experiment=path-selection assigned={c['assigned']}/{c['drifters']} grounded={c['grounded']} "
+         f"motor_on={100 * c['motor_on']:.1f}% passive_fixes={100 * r.get('passive_fixes', c['drift_fixes']):.0f}%")
+    if "passive" in r:
+        p = r["passive"]
+        s += f" passive_main_branch={p['main_branch']}/{p['drifters']} passive_grounded={p['grounded']}"
+    if "passive_calm" in r:
+        p = r["passive_calm"]
+        s += f" calm_passive_main_branch={p['main_branch']}/{p['drifters']} calm_passive_grounded={p['grounded']}"
+    return s
+
+
+def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, hours: float = 1.5,
+                       wind_m_s: float = 3.0, wind_from_deg: float | None = PATH_WIND_FROM_DEG, seed: int = 0,
+                       upload_every_s: float = 600.0,
+                       passive_too: bool = True) -> dict:
+    """Path selection through the whole system (module docstring): deploy with the mission's
+    assignment via a real gateway, agents install the signed files, the simulator runs the
+    controller on what the agents installed, the agents upload the logs, collect and
+    assimilate_day run on them. Returns path_selection's dict plus ``collect`` and
+    ``assimilation`` (the pipeline's report) and ``passive_fixes`` (the fraction of the
+    collected fixes that gave a passive velocity)."""
+    work = Path(work)
+    work.mkdir(parents=True, exist_ok=True)
+    start, rel = path_start(setup, hours)
+    assignment = mission_assignment(east, west)
+    ids = list(assignment)
+    keydir = work / "keys"
+    if not (keydir / "signing.key").exists():
+        generate_keypair(keydir)
+    sk = load_signing_key(keydir / "signing.key")
+    pub = (keydir / "signing.pub").read_bytes()
+    holder = {"now": start - timedelta(minutes=30)}
+    clock = lambda: holder["now"]  # noqa: E731  the simulation's clock (gateway, agents, fixes agree)
+    db = f"sqlite:///{work / 'gateway.db'}"
+    operator = add_identity(db, "ops", role="operator")
+    tokens = add_identities(db, ids)
+    server = BackgroundServer(create_app(db, clock=clock)).start()
+    try:
+        target = GatewayTarget(server.url, operator)
+        paths = [p for v in sorted(set(assignment.values())) for p in setup.policy_paths[v]]
+        dep = deploy(paths, date=setup.date, out_dir=work / "deploy", target=target, signing_key=sk,
+                     mission="path-selection", assignment=assignment, published=holder["now"])
+        agents = {d: Agent(AgentConfig(gateway=server.url, drifter=d, token=tokens[d], state_dir=work / "agents" / d,
+                                       trusted_keys=[pub], region_id=setup.region.region_id, durable=False),
+                           clock=clock) for d in ids}
+        for d, a in agents.items():
+            st = a.sync_policies().status
+            if st not in ("installed", "up_to_date"):
+                raise RuntimeError(f"{d}: policy sync ended {st!r}")
+        policies = {d: [p.read_bytes() for p in a.installed_files()] for d, a in agents.items()}
+        got = {d: sorted({_variant_of(b) for b in fs}) for d, fs in policies.items()}
+        wrong = [d for d in ids if got[d] != [assignment[d]]]
+        if wrong:
+            raise RuntimeError(f"the gateway served other variants than the mission's to {wrong}: {got}")
+        wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
+        cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
+                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed)
+        sim = Simulation(setup.flow, policies, cfg, trusted_keys=[pub], ids=ids,
+                         log_dirs={d: a.cfg.log_dir for d, a in agents.items()}, region_id=setup.region.region_id)
+        total = int(round(hours * 3600.0 / cfg.period_s))      # GPS periods; every step a whole number of them
+        every = max(1, int(round(upload_every_s / cfg.period_s)))
+        try:
+            for k0 in range(0, total, every):
+                sim.step(cfg.period_s * min(every, total - k0))
+                holder["now"] = sim.now
+                for a in agents.values():
+                    try:
+                        a.upload_logs()
+                    except (httpx.TransportError, RuntimeError):
+                        pass  # the chunks wait in the outbox
+        finally:
+            sim.close()
+        for a in agents.values():
+            a.upload_logs()
+            a.close()
+        cat_root = work / "catalog"
+        col = collect(target, cat_root, region=setup.region)
+        tracks = sim.tracks()
+    finally:
+        server.stop()
+    br = branch_outcome(setup.region, tracks)
+    summ = sim.summary()
+    ctl = {**summ, "drift_fixes": drift_fraction(tracks), "branches": br, "tracks": tracks, "wind_from_deg": wind_from,
+           "assigned": sum(1 for d, v in assignment.items() if br.get(d) == v),
+           "main_branch": sum(1 for v in br.values() if v == "west")}
+    an = assimilate_day(region_path=setup.region_path, date=setup.date, catalog_root=cat_root,
+                        out_dir=work / "assimilated", forecast_path=setup.forecast_path, known_drifters=ids)
+    out = {"controlled": ctl, "start": start, "release": rel, "deploy": {"version": dep["version"],
+           "files": len(dep["files"])}, "collect": col.line() if hasattr(col, "line") else str(col),
+           "assimilation": an, "passive_fixes": an["velocities"] / max(1, an["fixes_of_day"])}
+    if passive_too:
+        spec = RunSpec(assignment=assignment, hours=hours, start=start, release=rel, wind_m_s=wind_m_s,
+                       wind_from_deg=wind_from, seed=seed, passive=True)
+        out["passive"] = run(setup, spec, work / "passive")
+        out["passive_calm"] = run(setup, replace(spec, wind_m_s=0.0), work / "passive-calm")
+    return out
+
+
+def _variant_of(data: bytes) -> str:
+    return str(read_header(data)["path_variant"])
+
+
+# --- experiment 3: robustness sweep ---------------------------------------------------------
+def truth_flow(setup: Setup, perturbation: float, georgiana_share: float | None = None):
+    """A truth that differs from the forecast (the twin's: a smooth along-channel perturbation of
+    relative rms ``perturbation`` and, if given, another Georgiana share), as a Flow."""
+    shares = () if georgiana_share is None else (("sacramento_downstream", 1.0 - georgiana_share),
+                                                 ("georgiana_slough", georgiana_share))
+    spec = TruthSpec(shares=shares, perturbation=perturbation, river_factor=(1.0,))
+    grid, water, times, _fc, (ut, vt) = flows(setup.region, setup.date, spec)
+    ok = water & np.all(np.isfinite(ut), axis=0) & np.all(np.isfinite(vt), axis=0)
+    return Flow(grid.x0, grid.y0, grid.dx, grid.dy, np.asarray(times, float),
+                np.where(ok, np.nan_to_num(ut), 0.0), np.where(ok, np.nan_to_num(vt), 0.0), ok, grid.epsg)
+
+
+SWEEP = {  # factor -> values; the baseline is the first value of each (moderate 3 m/s wind)
+    "wind_m_s": [3.0, 0.0, 5.0, 7.0],
+    "gps_noise_m": [3.0, 8.0, 15.0],
+    "forecast_error": [0.0, 0.2, 0.4],
+    "thrust_m_s": [0.6, 0.45, 0.35],
+    "resolution_m": [10.0, 20.0],
+}
+QUICK_SWEEP = {"wind_m_s": [3.0, 6.0], "gps_noise_m": [10.0], "forecast_error": [0.3], "thrust_m_s": [0.4],
+               "resolution_m": [20.0]}
+
+
+@dataclass
+class SweepPoint:
+    """One run of the sweep. ``bound_motor``: the lateral-balance lower bound on the motor-on
+    fraction, on this run's tracks, of any thrust history that keeps the same drifters off the
+    banks against the push they met (:func:`motor_time_bound`, bank to bank; never above
+    ``motor_on``); ``bound_c_motor``: the same inside the path's water C, where every ON-OFF
+    threshold setting of the SPEC §6 automaton keeps them (any thresholds switch the motors on
+    in T_shore); ``bound_r_motor``: that one from the drifters' release points instead of
+    anywhere across the channel; ``thrust_efficiency``: the share of the thrust that worked
+    against the push (:func:`motor_time_bound`). NaN if not computed."""
+
+    factor: str
+    value: float
+    thresholds: str
+    drifters: int
+    assigned: int
+    grounded: int
+    motor_on: float
+    cycles: int
+    drift_fixes: float
+    bound_motor: float = float("nan")
+    bound_c_motor: float = float("nan")
+    thrust_efficiency: float = float("nan")
+    bound_r_motor: float = float("nan")
+
+    @property
+    def success(self) -> float:
+        return self.assigned / self.drifters
+
+
+def sweep_points(grid: dict) -> list[tuple[str, float]]:
+    """(factor, value) of the sweep: the baseline once as ("baseline", 0), then every other value
+    of each factor."""
+    pts = [("baseline", 0.0)]
+    for factor, values in grid.items():
+        base = SWEEP[factor][0]
+        pts += [(factor, float(v)) for v in values if v != base]
+    return pts
+
+
+def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: int = 6, hours: float = 1.25,
+          seed: int = 0, thresholds: dict | None = None) -> list[SweepPoint]:
+    """One factor at a time around the baseline (``SWEEP``'s first values: 3 m/s cross-wind,
+    3 m GPS noise, truth = forecast, ā = 0.6 m/s, 10 m policies; ``setups``: resolution ->
+    Setup): path selection with ``east`` + ``west`` controlled drifters. ``thresholds``: label ->
+    {v_shore_threshold_s, v_center_threshold_s} or a wind-aware rule (:func:`rule_thresholds`),
+    each run on the same points (same seed, same truth). Returns a flat list of points, each
+    with its motor-time bounds (:func:`motor_time_bound`)."""
+    thresholds = thresholds or {"paper": {}}
+    base_res = SWEEP["resolution_m"][0]
+    key = Ed25519PrivateKey.generate()
+    signed: dict = {}
+
+    def files_for(res, th):
+        k = (res, tuple(sorted(th.items())))
+        if k not in signed:
+            signed[k] = signed_files(setups[res], key, **th)
+        return signed[k]
+    truths: dict = {}
+    geoms: dict = {}
+    corridors: dict = {}
+    out = []
+    for factor, value in sweep_points(grid or SWEEP):
+        over = {"wind_m_s": SWEEP["wind_m_s"][0]}
+        res = base_res
+        if factor == "resolution_m":
+            res = value
+        elif factor == "forecast_error":
+            if value not in truths:  # perturbed flow and a Georgiana share off by 0.3 x the error
+                truths[value] = truth_flow(setups[base_res], value, georgiana_share=0.25 + 0.3 * value)
+            over["truth"] = truths[value]
+        elif factor != "baseline":
+            over[factor] = value
+        s = setups[res]
+        start, rel = path_start(s, hours)
+        for lab, rule in thresholds.items():
+            wind = over.get("wind_m_s", SWEEP["wind_m_s"][0])
+            th = rule_thresholds(rule, push_m_s=math.hypot(*run_push(RunSpec({}, hours, start, rel, wind_m_s=wind),
+                                                                       PATH_WIND_FROM_DEG)))
+            spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
+                           wind_from_deg=PATH_WIND_FROM_DEG, seed=seed, **over, **th)
+            r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th), key=key)
+            flow = spec.truth or s.flow
+            if id(flow) not in geoms:
+                geoms[id(flow)] = channel_geometry(flow)
+            g = geoms[id(flow)]
+            for v in set(spec.assignment.values()):
+                if (id(flow), res, v) not in corridors:
+                    corridors[(id(flow), res, v)] = policy_corridor(s, v, flow, g)
+            kw = dict(geometry=g, thrust_m_s=spec.thrust_m_s or float(s.region.policy.a_center))
+            banks = motor_time_bound(flow, r["tracks"], **kw)
+            kw["corridors"] = {d: corridors[(id(flow), res, v)] for d, v in spec.assignment.items()}
+            in_c = motor_time_bound(flow, r["tracks"], **kw)
+            in_c_rel = motor_time_bound(flow, r["tracks"], **kw, from_release=True)
+            out.append(SweepPoint(factor, float(value), lab, r["drifters"], r["assigned"], r["grounded"],
+                                  r["motor_on"], r["cycles"], r["drift_fixes"], banks["fraction"], in_c["fraction"],
+                                  in_c["efficiency"], in_c_rel["fraction"]))
+    return out
+
+
+def policy_corridor(setup: Setup, variant: str, flow, geometry: ChannelGeometry):
+    """:func:`mask_corridor` of the path's water C (SPEC §6, :func:`hardware.regions.path_water`
+    of the variant's T_shore and avoid set, the same in every tide phase) on ``flow``'s grid."""
+    ds = read_policy(setup.policy_paths[variant][0])
+    c = path_water(ds["t_shore"].values.astype(bool), ds["avoid"].values.astype(bool))
+    return mask_corridor(flow, geometry, c, Grid.from_attrs(ds.attrs))
+
+
+def run_push(spec: RunSpec, wind_from_deg: float) -> tuple[float, float]:
+    """The wind push (east, north) m/s the simulator applied in ``spec`` with the wind from
+    ``wind_from_deg`` (what :func:`run` returns): SimConfig.wind_push, the one definition."""
+    return SimConfig(start=spec.start, hours=spec.hours, drifters=1, release=spec.release, wind_speed_m_s=spec.wind_m_s,
+                     wind_from_deg=float(wind_from_deg)).wind_push
+
+
+def sweep_line(pts: list[SweepPoint], label: str = "paper") -> str:
+    p = [q for q in pts if q.thresholds == label]
+    ok = sum(q.assigned for q in p)
+    n = sum(q.drifters for q in p)
+    return (f"experiment=sweep points={len(p)} success={ok}/{n} grounded={sum(q.grounded for q in p)} "
+            f"motor_on={100 * np.mean([q.motor_on for q in p]):.1f}% worst_success={100 * min(q.success for q in p):.0f}%")
+
+
