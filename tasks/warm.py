@@ -6,10 +6,11 @@ cache beside the source (``cache=True``), keyed by the source file's modificatio
 every fresh checkout and every fresh virtual environment starts cold. On the project's 2-core
 EPYC the solver's serial kernel takes 39 s to compile and the parallel one 42 s
 (tasks/solve/levelset.py, one specialisation each: the scheme is a run-time value), and
-numba_celltree's point location (the UGRID adapter) ~20 s more. Left to the first solve, a test
+numba_celltree's point location (the UGRID adapter) ~20 s more, the stationary solver
+(tasks/solve/sweep.py) ~80 s. Left to the first solve, a test
 run pays that inside its tests, in both pytest-xdist workers at once when both reach a solve
 before either has written the cache; a first ``driftnav daily`` pays it inside the run. Here the
-three compile side by side on the machine's cores, once, before anything is timed. A later call
+families compile side by side on the machine's cores, once, before anything is timed. A later call
 finds the caches and returns in about a second per family.
 """
 
@@ -19,7 +20,7 @@ import subprocess
 import sys
 import time
 
-FAMILIES = ("solve-serial", "solve-parallel", "celltree")
+FAMILIES = ("solve-serial", "solve-parallel", "solve-sweep", "celltree")
 
 
 def compile_family(name: str) -> None:
@@ -38,6 +39,21 @@ def compile_family(name: str) -> None:
         if not (V[6, 6] == 0.0 and np.isfinite(V[6, 8]) and 1.0 < V[6, 8] < 2.5):
             raise RuntimeError(f"warm-up solve gave V={V[6, 8]!r} s two cells from a point target "
                                "in still water at 1 m/s (expected about 1.5 s)")
+    elif name == "solve-sweep":  # tasks/solve/sweep.py: ~80 s to compile on the 2-core EPYC
+        from tasks.solve import mttr
+
+        # underactuated (|w| > s) with an avoid cell: every kernel of the stationary solver runs
+        target = np.zeros((12, 12), bool)
+        target[5:7, 8:10] = True
+        avoid = np.zeros((12, 12), bool)
+        avoid[2, 4] = True
+        z = np.zeros((12, 12))
+        V = mttr(target, (z + 1.5, z), spacing=1.0, control=1.0, horizon=10.0, avoid=avoid,
+                 method="sweep")
+        # two cells west of the target's west face (x = 8 m) at 2.5 m/s downstream: 1.5 m / 2.5 m/s
+        if not (V[5, 8] == 0.0 and abs(V[5, 6] - 0.6) < 1e-9 and np.isinf(V[5, 11])):
+            raise RuntimeError(f"warm-up stationary solve gave V={V[5, 6]!r} s 1.5 m upstream of the "
+                               f"target at 2.5 m/s (expected 0.6 s) and V={V[5, 11]!r} downstream (inf)")
     elif name == "celltree":
         from numba_celltree import CellTree2d
 

@@ -340,12 +340,15 @@ def _kind(kind, iy, ix, ny, nx):
     return kind[iy, ix]
 
 
+NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R or free cells)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _val(V, kind, iy, ix):
-    """V of a cell inside R, inf for any other cell or outside the grid."""
+    """V of a cell inside R (inf while it has none yet), NO_CELL for any other cell."""
     ny, nx = V.shape
     if iy < 0 or iy >= ny or ix < 0 or ix >= nx or kind[iy, ix] != FREE:
-        return INF
+        return NO_CELL
     return V[iy, ix]
 
 
@@ -355,7 +358,10 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
     (s), kinds k1, k2 and reachability ψ1, ψ2 (m); b1, b2: V of the cells beyond vertex 1 and
     beyond vertex 2 on the line of the far edge (inf: none). Both inside R with values: the
     triangle update. One vertex outside R (RIM): V has no value there, so V is extended
-    linearly from the inside vertex and the one beyond it (constant when that has none) and
+    linearly from the inside vertex and the one beyond it — constant where that cell will
+    never have a value (target, avoid, outside R or the grid), and not at all while it has
+    none yet (a constant extension underestimates V where V rises toward the rim, and that
+    spreads inward, so it is kept to the cells that have no other) — and
     only the part of the far edge inside R counts, where ψ interpolated linearly is ≤ 0
     (:func:`_rim`). A vertex on the target or the avoid set, or inside R without a value
     yet: inf."""
@@ -363,13 +369,13 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
         return INF
     if V1 < INF and V2 < INF:
         return _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
-    if k1 == RIM and k2 == FREE and V2 < INF:
+    if k1 == RIM and k2 == FREE and V2 < INF and b2 < INF:
         q = min(p2, 0.0)
-        V1e = 2.0 * V2 - b2 if b2 < INF else V2
+        V1e = V2 if b2 == NO_CELL else 2.0 * V2 - b2
         return _rim(V1e, V2, 0.0, q / (q - p1), ua, ub, ha, hb, sa, sb, s, s2)
-    if k2 == RIM and k1 == FREE and V1 < INF:
+    if k2 == RIM and k1 == FREE and V1 < INF and b1 < INF:
         q = min(p1, 0.0)
-        V2e = 2.0 * V1 - b1 if b1 < INF else V1
+        V2e = V1 if b1 == NO_CELL else 2.0 * V1 - b1
         return _rim(V1, V2e, 1.0 - q / (q - p2), 1.0, ua, ub, ha, hb, sa, sb, s, s2)
     return INF
 

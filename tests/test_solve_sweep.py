@@ -1,0 +1,266 @@
+"""The stationary solver (``mttr(method="sweep")``, tasks/solve/sweep.py) against exact answers
+(SPEC §3) and against the level-set solver: each error is measured for both solvers on the same
+grid, so a loss of accuracy shows as a ratio, not only as a bound."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tasks.solve import bearing, mttr
+from tasks.solve.sweep import reachability
+from tests.test_solve_analytic import centres, disk_time, square_time
+from tests.test_solve_avoid import shortest_detour
+
+
+def _disk(n, c, r, w, s, horizon, method):
+    X, Y, h = centres(n)
+    target = np.hypot(X - c[0], Y - c[1]) <= r
+    V = mttr(target, (np.full(X.shape, w[0]), np.full(X.shape, w[1])), spacing=h, control=s,
+             horizon=horizon, method=method, parallel=False)
+    return X, Y, h, target, V, disk_time(X, Y, c, r, w, s)
+
+
+def test_disk_uniform_flow_error_against_the_quadratic_and_the_level_set():
+    """|w| < s. Measured (h = 1 m, s = 1 m/s) max/mean |V − exact| (s): sweep 1.26/0.30, level
+    set ("high") 0.44/0.098; sweep at h = 0.5 m 0.64/0.18. The sweep's error is set in the first
+    ring: it solves the mask's squares exactly, whose outer corners stick out of the circle by
+    up to 0.2 h (signed error −0.3 s from 1 m out on), where the level set's WENO smooths
+    them; the square test below, whose mask is the exact set, shows the other side."""
+    c, r, w, s = (50.0, 50.0), 10.0, (0.5, 0.2), 1.0
+    errs = {}
+    for method, n in (("sweep", 100), ("levelset", 100), ("sweep", 200)):
+        X, Y, h, target, V, exact = _disk(n, c, r, w, s, 60.0, method)
+        assert (V[target] == 0).all()
+        inner = (np.abs(X - 50) < 40) & (np.abs(Y - 50) < 40) & (exact < 55) & ~target
+        assert np.isfinite(V[inner]).all()
+        e = np.abs(V - exact)[inner]
+        errs[method, n] = (e.max() / h, e.mean() / h)  # in units of h / s
+        assert np.isinf(V[exact > 62]).all()  # beyond the 60 s horizon, as the level set
+    print({k: tuple(round(float(x), 3) for x in v) for k, v in errs.items()})
+    mx, mean = errs["sweep", 100]
+    assert mx < 1.4 and mean < 0.33
+    assert errs["sweep", 200][1] * 0.5 < 0.7 * mean  # in seconds: 0.18 against 0.30 at h = 1 m
+    # the loss against the level set on this case, stated: mean error 3.0x (max 2.9x)
+    assert mean < 3.5 * errs["levelset", 100][1]
+
+
+def test_square_target_sweep_error_below_the_level_set():
+    """A mask that is the exact set (faces on x, y = 40, 60 m): corners emit point-source fans.
+    Measured mean/max (s), h = 1 m: sweep 0.12/0.49, level set high 0.32/1.10, very_high
+    0.20/0.69."""
+    X, Y, h = centres(100)
+    box, w, s = (40.0, 60.0, 40.0, 60.0), (0.4, -0.3), 1.0
+    target = (X > box[0]) & (X < box[1]) & (Y > box[2]) & (Y < box[3])
+    flow = (np.full(X.shape, w[0]), np.full(X.shape, w[1]))
+    exact = square_time(X, Y, box, w, s, 200.0)
+    inner = (np.abs(X - 50) < 40) & (np.abs(Y - 50) < 40) & (exact < 40) & ~target
+    e = {}
+    for method in ("sweep", "levelset"):
+        V = mttr(target, flow, spacing=h, control=s, horizon=60, method=method, parallel=False)
+        d = np.abs(V - exact)[inner]
+        e[method] = (d.mean(), d.max())
+    print(e)
+    assert e["sweep"][0] < 0.15 and e["sweep"][1] < 0.6
+    assert e["sweep"][0] < 0.5 * e["levelset"][0] and e["sweep"][1] < e["levelset"][1]
+    V = mttr(target, flow, spacing=h, control=s, horizon=60, method="sweep")
+    # straight out from the east face: exactly d / (s − w_x) (first ring and triangles exact)
+    np.testing.assert_allclose(V[50, 61:70], (X[50, 61:70] - 60) / (s - w[0]), atol=1e-9)
+
+
+def test_underactuated_disk_reachable_set_and_error():
+    """|w| = 1.5 > s = 1: V = inf outside the cone of tangents to the disk. "Clearly" reachable
+    or not: robust to a 10 % change of s (as tests/test_solve_analytic.py). Measured (h = 1 m)
+    on the clearly reachable cells: sweep max/mean error 0.70/0.097 s, level set 0.43/0.021;
+    over every cell both reach, 7.1/0.25 against 2.1/0.047 (the sweep's largest along the
+    cone's edges, where V is extended from inside the reachable set); cells whose
+    reachability differs from the exact one: sweep 30, level set 46 of 4388."""
+    c, r, w, s = (60.0, 50.0), 8.0, (1.5, 0.0), 1.0
+    errs, wrong = {}, {}
+    for method in ("sweep", "levelset"):
+        X, Y, h, target, V, exact = _disk(100, c, r, w, s, 80.0, method)
+        reach = np.isfinite(disk_time(X, Y, c, r, w, 0.9 * s)) & (disk_time(X, Y, c, r, w, 0.9 * s) < 70)
+        never = np.isinf(disk_time(X, Y, c, r, w, 1.1 * s))
+        assert reach.sum() > 500 and never.sum() > 3000
+        assert np.isinf(V[never]).all(), method
+        assert np.isfinite(V[reach]).all(), method
+        ok = reach & ~target
+        e = np.abs(V[ok] - exact[ok])
+        errs[method] = (e.max(), e.mean())
+        wrong[method] = int((np.isfinite(V) != np.isfinite(exact)).sum())
+    print(errs, wrong)
+    assert errs["sweep"][0] < 0.75 and errs["sweep"][1] < 0.11
+    assert wrong["sweep"] <= wrong["levelset"]
+    # the loss against the level set here, stated: mean error 4.6x
+    assert errs["sweep"][1] < 5.5 * errs["levelset"][1]
+
+
+def test_reachability_is_the_cone_of_tangents():
+    """ψ ≤ 0 exactly where the target can be reached (|w| > s): compared with the exact cone,
+    away from its edges by a cell."""
+    X, Y, h = centres(100)
+    c, r, w, s = (60.0, 50.0), 8.0, (1.5, 0.0), 1.0
+    target = np.hypot(X - c[0], Y - c[1]) <= r
+    psi = reachability(target, np.full(X.shape, w[0]), np.zeros(X.shape), s, (h, h))
+    exact = np.isfinite(disk_time(X, Y, c, r, w, s))
+    # distance from the cone's edge lines (tangents at asin(s/|w|) to the flow through c)
+    half = np.arcsin(s / np.hypot(*w))
+    dX, dY = X - c[0], Y - c[1]
+    off = np.abs(dY) * np.cos(half) + dX * np.sin(half)  # > r inside the cone's upstream part
+    clear = np.abs(off - r) > 1.5 * h
+    assert ((psi <= 0) == exact)[clear].all()
+    assert (psi[target] < 0).all() and (psi[~exact & clear] > 0).all()
+
+
+def test_banks_with_varying_parallel_flow_is_distance_over_speed():
+    """Flow along the banks (faster than s, varying along x): V = d / s exactly wherever the
+    crossing stays on the grid and away from the downstream edge. The grid's edge is a wall for
+    the stationary solver (a path may not leave the grid; the level set extrapolates past it),
+    so cells whose crossing would leave through it are unreachable, and the rim of that
+    unreachable wedge pulls V of the cells next to it low (the rim's constant extension,
+    tasks/solve/sweep.py ``_tri_eval``): measured 0.054 s where the crossing stays on the grid,
+    up to 2.4 s below d/s in the wedge's own rim."""
+    ny, nx, h = 41, 80, 2.0
+    yy, xx = np.indices((ny, nx))
+    target = (yy < 5) | (yy >= 36)
+    y = (yy + 0.5) * h
+    x = (xx + 0.5) * h
+    u = 2.5 * (1 - ((y - 41.0) / 41.0) ** 2) * (1 + 0.3 * np.sin(x / 15.0))
+    s = 0.8
+    V = mttr(target, (u, np.zeros_like(u)), spacing=h, control=s, horizon=100, method="sweep")
+    d = np.minimum(y - 5 * h, 36 * h - y)
+    exact = np.where(target, 0.0, d / s)
+    stays = x + u.max() * d / s < nx * h - h  # the crossing's drift at the fastest current
+    err = np.abs(V - exact)
+    far = x + u.max() * d / s < nx * h - 40.0  # the crossing ends 40 m or more before the edge
+    print("banks max error: crossing on the grid", err[stays].max(), "ending 40 m from the edge",
+          err[far].max())
+    assert stays.sum() > 1000 and err[stays].max() < 0.06
+    assert err[far].max() < 2e-4  # measured 1.5e-4 (the wedge's pull, decaying upstream)
+
+
+def test_plate_obstacle_detour():
+    """Reach–avoid: behind a plate V = (shortest path around it) / s. Measured relative errors
+    at h = 0.5 m: sweep ≤ 1.3 %, level set (very_high) ≤ 3 % (tests/test_solve_avoid.py)."""
+    n, L, s = 200, 100.0, 1.0
+    h = L / n
+    yy, xx = np.indices((n, n))
+    X, Y = (xx + 0.5) * h, (yy + 0.5) * h
+    target_box = (70.0, 74.0, 46.0, 54.0)
+    plate = (50.0, 52.0, 25.0, 75.0)
+    target = (X > target_box[0]) & (X < target_box[1]) & (Y > target_box[2]) & (Y < target_box[3])
+    avoid = (X > plate[0]) & (X < plate[1]) & (Y > plate[2]) & (Y < plate[3])
+    zero = np.zeros((n, n))
+    V = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, avoid=avoid, method="sweep")
+    assert np.isinf(V[avoid]).all()
+    errs = []
+    for px, py in [(30.0, 50.0), (20.0, 40.0), (40.0, 60.0), (35.0, 30.0), (44.0, 50.0)]:
+        ix, iy = int(px / h), int(py / h)
+        exact = shortest_detour((X[iy, ix], Y[iy, ix]), target_box, plate) / s
+        errs.append((V[iy, ix] - exact) / exact)
+    print("detour relative errors", np.round(errs, 4))
+    assert np.abs(errs).max() < 0.03
+
+
+def test_unknown_method_is_named():
+    t = np.zeros((4, 4), bool)
+    t[1, 1] = True
+    z = np.zeros((4, 4))
+    with pytest.raises(ValueError, match="method must be one of 'levelset', 'sweep', got 'fmm'"):
+        mttr(t, (z, z), spacing=1.0, control=1.0, horizon=5.0, method="fmm")
+
+
+# --- real policies of the stylised test region, both solvers --------------------------------
+
+@pytest.fixture(scope="module")
+def stylised_problems():
+    """V_shore and V_center of both path variants of the stylised region's first tide phase at
+    10 m, with the arguments tasks.solve.policy.build_policy passes (through the inputs file
+    tasks.ingest.stage.prepare_inputs writes and tasks.solve.jobs reads)."""
+    from tasks.grid import Grid
+    from tasks.ingest.region import RegionConfig, stylised_region_path
+    from tasks.ingest.stage import obtain_forecast, prepare_inputs
+    from tasks.solve.jobs import _variant_masks, phase_bounds, read_phase_inputs
+
+    rp = str(stylised_region_path())
+    region = RegionConfig.load(rp)
+    params = region.policy
+    out = []
+    with tempfile.TemporaryDirectory(prefix="driftnav-sweep-") as tmp:
+        fc = obtain_forecast(rp, "2026-06-03", None, str(Path(tmp) / "cache"))
+        inp = prepare_inputs(rp, fc["path"], "2026-06-03", 10.0, 1, str(Path(tmp) / "run"))
+        phase = inp["phases"][0]["name"]
+        for variant in region.path_variants:
+            ds = read_phase_inputs(inp["inputs_path"], phase, variant)
+            grid = Grid.from_attrs(ds.attrs)
+            t_shore, t_center, avoid = _variant_masks(ds, variant)
+            sel = ds.sel(phase=phase)
+            u = np.ascontiguousarray(np.squeeze(sel["u"].values), dtype=np.float64)
+            v = np.ascontiguousarray(np.squeeze(sel["v"].values), dtype=np.float64)
+            b = phase_bounds(ds, phase, params)
+            for name, kw in (
+                    ("v_shore", dict(target=t_shore, control=b.a_shore_m_s, disturbance=0.0,
+                                     horizon=params.horizon_shore_s, avoid=None)),
+                    ("v_center", dict(target=t_center, control=params.a_center,
+                                      disturbance=b.b_center_m_s, horizon=params.horizon_center_s,
+                                      avoid=None if params.paper_mode else avoid))):
+                V = {m: mttr(kw["target"], (u, v), spacing=grid.spacing, control=kw["control"],
+                             disturbance=kw["disturbance"], horizon=kw["horizon"], avoid=kw["avoid"],
+                             accuracy=params.accuracy, parallel=False, method=m)
+                     for m in ("levelset", "sweep")}
+                out.append((variant, name, grid.spacing, kw["horizon"], V["levelset"], V["sweep"]))
+    return out
+
+
+def _boundary_cells(finite):
+    """Cells with both a finite and an infinite V in their 3 × 3 neighbourhood."""
+    p = np.pad(finite, 1, mode="edge")
+    ny, nx = finite.shape
+    win = np.stack([p[i:i + ny, j:j + nx] for i in range(3) for j in range(3)])
+    return win.any(axis=0) & ~win.all(axis=0)
+
+
+@pytest.mark.xfail(strict=True, reason="the stationary solver does not match the level set on "
+                   "the stylised region yet: west V_shore of this phase differs in 4258 of 42312 "
+                   "reachable cells (all within a cell of the level set's reachable boundary or "
+                   "near the horizon), |dV| median 14 s, p95 442 s; the rim of the reachable set "
+                   "(|w| > s) is where the two part (tasks/solve/sweep.py, module docstring)")
+def test_stylised_region_reachable_sets_and_values_match_the_level_set(stylised_problems):
+    """Same reachable set up to cells on the level set's own boundary of it (within one cell
+    of a cell it does not reach) or within 5 % of the horizon (V is cut there); V within 2 %
+    (median) and 20 % (95th percentile) of the level set's over cells both reach. The
+    requirement for making the sweep a default; it does not hold yet (strict xfail: passing
+    turns it red, so the mark comes off when it does)."""
+    for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
+        fl, fs = np.isfinite(Vl), np.isfinite(Vs)
+        differ = fl != fs
+        near_cut = (np.where(fl, Vl, np.inf) > 0.95 * horizon) | (np.where(fs, Vs, np.inf) > 0.95 * horizon)
+        excused = _boundary_cells(fl) | near_cut
+        both = fl & fs & (Vl > 0)
+        d = np.abs(Vl - Vs)[both]
+        rel = d / Vl[both]
+        print(f"{variant} {name}: finite {fl.sum()} / {fs.sum()}, differ {differ.sum()} "
+              f"(unexcused {(differ & ~excused).sum()}); |dV| median {np.median(d):.2f} s, "
+              f"p95 {np.percentile(d, 95):.2f} s, rel p95 {np.percentile(rel, 95):.3f}")
+        assert fl.sum() > 100
+        assert not (differ & ~excused).any(), (variant, name)
+        assert np.median(rel) < 0.02, (variant, name)
+        assert np.percentile(rel, 95) < 0.2, (variant, name)
+
+
+def test_stylised_region_bearings_match_the_level_set(stylised_problems):
+    """Bearing from V_center (tasks.solve.bearing) of both solvers where both are finite:
+    median difference < 1°, 90 % within 10°."""
+    for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
+        if name != "v_center":
+            continue
+        bl, bs = bearing(Vl, spacing), bearing(Vs, spacing)
+        ok = np.isfinite(bl) & np.isfinite(bs)
+        db = np.abs((bl - bs + 180.0) % 360.0 - 180.0)[ok]
+        print(f"{variant}: bearing |diff| median {np.median(db):.2f}°, p90 {np.percentile(db, 90):.1f}°, "
+              f"max {db.max():.1f}° over {ok.sum()} cells")
+        assert ok.sum() > 100
+        assert np.median(db) < 1.0 and np.percentile(db, 90) < 10.0
