@@ -34,8 +34,11 @@ V_shore horizon 600 s, a_shore 0.5 m/s, currents ~1 m/s, serial nogil kernel.
 --contended starts a CPU-burning competitor process (``while True: pass``, one busy core) for the
 whole run. --pairs measures only the kernel choice, in one process (see run_pairs).
 
+--stationary compares the stationary solver (``mttr(method="sweep")``) with hj_reachability and
+the level set, in one process (see run_stationary).
+
 Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--rounds 5] [--markdown FILE]
-      [--contended] [--pairs [--repeat 3]]
+      [--contended] [--pairs [--repeat 3]] [--stationary [--horizon 8]]
 """
 
 from __future__ import annotations
@@ -98,7 +101,7 @@ def exact_disk(X, Y):
 
 def max_error(V, X, Y, target):
     ex = exact_disk(X, Y)
-    m = (ex <= 7.0) & ~target
+    m = (ex <= min(7.0, HORIZON - 0.5)) & ~target
     return float(np.max(np.abs(V[m] - ex[m])))
 
 
@@ -231,6 +234,59 @@ def setup_hj(n):
                 "dt": dt}
 
     return run_once, summary
+
+
+def setup_sweep(n):
+    """The stationary solver (``mttr(method="sweep")``, tasks/solve/sweep.py) on the same
+    problem: the mask and the flow from which the others build φ0; it solves the whole grid
+    whatever the horizon and cuts V there."""
+    from tasks.solve import mttr
+
+    X, Y, h, target = problem(n)
+    u, v = np.full(X.shape, W[0]), np.full(X.shape, W[1])
+    mttr(target, (u, v), spacing=h, control=S, horizon=HORIZON, method="sweep")  # warm-up
+    out = {}
+
+    def run_once():
+        t0 = time.perf_counter()
+        out["V"] = mttr(target, (u, v), spacing=h, control=S, horizon=HORIZON, method="sweep")
+        return time.perf_counter() - t0
+
+    def summary():
+        return {"err": max_error(out["V"], X, Y, target)}
+
+    return run_once, summary
+
+
+def run_stationary(a):
+    """--stationary: hj_reachability, the level set (serial kernel; full grid and the default
+    narrow band) and the stationary solver on the disk problem, all in this process, one solve
+    of each per round (a 1 s pause before each), medians over rounds; the ratio column is
+    hj's median over the solver's (or, without hj, the level set full grid's)."""
+    global HORIZON
+    HORIZON = a.horizon
+    use_hj = not a.no_hj and hj_available()
+    print(f"| grid | horizon (s) | solver | wall, median (s) | min–max ({a.rounds} rounds) | max err (s) | "
+          f"{'hj' if use_hj else 'level set full grid'} / solver |")
+    print("|---|---|---|---|---|---|---|")
+    for n in a.sizes:
+        solvers = {}
+        if use_hj:
+            solvers["hj_reachability 0.7.0"] = setup_hj(n)
+        solvers["level set, full grid (serial)"] = setup_ours(n, False, False)
+        solvers["level set, narrow band (serial)"] = setup_ours(n, False, True)
+        solvers["sweep (stationary)"] = setup_sweep(n)
+        walls = {k: [] for k in solvers}
+        for _ in range(a.rounds):
+            for k, (run, _) in solvers.items():
+                time.sleep(SETTLE_S)
+                walls[k].append(run())
+        base = float(np.median(walls[next(iter(solvers))]))
+        for k, (_, summary) in solvers.items():
+            w = walls[k]
+            med = float(np.median(w))
+            print(f"| {n}² | {HORIZON:g} | {k} | {med:.4f} | {min(w):.4f}–{max(w):.4f} | "
+                  f"{summary()['err']:.3f} | {base / med:.1f}× |", flush=True)
 
 
 def river_raster(ny=750, nx=1000, h=2.0):
@@ -430,6 +486,11 @@ def main():
                          "quiet and contended rounds alternating (a markdown table on stdout)")
     ap.add_argument("--repeat", type=int, default=3,
                     help="--pairs: solves of each kernel per round (interleaved; the round keeps the median)")
+    ap.add_argument("--stationary", action="store_true",
+                    help="hj_reachability, the level set and the stationary solver (method=\"sweep\") "
+                         "in one process on the disk problem at --horizon (a markdown table)")
+    ap.add_argument("--horizon", type=float, default=HORIZON,
+                    help="--stationary: the solve horizon in seconds (default %(default)s)")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -442,6 +503,9 @@ def main():
             serve(a.worker[0], int(a.worker[1]))
         return
 
+    if a.stationary:
+        run_stationary(a)
+        return
     if a.pairs:
         print("| grid | machine | default (s) | serial (s) | prange (s) | default / serial, per round "
               "(min–max) | A/A: serial again / serial | prange / serial | rounds × repeats |\n"

@@ -19,9 +19,9 @@ satisfies s|p| − w·p = 1 and the characteristic velocity w − s p/|p| points
 
 Why this scheme and not Lax–Friedrichs fast sweeping: the monotone upwind update needs no
 artificial dissipation, so it converges in one ordered pass (below) instead of O(1/h) LF
-sweeps; +inf is an ordinary value (an unreachable neighbour simply drops out of the minimum),
-which is what the underactuated case |w| > s needs — LF sweeping has to cap V and then
-mixes the cap into reachable cells through its dissipation; the avoid set is exact (a cell of
+sweeps; +inf is an ordinary value (an unreachable neighbour drops out of the minimum), where
+LF sweeping has to cap V and then mixes the cap into reachable cells through its
+dissipation; the avoid set is exact (a cell of
 the avoid set is never a vertex, and every triangle lies inside its three vertices' squares,
 so no characteristic crosses land); and the anisotropy (the characteristic leaves the
 gradient direction by up to 90° and beyond) is handled by the causality test of each triangle
@@ -42,9 +42,25 @@ starts from the exact time to reach those target squares for the flow at its own
 the straight path to the hit point crosses no square of the avoid set; the stencil may lower
 it. So the first ring is exact for a locally uniform flow and no half-cell shift enters V.
 
-Accuracy: first order in h where V is smooth, like any monotone scheme; the mask's staircase
-(±h/2 per face) dominates both this and the level-set solver's error on mask targets
-(tests/test_solve_sweep.py measures both against the analytic disk of SPEC §3).
+The underactuated case |w| > s: V jumps from finite to +inf across the boundary of the
+reachable set R, and a triangle with one vertex outside R has nothing to interpolate; dropping
+it (as above) makes the computed R shrink by about a cell per cell travelled along its edge.
+So R comes first, from ψ (:func:`reachability`, continuous, solved by sweeping), and a
+triangle with one vertex outside R uses the part of its far edge inside R (ψ interpolated
+≤ 0), V extended linearly past the inside vertex (``_tri_eval``, ``_rim``).
+
+Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
+- first order in h where V is smooth, like any monotone scheme;
+- on mask targets whose squares are the exact set (a square) its error is below the level
+  set's; on a disk mask it solves the staircase exactly, whose corners stick out of the circle,
+  and its error against the circle is 3× the level set's (which smooths the corners);
+- underactuated disk: the reachable set as exact as the level set's, V error 4.6× the level
+  set's (the rim extension);
+- the stylised region and the junction: the rim is where it parts from the level set (cells
+  it does not reach, V differences of tens of seconds along the rim) — which is why it is
+  offered beside the level-set solver and is not a default;
+- the grid's edge is a wall (a path may not leave the grid), where the level set
+  extrapolates past it.
 """
 
 from __future__ import annotations
@@ -294,11 +310,11 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx):
 @njit(cache=True, nogil=True, inline="always")
 def _sift_up(heap, pos, V, i):
     c = heap[i]
-    key = V.flat[c]
+    key = V[c]
     while i > 0:
         parent = (i - 1) >> 1
         pc = heap[parent]
-        if V.flat[pc] <= key:
+        if V[pc] <= key:
             break
         heap[i] = pc
         pos[pc] = i
@@ -310,17 +326,17 @@ def _sift_up(heap, pos, V, i):
 @njit(cache=True, nogil=True, inline="always")
 def _sift_down(heap, pos, V, i, size):
     c = heap[i]
-    key = V.flat[c]
+    key = V[c]
     while True:
         left = 2 * i + 1
         if left >= size:
             break
         right = left + 1
         child = left
-        if right < size and V.flat[heap[right]] < V.flat[heap[left]]:
+        if right < size and V[heap[right]] < V[heap[left]]:
             child = right
         cc = heap[child]
-        if V.flat[cc] >= key:
+        if V[cc] >= key:
             break
         heap[i] = cc
         pos[cc] = i
@@ -567,19 +583,20 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
             heap[size] = c
             pos[c] = size
             size += 1
+    flat = val.reshape(n)  # a view: the heap works on flat indices
     for i in range(size // 2 - 1, -1, -1):  # heapify
-        _sift_down(heap, pos, val, i, size)
+        _sift_down(heap, pos, flat, i, size)
     pops = 0
     while size > 0:
         c = heap[0]
-        if val.flat[c] > stop:
+        if flat[c] > stop:
             break
         size -= 1
         pos[c] = -1
         if size > 0:
             heap[0] = heap[size]
             pos[heap[0]] = 0
-            _sift_down(heap, pos, val, 0, size)
+            _sift_down(heap, pos, flat, 0, size)
         pops += 1
         iy = c // nx
         ix = c - iy * nx
@@ -590,7 +607,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            size = _lower(val, heap, pos, size, yy, yx, cand)
+            size = _lower(val, flat, heap, pos, size, yy, yx, cand)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -599,12 +616,12 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        size = _lower(val, heap, pos, size, yy, yx, cand)
+                        size = _lower(val, flat, heap, pos, size, yy, yx, cand)
     return pops
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lower(val, heap, pos, size, yy, yx, cand):
+def _lower(val, flat, heap, pos, size, yy, yx, cand):
     """Lower V of (yy, yx) to ``cand`` if that is lower (beyond rounding), and (re)queue it."""
     old = val[yy, yx]
     if cand < old and old - cand > 1e-13 * cand:
@@ -615,7 +632,7 @@ def _lower(val, heap, pos, size, yy, yx, cand):
             heap[size] = cy
             pos[cy] = size
             size += 1
-        _sift_up(heap, pos, val, pos[cy])
+        _sift_up(heap, pos, flat, pos[cy])
     return size
 
 
