@@ -39,6 +39,7 @@ the level set, in one process (see run_stationary).
 
 Run:  .venv/bin/python benchmarks/solve.py [--sizes 201 501 1001] [--rounds 5] [--markdown FILE]
       [--contended] [--pairs [--repeat 3]] [--stationary [--horizon 8]]
+      [--compare-region stylised|junction [--resolution 10] [--phases 1]]
 """
 
 from __future__ import annotations
@@ -289,6 +290,64 @@ def run_stationary(a):
                   f"{summary()['err']:.3f} | {base / med:.1f}× |", flush=True)
 
 
+def compare_region(which, resolution, phases):
+    """--compare-region: V_shore and V_center of the first tide phase (of ``phases``) of both
+    path variants, with the arguments build_policy passes (inputs from prepare_inputs, read as
+    tasks.solve.jobs does), by the level set (serial kernel) and the stationary solver; one
+    line per map: wall of each, reachable cells, |ΔV| over cells both reach, and the bearing
+    difference from V_center."""
+    import tempfile
+
+    from tasks.grid import Grid
+    from tasks.ingest.region import RegionConfig, default_region_path, stylised_region_path
+    from tasks.ingest.stage import obtain_forecast, prepare_inputs
+    from tasks.solve import bearing, mttr
+    from tasks.solve.jobs import _variant_masks, phase_bounds, read_phase_inputs
+
+    rp = str(default_region_path() if which == "junction" else stylised_region_path())
+    region = RegionConfig.load(rp)
+    params = region.policy
+    with tempfile.TemporaryDirectory(prefix="driftnav-bench-sweep-") as tmp:
+        fc = obtain_forecast(rp, "2026-06-03", None, str(Path(tmp) / "cache"))
+        inp = prepare_inputs(rp, fc["path"], "2026-06-03", resolution, phases, str(Path(tmp) / "run"))
+        phase = inp["phases"][0]["name"]
+        for var in region.path_variants:
+            ds = read_phase_inputs(inp["inputs_path"], phase, var)
+            grid = Grid.from_attrs(ds.attrs)
+            ts, tc, av = _variant_masks(ds, var)
+            sel = ds.sel(phase=phase)
+            u = np.ascontiguousarray(np.squeeze(sel["u"].values), dtype=np.float64)
+            v = np.ascontiguousarray(np.squeeze(sel["v"].values), dtype=np.float64)
+            b = phase_bounds(ds, phase, params)
+            probs = {"v_shore": (ts, b.a_shore_m_s, 0.0, params.horizon_shore_s, None),
+                     "v_center": (tc, params.a_center, b.b_center_m_s, params.horizon_center_s,
+                                  None if params.paper_mode else av)}
+            for name, (target, control, dist, horizon, avoid) in probs.items():
+                out, wall = {}, {}
+                for m in ("levelset", "sweep"):
+                    t0 = time.perf_counter()
+                    out[m] = mttr(target, (u, v), spacing=grid.spacing, control=control,
+                                  disturbance=dist, horizon=horizon, avoid=avoid,
+                                  accuracy=params.accuracy, parallel=False, method=m)
+                    wall[m] = time.perf_counter() - t0
+                L, S_ = out["levelset"], out["sweep"]
+                fl, fs = np.isfinite(L), np.isfinite(S_)
+                both = fl & fs & (L > 0)
+                d = np.abs(L - S_)[both]
+                line = (f"{which} {resolution:g} m {phase} {var} {name} {grid.shape[0]}x{grid.shape[1]}: "
+                        f"wall level set {wall['levelset']:.2f} s, sweep {wall['sweep']:.2f} s; reached "
+                        f"{fl.sum()} / {fs.sum()} (level set only {(fl & ~fs).sum()}, sweep only "
+                        f"{(fs & ~fl).sum()}); |dV| median {np.median(d):.2f} s, p95 "
+                        f"{np.percentile(d, 95):.2f} s, max {d.max():.1f} s")
+                if name == "v_center":
+                    bl, bs = bearing(L, grid.spacing), bearing(S_, grid.spacing)
+                    ok = np.isfinite(bl) & np.isfinite(bs)
+                    db = np.abs((bl - bs + 180.0) % 360.0 - 180.0)[ok]
+                    line += (f"; bearing |diff| median {np.median(db):.2f} deg, p90 "
+                             f"{np.percentile(db, 90):.1f}, p99 {np.percentile(db, 99):.1f}")
+                print(line, flush=True)
+
+
 def river_raster(ny=750, nx=1000, h=2.0):
     """A meandering river (~20 % water) with a tributary and an island; flow along the channel."""
     yy, xx = np.indices((ny, nx))
@@ -491,6 +550,12 @@ def main():
                          "in one process on the disk problem at --horizon (a markdown table)")
     ap.add_argument("--horizon", type=float, default=HORIZON,
                     help="--stationary: the solve horizon in seconds (default %(default)s)")
+    ap.add_argument("--compare-region", choices=["stylised", "junction"],
+                    help="the level set against the stationary solver on a region's real policies")
+    ap.add_argument("--resolution", type=float, default=10.0,
+                    help="--compare-region: grid cell size in metres (default %(default)s)")
+    ap.add_argument("--phases", type=int, default=1,
+                    help="--compare-region: tide phases built (the first is solved; default %(default)s)")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -505,6 +570,9 @@ def main():
 
     if a.stationary:
         run_stationary(a)
+        return
+    if a.compare_region:
+        compare_region(a.compare_region, a.resolution, a.phases)
         return
     if a.pairs:
         print("| grid | machine | default (s) | serial (s) | prange (s) | default / serial, per round "
