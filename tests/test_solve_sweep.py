@@ -144,7 +144,7 @@ def test_banks_with_varying_parallel_flow_is_distance_over_speed():
 
 def test_plate_obstacle_detour():
     """Reach–avoid: behind a plate V = (shortest path around it) / s. Measured relative errors
-    at h = 0.5 m: sweep ≤ 1.3 %, level set (very_high) ≤ 3 % (tests/test_solve_avoid.py)."""
+    at h = 0.5 m: sweep 0.5–0.8 % (the level set's bound in tests/test_solve_avoid.py: 3 %)."""
     n, L, s = 200, 100.0, 1.0
     h = L / n
     yy, xx = np.indices((n, n))
