@@ -223,30 +223,39 @@ def _boundary_cells(finite):
     return win.any(axis=0) & ~win.all(axis=0)
 
 
-@pytest.mark.xfail(strict=True, reason="the stationary solver does not match the level set on "
-                   "the stylised region yet: west V_shore of this phase differs in 4258 of 42312 "
-                   "reachable cells (all within a cell of the level set's reachable boundary or "
-                   "near the horizon), |dV| median 14 s, p95 442 s; the rim of the reachable set "
-                   "(|w| > s) is where the two part (tasks/solve/sweep.py, module docstring)")
-def test_stylised_region_reachable_sets_and_values_match_the_level_set(stylised_problems):
+def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
     """Same reachable set up to cells on the level set's own boundary of it (within one cell
-    of a cell it does not reach) or within 5 % of the horizon (V is cut there); V within 2 %
-    (median) and 20 % (95th percentile) of the level set's over cells both reach. The
-    requirement for making the sweep a default; it does not hold yet (strict xfail: passing
-    turns it red, so the mark comes off when it does)."""
+    of a cell it does not reach) or within 5 % of the horizon (V is cut there, and a first-
+    order V differs from the level set's by up to a few per cent). Measured: the sweep
+    misses 153 / 21 cells of 42312 / 43438 (west / east V_shore), reaches 1 / 5 more of
+    7216 / 4790 (V_center)."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         fl, fs = np.isfinite(Vl), np.isfinite(Vs)
         differ = fl != fs
         near_cut = (np.where(fl, Vl, np.inf) > 0.95 * horizon) | (np.where(fs, Vs, np.inf) > 0.95 * horizon)
         excused = _boundary_cells(fl) | near_cut
-        both = fl & fs & (Vl > 0)
+        print(f"{variant} {name}: finite {fl.sum()} / {fs.sum()}, differ {differ.sum()} "
+              f"(unexcused {(differ & ~excused).sum()})")
+        assert fl.sum() > 1000
+        assert differ.sum() < 0.005 * fl.sum(), (variant, name)
+        assert not (differ & ~excused).any(), (variant, name)
+
+
+@pytest.mark.xfail(strict=True, reason="V is not yet within 2 % (median) and 20 % (95th "
+                   "percentile) of the level set's on the stylised region: measured median / p95 "
+                   "relative |dV| 0.1 / 7.0 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
+                   "21.6 % (east V_shore), 3.3 / 14.4 % (east V_center)")
+def test_stylised_region_values_match_the_level_set(stylised_problems):
+    """V within 2 % (median) and 20 % (95th percentile) of the level set's over cells both
+    reach: the bar set for making the sweep a default (the level set's own error on this
+    region is not known, so the bar is a stated one). It does not hold yet (strict xfail:
+    passing turns it red, so the mark comes off when it does)."""
+    for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
+        both = np.isfinite(Vl) & np.isfinite(Vs) & (Vl > 0)
         d = np.abs(Vl - Vs)[both]
         rel = d / Vl[both]
-        print(f"{variant} {name}: finite {fl.sum()} / {fs.sum()}, differ {differ.sum()} "
-              f"(unexcused {(differ & ~excused).sum()}); |dV| median {np.median(d):.2f} s, "
-              f"p95 {np.percentile(d, 95):.2f} s, rel p95 {np.percentile(rel, 95):.3f}")
-        assert fl.sum() > 100
-        assert not (differ & ~excused).any(), (variant, name)
+        print(f"{variant} {name}: |dV| median {np.median(d):.2f} s, p95 {np.percentile(d, 95):.2f} s, "
+              f"relative median {np.median(rel):.3f}, p95 {np.percentile(rel, 95):.3f}")
         assert np.median(rel) < 0.02, (variant, name)
         assert np.percentile(rel, 95) < 0.2, (variant, name)
 

@@ -37,10 +37,12 @@ point, the same that Gauss–Seidel sweeping converges to, at about one to two v
 
 The target's boundary runs along cell faces (SPEC §3): a target cell is never a vertex (its
 centre is not the set's boundary). Instead a cell with a target cell among its 8 neighbours
-starts from the exact time to reach those target squares for the flow at its own centre
-(``_hit_square``: the first t with dist(x + w t, square) ≤ s t, a convex function of t), where
-the straight path to the hit point crosses no square of the avoid set; the stencil may lower
-it. So the first ring is exact for a locally uniform flow and no half-cell shift enters V.
+starts from the exact time to reach the target squares near it (within :func:`ring_reach`
+cells: a drifter carried along a bank touches it only after drifting some cells) for the flow
+at its own centre (``_hit_square``: the first t with dist(x + w t, square) ≤ s t, a convex
+function of t), where the straight path to the hit point crosses no square of the avoid set;
+the stencil may lower it. So the first ring is exact for a locally uniform flow and no
+half-cell shift enters V.
 
 The underactuated case |w| > s: V jumps from finite to +inf across the boundary of the
 reachable set R, and a triangle with one vertex outside R has nothing to interpolate; dropping
@@ -56,9 +58,11 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   and its error against the circle is 3× the level set's (which smooths the corners);
 - underactuated disk: the reachable set as exact as the level set's, V error 4.6× the level
   set's (the rim extension);
-- the stylised region and the junction: the rim is where it parts from the level set (cells
-  it does not reach, V differences of tens of seconds along the rim) — which is why it is
-  offered beside the level-set solver and is not a default;
+- the stylised region and the junction: the reachable sets agree to within 0.4 % of the
+  cells, all on the level set's own boundary of the set or near the horizon; V differs from
+  the level set's by 0.1–3 % (median) and 5–22 % (95th percentile) — not yet within the bar
+  tests/test_solve_sweep.py sets for a default (a strict xfail), so it is offered beside the
+  level-set solver and is a default nowhere;
 - the grid's edge is a wall (a path may not leave the grid), where the level set
   extrapolates past it.
 """
@@ -271,40 +275,72 @@ def _segment_enters_box(qx, qy, x0, x1, y0, y1):
 
 
 @njit(cache=True, nogil=True)
-def _first_ring(V, target, avoid, u, v, s, dy, dx):
+def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
     """V of every cell outside target and avoid with a target cell among its 8 neighbours: the
-    least hit time of those target squares under the cell's own flow whose straight path
-    crosses no avoid square of the 3 × 3 window (SPEC §3: the set's boundary is on faces)."""
+    least hit time of the target squares within ``reach`` cells under the cell's own flow,
+    over straight paths that cross no avoid square (SPEC §3: the set's boundary is on faces).
+    ``reach`` > 1 where |w| > s: a drifter beside a bank it is carried along touches the bank
+    only after drifting ½·h·cot(asin(s/|w|)) along it, which can be several cells; a target
+    cell is no vertex of the stencil, so nothing else would give those cells a value."""
     ny, nx = V.shape
     for iy in range(ny):
         for ix in range(nx):
             if target[iy, ix] or avoid[iy, ix]:
                 continue
-            best = INF
+            ring = False
             for k in range(8):
                 jy = iy + _DI[k]
                 jx = ix + _DJ[k]
-                if jy < 0 or jy >= ny or jx < 0 or jx >= nx or not target[jy, jx]:
-                    continue
-                x0 = (_DJ[k] - 0.5) * dx
-                y0 = (_DI[k] - 0.5) * dy
-                t, qx, qy = _hit_square(x0, x0 + dx, y0, y0 + dy, u[iy, ix], v[iy, ix], s)
-                if not t < best:
-                    continue
-                clear = True
-                for m in range(8):
-                    my = iy + _DI[m]
-                    mx = ix + _DJ[m]
-                    if my < 0 or my >= ny or mx < 0 or mx >= nx or not avoid[my, mx]:
+                if 0 <= jy < ny and 0 <= jx < nx and target[jy, jx]:
+                    ring = True
+                    break
+            if not ring:
+                continue
+            best = INF
+            for jy in range(max(0, iy - reach), min(ny, iy + reach + 1)):
+                for jx in range(max(0, ix - reach), min(nx, ix + reach + 1)):
+                    if not target[jy, jx]:
                         continue
-                    bx = (_DJ[m] - 0.5) * dx
-                    by = (_DI[m] - 0.5) * dy
-                    if _segment_enters_box(qx, qy, bx, bx + dx, by, by + dy):
-                        clear = False
-                        break
-                if clear:
-                    best = t
+                    x0 = (jx - ix - 0.5) * dx
+                    y0 = (jy - iy - 0.5) * dy
+                    t, qx, qy = _hit_square(x0, x0 + dx, y0, y0 + dy, u[iy, ix], v[iy, ix], s)
+                    if not t < best:
+                        continue
+                    clear = True
+                    # the avoid squares the segment to (qx, qy) can pass: its bounding box of cells
+                    my0 = iy + int(np.floor(min(0.0, qy) / dy + 0.5)) - 1
+                    my1 = iy + int(np.floor(max(0.0, qy) / dy + 0.5)) + 1
+                    mx0 = ix + int(np.floor(min(0.0, qx) / dx + 0.5)) - 1
+                    mx1 = ix + int(np.floor(max(0.0, qx) / dx + 0.5)) + 1
+                    for my in range(max(0, my0), min(ny, my1 + 1)):
+                        for mx in range(max(0, mx0), min(nx, mx1 + 1)):
+                            if not avoid[my, mx]:
+                                continue
+                            bx = (mx - ix - 0.5) * dx
+                            by = (my - iy - 0.5) * dy
+                            if _segment_enters_box(qx, qy, bx, bx + dx, by, by + dy):
+                                clear = False
+                                break
+                        if not clear:
+                            break
+                    if clear:
+                        best = t
             V[iy, ix] = best
+
+
+def ring_reach(u, v, s, spacing) -> int:
+    """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
+    else ⌈½·cot(asin(s/|w|max))·max(h)/min(h)⌉ + 1 (the drift along a bank before a drifter
+    beside it can touch it, see :func:`_first_ring`), at most RING_REACH_MAX."""
+    dy, dx = spacing
+    w2 = float(np.max(u * u + v * v))
+    if w2 <= s * s:
+        return 1
+    cot = np.sqrt(w2 - s * s) / s
+    return int(min(RING_REACH_MAX, np.ceil(0.5 * cot * max(dx, dy) / min(dx, dy)) + 1))
+
+
+RING_REACH_MAX = 16
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -688,7 +724,8 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
     v = np.ascontiguousarray(v, dtype=np.float64)
     psi = reachability(target, u, v, s, (dy, dx), avoid)
     V = np.full(target.shape, np.inf)
-    _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx))
+    _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
+                ring_reach(u, v, float(s), (dy, dx)))
     V[target] = 0.0
     inside = (psi <= 0.0) | np.isfinite(V)
     kind = np.full(target.shape, RIM, dtype=np.int8)
