@@ -89,7 +89,8 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     else:  # part of the day: the configured clock phases it covers (the tide rule needs the day)
         covered, uncovered = qc.covered_phases(region_phases(region, date, n_phases), ftimes,
                                                allow_partial=partial_ok,
-                                               source=f"forecast {forecast_source or forecast_path}")
+                                               source=f"forecast {forecast_source or forecast_path}",
+                                               tz=region.timezone)
         needed = qc.times_needed(covered, ftimes)
     fc, report = qc.validate_forecast(fc, water=water, times_needed=needed,
                                       **qc.validate_options(region.forecast))
@@ -109,7 +110,8 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
                                times_s=times.astype("datetime64[ns]").astype(np.int64) / 1e9, u=u_src, v=v_src)
     else:
         rule = "times" if n_phases is None and region.tide_phases.count is None else "clock"
-        pset = _partial_phase_set(covered, uncovered, times, u_src, v_src, water, rule)
+        pset = _partial_phase_set(covered, uncovered, times, u_src, v_src, water, rule,
+                                  forced=n_phases is not None)
     phases = pset.phases
     at = np.array([_utc64(p.time) for p in phases])
     u = interpolate_in_time(times, u_src, at)
@@ -162,7 +164,19 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str) -> PhaseSet:
+def variant_masks_at(region, cell_m: float) -> dict[str, np.ndarray]:
+    """``water`` and every path variant's ``t_shore_<v>``, ``t_center_<v>``, ``avoid_<v>`` (bool
+    ``[iy, ix]``) of ``region`` rasterised at ``cell_m`` metres: what the path-width advice is
+    checked on (tasks/ingest/path_width.py) before it suggests that resolution."""
+    grid = region_grid(region, cell_m)
+    layers = rasterize_layers(region, grid)
+    out = {"water": layers[region.water_layer]}
+    for vname, variant in region.path_variants.items():
+        out[f"t_shore_{vname}"], out[f"t_center_{vname}"], out[f"avoid_{vname}"] = variant_masks(variant, layers)
+    return out
+
+
+def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str, *, forced: bool = False) -> PhaseSet:
     """The covered clock (or explicit-time) phases of a partial forecast with their δ, and a
     note naming the rest."""
     from tasks.ingest.deviation import window_deviation
@@ -172,7 +186,7 @@ def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str) -> Pha
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in covered]
     note = (f"partial forecast: built the {rule} phases it covers; uncovered: "
             + ", ".join(x["phase"] for x in uncovered))
-    return PhaseSet(covered, devs, rule, note, None, {})
+    return PhaseSet(covered, devs, rule, note, None, {}, forced=forced)
 
 
 def phase_deviation_vars(pset) -> dict:
@@ -200,6 +214,8 @@ def phase_deviation_vars(pset) -> dict:
 def phase_rule_attrs(pset) -> dict:
     """Which rule made the phases, and the note the summary shows (fallback, subdivision)."""
     attrs = {"phase_rule": pset.rule, "phase_note": pset.note}
+    if getattr(pset, "forced", False):
+        attrs["phases_forced"] = 1       # --phases N: the solve uses the paper's fixed bounds
     if pset.signal is not None:
         sig = pset.signal
         attrs["tide_section"] = json.dumps({"name": sig.name, "at": list(sig.at), "cells": sig.cells,

@@ -17,6 +17,8 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 
+from tasks.ingest import tidal_signal as ts
+from tasks.ingest.deviation import window_deviation
 from tasks.vocab import TidePhase
 
 _HHMM = re.compile(r"^(\d{1,2}):(\d{2})(?::(\d{2}))?$")
@@ -151,7 +153,8 @@ class PhaseSet(NamedTuple):
     rule: str                   # "tide", "clock" or "times"
     note: str                   # "" or why the rule fell back / what was subdivided
     signal: object              # tidal_signal.SectionSignal (rule tide) or None
-    splits: dict                # {label: times halved} (rule tide)
+    splits: dict                # {label: times halved} (rule tide; config clock/times: pieces)
+    forced: bool = False        # n_phases forced equal clock windows: solved with the fixed bounds
 
 
 def resolve_section(region) -> tuple[str, object]:
@@ -195,9 +198,6 @@ def _phases_from_bins(bins, start_s: float, end_s: float):
 def _tide_rule(region, count, times_s, u, v, water, grid, start, end):
     """((phases, deviations, splits) or None when the signal has no tide, signal, note): the
     tide rule of :func:`forecast_phases`, halving phases without headway (``min_headway_m_s``)."""
-    from tasks.ingest import tidal_signal as ts
-    from tasks.ingest.deviation import window_deviation
-
     tp = region.tide_phases
     name, at = resolve_section(region)
     s0, s1 = start.timestamp(), end.timestamp()
@@ -276,10 +276,10 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     solve grid (time, iy, ix), m/s, east/north, y up; ``water``: bool ``[iy, ix]``. The rule is
     the config's ``tide_phases.rule`` (``tide``: stages of the along-channel signal, see
     ``tasks.ingest.tidal_signal``; ``clock``: ``count`` equal windows) or explicit ``times``;
-    ``n_phases`` forces that many equal clock windows (quick runs, the paper's behaviour). A
-    signal without tide falls back to equal windows with a note, not an error."""
-    from tasks.ingest.deviation import window_deviation
-
+    ``n_phases`` forces that many equal clock windows (quick runs, the paper's behaviour: they
+    are solved with its fixed bounds, ``forced``). Configured clock or explicit-time windows
+    without headway are cut into pieces (:func:`_split_without_headway`). A signal without tide
+    falls back to equal windows with a note, not an error."""
     times_s = np.asarray(times_s, dtype=np.float64)
     tp = region.tide_phases
     start, end = day_window(date, region.timezone)
@@ -293,4 +293,60 @@ def forecast_phases(region, date, *, grid, water, times_s, u, v, n_phases: int |
     phases = region_phases(region, date, n_phases)
     devs = [window_deviation(times_s, u, v, water, p.time.timestamp(),
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in phases]
+    if n_phases is not None:     # quick runs, the paper's behaviour: its fixed bounds (window.py)
+        return PhaseSet(phases, devs, rule, note, signal, splits, forced=True)
+    phases, devs, splits = _split_without_headway(region, phases, devs, times_s, u, v, water)
+    if splits:
+        sub = ", ".join(f"{k} x{2 ** n}" for k, n in sorted(splits.items()))
+        note = "; ".join(x for x in (note, f"subdivided where a_center - b_center - delta <= "
+                                     f"{float(getattr(tp, 'min_headway_m_s', 0.05)):g} m/s: {sub}") if x)
     return PhaseSet(phases, devs, rule, note, signal, splits)
+
+
+def _split_without_headway(region, phases, devs, times_s, u, v, water):
+    """Clock and explicit-time phases whose window leaves the drifter no headway
+    (a_center - b_center - δ <= ``tide_phases.min_headway_m_s``) cut into 2, 4, ... equal
+    windows (at most 2 ** ``tide_phases.max_splits``), named ``NAME-a``, ``NAME-b``, ... as the
+    tide rule names its halves; each
+    piece's flow is taken at its centre. δ shrinks with the window, so this is the same remedy
+    as the tide rule's halving; a piece that still has no headway is refused at the solve
+    (tasks/solve/window.py), never solved with δ dropped. Returns (phases, devs, splits)."""
+    p, tp = region.policy, region.tide_phases
+    if p.window_bounds == "off":
+        return phases, devs, {}
+    min_s = float(getattr(tp, "min_headway_m_s", 0.05))
+    max_splits = int(getattr(tp, "max_splits", 3))
+
+    def score(dev):
+        return dev.p95_m_s if p.window_bounds == "p95" else dev.max_m_s
+
+    out_p, out_d, splits = [], [], {}
+    for ph, dev in zip(phases, devs):
+        n, pieces = 0, [(ph, dev)]
+        while n < max_splits and any(p.a_center - p.b_center - score(d) <= min_s for _, d in pieces):
+            n += 1
+            k = 2 ** n
+            pieces = []
+            for i in range(k):
+                spans = []
+                for a, b in ph.windows:
+                    a_s, b_s = a.timestamp(), b.timestamp()
+                    lo = round(a_s + (b_s - a_s) * i / k)
+                    hi = round(a_s + (b_s - a_s) * (i + 1) / k)
+                    spans.append((lo, hi))
+                c = (spans[0][0] + spans[0][1]) // 2
+                utc = lambda x: datetime.fromtimestamp(x, timezone.utc)  # noqa: E731
+                wins = tuple((utc(lo), utc(hi)) for lo, hi in spans)
+                piece = TidePhase(f"{ph.name}-{_piece_letters(i, k)}", utc(c), wins[0][0], wins[0][1], wins)
+                pieces.append((piece, window_deviation(times_s, u, v, water, float(c), spans)))
+        if n:
+            splits[ph.name] = n
+        for piece, d in pieces:
+            out_p.append(piece)
+            out_d.append(d)
+    return out_p, out_d, splits
+
+
+def _piece_letters(i: int, k: int) -> str:
+    """a, b, ... for piece ``i`` of ``k`` (aa, ab, ... beyond 26 pieces)."""
+    return chr(ord("a") + i) if k <= 26 else chr(ord("a") + i // 26) + chr(ord("a") + i % 26)

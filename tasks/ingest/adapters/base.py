@@ -1,5 +1,5 @@
 """The one forecast interface: ``open_forecast`` (format dispatch), ``ForecastError``, and the
-helpers every reader shares (CRS discovery, units, vector rotation, masked application of sparse
+helpers every reader shares (CRS discovery, units check, vector rotation, masked application of sparse
 interpolation weights). Quality control lives in ``tasks.ingest.qc``.
 
 Output convention of every reader: a Dataset with ``u``, ``v`` float64 (units as in the source,
@@ -19,15 +19,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import scipy.sparse as sp
 import xarray as xr
+from pyproj import CRS, Transformer
+from pyproj.exceptions import CRSError
 
 from tasks.grid import Grid
+from catalog.hashing import sha256_file
 from catalog.ncio import NETCDF_LOCK
-
-
-class ForecastError(ValueError):
-    """A forecast file or dataset is unusable; the message names the file and the problem."""
+from tasks.ingest.adapters.selafin import is_selafin, selafin_as_ugrid
+from tasks.ingest.errors import ForecastError
+from tasks.ingest.sources import netcdf_problem
+from tasks.ingest.units import speed_unit_factor
 
 
 READERS: dict[str, Callable[..., xr.Dataset]] = {}
@@ -80,10 +84,8 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         ds, where, digest = path, "<in-memory dataset>", sha256 or ""
     else:
         where = source or str(path)
-        ds = load_netcdf(path)
+        ds = selafin_as_ugrid(path, source=where) if is_selafin(path) else load_netcdf(path, source=where)
         if sha256 is None:
-            from catalog.hashing import sha256_file
-
             sha256 = sha256_file(path)
         digest = sha256
     found = detect_format(ds)
@@ -98,7 +100,8 @@ def open_forecast(path: str | os.PathLike | xr.Dataset, *, grid: Grid,
         variables = tuple(variables)
     out = READERS[fmt](ds, grid, path=where, assume_crs=assume_crs, assume_units=assume_units,
                        variables=variables, screen=screen)
-    out.attrs.update(source_format=fmt, source_sha256=digest, source_path=where)
+    label = "selafin" if ds.attrs.get("source_file_format") == "selafin" else fmt
+    out.attrs.update(source_format=label, source_sha256=digest, source_path=where)
     out.attrs.update(grid.to_attrs())
     out["crs"] = grid.crs_variable()
     for name in ("u", "v"):
@@ -128,8 +131,6 @@ def velocity_units(ds: xr.Dataset, uname: str, vname: str, assume_units: str | N
     """The units of the velocity pair: the file's (u and v must agree), else ``assume_units``
     (``forecast.units``); a file stating units whose factor to m/s differs from the configured
     one is an error. None when neither says (``qc.standardize`` then names the key to set)."""
-    from tasks.ingest.qc import speed_unit_factor
-
     units = ds[uname].attrs.get("units")
     if ds[vname].attrs.get("units") != units:
         raise ForecastError(f"{path}: {uname} units {units!r} differ from {vname} units "
@@ -161,26 +162,43 @@ def pick_velocity(ds: xr.Dataset, variables, path: str):
     return tuple(variables)
 
 
-def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
-    """Open, fully load and close a netCDF file; ForecastError naming the file if it is
-    missing, corrupt or truncated (netCDF4/HDF5 raise OSError/RuntimeError for those; classic
-    files that are cut short read as zeros, so their header-implied size is checked too)."""
-    from tasks.ingest.sources import netcdf_problem
+NETCDF_MAGIC = (b"CDF\x01", b"CDF\x02", b"CDF\x05", b"\x89HDF\r\n\x1a\n")
 
+
+def supported_formats() -> str:
+    """The formats :func:`open_forecast` reads, in words (for an "unsupported" message)."""
+    return ("netCDF (classic or netCDF-4) holding a CF raster (cf_grid) or a UGRID mesh (ugrid: "
+            "SCHISM out2d, HEC-RAS exported to UGRID), and Telemac Selafin 2-D results (.slf, "
+            "read as ugrid; forecast.crs names their CRS)")
+
+
+def load_netcdf(path: str | os.PathLike, *, source: str | None = None) -> xr.Dataset:
+    """Open, fully load and close a netCDF file; ForecastError naming the file (``source``,
+    e.g. its URL, else the path) if it is missing, not netCDF at all ("unsupported", with the
+    supported formats), corrupt or truncated (netCDF4/HDF5 raise OSError/RuntimeError for
+    those; classic files that are cut short read as zeros, so their header-implied size is
+    checked too)."""
     p = Path(path)
+    where = source or str(p)
     if not p.is_file():
-        raise ForecastError(f"forecast file not found: {p}")
+        raise ForecastError(f"forecast file not found: {where}")
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if len(head) >= 4 and not any(head.startswith(m) for m in NETCDF_MAGIC):
+        raise ForecastError(f"forecast {where}: unsupported format (not netCDF: it starts with bytes "
+                            f"{head!r}); supported: {supported_formats()}; convert it, or point "
+                            f"forecast.url at a netCDF export")
     try:
         problem = netcdf_problem(p)
     except OSError as exc:
         problem = str(exc)
     if problem is not None:
-        raise ForecastError(f"forecast file {p} is corrupt or truncated: {problem}")
+        raise ForecastError(f"forecast file {where} is corrupt or truncated: {problem}")
     try:
         with NETCDF_LOCK, xr.open_dataset(p, engine="netcdf4", decode_timedelta=False) as ds:
             return ds.load()
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
-        raise ForecastError(f"forecast file {p} could not be read: {exc}") from None
+        raise ForecastError(f"forecast file {where} could not be read: {exc}") from None
 
 
 # --- CRS -------------------------------------------------------------------------------
@@ -188,9 +206,6 @@ def load_netcdf(path: str | os.PathLike) -> xr.Dataset:
 def crs_from_attrs(attrs: dict):
     """pyproj CRS from CF grid-mapping attributes (crs_wkt, spatial_ref, epsg_code, EPSG_code,
     epsg, or the CF parameters), or None when they name none."""
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError
-
     for key in ("crs_wkt", "spatial_ref", "epsg_code", "EPSG_code", "epsg"):
         value = attrs.get(key)
         if value is None or (isinstance(value, str) and not value.strip()):
@@ -213,8 +228,6 @@ def crs_from_attrs(attrs: dict):
 def reconcile_crs(found, assume_crs, what: str):
     """The CRS to use: the file's (``found``), else ``assume_crs``; ForecastError if neither,
     or if both are given and differ."""
-    from pyproj import CRS
-
     assumed = CRS.from_user_input(assume_crs) if assume_crs is not None else None
     if found is None:
         if assumed is None:
@@ -252,8 +265,6 @@ def component_angle(grid: Grid, source_crs, basis: str, qx: np.ndarray, qy: np.n
     difference of the projection), which handles any CRS pair without per-projection formulas;
     the second axis is taken perpendicular (exact for conformal projections such as UTM).
     """
-    from pyproj import CRS, Transformer
-
     src = CRS.from_user_input(source_crs)
     dst = CRS.from_user_input(grid.crs)
     if basis == "source_grid" and src.equals(dst, ignore_axis_order=True):
@@ -332,8 +343,6 @@ def apply_masked(weights: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
 
 def to_utc_datetime64(times) -> np.ndarray:
     """Decoded time coordinate -> datetime64[ns] (UTC, naive numpy)."""
-    import pandas as pd
-
     idx = pd.DatetimeIndex(pd.to_datetime(np.asarray(times)))
     if idx.tz is not None:
         idx = idx.tz_convert("UTC").tz_localize(None)
@@ -343,8 +352,6 @@ def to_utc_datetime64(times) -> np.ndarray:
 def wrap_output(u: np.ndarray, v: np.ndarray, times: np.ndarray, grid: Grid, *,
                 units: str | None, source_crs, extra_attrs: dict | None = None) -> xr.Dataset:
     """Assemble a reader's result (u, v as (time, ny, nx) arrays) with the common attrs."""
-    from pyproj import CRS
-
     coords = {"time": ("time", to_utc_datetime64(times)), **grid.coords()}
     attrs = {"units": units} if units is not None else {}
     ds = xr.Dataset(
