@@ -27,7 +27,10 @@ _STATE = {"debug": False}
 # Command groups that live in their own module (one per area), each with ``register(app)``.
 # Imported only when the CLI starts, so `import flows` stays cheap.
 COMMAND_MODULES: tuple[str, ...] = ("flows.cmd_fleet", "flows.cmd_tides", "flows.cmd_onboard", "flows.cmd_assimilate",
-                                     "flows.cmd_experiment")
+                                     "flows.cmd_experiment", "flows.cmd_drifter")
+# What a drifter runs, mounted alone when it is the command: a drifter that installed only
+# driftnav[onboard] has none of the shore's libraries, and its boot should not wait for them.
+DRIFTER_COMMANDS = {"onboard": "flows.cmd_drifter", "agent": "flows.cmd_fleet"}
 
 
 @app.callback()
@@ -36,18 +39,42 @@ def _root(debug: bool = typer.Option(False, "--debug", help="On an error, print 
     _STATE["debug"] = debug
 
 
-def _mount_catalog() -> None:
-    """Add ``driftnav catalog`` and the COMMAND_MODULES groups to ``app`` (once per process)."""
+def _shore_missing(exc: ImportError) -> bool:
+    """True when ``exc`` is a library of the shore extra missing (a drifter's install), not a
+    broken module of the project."""
+    name = (getattr(exc, "name", None) or "").split(".")[0]
+    return isinstance(exc, ModuleNotFoundError) and name not in ("flows", "tasks", "hardware", "catalog", "")
+
+
+def _mount_catalog(only: str | None = None) -> None:
+    """Add ``driftnav catalog`` and the COMMAND_MODULES groups to ``app`` (once per process);
+    ``only``: just that module (a drifter command). A group whose shore libraries are not
+    installed (``pip install driftnav[onboard]``) is left out, and says so under --help."""
     import importlib
 
     if _STATE.get("mounted"):
         return
     _STATE["mounted"] = True
-    from catalog.cli import app as catalog_app
+    missing = []
+    if only is None:
+        try:
+            from catalog.cli import app as catalog_app
 
-    app.add_typer(catalog_app, name="catalog", help="Find, inspect, query and map every product.")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(app)
+            app.add_typer(catalog_app, name="catalog", help="Find, inspect, query and map every product.")
+        except ImportError as exc:
+            if not _shore_missing(exc):
+                raise
+            missing.append("catalog")
+    for name in (only,) if only else COMMAND_MODULES:
+        try:
+            importlib.import_module(name).register(app)
+        except ImportError as exc:
+            if not _shore_missing(exc):
+                raise
+            missing.append(name.removeprefix("flows.cmd_"))
+    if missing:
+        app.info.epilog = (f"Not installed here (shore extra: pip install 'driftnav[shore]'): "
+                           f"{', '.join(missing)}. " + (app.info.epilog or ""))
 
 
 def _start_flows() -> None:
@@ -264,9 +291,11 @@ def plain_help(command) -> None:
         plain_help(sub)
 
 
-def build_command():
-    """The click command of the whole CLI: driftnav's commands, the catalog and COMMAND_MODULES."""
-    _mount_catalog()
+def build_command(argv: list[str] | None = None):
+    """The click command of the whole CLI: driftnav's commands, the catalog and COMMAND_MODULES
+    (only the drifter's group when ``argv`` runs one of DRIFTER_COMMANDS)."""
+    words = [a for a in (argv or []) if not a.startswith("-")]
+    _mount_catalog(DRIFTER_COMMANDS.get(words[0]) if words else None)
     command = typer.main.get_command(app)
     plain_help(command)
     return command
@@ -277,15 +306,15 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     from flows.failures import run
-    from tasks.numba_target import prefer_wide_vectors
+    from tasks.numba_target import prefer_wide_vectors  # os only: a drifter's install has it too
 
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")  # this process and its children only
     # Without PREFECT_API_URL a run starts a temporary server; 20 s (Prefect's default) is too
     # short on a busy 2-core machine, where its database migrations alone took longer.
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
-    prefer_wide_vectors()  # this process only, before anything defines a numba function
     argv = sys.argv[1:] if argv is None else argv
-    code = run(build_command(), argv, "driftnav", debug=debug_requested(argv))
+    prefer_wide_vectors()  # this process only, before anything defines a numba function
+    code = run(build_command(argv), argv, "driftnav", debug=debug_requested(argv))
     sys.stdout.flush()
     return code
 

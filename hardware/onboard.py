@@ -23,10 +23,11 @@ from hardware.fixlog import format_record
 class FixLogWriter:
     """Append-only fix log of one boot (see module docstring). ``seq`` counts from 0."""
 
-    def __init__(self, log_dir, drifter: str, boot: str | None = None, *, fsync_every: int = 30):
+    def __init__(self, log_dir, drifter: str, boot: str | None = None, *, fsync_every: int = 30, path=None):
         self.drifter = drifter
         self.boot = boot or secrets.token_hex(16)
-        self.path = Path(log_dir) / f"{drifter}-{self.boot}.jsonl"
+        # ``path``: the agent's name for a drifter's log (``hardware.agent.log_path``, boot order)
+        self.path = Path(path) if path is not None else Path(log_dir) / f"{drifter}-{self.boot}.jsonl"
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.seq = 0
         self.fsync_every = int(fsync_every)
@@ -74,17 +75,24 @@ def fix_record(fix, cmd: Command, controller: Controller, *, battery: float | No
 
 class OnboardUnit:
     """Controller + motors + log of one drifter. ``on_fix`` / ``on_idle`` are what the loop (or
-    the simulator) calls; both apply the command to the motors and log it."""
+    the simulator) calls; both apply the command to the motors and log it.
 
-    def __init__(self, controller: Controller, motors, clock, log: FixLogWriter):
+    ``guard(command, fix) -> command``: the on-board program's watchdog (motor link, stale
+    policy set), which may turn the controller's command into a failsafe before the motors see
+    it (``fix`` is None and ``command`` may be None on an idle period)."""
+
+    def __init__(self, controller: Controller, motors, clock, log: FixLogWriter, guard=None):
         self.controller = controller
         self.motors = motors
         self.clock = clock
         self.log = log
+        self.guard = guard
         self.fixes = 0
 
     def on_fix(self, fix) -> Command:
         cmd = self.controller.step(fix, self.clock.monotonic())
+        if self.guard is not None:
+            cmd = self.guard(cmd, fix)
         self.motors.apply(cmd)
         self.log.write(fix_record(fix, cmd, self.controller))
         self.fixes += 1
@@ -92,6 +100,8 @@ class OnboardUnit:
 
     def on_idle(self) -> Command | None:
         cmd = self.controller.idle(self.clock.monotonic())
+        if self.guard is not None:
+            cmd = self.guard(cmd, None)
         if cmd is None:
             return None
         self.motors.apply(cmd)
@@ -100,16 +110,28 @@ class OnboardUnit:
         self.log.write(rec)
         return cmd
 
-    def run(self, gps, *, stop=lambda: False) -> None:
-        """The field loop: read the GPS (timeout one period), decide, drive, log — until ``stop()``."""
+    def run(self, gps, *, stop=lambda: False, tick=lambda: None, poll_s: float = 0.25) -> None:
+        """The field loop until ``stop()``: read the GPS (waiting at most ``poll_s`` seconds, so a
+        stop request and ``tick`` — motor acknowledgements, policy reloads — are never held up by
+        a silent receiver), decide, drive, log; one idle decision per GPS period without a fix.
+        On the way out: motors off and a ``shutdown`` failsafe line, then the log is fsync'd."""
         period = self.controller.config.period_s
+        last = self.clock.monotonic()
         try:
             while not stop():
-                fix = gps.read(timeout=period)
-                if fix is None:
-                    self.on_idle()
-                else:
+                tick()
+                fix = gps.read(timeout=min(period, poll_s))
+                now = self.clock.monotonic()
+                if fix is not None:
                     self.on_fix(fix)
+                    last = now
+                elif now - last >= period:
+                    self.on_idle()
+                    last = now
         finally:
-            self.motors.apply(Command("failsafe", None, 0.0, "shutdown"))
+            off = Command("failsafe", None, 0.0, "shutdown")
+            self.motors.apply(off)
+            rec = fix_record(None, off, self.controller)
+            rec.update(t=self.clock.utc(), x=None, y=None)
+            self.log.write(rec)
             self.log.close()
