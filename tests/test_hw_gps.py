@@ -141,3 +141,34 @@ def test_utm_against_pyproj(epsg, lat, lon):
 def test_utm_zone_refuses_other_crs():
     with pytest.raises(ValueError, match="UTM"):
         utm_zone("EPSG:3857")
+
+
+def test_nmea_through_a_real_pty():
+    """The recorded receiver output written to the master of a pseudo-terminal, read by
+    SerialGps on its slave (a real tty, as a USB receiver is): the good epochs come through, the
+    corrupted one is counted and dropped, the no-lock epoch is a fix without a position, the
+    hour jump arrives as it was sent — and the controller, fed at the real 2 s spacing, calls
+    the empty fix no_fix and the jump a clock_jump."""
+    from tests.onboard_support import Pty
+
+    pty = Pty()
+    gps = SerialGps(pty.name, baudrate=9600)
+    try:
+        pty.write(("\r\n".join(LINES) + "\r\n").encode())
+        got = []
+        while (f := gps.read(timeout=0.5)) is not None:
+            got.append(f)
+        # the last GGA waits for its RMC, which came: all four epochs, none invented
+        assert [f.t.strftime("%H:%M:%S") for f in got] == ["17:00:00", "17:00:04", "17:00:06", "18:00:08"]
+        assert got[1].lat is None and got[1].fix == 0
+        assert got[2].fix == 2 and got[2].lat == pytest.approx(38 + 14.4710 / 60)
+        assert gps.parser.stats.bad_checksum == 1
+        ctl = Controller([])
+        assert [ctl.step(f, 2.0 * k).reason for k, f in enumerate(got)] == ["no_policy", "no_fix", "no_policy",
+                                                                            "clock_jump"]
+        # a receiver that goes quiet: read() returns None at its timeout, not later
+        t0 = time.monotonic()
+        assert gps.read(timeout=0.3) is None and time.monotonic() - t0 < 1.0
+    finally:
+        gps.close()
+        pty.close()
