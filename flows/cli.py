@@ -73,7 +73,7 @@ def _mount_catalog(only: str | None = None) -> None:
                 raise
             missing.append(name.removeprefix("flows.cmd_"))
     if missing:
-        app.info.epilog = (f"Not installed here (shore extra: pip install 'driftnav[shore]'): "
+        app.info.epilog = (f"Not installed here (shore extra: pip install 'driftnav\\[shore]'): "
                            f"{', '.join(missing)}. " + (app.info.epilog or ""))
 
 
@@ -313,7 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     # short on a busy 2-core machine, where its database migrations alone took longer.
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
     argv = sys.argv[1:] if argv is None else argv
-    prefer_wide_vectors()  # this process only, before anything defines a numba function
+    words = [a for a in argv if not a.startswith("-")]
+    if not (words and words[0] in DRIFTER_COMMANDS):  # a drifter's commands compile nothing
+        prefer_wide_vectors()  # this process only, before anything defines a numba function
     code = run(build_command(argv), argv, "driftnav", debug=debug_requested(argv))
     sys.stdout.flush()
     return code
