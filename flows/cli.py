@@ -47,16 +47,15 @@ def _shore_missing(exc: ImportError) -> bool:
 
 
 def _mount_catalog(only: str | None = None) -> None:
-    """Add ``driftnav catalog`` and the COMMAND_MODULES groups to ``app`` (once per process);
-    ``only``: just that module (a drifter command). A group whose shore libraries are not
-    installed (``pip install driftnav[onboard]``) is left out, and says so under --help."""
+    """Add ``driftnav catalog`` and the COMMAND_MODULES groups to ``app`` (each once per
+    process); ``only``: just that module (a drifter command). A group whose shore libraries are
+    not installed (``pip install driftnav[onboard]``) is left out, and --help says so."""
     import importlib
 
-    if _STATE.get("mounted"):
-        return
-    _STATE["mounted"] = True
+    done = _STATE.setdefault("mounted", set())
     missing = []
-    if only is None:
+    if only is None and "catalog" not in done:
+        done.add("catalog")
         try:
             from catalog.cli import app as catalog_app
 
@@ -66,6 +65,9 @@ def _mount_catalog(only: str | None = None) -> None:
                 raise
             missing.append("catalog")
     for name in (only,) if only else COMMAND_MODULES:
+        if name in done:
+            continue
+        done.add(name)
         try:
             importlib.import_module(name).register(app)
         except ImportError as exc:

@@ -179,3 +179,32 @@ def test_mavlink_frames_parsed_by_pymavlink():
         ap.join(2.0)
         motor.close()
         pty.close()
+
+
+def test_cli_mounts_the_drifter_command_alone_then_the_rest():
+    """``driftnav onboard`` mounts only its own group and imports none of the shore's
+    libraries (a drifter's boot); a later command in the same process still finds every group."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = """
+import contextlib, io, json, sys
+from flows import cli
+with contextlib.redirect_stdout(io.StringIO()):
+    a = cli.main(["onboard", "--help"])
+mounted = sorted(cli._STATE["mounted"])
+shore = sorted(m for m in ("pandas", "xarray", "prefect", "numba", "catalog", "fastapi") if m in sys.modules)
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    b = cli.main(["--help"])
+print(json.dumps([a, mounted, shore, b, out.getvalue()]))
+"""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    a, mounted, shore, b, out = json.loads(r.stdout.splitlines()[-1])
+    assert (a, mounted, shore, b) == (0, ["flows.cmd_drifter"], [], 0)
+    assert all(w in out for w in ("catalog", "simulate", "onboard", "agent"))
