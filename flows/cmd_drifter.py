@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import List, Optional
 
@@ -35,6 +36,8 @@ def onboard_cmd(
     full_thrust: float = typer.Option(0.6, "--full-thrust", help="Speed through the water at full throttle, m/s (line protocol)."),
     fsync_every: int = typer.Option(30, "--fsync-every", help="Fix-log lines per fsync."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log policy switches and failsafes to stderr."),
+    clock_start: Optional[str] = typer.Option(None, "--clock-start", help="Hardware-in-the-loop only (driftnav simulate --hil): the clocks start at this UTC time (ISO 8601)."),
+    clock_rate: float = typer.Option(1.0, "--clock-rate", help="Hardware-in-the-loop only: simulated seconds per real second."),
 ):
     """The drifter's main loop: GPS fixes in, controller, motor commands out, fix log; until
     SIGTERM (motors off first). Prints one line at start and one at exit."""
@@ -45,12 +48,21 @@ def onboard_cmd(
             _fail(f"{flag} must be > 0, got {v}")
     if missed < 0 or fsync_every < 1:
         _fail("--missed must be >= 0 and --fsync-every >= 1")
+    if not clock_rate > 0:
+        _fail(f"--clock-rate must be > 0, got {clock_rate}")
+    start = None
+    if clock_start is not None:
+        try:
+            start = datetime.fromisoformat(clock_start.replace("Z", "+00:00"))
+        except ValueError:
+            _fail(f"--clock-start {clock_start!r} is not an ISO 8601 time (e.g. 2026-06-03T17:00Z)")
+        start = (start if start.tzinfo else start.replace(tzinfo=timezone.utc)).astimezone(timezone.utc)
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     cfg = OnboardConfig(state_dir=state, gps_port=gps, gps_baud=baud, motor_port=motor, motor_protocol=motor_protocol,
                         motor_baud=motor_baud, pubkeys=list(pubkey or []), drifter=drifter, period_s=period,
                         missed_periods=missed, max_policy_age_s=max_policy_age * 3600.0,
-                        full_thrust_m_s=full_thrust, fsync_every=fsync_every)
+                        full_thrust_m_s=full_thrust, fsync_every=fsync_every, clock_start=start, clock_rate=clock_rate)
 
     def ready(p) -> None:
         typer.echo(f"onboard {p.drifter} region={p.region} crs={p.crs or 'any'} policies={len(p.controller.policies)} "

@@ -8,7 +8,7 @@ thrust, simulated time) implement the same three protocols, so the controller an
 from __future__ import annotations
 
 import time
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from typing import Protocol
 
 
@@ -41,6 +41,26 @@ class SystemClock:
         return datetime.now(timezone.utc)
 
 
+class ScaledClock:
+    """The drifter's clocks in a hardware-in-the-loop simulation: UTC starts at ``start_utc``
+    (the simulated day) and both clocks run ``rate`` times faster than real time, so a real
+    on-board process keeps pace with a simulator that runs faster than the river. On a drifter:
+    :class:`SystemClock`."""
+
+    def __init__(self, start_utc: datetime, rate: float = 1.0):
+        if start_utc.tzinfo is None:
+            raise ValueError("start_utc must be timezone-aware (UTC)")
+        if not rate > 0:
+            raise ValueError(f"clock rate must be > 0, got {rate}")
+        self._t0, self.rate, self._m0 = start_utc.astimezone(timezone.utc), float(rate), time.monotonic()
+
+    def monotonic(self) -> float:
+        return (time.monotonic() - self._m0) * self.rate
+
+    def utc(self) -> datetime:
+        return self._t0 + timedelta(seconds=self.monotonic())
+
+
 class ManualClock:
     """A clock that moves only when told (simulator, tests): ``advance(dt)`` seconds."""
 
@@ -60,8 +80,6 @@ class ManualClock:
         return self._m
 
     def utc(self) -> datetime:
-        from datetime import timedelta
-
         return self._t0 + timedelta(seconds=self._m - self._m0)
 
 

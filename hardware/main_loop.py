@@ -43,7 +43,7 @@ from hardware.agent import SLOTS, log_path
 from hardware.controller import Command, Controller, ControllerConfig
 from hardware.enrolment import read_enrolment
 from hardware.gps import SerialGps
-from hardware.interfaces import SystemClock
+from hardware.interfaces import ScaledClock, SystemClock
 from hardware.motor import MotorDriver, open_motor
 from hardware.onboard import FixLogWriter, OnboardUnit
 from hardware.policy_file import PolicyRejected, decode, load_public_key
@@ -62,7 +62,9 @@ class OnboardConfig:
     missed before ``stale_fix``; max_policy_age_s: a set whose newest policy was signed longer
     ago is stale; reload_s: seconds between checks of the agent's active slot; fsync_every: log
     lines per fsync; full_thrust_m_s: speed at throttle 1 (line protocol); motor_ack_timeout_s:
-    seconds a motor command may stay unacknowledged; motor_min_interval_s: the rate limit."""
+    seconds a motor command may stay unacknowledged; motor_min_interval_s: the rate limit;
+    clock_start / clock_rate: a simulated clock (:class:`hardware.interfaces.ScaledClock`) for
+    hardware-in-the-loop runs, never on a drifter."""
 
     state_dir: Path
     gps_port: str
@@ -80,6 +82,8 @@ class OnboardConfig:
     full_thrust_m_s: float = 0.6
     motor_ack_timeout_s: float = 2.0
     motor_min_interval_s: float = 0.5
+    clock_start: datetime | None = None  # hardware-in-the-loop only: UTC the clocks start at
+    clock_rate: float = 1.0              # hardware-in-the-loop only: drifter seconds per real second
 
     def __post_init__(self):
         self.state_dir = Path(self.state_dir)
@@ -200,6 +204,8 @@ class OnboardProgram:
             [load_public_key(p) for p in sorted((cfg.state_dir / "trusted").glob("*.pub"))]
         if not keys:
             raise ValueError(f"no trusted policy key: pass --pubkey signing.pub or put it in {cfg.state_dir / 'trusted'}/")
+        if clock is None and (cfg.clock_start is not None or cfg.clock_rate != 1.0):
+            clock = ScaledClock(cfg.clock_start or SystemClock().utc(), cfg.clock_rate)
         self.clock = clock or SystemClock()
         self.controller = Controller([], config=ControllerConfig(period_s=cfg.period_s,
                                                                  missed_periods=cfg.missed_periods))
@@ -208,7 +214,7 @@ class OnboardProgram:
         self.gps = gps if gps is not None else SerialGps(cfg.gps_port, baudrate=cfg.gps_baud)
         self.motor = motor if motor is not None else open_motor(
             cfg.motor_protocol, cfg.motor_port, baudrate=cfg.motor_baud, full_thrust_m_s=cfg.full_thrust_m_s,
-            ack_timeout_s=cfg.motor_ack_timeout_s, min_interval_s=cfg.motor_min_interval_s)
+            ack_timeout_s=cfg.motor_ack_timeout_s, min_interval_s=cfg.motor_min_interval_s, clock=self.clock.monotonic)
         self.watchdog = Watchdog(self.controller, self.motor, max_policy_age_s=cfg.max_policy_age_s)
         boot = secrets.token_hex(16)
         writer = FixLogWriter(cfg.state_dir / "log", self.drifter, boot, fsync_every=cfg.fsync_every,
