@@ -143,9 +143,11 @@ def simulate_cmd(
     phases: Optional[int] = typer.Option(None, "--phases", help="Tide phases when the policies must be built (default: the region's)."),
     truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file (default: the day's forecast)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace with the day's policies (default $DRIFTNAV_HOME or ./driftnav-data)."),
+    hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: each drifter is a real driftnav onboard process on GPS and motor pseudo-terminals (state and logs in OUT/hil/)."),
+    hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second (the processes' clocks run this much faster)."),
 ):
     """Simulate drifters running the real controller on the day's signed policies; print
-    ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S``."""
+    ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S`` (plus ``hil=N`` with --hil)."""
     from flows.daily import run_daily  # heavy: Prefect
     from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
     from tasks.simulate.scenario import day_policy_files, run_day
@@ -199,14 +201,19 @@ def simulate_cmd(
         rx, ry, radius = _parse_release(release)
         point = (rx, ry)
     ws_speed, w_from = _parse_wind(wind) if wind else (0.0, 0.0)
+    if hil and passive:
+        _fail("--hil drives the motors through the on-board program; leave out --passive")
+    if hil and not hil_rate > 0:
+        _fail(f"--hil-rate must be > 0, got {hil_rate}")
     if truth is None:
         truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:
         summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
-                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed)
-    except ValueError as exc:
+                          wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed,
+                          hil_rate=hil_rate if hil else None)
+    except (ValueError, RuntimeError) as exc:
         _fail(str(exc))
-    typer.echo(summary_line(summary))
+    typer.echo(summary_line(summary) + (f" hil={summary['hil']}" if hil else ""))
 
 
 def register(app: typer.Typer) -> None:

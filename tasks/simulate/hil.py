@@ -142,15 +142,22 @@ class HilDrifter:
             raise RuntimeError(f"{self.drifter}: the first motor command was {first}, not motors off")
         return line
 
-    def stop(self) -> tuple[int, str]:
-        """SIGTERM, acknowledging the motors-off on the way out; the exit code and last stderr."""
+    def terminate(self) -> None:
+        """SIGTERM: the program commands motors off (acknowledged by :meth:`pump`) and exits."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def pump(self, timeout: float) -> None:
+        """Acknowledge whatever the motor link sends (while the simulator waits on others)."""
+        self._pump_motor(timeout)
+
+    def finish(self) -> tuple[int, str]:
+        """Kill it if it is still running; close the ptys; (exit code, its stderr)."""
         if self.proc is None:
             return 0, ""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        end = time.monotonic() + 15.0
-        while self.proc.poll() is None and time.monotonic() < end:
-            self._pump_motor(0.05)
         if self.proc.poll() is None:
             self.proc.kill()
         self.proc.wait()
@@ -279,9 +286,16 @@ class HilSimulation(Simulation):
         super()._fixes()
 
     def close(self) -> None:
+        """Stop every process together (SIGTERM), acknowledging their motors-off commands."""
         if not self._closed:
+            for d in self.hil.values():
+                d.terminate()
+            end = time.monotonic() + 15.0
+            while any(d.running() for d in self.hil.values()) and time.monotonic() < end:
+                for d in self.hil.values():
+                    d.pump(0.01)
             for i, d in self.hil.items():
-                self.exit[i] = d.stop()
+                self.exit[i] = d.finish()
             self._closed = True
 
 

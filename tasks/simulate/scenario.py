@@ -23,6 +23,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from catalog.atomic import atomic_output
 from hardware.policy_file import encode
 from tasks.grid import Grid
+from tasks.simulate.hil import fly_hil
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
 from tasks.solve.policy import policy_attrs, read_policy
 
@@ -115,11 +116,14 @@ def day_policy_files(policy_dir, region_id: str, variant: str, resolution: float
 
 def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapping[str, str], truth_path, out, *,
             hours: float, start: datetime | None = None, point=None, radius_m: float | None = None,
-            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0) -> dict:
+            wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0,
+            hil_rate: float | None = None) -> dict:
     """``driftnav simulate``'s run: sign the day's policies (variant -> netCDF paths), read the
     truth, release the fleet (default: mid-channel upstream of the lanes) at ``start`` (default:
     the first policy window), fly it for ``hours``, and write ``out/tracks.parquet``,
-    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. Returns the summary dict."""
+    ``out/summary.json`` and the logs ``out/logs/<drifter>/``. Returns the summary dict.
+    ``hil_rate``: fly real ``driftnav onboard`` processes instead, their clocks this many times
+    faster than real time (:mod:`tasks.simulate.hil`; state folders and logs in ``out/hil/``)."""
     datasets = {v: [read_policy(p) for p in fs] for v, fs in policy_paths.items()}
     every = [policy_attrs(ds) for dss in datasets.values() for ds in dss]
     t0 = start or min(w[0] for a in every for w in a.windows)
@@ -131,7 +135,10 @@ def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapp
                      wind_speed_m_s=wind_m_s, wind_from_deg=wind_from_deg, passive=passive, seed=seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
+    if hil_rate is None:
+        result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
+    else:
+        result = fly_hil(flow, signed, assignment, conf, out=out, region_id=region.region_id, rate=hil_rate)
     with atomic_output(out / "tracks.parquet") as tmp:
         result.tracks.to_parquet(tmp, index=False)
     variants = sorted(set(assignment.values()))
