@@ -119,7 +119,10 @@ class HilDrifter:
         cmd = [sys.executable, "-m", "flows.cli", "onboard", "--gps", self.gps.name, "--motor", self.motor.name,
                "--motor-protocol", "line", "--state", str(self.state), "--period", f"{period_s:g}",
                "--full-thrust", repr(self.full_thrust_m_s), "--clock-start", start_utc.isoformat(),
-               "--clock-rate", f"{rate:g}", "--fsync-every", "1000"]
+               "--clock-rate", f"{rate:g}", "--fsync-every", "1000",
+               # 2 s of the link's real latency, in the drifter's faster seconds: a busy host's
+               # scheduling stall is not a motor controller that stopped answering
+               "--motor-ack-timeout", f"{2.0 * rate:g}"]
         self._err = open(self.state / "onboard.stderr", "w+", encoding="utf-8")  # a file: a pipe could fill and block it
         self.proc = subprocess.Popen(cmd, stderr=self._err, stdin=subprocess.DEVNULL, env=dict(os.environ))
 
