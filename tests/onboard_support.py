@@ -12,11 +12,8 @@ at ā = 0.6 m/s; at column 10 it reaches L: drift."""
 from __future__ import annotations
 
 import json
-import os
-import select
 import threading
 import time
-import tty
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -26,6 +23,7 @@ from cryptography.hazmat.primitives import serialization
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix, nmea_sentences
 from hardware.motor import line_checksum, parse_line_sentence
+from tasks.simulate.hil import Pty  # noqa: F401 — the tests' ptys are the simulator's
 from tests import hw_support as S
 
 X0, Y0, DX, NX, NY = 629000.0, 4232000.0, 10.0, 20, 10
@@ -100,32 +98,6 @@ def fix_at(t: datetime, ix: float, iy: float = 5.0, *, fix: int = 1, sats: int =
     """A fix at column ``ix``, row ``iy`` of the channel (cell units; 2.5 = the middle of column 2)."""
     lat, lon = from_utm(X0 + ix * DX, Y0 + iy * DX, ZONE)
     return GpsFix(t, float(lat), float(lon), fix, sats, hdop)
-
-
-class Pty:
-    """A pseudo-terminal pair in raw mode: the program opens ``name`` (the slave) as its serial
-    port; the test reads and writes the master. The slave stays open here too, so the master
-    never sees a hang-up while the program restarts."""
-
-    def __init__(self):
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        tty.setraw(self.master)
-        self.name = os.ttyname(self.slave)
-
-    def write(self, data: bytes) -> None:
-        os.write(self.master, data)
-
-    def read(self, timeout: float) -> bytes:
-        r, _, _ = select.select([self.master], [], [], timeout)
-        return os.read(self.master, 4096) if r else b""
-
-    def close(self) -> None:
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
 
 def send_fix(pty: Pty, fix: GpsFix) -> None:
