@@ -133,6 +133,12 @@ class PolicySet:
         key, files = installed_set(self.state_dir)
         if key == self.key and not self.rejected:
             return False  # (a rejected file is tried again: it may have been judged by a wrong clock at boot)
+        if key is None and self.controller.policies:
+            # nothing complete to read now (a slot being rewritten, a file gone): keep flying the set
+            # in memory, which was verified when it was read; the next reload looks again
+            log.warning("no complete policy set in %s; keeping the %d policies in use", self.state_dir,
+                        len(self.controller.policies))
+            return False
         pols, self.rejected = [], {}
         for p in files:
             try:

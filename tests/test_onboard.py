@@ -118,3 +118,27 @@ def test_watchdog_stale_policy(rig, case):
         _acked(prog, far, j)                # the link answers before the next fix
     cmd = _step(prog, clock, t0, k, 2.5)
     assert (cmd.mode, cmd.thrust, cmd.reason) == ("failsafe", 0.0, "stale_policy")
+
+
+def test_policy_reload_switches_sets_and_keeps_one_through_a_bad_read(rig, tmp_path):
+    """The agent installs a new set (version 2): the next reload flies it. A slot that cannot be
+    read completely (a file gone) keeps the set in memory instead of dropping to no policy."""
+    from hardware.main_loop import installed_set
+    from tests.onboard_support import install_state
+
+    t0 = now_s()
+    one = pack(expire_window(t0), created=t0 - timedelta(hours=1), expires=t0 + timedelta(days=1))
+    prog, far, clock, t0 = rig(t0=t0, files=[one])
+    first = prog.controller.policies[0].policy_id
+    two = pack(expire_window(t0), created=t0 - timedelta(hours=1), expires=t0 + timedelta(days=1), version=2,
+               phase="p1")
+    install_state(prog.config.state_dir, [two])        # the agent's next install: the other slot
+    assert prog.policies.refresh(t0)
+    (pol,) = prog.controller.policies
+    assert pol.policy_version == 2 and pol.policy_id != first
+    _, files = installed_set(prog.config.state_dir)
+    files[0].unlink()                                  # the active slot is no longer complete
+    assert installed_set(prog.config.state_dir) == (None, [])
+    assert not prog.policies.refresh(t0)
+    assert prog.controller.policies == (pol,)
+    assert _step(prog, clock, t0, 1, 2.5).mode == "actuate"
