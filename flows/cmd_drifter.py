@@ -33,7 +33,7 @@ def onboard_cmd(
     period: float = typer.Option(2.0, "--period", help="GPS fix period, seconds."),
     missed: int = typer.Option(2, "--missed", help="Fixes that may be missed before the stale-fix failsafe."),
     max_policy_age: float = typer.Option(48.0, "--max-policy-age", help="Hours after signing when a policy set counts as stale (failsafe)."),
-    full_thrust: float = typer.Option(0.6, "--full-thrust", help="Speed through the water at full throttle, m/s (line protocol)."),
+    full_thrust: float = typer.Option(0.6, "--full-thrust", help="Speed at full throttle, m/s (line: throttle 1; mavlink: the autopilot's WP_SPEED)."),
     fsync_every: int = typer.Option(30, "--fsync-every", help="Fix-log lines per fsync."),
     motor_ack_timeout: float = typer.Option(2.0, "--motor-ack-timeout", help="Seconds a motor command may stay unacknowledged before the motor_link failsafe."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log policy switches and failsafes to stderr."),

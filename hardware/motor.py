@@ -22,18 +22,22 @@ checksum (XOR of the bytes between ``$`` and ``*``, two upper-case hex digits)::
     throttle = thrust / full_thrust_m_s, clipped to [0, 1]; motors off = throttle 0.000.
 
 ``mavlink`` (:class:`MavlinkMotor`), for an ArduPilot Rover autopilot (boat frame), over
-pymavlink: actuate = ``COMMAND_LONG(MAV_CMD_NAV_SET_YAW_SPEED, heading deg absolute, speed
-m/s)``, which Rover executes in GUIDED mode (the driver asks for GUIDED with
-``MAV_CMD_DO_SET_MODE`` first when the autopilot's heartbeat says it is in another mode);
-motors off = ``MAV_CMD_DO_SET_MODE`` HOLD (Rover's HOLD sets throttle and steering to zero: the
-boat drifts). Both are COMMAND_LONGs, so each is answered by a ``COMMAND_ACK`` — the
-acknowledgement this driver needs, which SET_ATTITUDE_TARGET, MANUAL_CONTROL and
-RC_CHANNELS_OVERRIDE do not give. Rover stops by itself when no heading/speed command came for
-3 s (its guided timeout), a second failsafe behind this one.
+pymavlink: actuate = ``SET_ATTITUDE_TARGET`` (type_mask 39: attitude + throttle; the quaternion's
+yaw is the heading, ``thrust`` = speed / ``full_thrust_m_s``, Rover's fraction of WP_SPEED), which
+Rover flies in GUIDED mode (the driver asks for GUIDED with ``MAV_CMD_DO_SET_MODE`` first while the
+autopilot's heartbeat reports another mode); motors off = ``MAV_CMD_DO_SET_MODE`` HOLD (Rover's HOLD
+sets throttle and steering to zero: the boat drifts). SET_ATTITUDE_TARGET has no answer in MAVLink,
+so each one goes out with a ``COMMAND_LONG(MAV_CMD_REQUEST_MESSAGE, HEARTBEAT)``: its
+``COMMAND_ACK`` is the acknowledgement (the autopilot is there and executing this link's commands)
+and the heartbeat it brings says the mode. MAV_CMD_NAV_SET_YAW_SPEED would be acknowledged by
+itself, but ArduPilot 4.6 builds without it; MANUAL_CONTROL and RC_CHANNELS_OVERRIDE are not
+acknowledged and would leave the heading loop to this computer. Rover stops by itself when no
+attitude target came for GUID_TIMEOUT (3 s), a second failsafe behind this one.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable
 
@@ -197,6 +201,7 @@ class LineMotor(MotorDriver):
 
 # ArduPilot Rover's custom modes (ArduPilot/Rover/mode.h)
 ROVER_MODES = {"MANUAL": 0, "HOLD": 4, "GUIDED": 15}
+ATTITUDE_AND_THROTTLE = 0b00100111  # SET_ATTITUDE_TARGET type_mask 39: ArduPilot Rover's "attitude + throttle"
 
 
 class MavlinkMotor(MotorDriver):
@@ -204,15 +209,20 @@ class MavlinkMotor(MotorDriver):
 
     ``port``: a serial device or any pymavlink connection string; ``source_system`` /
     ``source_component``: this computer's MAVLink address (default 1 / 191, an onboard
-    computer on the autopilot's system). The autopilot's address and mode are read from its
+    computer on the autopilot's system); ``full_thrust_m_s``: the autopilot's WP_SPEED (m/s),
+    the speed of SET_ATTITUDE_TARGET's thrust 1. The autopilot's address and mode are read from its
     HEARTBEAT; a heartbeat of ours goes out every second (the autopilot's GCS failsafe watches
     it)."""
 
-    def __init__(self, port: str, *, baudrate: int = 57600, source_system: int = 1, source_component: int = 191,
-                 target_system: int = 1, target_component: int = 1, connection=None, **kw):
+    def __init__(self, port: str, *, baudrate: int = 57600, full_thrust_m_s: float = 0.6, source_system: int = 1,
+                 source_component: int = 191, target_system: int = 1, target_component: int = 1, connection=None,
+                 **kw):
         from pymavlink import mavutil  # heavy (loads a dialect, ~0.3 s), and only a MAVLink drifter needs it
 
         super().__init__(**kw)
+        if not full_thrust_m_s > 0:
+            raise ValueError(f"full_thrust_m_s must be > 0 m/s (the autopilot's WP_SPEED), got {full_thrust_m_s}")
+        self.full_thrust_m_s = float(full_thrust_m_s)
         self.mavutil = mavutil
         self.ml = mavutil.mavlink
         self.conn = connection if connection is not None else mavutil.mavlink_connection(
@@ -241,8 +251,12 @@ class MavlinkMotor(MotorDriver):
             return self._command(self.ml.MAV_CMD_DO_SET_MODE, custom, ROVER_MODES["HOLD"])
         if self.autopilot_mode != ROVER_MODES["GUIDED"]:
             self._sent(self._command(self.ml.MAV_CMD_DO_SET_MODE, custom, ROVER_MODES["GUIDED"]), self.clock())
-        # param1 heading (deg), param2 speed (m/s), param3 0 = absolute heading
-        return self._command(self.ml.MAV_CMD_NAV_SET_YAW_SPEED, heading, thrust, 0.0)
+        yaw = math.radians(heading)  # compass degrees = yaw from north, clockwise (NED)
+        q = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+        self.conn.mav.set_attitude_target_send(int(self.clock() * 1000) & 0xFFFFFFFF, self.target[0], self.target[1],
+                                               ATTITUDE_AND_THROTTLE, q, 0.0, 0.0, 0.0,
+                                               min(1.0, thrust / self.full_thrust_m_s))
+        return self._command(self.ml.MAV_CMD_REQUEST_MESSAGE, float(self.ml.MAVLINK_MSG_ID_HEARTBEAT))
 
     def _receive(self) -> list:
         self._heartbeat()
@@ -267,5 +281,5 @@ def open_motor(protocol: str, port: str, *, baudrate: int = 57600, full_thrust_m
     if protocol == "line":
         return LineMotor(port, baudrate=baudrate, full_thrust_m_s=full_thrust_m_s, **kw)
     if protocol == "mavlink":
-        return MavlinkMotor(port, baudrate=baudrate, **kw)
+        return MavlinkMotor(port, baudrate=baudrate, full_thrust_m_s=full_thrust_m_s, **kw)
     raise ValueError(f"unknown motor protocol {protocol!r}; choose one of {MOTOR_PROTOCOLS} (--motor-protocol)")

@@ -5,6 +5,7 @@ stops acknowledging or refuses."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -98,6 +99,7 @@ class Autopilot(threading.Thread):
         self.answer = True
         self.mode = 0
         self.commands: list[tuple[int, tuple]] = []
+        self.targets: list = []          # SET_ATTITUDE_TARGET: (type_mask, q, thrust)
         self.heartbeats: list = []
         self.running = True
 
@@ -111,6 +113,9 @@ class Autopilot(threading.Thread):
             for msg in (self.mav.parse_buffer(data) or []) if data else []:
                 if msg.get_type() == "HEARTBEAT":
                     self.heartbeats.append(msg)
+                elif msg.get_type() == "SET_ATTITUDE_TARGET":
+                    assert (msg.target_system, msg.target_component) == (1, 1)
+                    self.targets.append((msg.type_mask, list(msg.q), msg.thrust))
                 elif msg.get_type() == "COMMAND_LONG":
                     assert (msg.target_system, msg.target_component) == (1, 1)
                     self.commands.append((msg.command, (msg.param1, msg.param2, msg.param3)))
@@ -138,39 +143,49 @@ def _settle(motor, timeout=2.0):
         time.sleep(0.01)
 
 
+def _heading_deg(q) -> float:
+    """Yaw of a quaternion (w, x, y, z) as a compass heading, degrees."""
+    w, x, y, z = q
+    return math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))) % 360.0
+
+
 def test_mavlink_frames_parsed_by_pymavlink():
     ml = mavutil.mavlink
     pty = Pty()
     ap = Autopilot(pty)
     ap.start()
-    motor = open_motor("mavlink", pty.name, min_interval_s=0.0, ack_timeout_s=0.5)
+    motor = open_motor("mavlink", pty.name, full_thrust_m_s=1.2, min_interval_s=0.0, ack_timeout_s=0.5)
     assert isinstance(motor, MavlinkMotor)
+    request_heartbeat = (ml.MAV_CMD_REQUEST_MESSAGE, (float(ml.MAVLINK_MSG_ID_HEARTBEAT), 0.0, 0.0))
     try:
         motor.apply(ACT)
-        assert ap.wait(lambda: len(ap.commands) >= 2)
-        # not in GUIDED yet: ask for it (custom mode 15), then heading 90 deg absolute at 0.6 m/s
+        assert ap.wait(lambda: len(ap.commands) >= 2 and ap.targets)
+        # not in GUIDED yet: ask for it (custom mode 15); heading 90 at 0.6 of 1.2 m/s; the acknowledged probe
         assert ap.commands[0] == (ml.MAV_CMD_DO_SET_MODE, (float(ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 15.0, 0.0))
-        cmd, (heading, speed, relative) = ap.commands[1]
-        assert cmd == ml.MAV_CMD_NAV_SET_YAW_SPEED and heading == 90.0 and speed == pytest.approx(0.6) and relative == 0
+        assert ap.commands[1] == request_heartbeat
+        mask, q, thrust = ap.targets[0]
+        assert mask == 39 and _heading_deg(q) == pytest.approx(90.0, abs=1e-4) and thrust == pytest.approx(0.5)
+        assert math.hypot(*q) == pytest.approx(1.0, abs=1e-6)       # a unit quaternion
         _settle(motor)
         assert motor.healthy() and motor.autopilot_mode == 15 and motor.acked == 2
         assert ap.heartbeats and ap.heartbeats[0].type == ml.MAV_TYPE_ONBOARD_CONTROLLER
-        motor.apply(Command("actuate", 270.0, 0.6, None))   # in GUIDED now: the heading alone
-        assert ap.wait(lambda: len(ap.commands) >= 3)
+        motor.apply(Command("actuate", 270.0, 1.2, None))   # in GUIDED now: target + probe only
+        assert ap.wait(lambda: len(ap.commands) >= 3 and len(ap.targets) >= 2)
         time.sleep(0.1)
-        assert [c for c, _ in ap.commands[2:]] == [ml.MAV_CMD_NAV_SET_YAW_SPEED] and ap.commands[2][1][0] == 270.0
-        motor.apply(OFF)                                     # motors off: HOLD (custom mode 4)
+        assert ap.commands[2:] == [request_heartbeat]
+        assert _heading_deg(ap.targets[1][1]) == pytest.approx(270.0, abs=1e-4) and ap.targets[1][2] == pytest.approx(1.0)
+        motor.apply(OFF)                                     # motors off: HOLD (custom mode 4), no target
         assert ap.wait(lambda: len(ap.commands) >= 4)
-        assert ap.commands[3] == (ml.MAV_CMD_DO_SET_MODE, (1.0, 4.0, 0.0))
+        assert ap.commands[3] == (ml.MAV_CMD_DO_SET_MODE, (1.0, 4.0, 0.0)) and len(ap.targets) == 2
         _settle(motor)
         assert motor.healthy()
         ap.result = ml.MAV_RESULT_DENIED                     # e.g. disarmed: refused, not healthy
-        motor.apply(ACT)
+        motor.apply(OFF)
         assert ap.wait(lambda: len(ap.commands) >= 5)
         _settle(motor)
         assert not motor.healthy() and motor.refused is not None
         ap.result, ap.answer = ml.MAV_RESULT_ACCEPTED, False  # then silence: overdue
-        motor.apply(OFF)
+        motor.apply(ACT)
         assert ap.wait(lambda: len(ap.commands) >= 6)
         time.sleep(0.6)
         assert not motor.healthy()
