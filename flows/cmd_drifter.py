@@ -36,6 +36,7 @@ def onboard_cmd(
     full_thrust: float = typer.Option(0.6, "--full-thrust", help="Speed at full throttle, m/s (line: throttle 1; mavlink: the autopilot's WP_SPEED)."),
     fsync_every: int = typer.Option(30, "--fsync-every", help="Fix-log lines per fsync."),
     motor_ack_timeout: float = typer.Option(2.0, "--motor-ack-timeout", help="Seconds a motor command may stay unacknowledged before the motor_link failsafe."),
+    max_clock_jump: float = typer.Option(1.0, "--max-clock-jump", help="Seconds GPS time and the monotonic clock may disagree between two fixes before the clock_jump failsafe."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log policy switches and failsafes to stderr."),
     clock_start: Optional[str] = typer.Option(None, "--clock-start", help="Hardware-in-the-loop only (driftnav simulate --hil): the clocks start at this UTC time (ISO 8601)."),
     clock_rate: float = typer.Option(1.0, "--clock-rate", help="Hardware-in-the-loop only: simulated seconds per real second."),
@@ -45,7 +46,7 @@ def onboard_cmd(
     if motor_protocol not in MOTOR_PROTOCOLS:
         _fail(f"--motor-protocol {motor_protocol!r} is not one of {', '.join(MOTOR_PROTOCOLS)}")
     for flag, v in (("--period", period), ("--max-policy-age", max_policy_age), ("--full-thrust", full_thrust),
-                    ("--motor-ack-timeout", motor_ack_timeout)):
+                    ("--motor-ack-timeout", motor_ack_timeout), ("--max-clock-jump", max_clock_jump)):
         if not v > 0:
             _fail(f"{flag} must be > 0, got {v}")
     if missed < 0 or fsync_every < 1:
@@ -65,7 +66,7 @@ def onboard_cmd(
                         motor_baud=motor_baud, pubkeys=list(pubkey or []), drifter=drifter, period_s=period,
                         missed_periods=missed, max_policy_age_s=max_policy_age * 3600.0,
                         full_thrust_m_s=full_thrust, fsync_every=fsync_every, clock_start=start, clock_rate=clock_rate,
-                        motor_ack_timeout_s=motor_ack_timeout)
+                        motor_ack_timeout_s=motor_ack_timeout, max_clock_jump_s=max_clock_jump)
 
     def ready(p) -> None:
         typer.echo(f"onboard {p.drifter} region={p.region} crs={p.crs or 'any'} policies={len(p.controller.policies)} "

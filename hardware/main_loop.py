@@ -63,6 +63,7 @@ class OnboardConfig:
     ago is stale; reload_s: seconds between checks of the agent's active slot; fsync_every: log
     lines per fsync; full_thrust_m_s: speed at throttle 1 (line protocol); motor_ack_timeout_s:
     seconds a motor command may stay unacknowledged; motor_min_interval_s: the rate limit;
+    max_clock_jump_s: the controller's tolerated disagreement of GPS and monotonic time (s);
     clock_start / clock_rate: a simulated clock (:class:`hardware.interfaces.ScaledClock`) for
     hardware-in-the-loop runs, never on a drifter."""
 
@@ -82,6 +83,7 @@ class OnboardConfig:
     full_thrust_m_s: float = 0.6
     motor_ack_timeout_s: float = 2.0
     motor_min_interval_s: float = 0.5
+    max_clock_jump_s: float = 1.0
     clock_start: datetime | None = None  # hardware-in-the-loop only: UTC the clocks start at
     clock_rate: float = 1.0              # hardware-in-the-loop only: drifter seconds per real second
 
@@ -213,8 +215,8 @@ class OnboardProgram:
         if clock is None and (cfg.clock_start is not None or cfg.clock_rate != 1.0):
             clock = ScaledClock(cfg.clock_start or SystemClock().utc(), cfg.clock_rate)
         self.clock = clock or SystemClock()
-        self.controller = Controller([], config=ControllerConfig(period_s=cfg.period_s,
-                                                                 missed_periods=cfg.missed_periods))
+        self.controller = Controller([], config=ControllerConfig(period_s=cfg.period_s, missed_periods=cfg.missed_periods,
+                                                                 max_clock_jump_s=cfg.max_clock_jump_s))
         self.policies = PolicySet(cfg.state_dir, self.controller, trusted_keys=keys, region_id=enrol.region,
                                   crs=enrol.crs)
         self.gps = gps if gps is not None else SerialGps(cfg.gps_port, baudrate=cfg.gps_baud)

@@ -120,9 +120,11 @@ class HilDrifter:
                "--motor-protocol", "line", "--state", str(self.state), "--period", f"{period_s:g}",
                "--full-thrust", repr(self.full_thrust_m_s), "--clock-start", start_utc.isoformat(),
                "--clock-rate", f"{rate:g}", "--fsync-every", "1000",
-               # 2 s of the link's real latency, in the drifter's faster seconds: a busy host's
-               # scheduling stall is not a motor controller that stopped answering
-               "--motor-ack-timeout", f"{2.0 * rate:g}"]
+               # the link's latency and the fixes' arrival jitter are the host's, in real seconds:
+               # 2 s and 1 s of them in the drifter's faster seconds, so a busy host's scheduling
+               # stall is neither a motor controller that stopped answering nor a clock jump (the
+               # simulator's GPS time never jumps)
+               "--motor-ack-timeout", f"{2.0 * rate:g}", "--max-clock-jump", f"{1.0 * rate:g}"]
         self._err = open(self.state / "onboard.stderr", "w+", encoding="utf-8")  # a file: a pipe could fill and block it
         self.proc = subprocess.Popen(cmd, stderr=self._err, stdin=subprocess.DEVNULL, env=dict(os.environ))
 
@@ -284,8 +286,10 @@ class HilSimulation(Simulation):
         wait = self._r0 + self.t / self.rate - time.monotonic()
         if wait > 0:
             time.sleep(wait)
-        for d in self.hil.values():
+        for k, d in enumerate(self.hil.values()):
             d.sim_t = self.t
+            if self.exited[k]:  # out of the simulation, still running: its motors-off is answered
+                d.pump(0.0)
         super()._fixes()
 
     def close(self) -> None:
