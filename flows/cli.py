@@ -63,7 +63,7 @@ def _mount_catalog(only: str | None = None) -> None:
         except ImportError as exc:
             if not _shore_missing(exc):
                 raise
-            missing.append("catalog")
+            missing.append(f"catalog ({exc.name})")
     for name in (only,) if only else COMMAND_MODULES:
         if name in done:
             continue
@@ -73,10 +73,10 @@ def _mount_catalog(only: str | None = None) -> None:
         except ImportError as exc:
             if not _shore_missing(exc):
                 raise
-            missing.append(name.removeprefix("flows.cmd_"))
+            missing.append(f"{name} ({exc.name})")
     if missing:
-        app.info.epilog = (f"Not installed here (shore extra: pip install 'driftnav\\[shore]'): "
-                           f"{', '.join(missing)}. " + (app.info.epilog or ""))
+        app.info.epilog = (f"Command groups left out, their libraries not installed (the shore extra: pip install "
+                           f"'driftnav\\[shore]'): {', '.join(missing)}. " + (app.info.epilog or ""))
 
 
 def _start_flows() -> None:

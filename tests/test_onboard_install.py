@@ -83,7 +83,7 @@ def test_onboard_extra_in_a_clean_venv(tmp_path):
     assert "--token-file" in r.stdout
     r = _run([str(venv / "bin" / "driftnav"), "--help"], cwd=tmp_path)
     text = " ".join(r.stdout.split())
-    assert "onboard" in text and "Not installed here (shore extra: pip install 'driftnav[shore]'): catalog." in text
+    assert "onboard" in text and "their libraries not installed (the shore extra: pip install 'driftnav[shore]'): catalog (" in text
     r = subprocess.run([str(venv / "bin" / "driftnav"), "onboard", "--gps", "/dev/null", "--motor", "/dev/null",
                         "--motor-protocol", "line", "--state", str(tmp_path / "none")], capture_output=True, text=True,
                        cwd=tmp_path, env=CLEAN_ENV)
