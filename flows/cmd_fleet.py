@@ -1,5 +1,5 @@
 """CLI of the fleet link: ``driftnav gateway``, ``driftnav fleet add|revoke``, ``driftnav agent``,
-``driftnav deploy``, ``driftnav collect`` (issue 15). Thin: every command calls plain functions
+``driftnav deploy``, ``driftnav collect``. Thin: every command calls plain functions
 in ``hardware/`` and ``tasks/``."""
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ def _fail(msg: str, code: int = 1):
 
 
 def register(app: typer.Typer) -> None:
-    fleet = typer.Typer(help="Drifter and operator tokens of the gateway.", no_args_is_help=True)
+    fleet = typer.Typer(help="The fleet on the gateway: tokens (add, revoke) and the drifters' status (ls).",
+                        no_args_is_help=True)
     app.add_typer(fleet, name="fleet")
 
     @app.command()
@@ -36,12 +37,22 @@ def register(app: typer.Typer) -> None:
         port: int = typer.Option(8080, help="Port to listen on."),
         rate: float = typer.Option(20.0, help="Requests per second per drifter (average)."),
         burst: int = typer.Option(60, help="Burst of requests per drifter."),
+        anon_rate: float = typer.Option(1.0, help="Requests per second per client address without a valid token "
+                                                  "(over it: 429, no audit row)."),
+        anon_burst: int = typer.Option(30, help="Burst of requests without a valid token per client address."),
+        audit_days: float = typer.Option(30.0, help="Days a refused request stays in the audit (GET /v1/audit)."),
         openapi: Optional[Path] = typer.Option(None, help="Write the OpenAPI document to this file and exit."),
+        tls_cert: Optional[Path] = typer.Option(None, help="TLS certificate chain (PEM): serve https (with --tls-key)."),
+        tls_key: Optional[Path] = typer.Option(None, help="TLS private key (PEM) of --tls-cert."),
+        forwarded_allow_ips: Optional[str] = typer.Option(
+            None, help="Behind a TLS-terminating reverse proxy: its address(es), comma-separated, whose "
+                       "X-Forwarded-For names the client (docs/fleet.md)."),
     ) -> None:
-        """Run the shore gateway (HTTP): policies to the drifters, their logs back."""
+        """Run the shore gateway: policies to the drifters, their logs back. Serve https with
+        --tls-cert/--tls-key, or plain http on 127.0.0.1 behind a reverse proxy that does TLS."""
         from hardware.gateway.app import Limits, create_app, openapi_document
 
-        limits = Limits(rate=rate, burst=burst)
+        limits = Limits(rate=rate, burst=burst, anon_rate=anon_rate, anon_burst=anon_burst, audit_days=audit_days)
         if openapi is not None:
             from catalog.atomic import atomic_output
 
@@ -49,9 +60,14 @@ def register(app: typer.Typer) -> None:
                 Path(tmp).write_text(openapi_document(create_app("sqlite:///:memory:", limits=limits)))
             typer.echo(f"wrote {openapi}")
             return
-        from hardware.gateway.server import run
+        from hardware.gateway.server import run, tls_options
 
-        run(_db(db), host=host, port=port, limits=limits)
+        try:
+            tls_options(tls_cert, tls_key)
+        except ValueError as exc:
+            _fail(str(exc), 2)
+        run(_db(db), host=host, port=port, limits=limits, tls_cert=tls_cert, tls_key=tls_key,
+            forwarded_allow_ips=forwarded_allow_ips)
 
     @fleet.command("add")
     def fleet_add(
@@ -83,27 +99,74 @@ def register(app: typer.Typer) -> None:
             _fail(str(exc))
         typer.echo(f"revoked {name}" if changed else f"{name} was already revoked")
 
+    @fleet.command("ls")
+    def fleet_ls(
+        gateway: Optional[str] = typer.Option(None, help="Gateway URL ($DRIFTNAV_GATEWAY_URL)."),
+        token_file: Optional[Path] = typer.Option(None, help="Operator token file ($DRIFTNAV_GATEWAY_TOKEN_FILE)."),
+        ca: Optional[Path] = typer.Option(None, help="CA certificate (PEM) of the gateway's TLS certificate."),
+        format: str = typer.Option("table", "--format", help="table (one line per drifter) or json (the API's rows)."),
+    ) -> None:
+        """Every drifter as the gateway last heard of it: last contact, position, mode, battery,
+        installed set, refused policies, lines quarantined on board."""
+        import httpx
+
+        from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
+        from tasks.deploy.publish import DeployConfigError, gateway_from_env
+
+        if format not in ("table", "json"):
+            _fail(f"--format {format}: use table or json", 2)
+        try:
+            target = gateway_from_env(gateway, str(token_file) if token_file else None)
+        except DeployConfigError as exc:
+            _fail(str(exc), 2)
+        if target is None:
+            _fail("no gateway: pass --gateway URL or set DRIFTNAV_GATEWAY_URL", 2)
+        try:
+            with GatewayClient(target.url, target.token, verify=str(ca) if ca else True) as c:
+                rows = c.fleet()
+        except httpx.TransportError as exc:
+            _fail(f"gateway {target.url} not reachable ({exc}); check --gateway / DRIFTNAV_GATEWAY_URL")
+        except (GatewayError, GatewayBusy) as exc:
+            _fail(str(exc))
+        if format == "json":
+            import json
+
+            typer.echo(json.dumps([r.model_dump(mode="json") for r in rows], indent=1))
+            return
+        typer.echo(fleet_table(rows))
+
     @app.command()
     def agent(
-        gateway: str = typer.Option(..., help="Gateway URL, e.g. https://gw.example:8080."),
+        gateway: str = typer.Option(..., help="Gateway URL, e.g. https://gw.example:8443 (http:// only to loopback)."),
         drifter: str = typer.Option(..., help="This drifter's id."),
         token_file: Path = typer.Option(..., help="File with this drifter's token (driftnav fleet add)."),
         state: Path = typer.Option(..., help="State directory (slots, outbox, logs)."),
         pubkey: Optional[List[Path]] = typer.Option(None, help="Trusted policy signing key(s) (default STATE/trusted/*.pub)."),
-        region: Optional[str] = typer.Option(None, help="Accept only policies of this region id."),
-        crs: Optional[str] = typer.Option(None, help="Accept only policies in this CRS (EPSG:n)."),
+        region: Optional[str] = typer.Option(None, help="Region id this drifter is enrolled for: required on the "
+                                                        "first run, kept in STATE/enrolment.json, then optional."),
+        crs: Optional[str] = typer.Option(None, help="CRS (EPSG:n) of the enrolment (first run; default any)."),
         log_dir: Optional[Path] = typer.Option(None, help="The controller's fix logs (default STATE/log)."),
         poll: float = typer.Option(60.0, help="Seconds between polls when the link is up."),
         once: bool = typer.Option(False, "--once", help="One poll + upload, then exit (1 if the link failed)."),
+        ca: Optional[Path] = typer.Option(None, help="CA certificate (PEM) the gateway's TLS certificate must chain "
+                                                     "to (default: the system's CAs)."),
+        insecure_http: bool = typer.Option(False, "--insecure-http",
+                                           help="Allow http:// to a non-loopback gateway (test benches only)."),
+        root: Optional[Path] = typer.Option(None, help="The fleet's TUF root (1.root.json of deploy's repository): "
+                                                       "enrols this drifter for the signed set (STATE/trusted/root.json)."),
     ) -> None:
         """Run the drifter agent: poll, verify and install policies; upload the fix log."""
+        from hardware import signed_set
         from hardware.agent import Agent, GatewayError, load_config
 
         try:
             cfg = load_config(gateway, drifter, token_file, state, pubkeys=pubkey or (), region_id=region, crs=crs,
-                              log_dir=log_dir, poll_s=poll)
+                              log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http, root=root)
         except (OSError, ValueError) as exc:
             _fail(str(exc), 2)
+        if not signed_set.enrolled(state):
+            typer.echo("warning: no TUF root (--root): the set comes from the gateway's unsigned manifest, each "
+                       "file checked for its own signature only (docs/fleet.md)", err=True)
         a = Agent(cfg)
         try:
             if once:
@@ -111,8 +174,8 @@ def register(app: typer.Typer) -> None:
                     sync, up = a.run_once()
                 except GatewayError as exc:
                     _fail(str(exc))
-                except Exception as exc:  # link down
-                    _fail(f"gateway {gateway} not reachable: {exc}")
+                except Exception as exc:  # link down, or an answer that does not parse
+                    _fail(f"gateway {gateway} not reachable or not answering the protocol: {exc} (--gateway)")
                 typer.echo(f"policies={sync.status} installed={len(sync.installed)} rejected={len(sync.rejected)} "
                            f"chunks={up.chunks} pending={up.pending}")
                 return
@@ -162,3 +225,26 @@ def register(app: typer.Typer) -> None:
         except (DeployConfigError, RuntimeError) as exc:
             _fail(str(exc), 2)
         typer.echo(res.line())
+
+
+def fleet_table(rows) -> str:
+    """``driftnav fleet ls``: one line per drifter (times UTC, position in degrees, battery in
+    volts; ``-`` where the gateway has nothing yet)."""
+    def t(x):
+        return x.strftime("%Y-%m-%dT%H:%M:%SZ") if x else "-"
+
+    head = (f"{'drifter':<12} {'last contact':<20} {'last fix':<20} {'lat':>9} {'lon':>10} {'mode':<8} "
+            f"{'battery':>7} {'set':>4} {'installed':>9} {'rejected':>8} {'quarantined':>11}")
+    out = [head]
+    for r in rows:
+        name = r.drifter + (" (revoked)" if r.revoked else "")
+        out.append(f"{name:<12} {t(r.last_contact):<20} {t(r.last_fix):<20} "
+                   f"{(f'{r.lat:.5f}' if r.lat is not None else '-'):>9} "
+                   f"{(f'{r.lon:.5f}' if r.lon is not None else '-'):>10} {(r.mode or '-'):<8} "
+                   f"{(f'{r.battery:.1f}' if r.battery is not None else '-'):>7} "
+                   f"{(str(r.set_id) if r.set_id else '-'):>4} {len(r.installed):>9} {len(r.rejected):>8} "
+                   f"{r.quarantined_on_board:>11}")
+    for r in rows:
+        for sha, why in r.rejected.items():
+            out.append(f"  {r.drifter} refused {sha[:12]}: {why}")
+    return "\n".join(out)
