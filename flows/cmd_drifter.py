@@ -29,7 +29,7 @@ def onboard_cmd(
     motor_baud: int = typer.Option(57600, "--motor-baud", help="Motor link baud rate."),
     state: Path = typer.Option(..., "--state", help="The agent's state folder: enrolment.json, policy slots, log/."),
     pubkey: Optional[List[Path]] = typer.Option(None, "--pubkey", help="Trusted policy signing key(s) (default STATE/trusted/*.pub)."),
-    drifter: Optional[str] = typer.Option(None, "--drifter", help="This drifter's id (default: the enrolment's)."),
+    drifter: str = typer.Option(..., "--drifter", help="This drifter's id (the one its agent runs with)."),
     period: float = typer.Option(2.0, "--period", help="GPS fix period, seconds."),
     missed: int = typer.Option(2, "--missed", help="Fixes that may be missed before the stale-fix failsafe."),
     max_policy_age: float = typer.Option(48.0, "--max-policy-age", help="Hours after signing when a policy set counts as stale (failsafe)."),

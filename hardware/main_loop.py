@@ -39,9 +39,8 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
 
-from hardware.agent import SLOTS, log_path
+from hardware.agent import SLOTS, enrol, log_path
 from hardware.controller import Command, Controller, ControllerConfig
-from hardware.enrolment import read_enrolment
 from hardware.gps import SerialGps
 from hardware.interfaces import ScaledClock, SystemClock
 from hardware.motor import MotorDriver, open_motor
@@ -57,8 +56,8 @@ WATCHDOG_REASONS = ("stale_policy", "motor_link")
 class OnboardConfig:
     """state_dir: the agent's state folder (enrolment, slots, log); gps_port / gps_baud: the
     receiver's serial port; motor_port / motor_protocol ("mavlink" | "line") / motor_baud;
-    pubkeys: trusted Ed25519 public key files (default ``<state>/trusted/*.pub``); drifter: id
-    (default: the enrolment's); period_s: GPS fix period (s); missed_periods: fixes that may be
+    pubkeys: trusted Ed25519 public key files (default ``<state>/trusted/*.pub``); drifter: its
+    id (the fix log's ``drifter``); period_s: GPS fix period (s); missed_periods: fixes that may be
     missed before ``stale_fix``; max_policy_age_s: a set whose newest policy was signed longer
     ago is stale; reload_s: seconds between checks of the agent's active slot; fsync_every: log
     lines per fsync; full_thrust_m_s: speed at throttle 1 (line protocol); motor_ack_timeout_s:
@@ -204,10 +203,10 @@ class OnboardProgram:
 
     def __init__(self, config: OnboardConfig, *, gps=None, motor: MotorDriver | None = None, clock=None):
         cfg = self.config = config
-        enrol = read_enrolment(cfg.state_dir)
-        self.drifter = cfg.drifter or enrol.drifter
+        region, crs = enrol(cfg.state_dir)  # what the agent recorded on its first run
+        self.drifter = cfg.drifter
         if not self.drifter:
-            raise ValueError(f"no drifter id: the enrolment in {cfg.state_dir} names none; pass --drifter ID")
+            raise ValueError("no drifter id: pass --drifter ID (the id the agent runs with)")
         keys = [load_public_key(p) for p in cfg.pubkeys] or \
             [load_public_key(p) for p in sorted((cfg.state_dir / "trusted").glob("*.pub"))]
         if not keys:
@@ -217,8 +216,7 @@ class OnboardProgram:
         self.clock = clock or SystemClock()
         self.controller = Controller([], config=ControllerConfig(period_s=cfg.period_s, missed_periods=cfg.missed_periods,
                                                                  max_clock_jump_s=cfg.max_clock_jump_s))
-        self.policies = PolicySet(cfg.state_dir, self.controller, trusted_keys=keys, region_id=enrol.region,
-                                  crs=enrol.crs)
+        self.policies = PolicySet(cfg.state_dir, self.controller, trusted_keys=keys, region_id=region, crs=crs)
         self.gps = gps if gps is not None else SerialGps(cfg.gps_port, baudrate=cfg.gps_baud)
         self.motor = motor if motor is not None else open_motor(
             cfg.motor_protocol, cfg.motor_port, baudrate=cfg.motor_baud, full_thrust_m_s=cfg.full_thrust_m_s,
@@ -228,7 +226,7 @@ class OnboardProgram:
         writer = FixLogWriter(cfg.state_dir / "log", self.drifter, boot, fsync_every=cfg.fsync_every,
                               path=log_path(cfg.state_dir / "log", boot, self.clock.utc()))
         self.unit = OnboardUnit(self.controller, self.motor, self.clock, writer, guard=self.watchdog)
-        self.region, self.crs = enrol.region, enrol.crs
+        self.region, self.crs = region, crs
         self.policies.refresh(self.clock.utc())  # the last good set, before the first fix
         self._next_reload = self.clock.monotonic() + cfg.reload_s
 

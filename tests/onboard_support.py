@@ -71,11 +71,10 @@ def install_state(state: Path, files: list[bytes], *, drifter: str = "fsn-01", c
     ``state/trusted/signing.pub``. Returns the public key's path."""
     import hashlib
 
-    from hardware.agent import Agent, AgentConfig
-    from hardware.enrolment import record_enrolment
+    from hardware.agent import Agent, AgentConfig, enrol
     from hardware.policy_file import read_header
 
-    record_enrolment(state, region=REGION, crs=crs, drifter=drifter)
+    enrol(state, REGION, crs)
     pub = state / "trusted" / "signing.pub"
     pub.parent.mkdir(parents=True, exist_ok=True)
     pub.write_bytes(S.signing_key().public_key().public_bytes(serialization.Encoding.PEM,

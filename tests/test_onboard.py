@@ -36,7 +36,7 @@ def rig(tmp_path):
         clock = ManualClock(t0, 100.0)
         motor = LineMotor(pty.name, full_thrust_m_s=0.6, min_interval_s=0.0, ack_timeout_s=1.0, clock=clock.monotonic)
         prog = OnboardProgram(OnboardConfig(state_dir=state, gps_port="unused", motor_port=pty.name,
-                                            motor_protocol="line", period_s=2.0, **cfg),
+                                            motor_protocol="line", drifter="fsn-01", period_s=2.0, **cfg),
                               gps=object(), motor=motor, clock=clock)
         made.append((prog, far, pty))
         return prog, far, clock, t0

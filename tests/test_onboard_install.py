@@ -20,7 +20,7 @@ from tests import hw_support as S
 from tests.onboard_support import expire_window, now_s, pack
 
 ROOT = Path(__file__).resolve().parents[1]
-ONBOARD_MODULES = ["hardware.agent", "hardware.controller", "hardware.enrolment", "hardware.fixlog",
+ONBOARD_MODULES = ["hardware.agent", "hardware.controller", "hardware.fixlog",
                    "hardware.geodesy", "hardware.gps", "hardware.interfaces", "hardware.main_loop", "hardware.motor",
                    "hardware.onboard", "hardware.policy_file", "hardware.regions", "flows.cli", "flows.cmd_drifter",
                    "pymavlink.mavutil"]
@@ -85,6 +85,6 @@ def test_onboard_extra_in_a_clean_venv(tmp_path):
     text = " ".join(r.stdout.split())
     assert "onboard" in text and "their libraries not installed (the shore extra: pip install 'driftnav[shore]'): catalog (" in text
     r = subprocess.run([str(venv / "bin" / "driftnav"), "onboard", "--gps", "/dev/null", "--motor", "/dev/null",
-                        "--motor-protocol", "line", "--state", str(tmp_path / "none")], capture_output=True, text=True,
+                        "--motor-protocol", "line", "--state", str(tmp_path / "none"), "--drifter", "fsn-01"], capture_output=True, text=True,
                        cwd=tmp_path, env=CLEAN_ENV)
     assert r.returncode == 2 and "not enrolled" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -35,7 +35,7 @@ class Drifter:
     def __init__(self, state: Path, gps: Pty, motor: Pty, far: LineMotorController):
         env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
         cmd = [sys.executable, "-c", "import sys; from flows.cli import main; sys.exit(main())", "onboard",
-               "--gps", gps.name, "--motor", motor.name, "--motor-protocol", "line", "--state", str(state),
+               "--gps", gps.name, "--motor", motor.name, "--motor-protocol", "line", "--state", str(state), "--drifter", "fsn-01",
                "--period", str(PERIOD), "--fsync-every", "5"]
         self.proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
         self.gps, self.far = gps, far

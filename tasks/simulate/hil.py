@@ -36,9 +36,8 @@ from typing import Mapping
 
 from cryptography.hazmat.primitives import serialization
 
-from hardware.agent import Agent, AgentConfig
+from hardware.agent import Agent, AgentConfig, enrol
 from hardware.controller import Command
-from hardware.enrolment import record_enrolment
 from hardware.fixlog import parse_line, parse_time
 from hardware.gps import nmea_sentences
 from hardware.motor import line_checksum, parse_line_sentence
@@ -117,7 +116,8 @@ class HilDrifter:
     # -- the process --------------------------------------------------------------------------
     def start(self, *, start_utc, rate: float, period_s: float) -> None:
         cmd = [sys.executable, "-m", "flows.cli", "onboard", "--gps", self.gps.name, "--motor", self.motor.name,
-               "--motor-protocol", "line", "--state", str(self.state), "--period", f"{period_s:g}",
+               "--motor-protocol", "line", "--state", str(self.state), "--drifter", self.drifter,
+               "--period", f"{period_s:g}",
                "--full-thrust", repr(self.full_thrust_m_s), "--clock-start", start_utc.isoformat(),
                "--clock-rate", f"{rate:g}", "--fsync-every", "1000",
                # the link's latency and the fixes' arrival jitter are the host's, in real seconds:
@@ -309,7 +309,7 @@ class HilSimulation(Simulation):
 def _install(state: Path, files, *, drifter: str, region_id: str, crs: str | None, trusted_keys) -> None:
     """A deployed drifter's state folder: enrolment, trusted key, the set installed by the
     agent's own code (inactive slot, set.json, atomic switch)."""
-    record_enrolment(state, region=region_id, crs=crs, drifter=drifter)
+    enrol(state, region_id, crs)
     (state / "trusted").mkdir(parents=True, exist_ok=True)
     for k, key in enumerate(trusted_keys):
         pem = key.public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo)
