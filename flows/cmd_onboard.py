@@ -141,8 +141,9 @@ def simulate_cmd(
     start: Optional[str] = typer.Option(None, "--start", help="Start, ISO 8601 UTC or HH:MM (UTC on --date); default the day's first policy window."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Policy grid (m) to use or build (default: the region's)."),
     phases: Optional[int] = typer.Option(None, "--phases", help="Tide phases when the policies must be built (default: the region's)."),
-    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file (default: the scenario's truth, else the day's forecast)."),
+    truth: Optional[Path] = typer.Option(None, "--truth", help="Truth flow file, read with the region's forecast keys (default: the scenario's truth, else the forecast the policies were built from, from their lineage)."),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind, GPS, thrust lag, compass error, inertia; docs/interfaces.md)."),
+    thrust: Optional[float] = typer.Option(None, "--thrust", help="The drifters' real propulsion, m/s (default: the policies' a_center)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace with the day's policies (default $DRIFTNAV_HOME or ./driftnav-data)."),
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: each drifter is a real driftnav onboard process on GPS and motor pseudo-terminals (state and logs in OUT/hil/)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second (the processes' clocks run this much faster)."),
@@ -206,6 +207,8 @@ def simulate_cmd(
         rx, ry, radius = _parse_release(release)
         point = (rx, ry)
     ws_speed, w_from = _parse_wind(wind) if wind else (world.wind_m_s or 0.0, world.wind_from_deg or 0.0)
+    if thrust is not None and not thrust > 0:
+        _fail(f"--thrust must be a positive speed in m/s, got {thrust:g}")
     if truth is None and world.truth == "hydro":
         try:
             truth = hydro_truth(world, cfg, date, out_dir=ws.root)
@@ -220,11 +223,16 @@ def simulate_cmd(
     if hil and not hil_rate > 0:
         _fail(f"--hil-rate must be > 0, got {hil_rate}")
     if truth is None:
-        truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
+        from tasks.simulate.scenario import lineage_truth
+
+        truth = lineage_truth([p for fs in found.values() for p in fs], ws.cache_dir)
+        if truth is None:
+            typer.echo("the policies' forecast is not in the cache: the day's forecast is the truth", err=True)
+            truth = Path(obtain_forecast(region_path, date, None, str(ws.cache_dir))["path"])
     try:
         summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
                           wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed, world=world,
-                          hil_rate=hil_rate if hil else None)
+                          thrust_m_s=thrust, hil_rate=hil_rate if hil else None)
     except (ValueError, RuntimeError) as exc:
         _fail(str(exc))
     typer.echo(summary_line(summary) + (f" hil={summary['hil']}" if hil else ""))

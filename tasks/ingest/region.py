@@ -16,9 +16,12 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 import yaml
 from pyproj import CRS
 
+from hardware.geodesy import utm_zone
 from tasks.grid import Grid
 from tasks.ingest import expressions
 from tasks.ingest.hydro.settings import HydroSettings, parse_hydro
+from tasks.ingest.lanes import derived_layer_names, derived_variant_expressions
+from tasks.ingest.units import speed_unit_factor
 from tasks.vocab import PathVariant, PolicyParams
 
 DATA_DIR = Path(__file__).with_name("data")
@@ -55,6 +58,7 @@ class ForecastSettings:
     max_speed_m_s: float = 5.0
     spike_m_s: float | None = 2.0
     allow_speed_repair: bool = False
+    refuse_spikes: bool = False   # QARTOD: a spatial spike is "suspect" (warned); true: refused like a gross-range fail
     allow_partial_day: bool = False
     max_repair_fraction: float = 0.01
     assimilate: bool = False  # correct the forecast with the latest analysis (tasks.assimilate.feedback)
@@ -112,6 +116,32 @@ class SyntheticSettings:
 
 
 @dataclass(frozen=True)
+class LaneSettings:
+    """Lanes derived from the water (``lanes`` in the region config; tasks/ingest/lanes.py):
+    ``branches`` variant -> the open sections it travels between, ``sections`` name -> (x, y)
+    m (default: ``synthetic.sections``' points), centre strip and bank band widths (m)."""
+
+    branches: dict
+    sections: dict
+    centre_width_m: float = 20.0
+    bank_width_m: float = 15.0
+
+
+@dataclass(frozen=True)
+class CheckSettings:
+    """Shares (0..1) of a path's water above which a policy is warned about before it ships
+    (``checks`` in the region config; tasks/solve/checks.py): ``max_unreachable_share`` of the
+    water from which the centre cannot be reached (V_center = inf), ``max_danger_share`` of the
+    water inside the danger region D."""
+
+    max_unreachable_share: float = 0.10  # Walnut Grove: at most 3 % of its path water at 20 m cells
+    max_danger_share: float = 0.90       # Walnut Grove: 61-73 % of its path water in D at 20 m cells
+
+    def to_dict(self) -> dict:
+        return {"max_unreachable_share": self.max_unreachable_share, "max_danger_share": self.max_danger_share}
+
+
+@dataclass(frozen=True)
 class RegionConfig:
     region_id: str
     name: str
@@ -129,6 +159,9 @@ class RegionConfig:
     forecast: ForecastSettings
     policy: PolicyParams
     synthetic: SyntheticSettings | None
+    checks: CheckSettings = field(default_factory=CheckSettings)
+    lanes: LaneSettings | None = None
+    branch_sections: dict | None = None   # variant -> the open section its branch leaves by
     hydro: HydroSettings | None = None  # the ANUGA truth model's assumptions (tasks/ingest/hydro)
     source_path: Path | None = field(default=None, compare=False)
 
@@ -186,6 +219,14 @@ class RegionConfig:
         all_layers = (water, *obstacles, *lanes)
         if len(set(all_layers)) != len(all_layers):
             raise ValueError(f"region config: a layer is listed twice among water/obstacle/lane layers: {all_layers}")
+        synthetic = _synthetic(data["synthetic"]) if data.get("synthetic") is not None else None
+        derived = _lanes(data["lanes"], synthetic) if data.get("lanes") is not None else None
+        if derived is not None:
+            if data.get("path_variants"):
+                raise ValueError("region config: give either 'lanes' (derived from the water) or "
+                                 "'path_variants' (drawn lanes), not both")
+            data = {**data, "path_variants": derived_variant_expressions(derived.branches)}
+            all_layers = (*all_layers, *derived_layer_names(derived.branches))
         resolution = _pos(data.get("resolution_m", 10.0), "resolution_m")
         bounds = None
         if data.get("bounds") is not None:
@@ -219,7 +260,10 @@ class RegionConfig:
             timezone=str(tz),
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
-            synthetic=_synthetic(data["synthetic"]) if data.get("synthetic") is not None else None,
+            synthetic=synthetic,
+            checks=_checks(data.get("checks") or {}),
+            lanes=derived,
+            branch_sections=_branch_sections(data.get("branch_sections"), derived, synthetic),
             hydro=parse_hydro(data.get("hydro")),
             source_path=source_path,
         )
@@ -296,7 +340,24 @@ def _crs(v) -> str:
         raise ValueError(f"region config key 'crs': {v!r} has no EPSG code")
     if not crs.is_projected or crs.axis_info[0].unit_name not in ("metre", "meter"):
         raise ValueError(f"region config key 'crs': {v!r} must be a projected CRS in metres")
+    try:
+        utm_zone(epsg)                      # the drifter's rule (hardware/geodesy.py), as policy verify applies it
+    except ValueError:
+        raise ValueError(f"region config key 'crs': EPSG:{epsg} is not a WGS84 UTM zone, and the drifter "
+                         f"projects its GPS fixes on board with UTM only; use a UTM zone (e.g. crs: {_utm_for(crs)}, "
+                         f"the zone at the centre of EPSG:{epsg}'s area) — layers and forecast are reprojected "
+                         f"from their own CRS") from None
     return f"EPSG:{epsg}"
+
+
+def _utm_for(crs) -> str:
+    """The WGS84 UTM zone (EPSG code) at the centre of ``crs``'s area of use."""
+    a = crs.area_of_use
+    if a is None:
+        return "EPSG:326NN"
+    lon, lat = 0.5 * (a.west + a.east), 0.5 * (a.south + a.north)
+    zone = min(60, max(1, int((lon + 180.0) // 6) + 1))
+    return f"EPSG:{(32600 if lat >= 0 else 32700) + zone}"
 
 
 def _variants(d, layers: tuple[str, ...], obstacles: tuple[str, ...]) -> dict[str, PathVariant]:
@@ -396,7 +457,7 @@ def _forecast(d) -> ForecastSettings:
     if fmt not in ("auto", "cf_grid", "ugrid", "anuga"):
         raise ValueError(f"{key('format')} must be auto, cf_grid, ugrid or anuga, got {fmt!r}")
     flags = {}
-    for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate"):
+    for name in ("allow_nan_repair", "allow_speed_repair", "allow_partial_day", "assimilate", "refuse_spikes"):
         flags[name] = d.get(name, False)
         if not isinstance(flags[name], bool):
             raise ValueError(f"{key(name)} must be true/false, got {flags[name]!r}")
@@ -411,8 +472,6 @@ def _forecast(d) -> ForecastSettings:
             raise ValueError(f"{key('crs')}: cannot parse CRS {crs!r} (e.g. EPSG:32610)") from None
     units = d.get("units")
     if units is not None:
-        from tasks.ingest.qc import speed_unit_factor
-
         try:
             speed_unit_factor(units)
         except ValueError:
@@ -439,6 +498,65 @@ def _forecast(d) -> ForecastSettings:
                             max_repair_fraction=float(frac),
                             variables=variables, max_speed_m_s=float(max_speed),
                             spike_m_s=None if spike is None else float(spike), **flags)
+
+
+def _branch_sections(d, lanes, synthetic) -> dict | None:
+    """``branch_sections`` (variant -> section name where its branch leaves the region), else
+    the last section of each derived branch (``lanes.branches``), else None."""
+    if d is None:
+        return {v: names[-1] for v, names in lanes.branches.items()} if lanes is not None else None
+    known = {s.name for s in synthetic.sections} if synthetic is not None else set()
+    if lanes is not None:
+        known |= set(lanes.sections)
+    if not (isinstance(d, dict) and d and all(isinstance(s, str) for s in d.values())):
+        raise ValueError(f"region config key 'branch_sections' must map path variants to section names, got {d!r}")
+    unknown = sorted(set(d.values()) - known)
+    if unknown:
+        raise ValueError(f"region config key 'branch_sections': unknown section(s) {unknown} (have {sorted(known)})")
+    return {str(k): str(v) for k, v in d.items()}
+
+
+def _lanes(d, synthetic) -> LaneSettings:
+    where = "region config key 'lanes'"
+    if not isinstance(d, dict):
+        raise ValueError(f"{where} must be a mapping (branches, sections, centre_width_m, bank_width_m)")
+    _no_unknown(d, {f.name for f in fields(LaneSettings)}, where)
+    secs = d.get("sections")
+    if secs is None:
+        if synthetic is None:
+            raise ValueError(f"{where}: no 'sections' and no synthetic.sections to take them from "
+                             "(lanes.sections: {name: [x, y]})")
+        secs = {s.name: list(s.at) for s in synthetic.sections}
+    if not (isinstance(secs, dict) and all(isinstance(p, (list, tuple)) and len(p) == 2 and all(map(_is_num, p))
+                                           for p in secs.values())):
+        raise ValueError(f"{where}.sections must map section names to [x, y] (metres), got {secs!r}")
+    br = d.get("branches")
+    if not (isinstance(br, dict) and br and all(isinstance(v, list) and len(v) >= 2 for v in br.values())):
+        raise ValueError(f"{where}.branches must map variant names to the >= 2 sections they join, got {br!r}")
+    for v, names in br.items():
+        unknown = [n for n in names if n not in secs]
+        if unknown:
+            raise ValueError(f"{where}.branches.{v}: unknown section(s) {unknown} (have {sorted(secs)})")
+    widths = {}
+    for k in ("centre_width_m", "bank_width_m"):
+        if k in d:
+            if not (_is_num(d[k]) and d[k] > 0):
+                raise ValueError(f"{where}.{k} must be a positive number of metres, got {d[k]!r}")
+            widths[k] = float(d[k])
+    return LaneSettings({str(k): [str(n) for n in v] for k, v in br.items()},
+                        {str(k): (float(p[0]), float(p[1])) for k, p in secs.items()}, **widths)
+
+
+def _checks(d) -> CheckSettings:
+    if not isinstance(d, dict):
+        raise ValueError("region config key 'checks' must be a mapping (max_unreachable_share, max_danger_share)")
+    _no_unknown(d, {f.name for f in fields(CheckSettings)}, "region config key 'checks'")
+    out = {}
+    for k, v in d.items():
+        if not (_is_num(v) and 0 <= float(v) <= 1):
+            raise ValueError(f"region config key 'checks.{k}' must be a share between 0 and 1, got {v!r}")
+        out[k] = float(v)
+    return CheckSettings(**out)
 
 
 def _policy(d) -> PolicyParams:
