@@ -145,9 +145,11 @@ def simulate_cmd(
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind, GPS, thrust lag, compass error, inertia; docs/interfaces.md)."),
     thrust: Optional[float] = typer.Option(None, "--thrust", help="The drifters' real propulsion, m/s (default: the policies' a_center)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace with the day's policies (default $DRIFTNAV_HOME or ./driftnav-data)."),
+    hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: each drifter is a real driftnav onboard process on GPS and motor pseudo-terminals (state and logs in OUT/hil/)."),
+    hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second (the processes' clocks run this much faster)."),
 ):
     """Simulate drifters running the real controller on the day's signed policies; print
-    ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S``."""
+    ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S`` (plus ``hil=N`` with --hil)."""
     from flows.daily import run_daily  # heavy: Prefect
     from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
     from tasks.simulate.scenario import World, day_policy_files, hydro_truth, run_day
@@ -216,6 +218,10 @@ def simulate_cmd(
         truth = Path(world.truth)
         if not truth.exists():
             _fail(f"the scenario's truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file (--scenario)")
+    if hil and passive:
+        _fail("--hil drives the motors through the on-board program; leave out --passive")
+    if hil and not hil_rate > 0:
+        _fail(f"--hil-rate must be > 0, got {hil_rate}")
     if truth is None:
         from tasks.simulate.scenario import lineage_truth
 
@@ -226,10 +232,10 @@ def simulate_cmd(
     try:
         summary = run_day(cfg, found, assignment, truth, out, hours=hours, start=t0, point=point, radius_m=radius,
                           wind_m_s=ws_speed, wind_from_deg=w_from, passive=passive, seed=seed, world=world,
-                          thrust_m_s=thrust)
-    except ValueError as exc:
+                          thrust_m_s=thrust, hil_rate=hil_rate if hil else None)
+    except (ValueError, RuntimeError) as exc:
         _fail(str(exc))
-    typer.echo(summary_line(summary))
+    typer.echo(summary_line(summary) + (f" hil={summary['hil']}" if hil else ""))
 
 
 def register(app: typer.Typer) -> None:
