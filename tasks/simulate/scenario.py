@@ -26,6 +26,7 @@ from catalog.hashing import sha256_file
 from hardware.policy_file import encode
 from tasks.grid import Grid
 from tasks.ingest.hydro.run import parse_wind, run_region
+from tasks.simulate.hil import fly_hil
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
 from tasks.solve.policy import policy_attrs, read_policy
 
@@ -249,13 +250,15 @@ def lineage_truth(policy_paths: Sequence[Path], cache_dir) -> Path | None:
 def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapping[str, str], truth_path, out, *,
             hours: float, start: datetime | None = None, point=None, radius_m: float | None = None,
             wind_m_s: float = 0.0, wind_from_deg: float = 0.0, passive: bool = False, seed: int = 0,
-            world: World | None = None, thrust_m_s: float | None = None) -> dict:
+            world: World | None = None, thrust_m_s: float | None = None, hil_rate: float | None = None) -> dict:
     """``driftnav simulate``'s run: sign the day's policies (variant -> netCDF paths), read the
     truth, release the fleet (default: mid-channel upstream of the lanes) at ``start`` (default:
     the first policy window), fly it for ``hours``, and write ``out/tracks.parquet``,
     ``out/summary.json`` and the logs ``out/logs/<drifter>/``; ``world``: GPS, gusts, thrust lag,
     compass error, inertia of the drifters (:class:`World`; its wind and truth are the caller's to
-    resolve); ``thrust_m_s``: the motors' real speed (m/s; None: what the policies command).
+    resolve); ``thrust_m_s``: the motors' real speed (m/s; None: what the policies command);
+    ``hil_rate``: fly real ``driftnav onboard`` processes instead, their clocks this many times
+    faster than real time (:mod:`tasks.simulate.hil`; state folders and logs in ``out/hil/``).
     Returns the summary dict."""
     datasets = {v: [read_policy(p) for p in fs] for v, fs in policy_paths.items()}
     every = [policy_attrs(ds) for dss in datasets.values() for ds in dss]
@@ -269,7 +272,10 @@ def run_day(region, policy_paths: Mapping[str, Sequence[Path]], assignment: Mapp
                      thrust_m_s=thrust_m_s, **(world or World()).sim_fields())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
+    if hil_rate is None:
+        result = fly(flow, signed, assignment, conf, log_dir=out / "logs", region_id=region.region_id)
+    else:
+        result = fly_hil(flow, signed, assignment, conf, out=out, region_id=region.region_id, rate=hil_rate)
     with atomic_output(out / "tracks.parquet") as tmp:
         result.tracks.to_parquet(tmp, index=False)
     variants = sorted(set(assignment.values()))
