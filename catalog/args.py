@@ -12,6 +12,7 @@ import datetime as _dt
 import functools
 
 import pandas as pd
+from pyproj import CRS, Transformer
 
 
 def to_utc(value, name: str = "time") -> pd.Timestamp | None:
@@ -103,8 +104,6 @@ def check_lonlat(bbox, name: str = "bbox") -> tuple[float, float, float, float]:
 @functools.lru_cache(maxsize=32)
 def normalise_crs(crs: str) -> str:
     """``"EPSG:nnnn"`` when the CRS has an EPSG code, else its string form."""
-    from pyproj import CRS
-
     try:
         c = CRS.from_user_input(crs)
     except Exception as exc:  # pyproj raises CRSError
@@ -115,8 +114,6 @@ def normalise_crs(crs: str) -> str:
 
 @functools.lru_cache(maxsize=32)
 def _to_lonlat(crs: str):
-    from pyproj import Transformer
-
     return Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
 
 

@@ -25,6 +25,8 @@ from rich.markup import escape
 from rich.table import Table
 from rich.tree import Tree
 
+from catalog.atomic import atomic_output
+
 from . import sqlout
 from .args import check_lonlat, parse_bbox, to_utc
 from .connection import CatalogNotFoundError, CatalogNotWritableError
@@ -248,8 +250,6 @@ def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset
              force: bool = typer.Option(False, "--force", help="Replace OUT if it exists."),
              catalog: Optional[str] = _root_option()):
     """Copy an artifact's verified bytes to a file (written atomically)."""
-    from catalog.atomic import atomic_output
-
     if out.exists() and not force:
         _fail(f"{out} exists; pass --force to replace it, or choose another -o", 2)
     if out.is_dir():

@@ -19,9 +19,11 @@ import contextlib
 import os
 
 import pandas as pd
+import xarray as xr
 
-from . import index as ix
-from . import integrity, queries
+from catalog.ncio import NETCDF_LOCK
+
+from . import index as ix, integrity, queries
 from .appends import append_table
 from .connection import open_index
 from .formats import decode_bytes
@@ -113,10 +115,6 @@ class Catalog:
         """:meth:`register` a netCDF file, taking region, CRS, bbox, time range, tide phase and
         path variant from its attributes (:func:`catalog.records.dataset_metadata`); explicit
         ``meta`` wins."""
-        import xarray as xr
-
-        from catalog.ncio import NETCDF_LOCK
-
         with NETCDF_LOCK, xr.open_dataset(path) as ds:
             derived = dataset_metadata(ds)
         derived.update({k: v for k, v in meta.items() if v is not None})

@@ -28,6 +28,9 @@ import tempfile
 from pathlib import Path
 
 import pandas as pd
+import pystac
+from pystac.extensions.file import FileExtension
+from pystac.extensions.projection import ProjectionExtension
 
 from catalog.atomic import current_umask
 
@@ -47,10 +50,6 @@ def _dt(v):
 
 
 def _item(row: dict, href: str):
-    import pystac
-    from pystac.extensions.file import FileExtension
-    from pystac.extensions.projection import ProjectionExtension
-
     bbox = geometry = None
     if pd.notna(row.get("lon_min")):
         x0, y0, x1, y1 = (float(row[k]) for k in ("lon_min", "lat_min", "lon_max", "lat_max"))
@@ -89,8 +88,6 @@ def _item(row: dict, href: str):
 
 
 def _extent(items):
-    import pystac
-
     boxes = [i.bbox for i in items if i.bbox]
     spatial = ([[min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes)]]
                if boxes else [[-180.0, -90.0, 180.0, 90.0]])
@@ -128,8 +125,6 @@ def _copy_verified(store, row: dict, dest: Path) -> None:
 def export_stac(catalog, out_dir, *, title: str = "driftnav catalog") -> Path:
     """Write a self-contained static STAC catalog of every asset of ``catalog`` (a
     :class:`catalog.Catalog`) to ``out_dir``; returns the path of its ``catalog.json``."""
-    import pystac
-
     out_dir = Path(out_dir).absolute()
     assets = catalog.sql("SELECT * FROM assets ORDER BY kind, time_start NULLS LAST, id")
     edges = catalog.sql("SELECT asset_id, parent_id, relation FROM lineage ORDER BY asset_id, parent_id")

@@ -26,6 +26,9 @@ import uuid
 from pathlib import Path
 
 import fsspec
+from fsspec.implementations.dirfs import DirFileSystem
+from fsspec.implementations.local import LocalFileSystem
+
 from catalog.atomic import current_umask
 from catalog.hashing import sha256_file  # the project's one file SHA-256 (re-exported here)
 
@@ -231,9 +234,6 @@ class Store:
 
 
 def _local_underneath(fs) -> bool:
-    from fsspec.implementations.dirfs import DirFileSystem
-    from fsspec.implementations.local import LocalFileSystem
-
     while isinstance(fs, DirFileSystem):
         fs = fs.fs
     return isinstance(fs, LocalFileSystem)
@@ -262,8 +262,6 @@ def upload_whole(fs, source: str | bytes, dest: str) -> None:
 
 
 def _is_local(fs) -> bool:
-    from fsspec.implementations.local import LocalFileSystem
-
     return isinstance(fs, LocalFileSystem)
 
 

@@ -40,6 +40,10 @@ import threading
 import time
 import uuid
 
+from fsspec.implementations.dirfs import DirFileSystem
+from fsspec.implementations.local import LocalFileSystem
+from fsspec.implementations.memory import MemoryFileSystem
+
 from .index import CatalogBusyError
 
 DEFAULT_TTL_S = 900.0
@@ -60,10 +64,6 @@ def create_exclusive(fs, path: str, data: bytes) -> bool:
     """Create ``path`` holding ``data`` if nothing exists there, atomically; True if this call
     created it, False if it existed. :class:`RemoteWriteUnsupported` for backends without an
     atomic create (see the module docstring)."""
-    from fsspec.implementations.dirfs import DirFileSystem
-    from fsspec.implementations.local import LocalFileSystem
-    from fsspec.implementations.memory import MemoryFileSystem
-
     if isinstance(fs, DirFileSystem):
         return create_exclusive(fs.fs, fs._join(path), data)
     if isinstance(fs, LocalFileSystem):

@@ -61,6 +61,7 @@ from tuf.api import exceptions as tuf_exceptions
 from hardware import signed_set
 from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
 from hardware.gateway.schemas import QuarantineRecordIn, StatusIn
+from hardware.policy_file import PolicyRejected, decode
 
 log = logging.getLogger("driftnav.agent")
 
@@ -257,8 +258,6 @@ class Agent:
     def load_policies(self, now: datetime | None = None) -> list:
         """The active set decoded (``OnboardPolicy`` each) for the controller; files that no
         longer decode (expired by now) are left out."""
-        from hardware.policy_file import PolicyRejected, decode
-
         out = []
         for p in self.installed_files():
             try:
@@ -383,8 +382,6 @@ class Agent:
 
     def _verify(self, data: bytes, f: dict, floor: int) -> str | None:
         """None if the file may be installed, else the reason (length, hash, or decode's)."""
-        from hardware.policy_file import PolicyRejected, decode
-
         if len(data) != f["size"]:
             return f"length: {len(data)} bytes, manifest says {f['size']}"
         if _sha(data) != f["sha256"]:

@@ -40,6 +40,7 @@ Plain Python + numpy (runs on the drifter); positions are projected with :mod:`h
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from datetime import datetime
@@ -223,7 +224,6 @@ class Controller:
         c = self._cached
         if c is not None and c[0] <= t < c[1]:
             return c[2]
-        import bisect
 
         k = bisect.bisect_right(self._edges, t)
         lo = self._edges[k - 1] if k > 0 else datetime.min.replace(tzinfo=t.tzinfo)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from datetime import date, datetime, timedelta, timezone
 
 import pynmea2
+import serial
 
 
 @dataclass(frozen=True)
@@ -138,8 +139,6 @@ class SerialGps:
     ``port`` is a device (``/dev/ttyUSB0``) or any pyserial URL (``loop://`` in the tests)."""
 
     def __init__(self, port: str, *, baudrate: int = 9600, serial_port=None):
-        import serial
-
         self.port = serial_port if serial_port is not None else serial.serial_for_url(port, baudrate=baudrate, timeout=0.2)
         self.parser = NmeaParser()
         self._queue: list[GpsFix] = []

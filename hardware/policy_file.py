@@ -43,15 +43,21 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import struct
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import zstandard
+from cryptography.exceptions import InvalidSignature
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from hardware.geodesy import utm_zone
 from hardware.policy_attrs import GridSpec, read_attrs, utc as _utc
+from hardware.regions import path_water
 
 MAGIC = b"DNPOLICY"
 FORMAT_VERSION = 1
@@ -146,9 +152,6 @@ def _canon(obj) -> bytes:
 
 def public_key_bytes(key) -> bytes:
     """Raw 32 bytes of an Ed25519 public key (object, raw bytes, or PEM bytes/str)."""
-    from cryptography.hazmat.primitives import serialization
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
-
     if isinstance(key, Ed25519PrivateKey):
         key = key.public_key()
     if isinstance(key, str):
@@ -170,11 +173,6 @@ def key_id(key) -> str:
 def generate_keypair(directory) -> tuple[Path, Path]:
     """Write a new Ed25519 key pair: ``DIR/signing.key`` (PKCS#8 PEM, mode 0600, refuses to
     overwrite) and ``DIR/signing.pub`` (SubjectPublicKeyInfo PEM). Returns both paths."""
-    import os
-
-    from cryptography.hazmat.primitives import serialization
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     priv_path, pub_path = d / "signing.key", d / "signing.pub"
@@ -200,9 +198,6 @@ def generate_keypair(directory) -> tuple[Path, Path]:
 
 def load_signing_key(path):
     """The Ed25519 private key in a PEM file (as written by :func:`generate_keypair`)."""
-    from cryptography.hazmat.primitives import serialization
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     try:
         key = serialization.load_pem_private_key(Path(path).read_bytes(), password=None)
     except (ValueError, TypeError) as exc:
@@ -215,8 +210,6 @@ def load_signing_key(path):
 
 def load_public_key(path):
     """The Ed25519 public key in a PEM file (``signing.pub``)."""
-    from cryptography.hazmat.primitives import serialization
-
     try:
         return serialization.load_pem_public_key(Path(path).read_bytes())
     except ValueError as exc:
@@ -273,15 +266,11 @@ def _unpack16(raw: bytes, n: int) -> np.ndarray:
 
 
 def _compress(raw: bytes) -> bytes:
-    import zstandard
-
     return zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True,
                                     write_checksum=False).compress(raw)
 
 
 def _decompress(blob: bytes, expected: int) -> bytes:
-    import zstandard
-
     size = zstandard.get_frame_parameters(blob).content_size
     if size != expected:  # checked before any allocation: no decompression bomb
         raise ValueError(f"compressed frame declares {size} bytes, expected {expected}")
@@ -327,8 +316,6 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
     slot (drifters refuse older ones: rollback); ``expires``/``created``: UTC datetimes (created
     defaults to now, whole seconds). Ed25519 is deterministic, so the same inputs (created
     included) give the same bytes."""
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     if not isinstance(signing_key, Ed25519PrivateKey):
         signing_key = load_signing_key(signing_key)
     if isinstance(policy_version, bool) or not isinstance(policy_version, (int, np.integer)) or policy_version < 0:
@@ -404,8 +391,6 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
 
 # --- drifter end ----------------------------------------------------------------------------
 def _trusted(trusted_keys) -> dict:
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
-
     if isinstance(trusted_keys, dict):
         items = list(trusted_keys.values())
     elif isinstance(trusted_keys, (bytes, str)) or not hasattr(trusted_keys, "__iter__"):
@@ -445,8 +430,6 @@ def decode(data: bytes, *, trusted_keys, region_id: str | None = None, crs: str 
     length, each array's SHA-256 (before decompressing), then region (``region_id``), CRS
     (``crs``: "EPSG:n" or n), version >= ``min_version`` (rollback), ``now`` (UTC, default the
     system clock) before ``expires`` and not before ``created`` − 5 min."""
-    from cryptography.exceptions import InvalidSignature
-
     data = bytes(data)
     header_probe = len(data) >= PREFIX.size
     if not header_probe:
@@ -534,7 +517,6 @@ def decode(data: bytes, *, trusted_keys, region_id: str | None = None, crs: str 
             maps[name] = full
     except Exception as exc:  # signed and hashed but not decodable: a writer this reader does not know
         raise PolicyRejected("unsupported_format", f"arrays not decodable: {exc}") from None
-    from hardware.regions import path_water
 
     return OnboardPolicy(
         **fields, grid=grid, windows=windows, created=created, expires=expires, key_id=kid.hex(),

@@ -15,6 +15,9 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import xarray as xr
+from affine import Affine
+from pyproj import CRS, Transformer
 
 from hardware.policy_attrs import grid_attrs
 
@@ -119,14 +122,10 @@ class Grid:
     @property
     def transform(self):
         """rasterio ``Affine`` of the **north-up** raster view (row 0 = north)."""
-        from affine import Affine
-
         return Affine(self.dx, 0.0, self.x0, 0.0, -self.dy, self.y0 + self.ny * self.dy)
 
     def bbox_lonlat(self) -> tuple[float, float, float, float]:
         """(lon_min, lat_min, lon_max, lat_max) in degrees (EPSG:4326) of the grid edges."""
-        from pyproj import Transformer
-
         t = Transformer.from_crs(self.crs, "EPSG:4326", always_xy=True)
         xmin, ymin, xmax, ymax = self.bounds
         xs = np.array([xmin, xmax, xmax, xmin, 0.5 * (xmin + xmax), 0.5 * (xmin + xmax)])
@@ -171,8 +170,6 @@ class Grid:
 
     def coords(self) -> dict:
         """xarray coordinates ``x``/``y`` (cell centres, metres, CF attributes)."""
-        import xarray as xr
-
         return {
             "x": xr.DataArray(self.x, dims="x", attrs={"standard_name": "projection_x_coordinate", "units": "m", "axis": "X"}),
             "y": xr.DataArray(self.y, dims="y", attrs={"standard_name": "projection_y_coordinate", "units": "m", "axis": "Y"}),
@@ -180,9 +177,6 @@ class Grid:
 
     def crs_variable(self):
         """A CF ``grid_mapping`` variable (``crs``) with WKT, for netCDF output."""
-        import xarray as xr
-        from pyproj import CRS
-
         crs = CRS.from_user_input(self.crs)
         attrs = crs.to_cf()
         attrs["epsg_code"] = self.crs

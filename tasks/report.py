@@ -12,6 +12,11 @@ import base64
 import io
 from pathlib import Path
 
+from PIL import Image
+
+from tasks.solve.policy import read_policy
+from tasks.solve.summary import policy_summary
+
 # Per-phase fields that tasks.solve.summary may add to a row; printed when present (the
 # terminal table shows the first three, the Markdown summary all of them).
 PHASE_FIELDS = ("phase_rule", "delta_p95_m_s", "delta_max_m_s", "a_shore_bound_m_s", "b_center_bound_m_s")
@@ -23,9 +28,6 @@ THUMB_PX = 320  # width of an embedded plot, pixels: readable beside a table, ~1
 def policy_rows(policies: list[dict], phases: list[dict]) -> list[dict]:
     """One row per solved policy: its job result (path, figure, cached, seconds, phase,
     variant), ``policy_summary`` of its file, and its phase's ``valid_from``/``valid_to``."""
-    from tasks.solve.policy import read_policy
-    from tasks.solve.summary import policy_summary
-
     by_phase = {p["name"]: p for p in phases}
     return [{**r, **policy_summary(read_policy(r["path"])), "valid_from": by_phase[r["phase"]]["valid_from"],
              "valid_to": by_phase[r["phase"]]["valid_to"]} for r in policies]
@@ -51,8 +53,6 @@ def thumbnail_data_uri(png: str | Path, width: int = THUMB_PX) -> str:
     """A ``data:image/png;base64,...`` URI of ``png`` scaled to ``width`` pixels and reduced to
     a 64-colour palette (the plots are flat colour maps): a self-contained image a remote
     Markdown viewer shows."""
-    from PIL import Image
-
     with Image.open(png) as im:
         im = im.convert("RGB")
         h = max(1, round(im.height * width / im.width))

@@ -9,6 +9,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from rasterio.features import shapes
+from rasterio.transform import Affine
+from scipy.ndimage import distance_transform_edt
 
 from hardware.regions import ControllerRegions, controller_masks, path_water
 
@@ -38,9 +41,6 @@ def mask_rings(mask: np.ndarray, x: np.ndarray, y: np.ndarray) -> list[np.ndarra
     """Boundary rings (N×2 arrays of map x, y metres) of the cells where ``mask`` is true,
     along cell faces (a mask cell is a whole square, SPEC §3). rasterio's polygoniser does the
     tracing; the affine maps array index [iy, ix] (y up) to map metres."""
-    from rasterio.features import shapes
-    from rasterio.transform import Affine
-
     m = np.asarray(mask).astype(bool)
     if m.shape != (len(y), len(x)):
         raise ValueError(f"mask of shape {m.shape} does not match the grid ({len(y)}, {len(x)})")
@@ -97,8 +97,6 @@ def bearing_arrows(bearing: np.ndarray, water: np.ndarray, x: np.ndarray, y: np.
     ``CHANNEL_FILL``), so both ends are on water. The common length is the smaller of
     ``ARROW_FILL`` × the arrow spacing and the median of what the arrow cells allow; cells too
     close to land for an arrow of half a cell get none."""
-    from scipy.ndimage import distance_transform_edt
-
     w = np.asarray(water, dtype=bool)
     iy, ix, stride = arrow_cells(bearing, keep=w)
     dx, dy = float(x[1] - x[0]), float(y[1] - y[0])

@@ -6,6 +6,9 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
+from alembic import command
+from alembic.config import Config
+from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
@@ -51,8 +54,6 @@ def make_engine(url: str) -> Engine:
 
 
 def alembic_config(engine: Engine):
-    from alembic.config import Config
-
     cfg = Config()
     cfg.set_main_option("script_location", str(MIGRATIONS))
     cfg.attributes["engine"] = engine
@@ -61,9 +62,6 @@ def alembic_config(engine: Engine):
 
 def upgrade(engine: Engine) -> str:
     """Run ``alembic upgrade head`` on ``engine``; returns the head revision."""
-    from alembic import command
-    from alembic.script import ScriptDirectory
-
     cfg = alembic_config(engine)
     command.upgrade(cfg, "head")
     return ScriptDirectory.from_config(cfg).get_current_head()

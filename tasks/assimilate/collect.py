@@ -17,8 +17,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import httpx
+import numpy as np
 
+from catalog import Catalog
 from hardware.gateway.client import GatewayClient
+from tasks.assimilate.parse import parse_logs
+from tasks.assimilate.qc import MISSING
+from tasks.ingest.region import RegionConfig
 
 PAGE = 200
 
@@ -46,10 +51,6 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
     assets in one catalog transaction, then the fixes of those not yet in the fixes table in a
     second (one ``append_fixes``), then the gateway marks them collected. ``after_register(ids)``
     is called between the two catalog steps (the tests put a crash there)."""
-    from catalog import Catalog
-    from tasks.assimilate.parse import parse_logs
-    from tasks.ingest.region import RegionConfig
-
     reg = region if isinstance(region, RegionConfig) else RegionConfig.load(region)
     cat = Catalog(catalog_root)
     res = CollectResult()
@@ -121,10 +122,6 @@ def _flag_missing(fixes):
     """QARTOD 9 (missing) on fixes without a position (a GPS with no lock still logs its fix:
     the table keeps it, flagged as the fixes schema requires); every other flag is left to
     ``tasks.assimilate.qc``."""
-    import numpy as np
-
-    from tasks.assimilate.qc import MISSING
-
     out = fixes.copy()
     gone = ~(np.isfinite(out["x"].to_numpy(float)) & np.isfinite(out["y"].to_numpy(float)))
     out.loc[gone, "qc_flag"] = MISSING

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
+import xarray as xr
+
 from catalog.ncio import NETCDF_LOCK
 
 
@@ -69,8 +71,6 @@ def decide_scores(heldout: dict, settings: GateSettings | None = None) -> Decisi
 
 def heldout_of(analysis_path) -> dict:
     """The held-out scores an analysis file recorded (``{}`` if it has none)."""
-    import xarray as xr
-
     with NETCDF_LOCK, xr.open_dataset(analysis_path, engine="netcdf4") as ds:
         raw = ds.attrs.get("assimilation")
     if raw is None:

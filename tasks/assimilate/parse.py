@@ -31,8 +31,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.json as pj
+from pyproj import Transformer
 
 from hardware import fixlog
+from tasks.ingest.region import RegionConfig
 
 BLOCK_LINES = 65_536  # lines per pyarrow call: big enough to amortise, small enough to bisect
 _SMALL = 32  # a failing block this small is read line by line
@@ -260,8 +262,6 @@ def _times(col: pa.ChunkedArray) -> pd.DatetimeIndex:
 
 
 def _region(region):
-    from tasks.ingest.region import RegionConfig
-
     if isinstance(region, RegionConfig):
         return region
     if isinstance(region, (str, os.PathLike)):
@@ -356,8 +356,6 @@ def series_codes(df: pd.DataFrame) -> np.ndarray:
 
 def _to_frame(t: pa.Table, reg, mission) -> pd.DataFrame:
     """Log columns -> the fixes table's columns (x/y in the region CRS, times UTC)."""
-    from pyproj import Transformer
-
     n = t.num_rows
     col = lambda k: t.column(k).to_numpy(zero_copy_only=False)  # noqa: E731
     f64 = lambda k: np.asarray(pd.array(col(k), dtype="Float64").to_numpy(dtype=float, na_value=np.nan))  # noqa: E731

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from ioos_qc import qartod
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from tasks.assimilate.parse import series_codes
 
@@ -94,8 +96,6 @@ def flat_line_flags(inp: np.ndarray, times_s: np.ndarray, suspect_s: float, fail
     """ioos_qc ``flat_line_test``, vectorised: point n is flagged when the range of the
     ``k + 1`` values ending at n is below ``tolerance``, k = threshold / median time step
     (seconds); the first k points pass; 9 where the value is missing."""
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-
     x = np.asarray(inp, dtype=np.float64)
     n = x.size
     flag = np.ones(n, dtype=np.uint8)
@@ -131,8 +131,6 @@ def qc_fixes(fixes: pd.DataFrame, *, region_bounds, now=None, settings: QcSettin
     as given, which must be by drifter, boot, seq as :func:`tasks.assimilate.parse.parse_logs`
     returns). ``region_bounds`` = (xmin, ymin, xmax, ymax) metres; ``now``: UTC time for the
     future-time test (default: the wall clock)."""
-    from ioos_qc import qartod
-
     s = settings or QcSettings()
     n = len(fixes)
     out = fixes.copy()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import xarray as xr
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK
@@ -24,8 +25,6 @@ from catalog.ncio import NETCDF_LOCK
 def write_trajectories(fixes: pd.DataFrame, path, *, crs: str, attrs: dict | None = None) -> Path:
     """Write ``fixes`` (rows grouped by drifter, boot in seq order) as a CF contiguous ragged
     array trajectory file at ``path`` (atomic); returns the path."""
-    import xarray as xr
-
     f = fixes.reset_index(drop=True)
     key = (f["drifter"].astype(str) + "/" + f["boot_id"].astype(str)).to_numpy()
     if len(key):
@@ -70,8 +69,6 @@ def write_trajectories(fixes: pd.DataFrame, path, *, crs: str, attrs: dict | Non
 
 def read_trajectories(path) -> pd.DataFrame:
     """The inverse: one row per fix with drifter, boot_id (from ``trajectory``), time (UTC)..."""
-    import xarray as xr
-
     with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4", decode_times=False) as ds:
         ds = ds.load()
     names = np.repeat(ds["trajectory"].values.astype(str), ds["rowSize"].values.astype(np.int64))

@@ -25,8 +25,12 @@ from pathlib import Path
 
 import httpx
 
+from catalog.atomic import atomic_output
 from hardware.gateway.client import GatewayClient
 from hardware.gateway.schemas import FileIn, PolicySetIn
+from hardware.policy_file import encode, load_signing_key, read_header
+from tasks.deploy import tuf_repo
+from tasks.solve.policy import read_policy
 
 EXPIRY_MARGIN = timedelta(hours=12)
 log = logging.getLogger("driftnav.deploy")
@@ -98,10 +102,6 @@ def pack_policies(policy_paths, *, signing_key, version: int, out_dir, created: 
                   expires: datetime | None = None) -> list[PackedFile]:
     """Sign every policy netCDF of ``policy_paths`` into ``out_dir/<variant>-<phase>.dnp``
     (atomic). ``expires`` defaults to the latest window end of all files + ``EXPIRY_MARGIN``."""
-    from hardware.policy_file import encode, read_header
-    from catalog.atomic import atomic_output
-    from tasks.solve.policy import read_policy
-
     datasets = [read_policy(p) for p in policy_paths]
     if not datasets:
         raise ValueError("deploy: no policy files to pack (run `driftnav daily --date D` first)")
@@ -152,9 +152,6 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
     (targets listing every file, snapshot, timestamp) is uploaded after the set. Without one
     (a key object and no ``repo``: the simulator) the version comes from the clock
     (:func:`policy_version`) and drifters rely on the policy files' own signatures only."""
-    from hardware.policy_file import load_signing_key
-    from tasks.deploy import tuf_repo
-
     published = published or datetime.now(timezone.utc)
     key = signing_key
     if repo is None and isinstance(signing_key, (str, Path)):
@@ -189,8 +186,6 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
 def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTransport | None = None) -> None:
     """Upload the repository's metadata: root versions first, timestamp last (a drifter that
     fetches in between sees the old timestamp, hence the old, complete set)."""
-    from tasks.deploy import tuf_repo
-
     files = tuf_repo.all_metadata(repo)
     order = [n for n in files if n.endswith(".root.json")] + ["targets.json", "snapshot.json", "timestamp.json"]
     with GatewayClient(target.url, target.token, transport=transport, timeout=60) as c:

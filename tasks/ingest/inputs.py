@@ -17,13 +17,16 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from catalog.atomic import atomic_output
+from catalog.hashing import sha256_file
+from catalog.ncio import NETCDF_LOCK
 from tasks.grid import Grid
+from tasks.ingest import adapters, qc
+from tasks.ingest.deviation import window_deviation
 from tasks.ingest.expressions import variant_masks
 from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import region_grid
 from tasks.ingest.tides import PhaseSet, day_window, forecast_phases, region_phases
-from catalog.ncio import NETCDF_LOCK
-from catalog.atomic import atomic_output
 
 TIME_UNITS = "seconds since 1970-01-01"  # CF: UTC when no offset is given
 
@@ -67,9 +70,6 @@ def build_inputs(region, forecast_path, date, *, resolution: float | None = None
     the others listed in the report (``forecast_repair`` attr, key ``uncovered``).
     ``forecast_sha256``: the file's digest when the caller has it (not hashed again);
     ``forecast_source``: its URL, named in error messages instead of the cached path."""
-    from catalog.hashing import sha256_file
-    from tasks.ingest import adapters, qc
-
     forecast_path = Path(forecast_path)
     grid = region_grid(region, resolution)
     layers = rasterize_layers(region, grid)
@@ -179,8 +179,6 @@ def variant_masks_at(region, cell_m: float) -> dict[str, np.ndarray]:
 def _partial_phase_set(covered, uncovered, times, u, v, water, rule: str, *, forced: bool = False) -> PhaseSet:
     """The covered clock (or explicit-time) phases of a partial forecast with their δ, and a
     note naming the rest."""
-    from tasks.ingest.deviation import window_deviation
-
     t_s = times.astype("datetime64[ns]").astype(np.int64) / 1e9
     devs = [window_deviation(t_s, u, v, water, p.time.timestamp(),
                              [(a.timestamp(), b.timestamp()) for a, b in p.windows]) for p in covered]

@@ -42,8 +42,6 @@ def narrowest_cells(path_water: np.ndarray, t_center: np.ndarray, *, enough: flo
     sub-cells from its sides, so d = n exactly for strips along the axes. 0 if the ends are not
     joined through C at all; None if T_center meets the grid's edge fewer than twice (no through
     path to measure). ``enough``: stop at this width (the caller only needs to know "at least")."""
-    from scipy import ndimage
-
     c = np.asarray(path_water, dtype=bool)
     ends = [e & c for e in _edge_ends(np.asarray(t_center, dtype=bool))]
     ends = [e for e in ends if e.any()]

@@ -21,6 +21,8 @@ from tasks.grid import Grid
 from tasks.ingest import expressions
 from tasks.ingest.hydro.settings import HydroSettings, parse_hydro
 from tasks.ingest.lanes import derived_layer_names, derived_variant_expressions
+from tasks.ingest.layers import list_layers
+from tasks.ingest.tides import parse_time_spec
 from tasks.ingest.units import speed_unit_factor
 from tasks.vocab import PathVariant, PolicyParams
 
@@ -200,7 +202,6 @@ class RegionConfig:
         layers_path = Path(_str(data, "layers_path", "region config"))
         if not layers_path.is_absolute():
             layers_path = (Path(base_dir) / layers_path).resolve()
-        from tasks.ingest.layers import list_layers
 
         try:
             available = list_layers(layers_path)
@@ -433,7 +434,6 @@ def _tide_phases(d) -> TidePhaseSettings:
         names, times = None, tuple(str(v) for v in t)
     else:
         raise ValueError(f"region config key 'tide_phases.times' must be a non-empty list or name->time mapping, got {t!r}")
-    from tasks.ingest.tides import parse_time_spec
 
     for s in times:
         try:

@@ -27,6 +27,10 @@ import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+
+import fsspec
+import netCDF4
+
 from catalog.atomic import current_umask
 from catalog.hashing import sha256_file
 from catalog.ncio import NETCDF_LOCK
@@ -165,8 +169,6 @@ def netcdf_problem(path: str | os.PathLike) -> str | None:
     truncated file, so their header is parsed (by hand: no library exposes variable offsets) and
     the size the header implies is compared with the file size.
     """
-    import netCDF4
-
     path = Path(path)
     with open(path, "rb") as f:
         head = f.read(8)
@@ -279,8 +281,6 @@ def _extension(url: str) -> str:
 
 
 def _filesystem(url: str, timeout_s: float):
-    import fsspec
-
     protocol = url.split("://", 1)[0]
     options = {}
     if protocol in ("http", "https"):

@@ -27,11 +27,16 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+import xarray as xr
 from scipy import ndimage
 
-from tasks.grid import Grid
-from catalog.ncio import NETCDF_LOCK
 from catalog.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK
+from tasks.grid import Grid
+from tasks.ingest.layers import read_layer
+from tasks.ingest.rasterize import rasterize_gdf
+from tasks.ingest.region import region_grid
+from tasks.ingest.tides import day_window
 
 M2_PERIOD_S = 12.4206 * 3600.0
 S2_PERIOD_S = 12.0 * 3600.0
@@ -198,8 +203,6 @@ def model_grid(region, resolution: float | None = None) -> Grid:
     it serves, so a solve cell in the region's outermost half model cell still has wet model
     cells on both sides to interpolate from (without it, a fine cell at a bank corner of an open
     section had only dry model neighbours: NaN at 2 and 2.5 m on the real junction)."""
-    from tasks.ingest.region import region_grid
-
     res = resolution if resolution is not None else region.synthetic.model_resolution_m
     if region.bounds is None:
         return region_grid(region, res)
@@ -209,16 +212,11 @@ def model_grid(region, resolution: float | None = None) -> Grid:
 
 def model_water(region, grid: Grid) -> np.ndarray:
     """Water cells of the model (cell-centre semantics), ``[iy, ix]`` y up."""
-    from tasks.ingest.layers import read_layer
-    from tasks.ingest.rasterize import rasterize_gdf
-
     return rasterize_gdf(read_layer(region.layers_path, region.water_layer, grid.crs), grid, all_touched=False)
 
 
 def forecast_times(region, date, hours=(-2, 26), step_s: int = 3600) -> np.ndarray:
     """Output times (int64 s since 1970 UTC): local day start + hours[0] .. + hours[1], every step_s."""
-    from tasks.ingest.tides import day_window
-
     if not (isinstance(step_s, int) and step_s > 0):
         raise ValueError(f"step_s must be a positive integer number of seconds, got {step_s!r}")
     h0, h1 = hours
@@ -252,8 +250,6 @@ def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_
     "seconds since 1970-01-01T00:00:00Z", u/v float32 m s-1 with NaN fill on land, a ``crs``
     grid-mapping variable. ``ugrid``: the same water cells as a UGRID quad mesh (u/v on faces).
     Content depends only on the inputs (no wall-clock time)."""
-    import xarray as xr
-
     if format not in ("cf_grid", "ugrid"):
         raise ValueError(f"format must be 'cf_grid' or 'ugrid', got {format!r}")
     grid, water, times, u, v = simulate(region, date, resolution=resolution, hours=hours, step_s=step_s)
@@ -298,8 +294,6 @@ def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_
 
 
 def _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common):
-    import xarray as xr
-
     ny, nx = grid.shape
     jj, ii = np.nonzero(water)
     corner_id = np.full((ny + 1, nx + 1), -1, dtype=np.int64)

@@ -13,6 +13,8 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 
+from tasks.solve.plot import save_png
+
 STAGE_COLOURS = {"flood": "#6baed6", "ebb": "#fdae6b", "hwslack": "#969696", "lwslack": "#d9d9d9",
                  "slack": "#bdbdbd", "tide": "#e5f5e0"}
 
@@ -77,6 +79,5 @@ def plot_tide_phases(inputs_list, path, *, a_center: float, b_center: float, tit
     bx.xaxis.set_major_locator(loc)
     bx.xaxis.set_major_formatter(fmt)
     fig.tight_layout()
-    from tasks.solve.plot import save_png
 
     return save_png(fig, path, tight=False)

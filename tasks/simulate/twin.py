@@ -34,8 +34,9 @@ from scipy.spatial import cKDTree
 
 from hardware import fixlog
 from tasks.assimilate.analysis import background_at, point_weights
+from tasks.assimilate.feedback import model_grid_of
 from tasks.grid import Grid
-from tasks.ingest import synthetic
+from tasks.ingest import adapters, synthetic
 from tasks.ingest.inputs import interpolate_in_time
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.stage import prepare_inputs
@@ -172,9 +173,6 @@ def flows(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: 
 def truth_file_flow(path, region, times_s):
     """(u, v) (time, iy, ix) m/s, NaN on land, of a truth file in any format ingest reads
     (e.g. an ANUGA ``.sww``), on the forecast's model grid at ``times_s`` (linear in time)."""
-    from tasks.assimilate.feedback import model_grid_of
-    from tasks.ingest import adapters
-
     grid = model_grid_of(region)
     ds = adapters.open_forecast(path, grid=grid)
     u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)

@@ -10,7 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
+from scipy.spatial import cKDTree
 
+from tasks.grid import Grid
+from tasks.ingest.rasterize import rasterize_layers
 from tasks.solve.plot import metre_axes, save_png
 
 
@@ -24,9 +28,6 @@ def flow_figure(inputs_path, phase: str, path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import xarray as xr
-
-    from tasks.grid import Grid
 
     with xr.open_dataset(inputs_path) as ds:
         g = Grid.from_attrs(ds.attrs)
@@ -55,8 +56,6 @@ def targets_figure(policies: dict, path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tasks.grid import Grid
-
     fig, axes = plt.subplots(1, len(policies), figsize=(4.5 * len(policies), 7.5), squeeze=False,
                              sharey=True, layout="constrained")  # one northing axis, on the left
     for j, (ax, (name, ds)) in enumerate(zip(axes[0], sorted(policies.items()))):
@@ -78,10 +77,6 @@ def fork_point(policies: dict, separation_m: float = 120.0) -> tuple[float, floa
     T_center holds and whose nearest cell of the other variant's own T_center is at most
     ``separation_m`` away, the one farthest from their common T_center — the lanes run side by side (40-60 m
     apart) down to the fork and diverge after it."""
-    from scipy.spatial import cKDTree
-
-    from tasks.grid import Grid
-
     (a, da), (b, db) = sorted(policies.items())[:2]
     g = Grid.from_attrs(da.attrs)
     ta, tb = da["t_center"].values.astype(bool), db["t_center"].values.astype(bool)
@@ -107,8 +102,6 @@ def bearing_figure(ds, path, *, zoom_center=None, zoom_m: float = 250.0) -> Path
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from tasks.grid import Grid
 
     g = Grid.from_attrs(ds.attrs)
     b = ds["bearing"].values
@@ -141,8 +134,6 @@ def regions_figure(region, grid, path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from tasks.ingest.rasterize import rasterize_layers
 
     layers = rasterize_layers(region, grid)
     names = [n for n in ("R1", "R2", "R3", "R4", "R5", "R6") if n in layers]

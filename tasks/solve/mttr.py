@@ -24,6 +24,7 @@ import numbers
 import sys
 import time
 from contextlib import contextmanager
+from fractions import Fraction
 
 import numba
 import numpy as np
@@ -216,8 +217,6 @@ def kept_exact(c: float) -> bool:
     """Whether a·c + b·c == c in float64 for every RK stage's weights (a, b), evaluated as
     a·c + b·c, fma(a, c, b·c) or fma(b, c, a·c) (numba may contract either way); the fused forms
     are emulated exactly with fractions (round once)."""
-    from fractions import Fraction
-
     for a, b in _RK_WEIGHTS:
         if a * c + b * c != c:
             return False

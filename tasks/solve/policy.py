@@ -14,10 +14,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from hardware.policy_attrs import PolicyAttrs, read_attrs
 from catalog.atomic import atomic_output
-from tasks.grid import Grid
 from catalog.ncio import NETCDF_LOCK
+from hardware.policy_attrs import PolicyAttrs, read_attrs
+from tasks.grid import Grid
+from tasks.solve import SOLVER_VERSION
 from tasks.solve.bearing import bearing
 from tasks.solve.checks import refuse_lanes
 from tasks.solve.mttr import mttr
@@ -135,7 +136,6 @@ def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, 
                   "s_worst_m_s": float(b.s_worst_m_s), "bounds_rule": b.bounds_rule})
     for k, val in params.to_dict().items():
         attrs[k] = int(val) if isinstance(val, bool) else val
-    from tasks.solve import SOLVER_VERSION
 
     attrs["solver_version"] = SOLVER_VERSION
     attrs.update(grid.to_attrs())
