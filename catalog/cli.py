@@ -214,7 +214,7 @@ def export_stac_cmd(ctx: typer.Context,
                     catalog: Optional[str] = _root_option()):
     """Write a self-contained static STAC catalog (one collection per kind, the assets' files
     copied in): ``driftnav catalog export-stac -o DIR``."""
-    from .stac import export_stac
+    from .stac import export_stac  # pystac: only for this command (the CLI imports every group at start)
 
     if output is not None and out_dir is not None and output != out_dir:
         _fail(f"export-stac: two folders given ({out_dir} and -o {output}); pass only -o DIR", 2)
@@ -273,7 +273,7 @@ def map_cmd(ctx: typer.Context,
             title: Optional[str] = typer.Option(None, "--title", help="Map title."),
             catalog: Optional[str] = _root_option()):
     """Offline HTML map: a policy, or the policies linked to a mission (one shown at a time)."""
-    from .maps import mission_map, policy_map
+    from .maps import mission_map, policy_map  # heavy: only for this command (the CLI imports every group at start)
 
     with _errors("-o", out):
         cat = _catalog(ctx, catalog)

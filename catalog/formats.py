@@ -42,6 +42,7 @@ def decode_bytes(data: bytes, name: str):
     """Decode verified artifact bytes by the suffix of ``name`` (see :meth:`Catalog.open`)."""
     suffix = artifact_suffix(name)
     if suffix in (".nc", ".nc4", ".cdf", ".sww"):
+        # each format's reader loads only when an artifact of it is opened (xarray, geopandas: seconds)
         import netCDF4
         import xarray as xr
 

@@ -261,7 +261,7 @@ def partitions(name: str, table: pa.Table) -> list[Partition]:
     """Split a validated table by UTC date and drifter, sort each part by time (then seq), and
     serialise each to Parquet bytes (zstd, row groups of ``ROW_GROUP_SIZE`` with statistics).
     Parts come in (date, drifter) order."""
-    from .store import sha256_bytes
+    from .store import sha256_bytes  # store imports tables: a module-level import would be a circle
 
     df = table.to_pandas()
     if df.empty:

@@ -79,7 +79,7 @@ def _read_source(src) -> tuple[str, bytes]:
     if data[:2] == b"\x1f\x8b":
         data = gzip.decompress(data)
     elif data[:4] == b"\x28\xb5\x2f\xfd":
-        import zstandard
+        import zstandard  # only for .zst logs
 
         data = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data)).read()
     return name, data

@@ -197,7 +197,7 @@ def day_policy_paths(run_dir, variants: list[str] | None = None) -> list[Path]:
     """The policy netCDF files of one day's run directory (``<workspace>/work/<region>/<date>``)."""
     paths = sorted(Path(run_dir, "policies").glob("*.nc"))
     if variants:
-        from tasks.solve.policy import read_policy
+        from tasks.solve.policy import read_policy  # heavy (xarray, the solver's kernels): only to filter by variant
 
         paths = [p for p in paths if str(read_policy(p).attrs.get("path_variant")) in variants]
     return paths

@@ -10,7 +10,7 @@ __all__ = ["build_inputs", "write_inputs", "read_inputs"]
 
 def __getattr__(name):
     if name in __all__:
-        from tasks.ingest import inputs
+        from tasks.ingest import inputs  # lazy: `import tasks.ingest` stays cheap for the CLI (xarray, rasterio)
 
         return getattr(inputs, name)
     raise AttributeError(f"module 'tasks.ingest' has no attribute {name!r}")

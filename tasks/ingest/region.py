@@ -288,7 +288,7 @@ def region_grid(region: RegionConfig, resolution: float | None = None) -> Grid:
             raise ValueError(f"region {region.region_id!r}: {exc} (--resolution or the region "
                              "config key 'resolution_m')") from None
     else:
-        from tasks.ingest.layers import read_layer
+        from tasks.ingest.layers import read_layer  # heavy (geopandas): only when the bounds come from the water layer
 
         water = read_layer(region.layers_path, region.water_layer, region.crs)
         if water.empty:

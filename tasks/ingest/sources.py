@@ -284,7 +284,7 @@ def _filesystem(url: str, timeout_s: float):
     protocol = url.split("://", 1)[0]
     options = {}
     if protocol in ("http", "https"):
-        import aiohttp
+        import aiohttp  # only for http(s) sources
 
         options = {"client_kwargs": {"timeout": aiohttp.ClientTimeout(total=None,
                                                                     sock_connect=timeout_s,

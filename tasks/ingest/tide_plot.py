@@ -27,10 +27,10 @@ def _stage(name: str) -> str:
 def plot_tide_phases(inputs_list, path, *, a_center: float, b_center: float, title: str | None = None) -> Path:
     """Write a PNG of the phases of each inputs dataset in ``inputs_list`` (consecutive days).
     ``a_center``/``b_center`` (m/s) give the headway line. Returns ``path``."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
     from matplotlib.patches import Patch
 
     tz = ZoneInfo(str(inputs_list[0].attrs.get("timezone", "UTC")))

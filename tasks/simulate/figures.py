@@ -44,10 +44,10 @@ def track_figure(setup, result: dict, path, *, title: str, drifters=None, varian
     """Tracks of ``result`` (an experiments.run dict) over the ``variant`` policy's threshold
     contours at the run's start (red V_shore = threshold: D's edge; green V_center = threshold: L's
     edge); drift segments blue, actuated segments orange; grounded drifters end in a black x."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     tr = result["tracks"]
     t0 = setup.flow.times_s[0]
@@ -84,10 +84,10 @@ def track_figure(setup, result: dict, path, *, title: str, drifters=None, varian
 def path_figure(setup, result: dict, path, *, title: str):
     """Path selection (Fig. 7): controlled tracks coloured by assigned variant (east = Georgiana,
     orange; west = Sacramento, blue), passive tracks grey, over the region's land."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 7), sharey=True)
 
@@ -124,10 +124,10 @@ def sweep_figure(points, path, *, title: str):
     the motor-time bounds on the first setting's tracks (dash-dot: inside C, where ON-OFF
     thresholds keep the drifters, from the release; dashed: the same from anywhere across the
     channel; dotted: bank to bank — experiments.motor_time_bound)."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     factors = list(SWEEP)
     fig, axes = plt.subplots(2, len(factors), figsize=(3.0 * len(factors), 5.5), squeeze=False)

@@ -24,10 +24,10 @@ def _ext(g):
 
 def flow_figure(inputs_path, phase: str, path) -> Path:
     """Fig. 1: speed (colour) and direction (arrows) of tide phase ``phase``'s flow."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     with xr.open_dataset(inputs_path) as ds:
         g = Grid.from_attrs(ds.attrs)
@@ -51,10 +51,10 @@ def flow_figure(inputs_path, phase: str, path) -> Path:
 
 def targets_figure(policies: dict, path) -> Path:
     """Fig. 2: T_shore (red) and T_center (green) of each path variant ({variant: policy Dataset})."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     fig, axes = plt.subplots(1, len(policies), figsize=(4.5 * len(policies), 7.5), squeeze=False,
                              sharey=True, layout="constrained")  # one northing axis, on the left
@@ -98,10 +98,10 @@ def fork_point(policies: dict, separation_m: float = 120.0) -> tuple[float, floa
 def bearing_figure(ds, path, *, zoom_center=None, zoom_m: float = 250.0) -> Path:
     """Fig. 3: the optimal bearing map (cyclic colours) and a zoom around ``zoom_center`` (x, y m,
     e.g. :func:`fork_point`; default the southernmost T_center cell) with arrows."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     g = Grid.from_attrs(ds.attrs)
     b = ds["bearing"].values
@@ -130,10 +130,10 @@ def bearing_figure(ds, path, *, zoom_center=None, zoom_m: float = 250.0) -> Path
 
 def regions_figure(region, grid, path) -> Path:
     """Fig. 4: the lane layers R1...R6 of the region on ``grid`` (R1 land/obstacle)."""
-    import matplotlib
+    import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     layers = rasterize_layers(region, grid)
     names = [n for n in ("R1", "R2", "R3", "R4", "R5", "R6") if n in layers]

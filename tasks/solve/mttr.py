@@ -324,7 +324,7 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
         return V, at.steps
     bar = None
     if progress:
-        from rich.progress import Progress
+        from rich.progress import Progress  # only with progress=True
 
         bar = Progress(transient=True)
         bar.start()

@@ -12,7 +12,7 @@ from catalog.atomic import atomic_output
 def save_png(fig, path, *, dpi: int = 110, tight: bool = True) -> Path:
     """Write matplotlib figure ``fig`` to ``path`` as PNG atomically (temp file, rename; the
     folder is created) and close it: the one writer of every figure the project draws."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only when a figure is drawn
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
