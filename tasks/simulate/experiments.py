@@ -289,13 +289,38 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     br = branch_outcome(setup.region, res.tracks)
     return {**res.summary, "drift_fixes": drift_fraction(res.tracks), "branches": br,
             "assigned": sum(1 for d, v in spec.assignment.items() if br.get(d) == v),
-            "main_branch": sum(1 for v in br.values() if v == "west"), "tracks": res.tracks,
+            "main_branch": sum(1 for v in br.values() if v == main_variant(setup.region)), "tracks": res.tracks,
             "wind_from_deg": wind_from, "log_paths": res.log_paths}
 
 
-def mission_assignment(east: int, west: int) -> dict:
-    """The paper's split, numbered as tasks.mission does: fsn-01.. east, then west."""
-    return parse_assignments({"east": east, "west": west})
+def fork_variants(region) -> tuple[str, str]:
+    """(main, side) path variants of a fork: the main branch's open section takes the larger share
+    of the flow (``synthetic.sections``' outflow shares; at Walnut Grove the Sacramento, ``west``),
+    the side branch the other (the Georgiana Slough, ``east``). A region whose
+    ``branch_sections`` name fewer than two variants has no fork: ValueError naming the key."""
+    bs = region_branch_sections(region)
+    if len(bs) < 2:
+        raise ValueError(f"region {region.region_id!r} has no fork: path selection needs two variants in "
+                         f"branch_sections (have {sorted(bs)})")
+    share = {s.name: s.outflow_share for s in region.synthetic.sections} if region.synthetic else {}
+    order = sorted(bs, key=lambda v: (-share.get(bs[v], 0.0), v))
+    return order[0], order[1]
+
+
+def main_variant(region) -> str:
+    """The variant of the main branch (:func:`fork_variants`), else the region's first variant."""
+    try:
+        return fork_variants(region)[0]
+    except ValueError:
+        return next(iter(region.path_variants))
+
+
+def mission_assignment(east: int, west: int, region=None) -> dict:
+    """The paper's split, numbered as tasks.mission does: fsn-01.. to the side branch (``east``
+    at Walnut Grove), then the main branch (``west``); ``region``: whose fork (default Walnut
+    Grove's variant names)."""
+    side, main = ("east", "west") if region is None else fork_variants(region)[::-1]
+    return parse_assignments({side: east, main: west})
 
 
 # --- experiment 1: obstacle avoidance -------------------------------------------------------
@@ -322,7 +347,7 @@ def obstacle(setup: Setup, log_dir, *, drifters: int = 10, hours: float = 2.0, w
     strongest northward flood of the day, a steady cross-wind toward the east bank; controlled
     (the ``west`` policies) and passive drifters in the same wind, flow and seed."""
     start, rel = obstacle_start(setup, hours)
-    assign = {f"fsn-{k:02d}": "west" for k in range(1, drifters + 1)}
+    assign = {f"fsn-{k:02d}": main_variant(setup.region) for k in range(1, drifters + 1)}
     base = RunSpec(assignment=assign, hours=hours, start=start, release=rel, wind_m_s=true_wind(setup, wind_m_s),
                    wind_from_deg=setup.world.wind_from_deg, seed=seed, **thresholds)
     ctl = run(setup, base, Path(log_dir) / "controlled")
@@ -353,7 +378,7 @@ def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hou
     run with passive drifters. ``over``: RunSpec fields (gps_noise_m, thrust_m_s, truth,
     thresholds)."""
     start, rel = path_start(setup, hours)
-    spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
+    spec = RunSpec(assignment=mission_assignment(east, west, setup.region), hours=hours, start=start, release=rel,
                    wind_m_s=true_wind(setup, wind_m_s), wind_from_deg=path_wind_from(setup, wind_from_deg), seed=seed,
                    **over)
     out = {"controlled": run(setup, spec, Path(log_dir) / "controlled"), "start": start, "release": rel}
@@ -397,7 +422,7 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     work.mkdir(parents=True, exist_ok=True)
     wind_m_s, wind_from_deg = true_wind(setup, wind_m_s), path_wind_from(setup, wind_from_deg)
     start, rel = path_start(setup, hours)
-    assignment = mission_assignment(east, west)
+    assignment = mission_assignment(east, west, setup.region)
     ids = list(assignment)
     keydir = work / "keys"
     if not (keydir / "signing.key").exists():
@@ -457,7 +482,7 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     summ = sim.summary()
     ctl = {**summ, "drift_fixes": drift_fraction(tracks), "branches": br, "tracks": tracks, "wind_from_deg": wind_from,
            "assigned": sum(1 for d, v in assignment.items() if br.get(d) == v),
-           "main_branch": sum(1 for v in br.values() if v == "west")}
+           "main_branch": sum(1 for v in br.values() if v == main_variant(setup.region))}
     an = assimilate_day(region_path=setup.region_path, date=setup.date, catalog_root=cat_root,
                         out_dir=work / "assimilated", forecast_path=setup.forecast_path, known_drifters=ids)
     out = {"controlled": ctl, "start": start, "release": rel, "deploy": {"version": dep["version"],
@@ -477,11 +502,16 @@ def _variant_of(data: bytes) -> str:
 
 
 # --- experiment 3: robustness sweep ---------------------------------------------------------
-def truth_flow(setup: Setup, perturbation: float, georgiana_share: float | None = None):
+def truth_flow(setup: Setup, perturbation: float, side_share: float | None = None):
     """A truth that differs from the forecast (the twin's: a smooth along-channel perturbation of
-    relative rms ``perturbation`` and, if given, another Georgiana share), as a Flow."""
-    shares = () if georgiana_share is None else (("sacramento_downstream", 1.0 - georgiana_share),
-                                                 ("georgiana_slough", georgiana_share))
+    relative rms ``perturbation`` and, if given, ``side_share`` of the flow down the side branch of
+    the fork, :func:`fork_variants`; the Georgiana Slough at Walnut Grove), as a Flow."""
+    if side_share is None:
+        shares = ()
+    else:
+        bs = region_branch_sections(setup.region)
+        main, side = fork_variants(setup.region)
+        shares = ((bs[main], 1.0 - side_share), (bs[side], side_share))
     spec = TruthSpec(shares=shares, perturbation=perturbation, river_factor=(1.0,))
     grid, water, times, _fc, (ut, vt) = flows(setup.region, setup.date, spec)
     ok = water & np.all(np.isfinite(ut), axis=0) & np.all(np.isfinite(vt), axis=0)
@@ -570,7 +600,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
             res = value
         elif factor == "forecast_error":
             if value not in truths:  # perturbed flow and a Georgiana share off by 0.3 x the error
-                truths[value] = truth_flow(setups[base_res], value, georgiana_share=0.25 + 0.3 * value)
+                truths[value] = truth_flow(setups[base_res], value, side_share=0.25 + 0.3 * value)
             over["truth"] = truths[value]
         elif factor != "baseline":
             over[factor] = value
@@ -579,7 +609,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
         for lab, rule in thresholds.items():
             wind = over.get("wind_m_s", SWEEP["wind_m_s"][0])
             th = rule_thresholds(rule, push_m_s=shore_push(s.world, wind, PATH_WIND_FROM_DEG))
-            spec = RunSpec(assignment=mission_assignment(east, west), hours=hours, start=start, release=rel,
+            spec = RunSpec(assignment=mission_assignment(east, west, s.region), hours=hours, start=start, release=rel,
                            wind_from_deg=PATH_WIND_FROM_DEG, seed=seed, **over, **th)
             r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th), key=key)
             flow = spec.truth or s.truth_flow

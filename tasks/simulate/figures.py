@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from tasks.grid import Grid
-from tasks.simulate.experiments import SWEEP
+from tasks.simulate.experiments import SWEEP, fork_variants
 from tasks.solve.plot import save_png
 from tasks.solve.policy import policy_attrs, read_policy
 
@@ -82,8 +82,9 @@ def track_figure(setup, result: dict, path, *, title: str, drifters=None, varian
 
 
 def path_figure(setup, result: dict, path, *, title: str):
-    """Path selection (Fig. 7): controlled tracks coloured by assigned variant (east = Georgiana,
-    orange; west = Sacramento, blue), passive tracks grey, over the region's land."""
+    """Path selection (Fig. 7): controlled tracks coloured by assigned variant (the side branch
+    orange — the Georgiana at Walnut Grove —, the main branch blue), passive tracks grey, over the
+    region's land."""
     import matplotlib  # heavy (~1 s): only when a figure is drawn
 
     matplotlib.use("Agg")
@@ -91,16 +92,17 @@ def path_figure(setup, result: dict, path, *, title: str):
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 7), sharey=True)
 
-    ds = read_policy(setup.policy_paths["west"][0])
+    main, side = fork_variants(setup.region)
+    ds = read_policy(setup.policy_paths[main][0])
     for ax, key, lab in ((axes[0], "controlled", "controlled"), (axes[1], "passive", "passive")):
         _background(ax, ds, v_shore_threshold_s=1e9, v_center_threshold_s=1e9)
         r = result.get(key)
         if r is None:
             continue
         tr = r["tracks"]
-        assign = {d: ("east" if k < result.get("east", 0) else "west") for k, d in enumerate(sorted(tr["drifter"].unique()))}
+        assign = {d: (side if k < result.get("east", 0) else main) for k, d in enumerate(sorted(tr["drifter"].unique()))}
         for d, t in tr.groupby("drifter"):
-            c = "0.5" if key == "passive" else ("tab:orange" if assign.get(d) == "east" else "tab:blue")
+            c = "0.5" if key == "passive" else ("tab:orange" if assign.get(d) == side else "tab:blue")
             ax.plot(t["x"], t["y"], "-", color=c, lw=0.6)
             if bool(t["grounded"].iloc[-1]):
                 ax.plot(t["x"].iloc[-1], t["y"].iloc[-1], "kx", ms=6)

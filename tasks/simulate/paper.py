@@ -56,7 +56,8 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
         c = r["controlled"]
         d = sorted(c["tracks"]["drifter"].unique())[:3]
         f = F.track_figure(setup, {**c, "start": r["start"]}, figures / "fig6-obstacle-track.png", drifters=d,
-                           title=f"Obstacle avoidance: {len(d)} controlled drifters, cross-wind toward the east bank, flood")
+                           variant=X.main_variant(setup.region),
+                           title=f"Obstacle avoidance: {len(d)} controlled drifters, cross-wind toward the right bank")
         echo(f"start {r['start']:%Y-%m-%dT%H:%MZ} release {r['release']} wind from {c['wind_from_deg']:.0f} deg; "
                    f"passive: grounded {r['passive']['grounded']}/{r['passive']['drifters']}; figure {f}")
         line = X.obstacle_line(r)
@@ -64,8 +65,9 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
         east, west = (4, 6) if quick else (10, 20)
         r = X.path_selection_e2e(setup, run_dir, east=east, west=west, hours=hours, seed=seed)
         r["east"] = east
+        main, side = X.fork_variants(setup.region)
         f = F.path_figure(setup, r, figures / "fig7-path-selection.png",
-                          title=f"Path selection: {east} to the Georgiana Slough (orange), {west} down the Sacramento (blue)")
+                          title=f"Path selection: {east} down the {side} branch (orange), {west} down the {main} (blue)")
         a = r["assimilation"]
         echo(f"start {r['start']:%Y-%m-%dT%H:%MZ}; deploy version {r['deploy']['version']} ({r['deploy']['files']} files); "
                    f"{r['collect']}; assimilated fixes={a['fixes_of_day']} velocities={a['velocities']} "
@@ -121,10 +123,12 @@ def _policy_figures(setup, figures: Path, start) -> list[Path]:
     """Fig. 1-4 of the paper for the setup's day: the flow and bearing of the phase that serves
     the experiment's start (UTC), T_shore/T_center of both variants, the regions R1-R6."""
     pols = {v: F.policy_at(setup, v, start) for v in setup.policy_paths}
-    phase = str(pols["west"].attrs["tide_phase"])
+    main = X.main_variant(setup.region)
+    side = next((v for v in pols if v != main), main)
+    phase = str(pols[main].attrs["tide_phase"])
     return [P.flow_figure(setup.inputs_path, phase, figures / "fig1-flow.png"),
             P.targets_figure(pols, figures / "fig2-targets.png"),
-            P.bearing_figure(pols["east"], figures / "fig3-bearing.png", zoom_center=P.fork_point(pols)),
+            P.bearing_figure(pols[side], figures / "fig3-bearing.png", zoom_center=P.fork_point(pols)),
             P.regions_figure(setup.region, setup.grid, figures / "fig4-regions.png")]
 
 
