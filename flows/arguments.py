@@ -87,7 +87,7 @@ def dask_address(address: str | None, flag: str = "--dask-address") -> str | Non
     return address
 
 
-def workspace_root(out: str | None, flag: str = "--out") -> str | None:
+def workspace_root(out: str | None, flag: str = "--workspace") -> str | None:
     """An existing path must be a folder; a missing one is created by the run."""
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise typer.BadParameter(f"{out!r} exists and is not a folder", param_hint=flag)
@@ -134,14 +134,17 @@ def as_value_error():
 
 
 def check_flow_params(*, date: str | None, region: str | None, n_phases: int | None, resolution: float | None,
-                      variants: list[str] | None, out: str | None):
+                      variants: list[str] | None, workspace: str | None, clock_windows: int | None = None):
     """The checks of the CLI for a flow's parameters, before the flow touches the disk; returns
-    (date, region path, RegionConfig)."""
+    (date, region path, RegionConfig): the one load of the region config a flow makes."""
     with as_value_error():
         date = iso_date(date, "date")
         region_path, cfg = region_config(region, "region")
         at_least_one(n_phases, "n_phases")
+        at_least_one(clock_windows, "clock_windows")
+        if n_phases is not None and clock_windows is not None:
+            raise typer.BadParameter("give n_phases or clock_windows, not both", param_hint="clock_windows")
         positive(resolution, "resolution", "m")
         known_variants(variants, cfg.path_variants, cfg.region_id, "variants")
-        workspace_root(out, "out")
+        workspace_root(workspace, "workspace")
     return date, region_path, cfg

@@ -16,6 +16,7 @@ import typer
 
 from flows import arguments as args
 from flows.failures import EPILOG, debug_requested, quiet_prefect_console
+from tasks.lineage import code_version
 
 app = typer.Typer(help="driftnav: navigation policies for river drifters, and the data around them.",
                   epilog=EPILOG, no_args_is_help=True, add_completion=False, rich_markup_mode="rich")
@@ -30,8 +31,16 @@ COMMAND_MODULES: tuple[str, ...] = ("flows.cmd_fleet", "flows.cmd_tides", "flows
                                      "flows.cmd_experiment")
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(code_version())
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _root(debug: bool = typer.Option(False, "--debug", help="On an error, print the traceback too.")) -> None:
+def _root(debug: bool = typer.Option(False, "--debug", help="On an error, print the traceback too (goes before the command)."),
+          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the package and solver versions and exit.")) -> None:
     """driftnav: navigation policies for river drifters, and the data around them."""
     _STATE["debug"] = debug
 
@@ -50,23 +59,46 @@ def _mount_catalog() -> None:
         importlib.import_module(name).register(app)
 
 
-def _start_flows() -> None:
-    """Just before a flow runs: Prefect's console error records off unless --debug (the one
-    line of ``flows.failures`` replaces them; the Prefect UI keeps them)."""
+def _start_flows(solves: bool = True) -> None:
+    """Just before a flow runs: Prefect's console records off unless --debug (the one line of
+    ``flows.failures`` and the command's summary replace them; the Prefect UI keeps them; for
+    ``serve``, ``solves=False``, only the error records), and the note that the solver compiles
+    when its caches are cold."""
     if not _STATE["debug"]:
-        quiet_prefect_console()
+        quiet_prefect_console(all_records=solves)
+    if solves:
+        from flows.progress import note_if_compiling
+
+        note_if_compiling()
 
 
-def _writable(out: str | None) -> None:
+def _writable(workspace: str | None) -> None:
     """The workspace and catalog write check, here before Prefect starts (the flow repeats it
-    for served runs); its one-line message names --out/DRIFTNAV_HOME or --catalog/DRIFTNAV_CATALOG."""
+    for served runs); its one-line message names --workspace/DRIFTNAV_HOME or
+    --catalog/DRIFTNAV_CATALOG."""
     from flows.workspace import Workspace
     from typer._click.exceptions import UsageError
 
     try:
-        Workspace.at(out).check_writable()
+        Workspace.at(workspace).check_writable()
     except PermissionError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _deploy_flag(deploy: bool | None) -> bool | None:
+    """``--deploy`` needs a gateway: refused before anything starts when none is configured."""
+    if deploy:
+        from flows.settings import Settings
+        from tasks.deploy.publish import DeployConfigError
+
+        try:
+            target = Settings.from_env().gateway()
+        except DeployConfigError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--deploy") from None
+        if target is None:
+            raise typer.BadParameter("needs a gateway: set DRIFTNAV_GATEWAY_URL (and DRIFTNAV_GATEWAY_TOKEN_FILE)",
+                                     param_hint="--deploy")
+    return deploy
 
 
 def _print_locations(result: dict) -> None:
@@ -75,42 +107,79 @@ def _print_locations(result: dict) -> None:
     print(f"catalog            : {result['catalog']}  (driftnav catalog ls --kind policy --catalog {result['catalog']})")
 
 
+def _json_summary(result: dict, **extra) -> None:
+    """``--format json``: the run's summary as one JSON object on stdout (no tables)."""
+    import json
+
+    keep = ("region_id", "date", "workspace", "catalog", "ids", "rows", "timings", "inputs", "deploy", "warnings",
+            "mission", "mission_id", "counts", "assignment", "policies", "record")
+    out = {k: result[k] for k in keep if k in result}
+    f = result.get("forecast") or {}
+    out["forecast"] = {k: f[k] for k in ("path", "sha256", "source", "assimilation") if k in f}
+    out.update(extra)
+    print(json.dumps(out, indent=2, sort_keys=True, default=str))
+
+
+WORKSPACE_HELP = "Workspace: catalog, cache and work files (default $DRIFTNAV_HOME or ./driftnav-data); --out is its old name."
+PHASES_HELP = ("Number of tide phases that follow the tide, by the region config's rule (a phase without headway "
+               "is halved: tide_phases.max_splits); default the config's tide_phases.count.")
+CLOCK_HELP = "N equal clock windows instead of tide phases (quick runs, the paper's behaviour)."
+DEPLOY_HELP = ("Publish the policies on the gateway (default: when DRIFTNAV_GATEWAY_URL is set). "
+               "A past day is never deployed.")
+FORMAT_HELP = "Summary as tables (text) or one JSON object (json)."
+
+
+def _format(value: str) -> str:
+    if value not in ("text", "json"):
+        raise typer.BadParameter(f"{value!r}: use text or json", param_hint="--format")
+    return value
+
+
 @app.command()
 def daily(
     date: Optional[str] = typer.Option(None, help="Operational day YYYY-MM-DD in the region's timezone (default today)."),
     region: Optional[str] = typer.Option(None, help="Region config YAML (default: embedded Walnut Grove)."),
-    phases: Optional[int] = typer.Option(None, help="Number of tide phases, at least 1 (default from the region config)."),
+    phases: Optional[int] = typer.Option(None, help=PHASES_HELP),
+    clock_windows: Optional[int] = typer.Option(None, help=CLOCK_HELP),
     resolution: Optional[float] = typer.Option(None, help="Grid cell size in metres, > 0 (default from the region config)."),
     variant: Optional[List[str]] = typer.Option(None, help="Path variant(s) to solve (default all)."),
     v_shore_threshold: Optional[float] = typer.Option(None, help="Danger threshold on V_shore, seconds."),
     v_center_threshold: Optional[float] = typer.Option(None, help="Target threshold on V_center, seconds."),
-    out: Optional[str] = typer.Option(None, help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data)."),
+    workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help=WORKSPACE_HELP),
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL (file://, http(s)://, s3://) or file; default from the config."),
-    dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786."),
-    workers: Optional[int] = typer.Option(None, help="Local dask worker threads (default: CPU count)."),
+    dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS)."),
+    workers: Optional[int] = typer.Option(None, help="Local dask worker threads (default $DRIFTNAV_WORKERS, else the CPU count)."),
     allow_partial: Optional[bool] = typer.Option(None, "--allow-partial/--strict", help="Build the tide phases a forecast covering part of the day covers (default: the config's forecast.allow_partial_day, strict)."),
     assimilate: bool = typer.Option(False, "--assimilate", help="Use the forecast + the latest corrections from assimilated drifter logs (default: the config's forecast.assimilate)."),
+    deploy: Optional[bool] = typer.Option(None, "--deploy/--no-deploy", help=DEPLOY_HELP),
+    output_format: str = typer.Option("text", "--format", help=FORMAT_HELP, callback=_format),
 ) -> None:
-    """Run the daily policy flow once, now."""
+    """Run the daily policy flow once, now; the last line says what happened to the deploy."""
     date = args.iso_date(date)
     region_path, cfg = args.region_config(region)
+    if phases is not None and clock_windows is not None:
+        raise typer.BadParameter("give --phases or --clock-windows, not both", param_hint="--clock-windows")
     params = dict(date=date, region=region_path, n_phases=args.at_least_one(phases, "--phases"),
+                  clock_windows=args.at_least_one(clock_windows, "--clock-windows"),
                   resolution=args.positive(resolution, "--resolution", "m"),
                   variants=args.known_variants(variant, cfg.path_variants, cfg.region_id),
-                  thresholds=args.thresholds(v_shore_threshold, v_center_threshold), out=args.workspace_root(out),
-                  forecast_url=args.forecast_url(forecast_url), allow_partial=allow_partial,
-                  assimilate=True if assimilate else None)
+                  thresholds=args.thresholds(v_shore_threshold, v_center_threshold),
+                  workspace=args.workspace_root(workspace), forecast_url=args.forecast_url(forecast_url),
+                  allow_partial=allow_partial, assimilate=True if assimilate else None, deploy=_deploy_flag(deploy))
     dask_address, workers = args.dask_address(dask_address), args.at_least_one(workers, "--workers")
-    _writable(out)
+    _writable(workspace)
     from flows.daily import run_daily
     from flows.tables import print_summary
 
     _start_flows()
     result = run_daily(dask_address=dask_address, workers=workers, **params)
+    if output_format == "json":
+        return _json_summary(result)
     print_summary(result, f"daily policies {result['region_id']} {result['date']}")
     _print_locations(result)
     if result["forecast"].get("assimilation"):
         print(f"forecast           : {result['forecast']['assimilation']}")
+    print(result["deploy"]["line"])
 
 
 @app.command()
@@ -119,14 +188,17 @@ def mission(
     assign: Optional[List[str]] = typer.Option(None, help="VARIANT=COUNT or VARIANT=fsn-11..fsn-30 (repeatable)."),
     date: Optional[str] = typer.Option(None, help="Operational day YYYY-MM-DD (default: the mission file's, else today)."),
     region: Optional[str] = typer.Option(None, help="Region config YAML (default: the mission's, else embedded)."),
-    phases: Optional[int] = typer.Option(None, help="Number of tide phases, at least 1."),
+    phases: Optional[int] = typer.Option(None, help=PHASES_HELP),
+    clock_windows: Optional[int] = typer.Option(None, help=CLOCK_HELP),
     resolution: Optional[float] = typer.Option(None, help="Grid cell size in metres, > 0."),
-    out: Optional[str] = typer.Option(None, help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data)."),
+    workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help=WORKSPACE_HELP),
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL or file."),
     dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler address."),
     workers: Optional[int] = typer.Option(None, help="Local dask worker threads."),
+    deploy: Optional[bool] = typer.Option(None, "--deploy/--no-deploy", help=DEPLOY_HELP),
+    output_format: str = typer.Option("text", "--format", help=FORMAT_HELP, callback=_format),
 ) -> None:
-    """Prepare a mission: build or reuse its policies and register the assignment."""
+    """Prepare a mission: build or reuse its policies, register the assignment, deploy."""
     from tasks.mission import load_mission
 
     date = args.iso_date(date)
@@ -143,46 +215,62 @@ def mission(
     else:
         region_path, cfg = args.region_config(region)
         args.known_variants(list(assignments), cfg.path_variants, cfg.region_id, flag="--assign")
+    if phases is not None and clock_windows is not None:
+        raise typer.BadParameter("give --phases or --clock-windows, not both", param_hint="--clock-windows")
     params = dict(name=name, region=region, date=date, assignments=assignments,
-                  n_phases=args.at_least_one(phases, "--phases"), resolution=args.positive(resolution, "--resolution", "m"),
-                  out=args.workspace_root(out), forecast_url=args.forecast_url(forecast_url))
+                  n_phases=args.at_least_one(phases, "--phases"),
+                  clock_windows=args.at_least_one(clock_windows, "--clock-windows"),
+                  resolution=args.positive(resolution, "--resolution", "m"),
+                  workspace=args.workspace_root(workspace), forecast_url=args.forecast_url(forecast_url),
+                  deploy=_deploy_flag(deploy))
     dask_address, workers = args.dask_address(dask_address), args.at_least_one(workers, "--workers")
-    _writable(out)
+    _writable(workspace)
     from flows.mission import run_mission
     from flows.tables import print_summary
 
     _start_flows()
     result = run_mission(dask_address=dask_address, workers=workers, **params)
+    if output_format == "json":
+        return _json_summary(result)
     counts = ", ".join(f"{n} -> {v}" for v, n in result["counts"].items())
     print_summary(result, f"mission {result['mission']} ({counts})")
     print(f"mission record     : {result['record']}  (catalog id {result['mission_id']})")
     print(f"catalog            : {result['catalog']}")
+    print(result["deploy"]["line"])
 
 
 def prefect_server_reachable() -> tuple[bool, str]:
     """Whether PREFECT_API_URL names a running Prefect server (schedules need one)."""
+    import httpx
     from prefect.settings import PREFECT_API_URL
 
     url = PREFECT_API_URL.value()
     if not url:
         return False, "PREFECT_API_URL is not set"
     try:
-        import httpx
-
         r = httpx.get(url.rstrip("/") + "/health", timeout=3.0)
         return r.status_code == 200, f"{url} answered {r.status_code}"
     except Exception as exc:  # connection refused, DNS, timeout
         return False, f"{url} is not reachable ({type(exc).__name__})"
 
 
+ASSIMILATE_CRON = "30 21 * * *"  # after the day's missions (local time), before the 04:00 daily
+
+
 @app.command()
 def serve(
-    cron: str = typer.Option("0 4 * * *", help="Cron schedule of the daily flow."),
-    timezone: str = typer.Option("America/Los_Angeles", help="Timezone of the cron schedule."),
+    cron: str = typer.Option("0 4 * * *", help="Cron schedule of the daily flow (local time of --timezone)."),
+    assimilate_cron: str = typer.Option(ASSIMILATE_CRON, help="Cron schedule of the assimilate flow (collect, then assimilate the day), after the day's missions."),
+    timezone: Optional[str] = typer.Option(None, help="Time zone of both schedules (default: the region config's timezone)."),
+    region: Optional[str] = typer.Option(None, help="Region config YAML of the scheduled runs (default: embedded Walnut Grove)."),
+    workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace of the scheduled runs (default $DRIFTNAV_HOME of this process, else ./driftnav-data)."),
 ) -> None:
-    """Serve the deployments: daily on a cron schedule, mission manual (needs a Prefect server)."""
+    """Serve the deployments: daily and assimilate on cron schedules in the region's time zone,
+    mission manual (needs a Prefect server)."""
     from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
+    region_path, cfg = args.region_config(region)
+    timezone = timezone or cfg.timezone
     try:
         ZoneInfo(timezone)
     except (ZoneInfoNotFoundError, ValueError):
@@ -190,11 +278,13 @@ def serve(
                                  param_hint="--timezone") from None
     from prefect.schedules import Cron
 
-    try:
-        schedule = Cron(cron, timezone=timezone)
-    except ValueError as exc:
-        raise typer.BadParameter(f"{cron!r} is not a cron expression ({str(exc).splitlines()[0]})",
-                                 param_hint="--cron") from None
+    schedules = {}
+    for flag, expr in (("--cron", cron), ("--assimilate-cron", assimilate_cron)):
+        try:
+            schedules[flag] = Cron(expr, timezone=timezone)
+        except ValueError as exc:
+            raise typer.BadParameter(f"{expr!r} is not a cron expression ({str(exc).splitlines()[0]})",
+                                     param_hint=flag) from None
     ok, why = prefect_server_reachable()
     if not ok:
         typer.echo(f"No Prefect server reachable: {why}.\n"
@@ -202,31 +292,28 @@ def serve(
                    "  prefect server start            # in another terminal\n"
                    "  export PREFECT_API_URL=http://127.0.0.1:4200/api && driftnav serve", err=True)
         raise typer.Exit(2)
-    from prefect import serve as prefect_serve
+    from flows.serving import serve_deployments
 
-    from flows.daily import daily as daily_flow
-    from flows.mission import mission as mission_flow
-    from flows.zombies import install_zombie_automation
-
-    install_zombie_automation()
-    _start_flows()
-    prefect_serve(
-        daily_flow.to_deployment(name="daily", schedules=[schedule],
-                                 description="Daily navigation policies for the default region."),
-        mission_flow.to_deployment(name="mission", description="Prepare a mission (manual trigger)."),
-    )
+    _start_flows(solves=False)
+    serve_deployments(schedules["--cron"], schedules["--assimilate-cron"],
+                      region=region, workspace=args.workspace_root(workspace))
 
 
 @app.command()
 def demo(
-    out: Optional[str] = typer.Option(None, help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data, where the other commands look)."),
+    workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help=WORKSPACE_HELP),
     resolution: Optional[float] = typer.Option(None, help="Grid cell size in metres, > 0 (default from the config)."),
-    phases: Optional[int] = typer.Option(None, help="N equal clock windows instead of the region config's tide-following phases (at least 1)."),
+    phases: Optional[int] = typer.Option(None, help=PHASES_HELP),
+    clock_windows: Optional[int] = typer.Option(None, help=CLOCK_HELP),
 ) -> None:
     """Run daily on the embedded Walnut Grove scenario for a fixed date and say where the results are."""
-    params = dict(out=args.workspace_root(out), date=DEMO_DATE, n_phases=args.at_least_one(phases, "--phases"),
+    if phases is not None and clock_windows is not None:
+        raise typer.BadParameter("give --phases or --clock-windows, not both", param_hint="--clock-windows")
+    params = dict(workspace=args.workspace_root(workspace), date=DEMO_DATE,
+                  n_phases=args.at_least_one(phases, "--phases"),
+                  clock_windows=args.at_least_one(clock_windows, "--clock-windows"),
                   resolution=args.positive(resolution, "--resolution", "m"))
-    _writable(out)
+    _writable(workspace)
     from pathlib import Path
 
     import catalog as catalog_api
@@ -245,6 +332,7 @@ def demo(
     print(f"offline map        : {Path(html).resolve()}  (open in a browser; no network needed)")
     print(f"first policy id    : {first['policy']}  (driftnav catalog show {first['policy']})")
     print(f"more maps          : driftnav catalog map ID -o FILE.html --catalog {result['catalog']}")
+    print(result["deploy"]["line"])
 
 
 _RST_LITERAL = re.compile(r"``(.+?)``", re.S)

@@ -9,31 +9,23 @@ parameter, which accepts an analysis file as the source.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from contextlib import contextmanager
-from datetime import datetime
 
 from prefect import flow
 from prefect.artifacts import create_markdown_artifact
 
+from flows import params as P
+from flows.arguments import check_flow_params
+from flows.deploy_steps import deploy_stage, today_in
 from flows.policies import build_policies
+from flows.settings import Settings
 from flows.workspace import Workspace
 from flows.zombies import guarded_run
 from tasks.lineage import register_policies
-from tasks.report import policy_rows, summary_markdown
+from tasks.report import experiment_figures_markdown, policy_rows, summary_markdown
 
-
-def default_region_path() -> str:
-    from tasks.ingest.region import default_region_path as _default
-
-    return str(_default())
-
-
-def today_in(tz: str) -> str:
-    from zoneinfo import ZoneInfo
-
-    return datetime.now(ZoneInfo(tz)).date().isoformat()
+__all__ = ["daily", "run_daily", "today_in", "make_task_runner", "thread_cluster_settings", "run_markdown"]
 
 
 # A worker in this process samples every thread's stack (profiler, 10 ms) and the GIL (1 ms);
@@ -68,14 +60,17 @@ def thread_cluster_settings():
             lg.setLevel(level)
 
 
-def make_task_runner(dask_address: str | None = None, workers: int | None = None):
+def make_task_runner(dask_address: str | None = None, workers: int | None = None,
+                     settings: Settings | None = None):
     """DaskTaskRunner: a local cluster of *threads* by default (numba kernels release the GIL,
     and thread workers share the flow's Prefect server instead of starting one each), or an
-    existing dask.distributed scheduler at ``dask_address`` (its workers need PREFECT_API_URL
-    set and the same filesystem paths). Run the flow inside ``thread_cluster_settings``."""
+    existing dask.distributed scheduler at ``dask_address`` (default ``$DRIFTNAV_DASK_ADDRESS``;
+    its workers need PREFECT_API_URL set and the same filesystem paths). Run the flow inside
+    ``thread_cluster_settings``."""
     from prefect_dask import DaskTaskRunner
 
-    address = dask_address or os.environ.get("DRIFTNAV_DASK_ADDRESS")
+    s = settings or Settings.from_env()
+    address = dask_address or s.dask_address
     if address:
         return DaskTaskRunner(address=address)
     # Threads x workers <= cores: each solve task runs the serial kernel (parallel=False, one
@@ -83,61 +78,78 @@ def make_task_runner(dask_address: str | None = None, workers: int | None = None
     # tasks/solve/threads.py), so the pool gets at most one worker per usable core.
     from tasks.solve.threads import pool_workers
 
-    n = pool_workers(workers or int(os.environ.get("DRIFTNAV_WORKERS", 0)) or None)
+    n = pool_workers(workers or s.workers)
     return DaskTaskRunner(cluster_kwargs={"n_workers": 1, "threads_per_worker": n, "processes": False,
                                           "dashboard_address": None})
 
 
+def run_markdown(title: str, built: dict, rows: list[dict], deploy: dict) -> str:
+    """The run's summary artifact: the policy summary with the deploy line (and a past day's
+    warning) right under the title, where an operator looks first."""
+    md = summary_markdown(title, built, rows)
+    head, _, rest = md.partition("\n\n")
+    note = f"**Deploy:** `{deploy['line']}`"
+    if deploy.get("warning"):
+        note += f"  \n**Warning:** {deploy['warning']}"
+    return f"{head}\n\n{note}\n\n{rest}"
+
+
 @flow(name="daily", log_prints=True)
 def daily(
-    region: str | None = None,
-    date: str | None = None,
-    n_phases: int | None = None,
-    resolution: float | None = None,
-    variants: list[str] | None = None,
-    thresholds: dict | None = None,
-    out: str | None = None,
-    forecast_url: str | None = None,
-    progress: bool | None = None,
-    allow_partial: bool | None = None,
-    assimilate: bool | None = None,
+    region: P.Region = None,
+    date: P.Date = None,
+    n_phases: P.Phases = None,
+    resolution: P.Resolution = None,
+    variants: P.Variants = None,
+    thresholds: P.Thresholds = None,
+    workspace: P.Workspace = None,
+    forecast_url: P.ForecastUrl = None,
+    progress: P.Progress = None,
+    allow_partial: P.AllowPartial = None,
+    assimilate: P.Assimilate = None,
+    deploy: P.Deploy = None,
+    clock_windows: P.ClockWindows = None,
+    out: P.OutAlias = None,
 ) -> dict:
-    """Daily policies for ``region`` (config path; default the embedded Walnut Grove) on ``date``
-    (YYYY-MM-DD, the region's local day; default today). ``resolution`` metres, ``thresholds``
-    overrides of PolicyParams (seconds, m/s); ``allow_partial``: a forecast covering part of the
-    day builds the phases it covers (default: the config's ``forecast.allow_partial_day``, strict).
-    Returns ids and paths of what it registered."""
-    from catalog import Catalog
-    from flows.arguments import check_flow_params
-
+    """Daily policies for ``region`` on ``date`` (the region's local day; None = today):
+    pull, ingest, solve every (tide phase x path variant), register, deploy (or say why not).
+    ``resolution`` metres, ``thresholds`` overrides of PolicyParams (seconds, m/s). The region
+    config is loaded once here and handed to every stage. Returns ids and paths of what it
+    registered and the deploy line."""
     t_start = time.perf_counter()
+    workspace = workspace or out
+    settings = Settings.from_env()
     date, region_path, cfg = check_flow_params(date=date, region=region, n_phases=n_phases, resolution=resolution,
-                                               variants=variants, out=out)
+                                               variants=variants, workspace=workspace, clock_windows=clock_windows)
     date = date or today_in(cfg.timezone)
-    ws = Workspace.at(out)
+    ws = Workspace.at(workspace, settings=settings)
     with guarded_run(ws, "daily") as run_id:
-        built = build_policies(region_path=region_path, date=date, ws=ws, variants=variants, n_phases=n_phases,
-                               resolution=resolution, thresholds=thresholds, forecast_url=forecast_url,
-                               progress=progress, allow_partial=allow_partial, assimilate=assimilate)
+        built = build_policies(region=cfg, region_path=region_path, date=date, ws=ws, variants=variants,
+                               n_phases=clock_windows, phase_count=n_phases, resolution=resolution,
+                               thresholds=thresholds, forecast_url=forecast_url, progress=progress,
+                               allow_partial=allow_partial, assimilate=assimilate)
         t0 = time.perf_counter()
+        from catalog import Catalog  # DuckDB: loaded once the policies exist
+
         ids = register_policies(Catalog(ws.catalog_root), built, flow_run_id=run_id)
         built["timings"]["register"] = time.perf_counter() - t0
-        from flows.deploy_steps import deploy_stage  # the fleet link (issue 15): skipped without a gateway
-        built["deploy"] = deploy_stage(date, [p["path"] for p in built["policies"]], region_path, out)
+        built["deploy"] = deploy_stage(date, [p["path"] for p in built["policies"]], cfg, ws, settings,
+                                       deploy=deploy, policy_ids=[p["policy"] for p in ids["policies"]],
+                                       flow_run_id=run_id)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start
-    from tasks.report import experiment_figures_markdown  # issue 18: the experiments' figures, if run here
-
-    from pathlib import Path
-
-    exp_figs = sorted((Path(ws.root) / "experiments" / "figures").glob("*.png"))
-    create_markdown_artifact(markdown=summary_markdown(f"daily policies {date}", built, rows)
+    exp_figs = sorted((ws.experiments_dir() / "figures").glob("*.png"))
+    create_markdown_artifact(markdown=run_markdown(f"daily policies {date}", built, rows, built["deploy"])
                              + experiment_figures_markdown(exp_figs),
                              key="daily-summary", description=f"daily policies {built['region_id']} {date}")
+    warnings = list(built["inputs"].get("warnings", []))
+    if built["deploy"].get("warning"):
+        warnings.append(built["deploy"]["warning"])
     return {"region_id": built["region_id"], "date": date, "workspace": str(ws.root),
             "catalog": ws.catalog_root, "ids": ids, "rows": rows, "timings": built["timings"],
             "inputs": built["inputs"]["inputs_path"], "forecast": built["forecast"],
-            "warnings": built["inputs"].get("warnings", [])}
+            "deploy": {k: v for k, v in built["deploy"].items() if k in ("line", "skipped", "warning", "deployment")},
+            "warnings": warnings}
 
 
 def run_daily(*, dask_address: str | None = None, workers: int | None = None, **params) -> dict:

@@ -31,6 +31,7 @@ def policy_params(region: RegionConfig, thresholds: dict | None) -> dict:
 
 def build_policies(
     *,
+    region: RegionConfig | None = None,
     region_path: str,
     date: str,
     ws: Workspace,
@@ -42,12 +43,15 @@ def build_policies(
     progress: bool | None = None,
     allow_partial: bool | None = None,
     assimilate: bool | None = None,
+    phase_count: int | None = None,
 ) -> dict:
     """Pull, ingest and solve every (tide phase x path variant) of ``variants`` for one day.
-    ``allow_partial``: build the phases a part-day forecast covers (None: the region config's
-    ``forecast.allow_partial_day``)."""
+    ``region``: the flow's loaded config (None: loaded from ``region_path``), handed to every
+    stage; ``phase_count``: that many tide phases by the config's rule (``--phases``);
+    ``n_phases``: that many equal clock windows; ``allow_partial``: build the phases a part-day
+    forecast covers (None: the region config's ``forecast.allow_partial_day``)."""
     timings: dict[str, float] = {}
-    region = RegionConfig.load(region_path)  # fails early, before anything is written
+    region = region or RegionConfig.load(region_path)  # fails early, before anything is written
     chosen = list(region.path_variants) if not variants else list(variants)
     unknown = [v for v in chosen if v not in region.path_variants]
     if unknown:
@@ -56,14 +60,14 @@ def build_policies(
     params = policy_params(region, thresholds)
 
     t0 = time.perf_counter()
-    forecast = T.pull_forecast.submit(region_path, date, forecast_url, str(ws.cache_dir), assimilate,
+    forecast = T.pull_forecast.submit(region, date, forecast_url, str(ws.cache_dir), assimilate,
                                       ws.catalog_root).result()
     timings["pull"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     run_dir = ws.run_dir(region.region_id, date)
-    inputs = T.ingest.submit(region_path, forecast["path"], date, resolution, n_phases, str(run_dir),
-                             allow_partial, forecast["sha256"], forecast["source"]).result()
+    inputs = T.ingest.submit(region, forecast["path"], date, resolution, n_phases, str(run_dir),
+                             allow_partial, forecast["sha256"], forecast["source"], phase_count).result()
     timings["ingest"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

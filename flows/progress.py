@@ -40,3 +40,27 @@ def stage_progress(description: str, total: int, *, enabled: bool | None = None)
     finally:
         if bar is not None:
             bar.stop()
+
+
+COMPILING_NOTE = "compiling solver kernels, first run only (about a minute; `python -m tasks.warm` does it ahead)"
+
+
+def solver_cache_cold() -> bool:
+    """Whether numba's on-disk cache lacks the solver's kernel for this source (a fresh install
+    or checkout, ``tasks/warm.py``): the first solve then compiles for about a minute. Reads
+    numba's cache index of ``advance_serial`` (numba returns an empty index for a missing or
+    stale cache); any doubt reads as warm, so the note never appears by mistake."""
+    from tasks.solve import levelset  # numba: imported only when a command is about to solve
+
+    try:
+        return not levelset.advance_serial._cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - numba internals moved: say nothing rather than guess
+        return False
+
+
+def note_if_compiling(stream=None) -> bool:
+    """Print COMPILING_NOTE on stderr when :func:`solver_cache_cold`; returns whether it did."""
+    if solver_cache_cold():
+        print(COMPILING_NOTE, file=stream or sys.stderr, flush=True)
+        return True
+    return False

@@ -8,7 +8,9 @@ run registers nothing and a rerun registers the same content-addressed ids. Plai
 from __future__ import annotations
 
 from importlib.metadata import version
+from pathlib import Path
 
+from tasks.atomic import atomic_output
 from tasks.solve import SOLVER_VERSION
 
 
@@ -24,6 +26,27 @@ def register_policies(cat, built: dict, *, flow_run_id: str | None) -> dict:
         return _register(batch, built, flow_run_id=flow_run_id)
 
 
+def register_mission(cat, mission, record_path, built: dict, ids: dict, *, date: str,
+                     flow_run_id: str | None) -> tuple[str, dict]:
+    """Write the mission's record (``mission``: a ``tasks.mission.Mission``; its assignment and
+    the policy ids per variant and phase) atomically at ``record_path`` and register it (kind
+    ``mission``, derived from its policies); return (mission id, {variant: {phase: policy id}})."""
+    policies: dict = {}
+    for p in ids["policies"]:
+        policies.setdefault(p["variant"], {})[p["phase"]] = p["policy"]
+    record = Path(record_path)
+    with atomic_output(record, ".json.part") as tmp:
+        Path(tmp).write_text(mission.to_json(policies))
+    inputs = built["inputs"]
+    phases = inputs["phases"]
+    mission_id = cat.register(str(record), "mission", region=built["region_id"], crs=inputs["crs"],
+                              bbox=tuple(inputs["bbox"]), time_start=phases[0]["valid_from"],
+                              time_end=phases[-1]["valid_to"], mission=mission.name, flow_run_id=flow_run_id,
+                              code_version=code_version(), properties={"counts": mission.counts(), "date": date},
+                              derived_from=[p["policy"] for p in ids["policies"]])
+    return mission_id, policies
+
+
 def _register(cat, built: dict, *, flow_run_id: str | None) -> dict:
     inputs, forecast = built["inputs"], built["forecast"]
     region, crs, bbox = built["region_id"], inputs["crs"], tuple(inputs["bbox"])
@@ -35,8 +58,11 @@ def _register(cat, built: dict, *, flow_run_id: str | None) -> dict:
                                  properties={"what": "region config"})
     ids["layers"] = cat.register(inputs["layers_path"], "layers", bbox=bbox, **common,
                                  properties={"what": "GIS layers (GeoPackage)"})
+    # a corrected forecast derives from the analysis that corrected it (tasks.assimilate.feedback)
     ids["forecast"] = cat.register(forecast["path"], "forecast", time_start=day[0], time_end=day[1],
-                                   **common, properties={"source": forecast["source"]})
+                                   **common, properties={"source": forecast["source"]},
+                                   derived_from=[(c["analysis_id"], "correction")
+                                                 for c in forecast.get("corrections") or []])
     ids["regrid"] = cat.register(inputs["inputs_path"], "regrid", bbox=bbox, time_start=day[0],
                                  time_end=day[1], **common,
                                  derived_from=[ids["forecast"], ids["layers"], ids["config"]],

@@ -129,7 +129,7 @@ def test_cli_assimilate_prints_the_outcome_and_refuses_bad_arguments(case, capfd
     assert "duplicate 100" in out and "unknown_drifter 30" in out and "repeated chunk" in out
     code = main(["assimilate", "--date", DATE, "--logs", str(tmp / "nowhere"), "--out", str(tmp / "ws2")])
     out, err = capfd.readouterr()
-    assert code == 1 and "does not exist (--logs" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "does not exist (--logs" in err and len(err.strip().splitlines()) == 1
 
 
 def test_collected_chunks_are_read_from_the_catalog_and_not_appended_again(case):

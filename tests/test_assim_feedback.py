@@ -117,8 +117,19 @@ def test_obtain_forecast_with_assimilate_names_the_correction(region, tmp_path):
     p, an, _ = make_analysis(reg, "2026-06-02", tmp_path)
     aid = Catalog(cat_root).register(p, "analysis", region=reg.region_id, properties={"analysis_date": "2026-06-02"})
     plain = obtain_forecast(str(cfg), "2026-06-03", None, str(tmp_path / "ws" / "cache"))
-    got = obtain_forecast(str(cfg), "2026-06-03", None, str(tmp_path / "ws" / "cache"), assimilate=True)
+    got = obtain_forecast(str(cfg), "2026-06-03", None, str(tmp_path / "ws" / "cache"), assimilate=True,
+                          catalog_root=str(cat_root))
     assert "corrections" not in plain
     assert [c["analysis_id"] for c in got["corrections"]] == [aid] and aid in got["source"]
     assert got["path"] != plain["path"] and got["uncorrected"]["sha256"] == plain["sha256"]
     assert aid in got["assimilation"]
+
+
+def test_assimilate_without_a_catalog_root_is_refused_not_guessed(region, tmp_path, monkeypatch):
+    """The stage reads no environment: no catalog root given is an error, even with
+    DRIFTNAV_CATALOG pointing at a catalog that holds an analysis."""
+    from tasks.ingest.stage import obtain_forecast
+
+    monkeypatch.setenv("DRIFTNAV_CATALOG", str(tmp_path / "elsewhere"))
+    with pytest.raises(ValueError, match="no catalog"):
+        obtain_forecast(str(stylised_region_path()), "2026-06-03", None, str(tmp_path / "cache"), assimilate=True)

@@ -168,11 +168,13 @@ def test_a_failed_run_is_one_line_exit_1(capfd, tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     code, _, err = cli(capfd, "daily", "--out", str(tmp_path / "ws"), "--date", "2026-06-03", "--resolution", "20",
-                       "--phases", "2", "--forecast-url", f"http://127.0.0.1:{port}/forecast.nc")
+                       "--clock-windows", "2", "--forecast-url", f"http://127.0.0.1:{port}/forecast.nc")
     assert code == 1
     assert "Traceback" not in err, err
     errors = [line for line in err.splitlines() if "error" in line.lower()]
     assert len(errors) == 1 and errors[0].startswith("error: ") and f"127.0.0.1:{port}" in errors[0], err
+    assert "--forecast-url" in errors[0], err          # the flag that sets the URL
+    assert len(err.strip().splitlines()) == 1, err     # no Prefect log lines before the one line
 
 
 @pytest.mark.usefixtures("prefect_harness")
@@ -182,7 +184,7 @@ def test_readme_commands_work_straight_after_the_demo(capfd, tmp_path, monkeypat
     from tasks.ingest.region import RegionConfig, default_region_path
 
     monkeypatch.chdir(tmp_path)
-    code, out, err = cli(capfd, "demo", "--resolution", "20", "--phases", "2")
+    code, out, err = cli(capfd, "demo", "--resolution", "20", "--clock-windows", "2")
     assert code == 0, err
     table = out[:out.index("policies and plots")]
     assert max(len(line) for line in table.splitlines()) <= 80  # stdout is not a terminal: 80 columns

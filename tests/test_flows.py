@@ -14,7 +14,7 @@ import yaml
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
 
-COARSE = {"resolution": 20.0, "n_phases": 2, "date": "2026-06-03"}
+COARSE = {"resolution": 20.0, "clock_windows": 2, "date": "2026-06-03"}
 
 
 def sha(path) -> str:
@@ -24,7 +24,7 @@ def sha(path) -> str:
 def run(ws, **kw):
     from flows.daily import run_daily
 
-    return run_daily(workers=2, out=str(ws), progress=False, **{**COARSE, **kw})
+    return run_daily(workers=2, workspace=str(ws), progress=False, **{**COARSE, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +62,26 @@ def test_daily_end_to_end(first_run):
     direct = solve_policy_job(result["inputs"], r0["phase"], r0["variant"], PolicyParams(**region.policy.to_dict()),
                               ws / "direct")
     assert not direct["cached"] and sha(direct["path"]) == sha(r0["path"])
+    # no gateway in the test environment: the deploy says so, in the result and the artifact
+    from flows.deploy_steps import SKIP_NOTE
+
+    assert result["deploy"]["line"] == SKIP_NOTE and not any("deploy" in w for w in result["warnings"])
+
+
+def test_a_past_day_is_never_deployed_one_warning(first_run, monkeypatch):
+    """A gateway configured (it is never contacted: the port is closed) and 2026-06-03 long
+    past: the run completes, deploys nothing, says why once in its warnings, line and artifact."""
+    from prefect.artifacts import Artifact
+
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", "http://127.0.0.1:9")
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN", "op.never-used")
+    ws, _ = first_run
+    again = run(ws, deploy=True)
+    line = again["deploy"]["line"]
+    assert line.startswith("deploy skipped: 2026-06-03 is a past day (today is ") and "America/Los_Angeles" in line
+    assert [w for w in again["warnings"] if "deploy" in w] == [line] and "deployment" not in again["deploy"]
+    md = Artifact.get("daily-summary").data
+    assert f"**Deploy:** `{line}`" in md and f"**Warning:** {line}" in md
 
 
 def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
@@ -131,8 +151,8 @@ def test_mission_reuses_daily_policies_and_registers_assignment(first_run):
     from flows.mission import run_mission
 
     ws, daily_result = first_run
-    result = run_mission(workers=2, name="walnut-grove-split", out=str(ws), resolution=COARSE["resolution"],
-                         n_phases=COARSE["n_phases"], progress=False)
+    result = run_mission(workers=2, name="walnut-grove-split", workspace=str(ws), resolution=COARSE["resolution"],
+                         clock_windows=COARSE["clock_windows"], progress=False)
     assert result["counts"] == {"east": 10, "west": 20}
     assert len(result["assignment"]) == 30 and len(set(result["assignment"])) == 30
     assert all(r["cached"] for r in result["rows"])  # the daily run already built them
@@ -153,13 +173,20 @@ def test_prefect_yaml_names_real_flows():
 
     doc = yaml.safe_load((Path(__file__).parents[1] / "prefect.yaml").read_text())
     names = {d["name"] for d in doc["deployments"]}
-    assert names == {"daily", "mission"}
+    assert names == {"daily", "mission", "assimilate"}
     for d in doc["deployments"]:
         module, attr = d["entrypoint"].split(":")
         obj = getattr(importlib.import_module(module.removesuffix(".py").replace("/", ".")), attr)
         assert isinstance(obj, Flow) and obj.name == d["name"]
-    daily = next(d for d in doc["deployments"] if d["name"] == "daily")
-    assert daily["schedules"][0]["timezone"] == "America/Los_Angeles"
+    from tasks.ingest.region import RegionConfig, default_region_path
+
+    tz = RegionConfig.load(default_region_path()).timezone
+    for name in ("daily", "assimilate"):
+        (sched,) = next(d for d in doc["deployments"] if d["name"] == name)["schedules"]
+        assert sched["timezone"] == tz  # the region's, as `driftnav serve` takes it from the config
+    for d in doc["deployments"]:  # every worker run gets the workspace and the fleet link
+        env = d["work_pool"]["job_variables"]["env"]
+        assert {"DRIFTNAV_HOME", "DRIFTNAV_GATEWAY_URL", "DRIFTNAV_GATEWAY_TOKEN_FILE", "DRIFTNAV_SIGNING_KEY"} <= set(env)
 
 
 def test_daily_on_an_existing_dask_scheduler(first_run, tmp_path):
@@ -290,6 +317,8 @@ def test_read_only_catalog_fails_at_flow_start(tmp_path, read_only, monkeypatch)
 @pytest.mark.parametrize("bad, why", [({"date": "03/06/2026"}, "Invalid value for date"),
                                       ({"resolution": 0.0}, "Invalid value for resolution: must be > 0"),
                                       ({"n_phases": 0}, "Invalid value for n_phases"),
+                                      ({"clock_windows": 0}, "Invalid value for clock_windows"),
+                                      ({"n_phases": 4, "clock_windows": 4}, "not both"),
                                       ({"variants": ["north"]}, "unknown path variant")])
 def test_bad_flow_parameters_fail_before_the_disk_is_touched(tmp_path, bad, why):
     """A served run gets parameters, not flags: the same checks, before anything is written."""

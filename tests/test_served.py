@@ -22,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-SMALL = {"resolution": 20.0, "n_phases": 2, "date": "2026-06-03", "progress": False}
+SMALL = {"resolution": 20.0, "clock_windows": 2, "date": "2026-06-03", "progress": False}
 
 
 def free_port() -> int:
@@ -121,7 +121,7 @@ def served(tmp_path_factory):
         s.wait_for("prefect server health", lambda: s.http.get("/health").status_code == 200, 60, "server.log")
         s.start("serve", str(BIN / "driftnav"), "serve")
         s.wait_for("served deployments",
-                   lambda: s.deployment("daily", "daily") and s.deployment("mission", "mission"), 60, "serve.log")
+                   lambda: all(s.deployment(f, f) for f in ("daily", "mission", "assimilate")), 60, "serve.log")
         yield s
     finally:
         s.stop()
@@ -153,7 +153,7 @@ def test_killed_run_is_crashed_and_cleaned_by_the_next_cron_run(served):
     files of interrupted writers, and completes with its policies in the catalog."""
     ws = served.tmp / "ws"
     killed = served.start("killed", str(BIN / "driftnav"), "daily", "--date", SMALL["date"], "--resolution", "20",
-                          "--phases", "2", "--variant", "east", "--out", str(ws))
+                          "--clock-windows", "2", "--variant", "east", "--out", str(ws))
     lease = served.wait_for("the killed run's lease", lambda: sorted((ws / "runs").glob("*.json")), 60,
                             "killed.log")[0]
     os.killpg(killed.pid, signal.SIGKILL)
@@ -163,7 +163,7 @@ def test_killed_run_is_crashed_and_cleaned_by_the_next_cron_run(served):
     assert served.http.get(f"/flow_runs/{killed_id}").json()["state"]["type"] == "RUNNING"
     leftover = killed_writer(ws / "work" / "walnut_grove" / SMALL["date"] / "policies" / "policy_x.png")
 
-    run = served.run_deployment("daily", "daily", {**SMALL, "variants": ["east"], "out": str(ws)})
+    run = served.run_deployment("daily", "daily", {**SMALL, "variants": ["east"], "workspace": str(ws)})
     assert run["state"]["type"] == "COMPLETED", f"{run['state']}\n{tail(served.tmp / 'serve.log')}"
     state = served.http.get(f"/flow_runs/{killed_id}").json()["state"]
     assert state["type"] == "CRASHED" and f"process {killed_pid} on {socket.gethostname()}" in state["message"]
@@ -184,7 +184,7 @@ def test_killed_run_is_crashed_and_cleaned_by_the_next_cron_run(served):
 def test_served_mission_completes_with_its_policies_in_the_catalog(served):
     ws = served.tmp / "ws"
     params = {k: v for k, v in SMALL.items() if k != "date"}
-    run = served.run_deployment("mission", "mission", {"name": "walnut-grove-split", "out": str(ws), **params})
+    run = served.run_deployment("mission", "mission", {"name": "walnut-grove-split", "workspace": str(ws), **params})
     assert run["state"]["type"] == "COMPLETED", f"{run['state']}\n{tail(served.tmp / 'serve.log')}"
     from catalog import Catalog
 
@@ -206,6 +206,82 @@ def test_serve_installs_the_heartbeat_zombie_automation(served):
     assert auto["actions"][0]["type"] == "change-flow-run-state" and auto["actions"][0]["state"] == "CRASHED"
 
 
+def artifact(served, run_id: str, key: str) -> str:
+    arts = served.http.post("/artifacts/filter", json={"artifacts": {"flow_run_id": {"any_": [run_id]}}}).json()
+    (md,) = [a["data"] for a in arts if a["key"] == key]
+    return md
+
+
+def drift_logs(folder: Path, inputs_path: str, day: str, drifters: int = 2, fixes: int = 300) -> Path:
+    """Passive drift logs of ``drifters`` drifters on ``day`` (12:00-12:10 local), constructed:
+    each moves 0.3 m/s north up the water column with the most water cells of the run's inputs,
+    so every fix is in the water and drifting (the analysis gets observations)."""
+    from datetime import datetime, timedelta, timezone
+
+    import numpy as np
+    from pyproj import Transformer
+
+    from hardware import fixlog
+    from tasks.grid import Grid
+    from tasks.ingest.inputs import read_inputs
+
+    ds = read_inputs(inputs_path)
+    grid, water = Grid.from_attrs(ds.attrs), ds["water"].values.astype(bool)
+    col = int(np.argmax(water.sum(axis=0)))
+    rows = np.flatnonzero(water[:, col])
+    inv = Transformer.from_crs(grid.crs, "EPSG:4326", always_xy=True)
+    t0 = datetime.fromisoformat(f"{day}T19:00:00+00:00").astimezone(timezone.utc)
+    folder.mkdir(parents=True)
+    for k in range(drifters):
+        x, y = grid.x[col], grid.y[rows[len(rows) // 3 + 4 * k]]
+        lines = []
+        for i in range(fixes):
+            lon, lat = inv.transform(x, y + 0.6 * i)
+            lines.append(fixlog.format_record({"drifter": f"fsn-{k + 1:02d}", "boot": f"{k + 1:032x}", "seq": i,
+                                               "t": t0 + timedelta(seconds=2 * i), "mode": "drift", "thrust": 0.0,
+                                               "fix": 1, "sats": 9, "hdop": 0.9, "lat": lat, "lon": lon}))
+        (folder / f"fsn-{k + 1:02d}.jsonl").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
+    """What cron does over two days, through the served deployments: daily on day 1, the
+    assimilate deployment on day 1's logs (its artifact: collected, the gate, tomorrow's
+    analysis), then daily on day 2 with assimilate on, whose policies are solved on the forecast
+    corrected by exactly that analysis (lineage, source, artifact)."""
+    from catalog import Catalog
+
+    ws = served.tmp / "two-days"
+    day1, day2 = "2026-06-03", "2026-06-04"
+    small = {**SMALL, "variants": ["east"], "workspace": str(ws)}
+    run1 = served.run_deployment("daily", "daily", {**small, "date": day1}, timeout=240)
+    assert run1["state"]["type"] == "COMPLETED", f"{run1['state']}\n{tail(served.tmp / 'serve.log')}"
+    md1 = artifact(served, run1["id"], "daily-summary")
+    assert "**Deploy:** `deploy skipped: no gateway configured" in md1          # no gateway in this environment
+    cat = Catalog(str(ws / "catalog"))
+    (inputs_path,) = [p for p in cat.search(kind="regrid")["uri"]]  # one day, one inputs file
+    logs = drift_logs(served.tmp / "logs-day1", str(cat.store.location(inputs_path)), day1)
+
+    run_a = served.run_deployment("assimilate", "assimilate", {"date": day1, "workspace": str(ws), "logs": [str(logs)]},
+                                  timeout=240)
+    assert run_a["state"]["type"] == "COMPLETED", f"{run_a['state']}\n{tail(served.tmp / 'serve.log')}"
+    (analysis,) = cat.search(kind="analysis")["id"]
+    md_a = artifact(served, run_a["id"], "assimilate-summary")
+    assert "**Collected:** `collect skipped: logs given`" in md_a
+    assert "**Fixes of the day:** 600 " in md_a and "**Gate:** applied: " in md_a
+    assert f"**Tomorrow ({day2}) uses:** analysis {analysis} of {day1}" in md_a
+
+    run2 = served.run_deployment("daily", "daily", {**small, "date": day2, "assimilate": True}, timeout=240)
+    assert run2["state"]["type"] == "COMPLETED", f"{run2['state']}\n{tail(served.tmp / 'serve.log')}"
+    md2 = artifact(served, run2["id"], "daily-summary")
+    assert f"+ correction {analysis}" in md2                                        # the forecast it was solved on
+    pol2 = cat.search(kind="policy")
+    pol2 = pol2[pol2["flow_run_id"] == run2["id"]]
+    assert len(pol2) == 2
+    lineage = cat.lineage(pol2["id"].iloc[0])
+    assert analysis in set(lineage["id"])     # policy <- regrid <- corrected forecast <- day 1's analysis
+
+
 def test_prefect_deploy_resolves_prefect_yaml_entrypoints(served):
     """``prefect deploy --all`` loads each entrypoint of prefect.yaml and registers it for a
     process work pool. Last in this file: it replaces the served daily/daily and mission/mission.
@@ -215,6 +291,8 @@ def test_prefect_deploy_resolves_prefect_yaml_entrypoints(served):
     p = subprocess.run([str(BIN / "prefect"), "--no-prompt", "deploy", "--all"], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
-    for flow, entry in (("daily", "flows/daily.py:daily"), ("mission", "flows/mission.py:mission")):
+    for flow, entry in (("daily", "flows/daily.py:daily"), ("mission", "flows/mission.py:mission"),
+                        ("assimilate", "flows/assimilate.py:assimilate")):
         dep = served.deployment(flow, flow)
         assert dep["entrypoint"] == entry and dep["work_pool_name"] == "driftnav"
+        assert set(dep["job_variables"]["env"]) >= {"DRIFTNAV_HOME", "DRIFTNAV_GATEWAY_URL"}

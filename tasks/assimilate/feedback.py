@@ -132,9 +132,21 @@ def read_correction(path) -> dict:
     return {"chi": chi, "ref_u": ru, "ref_v": rv, "attrs": attrs}
 
 
+def gate(n_obs: int) -> dict:
+    """Whether an analysis of ``n_obs`` assimilated observations corrects the next day's
+    forecast: ``{"applied": bool, "reason": one line}``. Today's rule is the only evidence the
+    pipeline has: an analysis without observations is the forecast again and is never applied;
+    one with observations is. (A scored gate, on held-out drifters and the next day, replaces
+    this rule; its callers read the same two keys.)"""
+    n = int(n_obs or 0)
+    if n <= 0:
+        return {"applied": False, "reason": "not applied: the analysis assimilated no observations"}
+    return {"applied": True, "reason": f"applied: {n} observations assimilated"}
+
+
 def latest_analysis(catalog_root, region_id: str, before_date: str, tz: str = "UTC"):
     """The catalog row of the newest ``analysis`` of ``region_id`` from a day before
-    ``before_date`` (local operational day), or None."""
+    ``before_date`` (local operational day) that the :func:`gate` lets through, or None."""
     from catalog import Catalog
 
     cat = Catalog(catalog_root)
@@ -148,8 +160,9 @@ def latest_analysis(catalog_root, region_id: str, before_date: str, tz: str = "U
         return None
     props = rows["properties"].map(lambda p: p if isinstance(p, dict) else json.loads(p) if isinstance(p, str) and p else {})
     day = props.map(lambda p: p.get("analysis_date"))
+    passes = props.map(lambda p: gate(p.get("n_obs", 0))["applied"])
     rows = rows.assign(_day=day)
-    rows = rows[rows["_day"].notna() & (rows["_day"] < str(before_date))]
+    rows = rows[rows["_day"].notna() & (rows["_day"] < str(before_date)) & passes]
     if rows.empty:
         return None
     return rows.sort_values(["_day", "created"]).iloc[-1]
@@ -167,8 +180,8 @@ def apply_corrections(forecast_path, *, region, date: str, catalog_root, out_dir
     row = latest_analysis(catalog_root, region.region_id, date)
     if row is None:
         return {"path": str(forecast_path), "sha256": sha256_file(forecast_path), "applied": [],
-                "note": f"assimilate: no analysis of region {region.region_id!r} before {date} in the catalog; "
-                        "forecast used as it is"}
+                "note": f"assimilate: no applicable analysis of region {region.region_id!r} before {date} in "
+                        "the catalog; forecast used as it is"}
     cat = Catalog(catalog_root)
     an_path = _asset_path(cat, row)
     corr = read_correction(an_path)
@@ -208,12 +221,11 @@ def corrected_forecast(forecast: dict, *, region, date: str, catalog_root, cache
     """``obtain_forecast``'s result with the latest correction applied (``assimilate``): the
     path/sha256 of the corrected file, ``source`` naming the analysis, ``corrections`` (what
     was applied) and ``assimilation`` (one line for the summary); unchanged, with the reason,
-    when there is nothing to apply. ``catalog_root`` None: ``$DRIFTNAV_CATALOG``, else the
-    workspace's ``catalog`` next to ``cache_dir``."""
-    import os
-
-    root = catalog_root or os.environ.get("DRIFTNAV_CATALOG") or str(Path(cache_dir).parent / "catalog")
-    out = apply_corrections(forecast["path"], region=region, date=date, catalog_root=root,
+    when there is nothing to apply. ``catalog_root``: the catalog to look in (the caller's
+    workspace resolves it; this module reads no environment)."""
+    if not catalog_root:
+        raise ValueError("assimilate: no catalog to find an analysis in (the flow passes its workspace's catalog)")
+    out = apply_corrections(forecast["path"], region=region, date=date, catalog_root=catalog_root,
                             out_dir=Path(cache_dir) / "corrected")
     res = {**forecast, "corrections": out["applied"], "assimilation": out["note"]}
     if out["applied"]:

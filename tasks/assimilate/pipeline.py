@@ -15,6 +15,7 @@ Units: metres (region CRS), m/s, UTC.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,15 @@ from tasks.assimilate.feedback import read_forecast_arrays, write_analysis
 from tasks.assimilate.parse import parse_logs
 from tasks.assimilate.passive import PassiveSettings, passive_velocities, superobs
 from tasks.assimilate.qc import QcSettings, qc_fixes, summary as qc_summary
+from tasks.assimilate.trajectory import write_trajectories
+from tasks.hashing import sha256_file
+from tasks.ingest.region import region_grid
+from tasks.ingest.stage import as_region
+from tasks.ingest.tides import day_window, region_phases
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -54,11 +64,18 @@ def log_files(paths) -> list[Path]:
     return out
 
 
-def _day_phases(region, date):
-    from tasks.ingest.tides import region_phases
+class EmptyDayError(ValueError):
+    """The day has no fixes: nothing to assimilate (the message names --date and collect)."""
 
+
+def day_phases(region, date) -> list[dict]:
+    """The configured tide phases of local day ``date`` as dicts (name, ISO UTC valid_from/to)."""
     return [{"name": p.name, "valid_from": p.valid_from.isoformat(), "valid_to": p.valid_to.isoformat()}
             for p in region_phases(region, date, None)]
+
+
+def _day_phases(region, date, phases=None):
+    return phases if phases is not None else day_phases(region, date)
 
 
 def fixes_in_window(fixes: pd.DataFrame, start, end) -> pd.DataFrame:
@@ -68,41 +85,63 @@ def fixes_in_window(fixes: pd.DataFrame, start, end) -> pd.DataFrame:
 
 def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_path, logs=None,
                    known_drifters=None, settings: AssimilateSettings | None = None,
-                   flow_run_id: str | None = None, now=None) -> dict:
+                   flow_run_id: str | None = None, now=None, grid=None, model_grid=None,
+                   phases: list[dict] | None = None) -> dict:
     """Run steps 1-5 for local day ``date`` of the region (see the module docstring).
 
-    ``logs``: log files/folders; None = the catalog's ``log_chunk`` assets of the region.
-    ``forecast_path``: the day's forecast file (the background). Returns counts, ids, paths."""
-    from catalog import Catalog
-    from tasks.ingest.region import RegionConfig, region_grid
-    from tasks.ingest.tides import day_window
+    ``region_path``: the flow's loaded RegionConfig (or a config path). ``logs``: log
+    files/folders; None = the catalog's ``log_chunk`` assets of the region. ``forecast_path``:
+    the day's forecast file (the background). ``grid`` (the region's solve grid),
+    ``model_grid`` (the forecast's, ``feedback.model_grid_of``) and ``phases`` (the day's tide
+    phases, dicts with ISO UTC ``valid_from``/``valid_to``): what the flow already built, so
+    that nothing is rebuilt here; None = built here. A day without fixes raises
+    EmptyDayError before anything is registered. Returns counts (``qc``: the day's fixes only),
+    ids, paths."""
+    from catalog import Catalog  # DuckDB and the store, loaded when a day is assimilated
 
     s = settings or AssimilateSettings()
-    region = RegionConfig.load(region_path)
+    region = as_region(region_path)
     cat = Catalog(catalog_root)
     start, end = day_window(date, region.timezone)
-    bounds = region_grid(region).bounds
+    bounds = (grid or region_grid(region)).bounds
 
-    # 1. sources: log chunks (registered once), their fixes appended once
+    # 1. sources: the logs' bytes (a file repeated byte for byte is one chunk, parsed once)
+    repeated: list[dict] = []
     if logs is not None:
         files = log_files(logs)
         if not files:
             raise ValueError(f"no *.jsonl log files under {[str(p) for p in logs]} (--logs)")
-        with cat.batch() as b:
-            chunk_ids = [b.register_bytes(f.read_bytes(), "log_chunk", suffix=".jsonl", region=region.region_id,
-                                          properties={"file": f.name}) for f in files]
-        sources, repeated = {}, []
-        for cid, f in zip(chunk_ids, files):
-            if cid in sources:  # the same bytes again: one chunk, parsed once
-                repeated.append({"file": str(f), "same_as": sources[cid][0], "lines": f.read_bytes().count(b"\n")})
+        by_sha: dict[str, tuple[str, bytes]] = {}
+        for f in files:
+            data = f.read_bytes()
+            h = sha256_bytes(data)
+            if h in by_sha:
+                repeated.append({"file": str(f), "same_as": by_sha[h][0], "lines": data.count(b"\n")})
             else:
-                sources[cid] = (f.name, f.read_bytes())
+                by_sha[h] = (f.name, data)
+        named = list(by_sha.values())
     else:
         rows = cat.search(kind="log_chunk", region=region.region_id)
         sources = {r["id"]: (r["id"], cat.store.read_verified(r["uri"], r["sha256"], what=r["id"])) for _, r in rows.iterrows()}
-        repeated = []
-    if not sources:
+        named = list(sources.values())
+    if not named:
         raise ValueError(f"no logs for region {region.region_id!r}: collect them first (driftnav collect) or pass --logs")
+
+    # 2. parse and QC; a day without fixes is refused here, before anything is registered
+    parsed = parse_logs(named, region=region, known_drifters=known_drifters)
+    qcd = qc_fixes(parsed.fixes, region_bounds=bounds, now=now, settings=s.qc)
+    day = fixes_in_window(qcd, start, end)
+    if not len(day):
+        raise EmptyDayError(f"no fixes on {date} ({region.timezone}) in {len(named)} log chunk(s) of region "
+                            f"{region.region_id!r}: nothing assimilated or registered; check --date, or collect "
+                            "the day's logs first (driftnav collect) or pass --logs")
+
+    # 3. the chunks registered once, their fixes appended once
+    if logs is not None:
+        with cat.batch() as b:
+            chunk_ids = [b.register_bytes(data, "log_chunk", suffix=".jsonl", region=region.region_id,
+                                          properties={"file": name}) for name, data in named]
+        sources = dict(zip(chunk_ids, named))
     have = chunks_with_fixes(cat, list(sources))
     new = [cid for cid in sources if cid not in have]
     fixes_ids = _fixes_of(cat, list(have))
@@ -115,12 +154,6 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
                 fixes_ids += cat.append_fixes(rows.reset_index(drop=True), crs=region.crs, derived_from=new,
                                               flow_run_id=flow_run_id)
 
-    parsed = parse_logs(list(sources.values()), region=region, known_drifters=known_drifters)
-    qcd = qc_fixes(parsed.fixes, region_bounds=bounds, now=now, settings=s.qc)
-    day = fixes_in_window(qcd, start, end)
-
-    from tasks.assimilate.trajectory import write_trajectories
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     traj_path = write_trajectories(day, out / f"trajectories_{region.region_id}_{date}.nc", crs=region.crs,
@@ -130,7 +163,7 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
                            derived_from=sorted(set(fixes_ids))) if len(day) else None
 
     # 3. passive velocities of the day
-    pv = passive_velocities(day, settings=s.passive, phases=_day_phases(region, date))
+    pv = passive_velocities(day, settings=s.passive, phases=_day_phases(region, date, phases))
     vel_ids = []
     if len(pv.velocities):
         vel_ids = cat.append_velocities(pv.velocities, crs=region.crs, derived_from=sorted(set(fixes_ids)),
@@ -138,11 +171,9 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
     obs = superobs(pv.velocities, block=s.superobs_block)
 
     # 4. analysis against the day's forecast
-    grid, times, u_b, v_b = read_forecast_arrays(forecast_path, region)
+    grid, times, u_b, v_b = read_forecast_arrays(forecast_path, region, model_grid)
     an = analyse(u_b, v_b, times, grid, obs, settings=s.analysis)
     an.info.update({"velocities": int(len(pv.velocities)), "superobs": int(len(obs))})
-    from tasks.ingest.sources import sha256_file
-
     fc_sha = sha256_file(forecast_path)
     path = out / f"analysis_{region.region_id}_{date}_{fc_sha[:8]}_{_obs_key(obs)}.nc"
     write_analysis(path, an, u_b, v_b, grid, region_id=region.region_id, date=date,
@@ -163,7 +194,7 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
             "lines": int(len(parsed.fixes) + len(parsed.quarantined)), "fixes": int(len(parsed.fixes)),
             "fixes_of_day": int(len(day)), "quarantined": int(len(parsed.quarantined)),
             "quarantine_reasons": {str(k): int(v) for k, v in reasons.items()},
-            "qc": qc_summary(qcd), "passive": pv.report, "velocities": int(len(pv.velocities)),
+            "qc": qc_summary(day), "qc_all_dates": qc_summary(qcd), "passive": pv.report, "velocities": int(len(pv.velocities)),
             "superobs": int(len(obs)), "analysis": an.info, "analysis_path": str(path),
             "trajectories_path": str(traj_path),
             "ids": {"log_chunks": list(sources), "fixes": sorted(set(fixes_ids)), "velocities": vel_ids,
@@ -171,8 +202,6 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
 
 
 def _obs_key(obs: pd.DataFrame) -> str:
-    import hashlib
-
     h = hashlib.sha256(pd.util.hash_pandas_object(obs[["x", "y", "u", "v"]], index=False).to_numpy().tobytes()
                        if len(obs) else b"none")
     return h.hexdigest()[:8]

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from tasks.hashing import sha256_file
+from tasks.ingest.region import RegionConfig
 
 INGEST_VERSION = "3"  # 2: grids inside the configured bounds; forecast QC on the steps used; 3: tide phases, δ
 
@@ -37,9 +39,25 @@ def region_fingerprint(region) -> str:
     return h.hexdigest()
 
 
-def obtain_forecast(region_path: str, date: str, forecast_url: str | None, cache_dir: str, *,
+def as_region(region: "RegionConfig | str | Path") -> RegionConfig:
+    """A loaded region config as it is, a config path loaded: a flow loads its region once and
+    hands the object down; the path form stays for callers with nothing loaded."""
+    return region if isinstance(region, RegionConfig) else RegionConfig.load(region)
+
+
+def with_phase_count(region: RegionConfig, n_phases: int | None) -> RegionConfig:
+    """``region`` with ``n_phases`` tide phases made by its own rule (``--phases N``: N phases
+    that follow the tide where the config's rule is ``tide``, N clock windows where it is
+    ``clock``; explicit ``times`` give way to N clock windows)."""
+    if n_phases is None:
+        return region
+    return replace(region, tide_phases=replace(region.tide_phases, count=int(n_phases), times=None, names=None))
+
+
+def obtain_forecast(region_path: "RegionConfig | str", date: str, forecast_url: str | None, cache_dir: str, *,
                     assimilate: bool | None = None, catalog_root: str | None = None) -> dict:
     """Path and SHA-256 of the forecast for operational day ``date`` (YYYY-MM-DD, region tz).
+    ``region_path``: the loaded RegionConfig (a flow's, loaded once) or a config path.
 
     ``assimilate`` (None: the config's ``forecast.assimilate``): the forecast + the latest
     earlier analysis in the catalog at ``catalog_root`` (``tasks.assimilate.feedback``); the
@@ -49,9 +67,7 @@ def obtain_forecast(region_path: str, date: str, forecast_url: str | None, cache
     ``tasks.ingest.sources.fetch`` into the verified cache; without one the synthetic generator
     writes it, named by a key over region, date and generator version.
     """
-    from tasks.ingest.region import RegionConfig
-
-    region = RegionConfig.load(region_path)
+    region = as_region(region_path)
     url = forecast_url or region.forecast.url
     cache = Path(cache_dir)
     if url:
@@ -82,10 +98,14 @@ def obtain_forecast(region_path: str, date: str, forecast_url: str | None, cache
     return result
 
 
-def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: float | None,
+def prepare_inputs(region_path: "RegionConfig | str", forecast_path: str, date: str, resolution: float | None,
                    n_phases: int | None, run_dir: str, *, allow_partial: bool | None = None,
-                   forecast_sha256: str | None = None, forecast_source: str | None = None) -> dict:
+                   forecast_sha256: str | None = None, forecast_source: str | None = None,
+                   phase_count: int | None = None) -> dict:
     """Build (or reuse) the inputs file of one region/day/grid, plus a masks-only file.
+    ``region_path``: the loaded RegionConfig or a config path. ``phase_count`` (``--phases N``):
+    N phases by the config's own rule (:func:`with_phase_count`: tide-following for
+    ``rule: tide``); ``n_phases``: N equal clock windows (quick runs, the experiments).
 
     ``allow_partial`` (``driftnav daily --allow-partial``; default the region config's
     ``forecast.allow_partial_day``): build the phases a forecast covering part of the day
@@ -101,15 +121,14 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
 
     from tasks.grid import Grid
     from tasks.ingest.inputs import build_inputs, read_inputs, write_inputs
-    from tasks.ingest.region import RegionConfig
-
-    region = RegionConfig.load(region_path)
+    region = as_region(region_path)
     forecast_sha256 = forecast_sha256 or sha256_file(forecast_path)
     partial = region.forecast.allow_partial_day if allow_partial is None else bool(allow_partial)
     key = hashlib.sha256(
         json.dumps({"forecast": forecast_sha256, "region": region_fingerprint(region),
                     "date": date, "resolution": resolution, "n_phases": n_phases,
-                    "allow_partial": partial, "ingest": INGEST_VERSION}, sort_keys=True).encode()
+                    "allow_partial": partial, "ingest": INGEST_VERSION,
+                    **({"phase_count": phase_count} if phase_count is not None else {})}, sort_keys=True).encode()
     ).hexdigest()
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -118,7 +137,7 @@ def prepare_inputs(region_path: str, forecast_path: str, date: str, resolution: 
     if inputs_path.exists():
         ds = read_inputs(inputs_path)
     else:
-        ds = build_inputs(region, forecast_path, date, resolution=resolution, n_phases=n_phases,
+        ds = build_inputs(with_phase_count(region, phase_count), forecast_path, date, resolution=resolution, n_phases=n_phases,
                           allow_partial=partial, forecast_sha256=forecast_sha256,
                           forecast_source=forecast_source)
         ds.attrs["layers_sha256"] = layers_sha256(region.layers_path)

@@ -1,0 +1,36 @@
+"""Catalog registration of what deploy made: each signed policy file (kind ``policy_file``,
+derived from the policy it packs) and the publication (kind ``deployment``, derived from the
+files). The deploy stage's one registration module; ``cat`` is a ``catalog.Catalog`` passed in
+(``tasks`` does not import ``catalog``), written in one transaction so a reader sees the whole
+publication or none of it.
+
+Times: UTC ISO strings, as the packed files carry them.
+"""
+
+from __future__ import annotations
+
+from tasks.lineage import code_version
+
+
+def register_deployment(cat, res: dict, *, region_id: str, gateway_url: str, mission: str | None = None,
+                        flow_run_id: str | None = None, policy_ids: list[str] | None = None) -> dict:
+    """Register ``res`` (what ``tasks.deploy.publish.deploy`` returned: ``files`` in the order
+    of the policy paths it packed, ``set``, ``version``); return ``{"policy_files": [ids],
+    "deployment": id}``. ``policy_ids``: the catalog ids of those policies, same order (the
+    flows registered them just before), each file's parent."""
+    parents = list(policy_ids) if policy_ids is not None else [None] * len(res["files"])
+    if len(parents) != len(res["files"]):
+        raise ValueError(f"{len(parents)} policy ids for {len(res['files'])} packed files")
+    with cat.batch() as b:
+        file_ids = [b.register(f["path"], "policy_file", region=region_id, tide_phase=f["phase"],
+                               path_variant=f["variant"], time_start=f["valid_from"], time_end=f["valid_to"],
+                               flow_run_id=flow_run_id, code_version=code_version(),
+                               derived_from=[pid] if pid else (),
+                               properties={"policy_id": f["policy_id"], "policy_version": f["policy_version"],
+                                           "expires": f["expires"]}) for f, pid in zip(res["files"], parents)]
+        dep = b.register_bytes({"gateway": gateway_url, "set": res["set"], "version": res["version"],
+                                "files": [f["sha256"] for f in res["files"]], "mission": mission},
+                               "deployment", region=region_id, mission=mission, flow_run_id=flow_run_id,
+                               code_version=code_version(), derived_from=file_ids)
+    return {"policy_files": file_ids, "deployment": dep}
+

@@ -1,0 +1,90 @@
+"""One day at a time: a day without fixes is refused in one line with nothing registered (it
+used to register a 0-observation analysis that the next daily reported as a correction), QC
+counts cover the requested day only, an analysis without observations never passes the gate,
+and the command exits 1 on an empty day."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+import pytest
+
+from catalog import Catalog
+from hardware import fixlog
+from tasks.ingest.region import stylised_region_path
+from test_assim_bad_input import DATE, T0, boot, case  # noqa: F401  (the module fixture: logs + forecast)
+
+NEXT_DAY_FIXES = 120
+
+
+@pytest.fixture(scope="module")
+def two_days(case):  # noqa: F811
+    """The bad-input logs (all on DATE) plus one passive track of NEXT_DAY_FIXES fixes a day later."""
+    import json
+
+    logs = case["tmp"] / "two-days"
+    logs.mkdir()
+    for f in case["logs"].glob("*.jsonl"):
+        (logs / f.name).write_bytes(f.read_bytes())
+    first = json.loads((case["logs"] / "good.jsonl").read_text().splitlines()[0])
+    lines = []
+    for i in range(NEXT_DAY_FIXES):
+        rec = {**first, "boot": boot(40), "seq": i, "t": T0 + timedelta(days=1, seconds=2 * i)}
+        rec["t"] = rec["t"]
+        lines.append(fixlog.format_record(rec))
+    (logs / "next-day.jsonl").write_text("\n".join(lines) + "\n")
+    return logs
+
+
+def run_day(case, logs, date, cat):  # noqa: F811
+    from tasks.assimilate.pipeline import assimilate_day
+
+    return assimilate_day(region_path=str(stylised_region_path()), date=date, catalog_root=cat,
+                          out_dir=case["tmp"] / f"out-{date}", forecast_path=case["forecast"], logs=[logs],
+                          known_drifters=case["fleet"], now="2026-06-05T12:00:00Z")
+
+
+def test_a_day_without_fixes_is_refused_and_registers_nothing(case, tmp_path):  # noqa: F811
+    from tasks.assimilate.pipeline import EmptyDayError
+
+    with pytest.raises(EmptyDayError) as exc:
+        run_day(case, case["logs"], "2026-06-10", tmp_path / "cat")
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith("no fixes on 2026-06-10 (America/Los_Angeles) in 8 log chunk(s)")
+    assert "nothing assimilated or registered" in msg and "--date" in msg
+    cat = Catalog(tmp_path / "cat")
+    assert cat.sql("SELECT count(*) AS n FROM assets")["n"].iloc[0] == 0
+
+
+def test_qc_counts_are_the_days_only(case, two_days, tmp_path):  # noqa: F811
+    r = run_day(case, two_days, DATE, tmp_path / "cat")
+    assert r["fixes"] - r["fixes_of_day"] == NEXT_DAY_FIXES           # the other day's fixes are parsed...
+    assert sum(r["qc"]["flags"].values()) == r["fixes_of_day"]        # ...but not counted in the day's QC
+    assert sum(r["qc_all_dates"]["flags"].values()) == r["fixes"]
+    nxt = run_day(case, two_days, "2026-06-04", tmp_path / "cat")
+    assert nxt["fixes_of_day"] == NEXT_DAY_FIXES and sum(nxt["qc"]["flags"].values()) == NEXT_DAY_FIXES
+
+
+def test_the_gate_never_applies_an_analysis_without_observations(tmp_path):
+    from tasks.assimilate.feedback import gate, latest_analysis
+
+    assert gate(0) == {"applied": False, "reason": "not applied: the analysis assimilated no observations"}
+    assert gate(42) == {"applied": True, "reason": "applied: 42 observations assimilated"}
+    cat = Catalog(tmp_path / "cat")
+    ids = {n: cat.register_bytes(f"analysis {n}".encode(), "analysis", suffix=".nc", region="r",
+                                 properties={"analysis_date": d, "n_obs": n})
+           for n, d in ((5, "2026-06-01"), (0, "2026-06-02"))}
+    row = latest_analysis(tmp_path / "cat", "r", "2026-06-03")
+    assert row["id"] == ids[5]          # the newer, empty one is passed over
+
+
+@pytest.mark.usefixtures("prefect_harness")
+def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_path):  # noqa: F811
+    from flows.cli import main
+
+    capfd.readouterr()
+    code = main(["assimilate", "--date", "2026-06-10", "--region", str(stylised_region_path()), "--logs",
+                 str(case["logs"]), "--forecast", str(case["forecast"]), "--workspace", str(tmp_path / "ws")])
+    out, err = capfd.readouterr()
+    assert code == 1 and err.startswith("error: no fixes on 2026-06-10") and len(err.strip().splitlines()) == 1, err
+    assert Catalog(tmp_path / "ws" / "catalog").sql("SELECT count(*) AS n FROM assets")["n"].iloc[0] == 0
