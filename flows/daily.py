@@ -25,7 +25,8 @@ from flows.zombies import guarded_run
 from tasks.lineage import register_policies
 from tasks.report import experiment_figures_markdown, policy_rows, summary_markdown
 
-__all__ = ["daily", "run_daily", "today_in", "make_task_runner", "thread_cluster_settings", "run_markdown"]
+__all__ = ["daily", "run_daily", "today_in", "make_task_runner", "thread_cluster_settings", "run_markdown",
+           "DEPLOY_KEYS"]
 
 
 # A worker in this process samples every thread's stack (profiler, 10 ms) and the GIL (1 ms);
@@ -81,6 +82,9 @@ def make_task_runner(dask_address: str | None = None, workers: int | None = None
     n = pool_workers(workers or s.workers)
     return DaskTaskRunner(cluster_kwargs={"n_workers": 1, "threads_per_worker": n, "processes": False,
                                           "dashboard_address": None})
+
+
+DEPLOY_KEYS = ("line", "skipped", "warning", "deployment", "set", "version", "default_variant", "reaches")
 
 
 def run_markdown(title: str, built: dict, rows: list[dict], deploy: dict) -> str:
@@ -148,7 +152,7 @@ def daily(
     return {"region_id": built["region_id"], "date": date, "workspace": str(ws.root),
             "catalog": ws.catalog_root, "ids": ids, "rows": rows, "timings": built["timings"],
             "inputs": built["inputs"]["inputs_path"], "forecast": built["forecast"],
-            "deploy": {k: v for k, v in built["deploy"].items() if k in ("line", "skipped", "warning", "deployment")},
+            "deploy": {k: v for k, v in built["deploy"].items() if k in DEPLOY_KEYS},
             "warnings": warnings}
 
 

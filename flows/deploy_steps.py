@@ -17,6 +17,7 @@ from datetime import datetime
 from pathlib import Path
 from zoneinfo import ZoneInfo
 
+import httpx
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
@@ -59,11 +60,24 @@ def deploy_decision(date: str, tz: str, *, deploy: bool | None, gateway: bool, n
 
 
 def deploy_line(res: dict) -> str:
-    """The run's one deploy line (see the module docstring)."""
+    """The run's one deploy line (see the module docstring); ``drifters``: those the set
+    reaches (``res["reaches"]`` when the set's default variant goes to the whole fleet, else the
+    assigned ones)."""
     if res.get("skipped"):
         return res["skipped"]
     s = res["set"]
-    return f"deployed: set={s['id']} files={s['files']} drifters={s['drifters']}"
+    return f"deployed: set={s['id']} files={s['files']} drifters={res.get('reaches', s['drifters'])}"
+
+
+def fleet_size(target) -> int:
+    """Drifters of the gateway's fleet that are not revoked: who a set with a default variant
+    reaches (the gateway's set record counts explicit assignments only).
+    The path belongs in the gateway's client module once there is one."""
+    with httpx.Client(base_url=target.url, headers={"Authorization": f"Bearer {target.token}"}, timeout=30) as c:
+        r = c.get("/v1/fleet")
+        if r.status_code >= 400:
+            raise RuntimeError(f"gateway refused the fleet list: {r.status_code} {r.text[:300]}")
+        return sum(1 for row in r.json() if not row.get("revoked"))
 
 
 def deploy_day(*, date: str, mission: str | None = None, region=None, out: str | None = None,
@@ -100,6 +114,8 @@ def deploy_day(*, date: str, mission: str | None = None, region=None, out: str |
                               mission=mission, flow_run_id=flow_run_id, policy_ids=policy_ids)
     res["deployment"] = ids["deployment"]
     res["policy_file_ids"] = ids["policy_files"]
+    if res.get("default_variant"):
+        res["reaches"] = fleet_size(target)
     return res
 
 

@@ -17,6 +17,7 @@ from typer import Abort, Exit
 from typer._click.exceptions import ClickException, NoSuchOption, UsageError  # typer vendors click
 
 from flows.settings import Settings
+from tasks.ingest.sources import SourceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_CODES = {EXIT_OK: "success",
@@ -92,6 +93,8 @@ def one_line(exc: BaseException) -> str:
     if net is not None and not isinstance(exc, (ValueError, PermissionError)):
         return net
     text = (str(exc).strip().splitlines() or [""])[0]
+    if isinstance(exc, SourceError) and "--forecast-url" not in text:  # it names the URL, not who set it
+        text = f"{text}; check {FORECAST_SETTING}"
     if isinstance(exc, (ValueError, PermissionError, FileNotFoundError)) and text:
         return text
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -11,7 +11,7 @@ from prefect.artifacts import create_markdown_artifact
 
 from flows import params as P
 from flows.arguments import check_flow_params
-from flows.daily import make_task_runner, run_markdown, thread_cluster_settings
+from flows.daily import DEPLOY_KEYS, make_task_runner, run_markdown, thread_cluster_settings
 from flows.deploy_steps import deploy_stage, today_in
 from flows.policies import build_policies
 from flows.settings import Settings
@@ -82,7 +82,7 @@ def mission(
     return {"mission": m.name, "mission_id": mission_id, "date": day, "counts": m.counts(),
             "assignment": m.assignment, "policies": policies, "record": str(record),
             "workspace": str(ws.root), "catalog": ws.catalog_root, "rows": rows, "timings": built["timings"],
-            "deploy": {k: v for k, v in built["deploy"].items() if k in ("line", "skipped", "warning", "deployment")},
+            "deploy": {k: v for k, v in built["deploy"].items() if k in DEPLOY_KEYS},
             "warnings": warnings}
 
 

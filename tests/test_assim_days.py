@@ -36,6 +36,13 @@ def two_days(case):  # noqa: F811
     return logs
 
 
+def nothing_registered(root) -> bool:
+    """No catalog database yet, or one without a single asset row."""
+    if not (root / "catalog.duckdb").exists():
+        return True
+    return Catalog(root).sql("SELECT count(*) AS n FROM assets")["n"].iloc[0] == 0
+
+
 def run_day(case, logs, date, cat):  # noqa: F811
     from tasks.assimilate.pipeline import assimilate_day
 
@@ -52,8 +59,7 @@ def test_a_day_without_fixes_is_refused_and_registers_nothing(case, tmp_path):  
     msg = str(exc.value)
     assert "\n" not in msg and msg.startswith("no fixes on 2026-06-10 (America/Los_Angeles) in 8 log chunk(s)")
     assert "nothing assimilated or registered" in msg and "--date" in msg
-    cat = Catalog(tmp_path / "cat")
-    assert cat.sql("SELECT count(*) AS n FROM assets")["n"].iloc[0] == 0
+    assert nothing_registered(tmp_path / "cat")
 
 
 def test_qc_counts_are_the_days_only(case, two_days, tmp_path):  # noqa: F811
@@ -87,4 +93,4 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
                  str(case["logs"]), "--forecast", str(case["forecast"]), "--workspace", str(tmp_path / "ws")])
     out, err = capfd.readouterr()
     assert code == 1 and err.startswith("error: no fixes on 2026-06-10") and len(err.strip().splitlines()) == 1, err
-    assert Catalog(tmp_path / "ws" / "catalog").sql("SELECT count(*) AS n FROM assets")["n"].iloc[0] == 0
+    assert nothing_registered(tmp_path / "ws" / "catalog")

@@ -55,7 +55,8 @@ def test_next_day_uses_the_latest_earlier_analysis_and_says_so(region, tmp_path)
     ids = {}
     for date, shift in (("2026-06-01", 0.3), ("2026-06-02", 0.1), ("2026-06-03", -0.2)):
         p, an, _ = make_analysis(region, date, tmp_path, shift=shift)
-        ids[date] = cat.register(p, "analysis", region=region.region_id, properties={"analysis_date": date})
+        ids[date] = cat.register(p, "analysis", region=region.region_id,
+                                 properties={"analysis_date": date, "n_obs": an.info["n_obs_used"]})
     fc = synthetic.write_forecast(region, "2026-06-03", tmp_path / "fc.nc")
     out = F.apply_corrections(fc, region=region, date="2026-06-03", catalog_root=cat_root, out_dir=tmp_path / "c")
     assert [a["analysis_id"] for a in out["applied"]] == [ids["2026-06-02"]]  # not today's, not the older
@@ -73,7 +74,7 @@ def test_next_day_uses_the_latest_earlier_analysis_and_says_so(region, tmp_path)
 def test_without_an_analysis_the_forecast_is_used_as_it_is(region, tmp_path):
     fc = synthetic.write_forecast(region, "2026-06-03", tmp_path / "fc.nc")
     out = F.apply_corrections(fc, region=region, date="2026-06-03", catalog_root=tmp_path / "empty", out_dir=tmp_path)
-    assert out["applied"] == [] and out["path"] == str(fc) and "no analysis" in out["note"]
+    assert out["applied"] == [] and out["path"] == str(fc) and "no applicable analysis" in out["note"]
 
 
 def test_a_correction_on_another_grid_is_refused(region, tmp_path):
@@ -115,7 +116,8 @@ def test_obtain_forecast_with_assimilate_names_the_correction(region, tmp_path):
     reg = RegionConfig.load(cfg)
     cat_root = tmp_path / "ws" / "catalog"
     p, an, _ = make_analysis(reg, "2026-06-02", tmp_path)
-    aid = Catalog(cat_root).register(p, "analysis", region=reg.region_id, properties={"analysis_date": "2026-06-02"})
+    aid = Catalog(cat_root).register(p, "analysis", region=reg.region_id,
+                                     properties={"analysis_date": "2026-06-02", "n_obs": an.info["n_obs_used"]})
     plain = obtain_forecast(str(cfg), "2026-06-03", None, str(tmp_path / "ws" / "cache"))
     got = obtain_forecast(str(cfg), "2026-06-03", None, str(tmp_path / "ws" / "cache"), assimilate=True,
                           catalog_root=str(cat_root))

@@ -212,3 +212,19 @@ def test_serve_deploys_what_prefect_yaml_describes(tmp_path):
         written = [(sc["cron"], sc["timezone"]) for sc in doc[name].get("schedules", [])]
         assert served == written, name
     assert [sc.schedule.cron for sc in deps["assimilate"].schedules] == [ASSIMILATE_CRON]
+
+
+def test_a_cold_solver_cache_is_announced_on_stderr(tmp_path):
+    """A fresh install: numba's cache (here an empty NUMBA_CACHE_DIR) has no solver kernel, so
+    the command says, before solving, that the first run compiles."""
+    import os
+    import subprocess
+    import sys
+
+    from flows.progress import COMPILING_NOTE
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([sys.executable, "-c", "from flows.progress import note_if_compiling as n; print(n())"],
+                       capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "True" and p.stderr.strip().splitlines() == [COMPILING_NOTE]

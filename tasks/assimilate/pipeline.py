@@ -28,6 +28,8 @@ from tasks.assimilate.feedback import read_forecast_arrays, write_analysis
 from tasks.assimilate.parse import parse_logs
 from tasks.assimilate.passive import PassiveSettings, passive_velocities, superobs
 from tasks.assimilate.qc import QcSettings, qc_fixes, summary as qc_summary
+from tasks.assimilate.register import (append_fixes, append_velocities, register_analysis, register_log_chunks,
+                                       register_trajectories)
 from tasks.assimilate.trajectory import write_trajectories
 from tasks.hashing import sha256_file
 from tasks.ingest.region import region_grid
@@ -105,6 +107,7 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
     start, end = day_window(date, region.timezone)
     bounds = (grid or region_grid(region)).bounds
 
+    # Registration: tasks.assimilate.register (the stage's one registration module).
     # 1. sources: the logs' bytes (a file repeated byte for byte is one chunk, parsed once)
     repeated: list[dict] = []
     if logs is not None:
@@ -138,10 +141,7 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
 
     # 3. the chunks registered once, their fixes appended once
     if logs is not None:
-        with cat.batch() as b:
-            chunk_ids = [b.register_bytes(data, "log_chunk", suffix=".jsonl", region=region.region_id,
-                                          properties={"file": name}) for name, data in named]
-        sources = dict(zip(chunk_ids, named))
+        sources = dict(zip(register_log_chunks(cat, named, region_id=region.region_id), named))
     have = chunks_with_fixes(cat, list(sources))
     new = [cid for cid in sources if cid not in have]
     fixes_ids = _fixes_of(cat, list(have))
@@ -149,25 +149,19 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
         parsed_new = parse_logs([sources[c] for c in new], region=region, known_drifters=known_drifters)
         if len(parsed_new.fixes):
             q_new = qc_fixes(parsed_new.fixes, region_bounds=bounds, now=now, settings=s.qc)
-            # one Parquet file per (UTC date, drifter): the table is partitioned by date and drifter
-            for _, rows in q_new.groupby("drifter", sort=True):
-                fixes_ids += cat.append_fixes(rows.reset_index(drop=True), crs=region.crs, derived_from=new,
-                                              flow_run_id=flow_run_id)
+            fixes_ids += append_fixes(cat, q_new, crs=region.crs, derived_from=new, flow_run_id=flow_run_id)
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     traj_path = write_trajectories(day, out / f"trajectories_{region.region_id}_{date}.nc", crs=region.crs,
                                    attrs={"region_id": region.region_id, "date": date})
-    traj_id = cat.register(traj_path, "fixes", region=region.region_id, crs=region.crs, time_start=start, time_end=end,
-                           properties={"format": "CF-1.8 trajectory, contiguous ragged array", "date": date},
-                           derived_from=sorted(set(fixes_ids))) if len(day) else None
+    traj_id = register_trajectories(cat, traj_path, region_id=region.region_id, crs=region.crs, start=start,
+                                    end=end, date=date, fixes_ids=fixes_ids)
 
     # 3. passive velocities of the day
     pv = passive_velocities(day, settings=s.passive, phases=_day_phases(region, date, phases))
-    vel_ids = []
-    if len(pv.velocities):
-        vel_ids = cat.append_velocities(pv.velocities, crs=region.crs, derived_from=sorted(set(fixes_ids)),
-                                        flow_run_id=flow_run_id, properties={"analysis_date": date})
+    vel_ids = append_velocities(cat, pv.velocities, crs=region.crs, fixes_ids=fixes_ids, date=date,
+                                flow_run_id=flow_run_id)
     obs = superobs(pv.velocities, block=s.superobs_block)
 
     # 4. analysis against the day's forecast
@@ -180,14 +174,9 @@ def assimilate_day(*, region_path, date: str, catalog_root, out_dir, forecast_pa
                    attrs={"forecast_sha256": fc_sha, "velocities_ids": json.dumps(vel_ids)})
 
     # 5. register with lineage
-    forecast_id = cat.register(forecast_path, "forecast", region=region.region_id, crs=region.crs,
-                               bbox=grid.bounds, time_start=start, time_end=end)
-    analysis_id = cat.register(path, "analysis", region=region.region_id, crs=region.crs, bbox=grid.bounds,
-                               time_start=start, time_end=end, flow_run_id=flow_run_id,
-                               properties={"analysis_date": date, "n_obs": an.info.get("n_obs_used", 0),
-                                           "bank_values_background": an.info.get("bank_values_background"),
-                                           "bank_values_analysis": an.info.get("bank_values_analysis")},
-                               derived_from=[(forecast_id, "background")] + [(i, "observations") for i in vel_ids])
+    forecast_id, analysis_id = register_analysis(cat, path, forecast_path=forecast_path, region_id=region.region_id,
+                                                 crs=region.crs, bounds=grid.bounds, start=start, end=end, date=date,
+                                                 info=an.info, velocities_ids=vel_ids, flow_run_id=flow_run_id)
     reasons = parsed.quarantined["reason"].value_counts().to_dict()
     return {"region_id": region.region_id, "date": date, "log_chunks": len(sources), "new_chunks": len(new),
             "repeated_chunks": repeated,

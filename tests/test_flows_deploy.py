@@ -1,0 +1,68 @@
+"""A daily run of today with a real gateway (loopback HTTP, SQLite): the policies are published
+and the run says so in one line on stdout, in its result and in its Prefect artifact, with the
+set, the number of files (variants x phases solved) and of drifters (those registered at the
+gateway); the signed files are in the catalog, derived from the policies they pack. A rerun with
+``--no-deploy --format json`` publishes nothing more and says why in its JSON summary."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime, timezone
+
+import pytest
+from cryptography.hazmat.primitives import serialization
+
+from fleet_support import Gateway, signing_key
+
+pytestmark = pytest.mark.usefixtures("prefect_harness")
+
+
+def test_todays_daily_deploys_and_says_so(tmp_path, monkeypatch, capfd):
+    from catalog import Catalog
+    from flows.cli import main
+    from flows.deploy_steps import today_in
+    from prefect.artifacts import Artifact
+    from tasks.ingest.region import RegionConfig, default_region_path
+
+    today = today_in(RegionConfig.load(default_region_path()).timezone)
+    gw = Gateway("sqlite", tmp_path / "gw")
+    try:
+        gw.clock.t = datetime.now(timezone.utc)
+        for d in ("fsn-01", "fsn-02"):
+            gw.add(d)
+        key = tmp_path / "signing.key"
+        key.write_bytes(signing_key().private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                                    serialization.NoEncryption()))
+        (tmp_path / "op").write_text(gw.operator)
+        monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", gw.url)
+        monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN_FILE", str(tmp_path / "op"))
+        monkeypatch.setenv("DRIFTNAV_SIGNING_KEY", str(key))
+        ws = tmp_path / "ws"
+        argv = ["daily", "--date", today, "--resolution", "20", "--clock-windows", "2", "--variant", "east",
+                "--workspace", str(ws)]
+        capfd.readouterr()
+        code = main(argv)
+        out, err = capfd.readouterr()
+        assert code == 0, err[-3000:]
+        last = out.strip().splitlines()[-1]
+        with gw.client() as c:
+            sets = c.get("/v1/policy-sets").json()
+        (s,) = sets
+        assert last == f"deployed: set={s['id']} files=2 drifters=2"        # east x 2 windows; 2 drifters added
+        assert f"**Deploy:** `{last}`" in Artifact.get("daily-summary").data
+        cat = Catalog(str(ws / "catalog"))
+        files = cat.search(kind="policy_file")
+        policies = set(cat.search(kind="policy")["id"])
+        assert len(files) == 2 and len(cat.search(kind="deployment")) == 1
+        for fid in files["id"]:
+            parents = cat.lineage(fid)
+            assert set(parents[parents["depth"] == 1]["id"]) <= policies and len(parents[parents["depth"] == 1]) == 1
+
+        code = main(argv + ["--no-deploy", "--format", "json"])
+        out, err = capfd.readouterr()
+        assert code == 0, err[-3000:]
+        summary = json.loads(out)
+        assert summary["deploy"]["line"] == "deploy skipped: --no-deploy" and summary["date"] == today
+        assert len(cat.search(kind="deployment")) == 1
+    finally:
+        gw.stop()
