@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flows.settings import Settings
-from tasks.atomic import probe_writable
+from catalog.atomic import probe_writable
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from importlib.metadata import version
 from pathlib import Path
 
-from tasks.atomic import atomic_output
+from catalog.atomic import atomic_output
 from tasks.solve import SOLVER_VERSION
 
 

@@ -31,7 +31,7 @@ from tasks.assimilate.qc import QcSettings, qc_fixes, summary as qc_summary
 from tasks.assimilate.register import (append_fixes, append_velocities, register_analysis, register_log_chunks,
                                        register_trajectories)
 from tasks.assimilate.trajectory import write_trajectories
-from tasks.hashing import sha256_file
+from catalog.hashing import sha256_file
 from tasks.ingest.region import region_grid
 from tasks.ingest.stage import as_region
 from tasks.ingest.tides import day_window, region_phases

@@ -13,7 +13,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from tasks.hashing import sha256_file
+from catalog.hashing import sha256_file
 from tasks.ingest.region import RegionConfig
 
 INGEST_VERSION = "3"  # 2: grids inside the configured bounds; forecast QC on the steps used; 3: tide phases, δ
