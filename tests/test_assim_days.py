@@ -94,3 +94,35 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
     out, err = capfd.readouterr()
     assert code == 1 and err.startswith("error: no fixes on 2026-06-10") and len(err.strip().splitlines()) == 1, err
     assert nothing_registered(tmp_path / "ws" / "catalog")
+
+
+@pytest.mark.usefixtures("prefect_harness")
+def test_the_assimilate_flow_loads_the_region_and_builds_its_grid_once(case, tmp_path):  # noqa: F811
+    """Counted with a profiler hook on the functions' code objects (every thread, however the
+    modules imported them): one config load, one solve grid, one set of tide phases per run."""
+    import sys
+    import threading
+    from collections import Counter
+
+    from flows.assimilate import assimilate
+    from tasks.ingest import region as R
+    from tasks.ingest import tides
+
+    watched = {R.RegionConfig.load.__func__.__code__: "load", R.region_grid.__code__: "region_grid",
+               tides.region_phases.__code__: "region_phases"}
+    calls: Counter = Counter()
+
+    def hook(frame, event, arg):
+        if event == "call" and frame.f_code in watched:
+            calls[watched[frame.f_code]] += 1
+
+    threading.setprofile(hook)
+    sys.setprofile(hook)
+    try:
+        r = assimilate(region=str(stylised_region_path()), date=DATE, workspace=str(tmp_path / "ws"),
+                       logs=[str(case["logs"])], forecast=str(case["forecast"]), known_drifters=case["fleet"])
+    finally:
+        sys.setprofile(None)
+        threading.setprofile(None)
+    assert r["velocities"] == 297 and r["collect"]["line"] == "collect skipped: logs given"
+    assert calls == {"load": 1, "region_grid": 1, "region_phases": 1}, calls
