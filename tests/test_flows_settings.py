@@ -187,11 +187,11 @@ def test_every_deployment_parameter_is_typed_and_described(flow_path):
 
 def test_serve_deploys_what_prefect_yaml_describes(tmp_path):
     """The served deployments (built, not served: no server needed) and prefect.yaml: same
-    names, the same cron in the region's time zone, the workspace as a parameter and as
-    worker environment, the gateway passed on."""
+    names, the same cron in the region's time zone, the workspace as a parameter; prefect.yaml
+    passes to worker runs what ``worker_env`` says a run needs."""
     from prefect.schedules import Cron
 
-    from flows.serving import deployments
+    from flows.serving import deployments, worker_env
     from flows.cli import ASSIMILATE_CRON
     from flows.settings import Settings
     from tasks.ingest.region import RegionConfig, default_region_path
@@ -202,12 +202,12 @@ def test_serve_deploys_what_prefect_yaml_describes(tmp_path):
                                              workspace=str(tmp_path / "ws"), settings=s)}
     doc = {d["name"]: d for d in yaml.safe_load((ROOT / "prefect.yaml").read_text())["deployments"]}
     assert set(deps) == set(doc) == {"daily", "mission", "assimilate"}
+    env = worker_env(s, str(tmp_path / "ws"))
+    assert env == {"DRIFTNAV_HOME": str(tmp_path / "ws"), "DRIFTNAV_GATEWAY_URL": "http://gw:8000",
+                   "DRIFTNAV_GATEWAY_TOKEN_FILE": "/srv/op.token", "DRIFTNAV_SIGNING_KEY": "/srv/k"}
     for name, dep in deps.items():
         assert dep.parameters["workspace"] == str(tmp_path / "ws")
-        assert dep.job_variables["env"] == {"DRIFTNAV_HOME": str(tmp_path / "ws"),
-                                            "DRIFTNAV_GATEWAY_URL": "http://gw:8000",
-                                            "DRIFTNAV_GATEWAY_TOKEN_FILE": "/srv/op.token",
-                                            "DRIFTNAV_SIGNING_KEY": "/srv/k"}
+        assert set(env) <= set(doc[name]["work_pool"]["job_variables"]["env"]), name
         served = [(sc.schedule.cron, sc.schedule.timezone) for sc in dep.schedules or []]
         written = [(sc["cron"], sc["timezone"]) for sc in doc[name].get("schedules", [])]
         assert served == written, name
