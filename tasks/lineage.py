@@ -1,9 +1,12 @@
-"""Registration of a run's products in the catalog, with lineage: what each product was derived
-from (policy <- regrid + mask <- forecast + layers + config; figure <- policy). Called by the
-flow process only (the catalog's single writer), after every stage has succeeded, so a failed
-run registers nothing and a rerun registers the same content-addressed ids. Plain functions:
-``cat`` is a ``catalog.Catalog`` (passed in, so ``tasks`` does not import ``catalog``) and
-``built`` the small dict of ``flows.policies.build_policies`` (paths, phases, parameters)."""
+"""A run's registration as one catalog transaction, and the record every product carries: each
+stage registers its own products (``tasks.ingest.register``: config, layers, forecast, regrid,
+mask; ``tasks.solve.register``: policies and figures; ``tasks.deploy.register``;
+``tasks.assimilate.register``), and :func:`register_policies` puts the first two in one
+transaction with their lineage (policy <- regrid + mask <- forecast + layers + config; figure <-
+policy). Called by the flow process only (the catalog's single writer), after every stage has
+succeeded, so a failed run registers nothing and a rerun registers the same content-addressed
+ids. ``cat`` is a ``catalog.Catalog`` passed in; ``built`` the small dict of
+``flows.policies.build_policies`` (paths, phases, parameters). Also the mission's record."""
 
 from __future__ import annotations
 
@@ -11,7 +14,9 @@ from importlib.metadata import version
 from pathlib import Path
 
 from catalog.atomic import atomic_output
+from tasks.ingest.register import register_ingest
 from tasks.solve import SOLVER_VERSION
+from tasks.solve.register import register_solved
 
 
 def code_version() -> str:
@@ -22,8 +27,12 @@ def code_version() -> str:
 def register_policies(cat, built: dict, *, flow_run_id: str | None) -> dict:
     """Register forecast, layers, config, regrid, masks, policies and figures in one catalog
     transaction (a reader sees the whole run or none of it); return their ids."""
+    common = {"region": built["region_id"], "crs": built["inputs"]["crs"], "flow_run_id": flow_run_id,
+              "code_version": code_version()}
     with cat.batch() as batch:
-        return _register(batch, built, flow_run_id=flow_run_id)
+        ids = register_ingest(batch, built, common)
+        ids["policies"] = register_solved(batch, built, ids, common)
+    return ids
 
 
 def register_mission(cat, mission, record_path, built: dict, ids: dict, *, date: str,
@@ -45,43 +54,3 @@ def register_mission(cat, mission, record_path, built: dict, ids: dict, *, date:
                               code_version=code_version(), properties={"counts": mission.counts(), "date": date},
                               derived_from=[p["policy"] for p in ids["policies"]])
     return mission_id, policies
-
-
-def _register(cat, built: dict, *, flow_run_id: str | None) -> dict:
-    inputs, forecast = built["inputs"], built["forecast"]
-    region, crs, bbox = built["region_id"], inputs["crs"], tuple(inputs["bbox"])
-    common = {"region": region, "crs": crs, "flow_run_id": flow_run_id, "code_version": code_version()}
-    phases = inputs["phases"]
-    day = (phases[0]["valid_from"], phases[-1]["valid_to"])
-    ids: dict = {}
-    ids["config"] = cat.register(built["region_path"], "config", **common,
-                                 properties={"what": "region config"})
-    ids["layers"] = cat.register(inputs["layers_path"], "layers", bbox=bbox, **common,
-                                 properties={"what": "GIS layers (GeoPackage)"})
-    # a corrected forecast derives from the analysis that corrected it (tasks.assimilate.feedback)
-    ids["forecast"] = cat.register(forecast["path"], "forecast", time_start=day[0], time_end=day[1],
-                                   **common, properties={"source": forecast["source"]},
-                                   derived_from=[(c["analysis_id"], "correction")
-                                                 for c in forecast.get("corrections") or []])
-    ids["regrid"] = cat.register(inputs["inputs_path"], "regrid", bbox=bbox, time_start=day[0],
-                                 time_end=day[1], **common,
-                                 derived_from=[ids["forecast"], ids["layers"], ids["config"]],
-                                 properties={"phases": [p["name"] for p in phases], "date": built["date"]})
-    ids["mask"] = cat.register(inputs["masks_path"], "mask", bbox=bbox, **common,
-                               derived_from=[ids["layers"], ids["config"]],
-                               properties={"variants": built["variants"]})
-    by_phase = {p["name"]: p for p in phases}
-    ids["policies"] = []
-    for r in built["policies"]:
-        ph = by_phase[r["phase"]]
-        pid = cat.register(r["path"], "policy", bbox=bbox, time_start=ph["valid_from"], time_end=ph["valid_to"],
-                           tide_phase=r["phase"], path_variant=r["variant"], **common,
-                           derived_from=[ids["regrid"], ids["mask"]],
-                           properties={"cache_key": r["key"], "date": built["date"], **{
-                               k: built["params"][k] for k in ("v_shore_threshold_s", "v_center_threshold_s",
-                                                               "a_shore", "a_center", "b_center")}})
-        fid = cat.register(r["figure"], "figure", bbox=bbox, time_start=ph["valid_from"], time_end=ph["valid_to"],
-                           tide_phase=r["phase"], path_variant=r["variant"], **common, derived_from=[pid],
-                           properties={"what": "policy plot"})
-        ids["policies"].append({"phase": r["phase"], "variant": r["variant"], "policy": pid, "figure": fid})
-    return ids

@@ -110,7 +110,7 @@ def test_read_only_workspace_and_catalog_fail_in_one_line(tmp_path, read_only):
     locked = tmp_path / "locked"
     locked.mkdir()
     with read_only(locked):
-        with pytest.raises(WorkspaceNotWritableError, match=r"^workspace .*locked is not writable .*--out or DRIFTNAV_HOME$"):
+        with pytest.raises(WorkspaceNotWritableError, match=r"^workspace .*locked is not writable .*--workspace or DRIFTNAV_HOME$"):
             Workspace.at(locked).check_writable()
     ws = tmp_path / "ws"
     (ws / "catalog").mkdir(parents=True)
