@@ -14,6 +14,7 @@ else ``<workspace>/catalog``.
 ``DRIFTNAV_SIGNING_KEY``       Ed25519 key that signs policy files (``--key``)
 ``DRIFTNAV_DASK_ADDRESS``      existing dask scheduler for the solves (``--dask-address``)
 ``DRIFTNAV_WORKERS``           local solve threads (``--workers``)
+``DRIFTNAV_GATEWAY_DB``        the gateway's database (``driftnav gateway|fleet --db``)
 =============================  ===============================================================
 """
 
@@ -30,7 +31,7 @@ DEFAULT_WORKSPACE = "driftnav-data"
 ENV = {"home": "DRIFTNAV_HOME", "catalog": "DRIFTNAV_CATALOG", "gateway_url": "DRIFTNAV_GATEWAY_URL",
        "gateway_token": "DRIFTNAV_GATEWAY_TOKEN", "gateway_token_file": "DRIFTNAV_GATEWAY_TOKEN_FILE",
        "signing_key": "DRIFTNAV_SIGNING_KEY", "dask_address": "DRIFTNAV_DASK_ADDRESS",
-       "workers": "DRIFTNAV_WORKERS"}
+       "workers": "DRIFTNAV_WORKERS", "gateway_db": "DRIFTNAV_GATEWAY_DB"}
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,7 @@ class Settings:
     signing_key: str | None = None
     dask_address: str | None = None
     workers: int | None = None
+    gateway_db: str | None = None
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> "Settings":

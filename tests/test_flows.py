@@ -336,3 +336,29 @@ def test_every_run_installs_the_heartbeat_zombie_automation(first_run):
     auto = Automation.read(name=ZOMBIE_AUTOMATION)
     assert auto.trigger.within.total_seconds() == 3 * 180 and auto.actions[0].state == "CRASHED"
     assert install_zombie_automation() == str(auto.id)  # idempotent: found by name, not created twice
+
+
+def test_a_daily_run_loads_its_region_config_once(first_run):
+    """Counted with a profiler hook on the function's code object (every thread, however the
+    modules imported it): the flow loads the config once and hands the object to every stage."""
+    import sys
+    import threading
+
+    from tasks.ingest.region import RegionConfig, region_grid
+
+    watched = {RegionConfig.load.__func__.__code__: "load", region_grid.__code__: "region_grid"}
+    calls: dict = {}
+
+    def hook(frame, event, arg):
+        if event == "call" and frame.f_code in watched:
+            calls[watched[frame.f_code]] = calls.get(watched[frame.f_code], 0) + 1
+
+    ws, _ = first_run
+    threading.setprofile(hook)
+    sys.setprofile(hook)
+    try:
+        run(ws)
+    finally:
+        sys.setprofile(None)
+        threading.setprofile(None)
+    assert calls.get("load") == 1 and calls.get("region_grid", 0) <= 1, calls
