@@ -23,12 +23,14 @@ from prefect.cache_policies import NO_CACHE
 
 from flows.settings import Settings
 from flows.workspace import Workspace
+from hardware.policy_attrs import windows as policy_windows
 from tasks.assimilate.collect import collect
-from tasks.deploy.publish import DeployConfigError, day_policy_paths, deploy
+from tasks.deploy.publish import EXPIRY_MARGIN, DeployConfigError, day_policy_paths, deploy
 from tasks.deploy.register import register_deployment
 from tasks.ingest.region import default_region_path
 from tasks.ingest.stage import as_region
 from tasks.mission import load_mission
+from tasks.solve.policy import read_policy
 
 log = logging.getLogger("driftnav.deploy")
 
@@ -80,6 +82,15 @@ def fleet_size(target) -> int:
         return sum(1 for row in r.json() if not row.get("revoked"))
 
 
+def expired_already(policy_paths, now: datetime | None = None) -> datetime | None:
+    """When the signed files of ``policy_paths`` would expire (their last window's end +
+    ``EXPIRY_MARGIN``, UTC), if that is not after ``now``: a past day, which deploy refuses
+    before it signs anything; None when they are still good."""
+    ends = [policy_windows(read_policy(p).attrs)[-1][1] for p in policy_paths]
+    expires = max(ends) + EXPIRY_MARGIN
+    return expires if expires <= (now or datetime.now(expires.tzinfo)) else None
+
+
 def deploy_day(*, date: str, mission: str | None = None, region=None, out: str | None = None,
                gateway: str | None = None, token_file: str | None = None, key: str | None = None,
                policy_paths=None, assignment: dict | None = None, settings: Settings | None = None,
@@ -105,6 +116,10 @@ def deploy_day(*, date: str, mission: str | None = None, region=None, out: str |
         raise ValueError(f"no policies for {cfg.region_id} {date} in {run_dir}/policies: run "
                          f"`driftnav daily --date {date}`" + (f" or `driftnav mission {mission}`" if mission else "")
                          + " first (or pass --workspace to the workspace that has them)")
+    expired = expired_already(paths)
+    if expired is not None:
+        raise DeployConfigError(f"the policies of {date} expired at {expired:%Y-%m-%d %H:%M} UTC (last window + "
+                                f"{EXPIRY_MARGIN}): a past day is not deployed; run `driftnav daily` for today")
     res = deploy(paths, date=date, out_dir=Path(run_dir) / "deploy", target=target,
                  signing_key=s.signing_key_path(key), mission=mission,
                  assignment=assignment if assignment is not None else (m.assignment if m else None))

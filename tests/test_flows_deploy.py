@@ -12,7 +12,7 @@ from datetime import datetime, timezone
 import pytest
 from cryptography.hazmat.primitives import serialization
 
-from fleet_support import Gateway, signing_key
+from fleet_support import Gateway, signing_key, tiny_policy
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
 
@@ -66,3 +66,30 @@ def test_todays_daily_deploys_and_says_so(tmp_path, monkeypatch, capfd):
         assert len(cat.search(kind="deployment")) == 1
     finally:
         gw.stop()
+
+
+def test_deploy_of_a_past_day_is_refused_before_signing(tmp_path, monkeypatch):
+    """``driftnav deploy --date 2026-06-03`` (the README's date) months later: its files would
+    expire before a drifter installs them, so deploy says so in one line (exit 2) before it
+    signs or contacts anything (the gateway's port is closed)."""
+    from typer.testing import CliRunner
+
+    from flows import cli as cli_mod
+    from flows.deploy_steps import deploy_day
+    from flows.workspace import Workspace
+    from tasks.deploy.publish import DeployConfigError
+    from tasks.solve.policy import write_policy
+
+    ws = Workspace.at(tmp_path / "ws")
+    pol = ws.run_dir("walnut_grove", "2026-06-03") / "policies"
+    pol.mkdir(parents=True)
+    write_policy(tiny_policy("east", "p0"), pol / "east-p0.nc")  # windows end 2026-06-03 15:00 UTC
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", "http://127.0.0.1:9")
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN", "op.never-used")
+    monkeypatch.setenv("DRIFTNAV_SIGNING_KEY", str(tmp_path / "no-key-needed"))
+    with pytest.raises(DeployConfigError, match=r"^the policies of 2026-06-03 expired at 2026-06-04 03:00 UTC"):
+        deploy_day(date="2026-06-03", out=str(ws.root))
+    cli_mod._mount_catalog()
+    r = CliRunner().invoke(cli_mod.app, ["deploy", "--date", "2026-06-03", "--out", str(ws.root)])
+    assert r.exit_code == 2 and "a past day is not deployed" in r.output
+    assert not (ws.run_dir("walnut_grove", "2026-06-03") / "deploy").exists()
