@@ -6,6 +6,7 @@ for one day (the ``assimilate`` flow), with a one-screen summary and a last line
 
 from __future__ import annotations
 
+import json
 from typing import List, Optional
 
 import typer
@@ -29,12 +30,15 @@ def assimilate_cmd(
     drifter: Optional[List[str]] = typer.Option(None, "--drifter", help="Known drifter id (repeatable): lines of any other drifter are quarantined."),
     collect: Optional[bool] = typer.Option(None, "--collect/--no-collect", help="Collect the gateway's new log chunks first (default: when DRIFTNAV_GATEWAY_URL is set)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help="Workspace (default $DRIFTNAV_HOME or ./driftnav-data); --out is its old name."),
+    output_format: str = typer.Option("text", "--format", help="Summary as lines (text) or one JSON object (json)."),
 ) -> None:
     """Collect, then parse, QC, passive velocities and the analysis of one day; the next
     ``daily --assimilate`` uses it when the gate lets it through. A day without fixes: exit 1,
     nothing registered."""
     date = args.iso_date(date)
     args.workspace_root(workspace)
+    if output_format not in ("text", "json"):
+        raise typer.BadParameter(f"{output_format!r}: use text or json", param_hint="--format")
     try:
         if logs and not log_files(logs):
             _fail(f"no *.jsonl log files under {list(logs)} (--logs)", 2)
@@ -48,6 +52,9 @@ def assimilate_cmd(
                        forecast_url=forecast_url, known_drifters=drifter or None, collect=collect)
     except ValueError as exc:
         _fail(" ".join(str(exc).split()))
+    if output_format == "json":
+        typer.echo(json.dumps(r, indent=2, sort_keys=True, default=str))
+        return
     date = r["date"]
     q = ", ".join(f"{k} {v}" for k, v in sorted(r["quarantine_reasons"].items())) or "none"
     flags = ", ".join(f"{k}: {v}" for k, v in r["qc"]["flags"].items())

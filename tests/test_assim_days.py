@@ -94,6 +94,18 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
     out, err = capfd.readouterr()
     assert code == 1 and err.startswith("error: no fixes on 2026-06-10") and len(err.strip().splitlines()) == 1, err
     assert nothing_registered(tmp_path / "ws" / "catalog")
+    # the day that has them, as JSON: the gate and tomorrow's analysis in the summary
+    import json
+
+    code = main(["assimilate", "--date", DATE, "--region", str(stylised_region_path()), "--logs", str(case["logs"]),
+                 "--forecast", str(case["forecast"]), "--workspace", str(tmp_path / "ws"), "--format", "json",
+                 *sum((["--drifter", d] for d in case["fleet"]), [])])
+    out, err = capfd.readouterr()
+    assert code == 0, err[-2000:]
+    r = json.loads(out)
+    assert r["velocities"] == 297 and r["gate"]["applied"] is True
+    assert r["tomorrow"] == {"date": "2026-06-04", "analysis": r["ids"]["analysis"],
+                             "line": f"analysis {r['ids']['analysis']} of {DATE} (with --assimilate or forecast.assimilate)"}
 
 
 @pytest.mark.usefixtures("prefect_harness")
