@@ -82,8 +82,8 @@ def test_stac_export_reads_back(populated, tmp_path):
     assert pd.Timestamp(pol.properties["start_datetime"]) == row["time_start"]
     assert pol.properties["proj:code"] == "EPSG:32610"
     assert pol.properties["proj:bbox"] == pytest.approx([620000.0, 4230000.0, 622000.0, 4231000.0])
-    assert pol.assets["data"].href == "../../../store/" + cat.store.relative_key(row["uri"])  # relative to the item
-    assert pol.assets["data"].get_absolute_href() == cat.location(ids["policy"])
+    assert pol.assets["data"].href == "./" + row["sha256"] + ".nc"  # a copy next to the item, relative
+    assert pol.assets["data"].get_absolute_href() == str(tmp_path / "stac" / "policy" / pol.id / (row["sha256"] + ".nc"))
     assert pol.assets["data"].extra_fields["file:checksum"] == "1220" + row["sha256"]
     assert pol.properties["driftnav:tide_phase"] == "ebb-1"
     parents = [lk.target.id if hasattr(lk.target, "id") else lk.get_href() for lk in pol.get_links("derived_from")]
@@ -130,13 +130,13 @@ def test_cli(populated, tmp_path):
     assert "derived from" in r.output and ids["policy"] in r.output and ids["forecast"] in r.output
     assert "used by" in r.output and ids["mission"] in r.output
     r = runner.invoke(app, base + ["show", "policy:0000000000000000"])
-    assert r.exit_code == 1 and "no asset" in r.output
+    assert r.exit_code == 2 and "no asset" in r.output  # an unknown id is bad input (README: 2)
 
     r = runner.invoke(app, base + ["sql", "SELECT kind, count(*) AS n FROM assets GROUP BY kind ORDER BY kind"])
     assert r.exit_code == 0 and "5 row(s)" in r.output
     r = runner.invoke(app, base + ["sql", "DELETE FROM assets"])
     assert r.exit_code == 2 and "read-only" in r.output
-    assert len(cat.search()) == 6
+    assert len(cat.search()) == 7  # 5 registered + one fixes file per drifter (17, 18) of 3 June
 
     r = runner.invoke(app, base + ["export-stac", str(tmp_path / "stac")])
     assert r.exit_code == 0 and (tmp_path / "stac" / "catalog.json").exists()
@@ -197,3 +197,86 @@ def test_catalog_option_on_every_subcommand_and_open(populated, tmp_path, monkey
     assert not (tmp_path / "p2.nc").exists() and not list(tmp_path.glob(".p2.nc*"))
     r = runner.invoke(app, ["verify"] + after)
     assert r.exit_code == 1 and "1 corrupt" in r.output
+
+
+def test_stac_export_is_self_contained_and_valid(populated, tmp_path):
+    """``export-stac -o DIR``: pystac validates every object against the STAC and extension
+    schemas (bundled with pystac: no network), every asset href is relative and inside DIR, and
+    the copied bytes are the artifacts' (their SHA-256 = the item's file:checksum), so the folder
+    alone, moved away from the store, is the whole catalog."""
+    import hashlib
+    from pathlib import Path
+
+    cat, ids = populated
+    runner = CliRunner()
+    r = runner.invoke(app, ["export-stac", "-o", str(tmp_path / "stac"), "--catalog", cat.root])
+    assert r.exit_code == 0, r.output
+    shutil.move(str(tmp_path / "stac"), str(tmp_path / "elsewhere"))
+    shutil.rmtree(cat.root)  # the store is gone: the export must not need it
+    root = pystac.Catalog.from_file(str(tmp_path / "elsewhere" / "catalog.json"))
+    assert root.validate_all() == 7  # every item validated (5 registered + 2 fixes files)
+    n_assets = 0
+    for item in root.get_items(recursive=True):
+        raw = json.loads(Path(item.get_self_href()).read_text())["assets"]["data"]["href"]
+        assert raw.startswith("./") and ".." not in raw, raw
+        target = Path(item.assets["data"].get_absolute_href()).resolve()
+        assert target.is_relative_to((tmp_path / "elsewhere").resolve()) and target.is_file()
+        sha = hashlib.sha256(target.read_bytes()).hexdigest()
+        assert item.assets["data"].extra_fields["file:checksum"] == "1220" + sha
+        assert item.assets["data"].extra_fields["file:size"] == target.stat().st_size
+        n_assets += 1
+    assert n_assets == 7
+    pol = root.get_item(stac_id(ids["policy"]), recursive=True)
+    import xarray as xr
+
+    with xr.open_dataset(pol.assets["data"].get_absolute_href()) as ds:
+        assert ds.attrs["tide_phase"] == "ebb-1"  # the policy itself, readable from the export
+
+
+def test_export_stac_folder_forms_and_a_corrupt_object(populated, tmp_path):
+    cat, ids = populated
+    runner = CliRunner()
+    base = ["--catalog", cat.root]
+    r = runner.invoke(app, ["export-stac", str(tmp_path / "old-form")] + base)  # the positional folder still works
+    assert r.exit_code == 0 and (tmp_path / "old-form" / "catalog.json").is_file()
+    r = runner.invoke(app, ["export-stac", str(tmp_path / "a"), "-o", str(tmp_path / "b")] + base)
+    assert r.exit_code == 2 and "only -o" in r.output and not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    r = runner.invoke(app, ["export-stac"] + base)
+    assert r.exit_code == 2 and "-o DIR" in r.output
+    # a corrupt object fails the export (exit 1, naming the file); the previous export stays whole
+    before = sorted(p.relative_to(tmp_path / "old-form") for p in (tmp_path / "old-form").rglob("*"))
+    stored = cat.location(ids["policy2"])
+    data = bytearray(open(stored, "rb").read())
+    data[200] ^= 0xFF
+    open(stored, "wb").write(bytes(data))
+    r = runner.invoke(app, ["export-stac", "-o", str(tmp_path / "old-form")] + base)
+    assert r.exit_code == 1 and "corrupt" in r.output and stored in r.output
+    assert sorted(p.relative_to(tmp_path / "old-form") for p in (tmp_path / "old-form").rglob("*")) == before
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("_stac-export")] == []
+
+
+def test_map_and_open_write_to_output(populated, tmp_path):
+    """``-o``/``--output`` is the documented name of what map and open write; ``--out`` stays."""
+    cat, ids = populated
+    runner = CliRunner()
+    base = ["--catalog", cat.root]
+    for flag in ("-o", "--output", "--out"):
+        out = tmp_path / f"map{flag.strip('-')}.html"
+        r = runner.invoke(app, ["map", ids["policy"], flag, str(out)] + base)
+        assert r.exit_code == 0 and 'id="scale-bar"' in out.read_text(), (flag, r.output)
+        copy = tmp_path / f"dep{flag.strip('-')}.json"
+        r = runner.invoke(app, ["open", ids["deployment"], flag, str(copy)] + base)
+        assert r.exit_code == 0 and json.loads(copy.read_text()) == {"drifter": "17"}, (flag, r.output)
+    for cmd in ("map", "open", "export-stac"):
+        r = runner.invoke(app, [cmd, "--help"])
+        assert "--output" in r.output and "-o" in r.output
+
+
+def test_stac_export_folder_follows_the_umask(populated, tmp_path):
+    import os
+
+    from catalog.atomic import current_umask
+
+    cat, _ = populated
+    export_stac(cat, tmp_path / "shared")
+    assert (tmp_path / "shared").stat().st_mode & 0o777 == 0o777 & ~current_umask()  # not mkdtemp's 0700
