@@ -17,12 +17,12 @@ from datetime import datetime
 from pathlib import Path
 from zoneinfo import ZoneInfo
 
-import httpx
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from flows.settings import Settings
 from flows.workspace import Workspace
+from hardware.gateway.client import GatewayClient
 from hardware.policy_attrs import windows as policy_windows
 from tasks.assimilate.collect import collect
 from tasks.deploy.publish import EXPIRY_MARGIN, DeployConfigError, day_policy_paths, deploy
@@ -73,13 +73,9 @@ def deploy_line(res: dict) -> str:
 
 def fleet_size(target) -> int:
     """Drifters of the gateway's fleet that are not revoked: who a set with a default variant
-    reaches (the gateway's set record counts explicit assignments only).
-    The path belongs in the gateway's client module once there is one."""
-    with httpx.Client(base_url=target.url, headers={"Authorization": f"Bearer {target.token}"}, timeout=30) as c:
-        r = c.get("/v1/fleet")
-        if r.status_code >= 400:
-            raise RuntimeError(f"gateway refused the fleet list: {r.status_code} {r.text[:300]}")
-        return sum(1 for row in r.json() if not row.get("revoked"))
+    reaches (the gateway's set record counts explicit assignments only)."""
+    with GatewayClient(target.url, target.token, timeout=30) as c:
+        return sum(1 for row in c.fleet() if not row.revoked)
 
 
 def expired_already(policy_paths, now: datetime | None = None) -> datetime | None:
