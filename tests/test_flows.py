@@ -339,8 +339,10 @@ def test_every_run_installs_the_heartbeat_zombie_automation(first_run):
 
 
 def test_a_daily_run_loads_its_region_config_once(first_run):
-    """Counted with a profiler hook on the function's code object (every thread, however the
-    modules imported it): the flow loads the config once and hands the object to every stage."""
+    """Counted with a profiler hook on the functions' code objects (every thread, however the
+    modules imported them): the flow loads the config once and hands the object to every stage,
+    and the run's solve grid is built at most once (the path-width check's finer grids are its
+    own business: tasks.ingest.path_width)."""
     import sys
     import threading
 
@@ -351,7 +353,10 @@ def test_a_daily_run_loads_its_region_config_once(first_run):
 
     def hook(frame, event, arg):
         if event == "call" and frame.f_code in watched:
-            calls[watched[frame.f_code]] = calls.get(watched[frame.f_code], 0) + 1
+            what = watched[frame.f_code]
+            if what == "region_grid":
+                what = ("region_grid", frame.f_locals.get("resolution"))
+            calls[what] = calls.get(what, 0) + 1
 
     ws, _ = first_run
     threading.setprofile(hook)
@@ -361,4 +366,5 @@ def test_a_daily_run_loads_its_region_config_once(first_run):
     finally:
         sys.setprofile(None)
         threading.setprofile(None)
-    assert calls.get("load") == 1 and calls.get("region_grid", 0) <= 1, calls
+    assert calls.get("load") == 1, calls
+    assert calls.get(("region_grid", COARSE["resolution"]), 0) <= 1, calls
