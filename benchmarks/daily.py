@@ -103,7 +103,8 @@ def flow_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
     from flows.daily import run_daily
 
     t0 = time.perf_counter()
-    r = run_daily(workers=workers, out=str(ws), date=DATE, resolution=resolution, n_phases=phases, progress=False)
+    r = run_daily(workers=workers, workspace=str(ws), date=DATE, resolution=resolution, clock_windows=phases,
+                  progress=False)   # the same equal clock windows as the plain calls' prepare_inputs
     r["wall"] = time.perf_counter() - t0
     return r
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from pathlib import Path
 
 import pandas as pd
 import xarray as xr
@@ -35,8 +36,11 @@ ENV_VAR = "DRIFTNAV_CATALOG"
 
 
 def default_root() -> str:
-    """``$DRIFTNAV_CATALOG``, else ``./driftnav-data/catalog``."""
-    return os.environ.get(ENV_VAR) or DEFAULT_ROOT
+    """The analyst's default, ``import catalog`` with no root given: the same rule the CLI and the
+    flows resolve once (``flows.settings.Settings``) — ``$DRIFTNAV_CATALOG``, else
+    ``$DRIFTNAV_HOME/catalog``, else ``./driftnav-data/catalog``. The flows always pass their root."""
+    home = os.environ.get("DRIFTNAV_HOME")
+    return os.environ.get(ENV_VAR) or (str(Path(home) / "catalog") if home else DEFAULT_ROOT)
 
 
 class Catalog:

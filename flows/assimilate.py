@@ -23,7 +23,7 @@ from flows.arguments import as_value_error, iso_date, region_config
 from flows.deploy_steps import collect_logs, today_in
 from flows.settings import Settings
 from flows.workspace import Workspace
-from tasks.assimilate.feedback import gate, latest_analysis, model_grid_of
+from tasks.assimilate.feedback import day_gate, latest_analysis, model_grid_of
 from tasks.assimilate.pipeline import assimilate_day, day_phases
 from tasks.deploy.publish import DeployConfigError
 from tasks.ingest.region import region_grid
@@ -101,7 +101,7 @@ def assimilate(region: P.Region = None, date: P.Date = None, workspace: P.Worksp
                              str(flow_run.id or ""), grid, model_grid, phases)
     result["catalog"] = ws.catalog_root
     result["collect"] = collected
-    result["gate"] = gate(result["analysis"].get("n_obs_used", 0))
+    result["gate"] = day_gate(result["analysis"].get("n_obs_used", 0), result.get("analysis_path"))
     tomorrow = (Date.fromisoformat(date) + timedelta(days=1)).isoformat()
     row = latest_analysis(ws.catalog_root, cfg.region_id, tomorrow)
     result["tomorrow"] = {"date": tomorrow, "analysis": None if row is None else str(row["id"]),

@@ -16,7 +16,6 @@ import typer
 
 from flows import arguments as args
 from flows.failures import EPILOG, debug_requested, quiet_prefect_console
-from tasks.lineage import code_version
 
 app = typer.Typer(help="driftnav: navigation policies for river drifters, and the data around them.",
                   epilog=EPILOG, no_args_is_help=True, add_completion=False, rich_markup_mode="rich")
@@ -36,6 +35,8 @@ DRIFTER_COMMANDS = {"onboard": "flows.cmd_drifter", "agent": "flows.cmd_fleet"}
 
 def _version(value: bool) -> None:
     if value:
+        from tasks.lineage import code_version  # the catalog and the solver: not on a drifter's install
+
         typer.echo(code_version())
         raise typer.Exit(0)
 

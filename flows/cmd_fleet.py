@@ -4,15 +4,16 @@ in ``hardware/`` and ``tasks/``."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
+from flows.settings import Settings
+
 
 def _db(db: Optional[str]) -> str:
-    db = db or os.environ.get("DRIFTNAV_GATEWAY_DB")
+    db = db or Settings.from_env().gateway_db
     if not db:
         typer.echo("error: no gateway database: pass --db URL (a SQLite path or postgresql://...) "
                    "or set DRIFTNAV_GATEWAY_DB", err=True)
@@ -82,7 +83,7 @@ def register(app: typer.Typer) -> None:
         try:
             token = add_identity(_db(db), name, role="operator" if operator else "drifter", rotate=rotate)
         except IdentityError as exc:
-            _fail(str(exc))
+            _fail(str(exc), 2)    # bad input: an existing name without --rotate
         typer.echo(token)
 
     @fleet.command("revoke")
@@ -96,7 +97,7 @@ def register(app: typer.Typer) -> None:
         try:
             changed = revoke_identity(_db(db), name)
         except IdentityError as exc:
-            _fail(str(exc))
+            _fail(str(exc), 2)    # bad input: no such drifter or operator
         typer.echo(f"revoked {name}" if changed else f"{name} was already revoked")
 
     @fleet.command("ls")
@@ -111,12 +112,12 @@ def register(app: typer.Typer) -> None:
         import httpx
 
         from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
-        from tasks.deploy.publish import DeployConfigError, gateway_from_env
+        from tasks.deploy.publish import DeployConfigError
 
         if format not in ("table", "json"):
             _fail(f"--format {format}: use table or json", 2)
         try:
-            target = gateway_from_env(gateway, str(token_file) if token_file else None)
+            target = Settings.from_env().gateway(gateway, str(token_file) if token_file else None)
         except DeployConfigError as exc:
             _fail(str(exc), 2)
         if target is None:
@@ -188,7 +189,7 @@ def register(app: typer.Typer) -> None:
         date: str = typer.Option(..., help="Operational day YYYY-MM-DD whose policies to publish."),
         mission: Optional[str] = typer.Option(None, help="Mission (embedded name or YAML) giving the assignment."),
         region: Optional[str] = typer.Option(None, help="Region config YAML (default: the mission's, else embedded)."),
-        out: Optional[str] = typer.Option(None, help="Workspace root ($DRIFTNAV_HOME)."),
+        out: Optional[str] = typer.Option(None, "--workspace", "--out", help="Workspace root ($DRIFTNAV_HOME; --out is its old name)."),
         gateway: Optional[str] = typer.Option(None, help="Gateway URL ($DRIFTNAV_GATEWAY_URL)."),
         token_file: Optional[Path] = typer.Option(None, help="Operator token file ($DRIFTNAV_GATEWAY_TOKEN_FILE)."),
         key: Optional[Path] = typer.Option(None, help="Ed25519 signing key ($DRIFTNAV_SIGNING_KEY)."),
@@ -213,7 +214,7 @@ def register(app: typer.Typer) -> None:
         gateway: Optional[str] = typer.Option(None, help="Gateway URL ($DRIFTNAV_GATEWAY_URL)."),
         token_file: Optional[Path] = typer.Option(None, help="Operator token file ($DRIFTNAV_GATEWAY_TOKEN_FILE)."),
         region: Optional[str] = typer.Option(None, help="Region config YAML (default embedded)."),
-        out: Optional[str] = typer.Option(None, help="Workspace root ($DRIFTNAV_HOME); the catalog is in it."),
+        out: Optional[str] = typer.Option(None, "--workspace", "--out", help="Workspace root ($DRIFTNAV_HOME; --out is its old name); the catalog is in it."),
     ) -> None:
         """Pull the log chunks accepted since the last collection into the catalog (exactly once)."""
         from flows.deploy_steps import collect_logs

@@ -17,7 +17,6 @@ from typer import Abort, Exit
 from typer._click.exceptions import ClickException, NoSuchOption, UsageError  # typer vendors click
 
 from flows.settings import Settings
-from tasks.ingest.sources import SourceError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_CODES = {EXIT_OK: "success",
@@ -85,6 +84,15 @@ def network_line(exc: BaseException) -> str | None:
     return f"cannot reach {url} ({reason}); check {setting_for_url(url)}"
 
 
+def _is_source_error(exc: BaseException) -> bool:
+    """A forecast source's error (:class:`tasks.ingest.sources.SourceError`)."""
+    try:
+        from tasks.ingest.sources import SourceError  # shore libraries (fsspec, netCDF4): not on a drifter
+    except ImportError:
+        return False
+    return isinstance(exc, SourceError)
+
+
 def one_line(exc: BaseException) -> str:
     """``exc`` as one line: its first line of text (the project's messages put cause and fix
     there), prefixed with the exception type when that says more than the text; a network
@@ -93,7 +101,7 @@ def one_line(exc: BaseException) -> str:
     if net is not None and not isinstance(exc, (ValueError, PermissionError)):
         return net
     text = (str(exc).strip().splitlines() or [""])[0]
-    if isinstance(exc, SourceError) and "--forecast-url" not in text:  # it names the URL, not who set it
+    if _is_source_error(exc) and "--forecast-url" not in text:  # it names the URL, not who set it
         text = f"{text}; check {FORECAST_SETTING}"
     if isinstance(exc, (ValueError, PermissionError, FileNotFoundError)) and text:
         return text

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
-from tasks.deploy.publish import DeployConfigError, GatewayTarget
+from tasks.deploy.target import DeployConfigError, GatewayTarget
 
 DEFAULT_WORKSPACE = "driftnav-data"
 ENV = {"home": "DRIFTNAV_HOME", "catalog": "DRIFTNAV_CATALOG", "gateway_url": "DRIFTNAV_GATEWAY_URL",

@@ -72,10 +72,10 @@ def test_qc_counts_are_the_days_only(case, two_days, tmp_path):  # noqa: F811
 
 
 def test_the_gate_never_applies_an_analysis_without_observations(tmp_path):
-    from tasks.assimilate.feedback import gate, latest_analysis
+    from tasks.assimilate.feedback import day_gate, latest_analysis
 
-    assert gate(0) == {"applied": False, "reason": "not applied: the analysis assimilated no observations"}
-    assert gate(42) == {"applied": True, "reason": "applied: 42 observations assimilated"}
+    assert day_gate(0) == {"applied": False, "reason": "not applied: the analysis assimilated no observations"}
+    assert day_gate(42) == {"applied": True, "reason": "applied: 42 observations assimilated"}
     cat = Catalog(tmp_path / "cat")
     ids = {n: cat.register_bytes(f"analysis {n}".encode(), "analysis", suffix=".nc", region="r",
                                  properties={"analysis_date": d, "n_obs": n})

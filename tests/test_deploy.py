@@ -33,10 +33,10 @@ def test_fleet_add_revoke_cli(cli, tmp_path):
     raw = b"".join(p.read_bytes() for p in tmp_path.iterdir())
     assert secret not in raw and hashlib.sha256(secret).hexdigest().encode() in raw  # only the hash is stored
     again = CliRunner().invoke(cli, ["fleet", "add", "fsn-07", "--db", db])
-    assert again.exit_code == 1 and "--rotate" in again.output
+    assert again.exit_code == 2 and "--rotate" in again.output          # bad input (docs: exit codes)
     assert CliRunner().invoke(cli, ["fleet", "revoke", "fsn-07", "--db", db]).output.strip() == "revoked fsn-07"
     r = CliRunner().invoke(cli, ["fleet", "revoke", "fsn-08", "--db", db])
-    assert r.exit_code == 1 and "driftnav fleet add fsn-08" in r.output
+    assert r.exit_code == 2 and "driftnav fleet add fsn-08" in r.output
 
 
 def test_deploy_skipped_without_gateway(cli, monkeypatch, tmp_path):

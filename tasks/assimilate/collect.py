@@ -17,12 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import httpx
-import numpy as np
 
 from catalog import Catalog
 from hardware.gateway.client import GatewayClient
 from tasks.assimilate.parse import parse_logs
-from tasks.assimilate.qc import MISSING
+from tasks.assimilate.register import append_chunk_fixes, register_gateway_chunks
 from tasks.ingest.region import RegionConfig
 
 PAGE = 200
@@ -62,10 +61,8 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
                 break
             after = infos[-1]["chunk_id"]
             bodies = [c.chunk_accepted(info["chunk_id"]) for info in infos]
-            with cat.batch() as b:
-                ids = [b.register_bytes(data, "log_chunk", suffix=".jsonl", drifter=info["drifter"],
-                                        region=reg.region_id, properties=_props(info))
-                       for info, data in zip(infos, bodies)]
+            ids = register_gateway_chunks(cat, [(info["drifter"], _props(info), data)
+                                                for info, data in zip(infos, bodies)], region_id=reg.region_id)
             if after_register is not None:
                 after_register(ids)
             done = chunks_with_fixes(cat, ids)
@@ -74,7 +71,7 @@ def collect(target, catalog_root, *, region, known_drifters=None, transport: htt
                 parsed = parse_logs([(_name(info), data) for _, info, data in todo], region=reg,
                                     known_drifters=known_drifters)
                 if len(parsed.fixes):
-                    res.fixes_ids += append_fixes(cat, parsed.fixes, todo, crs=reg.crs)
+                    res.fixes_ids += append_chunk_fixes(cat, parsed.fixes, todo, crs=reg.crs)
                 res.fixes += len(parsed.fixes)
                 res.quarantined_at_parse += len(parsed.quarantined)
             c.mark_collected([info["chunk_id"] for info in infos])
@@ -94,20 +91,6 @@ def _props(info) -> dict:
                                  "quarantined", "reasons")}
 
 
-def append_fixes(cat, fixes, chunks, *, crs) -> list[str]:
-    """Append parsed ``fixes`` (x/y metres in ``crs``) to the catalog's fixes table in one
-    transaction: one Parquet asset per UTC date and drifter, each derived from that drifter's
-    log chunks (``chunks``: (log_chunk id, gateway info with ``drifter``, body) triples). A
-    drifter none of the chunks names (a log whose lines carry another id) is derived from every
-    chunk, so each chunk that yielded fixes is linked to them (the exactly-once check)."""
-    by_drifter: dict[str, list[str]] = {}
-    for cid, info, _ in chunks:
-        by_drifter.setdefault(str(info["drifter"]), []).append(cid)
-    every = [cid for cid, _, _ in chunks]
-    parents = {str(d): by_drifter.get(str(d), every) for d in fixes["drifter"].unique()}
-    return cat.append_fixes(_flag_missing(fixes), crs=crs, parents_by_drifter=parents)
-
-
 def chunks_with_fixes(cat, chunk_ids) -> set[str]:
     """The log_chunk ids among ``chunk_ids`` that some fixes asset already derives from."""
     if not chunk_ids:
@@ -116,13 +99,3 @@ def chunks_with_fixes(cat, chunk_ids) -> set[str]:
     df = cat.sql(f"SELECT DISTINCT l.parent_id FROM lineage l JOIN assets a ON a.id = l.asset_id "
                  f"WHERE a.kind = 'fixes' AND l.parent_id IN ({marks})", list(chunk_ids))
     return set(df["parent_id"])
-
-
-def _flag_missing(fixes):
-    """QARTOD 9 (missing) on fixes without a position (a GPS with no lock still logs its fix:
-    the table keeps it, flagged as the fixes schema requires); every other flag is left to
-    ``tasks.assimilate.qc``."""
-    out = fixes.copy()
-    gone = ~(np.isfinite(out["x"].to_numpy(float)) & np.isfinite(out["y"].to_numpy(float)))
-    out.loc[gone, "qc_flag"] = MISSING
-    return out

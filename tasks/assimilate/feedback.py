@@ -22,14 +22,22 @@ from __future__ import annotations
 
 import hashlib
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
+from catalog import Catalog
 from catalog.atomic import atomic_output
-from tasks.assimilate import gate
-from tasks.grid import Grid
 from catalog.ncio import NETCDF_LOCK
+from tasks.assimilate import gate
+from tasks.assimilate.analysis import corrected
+from tasks.grid import Grid
+from tasks.ingest import adapters
+from tasks.ingest.region import region_grid
+from tasks.ingest.sources import sha256_file
+from tasks.ingest.synthetic import model_grid
 
 CORRECTION_VERSION = "1"
 
@@ -38,8 +46,6 @@ def write_cf_grid(path, grid: Grid, times_s: np.ndarray, u: np.ndarray, v: np.nd
                   extra: dict | None = None) -> Path:
     """u/v (time, iy, ix) y up, m/s, NaN on land -> a cf_grid forecast file (atomic). ``extra``:
     name -> (dims, array, attrs) written alongside (corner dims ``y_corner``/``x_corner``)."""
-    import xarray as xr
-
     ny, nx = grid.shape
     time = xr.DataArray(np.asarray(times_s, dtype=np.int64), dims="time", attrs={
         "standard_name": "time", "long_name": "time", "axis": "T",
@@ -75,9 +81,6 @@ def write_cf_grid(path, grid: Grid, times_s: np.ndarray, u: np.ndarray, v: np.nd
 def model_grid_of(region) -> Grid:
     """The grid analyses live on: the synthetic model's grid (the forecast's own), else the
     region grid at its resolution."""
-    from tasks.ingest.region import region_grid
-    from tasks.ingest.synthetic import model_grid
-
     if region.synthetic is not None:
         return model_grid(region)
     return region_grid(region, region.resolution_m)
@@ -86,8 +89,6 @@ def model_grid_of(region) -> Grid:
 def read_forecast_arrays(path, region, grid: Grid | None = None):
     """(grid, times datetime64[ns], u, v) of a forecast file on the model grid (y up, NaN on
     land), through the same adapters ingest uses."""
-    from tasks.ingest import adapters
-
     grid = grid or model_grid_of(region)
     ds = adapters.open_forecast(path, grid=grid, format=region.forecast.format)
     u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)
@@ -98,8 +99,6 @@ def read_forecast_arrays(path, region, grid: Grid | None = None):
 def write_analysis(path, an, u_b, v_b, grid: Grid, *, region_id: str, date: str, attrs: dict | None = None) -> Path:
     """The analysis of day ``date``: forecast + correction at every forecast step, plus the
     correction itself (see the module docstring)."""
-    from tasks.assimilate.analysis import corrected
-
     u, v, s = corrected(u_b, v_b, an.chi, an.ref_u, an.ref_v, grid, times=an.times, time_shift_s=an.time_shift_s)
     times_s = an.times.astype("datetime64[s]").astype(np.int64)
     meta = {"title": f"driftnav analysis (forecast + passive-drifter correction), {region_id} {date}",
@@ -121,8 +120,6 @@ def write_analysis(path, an, u_b, v_b, grid: Grid, *, region_id: str, date: str,
 
 def read_correction(path) -> dict:
     """chi (corners, y up), reference_u/v (``[iy, ix]`` y up), attrs of an analysis file."""
-    import xarray as xr
-
     with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
         if "correction_chi" not in ds:
             raise ValueError(f"{path}: not a driftnav analysis (no correction_chi variable)")
@@ -133,23 +130,24 @@ def read_correction(path) -> dict:
     return {"chi": chi, "ref_u": ru, "ref_v": rv, "attrs": attrs}
 
 
-def gate(n_obs: int) -> dict:
-    """Whether an analysis of ``n_obs`` assimilated observations corrects the next day's
-    forecast: ``{"applied": bool, "reason": one line}``. Today's rule is the only evidence the
-    pipeline has: an analysis without observations is the forecast again and is never applied;
-    one with observations is. (A scored gate, on held-out drifters and the next day, replaces
-    this rule; its callers read the same two keys.)"""
+def day_gate(n_obs: int, analysis_path=None) -> dict:
+    """Whether a day's analysis corrects the next day's forecast: ``{"applied": bool, "reason":
+    one line}``. An analysis without observations is the forecast again and is never applied;
+    otherwise the scored quality gate decides on the analysis's held-out drifters
+    (:func:`tasks.assimilate.gate.decide`)."""
     n = int(n_obs or 0)
     if n <= 0:
         return {"applied": False, "reason": "not applied: the analysis assimilated no observations"}
-    return {"applied": True, "reason": f"applied: {n} observations assimilated"}
+    if analysis_path is None:
+        return {"applied": True, "reason": f"applied: {n} observations assimilated"}
+    d = gate.decide(analysis_path)
+    return {"applied": bool(d.applied), "reason": d.reason}
 
 
 def latest_analysis(catalog_root, region_id: str, before_date: str, tz: str = "UTC"):
     """The catalog row of the newest ``analysis`` of ``region_id`` from a day before
-    ``before_date`` (local operational day) that the :func:`gate` lets through, or None."""
-    from catalog import Catalog
-
+    ``before_date`` (local operational day) with observations (:func:`day_gate`; the scored gate
+    is applied to it in :func:`apply_corrections`), or None."""
     cat = Catalog(catalog_root)
     try:
         rows = cat.search(kind="analysis", region=region_id)
@@ -161,7 +159,7 @@ def latest_analysis(catalog_root, region_id: str, before_date: str, tz: str = "U
         return None
     props = rows["properties"].map(lambda p: p if isinstance(p, dict) else json.loads(p) if isinstance(p, str) and p else {})
     day = props.map(lambda p: p.get("analysis_date"))
-    passes = props.map(lambda p: gate(p.get("n_obs", 0))["applied"])
+    passes = props.map(lambda p: day_gate(p.get("n_obs", 0))["applied"])
     rows = rows.assign(_day=day)
     rows = rows[rows["_day"].notna() & (rows["_day"] < str(before_date)) & passes]
     if rows.empty:
@@ -174,10 +172,6 @@ def apply_corrections(forecast_path, *, region, date: str, catalog_root, out_dir
 
     Returns ``{"path", "sha256", "applied": [{"analysis_id", "analysis_date", "n_obs", ...}]}``
     or, with nothing to apply, the forecast unchanged and ``applied: []`` with a ``note``."""
-    from catalog import Catalog
-    from tasks.assimilate.analysis import corrected
-    from tasks.ingest.sources import sha256_file
-
     row = latest_analysis(catalog_root, region.region_id, date)
     if row is None:
         return {"path": str(forecast_path), "sha256": sha256_file(forecast_path), "applied": [],
@@ -216,7 +210,6 @@ def _asset_path(cat, row) -> Path:
     uri = str(row["uri"])
     if cat.store.is_local:
         return Path(cat.store.location(uri))
-    import tempfile
 
     tmp = Path(tempfile.mkdtemp(prefix="driftnav-analysis-")) / "analysis.nc"
     tmp.write_bytes(cat.store.read_verified(uri, str(row["sha256"]), what=str(row["id"])))

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from catalog.hashing import sha256_file
 from tasks.assimilate.analysis import AnalysisSettings, analyse
 from tasks.assimilate.collect import chunks_with_fixes
 from tasks.assimilate.feedback import read_forecast_arrays, write_analysis
@@ -32,7 +33,6 @@ from tasks.assimilate.qc import QcSettings, qc_fixes, summary as qc_summary
 from tasks.assimilate.register import (append_fixes, append_velocities, register_analysis, register_log_chunks,
                                        register_trajectories)
 from tasks.assimilate.trajectory import write_trajectories
-from catalog.hashing import sha256_file
 from tasks.ingest.region import region_grid
 from tasks.ingest.stage import as_region
 from tasks.ingest.tides import day_window, region_phases

@@ -1,6 +1,3 @@
-"""Deployment of policies to the fleet (ROADMAP item 1).
-
-This package will hold the signed binary policy-file packaging and its publication to the shore
-gateway. Today's policy datasets (``tasks.solve.policy``) already carry every field the policy
-file needs: grid georeference, CRS, tide phase and validity window, thresholds, ā/b̄, version.
-"""
+"""Deployment of policies to the fleet: pack the day's policy datasets into signed policy files,
+keep the fleet's TUF repository (``tuf_repo``), publish the set with its assignment on the gateway
+(``publish``), and register what was published (``register``)."""

@@ -2,9 +2,9 @@
 assignment of drifters to path variants, on the gateway.
 
 Plain functions over paths and small dicts (the flows' ``deploy`` stage wraps :func:`deploy`).
-Configuration: the gateway URL (``DRIFTNAV_GATEWAY_URL`` or ``--gateway``), the operator token
-(``DRIFTNAV_GATEWAY_TOKEN`` or a file named by ``DRIFTNAV_GATEWAY_TOKEN_FILE`` / ``--token-file``)
-and the Ed25519 signing key (``DRIFTNAV_SIGNING_KEY`` or ``--key``; ``driftnav keys new DIR``).
+Configuration (the gateway URL, the operator token, the Ed25519 signing key) is resolved by the
+CLI and the flows (``flows.settings.Settings``) and handed in as values: this module reads no
+environment variable.
 
 Versions: a file's ``policy_version`` is the TUF repository's targets version of its
 publication (``tasks.deploy.tuf_repo``: a counter kept by the signing side), so every later
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 from dataclasses import asdict, dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -30,14 +29,11 @@ from hardware.gateway.client import GatewayClient
 from hardware.gateway.schemas import FileIn, PolicySetIn
 from hardware.policy_file import encode, load_signing_key, read_header
 from tasks.deploy import tuf_repo
+from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
 
 EXPIRY_MARGIN = timedelta(hours=12)
 log = logging.getLogger("driftnav.deploy")
-
-
-class DeployConfigError(ValueError):
-    """The gateway, token or key is not configured (the message names the setting)."""
 
 
 @dataclass(frozen=True)
@@ -54,41 +50,6 @@ class PackedFile:
     valid_from: str
     valid_to: str
     expires: str
-
-
-@dataclass(frozen=True)
-class GatewayTarget:
-    url: str
-    token: str
-
-
-def gateway_from_env(url: str | None = None, token_file: str | None = None) -> GatewayTarget | None:
-    """The gateway to deploy to, or None when none is configured (the flows skip the stage)."""
-    url = url or os.environ.get("DRIFTNAV_GATEWAY_URL")
-    if not url:
-        return None
-    token = os.environ.get("DRIFTNAV_GATEWAY_TOKEN") if not token_file else None
-    token_file = token_file or os.environ.get("DRIFTNAV_GATEWAY_TOKEN_FILE")
-    if not token and token_file:
-        try:
-            token = Path(token_file).read_text().strip()
-        except OSError as exc:
-            raise DeployConfigError(f"operator token file {token_file}: {exc.strerror}; fix --token-file or "
-                                    f"DRIFTNAV_GATEWAY_TOKEN_FILE") from None
-    if not token:
-        raise DeployConfigError(f"gateway {url} configured but no operator token: pass --token-file or set "
-                                f"DRIFTNAV_GATEWAY_TOKEN_FILE (driftnav fleet add NAME --operator prints one)")
-    return GatewayTarget(url.rstrip("/"), token)
-
-
-def signing_key_path(key: str | None = None) -> Path:
-    key = key or os.environ.get("DRIFTNAV_SIGNING_KEY")
-    if not key:
-        raise DeployConfigError("no signing key: pass --key KEY or set DRIFTNAV_SIGNING_KEY "
-                                "(driftnav keys new DIR writes DIR/signing.key)")
-    if not Path(key).is_file():
-        raise DeployConfigError(f"signing key {key} does not exist (--key / DRIFTNAV_SIGNING_KEY)")
-    return Path(key)
 
 
 def policy_version(date: str, published: datetime) -> int:

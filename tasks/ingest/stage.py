@@ -13,7 +13,13 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import xarray as xr
+
 from catalog.hashing import sha256_file
+from tasks.grid import Grid
+from tasks.ingest.inputs import build_inputs, read_inputs, variant_masks_at, write_inputs
+from tasks.ingest.path_width import path_width_warnings
+from tasks.ingest.qc import report_warnings
 from tasks.ingest.region import RegionConfig
 
 INGEST_VERSION = "3"  # 2: grids inside the configured bounds; forecast QC on the steps used; 3: tide phases, δ
@@ -117,10 +123,6 @@ def prepare_inputs(region_path: "RegionConfig | str", forecast_path: str, date: 
     repairs, implausible values found/repaired, ``uncovered`` phases) and ``warnings`` (lines:
     a path variant's water too narrow for the solve cells, :mod:`tasks.ingest.path_width`).
     """
-    import xarray as xr
-
-    from tasks.grid import Grid
-    from tasks.ingest.inputs import build_inputs, read_inputs, write_inputs
     region = as_region(region_path)
     forecast_sha256 = forecast_sha256 or sha256_file(forecast_path)
     partial = region.forecast.allow_partial_day if allow_partial is None else bool(allow_partial)
@@ -155,10 +157,6 @@ def prepare_inputs(region_path: "RegionConfig | str", forecast_path: str, date: 
 
         plot_lanes(ds, list(region.path_variants), grid.x, grid.y, lanes_png,
                    title=f"{region.region_id}: derived lanes at {grid.dx:g} m")
-    from tasks.ingest.inputs import variant_masks_at
-    from tasks.ingest.path_width import path_width_warnings
-
-    from tasks.ingest.qc import report_warnings
 
     warnings = report_warnings(json.loads(ds.attrs.get("forecast_repair", "{}")))
     warnings += path_width_warnings(ds, list(region.path_variants), float(grid.dx),

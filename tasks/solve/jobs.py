@@ -18,7 +18,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from catalog.ncio import NETCDF_LOCK
 from tasks.grid import Grid
+from tasks.solve import SOLVER_VERSION
+from tasks.solve.policy import build_policy, read_policy, write_policy
+from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams, TidePhase
 
 log = logging.getLogger(__name__)
@@ -37,8 +41,6 @@ def _phase_of(inputs: xr.Dataset, phase: str) -> TidePhase:
 def phase_bounds(inputs: xr.Dataset, phase: str, params: PolicyParams):
     """The window bounds (tasks/solve/window.py) of ``phase``: from its δ in the inputs (none
     recorded: δ = 0, the fixed bounds), under ``params.window_bounds``."""
-    from tasks.solve.window import window_bounds
-
     sel = inputs.sel(phase=phase)
     dmax = float(sel["delta_max"].values) if "delta_max" in inputs else 0.0
     d95 = float(sel["delta_p95"].values) if "delta_p95" in inputs else 0.0
@@ -59,8 +61,6 @@ def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.D
     """The slice of an inputs file one job needs: flow (m/s, ``[iy, ix]``) of ``phase``, its
     window, and the masks of ``variant`` — not every phase (at 2 m cells the whole file is
     ~0.2 GB, read once per job under the netCDF lock)."""
-    from catalog.ncio import NETCDF_LOCK
-
     names = ["u", "v", "phase_time", "valid_from", "valid_to",
              f"t_shore_{variant}", f"t_center_{variant}", f"avoid_{variant}"]
     with NETCDF_LOCK, xr.open_dataset(inputs_path, engine="netcdf4") as ds:
@@ -77,8 +77,6 @@ def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.D
 def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: PolicyParams) -> str:
     """SHA-256 over everything that determines the policy of (phase, variant): flow (m/s, [iy, ix])
     of that phase, the variant's masks, grid, parameters, tide-phase window, region, solver version."""
-    from tasks.solve import SOLVER_VERSION
-
     h = hashlib.sha256()
     meta = {
         "solver_version": SOLVER_VERSION,
@@ -102,8 +100,6 @@ def cache_entry_problem(path: Path, key: str) -> str | None:
     """Why the cached policy at ``path`` cannot stand for content key ``key`` (unreadable,
     truncated, not a policy, or made for another key), or None when it is sound. Any failure
     to read counts: netCDF reports a damaged HDF5 file as RuntimeError, not OSError."""
-    from tasks.solve.policy import read_policy
-
     try:
         ds = read_policy(path)
         stored = json.loads(ds.attrs.get("provenance", "{}")).get("cache_key")
@@ -136,8 +132,6 @@ def solve_policy_job(
     an orchestrator needs to hand on. ``parallel=False`` uses the serial ``nogil`` kernels, which
     is what several dask threads running solves at once need.
     """
-    from tasks.solve.policy import build_policy, write_policy
-
     inputs = read_phase_inputs(inputs_path, phase, variant)
     key = policy_cache_key(inputs, phase, variant, params)
     region_id = str(inputs.attrs.get("region_id", "region"))
