@@ -25,7 +25,7 @@ from flows.settings import Settings
 from flows.workspace import Workspace
 from tasks.assimilate.feedback import day_gate, latest_analysis, model_grid_of
 from tasks.assimilate.pipeline import assimilate_day, day_phases
-from tasks.deploy.publish import DeployConfigError
+from tasks.deploy.target import DeployConfigError
 from tasks.ingest.region import region_grid
 from tasks.ingest.stage import obtain_forecast
 
@@ -104,6 +104,8 @@ def assimilate(region: P.Region = None, date: P.Date = None, workspace: P.Worksp
     result["gate"] = day_gate(result["analysis"].get("n_obs_used", 0), result.get("analysis_path"))
     tomorrow = (Date.fromisoformat(date) + timedelta(days=1)).isoformat()
     row = latest_analysis(ws.catalog_root, cfg.region_id, tomorrow)
+    if row is not None and str(row["id"]) == str(result["ids"].get("analysis")) and not result["gate"]["applied"]:
+        row = None   # today's analysis, refused by the gate: tomorrow runs on the forecast alone
     result["tomorrow"] = {"date": tomorrow, "analysis": None if row is None else str(row["id"]),
                           "line": ("the forecast alone (no applicable analysis)" if row is None else
                                    f"analysis {row['id']} of {row['_day']} (with --assimilate or forecast.assimilate)")}

@@ -106,8 +106,9 @@ def _writable(workspace: str | None) -> None:
     """The workspace and catalog write check, here before Prefect starts (the flow repeats it
     for served runs); its one-line message names --workspace/DRIFTNAV_HOME or
     --catalog/DRIFTNAV_CATALOG."""
-    from flows.workspace import Workspace
     from typer._click.exceptions import UsageError
+
+    from flows.workspace import Workspace
 
     try:
         Workspace.at(workspace).check_writable()
@@ -119,7 +120,7 @@ def _deploy_flag(deploy: bool | None) -> bool | None:
     """``--deploy`` needs a gateway: refused before anything starts when none is configured."""
     if deploy:
         from flows.settings import Settings
-        from tasks.deploy.publish import DeployConfigError
+        from tasks.deploy.target import DeployConfigError
 
         try:
             target = Settings.from_env().gateway()

@@ -112,7 +112,7 @@ def register(app: typer.Typer) -> None:
         import httpx
 
         from hardware.gateway.client import GatewayBusy, GatewayClient, GatewayError
-        from tasks.deploy.publish import DeployConfigError
+        from tasks.deploy.target import DeployConfigError
 
         if format not in ("table", "json"):
             _fail(f"--format {format}: use table or json", 2)
@@ -196,7 +196,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Publish the day's policies (signed policy files) and the mission's assignment."""
         from flows.deploy_steps import deploy_day
-        from tasks.deploy.publish import DeployConfigError
+        from tasks.deploy.target import DeployConfigError
 
         try:
             res = deploy_day(date=date, mission=mission, region=region, out=out, gateway=gateway,
@@ -218,7 +218,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Pull the log chunks accepted since the last collection into the catalog (exactly once)."""
         from flows.deploy_steps import collect_logs
-        from tasks.deploy.publish import DeployConfigError
+        from tasks.deploy.target import DeployConfigError
 
         try:
             res = collect_logs(gateway=gateway, token_file=str(token_file) if token_file else None,

@@ -25,8 +25,9 @@ from flows.workspace import Workspace
 from hardware.gateway.client import GatewayClient
 from hardware.policy_attrs import windows as policy_windows
 from tasks.assimilate.collect import collect
-from tasks.deploy.publish import EXPIRY_MARGIN, DeployConfigError, day_policy_paths, deploy
+from tasks.deploy.publish import EXPIRY_MARGIN, day_policy_paths, deploy
 from tasks.deploy.register import register_deployment
+from tasks.deploy.target import DeployConfigError
 from tasks.ingest.region import default_region_path
 from tasks.ingest.stage import as_region
 from tasks.mission import load_mission

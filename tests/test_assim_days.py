@@ -103,9 +103,18 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
     out, err = capfd.readouterr()
     assert code == 0, err[-2000:]
     r = json.loads(out)
-    assert r["velocities"] == 297 and r["gate"]["applied"] is True
-    assert r["tomorrow"] == {"date": "2026-06-04", "analysis": r["ids"]["analysis"],
-                             "line": f"analysis {r['ids']['analysis']} of {DATE} (with --assimilate or forecast.assimilate)"}
+    assert r["velocities"] == 297
+    # the summary carries the scored gate's own decision on the analysis it wrote, and tomorrow
+    # follows it: that analysis when applied, the forecast alone when refused
+    from tasks.assimilate import gate
+
+    d = gate.decide(r["analysis_path"])
+    assert r["gate"] == {"applied": d.applied, "reason": d.reason}
+    expect = ({"date": "2026-06-04", "analysis": r["ids"]["analysis"],
+               "line": f"analysis {r['ids']['analysis']} of {DATE} (with --assimilate or forecast.assimilate)"}
+              if d.applied else {"date": "2026-06-04", "analysis": None,
+                                 "line": "the forecast alone (no applicable analysis)"})
+    assert r["tomorrow"] == expect
 
 
 @pytest.mark.usefixtures("prefect_harness")

@@ -163,7 +163,8 @@ def test_gate_refuses_an_analysis_worse_on_held_out_drifters_and_the_next_day_ke
     d = gate.decide(path)
     assert not d.applied and d.reason.startswith("not applied") and "\n" not in d.reason
     cat = Catalog(tmp_path / "catalog")
-    aid = cat.register(path, "analysis", region=region.region_id, properties={"analysis_date": DATE})
+    aid = cat.register(path, "analysis", region=region.region_id,   # as the pipeline registers it
+                       properties={"analysis_date": DATE, "n_obs": an.info.get("n_obs_used", 0)})
     fc2 = synthetic.write_forecast(region, "2026-06-04", tmp_path / "fc2.nc")
     out = F.apply_corrections(fc2, region=region, date="2026-06-04", catalog_root=tmp_path / "catalog", out_dir=tmp_path / "c")
     assert out["applied"] == [] and out["path"] == str(fc2)

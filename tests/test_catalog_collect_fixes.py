@@ -12,7 +12,7 @@ from fleet_support import Gateway, fix_lines
 def test_fixes_assets_per_drifter_and_day(tmp_path):
     from catalog import Catalog
     from tasks.assimilate.collect import chunks_with_fixes, collect
-    from tasks.deploy.publish import GatewayTarget
+    from tasks.deploy.target import GatewayTarget
     from tasks.ingest.region import RegionConfig, default_region_path
 
     region = RegionConfig.load(default_region_path())

@@ -8,7 +8,6 @@ from datetime import timedelta
 
 import httpx
 import pytest
-
 from fleet_support import T0, Gateway, fix_lines
 
 
@@ -26,7 +25,7 @@ class FailMarkOnce(httpx.BaseTransport):
 def test_collect_exactly_once_across_crashes(tmp_path):
     from catalog import Catalog
     from tasks.assimilate.collect import collect
-    from tasks.deploy.publish import GatewayTarget
+    from tasks.deploy.target import GatewayTarget
     from tasks.ingest.region import RegionConfig, default_region_path
 
     region = RegionConfig.load(default_region_path())

@@ -25,6 +25,7 @@ GRID = Grid("EPSG:32610", 628900.0, 4232300.0, 20.0, 20.0, 90, 165)  # the embed
 @pytest.fixture()
 def caught(monkeypatch):
     """Every figure saved through tasks.solve.plot.save_png, drawn and kept for inspection."""
+    import tasks.ingest.tide_plot as tide_plot
     import tasks.simulate.figures as sim_figures
     import tasks.solve.figures as figures
     import tasks.solve.plot as plot
@@ -37,7 +38,7 @@ def caught(monkeypatch):
         figs.append(SimpleNamespace(axes=[_axis_state(ax) for ax in fig.axes]))
         return real(fig, path, **kw)
 
-    for mod in (plot, figures, sim_figures):
+    for mod in (plot, figures, sim_figures, tide_plot):   # where each looks the name up
         monkeypatch.setattr(mod, "save_png", keep)
     return figs
 

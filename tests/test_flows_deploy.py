@@ -11,17 +11,17 @@ from datetime import datetime, timezone
 
 import pytest
 from cryptography.hazmat.primitives import serialization
-
 from fleet_support import Gateway, signing_key, tiny_policy
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
 
 
 def test_todays_daily_deploys_and_says_so(tmp_path, monkeypatch, capfd):
+    from prefect.artifacts import Artifact
+
     from catalog import Catalog
     from flows.cli import main
     from flows.deploy_steps import today_in
-    from prefect.artifacts import Artifact
     from tasks.ingest.region import RegionConfig, default_region_path
 
     today = today_in(RegionConfig.load(default_region_path()).timezone)
@@ -77,7 +77,7 @@ def test_deploy_of_a_past_day_is_refused_before_signing(tmp_path, monkeypatch):
     from flows import cli as cli_mod
     from flows.deploy_steps import deploy_day
     from flows.workspace import Workspace
-    from tasks.deploy.publish import DeployConfigError
+    from tasks.deploy.target import DeployConfigError
     from tasks.solve.policy import write_policy
 
     ws = Workspace.at(tmp_path / "ws")

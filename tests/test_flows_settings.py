@@ -43,7 +43,7 @@ def test_settings_resolve_each_default_once(tmp_path):
 
 def test_gateway_settings_name_what_is_missing(tmp_path):
     from flows.settings import Settings
-    from tasks.deploy.publish import DeployConfigError
+    from tasks.deploy.target import DeployConfigError
 
     with pytest.raises(DeployConfigError, match="DRIFTNAV_GATEWAY_TOKEN_FILE"):
         Settings(gateway_url="http://gw:8000").gateway()
@@ -191,8 +191,8 @@ def test_serve_deploys_what_prefect_yaml_describes(tmp_path):
     passes to worker runs what ``worker_env`` says a run needs."""
     from prefect.schedules import Cron
 
-    from flows.serving import deployments, worker_env
     from flows.cli import ASSIMILATE_CRON
+    from flows.serving import deployments, worker_env
     from flows.settings import Settings
     from tasks.ingest.region import RegionConfig, default_region_path
 

@@ -13,14 +13,15 @@ from datetime import datetime, timedelta, timezone
 import httpx
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from fleet_support import Gateway, pack, public_pem, publish, signing_key
 from securesystemslib.signer import CryptoSigner, SSlibKey
 from tuf.api.metadata import Metadata
 
-from fleet_support import Gateway, pack, public_pem, publish, signing_key
 from hardware.agent import Agent, AgentConfig
 from hardware.policy_file import read_header
 from tasks.deploy import tuf_repo
-from tasks.deploy.publish import GatewayTarget, upload_metadata
+from tasks.deploy.publish import upload_metadata
+from tasks.deploy.target import GatewayTarget
 
 
 class Hostile(httpx.BaseTransport):

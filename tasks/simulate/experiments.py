@@ -53,7 +53,8 @@ from hardware.policy_file import generate_keypair, load_signing_key, read_header
 from hardware.regions import path_water
 from tasks.assimilate.collect import collect
 from tasks.assimilate.pipeline import assimilate_day
-from tasks.deploy.publish import GatewayTarget, deploy
+from tasks.deploy.publish import deploy
+from tasks.deploy.target import GatewayTarget
 from tasks.grid import Grid
 from tasks.ingest import build_inputs
 from tasks.ingest.inputs import write_inputs

@@ -26,7 +26,8 @@ from hardware.gateway.client import GatewayClient
 from hardware.gateway.server import BackgroundServer
 from hardware.policy_file import generate_keypair
 from tasks.assimilate.collect import collect
-from tasks.deploy.publish import GatewayTarget, deploy
+from tasks.deploy.publish import deploy
+from tasks.deploy.target import GatewayTarget
 from tasks.simulate.sim import SimConfig, Simulation, drifter_ids, load_flow
 from tasks.solve.policy import policy_attrs, read_policy
 
