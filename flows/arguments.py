@@ -15,6 +15,10 @@ from pathlib import Path
 
 import typer
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 URL_SCHEMES = ("file://", "http://", "https://", "s3://")
 
 

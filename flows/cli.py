@@ -17,6 +17,10 @@ import typer
 from flows import arguments as args
 from flows.failures import EPILOG, debug_requested, quiet_prefect_console
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 app = typer.Typer(help="driftnav: navigation policies for river drifters, and the data around them.",
                   epilog=EPILOG, no_args_is_help=True, add_completion=False, rich_markup_mode="rich")
 

@@ -15,6 +15,10 @@ from flows import arguments as args
 from flows.failures import quiet_prefect_console
 from tasks.assimilate.pipeline import log_files
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 
 def _fail(msg: str, code: int = 1) -> None:
     typer.echo(f"error: {msg}", err=True)

@@ -15,6 +15,10 @@ import typer
 from hardware.main_loop import OnboardConfig, run_onboard
 from hardware.motor import MOTOR_PROTOCOLS
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 
 def _fail(msg: str, code: int = 2) -> None:
     typer.echo(f"error: {msg}", err=True)

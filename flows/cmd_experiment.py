@@ -11,6 +11,10 @@ import typer
 
 from flows.workspace import Workspace
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 NAMES = ("obstacle", "path-selection", "sweep", "thresholds")
 
 

@@ -9,6 +9,10 @@ from typing import Optional
 
 import typer
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 hydro_app = typer.Typer(help="The 2-D shallow-water model (ANUGA): an independent truth, or a forecaster.",
                         no_args_is_help=True)
 

@@ -21,6 +21,10 @@ from tasks.ingest.inputs import build_inputs
 from tasks.ingest.stage import obtain_forecast
 from tasks.ingest.tide_plot import plot_tide_phases
 
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages, Prefect or the gateway is imported inside the command that runs.
+
 tides_app = typer.Typer(help="Tide phases of a day's forecast (no solving).", no_args_is_help=True)
 
 

@@ -85,7 +85,7 @@ def test_a_past_day_is_never_deployed_one_warning(first_run, monkeypatch):
 
 
 def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
-    import tasks.solve.policy as policy_mod
+    import tasks.solve.jobs as policy_mod   # where the solve job looks build_policy up
 
     def must_not_solve(*a, **k):
         raise AssertionError("a cached policy was solved again")
@@ -99,7 +99,7 @@ def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
 
 
 def test_crash_in_one_solve_then_rerun_matches_uninterrupted(first_run, tmp_path, monkeypatch):
-    import tasks.solve.policy as policy_mod
+    import tasks.solve.jobs as policy_mod   # where the solve job looks build_policy up
     from catalog import Catalog
 
     real = policy_mod.build_policy

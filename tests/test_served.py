@@ -212,10 +212,13 @@ def artifact(served, run_id: str, key: str) -> str:
     return md
 
 
-def drift_logs(folder: Path, inputs_path: str, day: str, drifters: int = 2, fixes: int = 300) -> Path:
-    """Passive drift logs of ``drifters`` drifters on ``day`` (12:00-12:10 local), constructed:
-    each moves 0.3 m/s north up the water column with the most water cells of the run's inputs,
-    so every fix is in the water and drifting (the analysis gets observations)."""
+def drift_logs(folder: Path, inputs_path: str, day: str, drifters: int = 2, fixes: int = 300,
+               stagger_min: float = 0.0) -> Path:
+    """Passive drift logs of ``drifters`` drifters on ``day`` (from 12:00 local, each released
+    ``stagger_min`` after the one before), constructed: each moves 0.3 m/s north up the water
+    column with the most water cells of the run's inputs, so every fix is in the water and
+    drifting (the analysis gets observations; staggered releases are separate held-out groups of
+    the gate's k-fold)."""
     from datetime import datetime, timedelta, timezone
 
     import numpy as np
@@ -235,10 +238,11 @@ def drift_logs(folder: Path, inputs_path: str, day: str, drifters: int = 2, fixe
     for k in range(drifters):
         x, y = grid.x[col], grid.y[rows[len(rows) // 3 + 4 * k]]
         lines = []
+        t1 = t0 + timedelta(minutes=stagger_min * k)
         for i in range(fixes):
             lon, lat = inv.transform(x, y + 0.6 * i)
             lines.append(fixlog.format_record({"drifter": f"fsn-{k + 1:02d}", "boot": f"{k + 1:032x}", "seq": i,
-                                               "t": t0 + timedelta(seconds=2 * i), "mode": "drift", "thrust": 0.0,
+                                               "t": t1 + timedelta(seconds=2 * i), "mode": "drift", "thrust": 0.0,
                                                "fix": 1, "sats": 9, "hdop": 0.9, "lat": lat, "lon": lon}))
         (folder / f"fsn-{k + 1:02d}.jsonl").write_text("\n".join(lines) + "\n")
     return folder
@@ -260,7 +264,7 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
     assert "**Deploy:** `deploy skipped: no gateway configured" in md1          # no gateway in this environment
     cat = Catalog(str(ws / "catalog"))
     (inputs_path,) = [p for p in cat.search(kind="regrid")["uri"]]  # one day, one inputs file
-    logs = drift_logs(served.tmp / "logs-day1", str(cat.store.location(inputs_path)), day1)
+    logs = drift_logs(served.tmp / "logs-day1", str(cat.store.location(inputs_path)), day1, drifters=6, stagger_min=20.0)
 
     run_a = served.run_deployment("assimilate", "assimilate", {"date": day1, "workspace": str(ws), "logs": [str(logs)]},
                                   timeout=240)
@@ -268,7 +272,7 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
     (analysis,) = cat.search(kind="analysis")["id"]
     md_a = artifact(served, run_a["id"], "assimilate-summary")
     assert "**Collected:** `collect skipped: logs given`" in md_a
-    assert "**Fixes of the day:** 600 " in md_a and "**Gate:** applied: " in md_a
+    assert "**Fixes of the day:** 1800 " in md_a and "**Gate:** applied: " in md_a
     assert f"**Tomorrow ({day2}) uses:** analysis {analysis} of {day1}" in md_a
 
     run2 = served.run_deployment("daily", "daily", {**small, "date": day2, "assimilate": True}, timeout=240)
