@@ -137,7 +137,7 @@ def simulate_cmd(
     wind: Optional[str] = typer.Option(None, "--wind", help="SPEED@FROM_DEG, m/s and the compass direction it blows from."),
     passive: bool = typer.Option(False, "--passive", help="Motors off: the drifters only drift (the controller still logs)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (release, disturbance, GPS)."),
-    out: Path = typer.Option(..., "--out", help="Output folder: logs/<drifter>/*.jsonl, tracks.parquet, summary.json."),
+    out: Path = typer.Option(..., "-o", "--output", "--out", help="Output folder: logs/<drifter>/*.jsonl, tracks.parquet, summary.json (--out: its old name, kept)."),
     start: Optional[str] = typer.Option(None, "--start", help="Start, ISO 8601 UTC or HH:MM (UTC on --date); default the day's first policy window."),
     resolution: Optional[float] = typer.Option(None, "--resolution", help="Policy grid (m) to use or build (default: the region's)."),
     phases: Optional[int] = typer.Option(None, "--phases", help="Tide phases when the policies must be built (default: the region's)."),
