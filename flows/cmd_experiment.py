@@ -31,6 +31,8 @@ def experiment_cmd(
     date: str = typer.Option("2026-06-03", "--date", help="Operational day YYYY-MM-DD."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace (default $DRIFTNAV_HOME or ./driftnav-data); runs go to <workspace>/experiments."),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = forecast."),
+    hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
+    hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),
 ):
     """Run one of the paper's experiments in simulation; print its numbers, the figures written,
@@ -44,6 +46,8 @@ def experiment_cmd(
         world = World.load(scenario) if scenario else World()
     except ValueError as exc:
         _fail(str(exc))
+    if hil and not hil_rate > 0:
+        _fail(f"--hil-rate must be > 0, got {hil_rate}")
     ws = Workspace.at(workspace)
     work = Path(ws.root) / "experiments"
     figures = figures or work / "figures"
@@ -53,7 +57,7 @@ def experiment_cmd(
         _fail(f"cannot write figures to {figures}: {exc} (--figures)")
     try:
         line = run_experiment(name, work=work, figures=figures, quick=quick, seed=seed, region=region, date=date,
-                              world=world, echo=typer.echo)
+                              world=world, hil_rate=hil_rate if hil else None, echo=typer.echo)
     except SetupError as exc:
         _fail(f"{exc} (--region / --date)", 1)
     typer.echo(line)

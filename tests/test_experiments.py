@@ -200,3 +200,25 @@ def test_wind_aware_rule_and_the_bound_fields_of_the_last_line():
     line = T.thresholds_line(ch, {"paper": {}, "a": {}})
     assert line.startswith("experiment=thresholds chosen=none best_holding=a cut=14%")
     assert line.endswith("bound_cut=40% release_bound_cut=28% any_controller_cut=66%")
+
+
+def test_an_experiment_run_in_the_loop_flies_like_the_in_process_one(setup, tmp_path):
+    """``--hil``: the same run with the controlled drifter a real ``driftnav onboard`` process on
+    pseudo-terminals (its clock 20x real time): the summary says ``hil=1``, the track follows the
+    in-process one within a few metres (the motor protocol carries bearings to 0.1°) and the
+    controller's modes agree at almost every fix."""
+    import dataclasses
+
+    import numpy as np
+
+    start, rel = X.path_start(setup, 1.0)
+    spec = X.RunSpec(assignment={"fsn-01": "west"}, hours=0.05, start=start, release=rel, wind_m_s=3.0,
+                     wind_from_deg=X.PATH_WIND_FROM_DEG, seed=3)
+    inproc = X.run(setup, spec, tmp_path / "in")
+    loop = X.run(dataclasses.replace(setup, hil_rate=20.0), spec, tmp_path / "hil")
+    assert loop["hil"] == 1 and "hil" not in inproc and X.hil_field(loop) == " hil=1"
+    a, b = inproc["tracks"], loop["tracks"]
+    assert len(a) == len(b) == 90
+    assert np.max(np.hypot(a["x"].to_numpy() - b["x"].to_numpy(), a["y"].to_numpy() - b["y"].to_numpy())) < 5.0
+    assert (a["mode"].to_numpy() == b["mode"].to_numpy()).mean() >= 0.95
+    assert loop["grounded"] == inproc["grounded"] == 0

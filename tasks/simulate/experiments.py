@@ -49,7 +49,7 @@ from hardware.agent import Agent, AgentConfig
 from hardware.gateway.admin import add_identities, add_identity
 from hardware.gateway.app import create_app
 from hardware.gateway.server import BackgroundServer
-from hardware.policy_file import generate_keypair, load_signing_key, read_header
+from hardware.policy_file import generate_keypair, load_public_key, load_signing_key, read_header
 from hardware.regions import path_water
 from tasks.assimilate.collect import collect
 from tasks.assimilate.pipeline import assimilate_day
@@ -63,6 +63,7 @@ from tasks.ingest.stage import obtain_forecast
 from tasks.ingest.tides import day_window
 from tasks.mission import parse_assignments
 from tasks.simulate import scenario
+from tasks.simulate.hil import HilSimulation, fly_hil
 from tasks.simulate.bound import ChannelGeometry, channel_geometry, mask_corridor, motor_time_bound
 from tasks.simulate.sim import Flow, SimConfig, Simulation, default_release, flow_bearing, load_flow
 from tasks.simulate.thresholds import rule_thresholds
@@ -99,6 +100,7 @@ class Setup:
     truth: object = None          # the Flow the drifters meet; None: the forecast (truth = forecast)
     truth_name: str = "forecast"  # what the experiment lines say of it
     forecast_name: str = "synthetic"
+    hil_rate: float | None = None  # controlled drifters as real on-board processes (tasks.simulate.hil), clocks x rate
 
     @property
     def truth_flow(self):
@@ -167,8 +169,8 @@ def truth_of(world: scenario.World, region, date: str, work):
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
                  v_center_threshold_s: float | None = None) -> dict:
     """variant -> the signed policy files (bytes) of every phase, thresholds re-stamped when
-    given (:func:`tasks.simulate.scenario.sign`), valid from two days before the setup's day to
-    a week after it (:func:`file_validity`)."""
+    given (:func:`tasks.simulate.scenario.sign`), signed the evening before the setup's day and
+    valid a week after it (:func:`file_validity`)."""
     created, expires = file_validity(setup.date)
     datasets = {v: [read_policy(p) for p in paths] for v, paths in setup.policy_paths.items()}
     return scenario.sign(datasets, created=created, expires=expires, key=key, v_shore_threshold_s=v_shore_threshold_s,
@@ -176,10 +178,12 @@ def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
 
 
 def file_validity(date: str) -> tuple[datetime, datetime]:
-    """(created, expires) UTC of an experiment's policy files: from two days before the day
-    ``date`` (YYYY-MM-DD) to seven days after it, so an experiment runs on any day."""
+    """(created, expires) UTC of an experiment's policy files: signed 12 h before the day
+    ``date`` (YYYY-MM-DD, 00:00 UTC) as a morning deployment would be, so a drifter's
+    stale-policy watchdog (48 h) still flies them through the region's local day, and expiring a
+    week after it; an experiment runs on any day."""
     day = datetime.fromisoformat(date).replace(tzinfo=timezone.utc)
-    return day - timedelta(days=2), day + timedelta(days=7)
+    return day - timedelta(hours=12), day + timedelta(days=7)
 
 
 def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE, tz: str = "America/Los_Angeles",
@@ -285,8 +289,12 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
                     seed=spec.seed, return_v_center_s=spec.return_v_center_s, **{**setup.world.sim_fields(),
                                        "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
                                        "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
-    res = scenario.fly(flow, scenario.Signed(files, key.public_key()), spec.assignment, cfg, log_dir=log_dir,
-                       region_id=setup.region.region_id)
+    signed = scenario.Signed(files, key.public_key())
+    if setup.hil_rate and not spec.passive:   # a passive drifter needs no on-board program
+        res = fly_hil(flow, signed, spec.assignment, cfg, out=Path(log_dir), region_id=setup.region.region_id,
+                      rate=setup.hil_rate)
+    else:
+        res = scenario.fly(flow, signed, spec.assignment, cfg, log_dir=log_dir, region_id=setup.region.region_id)
     br = branch_outcome(setup.region, res.tracks)
     return {**res.summary, "drift_fixes": drift_fraction(res.tracks), "branches": br,
             "assigned": sum(1 for d, v in spec.assignment.items() if br.get(d) == v),
@@ -361,7 +369,7 @@ def obstacle_line(r: dict) -> str:
     c, p = r["controlled"], r["passive"]
     return (f"experiment=obstacle grounded={c['grounded']}/{c['drifters']} motor_on={100 * c['motor_on']:.1f}% "
             f"cycles={c['cycles']} passive_fixes={100 * c['drift_fixes']:.0f}% switches_per_h={c['switches_per_h']:.1f} "
-            f"passive_grounded={p['grounded']}/{p['drifters']} {r['world']}")
+            f"passive_grounded={p['grounded']}/{p['drifters']} {r['world']}" + hil_field(c))
 
 
 # --- experiment 2: path selection -----------------------------------------------------------
@@ -390,6 +398,11 @@ def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hou
     return out
 
 
+def hil_field(summary: dict) -> str:
+    """`` hil=N`` when the controlled drifters were N real on-board processes, else ""."""
+    return f" hil={summary['hil']}" if summary.get("hil") else ""
+
+
 def path_wind_from(setup: Setup, wind_from_deg: float | None) -> float | None:
     """Path selection's wind direction: the scenario's, else the argument (default from the west)."""
     return setup.world.wind_from_deg if setup.world.wind_from_deg is not None else wind_from_deg
@@ -406,7 +419,7 @@ def path_line(r: dict) -> str:
     if "passive_calm" in r:
         p = r["passive_calm"]
         s += f" calm_passive_main_branch={p['main_branch']}/{p['drifters']} calm_passive_grounded={p['grounded']}"
-    return s + (f" {r['world']}" if r.get("world") else "")
+    return s + (f" {r['world']}" if r.get("world") else "") + hil_field(c)
 
 
 def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, hours: float = 1.5,
@@ -441,8 +454,10 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
         paths = [p for v in sorted(set(assignment.values())) for p in setup.policy_paths[v]]
         dep = deploy(paths, date=setup.date, out_dir=work / "deploy", target=target, signing_key=sk,
                      mission="path-selection", assignment=assignment, published=holder["now"])
+        hil_dir = work / "hil"   # with --hil the on-board processes write their logs there; the agents upload them
         agents = {d: Agent(AgentConfig(gateway=server.url, drifter=d, token=tokens[d], state_dir=work / "agents" / d,
-                                       trusted_keys=[pub], region_id=setup.region.region_id, durable=False),
+                                       trusted_keys=[pub], region_id=setup.region.region_id, durable=False,
+                                       log_dir=(hil_dir / d / "log") if setup.hil_rate else None),
                            clock=clock) for d in ids}
         for d, a in agents.items():
             st = a.sync_policies().status
@@ -456,8 +471,13 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
         wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
         cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
                         wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, **setup.world.sim_fields())
-        sim = Simulation(setup.truth_flow, policies, cfg, trusted_keys=[pub], ids=ids,
-                         log_dirs={d: a.cfg.log_dir for d, a in agents.items()}, region_id=setup.region.region_id)
+        if setup.hil_rate:
+            sim = HilSimulation(setup.truth_flow, policies, cfg, trusted_keys=[load_public_key(keydir / "signing.pub")],
+                                state_dir=hil_dir,
+                                region_id=setup.region.region_id, ids=ids, rate=setup.hil_rate).__enter__()
+        else:
+            sim = Simulation(setup.truth_flow, policies, cfg, trusted_keys=[pub], ids=ids,
+                             log_dirs={d: a.cfg.log_dir for d, a in agents.items()}, region_id=setup.region.region_id)
         total = int(round(hours * 3600.0 / cfg.period_s))      # GPS periods; every step a whole number of them
         every = max(1, int(round(upload_every_s / cfg.period_s)))
         try:
@@ -481,6 +501,11 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
         server.stop()
     br = branch_outcome(setup.region, tracks)
     summ = sim.summary()
+    if setup.hil_rate:
+        bad = {i: e for i, e in sim.exit.items() if e[0] != 0}
+        if bad:
+            raise RuntimeError(f"on-board process(es) failed: {bad}")
+        summ["hil"] = len(sim.hil)
     ctl = {**summ, "drift_fixes": drift_fraction(tracks), "branches": br, "tracks": tracks, "wind_from_deg": wind_from,
            "assigned": sum(1 for d, v in assignment.items() if br.get(d) == v),
            "main_branch": sum(1 for v in br.values() if v == main_variant(setup.region))}

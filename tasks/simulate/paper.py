@@ -28,11 +28,13 @@ class SetupError(ValueError):
 
 
 def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int = 0, region: str | None = None,
-                   date: str = X.DATE, world=None, echo=print) -> str:
+                   date: str = X.DATE, world=None, hil_rate: float | None = None, echo=print) -> str:
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
     config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
-    meet (:class:`tasks.simulate.scenario.World`, default truth = forecast). Returns the last line."""
+    meet (:class:`tasks.simulate.scenario.World`, default truth = forecast); ``hil_rate``: the
+    controlled drifters run as real ``driftnav onboard`` processes on pseudo-terminals, their
+    clocks this many times faster than real time (:mod:`tasks.simulate.hil`). Returns the last line."""
     if name not in NAMES:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)}")
     work, figures = Path(work), Path(figures)
@@ -48,6 +50,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                           world=world)
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
+    setup.hil_rate = hil_rate
     pf = _policy_figures(setup, figures, start)
     echo(f"policy figures: {', '.join(str(q) for q in pf)}")
     run_dir = work / f"{name}-{'quick' if quick else 'full'}-seed{seed}"
@@ -81,6 +84,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                 if res not in setups:
                     setups[float(res)] = X.prepare(work / "setup", region_path=region, date=date, resolution=float(res),
                                                    window=window, world=world)
+                    setups[float(res)].hil_rate = hil_rate
         n = (2, 3) if quick else (4, 6)
         if name == "sweep":
             cands = {"paper": {}}
