@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from typing import Callable
 
 import serial
@@ -70,7 +71,7 @@ def parse_line_sentence(line: str | bytes) -> tuple[str, list[str]] | None:
     return tag, fields
 
 
-class MotorDriver:
+class MotorDriver(ABC):
     """Rate limit, acknowledgement tracking and health shared by the protocol drivers.
 
     A subclass implements ``_send(setpoint) -> key`` (write one command; the key names what
@@ -143,14 +144,17 @@ class MotorDriver:
             self.poll()
         return not self._outstanding
 
-    def _send(self, setpoint: tuple):  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def _send(self, setpoint: tuple):
+        """Put ``setpoint`` on the link; return the key its acknowledgement will carry."""
 
-    def _receive(self) -> list:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def _receive(self) -> list:
+        """The acknowledgements waiting on the link: ``[(key, accepted: bool), ...]``."""
 
-    def close(self) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def close(self) -> None:
+        """Release the port."""
 
 
 class LineMotor(MotorDriver):
