@@ -117,9 +117,11 @@ def bank_values(water: np.ndarray, grid: Grid, sections) -> tuple[np.ndarray, di
     return labels, psi, matched
 
 
-def streamfunction(water: np.ndarray, grid: Grid, sections) -> np.ndarray:
+def streamfunction(water: np.ndarray, grid: Grid, sections, *, cell_weight: np.ndarray | None = None) -> np.ndarray:
     """ψ on cell corners, shape (ny+1, nx+1) (corner (J, I) at x0 + I·dx, y0 + J·dy), for
-    Q_total = 1 m³/s; NaN at corners touching no water."""
+    Q_total = 1 m³/s; NaN at corners touching no water. ``cell_weight`` (``[iy, ix]``, default 1
+    on water): each corner edge's weight is the mean of the two cells beside it, i.e. solving
+    div(weight · grad ψ) = 0 — e.g. depth^(-5/3) for friction-dominated flow (the twin's truth)."""
     water = np.asarray(water, dtype=bool)
     ny, nx = water.shape
     labels, ring_psi, _ = bank_values(water, grid, sections)
@@ -151,7 +153,8 @@ def streamfunction(water: np.ndarray, grid: Grid, sections) -> np.ndarray:
 
     rows, cols, vals = [], [], []
     rhs = np.zeros(n)
-    wet = np.pad(water, 1).astype(np.float64)  # padded: outside the grid is dry
+    w_cell = water if cell_weight is None else np.where(water, cell_weight, 0.0)
+    wet = np.pad(w_cell, 1).astype(np.float64)  # padded: outside the grid is dry
     # x-edges (J, I)-(J, I+1) border cells (J-1, I) and (J, I): padded wet[J, I+1], wet[J+1, I+1]
     wx = 0.5 * (wet[:-1, 1:-1] + wet[1:, 1:-1]) * (grid.dy / grid.dx)  # shape (ny+1, nx)
     # y-edges (J, I)-(J+1, I) border cells (J, I-1) and (J, I): padded wet[J+1, I], wet[J+1, I+1]

@@ -26,8 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from pyproj import Transformer
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -96,53 +94,12 @@ def truth_depth(water: np.ndarray, grid, spec: TruthSpec, depth_m: float) -> np.
 
 def friction_streamfunction(water: np.ndarray, grid, sections, depth: np.ndarray) -> np.ndarray:
     """Volume streamfunction (m³/s per unit discharge, corners) of friction-dominated flow:
-    div(T^-1 grad psi) = 0 on the water corners with T = depth^(5/3) per cell, psi fixed on the
-    banks to the values the outflow shares give (``synthetic.bank_values``), natural (no normal
-    gradient) at open sections. Written here (not ``synthetic.streamfunction``) because the
-    generator's Laplacian has uniform weights; this one weights every corner edge by the
-    resistance of the two cells beside it."""
-    water = np.asarray(water, dtype=bool)
-    ny, nx = water.shape
-    labels, ring_psi, _ = synthetic.bank_values(water, grid, sections)
-    pad = np.full((ny + 2, nx + 2), -1, dtype=np.int64)
-    pad[1:-1, 1:-1] = labels
-    around = np.stack([pad[:-1, :-1], pad[:-1, 1:], pad[1:, :-1], pad[1:, 1:]])
-    touches = (around == 0).any(axis=0)
-    comp = np.where(around.max(axis=0) > 0, around.max(axis=0), 0)
-    islands = set(np.unique(comp[touches & (comp > 0)]).tolist()) - set(ring_psi)
-    if islands:
-        raise ValueError(f"the twin's friction truth does not handle islands (land components {sorted(islands)})")
-    fixed = np.zeros(comp.shape)
-    for c, val in ring_psi.items():
-        fixed[comp == c] = val
-    is_fixed = comp > 0
-    free = touches & ~is_fixed
-    idx = np.full(comp.shape, -1, dtype=np.int64)
-    idx[free] = np.arange(int(free.sum()))
-    res = np.pad(np.where(water, 1.0 / np.where(water, depth, 1.0) ** (5.0 / 3.0), 0.0), 1)
-    wx = 0.5 * (res[:-1, 1:-1] + res[1:, 1:-1]) * (grid.dy / grid.dx)  # (ny+1, nx)
-    wy = 0.5 * (res[1:-1, :-1] + res[1:-1, 1:]) * (grid.dx / grid.dy)  # (ny, nx+1)
-    n = int(free.sum())
-    rows, cols, vals = [], [], []
-    rhs = np.zeros(n)
-    for w, a_sl, b_sl in ((wx, (slice(None), slice(0, nx)), (slice(None), slice(1, nx + 1))),
-                          (wy, (slice(0, ny), slice(None)), (slice(1, ny + 1), slice(None)))):
-        ia, ib = idx[a_sl].ravel(), idx[b_sl].ravel()
-        fa, fb = is_fixed[a_sl].ravel(), is_fixed[b_sl].ravel()
-        va, vb = fixed[a_sl].ravel(), fixed[b_sl].ravel()
-        ww = w.ravel()
-        for i_u, i_o, f_o, v_o in ((ia, ib, fb, vb), (ib, ia, fa, va)):
-            m = (ww > 0) & (i_u >= 0)
-            rows.append(i_u[m]); cols.append(i_u[m]); vals.append(ww[m])
-            mo = m & (i_o >= 0)
-            rows.append(i_u[mo]); cols.append(i_o[mo]); vals.append(-ww[mo])
-            md = m & (i_o < 0) & f_o
-            np.add.at(rhs, i_u[md], ww[md] * v_o[md])
-    K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
-    psi = np.where(is_fixed, fixed, np.nan)
-    psi[free] = spla.spsolve(K.tocsc(), rhs)
-    psi[~touches] = np.nan
-    return psi
+    div(T^-1 grad psi) = 0 on the water corners with T = depth^(5/3) per cell (m), psi fixed on
+    the banks to the values the outflow shares give, natural at open sections: the generator's
+    own solve (:func:`tasks.ingest.synthetic.streamfunction`) with every corner edge weighted by
+    the resistance of the two cells beside it."""
+    return synthetic.streamfunction(water, grid, sections,
+                                    cell_weight=1.0 / np.where(water, depth, 1.0) ** (5.0 / 3.0))
 
 
 def synthetic_truth(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: int = 3600):
