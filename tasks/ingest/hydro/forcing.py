@@ -58,20 +58,29 @@ def _segment_geometry(boundary, domain, segment_edges):
     return geom[1:]
 
 
-class DischargeBoundary(Boundary):
+class SegmentBoundary(Boundary):
+    """An open boundary applied to its whole segment of edges at once (``evaluate_segment``:
+    the section's edges share one discharge or one stage); ANUGA calls that form whenever a
+    boundary defines it, so the per-edge ``evaluate`` never runs."""
+
+    def __init__(self, domain):
+        Boundary.__init__(self)
+        self.domain = domain
+
+    def __repr__(self):
+        return type(self).__name__
+
+    def evaluate(self, vol_id=None, edge_id=None):  # pragma: no cover - ANUGA calls the segment form
+        raise NotImplementedError(f"{type(self).__name__} is applied per segment (evaluate_segment)")
+
+
+class DischargeBoundary(SegmentBoundary):
     """Prescribed discharge ``q_of_t(t)`` (m³/s into the domain; t = model time, s) through the
     boundary edges tagged for one section (see the module docstring)."""
 
     def __init__(self, domain, q_of_t):
-        Boundary.__init__(self)
-        self.domain = domain
+        super().__init__(domain)
         self.q_of_t = q_of_t
-
-    def __repr__(self):
-        return "DischargeBoundary"
-
-    def evaluate(self, vol_id=None, edge_id=None):  # pragma: no cover - ANUGA calls the segment form
-        raise NotImplementedError("DischargeBoundary is applied per segment (evaluate_segment)")
 
     def evaluate_segment(self, domain, segment_edges):
         if segment_edges is None or len(segment_edges) == 0:
@@ -99,7 +108,7 @@ class DischargeBoundary(Boundary):
         ymom.boundary_values[ids] = h_b * (un_b * n2 + ut_b * n1)
 
 
-class TideBoundary(Boundary):
+class TideBoundary(SegmentBoundary):
     """Stage at an outflow section: the tide ``stage_of_t(t)`` (m; t = model time, s) plus the
     friction head of the channel's continuation beyond the region, ``r · Q|Q|`` with
     ``r = n² L / (A² R^{4/3})`` (Manning over ``continuation_m`` = L metres of the section's own
@@ -114,18 +123,12 @@ class TideBoundary(Boundary):
     ``Transmissive_n_momentum_zero_t_momentum_set_stage_boundary``)."""
 
     def __init__(self, domain, stage_of_t, *, continuation_m: float = 0.0, friction_n: float = 0.025):
-        Boundary.__init__(self)
-        self.domain = domain
+        super().__init__(domain)
         self.stage_of_t = stage_of_t
         self.length = float(continuation_m)
         self.n = float(friction_n)
         self.last_discharge = 0.0
 
-    def __repr__(self):
-        return "TideBoundary"
-
-    def evaluate(self, vol_id=None, edge_id=None):  # pragma: no cover - ANUGA calls the segment form
-        raise NotImplementedError("TideBoundary is applied per segment (evaluate_segment)")
 
     def evaluate_segment(self, domain, segment_edges):
         if segment_edges is None or len(segment_edges) == 0:
