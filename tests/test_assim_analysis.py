@@ -4,7 +4,6 @@ forecast alone without data, and its prior does not correlate across land."""
 
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -13,24 +12,14 @@ import pytest
 from tasks.assimilate import analysis as A
 from tasks.grid import Grid
 from tasks.ingest import synthetic
-from tasks.ingest.region import RegionConfig, stylised_region_path
+from tests.assim_support import split_world
 
 DATE = "2026-06-03"
 
 
 @pytest.fixture(scope="module")
 def setup():
-    region = RegionConfig.load(stylised_region_path())
-    region = replace(region, synthetic=replace(region.synthetic, model_resolution_m=20.0))
-    grid, water, times, ub, vb = synthetic.simulate(region, DATE)
-    s = region.synthetic
-    names = [x.name for x in s.sections]
-    shares = {names[1]: s.sections[1].outflow_share - 0.1, names[2]: s.sections[2].outflow_share + 0.1}
-    truth = replace(region, synthetic=replace(s, sections=tuple(replace(x, outflow_share=shares.get(x.name, x.outflow_share))
-                                                                  for x in s.sections)))
-    _, _, _, ut, vt = synthetic.simulate(truth, DATE)
-    tt = (times * 1_000_000_000).astype("datetime64[ns]")
-    return region, grid, water, tt, (ub, vb), (ut, vt)
+    return split_world(DATE)
 
 
 def observe(grid, water, tt, truth, n=300, noise=0.02, seed=0, where=None):

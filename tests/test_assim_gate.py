@@ -15,7 +15,7 @@ from tasks.assimilate import analysis as A
 from tasks.assimilate import feedback as F
 from tasks.assimilate import gate, windage
 from tasks.ingest import synthetic
-from tasks.ingest.region import RegionConfig, stylised_region_path
+from tests.assim_support import split_world
 
 DATE = "2026-06-03"
 FAST = dict(shift_grid_min=(0.0,), length_grid_m=(600.0,), sigma_u_grid_ms=(0.1, 0.25), sigma_repr_grid_ms=(0.02,))
@@ -23,17 +23,7 @@ FAST = dict(shift_grid_min=(0.0,), length_grid_m=(600.0,), sigma_u_grid_ms=(0.1,
 
 @pytest.fixture(scope="module")
 def setup():
-    region = RegionConfig.load(stylised_region_path())
-    region = replace(region, synthetic=replace(region.synthetic, model_resolution_m=20.0))
-    grid, water, times, ub, vb = synthetic.simulate(region, DATE)
-    s = region.synthetic
-    names = [x.name for x in s.sections]
-    shares = {names[1]: s.sections[1].outflow_share - 0.1, names[2]: s.sections[2].outflow_share + 0.1}
-    truth = replace(region, synthetic=replace(s, sections=tuple(replace(x, outflow_share=shares.get(x.name, x.outflow_share))
-                                                                  for x in s.sections)))
-    _, _, _, ut, vt = synthetic.simulate(truth, DATE)
-    tt = (times * 1_000_000_000).astype("datetime64[ns]")
-    return region, grid, water, tt, (ub, vb), (ut, vt)
+    return split_world(DATE)
 
 
 def tracks(grid, water, tt, flow, *, drifters=8, per=60, noise=0.01, seed=0, push=None, bias=None):
