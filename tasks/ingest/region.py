@@ -97,12 +97,16 @@ class TidalConstituent:
 
 @dataclass(frozen=True)
 class OpenSection:
-    """An open boundary section of the water on the grid edge; ``at`` (x, y) m is a point
-    on/near it; ``outflow_share``: the fraction of Q_total leaving (+) or entering (−)."""
+    """An open boundary section of the water; ``at`` (x, y) m is a point on/near it;
+    ``outflow_share``: the fraction of Q_total leaving (+) or entering (−). On the grid edge
+    for ``flow: streamfunction``; anywhere on the water's boundary for ``flow: potential``,
+    where ``width_m`` (m) is its length: the boundary faces within width_m / 2 + one model cell
+    of ``at`` are its open faces."""
 
     name: str
     at: tuple[float, float]
     outflow_share: float
+    width_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,7 @@ class SyntheticSettings:
     depth_m: float
     model_resolution_m: float
     sections: tuple[OpenSection, ...]
+    flow: str = "streamfunction"  # streamfunction (sections on the grid edge) | potential (a network)
 
 
 @dataclass(frozen=True)
@@ -574,7 +579,10 @@ def _synthetic(d) -> SyntheticSettings:
     if not isinstance(d, dict):
         raise ValueError(f"{where} must be a mapping")
     req = ("river_discharge_m3s", "m2", "s2", "depth_m", "model_resolution_m", "sections")
-    _no_unknown(d, set(req), where)
+    _no_unknown(d, {*req, "flow"}, where)
+    flow = d.get("flow", "streamfunction")
+    if flow not in ("streamfunction", "potential"):
+        raise ValueError(f"region config key 'synthetic.flow' must be 'streamfunction' or 'potential', got {flow!r}")
     for k in req:
         if k not in d:
             raise ValueError(f"{where}: missing key {k!r}")
@@ -601,16 +609,21 @@ def _synthetic(d) -> SyntheticSettings:
         w = f"region config key 'synthetic.sections.{name}'"
         if not isinstance(s, dict):
             raise ValueError(f"{w} must be {{at: [x, y], outflow_share: f}}")
-        _no_unknown(s, {"at", "outflow_share"}, w)
-        at, share = s.get("at"), s.get("outflow_share")
+        _no_unknown(s, {"at", "outflow_share", "width_m"}, w)
+        at, share, width = s.get("at"), s.get("outflow_share"), s.get("width_m")
         if not (isinstance(at, (list, tuple)) and len(at) == 2 and all(_is_num(v) for v in at)):
             raise ValueError(f"{w}.at must be [x, y] in metres, got {at!r}")
         if not _is_num(share):
             raise ValueError(f"{w}.outflow_share must be a number, got {share!r}")
-        sections.append(OpenSection(str(name), (float(at[0]), float(at[1])), float(share)))
+        if width is not None and not (_is_num(width) and width > 0):
+            raise ValueError(f"{w}.width_m must be a number > 0 (metres), got {width!r}")
+        if flow == "potential" and width is None:
+            raise ValueError(f"{w}.width_m is required with synthetic.flow: potential (the section's length, m)")
+        sections.append(OpenSection(str(name), (float(at[0]), float(at[1])), float(share),
+                                    None if width is None else float(width)))
     total = sum(s.outflow_share for s in sections)
     if abs(total) > 1e-9:
         raise ValueError(f"region config key 'synthetic.sections': outflow shares must sum to 0 (mass conservation), got {total:g}")
     return SyntheticSettings(float(d["river_discharge_m3s"]), constituent("m2"), constituent("s2"),
                              _pos(d["depth_m"], "synthetic.depth_m"),
-                             _pos(d["model_resolution_m"], "synthetic.model_resolution_m"), tuple(sections))
+                             _pos(d["model_resolution_m"], "synthetic.model_resolution_m"), tuple(sections), flow)

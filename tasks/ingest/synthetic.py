@@ -17,6 +17,22 @@ Velocities at cell centres (m/s) are the curl of ψ over depth with the corner s
 Tides: Q_total(t) = Q_river + A_M2 cos(ω_M2 t − φ_M2) + A_S2 cos(ω_S2 t − φ_S2), t in seconds
 since 1970-01-01 UTC, periods 12.4206 h and 12.0 h; with a fixed branch split the whole field
 scales with Q_total, so Q_total < 0 reverses the flow (northward on the Sacramento).
+
+A channel NETWORK (``synthetic.flow: potential``, e.g. the Delta, ``docs/delta.md``) has open
+ends inside the grid (where the channel polygon ends or a river joins it), which the
+streamfunction's walk along the grid edge cannot place. There the same irrotational,
+incompressible flow is solved as a velocity potential φ on the WATER CELLS ONLY (one unknown per
+water cell, a sparse 5-point finite-volume Laplacian, no bounding raster in the system): face
+discharge ``F = T·(φ_a − φ_b)``, ``T = weight·(face length / cell spacing)``; every bank face
+carries no flow; each open section's faces (the water's boundary faces within ``width_m / 2``
++ one cell of its point) carry its discharge ``outflow_share·Q_total`` spread over their length;
+the cell balances ``Σ F = 0`` hold to the direct solver's rounding. A potential has zero
+circulation round every island (φ is single-valued): the same assumption as the streamfunction's
+one unknown per island — in a real network friction and the tide's phase drive a circulation
+round each island, which this stand-in does not represent (the hydro model does,
+docs/hydro.md). Rigid lid: no storage in the region, so the tide at the outflow reaches every
+inflow section with the same split as the river (the shares); the sections' discharges sum to
+zero at every time (volume balance).
 """
 
 from __future__ import annotations
@@ -200,6 +216,152 @@ def face_velocity(psi: np.ndarray, grid: Grid, depth_m: float) -> tuple[np.ndarr
     return U, V
 
 
+def section_faces(water: np.ndarray, grid: Grid, sections) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], np.ndarray, np.ndarray]:
+    """The open faces of each section on the water's boundary (faces with water on one side
+    only; the grid edge counts as dry): ``{name: (fx, fy)}`` with ``fx`` bool (ny, nx+1) over the
+    x-faces (between cells [iy, I-1] and [iy, I]) and ``fy`` bool (ny+1, nx) over the y-faces
+    (between [J-1, ix] and [J, ix]); plus the outward sign of every boundary face (+1 when the
+    water is on its west/south side, −1 east/north, 0 not a boundary face) for the x- and
+    y-faces. A face is open for a section when its midpoint lies within ``width_m / 2`` + one
+    cell of the section's ``at`` (m). ValueError naming ``synthetic.sections`` when a section
+    finds no face or two sections share one."""
+    water = np.asarray(water, dtype=bool)
+    ny, nx = water.shape
+    wx = np.zeros((ny, nx + 2), dtype=bool)
+    wx[:, 1:-1] = water
+    wy = np.zeros((ny + 2, nx), dtype=bool)
+    wy[1:-1, :] = water
+    # x-face I has cell I-1 on its west (padded index I) and cell I on its east (padded I+1)
+    sx = wx[:, :-1].astype(np.int8) - wx[:, 1:].astype(np.int8)   # +1: water west, outflow east
+    sy = wy[:-1, :].astype(np.int8) - wy[1:, :].astype(np.int8)   # +1: water south, outflow north
+    xf = grid.x0 + np.arange(nx + 1) * grid.dx   # x-face midpoints: (xf[I], yc[iy])
+    yf = grid.y0 + np.arange(ny + 1) * grid.dy
+    xc, yc = grid.x, grid.y
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    taken_x = np.zeros(sx.shape, dtype=bool)
+    taken_y = np.zeros(sy.shape, dtype=bool)
+    cell = max(grid.dx, grid.dy)
+    for s in sections:
+        if s.width_m is None:
+            raise ValueError(f"synthetic.sections.{s.name}: width_m is required with synthetic.flow: potential")
+        r = s.width_m / 2 + cell
+        # only the faces in a box around the section (the grid can be large)
+        i0, i1 = np.searchsorted(xf, [s.at[0] - r, s.at[0] + r])
+        j0, j1 = np.searchsorted(yf, [s.at[1] - r, s.at[1] + r])
+        fx = np.zeros(sx.shape, dtype=bool)
+        fy = np.zeros(sy.shape, dtype=bool)
+        jc0, jc1 = np.searchsorted(yc, [s.at[1] - r, s.at[1] + r])
+        ic0, ic1 = np.searchsorted(xc, [s.at[0] - r, s.at[0] + r])
+        dxm = np.hypot(xf[None, i0:i1] - s.at[0], yc[jc0:jc1, None] - s.at[1]) <= r
+        fx[jc0:jc1, i0:i1] = dxm & (sx[jc0:jc1, i0:i1] != 0)
+        dym = np.hypot(xc[None, ic0:ic1] - s.at[0], yf[j0:j1, None] - s.at[1]) <= r
+        fy[j0:j1, ic0:ic1] = dym & (sy[j0:j1, ic0:ic1] != 0)
+        if not (fx.any() or fy.any()):
+            raise ValueError(f"synthetic.sections.{s.name}: no water boundary within {r:g} m of {list(s.at)} "
+                             "(move 'at' onto the end of the channel or widen width_m)")
+        if (fx & taken_x).any() or (fy & taken_y).any():
+            raise ValueError(f"synthetic.sections.{s.name}: shares open faces with another section (narrow width_m)")
+        taken_x |= fx
+        taken_y |= fy
+        out[s.name] = (fx, fy)
+    return out, sx, sy
+
+
+def potential_faces(water: np.ndarray, grid: Grid, sections, *, cell_weight: np.ndarray | None = None):
+    """Face discharges (m³/s per unit Q_total) of the network's potential flow (module
+    docstring): ``Fx`` (ny, nx+1) eastward through the x-faces, ``Fy`` (ny+1, nx) northward
+    through the y-faces, zero on every bank face and on the water not joined to a section.
+    ``cell_weight`` ``[iy, ix]`` (default 1 on water): a face's conductance is the harmonic mean
+    of its two cells' (e.g. depth for a depth-weighted flow). Sparse: one unknown per water
+    cell joined to a section (scipy's direct solver; why direct: the cell balances then hold to
+    rounding, which an iterative solver gives only to its tolerance)."""
+    water = np.asarray(water, dtype=bool)
+    ny, nx = water.shape
+    faces, sx, sy = section_faces(water, grid, sections)
+    w = np.where(water, 1.0 if cell_weight is None else cell_weight, 0.0).astype(np.float64)
+    labels, _ = ndimage.label(water)  # 4-connected: the stencil's connectivity
+    # boundary inflow per face: outflow_share spread over the section's face length
+    bx = np.zeros(sx.shape)
+    by = np.zeros(sy.shape)
+    net: dict[int, float] = {}
+    for s in sections:
+        fx, fy = faces[s.name]
+        length = fx.sum() * grid.dy + fy.sum() * grid.dx
+        bx[fx] = s.outflow_share * grid.dy / length * sx[fx]   # eastward discharge through the face
+        by[fy] = s.outflow_share * grid.dx / length * sy[fy]
+        jj, ii = np.nonzero(fx)
+        cells = set(labels[jj, np.where(sx[fx] > 0, ii - 1, ii)].tolist())
+        jj, ii = np.nonzero(fy)
+        cells |= set(labels[np.where(sy[fy] > 0, jj - 1, jj), ii].tolist())
+        if len(cells) != 1:
+            raise ValueError(f"synthetic.sections.{s.name}: its open faces border {len(cells)} separate waters "
+                             "(a finer synthetic.model_resolution_m joins them)")
+        c = cells.pop()
+        net[c] = net.get(c, 0.0) + s.outflow_share
+    for c, q in net.items():
+        if abs(q) > 1e-9:
+            raise ValueError(f"synthetic.sections: the shares of the sections on one connected water sum to {q:g}, "
+                             "not 0 (a section is cut off from the others at this synthetic.model_resolution_m)")
+    active = np.isin(labels, list(net))
+    idx = np.full(water.shape, -1, dtype=np.int64)
+    n = int(active.sum())
+    idx[active] = np.arange(n)
+    # interior faces between two active cells: conductance = harmonic mean weight × length / spacing
+    ax = active[:, :-1] & active[:, 1:]
+    ay = active[:-1, :] & active[1:, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(ax, 2 * w[:, :-1] * w[:, 1:] / (w[:, :-1] + w[:, 1:]), 0.0) * (grid.dy / grid.dx)
+        ty = np.where(ay, 2 * w[:-1, :] * w[1:, :] / (w[:-1, :] + w[1:, :]), 0.0) * (grid.dx / grid.dy)
+    ia, ib = idx[:, :-1][ax], idx[:, 1:][ax]
+    ja, jb = idx[:-1, :][ay], idx[1:, :][ay]
+    t_x, t_y = tx[ax], ty[ay]
+    a_i = np.concatenate([ia, ib, ia, ib, ja, jb, ja, jb])
+    a_j = np.concatenate([ia, ib, ib, ia, ja, jb, jb, ja])
+    a_v = np.concatenate([t_x, t_x, -t_x, -t_x, t_y, t_y, -t_y, -t_y])
+    # cell balance: Σ_faces (discharge out) = 0; out through an interior face = T (φ_c − φ_n)
+    rhs = np.zeros(n)
+    # a boundary face's eastward discharge leaves the cell west of it (+) or enters the one east (−)
+    jj, ii = np.nonzero(bx)
+    west = sx[jj, ii] > 0
+    cells = np.where(west, idx[jj, ii - 1], idx[jj, np.minimum(ii, nx - 1)])
+    np.add.at(rhs, cells, -np.where(west, bx[jj, ii], -bx[jj, ii]))
+    jj, ii = np.nonzero(by)
+    south = sy[jj, ii] > 0
+    cells = np.where(south, idx[jj - 1, ii], idx[np.minimum(jj, ny - 1), ii])
+    np.add.at(rhs, cells, -np.where(south, by[jj, ii], -by[jj, ii]))
+    A = sp.csr_matrix((a_v, (a_i, a_j)), shape=(n, n))
+    # φ is fixed up to a constant per connected water: pin one cell of each (its row is implied
+    # by the others, since the shares on that water sum to zero)
+    pins = np.array([idx[tuple(np.argwhere(labels == c)[0])] for c in net], dtype=np.int64)
+    keep = np.ones(n, dtype=bool)
+    keep[pins] = False
+    phi = np.zeros(n)
+    if keep.any():
+        Ak = A[keep][:, keep].tocsc()
+        phi[keep] = spla.spsolve(Ak, rhs[keep])
+    pf = np.zeros(water.shape)
+    pf[active] = phi[idx[active]]
+    Fx = bx.copy()
+    Fy = by.copy()
+    Fx[:, 1:-1] += np.where(ax, tx * (pf[:, :-1] - pf[:, 1:]), 0.0)
+    Fy[1:-1, :] += np.where(ay, ty * (pf[:-1, :] - pf[1:, :]), 0.0)
+    return Fx, Fy
+
+
+def potential_velocity(water: np.ndarray, grid: Grid, sections, depth_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centre (u, v) in m/s per unit Q_total of the network's potential flow, ``[iy, ix]``
+    y up, NaN on land, 0 on water joined to no section: the mean of each cell's two face
+    velocities (face discharge / (depth · face length)), as :func:`face_velocity`'s field."""
+    Fx, Fy = potential_faces(water, grid, sections)
+    U = Fx / (grid.dy * depth_m)
+    V = Fy / (grid.dx * depth_m)
+    u = 0.5 * (U[:, :-1] + U[:, 1:])
+    v = 0.5 * (V[:-1, :] + V[1:, :])
+    u[~water] = np.nan
+    v[~water] = np.nan
+    return u, v
+
+
 def model_grid(region, resolution: float | None = None) -> Grid:
     """The synthetic model's grid at the model resolution: the region's bounds plus one model
     cell on every side. Why the margin: like a real model, the domain is larger than the region
@@ -238,8 +400,11 @@ def simulate(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
     s = region.synthetic
     grid = model_grid(region, resolution)
     water = model_water(region, grid)
-    psi = streamfunction(water, grid, s.sections)
-    u1, v1 = unit_velocity(psi, grid, s.depth_m, water)
+    if s.flow == "potential":
+        u1, v1 = potential_velocity(water, grid, s.sections, s.depth_m)
+    else:
+        psi = streamfunction(water, grid, s.sections)
+        u1, v1 = unit_velocity(psi, grid, s.depth_m, water)
     times = forecast_times(region, date, hours, step_s)
     q = discharge(s, times)[:, None, None]
     return grid, water, times, q * u1, q * v1
