@@ -188,3 +188,29 @@ def test_potential_needs_widths(region):
     w = np.ones((10, 10), bool)
     with pytest.raises(ValueError, match="width_m"):
         S.section_faces(w, g, (OpenSection("a", (0.0, 50.0), -1.0), OpenSection("b", (100.0, 50.0), 1.0)))
+
+
+def test_the_script_reproduces_the_committed_layers(water):
+    layers, info = M.build()
+    assert layers["water"].geometry.iloc[0].symmetric_difference(water).area < 1.0
+    assert tuple(info["bounds"]) == RegionConfig.load(CONFIG).bounds
+
+
+def test_sub_network_sections_and_forecast():
+    sub = RegionConfig.load(DATA / "delta_north.yaml")
+    ops = M.openings(sub.bounds)
+    cfg = sorted(sub.synthetic.sections, key=lambda s: s.at)
+    got = sorted(ops.values(), key=lambda o: o["at"])
+    assert len(got) == len(cfg) == 3
+    for s, o in zip(cfg, got):
+        assert list(s.at) == o["at"] and s.width_m == o["width_m"]
+    g = S.model_grid(sub)
+    w = S.model_water(sub, g)
+    assert 5_000 < w.sum() < 20_000  # "a few-km sub-network at 20 m"
+    Fx, Fy = S.potential_faces(w, g, sub.synthetic.sections)
+    div = Fx[:, 1:] - Fx[:, :-1] + Fy[1:, :] - Fy[:-1, :]
+    assert np.abs(div[w]).max() < 1e-10
+    # a cross-section 300 m above the south edge (beyond the south section's open faces, which
+    # reach width/2 + one cell from its point): all that leaves by rio_vista_south crosses it
+    j = int(round((sub.bounds[1] + 300.0 - g.y0) / g.dy))
+    assert -Fy[j, :].sum() == pytest.approx(1.0, abs=1e-9)

@@ -38,7 +38,8 @@ Unlike the Walnut Grove junction no width is widened: the polygon takes in part 
 (it is narrower than the river by a few tens of metres), which a network-scale region accepts.
 
 Run: ``python -m tasks.ingest.data.make_delta [out.gpkg] [--from-sdist DIR]`` (prints the open
-sections: point, width, and whether on the box edge).
+sections: point, width, and whether on the box edge); ``--openings XMIN YMIN XMAX YMAX`` prints
+the open sections of a sub-box (``delta_north.yaml``'s come from it).
 """
 
 from __future__ import annotations
@@ -180,6 +181,21 @@ def build() -> tuple[dict[str, gpd.GeoDataFrame], dict]:
                     "dropped_km2": dropped.area / 1e6}
 
 
+def openings(bounds) -> dict:
+    """Where the committed network's water crosses the edge of a sub-box ``bounds`` (m): {k:
+    {at, width_m}} in the box edge's counter-clockwise order from the SW corner — the open
+    sections of a sub-network region over ``delta.gpkg`` (``delta_north.yaml``)."""
+    water = gpd.read_file(HERE / "delta.gpkg", layer="water").geometry.iloc[0]
+    ring = box(*bounds).exterior
+    faces = [g for g in shapely.get_parts(ring.intersection(water)) if g.length > 0]
+    faces.sort(key=lambda g: ring.project(g.interpolate(0.5, normalized=True)))
+    out = {}
+    for k, g in enumerate(faces):
+        mid = g.interpolate(0.5, normalized=True)
+        out[k] = {"at": [round(mid.x, 1), round(mid.y, 1)], "width_m": round(g.length, 1)}
+    return out
+
+
 def write(path: Path) -> tuple[Path, dict]:
     """Write all layers to ``path`` atomically (temp file in the same folder, then rename)."""
     layers, info = build()
@@ -196,7 +212,12 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", nargs="?", default=str(HERE / "delta.gpkg"))
     ap.add_argument("--from-sdist", help="unpacked deltacd-0.9.2 sdist: re-derive the clipped sources first")
+    ap.add_argument("--openings", nargs=4, type=float, metavar=("XMIN", "YMIN", "XMAX", "YMAX"),
+                    help="only print where the committed water crosses this sub-box's edge (m)")
     a = ap.parse_args()
+    if a.openings:
+        print(json.dumps(openings(a.openings)))
+        raise SystemExit(0)
     if a.from_sdist:
         print("clipped sources:", *clip_from_sdist(Path(a.from_sdist)))
     out, info = write(Path(a.out))
