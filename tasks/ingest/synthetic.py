@@ -393,8 +393,9 @@ def forecast_times(region, date, hours=(-2, 26), step_s: int = 3600) -> np.ndarr
     return np.arange(t0, t1 + 1, step_s, dtype=np.int64)
 
 
-def simulate(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
-    """(grid, water, times_s, u, v): u, v float64 (time, iy, ix) y up, m/s, NaN on land."""
+def unit_field(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
+    """(grid, water, times_s, q, u1, v1): Q_total (m³/s) at the output times and the field per
+    unit Q_total (m/s, ``[iy, ix]`` y up, NaN on land); the forecast is ``q[k] · (u1, v1)``."""
     if region.synthetic is None:
         raise ValueError(f"region {region.region_id!r} has no 'synthetic' settings; cannot generate a forecast")
     s = region.synthetic
@@ -406,8 +407,24 @@ def simulate(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
         psi = streamfunction(water, grid, s.sections)
         u1, v1 = unit_velocity(psi, grid, s.depth_m, water)
     times = forecast_times(region, date, hours, step_s)
-    q = discharge(s, times)[:, None, None]
+    return grid, water, times, discharge(s, times), u1, v1
+
+
+def simulate(region, date, *, resolution=None, hours=(-2, 26), step_s=3600):
+    """(grid, water, times_s, u, v): u, v float64 (time, iy, ix) y up, m/s, NaN on land."""
+    grid, water, times, q, u1, v1 = unit_field(region, date, resolution=resolution, hours=hours, step_s=step_s)
+    q = q[:, None, None]
     return grid, water, times, q * u1, q * v1
+
+
+def _scaled_float32(q, field) -> np.ndarray:
+    """``q[k] · field`` as float32 (time, iy, ix), one time at a time: the same numbers as
+    casting the float64 product, without holding the float64 stack (0.6 GB per component
+    for a day of the Delta network at 20 m)."""
+    out = np.empty((len(q), *field.shape), dtype=np.float32)
+    for k, qk in enumerate(q):
+        out[k] = qk * field
+    return out
 
 
 def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_s=3600,
@@ -420,7 +437,7 @@ def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_
     Content depends only on the inputs (no wall-clock time)."""
     if format not in ("cf_grid", "ugrid"):
         raise ValueError(f"format must be 'cf_grid' or 'ugrid', got {format!r}")
-    grid, water, times, u, v = simulate(region, date, resolution=resolution, hours=hours, step_s=step_s)
+    grid, water, times, q, u1, v1 = unit_field(region, date, resolution=resolution, hours=hours, step_s=step_s)
     s = region.synthetic
     time = xr.DataArray(times, dims="time", attrs={
         "standard_name": "time", "long_name": "time", "axis": "T",
@@ -445,14 +462,16 @@ def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_
         x = xr.DataArray(grid.x, dims="x", attrs={"standard_name": "projection_x_coordinate", "units": "m", "axis": "X"})
         y = xr.DataArray(grid.y[::-1], dims="y", attrs={"standard_name": "projection_y_coordinate", "units": "m", "axis": "Y"})
         ds = xr.Dataset(
-            {"u": (("time", "y", "x"), grid.to_raster(u).astype(np.float32),
+            {"u": (("time", "y", "x"), _scaled_float32(q, grid.to_raster(u1)),
                    {**common, "standard_name": "eastward_sea_water_velocity", "long_name": "depth-averaged eastward velocity"}),
-             "v": (("time", "y", "x"), grid.to_raster(v).astype(np.float32),
+             "v": (("time", "y", "x"), _scaled_float32(q, grid.to_raster(v1)),
                    {**common, "standard_name": "northward_sea_water_velocity", "long_name": "depth-averaged northward velocity"}),
              "crs": crs},
             coords={"time": time, "y": y, "x": x}, attrs=gattrs)
     else:
-        ds = _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common)
+        jj, ii = np.nonzero(water)
+        ds = _ugrid_dataset(grid, water, _scaled_float32(q, u1[jj, ii]), _scaled_float32(q, v1[jj, ii]),
+                            time, crs, gattrs, common)
     enc = {name: {"_FillValue": np.float32(np.nan), "zlib": True, "complevel": 4} for name in ("u", "v")}
     enc["time"] = {"dtype": "int64", "_FillValue": None}
     for c in ("x", "y", "node_x", "node_y", "face_x", "face_y"):
@@ -462,6 +481,8 @@ def write_forecast(region, date, path, *, resolution=None, hours=(-2, 26), step_
 
 
 def _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common):
+    """The UGRID quad mesh of the water cells; ``u``, ``v`` float32 (time, face) in the order of
+    ``np.nonzero(water)``."""
     ny, nx = grid.shape
     jj, ii = np.nonzero(water)
     corner_id = np.full((ny + 1, nx + 1), -1, dtype=np.int64)
@@ -478,9 +499,8 @@ def _ugrid_dataset(grid, water, u, v, time, crs, gattrs, common):
                                     "face_coordinates": "face_x face_y", "face_dimension": "nMesh_face"}),
          "face_nodes": (("nMesh_face", "nMax_face_nodes"), faces.astype(np.int32),
                         {"cf_role": "face_node_connectivity", "start_index": np.int32(0)}),
-         "u": (("time", "nMesh_face"), u[:, jj, ii].astype(np.float32),
-               {**attrs_u, "standard_name": "eastward_sea_water_velocity"}),
-         "v": (("time", "nMesh_face"), v[:, jj, ii].astype(np.float32),
+         "u": (("time", "nMesh_face"), u, {**attrs_u, "standard_name": "eastward_sea_water_velocity"}),
+         "v": (("time", "nMesh_face"), v,
                {**attrs_u, "standard_name": "northward_sea_water_velocity"}),
          "crs": crs},
         coords={"time": time,
