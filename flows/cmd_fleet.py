@@ -158,10 +158,10 @@ def register(app: typer.Typer) -> None:
         insecure_http: bool = typer.Option(False, "--insecure-http",
                                            help="Allow http:// to a non-loopback gateway (test benches only)."),
         root: Optional[Path] = typer.Option(None, help="The fleet's TUF root (1.root.json of deploy's repository): "
-                                                       "enrols this drifter for the signed set (STATE/trusted/root.json)."),
+                                                       "required on the first run, kept in STATE/trusted/root.json, "
+                                                       "then optional."),
     ) -> None:
         """Run the drifter agent: poll, verify and install policies; upload the fix log."""
-        from hardware import signed_set
         from hardware.agent import Agent, GatewayError, load_config
 
         try:
@@ -169,9 +169,6 @@ def register(app: typer.Typer) -> None:
                               log_dir=log_dir, poll_s=poll, ca=ca, insecure_http=insecure_http, root=root)
         except (OSError, ValueError) as exc:
             _fail(str(exc), 2)
-        if not signed_set.enrolled(state):
-            typer.echo("warning: no TUF root (--root): the set comes from the gateway's unsigned manifest, each "
-                       "file checked for its own signature only (docs/fleet.md)", err=True)
         a = Agent(cfg)
         try:
             if once:

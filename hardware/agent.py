@@ -839,10 +839,19 @@ def load_config(gateway: str, drifter: str, token_file, state_dir, *, pubkeys=()
                 log_dir=None, poll_s: float = 60.0, ca=None, insecure_http: bool = False,
                 root=None) -> AgentConfig:
     """The agent's configuration from the CLI's files: the token file (one line), the trusted
-    public keys (PEM files; default ``STATE/trusted/*.pub``), the enrolment (:func:`enrol`)."""
+    public keys (PEM files; default ``STATE/trusted/*.pub``), the enrolment (:func:`enrol`) and
+    the fleet's TUF root (:func:`enrol_root`): compulsory, given on the first run (``root``) or
+    already in ``STATE/trusted/root.json``; refused in one line (ValueError) before anything is
+    written otherwise."""
     check_gateway_url(gateway, insecure_http)  # before the enrolment is written
     if root is not None and not Path(root).is_file():
         raise ValueError(f"--root {root}: no such file (the fleet's 1.root.json, from deploy's TUF repository)")
+    if root is None and not signed_set.enrolled(state_dir):
+        # A field drifter takes its set only from signed metadata: without the root a hostile
+        # gateway could mix, drop or freeze files (docs/fleet.md). The simulator, which builds
+        # an AgentConfig itself, is the only agent on the unsigned manifest.
+        raise ValueError(f"{state_dir} trusts no TUF root yet: pass --root 1.root.json (the fleet's root, in "
+                         f"deploy's TUF repository next to the signing key) on this drifter's first run")
     region_id, crs = enrol(state_dir, region_id, crs)
     if root is not None:
         enrol_root(state_dir, root)

@@ -11,6 +11,7 @@ or a non-root user are missing, the PostgreSQL half is skipped with the reason p
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import shutil
 import subprocess
@@ -22,6 +23,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+
+from hardware.policy_file import read_header
+from tasks.deploy import tuf_repo
+from tasks.deploy.publish import upload_metadata
+from tasks.deploy.target import GatewayTarget
 
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
 T0 = datetime(2026, 6, 3, 12, 0, tzinfo=timezone.utc)  # the tests' "now"
@@ -251,25 +257,34 @@ class Gateway:
         self.server.stop()
 
 
+def set_entries(files: dict) -> list[dict]:
+    """The set's file entries ({(variant, phase): bytes} -> what the gateway and the signed
+    targets list: hash, length, and the header's id, version, window and expiry)."""
+    entries = []
+    for (variant, phase), data in files.items():
+        h = read_header(data)
+        entries.append({"variant": variant, "phase": phase, "sha256": hashlib.sha256(data).hexdigest(),
+                        "size": len(data), "policy_id": h["policy_id"], "policy_version": h["policy_version"],
+                        "valid_from": h["windows"][0][0], "valid_to": h["windows"][-1][1], "expires": h["expires"]})
+    return entries
+
+
 def publish(gw: Gateway, files: dict, *, name="day", assignment=None, default_variant=None,
             valid_from=T0 - timedelta(hours=6), valid_to=T0 + timedelta(hours=18)) -> dict:
     """Upload ``files`` ({(variant, phase): bytes}) and publish them as one set."""
-    import hashlib
-
-    from hardware.policy_file import read_header
-
-    entries = []
+    entries = set_entries(files)
     with gw.client() as c:
-        for (variant, phase), data in files.items():
-            sha = hashlib.sha256(data).hexdigest()
-            assert c.put(f"/v1/blobs/{sha}", content=data).status_code == 200
-            h = read_header(data)
-            entries.append({"variant": variant, "phase": phase, "sha256": sha, "size": len(data),
-                            "policy_id": h["policy_id"], "policy_version": h["policy_version"],
-                            "valid_from": h["windows"][0][0], "valid_to": h["windows"][-1][1],
-                            "expires": h["expires"]})
+        for e, data in zip(entries, files.values()):
+            assert c.put(f"/v1/blobs/{e['sha256']}", content=data).status_code == 200
         r = c.post("/v1/policy-sets", json={"name": name, "valid_from": valid_from.isoformat(),
                                             "valid_to": valid_to.isoformat(), "assignment": assignment or {},
                                             "default_variant": default_variant, "files": entries})
         assert r.status_code == 201, r.text
         return r.json()
+
+
+def sign_metadata(gw: Gateway, repo, files: dict, *, assignment: dict, now: datetime | None = None) -> None:
+    """Sign ``files`` into the TUF repository ``repo`` (tasks.deploy.tuf_repo, the fleet's
+    signing key) and upload its metadata to the gateway, as a deploy does after the set."""
+    tuf_repo.publish(repo, signing_key(), set_entries(files), assignment=assignment, default_variant=None, now=now)
+    upload_metadata(GatewayTarget(gw.url, gw.operator), repo)

@@ -18,8 +18,9 @@ from pathlib import Path
 import httpx
 import pytest
 
-from fleet_support import T0, FlakyLink, Gateway, fix_lines, pack, public_pem, publish
+from fleet_support import T0, FlakyLink, Gateway, fix_lines, pack, public_pem, publish, sign_metadata, signing_key
 from hardware.agent import Agent, AgentConfig, log_path
+from tasks.deploy import tuf_repo
 
 ROOT = Path(__file__).parents[1]
 STEPS = ("slot_cleared", "file_written", "file_synced", "file_renamed", "set_written", "slot_synced",
@@ -312,15 +313,21 @@ def test_gateway_restarted_mid_upload(gw, tmp_path, when):
 
 
 def test_agent_cli_once(gw, tmp_path):
-    """`driftnav agent --once` as a real process: refused before enrolment, then enrolled with
-    --region/--crs it installs the set and uploads the log; a later --region that disagrees
-    with the enrolment is refused."""
+    """`driftnav agent --once` as a real process: refused before enrolment (no --region, then no
+    --root) with nothing written, then enrolled with --region/--crs/--root it installs the set the
+    signed TUF metadata lists and uploads the log; later runs need no --root, and a --region or a
+    root that disagrees with the enrolment is refused."""
     from datetime import datetime, timezone
 
     now = datetime.now(timezone.utc).replace(microsecond=0)
     gw.add("fsn-c1")
-    publish(gw, day_files("west", 20260603, created=now - timedelta(hours=1), expires=now + timedelta(days=1)),
-            name="cli", assignment={"fsn-c1": "west"})
+    repo = tmp_path / "tuf"
+    root = tuf_repo.init_repo(repo, signing_key())
+    files = day_files("west", tuf_repo.next_version(repo), created=now - timedelta(hours=1),
+                      expires=now + timedelta(days=1), valid_from=now - timedelta(hours=3),
+                      valid_to=now + timedelta(hours=3))   # the drifter's clock is the real one
+    publish(gw, files, name="cli", assignment={"fsn-c1": "west"})
+    sign_metadata(gw, repo, files, assignment={"fsn-c1": "west"}, now=now)
     token = tmp_path / "token"
     token.write_text(gw.tokens["fsn-c1"] + "\n")
     pub = tmp_path / "signing.pub"
@@ -335,15 +342,27 @@ def test_agent_cli_once(gw, tmp_path):
                                "--drifter", "fsn-c1", "--token-file", str(token), "--state", str(state),
                                "--pubkey", str(pub), "--once", *flags],
                               capture_output=True, text=True, timeout=120, env=env)
-    p = agent()
+    p = agent("--root", str(root))
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--region ID" in p.stderr, p.stderr
     p = agent("--region", "walnut_grove", "--crs", "EPSG:32610")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--root 1.root.json" in p.stderr, p.stderr
+    assert not (state / "enrolment.json").exists() and not (state / "trusted").exists()
+    p = agent("--region", "walnut_grove", "--crs", "EPSG:32610", "--root", str(root))
     assert p.returncode == 0, p.stderr[-2000:]
     line = p.stdout.strip().splitlines()[-1]
     assert line == "policies=installed installed=2 rejected=0 chunks=1 pending=0", line
     assert json.loads((state / "enrolment.json").read_text()) == {"region": "walnut_grove", "crs": "EPSG:32610"}
+    assert (state / "trusted" / "root.json").read_bytes() == root.read_bytes()
+    installed = json.loads((state / "slots" / (state / "active").read_text().strip() / "set.json").read_text())
+    assert sorted(f["sha256"] for f in installed["files"]) == shas(files)
+    p = agent()
+    assert p.returncode == 0 and p.stdout.strip().splitlines()[-1].startswith("policies=up_to_date"), p.stdout
     p = agent("--region", "sacramento")
     assert p.returncode == 2 and "disagrees" in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    other = tmp_path / "other-root.json"
+    other.write_bytes(root.read_bytes().replace(b"{", b"{ ", 1))
+    p = agent("--root", str(other))
+    assert p.returncode == 2 and "enrolled with" in p.stderr and p.stderr.count("\n") == 1, p.stderr
 
 
 def test_run_forever_backs_off_until_the_link_returns(gw, tmp_path):

@@ -15,6 +15,8 @@ import pytest
 
 from fleet_support import T0, Gateway, fix_lines, pack, publish
 
+from hardware.gateway.admin import revoke_identity
+
 BOOT = "0123456789abcdef0123456789abcdef"
 
 
@@ -77,7 +79,6 @@ def test_refusals_are_401_or_403_and_logged(gw, published):
         assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
     token = gw.add("fsn-99")
     assert httpx.get(gw.url + "/v1/drifters/fsn-99/manifest", headers={"Authorization": f"Bearer {token}"}).status_code == 200
-    from hardware.gateway.admin import revoke_identity
 
     assert revoke_identity(gw.db_url, "fsn-99") is True
     r = httpx.get(gw.url + "/v1/drifters/fsn-99/manifest", headers={"Authorization": f"Bearer {token}"})
@@ -212,6 +213,8 @@ def test_rate_limit_is_per_drifter(tmp_path):
 
 
 def test_fleet_status(gw, published):
+    gw.add("fsn-98")
+    assert revoke_identity(gw.db_url, "fsn-98") is True
     boot = "f" * 32
     lines = fix_lines("fsn-01", boot, 5, start=T0 - timedelta(minutes=5))
     with gw.client(gw.tokens["fsn-01"]) as c:
@@ -223,4 +226,4 @@ def test_fleet_status(gw, published):
     row = rows["fsn-01"]
     assert row["mode"] == "drift" and row["battery"] == 12.4 and row["installed"] == ["pid-a"]
     assert row["lat"] == last["lat"] and row["last_fix"].startswith(last["t"][:19])
-    assert row["last_contact"] is not None and rows["fsn-99"]["revoked"] is True
+    assert row["last_contact"] is not None and rows["fsn-98"]["revoked"] is True

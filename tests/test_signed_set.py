@@ -13,12 +13,11 @@ from datetime import datetime, timedelta, timezone
 import httpx
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-from fleet_support import Gateway, pack, public_pem, publish, signing_key
+from fleet_support import Gateway, pack, public_pem, publish, sign_metadata, signing_key
 from securesystemslib.signer import CryptoSigner, SSlibKey
 from tuf.api.metadata import Metadata
 
 from hardware.agent import Agent, AgentConfig
-from hardware.policy_file import read_header
 from tasks.deploy import tuf_repo
 from tasks.deploy.publish import upload_metadata
 from tasks.deploy.target import GatewayTarget
@@ -59,14 +58,7 @@ def sign_day(fleet, drifter, variant="west", phases=("p0", "p1", "p2")) -> dict:
     files = {(variant, ph): pack(variant, ph, version=version, seed=10 * fleet["n"][0] + i)
              for i, ph in enumerate(phases)}
     publish(fleet["gw"], files, name=f"day{fleet['n'][0]}", assignment={drifter: variant})
-    entries = []
-    for (v, ph), data in files.items():
-        h = read_header(data)
-        entries.append({"sha256": hashlib.sha256(data).hexdigest(), "size": len(data), "variant": v, "phase": ph,
-                        "policy_id": h["policy_id"], "policy_version": h["policy_version"],
-                        "valid_from": h["windows"][0][0], "valid_to": h["windows"][-1][1], "expires": h["expires"]})
-    tuf_repo.publish(fleet["repo"], signing_key(), entries, assignment={drifter: variant}, default_variant=None)
-    upload_metadata(fleet["target"], fleet["repo"])
+    sign_metadata(fleet["gw"], fleet["repo"], files, assignment={drifter: variant})
     return files
 
 
