@@ -214,3 +214,35 @@ def test_sub_network_sections_and_forecast():
     # reach width/2 + one cell from its point): all that leaves by rio_vista_south crosses it
     j = int(round((sub.bounds[1] + 300.0 - g.y0) / g.dy))
     assert -Fy[j, :].sum() == pytest.approx(1.0, abs=1e-9)
+
+
+def test_lanes_derive_on_the_whole_network(region):
+    from tasks.ingest.lanes import derive_lanes
+    from tasks.ingest.region import region_grid
+
+    g = region_grid(region, 50.0)
+    w = S.model_water(region, g)
+    lanes = derive_lanes(w, g, region.lanes.sections, region.lanes.branches,
+                         centre_width_m=region.lanes.centre_width_m, bank_width_m=region.lanes.bank_width_m)
+    for v, (a, b) in region.lanes.branches.items():
+        corridor = lanes[f"corridor_{v}"]
+        assert lanes[f"centre_{v}"].any() and not (lanes[f"centre_{v}"] & ~corridor).any()
+        for name in (a, b):  # the corridor reaches both of its sections
+            x, y = region.lanes.sections[name]
+            ix, iy = int((x - g.x0) // g.dx), int((y - g.y0) // g.dy)
+            near = corridor[max(iy - 3, 0):iy + 4, max(ix - 3, 0):ix + 4]
+            assert near.any(), (v, name)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda s: s.update(flow="laplace"), "synthetic.flow"),
+    (lambda s: s["sections"]["san_joaquin"].pop("width_m"), "san_joaquin'.width_m"),
+    (lambda s: s["sections"]["san_joaquin"].update(width_m=-5), "san_joaquin'.width_m"),
+])
+def test_bad_network_settings_name_the_key(edit, match):
+    import yaml
+
+    data = yaml.safe_load(CONFIG.read_text())
+    edit(data["synthetic"])
+    with pytest.raises(ValueError, match=match):
+        RegionConfig.from_dict(data, base_dir=DATA)
