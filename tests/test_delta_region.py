@@ -16,12 +16,14 @@ import geopandas as gpd
 import numpy as np
 import pytest
 import shapely
+import yaml
 from shapely.geometry import box
 
 from tasks.grid import Grid
 from tasks.ingest import synthetic as S
 from tasks.ingest.data import make_delta as M
-from tasks.ingest.region import OpenSection, RegionConfig
+from tasks.ingest.lanes import derive_lanes
+from tasks.ingest.region import OpenSection, RegionConfig, region_grid
 
 DATA = Path(M.__file__).resolve().parent
 CONFIG = DATA / "delta.yaml"
@@ -135,9 +137,7 @@ def test_forecast_times_and_speeds(region):
     assert np.isfinite(u[:, w]).all() and np.isnan(u[:, ~w]).all()
     u1, v1 = S.potential_velocity(w, g, region.synthetic.sections, region.synthetic.depth_m)
     np.testing.assert_allclose(u, q[:, None, None] * u1, rtol=0, atol=1e-12)
-    # the mean speed across the west section is its discharge / (depth x width)
-    sp = np.hypot(u[0], v[0])
-    assert np.nanmax(sp) < region.forecast.max_speed_m_s
+    assert np.nanmax(np.hypot(u, v)) < region.forecast.max_speed_m_s  # passes the QC gross range
 
 
 def test_a_coarse_grid_that_cuts_a_section_off_says_so(region):
@@ -217,9 +217,6 @@ def test_sub_network_sections_and_forecast():
 
 
 def test_lanes_derive_on_the_whole_network(region):
-    from tasks.ingest.lanes import derive_lanes
-    from tasks.ingest.region import region_grid
-
     g = region_grid(region, 50.0)
     w = S.model_water(region, g)
     lanes = derive_lanes(w, g, region.lanes.sections, region.lanes.branches,
@@ -240,8 +237,6 @@ def test_lanes_derive_on_the_whole_network(region):
     (lambda s: s["sections"]["san_joaquin"].update(width_m=-5), "san_joaquin'.width_m"),
 ])
 def test_bad_network_settings_name_the_key(edit, match):
-    import yaml
-
     data = yaml.safe_load(CONFIG.read_text())
     edit(data["synthetic"])
     with pytest.raises(ValueError, match=match):

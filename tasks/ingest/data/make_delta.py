@@ -6,7 +6,7 @@ Source (MIT licence, ``sources/LICENSE-deltacd``): California DWR's DETAW subare
 (``detaw_168_subareas.geojson``) and DSM2 8.2 channel nodes (``dsm2_nodes_8_2.geojson``) from
 the ``deltacd`` 0.9.2 source distribution, EPSG:26910. The channel polygon
 ``92_UNDESIGNATED_AREA`` (55.48 km², one polygon, 3 576 vertices, a 32 × 32 km box) is copied
-unchanged (no simplification: 150 kB) into ``sources/detaw_channels_delta.geojson``, the DSM2
+unchanged (no simplification: 132 kB) into ``sources/detaw_channels_delta.geojson``, the DSM2
 nodes in its box + 800 m into ``sources/dsm2_nodes_delta.geojson``; ``--from-sdist DIR``
 re-derives both from an unpacked sdist after checking the published files' hashes
 (``sources/README.md``).
@@ -67,7 +67,6 @@ SUBAREAS_SHA256 = "3f20bdc1c79b706eb3a25c124646639f973bf990eb082169c3c2e4333bd5b
 NODES_SHA256 = "b0dbe49eb6421fab93e324eb03215c7edefae8297a29cb758a004e3ff6fa451e"
 CHANNELS = "92_UNDESIGNATED_AREA"
 NODES_MARGIN_M = 800.0
-BOX_MARGIN_M = 0.0  # the region box is the kept water's bounding box, rounded out to 10 m
 # straight cuts (x0, y0, x1, y1) m: the open ends and the closed DCC gate
 CUTS = {
     "sacramento_north": (624550.0, 4240620.0, 624950.0, 4240620.0),  # below the polygon's north tip
@@ -79,6 +78,7 @@ OPEN_CUTS = ("sacramento_north", "suisun_west", "mokelumne_east")
 SAN_JOAQUIN_AT = (624800.0, 4217450.0)  # near the San Joaquin's mouth on the bend's south bank
 SAN_JOAQUIN_WIDTH_M = 250.0  # ASSUMED width of its mouth
 GATE_STRIP_M = 30.0
+BOX_ROUND_M = 10.0
 NOTE = "DWR DETAW channel polygon 92_UNDESIGNATED_AREA (deltacd 0.9.2, MIT), cut at the open ends and the closed DCC; see make_delta.py"
 
 
@@ -125,28 +125,14 @@ def build() -> tuple[dict[str, gpd.GeoDataFrame], dict]:
     lines = {k: LineString([(x0, y0), (x1, y1)]) for k, (x0, y0, x1, y1) in CUTS.items()}
     pieces = list(shapely.get_parts(split(poly, shapely.MultiLineString(list(lines.values())))))
     sac_cap = lines["sacramento_north"].intersection(poly)
-    # the water: the pieces joined (through shared edges, not across a cut) to the Sacramento's
-    # section, found by growing from the piece just below the north cut
+    # the cuts split the polygon into pieces that touch only along the cuts: the water is the
+    # piece just below the Sacramento's north cut (the network), the rest is beyond a cut
     below = Point(sac_cap.centroid.x, sac_cap.centroid.y - 5.0)
-    kept = [p for p in pieces if p.buffer(1e-6).contains(below)]
-    rest = [p for p in pieces if p not in kept]
-    cut_lines = unary_union(list(lines.values()))
-    grown = True
-    while grown:
-        grown = False
-        for p in list(rest):
-            shared = p.buffer(0.01).intersection(unary_union(kept).buffer(0.01))
-            if shared.area > 0 and not shared.difference(cut_lines.buffer(0.05)).area > 1e-4:
-                continue  # touches only along a cut line: across the cut
-            if shared.area > 0:
-                kept.append(p); rest.remove(p); grown = True
-    water = unary_union(kept)
-    water = shapely.make_valid(water.buffer(0))
-    dropped = unary_union(rest)
+    water = next(p for p in pieces if p.buffer(1e-6).contains(below))
+    dropped = unary_union([p for p in pieces if p is not water])
     x0, y0, x1, y1 = water.bounds
-    r = 10.0
-    bounds = (float(int(x0 // r) * r) - BOX_MARGIN_M, float(int(y0 // r) * r) - BOX_MARGIN_M,
-              float(-int(-x1 // r) * r) + BOX_MARGIN_M, float(-int(-y1 // r) * r) + BOX_MARGIN_M)
+    r = BOX_ROUND_M  # the region box: the kept water's bounding box, rounded out
+    bounds = (float(x0 // r * r), float(y0 // r * r), float(-(-x1 // r) * r), float(-(-y1 // r) * r))
     region_box = box(*bounds)
     land = region_box.difference(water)
     gate_zone = lines["dcc_gate"].buffer(GATE_STRIP_M, cap_style="flat")
