@@ -1,0 +1,155 @@
+"""Per-drifter policy files that hold only the tiles of the drifter's mission reach (issue 25, 4).
+
+A network policy is far larger than what one drifter uses: a drifter released at Walnut Grove
+drifts a few kilometres of one channel, not the Delta. A *reach* is the drifter's route, a
+polyline in the policy's CRS (metres, (x, y) = (east, north)), and a half-width ``half_width_m``:
+the water within that distance of the route. Its *tiles* are the ``tile × tile``-cell cores of the
+policy grid that meet the reach's buffer and hold water — the same cut as the water-only tiles
+(tasks/solve/tiles.py: core (ty, tx) is rows ``[ty*tile, (ty+1)*tile)`` and columns
+``[tx*tile, (tx+1)*tile)`` of ``[iy, ix]``, clipped at the north and east edges; id
+``t{ty:04d}_{tx:04d}``), so a reach file is a set of whole tiles.
+
+The reach policy is the policy cropped to the kept tiles' bounding window, with every cell
+outside the kept tiles added to the avoid set. The signed file (hardware.policy_file, unchanged)
+stores values only outside the avoid set, so it carries the reach's water alone; the drifter
+decodes NaN beyond it, which its controller treats as a failsafe cause, never as safety. Inside,
+V and the bearing are the whole policy's values, unchanged: the reach is a cut of the network's
+solve, not a new solve on a smaller domain (whose boundary would change V).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from shapely.geometry import LineString, box
+
+from catalog.atomic import atomic_output
+from hardware.policy_file import encode, policy_id, read_header
+from tasks.deploy.publish import PackedFile
+from tasks.solve.policy import policy_attrs, read_policy
+
+DEFAULT_TILE = 256  # cells per tile side, as tasks/solve/tiles.py's default
+REACH_ATTRS = ("reach_drifter", "reach_route", "reach_half_width_m", "reach_tile", "reach_tiles",
+               "reach_of_policy_id", "reach_window")
+
+
+def tile_id(ty: int, tx: int) -> str:
+    """The tile's id, as the water-only tile index names it."""
+    return f"t{ty:04d}_{tx:04d}"
+
+
+def check_route(route, half_width_m) -> LineString:
+    """The route as a LineString (metres); a bad one raises naming ``reach.route`` or
+    ``reach.half_width_m``."""
+    try:
+        pts = [(float(x), float(y)) for x, y in route]
+    except (TypeError, ValueError):
+        raise ValueError(f"reach.route must be a list of [x, y] points in metres, got {route!r}") from None
+    if len(pts) < 2 or not all(np.isfinite(pts).ravel()):
+        raise ValueError(f"reach.route needs at least two finite [x, y] points (metres), got {route!r}")
+    line = LineString(pts)
+    if line.length <= 0:
+        raise ValueError("reach.route has zero length: give two distinct points (metres)")
+    if not (isinstance(half_width_m, (int, float)) and np.isfinite(half_width_m) and half_width_m > 0):
+        raise ValueError(f"reach.half_width_m must be a positive number of metres, got {half_width_m!r}")
+    return line
+
+
+def reach_tiles(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAULT_TILE) -> list[tuple[int, int]]:
+    """(ty, tx) of the tiles whose core meets the route's ``half_width_m`` buffer (metres) and
+    holds a water cell (outside the policy's avoid set), sorted."""
+    if not (isinstance(tile, (int, np.integer)) and tile >= 1):
+        raise ValueError(f"reach.tile must be a positive number of cells, got {tile!r}")
+    zone = check_route(route, half_width_m).buffer(float(half_width_m))
+    g = policy_attrs(ds).grid
+    water = ~np.asarray(ds["avoid"].values, dtype=bool)
+    if not zone.intersects(box(*g.bounds)):
+        raise ValueError(f"reach.route lies outside the policy grid {g.bounds} (metres)")
+    kept = []
+    for ty in range(-(-g.ny // tile)):
+        for tx in range(-(-g.nx // tile)):
+            iy0, iy1, ix0, ix1 = ty * tile, min(g.ny, (ty + 1) * tile), tx * tile, min(g.nx, (tx + 1) * tile)
+            core = box(g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
+            if zone.intersects(core) and water[iy0:iy1, ix0:ix1].any():
+                kept.append((ty, tx))
+    if not kept:
+        raise ValueError("reach.route: no water within reach.half_width_m of the route")
+    return kept
+
+
+def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAULT_TILE,
+                 drifter: str | None = None) -> xr.Dataset:
+    """The policy cut to the tiles of a reach (see the module docstring): cropped to the kept
+    tiles' bounding window (grid_* attributes and x/y coordinates follow), cells outside the
+    kept tiles in the avoid set; attributes ``reach_*`` record the route (metres), the tiles and
+    the source policy's id."""
+    g = policy_attrs(ds).grid
+    kept = reach_tiles(ds, route, half_width_m, tile=tile)
+    iy0 = min(ty for ty, _ in kept) * tile
+    ix0 = min(tx for _, tx in kept) * tile
+    iy1 = min(g.ny, (max(ty for ty, _ in kept) + 1) * tile)
+    ix1 = min(g.nx, (max(tx for _, tx in kept) + 1) * tile)
+    inside = np.zeros((iy1 - iy0, ix1 - ix0), dtype=bool)
+    for ty, tx in kept:
+        inside[ty * tile - iy0:(ty + 1) * tile - iy0, tx * tile - ix0:(tx + 1) * tile - ix0] = True
+    out = ds.isel(y=slice(iy0, iy1), x=slice(ix0, ix1)).copy(deep=True)
+    avoid = out["avoid"].values.astype(bool) | ~inside
+    out["avoid"] = out["avoid"].copy(data=avoid.astype(out["avoid"].dtype))
+    for name in ("v_shore", "v_center", "bearing"):  # no value beyond the reach (NaN, as on land)
+        out[name] = out[name].copy(data=np.where(avoid, np.nan, out[name].values))
+    for name in ("t_shore", "t_center"):
+        out[name] = out[name].copy(data=(out[name].values.astype(bool) & inside).astype(out[name].dtype))
+    line = check_route(route, half_width_m)
+    out.attrs.update({
+        "grid_x0": float(g.x0 + ix0 * g.dx), "grid_y0": float(g.y0 + iy0 * g.dy),
+        "grid_nx": int(ix1 - ix0), "grid_ny": int(iy1 - iy0),
+        "reach_drifter": str(drifter or ""),
+        "reach_route": json.dumps([list(c) for c in line.coords]),
+        "reach_half_width_m": float(half_width_m), "reach_tile": int(tile),
+        "reach_tiles": json.dumps([tile_id(ty, tx) for ty, tx in kept]),
+        "reach_of_policy_id": policy_id(ds),
+        "reach_window": json.dumps([int(iy0), int(iy1), int(ix0), int(ix1)]),
+    })
+    return out
+
+
+def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
+                 expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
+    """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m),
+    "half_width_m": m}}``), the policies of its variant (``assignment``: drifter -> variant) cut to
+    its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
+    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are)."""
+    by_variant: dict[str, list] = {}
+    for p in policy_paths:
+        ds = read_policy(p)
+        by_variant.setdefault(str(ds.attrs["path_variant"]), []).append(ds)
+    out: dict[str, list[PackedFile]] = {}
+    for drifter, r in reaches.items():
+        if drifter not in assignment:
+            raise ValueError(f"reach for drifter {drifter!r}, whom the mission's assignment does not name")
+        variant = assignment[drifter]
+        if variant not in by_variant:
+            raise ValueError(f"drifter {drifter!r} takes variant {variant!r}, but the policies have "
+                             f"{sorted(by_variant)}")
+        if not isinstance(r, dict) or "route" not in r or "half_width_m" not in r:
+            raise ValueError(f"reaches[{drifter!r}] needs reach.route and reach.half_width_m")
+        files = []
+        for ds in by_variant[variant]:
+            cut = reach_policy(ds, r["route"], r["half_width_m"], tile=tile, drifter=drifter)
+            data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
+            h = read_header(data)
+            path = Path(out_dir) / drifter / f"{h['path_variant']}-{h['tide_phase']}.dnp"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_output(path) as tmp:
+                Path(tmp).write_bytes(data)
+            files.append(PackedFile(variant=h["path_variant"], phase=h["tide_phase"], path=str(path),
+                                    sha256=hashlib.sha256(data).hexdigest(), size=len(data),
+                                    policy_id=h["policy_id"], policy_version=h["policy_version"],
+                                    valid_from=h["windows"][0][0], valid_to=h["windows"][-1][1],
+                                    expires=h["expires"]))
+        out[drifter] = files
+    return out

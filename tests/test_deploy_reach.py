@@ -1,0 +1,126 @@
+"""Per-drifter reach files (tasks/deploy/reach.py): only the tiles of the drifter's reach, signed.
+
+Truths: on an L-shaped channel of 10 m cells cut into 8-cell tiles, the tiles a route's buffer
+meets are worked out by hand from the route's coordinates; the decoded file's values are the
+source maps' (within the file's documented quantisation) at the same world coordinates, and
+nothing is stored beyond the kept tiles."""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime, timezone
+
+import numpy as np
+import pytest
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from hardware.policy_file import decode, encode, policy_id
+from tasks.deploy.reach import pack_reaches, reach_policy, reach_tiles
+from tasks.grid import Grid
+from tasks.solve.policy import assemble_policy, write_policy
+from tasks.vocab import PolicyParams, TidePhase
+
+X0, Y0, D = 600_000.0, 4_200_000.0, 10.0
+NY, NX, TILE = 48, 40, 8
+KEY = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
+CREATED = datetime(2026, 6, 1, tzinfo=timezone.utc)
+EXPIRES = datetime(2026, 6, 10, tzinfo=timezone.utc)
+NOW = datetime(2026, 6, 3, 12, tzinfo=timezone.utc)
+# along the east-west arm (rows 10..17) at y = 140 m, then up the north-south arm (columns 30..37)
+# at x = 335 m; 12 m each side: y in [128, 152] m (rows 12..15: tile row 1), x in [323, 347] m
+# (columns 32..34: tile column 4), so no buffer edge falls on a tile edge
+L_ROUTE = [[X0 + 5.0, Y0 + 140.0], [X0 + 335.0, Y0 + 140.0], [X0 + 335.0, Y0 + 475.0]]
+HALF_WIDTH = 12.0
+
+
+@pytest.fixture(scope="module")
+def policy():
+    iy, ix = np.mgrid[0:NY, 0:NX]
+    water = ((iy >= 10) & (iy <= 17)) | ((ix >= 30) & (ix <= 37) & (iy >= 10))
+    x, y = (ix + 0.5) * D, (iy + 0.5) * D
+    v_center = np.where(water, x + y, np.nan)  # seconds; any smooth map will do
+    v_shore = np.where(water, 100.0 + x / 10.0, np.nan)
+    bearing = np.where(water, np.mod(3.0 * ix + 7.0 * iy, 360.0), np.nan)
+    t_shore = water & ((iy == 10) | (iy == 17))
+    t_center = water & (iy == NY - 1)
+    w0 = datetime(2026, 6, 3, tzinfo=timezone.utc)
+    w1 = datetime(2026, 6, 4, tzinfo=timezone.utc)
+    return assemble_policy(grid=Grid("EPSG:32610", X0, Y0, D, D, NX, NY), v_shore=v_shore, v_center=v_center,
+                           bearing_deg=bearing, t_shore=t_shore, t_center=t_center, avoid=~water,
+                           params=PolicyParams(), tide_phase=TidePhase("p0", w0, w0, w1),
+                           path_variant="north", region_id="test")
+
+
+def test_the_tiles_the_route_meets(policy):
+    straight = [[X0 + 5.0, Y0 + 140.0], [X0 + 195.0, Y0 + 140.0]]  # x in [-7, 207] m: tile columns 0..2
+    assert reach_tiles(policy, straight, HALF_WIDTH, tile=TILE) == [(1, 0), (1, 1), (1, 2)]
+    # the L: tile row 1 along the east-west arm, tile column 4 up to the grid's north edge
+    want = sorted({(1, tx) for tx in range(5)} | {(ty, 4) for ty in range(1, 6)})
+    assert reach_tiles(policy, L_ROUTE, HALF_WIDTH, tile=TILE) == want
+
+
+def test_reach_file_holds_the_reach_tiles_only(policy, tmp_path):
+    whole = encode(policy, signing_key=KEY, policy_version=3, expires=EXPIRES, created=CREATED)
+    src = tmp_path / "policies" / "north-p0.nc"
+    write_policy(policy, src)
+    packed = pack_reaches([src], {"fsn-07": {"route": L_ROUTE, "half_width_m": HALF_WIDTH}}, {"fsn-07": "north"},
+                          signing_key=KEY, version=3, out_dir=tmp_path / "reach", expires=EXPIRES,
+                          created=CREATED, tile=TILE)
+    (f,) = packed["fsn-07"]
+    assert f.path.endswith("fsn-07/north-p0.dnp") and f.policy_version == 3
+    data = open(f.path, "rb").read()
+    assert len(data) == f.size
+    p = decode(data, trusted_keys=[KEY.public_key()], region_id="test", crs="EPSG:32610", now=NOW)
+    full = decode(whole, trusted_keys=[KEY.public_key()], now=NOW)
+    count = {a["name"]: a["count"] for a in p.header["arrays"]}
+    assert count["v_center"] == int((~p.avoid).sum()) < int((~full.avoid).sum())  # fewer stored values
+    # the bounding window of the kept tiles: rows 8..47 (the grid's north edge), columns 0..39
+    assert (p.grid.x0, p.grid.y0, p.grid.nx, p.grid.ny) == (X0, Y0 + 80.0, 40, 40)
+    kept = np.zeros((NY, NX), bool)
+    kept[8:16, 0:40] = True   # tile row 1, columns 0..4
+    kept[8:48, 32:40] = True  # tile column 4, rows 1..5
+    src_water = ~policy["avoid"].values.astype(bool)
+    for iy in range(8, NY):
+        for ix in range(NX):
+            gy, gx = p.grid.cell(X0 + (ix + 0.5) * D, Y0 + (iy + 0.5) * D)
+            stored = not p.avoid[gy, gx]
+            assert stored == bool(kept[iy, ix] and src_water[iy, ix]), (iy, ix)
+            for name in ("v_center", "v_shore"):
+                got, want = getattr(p, name)[gy, gx], policy[name].values[iy, ix]
+                if stored:
+                    assert abs(got - want) <= p.v_step_s / 2 + 1e-9, (name, iy, ix)
+                else:
+                    assert np.isnan(got), (name, iy, ix)
+            if stored:
+                d = abs((p.bearing[gy, gx] - policy["bearing"].values[iy, ix] + 180.0) % 360.0 - 180.0)
+                assert d <= p.bearing_step_deg / 2 + 1e-9
+                assert p.t_shore[gy, gx] == bool(policy["t_shore"].values[iy, ix])
+    # water the route does not reach (the north-south arm's columns 30, 31 in tile column 3) is gone
+    assert src_water[20, 30] and p.avoid[p.grid.cell(X0 + 305.0, Y0 + 205.0)]
+
+
+def test_reach_records_its_source(policy):
+    cut = reach_policy(policy, L_ROUTE, HALF_WIDTH, tile=TILE, drifter="fsn-07")
+    assert cut.attrs["reach_of_policy_id"] == policy_id(policy)
+    assert json.loads(cut.attrs["reach_tiles"])[0] == "t0001_0000"
+    assert cut.attrs["reach_drifter"] == "fsn-07" and cut.attrs["reach_half_width_m"] == HALF_WIDTH
+
+
+@pytest.mark.parametrize("route, hw, match", [
+    ([[X0, Y0]], HALF_WIDTH, "reach.route"),
+    ([[X0, Y0], [X0, Y0]], HALF_WIDTH, "reach.route"),
+    ("somewhere", HALF_WIDTH, "reach.route"),
+    (L_ROUTE, -1.0, "reach.half_width_m"),
+    ([[X0 - 5e4, Y0], [X0 - 4e4, Y0]], HALF_WIDTH, "reach.route"),      # outside the grid
+    ([[X0 + 5.0, Y0 + 30.0], [X0 + 100.0, Y0 + 30.0]], 5.0, "reach.route"),  # land only
+])
+def test_bad_reach_names_the_key(policy, route, hw, match):
+    with pytest.raises(ValueError, match=match):
+        reach_policy(policy, route, hw, tile=TILE)
+
+
+def test_a_drifter_outside_the_assignment_is_refused(policy, tmp_path):
+    src = write_policy(policy, tmp_path / "north-p0.nc")
+    with pytest.raises(ValueError, match="fsn-99"):
+        pack_reaches([src], {"fsn-99": {"route": L_ROUTE, "half_width_m": HALF_WIDTH}}, {"fsn-07": "north"},
+                     signing_key=KEY, version=1, out_dir=tmp_path, expires=EXPIRES, created=CREATED, tile=TILE)
