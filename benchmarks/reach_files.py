@@ -87,12 +87,12 @@ def row(label, ds, route, hw, tile):
     return len(data)
 
 
-def refined(p, inputs, variant, route, hw, r):
-    """The reach's window (route buffer + 2 tiles' margin) of the inputs refined r times, solved
+def refined(p, inputs, variant, route, hw, r, margin_m):
+    """The reach's window (the route's buffer + ``margin_m``) of the inputs refined r times, solved
     with the stationary solver at the fine cell (see the module docstring)."""
     a = policy_attrs(p)
     g = Grid.from_attrs(inputs.attrs)
-    x0, y0, x1, y1 = LineString(route).buffer(hw + 600.0).bounds
+    x0, y0, x1, y1 = LineString(route).buffer(hw + margin_m).bounds
     ix0, ix1 = max(0, int((x0 - g.x0) // g.dx)), min(g.nx, int(np.ceil((x1 - g.x0) / g.dx)))
     iy0, iy1 = max(0, int((y0 - g.y0) // g.dy)), min(g.ny, int(np.ceil((y1 - g.y0) / g.dy)))
     win = (slice(iy0, iy1), slice(ix0, ix1))
@@ -131,6 +131,7 @@ def main():
     ap.add_argument("--half-width-m", type=float, default=300.0)
     ap.add_argument("--tile", type=int, nargs="+", default=[256, 128])
     ap.add_argument("--refine", type=int, default=0)
+    ap.add_argument("--margin-m", type=float, default=100.0, help="refined window: the reach buffer + this (m)")
     a = ap.parse_args()
     p = read_policy(a.policy)
     inputs = read_inputs(a.inputs)
@@ -143,7 +144,7 @@ def main():
     print("| policy | cell (m) | tile | tiles | stored cells | file bytes | bytes/cell | s |\n|---|---|---|---|---|---|---|---|")
     sizes = [row("level-set", p, route, a.half_width_m, t) for t in a.tile]
     if a.refine > 1:
-        fine = refined(p, inputs, variant, route, a.half_width_m, a.refine)
+        fine = refined(p, inputs, variant, route, a.half_width_m, a.refine, a.margin_m)
         sizes += [row(f"sweep, inputs x{a.refine}", fine, route, a.half_width_m, t) for t in a.tile]
     print(f"reach_m={LineString(route).length:.0f} max_file_bytes={max(sizes)}")
 
