@@ -272,7 +272,6 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
     ``flat`` are skipped, which changes no bit of V (levelset.tiles_init). inf: nothing is
     skipped. parallel: "auto" | True | False as in :func:`mttr`."""
     _check_parallel(parallel)
-    dy, dx = spacing
     ny, nx = phi0.shape
     if flat != np.inf:  # skipping is exact only for data clamped at a level the RK keeps exact
         if not (flat > 0 and kept_exact(float(flat))):
@@ -280,36 +279,11 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
         if np.max(phi0) > flat or (g is not None and np.max(g) > flat):
             raise ValueError(f"phi0 and g must be clamped at flat={flat} m (clamp_ahead) "
                              "before cells flat at it can be skipped")
-    G = levelset.GHOST
-    bufs = np.zeros((3, ny + 2 * G, nx + 2 * G))
-    bufs[0, G:-G, G:-G] = phi0
-    has_g = g is not None
-    g_arr = np.ascontiguousarray(g, dtype=np.float64) if has_g else np.zeros((1, 1))
     V = np.full((ny, nx), np.inf)
     V[phi0 < 0] = 0.0
-    cap = ny * (nx // 2 + 1)  # most runs a row can split into, times rows
-    runs = levelset.empty_runs(cap)
-    runs[0, 0, :ny] = np.arange(ny)
-    runs[0, 1, :ny] = 0
-    runs[0, 2, :ny] = nx
-    # A zero-length "step" from phi0 to itself: freezes what is frozen from the start.
-    nrun, unreached, _ = levelset.finish_step(bufs[0], bufs[0], bufs[1], g_arr, has_g, band_m, V, 0.0,
-                                              0.0, runs[0], ny, runs[1])
-    bufs[1] = bufs[0]
-    bufs[2] = bufs[0]
-    tiles = levelset.tiles_state(bufs[0], g_arr, has_g, band_m, flat)
-    # every tile row is dirty and every awake tile new: the runs of the awake tiles' non-frozen
-    # cells, built from no runs (finish_step's in runs[1] are not used; finish_step is here for
-    # V, the counts and the frozen copies)
-    nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band_m, tiles.awake, tiles.dirty, *runs[1], 0,
-                                 *runs[0])
-    coeffs = levelset.Coeffs(int(scheme), g_arr, has_g, u, v, float(s), 1.0 / dx, 1.0 / dy)
-    problem = levelset.Problem(coeffs, int(stages), time_step(u, v, s, spacing, cfl), float(horizon),
-                               float(band_m), 1e-12 * max(dx, dy))  # tol: "φ did not change" (m)
-    work = levelset.Work(bufs, np.array([0, 1, 2], dtype=np.int64), runs, V,
-                         np.zeros(cap, dtype=np.int64), np.zeros(cap, dtype=np.int64),
-                         np.zeros(cap, dtype=np.int32), np.zeros(cap, dtype=np.int32))
-    at = levelset.At(0.0, 0, int(nrun), int(unreached), 0)  # current runs: runs[0]
+    problem, work, tiles, at = kernel_state(phi0, g, u, v, s, spacing, time_step(u, v, s, spacing, cfl),
+                                            horizon, scheme, stages, band_m=band_m, flat=flat, V=V)
+    V = work.V
 
     def run(at, parallel_kernel, nthreads, max_steps):
         if parallel_kernel:
@@ -355,6 +329,48 @@ def solve_phi(phi0, g, u, v, s, spacing, horizon, scheme, stages, *, cfl=DEFAULT
         if bar is not None:
             bar.stop()
     return V, at.steps
+
+
+def kernel_state(phi, g, u, v, s, spacing, dt, horizon, scheme, stages, *, band_m, flat, V,
+                 t=0.0, steps=0):
+    """The time loop's state (levelset.Problem, Work, Tiles, At) from φ ``phi`` (m, [iy, ix],
+    clamped at ``flat`` as :func:`solve_phi` checks), crossing times ``V`` (s, updated in place)
+    and the clock (``t`` s after ``steps`` steps of the CFL step ``dt`` s). :func:`solve_phi`
+    starts here at t = 0; the tiled solve (tasks/solve/tiled.py) restarts every tile here after
+    each exchange of halos, with the whole grid's ``dt``: frozen cells (φ < −band_m, φ == g) are
+    frozen again by a zero-length step and the dormant tiles rebuilt, which is exact because
+    both follow from the values alone."""
+    dy, dx = spacing
+    ny, nx = phi.shape
+    G = levelset.GHOST
+    bufs = np.zeros((3, ny + 2 * G, nx + 2 * G))
+    bufs[0, G:-G, G:-G] = phi
+    has_g = g is not None
+    g_arr = np.ascontiguousarray(g, dtype=np.float64) if has_g else np.zeros((1, 1))
+    cap = ny * (nx // 2 + 1)  # most runs a row can split into, times rows
+    runs = levelset.empty_runs(cap)
+    runs[0, 0, :ny] = np.arange(ny)
+    runs[0, 1, :ny] = 0
+    runs[0, 2, :ny] = nx
+    # A zero-length "step" from phi to itself: freezes what is frozen from the start.
+    nrun, unreached, _ = levelset.finish_step(bufs[0], bufs[0], bufs[1], g_arr, has_g, band_m, V, 0.0,
+                                              0.0, runs[0], ny, runs[1])
+    bufs[1] = bufs[0]
+    bufs[2] = bufs[0]
+    tiles = levelset.tiles_state(bufs[0], g_arr, has_g, band_m, flat)
+    # every tile row is dirty and every awake tile new: the runs of the awake tiles' non-frozen
+    # cells, built from no runs (finish_step's in runs[1] are not used; finish_step is here for
+    # V, the counts and the frozen copies)
+    nrun = levelset.rebuild_runs(bufs[0], g_arr, has_g, band_m, tiles.awake, tiles.dirty, *runs[1], 0,
+                                 *runs[0])
+    coeffs = levelset.Coeffs(int(scheme), g_arr, has_g, u, v, float(s), 1.0 / dx, 1.0 / dy)
+    problem = levelset.Problem(coeffs, int(stages), float(dt), float(horizon),
+                               float(band_m), 1e-12 * max(dx, dy))  # tol: "φ did not change" (m)
+    work = levelset.Work(bufs, np.array([0, 1, 2], dtype=np.int64), runs, V,
+                         np.zeros(cap, dtype=np.int64), np.zeros(cap, dtype=np.int64),
+                         np.zeros(cap, dtype=np.int32), np.zeros(cap, dtype=np.int32))
+    at = levelset.At(float(t), int(steps), int(nrun), int(unreached), 0)  # current runs: runs[0]
+    return problem, work, tiles, at
 
 
 # Slices of the compiled loop between decisions (parallel="auto"): a parallel slice is about
