@@ -210,8 +210,9 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
     :func:`tasks.solve.mttr.mttr` on the same grid (ahead="auto", the serial kernel) up to the
     last bits. ``steps_per_round``: default the most the halo allows (halo // 9); the halo
     must also cover :func:`needed_halo`, else a ValueError names the tile cutter's ``halo``.
-    Also returns steps, rounds, redone rounds, tasks, the per-tile cost (cell-steps, wall s)
-    and the halo cells exchanged per round."""
+    Also returns steps, rounds, redone rounds, tasks, the per-tile cost (cell-steps, wall s,
+    rounds run), the halo cells a full exchange moves, and ``trace``: per round the
+    coordinator's wall and each task's own (what benchmarks/delta.py projects from)."""
     if m.accuracy not in ACCURACY:
         raise ValueError(f"accuracy must be one of {sorted(ACCURACY)}, got {m.accuracy!r}")
     if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
@@ -247,7 +248,9 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
     changed = dict.fromkeys(ids, True)
     n = rounds = redone = tasks = 0
     cost = {i: [0, 0.0, 0] for i in ids}  # cell-steps, wall s, rounds run
+    trace = []  # per round: (coordinator wall s, [(tile, task wall s), ...]) of the rounds kept
     while True:
+        t_round = time.perf_counter()
         full = m.horizon - (n + k - 1) * dt >= dt  # no step of the round is the short last one
         # a tile whose window is as it was when it last changed nothing changes nothing again
         # (the kernel is deterministic); the short last step is run everywhere
@@ -265,6 +268,7 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
             redone += 1
             nsteps = stop
             sums = sums[:stop]
+        trace.append((time.perf_counter() - t_round, [(i, small[i]["wall_s"]) for i in run]))
         for i in ids:
             if i in small:
                 r = small[i]
@@ -286,7 +290,7 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
     halo_cells = sum((mine[0].stop - mine[0].start) * (mine[1].stop - mine[1].start)
                      for i in ids for mine, _ in neighbour_boxes(index, index.tiles[i]))
     return {"V": V, "steps": n, "rounds": rounds, "redone": redone, "tasks": tasks, "dt": dt,
-            "steps_per_round": k, "cost": cost, "halo_cells_per_round": halo_cells}
+            "steps_per_round": k, "cost": cost, "halo_cells_per_round": halo_cells, "trace": trace}
 
 
 def _sums(ids, small, last, nsteps):

@@ -96,3 +96,58 @@ def tiles_from_inputs(inputs_path: str | Path, folder: str | Path, *, tile: int 
     index.write(folder)
     return index
 
+
+
+def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, phase_times: dict, *,
+                      resolution: float | None = None, tile: int = DEFAULT_TILE, halo: int = DEFAULT_HALO,
+                      keep: int | None = None) -> TileIndex:
+    """Cut ``region`` (tasks.ingest.region.RegionConfig) into water-only tiles under ``folder``
+    straight from its GIS layers and a forecast file, window by window: each window's layers
+    are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
+    tasks.ingest.rasterize), its path variants' masks evaluated there, and the forecast
+    regridded onto it (tasks.ingest.adapters.open_forecast) and interpolated to
+    ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the bounding
+    raster. Not here: derived lanes (``lanes:`` in the region), which need the whole water
+    (cut an inputs file with :func:`tiles_from_inputs` instead), and the forecast's quality
+    control of tasks.ingest.qc, which judges the whole day's field."""
+    from tasks.ingest import adapters, qc  # heavy (geopandas, the model readers): ingest only
+    from tasks.ingest.expressions import variant_masks
+    from tasks.ingest.inputs import interpolate_in_time
+    from tasks.ingest.layers import read_layer
+    from tasks.ingest.rasterize import rasterize_gdf
+    from tasks.ingest.region import region_grid
+
+    if getattr(region, "lanes", None) is not None:
+        raise ValueError(f"region {region.region_id!r} derives its lanes from the whole water (lanes:); "
+                         "build its inputs file and cut that (tiles_from_inputs)")
+    if not phase_times:
+        raise ValueError("phase_times is empty: name at least one tide phase and its UTC time")
+    folder = Path(folder)
+    grid = region_grid(region, resolution)
+    gdfs = {n: read_layer(region.layers_path, n, grid.crs) for n in region.layer_names}
+    water_gdf = gdfs[region.water_layer]
+    index = plan_tiles(grid, lambda g: bool(rasterize_gdf(water_gdf, g, all_touched=False).any()),
+                       tile=tile, halo=halo, keep=keep)
+    fc_all = adapters.base.load_netcdf(forecast_path)
+    names = list(phase_times)
+    at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
+    for t in index.tiles.values():
+        g = index.window_grid(t)
+        layers = {n: rasterize_gdf(gdf, g, all_touched=n in region.obstacle_layers) for n, gdf in gdfs.items()}
+        water = layers[region.water_layer]
+        data = {"water": water}
+        for vname, variant in region.path_variants.items():
+            data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
+        fc = adapters.open_forecast(fc_all, grid=g, **qc.open_options(region.forecast))
+        fc = qc.standardize(fc, water_shape=water.shape)
+        times = fc["time"].values.astype("datetime64[ns]")
+        for name in ("u", "v"):
+            f = interpolate_in_time(times, np.asarray(fc[name].transpose("time", "y", "x").values, dtype=np.float64), at)
+            if not np.isfinite(f[:, water]).all():
+                raise ValueError(f"forecast {forecast_path} is not finite on the water of tile {t.id} "
+                                 f"at the phase times; check that it covers them (phase_times)")
+            f[:, ~water] = 0.0
+            data[name] = f
+        write_tile(index, t, data, names, folder, {"region_id": region.region_id})
+    index.write(folder)
+    return index

@@ -1,0 +1,180 @@
+"""The tiled solve (tasks/solve/tiled.py) on the Delta network: wall, per-tile cost, halo
+traffic, a projection to more workers, and the check against one whole solve.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/delta.py --quick            # Rio Vista piece, 20 m
+    PYTHONPATH=. .venv/bin/python benchmarks/delta.py [--region PATH] [--resolution M]
+        [--workers N] [--tile CELLS] [--halo CELLS] [--check-region PATH] [--dask-address ADDR]
+
+One map, V_center of the region's first path variant for its first tide phase (ā = a_center,
+b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03. The
+inputs come from the whole-grid ingest (tasks/ingest/inputs.py) and are cut into tiles by
+windows (tasks.solve.tiles_files.tiles_from_inputs). ``--quick``: the Rio Vista piece
+(delta_north.yaml) at 20 m, which is also its own check. Otherwise the check region
+(default delta_north.yaml) is solved tiled and whole at the same resolution.
+
+Tables: the tiles (core cells, rounds run, cell-steps, task wall), the run (steps, rounds,
+tasks, halo cells and MiB a full exchange moves), and the projection of wall time to 8 and 32
+workers: each measured round's tasks list-scheduled (longest first) on W workers, plus the
+measured coordinator overhead per round. Last line:
+``water_cells=N tiles=T wall_s=S peak_worker_mib=M max_dv_vs_whole=E``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != ROOT / "benchmarks"]
+
+import xarray as xr  # noqa: E402
+
+from tasks.ingest.inputs import build_inputs, write_inputs  # noqa: E402
+from tasks.ingest.region import RegionConfig  # noqa: E402
+from tasks.ingest.synthetic import write_forecast  # noqa: E402
+from tasks.solve.mttr import mttr  # noqa: E402
+from tasks.solve.tiled import TiledMap, assemble, tiled_client, tiled_mttr  # noqa: E402
+from tasks.solve.tiles_files import tiles_from_inputs  # noqa: E402
+
+DATE = "2026-06-03"
+DATA = ROOT / "tasks/ingest/data"
+
+
+def peak_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def prepare(region_path, res, tile, halo, tmp: Path):
+    """(region, inputs path, tile index, the map) of one region at ``res`` m."""
+    region = RegionConfig.load(region_path)
+    name = region.region_id
+    fc = write_forecast(region, DATE, tmp / f"{name}_forecast.nc")
+    ds = build_inputs(region, fc, DATE, resolution=res, n_phases=1)
+    inputs = write_inputs(ds, tmp / f"{name}_inputs.nc")
+    index = tiles_from_inputs(inputs, tmp / f"{name}_tiles", tile=tile, halo=halo)
+    variant = next(iter(region.path_variants))
+    p = region.policy
+    m = TiledMap(str(tmp / f"{name}_tiles"), f"t_center_{variant}", str(ds["phase"].values[0]),
+                 control=p.a_center, disturbance=p.b_center, horizon=p.horizon_center_s,
+                 avoid=f"avoid_{variant}", accuracy=p.accuracy)
+    return region, inputs, index, m
+
+
+def whole_solve(inputs, m: TiledMap):
+    with xr.open_dataset(inputs, engine="netcdf4") as ds:
+        sel = ds.sel(phase=m.phase)
+        target = sel[m.target].values.astype(bool)
+        avoid = sel[m.avoid].values.astype(bool)
+        u = np.ascontiguousarray(sel["u"].values, dtype=np.float64)
+        v = np.ascontiguousarray(sel["v"].values, dtype=np.float64)
+        water = sel["water"].values.astype(bool)
+        spacing = (float(ds.attrs["grid_dy"]), float(ds.attrs["grid_dx"]))
+    t = time.perf_counter()
+    V = mttr(target, (u, v), spacing=spacing, control=m.control, disturbance=m.disturbance,
+             horizon=m.horizon, avoid=avoid, accuracy=m.accuracy, parallel=False)
+    return V, water, time.perf_counter() - t
+
+
+def run_tiled(index, m, client):
+    t = time.perf_counter()
+    out = tiled_mttr(index, m, client)
+    out["wall_s"] = time.perf_counter() - t
+    return out
+
+
+def makespan(walls, workers: int) -> float:
+    """Longest-first list scheduling of task walls on ``workers``: the round's wall."""
+    load = [0.0] * workers
+    for w in sorted(walls, reverse=True):
+        heapq.heappush(load, heapq.heappop(load) + w)
+    return max(load)
+
+
+def projection(out, workers_now: int, targets=(8, 32)) -> dict:
+    """Projected wall (s) for each worker count: the time outside the rounds (setup, the final
+    gather) plus, per measured round, its tasks list-scheduled on W workers and that round's
+    coordinator overhead (its wall minus their makespan on the workers now)."""
+    trace = out["trace"]
+    over = [max(0.0, wall - makespan([w for _, w in tasks], workers_now)) for wall, tasks in trace]
+    outside = out["wall_s"] - sum(wall for wall, _ in trace)
+    res = {w: outside + sum(makespan([x for _, x in tasks], w) if tasks else 0.0 for _, tasks in trace) + sum(over)
+           for w in (workers_now,) + tuple(targets)}
+    return {"overhead_per_round_s": sum(over) / max(1, len(over)), "outside_s": outside, "wall_s": res}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the Rio Vista piece at 20 m (its own check)")
+    ap.add_argument("--region", default=str(DATA / "delta.yaml"))
+    ap.add_argument("--check-region", default=str(DATA / "delta_north.yaml"))
+    ap.add_argument("--resolution", type=float, default=20.0, help="cell size (m)")
+    ap.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
+    ap.add_argument("--tile", type=int, default=128, help="tile core (cells per side)")
+    ap.add_argument("--halo", type=int, default=72, help="halo (cells); rounds are halo // 9 steps")
+    ap.add_argument("--dask-address", default=None, help="an existing scheduler instead of a LocalCluster")
+    a = ap.parse_args(argv)
+    region_path = a.check_region if a.quick else a.region
+    res = 20.0 if a.quick else a.resolution
+    with tempfile.TemporaryDirectory() as tmp, tiled_client(a.dask_address, a.workers) as client:
+        tmp = Path(tmp)
+        t = time.perf_counter()
+        region, inputs, index, m = prepare(region_path, res, a.tile, a.halo, tmp)
+        prep_s = time.perf_counter() - t
+        with xr.open_dataset(inputs, engine="netcdf4") as ds:
+            water_cells = int(ds["water"].values.sum())
+            box = int(ds["water"].size)
+        client.run(lambda: None)
+        out = run_tiled(index, m, client)
+        peaks = client.run(peak_mib)
+        if a.quick:
+            check_inputs, check_index, check_m, check = inputs, index, m, out
+        else:
+            _, check_inputs, check_index, check_m = prepare(a.check_region, res, a.tile, a.halo, tmp)
+            check = run_tiled(check_index, check_m, client)
+        V, water, whole_s = whole_solve(check_inputs, check_m)
+        tiled = assemble(check_index, check["V"])
+        fin = np.isfinite(V) & np.isfinite(tiled)
+        max_dv = float(np.max(np.abs(V[fin] - tiled[fin]))) if fin.any() else 0.0
+        inf_diff = int(np.count_nonzero(np.isinf(V[water]) != np.isinf(tiled[water])))
+        workers_now = len(client.scheduler_info()["workers"])
+
+    print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {box:,d}-cell box; "
+          f"{len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; ingest + cutting {prep_s:.1f} s")
+    print(f"{'tile':>12} {'cells':>7} {'rounds':>6} {'cell_steps':>11} {'wall_s':>7} {'us/cell-step':>12}")
+    rows = sorted(out["cost"].items(), key=lambda kv: -kv[1][1])
+    for tid, (cs, w, r) in rows[:12]:
+        print(f"{tid:>12} {index.tiles[tid].cells:7d} {r:6d} {cs:11,d} {w:7.2f} {1e6 * w / max(cs, 1):12.2f}")
+    if len(rows) > 12:
+        print(f"{'...':>12} ({len(rows) - 12} more tiles)")
+    cs = sum(c[0] for c in out["cost"].values())
+    tw = sum(c[1] for c in out["cost"].values())
+    tr = sum(c[2] for c in out["cost"].values())
+    print()
+    halo_mib = out["halo_cells_per_round"] * 8 / 2**20
+    print(f"{'steps':>6} {'rounds':>6} {'k':>3} {'tasks':>6} {'tile_rounds':>11} {'of':>6} {'cell_steps':>11} "
+          f"{'task_wall_s':>11} {'halo_cells':>10} {'halo_mib':>8} {'wall_s':>7}")
+    print(f"{out['steps']:6d} {out['rounds']:6d} {out['steps_per_round']:3d} {out['tasks']:6d} {tr:11d} "
+          f"{out['rounds'] * len(index.tiles):6d} {cs:11,d} {tw:11.1f} {out['halo_cells_per_round']:10,d} "
+          f"{halo_mib:8.2f} {out['wall_s']:7.1f}")
+    proj = projection(out, workers_now)
+    print()
+    print(f"projection from the measured rounds (coordinator overhead {proj['overhead_per_round_s'] * 1e3:.0f} ms "
+          f"a round, {proj['outside_s']:.1f} s outside the rounds):")
+    print(f"{'workers':>8} {'wall_s':>8}")
+    for w, s in proj["wall_s"].items():
+        print(f"{w:8d} {s:8.1f}")
+    print(f"whole solve of the check grid: {whole_s:.1f} s (serial kernel); tiled {check['wall_s']:.1f} s; "
+          f"V = inf differs in {inf_diff} water cells")
+    print(f"water_cells={water_cells} tiles={len(index.tiles)} wall_s={out['wall_s']:.1f} "
+          f"peak_worker_mib={max(peaks.values()):.0f} max_dv_vs_whole={max_dv:.1e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Water-only tiles (tasks/solve/tiles.py) and tile files cut window by window
+(tasks/solve/tiles_files.py), checked against the whole-grid ingest."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from tasks.grid import Grid
+from tasks.ingest.inputs import build_inputs, write_inputs
+from tasks.ingest.region import RegionConfig
+from tasks.ingest.synthetic import write_forecast
+from tasks.solve.tiles import TileIndex, plan_tiles
+from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region
+from tests import rivers
+
+
+def test_plan_cores_partition_the_kept_tiles():
+    grid = Grid("EPSG:32610", 1000.0, 2000.0, 5.0, 5.0, 130, 100)
+    # water: a disk around cell (iy 20, ix 20), i.e. metres below
+    cx, cy = 1000.0 + 20.5 * 5, 2000.0 + 20.5 * 5
+
+    def holds_water(g):  # any cell centre of block g within 40 m of the disk's centre
+        X, Y = np.meshgrid(g.x, g.y)
+        return bool((np.hypot(X - cx, Y - cy) <= 40.0).any())
+
+    # the disk spans cells 12..28 in both axes: tile (0, 0) of 32 cells holds it all; with
+    # keep = 10 cells the tiles whose core starts at 32 reach it too
+    assert set(plan_tiles(grid, holds_water, tile=32, halo=10, keep=0).tiles) == {"t0000_0000"}
+    idx = plan_tiles(grid, holds_water, tile=32, halo=10)
+    assert set(idx.tiles) == {"t0000_0000", "t0000_0001", "t0001_0000", "t0001_0001"}
+    idx = plan_tiles(grid, holds_water, tile=16, halo=10)
+    # cores of 16: the disk touches tiles 0 and 1 in each axis; grown by 10 cells, tile 2 too
+    assert set(idx.tiles) == {f"t{a:04d}_{b:04d}" for a in range(3) for b in range(3)}
+    t = idx.tiles["t0001_0001"]
+    assert t.core == (16, 32, 16, 32) and t.window == (6, 42, 6, 42)
+    assert set(t.neighbours) == set(idx.tiles) - {t.id}
+    assert idx.tiles["t0000_0000"].window == (0, 26, 0, 26)  # clipped at the grid's edge
+    # every neighbour relation is mutual here (equal halos), and no two cores overlap
+    for a in idx.tiles.values():
+        for b in a.neighbours:
+            assert a.id in idx.tiles[b].neighbours
+    seen = np.zeros(grid.shape, dtype=int)
+    for a in idx.tiles.values():
+        y0, y1, x0, x1 = a.core
+        seen[y0:y1, x0:x1] += 1
+    assert seen.max() == 1 and seen.sum() == 48 * 48
+
+
+def test_index_round_trip_and_affine(tmp_path):
+    grid = Grid("EPSG:32610", 1000.0, 2000.0, 5.0, 4.0, 70, 50)
+    idx = plan_tiles(grid, lambda g: True, tile=32, halo=8)
+    idx.write(tmp_path)
+    back = TileIndex.read(tmp_path)
+    assert back == idx
+    t = back.tiles["t0001_0001"]  # core rows 32..50, cols 32..70; window rows 24..50, cols 24..70
+    a = back.transform(t)
+    # north-up: (col 0, row 0) is the window's north-west corner
+    assert a @ (0, 0) == pytest.approx((1000.0 + 24 * 5.0, 2000.0 + 50 * 4.0))
+    assert a @ (t.window_shape[1], t.window_shape[0]) == pytest.approx((1000.0 + 70 * 5.0, 2000.0 + 24 * 4.0))
+    stored = json.loads((tmp_path / "tiles.json").read_text())
+    assert [r["transform"] for r in stored["tiles"] if r["id"] == t.id][0] == pytest.approx(list(a)[:6])
+    with pytest.raises(ValueError, match="no tile index"):
+        TileIndex.read(tmp_path / "nothing")
+
+
+@pytest.fixture(scope="module")
+def fork(tmp_path_factory):
+    """The fork test region, its whole-grid inputs (the pipeline's own ingest) and forecast."""
+    tmp = tmp_path_factory.mktemp("fork")
+    region = RegionConfig.load(rivers.fork(tmp / "region"))
+    fc = write_forecast(region, rivers.DATE, tmp / "forecast.nc")
+    ds = build_inputs(region, fc, rivers.DATE, n_phases=2)
+    return region, fc, write_inputs(ds, tmp / "inputs.nc"), ds
+
+
+def _check_against_whole(index, folder, ds, flow_rtol):
+    names = [n for n in ds.data_vars if n == "water" or n.startswith(("t_shore_", "t_center_", "avoid_"))]
+    assert names and len(index.tiles) >= 2
+    for t in index.tiles.values():
+        wy0, wy1, wx0, wx1 = t.window
+        for phase in ds["phase"].values:
+            got = read_tile(folder, t.id, names + ["u", "v"], str(phase))
+            whole = ds.sel(phase=phase).isel(y=slice(wy0, wy1), x=slice(wx0, wx1))
+            for n in names:
+                assert np.array_equal(got[n], whole[n].values.astype(bool)), (t.id, n)
+            for n in ("u", "v"):
+                np.testing.assert_allclose(got[n], whole[n].values, rtol=flow_rtol, atol=1e-9)
+
+
+def test_tiles_from_inputs_are_windows_of_the_inputs(fork, tmp_path):
+    region, fc, inputs, ds = fork
+    index = tiles_from_inputs(inputs, tmp_path, tile=40, halo=12)
+    assert TileIndex.read(tmp_path) == index
+    _check_against_whole(index, tmp_path, ds, 0.0)
+
+
+def test_tiles_from_region_rasterise_and_regrid_per_window(fork, tmp_path):
+    """Straight from the layers and the forecast, one window at a time: the same masks as the
+    whole-grid rasterisation, and the same flow (regridded on the window's cell centres)."""
+    region, fc, inputs, ds = fork
+    times = {str(p): str(t) for p, t in zip(ds["phase"].values, ds["phase_time"].values)}
+    index = tiles_from_region(region, fc, tmp_path, times, tile=40, halo=12)
+    whole = Grid.from_attrs(ds.attrs)
+    assert index.grid == whole
+    _check_against_whole(index, tmp_path, ds, 1e-9)
+
+
+def test_tiles_from_region_refuses_derived_lanes(tmp_path):
+    region = RegionConfig.load(rivers.derived(tmp_path / "d", "fork"))
+    with pytest.raises(ValueError, match="derives its lanes"):
+        tiles_from_region(region, tmp_path / "none.nc", tmp_path / "t", {"p": "2026-06-03T12:00"})
+
+
+def test_tile_file_names_missing_variable(fork, tmp_path):
+    region, fc, inputs, ds = fork
+    index = tiles_from_inputs(inputs, tmp_path, tile=40, halo=12)
+    tid = next(iter(index.tiles))
+    with pytest.raises(ValueError, match="no variable 'nope'"):
+        read_tile(tmp_path, tid, ["nope"])
+    with pytest.raises(ValueError, match="tide phase 'x' is not in tile file"):
+        read_tile(tmp_path, tid, ["u"], "x")
+    assert xr.open_dataset(tmp_path / f"tile_{tid}.nc").attrs["tile_id"] == tid
