@@ -31,7 +31,7 @@ _STATE = {"debug": False}
 # Command groups that live in their own module (one per area), each with ``register(app)``.
 # Imported only when the CLI starts, so `import flows` stays cheap.
 COMMAND_MODULES: tuple[str, ...] = ("flows.cmd_fleet", "flows.cmd_tides", "flows.cmd_onboard", "flows.cmd_assimilate",
-                                     "flows.cmd_experiment", "flows.cmd_hydro", "flows.cmd_drifter")
+                                     "flows.cmd_experiment", "flows.cmd_hydro", "flows.cmd_drifter", "flows.cmd_tiles")
 # What a drifter runs, mounted alone when it is the command: a drifter that installed only
 # driftnav[onboard] has none of the shore's libraries, and its boot should not wait for them.
 DRIFTER_COMMANDS = {"onboard": "flows.cmd_drifter", "agent": "flows.cmd_fleet"}

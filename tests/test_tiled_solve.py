@@ -124,3 +124,21 @@ def test_small_halo_is_refused(tmp_path, client):
     m = TiledMap(str(tmp_path / "tiles"), "t_center_x", "p0", control=0.6, horizon=400.0, avoid="avoid_x")
     with pytest.raises(ValueError, match="halo of 20 cells is too small"):
         tiled_mttr(index, m, client)
+
+
+def test_one_tile_over_the_grid_is_one_task(tmp_path, client):
+    """A grid one tile covers (a junction-sized region) is solved as one task, equal to the
+    whole solve."""
+    water, target, avoid, u, v = write_inputs(tmp_path / "inputs.nc")
+    index = tiles_from_inputs(tmp_path / "inputs.nc", tmp_path / "tiles", tile=256, halo=54)
+    assert len(index.tiles) == 1
+    whole = mttr(target, (u, v), spacing=H, control=0.6, disturbance=0.1, horizon=300.0, avoid=avoid,
+                 parallel=False)
+    m = TiledMap(str(tmp_path / "tiles"), "t_center_x", "p0", control=0.6, disturbance=0.1,
+                 horizon=300.0, avoid="avoid_x")
+    out = tiled_mttr(index, m, client)
+    assert out["tasks"] == 1
+    tiled = assemble(index, out["V"])
+    assert np.array_equal(np.isinf(tiled), np.isinf(whole))
+    fin = np.isfinite(whole)
+    assert np.max(np.abs(tiled[fin] - whole[fin])) <= 1e-6

@@ -35,7 +35,7 @@ from distributed import Client, LocalCluster
 
 from tasks.solve import levelset
 from tasks.solve.mttr import (ACCURACY, DEFAULT_BAND_CELLS, DEFAULT_CFL, ahead_cells, ahead_level,
-                              kernel_state)
+                              kernel_state, mttr)
 from tasks.solve.signed_distance import signed_distance
 from tasks.solve.tiles import Tile, TileIndex
 from tasks.solve.tiles_files import read_tile
@@ -183,6 +183,17 @@ def advance(st: dict, own: dict, *neighbours: dict, p: dict, n0: int, nsteps: in
             "wall_s": time.perf_counter() - t0}
 
 
+def solve_whole(m: TiledMap, t: Tile, spacing) -> dict:
+    """The one tile whose window is the whole grid, solved as one task: mttr with the serial
+    kernel on the tile file's arrays (what the rounds would give, without their overhead)."""
+    t0 = time.perf_counter()
+    a = read_tile(m.folder, t.id, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
+    V = mttr(a[m.target], (a["u"], a["v"]), spacing=spacing, control=m.control, disturbance=m.disturbance,
+             horizon=m.horizon, avoid=a[m.avoid] if m.avoid else None, accuracy=m.accuracy, parallel=False,
+             progress=False, cfl=m.cfl, band=m.band)
+    return {"V": V, "wall_s": time.perf_counter() - t0}
+
+
 def _active_cells(runs, nrun) -> int:
     return int(np.sum(runs[2, :nrun] - runs[1, :nrun], dtype=np.int64))
 
@@ -212,7 +223,9 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
     must also cover :func:`needed_halo`, else a ValueError names the tile cutter's ``halo``.
     Also returns steps, rounds, redone rounds, tasks, the per-tile cost (cell-steps, wall s,
     rounds run), the halo cells a full exchange moves, and ``trace``: per round the
-    coordinator's wall and each task's own (what benchmarks/delta.py projects from)."""
+    coordinator's wall and each task's own (what benchmarks/delta.py projects from).
+    One tile whose window is the whole grid is solved as one task (``steps`` and ``dt`` None,
+    cost in cells rather than cell-steps)."""
     if m.accuracy not in ACCURACY:
         raise ValueError(f"accuracy must be one of {sorted(ACCURACY)}, got {m.accuracy!r}")
     if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
@@ -226,6 +239,14 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
         raise ValueError(f"halo {index.halo} cells is below one step's reach ({STEP_REACH}); cut the tiles "
                          "with a larger halo")
     ids = sorted(index.tiles)
+    only = index.tiles[ids[0]]
+    if len(ids) == 1 and only.window == (0, index.grid.ny, 0, index.grid.nx):
+        # one tile covers the grid (a junction-sized region): no halo to exchange, one task
+        t_round = time.perf_counter()
+        r = client.submit(solve_whole, m, only, spacing, pure=False).result()
+        return {"V": {only.id: r["V"]}, "steps": None, "rounds": 1, "redone": 0, "tasks": 1, "dt": None,
+                "steps_per_round": None, "cost": {only.id: [only.cells, r["wall_s"], 1]},
+                "halo_cells_per_round": 0, "trace": [(time.perf_counter() - t_round, [(only.id, r["wall_s"])])]}
     rates = client.gather([client.submit(tile_rate, m, index.tiles[i], spacing, pure=False) for i in ids])
     dt = m.cfl / max(r for r, _ in rates)
     has_g = any(h for _, h in rates)

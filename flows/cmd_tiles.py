@@ -1,0 +1,106 @@
+"""``driftnav tiles solve``: a region's policies as water-only tiles, solved tile by tile over
+dask.distributed (docs/tiles.md).
+
+The day's forecast is obtained as the daily flow obtains it, the region's inputs built by the
+whole-grid ingest (a network region's centre lanes are derived from the whole water) and cut into
+tiles (``tiles.json`` + ``tile_<id>.nc``); every policy (path variant × tide phase) is then solved
+on the tiles — each tile a task on a worker, halos exchanged between rounds — by a
+``LocalCluster`` of ``--workers`` single-threaded worker processes, or by the scheduler at
+``--dask-address`` (default ``$DRIFTNAV_DASK_ADDRESS``; its workers must see the workspace at the
+same path). Files under ``<workspace>/work/<region>/<date>/tiled/``: ``inputs.nc``, ``tiles/``,
+``policies/<variant>/<phase>/`` (tasks/solve/tiled_policy.py). One line per policy, then
+``tiled policies=P tiles=T water_cells=N wall_s=S``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import List, Optional
+
+import typer
+
+from flows import arguments as args
+from flows.settings import Settings
+from flows.workspace import Workspace
+
+# The CLI imports every command module when it starts (a drifter's install has none of the
+# shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
+# the stages and dask is imported inside the command that runs.
+
+tiles_app = typer.Typer(help="Policies of a network region in water-only tiles over dask.distributed.",
+                        no_args_is_help=True)
+
+
+@tiles_app.command("solve")
+def solve(
+    date: str = typer.Option("2026-06-03", help="Operational day YYYY-MM-DD (region time zone)."),
+    region: Optional[str] = typer.Option(None, help="Region config YAML (default: embedded Walnut Grove)."),
+    resolution: Optional[float] = typer.Option(None, help="Grid cell size in metres, > 0 (default from the region config)."),
+    phases: Optional[int] = typer.Option(None, help="Solve that many equal tide-phase windows instead of the config's phases."),
+    variant: Optional[List[str]] = typer.Option(None, help="Path variant(s) to solve (default all)."),
+    tile: int = typer.Option(128, help="Tile core, cells per side (>= 16)."),
+    halo: int = typer.Option(72, help="Halo, cells (a round is halo // 9 steps; too small for the solve is refused)."),
+    dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS, else a LocalCluster)."),
+    workers: int = typer.Option(2, help="LocalCluster worker processes (one thread each) when no scheduler is given."),
+    workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data)."),
+    forecast_url: Optional[str] = typer.Option(None, help="Forecast URL or file; default from the config (else the synthetic forecast)."),
+) -> None:
+    """Cut the region into water-only tiles and solve every policy tile by tile."""
+    date = args.iso_date(date)
+    region_path, cfg = args.region_config(region)
+    res = args.positive(resolution, "--resolution", "m")
+    n_phases = args.at_least_one(phases, "--phases")
+    variants = args.known_variants(variant, cfg.path_variants, cfg.region_id) or list(cfg.path_variants)
+    if tile < 16:
+        raise typer.BadParameter(f"must be at least 16 cells, got {tile}", param_hint="--tile")
+    if halo < 9:
+        raise typer.BadParameter(f"must be at least 9 cells (one step's reach), got {halo}", param_hint="--halo")
+    args.at_least_one(workers, "--workers")
+    address = args.dask_address(dask_address) or args.dask_address(Settings.from_env().dask_address,
+                                                                   "DRIFTNAV_DASK_ADDRESS")
+    url = args.forecast_url(forecast_url)
+    ws = Workspace.at(args.workspace_root(workspace))
+    ws.check_writable()
+    import xarray as xr
+
+    from catalog.ncio import NETCDF_LOCK
+    from tasks.ingest.inputs import build_inputs, write_inputs
+    from tasks.ingest.stage import obtain_forecast
+    from tasks.solve.jobs import phase_bounds
+    from tasks.solve.tiled import tiled_client
+    from tasks.solve.tiled_policy import solve_tiled_policy
+    from tasks.solve.tiles_files import tiles_from_inputs
+
+    t0 = time.perf_counter()
+    base = ws.run_dir(cfg.region_id, date) / "tiled"
+    fc = obtain_forecast(cfg, date, url, str(ws.cache_dir))
+    ds = build_inputs(cfg, fc["path"], date, resolution=res, n_phases=n_phases, forecast_sha256=fc.get("sha256"))
+    inputs = write_inputs(ds, base / "inputs.nc")
+    water_cells = int(ds["water"].values.sum())
+    del ds
+    index = tiles_from_inputs(inputs, base / "tiles", tile=tile, halo=halo)
+    with NETCDF_LOCK, xr.open_dataset(inputs, engine="netcdf4") as ds:
+        names = [str(p) for p in ds["phase"].values]
+        bounds = {p: phase_bounds(ds, p, cfg.policy) for p in names}
+    print(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
+          f"({base / 'tiles'})")
+    n = 0
+    with tiled_client(address, workers) as client:
+        for v in variants:
+            for p in names:
+                t = time.perf_counter()
+                r = solve_tiled_policy(index, base / "tiles", base / "policies", region_id=cfg.region_id,
+                                       variant=v, phase=p, params=cfg.policy, bounds=bounds[p], client=client)
+                n += 1
+                runs = r["runs"]
+                print(f"policy {v} {p:<11}: " + ", ".join(
+                    f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
+                    + f", {time.perf_counter() - t:.1f} s")
+    print(f"policies           : {base / 'policies'}")
+    print(f"tiled policies={n} tiles={len(index.tiles)} water_cells={water_cells} "
+          f"wall_s={time.perf_counter() - t0:.1f}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``tiles`` command group to the driftnav CLI."""
+    app.add_typer(tiles_app, name="tiles")
