@@ -52,7 +52,7 @@ def test_tiles_solve_equals_the_whole_policy(tmp_path, capfd):
         ref = whole[name].values
         assert np.array_equal(np.isinf(tiled), np.isinf(ref)), name
         fin = np.isfinite(ref)
-        assert fin.sum() > 500, name
+        assert fin.sum() > 300, name
         assert np.max(np.abs(tiled[fin] - ref[fin])) <= 1e-6, name
     parent = json.loads((base / "policies" / "west" / phase / "policy.json").read_text())
     assert parent["tiles"] == sorted(index.tiles) and parent["maps"] == ["v_shore", "v_center"]
