@@ -130,6 +130,9 @@ def main(argv=None) -> None:
         with xr.open_dataset(inputs, engine="netcdf4") as ds:
             water_cells = int(ds["water"].values.sum())
             box = int(ds["water"].size)
+        print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {box:,d}-cell box; "
+              f"{len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; ingest + cutting {prep_s:.1f} s",
+              flush=True)  # before the solve: a run cut short still says what it was
         client.run(lambda: None)
         out = run_tiled(index, m, client)
         peaks = client.run(peak_mib)
@@ -145,8 +148,6 @@ def main(argv=None) -> None:
         inf_diff = int(np.count_nonzero(np.isinf(V[water]) != np.isinf(tiled[water])))
         workers_now = len(client.scheduler_info()["workers"])
 
-    print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {box:,d}-cell box; "
-          f"{len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; ingest + cutting {prep_s:.1f} s")
     print(f"{'tile':>12} {'cells':>7} {'rounds':>6} {'cell_steps':>11} {'wall_s':>7} {'us/cell-step':>12}")
     rows = sorted(out["cost"].items(), key=lambda kv: -kv[1][1])
     for tid, (cs, w, r) in rows[:12]:
