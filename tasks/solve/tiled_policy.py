@@ -17,6 +17,7 @@ the per-reach files, docs/tiles.md). Written atomically; no wall-clock time in a
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ import xarray as xr
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK
+from tasks.grid import Grid
 from tasks.solve.tiled import TiledMap, tiled_mttr
 from tasks.solve.tiles import TileIndex
 from tasks.solve.window import WindowBounds
@@ -81,7 +83,8 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
               "params": {k: getattr(params, k) for k in ("a_shore", "a_center", "b_center", "horizon_shore_s",
                                                           "horizon_center_s", "accuracy", "paper_mode")},
               "bounds": bounds.to_dict(), "grid": index.grid.to_attrs(), "tile": index.tile, "halo": index.halo,
-              "maps": list(MAPS), "tiles": sorted(index.tiles), "runs": runs}
+              "maps": list(MAPS), "tiles": sorted(index.tiles),
+              "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)}, "runs": runs}
     with atomic_output(base / "policy.json", ".json.part") as tmp:
         Path(tmp).write_text(json.dumps(parent, indent=1, sort_keys=True))
     return parent
@@ -100,4 +103,34 @@ def read_tiled_map(out: str | Path, variant: str, phase: str, name: str) -> dict
     return cores
 
 
-__all__ = ["MAPS", "policy_maps", "solve_tiled_policy", "read_tiled_map", "write_core"]
+def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) -> xr.DataArray:
+    """One stored map on the cells whose centres lie in ``bbox`` = (xmin, ymin, xmax, ymax),
+    metres of the grid's CRS: ``[iy, ix]`` (y up) with ``y``/``x`` cell centres; only the tiles
+    whose core meets the box are read, cells of no tile are inf (never reached). What a reach's
+    file or a map of one area needs without the whole grid."""
+    base = Path(out) / variant / phase
+    if not (base / "policy.json").exists():
+        raise ValueError(f"no tiled policy at {base} (policy.json missing): solve it first")
+    parent = json.loads((base / "policy.json").read_text())
+    g = Grid.from_attrs(parent["grid"])
+    xmin, ymin, xmax, ymax = map(float, bbox)
+    if not (xmin < xmax and ymin < ymax):
+        raise ValueError(f"bbox must be (xmin, ymin, xmax, ymax) with min < max, got {tuple(bbox)}")
+    # cells whose centre x0 + (i + 0.5) dx lies in [xmin, xmax]
+    ix0, ix1 = max(0, math.ceil((xmin - g.x0) / g.dx - 0.5)), min(g.nx, math.floor((xmax - g.x0) / g.dx - 0.5) + 1)
+    iy0, iy1 = max(0, math.ceil((ymin - g.y0) / g.dy - 0.5)), min(g.ny, math.floor((ymax - g.y0) / g.dy - 0.5) + 1)
+    if ix0 >= ix1 or iy0 >= iy1:
+        raise ValueError(f"bbox {tuple(bbox)} holds no cell centre of the grid of {base}")
+    V = np.full((iy1 - iy0, ix1 - ix0), np.inf)
+    for tid, (cy0, cy1, cx0, cx1) in parent["cores"].items():
+        y0, y1, x0, x1 = max(cy0, iy0), min(cy1, iy1), max(cx0, ix0), min(cx1, ix1)
+        if y0 >= y1 or x0 >= x1:
+            continue
+        with NETCDF_LOCK, xr.open_dataset(base / name / f"tile_{tid}.nc", engine="netcdf4") as ds:
+            V[y0 - iy0:y1 - iy0, x0 - ix0:x1 - ix0] = ds[name].values[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+    y = g.y0 + (np.arange(iy0, iy1) + 0.5) * g.dy
+    x = g.x0 + (np.arange(ix0, ix1) + 0.5) * g.dx
+    return xr.DataArray(V, dims=("y", "x"), coords={"y": y, "x": x}, name=name, attrs={"units": "s"})
+
+
+__all__ = ["MAPS", "policy_maps", "solve_tiled_policy", "read_tiled_map", "read_tiled_bbox", "write_core"]
