@@ -1,0 +1,153 @@
+"""Tile files: one netCDF per tile (its window's masks and the flow of every tide phase) beside
+a tile index (tasks/solve/tiles.py, ``tiles.json``).
+
+``tile_<id>.nc`` holds, on the window's ``y``/``x`` (cell centres, metres, ascending): the masks
+of the inputs (``water``, ``t_shore_<variant>``, ``t_center_<variant>``, ``avoid_<variant>``,
+uint8) and ``u``/``v`` (m/s, east/north) on ``phase, y, x``, with the window's ``grid_*``
+attributes and the tile's core offsets. Written atomically; read by a worker for one tile.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from catalog.atomic import atomic_output
+from catalog.ncio import NETCDF_LOCK  # re-entrant: tiles_from_inputs writes while it reads
+from tasks.grid import Grid
+from tasks.solve.tiles import DEFAULT_HALO, DEFAULT_TILE, Tile, TileIndex, plan_tiles
+
+
+def tile_path(folder: str | Path, tile_id: str) -> Path:
+    return Path(folder) / f"tile_{tile_id}.nc"
+
+
+def write_tile(index: TileIndex, t: Tile, data: dict, phases, folder: str | Path, attrs=None) -> Path:
+    """``tile_<id>.nc`` from window arrays: ``data`` name -> bool/uint8 ``[iy, ix]`` mask or
+    float ``[phase, iy, ix]`` flow (m/s); ``phases``: the phase names."""
+    g = index.window_grid(t)
+    vars_ = {}
+    for name, a in data.items():
+        a = np.asarray(a)
+        if a.shape[-2:] != t.window_shape:
+            raise ValueError(f"{name} has shape {a.shape}, expected the window {t.window_shape} of tile {t.id}")
+        if a.ndim == 3:
+            vars_[name] = (("phase", "y", "x"), a.astype(np.float64), {"units": "m s-1"})
+        else:
+            vars_[name] = (("y", "x"), a.astype(np.uint8))
+    coords = g.coords()
+    coords["phase"] = ("phase", np.asarray(list(phases), dtype=object))
+    ds = xr.Dataset(vars_, coords=coords, attrs={
+        **g.to_attrs(), **(attrs or {}), "tile_id": t.id, "tile_core": json.dumps(list(t.core)),
+        "tile_window": json.dumps(list(t.window))})
+    path = tile_path(folder, t.id)
+    with NETCDF_LOCK, atomic_output(path, ".nc.part") as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
+    return path
+
+
+def read_tile(folder: str | Path, tile_id: str, names, phase: str | None = None) -> dict:
+    """The window arrays ``names`` of one tile (masks as bool, flow of ``phase`` as float64)."""
+    path = tile_path(folder, tile_id)
+    out = {}
+    with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
+        for n in names:
+            if n not in ds:
+                raise ValueError(f"tile file {path} has no variable {n!r} (have {sorted(ds.data_vars)})")
+            da = ds[n]
+            if "phase" in da.dims:
+                if phase not in list(ds["phase"].values):
+                    raise ValueError(f"tide phase {phase!r} is not in tile file {path}")
+                out[n] = np.ascontiguousarray(da.sel(phase=phase).values, dtype=np.float64)
+            else:
+                out[n] = np.ascontiguousarray(da.values.astype(bool))
+    return out
+
+
+def tiles_from_inputs(inputs_path: str | Path, folder: str | Path, *, tile: int = DEFAULT_TILE,
+                      halo: int = DEFAULT_HALO, keep: int | None = None) -> TileIndex:
+    """Cut an inputs file (tasks/ingest/inputs.py) into water-only tiles under ``folder``: the
+    index ``tiles.json`` and one ``tile_<id>.nc`` per tile. Reads one window at a time from the
+    file (netCDF slabs), never the whole grid."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with NETCDF_LOCK, xr.open_dataset(inputs_path, engine="netcdf4") as ds:
+        grid = Grid.from_attrs(ds.attrs)
+        names = [n for n in ds.data_vars if n == "water" or n.startswith(("t_shore_", "t_center_", "avoid_"))]
+        water = ds["water"]
+
+        def holds_water(block: Grid) -> bool:
+            iy0 = round((block.y0 - grid.y0) / grid.dy)
+            ix0 = round((block.x0 - grid.x0) / grid.dx)
+            return bool(water.isel(y=slice(iy0, iy0 + block.ny), x=slice(ix0, ix0 + block.nx)).values.any())
+
+        index = plan_tiles(grid, holds_water, tile=tile, halo=halo, keep=keep)
+        phases = [str(p) for p in ds["phase"].values]
+        for t in index.tiles.values():
+            wy0, wy1, wx0, wx1 = t.window
+            win = ds.isel(y=slice(wy0, wy1), x=slice(wx0, wx1))
+            data = {n: win[n].values for n in names}
+            data["u"] = win["u"].transpose("phase", "y", "x").values
+            data["v"] = win["v"].transpose("phase", "y", "x").values
+            write_tile(index, t, data, phases, folder, {"region_id": str(ds.attrs.get("region_id", ""))})
+    index.write(folder)
+    return index
+
+
+
+def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, phase_times: dict, *,
+                      resolution: float | None = None, tile: int = DEFAULT_TILE, halo: int = DEFAULT_HALO,
+                      keep: int | None = None) -> TileIndex:
+    """Cut ``region`` (tasks.ingest.region.RegionConfig) into water-only tiles under ``folder``
+    straight from its GIS layers and a forecast file, window by window: each window's layers
+    are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
+    tasks.ingest.rasterize), its path variants' masks evaluated there, and the forecast
+    regridded onto it (tasks.ingest.adapters.open_forecast) and interpolated to
+    ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the bounding
+    raster. Not here: derived lanes (``lanes:`` in the region), which need the whole water
+    (cut an inputs file with :func:`tiles_from_inputs` instead), and the forecast's quality
+    control of tasks.ingest.qc, which judges the whole day's field."""
+    from tasks.ingest import adapters, qc  # heavy (geopandas, the model readers): ingest only
+    from tasks.ingest.expressions import variant_masks
+    from tasks.ingest.inputs import interpolate_in_time
+    from tasks.ingest.layers import read_layer
+    from tasks.ingest.rasterize import rasterize_gdf
+    from tasks.ingest.region import region_grid
+
+    if getattr(region, "lanes", None) is not None:
+        raise ValueError(f"region {region.region_id!r} derives its lanes from the whole water (lanes:); "
+                         "build its inputs file and cut that (tiles_from_inputs)")
+    if not phase_times:
+        raise ValueError("phase_times is empty: name at least one tide phase and its UTC time")
+    folder = Path(folder)
+    grid = region_grid(region, resolution)
+    gdfs = {n: read_layer(region.layers_path, n, grid.crs) for n in region.layer_names}
+    water_gdf = gdfs[region.water_layer]
+    index = plan_tiles(grid, lambda g: bool(rasterize_gdf(water_gdf, g, all_touched=False).any()),
+                       tile=tile, halo=halo, keep=keep)
+    fc_all = adapters.base.load_netcdf(forecast_path)
+    names = list(phase_times)
+    at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
+    for t in index.tiles.values():
+        g = index.window_grid(t)
+        layers = {n: rasterize_gdf(gdf, g, all_touched=n in region.obstacle_layers) for n, gdf in gdfs.items()}
+        water = layers[region.water_layer]
+        data = {"water": water}
+        for vname, variant in region.path_variants.items():
+            data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
+        fc = adapters.open_forecast(fc_all, grid=g, **qc.open_options(region.forecast))
+        fc = qc.standardize(fc, water_shape=water.shape)
+        times = fc["time"].values.astype("datetime64[ns]")
+        for name in ("u", "v"):
+            f = interpolate_in_time(times, np.asarray(fc[name].transpose("time", "y", "x").values, dtype=np.float64), at)
+            if not np.isfinite(f[:, water]).all():
+                raise ValueError(f"forecast {forecast_path} is not finite on the water of tile {t.id} "
+                                 f"at the phase times; check that it covers them (phase_times)")
+            f[:, ~water] = 0.0
+            data[name] = f
+        write_tile(index, t, data, names, folder, {"region_id": region.region_id})
+    index.write(folder)
+    return index
