@@ -9,32 +9,15 @@ passive velocities in hive-partitioned Parquet (:mod:`catalog.tables`). The cont
 presentation and live in :mod:`catalog.maps`.
 """
 
-from importlib import import_module as _import_module
-
-# Each name is loaded from its module on first use (PEP 562), not here: the package pulls in
-# DuckDB, pandas and xarray (about a second), and ``from catalog.atomic import atomic_output`` or
-# the ``driftnav`` CLI's start-up need none of them.
-_EXPORTS = {
-    "get_catalog": "api", "lineage": "api", "open": "api", "search": "api", "sql": "api",
-    "CatalogNotFoundError": "connection", "CatalogNotWritableError": "connection", "Catalog": "core",
-    "KINDS": "index", "CatalogBusyError": "index", "UnknownAssetError": "queries", "UnknownRegionError": "queries",
-    "Batch": "records", "CorruptArtifactError": "store", "Store": "store", "FIXES": "tables",
-    "VELOCITIES": "tables", "InvalidRowsError": "tables", "LockLostError": "writer_lock",
-    "RemoteWriteUnsupported": "writer_lock",
-}
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'catalog' has no attribute {name!r}")
-    value = getattr(_import_module(f".{_EXPORTS[name]}", __name__), name)
-    globals()[name] = value  # once: later lookups do not come here
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
-
+from .api import get_catalog, lineage, open, search, sql  # noqa: A004 - `open` is the contract's name
+from .connection import CatalogNotFoundError, CatalogNotWritableError
+from .core import Catalog
+from .index import KINDS, CatalogBusyError
+from .queries import UnknownAssetError, UnknownRegionError
+from .records import Batch
+from .store import CorruptArtifactError, Store
+from .tables import FIXES, VELOCITIES, InvalidRowsError
+from .writer_lock import LockLostError, RemoteWriteUnsupported
 
 __all__ = [
     "Batch", "Catalog", "CatalogBusyError", "CatalogNotFoundError", "CatalogNotWritableError",

@@ -60,62 +60,28 @@ def _shore_missing(exc: ImportError) -> bool:
     return isinstance(exc, ModuleNotFoundError) and name not in ("flows", "tasks", "hardware", "catalog", "")
 
 
-CATALOG_HELP = "Find, inspect, query and map every product."
-# The command groups that run the shore's stages import their libraries only when a command runs;
-# on an install without the shore extra (a drifter's) they are left out, as --help says, and
-# these libraries (what they load first: frames, the catalog's index, datasets) are looked up
-# without importing them.
-SHORE_MODULES = ("catalog", "flows.cmd_tides", "flows.cmd_onboard", "flows.cmd_assimilate", "flows.cmd_experiment")
-SHORE_LIBRARIES = ("pandas", "duckdb", "xarray")
-
-
-def _shore_lacking() -> str | None:
-    """The first of SHORE_LIBRARIES this install does not have, else None."""
-    import importlib.util
-
-    return next((m for m in SHORE_LIBRARIES if importlib.util.find_spec(m) is None), None)
-
-
-def _mount_catalog(only: str | None = None, catalog: bool = True) -> None:
+def _mount_catalog(only: str | None = None) -> None:
     """Add ``driftnav catalog`` and the COMMAND_MODULES groups to ``app`` (each once per
     process); ``only``: just that module (a drifter command). A group whose shore libraries are
-    not installed (``pip install driftnav[onboard]``) is left out, and --help says so.
-    ``catalog=False`` (a command line that runs another command): the catalog group is listed by
-    name and help only, without importing catalog.cli (pandas and DuckDB, a second of every
-    command's start-up); a later call with ``catalog=True`` mounts the real group in its place."""
+    not installed (``pip install driftnav[onboard]``) is left out, and --help says so."""
     import importlib
 
     done = _STATE.setdefault("mounted", set())
     missing = []
-    lacking = _shore_lacking()
     if only is None and "catalog" not in done:
-        if lacking:
-            done.add("catalog")
-            missing.append(f"catalog ({lacking})")
-        elif not catalog:
-            if "catalog-listed" not in done:
-                done.add("catalog-listed")
-                app.add_typer(typer.Typer(), name="catalog", help=CATALOG_HELP)
-        else:
-            done.add("catalog")
-            try:
-                from catalog.cli import app as catalog_app
+        done.add("catalog")
+        try:
+            from catalog.cli import app as catalog_app
 
-                listed = [g for g in app.registered_groups if g.name == "catalog"]
-                for g in listed:
-                    app.registered_groups.remove(g)
-                app.add_typer(catalog_app, name="catalog", help=CATALOG_HELP)
-            except ImportError as exc:
-                if not _shore_missing(exc):
-                    raise
-                missing.append(f"catalog ({exc.name})")
+            app.add_typer(catalog_app, name="catalog", help="Find, inspect, query and map every product.")
+        except ImportError as exc:
+            if not _shore_missing(exc):
+                raise
+            missing.append(f"catalog ({exc.name})")
     for name in (only,) if only else COMMAND_MODULES:
         if name in done:
             continue
         done.add(name)
-        if lacking and name in SHORE_MODULES:
-            missing.append(f"{name} ({lacking})")
-            continue
         try:
             importlib.import_module(name).register(app)
         except ImportError as exc:
@@ -423,24 +389,12 @@ def plain_help(command) -> None:
 
 def build_command(argv: list[str] | None = None):
     """The click command of the whole CLI: driftnav's commands, the catalog and COMMAND_MODULES
-    (only the drifter's group when ``argv`` runs one of DRIFTER_COMMANDS; the catalog's own
-    module only when ``argv`` runs ``driftnav catalog``)."""
+    (only the drifter's group when ``argv`` runs one of DRIFTER_COMMANDS)."""
     words = [a for a in (argv or []) if not a.startswith("-")]
-    _mount_catalog(DRIFTER_COMMANDS.get(words[0]) if words else None, catalog=bool(words) and words[0] == "catalog")
+    _mount_catalog(DRIFTER_COMMANDS.get(words[0]) if words else None)
     command = typer.main.get_command(app)
     plain_help(command)
     return command
-
-
-def _may_compile(argv: list[str]) -> bool:
-    """Whether the command line may run numba code: not a help or version request (typer
-    answers those before any command runs), not the catalog's commands (the catalog package
-    has no numba code), not a drifter's. The others get :func:`prefer_wide_vectors` first,
-    which costs a second (it loads numba), so the rest skip it."""
-    words = [a for a in argv if not a.startswith("-")]
-    if not words or "--help" in argv or "--version" in argv:
-        return False
-    return words[0] != "catalog" and words[0] not in DRIFTER_COMMANDS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -455,7 +409,8 @@ def main(argv: list[str] | None = None) -> int:
     # short on a busy 2-core machine, where its database migrations alone took longer.
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
     argv = sys.argv[1:] if argv is None else argv
-    if _may_compile(argv):
+    words = [a for a in argv if not a.startswith("-")]
+    if not (words and words[0] in DRIFTER_COMMANDS):  # a drifter's commands compile nothing
         prefer_wide_vectors()  # this process only, before anything defines a numba function
     code = run(build_command(argv), argv, "driftnav", debug=debug_requested(argv))
     sys.stdout.flush()

@@ -13,6 +13,7 @@ import typer
 
 from flows import arguments as args
 from flows.failures import quiet_prefect_console
+from tasks.assimilate.pipeline import log_files
 
 # The CLI imports every command module when it starts (a drifter's install has none of the
 # shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
@@ -42,8 +43,6 @@ def assimilate_cmd(
     args.workspace_root(workspace)
     if output_format not in ("text", "json"):
         raise typer.BadParameter(f"{output_format!r}: use text or json", param_hint="--format")
-    from tasks.assimilate.pipeline import log_files  # heavy: the analysis' scipy, xarray, the gateway client
-
     try:
         if logs and not log_files(logs):
             _fail(f"no *.jsonl log files under {list(logs)} (--logs)", 2)

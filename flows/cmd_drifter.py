@@ -12,6 +12,9 @@ from typing import List, Optional
 
 import typer
 
+from hardware.main_loop import OnboardConfig, run_onboard
+from hardware.motor import MOTOR_PROTOCOLS
+
 # The CLI imports every command module when it starts (a drifter's install has none of the
 # shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
 # the stages, Prefect or the gateway is imported inside the command that runs.
@@ -44,11 +47,6 @@ def onboard_cmd(
 ):
     """The drifter's main loop: GPS fixes in, controller, motor commands out, fix log; until
     SIGTERM (motors off first). Prints one line at start and one at exit."""
-    # the main loop loads the controller's numerics and the serial ports (seconds): imported when
-    # this command runs, not when `driftnav --help` lists it
-    from hardware.main_loop import OnboardConfig, run_onboard
-    from hardware.motor import MOTOR_PROTOCOLS
-
     if motor_protocol not in MOTOR_PROTOCOLS:
         _fail(f"--motor-protocol {motor_protocol!r} is not one of {', '.join(MOTOR_PROTOCOLS)}")
     for flag, v in (("--period", period), ("--max-policy-age", max_policy_age), ("--full-thrust", full_thrust),

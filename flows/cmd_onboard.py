@@ -11,12 +11,15 @@ import typer
 
 from flows.workspace import Workspace
 from hardware.policy_attrs import read_attrs
+from hardware.policy_file import (PolicyRejected, decode, encode, generate_keypair, key_id, load_public_key,
+                                  load_signing_key, read_header)
 from catalog.atomic import atomic_output
+from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.mission import load_mission
+from tasks.simulate.sim import drifter_ids, summary_line
 
-# The CLI imports every command module when it starts; what loads Prefect, xarray, the numba
-# kernels or the signature library (a second or more each) is imported inside the command that
-# needs it.
+# The CLI imports every command module when it starts; what loads Prefect, xarray or the numba
+# kernels (seconds each) is imported inside the command that needs it.
 
 keys_app = typer.Typer(help="Ed25519 signing keys for policy files.", no_args_is_help=True)
 policy_app = typer.Typer(help="Signed policy files: what a drifter loads.", no_args_is_help=True)
@@ -40,8 +43,6 @@ def _utc_arg(s: str, flag: str) -> datetime:
 @keys_app.command("new")
 def keys_new(directory: Path = typer.Argument(..., help="Folder for signing.key (0600) and signing.pub.")):
     """Write a new Ed25519 key pair: DIR/signing.key (mode 0600) and DIR/signing.pub."""
-    from hardware.policy_file import generate_keypair, key_id, load_public_key  # heavy: cryptography
-
     try:
         priv, pub = generate_keypair(directory)
     except FileExistsError as exc:
@@ -58,7 +59,6 @@ def policy_pack(
     expires: Optional[str] = typer.Option(None, "--expires", help="Expiry, ISO 8601 UTC (default: 1 day after the policy's last window, or after now if later)."),
 ):
     """Sign and pack a policy netCDF into the file a drifter loads."""
-    from hardware.policy_file import encode, load_signing_key, read_header  # heavy: cryptography
     from tasks.solve.policy import read_policy  # heavy: xarray + the solver's kernels
 
     try:
@@ -92,8 +92,6 @@ def policy_verify(
     region: Optional[str] = typer.Option(None, "--region", help="Region id the drifter is in."),
 ):
     """Verify a policy file as a drifter would: exit 0 with a one-line summary, or 1 and the reason."""
-    from hardware.policy_file import PolicyRejected, decode, load_public_key  # heavy: cryptography
-
     try:
         pub = load_public_key(pubkey)
         data = file.read_bytes()
@@ -154,9 +152,7 @@ def simulate_cmd(
     ``drifters=N grounded=G motor_on=F% fixes=K failsafe=S`` (plus ``hil=N`` with --hil)."""
     from flows.daily import run_daily  # heavy: Prefect
     from tasks.ingest.stage import obtain_forecast  # heavy: xarray, the forecast adapters
-    from tasks.ingest.region import RegionConfig, default_region_path  # heavy: pyproj, shapely
     from tasks.simulate.scenario import World, day_policy_files, hydro_truth, run_day
-    from tasks.simulate.sim import drifter_ids, summary_line
 
     region_path = region or str(default_region_path())
     try:

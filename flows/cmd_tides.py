@@ -17,6 +17,9 @@ import typer
 
 from flows import arguments as args
 from flows.workspace import Workspace
+from tasks.ingest.inputs import build_inputs
+from tasks.ingest.stage import obtain_forecast
+from tasks.ingest.tide_plot import plot_tide_phases
 
 # The CLI imports every command module when it starts (a drifter's install has none of the
 # shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
@@ -36,10 +39,6 @@ def plot(
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL (one file covering every day); default from the config."),
 ) -> None:
     """Plot the tide phases of DAYS days from DATE and print their windows and δ."""
-    from tasks.ingest.inputs import build_inputs  # heavy: xarray, scipy, the forecast adapters
-    from tasks.ingest.stage import obtain_forecast
-    from tasks.ingest.tide_plot import plot_tide_phases  # heavy: matplotlib
-
     first = Date.fromisoformat(args.iso_date(date))
     region_path, cfg = args.region_config(region)
     args.positive(resolution, "--resolution", "m")

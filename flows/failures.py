@@ -9,24 +9,14 @@ from __future__ import annotations
 import errno
 import logging
 import os
-import sys
 import traceback
-from typing import TYPE_CHECKING
 
+import httpx
 import typer
 from typer import Abort, Exit
 from typer._click.exceptions import ClickException, NoSuchOption, UsageError  # typer vendors click
 
 from flows.settings import Settings
-
-if TYPE_CHECKING:
-    import httpx
-
-
-def _httpx():
-    """httpx when this process has imported it, else None: an httpx error can only exist once
-    httpx is loaded, and loading it here would cost every command's start-up half a second."""
-    return sys.modules.get("httpx")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_CODES = {EXIT_OK: "success",
@@ -55,10 +45,9 @@ def network_cause(exc: BaseException) -> httpx.HTTPError | OSError | None:
     seen = set()
     e: BaseException | None = exc
     found = None
-    hx = _httpx()
     while e is not None and id(e) not in seen:
         seen.add(id(e))
-        if hx is not None and isinstance(e, hx.TransportError):
+        if isinstance(e, httpx.TransportError):
             return e
         if isinstance(e, OSError) and e.errno in (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH,
                                                    errno.ETIMEDOUT) and found is None:
@@ -83,8 +72,7 @@ def network_line(exc: BaseException) -> str | None:
     if cause is None:
         return None
     url = ""
-    hx = _httpx()
-    if hx is not None and isinstance(cause, hx.HTTPError):
+    if isinstance(cause, httpx.HTTPError):
         try:
             url = str(cause.request.url)
         except RuntimeError:  # an httpx error raised without its request
