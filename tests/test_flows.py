@@ -68,31 +68,66 @@ def test_daily_end_to_end(first_run):
     assert result["deploy"]["line"] == SKIP_NOTE and not any("deploy" in w for w in result["warnings"])
 
 
-def test_a_past_day_is_never_deployed_one_warning(first_run, monkeypatch):
-    """A gateway configured (it is never contacted: the port is closed) and 2026-06-03 long
-    past: the run completes, deploys nothing, says why once in its warnings, line and artifact."""
+@pytest.fixture(scope="module")
+def rerun(first_run):
+    """The first run's day run again in its workspace, once for the three tests below (each
+    reads its own part): a gateway configured (never contacted: the port is closed) with
+    ``deploy=True`` on a long-past day, the solver replaced by a function that fails the run if
+    called, and a profiler hook counting the region config loads and the solve-grid builds (on
+    the functions' code objects, in every thread, however the modules imported them). Returns
+    the run's result, the counts and the daily-summary artifact it wrote."""
+    import sys
+    import threading
+
     from prefect.artifacts import Artifact
 
-    monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", "http://127.0.0.1:9")
-    monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN", "op.never-used")
-    ws, _ = first_run
-    again = run(ws, deploy=True)
-    line = again["deploy"]["line"]
-    assert line.startswith("deploy skipped: 2026-06-03 is a past day (today is ") and "America/Los_Angeles" in line
-    assert [w for w in again["warnings"] if "deploy" in w] == [line] and "deployment" not in again["deploy"]
-    md = Artifact.get("daily-summary").data
-    assert f"**Deploy:** `{line}`" in md and f"**Warning:** {line}" in md
-
-
-def test_rerun_hits_cache_and_solves_nothing(first_run, monkeypatch):
     import tasks.solve.jobs as policy_mod   # where the solve job looks build_policy up
+    from tasks.ingest.region import RegionConfig, region_grid
 
     def must_not_solve(*a, **k):
         raise AssertionError("a cached policy was solved again")
 
-    monkeypatch.setattr(policy_mod, "build_policy", must_not_solve)
-    ws, result = first_run
-    again = run(ws)
+    watched = {RegionConfig.load.__func__.__code__: "load", region_grid.__code__: "region_grid"}
+    calls: dict = {}
+
+    def hook(frame, event, arg):
+        if event == "call" and frame.f_code in watched:
+            what = watched[frame.f_code]
+            if what == "region_grid":
+                what = ("region_grid", frame.f_locals.get("resolution"))
+            calls[what] = calls.get(what, 0) + 1
+
+    ws, _ = first_run
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DRIFTNAV_GATEWAY_URL", "http://127.0.0.1:9")
+        mp.setenv("DRIFTNAV_GATEWAY_TOKEN", "op.never-used")
+        mp.setattr(policy_mod, "build_policy", must_not_solve)
+        threading.setprofile(hook)
+        sys.setprofile(hook)
+        try:
+            again = run(ws, deploy=True)
+        finally:
+            sys.setprofile(None)
+            threading.setprofile(None)
+        md = Artifact.get("daily-summary").data
+    return again, calls, md
+
+
+def test_a_past_day_is_never_deployed_one_warning(rerun):
+    """A gateway configured and 2026-06-03 long past: the run completes, deploys nothing, says
+    why once in its warnings, line and artifact."""
+    again, _, md = rerun
+    line = again["deploy"]["line"]
+    assert line.startswith("deploy skipped: 2026-06-03 is a past day (today is ") and "America/Los_Angeles" in line
+    assert [w for w in again["warnings"] if "deploy" in w] == [line] and "deployment" not in again["deploy"]
+    assert f"**Deploy:** `{line}`" in md and f"**Warning:** {line}" in md
+
+
+def test_rerun_hits_cache_and_solves_nothing(first_run, rerun):
+    """The rerun's solver fails if called (the ``rerun`` fixture): every policy comes from the
+    cache, byte-identical, with the same catalog ids."""
+    _, result = first_run
+    again, _, _ = rerun
     assert all(r["cached"] for r in again["rows"])
     assert [sha(r["path"]) for r in again["rows"]] == [sha(r["path"]) for r in result["rows"]]
     assert again["ids"]["policies"] == result["ids"]["policies"]
@@ -110,16 +145,21 @@ def test_crash_in_one_solve_then_rerun_matches_uninterrupted(first_run, tmp_path
         return real(**kw)
 
     monkeypatch.setattr(policy_mod, "build_policy", flaky)
+    # one variant (its two phases: one solved, one crashed) is the whole case; the first run's
+    # east policies are the uninterrupted reference
     with pytest.raises(RuntimeError, match="injected solver crash east/p01"):
-        run(tmp_path)
+        run(tmp_path, variants=["east"])
     assert not (tmp_path / "catalog" / "catalog.duckdb").exists() or Catalog(str(tmp_path / "catalog")).search(kind="policy").empty
     monkeypatch.setattr(policy_mod, "build_policy", real)
-    rerun = run(tmp_path)
+    rerun = run(tmp_path, variants=["east"])
     solved = [r for r in rerun["rows"] if not r["cached"]]
     assert [(r["variant"], r["phase"]) for r in solved] == [("east", "p01")]
     _, uninterrupted = first_run
-    assert sorted(sha(r["path"]) for r in rerun["rows"]) == sorted(sha(r["path"]) for r in uninterrupted["rows"])
-    assert sorted(p["policy"] for p in rerun["ids"]["policies"]) == sorted(p["policy"] for p in uninterrupted["ids"]["policies"])
+    east = [r for r in uninterrupted["rows"] if r["variant"] == "east"]
+    assert len(rerun["rows"]) == len(east) == 2
+    assert sorted(sha(r["path"]) for r in rerun["rows"]) == sorted(sha(r["path"]) for r in east)
+    assert sorted(p["policy"] for p in rerun["ids"]["policies"]) == sorted(
+        p["policy"] for p in uninterrupted["ids"]["policies"] if p["variant"] == "east")
 
 
 def test_bad_region_config_fails_early_and_writes_nothing(tmp_path):
@@ -200,11 +240,15 @@ def test_daily_on_an_existing_dask_scheduler(first_run, tmp_path):
     with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, scheduler_port=0,
                       dashboard_address=None, protocol="tcp", host="127.0.0.1") as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        result = run_daily(dask_address=cluster.scheduler_address, out=str(tmp_path), progress=False, **COARSE)
+        # one variant's two solves show the scheduler at work; the first run's are the reference
+        result = run_daily(dask_address=cluster.scheduler_address, out=str(tmp_path), progress=False,
+                           variants=["west"], **COARSE)
         with cluster.get_client() as client:
             prefixes = client.run_on_scheduler(lambda dask_scheduler: list(dask_scheduler.task_prefixes))
         assert prefixes, "no task reached the external scheduler"
-    assert sorted(sha(r["path"]) for r in result["rows"]) == sorted(sha(r["path"]) for r in reference["rows"])
+    west = [r for r in reference["rows"] if r["variant"] == "west"]
+    assert len(result["rows"]) == len(west) == 2
+    assert sorted(sha(r["path"]) for r in result["rows"]) == sorted(sha(r["path"]) for r in west)
 
 
 def damaged_chunk(src: Path, dst: Path) -> None:
@@ -338,33 +382,10 @@ def test_every_run_installs_the_heartbeat_zombie_automation(first_run):
     assert install_zombie_automation() == str(auto.id)  # idempotent: found by name, not created twice
 
 
-def test_a_daily_run_loads_its_region_config_once(first_run):
-    """Counted with a profiler hook on the functions' code objects (every thread, however the
-    modules imported them): the flow loads the config once and hands the object to every stage,
-    and the run's solve grid is built at most once (the path-width check's finer grids are its
-    own business: tasks.ingest.path_width)."""
-    import sys
-    import threading
-
-    from tasks.ingest.region import RegionConfig, region_grid
-
-    watched = {RegionConfig.load.__func__.__code__: "load", region_grid.__code__: "region_grid"}
-    calls: dict = {}
-
-    def hook(frame, event, arg):
-        if event == "call" and frame.f_code in watched:
-            what = watched[frame.f_code]
-            if what == "region_grid":
-                what = ("region_grid", frame.f_locals.get("resolution"))
-            calls[what] = calls.get(what, 0) + 1
-
-    ws, _ = first_run
-    threading.setprofile(hook)
-    sys.setprofile(hook)
-    try:
-        run(ws)
-    finally:
-        sys.setprofile(None)
-        threading.setprofile(None)
+def test_a_daily_run_loads_its_region_config_once(rerun):
+    """Counted by the ``rerun`` fixture's profiler hook: the flow loads the config once and
+    hands the object to every stage, and the run's solve grid is built at most once (the
+    path-width check's finer grids are its own business: tasks.ingest.path_width)."""
+    _, calls, _ = rerun
     assert calls.get("load") == 1, calls
     assert calls.get(("region_grid", COARSE["resolution"]), 0) <= 1, calls
