@@ -31,12 +31,13 @@ def cli(capfd, *argv) -> tuple[int, str, str]:
     return code, out, err
 
 
-def test_help_lists_commands_and_exit_codes():
-    p = driftnav("--help")
-    assert p.returncode == 0
+def test_help_lists_commands_and_exit_codes(capfd):
+    """In this process (the entry point's own start is test_serve_without_server_says_how's)."""
+    code, out, _ = cli(capfd, "--help")
+    assert code == 0
     for cmd in ("daily", "mission", "serve", "demo", "catalog"):
-        assert cmd in p.stdout
-    text = " ".join(p.stdout.split())
+        assert cmd in out
+    text = " ".join(out.split())
     assert "Exit codes: 0 success; 1 the run failed" in text and "2 bad command line or input" in text
     assert "--debug" in text
 
