@@ -4,9 +4,10 @@ the one session-scoped ``prefect_harness`` (a temporary Prefect server, started 
 ``make test`` runs the suite on pytest-xdist workers, one per core up to 4 (``-n auto
 --maxprocesses 4 --dist loadgroup``; 227 s warm on the 2-core EPYC, docs/benchmarks-history.md), where most of the
 time is servers starting and end-to-end runs. Each test module stays on one worker (its
-module-scoped fixtures are built once), and every module that needs the Prefect harness runs on
+module-scoped fixtures are built once), and every test that needs the Prefect harness runs on
 the same worker, so the harness starts once per run, not once per worker (it is the most
-expensive set-up of the suite). A plain ``pytest`` (one process) runs the same tests. On a fresh
+expensive set-up of the suite); the other tests of those modules stay in their module's group,
+off the Prefect worker, which is the longest. A plain ``pytest`` (one process) runs the same tests. On a fresh
 clone numba compiles the solver kernels first (39 s serial + 42 s parallel on the 2-core EPYC),
 in whichever worker solves first, sometimes in both at once.
 
@@ -31,16 +32,15 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def pytest_collection_modifyitems(config, items):
-    """xdist groups: the module by default (the whole module on one worker, so its fixtures are
-    built once), "prefect" for every module with a test that uses the session's Prefect harness
-    (one harness per run). pytest-xdist hands the groups out largest first (by test count), not
-    in collection order."""
-    with_prefect = {item.module.__name__ for item in items
-                    if "prefect_harness" in getattr(item, "fixturenames", ())}
+    """xdist groups: "prefect" for every test that uses the session's Prefect harness (one
+    harness per run), the module for every other test (its module-scoped fixtures built once per
+    group: a module fixture that a Prefect test shares with the module's other tests is built on
+    both workers, e.g. test_assim_bad_input's ``case``, a few seconds). pytest-xdist hands the
+    groups out largest first (by test count), not in collection order."""
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
-            name = item.module.__name__
-            item.add_marker(pytest.mark.xdist_group("prefect" if name in with_prefect else name))
+            uses_prefect = "prefect_harness" in getattr(item, "fixturenames", ())
+            item.add_marker(pytest.mark.xdist_group("prefect" if uses_prefect else item.module.__name__))
 
 
 @pytest.fixture(scope="session")
