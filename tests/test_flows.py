@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import http.server
+import sys
 import threading
 from pathlib import Path
 
@@ -76,9 +77,6 @@ def rerun(first_run):
     called, and a profiler hook counting the region config loads and the solve-grid builds (on
     the functions' code objects, in every thread, however the modules imported them). Returns
     the run's result, the counts and the daily-summary artifact it wrote."""
-    import sys
-    import threading
-
     from prefect.artifacts import Artifact
 
     import tasks.solve.jobs as policy_mod   # where the solve job looks build_policy up
