@@ -34,6 +34,8 @@ def experiment_cmd(
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),
+    drifters: Optional[int] = typer.Option(None, "--drifters", help="obstacle / path-selection: controlled drifters (as many passive; path selection sends a third, at least 1, down the side branch). Default 10 / 30, --quick 5 / 10."),
+    hours: Optional[float] = typer.Option(None, "--hours", help="obstacle / path-selection: simulated hours. Default 2 / 1.5, --quick 1 / 1.25."),
 ):
     """Run one of the paper's experiments in simulation; print its numbers, the figures written,
     and a last line ``experiment=NAME ...``."""
@@ -46,6 +48,12 @@ def experiment_cmd(
         world = World.load(scenario) if scenario else World()
     except ValueError as exc:
         _fail(str(exc))
+    if (drifters is not None or hours is not None) and name not in ("obstacle", "path-selection"):
+        _fail(f"--drifters and --hours apply to obstacle and path-selection, not {name}")
+    if drifters is not None and drifters < (2 if name == "path-selection" else 1):
+        _fail(f"--drifters must be at least {2 if name == 'path-selection' else 1} for {name}, got {drifters}")
+    if hours is not None and not hours > 0:
+        _fail(f"--hours must be > 0, got {hours}")
     if hil and not hil_rate > 0:
         _fail(f"--hil-rate must be > 0, got {hil_rate}")
     ws = Workspace.at(workspace)
@@ -57,9 +65,10 @@ def experiment_cmd(
         _fail(f"cannot write figures to {figures}: {exc} (--figures)")
     try:
         line = run_experiment(name, work=work, figures=figures, quick=quick, seed=seed, region=region, date=date,
-                              world=world, hil_rate=hil_rate if hil else None, echo=typer.echo)
-    except SetupError as exc:
-        _fail(f"{exc} (--region / --date)", 1)
+                              world=world, hil_rate=hil_rate if hil else None, drifters=drifters, hours=hours,
+                              echo=typer.echo, warn=lambda m: typer.echo(m, err=True))
+    except SetupError as exc:   # a policy the checks refuse (unsafe to fly) exits 2, as daily does
+        _fail(f"{exc} (--region / --date)", getattr(exc.__cause__, "exit_code", 1))
     typer.echo(line)
 
 

@@ -43,6 +43,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import xarray as xr
+from scipy import ndimage
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from hardware.agent import Agent, AgentConfig
@@ -57,7 +58,9 @@ from tasks.deploy.publish import deploy
 from tasks.deploy.target import GatewayTarget
 from tasks.grid import Grid
 from tasks.ingest import build_inputs
+from tasks.ingest.expressions import evaluate
 from tasks.ingest.inputs import write_inputs
+from tasks.ingest.rasterize import rasterize_layers
 from tasks.ingest.region import RegionConfig, default_region_path, region_grid
 from tasks.ingest.stage import obtain_forecast
 from tasks.ingest.tides import day_window
@@ -65,9 +68,10 @@ from tasks.mission import parse_assignments
 from tasks.simulate import scenario
 from tasks.simulate.hil import HilSimulation, fly_hil
 from tasks.simulate.bound import ChannelGeometry, channel_geometry, mask_corridor, motor_time_bound
-from tasks.simulate.sim import Flow, SimConfig, Simulation, default_release, flow_bearing, load_flow
+from tasks.simulate.sim import Flow, SimConfig, Simulation, flow_bearing, load_flow
 from tasks.simulate.thresholds import rule_thresholds
 from tasks.simulate.twin import TruthSpec, flows
+from tasks.solve.checks import check_run
 from tasks.solve.jobs import solve_policy_job
 from tasks.solve.policy import read_policy
 from tasks.vocab import TidePhase
@@ -177,6 +181,16 @@ def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
                          v_center_threshold_s=v_center_threshold_s).files
 
 
+def policy_warnings(setup: Setup) -> list[str]:
+    """The checks ``daily`` runs on a day's policies before it deploys them
+    (:func:`tasks.solve.checks.check_run`: centre out of reach, danger at release, with the
+    region's ``checks`` shares), one line each, on the setup's inputs and policy files."""
+    paths = [p for v in setup.policy_paths.values() for p in v]
+    if not paths:
+        return []
+    return check_run(setup.inputs_path, paths, list(setup.policy_paths), **setup.region.checks.to_dict())
+
+
 def file_validity(date: str) -> tuple[datetime, datetime]:
     """(created, expires) UTC of an experiment's policy files: signed 12 h before the day
     ``date`` (YYYY-MM-DD, 00:00 UTC) as a morning deployment would be, so a drifter's
@@ -190,7 +204,13 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
                step_min: int = 15) -> datetime:
     """The start (``step_min`` steps over the local day, run inside it) that maximises the mean
     truth-flow component toward ``toward_deg`` at ``point`` (x, y metres) over ``hours``: e.g.
-    the strongest flood (north, paper Fig. 6) or the strongest ebb toward the fork (Fig. 7)."""
+    the strongest flood (upstream, paper Fig. 6) or the strongest ebb toward the fork (Fig. 7)."""
+    return strongest_flow(flow, point, hours=hours, toward_deg=toward_deg, date=date, tz=tz, step_min=step_min)[0]
+
+
+def strongest_flow(flow, point, *, hours: float, toward_deg: float, date: str = DATE,
+                   tz: str = "America/Los_Angeles", step_min: int = 15) -> tuple[datetime, float]:
+    """(start UTC, its mean flow component toward ``toward_deg`` in m/s) of :func:`pick_start`."""
     a, b = day_window(date, tz)
     ex, ey = math.sin(math.radians(toward_deg)), math.cos(math.radians(toward_deg))
     px, py = np.array([point[0]], float), np.array([point[1]], float)
@@ -202,16 +222,99 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
         if best is None or comp > best[0]:
             best = (comp, s)
         s += 60.0 * step_min
-    return datetime.fromtimestamp(best[1], timezone.utc)
+    if best is None:
+        raise ValueError(f"a run of {hours:g} h does not fit in the local day {date} ({tz}; region config key timezone)")
+    return datetime.fromtimestamp(best[1], timezone.utc), float(best[0])
+
+
+def inflow_section(region) -> tuple[float, float] | None:
+    """(x, y) m of the region's main inflow: the open section with the most negative
+    ``synthetic.sections`` outflow share, else the first section of the first derived branch
+    (``lanes.branches``); None when the config names no open section."""
+    syn = getattr(region, "synthetic", None)
+    if syn is not None and syn.sections:
+        s = min(syn.sections, key=lambda s: s.outflow_share)
+        if s.outflow_share < 0:
+            return tuple(map(float, s.at))
+    lanes = getattr(region, "lanes", None)
+    if lanes is not None and lanes.branches:
+        first = next(iter(lanes.branches.values()))[0]
+        return tuple(map(float, lanes.sections[first]))
+    return None
+
+
+def release_point(region, grid) -> tuple[float, float]:
+    """Mid-channel where the experiments release their drifters (x, y metres, region CRS): the
+    centre strip every path variant's T_center shares (else the first variant's), its water off
+    every avoid set (a lane drawn across an island releases nobody on it), in the piece
+    of it (8-connected) nearest the region's inflow section (:func:`inflow_section`; no section
+    named: the largest piece), at its cell nearest the piece's centroid — so upstream of what
+    the run meets (a fork, an island the lane leaves a gap for), in the water even where the
+    channel bends. Where that strip is one piece (R6 at Walnut Grove, a straight reach) this is
+    :func:`tasks.simulate.sim.default_release`."""
+    layers = rasterize_layers(region, grid)
+    wet = layers[region.water_layer] & ~np.logical_or.reduce([evaluate(v.avoid, layers)
+                                                             for v in region.path_variants.values()])
+    masks = [evaluate(v.t_center, layers) & wet for v in region.path_variants.values()]
+    common = np.logical_and.reduce(masks)
+    m = common if common.any() else masks[0]
+    if not m.any():
+        raise ValueError(f"region {region.region_id!r}: no T_center cell to release drifters in at "
+                         f"{grid.dx:g} m cells (path_variants.*.t_center)")
+    pieces, n = ndimage.label(m, structure=np.ones((3, 3), bool))
+    inflow = inflow_section(region)
+    iy, ix = np.nonzero(pieces)
+    lab = pieces[iy, ix]
+    if inflow is None:
+        pick = int(np.argmax(np.bincount(lab)[1:])) + 1
+    else:
+        d = np.hypot(grid.x[ix] - inflow[0], grid.y[iy] - inflow[1])
+        pick = int(lab[int(np.argmin(d))])
+    iy, ix = iy[lab == pick], ix[lab == pick]
+    cx, cy = grid.x[ix], grid.y[iy]
+    k = int(np.argmin((cx - cx.mean()) ** 2 + (cy - cy.mean()) ** 2))
+    return float(cx[k]), float(cy[k])
+
+
+def downstream_bearing(flow, point, *, date: str = DATE, tz: str = "America/Los_Angeles", region=None,
+                       step_min: int = 15) -> float:
+    """Compass bearing (degrees clockwise from grid north) of downstream at ``point`` (x, y m):
+    the forecast's mean velocity over the local day there (the river's net discharge, whatever
+    the tide does). Where that mean is under 5 % of the rms speed (a tidal channel with no net
+    flow), the velocity's principal axis, pointed away from the region's inflow section
+    (:func:`inflow_section`); ValueError when neither says which way is down."""
+    a, b = day_window(date, tz)
+    px, py = np.array([point[0]], float), np.array([point[1]], float)
+    uv = np.array([[float(u[0]), float(v[0])] for u, v in
+                   (flow.velocity(px, py, t) for t in np.arange(a.timestamp(), b.timestamp(), 60.0 * step_min))])
+    mean, rms = uv.mean(axis=0), float(np.sqrt((uv ** 2).sum(axis=1).mean()))
+    if rms > 0 and math.hypot(*mean) >= 0.05 * rms:
+        return float(math.degrees(math.atan2(mean[0], mean[1])) % 360.0)
+    where = tuple(round(c) for c in point)
+    if rms == 0:
+        raise ValueError(f"no way downstream at {where}: the forecast has no flow there all day "
+                         "(is it water in the forecast? forecast, synthetic.sections)")
+    inflow = inflow_section(region) if region is not None else None
+    if inflow is None:
+        raise ValueError(f"no way downstream at {where}: the forecast has no net flow there and the region config "
+                         "names no inflow section (synthetic.sections, lanes.branches)")
+    axis = np.linalg.eigh(uv.T @ uv)[1][:, -1]
+    if axis[0] * (point[0] - inflow[0]) + axis[1] * (point[1] - inflow[1]) < 0:
+        axis = -axis
+    return float(math.degrees(math.atan2(axis[0], axis[1])) % 360.0)
 
 
 def region_branch_sections(region) -> dict[str, str]:
     """variant -> the open section its branch leaves by: the region config's ``branch_sections``
-    (or its derived lanes' last sections), else Walnut Grove's; ValueError naming the key when
-    the region has neither."""
+    (or its derived lanes' last sections); a region with one path variant and one outflow section
+    (``synthetic.sections`` with a positive share) leaves by that; else Walnut Grove's;
+    ValueError naming the key when the region has none of these."""
     if getattr(region, "branch_sections", None):
         return dict(region.branch_sections)
     have = {s.name for s in region.synthetic.sections} if region.synthetic is not None else set()
+    outflows = [s.name for s in region.synthetic.sections if s.outflow_share > 0] if region.synthetic else []
+    if len(region.path_variants) == 1 and len(outflows) == 1:
+        return {next(iter(region.path_variants)): outflows[0]}
     if set(BRANCH_SECTIONS.values()) <= have and set(BRANCH_SECTIONS) <= set(region.path_variants):
         return dict(BRANCH_SECTIONS)
     raise ValueError(f"region {region.region_id!r}: which section does each path variant's branch leave by? "
@@ -295,11 +398,21 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
                       rate=setup.hil_rate)
     else:
         res = scenario.fly(flow, signed, spec.assignment, cfg, log_dir=log_dir, region_id=setup.region.region_id)
-    br = branch_outcome(setup.region, res.tracks)
+    br = branch_outcome(setup.region, res.tracks) if _has_branches(setup.region) else {}
     return {**res.summary, "drift_fixes": drift_fraction(res.tracks), "branches": br,
             "assigned": sum(1 for d, v in spec.assignment.items() if br.get(d) == v),
             "main_branch": sum(1 for v in br.values() if v == main_variant(setup.region)), "tracks": res.tracks,
             "wind_from_deg": wind_from, "log_paths": res.log_paths}
+
+
+def _has_branches(region) -> bool:
+    """Whether :func:`region_branch_sections` knows where the region's branches leave (an
+    obstacle run on a fork without ``branch_sections`` counts no branches)."""
+    try:
+        region_branch_sections(region)
+    except ValueError:
+        return False
+    return True
 
 
 def fork_variants(region) -> tuple[str, str]:
@@ -334,10 +447,18 @@ def mission_assignment(east: int, west: int, region=None) -> dict:
 
 # --- experiment 1: obstacle avoidance -------------------------------------------------------
 def obstacle_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
-    """(start, release) of the obstacle test: the day's strongest northward flood at the release."""
-    rel = default_release(setup.region, setup.grid)
-    return pick_start(setup.flow, rel, hours=min(hours, 2.0), toward_deg=0.0, date=setup.date,
-                      tz=setup.region.timezone), rel
+    """(start, release) of the obstacle test: released mid-channel upstream of what the lanes
+    lead past (:func:`release_point`), at the day's strongest flood there (flow upstream, against
+    :func:`downstream_bearing`: the paper's Fig. 6, northward at Walnut Grove), or, on a river the
+    tide never turns there, at its strongest downstream flow."""
+    rel = release_point(setup.region, setup.grid)
+    tz = setup.region.timezone
+    down = downstream_bearing(setup.flow, rel, date=setup.date, tz=tz, region=setup.region)
+    h = min(hours, 2.0)
+    start, comp = strongest_flow(setup.flow, rel, hours=h, toward_deg=(down + 180.0) % 360.0, date=setup.date, tz=tz)
+    if comp <= 0.0:      # no flood in the day: the river's own current
+        start = pick_start(setup.flow, rel, hours=h, toward_deg=down, date=setup.date, tz=tz)
+    return start, rel
 
 
 DEFAULT_WIND_M_S = 3.0   # the experiments' moderate wind where the scenario names none
@@ -374,9 +495,13 @@ def obstacle_line(r: dict) -> str:
 
 # --- experiment 2: path selection -----------------------------------------------------------
 def path_start(setup: Setup, hours: float) -> tuple[datetime, tuple]:
-    rel = default_release(setup.region, setup.grid)
-    return pick_start(setup.flow, rel, hours=min(hours, 1.0), toward_deg=180.0, date=setup.date,
-                      tz=setup.region.timezone), rel
+    """(start, release) of path selection: released mid-channel upstream of the fork
+    (:func:`release_point`) at the day's strongest flow downstream toward it
+    (:func:`downstream_bearing`; the ebb, southward at Walnut Grove)."""
+    rel = release_point(setup.region, setup.grid)
+    tz = setup.region.timezone
+    down = downstream_bearing(setup.flow, rel, date=setup.date, tz=tz, region=setup.region)
+    return pick_start(setup.flow, rel, hours=min(hours, 1.0), toward_deg=down, date=setup.date, tz=tz), rel
 
 
 def path_selection(setup: Setup, log_dir, *, east: int = 10, west: int = 20, hours: float = 1.5,

@@ -28,19 +28,23 @@ class SetupError(ValueError):
 
 
 def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int = 0, region: str | None = None,
-                   date: str = X.DATE, world=None, hil_rate: float | None = None, echo=print) -> str:
+                   date: str = X.DATE, world=None, hil_rate: float | None = None, drifters: int | None = None,
+                   hours: float | None = None, echo=print, warn=None) -> str:
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
     config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
     meet (:class:`tasks.simulate.scenario.World`, default truth = forecast); ``hil_rate``: the
     controlled drifters run as real ``driftnav onboard`` processes on pseudo-terminals, their
-    clocks this many times faster than real time (:mod:`tasks.simulate.hil`). Returns the last line."""
+    clocks this many times faster than real time (:mod:`tasks.simulate.hil`); ``drifters``, ``hours``:
+    the controlled drifters (as many passive) and the simulated hours of obstacle / path selection
+    instead of the (quick) defaults, a third of path selection's (at least one) down the side
+    branch; ``warn``: where the policies' ``warning:`` lines go (default ``echo``). Returns the last line."""
     if name not in NAMES:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)}")
     work, figures = Path(work), Path(figures)
     figures.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    hours = {"obstacle": 1.0 if quick else 2.0, "path-selection": 1.25 if quick else 1.5}.get(name, 1.25)
+    hours = hours or {"obstacle": 1.0 if quick else 2.0, "path-selection": 1.25 if quick else 1.5}.get(name, 1.25)
     try:
         bare = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, variants=[],
                          world=world)
@@ -51,11 +55,13 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
     setup.hil_rate = hil_rate
+    for w in X.policy_warnings(setup):     # what daily would say of these policies before deploying them
+        (warn or echo)(f"warning: {w}")
     pf = _policy_figures(setup, figures, start)
     echo(f"policy figures: {', '.join(str(q) for q in pf)}")
     run_dir = work / f"{name}-{'quick' if quick else 'full'}-seed{seed}"
     if name == "obstacle":
-        r = X.obstacle(setup, run_dir, drifters=5 if quick else 10, hours=hours, seed=seed)
+        r = X.obstacle(setup, run_dir, drifters=drifters or (5 if quick else 10), hours=hours, seed=seed)
         c = r["controlled"]
         d = sorted(c["tracks"]["drifter"].unique())[:3]
         f = F.track_figure(setup, {**c, "start": r["start"]}, figures / "fig6-obstacle-track.png", drifters=d,
@@ -65,7 +71,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                    f"passive: grounded {r['passive']['grounded']}/{r['passive']['drifters']}; figure {f}")
         line = X.obstacle_line(r)
     elif name == "path-selection":
-        east, west = (4, 6) if quick else (10, 20)
+        east, west = ((4, 6) if quick else (10, 20)) if not drifters else (max(1, drifters // 3), drifters - max(1, drifters // 3))
         r = X.path_selection_e2e(setup, run_dir, east=east, west=west, hours=hours, seed=seed)
         r["east"] = east
         main, side = X.fork_variants(setup.region)
@@ -132,7 +138,7 @@ def _policy_figures(setup, figures: Path, start) -> list[Path]:
     phase = str(pols[main].attrs["tide_phase"])
     return [P.flow_figure(setup.inputs_path, phase, figures / "fig1-flow.png"),
             P.targets_figure(pols, figures / "fig2-targets.png"),
-            P.bearing_figure(pols[side], figures / "fig3-bearing.png", zoom_center=P.fork_point(pols)),
+            P.bearing_figure(pols[side], figures / "fig3-bearing.png", zoom_center=P.fork_point(pols) if len(pols) > 1 else None),
             P.regions_figure(setup.region, setup.grid, figures / "fig4-regions.png")]
 
 

@@ -102,12 +102,14 @@ def fast_river(folder: Path, *, u_m_s: float = 2.0) -> Path:
 ISLAND = (X0 + 260.0, X0 + 340.0)    # x extent of the island (m); it sits in the channel's middle
 
 
-def meander_with_island(folder: Path, *, lane: str = "through") -> Path:
+def meander_with_island(folder: Path, *, lane: str = "through", island_shore: bool = False, q: float = 40.0) -> Path:
     """A channel 100 m wide along a gentle bend (a buffered arc), an island 80 m x 30 m in its
     middle. T_shore is the land outside the channel and the bank bands along it, not the
     island (a user's first config); the island is land (R1), so in the avoid set. ``lane``:
     "through" — the centre lane is the buffered centreline, through the island; "around" — the
-    lane only up- and downstream of the island."""
+    lane only up- and downstream of the island. ``island_shore``: the island and the water
+    within BANK_M of it join T_shore (the config a user should write; region
+    ``meander_<lane>_shore``); ``q`` the river's discharge (m3/s)."""
     bounds = (X0, Y0, X0 + 600.0, Y0 + 300.0)
     line = LineString([(X0 - M, Y0 + 110.0), (X0 + 200.0, Y0 + 150.0), (X0 + 400.0, Y0 + 150.0),
                        (X0 + 600.0 + M, Y0 + 110.0)])
@@ -119,27 +121,32 @@ def meander_with_island(folder: Path, *, lane: str = "through") -> Path:
     centre = line.buffer(CENTRE_M / 2, cap_style="flat")
     if lane == "around":
         centre = centre.difference(box(ISLAND[0] - 60.0, Y0, ISLAND[1] + 60.0, Y0 + 300.0))
-    variants = {"main": {"t_shore": "bank | outer", "t_center": "centre", "avoid": "R1"}}
+    variants = {"main": {"t_shore": "bank | outer" + (" | isle" if island_shore else ""), "t_center": "centre",
+                         "avoid": "R1"}}
     outer = box(*bounds).difference(channel)                   # land outside the channel (not the island)
-    return _write(folder, f"meander_{lane}", {"water": water, "R1": land, "outer": outer, "bank": bank,
-                                              "centre": centre}, {
-        "lane_layers": ["outer", "bank", "centre"], "resolution_m": 10.0, "bounds": list(bounds),
+    layers = {"water": water, "R1": land, "outer": outer, "bank": bank, "centre": centre}
+    if island_shore:
+        layers["isle"] = island.buffer(BANK_M, join_style="mitre")
+    return _write(folder, f"meander_{lane}" + ("_shore" if island_shore else ""), layers, {
+        "lane_layers": list(layers)[2:], "resolution_m": 10.0, "bounds": list(bounds),
         "path_variants": variants, "tide_phases": {"count": 2, "rule": "clock"},
         "policy": {"accuracy": "low", "horizon_center_s": 600.0, "horizon_shore_s": 600.0},
-        "synthetic": _synthetic(40.0, 0.0, {"upstream": {"at": [X0, Y0 + 110.0], "outflow_share": -1.0},
+        "synthetic": _synthetic(q, 0.0, {"upstream": {"at": [X0, Y0 + 110.0], "outflow_share": -1.0},
                                             "downstream": {"at": [X0 + 600.0, Y0 + 110.0], "outflow_share": 1.0}})})
 
 
-def derived(folder: Path, kind: str) -> Path:
+def derived(folder: Path, kind: str, *, q: float | None = None) -> Path:
     """A region that gives only its water polygon and open sections: the lanes are derived
     (tasks/ingest/lanes.py). ``kind``: "fork" (branches west/east from the trunk) or "meander"
-    (the island's channel, one variant from upstream to downstream)."""
+    (the island's channel, one variant from upstream to downstream); ``q``: the river's
+    discharge (m3/s; default the source region's)."""
+    kw = {} if q is None else {"q": q}
     if kind == "fork":
-        src = yaml.safe_load(fork(folder / "src").read_text())
+        src = yaml.safe_load(fork(folder / "src", **kw).read_text())
         branches = {"west": ["trunk", "northwest"], "east": ["trunk", "northeast"]}
         water = gpd.read_file(folder / "src" / "fork.gpkg", layer="water").geometry.iloc[0]
     elif kind == "meander":
-        src = yaml.safe_load(meander_with_island(folder / "src", lane="through").read_text())
+        src = yaml.safe_load(meander_with_island(folder / "src", lane="through", **kw).read_text())
         branches = {"main": ["upstream", "downstream"]}
         water = gpd.read_file(folder / "src" / "meander_through.gpkg", layer="water").geometry.iloc[0]
     else:
@@ -150,12 +157,18 @@ def derived(folder: Path, kind: str) -> Path:
     return _write(folder, f"derived_{kind}", {"water": water}, config)
 
 
-def fork(folder: Path) -> Path:
-    """A Y: a 90 m trunk from the south edge to a junction at (300, 250) m, arms 70 m wide to
-    the north edge at x = 100 m and 500 m; variants ``west``/``east`` take one arm, the other
-    arm's water is T_shore (an obstacle), as SPEC §5 does at Walnut Grove."""
+FORK_J = (X0 + 300.0, Y0 + 250.0)     # the fork's junction (m)
+FORK_ARM_FROM = 40.0                  # the arms' own water (west_arm / east_arm) starts this far north of it
+
+
+def fork(folder: Path, *, q: float = 60.0, branch_sections: bool = False) -> Path:
+    """A Y: a 90 m trunk from the south edge to a junction at FORK_J = (300, 250) m, arms 70 m
+    wide to the north edge at x = 100 m and 500 m; variants ``west``/``east`` take one arm, the
+    other arm's water is T_shore (an obstacle), as SPEC §5 does at Walnut Grove. ``q``: the
+    river's discharge (m3/s, half down each arm); ``branch_sections``: the config says which
+    section each variant leaves by (west: northwest, east: northeast), as path selection needs."""
     bounds = (X0, Y0, X0 + 600.0, Y0 + 500.0)
-    j = (X0 + 300.0, Y0 + 250.0)
+    j = FORK_J
     trunk = LineString([(j[0], Y0 - M), j]).buffer(45.0, cap_style="flat")
     west = LineString([j, (X0 + 100.0, Y0 + 500.0 + M)]).buffer(35.0, cap_style="flat")
     east = LineString([j, (X0 + 500.0, Y0 + 500.0 + M)]).buffer(35.0, cap_style="flat")
@@ -163,7 +176,7 @@ def fork(folder: Path) -> Path:
     water = unary_union([trunk, west, east, hub])
     land = box(*bounds).difference(water)
     bank = water.difference(water.buffer(-BANK_M))
-    beyond = box(X0, j[1] + 40.0, X0 + 600.0, Y0 + 500.0)
+    beyond = box(X0, j[1] + FORK_ARM_FROM, X0 + 600.0, Y0 + 500.0)
     west_arm = water.intersection(beyond).intersection(box(X0, Y0, j[0], Y0 + 500.0))
     east_arm = water.intersection(beyond).intersection(box(j[0], Y0, X0 + 600.0, Y0 + 500.0))
     centre = unary_union([LineString([(j[0], Y0 - M), j]).buffer(10.0, cap_style="flat"),
@@ -176,6 +189,7 @@ def fork(folder: Path) -> Path:
         "lane_layers": ["bank", "centre", "west_arm", "east_arm"], "resolution_m": 10.0, "bounds": list(bounds),
         "path_variants": variants, "tide_phases": {"count": 2, "rule": "clock"},
         "policy": {"accuracy": "low", "horizon_center_s": 600.0, "horizon_shore_s": 600.0},
-        "synthetic": _synthetic(60.0, 0.0, {"trunk": {"at": [j[0], Y0], "outflow_share": -1.0},
-                                            "northwest": {"at": [X0 + 100.0, Y0 + 500.0], "outflow_share": 0.5},
-                                            "northeast": {"at": [X0 + 500.0, Y0 + 500.0], "outflow_share": 0.5}})})
+        **({"branch_sections": {"west": "northwest", "east": "northeast"}} if branch_sections else {}),
+        "synthetic": _synthetic(q, 0.0, {"trunk": {"at": [j[0], Y0], "outflow_share": -1.0},
+                                         "northwest": {"at": [X0 + 100.0, Y0 + 500.0], "outflow_share": 0.5},
+                                         "northeast": {"at": [X0 + 500.0, Y0 + 500.0], "outflow_share": 0.5}})})
