@@ -30,7 +30,7 @@ def experiment_cmd(
     region: Optional[str] = typer.Option(None, "--region", help="Region config YAML (default: the embedded Walnut Grove)."),
     date: str = typer.Option("2026-06-03", "--date", help="Operational day YYYY-MM-DD."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace (default $DRIFTNAV_HOME or ./driftnav-data); runs go to <workspace>/experiments."),
-    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = forecast."),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = hydro, the region's ANUGA run of the day (20 m, made once and cached); 'truth: forecast' for the policies' own forecast."),
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),

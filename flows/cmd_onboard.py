@@ -160,7 +160,7 @@ def simulate_cmd(
     except (OSError, ValueError) as exc:
         _fail(f"{exc} (--region)")
     try:
-        world = World.load(scenario) if scenario else World()
+        world = World.load(scenario) if scenario else World(truth="forecast")  # no scenario: the lineage forecast
     except ValueError as exc:
         _fail(str(exc))
     if variant and mission:

@@ -20,6 +20,7 @@ import math
 import pytest
 
 from tasks.simulate import bound as B, experiments as X, thresholds as T
+from tasks.simulate.scenario import World
 
 
 HOURS = 1.25
@@ -31,9 +32,10 @@ def setup(tmp_path_factory):
     from datetime import timedelta
 
     work = tmp_path_factory.mktemp("exp")
-    bare = X.prepare(work, resolution=10.0, variants=[])
+    world = World(truth="forecast")   # the controller in the world it was planned for (no hydro day here)
+    bare = X.prepare(work, resolution=10.0, variants=[], world=world)
     start, _ = X.path_start(bare, 1.0)
-    return X.prepare(work, resolution=10.0, window=(start, start + timedelta(hours=HOURS)))
+    return X.prepare(work, resolution=10.0, window=(start, start + timedelta(hours=HOURS)), world=world)
 
 
 @pytest.fixture(scope="module")

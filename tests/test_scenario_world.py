@@ -1,13 +1,21 @@
 """The scenario layer's world (tasks/simulate/scenario.py): read from YAML with one-line refusals,
-the wind the shore knows kept apart from the wind the drifters meet, and the experiments' threshold
-rules fed the forecast side only (SPEC §9)."""
+the wind the shore knows kept apart from the wind the drifters meet, the experiments' threshold
+rules fed the forecast side only (SPEC §9), and the hydro model as the default truth (run once
+per region, day and settings, cached)."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from tasks.ingest.region import RegionConfig, default_region_path
+from tasks.ingest.stage import obtain_forecast
+from tasks.simulate import experiments as X
 from tasks.simulate.experiments import shore_push
-from tasks.simulate.scenario import World, world_fields
+from tasks.simulate.scenario import World, hydro_minutes, world_fields
+from tasks.simulate.sim import load_flow
+
+DATE = "2026-06-03"
 
 
 def test_a_scenario_file_sets_the_world(tmp_path):
@@ -54,3 +62,47 @@ def test_threshold_rules_see_the_forecast_wind_not_the_true_one():
     assert shore_push(World(wind_forecast_m_s=0.0), 7.0, 270.0) == 0.0
     assert shore_push(World(), 7.0, 270.0) == pytest.approx(0.03 * 7.0)
     assert shore_push(World(leeway=0.05, wind_forecast_m_s=2.0), 7.0, 270.0) == pytest.approx(0.1)
+
+
+def test_the_truth_is_hydro_by_default(tmp_path):
+    """No scenario key names the truth: the drifters meet the hydro model, not the forecast."""
+    f = tmp_path / "world.yaml"
+    f.write_text("scenario:\n  wind_m_s: 3\n  wind_from_deg: 270\n")
+    assert World().truth == "hydro" and World.load(f).truth == "hydro"
+    assert World.from_mapping({"truth": "forecast"}).truth == "forecast"
+
+
+def test_the_hydro_cost_estimate_brackets_the_measured_days():
+    """docs/benchmarks.md ("Hydro model"): a 28-hour day took 14-17 CPU-min at 20 m and 0.6 at 80 m."""
+    assert 14.0 <= hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) <= 17.1
+    assert 0.4 <= hydro_minutes({"mesh_m": 80.0, "hours": 28.0}, 3600.0) <= 0.9
+    assert hydro_minutes({"mesh_m": 20.0, "hours": 13.5}, 3600.0) == pytest.approx(
+        hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) / 2)   # model hours 14.5 of 29
+
+
+def test_the_hydro_truth_runs_once_says_so_and_differs_from_the_forecast(tmp_path):
+    """An experiment's truth with the default world settings on a coarse mesh and a short day:
+    the first setup runs the model and says so in one line, the second finds it in the cache
+    (same file, silent); what the drifters meet is not the forecast the shore plans with."""
+    region = RegionConfig.load(default_region_path())
+    world = World(hydro={"mesh_m": 80.0, "hours": 0.5})
+    said: list[str] = []
+    flow, name = X.truth_of(world, region, DATE, tmp_path, echo=said.append)
+    assert name == "hydro" and len(said) == 1
+    assert said[0].startswith(f"running the hydro truth for walnut_grove {DATE} at 80 m, ~")
+    assert said[0].endswith(" min, cached for later runs")
+    runs = sorted((tmp_path / "hydro").rglob("*.sww"))
+    assert len(runs) == 1
+    mtime = runs[0].stat().st_mtime_ns
+    again, _ = X.truth_of(world, region, DATE, tmp_path, echo=said.append)
+    assert len(said) == 1 and sorted((tmp_path / "hydro").rglob("*.sww")) == runs
+    assert runs[0].stat().st_mtime_ns == mtime
+    np.testing.assert_array_equal(again.u, flow.u)
+    fc = load_flow(obtain_forecast(str(default_region_path()), DATE, None, str(tmp_path / "cache"))["path"], region=region)
+    t = float(flow.times_s[-1])   # the run's end, past the spin-up
+    xs, ys = np.meshgrid(fc.x0 + fc.dx * (np.arange(fc.shape[1]) + 0.5), fc.y0 + fc.dy * (np.arange(fc.shape[0]) + 0.5))
+    both = fc.water & flow.water
+    ut, vt = flow.velocity(xs[both], ys[both], t)
+    uf, vf = fc.velocity(xs[both], ys[both], t)
+    assert np.isfinite(ut).all() and np.hypot(ut, vt).max() > 0.05       # the model's water moves
+    assert np.sqrt(np.mean((ut - uf) ** 2 + (vt - vf) ** 2)) > 0.01       # and not as the forecast says

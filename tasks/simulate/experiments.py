@@ -121,14 +121,17 @@ class Setup:
 
 
 def prepare(work, *, region_path: str | None = None, date: str = DATE, resolution: float = 10.0,
-            variants=None, params: dict | None = None, window=None, world: scenario.World | None = None) -> Setup:
+            variants=None, params: dict | None = None, window=None, world: scenario.World | None = None,
+            echo=None) -> Setup:
     """Build (or find, by the solve jobs' content keys) the day's policies with the daily flow's
     stage functions: synthetic/configured forecast (``obtain_forecast``) -> ``build_inputs`` ->
     ``solve_policy_job`` per tide phase x variant. ``params`` override the region's policy
     parameters (as ``driftnav daily --v-shore-threshold`` does); ``window`` (start, end UTC):
     only the phases with a window overlapping it are solved (a short run needs 1-3 of 12);
     ``variants=[]`` solves nothing (forecast, inputs and truth only); ``world``: what the drifters
-    meet (:class:`tasks.simulate.scenario.World`; default truth = forecast)."""
+    meet (:class:`tasks.simulate.scenario.World`; default truth = hydro, the region's hydro run of
+    the day, run once and cached under ``work``); ``echo``: told in one line when that run has to be
+    made."""
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     region_path = str(region_path or default_region_path())
@@ -148,18 +151,20 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
     paths = {v: [Path(solve_policy_job(inp, ph, v, pp, work / "policies")["path"]) for ph in phases] for v in chosen}
     world = world or scenario.World()
     flow = load_flow(fc, region=region)
-    truth, truth_name = truth_of(world, region, date, work)
+    truth, truth_name = truth_of(world, region, date, work, echo=echo)
     return Setup(region, region_path, date, float(resolution), work, fc, paths, flow, inp, world=world, truth=truth,
                  truth_name=truth_name, forecast_name=Path(region.forecast.url).name if region.forecast.url else "synthetic")
 
 
-def truth_of(world: scenario.World, region, date: str, work):
+def truth_of(world: scenario.World, region, date: str, work, *, echo=None):
     """(truth Flow or None for the forecast itself, its name for the experiment lines): the
     scenario's truth — the forecast, the region's hydro run for the day (run once and cached by its
-    inputs under ``work``; :func:`tasks.simulate.scenario.hydro_truth`), or a file."""
+    inputs under ``work``; :func:`tasks.simulate.scenario.hydro_truth`, ``echo`` told when it runs),
+    or a file."""
     if world.truth == "forecast":
         return None, "forecast"
-    path = scenario.hydro_truth(world, region, date, out_dir=Path(work)) if world.truth == "hydro" else Path(world.truth)
+    path = (scenario.hydro_truth(world, region, date, out_dir=Path(work), echo=echo) if world.truth == "hydro"
+            else Path(world.truth))
     if not path.exists():
         raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file "
                          "(scenario.truth)")

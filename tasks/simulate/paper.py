@@ -32,7 +32,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
     config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
-    meet (:class:`tasks.simulate.scenario.World`, default truth = forecast); ``hil_rate``: the
+    meet (:class:`tasks.simulate.scenario.World`, default truth = hydro); ``hil_rate``: the
     controlled drifters run as real ``driftnav onboard`` processes on pseudo-terminals, their
     clocks this many times faster than real time (:mod:`tasks.simulate.hil`). Returns the last line."""
     if name not in NAMES:
@@ -43,7 +43,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     hours = {"obstacle": 1.0 if quick else 2.0, "path-selection": 1.25 if quick else 1.5}.get(name, 1.25)
     try:
         bare = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, variants=[],
-                         world=world)
+                         world=world, echo=echo)
         start = (X.obstacle_start if name == "obstacle" else X.path_start)(bare, hours)[0]
         window = (start, start + timedelta(hours=hours))   # only the tide phases the runs need
         setup = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, window=window,

@@ -25,23 +25,30 @@ from catalog.atomic import atomic_output
 from catalog.hashing import sha256_file
 from hardware.policy_file import encode
 from tasks.grid import Grid
-from tasks.ingest.hydro.run import parse_wind, run_region
+from tasks.ingest.hydro.run import cache_key, parse_wind, run_path, run_region, run_settings
 from tasks.simulate.hil import fly_hil
 from tasks.simulate.sim import Flow, SimConfig, SimResult, default_release, load_flow, simulate
 from tasks.solve.policy import policy_attrs, read_policy
 
 DEFAULT_RELEASE_RADIUS_M = 20.0
 HYDRO_KEYS = {"mesh_m", "hours", "wind", "friction", "tide_lag_min", "discharge_scale"}  # run_region's settings
+# CPU minutes of one core for a 28-hour day (29 model hours with the spin-up) at 20 m triangles, and
+# how the cost grows as the triangles shrink (cost ~ mesh_m^-HYDRO_COST_EXPONENT): fitted to the
+# measured 20 m (14-17 CPU-min) and 80 m (0.6 CPU-min) days of docs/benchmarks.md ("Hydro model").
+# Only for the one-line notice before a run; the run's own stats say what it cost.
+HYDRO_CPU_MIN_20M_DAY = 15.0
+HYDRO_COST_EXPONENT = 2.3
 
 
 @dataclass(frozen=True)
 class World:
     """What the simulated drifters meet, kept apart from what the shore side knows (SPEC §9).
 
-    ``truth``: the flow they move in — ``"forecast"`` (the very forecast the policies were solved
-    for: truth = forecast, not an independent world), ``"hydro"`` (the region's 2-D shallow-water
-    run, :mod:`tasks.ingest.hydro`, with ``hydro`` settings that differ from the forecast's), or a
-    path to any file ingest reads. The wind they meet: ``wind_m_s`` from ``wind_from_deg``
+    ``truth``: the flow they move in — ``"hydro"`` (the default: the region's 2-D shallow-water
+    run of the day, :mod:`tasks.ingest.hydro`, at the region's ``hydro`` settings unless ``hydro``
+    here overrides them; an independent model, not the forecast), ``"forecast"`` (the very
+    forecast the policies were solved for: truth = forecast, the old behaviour), or a path to any
+    file ingest reads. The wind they meet: ``wind_m_s`` from ``wind_from_deg``
     (meteorological, compass degrees; None for either: the experiment's or the command's own), gusts of rms
     ``wind_gust_m_s`` over ``wind_gust_tau_s``; the wind the shore knows: ``wind_forecast_m_s`` /
     ``wind_forecast_from_deg`` (None: the true wind). ``leeway`` (fraction of the wind speed),
@@ -49,7 +56,7 @@ class World:
     (deg rms per drifter), the drifter's inertia (s). Everything the controller, the thresholds
     and the tide windows use comes from the forecast side, never from here."""
 
-    truth: str = "forecast"
+    truth: str = "hydro"
     wind_m_s: float | None = None
     wind_from_deg: float | None = None
     wind_forecast_m_s: float | None = None
@@ -119,16 +126,39 @@ class World:
                     inertia_tau_s=self.inertia_tau_s)
 
 
-def hydro_truth(world: World, region, date: str, *, out_dir) -> Path:
-    """The ``.sww`` of the region's 2-D shallow-water run for local day ``date`` with the world's
-    ``hydro`` settings (mesh_m, hours, friction, tide_lag_min, discharge_scale; the wind is the
-    world's true wind unless ``hydro.wind`` names one), run once and cached by its inputs under
-    ``out_dir`` (:func:`tasks.ingest.hydro.run.run_region`)."""
+def hydro_settings(world: World) -> dict:
+    """The world's ``hydro`` settings as :func:`tasks.ingest.hydro.run.run_region` takes them: the
+    wind on the water is the world's true wind (speed m/s from compass degrees; the direction 0
+    where the world names none) unless ``hydro.wind`` (``"SPEED@FROM_DEG"``) names one."""
     settings = dict(world.hydro)
     if "wind" not in settings and world.wind_m_s:
         settings["wind"] = (float(world.wind_m_s), float(world.wind_from_deg or 0.0))
     elif "wind" in settings and isinstance(settings["wind"], str):
         settings["wind"] = parse_wind(settings["wind"])
+    return settings
+
+
+def hydro_minutes(settings: Mapping, spinup_s: float) -> float:
+    """Rough CPU minutes of one core for a hydro run with resolved ``settings``
+    (:func:`tasks.ingest.hydro.run.run_settings`: ``mesh_m`` metres, ``hours``) and the region's
+    spin-up (s): the measured 20 m day scaled by model time and by mesh_m^-2.3 (triangles ~
+    mesh_m^-2, and the time step shrinks with the smallest triangle)."""
+    model_h = float(settings["hours"]) + float(spinup_s) / 3600.0
+    return HYDRO_CPU_MIN_20M_DAY * model_h / 29.0 * (20.0 / float(settings["mesh_m"])) ** HYDRO_COST_EXPONENT
+
+
+def hydro_truth(world: World, region, date: str, *, out_dir, echo=None) -> Path:
+    """The ``.sww`` of the region's 2-D shallow-water run for local day ``date`` with the world's
+    ``hydro`` settings (:func:`hydro_settings`), run once and cached by its inputs under
+    ``out_dir`` (:func:`tasks.ingest.hydro.run.run_region`). ``echo``: called with one line before
+    the model has to run (not when the run is cached), so a caller can say why it waits."""
+    settings = hydro_settings(world)
+    if echo is not None:
+        resolved = run_settings(region, **settings)
+        if not run_path(out_dir, region.region_id, date, cache_key(region, date, resolved)).is_file():
+            minutes = hydro_minutes(resolved, region.hydro.spinup_s)
+            echo(f"running the hydro truth for {region.region_id} {date} at {resolved['mesh_m']:g} m, "
+                 f"~{max(1, round(minutes))} min, cached for later runs")
     return Path(run_region(region, date, out_dir=out_dir, **settings)["path"])
 
 
