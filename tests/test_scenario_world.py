@@ -12,7 +12,7 @@ from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.ingest.stage import obtain_forecast
 from tasks.simulate import experiments as X
 from tasks.simulate.experiments import shore_push
-from tasks.simulate.scenario import World, hydro_minutes, world_fields
+from tasks.simulate.scenario import World, hydro_minutes, hydro_settings, world_fields
 from tasks.simulate.sim import load_flow
 
 DATE = "2026-06-03"
@@ -70,6 +70,16 @@ def test_the_truth_is_hydro_by_default(tmp_path):
     f.write_text("scenario:\n  wind_m_s: 3\n  wind_from_deg: 270\n")
     assert World().truth == "hydro" and World.load(f).truth == "hydro"
     assert World.from_mapping({"truth": "forecast"}).truth == "forecast"
+
+
+def test_the_hydro_truth_takes_the_true_wind_with_its_direction():
+    """The water feels the wind the drifters meet; a speed without a direction is one line."""
+    assert hydro_settings(World(wind_m_s=3.0, wind_from_deg=270.0))["wind"] == (3.0, 270.0)
+    assert hydro_settings(World(wind_m_s=3.0, hydro={"wind": "1@90"}))["wind"] == (1.0, 90.0)
+    assert "wind" not in hydro_settings(World())
+    with pytest.raises(ValueError) as e:
+        hydro_settings(World(wind_m_s=3.0))
+    assert "\n" not in str(e.value) and "wind_from_deg" in str(e.value)
 
 
 def test_the_hydro_cost_estimate_brackets_the_measured_days():

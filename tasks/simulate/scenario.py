@@ -128,11 +128,15 @@ class World:
 
 def hydro_settings(world: World) -> dict:
     """The world's ``hydro`` settings as :func:`tasks.ingest.hydro.run.run_region` takes them: the
-    wind on the water is the world's true wind (speed m/s from compass degrees; the direction 0
-    where the world names none) unless ``hydro.wind`` (``"SPEED@FROM_DEG"``) names one."""
+    wind on the water is the world's true wind (speed m/s from compass degrees) unless
+    ``hydro.wind`` (``"SPEED@FROM_DEG"``) names one; a true wind without a direction is refused
+    (the drifters would meet each experiment's own direction, the water another)."""
     settings = dict(world.hydro)
     if "wind" not in settings and world.wind_m_s:
-        settings["wind"] = (float(world.wind_m_s), float(world.wind_from_deg or 0.0))
+        if world.wind_from_deg is None:
+            raise ValueError("scenario: wind_m_s without wind_from_deg: the hydro truth's water needs the wind's "
+                             "direction (scenario key wind_from_deg, or hydro.wind: SPEED@FROM_DEG)")
+        settings["wind"] = (float(world.wind_m_s), float(world.wind_from_deg))
     elif "wind" in settings and isinstance(settings["wind"], str):
         settings["wind"] = parse_wind(settings["wind"])
     return settings
