@@ -8,6 +8,10 @@ The oracles are geometric and independent of the experiment's own counting: the 
 logs (GPS fixes, metres in the region's CRS) against the rivers module's constants — a
 controlled drifter stays in the channel and never on the island, and one sent down a branch
 ends in that arm's water past the junction. Short runs at 10 m cells with 2-3 drifters.
+
+The world is named: truth = forecast (``--scenario`` with ``truth: forecast``), the drifters in
+the very flow the policies were solved for — these tests check the checks and the controller on
+each river's geometry, not the forecast's error (a hydro day per river would cost minutes).
 """
 
 from __future__ import annotations
@@ -28,10 +32,13 @@ def ashore(xy, inside) -> list[tuple[float, float]]:
     return [xy[k] for k in range(2, len(xy)) if off[k] and off[k - 1] and off[k - 2]]
 
 
-def experiment(capsys, name: str, region, ws, *args) -> tuple[int, dict, str, str]:
-    """(exit code, the last line's fields, stdout, stderr) of ``driftnav experiment NAME --region``."""
+def experiment(capsys, name: str, region, ws, *args, wind_m_s: float | None = None) -> tuple[int, dict, str, str]:
+    """(exit code, the last line's fields, stdout, stderr) of ``driftnav experiment NAME --region``
+    in the world truth = forecast (with the true wind ``wind_m_s``; None: the experiment's own)."""
+    world = ws.parent / f"{ws.name}-world.yaml"
+    world.write_text("scenario:\n  truth: forecast\n" + ("" if wind_m_s is None else f"  wind_m_s: {wind_m_s}\n"))
     capsys.readouterr()
-    code = main(["experiment", name, "--region", str(region), "--workspace", str(ws), *args])
+    code = main(["experiment", name, "--region", str(region), "--workspace", str(ws), "--scenario", str(world), *args])
     out, err = capsys.readouterr()
     lines = out.strip().splitlines()
     fields = dict(kv.split("=", 1) for kv in lines[-1].split()) if lines and lines[-1].startswith("experiment=") else {}
@@ -103,10 +110,8 @@ def test_path_selection_on_a_fork_sends_each_drifter_down_its_branch(capsys, tmp
     west holds station at the junction's apex (shore avoidance against the flow into the east
     arm) and the run ends with it there — docs/benchmarks.md, "Experiments on any region"."""
     region = rivers.derived(tmp_path / "f", "fork")
-    calm = tmp_path / "calm.yaml"
-    calm.write_text("wind_m_s: 0.0\n")
     code, f, out, err = experiment(capsys, "path-selection", region, tmp_path / "ws", "--drifters", "3",
-                                   "--hours", "0.5", "--scenario", str(calm))
+                                   "--hours", "0.5", wind_m_s=0.0)
     assert code == 0, err
     assert "warning:" not in err
     assert f["experiment"] == "path-selection" and re.fullmatch(r"\d+\.\d%", f["motor_on"])

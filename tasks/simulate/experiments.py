@@ -16,8 +16,8 @@ Conventions: metres in the region's CRS, m/s, seconds, UTC; bearings in compass 
 clockwise from grid north; wind "from" bearings are meteorological (where it blows from).
 
 Branch outcome: a drifter "took" a branch when it left the region through that branch's open
-section (the synthetic model's sections, nearest to its last true position; ``BRANCH_SECTIONS``
-maps path variants to them) or, still inside at the end, when it lies within ``BRANCH_RADIUS_M``
+section (the synthetic model's sections, nearest to its last true position; the region config's
+``branch_sections`` map path variants to them) or, still inside at the end, when it lies within ``BRANCH_RADIUS_M``
 of it. Anything else (grounded, still upstream) is not a success.
 
 Thresholds: the solver's V maps do not depend on the controller thresholds (they only classify
@@ -77,7 +77,6 @@ from tasks.solve.policy import read_policy
 from tasks.vocab import TidePhase
 
 DATE = "2026-06-03"
-BRANCH_SECTIONS = {"west": "sacramento_downstream", "east": "georgiana_slough"}
 BRANCH_RADIUS_M = 250.0
 # Path selection's wind blows from the west (the Delta's prevailing summer westerly, the sea
 # breeze through the Carquinez Strait); a wind across the channel toward the Sacramento side of
@@ -312,16 +311,14 @@ def downstream_bearing(flow, point, *, date: str = DATE, tz: str = "America/Los_
 def region_branch_sections(region) -> dict[str, str]:
     """variant -> the open section its branch leaves by: the region config's ``branch_sections``
     (or its derived lanes' last sections); a region with one path variant and one outflow section
-    (``synthetic.sections`` with a positive share) leaves by that; else Walnut Grove's;
-    ValueError naming the key when the region has none of these."""
+    (``synthetic.sections`` with a positive share) leaves by that; ValueError naming the key
+    when the region has neither."""
     if getattr(region, "branch_sections", None):
         return dict(region.branch_sections)
     have = {s.name for s in region.synthetic.sections} if region.synthetic is not None else set()
     outflows = [s.name for s in region.synthetic.sections if s.outflow_share > 0] if region.synthetic else []
     if len(region.path_variants) == 1 and len(outflows) == 1:
         return {next(iter(region.path_variants)): outflows[0]}
-    if set(BRANCH_SECTIONS.values()) <= have and set(BRANCH_SECTIONS) <= set(region.path_variants):
-        return dict(BRANCH_SECTIONS)
     raise ValueError(f"region {region.region_id!r}: which section does each path variant's branch leave by? "
                      f"set branch_sections: {{VARIANT: SECTION}} in the region config (sections: {sorted(have)})")
 

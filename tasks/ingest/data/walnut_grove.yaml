@@ -17,6 +17,7 @@ timezone: America/Los_Angeles         # the operational day and schedules only; 
 path_variants:                        # SPEC §5, paper Fig. 4: west = down the Sacramento, east = Georgiana
   west: {t_shore: "R1 | R4 | R5", t_center: "R6 | R3", avoid: "R1"}
   east: {t_shore: "R1 | R2 | R3", t_center: "R6 | R5", avoid: "R1"}
+branch_sections: {west: sacramento_downstream, east: georgiana_slough}   # where each variant's branch leaves (experiments' branch outcome)
 tide_phases: {count: 12, rule: tide, section: sacramento_upstream}   # phases follow the along-channel flow there (tasks/ingest/tides.py)
 forecast:                             # url null -> synthetic forecast (tasks/ingest/region.py ForecastSettings)
   url: null
