@@ -159,6 +159,18 @@ def prepare(work, *, region_path: str | None = None, date: str = DATE, resolutio
                  truth_name=truth_name, forecast_name=Path(region.forecast.url).name if region.forecast.url else "synthetic")
 
 
+def prepare_run(name: str, work, *, hours: float, region_path: str | None = None, date: str = DATE,
+                world: scenario.World | None = None, echo=None) -> tuple[Setup, datetime]:
+    """(setup, start UTC) of one run of experiment ``name`` lasting ``hours`` (h): the day's
+    forecast and inputs first (:func:`prepare` with no variants), the run's start from them
+    (:func:`obstacle_start` for "obstacle", else :func:`path_start`), then only the tide phases
+    its window overlaps solved."""
+    bare = prepare(work, region_path=region_path, date=date, resolution=10.0, variants=[], world=world, echo=echo)
+    start = (obstacle_start if name == "obstacle" else path_start)(bare, hours)[0]
+    return prepare(work, region_path=region_path, date=date, resolution=10.0,
+                   window=(start, start + timedelta(hours=hours)), world=world), start
+
+
 def truth_of(world: scenario.World, region, date: str, work, *, echo=None):
     """(truth Flow or None for the forecast itself, its name for the experiment lines): the
     scenario's truth — the forecast, the region's hydro run for the day (run once and cached by its
@@ -212,22 +224,43 @@ def pick_start(flow, point, *, hours: float, toward_deg: float, date: str = DATE
     return strongest_flow(flow, point, hours=hours, toward_deg=toward_deg, date=date, tz=tz, step_min=step_min)[0]
 
 
+def point_series(flow, point, ts) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) m/s at ``point`` (x, y metres) at each time of ``ts`` (s since 1970 UTC): the numbers
+    ``flow.velocity`` gives time by time (bilinear in space at each frame, linear between frames,
+    clamped outside the file's span), with one spatial look-up per frame instead of one per time."""
+    px, py = np.array([point[0]], float), np.array([point[1]], float)
+    times = np.asarray(flow.times_s, float)
+    f = np.array([[float(c[0]) for c in flow.velocity(px, py, float(t))] for t in times])   # (frame, u|v)
+    ts = np.asarray(ts, float)
+    nt = len(times)
+    if nt < 2:
+        return np.full(ts.shape, f[0, 0]), np.full(ts.shape, f[0, 1])
+    j = np.clip(np.searchsorted(times, ts) - 1, 0, nt - 2)
+    a = np.clip((ts - times[j]) / (times[j + 1] - times[j]), 0.0, 1.0)[:, None]
+    uv = (1.0 - a) * f[j] + a * f[j + 1]
+    return uv[:, 0], uv[:, 1]
+
+
 def strongest_flow(flow, point, *, hours: float, toward_deg: float, date: str = DATE,
                    tz: str = "America/Los_Angeles", step_min: int = 15) -> tuple[datetime, float]:
-    """(start UTC, its mean flow component toward ``toward_deg`` in m/s) of :func:`pick_start`."""
+    """(start UTC, its mean flow component toward ``toward_deg`` in m/s) of :func:`pick_start`:
+    13 samples over each candidate run."""
     a, b = day_window(date, tz)
     ex, ey = math.sin(math.radians(toward_deg)), math.cos(math.radians(toward_deg))
-    px, py = np.array([point[0]], float), np.array([point[1]], float)
-    best = None
+    starts = []
     s = a.timestamp()
     while s + hours * 3600.0 <= b.timestamp():
-        ts = s + np.linspace(0.0, hours * 3600.0, 13)
-        comp = np.mean([float(ex * u[0] + ey * v[0]) for u, v in (flow.velocity(px, py, t) for t in ts)])
+        starts.append(s)
+        s += 60.0 * step_min
+    if not starts:
+        raise ValueError(f"a run of {hours:g} h does not fit in the local day {date} ({tz}; region config key timezone)")
+    u, v = point_series(flow, point, np.concatenate([s + np.linspace(0.0, hours * 3600.0, 13) for s in starts]))
+    comps = (ex * u + ey * v).reshape(len(starts), 13)
+    best = None
+    for s, row in zip(starts, comps):
+        comp = np.mean(row)
         if best is None or comp > best[0]:
             best = (comp, s)
-        s += 60.0 * step_min
-    if best is None:
-        raise ValueError(f"a run of {hours:g} h does not fit in the local day {date} ({tz}; region config key timezone)")
     return datetime.fromtimestamp(best[1], timezone.utc), float(best[0])
 
 
@@ -288,9 +321,7 @@ def downstream_bearing(flow, point, *, date: str = DATE, tz: str = "America/Los_
     flow), the velocity's principal axis, pointed away from the region's inflow section
     (:func:`inflow_section`); ValueError when neither says which way is down."""
     a, b = day_window(date, tz)
-    px, py = np.array([point[0]], float), np.array([point[1]], float)
-    uv = np.array([[float(u[0]), float(v[0])] for u, v in
-                   (flow.velocity(px, py, t) for t in np.arange(a.timestamp(), b.timestamp(), 60.0 * step_min))])
+    uv = np.stack(point_series(flow, point, np.arange(a.timestamp(), b.timestamp(), 60.0 * step_min)), axis=1)
     mean, rms = uv.mean(axis=0), float(np.sqrt((uv ** 2).sum(axis=1).mean()))
     if rms > 0 and math.hypot(*mean) >= 0.05 * rms:
         return float(math.degrees(math.atan2(mean[0], mean[1])) % 360.0)

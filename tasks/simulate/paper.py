@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import time
-from datetime import timedelta
 from pathlib import Path
 
 from catalog.atomic import atomic_output
@@ -46,12 +45,8 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     t0 = time.perf_counter()
     hours = hours or {"obstacle": 1.0 if quick else 2.0, "path-selection": 1.25 if quick else 1.5}.get(name, 1.25)
     try:
-        bare = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, variants=[],
-                         world=world, echo=echo)
-        start = (X.obstacle_start if name == "obstacle" else X.path_start)(bare, hours)[0]
-        window = (start, start + timedelta(hours=hours))   # only the tide phases the runs need
-        setup = X.prepare(work / "setup", region_path=region, date=date, resolution=10.0, window=window,
-                          world=world)
+        setup, start = X.prepare_run(name, work / "setup", hours=hours, region_path=region, date=date, world=world,
+                                     echo=echo)
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
     setup.hil_rate = hil_rate
