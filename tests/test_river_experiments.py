@@ -109,9 +109,9 @@ def test_obstacle_on_the_meander_passes_its_island_on_the_lane_around_it(tmp_pat
 
 
 def test_path_selection_on_a_fork_sends_each_drifter_down_its_branch(tmp_path):
-    """In calm air: with the default 3 m/s westerly across this symmetric Y the drifter bound
-    west holds station at the junction's apex (shore avoidance against the flow into the east
-    arm) and the run ends with it there — docs/benchmarks.md, "Experiments on any region"."""
+    """In calm air, so the branches taken are the controller's doing, not the wind's (the
+    default 3 m/s westerly, an hour, 6 + 6 drifters: docs/benchmarks.md, "Experiments on any
+    region")."""
     setup, warnings = forecast_run(rivers.derived(tmp_path / "f", "fork", q=100.0), "path-selection", tmp_path / "w",
                                    hours=0.3, wind_m_s=0.0)
     assert warnings == []
