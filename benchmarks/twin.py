@@ -6,7 +6,9 @@ parameterised model of the channels (friction-dominated flow over a bed shoaling
 banks, Georgiana Slough 33 % instead of 25 %, the tide ``--timing-error`` minutes late), not the
 forecast plus a perturbation in the analysis's basis; on day 2 its river discharge is 5 % higher
 (something day 1 cannot know). ``hydro`` = an ANUGA run of the region (``driftnav hydro run``'s
-function) with the tide lag as its ``tide_lag``.
+function) with the tide lag as its ``tide_lag``; or ``--truth-files`` of runs already made (with
+``--timing-error``: runs without a lag, their clocks moved by it, ``twin.lagged_copy``, which is the
+lagged run once the spin-up has gone).
 
 Drifters: ``tasks.simulate.sim`` — the real controller on the real signed policy files (solved
 from the *forecast* of day 1 with the daily stages), moving in the truth and in the true wind
@@ -104,7 +106,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workspace", default=None, help="work folder (default: a new temporary folder)")
     ap.add_argument("--truth-files", nargs=2, default=None, metavar=("DAY1", "DAY2"),
                     help="with --truth hydro: the two days' runs already made (any file ingest reads, e.g. the .sww "
-                         "of `driftnav hydro run`) instead of running them")
+                         "of `driftnav hydro run`) instead of running them; with --timing-error, .sww runs without "
+                         "a tide lag, whose clocks are then moved by it (tasks.simulate.twin.lagged_copy)")
     ap.add_argument("--logs", default=None, help="drifter logs of an earlier run with the same --truth/--wind/"
                                                  "--timing-error/--seed (its workspace's logs/): re-run only the shore side")
     ap.add_argument("--cache", default=None, help="folder for the forecast and the solved policies, reusable "
@@ -132,8 +135,12 @@ def main(argv=None) -> int:
     grid, water, times, fc, truth = twin.flows(region, DATE1, spec, day=0)
     if args.truth_files and args.truth != "hydro":
         ap.error("--truth-files goes with --truth hydro")
-    if args.truth_files:
-        truth_path = args.truth_files[0]
+    truth_files = args.truth_files
+    if truth_files and args.timing_error:   # the runs' tide made late by moving their clocks (twin.lagged_copy)
+        truth_files = [str(twin.lagged_copy(f, args.timing_error, ws / f"truth_day{k + 1}_lag{args.timing_error:+g}.sww"))
+                       for k, f in enumerate(truth_files)]
+    if truth_files:
+        truth_path = truth_files[0]
         truth = twin.truth_file_flow(truth_path, region, times)
     elif args.truth == "hydro":
         truth_path = hydro_truth(region, DATE1, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[0],
@@ -210,8 +217,8 @@ def main(argv=None) -> int:
     _, times2, ub2, vb2 = read_forecast_arrays(fc2, region)
     _, _, uc2, vc2 = read_forecast_arrays(fb["path"], region)
     times2_s = times2.astype("datetime64[s]").astype(np.int64)
-    if args.truth_files:
-        truth2 = twin.truth_file_flow(args.truth_files[1], region, times2_s)
+    if truth_files:
+        truth2 = twin.truth_file_flow(truth_files[1], region, times2_s)
     elif args.truth == "hydro":
         p2 = hydro_truth(region, DATE2, tide_lag_min=args.timing_error, discharge_scale=spec.river_factor[1],
                          out_dir=cache, quick=args.quick)

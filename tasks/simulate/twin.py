@@ -24,12 +24,14 @@ from dataclasses import dataclass, replace
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import pandas as pd
 from pyproj import Transformer
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from catalog.atomic import atomic_output
 from hardware import fixlog
 from tasks.assimilate.analysis import background_at, point_weights
 from tasks.assimilate.feedback import model_grid_of
@@ -137,6 +139,30 @@ def truth_file_flow(path, region, times_s):
     at = (np.asarray(times_s, dtype=np.int64) * 1_000_000_000).astype("datetime64[ns]")
     tt = ds["time"].values.astype("datetime64[ns]")
     return interpolate_in_time(tt, u, at), interpolate_in_time(tt, v, at)
+
+
+def lagged_copy(path, lag_min: float, out) -> Path:
+    """A copy at ``out`` of an ANUGA ``.sww`` (``driftnav hydro run``'s) whose clock is moved
+    ``lag_min`` minutes later (attribute ``starttime``): the region's run with its tide
+    ``lag_min`` late (negative: early), without running the model again.
+
+    Why a copy is that run: the hydro run's forcings (the outflow stage and the inflow discharge,
+    :func:`tasks.ingest.hydro.run.build_model`) all take ``t - lag`` and nothing else in it
+    depends on time (the wind is steady), so once the spin-up's transient has gone the lagged run
+    is the unlagged one shifted by the lag (``tests/test_twin_lag.py``: against the lagged run at
+    80 m, rms momentum within 1 % and stage within 5 mm from the first stored hour on). The first
+    ``|lag|`` of the day (lag > 0) or its last (lag < 0) is not in the copy."""
+    src, out = Path(path), Path(out)
+    with netCDF4.Dataset(src) as ds:
+        if "starttime" not in ds.ncattrs() or "xmomentum" not in ds.variables:
+            raise ValueError(f"{src}: not an ANUGA .sww (no 'starttime' / 'xmomentum'); a timing error shifts "
+                             "only hydro runs (--truth-files)")
+    with atomic_output(out) as tmp:
+        Path(tmp).write_bytes(src.read_bytes())
+        with netCDF4.Dataset(tmp, "a") as ds:
+            ds.setncattr("starttime", float(ds.getncattr("starttime")) + 60.0 * float(lag_min))
+            ds.setncattr("driftnav_tide_lag_shift_min", float(lag_min))
+    return out
 
 
 def sample(u, v, times_s, grid, water, t_s, x, y):
