@@ -77,14 +77,16 @@ def main(argv=None) -> int:
     tmp = tempfile.mkdtemp(prefix="driftnav-exp-bench-")
     ws = a.workspace or tmp
     figs = a.figures or str(Path(tmp) / "figures")
-    exe = str(Path(sys.executable).with_name("driftnav"))   # the venv's console script, beside its python
+    # `python -m flows.cli` from this checkout's root, not the venv's `driftnav` script: an editable
+    # install's script imports the tree it was installed from, which need not be this one
+    exe = [sys.executable, "-m", "flows.cli"]
     world = scenario(a)
     Path(ws).mkdir(parents=True, exist_ok=True)
     scen = Path(ws) / f"scenario-{os.getpid()}.yaml"
     scen.write_text(yaml.safe_dump({"scenario": world}, sort_keys=True))
     rows = []
     for name in a.only:
-        cmd = [exe, "experiment", name, "--seed", str(a.seed), "--workspace", ws, "--figures", figs, "--scenario", str(scen)]
+        cmd = [*exe, "experiment", name, "--seed", str(a.seed), "--workspace", ws, "--figures", figs, "--scenario", str(scen)]
         if a.quick:
             cmd.append("--quick")
         t0 = time.perf_counter()
