@@ -35,6 +35,7 @@ def test_importing_the_flows_changes_no_process_wide_setting():
     code = """
 import json, logging, os
 import dask, distributed, prefect.main, prefect.artifacts, prefect_dask  # prefect.main sets up Prefect's logging
+import netCDF4, rasterio  # their wheels set HDF5_PLUGIN_PATH and GDAL/PROJ_CURL_CA_BUNDLE at import: theirs, not ours
 env, cfg = dict(os.environ), json.dumps(dask.config.config, sort_keys=True, default=str)
 levels = {n: logging.getLogger(n).level for n in ("distributed", "distributed.worker", "prefect")}
 import flows.cli, flows.daily, flows.mission, flows.zombies
