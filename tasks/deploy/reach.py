@@ -5,7 +5,7 @@ drifts a few kilometres of one channel, not the Delta. A *reach* is the drifter'
 polyline in the policy's CRS (metres, (x, y) = (east, north)), and a half-width ``half_width_m``:
 the water within that distance of the route. Its *tiles* are the ``tile × tile``-cell cores of the
 policy grid that meet the reach's buffer and hold water — the same cut as the water-only tiles
-(tasks/solve/tiles.py: core (ty, tx) is rows ``[ty*tile, (ty+1)*tile)`` and columns
+(tasks.solve.tiles.tile_cores: core (ty, tx) is rows ``[ty*tile, (ty+1)*tile)`` and columns
 ``[tx*tile, (tx+1)*tile)`` of ``[iy, ix]``, clipped at the north and east edges; id
 ``t{ty:04d}_{tx:04d}``), so a reach file is a set of whole tiles.
 
@@ -31,15 +31,10 @@ from catalog.atomic import atomic_output
 from hardware.policy_file import encode, policy_id, read_header
 from tasks.deploy.publish import PackedFile
 from tasks.solve.policy import policy_attrs, read_policy
+from tasks.solve.tiles import DEFAULT_TILE, tile_cores, tile_id
 
-DEFAULT_TILE = 256  # cells per tile side, as tasks/solve/tiles.py's default
 REACH_ATTRS = ("reach_drifter", "reach_route", "reach_half_width_m", "reach_tile", "reach_tiles",
                "reach_of_policy_id", "reach_window")
-
-
-def tile_id(ty: int, tx: int) -> str:
-    """The tile's id, as the water-only tile index names it."""
-    return f"t{ty:04d}_{tx:04d}"
 
 
 def check_route(route, half_width_m) -> LineString:
@@ -70,12 +65,10 @@ def reach_tiles(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAU
     if not zone.intersects(box(*g.bounds)):
         raise ValueError(f"reach.route lies outside the policy grid {g.bounds} (metres)")
     kept = []
-    for ty in range(-(-g.ny // tile)):
-        for tx in range(-(-g.nx // tile)):
-            iy0, iy1, ix0, ix1 = ty * tile, min(g.ny, (ty + 1) * tile), tx * tile, min(g.nx, (tx + 1) * tile)
-            core = box(g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
-            if zone.intersects(core) and water[iy0:iy1, ix0:ix1].any():
-                kept.append((ty, tx))
+    for ty, tx, (iy0, iy1, ix0, ix1) in tile_cores(g, tile):
+        core = box(g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
+        if zone.intersects(core) and water[iy0:iy1, ix0:ix1].any():
+            kept.append((ty, tx))
     if not kept:
         raise ValueError("reach.route: no water within reach.half_width_m of the route")
     return kept

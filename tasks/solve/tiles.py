@@ -111,6 +111,15 @@ def tile_id(ty: int, tx: int) -> str:
     return f"t{ty:04d}_{tx:04d}"
 
 
+def tile_cores(grid: Grid, tile: int):
+    """Every ``(ty, tx, core)`` of the cut, ``core`` = (iy0, iy1, ix0, ix1) half-open rows and
+    columns of ``[iy, ix]`` clipped at the north and east edges: the one cut the tiled solve and
+    the per-drifter reach files (tasks/deploy/reach.py) share."""
+    for ty in range(math.ceil(grid.ny / tile)):
+        for tx in range(math.ceil(grid.nx / tile)):
+            yield ty, tx, (ty * tile, min(grid.ny, (ty + 1) * tile), tx * tile, min(grid.nx, (tx + 1) * tile))
+
+
 def plan_tiles(grid: Grid, holds_water: Callable[[Grid], bool], *, tile: int = DEFAULT_TILE,
                halo: int = DEFAULT_HALO, keep: int | None = None) -> TileIndex:
     """Cut ``grid`` into ``tile``-cell tiles with ``halo``-cell windows and keep those for which
@@ -125,17 +134,13 @@ def plan_tiles(grid: Grid, holds_water: Callable[[Grid], bool], *, tile: int = D
     if halo < 0:
         raise ValueError(f"halo must be >= 0 cells, got {halo}")
     keep = halo if keep is None else int(keep)
-    nty, ntx = math.ceil(grid.ny / tile), math.ceil(grid.nx / tile)
     kept: dict[tuple[int, int], tuple] = {}
-    for ty in range(nty):
-        for tx in range(ntx):
-            core = (ty * tile, min(grid.ny, (ty + 1) * tile), tx * tile, min(grid.nx, (tx + 1) * tile))
-            grown = _grow(core, keep, grid)
-            gy0, gy1, gx0, gx1 = grown
-            block = Grid(grid.crs, grid.x0 + gx0 * grid.dx, grid.y0 + gy0 * grid.dy, grid.dx, grid.dy,
-                         gx1 - gx0, gy1 - gy0)
-            if holds_water(block):
-                kept[(ty, tx)] = (core, _grow(core, halo, grid))
+    for ty, tx, core in tile_cores(grid, tile):
+        gy0, gy1, gx0, gx1 = _grow(core, keep, grid)
+        block = Grid(grid.crs, grid.x0 + gx0 * grid.dx, grid.y0 + gy0 * grid.dy, grid.dx, grid.dy,
+                     gx1 - gx0, gy1 - gy0)
+        if holds_water(block):
+            kept[(ty, tx)] = (core, _grow(core, halo, grid))
     reach = math.ceil(halo / tile)
     tiles = {}
     for (ty, tx), (core, window) in kept.items():
