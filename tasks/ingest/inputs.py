@@ -46,7 +46,7 @@ def interpolate_in_time(times: np.ndarray, field: np.ndarray, at: np.ndarray) ->
     out = np.empty((q.size,) + field.shape[1:], dtype=np.float64)
     for k, tq in enumerate(q):
         if not t[0] <= tq <= t[-1]:
-            raise ValueError(f"phase time {np.datetime64(tq, 'ns')} outside the forecast times "
+            raise ValueError(f"phase time {np.datetime64(int(tq), 'ns')} outside the forecast times "
                              f"{times[0]} .. {times[-1]}")
         j = int(np.searchsorted(t, tq, side="right")) - 1
         if t[j] == tq:

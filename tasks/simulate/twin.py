@@ -131,14 +131,19 @@ def flows(region, date, spec: TruthSpec = TruthSpec(), *, day: int = 0, step_s: 
 
 def truth_file_flow(path, region, times_s):
     """(u, v) (time, iy, ix) m/s, NaN on land, of a truth file in any format ingest reads
-    (e.g. an ANUGA ``.sww``), on the forecast's model grid at ``times_s`` (linear in time)."""
+    (e.g. an ANUGA ``.sww``), on the forecast's model grid at ``times_s`` (linear in time); NaN
+    at times outside the file's span (a :func:`lagged_copy` lacks ``|lag|`` at one end of the
+    forecast's span, which reaches 2 h beyond the local day: no score or drifter needs them)."""
     grid = model_grid_of(region)
     ds = adapters.open_forecast(path, grid=grid)
     u = np.asarray(ds["u"].transpose("time", "y", "x").values, dtype=np.float64)
     v = np.asarray(ds["v"].transpose("time", "y", "x").values, dtype=np.float64)
     at = (np.asarray(times_s, dtype=np.int64) * 1_000_000_000).astype("datetime64[ns]")
     tt = ds["time"].values.astype("datetime64[ns]")
-    return interpolate_in_time(tt, u, at), interpolate_in_time(tt, v, at)
+    inside = (at >= tt[0]) & (at <= tt[-1])
+    out_u, out_v = (np.full((at.size,) + f.shape[1:], np.nan) for f in (u, v))
+    out_u[inside], out_v[inside] = interpolate_in_time(tt, u, at[inside]), interpolate_in_time(tt, v, at[inside])
+    return out_u, out_v
 
 
 def lagged_copy(path, lag_min: float, out) -> Path:
