@@ -10,6 +10,7 @@ from typing import Optional
 import typer
 
 from flows.workspace import Workspace
+from hardware.controller import AUTOMATA
 
 # The CLI imports every command module when it starts (a drifter's install has none of the
 # shore's libraries, and `driftnav --help` should not wait for them): what a command needs from
@@ -33,6 +34,7 @@ def experiment_cmd(
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = forecast."),
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
+    controller: Optional[str] = typer.Option(None, "--controller", help="The simulated drifters' automaton: cross (cross to the far side of the safe water) or spec (SPEC §6: stop on entering L). Default: the controller's default (docs/onboard.md). Not with --hil."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),
 ):
     """Run one of the paper's experiments in simulation; print its numbers, the figures written,
@@ -48,6 +50,10 @@ def experiment_cmd(
         _fail(str(exc))
     if hil and not hil_rate > 0:
         _fail(f"--hil-rate must be > 0, got {hil_rate}")
+    if controller is not None and controller not in AUTOMATA:
+        _fail(f"unknown controller {controller!r}; choose one of {', '.join(AUTOMATA)} (--controller)")
+    if controller is not None and hil:
+        _fail("--controller is not passed to the on-board processes of --hil (they fly the default); drop one")
     ws = Workspace.at(workspace)
     work = Path(ws.root) / "experiments"
     figures = figures or work / "figures"
@@ -57,7 +63,8 @@ def experiment_cmd(
         _fail(f"cannot write figures to {figures}: {exc} (--figures)")
     try:
         line = run_experiment(name, work=work, figures=figures, quick=quick, seed=seed, region=region, date=date,
-                              world=world, hil_rate=hil_rate if hil else None, echo=typer.echo)
+                              world=world, hil_rate=hil_rate if hil else None, controller=controller,
+                              echo=typer.echo)
     except SetupError as exc:
         _fail(f"{exc} (--region / --date)", 1)
     typer.echo(line)

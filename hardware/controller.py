@@ -1,9 +1,26 @@
 """The on-board hybrid automaton (SPEC §6, paper §III-D, Fig. 5): drift, actuate, failsafe.
 
     drift   -> actuate  when the fix is in D = {V_shore <= 300 s} \\ L
-    actuate -> drift    when the fix is in L = {V_center <= 8 s} ∩ C
+    actuate -> drift    when the fix is in L = {V_center <= 8 s} ∩ C     (automaton "spec")
     any     -> failsafe (motors off) while a cause below holds; back to the remembered
                         drift/actuate mode by itself when it clears
+
+Two automata share D, the failsafes and the bank rule; they differ only in where an actuation
+ends (``ControllerConfig.automaton``):
+
+- ``"spec"``: SPEC §6 as written, the actuation ends on entering L (or, with
+  ``return_v_center_s``, deeper inside it).
+- ``"cross"``: the actuation that began in D flies the policy's bearing into L as SPEC §6 does,
+  then holds one heading across the channel — the return's last bearing (or, with
+  ``cross_heading="track"``, square to the track of the drift that ended in D; measured and not
+  the default: docs/benchmarks.md) — and crosses the drift-safe water (C outside D: L and the core beyond it) to its far edge: it ends
+  where the point ``cross_lookahead_m`` ahead leaves that water (the second hysteresis level),
+  or after ``cross_max_s``. Why: a drifter enters D on the side the push (wind, cross-current)
+  carries it to, so the far edge is the upwind one, and the drift back across the whole
+  drift-safe water takes minutes instead of the seconds SPEC §6 leaves between L's edge and D.
+  Safety is SPEC §6's: the motors stop only outside D, D still triggers an actuation from any
+  drift, and a crossing that meets D (an overshoot, the unselected
+  branch's lane) flies the policy's bearing back to L and ends there like SPEC §6.
 
 L and D come from :func:`hardware.regions.controller_masks` (the one definition; applied to the
 whole map once when a policy is installed, then looked up), at the cell holding the fix (nearest-cell semantics: a mask cell belongs to its set as a whole square,
@@ -53,6 +70,7 @@ from hardware.regions import controller_masks
 
 FAILSAFE_REASONS = ("no_fix", "bad_hdop", "clock_jump", "stale_fix", "no_policy", "outside_grid", "on_land",
                     "nan_at_cell", "no_bearing")
+AUTOMATA = ("spec", "cross")   # ControllerConfig.automaton: where an actuation ends (module docstring)
 
 
 class Command(NamedTuple):
@@ -74,10 +92,19 @@ class ControllerConfig:
     motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log);
     bank_cells: width (cells) of the land band next to the water where a fix means "drive back
     to the water" rather than motors off (0: always motors off on land);
-    return_v_center_s: a second hysteresis level on the return (s): an actuation that began in D
-    ends only where V_center <= this (0: inside T_center itself) within C, deeper than L's edge,
-    so that the drift that follows starts farther from D; None keeps SPEC §6's automaton (the
-    actuation ends on entering L)."""
+    automaton: where an actuation ends — "spec" (SPEC §6: on entering L) or "cross" (on the far
+    side of the path's water, module docstring);
+    return_v_center_s: a deeper return level (s): the return leg that began in D
+    ends only where V_center <= this (0: inside T_center itself) within C, deeper than L's edge;
+    None keeps SPEC §6's automaton as written (the actuation ends on entering L);
+    cross_lookahead_m ("cross"): the crossing ends where the point this far ahead (m) along its
+    heading leaves the drift-safe water (in D, outside C or the grid) — the second hysteresis
+    level: the drift starts at the far edge of the water outside D, not at L's near edge;
+    cross_max_s: the longest crossing (s, monotonic clock) before the motors stop anyway
+    (outside D: a crossing in D is a return); cross_heading: "track" — square to the track of
+    the drift before (m: at least ``cross_track_min_m`` long, and at most
+    ``cross_track_max_turn_deg`` from the return's bearing, else that bearing) — or "bearing"
+    (the return's last bearing)."""
 
     period_s: float = 2.0
     missed_periods: int = 2
@@ -87,7 +114,25 @@ class ControllerConfig:
     max_clock_jump_s: float = 1.0
     motors_enabled: bool = True  # False: a passive drifter (thrusters disabled): never actuates
     bank_cells: int = 3          # land within this many cells of the water: drive back (leave_bank)
-    return_v_center_s: float | None = None  # None: SPEC §6 (stop on entering L); else stop deeper (see step)
+    automaton: str = "spec"      # "spec": SPEC §6 (stop on entering L); "cross": stop on the far side
+    return_v_center_s: float | None = None  # "spec": None stops on entering L; else deeper (see step)
+    cross_lookahead_m: float = 15.0  # "cross": end where the point this far ahead leaves the water outside D
+    cross_max_s: float = 240.0       # "cross": the longest crossing (s)
+    cross_heading: str = "bearing"   # "cross": "bearing" (the return's) or "track" (square to the last drift)
+    cross_track_min_m: float = 20.0  # "cross": a shorter drift gives no track
+    cross_track_max_turn_deg: float = 60.0  # "cross": the square may turn this far from the return's bearing
+
+    def __post_init__(self):
+        if self.automaton not in AUTOMATA:
+            raise ValueError(f"unknown controller automaton {self.automaton!r}; choose one of "
+                             f"{', '.join(AUTOMATA)} (ControllerConfig.automaton)")
+        if self.cross_heading not in ("track", "bearing"):
+            raise ValueError(f"unknown crossing heading {self.cross_heading!r}; choose track or bearing "
+                             "(ControllerConfig.cross_heading)")
+        for name in ("cross_lookahead_m", "cross_max_s", "cross_track_min_m", "cross_track_max_turn_deg"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ControllerConfig.{name} must be a finite number >= 0, got {v}")
 
     @property
     def stale_after_s(self) -> float:
@@ -183,6 +228,13 @@ class Controller:
         self._zones: dict[int, object] = {}
         self.install(policies)
         self._base = "drift"       # the drift/actuate mode the automaton is in (kept through failsafe)
+        self._leg = "return"       # within actuate: "return" (policy bearing, to L) or "cross" (held heading)
+        self._may_cross = False    # this actuation may still cross ("cross" automaton, no overshoot yet)
+        self._held: float | None = None  # the last policy bearing flown on the return (compass degrees)
+        self._cross_t0 = 0.0       # monotonic s at the start of the crossing
+        self._drift_from: tuple[float, float] | None = None  # first fix (m) of the current drift
+        self._drift_to: tuple[float, float] | None = None    # its latest fix
+        self._track: tuple[float, float] | None = None       # the last drift's displacement (m east, north)
         self._mode = "drift"       # the mode last commanded
         self._last_fix_t: datetime | None = None
         self._last_fix_mono: float | None = None
@@ -248,6 +300,48 @@ class Controller:
             return self._failsafe("stale_fix")
         return None
 
+    def _start_return(self) -> None:
+        """A new actuation: the return leg first; it may cross when the automaton says so. The
+        drift that just ended gives the track the crossing goes square to."""
+        self._leg, self._held = "return", None
+        self._may_cross = self.config.automaton == "cross"
+        self._track = None
+        if self._drift_from is not None and self._drift_to is not None:
+            dx, dy = self._drift_to[0] - self._drift_from[0], self._drift_to[1] - self._drift_from[1]
+            if math.hypot(dx, dy) >= self.config.cross_track_min_m:
+                self._track = (dx, dy)
+        self._drift_from = self._drift_to = None
+
+    def _cross_heading(self) -> float:
+        """The crossing's heading (compass degrees): square to the last drift's track (the
+        current's direction there: across the channel is the shortest way and the one the push
+        works against), on the side of the return's bearing; the return's bearing itself when
+        there is no such track or the square is more than ``cross_track_max_turn_deg`` from it
+        (slack water: the track was the push itself, not the current)."""
+        held = self._held
+        if self._track is None or self.config.cross_heading != "track":
+            return held
+        dx, dy = self._track
+        best = min((_compass(dy, -dx), _compass(-dy, dx)), key=lambda h: abs((h - held + 180.0) % 360.0 - 180.0))
+        return best if abs((best - held + 180.0) % 360.0 - 180.0) <= self.config.cross_track_max_turn_deg else held
+
+    def _crossing(self, pol, in_danger: bool, x: float, y: float, now: float) -> str | None:
+        """One fix of the crossing at (x, y) m: the reason when it ends (back on the return leg
+        at D, or drift at the far edge), else None. The far edge: the point ``cross_lookahead_m``
+        ahead along the held heading is in D, outside C or outside the grid."""
+        cfg = self.config
+        if in_danger:   # overshoot or the unselected branch's lane: fly the policy back to L, then stop
+            self._leg, self._may_cross = "return", False
+            return "enter_danger"
+        r = math.radians(self._held)
+        ahead = pol.grid.cell(x + cfg.cross_lookahead_m * math.sin(r), y + cfg.cross_lookahead_m * math.cos(r))
+        regions = self._regions[id(pol)]
+        edge = ahead is None or regions.danger[ahead] or not pol.path_water[ahead]
+        if edge or now - self._cross_t0 >= cfg.cross_max_s:
+            self._base, self._leg = "drift", "return"
+            return "reached_far_side"
+        return None
+
     def step(self, fix, now: float) -> Command:
         """The command for one fix (``now``: monotonic clock at its arrival, seconds)."""
         cfg = self.config
@@ -277,6 +371,7 @@ class Controller:
             g = pol.grid
             wx, wy = g.x0 + (cols[iy, ix] + 0.5) * g.dx, g.y0 + (rows[iy, ix] + 0.5) * g.dy
             self._base = "actuate"          # back in the water it is in D or near it: on to L
+            self._start_return()
             cmd = Command("actuate", _compass(wx - x, wy - y), float(pol.a_center), "leave_bank")
             self._mode, self._last_policy = cmd.mode, pol.policy_id
             self.last = Decision(cmd, x, y, pol.policy_id)
@@ -290,15 +385,29 @@ class Controller:
             pass
         elif self._base == "drift" and regions.danger[iy, ix]:
             self._base, reason = "actuate", "enter_danger"
+            self._start_return()
+        elif self._base == "actuate" and self._leg == "cross":
+            reason = self._crossing(pol, regions.danger[iy, ix], x, y, now)
         elif self._base == "actuate" and self._returns[id(pol)][iy, ix]:
-            self._base, reason = "drift", "reached_target"
-        if self._base == "actuate":
+            if self._may_cross and self._held is not None:
+                self._leg, reason = "cross", "crossing"       # on across the channel (module docstring)
+                self._cross_t0, self._held = now, self._cross_heading()
+                reason = self._crossing(pol, False, x, y, now) or reason   # no room to cross: stop here
+            else:
+                self._base, reason = "drift", "reached_target"
+        if self._base == "actuate" and self._leg == "cross":
+            cmd = Command("actuate", self._held, float(pol.a_center), reason)
+        elif self._base == "actuate":
             heading = _heading(pol, x, y, iy, ix)
             if heading is None or not math.isfinite(vc):
                 return self._failsafe("no_bearing", x, y, pol.policy_id)
+            self._held = heading
             cmd = Command("actuate", heading, float(pol.a_center), reason)
         else:
             cmd = Command("drift", None, 0.0, reason)
+            if self._drift_from is None:
+                self._drift_from = (x, y)
+            self._drift_to = (x, y)
         if reason is None and self._mode == "failsafe":
             cmd = cmd._replace(reason="failsafe_cleared")
         elif reason is None and self._last_policy is not None and pol.policy_id != self._last_policy:

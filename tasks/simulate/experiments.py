@@ -101,6 +101,7 @@ class Setup:
     truth_name: str = "forecast"  # what the experiment lines say of it
     forecast_name: str = "synthetic"
     hil_rate: float | None = None  # controlled drifters as real on-board processes (tasks.simulate.hil), clocks x rate
+    controller: str | None = None  # the simulated drifters' automaton (ControllerConfig.automaton; None: its default)
 
     @property
     def truth_flow(self):
@@ -286,7 +287,8 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
-                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, **{**setup.world.sim_fields(),
+                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, controller=setup.controller,
+                    **{**setup.world.sim_fields(),
                                        "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
                                        "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
     signed = scenario.Signed(files, key.public_key())
@@ -470,7 +472,8 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
             raise RuntimeError(f"the gateway served other variants than the mission's to {wrong}: {got}")
         wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
         cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
-                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, **setup.world.sim_fields())
+                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, controller=setup.controller,
+                        **setup.world.sim_fields())
         if setup.hil_rate:
             sim = HilSimulation(setup.truth_flow, policies, cfg, trusted_keys=[load_public_key(keydir / "signing.pub")],
                                 state_dir=hil_dir,

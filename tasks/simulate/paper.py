@@ -28,13 +28,16 @@ class SetupError(ValueError):
 
 
 def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int = 0, region: str | None = None,
-                   date: str = X.DATE, world=None, hil_rate: float | None = None, echo=print) -> str:
+                   date: str = X.DATE, world=None, hil_rate: float | None = None, controller: str | None = None,
+                   echo=print) -> str:
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
     config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
     meet (:class:`tasks.simulate.scenario.World`, default truth = forecast); ``hil_rate``: the
     controlled drifters run as real ``driftnav onboard`` processes on pseudo-terminals, their
-    clocks this many times faster than real time (:mod:`tasks.simulate.hil`). Returns the last line."""
+    clocks this many times faster than real time (:mod:`tasks.simulate.hil`); ``controller``: the
+    simulated drifters' automaton (:data:`hardware.controller.AUTOMATA`, None: the default).
+    Returns the last line."""
     if name not in NAMES:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)}")
     work, figures = Path(work), Path(figures)
@@ -50,7 +53,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                           world=world)
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
-    setup.hil_rate = hil_rate
+    setup.hil_rate, setup.controller = hil_rate, controller
     pf = _policy_figures(setup, figures, start)
     echo(f"policy figures: {', '.join(str(q) for q in pf)}")
     run_dir = work / f"{name}-{'quick' if quick else 'full'}-seed{seed}"
@@ -84,7 +87,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                 if res not in setups:
                     setups[float(res)] = X.prepare(work / "setup", region_path=region, date=date, resolution=float(res),
                                                    window=window, world=world)
-                    setups[float(res)].hil_rate = hil_rate
+                    setups[float(res)].hil_rate, setups[float(res)].controller = hil_rate, controller
         n = (2, 3) if quick else (4, 6)
         if name == "sweep":
             cands = {"paper": {}}

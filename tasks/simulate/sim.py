@@ -156,6 +156,7 @@ class SimConfig:
     heading_error_deg: float = 0.0   # rms of each drifter's constant compass error
     inertia_tau_s: float = 0.0       # the drifter's velocity relaxes to its forcing with this time constant
     return_v_center_s: float | None = None  # the controller's return level (ControllerConfig; None: SPEC §6)
+    controller: str | None = None    # the controller's automaton (ControllerConfig.automaton; None: its default)
 
     def __post_init__(self):
         if self.start.tzinfo is None:
@@ -237,7 +238,8 @@ class Simulation:
         self.t0 = config.start.astimezone(timezone.utc)
         self._t0_s = self.t0.timestamp()
         self.clock = ManualClock(self.t0, 0.0)
-        cc = controller_config or ControllerConfig(period_s=config.period_s, return_v_center_s=config.return_v_center_s)
+        cc = controller_config or ControllerConfig(period_s=config.period_s, return_v_center_s=config.return_v_center_s,
+                                                   **({"automaton": config.controller} if config.controller else {}))
         if config.passive:
             cc = replace(cc, motors_enabled=False)
         self.units: dict[str, OnboardUnit] = {}
