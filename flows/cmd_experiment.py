@@ -31,7 +31,7 @@ def experiment_cmd(
     region: Optional[str] = typer.Option(None, "--region", help="Region config YAML (default: the embedded Walnut Grove)."),
     date: str = typer.Option("2026-06-03", "--date", help="Operational day YYYY-MM-DD."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace (default $DRIFTNAV_HOME or ./driftnav-data); runs go to <workspace>/experiments."),
-    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = forecast."),
+    scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = hydro, the region's ANUGA run of the day (20 m, made once and cached); 'truth: forecast' for the policies' own forecast."),
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
     controller: Optional[str] = typer.Option(None, "--controller", help="The simulated drifters' automaton: cross (cross to the far side of the safe water) or spec (SPEC §6: stop on entering L). Default: the controller's default (docs/onboard.md). Not with --hil."),
