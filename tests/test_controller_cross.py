@@ -18,11 +18,17 @@ from datetime import datetime, timedelta, timezone
 
 import numpy as np
 import pytest
+import typer
+from typer.testing import CliRunner
 
+from flows import cmd_experiment
 from hardware import policy_file as pf
 from hardware.controller import Controller, ControllerConfig
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix
+from tasks.grid import Grid
+from tasks.solve.policy import assemble_policy
+from tasks.vocab import PolicyParams, TidePhase
 from tests import hw_support as S
 
 X0, Y0, DX, NX, NY = 629000.0, 4232000.0, 10.0, 30, 10
@@ -47,10 +53,6 @@ def _maps():
 
 
 def _policy(edit=None):
-    from tasks.grid import Grid
-    from tasks.solve.policy import assemble_policy
-    from tasks.vocab import PolicyParams, TidePhase
-
     m = _maps()
     if edit:
         edit(m)
@@ -251,3 +253,12 @@ def test_spec_automaton_selected_stops_on_entering_l(policy):
 def test_bad_config_names_the_field(kw, key):
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
         ControllerConfig(**kw)
+
+
+def test_experiment_cli_refuses_an_unknown_controller_in_one_line(tmp_path):
+    app = typer.Typer()
+    cmd_experiment.register(app)
+    app.command("noop")(lambda: None)    # two commands: typer keeps the command name
+    for extra, key in ((["--controller", "upwind"], "--controller"), (["--controller", "cross", "--hil"], "drop one")):
+        r = CliRunner().invoke(app, ["experiment", "obstacle", "--workspace", str(tmp_path), *extra])
+        assert r.exit_code == 2 and key in r.output and len(r.output.strip().splitlines()) == 1, r.output
