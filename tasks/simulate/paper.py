@@ -56,7 +56,7 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
     setup.hil_rate, setup.controller = hil_rate, controller
     pf = _policy_figures(setup, figures, start)
     echo(f"policy figures: {', '.join(str(q) for q in pf)}")
-    run_dir = work / f"{name}-{'quick' if quick else 'full'}-seed{seed}"
+    run_dir = work / (f"{name}-{'quick' if quick else 'full'}-seed{seed}" + (f"-{controller}" if controller else ""))
     if name == "obstacle":
         r = X.obstacle(setup, run_dir, drifters=5 if quick else 10, hours=hours, seed=seed)
         c = r["controlled"]
