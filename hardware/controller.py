@@ -12,12 +12,13 @@ ends (``ControllerConfig.automaton``):
   ``return_v_center_s``, deeper inside it).
 - ``"cross"``: the actuation that began in D flies the policy's bearing into L as SPEC §6 does,
   then holds one heading across the channel — the return's last bearing (or, with
-  ``cross_heading="track"``, square to the track of the drift that ended in D; measured and not
-  the default: docs/benchmarks.md) — and crosses the drift-safe water (C outside D: L and the core beyond it) to its far edge: it ends
-  where the point ``cross_lookahead_m`` ahead leaves that water (the second hysteresis level),
-  or after ``cross_max_s``. Why: a drifter enters D on the side the push (wind, cross-current)
-  carries it to, so the far edge is the upwind one, and the drift back across the whole
-  drift-safe water takes minutes instead of the seconds SPEC §6 leaves between L's edge and D.
+  ``cross_heading="track"``, square to the track of the drift that ended in D; not the default:
+  not yet measured in the hydro truth) — and crosses the drift-safe water (C outside D: L and
+  the core beyond it) to its far edge: it ends where the point ``cross_lookahead_m`` ahead
+  leaves that water (the second hysteresis level), or after ``cross_max_s``. Why: a drifter
+  enters D on the side the push (wind, cross-current) carries it to, so the far edge is the
+  upwind one, and the drift back across the whole drift-safe water lasts longer than the seconds
+  SPEC §6 leaves between L's edge and D (measured: docs/benchmarks.md, the "cross" automaton).
   Safety is SPEC §6's: the motors stop only outside D, D still triggers an actuation from any
   drift, and a crossing that meets D (an overshoot, the unselected
   branch's lane) flies the policy's bearing back to L and ends there like SPEC §6.
