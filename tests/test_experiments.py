@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from tasks.simulate import bound as B, experiments as X, thresholds as T
@@ -224,3 +225,18 @@ def test_an_experiment_run_in_the_loop_flies_like_the_in_process_one(setup, tmp_
     assert np.max(np.hypot(a["x"].to_numpy() - b["x"].to_numpy(), a["y"].to_numpy() - b["y"].to_numpy())) < 5.0
     assert (a["mode"].to_numpy() == b["mode"].to_numpy()).mean() >= 0.95
     assert loop["grounded"] == inproc["grounded"] == 0
+
+
+def test_the_sweeps_forecast_error_scales_the_friction_truths_discharge(setup):
+    """The sweep's ``forecast_error`` e is a truth carrying (1 + e) times the discharge: the
+    friction truth's streamfunction solve is linear in its boundary discharges, so every water
+    cell's velocity is exactly (1 + e) times the e = 0 truth's (the oracle: linearity, not a
+    printed number); a negative error is refused naming the key."""
+    base, more = X.truth_flow(setup, 0.0), X.truth_flow(setup, 0.3)
+    w = base.water
+    assert (more.water == w).all() and w.any()
+    for a, b in ((base.u, more.u), (base.v, more.v)):
+        assert np.max(np.abs(b[:, w] - 1.3 * a[:, w])) <= 1e-12 * max(1.0, np.max(np.abs(a[:, w])))
+    assert np.max(np.abs(base.u[:, w])) > 0.1   # a real flow, not zeros scaled
+    with pytest.raises(ValueError, match="forecast_error"):
+        X.truth_flow(setup, -0.1)

@@ -104,6 +104,7 @@ class Setup:
     truth_name: str = "forecast"  # what the experiment lines say of it
     forecast_name: str = "synthetic"
     hil_rate: float | None = None  # controlled drifters as real on-board processes (tasks.simulate.hil), clocks x rate
+    controller: str | None = None  # the simulated drifters' automaton (ControllerConfig.automaton; None: its default)
 
     @property
     def truth_flow(self):
@@ -422,7 +423,8 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
-                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, **{**setup.world.sim_fields(),
+                    seed=spec.seed, return_v_center_s=spec.return_v_center_s, controller=setup.controller,
+                    **{**setup.world.sim_fields(),
                                        "gps_noise_m": setup.world.gps_noise_m if spec.gps_noise_m is None else spec.gps_noise_m,
                                        "wind_speed_m_s": spec.wind_m_s, "wind_from_deg": wind_from})
     signed = scenario.Signed(files, key.public_key())
@@ -628,7 +630,8 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
             raise RuntimeError(f"the gateway served other variants than the mission's to {wrong}: {got}")
         wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
         cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
-                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, **setup.world.sim_fields())
+                        wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, controller=setup.controller,
+                        **setup.world.sim_fields())
         if setup.hil_rate:
             sim = HilSimulation(setup.truth_flow, policies, cfg, trusted_keys=[load_public_key(keydir / "signing.pub")],
                                 state_dir=hil_dir,
@@ -686,17 +689,21 @@ def _variant_of(data: bytes) -> str:
 
 
 # --- experiment 3: robustness sweep ---------------------------------------------------------
-def truth_flow(setup: Setup, perturbation: float, side_share: float | None = None):
-    """A truth that differs from the forecast (the twin's: a smooth along-channel perturbation of
-    relative rms ``perturbation`` and, if given, ``side_share`` of the flow down the side branch of
-    the fork, :func:`fork_variants`; the Georgiana Slough at Walnut Grove), as a Flow."""
+def truth_flow(setup: Setup, error: float, side_share: float | None = None):
+    """A truth that differs from the forecast by a forecast error ``error`` (dimensionless, 0.2 =
+    20 %): the twin's friction-dominated truth (:class:`tasks.simulate.twin.TruthSpec`: shoaling
+    bed, Manning's law — shear the forecast's potential flow lacks) carrying ``1 + error`` times
+    the forecast's discharge and, if given, ``side_share`` of the flow down the side branch of
+    the fork (:func:`fork_variants`; the Georgiana Slough at Walnut Grove), as a Flow (m/s)."""
+    if not error >= 0:
+        raise ValueError(f"forecast_error must be >= 0, got {error}")
     if side_share is None:
         shares = ()
     else:
         bs = region_branch_sections(setup.region)
         main, side = fork_variants(setup.region)
         shares = ((bs[main], 1.0 - side_share), (bs[side], side_share))
-    spec = TruthSpec(shares=shares, perturbation=perturbation, river_factor=(1.0,))
+    spec = TruthSpec(shares=shares, discharge_scale=1.0 + float(error), river_factor=(1.0,))
     grid, water, times, _fc, (ut, vt) = flows(setup.region, setup.date, spec)
     ok = water & np.all(np.isfinite(ut), axis=0) & np.all(np.isfinite(vt), axis=0)
     return Flow(grid.x0, grid.y0, grid.dx, grid.dy, np.asarray(times, float),
@@ -783,7 +790,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
         if factor == "resolution_m":
             res = value
         elif factor == "forecast_error":
-            if value not in truths:  # perturbed flow and a Georgiana share off by 0.3 x the error
+            if value not in truths:  # friction truth, discharge x (1 + error), side share off by 0.3 x the error
                 truths[value] = truth_flow(setups[base_res], value, side_share=0.25 + 0.3 * value)
             over["truth"] = truths[value]
         elif factor != "baseline":

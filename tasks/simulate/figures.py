@@ -114,7 +114,7 @@ def path_figure(setup, result: dict, path, *, title: str):
 FACTOR_LABELS = {  # the sweep's factors as axis labels, with their units
     "wind_m_s": "wind (m/s)",
     "gps_noise_m": "GPS noise (m, 1σ)",
-    "forecast_error": "forecast error (rms perturbation / rms flow)",  # a ratio: 0.2 = 20 % (twin.TruthSpec)
+    "forecast_error": "forecast error e (truth: friction flow, discharge × (1 + e))",  # 0.2 = 20 % (experiments.truth_flow)
     "thrust_m_s": "thrust (m/s)",
     "resolution_m": "solve resolution (m)",
 }

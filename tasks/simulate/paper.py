@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from datetime import timedelta
 from pathlib import Path
 
 from catalog.atomic import atomic_output
@@ -27,17 +28,19 @@ class SetupError(ValueError):
 
 
 def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int = 0, region: str | None = None,
-                   date: str = X.DATE, world=None, hil_rate: float | None = None, drifters: int | None = None,
-                   hours: float | None = None, echo=print, warn=None) -> str:
+                   date: str = X.DATE, world=None, hil_rate: float | None = None, controller: str | None = None,
+                   drifters: int | None = None, hours: float | None = None, echo=print, warn=None) -> str:
     """Run experiment ``name`` (one of :data:`NAMES`) under ``work`` (its policies, runs and a copy
     of the figures in ``work/figures``), drawing the PNGs into ``figures``; ``region``: a region
     config path (default the embedded junction); ``date``: YYYY-MM-DD; ``world``: what the drifters
     meet (:class:`tasks.simulate.scenario.World`, default truth = hydro); ``hil_rate``: the
     controlled drifters run as real ``driftnav onboard`` processes on pseudo-terminals, their
-    clocks this many times faster than real time (:mod:`tasks.simulate.hil`); ``drifters``, ``hours``:
-    the controlled drifters (as many passive) and the simulated hours of obstacle / path selection
-    instead of the (quick) defaults, a third of path selection's (at least one) down the side
-    branch; ``warn``: where the policies' ``warning:`` lines go (default ``echo``). Returns the last line."""
+    clocks this many times faster than real time (:mod:`tasks.simulate.hil`); ``controller``: the
+    simulated drifters' automaton (:data:`hardware.controller.AUTOMATA`, None: the default);
+    ``drifters``, ``hours``: the controlled drifters (as many passive) and the simulated hours of
+    obstacle / path selection instead of the (quick) defaults, a third of path selection's (at
+    least one) down the side branch; ``warn``: where the policies' ``warning:`` lines go (default
+    ``echo``). Returns the last line."""
     if name not in NAMES:
         raise ValueError(f"unknown experiment {name!r}; choose one of {', '.join(NAMES)}")
     work, figures = Path(work), Path(figures)
@@ -49,12 +52,12 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
                                      echo=echo)
     except (OSError, ValueError) as exc:
         raise SetupError(str(exc)) from exc
-    setup.hil_rate = hil_rate
+    setup.hil_rate, setup.controller = hil_rate, controller
     for w in X.policy_warnings(setup):     # what daily would say of these policies before deploying them
         (warn or echo)(f"warning: {w}")
     pf = _policy_figures(setup, figures, start)
     echo(f"policy figures: {', '.join(str(q) for q in pf)}")
-    run_dir = work / f"{name}-{'quick' if quick else 'full'}-seed{seed}"
+    run_dir = work / (f"{name}-{'quick' if quick else 'full'}-seed{seed}" + (f"-{controller}" if controller else ""))
     if name == "obstacle":
         r = X.obstacle(setup, run_dir, drifters=drifters or (5 if quick else 10), hours=hours, seed=seed)
         c = r["controlled"]
@@ -84,8 +87,8 @@ def run_experiment(name: str, *, work, figures, quick: bool = False, seed: int =
             for res in grid["resolution_m"]:
                 if res not in setups:
                     setups[float(res)] = X.prepare(work / "setup", region_path=region, date=date, resolution=float(res),
-                                                   window=window, world=world)
-                    setups[float(res)].hil_rate = hil_rate
+                                                   window=(start, start + timedelta(hours=hours)), world=world)
+                    setups[float(res)].hil_rate, setups[float(res)].controller = hil_rate, controller
         n = (2, 3) if quick else (4, 6)
         if name == "sweep":
             cands = {"paper": {}}
