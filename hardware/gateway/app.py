@@ -5,7 +5,8 @@ Who may do what: a drifter token reads its own manifest, the blobs its assignmen
 writes its own chunks and status; the operator token publishes, collects and reads anything.
 Everything else is 401 (no, unknown, malformed or revoked token) or 403 (a valid token asking
 for another's data), each written to ``auth_events`` and the log (``hardware.gateway.deps``).
-The routes, one module per resource, are in ``hardware.gateway.routes``.
+The routes, one module per resource, are in ``hardware.gateway.routes``; ``/fleet`` is the
+operator's live fleet page (static, its data from the operator endpoints).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from hardware.gateway import client as paths
 from hardware.gateway import db
 from hardware.gateway.deps import Gateway, Limits, Principal, utcnow
 from hardware.gateway.limits import BodyCapMiddleware, RateLimiter
-from hardware.gateway.routes import drifter, meta, metadata, operator, publish
+from hardware.gateway.routes import drifter, meta, metadata, operator, page, publish, regions, tracks
 
 __all__ = ["Limits", "Principal", "create_app", "openapi_document"]
 
@@ -47,7 +48,7 @@ def create_app(db_url: str, *, limits: Limits = Limits(), clock: Callable[[], da
                               "`driftnav fleet add DRIFTER` / `driftnav fleet add NAME --operator`.")
     app.state.gateway = gw
     app.add_middleware(BodyCapMiddleware, cap_for=lambda path: _cap_for(limits, path))
-    for module in (meta, publish, metadata, drifter, operator):
+    for module in (meta, publish, metadata, drifter, operator, tracks, regions, page):
         app.include_router(module.router)
     return app
 

@@ -197,3 +197,60 @@ class AuthEventOut(BaseModel):
 class Health(BaseModel):
     ok: bool
     schema_revision: str
+
+
+class TrackChunk(BaseModel):
+    chunk_id: int
+    drifter: str
+    points: list[tuple[float, float, float]] = Field(
+        description="[t (Unix seconds, UTC), lat, lon (degrees, WGS84)] of the chunk's accepted fixes that have a "
+                    "position, in seq order, thinned to one per every_s seconds")
+
+
+class TracksOut(BaseModel):
+    chunks: list[TrackChunk]
+    next_after_id: int = Field(description="pass as after_id to get only the chunks checked after these")
+    more: bool = Field(description="the limit cut the answer: ask again with next_after_id")
+
+
+class GridOut(BaseModel):
+    """A policy grid (metres in ``epsg``): west/south cell edges x0/y0, cell sizes dx/dy, nx columns, ny rows."""
+
+    epsg: int
+    x0: float
+    y0: float
+    dx: float
+    dy: float
+    nx: int
+    ny: int
+
+
+Runs = list[tuple[int, int, int]]
+RUNS = ("cells as row runs [iy, ix_from, ix_to) (to exclusive), iy counted from the south edge "
+        "(the policy file's [iy, ix], y up)")
+
+
+class RegionLayer(BaseModel):
+    """One policy file of the signed set: its water (not the avoid set), danger D and lanes L
+    (SPEC §6: ``hardware.regions.controller_masks``), as row runs on its grid."""
+
+    sha256: str
+    region_id: str
+    variant: str
+    phase: str
+    policy_id: str
+    policy_version: int
+    windows: list[tuple[datetime, datetime]]
+    grid: GridOut
+    water: Runs = Field(description="water: " + RUNS)
+    danger: Runs = Field(description="danger D (within v_shore_threshold_s of the shore band): " + RUNS)
+    lanes: Runs = Field(description="lanes L (the path's centre and the cells within v_center_threshold_s of it): "
+                                    + RUNS)
+
+
+class RegionsOut(BaseModel):
+    at: datetime = Field(description="the time the layers serve (UTC)")
+    targets_version: Optional[int] = Field(description="version of the signed targets the layers come from; "
+                                                       "null: the gateway holds no signed set")
+    layers: list[RegionLayer]
+    notes: list[str] = Field(default_factory=list, description="files or metadata left out, and why")
