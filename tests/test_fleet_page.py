@@ -123,6 +123,7 @@ class Tab:
             time.sleep(0.1)
 
 
+SHOWN = "getComputedStyle(document.getElementById('%s')).display !== 'none'"
 READ_MAP = """(() => {
   const svg = document.getElementById('map'), d = svg.dataset;
   return {polls: +d.polls, epsg: +d.epsg, k: +d.k, xmin: +d.xmin, ymax: +d.ymax, padX: +d.padX, padY: +d.padY,
@@ -241,6 +242,7 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
         tab.wait("+document.getElementById('map').dataset.polls >= 1 && "
                  "document.querySelectorAll('#drifters circle').length === 2")
         assert "token" not in tab.js("location.href"), "the token stays in the address bar"
+        assert tab.js(SHOWN % "view") and not tab.js(SHOWN % "login")
         tab.js("window.__loaded_once = 1")
         m = tab.js(READ_MAP)
         with gw.client() as c:
@@ -304,12 +306,19 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
                 assert c.get(path).status_code == 403
         for fragment, status in (("", None), (f"#token={gw.tokens['fsn-01']}", "403"), ("#token=ops.wrong", "401")):
             t2 = browser.tab(f"{gw.url}/fleet{fragment}")
-            t2.wait("!document.getElementById('login').hidden")
+            t2.wait(SHOWN % "login")
+            assert not t2.js(SHOWN % "view")
             if status:
                 t2.wait(f"document.getElementById('login-msg').textContent.includes('HTTP {status}')")
             assert t2.js("document.querySelectorAll('#drifters *, #tracks *, #regions *, #rows *').length") == 0
             assert "fsn-0" not in t2.js("document.body.innerText")
             assert t2.js("sessionStorage.length") == 0
+        # the sign-in form: the token typed in shows the fleet
+        t3 = browser.tab(f"{gw.url}/fleet")
+        t3.wait(SHOWN % "login")
+        t3.js(f"document.getElementById('token').value = {gw.operator!r}; document.getElementById('login').requestSubmit()")
+        t3.wait("document.querySelectorAll('#drifters circle').length === 2")
+        assert t3.js(SHOWN % "view") and t3.js("sessionStorage.length") == 1
     finally:
         if browser is not None:
             browser.close()
