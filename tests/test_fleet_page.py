@@ -12,6 +12,7 @@ and no debugging port are needed.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -35,6 +36,12 @@ TO_UTM = Transformer.from_crs("EPSG:4326", "EPSG:32610", always_xy=True)
 TO_LL = Transformer.from_crs("EPSG:32610", "EPSG:4326", always_xy=True)
 
 
+def _above_9(fd: int) -> int:
+    new = fcntl.fcntl(fd, fcntl.F_DUPFD, 10)
+    os.close(fd)
+    return new
+
+
 class Browser:
     """Headless Chromium over the DevTools protocol on a pipe; :meth:`tab` opens a page with its
     own sessionStorage."""
@@ -42,17 +49,15 @@ class Browser:
     def __init__(self, profile: Path):
         cmd_r, self._cmd_w = os.pipe()
         self._out_r, out_w = os.pipe()
-
-        def fds():  # the protocol's fixed descriptors in the browser: 3 = commands, 4 = answers
-            os.dup2(cmd_r, 3)
-            os.dup2(out_w, 4)
-
-        self.proc = subprocess.Popen(
-            [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-quic",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-             "--disable-dev-shm-usage", "--remote-debugging-pipe", "--window-size=1000,700",
-             f"--user-data-dir={profile}", "about:blank"],
-            preexec_fn=fds, pass_fds=(3, 4), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        cmd_r, out_w = _above_9(cmd_r), _above_9(out_w)
+        args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-quic",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--disable-dev-shm-usage", "--remote-debugging-pipe", "--window-size=1000,700",
+                f"--user-data-dir={profile}", "about:blank"]
+        # the protocol's fixed descriptors in the browser: 3 = commands, 4 = answers (bash, as
+        # dash takes no descriptor above 9; both above 9, so neither redirection clobbers the other)
+        self.proc = subprocess.Popen(["/bin/bash", "-c", f'exec "$@" 3<&{cmd_r} 4>&{out_w}', "bash", *args],
+                                     pass_fds=(cmd_r, out_w), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.close(cmd_r)
         os.close(out_w)
         self._buf = b""
@@ -81,7 +86,7 @@ class Browser:
         target = self.call("Target.createTarget", {"url": "about:blank"})["targetId"]
         session = self.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
         self.call("Page.navigate", {"url": url}, session)
-        return Tab(self, session)
+        return Tab(self, session, target)
 
     def close(self):
         try:
@@ -98,8 +103,11 @@ class Browser:
 
 
 class Tab:
-    def __init__(self, browser: Browser, session: str):
-        self.browser, self.session = browser, session
+    def __init__(self, browser: Browser, session: str, target: str):
+        self.browser, self.session, self.target = browser, session, target
+
+    def close(self):
+        self.browser.call("Target.closeTarget", {"targetId": self.target})
 
     def js(self, expression: str):
         r = self.browser.call("Runtime.evaluate", {"expression": expression, "returnByValue": True,
@@ -226,18 +234,44 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
     try:
         for d in ("fsn-01", "fsn-02"):
             gw.add(d)
-        with gw.client() as c:  # before any deploy: no signed set, said so
-            r = c.get("/v1/fleet/regions").json()
+        track = [(620010.0 + 4 * i, 4230020.0 + 2 * i) for i in range(11)]  # 2 s apart: thinned to 5 s
+        put_chunk(gw, "fsn-01", BOOT1, 0, fixes("fsn-01", BOOT1, track))
+        put_chunk(gw, "fsn-02", BOOT2, 0, fixes("fsn-02", BOOT2, [(620070.0, 4230050.0)]))
+        with gw.client() as c:
+            fleet = {r["drifter"]: r for r in c.get("/v1/fleet").json()}
+            r = c.get("/v1/fleet/regions").json()  # before any deploy: no signed set, said so
             assert r["targets_version"] is None and r["layers"] == [] and "no signed set" in r["notes"][0]
+
+        browser = Browser(tmp_path / "profile")
+        # at once: the operator before the deploy, and no token, a drifter's token, a wrong one
+        early = browser.tab(f"{gw.url}/fleet#poll=0.5&token={gw.operator}")
+        refused = [(browser.tab(f"{gw.url}/fleet{fragment}"), status) for fragment, status in (
+            ("", None), (f"#token={gw.tokens['fsn-01']}", "403"), ("#token=ops.wrong", "401"))]
+        early.wait("document.querySelectorAll('#drifters circle').length === 2")
+        m0 = early.js(READ_MAP)
+        assert m0["epsg"] == 32610 and m0["paths"] == []  # the UTM zone of the drifters' longitude
+        assert early.js("document.getElementById('setinfo').textContent") == "no signed set: no policy regions"
+        for name, row in fleet.items():
+            want, got = screen(m0, row["lat"], row["lon"]), m0["drifters"][name]
+            assert abs(got[0] - want[0]) < 0.05 and abs(got[1] - want[1]) < 0.05, (name, got, want)
+        early.close()
+        for path in ("/v1/fleet", "/v1/fleet/tracks", "/v1/fleet/regions"):  # the API refuses...
+            assert httpx.get(gw.url + path).status_code == 401
+            with gw.client(gw.tokens["fsn-01"]) as c:
+                assert c.get(path).status_code == 403
+        for t2, status in refused:  # ... and the page shows no data
+            t2.wait(SHOWN % "login")
+            assert not t2.js(SHOWN % "view")
+            if status:
+                t2.wait(f"document.getElementById('login-msg').textContent.includes('HTTP {status}')")
+            assert t2.js("document.querySelectorAll('#drifters *, #tracks *, #regions *, #rows *').length") == 0
+            assert "fsn-0" not in t2.js("document.body.innerText")
+            assert t2.js("sessionStorage.length") == 0
+
         later = dict(valid_from=T0 + timedelta(hours=3), valid_to=T0 + timedelta(hours=9))
         sign_and_upload(gw, tmp_path / "tuf", {("east", "p0"): pack("east", "p0", seed=1),
                                                ("west", "p0"): pack("west", "p0", seed=2),
                                                ("west", "p1"): pack("west", "p1", seed=3, **later)})
-        track = [(620010.0 + 4 * i, 4230020.0 + 2 * i) for i in range(11)]  # 2 s apart: thinned to 5 s
-        put_chunk(gw, "fsn-01", BOOT1, 0, fixes("fsn-01", BOOT1, track))
-        put_chunk(gw, "fsn-02", BOOT2, 0, fixes("fsn-02", BOOT2, [(620070.0, 4230050.0)]))
-
-        browser = Browser(tmp_path / "profile")
         tab = browser.tab(f"{gw.url}/fleet#poll=0.5&token={gw.operator}")
         tab.wait("+document.getElementById('map').dataset.polls >= 1 && "
                  "document.querySelectorAll('#drifters circle').length === 2")
@@ -245,8 +279,6 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
         assert tab.js(SHOWN % "view") and not tab.js(SHOWN % "login")
         tab.js("window.__loaded_once = 1")
         m = tab.js(READ_MAP)
-        with gw.client() as c:
-            fleet = {r["drifter"]: r for r in c.get("/v1/fleet").json()}
         assert m["epsg"] == 32610 and m["k"] > 0
         for name, row in fleet.items():
             want = screen(m, row["lat"], row["lon"])
@@ -299,20 +331,6 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
         assert abs(got[0] - want[0]) < 0.05 and abs(got[1] - want[1]) < 0.05
         assert len(m3["tracks"]["fsn-02"].split()) == 2  # its track now runs from the first fix to the new one
 
-        # no token, a drifter's token, a wrong one: the API refuses, the page shows no data
-        for path in ("/v1/fleet", "/v1/fleet/tracks", "/v1/fleet/regions"):
-            assert httpx.get(gw.url + path).status_code == 401
-            with gw.client(gw.tokens["fsn-01"]) as c:
-                assert c.get(path).status_code == 403
-        for fragment, status in (("", None), (f"#token={gw.tokens['fsn-01']}", "403"), ("#token=ops.wrong", "401")):
-            t2 = browser.tab(f"{gw.url}/fleet{fragment}")
-            t2.wait(SHOWN % "login")
-            assert not t2.js(SHOWN % "view")
-            if status:
-                t2.wait(f"document.getElementById('login-msg').textContent.includes('HTTP {status}')")
-            assert t2.js("document.querySelectorAll('#drifters *, #tracks *, #regions *, #rows *').length") == 0
-            assert "fsn-0" not in t2.js("document.body.innerText")
-            assert t2.js("sessionStorage.length") == 0
         # the sign-in form: the token typed in shows the fleet
         t3 = browser.tab(f"{gw.url}/fleet")
         t3.wait(SHOWN % "login")
