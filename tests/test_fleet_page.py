@@ -13,7 +13,6 @@ and no debugging port are needed.
 from __future__ import annotations
 
 import fcntl
-import hashlib
 import json
 import os
 import re
@@ -26,9 +25,13 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from pyproj import Transformer
 
-from fleet_support import T0, Gateway, pack, signing_key, tiny_policy
+from hardware import fixlog
+from hardware.gateway.routes.regions import row_runs, signed_targets
+from tasks.deploy import tuf_repo
+from fleet_support import T0, Gateway, pack, publish, sign_metadata, signing_key, tiny_policy
 
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None)
 BOOT1, BOOT2 = "b1" * 16, "b2" * 16
@@ -188,8 +191,6 @@ def expected_cells(variant: str, phase: str, seed: int):
 def fixes(drifter: str, boot: str, points: list[tuple[float, float]], *, seq0: int = 0,
           start=T0 - timedelta(minutes=30), period_s: float = 2.0) -> bytes:
     """Fix-log lines at UTM (x, y) metres (zone 10N), their lat/lon from pyproj."""
-    from hardware import fixlog
-
     lines = []
     for i, (x, y) in enumerate(points):
         lon, lat = TO_LL.transform(x, y)
@@ -207,24 +208,11 @@ def put_chunk(gw: Gateway, drifter: str, boot: str, first: int, body: bytes) -> 
         assert r.status_code == 200 and r.json()["accepted"] == last - first + 1, r.text
 
 
-def sign_and_upload(gw: Gateway, repo: Path, files: dict) -> None:
-    """The signing side's part of a deploy: blobs, then the TUF-signed targets listing them."""
-    from hardware.policy_file import read_header
-    from tasks.deploy import tuf_repo
-
+def deploy(gw: Gateway, repo: Path, files: dict) -> None:
+    """What a deploy does: the set (blobs and all) to the gateway, then the TUF-signed targets."""
+    publish(gw, files, default_variant="east")
     tuf_repo.init_repo(repo, signing_key())
-    listed = []
-    with gw.client() as c:
-        for (variant, phase), data in files.items():
-            sha = hashlib.sha256(data).hexdigest()
-            assert c.put(f"/v1/blobs/{sha}", content=data).status_code == 200
-            h = read_header(data)
-            listed.append({"sha256": sha, "size": len(data), "variant": variant, "phase": phase,
-                           "policy_id": h["policy_id"], "policy_version": h["policy_version"],
-                           "valid_from": h["windows"][0][0], "valid_to": h["windows"][-1][1], "expires": h["expires"]})
-        tuf_repo.publish(repo, signing_key(), listed, assignment={}, default_variant="east")
-        for name, data in tuf_repo.all_metadata(repo).items():
-            assert c.put(f"/v1/metadata/{name}", content=data).status_code == 204
+    sign_metadata(gw, repo, files, assignment={})
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (make chromium installs Debian's package)")
@@ -269,9 +257,9 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
             assert t2.js("sessionStorage.length") == 0
 
         later = dict(valid_from=T0 + timedelta(hours=3), valid_to=T0 + timedelta(hours=9))
-        sign_and_upload(gw, tmp_path / "tuf", {("east", "p0"): pack("east", "p0", seed=1),
-                                               ("west", "p0"): pack("west", "p0", seed=2),
-                                               ("west", "p1"): pack("west", "p1", seed=3, **later)})
+        deploy(gw, tmp_path / "tuf", {("east", "p0"): pack("east", "p0", seed=1),
+                                      ("west", "p0"): pack("west", "p0", seed=2),
+                                      ("west", "p1"): pack("west", "p1", seed=3, **later)})
         tab = browser.tab(f"{gw.url}/fleet#poll=0.5&token={gw.operator}")
         tab.wait("+document.getElementById('map').dataset.polls >= 1 && "
                  "document.querySelectorAll('#drifters circle').length === 2")
@@ -344,8 +332,6 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
 
 
 def test_row_runs_cover_exactly_the_mask():
-    from hardware.gateway.routes.regions import row_runs
-
     rng = np.random.default_rng(4)
     for shape in ((1, 1), (3, 7), (20, 33)):
         mask = rng.random(shape) < 0.4
@@ -355,11 +341,6 @@ def test_row_runs_cover_exactly_the_mask():
 
 
 def test_a_targets_not_signed_by_the_stored_root_gives_no_regions(tmp_path):
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
-    from hardware.gateway.routes.regions import signed_targets
-    from tasks.deploy import tuf_repo
-
     tuf_repo.init_repo(tmp_path / "a", signing_key())
     tuf_repo.init_repo(tmp_path / "b", Ed25519PrivateKey.generate())
     good = tuf_repo.all_metadata(tmp_path / "a")
