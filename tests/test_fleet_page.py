@@ -260,6 +260,11 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
         deploy(gw, tmp_path / "tuf", {("east", "p0"): pack("east", "p0", seed=1),
                                       ("west", "p0"): pack("west", "p0", seed=2),
                                       ("west", "p1"): pack("west", "p1", seed=3, **later)})
+        with gw.client() as c:  # which files serve when: their signed windows
+            for at, want in ((T0, {("east", "p0"), ("west", "p0")}), (T0 + timedelta(hours=4), {("west", "p1")}),
+                             (T0 - timedelta(hours=4), set())):
+                r = c.get("/v1/fleet/regions", params={"at": at.isoformat()}).json()
+                assert {(x["variant"], x["phase"]) for x in r["layers"]} == want and r["notes"] == []
         tab = browser.tab(f"{gw.url}/fleet#poll=0.5&token={gw.operator}")
         tab.wait("+document.getElementById('map').dataset.polls >= 1 && "
                  "document.querySelectorAll('#drifters circle').length === 2")

@@ -43,7 +43,8 @@ _CACHE_LOCK = threading.Lock()
 @router.get(paths.FLEET_REGIONS, response_model=RegionsOut, responses=ERRORS)
 def regions(s: ReadSession, gw: GatewayDep, who: Principal = Depends(operator),
             at: datetime | None = Query(None, description="UTC time the policies serve (default: now)")) -> RegionsOut:
-    """Water, danger and lanes of the signed set's policy files whose window holds ``at``."""
+    """Water, danger and lanes of the signed set's policy files that serve at ``at`` (one of
+    their windows holds it)."""
     t = aware(at) if at is not None else gw.clock()
     notes: list[str] = []
     signed = signed_targets({r.name: bytes(r.body) for r in s.execute(select(TufMetadata)).scalars()}, notes)
@@ -79,7 +80,8 @@ def regions(s: ReadSession, gw: GatewayDep, who: Principal = Depends(operator),
         elif utc(custom.get("expires", custom["valid_to"])) <= t:
             notes.append(f"{custom.get('variant')}/{custom.get('phase')}: {sha[:12]} expired")
             continue
-        layers.append(RegionLayer(sha256=sha, **cached))
+        if any(a <= t < b for a, b in cached["windows"]):  # inside the envelope, and in one of its windows
+            layers.append(RegionLayer(sha256=sha, **cached))
     return RegionsOut(at=t, targets_version=targets.version, layers=layers, notes=notes)
 
 
