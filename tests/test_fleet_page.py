@@ -30,6 +30,7 @@ from pyproj import Transformer
 
 from hardware import fixlog
 from hardware.gateway.routes.regions import row_runs, signed_targets
+from hardware.gateway.routes.tracks import PointCache
 from tasks.deploy import tuf_repo
 from fleet_support import T0, Gateway, pack, publish, sign_metadata, signing_key, tiny_policy
 
@@ -227,6 +228,9 @@ def test_fleet_page_draws_the_fleet_where_the_api_says(tmp_path):
         put_chunk(gw, "fsn-02", BOOT2, 0, fixes("fsn-02", BOOT2, [(620070.0, 4230050.0)]))
         with gw.client() as c:
             fleet = {r["drifter"]: r for r in c.get("/v1/fleet").json()}
+            first, again = (c.get("/v1/fleet/tracks").json() for _ in range(2))  # parsed, then cached
+            assert first == again and [x["drifter"] for x in first["chunks"]] == ["fsn-01", "fsn-02"]
+            assert [p[0] - first["chunks"][0]["points"][0][0] for p in first["chunks"][0]["points"]] == [0, 6, 12, 18, 20]
             r = c.get("/v1/fleet/regions").json()  # before any deploy: no signed set, said so
             assert r["targets_version"] is None and r["layers"] == [] and "no signed set" in r["notes"][0]
 
@@ -354,3 +358,14 @@ def test_a_targets_not_signed_by_the_stored_root_gives_no_regions(tmp_path):
     assert notes == [] and keys == (signing_key().public_key().public_bytes_raw(),)
     forged = {**good, "targets.json": tuf_repo.all_metadata(tmp_path / "b")["targets.json"]}
     assert signed_targets(forged, notes) is None and "does not verify" in notes[0]
+
+
+def test_point_cache_keeps_the_most_recently_used_within_its_bound():
+    cache = PointCache(max_points=10)
+    arrays = {k: np.zeros((3, 3)) + k for k in range(5)}  # 3 points + 1 each: two and a half fit
+    for k in (0, 1):
+        cache.put((k, 5.0), arrays[k])
+    assert cache.get((0, 5.0)) is arrays[0]  # 0 is now the most recent
+    cache.put((2, 5.0), arrays[2])           # 12 > 10: the least recent (1) goes
+    assert cache.get((1, 5.0)) is None and cache.get((0, 5.0)) is arrays[0] and cache.get((2, 5.0)) is arrays[2]
+    assert cache.points == 8 and cache.get((0, 10.0)) is None  # another every_s is another entry

@@ -47,6 +47,7 @@ def create_app(db_url: str, *, limits: Limits = Limits(), clock: Callable[[], da
                   description="Policies to the drifters, fix logs back. Bearer tokens: "
                               "`driftnav fleet add DRIFTER` / `driftnav fleet add NAME --operator`.")
     app.state.gateway = gw
+    app.state.track_cache = tracks.PointCache()
     app.add_middleware(BodyCapMiddleware, cap_for=lambda path: _cap_for(limits, path))
     for module in (meta, publish, metadata, drifter, operator, tracks, regions, page):
         app.include_router(module.router)
