@@ -32,7 +32,7 @@ def run_cmd(
     friction: Optional[float] = typer.Option(None, "--friction", help="Manning n, s m^-1/3 (default hydro.friction_n)."),
     tide_lag: float = typer.Option(0.0, "--tide-lag", help="Minutes the tide (stage and tidal discharge) runs late."),
     discharge_scale: float = typer.Option(1.0, "--discharge-scale", help="Factor on the discharge through the inflow sections."),
-    out: Optional[str] = typer.Option(None, "--out", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data): the .sww goes under hydro/, the catalog is the workspace's."),
+    out: Optional[str] = typer.Option(None, "--workspace", "--out", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data): the .sww goes under hydro/, the catalog is the workspace's; --out is its old name."),
 ) -> None:
     """Run (or reuse) the model and print the path of its .sww (last line)."""
     # the stages are imported when the command runs, so that the CLI starts fast

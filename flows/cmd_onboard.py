@@ -53,7 +53,7 @@ def keys_new(directory: Path = typer.Argument(..., help="Folder for signing.key 
 @policy_app.command("pack")
 def policy_pack(
     policy: Path = typer.Argument(..., help="Policy netCDF (from driftnav daily)."),
-    out: Path = typer.Option(..., "-o", "--out", help="Policy file to write."),
+    out: Path = typer.Option(..., "-o", "--output", "--out", help="Policy file to write (--out: its old name)."),
     key: Path = typer.Option(..., "--key", help="Ed25519 signing key (PEM, from driftnav keys new)."),
     version: Optional[int] = typer.Option(None, "--version", help="Policy version (default: YYYYMMDDHHMM of now, UTC)."),
     expires: Optional[str] = typer.Option(None, "--expires", help="Expiry, ISO 8601 UTC (default: 1 day after the policy's last window, or after now if later)."),

@@ -61,7 +61,7 @@ def test_pack_verify(keys, tmp_path):
     bad.write_bytes(bytes(data))
     r = run(app, ["policy", "verify", str(bad), "--pubkey", pub])
     assert r.exit_code == 1 and ": hash_mismatch:" in r.output
-    r = run(app, ["policy", "pack", str(nc), "-o", str(tmp_path / "x"), "--key", str(keys / "signing.key"),
+    r = run(app, ["policy", "pack", str(nc), "--output", str(tmp_path / "x"), "--key", str(keys / "signing.key"),
                   "--expires", "tomorrow"])
     assert r.exit_code == 1 and "--expires" in r.output and not (tmp_path / "x").exists()
 

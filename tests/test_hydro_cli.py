@@ -48,7 +48,7 @@ def test_hydro_run_caches_registers_and_ingests(capfd, tmp_path):
 def test_bad_flags_are_one_line_errors(capfd, tmp_path):
     code, out, err = cli(capfd, "hydro", "run", "--date", "2026-06-03", "--wind", "fast", "--out", str(tmp_path))
     assert code != 0 and "--wind must be SPEED@FROM_DEG" in err
-    code, out, err = cli(capfd, "hydro", "run", "--date", "2026-06-03", "--mesh-m", "-5", "--out", str(tmp_path))
+    code, out, err = cli(capfd, "hydro", "run", "--date", "2026-06-03", "--mesh-m", "-5", "--workspace", str(tmp_path))
     assert code != 0 and "--mesh-m must be a positive number" in err
     assert not (tmp_path / "hydro").exists() or not list((tmp_path / "hydro").rglob("*.sww"))
 
