@@ -14,6 +14,8 @@ import httpx
 import pytest
 import yaml
 
+from flows.cli import main
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -166,6 +168,17 @@ def test_version_and_debug_after_the_command(capfd):
     assert main(["daily", "--debug", "--date", "2026-06-03"]) == 2
     err = capfd.readouterr().err
     assert err.strip() == "error: --debug goes before the command: driftnav --debug daily --date 2026-06-03"
+
+
+def test_the_gateway_on_a_port_in_use_is_one_line_exit_2_and_writes_nothing(capfd, tmp_path):
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        capfd.readouterr()
+        code = main(["gateway", "--db", str(tmp_path / "gw.db"), "--port", str(held.getsockname()[1])])
+    err = capfd.readouterr().err
+    assert code == 2 and err.startswith("error: address already in use") and "--port" in err
+    assert len(err.splitlines()) == 1 and not (tmp_path / "gw.db").exists()
 
 
 # --- the deployments --------------------------------------------------------------------------

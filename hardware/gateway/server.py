@@ -20,6 +20,21 @@ def free_port(host: str = "127.0.0.1") -> int:
         return s.getsockname()[1]
 
 
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to (``host``, ``port``), bound here rather than by uvicorn so that a
+    port in use is an ``OSError`` (EADDRINUSE) the CLI reports in one line, exit 2; uvicorn
+    binding it itself logs the error and exits 3."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 def tls_options(cert=None, key=None) -> dict:
     """uvicorn's TLS arguments for a certificate (chain) and key file; both or neither, each an
     existing file (ValueError naming the flag otherwise)."""
@@ -84,6 +99,12 @@ def run(db_url: str, host: str = "127.0.0.1", port: int = 8080, limits=None, log
     ``forwarded_allow_ips``: the reverse proxy's address(es), whose X-Forwarded-For is trusted
     for the client address (the per-address limit on unauthenticated requests)."""
     tls = tls_options(tls_cert, tls_key)
-    app = create_app(db_url, limits=limits or Limits())
-    proxy = {"proxy_headers": True, "forwarded_allow_ips": forwarded_allow_ips} if forwarded_allow_ips else {}
-    uvicorn.run(app, host=host, port=port, log_level=log_level, timeout_keep_alive=30, **tls, **proxy)
+    sock = listening_socket(host, port)  # before anything else: a port in use fails at once
+    with sock:
+        app = create_app(db_url, limits=limits or Limits())
+        proxy = {"proxy_headers": True, "forwarded_allow_ips": forwarded_allow_ips} if forwarded_allow_ips else {}
+        server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level=log_level, timeout_keep_alive=30,
+                                               **tls, **proxy))
+        server.run(sockets=[sock])
+    if not server.started:
+        raise RuntimeError(f"gateway on {host}:{port} did not start (see the log above)")
