@@ -12,7 +12,7 @@ the operator token:
   file and gateway process); ``regions, cached``: the same again (every minute).
 
 Prints one table (median of ``--repeat`` runs, seconds and bytes of JSON). ``--quick``: 6
-drifters, 2 hours, 2 files of 400 x 200; default: 20 drifters, 6 hours, 4 files of 1200 x 400.
+drifters, 2 hours, 2 files of 400 x 200; default: 20 drifters, 2 hours, 4 files of 1200 x 400.
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="6 drifters, 2 h, 2 files of 400 x 200")
     ap.add_argument("--repeat", type=int, default=3, help="runs per request (median)")
     a = ap.parse_args()
-    drifters, hours, chunk, files, nx, ny = (6, 2, 300, 2, 400, 200) if a.quick else (20, 6, 300, 4, 1200, 400)
+    drifters, hours, chunk, files, nx, ny = (6, 2, 300, 2, 400, 200) if a.quick else (20, 2, 300, 4, 1200, 400)
     now = datetime.now(timezone.utc).replace(microsecond=0)
     tmp = Path(tempfile.mkdtemp(prefix="driftnav-fleet-page-"))
     db = f"sqlite:///{tmp / 'gw.db'}"
