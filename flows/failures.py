@@ -37,6 +37,7 @@ class BadInput(Exception):
 
 
 FORECAST_SETTING = "--forecast-url or the region config's forecast.url"
+EPHEMERAL_TIMEOUT = "Timed out while attempting to connect to ephemeral Prefect API server"  # Prefect's text
 
 
 def network_cause(exc: BaseException) -> httpx.HTTPError | OSError | None:
@@ -103,6 +104,10 @@ def one_line(exc: BaseException) -> str:
     text = (str(exc).strip().splitlines() or [""])[0]
     if _is_source_error(exc) and "--forecast-url" not in text:  # it names the URL, not who set it
         text = f"{text}; check {FORECAST_SETTING}"
+    if text.startswith(EPHEMERAL_TIMEOUT):  # no server configured, and the temporary one was slow to start
+        wait = os.environ.get("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "?")
+        text = (f"{text} (waited {wait} s): set PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS higher, "
+                "or PREFECT_API_URL to a running server (prefect server start)")
     if isinstance(exc, (ValueError, PermissionError, FileNotFoundError)) and text:
         return text
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from flows.cli import main
+from flows.failures import one_line
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -125,6 +126,17 @@ def test_a_refused_connection_names_the_url_and_the_setting(monkeypatch):
     except RuntimeError as wrapped:
         assert network_line(wrapped).endswith("check --forecast-url or the region config's forecast.url")
     assert network_line(ValueError("not a network problem")) is None
+
+
+def test_a_slow_temporary_prefect_server_names_the_settings(monkeypatch):
+    monkeypatch.setenv("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+    # Prefect's own text (prefect/server/api/server.py), with what it appends when the process died
+    exc = RuntimeError("Timed out while attempting to connect to ephemeral Prefect API server. "
+                       "Ephemeral server process exited with code 1.\nstdout: ...")
+    line = one_line(exc)
+    assert line.startswith("RuntimeError: Timed out while attempting to connect to ephemeral Prefect API server.")
+    assert "(waited 120 s)" in line and "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS" in line
+    assert "PREFECT_API_URL" in line and "\n" not in line
 
 
 def test_bad_input_port_in_use_and_option_placement_exit_2(capfd):
