@@ -8,6 +8,7 @@ every failure is one line with exit code 1 or 2, the traceback only with ``--deb
 
 from __future__ import annotations
 
+import inspect
 import re
 import sys
 from typing import List, Optional
@@ -374,8 +375,12 @@ _RST_LITERAL = re.compile(r"``(.+?)``", re.S)
 
 
 def plain_help(command) -> None:
-    """Help texts without RST markup: ``x`` (the docstrings' literal) shows as x. Walks the
-    whole command tree, mounted groups included."""
+    """Help texts without RST markup: ``x`` (the docstrings' literal) shows as x; a command's
+    line in its group's list is the first paragraph of its docstring as one line (rich markup
+    keeps the docstring's hard line breaks, which cut its sentences mid-way). Walks the whole
+    command tree, mounted groups included."""
+    if not getattr(command, "short_help", None) and isinstance(getattr(command, "help", None), str):
+        command.short_help = " ".join(inspect.cleandoc(command.help).split("\n\n")[0].split())
     for attr in ("help", "short_help", "epilog"):
         text = getattr(command, attr, None)
         if isinstance(text, str):

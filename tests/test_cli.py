@@ -58,6 +58,26 @@ def test_no_help_text_shows_rst_markup(capfd):
         assert "``" not in out, (path, out)
 
 
+def test_command_lists_show_each_first_sentence_whole(capfd, monkeypatch):
+    """In every group's list of commands (``driftnav --help``, ``driftnav catalog --help`` ...)
+    each command's first sentence is on one line, as its docstring's first paragraph says it,
+    not cut where the docstring's source lines break (on a terminal wide enough for it)."""
+    from flows.cli import build_command
+
+    monkeypatch.setenv("COLUMNS", "300")
+    groups = [p for p in command_paths(build_command()) if p == () or p == ("catalog",) or p == ("fleet",)]
+    for path in groups:
+        group = build_command()
+        for name in path:
+            group = group.commands[name]
+        code, out, err = cli(capfd, *path, "--help")
+        assert code == 0, (path, err)
+        shown = [" ".join(line.strip("│ ").split()) for line in out.splitlines()]
+        for name, sub in group.commands.items():
+            first = " ".join(sub.help.split("\n\n")[0].split()).split(". ")[0]
+            assert any(line.startswith(f"{name} ") and first in line for line in shown), (path, name, first, out)
+
+
 BAD_INPUTS = [
     (["daily", "--date", "03/06/2026"], "--date", "YYYY-MM-DD"),
     (["daily", "--date", "2026-02-30"], "--date", "calendar day"),
