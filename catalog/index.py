@@ -39,7 +39,7 @@ SCHEMA_VERSION = "1"
 
 KINDS = (
     "forecast", "regrid", "mask", "policy", "policy_file", "deployment", "mission",
-    "log_chunk", "fixes", "velocities", "analysis", "figure",
+    "log_chunk", "fixes", "trajectory", "velocities", "analysis", "figure",
     "layers", "config",  # the GIS layers and region config a run read: lineage ends there
     "hydro_run",  # an ANUGA shallow-water run (.sww): the truth or a forecast
 )

@@ -95,8 +95,11 @@ def test_every_bad_case_has_an_outcome_and_nothing_is_lost(case):
     assert cat.sql("SELECT count(*) AS n FROM fixes")["n"].iloc[0] == r["fixes"]
     assert cat.sql("SELECT count(*) AS n FROM fixes WHERE qc_flag = 9")["n"].iloc[0] == 20
     parts = cat.search(kind="fixes")
-    parts = parts[parts["media_type"] == "application/vnd.apache.parquet"]
+    assert (parts["media_type"] == "application/vnd.apache.parquet").all()
     assert parts["drifter"].notna().all() and parts["drifter"].is_unique  # one file per (date, drifter)
+    (traj,) = cat.search(kind="trajectory")["id"]     # the day's CF file of every drifter, from those rows
+    parents = cat.lineage(traj)
+    assert set(parents[parents["depth"] == 1]["id"]) == set(parts["id"])
     assert cat.sql("SELECT count(*) AS n FROM velocities")["n"].iloc[0] == 297
     lin = cat.lineage(r["ids"]["analysis"])
     assert {"velocities", "forecast"} <= set(lin["kind"])

@@ -34,8 +34,9 @@ def append_fixes(cat, fixes: pd.DataFrame, *, crs: str, derived_from: list[str],
 
 def register_trajectories(cat, path, *, region_id: str, crs: str, start, end, date: str,
                           fixes_ids: list[str]) -> str:
-    """The day's CF-1.8 trajectory file (kind ``fixes``), derived from the fixes rows."""
-    return cat.register(path, "fixes", region=region_id, crs=crs, time_start=start, time_end=end,
+    """The day's CF-1.8 trajectory file of every drifter (kind ``trajectory``: the ``fixes``
+    kind is the per-drifter, per-day Parquet rows it is derived from)."""
+    return cat.register(path, "trajectory", region=region_id, crs=crs, time_start=start, time_end=end,
                         properties={"format": "CF-1.8 trajectory, contiguous ragged array", "date": date},
                         derived_from=sorted(set(fixes_ids)))
 
