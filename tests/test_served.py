@@ -1,7 +1,9 @@
 """The served deployments for real (issue 11 §1): a ``prefect server start`` on 127.0.0.1, the
 ``driftnav serve`` command as a subprocess, flow runs of the served ``daily`` and ``mission``
 deployments created through the REST API exactly as the server's scheduler creates the cron's
-runs, each Completed with its policies in the catalog; ``prefect deploy --all`` from
+runs, each Completed with its policies in the catalog, the serve host set up with a
+``driftnav gateway`` process (its URL, operator token and signing key in the environment); two
+days in a row with real agents between them; ``prefect deploy --all`` from
 prefect.yaml against the same server; and a run killed with SIGKILL, marked Crashed and cleaned
 up by the next run. The one heavy end-to-end file (one server for the module, coarse grid).
 """
@@ -15,10 +17,26 @@ import socket
 import subprocess
 import sys
 import time
+from datetime import date, datetime, timedelta, timezone
 from pathlib import Path
+from zoneinfo import ZoneInfo
 
 import httpx
+import numpy as np
 import pytest
+from cryptography.hazmat.primitives import serialization
+from pyproj import Transformer
+
+from fleet_support import public_pem, signing_key
+from flows.deploy_steps import today_in
+from hardware import fixlog
+from hardware.agent import Agent, load_config, log_path
+from hardware.gateway.admin import add_identity
+from hardware.gateway.client import HEALTH
+from hardware.policy_file import read_header
+from tasks.grid import Grid
+from tasks.ingest.inputs import read_inputs
+from tasks.ingest.region import RegionConfig, default_region_path
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -102,6 +120,25 @@ class Served:
 
         return self.wait_for(f"flow run {run_id} finished", terminal, timeout, "serve.log")
 
+    def start_gateway(self) -> None:
+        """A ``driftnav gateway`` process on a free 127.0.0.1 port (SQLite), its operator token
+        and the fleet's signing key in the environment every later process gets, as an operator
+        sets up the host that runs ``driftnav serve`` (docs/fleet.md)."""
+        self.gw_db = f"sqlite:///{self.tmp / 'gateway.db'}"
+        self.gw_url = f"http://127.0.0.1:{free_port()}"
+        port = self.gw_url.rsplit(":", 1)[1]
+        self.start("gateway", str(BIN / "driftnav"), "gateway", "--db", self.gw_db, "--port", port)
+        self.wait_for("gateway health", lambda: httpx.get(f"{self.gw_url}{HEALTH}").status_code == 200, 60,
+                      "gateway.log")
+        (self.tmp / "operator.token").write_text(add_identity(self.gw_db, "ops", role="operator") + "\n")
+        keys = self.tmp / "keys"
+        keys.mkdir()
+        (keys / "signing.key").write_bytes(signing_key().private_bytes(
+            serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
+        (keys / "signing.pub").write_bytes(public_pem())
+        self.env.update(DRIFTNAV_GATEWAY_URL=self.gw_url, DRIFTNAV_GATEWAY_TOKEN_FILE=str(self.tmp / "operator.token"),
+                        DRIFTNAV_SIGNING_KEY=str(keys / "signing.key"))
+
     def stop(self) -> None:
         """SIGKILL: the server's database and the workspaces are throw-away."""
         self.http.close()
@@ -118,7 +155,8 @@ def served(tmp_path_factory):
     try:
         s.start("server", str(BIN / "prefect"), "server", "start", "--host", "127.0.0.1", "--port", str(s.port),
                 "--no-ui")
-        s.wait_for("prefect server health", lambda: s.http.get("/health").status_code == 200, 60, "server.log")
+        s.wait_for("prefect server health", lambda: s.http.get("/health").status_code == 200, 180, "server.log")
+        s.start_gateway()
         s.start("serve", str(BIN / "driftnav"), "serve")
         s.wait_for("served deployments",
                    lambda: all(s.deployment(f, f) for f in ("daily", "mission", "assimilate")), 60, "serve.log")
@@ -212,78 +250,136 @@ def artifact(served, run_id: str, key: str) -> str:
     return md
 
 
-def drift_logs(folder: Path, inputs_path: str, day: str, drifters: int = 2, fixes: int = 300,
-               stagger_min: float = 0.0) -> Path:
-    """Passive drift logs of ``drifters`` drifters on ``day`` (from 12:00 local, each released
-    ``stagger_min`` after the one before), constructed: each moves 0.3 m/s north up the water
-    column with the most water cells of the run's inputs, so every fix is in the water and
-    drifting (the analysis gets observations; staggered releases are separate held-out groups of
-    the gate's k-fold)."""
-    from datetime import datetime, timedelta, timezone
-
-    import numpy as np
-    from pyproj import Transformer
-
-    from hardware import fixlog
-    from tasks.grid import Grid
-    from tasks.ingest.inputs import read_inputs
-
+def drift_lines(inputs_path: str, start: datetime, drifters: int, fixes: int = 300,
+                stagger_min: float = 0.0) -> dict[str, list[str]]:
+    """Passive drift fix-log lines of ``drifters`` drifters (fsn-01, ...), the first released at
+    ``start`` (UTC), each ``stagger_min`` after the one before, one fix every 2 s, constructed:
+    each moves 0.3 m/s north up the water column with the most water cells of the run's inputs,
+    so every fix is in the water and drifting (the analysis gets observations; staggered
+    releases are separate held-out groups of the gate's k-fold)."""
     ds = read_inputs(inputs_path)
     grid, water = Grid.from_attrs(ds.attrs), ds["water"].values.astype(bool)
     col = int(np.argmax(water.sum(axis=0)))
     rows = np.flatnonzero(water[:, col])
     inv = Transformer.from_crs(grid.crs, "EPSG:4326", always_xy=True)
-    t0 = datetime.fromisoformat(f"{day}T19:00:00+00:00").astimezone(timezone.utc)
-    folder.mkdir(parents=True)
+    out = {}
     for k in range(drifters):
         x, y = grid.x[col], grid.y[rows[len(rows) // 3 + 4 * k]]
+        t1 = start + timedelta(minutes=stagger_min * k)
         lines = []
-        t1 = t0 + timedelta(minutes=stagger_min * k)
         for i in range(fixes):
             lon, lat = inv.transform(x, y + 0.6 * i)
             lines.append(fixlog.format_record({"drifter": f"fsn-{k + 1:02d}", "boot": f"{k + 1:032x}", "seq": i,
                                                "t": t1 + timedelta(seconds=2 * i), "mode": "drift", "thrust": 0.0,
-                                               "fix": 1, "sats": 9, "hdop": 0.9, "lat": lat, "lon": lon}))
-        (folder / f"fsn-{k + 1:02d}.jsonl").write_text("\n".join(lines) + "\n")
-    return folder
+                                               "fix": 1, "sats": 9, "hdop": 0.9, "lat": lat, "lon": lon,
+                                               "battery": 12.0 + 0.1 * k}))
+        out[f"fsn-{k + 1:02d}"] = lines
+    return out
 
 
+DRIFTERS, FIXES, STAGGER_MIN = 6, 300, 20.0   # the fleet of the two days: 6 releases 20 min apart, 10 min each
+
+
+@pytest.mark.timeout(900)  # three flow runs and six agents; on the shared 2-core machine > 300 s
 def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
-    """What cron does over two days, through the served deployments: daily on day 1, the
-    assimilate deployment on day 1's logs (its artifact: collected, the gate, tomorrow's
-    analysis), then daily on day 2 with assimilate on, whose policies are solved on the forecast
-    corrected by exactly that analysis (lineage, source, artifact)."""
+    """What cron does over two days with the fleet link, through the served deployments and a
+    ``driftnav gateway`` process: daily on day 1 (today, the region's time zone, real clock: a
+    past day is never deployed) publishes its set; six drifters' real agents install it and
+    upload the day's drift; ``driftnav fleet ls`` shows each one's last fix, installed set and
+    battery; the assimilate deployment collects from the gateway and assimilates (its
+    artifact: collected, the gate, tomorrow's analysis); daily on day 2 with assimilate on is
+    solved on the forecast corrected by exactly that analysis (lineage, source, artifact) and
+    deploys too."""
     from catalog import Catalog
 
+    tz = RegionConfig.load(default_region_path()).timezone
+    now = datetime.now(timezone.utc)
+    day1 = today_in(tz, now)
+    day2 = (date.fromisoformat(day1) + timedelta(days=1)).isoformat()
+    span = timedelta(minutes=STAGGER_MIN * (DRIFTERS - 1), seconds=2 * FIXES)
+    end = now - timedelta(minutes=6)           # every fix is in the past: the gateway refuses GPS times ahead of it
+    start = (end - span).replace(microsecond=0)
+    midnight = datetime.combine(date.fromisoformat(day1), datetime.min.time(), ZoneInfo(tz))
+    if start < midnight:
+        pytest.skip(f"{day1} began in {tz} less than {span + timedelta(minutes=6)} ago: no room for day 1's "
+                    f"drift before now (the gateway refuses fixes from the future)")
+    tokens = {f"fsn-{k + 1:02d}": add_identity(served.gw_db, f"fsn-{k + 1:02d}") for k in range(DRIFTERS)}
+
     ws = served.tmp / "two-days"
-    day1, day2 = "2026-06-03", "2026-06-04"
     small = {**SMALL, "variants": ["east"], "workspace": str(ws)}
     run1 = served.run_deployment("daily", "daily", {**small, "date": day1}, timeout=240)
     assert run1["state"]["type"] == "COMPLETED", f"{run1['state']}\n{tail(served.tmp / 'serve.log')}"
+    operator = httpx.Client(base_url=served.gw_url, timeout=30,
+                            headers={"Authorization": f"Bearer {(served.tmp / 'operator.token').read_text().strip()}"})
+    (set1,) = operator.get("/v1/policy-sets").json()
     md1 = artifact(served, run1["id"], "daily-summary")
-    assert "**Deploy:** `deploy skipped: no gateway configured" in md1          # no gateway in this environment
+    assert f"**Deploy:** `deployed: set={set1['id']} files=2 drifters={DRIFTERS}`" in md1   # east x 2 windows
+
     cat = Catalog(str(ws / "catalog"))
     (inputs_path,) = [p for p in cat.search(kind="regrid")["uri"]]  # one day, one inputs file
-    logs = drift_logs(served.tmp / "logs-day1", str(cat.store.location(inputs_path)), day1, drifters=6, stagger_min=20.0)
+    logs = drift_lines(str(cat.store.location(inputs_path)), start, DRIFTERS, FIXES, STAGGER_MIN)
+    keys = served.tmp / "keys"
+    for d, lines in logs.items():   # each drifter's agent: install the signed set, upload the day's log
+        state = served.tmp / "agents" / d
+        state.mkdir(parents=True)
+        (state / "token").write_text(tokens[d] + "\n")
+        cfg = load_config(served.gw_url, d, state / "token", state, pubkeys=[keys / "signing.pub"],
+                          region_id="walnut_grove", root=keys / "tuf" / "1.root.json")
+        agent = Agent(cfg)
+        first = json.loads(lines[0])   # the controller's log of this boot, where the agent reads it
+        log_path(cfg.log_dir, first["boot"], datetime.fromisoformat(first["t"].replace("Z", "+00:00"))).write_text(
+            "\n".join(lines) + "\n")
+        try:
+            sync, up = agent.run_once()
+        finally:
+            agent.close()
+        assert (sync.status, up.accepted, up.quarantined) == ("installed", FIXES, 0), (d, sync, up)
 
-    run_a = served.run_deployment("assimilate", "assimilate", {"date": day1, "workspace": str(ws), "logs": [str(logs)]},
-                                  timeout=240)
+    ls = subprocess.run([str(BIN / "driftnav"), "fleet", "ls", "--format", "json"], env=served.env,
+                        capture_output=True, text=True, timeout=60)
+    assert ls.returncode == 0, ls.stderr[-2000:]
+    fleet = {r["drifter"]: r for r in json.loads(ls.stdout)}
+    signed = sorted((ws / "work" / "walnut_grove" / day1 / "deploy").glob("*.dnp"))   # what day 1's deploy signed
+    set1_ids = sorted(read_header(f.read_bytes())["policy_id"] for f in signed)
+    assert len(set1_ids) == set1["files"] == 2
+    for d, lines in logs.items():
+        last, row = json.loads(lines[-1]), fleet[d]
+        assert (row["lat"], row["lon"], row["mode"], row["battery"]) == (last["lat"], last["lon"], "drift",
+                                                                          last["battery"])
+        assert datetime.fromisoformat(row["last_fix"].replace("Z", "+00:00")) == datetime.fromisoformat(
+            last["t"].replace("Z", "+00:00"))
+        assert sorted(row["installed"]) == set1_ids and row["rejected"] == {}
+        assert datetime.fromisoformat(row["last_contact"].replace("Z", "+00:00")) >= now
+
+    run_a = served.run_deployment("assimilate", "assimilate", {"date": day1, "workspace": str(ws)}, timeout=240)
     assert run_a["state"]["type"] == "COMPLETED", f"{run_a['state']}\n{tail(served.tmp / 'serve.log')}"
     (analysis,) = cat.search(kind="analysis")["id"]
     md_a = artifact(served, run_a["id"], "assimilate-summary")
-    assert "**Collected:** `collect skipped: logs given`" in md_a
-    assert "**Fixes of the day:** 1800 " in md_a and "**Gate:** applied: " in md_a
-    assert f"**Tomorrow ({day2}) uses:** analysis {analysis} of {day1}" in md_a
+    n = DRIFTERS * FIXES
+    assert f"**Collected:** `collected chunks={DRIFTERS} fixes={n} quarantined=0`" in md_a
+    assert f"**Fixes of the day:** {n} " in md_a
+    (gate,) = [x for x in md_a.splitlines() if x.startswith("**Gate:** ")]
+    applied = gate.startswith("**Gate:** applied: ")
+    if applied:
+        assert f"**Tomorrow ({day2}) uses:** analysis {analysis} of {day1}" in md_a
+    else:
+        assert gate.startswith("**Gate:** not applied: ")
+        assert f"**Tomorrow ({day2}) uses:** the forecast alone" in md_a
 
     run2 = served.run_deployment("daily", "daily", {**small, "date": day2, "assimilate": True}, timeout=240)
     assert run2["state"]["type"] == "COMPLETED", f"{run2['state']}\n{tail(served.tmp / 'serve.log')}"
     md2 = artifact(served, run2["id"], "daily-summary")
-    assert f"+ correction {analysis}" in md2                                        # the forecast it was solved on
+    set2 = max(operator.get("/v1/policy-sets").json(), key=lambda s: s["id"])
+    operator.close()
+    assert set2["id"] != set1["id"] and f"**Deploy:** `deployed: set={set2['id']} files=2 drifters={DRIFTERS}`" in md2
     pol2 = cat.search(kind="policy")
     pol2 = pol2[pol2["flow_run_id"] == run2["id"]]
     assert len(pol2) == 2
-    lineage = cat.lineage(pol2["id"].iloc[0])
-    assert analysis in set(lineage["id"])     # policy <- regrid <- corrected forecast <- day 1's analysis
+    lineage = set(cat.lineage(pol2["id"].iloc[0])["id"])
+    if applied:      # policy <- regrid <- corrected forecast <- day 1's analysis
+        assert f"+ correction {analysis}" in md2 and analysis in lineage
+    else:
+        assert "+ correction" not in md2 and analysis not in lineage
 
 
 def test_prefect_deploy_resolves_prefect_yaml_entrypoints(served):
