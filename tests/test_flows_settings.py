@@ -14,6 +14,9 @@ import httpx
 import pytest
 import yaml
 
+from flows.cli import main
+from flows.failures import one_line
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -125,6 +128,17 @@ def test_a_refused_connection_names_the_url_and_the_setting(monkeypatch):
     assert network_line(ValueError("not a network problem")) is None
 
 
+def test_a_slow_temporary_prefect_server_names_the_settings(monkeypatch):
+    monkeypatch.setenv("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+    # Prefect's own text (prefect/server/api/server.py), with what it appends when the process died
+    exc = RuntimeError("Timed out while attempting to connect to ephemeral Prefect API server. "
+                       "Ephemeral server process exited with code 1.\nstdout: ...")
+    line = one_line(exc)
+    assert line.startswith("RuntimeError: Timed out while attempting to connect to ephemeral Prefect API server.")
+    assert "(waited 120 s)" in line and "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS" in line
+    assert "PREFECT_API_URL" in line and "\n" not in line
+
+
 def test_bad_input_port_in_use_and_option_placement_exit_2(capfd):
     import typer
 
@@ -166,6 +180,17 @@ def test_version_and_debug_after_the_command(capfd):
     assert main(["daily", "--debug", "--date", "2026-06-03"]) == 2
     err = capfd.readouterr().err
     assert err.strip() == "error: --debug goes before the command: driftnav --debug daily --date 2026-06-03"
+
+
+def test_the_gateway_on_a_port_in_use_is_one_line_exit_2_and_writes_nothing(capfd, tmp_path):
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        capfd.readouterr()
+        code = main(["gateway", "--db", str(tmp_path / "gw.db"), "--port", str(held.getsockname()[1])])
+    err = capfd.readouterr().err
+    assert code == 2 and err.startswith("error: address already in use") and "--port" in err
+    assert len(err.splitlines()) == 1 and not (tmp_path / "gw.db").exists()
 
 
 # --- the deployments --------------------------------------------------------------------------
