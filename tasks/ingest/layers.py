@@ -1,13 +1,16 @@
 """Read named GIS layers (GeoPackage, GeoJSON, Shapefile) with geopandas/pyogrio, reprojected
-to the region CRS (metres). A layer is either a layer of a multi-layer file (GeoPackage) or,
+to the region CRS (metres); write a region's layers as one GeoPackage (the data scripts). A layer is either a layer of a multi-layer file (GeoPackage) or,
 for single-layer formats, a file ``<folder>/<layer>.<ext>`` next to the configured path."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import geopandas as gpd
 import pyogrio
+
+from catalog.atomic import atomic_output
 
 _SINGLE_LAYER_EXT = (".geojson", ".json", ".shp")
 
@@ -42,3 +45,16 @@ def read_layer(path: str | Path, layer: str, crs: str) -> gpd.GeoDataFrame:
         raise ValueError(f"GIS layer {layer!r} in {str(path)!r} has no CRS; refusing to guess one")
     gdf = gdf[~(gdf.geometry.is_empty | gdf.geometry.isna())]
     return gdf.to_crs(crs)
+
+
+def write_layers(path: str | Path, layers: dict, *, title: str, note: str, prefix: str) -> Path:
+    """Write ``layers`` (name -> GeoDataFrame with a ``role`` column) to the GeoPackage ``path``
+    atomically (a temp file in the same folder, then rename): each layer described as
+    ``"{title}, layer {name} ({role}): {note}"`` and identified ``{prefix}_{name}``."""
+    with atomic_output(path, ".gpkg") as tmp:
+        os.unlink(tmp)  # the GPKG driver creates the file itself
+        for name, gdf in layers.items():
+            desc = f"{title}, layer {name} ({gdf['role'].iloc[0]}): {note}"
+            gdf.to_file(tmp, layer=name, driver="GPKG", engine="pyogrio",
+                        layer_options={"DESCRIPTION": desc, "IDENTIFIER": f"{prefix}_{name}"})
+    return Path(path)

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import geopandas as gpd
@@ -56,6 +55,7 @@ from shapely.ops import split, unary_union
 
 from catalog.atomic import atomic_output
 from catalog.hashing import sha256_file
+from tasks.ingest.layers import write_layers
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "sources"
@@ -183,15 +183,9 @@ def openings(bounds) -> dict:
 
 
 def write(path: Path) -> tuple[Path, dict]:
-    """Write all layers to ``path`` atomically (temp file in the same folder, then rename)."""
+    """Write all layers to ``path`` atomically; returns (path, the build's info)."""
     layers, info = build()
-    with atomic_output(path, ".gpkg") as tmp:
-        os.unlink(tmp)  # the GPKG driver creates the file itself
-        for name, gdf in layers.items():
-            desc = f"Delta channel network, layer {name} ({gdf['role'].iloc[0]}): {NOTE}"
-            gdf.to_file(tmp, layer=name, driver="GPKG", engine="pyogrio",
-                        layer_options={"DESCRIPTION": desc, "IDENTIFIER": f"delta_{name}"})
-    return Path(path), info
+    return write_layers(path, layers, title="Delta channel network", note=NOTE, prefix="delta"), info
 
 
 if __name__ == "__main__":

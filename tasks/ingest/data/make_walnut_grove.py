@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import contourpy
@@ -64,6 +63,7 @@ from shapely.ops import linemerge, substring, unary_union
 
 from catalog.atomic import atomic_output
 from catalog.hashing import sha256_file
+from tasks.ingest.layers import write_layers
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "sources"
@@ -256,14 +256,7 @@ def open_sections(lines: dict) -> dict:
 
 def write(path: Path) -> Path:
     """Write all layers to ``path`` atomically (temp file in the same folder, then rename)."""
-    layers, _ = build_layers()
-    with atomic_output(path, ".gpkg") as tmp:
-        os.unlink(tmp)  # the GPKG driver creates the file itself
-        for name, gdf in layers.items():
-            desc = f"Walnut Grove fork, layer {name} ({gdf['role'].iloc[0]}): {NOTE}"
-            gdf.to_file(tmp, layer=name, driver="GPKG", engine="pyogrio",
-                        layer_options={"DESCRIPTION": desc, "IDENTIFIER": f"walnut_grove_{name}"})
-    return Path(path)
+    return write_layers(path, build_layers()[0], title="Walnut Grove fork", note=NOTE, prefix="walnut_grove")
 
 
 if __name__ == "__main__":

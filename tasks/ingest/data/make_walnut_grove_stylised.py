@@ -25,15 +25,15 @@ Run: ``python -m tasks.ingest.data.make_walnut_grove_stylised [out.gpkg]`` (defa
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import geopandas as gpd
 from pyproj import Transformer
 from shapely.geometry import LineString, Point, box
 from shapely.ops import unary_union
+
+from tasks.ingest.layers import write_layers
 
 LAT, LON = 38.24, -121.52
 HALF_SAC = 90.0  # half width of the Sacramento, m
@@ -106,20 +106,7 @@ def build_layers() -> dict[str, gpd.GeoDataFrame]:
 
 def write(path: Path) -> Path:
     """Write all layers to ``path`` atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=".gpkg", dir=path.parent)
-    os.close(fd)
-    os.unlink(tmp)
-    try:
-        for name, gdf in build_layers().items():
-            desc = f"Walnut Grove fork, layer {name} ({gdf['role'].iloc[0]}): {STYLISED_NOTE}"
-            gdf.to_file(tmp, layer=name, driver="GPKG", engine="pyogrio",
-                        layer_options={"DESCRIPTION": desc, "IDENTIFIER": f"walnut_grove_{name}"})
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return write_layers(path, build_layers(), title="Walnut Grove fork", note=STYLISED_NOTE, prefix="walnut_grove")
 
 
 if __name__ == "__main__":
