@@ -217,5 +217,5 @@ def test_sweep_factors_carry_their_units(tmp_path, caught):
     sweep_figure(pts, tmp_path / "sweep.png", title="sweep")
     (fig,) = caught
     labels = [a.xlabel for a in fig.axes if a.xlabel]
-    assert "forecast error (rms perturbation / rms flow)" in labels
+    assert "forecast error e (truth: friction flow, discharge × (1 + e))" in labels
     assert {"wind (m/s)", "GPS noise (m, 1σ)", "thrust (m/s)", "solve resolution (m)"} <= set(labels)

@@ -319,6 +319,7 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
     (inputs_path,) = [p for p in cat.search(kind="regrid")["uri"]]  # one day, one inputs file
     logs = drift_lines(str(cat.store.location(inputs_path)), start, DRIFTERS, FIXES, STAGGER_MIN)
     keys = served.tmp / "keys"
+    held = {}
     for d, lines in logs.items():   # each drifter's agent: install the signed set, upload the day's log
         state = served.tmp / "agents" / d
         state.mkdir(parents=True)
@@ -331,6 +332,7 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
             "\n".join(lines) + "\n")
         try:
             sync, up = agent.run_once()
+            held[d] = sorted(f["policy_id"] for f in agent.installed()["files"])   # the files serving it now
         finally:
             agent.close()
         assert (sync.status, up.accepted, up.quarantined) == ("installed", FIXES, 0), (d, sync, up)
@@ -348,7 +350,9 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
                                                                           last["battery"])
         assert datetime.fromisoformat(row["last_fix"].replace("Z", "+00:00")) == datetime.fromisoformat(
             last["t"].replace("Z", "+00:00"))
-        assert sorted(row["installed"]) == set1_ids and row["rejected"] == {}
+        # the signed targets give a drifter the files whose windows serve now (one or both phases)
+        assert held[d] and set(held[d]) <= set(set1_ids)
+        assert sorted(row["installed"]) == held[d] and row["rejected"] == {}
         assert datetime.fromisoformat(row["last_contact"].replace("Z", "+00:00")) >= now
 
     run_a = served.run_deployment("assimilate", "assimilate", {"date": day1, "workspace": str(ws)}, timeout=240)
