@@ -35,7 +35,7 @@ def experiment_cmd(
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
     controller: Optional[str] = typer.Option(None, "--controller", help="The simulated drifters' automaton: cross (cross to the far side of the safe water) or spec (SPEC §6: stop on entering L). Default: the controller's default (docs/onboard.md). Not with --hil."),
-    figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the PNG figures (default <workspace>/experiments/figures; docs/figures redraws the README's)."),
+    figures: Optional[Path] = typer.Option(None, "-o", "--output", "--figures", help="Folder for the PNG figures, outside the workspace if you like (default <workspace>/experiments/figures; docs/figures redraws the README's; --figures is its older name)."),
     drifters: Optional[int] = typer.Option(None, "--drifters", help="obstacle / path-selection: controlled drifters (as many passive; path selection sends a third, at least 1, down the side branch). Default 10 / 30, --quick 5 / 10."),
     hours: Optional[float] = typer.Option(None, "--hours", help="obstacle / path-selection: simulated hours. Default 2 / 1.5, --quick 1 / 1.25."),
 ):
@@ -68,7 +68,7 @@ def experiment_cmd(
     try:
         figures.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        _fail(f"cannot write figures to {figures}: {exc} (--figures)")
+        _fail(f"cannot write figures to {figures}: {exc} (-o/--output)")
     try:
         line = run_experiment(name, work=work, figures=figures, quick=quick, seed=seed, region=region, date=date,
                               world=world, hil_rate=hil_rate if hil else None, controller=controller,

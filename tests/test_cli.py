@@ -230,3 +230,16 @@ def test_readme_commands_work_straight_after_the_demo(capfd, tmp_path, monkeypat
     monkeypatch.setenv("DRIFTNAV_CATALOG", str(tmp_path / "driftnav-data" / "catalog"))
     found = catalog.search(kind="policy", time=("2026-06-03", "2026-06-04"), region=region)
     assert sorted(found["id"]) == sorted(ids)
+
+
+@pytest.mark.parametrize("flag", ["-o", "--output", "--figures"])
+def test_experiment_writes_its_figures_where_output_says(flag, capfd, tmp_path):
+    """What ``experiment`` writes outside the workspace is ``-o/--output`` (``--figures`` its older
+    name): a folder that cannot be made is refused in one line naming the flag, before anything runs
+    and with no workspace made."""
+    code, out, err = cli(capfd, "experiment", "obstacle", "--quick", flag, "/proc/driftnav-figures",
+                         "--workspace", str(tmp_path / "ws"))
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "cannot write figures to /proc/driftnav-figures" in lines[0] and "-o/--output" in lines[0]
+    assert list(tmp_path.iterdir()) == []
