@@ -18,6 +18,12 @@ import xarray as xr
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK  # re-entrant: tiles_from_inputs writes while it reads
 from tasks.grid import Grid
+from tasks.ingest import adapters, qc
+from tasks.ingest.expressions import variant_masks
+from tasks.ingest.inputs import interpolate_in_time
+from tasks.ingest.layers import read_layer
+from tasks.ingest.rasterize import rasterize_gdf
+from tasks.ingest.region import region_grid
 from tasks.solve.tiles import DEFAULT_HALO, DEFAULT_TILE, Tile, TileIndex, plan_tiles
 
 
@@ -110,12 +116,6 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     raster. Not here: derived lanes (``lanes:`` in the region), which need the whole water
     (cut an inputs file with :func:`tiles_from_inputs` instead), and the forecast's quality
     control of tasks.ingest.qc, which judges the whole day's field."""
-    from tasks.ingest import adapters, qc  # heavy (geopandas, the model readers): ingest only
-    from tasks.ingest.expressions import variant_masks
-    from tasks.ingest.inputs import interpolate_in_time
-    from tasks.ingest.layers import read_layer
-    from tasks.ingest.rasterize import rasterize_gdf
-    from tasks.ingest.region import region_grid
 
     if getattr(region, "lanes", None) is not None:
         raise ValueError(f"region {region.region_id!r} derives its lanes from the whole water (lanes:); "
