@@ -23,6 +23,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from hardware.policy_file import read_header
 from tasks.deploy import tuf_repo
@@ -77,17 +79,32 @@ class Clock:
 
 @functools.cache
 def signing_key():
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     return Ed25519PrivateKey.from_private_bytes(bytes(range(7, 39)))
 
 
 @functools.cache
 def public_pem() -> bytes:
-    from cryptography.hazmat.primitives import serialization
-
     return signing_key().public_key().public_bytes(serialization.Encoding.PEM,
                                                    serialization.PublicFormat.SubjectPublicKeyInfo)
+
+
+def private_pem() -> bytes:
+    """The fleet signing key as the PKCS8 PEM file ``DRIFTNAV_SIGNING_KEY`` names."""
+    return signing_key().private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                       serialization.NoEncryption())
+
+
+def operator_env(monkeypatch, gw: "Gateway", folder: Path) -> Path:
+    """The shore's deploy settings for ``gw``, as an operator sets them: the signing key and the
+    operator token written under ``folder``, DRIFTNAV_GATEWAY_URL / _TOKEN_FILE / SIGNING_KEY set.
+    Returns the key's path."""
+    key = folder / "signing.key"
+    key.write_bytes(private_pem())
+    (folder / "op").write_text(gw.operator)
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", gw.url)
+    monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN_FILE", str(folder / "op"))
+    monkeypatch.setenv("DRIFTNAV_SIGNING_KEY", str(key))
+    return key
 
 
 def tiny_policy(variant: str = "west", phase: str = "p0", *, valid_from: datetime = T0 - timedelta(hours=3),

@@ -18,12 +18,11 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
-from cryptography.hazmat.primitives import serialization
 
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix, nmea_sentences
 from hardware.motor import line_checksum, parse_line_sentence
-from tasks.simulate.hil import Pty  # noqa: F401 — the tests' ptys are the simulator's
+from tasks.simulate.hil import Pty, install_set  # noqa: F401 — the tests' ptys are the simulator's
 from tests import hw_support as S
 
 X0, Y0, DX, NX, NY = 629000.0, 4232000.0, 10.0, 20, 10
@@ -67,30 +66,10 @@ def pack(windows, *, created: datetime, expires: datetime, version: int = 1, pha
 
 def install_state(state: Path, files: list[bytes], *, drifter: str = "fsn-01", crs: str | None = "EPSG:32610") -> Path:
     """An enrolled drifter's state folder with ``files`` installed by the real agent code
-    (``Agent.install``: inactive slot, set.json, atomic pointer switch); its trusted key in
-    ``state/trusted/signing.pub``. Returns the public key's path."""
-    import hashlib
-
-    from hardware.agent import Agent, AgentConfig, enrol
-    from hardware.policy_file import read_header
-
-    enrol(state, REGION, crs)
-    pub = state / "trusted" / "signing.pub"
-    pub.parent.mkdir(parents=True, exist_ok=True)
-    pub.write_bytes(S.signing_key().public_key().public_bytes(serialization.Encoding.PEM,
-                                                             serialization.PublicFormat.SubjectPublicKeyInfo))
-    agent = Agent(AgentConfig(gateway="http://127.0.0.1:9", drifter=drifter, token="unused", state_dir=state,
-                              trusted_keys=[S.signing_key().public_key()], durable=False))
-    meta, blobs = {}, {}
-    for data in files:
-        sha, h = hashlib.sha256(data).hexdigest(), read_header(data)
-        meta[sha] = {"sha256": sha, "size": len(data), "phase": h["tide_phase"], "policy_id": h["policy_id"],
-                     "policy_version": h["policy_version"], "valid_from": None, "valid_to": None,
-                     "expires": h["expires"]}
-        blobs[sha] = data
-    agent.install(blobs, meta, set_id=1, name="test-set")
-    agent.close()
-    return pub
+    (tasks.simulate.hil.install_set: ``Agent.install``'s inactive slot, set.json, atomic pointer
+    switch), trusting the test signing key. Returns the public key's path."""
+    install_set(state, files, drifter=drifter, region_id=REGION, crs=crs, trusted_keys=[S.signing_key().public_key()])
+    return state / "trusted" / "key0.pub"
 
 
 def fix_at(t: datetime, ix: float, iy: float = 5.0, *, fix: int = 1, sats: int = 9, hdop: float = 0.9) -> GpsFix:

@@ -10,7 +10,7 @@ from datetime import datetime, timedelta, timezone
 import pytest
 from typer.testing import CliRunner
 
-from fleet_support import Gateway, public_pem, signing_key, tiny_policy
+from fleet_support import Gateway, operator_env, public_pem, tiny_policy
 from hardware.agent import Agent, AgentConfig
 
 
@@ -49,8 +49,6 @@ def test_deploy_skipped_without_gateway(cli, monkeypatch, tmp_path):
 
 
 def test_deploy_day_with_mission_assignment(cli, monkeypatch, tmp_path):
-    from cryptography.hazmat.primitives import serialization
-
     from catalog import Catalog
     from flows.workspace import Workspace
     from tasks.solve.policy import write_policy
@@ -66,13 +64,7 @@ def test_deploy_day_with_mission_assignment(cli, monkeypatch, tmp_path):
             for i, ph in enumerate(("p0", "p1")):
                 write_policy(tiny_policy(v, ph, seed=i, valid_from=datetime.now(timezone.utc) - timedelta(hours=1),
                                          valid_to=datetime.now(timezone.utc) + timedelta(hours=5)), pol / f"{v}-{ph}.nc")
-        key = tmp_path / "signing.key"
-        key.write_bytes(signing_key().private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                    serialization.NoEncryption()))
-        (tmp_path / "op").write_text(gw.operator)
-        monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", gw.url)
-        monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN_FILE", str(tmp_path / "op"))
-        monkeypatch.setenv("DRIFTNAV_SIGNING_KEY", str(key))
+        operator_env(monkeypatch, gw, tmp_path)
         from flows.deploy_steps import deploy_day
 
         gw.clock.t = datetime.now(timezone.utc)

@@ -10,8 +10,7 @@ import json
 from datetime import datetime, timezone
 
 import pytest
-from cryptography.hazmat.primitives import serialization
-from fleet_support import Gateway, signing_key, tiny_policy
+from fleet_support import Gateway, operator_env, tiny_policy
 
 pytestmark = pytest.mark.usefixtures("prefect_harness")
 
@@ -30,13 +29,7 @@ def test_todays_daily_deploys_and_says_so(tmp_path, monkeypatch, capfd):
         gw.clock.t = datetime.now(timezone.utc)
         for d in ("fsn-01", "fsn-02"):
             gw.add(d)
-        key = tmp_path / "signing.key"
-        key.write_bytes(signing_key().private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                    serialization.NoEncryption()))
-        (tmp_path / "op").write_text(gw.operator)
-        monkeypatch.setenv("DRIFTNAV_GATEWAY_URL", gw.url)
-        monkeypatch.setenv("DRIFTNAV_GATEWAY_TOKEN_FILE", str(tmp_path / "op"))
-        monkeypatch.setenv("DRIFTNAV_SIGNING_KEY", str(key))
+        operator_env(monkeypatch, gw, tmp_path)
         ws = tmp_path / "ws"
         argv = ["daily", "--date", today, "--resolution", "20", "--clock-windows", "2", "--variant", "east",
                 "--workspace", str(ws)]

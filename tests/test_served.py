@@ -24,10 +24,9 @@ from zoneinfo import ZoneInfo
 import httpx
 import numpy as np
 import pytest
-from cryptography.hazmat.primitives import serialization
 from pyproj import Transformer
 
-from fleet_support import public_pem, signing_key
+from fleet_support import private_pem, public_pem
 from flows.deploy_steps import today_in
 from hardware import fixlog
 from hardware.agent import Agent, load_config, log_path
@@ -133,8 +132,7 @@ class Served:
         (self.tmp / "operator.token").write_text(add_identity(self.gw_db, "ops", role="operator") + "\n")
         keys = self.tmp / "keys"
         keys.mkdir()
-        (keys / "signing.key").write_bytes(signing_key().private_bytes(
-            serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
+        (keys / "signing.key").write_bytes(private_pem())
         (keys / "signing.pub").write_bytes(public_pem())
         self.env.update(DRIFTNAV_GATEWAY_URL=self.gw_url, DRIFTNAV_GATEWAY_TOKEN_FILE=str(self.tmp / "operator.token"),
                         DRIFTNAV_SIGNING_KEY=str(keys / "signing.key"))

@@ -37,7 +37,9 @@ def shortest_detour(p, target_box, plate):
     return float(best)
 
 
-def _plate_problem(n, accuracy="very_high"):
+def plate_problem(n, accuracy="very_high", method="levelset"):
+    """Reach–avoid behind a plate, a 100 m square on an n × n grid: (V, V without the plate, the plate,
+    relative errors against the shortest detour at five points, V - V_free there)."""
     L, s = 100.0, 1.0
     h = L / n
     yy, xx = np.indices((n, n))
@@ -47,8 +49,8 @@ def _plate_problem(n, accuracy="very_high"):
     target = (X > target_box[0]) & (X < target_box[1]) & (Y > target_box[2]) & (Y < target_box[3])
     avoid = (X > plate[0]) & (X < plate[1]) & (Y > plate[2]) & (Y < plate[3])
     zero = np.zeros((n, n))
-    V = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, avoid=avoid, accuracy=accuracy)
-    V_free = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, accuracy=accuracy)
+    V = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, avoid=avoid, accuracy=accuracy, method=method)
+    V_free = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, accuracy=accuracy, method=method)
     errs, gains = [], []
     for px, py in [(30.0, 50.0), (20.0, 40.0), (40.0, 60.0), (35.0, 30.0), (44.0, 50.0)]:
         ix, iy = int(px / h), int(py / h)
@@ -62,8 +64,8 @@ def test_plate_obstacle_detour_length_over_speed():
     """Points behind a plate: V = (shortest path around the plate)/s. The front diffracts at
     the plate's corners, which costs first-order error (like any corner), so the test checks
     the error at h = 0.5 m and that it halves from h = 1 m."""
-    V1, Vf1, avoid1, e1, g1 = _plate_problem(100)
-    V2, Vf2, avoid2, e2, g2 = _plate_problem(200)
+    V1, Vf1, avoid1, e1, g1 = plate_problem(100)
+    V2, Vf2, avoid2, e2, g2 = plate_problem(200)
     print("relative detour errors h=1", np.round(e1, 4), "h=0.5", np.round(e2, 4), "extra s", np.round(g2, 1))
     assert np.isinf(V2[avoid2]).all()
     assert (V2 >= Vf2 - 0.01).all()  # the constraint only lengthens (up to the scheme's rounding)

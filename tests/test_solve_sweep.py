@@ -13,7 +13,7 @@ import pytest
 from tasks.solve import bearing, mttr
 from tasks.solve.sweep import reachability
 from tests.test_solve_analytic import centres, disk_time, square_time
-from tests.test_solve_avoid import shortest_detour
+from tests.test_solve_avoid import plate_problem
 
 
 def _disk(n, c, r, w, s, horizon, method):
@@ -145,22 +145,8 @@ def test_banks_with_varying_parallel_flow_is_distance_over_speed():
 def test_plate_obstacle_detour():
     """Reach–avoid: behind a plate V = (shortest path around it) / s. Measured relative errors
     at h = 0.5 m: sweep 0.5–0.8 % (the level set's bound in tests/test_solve_avoid.py: 3 %)."""
-    n, L, s = 200, 100.0, 1.0
-    h = L / n
-    yy, xx = np.indices((n, n))
-    X, Y = (xx + 0.5) * h, (yy + 0.5) * h
-    target_box = (70.0, 74.0, 46.0, 54.0)
-    plate = (50.0, 52.0, 25.0, 75.0)
-    target = (X > target_box[0]) & (X < target_box[1]) & (Y > target_box[2]) & (Y < target_box[3])
-    avoid = (X > plate[0]) & (X < plate[1]) & (Y > plate[2]) & (Y < plate[3])
-    zero = np.zeros((n, n))
-    V = mttr(target, (zero, zero), spacing=h, control=s, horizon=150, avoid=avoid, method="sweep")
+    V, _, avoid, errs, _ = plate_problem(200, method="sweep")
     assert np.isinf(V[avoid]).all()
-    errs = []
-    for px, py in [(30.0, 50.0), (20.0, 40.0), (40.0, 60.0), (35.0, 30.0), (44.0, 50.0)]:
-        ix, iy = int(px / h), int(py / h)
-        exact = shortest_detour((X[iy, ix], Y[iy, ix]), target_box, plate) / s
-        errs.append((V[iy, ix] - exact) / exact)
     print("detour relative errors", np.round(errs, 4))
     assert np.abs(errs).max() < 0.03
 

@@ -261,7 +261,7 @@ class HilSimulation(Simulation):
             files = policies[i] if isinstance(policies, Mapping) else policies
             decoded = [decode(f, trusted_keys=trusted_keys, now=self.t0) for f in files]
             state = Path(state_dir) / i
-            _install(state, files, drifter=i, region_id=region_id, crs=decoded[0].crs, trusted_keys=trusted_keys)
+            install_set(state, files, drifter=i, region_id=region_id, crs=decoded[0].crs, trusted_keys=trusted_keys)
             # throttle 1 = the policies' ā: a command of ā m/s comes back exactly
             self.hil[i] = HilDrifter(i, state, full_thrust_m_s=max(p.a_center for p in decoded))
         self.units = dict(self.hil)
@@ -306,9 +306,10 @@ class HilSimulation(Simulation):
             self._closed = True
 
 
-def _install(state: Path, files, *, drifter: str, region_id: str, crs: str | None, trusted_keys) -> None:
-    """A deployed drifter's state folder: enrolment, trusted key, the set installed by the
-    agent's own code (inactive slot, set.json, atomic switch)."""
+def install_set(state: Path, files, *, drifter: str, region_id: str, crs: str | None, trusted_keys) -> None:
+    """A deployed drifter's state folder: enrolment, trusted keys (``state/trusted/key<k>.pub``),
+    the signed ``files`` installed by the agent's own code (inactive slot, set.json, atomic
+    switch), as if a sync had fetched them."""
     enrol(state, region_id, crs)
     (state / "trusted").mkdir(parents=True, exist_ok=True)
     for k, key in enumerate(trusted_keys):
