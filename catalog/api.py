@@ -36,9 +36,10 @@ def search(kind=None, time=None, bbox=None, region=None, drifter=None, bbox_crs:
                                 bbox_crs=bbox_crs, **filters)
 
 
-def open(asset_id: str):  # noqa: A001 - the contract's name
-    """:meth:`Catalog.open` on the default catalog."""
-    return get_catalog().open(asset_id)
+def open(asset_id: str, *, bbox=None, bbox_crs: str = "lonlat"):  # noqa: A001 - the contract's name
+    """:meth:`Catalog.open` on the default catalog (``bbox``: a tiled policy on that box,
+    lon/lat degrees unless ``bbox_crs="native"``)."""
+    return get_catalog().open(asset_id, bbox=bbox, bbox_crs=bbox_crs)
 
 
 def lineage(asset_id: str, **kwargs) -> pd.DataFrame:

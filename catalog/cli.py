@@ -244,16 +244,45 @@ def verify_cmd(ctx: typer.Context,
         raise typer.Exit(1)
 
 
+BBOX_HELP = ("A tiled policy on this box only (the tiles it meets): lon/lat degrees "
+             "(e.g. --bbox=-121.53,38.23,-121.50,38.25), or metres with --bbox-crs native.")
+BBOX_CRS_HELP = "Units of --bbox: lonlat (WGS84 degrees) or native (metres of the region CRS)."
+
+
+def _box(bbox: str, bbox_crs: str):
+    """--bbox and --bbox-crs checked as ``ls`` checks them (ValueError naming the flag)."""
+    box = parse_bbox(bbox, "--bbox")
+    if bbox_crs not in ("lonlat", "native"):
+        raise ValueError(f"--bbox-crs: expected lonlat or native, got {bbox_crs!r}")
+    if bbox_crs == "lonlat":
+        check_lonlat(box, "--bbox")
+    return box
+
+
 @app.command("open")
 def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset id to copy out."),
              out: Path = typer.Option(..., "-o", "--output", "--out", help="File to write (the artifact's bytes, verified; --out: the old name)."),
              force: bool = typer.Option(False, "--force", help="Replace OUT if it exists."),
+             bbox: Optional[str] = typer.Option(None, "--bbox", metavar="XMIN,YMIN,XMAX,YMAX", help=BBOX_HELP),
+             bbox_crs: str = typer.Option("lonlat", "--bbox-crs", metavar="lonlat|native", help=BBOX_CRS_HELP),
              catalog: Optional[str] = _root_option()):
-    """Copy an artifact's verified bytes to a file (written atomically)."""
+    """Copy an artifact's verified bytes to a file (written atomically); with --bbox, a tiled
+    policy's window as one policy netCDF, read from the tiles the box meets."""
     if out.exists() and not force:
         _fail(f"{out} exists; pass --force to replace it, or choose another -o", 2)
     if out.is_dir():
         _fail(f"{out} is a folder; -o needs a file name", 2)
+    if bbox is not None:
+        with _errors():
+            box = _box(bbox, bbox_crs)
+            cat = _catalog(ctx, catalog)
+            ds = cat.open(asset_id, bbox=box, bbox_crs=bbox_crs)
+        with _errors("-o", out), atomic_output(out, ".nc.part") as tmp:
+            ds.to_netcdf(tmp, engine="netcdf4")
+        tiles = [t for t in str(ds.attrs["tiled_tiles"]).split(",") if t]
+        typer.echo(f"wrote {out} ({out.stat().st_size} bytes, tiled_policy window {ds.sizes['y']}x{ds.sizes['x']} "
+                   f"cells [iy, ix] from {len(tiles)} tile(s) x 2 maps, each tile's sha256 verified)")
+        return
     with _errors():
         cat = _catalog(ctx, catalog)
         row = cat.get(asset_id)
@@ -268,20 +297,32 @@ def open_cmd(ctx: typer.Context, asset_id: str = typer.Argument(..., help="Asset
 
 @app.command("map")
 def map_cmd(ctx: typer.Context,
-            asset_id: str = typer.Argument(..., help="A policy, or a mission/deployment with policies in its lineage."),
+            asset_id: str = typer.Argument(..., help="A policy, a tiled_policy (with --bbox), or a mission/deployment with policies in its lineage."),
             out: Path = typer.Option(..., "-o", "--output", "--out", help="HTML file to write (--out: the old name)."),
             title: Optional[str] = typer.Option(None, "--title", help="Map title."),
+            bbox: Optional[str] = typer.Option(None, "--bbox", metavar="XMIN,YMIN,XMAX,YMAX",
+                                               help="Draw a tiled policy on this box (required for one): lon/lat degrees, "
+                                                    "or metres with --bbox-crs native."),
+            bbox_crs: str = typer.Option("lonlat", "--bbox-crs", metavar="lonlat|native", help=BBOX_CRS_HELP),
             catalog: Optional[str] = _root_option()):
-    """Offline HTML map: a policy, or the policies linked to a mission (one shown at a time)."""
+    """Offline HTML map: a policy, a tiled policy on a box, or the policies linked to a mission
+    (one shown at a time)."""
     from .maps import mission_map, policy_map  # heavy: only for this command (the CLI imports every group at start)
 
     with _errors("-o", out):
         cat = _catalog(ctx, catalog)
         row = cat.get(asset_id)
+        if bbox is not None and row["kind"] != "tiled_policy":
+            _fail(f"{asset_id} is a {row['kind']}; --bbox draws a tiled_policy (drop --bbox)", 2)
         if row["kind"] == "policy":
             path = policy_map(cat.open(asset_id), out, title=title)
+        elif row["kind"] == "tiled_policy":
+            if bbox is None:
+                _fail(f"{asset_id} is a tiled policy (a network's tiles); map draws it on a box: "
+                      "pass --bbox XMIN,YMIN,XMAX,YMAX", 2)
+            path = policy_map(cat.open(asset_id, bbox=_box(bbox, bbox_crs), bbox_crs=bbox_crs), out, title=title)
         elif row["kind"] not in MAPPABLE_GROUPS:
-            _fail(f"{asset_id} is a {row['kind']}; map draws a policy, or the policies of a "
+            _fail(f"{asset_id} is a {row['kind']}; map draws a policy, a tiled_policy on a --bbox, or the policies of a "
                   f"{' or '.join(MAPPABLE_GROUPS)}", 2)
         else:
             lin = cat.lineage(asset_id, descendants=True)

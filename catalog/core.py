@@ -30,6 +30,7 @@ from .connection import open_index
 from .formats import decode_bytes
 from .records import Batch, dataset_metadata
 from .store import Store
+from .tiled import open_window
 
 DEFAULT_ROOT = "./driftnav-data/catalog"  # the workspace default of flows/
 ENV_VAR = "DRIFTNAV_CATALOG"
@@ -171,11 +172,18 @@ class Catalog:
         row = self.get(asset_id)
         return self.store.read_verified(row["uri"], row["sha256"], what=str(asset_id))
 
-    def open(self, asset_id: str):
+    def open(self, asset_id: str, *, bbox=None, bbox_crs: str = "lonlat"):
         """The artifact's content, after checking its SHA-256 on the very bytes decoded:
         netCDF -> ``xarray.Dataset`` (loaded, file closed); Parquet/CSV -> ``pandas.DataFrame``
         (GeoParquet/GeoJSON/GeoPackage -> ``geopandas.GeoDataFrame``); JSON -> dict/list;
-        anything else -> bytes. A hash mismatch raises :class:`~catalog.store.CorruptArtifactError`."""
+        anything else -> bytes. A hash mismatch raises :class:`~catalog.store.CorruptArtifactError`.
+
+        ``bbox`` (xmin, ymin, xmax, ymax; lon/lat degrees, or metres of the region CRS with
+        ``bbox_crs="native"``), for a ``tiled_policy`` only: the policy on the cells whose centre
+        lies in the box, as a policy dataset read from only the tiles the box meets
+        (:func:`catalog.tiled.open_window`)."""
+        if bbox is not None:
+            return open_window(self, asset_id, bbox, bbox_crs)
         row = self.get(asset_id)
         data = self.store.read_verified(row["uri"], row["sha256"], what=str(asset_id))
         return decode_bytes(data, row["uri"])

@@ -42,6 +42,9 @@ KINDS = (
     "log_chunk", "fixes", "trajectory", "velocities", "analysis", "figure",
     "layers", "config",  # the GIS layers and region config a run read: lineage ends there
     "hydro_run",  # an ANUGA shallow-water run (.sww): the truth or a forecast
+    # a network region's policy in water-only tiles (catalog/tiled.py): the tile index the solve
+    # cut, one policy_tile per tile x map, one tiled_policy parent (its policy.json) per policy
+    "tile_index", "policy_tile", "tiled_policy",
 )
 
 ASSET_COLUMNS = [

@@ -8,7 +8,11 @@ on the tiles — each tile a task on a worker, halos exchanged between rounds �
 ``LocalCluster`` of ``--workers`` single-threaded worker processes, or by the scheduler at
 ``--dask-address`` (default ``$DRIFTNAV_DASK_ADDRESS``; its workers must see the workspace at the
 same path). Files under ``<workspace>/work/<region>/<date>/tiled/``: ``inputs.nc``, ``tiles/``,
-``policies/<variant>/<phase>/`` (tasks/solve/tiled_policy.py). One line per policy, then
+``policies/<variant>/<phase>/`` (tasks/solve/tiled_policy.py). When every policy is solved the
+run is registered in the workspace's catalog (``$DRIFTNAV_CATALOG``, else
+``<workspace>/catalog``) in one transaction: inputs, tile index, one ``policy_tile`` per tile ×
+phase × map, one ``tiled_policy`` per policy (tasks.solve.register.register_tiled; a rerun
+registers nothing new). One line per policy, the catalog line, then
 ``tiled policies=P tiles=T water_cells=N wall_s=S``.
 """
 
@@ -63,10 +67,13 @@ def solve(
     ws.check_writable()
     import xarray as xr
 
+    from catalog import Catalog
     from catalog.ncio import NETCDF_LOCK
     from tasks.ingest.inputs import build_inputs, write_inputs
     from tasks.ingest.stage import obtain_forecast
-    from tasks.solve.jobs import phase_bounds
+    from tasks.lineage import code_version
+    from tasks.solve.jobs import _phase_of, phase_bounds
+    from tasks.solve.register import register_tiled
     from tasks.solve.tiled import tiled_client
     from tasks.solve.tiled_policy import solve_tiled_policy
     from tasks.solve.tiles_files import tiles_from_inputs
@@ -82,22 +89,34 @@ def solve(
     with NETCDF_LOCK, xr.open_dataset(inputs, engine="netcdf4") as ds:
         names = [str(p) for p in ds["phase"].values]
         bounds = {p: phase_bounds(ds, p, cfg.policy) for p in names}
+        windows = {p: _phase_of(ds, p) for p in names}
     print(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
           f"({base / 'tiles'})")
-    n = 0
+    parents = []
     with tiled_client(address, workers) as client:
         for v in variants:
             for p in names:
                 t = time.perf_counter()
                 r = solve_tiled_policy(index, base / "tiles", base / "policies", region_id=cfg.region_id,
-                                       variant=v, phase=p, params=cfg.policy, bounds=bounds[p], client=client)
-                n += 1
+                                       variant=v, phase=p, params=cfg.policy, bounds=bounds[p], client=client,
+                                       tide_phase=windows[p])
+                parents.append(r)
                 runs = r["runs"]
                 print(f"policy {v} {p:<11}: " + ", ".join(
                     f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
                     + f", {time.perf_counter() - t:.1f} s")
     print(f"policies           : {base / 'policies'}")
-    print(f"tiled policies={n} tiles={len(index.tiles)} water_cells={water_cells} "
+    cat = Catalog(ws.catalog_root)
+    before = int(cat.sql("SELECT count(*) AS n FROM assets")["n"][0]) if cat.exists() else 0
+    common = {"region": cfg.region_id, "crs": str(index.grid.crs), "flow_run_id": None, "code_version": code_version()}
+    with cat.batch() as batch:
+        ids = register_tiled(batch, inputs_path=inputs, tiles_dir=base / "tiles", policies_dir=base / "policies",
+                             parents=parents, common=common, date=date)
+    added = int(cat.sql("SELECT count(*) AS n FROM assets")["n"][0]) - before
+    first = ids["policies"][0]["policy"] if ids["policies"] else "-"
+    print(f"catalog            : {ws.catalog_root}, {added} new asset(s), first policy {first} "
+          f"(driftnav catalog ls --kind tiled_policy --catalog {ws.catalog_root})")
+    print(f"tiled policies={len(parents)} tiles={len(index.tiles)} water_cells={water_cells} "
           f"wall_s={time.perf_counter() - t0:.1f}")
 
 

@@ -118,6 +118,17 @@ def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, 
         "avoid": mask_var(avoid, "avoid set of v_center (land)"),
         "crs": grid.crs_variable(),
     }
+    attrs = policy_attributes(params=params, tide_phase=tide_phase, path_variant=path_variant,
+                              region_id=region_id, bounds=bounds)
+    attrs.update(grid.to_attrs())
+    attrs["provenance"] = json.dumps(provenance or {}, sort_keys=True, default=str)
+    return xr.Dataset(data, coords=grid.coords(), attrs=attrs)
+
+
+def policy_attributes(*, params, tide_phase, path_variant, region_id, bounds=None) -> dict:
+    """The attributes of a policy (no grid, no provenance): its phase window, variant, region,
+    the bounds used, the parameters (thresholds in s, bounds m/s) and the solver version. Shared
+    by a whole policy (:func:`assemble_policy`) and a tiled one's parent (tasks/solve/tiled_policy.py)."""
     attrs = {
         "Conventions": "CF-1.8",
         "title": f"driftnav navigation policy {region_id} / {path_variant} / {tide_phase.name}",
@@ -138,9 +149,7 @@ def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, 
         attrs[k] = int(val) if isinstance(val, bool) else val
 
     attrs["solver_version"] = SOLVER_VERSION
-    attrs.update(grid.to_attrs())
-    attrs["provenance"] = json.dumps(provenance or {}, sort_keys=True, default=str)
-    return xr.Dataset(data, coords=grid.coords(), attrs=attrs)
+    return attrs
 
 
 def write_policy(ds: xr.Dataset, path) -> Path:

@@ -7,17 +7,21 @@ avoid set; V_center: ā = a_center, b̄ = the window bound of b_center, through 
 policy's folder, beside a parent ``policy.json``::
 
     <out>/<variant>/<phase>/policy.json            the parent: region, variant, phase, params,
-                                                   bounds, tile size and halo, the tiles
-    <out>/<variant>/<phase>/<map>/tile_<id>.nc     V (s) on the tile's core ([iy, ix], y up)
+                                                   bounds, tile size and halo, the tiles, the
+                                                   policy's attributes (``attrs``)
+    <out>/<variant>/<phase>/<map>/tile_<id>.nc     the tile's core ([iy, ix], y up): V (s) and
+                                                   what the map needs beside it
 
-``map`` is ``v_shore`` or ``v_center``. No bearing here: it needs V across core edges (left for
-the per-reach files, docs/tiles.md). Written atomically; no wall-clock time in a file.
+``map`` is ``v_shore`` (with ``t_shore`` and ``water``) or ``v_center`` (with ``bearing``,
+compass degrees, and ``t_center``, ``avoid``): the tiles of a window together hold every variable
+of a whole policy (catalog/tiled.py reads them back so). The bearing of a core is computed on the
+core grown by one cell from its neighbours' cores, so it equals the bearing of the assembled V.
+Written atomically; no wall-clock time in a file, so a rerun writes the same bytes.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -25,11 +29,15 @@ import xarray as xr
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK
+from catalog.tiled import cell_window, mosaic
 from tasks.grid import Grid
+from tasks.solve.bearing import bearing
+from tasks.solve.policy import policy_attributes
 from tasks.solve.tiled import TiledMap, tiled_mttr
 from tasks.solve.tiles import TileIndex
+from tasks.solve.tiles_files import read_tile
 from tasks.solve.window import WindowBounds
-from tasks.vocab import PolicyParams
+from tasks.vocab import PolicyParams, TidePhase
 
 MAPS = ("v_shore", "v_center")
 
@@ -46,15 +54,22 @@ def policy_maps(folder: str, variant: str, phase: str, params: PolicyParams, bou
     }
 
 
-def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: Path, attrs: dict) -> Path:
-    """One tile's core V (s, ``[iy, ix]``) as netCDF on the core's cell centres (metres)."""
+def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: Path, attrs: dict,
+               extra: dict | None = None) -> Path:
+    """One tile's core V (s, ``[iy, ix]``) as netCDF on the core's cell centres (metres);
+    ``extra``: more core arrays, name -> array (bool masks stored uint8, ``bearing`` degrees)."""
     t = index.tiles[tile_id]
     cy0, cy1, cx0, cx1 = t.core
     g = index.grid
     y = g.y0 + (np.arange(cy0, cy1) + 0.5) * g.dy
     x = g.x0 + (np.arange(cx0, cx1) + 0.5) * g.dx
-    ds = xr.Dataset({name: (("y", "x"), np.asarray(V, dtype=np.float64),
-                            {"units": "s", "comment": "inf: not reached within the horizon"})},
+    data = {name: (("y", "x"), np.asarray(V, dtype=np.float64),
+                   {"units": "s", "comment": "inf: not reached within the horizon"})}
+    for n, a in (extra or {}).items():
+        a = np.asarray(a)
+        data[n] = (("y", "x"), a.astype(np.uint8)) if a.dtype == bool else (("y", "x"), a.astype(np.float64),
+                                                                              {"units": "degree"})
+    ds = xr.Dataset(data,
                     coords={"y": ("y", y, {"units": "m"}), "x": ("x", x, {"units": "m"})},
                     attrs={**attrs, "tile_id": tile_id, "tile_core": json.dumps(list(t.core)),
                            "crs": str(g.crs)})
@@ -64,19 +79,46 @@ def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: P
     return path
 
 
+def ringed(index: TileIndex, tile_id: str, cores: dict, ring: int = 1) -> tuple[np.ndarray, tuple]:
+    """The core of ``tile_id`` grown by ``ring`` cells (clipped to the grid) from the cores of
+    ``cores`` (its own and its neighbours'; inf where no tile is), and the core as slices of it."""
+    cy0, cy1, cx0, cx1 = index.tiles[tile_id].core
+    g = index.grid
+    win = (max(0, cy0 - ring), min(g.ny, cy1 + ring), max(0, cx0 - ring), min(g.nx, cx1 + ring))
+    near = {t: index.tiles[t].core for t in (tile_id, *index.tiles[tile_id].neighbours) if t in cores}
+    a = mosaic(near, win, lambda t: cores[t], "v_center")
+    return a, (slice(cy0 - win[0], cy1 - win[0]), slice(cx0 - win[2], cx1 - win[2]))
+
+
+def core_masks(index: TileIndex, folder, tile_id: str, names: dict) -> dict:
+    """Masks of a tile's core from its tile file: ``names`` stored name -> file variable."""
+    win = read_tile(folder, tile_id, list(names.values()))
+    core = index.tiles[tile_id].core_in_window
+    return {n: win[v][core] for n, v in names.items()}
+
+
 def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *, region_id: str, variant: str,
-                       phase: str, params: PolicyParams, bounds: WindowBounds, client) -> dict:
+                       phase: str, params: PolicyParams, bounds: WindowBounds, client,
+                       tide_phase: TidePhase | None = None) -> dict:
     """Solve one policy's two maps on the tiles of ``folder`` over ``client`` and write them
     under ``out/<variant>/<phase>/`` (the parent ``policy.json`` last, so a policy folder with
-    one is complete). Returns the parent's content plus per map the run's steps, rounds and
-    tasks and the reachable water cells."""
+    one is complete). ``tide_phase``: the phase's windows, for the policy's attributes (the
+    parent's ``attrs``, as a whole policy carries them). Returns the parent's content plus per
+    map the run's steps, rounds and tasks and the reachable water cells."""
     base = Path(out) / variant / phase
     runs = {}
     attrs = {"region_id": region_id, "path_variant": variant, "tide_phase": phase}
+    masks = {"v_shore": {"t_shore": f"t_shore_{variant}", "water": "water"},
+             "v_center": {"t_center": f"t_center_{variant}", "avoid": f"avoid_{variant}"}}
+    spacing = index.grid.spacing
     for name, m in policy_maps(str(folder), variant, phase, params, bounds).items():
         r = tiled_mttr(index, m, client)
         for tid, V in r["V"].items():
-            write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name})
+            extra = core_masks(index, folder, tid, masks[name])
+            if name == "v_center":
+                a, core = ringed(index, tid, r["V"])
+                extra = {"bearing": bearing(a, spacing)[core], **extra}
+            write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
         runs[name] = {"steps": r["steps"], "rounds": r["rounds"], "tasks": r["tasks"],
                       "reached_cells": int(sum(np.count_nonzero(np.isfinite(V)) for V in r["V"].values()))}
     parent = {"region_id": region_id, "path_variant": variant, "tide_phase": phase,
@@ -85,6 +127,9 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
               "bounds": bounds.to_dict(), "grid": index.grid.to_attrs(), "tile": index.tile, "halo": index.halo,
               "maps": list(MAPS), "tiles": sorted(index.tiles),
               "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)}, "runs": runs}
+    if tide_phase is not None:
+        parent["attrs"] = policy_attributes(params=params, tide_phase=tide_phase, path_variant=variant,
+                                            region_id=region_id, bounds=bounds)
     with atomic_output(base / "policy.json", ".json.part") as tmp:
         Path(tmp).write_text(json.dumps(parent, indent=1, sort_keys=True))
     return parent
@@ -113,24 +158,20 @@ def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) 
         raise ValueError(f"no tiled policy at {base} (policy.json missing): solve it first")
     parent = json.loads((base / "policy.json").read_text())
     g = Grid.from_attrs(parent["grid"])
-    xmin, ymin, xmax, ymax = map(float, bbox)
-    if not (xmin < xmax and ymin < ymax):
-        raise ValueError(f"bbox must be (xmin, ymin, xmax, ymax) with min < max, got {tuple(bbox)}")
-    # cells whose centre x0 + (i + 0.5) dx lies in [xmin, xmax]
-    ix0, ix1 = max(0, math.ceil((xmin - g.x0) / g.dx - 0.5)), min(g.nx, math.floor((xmax - g.x0) / g.dx - 0.5) + 1)
-    iy0, iy1 = max(0, math.ceil((ymin - g.y0) / g.dy - 0.5)), min(g.ny, math.floor((ymax - g.y0) / g.dy - 0.5) + 1)
-    if ix0 >= ix1 or iy0 >= iy1:
-        raise ValueError(f"bbox {tuple(bbox)} holds no cell centre of the grid of {base}")
-    V = np.full((iy1 - iy0, ix1 - ix0), np.inf)
-    for tid, (cy0, cy1, cx0, cx1) in parent["cores"].items():
-        y0, y1, x0, x1 = max(cy0, iy0), min(cy1, iy1), max(cx0, ix0), min(cx1, ix1)
-        if y0 >= y1 or x0 >= x1:
-            continue
+    try:
+        iy0, iy1, ix0, ix1 = cell_window(parent["grid"], bbox)
+    except ValueError as exc:
+        raise ValueError(f"{exc} ({base})") from None
+
+    def load(tid):
         with NETCDF_LOCK, xr.open_dataset(base / name / f"tile_{tid}.nc", engine="netcdf4") as ds:
-            V[y0 - iy0:y1 - iy0, x0 - ix0:x1 - ix0] = ds[name].values[y0 - cy0:y1 - cy0, x0 - cx0:x1 - cx0]
+            return ds[name].values
+
+    V = mosaic(parent["cores"], (iy0, iy1, ix0, ix1), load, name)
     y = g.y0 + (np.arange(iy0, iy1) + 0.5) * g.dy
     x = g.x0 + (np.arange(ix0, ix1) + 0.5) * g.dx
     return xr.DataArray(V, dims=("y", "x"), coords={"y": y, "x": x}, name=name, attrs={"units": "s"})
 
 
-__all__ = ["MAPS", "policy_maps", "solve_tiled_policy", "read_tiled_map", "read_tiled_bbox", "write_core"]
+__all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "ringed", "solve_tiled_policy",
+           "write_core"]
