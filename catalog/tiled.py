@@ -3,7 +3,8 @@ per tile × map (its core's V and masks) under one ``tiled_policy`` parent (docs
 back on a bounding box from the tiles the box meets — never the whole grid.
 
 The parent is the solve's ``policy.json`` (grid ``grid_*`` attributes, ``cores`` = tile id ->
-(iy0, iy1, ix0, ix1) of ``[iy, ix]``, y up, ``attrs`` = the policy's attributes); it is registered
+(iy0, iy1, ix0, ix1) of ``[iy, ix]``, y up, ``attrs`` = the policy's attributes, ``sha256`` =
+each tile file's hash, so new tiles make a new parent); it is registered
 *derived from* its tiles with relation ``tile`` (its children:
 ``SELECT parent_id FROM lineage WHERE asset_id = ? AND relation = 'tile'``). A tile's properties
 name its ``tile_id``, ``map`` (``v_shore``/``v_center``) and ``core``.
@@ -112,14 +113,18 @@ def window_dataset(parent: dict, window, load_tile) -> xr.Dataset:
                       coords={"y": ("y", y, {"units": "m"}), "x": ("x", x, {"units": "m"})}, attrs=attrs)
 
 
-def tile_assets(cat, asset_id: str) -> dict:
-    """``{(map, tile id): asset id}`` of the ``policy_tile`` children of a ``tiled_policy``."""
-    df = cat.sql("SELECT a.id, a.properties FROM lineage l JOIN assets a ON a.id = l.parent_id "
+def tile_assets(cat, asset_id: str, parent: dict) -> dict:
+    """``{(map, tile id): asset id}`` of the ``policy_tile`` children of a ``tiled_policy``: the
+    ones whose content is the file the parent records (its ``sha256``), so a parent is never
+    read with another run's tiles."""
+    df = cat.sql("SELECT a.id, a.sha256, a.properties FROM lineage l JOIN assets a ON a.id = l.parent_id "
                  "WHERE l.asset_id = ? AND l.relation = 'tile' AND a.kind = 'policy_tile'", [asset_id])
+    want = parent.get("sha256", {})
     out = {}
-    for aid, props in zip(df["id"], df["properties"]):
+    for aid, sha, props in zip(df["id"], df["sha256"], df["properties"]):
         p = json.loads(props) if isinstance(props, str) else props
-        out[(p["map"], p["tile_id"])] = aid
+        if want.get(p["map"], {}).get(p["tile_id"], sha) == sha:
+            out[(p["map"], p["tile_id"])] = aid
     return out
 
 
@@ -133,7 +138,7 @@ def open_window(cat, asset_id: str, bbox, bbox_crs: str = "lonlat") -> xr.Datase
         raise ValueError(f"{asset_id} is a {row['kind']}; a bbox opens a tiled_policy (drop --bbox for the whole file)")
     parent = cat.open(asset_id)
     window = cell_window(parent["grid"], native_bbox(bbox, str(parent["grid"]["grid_crs"]), bbox_crs))
-    children = tile_assets(cat, asset_id)
+    children = tile_assets(cat, asset_id, parent)
 
     def load(m, tid):
         if (m, tid) not in children:

@@ -106,6 +106,9 @@ def test_tiles_are_registered_once_with_their_lineage(solved):
         assert (r.xmin, r.ymin, r.xmax, r.ymax) == pytest.approx(
             (g.x[cx0] - g.dx / 2, g.y[cy0] - g.dy / 2, g.x[cx1 - 1] + g.dx / 2, g.y[cy1 - 1] + g.dy / 2), abs=1e-6)
         assert -180 < r.lon_min < r.lon_max < 180 and p["map"] in MAPS
+    parent = json.loads((solved["base"] / "policies" / "west" / phase / "policy.json").read_text())
+    for r in tiles.itertuples():  # the parent names its tiles by content
+        assert r.sha256 == parent["sha256"][r.properties["map"]][r.properties["tile_id"]]
     assert sorted(zip(tiles["properties"].map(lambda p: p["map"]), tiles["properties"].map(lambda p: p["tile_id"]))) \
         == sorted((m, t) for m in MAPS for t in index.tiles)
     lin = cat.lineage(pid)
@@ -113,7 +116,6 @@ def test_tiles_are_registered_once_with_their_lineage(solved):
     assert set(direct["id"]) == set(tiles["id"]) and set(direct["relation"]) == {"tile"}
     assert {"tile_index", "regrid"} <= set(lin["kind"])
     # registering the same files again (what a rerun writes: content hashes) adds nothing
-    parent = json.loads((solved["base"] / "policies" / "west" / phase / "policy.json").read_text())
     with cat.batch() as b:
         again = register_tiled(b, inputs_path=solved["base"] / "inputs.nc", tiles_dir=solved["base"] / "tiles",
                                policies_dir=solved["base"] / "policies", parents=[parent],

@@ -8,7 +8,8 @@ policy's folder, beside a parent ``policy.json``::
 
     <out>/<variant>/<phase>/policy.json            the parent: region, variant, phase, params,
                                                    bounds, tile size and halo, the tiles, the
-                                                   policy's attributes (``attrs``)
+                                                   policy's attributes (``attrs``), each tile
+                                                   file's SHA-256 (``sha256``: map -> id -> hex)
     <out>/<variant>/<phase>/<map>/tile_<id>.nc     the tile's core ([iy, ix], y up): V (s) and
                                                    what the map needs beside it
 
@@ -21,6 +22,7 @@ Written atomically; no wall-clock time in a file, so a rerun writes the same byt
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -56,7 +58,7 @@ def policy_maps(folder: str, variant: str, phase: str, params: PolicyParams, bou
 
 def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: Path, attrs: dict,
                extra: dict | None = None) -> Path:
-    """One tile's core V (s, ``[iy, ix]``) as netCDF on the core's cell centres (metres);
+    """One tile's core V (s, ``[iy, ix]``) as netCDF (zlib) on the core's cell centres (metres);
     ``extra``: more core arrays, name -> array (bool masks stored uint8, ``bearing`` degrees)."""
     t = index.tiles[tile_id]
     cy0, cy1, cx0, cx1 = t.core
@@ -75,7 +77,9 @@ def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: P
                            "crs": str(g.crs)})
     path.parent.mkdir(parents=True, exist_ok=True)
     with NETCDF_LOCK, atomic_output(path, ".nc.part") as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        # compressed as whole policies are (tasks.solve.policy.write_policy): a tile is mostly land
+        ds.to_netcdf(tmp, engine="netcdf4", encoding={n: {"zlib": True, "complevel": 4, "shuffle": True}
+                                                      for n in ds.data_vars})
     return path
 
 
@@ -111,6 +115,7 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     masks = {"v_shore": {"t_shore": f"t_shore_{variant}", "water": "water"},
              "v_center": {"t_center": f"t_center_{variant}", "avoid": f"avoid_{variant}"}}
     spacing = index.grid.spacing
+    files: dict = {}
     for name, m in policy_maps(str(folder), variant, phase, params, bounds).items():
         r = tiled_mttr(index, m, client)
         for tid, V in r["V"].items():
@@ -118,7 +123,8 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
             if name == "v_center":
                 a, core = ringed(index, tid, r["V"])
                 extra = {"bearing": bearing(a, spacing)[core], **extra}
-            write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
+            path = write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
+            files.setdefault(name, {})[tid] = hashlib.sha256(path.read_bytes()).hexdigest()
         runs[name] = {"steps": r["steps"], "rounds": r["rounds"], "tasks": r["tasks"],
                       "reached_cells": int(sum(np.count_nonzero(np.isfinite(V)) for V in r["V"].values()))}
     parent = {"region_id": region_id, "path_variant": variant, "tide_phase": phase,
@@ -126,7 +132,8 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
                                                           "horizon_center_s", "accuracy", "paper_mode")},
               "bounds": bounds.to_dict(), "grid": index.grid.to_attrs(), "tile": index.tile, "halo": index.halo,
               "maps": list(MAPS), "tiles": sorted(index.tiles),
-              "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)}, "runs": runs}
+              "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)}, "runs": runs,
+              "sha256": files}
     if tide_phase is not None:
         parent["attrs"] = policy_attributes(params=params, tide_phase=tide_phase, path_variant=variant,
                                             region_id=region_id, bounds=bounds)
