@@ -25,6 +25,7 @@ from pyproj import Transformer
 from hardware.policy_attrs import grid_attrs
 
 from .args import check_lonlat
+from .formats import decode_bytes
 
 # what each map's tile file holds beside its V (tasks/solve/tiled_policy.py): one window is the
 # whole policy's variables
@@ -114,17 +115,17 @@ def window_dataset(parent: dict, window, load_tile) -> xr.Dataset:
 
 
 def tile_assets(cat, asset_id: str, parent: dict) -> dict:
-    """``{(map, tile id): asset id}`` of the ``policy_tile`` children of a ``tiled_policy``: the
-    ones whose content is the file the parent records (its ``sha256``), so a parent is never
-    read with another run's tiles."""
-    df = cat.sql("SELECT a.id, a.sha256, a.properties FROM lineage l JOIN assets a ON a.id = l.parent_id "
+    """``{(map, tile id): (asset id, uri, sha256)}`` of the ``policy_tile`` children of a
+    ``tiled_policy`` (one query): the ones whose content is the file the parent records (its
+    ``sha256``), so a parent is never read with another run's tiles."""
+    df = cat.sql("SELECT a.id, a.uri, a.sha256, a.properties FROM lineage l JOIN assets a ON a.id = l.parent_id "
                  "WHERE l.asset_id = ? AND l.relation = 'tile' AND a.kind = 'policy_tile'", [asset_id])
     want = parent.get("sha256", {})
     out = {}
-    for aid, sha, props in zip(df["id"], df["sha256"], df["properties"]):
+    for aid, uri, sha, props in zip(df["id"], df["uri"], df["sha256"], df["properties"]):
         p = json.loads(props) if isinstance(props, str) else props
         if want.get(p["map"], {}).get(p["tile_id"], sha) == sha:
-            out[(p["map"], p["tile_id"])] = aid
+            out[(p["map"], p["tile_id"])] = (aid, uri, sha)
     return out
 
 
@@ -140,10 +141,11 @@ def open_window(cat, asset_id: str, bbox, bbox_crs: str = "lonlat") -> xr.Datase
     window = cell_window(parent["grid"], native_bbox(bbox, str(parent["grid"]["grid_crs"]), bbox_crs))
     children = tile_assets(cat, asset_id, parent)
 
-    def load(m, tid):
+    def load(m, tid):  # the tile's verified bytes, decoded (Catalog.open without a query per tile)
         if (m, tid) not in children:
             raise ValueError(f"{asset_id}: tile {tid} of map {m} is not registered as its policy_tile child")
-        return cat.open(children[(m, tid)])
+        aid, uri, sha = children[(m, tid)]
+        return decode_bytes(cat.store.read_verified(uri, sha, what=str(aid)), uri)
 
     return window_dataset(parent, window, load)
 
