@@ -7,7 +7,8 @@ One solve of the fork test region (60 × 50 cells of 10 m in 9 tiles of 24) for 
 Truths: the whole-grid policy the daily flow solves (tasks.solve.policy.build_policy, serial
 kernel) on the inputs file the command wrote, with the same window bounds; a box's window is the
 same cells cut from the tiles assembled whole (tasks.solve.tiled.assemble), picked by their
-centres from the grid's coordinates; the bearing is tasks.solve.bearing.bearing of that whole.
+centres from the grid's coordinates; the bearing is tasks.solve.bearing.bearing of that whole; a
+reach's tiles are those whose core box meets the route's shapely buffer and holds water.
 """
 
 from __future__ import annotations
@@ -15,14 +16,19 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+from datetime import datetime, timezone
 
 import numpy as np
 import pytest
 import xarray as xr
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from pyproj import Transformer
+from shapely.geometry import LineString, box
 
 from catalog import Catalog, CorruptArtifactError
 from flows.cli import main
+from hardware.policy_file import decode, encode
+from tasks.deploy.reach import tiled_reach_policy
 from tasks.grid import Grid
 from tasks.ingest.region import RegionConfig
 from tasks.solve.bearing import bearing
@@ -36,6 +42,7 @@ from tests import rivers
 from tests.test_cli import cli
 
 MAPS = ("v_shore", "v_center")
+KEY = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
 
 
 @pytest.fixture(scope="module")
@@ -208,14 +215,55 @@ def test_bad_bbox_exit_2(solved, tmp_path, capfd):
     root = str(solved["ws"] / "catalog")
     (pid,) = Catalog(root).search(kind="tiled_policy")["id"]
     (tid,) = Catalog(root).search(kind="tile_index")["id"]
-    for box, crs, word in (("600000,4200000,600100,4200100", "lonlat", "--bbox"), ("1,2,3", "native", "--bbox"),
+    for text, crs, word in (("600000,4200000,600100,4200100", "lonlat", "--bbox"), ("1,2,3", "native", "--bbox"),
                            ("0,0,10,10", "native", "holds no cell centre")):
-        code, _, err = cli(capfd, "catalog", "open", pid, "--bbox", box, "--bbox-crs", crs, "-o",
+        code, _, err = cli(capfd, "catalog", "open", pid, "--bbox", text, "--bbox-crs", crs, "-o",
                            str(tmp_path / "w.nc"), "--catalog", root)
         assert code == 2 and word in err and len(err.strip().splitlines()) == 1, err
     code, _, err = cli(capfd, "catalog", "open", tid, "--bbox=-121.5,38.2,-121.4,38.3", "-o",
                        str(tmp_path / "w.nc"), "--catalog", root)
     assert code == 2 and "tiled_policy" in err
+
+
+def test_reach_file_of_a_tiled_policy_holds_its_tiles_only(solved):
+    """A drifter's reach (the trunk, then the west arm; 30 m each side) cut from the catalog's
+    tiled policy: the tiles whose core meets the route's buffer and hold water, V and bearing the
+    stored ones bit for bit, nothing beyond; signed and verified as any policy file."""
+    cat = Catalog(solved["ws"] / "catalog")
+    (pid,) = cat.search(kind="tiled_policy")["id"]
+    index, ds = solved["index"], solved["inputs"]
+    g = index.grid
+    X0, Y0 = g.x0, g.y0
+    route = [[X0 + 300.0, Y0 + 20.0], [X0 + 300.0, Y0 + 250.0], [X0 + 150.0, Y0 + 440.0]]
+    cut = tiled_reach_policy(cat, pid, route, 30.0, drifter="fsn-07")
+    zone = LineString(route).buffer(30.0)
+    water = ~ds["avoid_west"].values.astype(bool)
+    want = sorted(t for t, tile in index.tiles.items()
+                  if zone.intersects(box(g.x[tile.core[2]] - 5.0, g.y[tile.core[0]] - 5.0,
+                                         g.x[tile.core[3] - 1] + 5.0, g.y[tile.core[1] - 1] + 5.0))
+                  and water[tile.core[0]:tile.core[1], tile.core[2]:tile.core[3]].any())
+    assert json.loads(cut.attrs["reach_tiles"]) == want and len(want) < len(index.tiles)
+    kept = np.zeros(g.shape, bool)
+    for t in want:
+        cy0, cy1, cx0, cx1 = index.tiles[t].core
+        kept[cy0:cy1, cx0:cx1] = True
+    gy, gx = np.searchsorted(g.y, cut["y"].values), np.searchsorted(g.x, cut["x"].values)
+    cell = np.ix_(gy, gx)
+    inside = (kept & water)[cell]
+    assert np.array_equal(~cut["avoid"].values.astype(bool), inside)
+    whole = whole_of_tiles(solved)
+    brg = bearing(whole["v_center"], g.spacing)
+    for name, ref in (("v_shore", whole["v_shore"]), ("v_center", whole["v_center"]), ("bearing", brg)):
+        got = cut[name].values
+        assert np.array_equal(got[inside], ref[cell][inside], equal_nan=True), name  # bit for bit
+        assert np.isnan(got[~inside]).all(), name
+    assert cut.attrs["reach_of_asset"] == pid and cut.attrs["reach_of_policy_id"] == cat.get(pid)["sha256"]
+    data = encode(cut, signing_key=KEY, policy_version=3, expires=datetime(2026, 6, 10, tzinfo=timezone.utc),
+                  created=datetime(2026, 6, 1, tzinfo=timezone.utc))
+    p = decode(data, trusted_keys=[KEY.public_key()], region_id="fork", now=datetime(2026, 6, 3, 12, tzinfo=timezone.utc))
+    assert int((~p.avoid).sum()) == int(inside.sum())
+    with pytest.raises(ValueError, match="reach.route"):
+        tiled_reach_policy(cat, pid, [[X0 - 5e3, Y0], [X0 - 4e3, Y0]], 30.0)
 
 
 def test_tiles_solve_bad_flags_exit_2(tmp_path, capfd):

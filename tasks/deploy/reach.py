@@ -28,13 +28,15 @@ import xarray as xr
 from shapely.geometry import LineString, box
 
 from catalog.atomic import atomic_output
+from catalog.tiled import open_window
+from hardware.policy_attrs import grid_attrs
 from hardware.policy_file import encode, policy_id, read_header
 from tasks.deploy.publish import PackedFile
 from tasks.solve.policy import policy_attrs, read_policy
 from tasks.solve.tiles import DEFAULT_TILE, tile_cores, tile_id
 
 REACH_ATTRS = ("reach_drifter", "reach_route", "reach_half_width_m", "reach_tile", "reach_tiles",
-               "reach_of_policy_id", "reach_window")
+               "reach_of_policy_id", "reach_window")  # + reach_of_asset when cut from a tiled policy
 
 
 def check_route(route, half_width_m) -> LineString:
@@ -108,6 +110,35 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
         "reach_window": json.dumps([int(iy0), int(iy1), int(ix0), int(ix1)]),
     })
     return out
+
+
+def tiled_reach_policy(cat, asset_id: str, route, half_width_m: float, *, drifter: str | None = None) -> xr.Dataset:
+    """The reach policy (:func:`reach_policy`) of a ``tiled_policy`` in the catalog ``cat``, read
+    from only the tiles whose core meets the route's ``half_width_m`` buffer (metres of the
+    region CRS; catalog/tiled.py): the window of those tiles' cores, aligned on the tiled
+    policy's own cut (its ``tile``), so the reach's tiles are the network's tiles and V inside
+    is the stored V, unchanged. ``reach_of_policy_id`` is the parent's SHA-256 (its
+    ``policy.json`` names every tile file by hash); ``reach_of_asset`` its catalog id."""
+    row = cat.get(asset_id)
+    if row["kind"] != "tiled_policy":
+        raise ValueError(f"{asset_id} is a {row['kind']}; a tiled reach is cut from a tiled_policy")
+    parent = cat.open(asset_id)
+    _, g = grid_attrs(parent["grid"])
+    zone = check_route(route, half_width_m).buffer(float(half_width_m))
+    met = [c for c in parent["cores"].values()
+           if zone.intersects(box(g.x0 + c[2] * g.dx, g.y0 + c[0] * g.dy, g.x0 + c[3] * g.dx, g.y0 + c[1] * g.dy))]
+    if not met:
+        raise ValueError("reach.route meets no tile of the tiled policy (metres of its CRS, within reach.half_width_m)")
+    iy0, iy1 = min(c[0] for c in met), max(c[1] for c in met)
+    ix0, ix1 = min(c[2] for c in met), max(c[3] for c in met)
+    # the cells of those cores: their centres lie strictly inside the cores' outer edges
+    bbox = (g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
+    window = open_window(cat, asset_id, bbox, "native")
+    cut = reach_policy(window, route, half_width_m, tile=int(parent["tile"]), drifter=drifter)
+    cut.attrs.update({"reach_of_policy_id": str(row["sha256"]), "reach_of_asset": str(asset_id)})
+    for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
+        cut.attrs.pop(k, None)
+    return cut
 
 
 def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
