@@ -72,7 +72,7 @@ def solve(
     from tasks.ingest.inputs import build_inputs, write_inputs
     from tasks.ingest.stage import obtain_forecast
     from tasks.lineage import code_version
-    from tasks.solve.jobs import _phase_of, phase_bounds
+    from tasks.solve.jobs import tide_phase_of, phase_bounds
     from tasks.solve.register import register_tiled
     from tasks.solve.tiled import tiled_client
     from tasks.solve.tiled_policy import solve_tiled_policy
@@ -89,7 +89,7 @@ def solve(
     with NETCDF_LOCK, xr.open_dataset(inputs, engine="netcdf4") as ds:
         names = [str(p) for p in ds["phase"].values]
         bounds = {p: phase_bounds(ds, p, cfg.policy) for p in names}
-        windows = {p: _phase_of(ds, p) for p in names}
+        windows = {p: tide_phase_of(ds, p) for p in names}
     print(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
           f"({base / 'tiles'})")
     parents = []

@@ -32,7 +32,7 @@ from tasks.deploy.reach import tiled_reach_policy
 from tasks.grid import Grid
 from tasks.ingest.region import RegionConfig
 from tasks.solve.bearing import bearing
-from tasks.solve.jobs import _phase_of, phase_bounds
+from tasks.solve.jobs import tide_phase_of, phase_bounds
 from tasks.solve.policy import build_policy
 from tasks.solve.register import register_tiled
 from tasks.solve.tiled import assemble
@@ -78,7 +78,7 @@ def test_tiles_solve_equals_the_whole_policy(solved):
     region = solved["region"]
     whole = build_policy(grid=Grid.from_attrs(ds.attrs), u=sel["u"].values, v=sel["v"].values,
                          t_shore=sel["t_shore_west"].values, t_center=sel["t_center_west"].values,
-                         avoid=sel["avoid_west"].values, params=region.policy, tide_phase=_phase_of(ds, phase),
+                         avoid=sel["avoid_west"].values, params=region.policy, tide_phase=tide_phase_of(ds, phase),
                          path_variant="west", region_id="fork", parallel=False,
                          bounds=phase_bounds(ds, phase, region.policy))
     covered = np.isfinite(assemble(index, {i: np.zeros(1) for i in index.tiles}))

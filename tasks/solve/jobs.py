@@ -28,7 +28,9 @@ from tasks.vocab import PolicyParams, TidePhase
 log = logging.getLogger(__name__)
 
 
-def _phase_of(inputs: xr.Dataset, phase: str) -> TidePhase:
+def tide_phase_of(inputs: xr.Dataset, phase: str) -> TidePhase:
+    """The tide phase ``phase`` of an inputs file (its time, validity and windows, UTC ISO), as the
+    policy solve stamps it; a phase the file does not hold is refused in one line."""
     if phase not in list(inputs["phase"].values):
         raise ValueError(f"tide phase {phase!r} is not in the inputs (have {list(inputs['phase'].values)})")
     sel = inputs.sel(phase=phase)
@@ -83,7 +85,7 @@ def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: Polic
         "region_id": str(inputs.attrs.get("region_id", "")),
         "grid": Grid.from_attrs(inputs.attrs).to_attrs(),
         "params": params.to_dict(),
-        "tide_phase": _phase_of(inputs, phase).to_dict(),
+        "tide_phase": tide_phase_of(inputs, phase).to_dict(),
         "variant": variant,
         "bounds": phase_bounds(inputs, phase, params).to_dict(),
     }
@@ -155,7 +157,7 @@ def solve_policy_job(
         t_center=t_center,
         avoid=avoid,
         params=params,
-        tide_phase=_phase_of(inputs, phase),
+        tide_phase=tide_phase_of(inputs, phase),
         bounds=phase_bounds(inputs, phase, params),
         path_variant=variant,
         region_id=region_id,
