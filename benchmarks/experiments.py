@@ -11,6 +11,7 @@ ingest reads, e.g. the ``.sww`` of an earlier ``driftnav hydro run``); the wind 
     .venv/bin/python benchmarks/experiments.py --quick            # goal: each under 2 minutes
     .venv/bin/python benchmarks/experiments.py --seed 1            # the numbers in docs/benchmarks.md
     .venv/bin/python benchmarks/experiments.py --only path-selection --truth hydro --wind 3@270 --wind-forecast 2.4@290
+    .venv/bin/python benchmarks/experiments.py --only sweep --controller cross   # the automaton, as `experiment --controller`
 
 The figures go to ``--figures`` (default a temporary folder, so a benchmark run does not
 rewrite docs/figures; pass ``--figures docs/figures`` to regenerate them).
@@ -31,6 +32,9 @@ from pathlib import Path
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from hardware.controller import AUTOMATA  # noqa: E402  (this checkout's, after the path above)
+
 NAMES = ("obstacle", "path-selection", "sweep", "thresholds")
 
 
@@ -71,6 +75,8 @@ def main(argv=None) -> int:
     ap.add_argument("--wind", type=wind_arg, default=None, help="true wind SPEED@FROM_DEG (default: each experiment's own)")
     ap.add_argument("--wind-forecast", type=wind_arg, default=None,
                     help="the wind the shore knows, SPEED@FROM_DEG (default: the true one)")
+    ap.add_argument("--controller", choices=AUTOMATA, default=None,
+                    help="the simulated drifters' automaton, passed to `driftnav experiment --controller` (default: its default)")
     a = ap.parse_args(argv)
     if a.truth_file and not Path(a.truth_file).is_file():
         ap.error(f"--truth-file {a.truth_file!r} is not a file")
@@ -89,15 +95,19 @@ def main(argv=None) -> int:
         cmd = [*exe, "experiment", name, "--seed", str(a.seed), "--workspace", ws, "--figures", figs, "--scenario", str(scen)]
         if a.quick:
             cmd.append("--quick")
+        if a.controller:
+            cmd += ["--controller", a.controller]
         t0 = time.perf_counter()
         p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=os.environ.copy())
         wall = time.perf_counter() - t0
         last = (p.stdout.strip().splitlines() or [p.stderr.strip()[-200:]])[-1]
         rows.append((name, wall, p.returncode, last))
-        print(f"  {name} done in {wall:.0f} s", file=sys.stderr, flush=True)
+        log = Path(ws) / f"{name}-{os.getpid()}.log"   # the whole output, to read a failure's reasons
+        log.write_text(f"$ {' '.join(cmd)}\n{p.stdout}\n--- stderr ---\n{p.stderr}")
+        print(f"  {name} done in {wall:.0f} s (output: {log})", file=sys.stderr, flush=True)
     load = os.getloadavg()[0]
     print(f"## driftnav experiment {'--quick ' if a.quick else ''}--seed {a.seed} (load {load:.1f} on {os.cpu_count()} cores)")
-    print(f"scenario: {json.dumps(world, sort_keys=True)}")
+    print(f"scenario: {json.dumps(world, sort_keys=True)} controller: {a.controller or 'default'}")
     print(f"{'experiment':<15} {'wall s':>7} {'rc':>3}  last line")
     for name, wall, rc, last in rows:
         print(f"{name:<15} {wall:7.1f} {rc:3d}  {last}")
