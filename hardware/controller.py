@@ -23,6 +23,20 @@ ends (``ControllerConfig.automaton``):
   drift, and a crossing that meets D (an overshoot, the unselected
   branch's lane) flies the policy's bearing back to L and ends there like SPEC §6.
 
+- ``"dwell"``: uses the policy's passive drift time V_drift (s; the shore's forecast flow plus
+  leeway x the forecast wind, :mod:`tasks.solve.drift`). Danger is SPEC §6's D narrowed to
+  where V_drift <= ``dwell_enter_s``: a cell of D from which the motors-off drift does not
+  reach T_shore or land for that long needs no thrust yet (T_shore itself, V_drift = 0, is
+  always danger, and so is the lane of the branch not taken: it is part of T_shore). Once it
+  must actuate it returns to L on the policy's bearing as SPEC §6 does, then climbs V_drift
+  (the heading up its gradient) until V_drift >= ``dwell_exit_s`` — the second hysteresis
+  level: a drift that starts there lasts about that long before it needs the motors again —
+  or until the point ``dwell_lookahead_m`` ahead leaves C or has a smaller V_drift (the ridge),
+  or after ``dwell_max_s``. A climb that meets the (narrowed) danger flies the policy back to L
+  and ends there. Why: in a steady cross-push the 300 s band covers C \\ L, so any stop at L
+  re-enters D within seconds (docs/benchmarks.md, "A deeper return"); the time the drift
+  really has is what decides when thrust is needed. A policy without V_drift: SPEC §6.
+
 L and D come from :func:`hardware.regions.controller_masks` (the one definition; applied to the
 whole map once when a policy is installed, then looked up), at the cell holding the fix (nearest-cell semantics: a mask cell belongs to its set as a whole square,
 as in the solver). The thresholds, ā and C come from the policy file. Because L and D are
@@ -71,7 +85,7 @@ from hardware.regions import controller_masks
 
 FAILSAFE_REASONS = ("no_fix", "bad_hdop", "clock_jump", "stale_fix", "no_policy", "outside_grid", "on_land",
                     "nan_at_cell", "no_bearing")
-AUTOMATA = ("spec", "cross")   # ControllerConfig.automaton: where an actuation ends (module docstring)
+AUTOMATA = ("spec", "cross", "dwell")   # ControllerConfig.automaton: where an actuation ends (module docstring)
 
 
 class Command(NamedTuple):
@@ -105,7 +119,10 @@ class ControllerConfig:
     (outside D: a crossing in D is a return); cross_heading: "track" — square to the track of
     the drift before (m: at least ``cross_track_min_m`` long, and at most
     ``cross_track_max_turn_deg`` from the return's bearing, else that bearing) — or "bearing"
-    (the return's last bearing)."""
+    (the return's last bearing); dwell_enter_s / dwell_exit_s / dwell_lookahead_m /
+    dwell_max_s ("dwell", module docstring): the passive drift time (s) below which D triggers
+    an actuation, the one the climb after L goes up to, the look-ahead (m) and the longest
+    climb (s)."""
 
     period_s: float = 2.0
     missed_periods: int = 2
@@ -122,6 +139,10 @@ class ControllerConfig:
     cross_heading: str = "bearing"   # "cross": "bearing" (the return's) or "track" (square to the last drift)
     cross_track_min_m: float = 20.0  # "cross": a shorter drift gives no track
     cross_track_max_turn_deg: float = 60.0  # "cross": the square may turn this far from the return's bearing
+    dwell_enter_s: float = 120.0     # "dwell": in D, actuate only where V_drift <= this (s)
+    dwell_exit_s: float = 600.0      # "dwell": after L, climb V_drift until it is >= this (s)
+    dwell_lookahead_m: float = 15.0  # "dwell": end the climb where the point this far ahead leaves C or is lower
+    dwell_max_s: float = 300.0       # "dwell": the longest climb (s)
 
     def __post_init__(self):
         if self.automaton not in AUTOMATA:
@@ -130,7 +151,8 @@ class ControllerConfig:
         if self.cross_heading not in ("track", "bearing"):
             raise ValueError(f"unknown crossing heading {self.cross_heading!r}; choose track or bearing "
                              "(ControllerConfig.cross_heading)")
-        for name in ("cross_lookahead_m", "cross_max_s", "cross_track_min_m", "cross_track_max_turn_deg"):
+        for name in ("cross_lookahead_m", "cross_max_s", "cross_track_min_m", "cross_track_max_turn_deg",
+                     "dwell_enter_s", "dwell_exit_s", "dwell_lookahead_m", "dwell_max_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"ControllerConfig.{name} must be a finite number >= 0, got {v}")
@@ -177,14 +199,27 @@ def nearest_water(avoid: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray]
     return row, col
 
 
+def climb_bearing(v_drift: np.ndarray, avoid: np.ndarray, spacing: tuple[float, float],
+                  cap_s: float) -> np.ndarray:
+    """Compass bearing (deg, ``[iy, ix]``; spacing (dy, dx) m) up the gradient of the passive drift time, NaN on land
+    or where it is flat. V_drift is capped at ``cap_s`` (inf: "long enough") and land counts as
+    0 s (the bank), so the gradient points away from the banks the drift would meet."""
+    t = np.where(np.asarray(avoid, dtype=bool), 0.0, np.minimum(np.nan_to_num(v_drift, nan=0.0), cap_s))
+    gy, gx = np.gradient(t, float(spacing[0]), float(spacing[1]))
+    out = np.degrees(np.arctan2(gx, gy)) % 360.0
+    out[(np.hypot(gx, gy) == 0.0) | np.asarray(avoid, dtype=bool)] = np.nan
+    return out
+
+
 def _compass(dx: float, dy: float) -> float:
     """Compass bearing (degrees clockwise from grid north) of the step (dx east, dy north) m."""
     return math.degrees(math.atan2(dx, dy)) % 360.0
 
 
-def _heading(policy, x: float, y: float, iy: int, ix: int) -> float | None:
-    """Bearing at (x, y) m: bilinear on unit vectors over the 4 surrounding cell centres."""
-    b = policy.bearing
+def _heading(policy, x: float, y: float, iy: int, ix: int, bearings=None) -> float | None:
+    """Bearing at (x, y) m: bilinear on unit vectors over the 4 surrounding cell centres of the
+    policy's bearing map (or ``bearings``, compass degrees ``[iy, ix]`` on the policy's grid)."""
+    b = policy.bearing if bearings is None else bearings
     own = b[iy, ix]
     if not math.isfinite(own):
         return None
@@ -229,7 +264,7 @@ class Controller:
         self._zones: dict[int, object] = {}
         self.install(policies)
         self._base = "drift"       # the drift/actuate mode the automaton is in (kept through failsafe)
-        self._leg = "return"       # within actuate: "return" (policy bearing, to L) or "cross" (held heading)
+        self._leg = "return"       # within actuate: "return" (policy bearing, to L), "cross" (held heading), "climb"
         self._may_cross = False    # this actuation may still cross ("cross" automaton, no overshoot yet)
         self._held: float | None = None  # the last policy bearing flown on the return (compass degrees)
         self._cross_t0 = 0.0       # monotonic s at the start of the crossing
@@ -259,6 +294,11 @@ class Controller:
                                                  v_center_threshold_s=p.v_center_threshold_s) for p in pols}
         # the nearest water cell of each land cell near the bank (leave_bank), once per map
         self._shore = {id(p): nearest_water(p.avoid, self.config.bank_cells) for p in pols}
+        # "dwell": D narrowed to a short passive drift, and the climb's bearing map (None: SPEC §6)
+        dw = self.config.automaton == "dwell"
+        self._dwell = {id(p): ((self._regions[id(p)].danger & ~(p.v_drift > self.config.dwell_enter_s)),
+                               climb_bearing(p.v_drift, p.avoid, (p.grid.dy, p.grid.dx), 2.0 * self.config.dwell_exit_s))
+                       if dw and getattr(p, "v_drift", None) is not None else None for p in pols}
         # where an actuation ends: L (SPEC §6), or the deeper return level when configured
         r = self.config.return_v_center_s
         self._returns = {id(p): (self._regions[id(p)].target if r is None else
@@ -305,7 +345,7 @@ class Controller:
         """A new actuation: the return leg first; it may cross when the automaton says so. The
         drift that just ended gives the track the crossing goes square to."""
         self._leg, self._held = "return", None
-        self._may_cross = self.config.automaton == "cross"
+        self._may_cross = self.config.automaton in ("cross", "dwell")
         self._track = None
         if self._drift_from is not None and self._drift_to is not None:
             dx, dy = self._drift_to[0] - self._drift_from[0], self._drift_to[1] - self._drift_from[1]
@@ -341,6 +381,28 @@ class Controller:
         if edge or now - self._cross_t0 >= cfg.cross_max_s:
             self._base, self._leg = "drift", "return"
             return "reached_far_side"
+        return None
+
+    def _climbing(self, pol, in_danger: bool, x: float, y: float, iy: int, ix: int, now: float) -> str | None:
+        """One fix of the "dwell" climb at (x, y) m: the reason when it ends (back on the return
+        leg in danger; drift at V_drift >= dwell_exit_s, at the ridge or C's edge ahead, after
+        dwell_max_s, or where the climb has no bearing), else None. Sets the held heading."""
+        cfg = self.config
+        if in_danger:
+            self._leg, self._may_cross = "return", False
+            return "enter_danger"
+        vd = pol.v_drift
+        here = vd[iy, ix]
+        heading = _heading(pol, x, y, iy, ix, self._dwell[id(pol)][1])
+        stop = heading is None or not here < cfg.dwell_exit_s or now - self._cross_t0 >= cfg.dwell_max_s
+        if not stop:
+            r = math.radians(heading)
+            ahead = pol.grid.cell(x + cfg.dwell_lookahead_m * math.sin(r), y + cfg.dwell_lookahead_m * math.cos(r))
+            stop = ahead is None or not pol.path_water[ahead] or not vd[ahead] > here
+        if stop:
+            self._base, self._leg = "drift", "return"
+            return "reached_dwell"
+        self._held = heading
         return None
 
     def step(self, fix, now: float) -> Command:
@@ -381,22 +443,30 @@ class Controller:
         if math.isnan(vs) or math.isnan(vc):
             return self._failsafe("nan_at_cell", x, y, pol.policy_id)
         regions = self._regions[id(pol)]
+        dwell = self._dwell.get(id(pol))
+        danger = regions.danger if dwell is None else dwell[0]
         reason = None
         if not cfg.motors_enabled:
             pass
-        elif self._base == "drift" and regions.danger[iy, ix]:
+        elif self._base == "drift" and danger[iy, ix]:
             self._base, reason = "actuate", "enter_danger"
             self._start_return()
         elif self._base == "actuate" and self._leg == "cross":
             reason = self._crossing(pol, regions.danger[iy, ix], x, y, now)
+        elif self._base == "actuate" and self._leg == "climb":
+            reason = self._climbing(pol, danger[iy, ix], x, y, iy, ix, now)
         elif self._base == "actuate" and self._returns[id(pol)][iy, ix]:
-            if self._may_cross and self._held is not None:
+            if self._may_cross and dwell is not None:
+                self._leg, reason = "climb", "climbing"       # up V_drift (module docstring)
+                self._cross_t0 = now
+                reason = self._climbing(pol, False, x, y, iy, ix, now) or reason
+            elif self._may_cross and cfg.automaton == "cross" and self._held is not None:
                 self._leg, reason = "cross", "crossing"       # on across the channel (module docstring)
                 self._cross_t0, self._held = now, self._cross_heading()
                 reason = self._crossing(pol, False, x, y, now) or reason   # no room to cross: stop here
             else:
                 self._base, reason = "drift", "reached_target"
-        if self._base == "actuate" and self._leg == "cross":
+        if self._base == "actuate" and self._leg in ("cross", "climb"):
             cmd = Command("actuate", self._held, float(pol.a_center), reason)
         elif self._base == "actuate":
             heading = _heading(pol, x, y, iy, ix)

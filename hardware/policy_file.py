@@ -31,6 +31,12 @@ compressed the same way. zstandard rather than zlib: 2-4 % smaller than zlib -9 
 (benchmarks/onboard.py), and above all its frame carries the content size, so decode refuses a
 blob that would expand beyond the expected size (no decompression bomb), at the same decode speed.
 
+Optional array ``v_drift`` (seconds, coded as V): the passive drift time to the bank under the
+forecast flow and wind push (:func:`tasks.solve.policy.add_drift_time`), used by the ``dwell``
+automaton. It is listed in the header and hashed like the others when the policy has it; a file
+without it decodes with ``v_drift = None`` (format version unchanged: the header's array list is
+self-describing).
+
 Quantisation steps (documented precision; error <= step / 2): V: 0.05 s, or ``max_finite/65533``
 when larger values must fit; bearing: 0.01 degree (codes 0..35999). Policy id: SHA-256 (hex) of
 a canonical serialisation of the source policy — the JSON of its attributes (sorted) plus the
@@ -70,6 +76,7 @@ CODE_NAN = 65535
 MAX_CODE = 65533
 ZSTD_LEVEL = 19
 ARRAYS = ("avoid", "t_shore", "v_shore", "v_center", "bearing")
+OPTIONAL_ARRAYS = ("v_drift",)  # written when the policy has it; a reader without it ignores nothing it needs
 REASONS = ("truncated", "bad_magic", "unsupported_format", "unknown_key", "bad_signature",
            "hash_mismatch", "expired", "not_yet_valid", "rollback", "wrong_region", "wrong_crs")
 CLOCK_SKEW_S = 300.0  # a file "created" up to 5 min in the drifter's future is still accepted
@@ -100,7 +107,8 @@ class OnboardPolicy:
     ``v_shore``/``v_center`` (float64 s, inf = not reached, NaN on land), ``bearing`` (float64
     compass degrees clockwise from grid north, NaN where undefined), ``avoid``/``t_shore`` (bool),
     ``path_water`` (C, bool), ``v_step_s``/``bearing_step_deg`` (quantisation steps), ``header``
-    (the signed header dict) and ``size`` (bytes of the file)."""
+    (the signed header dict), ``size`` (bytes of the file) and ``v_drift`` (float64 s, the
+    passive drift time to the bank; None when the file has none)."""
 
     region_id: str
     path_variant: str
@@ -130,6 +138,7 @@ class OnboardPolicy:
     bearing_step_deg: float
     header: dict = field(repr=False)
     size: int = 0
+    v_drift: np.ndarray | None = field(default=None, repr=False)  # optional (module docstring)
 
     @property
     def crs(self) -> str:
@@ -293,12 +302,15 @@ def _jsonable(v):
 def policy_id(policy) -> str:
     """Hex SHA-256 of the source policy's content: canonical JSON of its attributes, then the
     C-order bytes of each policy array (float64 for v_shore/v_center/bearing with one NaN bit
-    pattern, uint8 for the masks), each preceded by its name and shape."""
+    pattern, uint8 for the masks), each preceded by its name and shape; ``v_drift`` last, only
+    when present (a policy without it keeps the id it always had)."""
     h = hashlib.sha256()
     h.update(_canon({k: _jsonable(v) for k, v in sorted(policy.attrs.items())}))
-    for name in ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid"):
+    names = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid") + tuple(
+        n for n in OPTIONAL_ARRAYS if n in policy.data_vars)
+    for name in names:
         a = np.asarray(policy[name].values)
-        a = np.ascontiguousarray(a, dtype=np.float64 if name in ("v_shore", "v_center", "bearing") else np.uint8)
+        a = np.ascontiguousarray(a, dtype=np.uint8 if name in ("t_shore", "t_center", "avoid") else np.float64)
         if a.dtype == np.float64:
             a = np.where(np.isnan(a), np.nan, a)  # one NaN bit pattern
         h.update(_canon({"name": name, "shape": list(a.shape)}))
@@ -330,7 +342,7 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
     t_shore = np.asarray(policy["t_shore"].values).astype(bool)
     stored = ~avoid
     blobs, meta = [], []
-    for name in ARRAYS:
+    for name in ARRAYS + tuple(n for n in OPTIONAL_ARRAYS if n in policy.data_vars):
         if name in ("avoid", "t_shore"):
             m = avoid if name == "avoid" else t_shore
             if m.shape != (ny, nx):
@@ -506,7 +518,7 @@ def decode(data: bytes, *, trusted_keys, region_id: str | None = None, crs: str 
         t_shore = _bits(decoded["t_shore"], ny * nx).reshape(ny, nx)
         stored = ~avoid
         maps = {}
-        for name in ("v_shore", "v_center", "bearing"):
+        for name in ("v_shore", "v_center", "bearing") + tuple(n for n in OPTIONAL_ARRAYS if n in decoded):
             entry, blob = decoded[name]
             n = int(entry["count"])
             if n != int(stored.sum()):
@@ -523,7 +535,7 @@ def decode(data: bytes, *, trusted_keys, region_id: str | None = None, crs: str 
         v_shore=maps["v_shore"], v_center=maps["v_center"], bearing=maps["bearing"], avoid=avoid, t_shore=t_shore,
         path_water=path_water(t_shore, avoid), v_step_s=max(steps["v_shore"], steps["v_center"]),
         bearing_step_deg=steps["bearing"],
-        header=h, size=len(data))
+        header=h, size=len(data), v_drift=maps.get("v_drift"))
 
 
 def _bits(item, n: int) -> np.ndarray:

@@ -47,6 +47,7 @@ from scipy import ndimage
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from hardware.agent import Agent, AgentConfig
+from hardware.controller import ControllerConfig
 from hardware.gateway.admin import add_identities, add_identity
 from hardware.gateway.app import create_app
 from hardware.gateway.server import BackgroundServer
@@ -73,7 +74,8 @@ from tasks.simulate.thresholds import rule_thresholds
 from tasks.simulate.twin import TruthSpec, flows
 from tasks.solve.checks import check_run
 from tasks.solve.jobs import solve_policy_job
-from tasks.solve.policy import read_policy
+from tasks.solve.drift import wind_push
+from tasks.solve.policy import add_drift_time, read_policy, write_policy
 from tasks.vocab import TidePhase
 
 DATE = "2026-06-03"
@@ -187,13 +189,53 @@ def truth_of(world: scenario.World, region, date: str, work, *, echo=None):
     return scenario.truth(path, region), "hydro" if world.truth == "hydro" else path.name
 
 
+# The extra push (m/s) the shore's drift-time maps allow beyond the forecast wind's
+# (tasks.solve.drift: the wind's and the flow's error it cannot know); docs/benchmarks.md, "dwell".
+DRIFT_MARGIN_M_S = 0.05
+
+
+def needs_drift_time(setup: Setup) -> bool:
+    """Whether the setup's automaton uses the policies' passive drift time (``dwell``)."""
+    return (setup.controller or ControllerConfig().automaton) == "dwell"
+
+
+def forecast_push(setup: Setup, wind_m_s: float, wind_from_deg: float) -> tuple[float, float]:
+    """(east, north) m/s the shore expects the wind to push a drifter: leeway x the FORECAST
+    wind of a run whose true wind is ``wind_m_s`` from ``wind_from_deg`` (the scenario's
+    forecast error applied; never the true wind when the scenario names a forecast)."""
+    return wind_push(setup.world.leeway, *setup.world.forecast_wind(wind_m_s, wind_from_deg))
+
+
+def drift_policy_paths(setup: Setup, push: tuple[float, float], margin_m_s: float | None = None) -> dict:
+    """variant -> the setup's policy files with ``v_drift`` added for ``push`` (m/s east, north;
+    :func:`tasks.solve.policy.add_drift_time` on each phase's forecast flow from the inputs, with
+    ``margin_m_s``, default :data:`DRIFT_MARGIN_M_S`), written once beside the policies (named
+    by the source file, the push and the margin)."""
+    m = DRIFT_MARGIN_M_S if margin_m_s is None else float(margin_m_s)
+    tag = f"{push[0]:+.4f}_{push[1]:+.4f}_m{m:g}"
+    out = {}
+    with xr.open_dataset(setup.inputs_path) as inp:
+        for v, paths in setup.policy_paths.items():
+            out[v] = []
+            for p in paths:
+                dst = Path(p).parent.parent / "policies-drift" / f"{Path(p).stem}_push{tag}.nc"
+                if not dst.exists():
+                    ds = read_policy(p)
+                    sel = inp.sel(phase=ds.attrs["tide_phase"])
+                    write_policy(add_drift_time(ds, sel["u"].values, sel["v"].values, push=push, margin_m_s=m), dst)
+                out[v].append(dst)
+    return out
+
+
 def signed_files(setup: Setup, key, *, v_shore_threshold_s: float | None = None,
-                 v_center_threshold_s: float | None = None) -> dict:
+                 v_center_threshold_s: float | None = None, push: tuple[float, float] | None = None) -> dict:
     """variant -> the signed policy files (bytes) of every phase, thresholds re-stamped when
     given (:func:`tasks.simulate.scenario.sign`), signed the evening before the setup's day and
-    valid a week after it (:func:`file_validity`)."""
+    valid a week after it (:func:`file_validity`); ``push`` (m/s east, north, the forecast wind's):
+    with the passive drift time for it (:func:`drift_policy_paths`)."""
     created, expires = file_validity(setup.date)
-    datasets = {v: [read_policy(p) for p in paths] for v, paths in setup.policy_paths.items()}
+    source = setup.policy_paths if push is None else drift_policy_paths(setup, push)
+    datasets = {v: [read_policy(p) for p in paths] for v, paths in source.items()}
     return scenario.sign(datasets, created=created, expires=expires, key=key, v_shore_threshold_s=v_shore_threshold_s,
                          v_center_threshold_s=v_center_threshold_s).files
 
@@ -416,11 +458,12 @@ def run(setup: Setup, spec: RunSpec, log_dir, *, files=None, key=None) -> dict:
     ``branches`` (drifter -> variant taken or None), ``assigned`` (count in the assigned
     branch), ``tracks`` and the wind used."""
     flow = spec.truth or setup.truth_flow
+    wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
     if files is None:
         key = key or scenario.throwaway_key()
+        push = forecast_push(setup, spec.wind_m_s, wind_from) if needs_drift_time(setup) and not spec.passive else None
         files = signed_files(setup, key, v_shore_threshold_s=spec.v_shore_threshold_s,
-                             v_center_threshold_s=spec.v_center_threshold_s)
-    wind_from = spec.wind_from_deg if spec.wind_from_deg is not None else cross_wind_from(flow, spec.release, spec.start)
+                             v_center_threshold_s=spec.v_center_threshold_s, push=push)
     cfg = SimConfig(start=spec.start, hours=spec.hours, drifters=len(spec.assignment), release=spec.release,
                     release_radius_m=spec.release_radius_m, thrust_m_s=spec.thrust_m_s, passive=spec.passive,
                     seed=spec.seed, return_v_center_s=spec.return_v_center_s, controller=setup.controller,
@@ -611,7 +654,10 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
     server = BackgroundServer(create_app(db, clock=clock)).start()
     try:
         target = GatewayTarget(server.url, operator)
-        paths = [p for v in sorted(set(assignment.values())) for p in setup.policy_paths[v]]
+        wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
+        source = (drift_policy_paths(setup, forecast_push(setup, wind_m_s, wind_from)) if needs_drift_time(setup)
+                  else setup.policy_paths)
+        paths = [p for v in sorted(set(assignment.values())) for p in source[v]]
         dep = deploy(paths, date=setup.date, out_dir=work / "deploy", target=target, signing_key=sk,
                      mission="path-selection", assignment=assignment, published=holder["now"])
         hil_dir = work / "hil"   # with --hil the on-board processes write their logs there; the agents upload them
@@ -628,7 +674,6 @@ def path_selection_e2e(setup: Setup, work, *, east: int = 10, west: int = 20, ho
         wrong = [d for d in ids if got[d] != [assignment[d]]]
         if wrong:
             raise RuntimeError(f"the gateway served other variants than the mission's to {wrong}: {got}")
-        wind_from = cross_wind_from(setup.flow, rel, start) if wind_from_deg is None else wind_from_deg
         cfg = SimConfig(start=start, hours=hours, drifters=len(ids), release=rel, release_radius_m=20.0,
                         wind_speed_m_s=wind_m_s, wind_from_deg=wind_from, seed=seed, controller=setup.controller,
                         **setup.world.sim_fields())
@@ -775,10 +820,11 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
     key = Ed25519PrivateKey.generate()
     signed: dict = {}
 
-    def files_for(res, th):
-        k = (res, tuple(sorted(th.items())))
+    def files_for(res, th, wind):
+        push = forecast_push(setups[res], wind, PATH_WIND_FROM_DEG) if needs_drift_time(setups[res]) else None
+        k = (res, tuple(sorted(th.items())), push)
         if k not in signed:
-            signed[k] = signed_files(setups[res], key, **th)
+            signed[k] = signed_files(setups[res], key, **th, push=push)
         return signed[k]
     truths: dict = {}
     geoms: dict = {}
@@ -802,7 +848,7 @@ def sweep(setups: dict, work, *, grid: dict | None = None, east: int = 4, west: 
             th = rule_thresholds(rule, push_m_s=shore_push(s.world, wind, PATH_WIND_FROM_DEG))
             spec = RunSpec(assignment=mission_assignment(east, west, s.region), hours=hours, start=start, release=rel,
                            wind_from_deg=PATH_WIND_FROM_DEG, seed=seed, **over, **th)
-            r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th), key=key)
+            r = run(s, spec, Path(work) / f"{factor}-{value:g}-{lab}", files=files_for(res, th, wind), key=key)
             flow = spec.truth or s.truth_flow
             if id(flow) not in geoms:
                 geoms[id(flow)] = channel_geometry(flow)

@@ -21,11 +21,13 @@ from tasks.grid import Grid
 from tasks.solve import SOLVER_VERSION
 from tasks.solve.bearing import bearing
 from tasks.solve.checks import refuse_lanes
+from tasks.solve.drift import DEFAULT_HORIZON_S, drift_target, drift_time
 from tasks.solve.mttr import mttr
 from tasks.solve.window import WindowBounds, window_bounds
 from tasks.vocab import PolicyParams, TidePhase
 
 POLICY_VARIABLES = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")
+OPTIONAL_VARIABLES = ("v_drift",)   # present only where the shore knew the wind to expect
 
 
 def policy_attrs(ds) -> PolicyAttrs:
@@ -141,6 +143,28 @@ def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, 
     attrs.update(grid.to_attrs())
     attrs["provenance"] = json.dumps(provenance or {}, sort_keys=True, default=str)
     return xr.Dataset(data, coords=grid.coords(), attrs=attrs)
+
+
+def add_drift_time(ds: xr.Dataset, u, v, *, push: tuple[float, float], margin_m_s: float = 0.0,
+                   horizon_s: float = DEFAULT_HORIZON_S) -> xr.Dataset:
+    """The policy with ``v_drift`` added (a copy): the passive drift time (s) to T_shore ∪ land
+    under the phase's forecast flow ``u, v`` (m/s, ``[iy, ix]``) plus ``push`` (m/s east, north:
+    leeway x the forecast wind) and any further push of at most ``margin_m_s`` (m/s: the error
+    the shore cannot know), :func:`tasks.solve.drift.drift_time`. Optional: a policy
+    without it is read and used as before (the controllers that need it fall back to SPEC §6).
+    Why here and not in the solve: the solve does not know the day's wind forecast, and the map
+    costs well under a second per phase."""
+    grid = Grid.from_attrs(ds.attrs)
+    target = drift_target(ds["t_shore"].values, ds["avoid"].values)
+    t = drift_time(u, v, target, spacing=grid.spacing, push=push, margin_m_s=margin_m_s, horizon_s=horizon_s)
+    out = ds.copy()
+    out["v_drift"] = xr.Variable(("y", "x"), t, {
+        "long_name": "passive drift time to the shore target or land under the forecast flow and wind push",
+        "units": "s", "comment": "inf: not reached within horizon_s or leaves the grid first",
+        "push_east_m_s": float(push[0]), "push_north_m_s": float(push[1]), "margin_m_s": float(margin_m_s),
+        "horizon_s": float(horizon_s),
+        "grid_mapping": "crs"})
+    return out
 
 
 def write_policy(ds: xr.Dataset, path) -> Path:
