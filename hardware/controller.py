@@ -33,7 +33,7 @@ ends (``ControllerConfig.automaton``):
   level: a drift that starts there lasts about that long before it needs the motors again —
   or until the point ``dwell_lookahead_m`` ahead leaves C or has a smaller V_drift (the ridge),
   or after ``dwell_max_s``. A climb that meets the (narrowed) danger flies the policy back to L
-  and ends there. Why: in a steady cross-push the 300 s band covers C \\ L, so any stop at L
+  and climbs once more from there (``DWELL_CLIMBS``), then ends at L as SPEC §6 does. Why: in a steady cross-push the 300 s band covers C \\ L, so any stop at L
   re-enters D within seconds (docs/benchmarks.md, "A deeper return"); the time the drift
   really has is what decides when thrust is needed. A policy without V_drift: SPEC §6.
 
@@ -85,7 +85,8 @@ from hardware.regions import controller_masks
 
 FAILSAFE_REASONS = ("no_fix", "bad_hdop", "clock_jump", "stale_fix", "no_policy", "outside_grid", "on_land",
                     "nan_at_cell", "no_bearing")
-AUTOMATA = ("spec", "cross", "dwell")   # ControllerConfig.automaton: where an actuation ends (module docstring)
+AUTOMATA = ("spec", "cross", "dwell")
+DWELL_CLIMBS = 2   # "dwell": climbs per actuation (a climb that meets danger returns to L and may climb once more)   # ControllerConfig.automaton: where an actuation ends (module docstring)
 
 
 class Command(NamedTuple):
@@ -139,8 +140,8 @@ class ControllerConfig:
     cross_heading: str = "bearing"   # "cross": "bearing" (the return's) or "track" (square to the last drift)
     cross_track_min_m: float = 20.0  # "cross": a shorter drift gives no track
     cross_track_max_turn_deg: float = 60.0  # "cross": the square may turn this far from the return's bearing
-    dwell_enter_s: float = 120.0     # "dwell": in D, actuate only where V_drift <= this (s)
-    dwell_exit_s: float = 600.0      # "dwell": after L, climb V_drift until it is >= this (s)
+    dwell_enter_s: float = 60.0      # "dwell": in D, actuate only where V_drift <= this (s)
+    dwell_exit_s: float = 900.0      # "dwell": after L, climb V_drift until it is >= this (s)
     dwell_lookahead_m: float = 15.0  # "dwell": end the climb where the point this far ahead leaves C or is lower
     dwell_max_s: float = 300.0       # "dwell": the longest climb (s)
 
@@ -346,6 +347,7 @@ class Controller:
         drift that just ended gives the track the crossing goes square to."""
         self._leg, self._held = "return", None
         self._may_cross = self.config.automaton in ("cross", "dwell")
+        self._climbs = 0
         self._track = None
         if self._drift_from is not None and self._drift_to is not None:
             dx, dy = self._drift_to[0] - self._drift_from[0], self._drift_to[1] - self._drift_from[1]
@@ -388,8 +390,9 @@ class Controller:
         leg in danger; drift at V_drift >= dwell_exit_s, at the ridge or C's edge ahead, after
         dwell_max_s, or where the climb has no bearing), else None. Sets the held heading."""
         cfg = self.config
-        if in_danger:
-            self._leg, self._may_cross = "return", False
+        if in_danger:   # back to L on the policy's bearing; one more climb from there, then SPEC §6
+            self._climbs += 1
+            self._leg, self._may_cross = "return", self._climbs < DWELL_CLIMBS
             return "enter_danger"
         vd = pol.v_drift
         here = vd[iy, ix]
@@ -398,7 +401,7 @@ class Controller:
         if not stop:
             r = math.radians(heading)
             ahead = pol.grid.cell(x + cfg.dwell_lookahead_m * math.sin(r), y + cfg.dwell_lookahead_m * math.cos(r))
-            stop = ahead is None or not pol.path_water[ahead] or not vd[ahead] > here
+            stop = ahead is None or not pol.path_water[ahead] or vd[ahead] < here
         if stop:
             self._base, self._leg = "drift", "return"
             return "reached_dwell"

@@ -66,14 +66,15 @@ def test_dwell_actuates_late_returns_into_l_then_climbs_to_the_exit_level(policy
 
 
 def test_the_climb_ends_at_the_longest_climb_and_at_the_edge_of_the_water(policy):
-    w = CH.Walk(Controller([policy], config=ControllerConfig(automaton="dwell", dwell_exit_s=5000.0,
-                                                            dwell_lookahead_m=16.0, dwell_max_s=30.0)))
+    w = CH.Walk(Controller([policy], config=ControllerConfig(automaton="dwell", dwell_enter_s=120.0,
+                                                            dwell_exit_s=5000.0, dwell_lookahead_m=16.0,
+                                                            dwell_max_s=30.0)))
     w.fix(27.5)
     assert w.fix(17.5).reason == "climbing"
     assert w.fix(15.5, dt=20.0).reason is None
     assert _mr(w.fix(14.5, dt=12.0)) == ("drift", "reached_dwell")   # 32 s of climbing
-    w = CH.Walk(Controller([policy], config=ControllerConfig(automaton="dwell", dwell_exit_s=5000.0,
-                                                            dwell_lookahead_m=16.0)))
+    w = CH.Walk(Controller([policy], config=ControllerConfig(automaton="dwell", dwell_enter_s=120.0,
+                                                            dwell_exit_s=5000.0, dwell_lookahead_m=16.0)))
     w.fix(27.5)
     assert w.fix(17.5).reason == "climbing"
     assert w.fix(3.5).mode == "actuate"             # west D, 1,300 s from the bank: climbing still
