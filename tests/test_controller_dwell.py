@@ -87,3 +87,16 @@ def test_dwell_without_a_drift_map_is_spec_6(policy):
     w = CH.Walk(Controller([plain], config=DWELL))
     assert w.fix(26.5).reason == "enter_danger"     # SPEC §6's D
     assert _mr(w.fix(17.5)) == ("drift", "reached_target")
+
+
+def test_a_climb_that_meets_danger_returns_to_l_and_climbs_once_more(policy):
+    """A fix in the danger (column 27) in the middle of a climb: the policy's bearing back to L,
+    one more climb from there; the second time SPEC §6's stop at L (DWELL_CLIMBS = 2)."""
+    w = CH.Walk(Controller([policy], config=DWELL))
+    w.fix(27.5)
+    assert w.fix(17.5).reason == "climbing"
+    c = w.fix(27.5)
+    assert (c.mode, c.reason, c.heading_deg) == ("actuate", "enter_danger", 270.0)
+    assert w.fix(17.5).reason == "climbing"
+    assert w.fix(27.5).reason == "enter_danger"
+    assert _mr(w.fix(17.5)) == ("drift", "reached_target")
