@@ -267,6 +267,7 @@ class Controller:
         self._base = "drift"       # the drift/actuate mode the automaton is in (kept through failsafe)
         self._leg = "return"       # within actuate: "return" (policy bearing, to L), "cross" (held heading), "climb"
         self._may_cross = False    # this actuation may still cross ("cross" automaton, no overshoot yet)
+        self._climbs = 0           # "dwell": climbs of this actuation that met danger
         self._held: float | None = None  # the last policy bearing flown on the return (compass degrees)
         self._cross_t0 = 0.0       # monotonic s at the start of the crossing
         self._drift_from: tuple[float, float] | None = None  # first fix (m) of the current drift
