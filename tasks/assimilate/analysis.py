@@ -68,7 +68,17 @@ class AnalysisSettings:
     wind forecast and the leeway priors (:mod:`tasks.assimilate.windage`); ``estimate_leeway``
     False removes ``leeway.alpha0`` x the forecast wind instead of estimating it. ``folds``: k of
     the k-fold by drifter that scores the analysis on drifters it did not fit (the gate's input),
-    on along-track means over ``heldout_block_s``."""
+    on along-track means over ``heldout_block_s``.
+
+    ``sigma_u_by``: how the prior velocity std is chosen with ``tune``: ``"space_cv"`` (default)
+    by the held-out skill on blocks of channel the fit did not see (:meth:`_Problem.space_score`,
+    ``space_block_m`` square tiles dealt into 4 folds like a chequerboard), ``"likelihood"`` by
+    maximum likelihood like the others. Why not the likelihood: drifters sample a few lines of the
+    channel, revisited by the next release; the likelihood (and a score that holds out drifters
+    only) rewards structure along those lines that does not hold a few tens of metres across the
+    channel, where the correction is applied too (docs/benchmarks.md, twin in the 80 m ANUGA
+    world: sigma_u 0.1 m/s by likelihood made the day-1 field worse than the forecast near the
+    tracks while halving the error on them)."""
 
     length_m: float = 600.0
     sigma_u_ms: float = 0.25
@@ -87,6 +97,8 @@ class AnalysisSettings:
     sigma_repr_grid_ms: tuple = (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)
     folds: int = 5
     heldout_block_s: float = 300.0
+    sigma_u_by: str = "space_cv"
+    space_block_m: float = 300.0
 
 
 @dataclass
@@ -297,8 +309,9 @@ class _Problem:
     (rows u then v), the flow operator and innovation per time shift, the leeway columns, and
     per prior length the Matérn operator, its log-determinant and its unit variance."""
 
-    def __init__(self, u_b, v_b, times, basis, Wm, obs_ns, uo, vo, meas2, drifters, settings, F):
+    def __init__(self, u_b, v_b, times, basis, Wm, obs_ns, uo, vo, meas2, drifters, settings, F, obs_xy=None):
         self.u_b, self.v_b, self.basis, self.s = u_b, v_b, basis, settings
+        self.obs_xy = None if obs_xy is None else np.asarray(obs_xy, dtype=float)  # (n, 2) metres
         self.t_ns = np.asarray(times).astype("datetime64[ns]").astype(np.int64)
         self.ref_u, self.ref_v = reference_flow(u_b, v_b)
         self.scale_f = flow_scale(u_b, v_b, self.ref_u, self.ref_v)
@@ -407,6 +420,49 @@ class _Problem:
         r2 = np.concatenate([rows, self.n + rows])
         return d[r2] - self.lee_prior_push[r2]
 
+    def space_folds(self, rows: np.ndarray) -> np.ndarray:
+        """Fold (0-3) of each of ``rows``: ``space_block_m`` square tiles of the region CRS dealt
+        like a chequerboard, so every held-out tile is surrounded by fitted ones."""
+        b = float(self.s.space_block_m)
+        ix = np.floor(self.obs_xy[rows, 0] / b).astype(np.int64)
+        iy = np.floor(self.obs_xy[rows, 1] / b).astype(np.int64)
+        return (ix % 2) + 2 * (iy % 2)
+
+    def space_score(self, shift_s: float, hyper: tuple, rows: np.ndarray) -> dict:
+        """Held-out skill in space: for each chequerboard fold (:meth:`space_folds`) of ``rows``
+        the analysis with these hyperparameters is fitted on the other folds and predicts this
+        one; analysis and forecast innovations (the forecast with the prior leeway) compared as
+        along-track means over ``heldout_block_s`` within a tile fold, as :func:`kfold_scores`.
+        Returns rms of both (m/s), their ratio and the folds used; ``folds`` 0 when fewer than two
+        folds hold observations (no position, one tile)."""
+        rows = np.asarray(rows)
+        if self.obs_xy is None or not len(rows):
+            return {"folds": 0, "reason": "no observation positions"}
+        fold = self.space_folds(rows)
+        used = [f for f in range(4) if np.any(fold == f)]
+        if len(used) < 2:
+            return {"folds": 0, "reason": f"all observations in one {self.s.space_block_m:g} m tile fold"}
+        ra = np.full(2 * len(rows), np.nan)
+        rf = np.full(2 * len(rows), np.nan)
+        m = len(rows)
+        for f in used:
+            te = np.flatnonzero(fold == f)
+            fit = self.fit(shift_s, tuple(hyper), rows[fold != f])
+            ra[np.concatenate([te, m + te])] = self.predict(fit, rows[te])
+            rf[np.concatenate([te, m + te])] = self.forecast_innovations(rows[te])
+        block = np.floor(self.obs_ns[rows] / (self.s.heldout_block_s * 1e9)).astype(np.int64)
+        who = pd.factorize(self.drifters[rows])[0] if self.drifters is not None else np.zeros(m, dtype=np.int64)
+        _, g = np.unique(np.stack([who, block, fold], axis=1), axis=0, return_inverse=True)
+        g = np.ravel(g)
+        cnt = np.bincount(g)
+        mean = lambda res, half: np.bincount(g, res[half * m:(half + 1) * m], minlength=cnt.size) / cnt  # noqa: E731
+        ba = np.concatenate([mean(ra, 0), mean(ra, 1)])
+        bf = np.concatenate([mean(rf, 0), mean(rf, 1)])
+        a, fc = float(np.sqrt(np.mean(ba ** 2))), float(np.sqrt(np.mean(bf ** 2)))
+        return {"folds": len(used), "block_m": float(self.s.space_block_m), "n_obs": int(m), "blocks": int(cnt.size),
+                "rms_analysis_ms": a, "rms_forecast_ms": fc, "ratio": a / fc if fc > 0 else float("inf"),
+                "sigma_u_ms": float(hyper[1])}
+
     def tuned_fit(self, rows: np.ndarray) -> dict:
         """:meth:`fit` with the hyperparameters and the time shift chosen by maximum likelihood
         of ``rows`` (coordinate ascent: shift, length, sigma_u, sigma_repr, shift again), or as
@@ -428,8 +484,17 @@ class _Problem:
 
         for sh in shifts:
             consider(sh, hyper)
+        by_space = s.sigma_u_by == "space_cv" and self.obs_xy is not None
+        space = None
         for k, grid_k in ((0, s.length_grid_m), (1, s.sigma_u_grid_ms), (2, s.sigma_repr_grid_ms)):
             base = list(best["hyper"])
+            if k == 1 and by_space:
+                # sigma_u by held-out skill in space (see AnalysisSettings); ties to the smaller
+                cand = [self.space_score(best["shift_s"], base[:1] + [val] + base[2:], rows) for val in sorted(grid_k)]
+                if all(c.get("folds") for c in cand):
+                    space = min(cand, key=lambda c: c["ratio"])
+                    best = self.fit(best["shift_s"], tuple(base[:1] + [space["sigma_u_ms"]] + base[2:]), rows)
+                    continue
             for val in grid_k:
                 consider(best["shift_s"], base[:k] + [val] + base[k + 1:])
         for sh in shifts:
@@ -439,6 +504,8 @@ class _Problem:
             for sh in (best["shift_s"] - step / 2, best["shift_s"] + step / 2):
                 if min(shifts) <= sh <= max(shifts):
                     consider(sh, best["hyper"])
+        if space is not None:
+            best["sigma_u_space_cv"] = space
         return best
 
 
@@ -576,7 +643,8 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
     meas2 = np.concatenate([o["u_err"].to_numpy(), o["v_err"].to_numpy()]).astype(float) ** 2
     drifters = o["drifter"].astype(str).to_numpy() if "drifter" in o else None
     prob = _Problem(u_b, v_b, times, basis, Wm[np.flatnonzero(good)], ot[good].astype(np.int64),
-                    o["u"].to_numpy(dtype=float), o["v"].to_numpy(dtype=float), meas2, drifters, s, F)
+                    o["u"].to_numpy(dtype=float), o["v"].to_numpy(dtype=float), meas2, drifters, s, F,
+                    obs_xy=o[["x", "y"]].to_numpy(dtype=float))
     best = prob.tuned_fit(np.arange(n_used))
     chi = best["chi"]
     beta = best["beta"]
@@ -588,7 +656,9 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
         "residual_rms_ms": float(np.sqrt(np.mean(resid_a ** 2))),
         "tau": best["tau"], "sigma_beta": float(prob.sig_b),
         "tuned": {"length_m": best["hyper"][0], "sigma_u_ms": best["hyper"][1], "sigma_repr_ms": best["hyper"][2],
-                  "time_shift_s": best["shift_s"], "loglik": best["loglik"]},
+                  "time_shift_s": best["shift_s"], "loglik": best["loglik"],
+                  "sigma_u_by": "space_cv" if "sigma_u_space_cv" in best else "likelihood",
+                  "sigma_u_space_cv_ratio": best.get("sigma_u_space_cv", {}).get("ratio")},
         "time_shift_s": best["shift_s"],
         "leeway": {"alpha": float(best["leeway"][0]), "delta_e_ms": float(best["leeway"][1]),
                    "delta_n_ms": float(best["leeway"][2]), "estimated": bool(s.estimate_leeway),
@@ -596,6 +666,8 @@ def analyse(u_b: np.ndarray, v_b: np.ndarray, times: np.ndarray, grid: Grid, obs
         "obs_time_start": str(pd.Timestamp(ot[good].min())) + "Z", "obs_time_end": str(pd.Timestamp(ot[good].max())) + "Z",
     })
     info["heldout"] = kfold_scores(prob, s.folds, s.heldout_block_s)
+    if s.folds:
+        info["heldout"]["space"] = prob.space_score(best["shift_s"], best["hyper"], np.arange(n_used))
     info["gate"] = gate.decide_scores(info["heldout"])._asdict()
     return Analysis(chi.reshape(basis.corner_shape), ref_u, ref_v, np.asarray(times), scale_f, info,
                     time_shift_s=best["shift_s"], leeway=tuple(float(x) for x in best["leeway"]))

@@ -10,7 +10,12 @@ applies the analysis when
 - at least ``min_drifters`` drifters were held out (fewer cannot tell skill from luck),
 - the held-out rms of the analysis is at most ``max_ratio`` times the forecast's, and
 - at least ``min_better_fraction`` of the held-out drifters are better off individually
-  (one long track cannot carry the verdict alone);
+  (one long track cannot carry the verdict alone), and
+- held out in space too (key ``space``: chequerboard tiles of channel predicted by a fit that
+  saw none of their observations, ``analysis._Problem.space_score``) its rms is at most
+  ``max_ratio`` times the forecast's. Why both: every release of drifters follows nearly the same
+  lines, so a fit that never saw a drifter has still seen its path; a correction is applied to
+  the whole channel, and only a score on water the fit did not see says whether it holds there;
 
 otherwise the next day uses the forecast, and :class:`Decision` says why in one line.
 
@@ -66,6 +71,16 @@ def decide_scores(heldout: dict, settings: GateSettings | None = None) -> Decisi
         return Decision(False, f"not applied: it does not beat the forecast on held-out drifters (ratio > {g.max_ratio:g}); {nums}")
     if better < g.min_better_fraction * n:
         return Decision(False, f"not applied: fewer than {g.min_better_fraction:.0%} of held-out drifters better; {nums}")
+    sp = heldout.get("space")
+    if sp is not None:
+        if not sp.get("folds"):
+            return Decision(False, f"not applied: no held-out tiles of channel to score it on ({sp.get('reason', '')}); {nums}")
+        sratio = float(sp["ratio"])
+        nums += (f"; held out in space ({sp['folds']} tile folds of {sp['block_m']:g} m) {sp['rms_analysis_ms']:.4f} "
+                 f"vs {sp['rms_forecast_ms']:.4f} m/s (ratio {sratio:.3f})")
+        if not sratio <= g.max_ratio:
+            return Decision(False, f"not applied: it does not beat the forecast on water the fit did not see "
+                                   f"(space ratio > {g.max_ratio:g}); {nums}")
     return Decision(True, f"applied: {nums}")
 
 
