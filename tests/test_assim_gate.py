@@ -171,9 +171,67 @@ def test_gate_applies_an_analysis_that_beats_the_forecast_on_held_out_drifters(s
     assert an.info["gate"]["applied"] and an.info["heldout"]["ratio"] < 0.8
 
 
+def test_gate_passes_an_analysis_that_is_the_truth(setup):
+    """The truth is in the analysis's own basis (the same potential flow with another branch
+    split) and the drifters report it with 2 mm/s noise: the analysis is the truth (checked on the
+    field), held out by drifter and in space it beats the forecast by far, and the gate applies it."""
+    region, grid, water, tt, fc, truth = setup
+    an = A.analyse(*fc, tt, grid, tracks(grid, water, tt, truth, noise=0.002, seed=7), settings=A.AnalysisSettings(**FAST))
+    ua, va, _ = A.corrected(*fc, an.chi, an.ref_u, an.ref_v, grid)
+    assert field_rmse(ua, va, truth, water) < 0.1 * field_rmse(*fc, truth, water)
+    ho = an.info["heldout"]
+    assert ho["ratio"] < 0.3 and ho["space"]["folds"] >= 2 and ho["space"]["ratio"] < 0.3
+    assert an.info["gate"]["applied"] and "held out in space" in an.info["gate"]["reason"]
+
+
+def test_gate_refuses_an_analysis_of_pure_noise(setup):
+    """The forecast is the truth and the drifters report it with white noise only (0.05 m/s, as
+    stated): nothing is there to correct, whatever the analysis takes from the data is noise, and
+    held out it cannot beat the forecast: refused."""
+    region, grid, water, tt, fc, _ = setup
+    an = A.analyse(*fc, tt, grid, tracks(grid, water, tt, fc, noise=0.05, seed=8), settings=A.AnalysisSettings(**FAST))
+    ho = an.info["heldout"]
+    assert ho["ratio"] > 0.95 and ho["space"]["ratio"] > 0.95
+    assert not an.info["gate"]["applied"] and an.info["gate"]["reason"].startswith("not applied")
+
+
+def test_space_score_never_fits_the_tile_it_scores(setup):
+    """Every fit of the held-out-in-space score is handed the rows of all tile folds but one, and
+    each fold is left out once."""
+    region, grid, water, tt, fc, truth = setup
+    obs = tracks(grid, water, tt, truth, seed=9)
+    seen = []
+
+    class Recording(A._Problem):
+        def fit(self, shift_s, hyper, rows):
+            seen.append(np.asarray(rows))
+            return super().fit(shift_s, hyper, rows)
+
+    st = A.AnalysisSettings(tune=False, folds=0, space_block_m=200.0)
+    water_b = np.all(np.isfinite(fc[0]) & np.isfinite(fc[1]), axis=0)
+    basis = A.build_basis(water_b, grid)
+    ot = obs["time"].dt.tz_convert("UTC").dt.tz_localize(None).to_numpy().astype("datetime64[ns]").astype(np.int64)
+    Wm, _ = A.point_weights(grid, water_b, obs["x"].to_numpy(), obs["y"].to_numpy())
+    meas2 = np.concatenate([obs["u_err"], obs["v_err"]]).astype(float) ** 2
+    xy = obs[["x", "y"]].to_numpy()
+    prob = Recording(*fc, tt, basis, Wm, ot, obs["u"].to_numpy(), obs["v"].to_numpy(), meas2,
+                     obs["drifter"].to_numpy(), st, 100.0, obs_xy=xy)
+    rows = np.arange(len(obs))
+    sc = prob.space_score(0.0, (600.0, 0.1, 0.02), rows)
+    fold = (np.floor(xy[:, 0] / 200.0).astype(int) % 2) + 2 * (np.floor(xy[:, 1] / 200.0).astype(int) % 2)
+    assert sc["folds"] == len(set(fold)) == len(seen) >= 2
+    left = [set(fold) - set(fold[r]) for r in seen]
+    assert all(len(x) == 1 for x in left) and set().union(*left) == set(fold)
+    assert all(len(r) == np.count_nonzero(fold != next(iter(x))) for r, x in zip(seen, left))
+
+
 def test_gate_rules():
     base = {"folds": 5, "drifters": 10, "rms_analysis_ms": 0.02, "rms_forecast_ms": 0.04, "ratio": 0.5, "drifters_better": 9}
     assert gate.decide_scores(base).applied
+    space = {"folds": 4, "block_m": 300.0, "rms_analysis_ms": 0.02, "rms_forecast_ms": 0.04, "ratio": 0.5}
+    assert gate.decide_scores({**base, "space": space}).applied
+    assert not gate.decide_scores({**base, "space": {**space, "ratio": 0.97}}).applied
+    assert not gate.decide_scores({**base, "space": {"folds": 0, "reason": "one tile"}}).applied
     assert not gate.decide_scores({**base, "drifters": 2}).applied
     assert not gate.decide_scores({**base, "ratio": 0.97, "rms_analysis_ms": 0.0388}).applied
     assert not gate.decide_scores({**base, "drifters_better": 4}).applied
