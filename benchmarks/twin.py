@@ -18,14 +18,16 @@ batches released through the day. The shore side knows only a wind *forecast*
 ``--standin`` uses the labelled stand-in tracks of ``tasks.simulate.twin.standin_logs``.
 
 Pipeline: ``tasks.assimilate.pipeline.assimilate_day`` (parse -> QC -> passive velocities ->
-superobs -> 3D-Var with leeway, time shift and prior by maximum likelihood, k-fold held-out
-scores, the gate), then ``feedback.apply_corrections`` on the day-2 forecast (the path
+superobs -> 3D-Var with leeway, time shift and prior by maximum likelihood except the prior's
+velocity std, chosen by held-out skill on tiles of channel the fit did not see; k-fold held-out
+scores by drifter and in space, the gate), then ``feedback.apply_corrections`` on the day-2 forecast (the path
 ``daily --assimilate`` takes: the gate decides there).
 
 Scores (vector RMSE, m/s): R1 = analysis / forecast against the truth over water cells within
 100 m of a passive observation at the day's tide-phase times; R2 = what the next daily run used
 (corrected if the gate applied the analysis, else the forecast) / the forecast, day 2, same
-cells; R3 = the held-out innovations (k-fold by drifter) of the analysis / the forecast's. Last
+cells; R3 = the held-out innovations (k-fold by drifter) of the analysis / the forecast's (the
+gate line also gives the score held out in space). Last
 line: ``analysis_rmse_ratio=R1 next_day_rmse_ratio=R2 heldout_rmse_ratio=R3 applied=yes|no``.
 
     .venv/bin/python benchmarks/twin.py [--quick] [--truth synthetic|hydro] [--wind SPEED@FROM_DEG]
