@@ -253,6 +253,10 @@ def main(argv=None) -> int:
         print(f"held-out (k-fold by drifter, {ho['folds']} folds, {ho['drifters']} drifters): rms analysis "
               f"{ho['rms_analysis_ms']:.4f} m/s vs forecast {ho['rms_forecast_ms']:.4f} m/s, ratio {r3:.3f}, "
               f"{ho['drifters_better']}/{ho['drifters']} drifters better")
+        sp = ho.get("space") or {}
+        if sp.get("folds"):
+            print(f"held-out in space ({sp['folds']} chequerboard folds of {sp['block_m']:g} m tiles): rms analysis "
+                  f"{sp['rms_analysis_ms']:.4f} m/s vs forecast {sp['rms_forecast_ms']:.4f} m/s, ratio {sp['ratio']:.3f}")
     tu = info.get("tuned", {})
     lw = info.get("leeway", {})
     wf = lw.get("wind_forecast", [0.0, 0.0])
