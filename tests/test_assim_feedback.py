@@ -34,7 +34,9 @@ def make_analysis(region, date, tmp, shift=0.1, seed=0):
     Wm, _ = A.point_weights(grid, water, obs["x"], obs["y"])
     u0, v0 = A.background_at(ub, vb, tt, Wm, obs["time"].dt.tz_localize(None).to_numpy())
     obs = obs.assign(u=u0 * (1 + shift), v=v0 * (1 + shift), u_err=0.02, v_err=0.02)
-    an = A.analyse(ub, vb, tt, grid, obs)
+    # one candidate per hyperparameter: what is tested here is the file and the feedback, not the tuning
+    fixed = A.AnalysisSettings(shift_grid_min=(0.0,), length_grid_m=(600.0,), sigma_u_grid_ms=(0.25,), sigma_repr_grid_ms=(0.03,))
+    an = A.analyse(ub, vb, tt, grid, obs, settings=fixed)
     path = F.write_analysis(tmp / f"analysis_{date}.nc", an, ub, vb, grid, region_id=region.region_id, date=date)
     return path, an, (grid, water, tt, ub, vb)
 
