@@ -3,11 +3,16 @@ orchestration (Prefect + dask) measured against the same work run as plain funct
 
     .venv/bin/python benchmarks/daily.py                      # 2 m cells, 12 phases x 2 variants
     .venv/bin/python benchmarks/daily.py --scaling-only --scaling-repeat 5    # 1 vs 2 workers at 5 m
+    .venv/bin/python benchmarks/daily.py --method levelset sweep --method-rounds 2   # the solvers
 
 Prints tables: (1) stages of the flow run and of the plain run, overhead = flow - plain;
 (2) solve throughput with 1 and 2 worker threads (plain runs, ``--scaling-repeat`` rounds of
 1 then 2 workers, before the Prefect test server starts; medians and the per-round range)
 and the peak resident memory of each.
+With two or more ``--method`` values it runs only (3): the plain day once per method per round,
+the methods alternating within a round (same process, same load), medians of the rounds and the
+per-round ratio to the first method, and |ΔV| between each method's policies and the first's
+(cells both reach; round 1).
 Each run uses a fresh workspace so nothing is served from the policy cache.
 """
 
@@ -29,6 +34,7 @@ sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != 
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
+import numpy as np  # noqa: E402
 import psutil  # noqa: E402
 
 DATE = "2026-06-03"
@@ -63,8 +69,9 @@ class PeakRSS:
         return (self.peak - self.base) / 2**20
 
 
-def plain_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
-    """The daily work without Prefect or dask: same functions, a thread pool for the solves."""
+def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: str = "levelset") -> dict:
+    """The daily work without Prefect or dask: same functions, a thread pool for the solves;
+    ``method``: the policy solver (PolicyParams.method)."""
     from flows.policies import policy_params
     from tasks.ingest.region import RegionConfig, default_region_path
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
@@ -82,7 +89,7 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
     t0 = time.perf_counter()
     inp = prepare_inputs(region_path, fc["path"], DATE, resolution, phases, str(ws / "run"))
     t["ingest"] = time.perf_counter() - t0
-    params = PolicyParams(**policy_params(region, None))
+    params = PolicyParams(**policy_params(region, {"method": method}))
     jobs = [(p["name"], v) for v in region.path_variants for p in inp["phases"]]
     t0 = time.perf_counter()
 
@@ -96,14 +103,16 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
     t["solve+plot"] = time.perf_counter() - t0
     t["total"] = sum(t.values())
     return {"timings": t, "n": len(jobs), "solve_s": sum(r["seconds"] for r in results),
-            "cells": int(inp["grid"]["grid_nx"]) * int(inp["grid"]["grid_ny"])}
+            "cells": int(inp["grid"]["grid_nx"]) * int(inp["grid"]["grid_ny"]),
+            "policies": {(j[0], j[1]): r["path"] for j, r in zip(jobs, results)}}
 
 
-def flow_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
+def flow_run(ws: Path, resolution: float, phases: int, workers: int, method: str = "levelset") -> dict:
     from flows.daily import run_daily
 
     t0 = time.perf_counter()
     r = run_daily(workers=workers, workspace=str(ws), date=DATE, resolution=resolution, clock_windows=phases,
+                  thresholds={"method": method} if method != "levelset" else None,
                   progress=False)   # the same equal clock windows as the plain calls' prepare_inputs
     r["wall"] = time.perf_counter() - t0
     return r
@@ -111,8 +120,6 @@ def flow_run(ws: Path, resolution: float, phases: int, workers: int) -> dict:
 
 def warm_up() -> None:
     """Compile (or load from cache) the numba kernels once, outside every measurement."""
-    import numpy as np
-
     from tasks.solve import mttr
 
     tgt = np.zeros((16, 16), bool)
@@ -120,6 +127,64 @@ def warm_up() -> None:
     for acc in ("high", "very_high"):
         mttr(tgt, (np.zeros((16, 16)), np.zeros((16, 16))), spacing=1.0, control=1.0, horizon=5.0,
              accuracy=acc, parallel=False)
+    mttr(tgt, (np.full((16, 16), 1.5), np.zeros((16, 16))), spacing=1.0, control=1.0, horizon=5.0,
+         avoid=np.eye(16, dtype=bool) & ~tgt, method="sweep")   # the stationary kernels, rim included
+
+
+def dv_stats(a: str, b: str) -> dict:
+    """|ΔV| (s) between two policy files over the cells both reach, per map: median, p95, max;
+    and the cells only one of them reaches."""
+    from tasks.solve.policy import read_policy
+
+    pa, pb = read_policy(a), read_policy(b)
+    out = {}
+    for name in ("v_shore", "v_center"):
+        va, vb = pa[name].values, pb[name].values
+        fa, fb = np.isfinite(va), np.isfinite(vb)
+        both = fa & fb
+        d = np.abs(va[both] - vb[both])
+        out[name] = (float(np.median(d)), float(np.percentile(d, 95)), float(d.max()),
+                     int(np.count_nonzero(fa & ~fb)), int(np.count_nonzero(fb & ~fa)), int(both.sum()))
+    return out
+
+
+def compare_methods(tmp: Path, a) -> None:
+    """(3): the plain day per method, alternating within each round; medians and ratios."""
+    print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants, plain runs, {a.workers} workers, "
+          f"methods {' '.join(a.method)} alternating, {a.method_rounds} round(s)")
+    print(f"{'round':>6}{'method':>10}{'ingest s':>10}{'solve+plot s':>14}{'total s':>10}{'sum solve s':>13}"
+          f"{'peak RSS MiB':>14}")
+    runs: dict = {m: [] for m in a.method}
+    for k in range(a.method_rounds):
+        for m in a.method:
+            with PeakRSS() as mem:
+                r = plain_run(tmp / f"method-{m}-{k}", a.resolution, a.phases, a.workers, m)
+            runs[m].append(r)
+            t = r["timings"]
+            print(f"{k + 1:>6}{m:>10}{t['ingest']:>10.1f}{t['solve+plot']:>14.1f}{t['total']:>10.1f}"
+                  f"{r['solve_s']:>13.1f}{mem.peak_mib:>14.0f}", flush=True)
+    first = a.method[0]
+    print(f"{'method':>10}{'total median s':>16}{'solve+plot median s':>21}{'total / ' + first:>18}{'per round':>14}")
+    for m in a.method:
+        tot = [r["timings"]["total"] for r in runs[m]]
+        ratio = [x / y["timings"]["total"] for x, y in zip(tot, runs[first])]
+        print(f"{m:>10}{statistics.median(tot):>16.1f}{statistics.median(r['timings']['solve+plot'] for r in runs[m]):>21.1f}"
+              f"{statistics.median(ratio):>18.3f}{min(ratio):>7.3f}-{max(ratio):.3f}")
+    for m in a.method[1:]:
+        print(f"\n|dV| {m} vs {first}, round 1, cells both reach (s): map median/p95/max; cells only {first} / only {m}")
+        rows = {name: [] for name in ("v_shore", "v_center")}
+        for job, path in runs[m][0]["policies"].items():
+            st = dv_stats(runs[first][0]["policies"][job], path)
+            for name in rows:
+                rows[name].append(st[name])
+        for name, st in rows.items():
+            med = np.array([x[0] for x in st])
+            p95 = np.array([x[1] for x in st])
+            mx = np.array([x[2] for x in st])
+            print(f"  {name}: median of the policies' medians {np.median(med):.2f}, p95 {np.median(p95):.2f} "
+                  f"(range {p95.min():.2f}-{p95.max():.2f}), max {mx.max():.1f}; "
+                  f"reached only by {first} {sum(x[3] for x in st)}, only by {m} {sum(x[4] for x in st)} "
+                  f"of {sum(x[5] for x in st)} both")
 
 
 def main() -> None:
@@ -131,6 +196,9 @@ def main() -> None:
     ap.add_argument("--scaling-phases", type=int, default=4)
     ap.add_argument("--scaling-only", action="store_true")
     ap.add_argument("--scaling-repeat", type=int, default=3, help="rounds of (1 worker, 2 workers)")
+    ap.add_argument("--method", nargs="+", default=["levelset"], choices=("levelset", "sweep"),
+                    help="policy solver(s); two or more: only the alternating comparison (3)")
+    ap.add_argument("--method-rounds", type=int, default=1, help="rounds of the comparison (3)")
     a = ap.parse_args()
     from prefect.testing.utilities import prefect_test_harness
 
@@ -146,6 +214,8 @@ def main() -> None:
     print(f"threads x workers: 1 kernel thread per solve (serial nogil, parallel=False) x {n} dask worker "
           f"threads = {n} <= {usable_cores()} usable cores (flows/daily.py make_task_runner, "
           f"tasks.solve.threads.pool_workers; --workers {a.workers} asked)")
+    if len(a.method) > 1:
+        return compare_methods(tmp, a)
     # The scaling runs are plain calls: they run before the Prefect test server starts, whose
     # process and background loops would otherwise share the 2 cores with them (measured
     # 2026-12-21: 2-worker wall 6.7-8.3 s inside the harness against 5.9-6.5 s outside).
@@ -157,7 +227,7 @@ def main() -> None:
     for k in range(a.scaling_repeat):
         for w in (1, 2):
             with PeakRSS() as mem:
-                s = plain_run(tmp / f"scale{w}-{k}", a.scaling_resolution, a.scaling_phases, w)
+                s = plain_run(tmp / f"scale{w}-{k}", a.scaling_resolution, a.scaling_phases, w, a.method[0])
             walls[w].append(s["timings"]["solve+plot"])
             mems[w].append((mem.peak_mib, mem.growth_mib))
     per_round = [one / two for one, two in zip(walls[1], walls[2])]
@@ -174,11 +244,11 @@ def main() -> None:
         print(f"ephemeral Prefect test server start: {time.perf_counter() - t0:.1f} s (one-off per process, "
               "not part of a served run)")
         with PeakRSS() as mem_f:
-            f = flow_run(tmp / "flow", a.resolution, a.phases, a.workers)
+            f = flow_run(tmp / "flow", a.resolution, a.phases, a.workers, a.method[0])
         with PeakRSS() as mem_p:
-            p = plain_run(tmp / "plain", a.resolution, a.phases, a.workers)
+            p = plain_run(tmp / "plain", a.resolution, a.phases, a.workers, a.method[0])
         print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants = {p['n']} policies, "
-              f"{p['cells']} cells, {a.workers} workers")
+              f"{p['cells']} cells, {a.workers} workers, method {a.method[0]}")
         print(f"{'stage':<10}{'flow s':>10}{'plain s':>10}")
         for k in ("pull", "ingest", "solve+plot", "register"):
             print(f"{k:<10}{f['timings'].get(k, 0.0):>10.1f}{p['timings'].get(k, 0.0):>10.1f}")

@@ -98,9 +98,14 @@ def workspace_root(out: str | None, flag: str = "--workspace") -> str | None:
     return out
 
 
-def thresholds(v_shore: float | None, v_center: float | None) -> dict | None:
-    """PolicyParams overrides (seconds) from --v-shore-threshold / --v-center-threshold."""
+def thresholds(v_shore: float | None, v_center: float | None, method: str | None = None) -> dict | None:
+    """PolicyParams overrides from --v-shore-threshold / --v-center-threshold (seconds) and
+    --method (the solver of both maps: levelset or sweep)."""
     t = {}
+    if method is not None:
+        if method not in ("levelset", "sweep"):
+            raise typer.BadParameter(f"{method!r}: use levelset or sweep", param_hint="--method")
+        t["method"] = method
     if positive(v_shore, "--v-shore-threshold", "s") is not None:
         t["v_shore_threshold_s"] = v_shore
     if positive(v_center, "--v-center-threshold", "s") is not None:

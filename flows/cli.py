@@ -181,6 +181,8 @@ def daily(
     variant: Optional[List[str]] = typer.Option(None, help="Path variant(s) to solve (default all)."),
     v_shore_threshold: Optional[float] = typer.Option(None, help="Danger threshold on V_shore, seconds."),
     v_center_threshold: Optional[float] = typer.Option(None, help="Target threshold on V_center, seconds."),
+    method: Optional[str] = typer.Option(None, help="MTTR solver of both maps: levelset or sweep (stationary, "
+                                                    "faster, not yet as accurate; default the config's policy.method)."),
     workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help=WORKSPACE_HELP),
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL (file://, http(s)://, s3://) or file; default from the config."),
     dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS)."),
@@ -199,7 +201,7 @@ def daily(
                   clock_windows=args.at_least_one(clock_windows, "--clock-windows"),
                   resolution=args.positive(resolution, "--resolution", "m"),
                   variants=args.known_variants(variant, cfg.path_variants, cfg.region_id),
-                  thresholds=args.thresholds(v_shore_threshold, v_center_threshold),
+                  thresholds=args.thresholds(v_shore_threshold, v_center_threshold, method),
                   workspace=args.workspace_root(workspace), forecast_url=args.forecast_url(forecast_url),
                   allow_partial=allow_partial, assimilate=True if assimilate else None, deploy=_deploy_flag(deploy))
     dask_address, workers = args.dask_address(dask_address), args.at_least_one(workers, "--workers")

@@ -89,7 +89,10 @@ class PolicyParams:
     paper_mode: V_center without the avoid set, as in the paper, for comparison;
     window_bounds: how the tide phase's window deviation δ enters the bounds (a_shore + δ,
     b_center + δ): "max" (water-wide max, conservative), "p95", or "off" (the paper's fixed
-    a_shore and b̄, for comparison) — see tasks/solve/window.py.
+    a_shore and b̄, for comparison) — see tasks/solve/window.py;
+    method: the MTTR solver of both maps, "levelset" (default, time-stepped φ) or "sweep" (the
+    stationary solver, tasks/solve/sweep.py: several times cheaper, V not yet within the level
+    set's agreement bar, so never the default) — see :func:`tasks.solve.mttr.mttr`.
     """
 
     a_shore: float = 0.1
@@ -102,6 +105,7 @@ class PolicyParams:
     accuracy: str = "high"
     paper_mode: bool = False
     window_bounds: str = "max"
+    method: str = "levelset"
 
     def __post_init__(self) -> None:
         for k in ("a_shore", "a_center", "v_center_threshold_s", "v_shore_threshold_s",
@@ -110,6 +114,8 @@ class PolicyParams:
                 raise ValueError(f"policy parameter {k} must be positive, got {getattr(self, k)}")
         if self.window_bounds not in ("max", "p95", "off"):
             raise ValueError(f"policy parameter window_bounds must be 'max', 'p95' or 'off', got {self.window_bounds!r}")
+        if self.method not in ("levelset", "sweep"):
+            raise ValueError(f"policy parameter method must be 'levelset' or 'sweep', got {self.method!r}")
         if not 0 <= self.b_center < self.a_center:
             raise ValueError(
                 f"policy parameter b_center (disturbance {self.b_center} m/s) must be >= 0 and "

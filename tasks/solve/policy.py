@@ -54,6 +54,7 @@ def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyPa
     bearing: compass degrees of the optimal heading from V_center. ``parallel``: as
     :func:`tasks.solve.mttr.mttr` ("auto": prange kernels on the free cores, else serial);
     ``False`` = the serial nogil kernel (required when several threads solve at once).
+    ``params.method`` picks the solver of both maps ("levelset" or "sweep", as ``mttr``).
 
     ``bounds`` (tasks/solve/window.py): the push of V_shore and the disturbance of V_center that
     cover the phase's window deviation δ; default: no δ known, the fixed a_shore and b_center.
@@ -74,11 +75,11 @@ def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyPa
         bounds = window_bounds(params)
     v_shore = mttr(t_shore, (u, v), spacing=spacing, control=bounds.a_shore_m_s, disturbance=0.0,
                    horizon=params.horizon_shore_s, accuracy=params.accuracy, parallel=parallel,
-                   progress=progress)
+                   progress=progress, method=params.method)
     v_center = mttr(t_center, (u, v), spacing=spacing, control=params.a_center,
                     disturbance=bounds.b_center_m_s, horizon=params.horizon_center_s,
                     avoid=None if params.paper_mode else avoid, accuracy=params.accuracy,
-                    parallel=parallel, progress=progress)
+                    parallel=parallel, progress=progress, method=params.method)
     brg = bearing(v_center, spacing)
     return assemble_policy(grid=grid, v_shore=v_shore, v_center=v_center, bearing_deg=brg,
                            t_shore=t_shore, t_center=t_center, avoid=avoid, params=params,

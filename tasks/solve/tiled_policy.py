@@ -69,7 +69,10 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     """Solve one policy's two maps on the tiles of ``folder`` over ``client`` and write them
     under ``out/<variant>/<phase>/`` (the parent ``policy.json`` last, so a policy folder with
     one is complete). Returns the parent's content plus per map the run's steps, rounds and
-    tasks and the reachable water cells."""
+    tasks and the reachable water cells. The tiled solve is the level set's (``policy.method``
+    levelset only)."""
+    if params.method != "levelset":
+        raise ValueError(f"policy.method {params.method!r}: the tiled solve is the level set's; set policy.method: levelset")
     base = Path(out) / variant / phase
     runs = {}
     attrs = {"region_id": region_id, "path_variant": variant, "tide_phase": phase}
