@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +15,11 @@ from tasks.ingest.inputs import build_inputs, write_inputs
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.synthetic import write_forecast
 from tasks.solve.tiles import TileIndex, plan_tiles
-from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region
+from tasks.solve import tiles_files
+from tasks.solve.tiles_files import lane_grid, read_tile, tiles_from_inputs, tiles_from_region
 from tests import rivers
+
+DATA = Path(__file__).resolve().parents[1] / "tasks/ingest/data"
 
 
 def test_plan_cores_partition_the_kept_tiles():
@@ -109,10 +113,31 @@ def test_tiles_from_region_rasterise_and_regrid_per_window(fork, tmp_path):
     _check_against_whole(index, tmp_path, ds, 1e-9)
 
 
-def test_tiles_from_region_refuses_derived_lanes(tmp_path):
-    region = RegionConfig.load(rivers.derived(tmp_path / "d", "fork"))
-    with pytest.raises(ValueError, match="derives its lanes"):
-        tiles_from_region(region, tmp_path / "none.nc", tmp_path / "t", {"p": "2026-06-03T12:00"})
+@pytest.mark.parametrize("kind", ["fork", "north40"])
+def test_tiles_from_region_derive_lanes_as_the_whole_grid_ingest(kind, tmp_path):
+    """A region that derives its lanes from the water (a medial axis and a path along it: not
+    local) cut into tiles straight from its layers: the lanes come from one lane grid, so every
+    window's masks equal the whole-grid ingest's bit for bit, and the flow to rounding. "north40":
+    the Delta's Rio Vista piece (delta_north.yaml) at 40 m; "fork": the derived fork region."""
+    if kind == "fork":
+        region, res, tile, halo = RegionConfig.load(rivers.derived(tmp_path / "d", "fork")), None, 40, 12
+    else:
+        region, res, tile, halo = RegionConfig.load(DATA / "delta_north.yaml"), 40.0, 48, 16
+    fc = write_forecast(region, rivers.DATE, tmp_path / "forecast.nc")
+    ds = build_inputs(region, fc, rivers.DATE, resolution=res, n_phases=1)
+    times = {str(p): str(t) for p, t in zip(ds["phase"].values, ds["phase_time"].values)}
+    index = tiles_from_region(region, fc, tmp_path / "tiles", times, resolution=res, tile=tile, halo=halo)
+    assert index.grid == Grid.from_attrs(ds.attrs)
+    _check_against_whole(index, tmp_path / "tiles", ds, 1e-9)
+    assert any(ds[f"t_center_{v}"].values.any() for v in region.path_variants)
+
+
+def test_lane_grid_is_the_solve_grid_below_the_cap_and_coarsened_above():
+    g = Grid("EPSG:32610", 1000.0, 2000.0, 2.0, 2.0, 16000, 16000)   # 256 M cells, the Delta at 2 m
+    lg, k = lane_grid(g)
+    assert k == 4 and lg.nx * lg.ny <= tiles_files.LANE_GRID_MAX_CELLS and (lg.dx, lg.x0, lg.nx) == (8.0, 1000.0, 4000)
+    assert lane_grid(Grid("EPSG:32610", 0.0, 0.0, 20.0, 20.0, 1565, 1605)) == (
+        Grid("EPSG:32610", 0.0, 0.0, 20.0, 20.0, 1565, 1605), 1)
 
 
 def test_tile_file_names_missing_variable(fork, tmp_path):

@@ -10,10 +10,12 @@ attributes and the tile's core offsets. Written atomically; read by a worker for
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from scipy import ndimage
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK  # re-entrant: tiles_from_inputs writes while it reads
@@ -21,6 +23,7 @@ from tasks.grid import Grid
 from tasks.ingest import adapters, qc
 from tasks.ingest.expressions import variant_masks
 from tasks.ingest.inputs import interpolate_in_time
+from tasks.ingest.lanes import derive_lanes
 from tasks.ingest.layers import read_layer
 from tasks.ingest.rasterize import rasterize_gdf
 from tasks.ingest.region import region_grid
@@ -104,6 +107,49 @@ def tiles_from_inputs(inputs_path: str | Path, folder: str | Path, *, tile: int 
 
 
 
+LANE_GRID_MAX_CELLS = 16_000_000  # the lane grid's cap: ~50 bytes a cell while the lanes are derived
+
+
+def lane_grid(grid: Grid) -> tuple[Grid, int]:
+    """(the grid derived lanes are computed on, its coarsening factor k): ``grid`` itself (k = 1)
+    while it has at most LANE_GRID_MAX_CELLS cells, else ``grid`` coarsened by the least integer
+    k that keeps it under the cap (cells k·dx × k·dy, same origin, covering the grid). The
+    medial axis and the path along it need the water as a whole (a skeleton and a shortest path
+    are not local), so this one raster of the box stays; at ≤ 16 M cells it is ≤ 0.8 GB while
+    :func:`tasks.ingest.lanes.derive_lanes` runs, and the solve grid's own layers never exist."""
+    k = 1
+    while math.ceil(grid.nx / k) * math.ceil(grid.ny / k) > LANE_GRID_MAX_CELLS:
+        k += 1
+    if k == 1:
+        return grid, 1
+    return Grid(grid.crs, grid.x0, grid.y0, grid.dx * k, grid.dy * k, math.ceil(grid.nx / k),
+                math.ceil(grid.ny / k)), k
+
+
+def _window_lanes(lanes_cfg, lanes: dict, k: int, t: Tile, water: np.ndarray, spacing) -> dict:
+    """The derived layers (tasks/ingest/lanes.py) on tile ``t``'s window: with k = 1 the window
+    of the lane grid's masks, exactly the whole-grid ingest's; with k > 1 ``land`` and ``bank``
+    from the window's own water (the distance to land is local: exact where the halo is at
+    least the bank width plus a cell), the corridors and centre strips sampled from the lane
+    grid at the cells' centres and cut to the window's water (centre strips also kept off the
+    bank as derive_lanes does)."""
+    wy0, wy1, wx0, wx1 = t.window
+    if k == 1:
+        return {n: m[wy0:wy1, wx0:wx1] for n, m in lanes.items()}
+    dy, dx = spacing
+    to_land = ndimage.distance_transform_edt(water, sampling=(dy, dx)) - 0.5 * min(dx, dy)
+    out = {"land": ~water, "bank": water & (to_land <= lanes_cfg.bank_width_m)}
+    iy = np.arange(wy0, wy1) // k
+    ix = np.arange(wx0, wx1) // k
+    keep_off = lanes_cfg.bank_width_m + max(dx, dy)
+    for n, m in lanes.items():
+        if n.startswith("corridor_"):
+            out[n] = water & m[np.ix_(iy, ix)]
+        elif n.startswith("centre_"):
+            out[n] = water & m[np.ix_(iy, ix)] & (to_land > keep_off)
+    return out
+
+
 def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, phase_times: dict, *,
                       resolution: float | None = None, tile: int = DEFAULT_TILE, halo: int = DEFAULT_HALO,
                       keep: int | None = None) -> TileIndex:
@@ -112,14 +158,12 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
     tasks.ingest.rasterize), its path variants' masks evaluated there, and the forecast
     regridded onto it (tasks.ingest.adapters.open_forecast) and interpolated to
-    ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the bounding
-    raster. Not here: derived lanes (``lanes:`` in the region), which need the whole water
-    (cut an inputs file with :func:`tiles_from_inputs` instead), and the forecast's quality
-    control of tasks.ingest.qc, which judges the whole day's field."""
+    ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the solve
+    grid's bounding raster of a layer or of the flow. Derived lanes (``lanes:`` in the region)
+    come from the water rasterised once on :func:`lane_grid` (the solve grid up to 16 M cells:
+    then every mask equals the whole-grid ingest's), see :func:`_window_lanes`. Not here: the
+    forecast's quality control of tasks.ingest.qc, which judges the whole day's field."""
 
-    if getattr(region, "lanes", None) is not None:
-        raise ValueError(f"region {region.region_id!r} derives its lanes from the whole water (lanes:); "
-                         "build its inputs file and cut that (tiles_from_inputs)")
     if not phase_times:
         raise ValueError("phase_times is empty: name at least one tide phase and its UTC time")
     folder = Path(folder)
@@ -128,6 +172,17 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     water_gdf = gdfs[region.water_layer]
     index = plan_tiles(grid, lambda g: bool(rasterize_gdf(water_gdf, g, all_touched=False).any()),
                        tile=tile, halo=halo, keep=keep)
+    lanes_cfg = getattr(region, "lanes", None)
+    lanes, k = {}, 1
+    if lanes_cfg is not None:
+        lgrid, k = lane_grid(grid)
+        if k > 1 and halo * min(grid.dx, grid.dy) < lanes_cfg.bank_width_m + 2 * max(grid.dx, grid.dy):
+            raise ValueError(f"halo {halo} cells is narrower than lanes.bank_width_m + 2 cells: the bank band "
+                             "of a window would miss land beyond it (--halo)")
+        lanes = derive_lanes(rasterize_gdf(water_gdf, lgrid, all_touched=False), lgrid, lanes_cfg.sections,
+                             lanes_cfg.branches, centre_width_m=lanes_cfg.centre_width_m,
+                             bank_width_m=lanes_cfg.bank_width_m)
+        lanes = {n: m for n, m in lanes.items() if k == 1 or n.startswith(("corridor_", "centre_"))}
     fc_all = adapters.base.load_netcdf(forecast_path)
     names = list(phase_times)
     at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
@@ -135,6 +190,8 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
         g = index.window_grid(t)
         layers = {n: rasterize_gdf(gdf, g, all_touched=n in region.obstacle_layers) for n, gdf in gdfs.items()}
         water = layers[region.water_layer]
+        if lanes_cfg is not None:
+            layers.update(_window_lanes(lanes_cfg, lanes, k, t, water, (grid.dy, grid.dx)))
         data = {"water": water}
         for vname, variant in region.path_variants.items():
             data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
