@@ -6,9 +6,13 @@ traffic, a projection to more workers, and the check against one whole solve.
         [--workers N] [--tile CELLS] [--halo CELLS] [--check-region PATH] [--dask-address ADDR]
 
 One map, V_center of the region's first path variant for its first tide phase (ā = a_center,
-b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03. The
-inputs come from the whole-grid ingest (tasks/ingest/inputs.py) and are cut into tiles by
-windows (tasks.solve.tiles_files.tiles_from_inputs). ``--quick``: the Rio Vista piece
+b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03, first
+clock phase of one. ``--ingest region`` (default): the tiles come straight from the layers and
+the forecast window by window (tasks.solve.tiles_files.tiles_from_region; derived lanes on one
+lane grid), no bounding raster of the flow; ``--ingest inputs``: the whole-grid ingest
+(tasks/ingest/inputs.py) cut into tiles (tiles_from_inputs). The check region's whole solve
+always reads its whole-grid inputs. The forecast, the ingest and the solve are timed apart,
+with the main process's peak RSS during the ingest (sampled). ``--quick``: the Rio Vista piece
 (delta_north.yaml) at 20 m, which is also its own check. Otherwise the check region
 (default delta_north.yaml) is solved tiled and whole at the same resolution.
 
@@ -26,6 +30,7 @@ import heapq
 import resource
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -34,14 +39,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != ROOT / "benchmarks"]
 
+import psutil  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from tasks.ingest.inputs import build_inputs, write_inputs  # noqa: E402
 from tasks.ingest.region import RegionConfig  # noqa: E402
 from tasks.ingest.synthetic import write_forecast  # noqa: E402
+from tasks.ingest.tides import region_phases  # noqa: E402
 from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import TiledMap, assemble, tiled_client, tiled_mttr  # noqa: E402
-from tasks.solve.tiles_files import tiles_from_inputs  # noqa: E402
+from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region  # noqa: E402
 
 DATE = "2026-06-03"
 DATA = ROOT / "tasks/ingest/data"
@@ -51,20 +58,57 @@ def peak_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def prepare(region_path, res, tile, halo, tmp: Path):
-    """(region, inputs path, tile index, the map) of one region at ``res`` m."""
+class PeakRSS:
+    """Peak resident set size (MiB) of this process while the block runs (sampled every 20 ms)."""
+
+    def __enter__(self):
+        self.proc, self.peak, self._stop = psutil.Process(), 0, threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+        return self
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self.proc.memory_info().rss)
+            time.sleep(0.02)
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._t.join()
+        self.peak = max(self.peak, self.proc.memory_info().rss)
+
+
+def prepare(region_path, res, tile, halo, tmp: Path, ingest="region", need_inputs=False):
+    """(region, inputs path or None, tile index, the map, stats) of one region at ``res`` m;
+    stats: forecast_s, ingest_s, ingest_peak_mib, water_cells, box_cells."""
     region = RegionConfig.load(region_path)
     name = region.region_id
+    t = time.perf_counter()
     fc = write_forecast(region, DATE, tmp / f"{name}_forecast.nc")
-    ds = build_inputs(region, fc, DATE, resolution=res, n_phases=1)
-    inputs = write_inputs(ds, tmp / f"{name}_inputs.nc")
-    index = tiles_from_inputs(inputs, tmp / f"{name}_tiles", tile=tile, halo=halo)
+    stats = {"forecast_s": time.perf_counter() - t}
+    phase = region_phases(region, DATE, 1)[0]
+    folder = tmp / f"{name}_tiles"
+    inputs = None
+    t = time.perf_counter()
+    with PeakRSS() as mem:
+        if ingest == "inputs":
+            inputs = write_inputs(build_inputs(region, fc, DATE, resolution=res, n_phases=1), tmp / f"{name}_inputs.nc")
+            index = tiles_from_inputs(inputs, folder, tile=tile, halo=halo)
+        else:
+            index = tiles_from_region(region, fc, folder, {phase.name: phase.time.isoformat()}, resolution=res,
+                                      tile=tile, halo=halo)
+    if need_inputs and inputs is None:  # the whole solve's inputs (the check region), outside the measure
+        inputs = write_inputs(build_inputs(region, fc, DATE, resolution=res, n_phases=1), tmp / f"{name}_inputs.nc")
+    stats.update(ingest_s=time.perf_counter() - t, ingest_peak_mib=mem.peak / 2**20,
+                 box_cells=index.grid.nx * index.grid.ny,
+                 water_cells=sum(int(read_tile(folder, tid, ["water"])["water"][tl.core_in_window].sum())
+                                 for tid, tl in index.tiles.items()))
     variant = next(iter(region.path_variants))
     p = region.policy
-    m = TiledMap(str(tmp / f"{name}_tiles"), f"t_center_{variant}", str(ds["phase"].values[0]),
+    m = TiledMap(str(folder), f"t_center_{variant}", phase.name,
                  control=p.a_center, disturbance=p.b_center, horizon=p.horizon_center_s,
                  avoid=f"avoid_{variant}", accuracy=p.accuracy)
-    return region, inputs, index, m
+    return region, inputs, index, m, stats
 
 
 def whole_solve(inputs, m: TiledMap):
@@ -119,27 +163,27 @@ def main(argv=None) -> None:
     ap.add_argument("--tile", type=int, default=128, help="tile core (cells per side)")
     ap.add_argument("--halo", type=int, default=72, help="halo (cells); rounds are halo // 9 steps")
     ap.add_argument("--dask-address", default=None, help="an existing scheduler instead of a LocalCluster")
+    ap.add_argument("--ingest", choices=("region", "inputs"), default="region",
+                    help="tiles from the layers window by window (region) or cut from the whole-grid inputs")
     a = ap.parse_args(argv)
     region_path = a.check_region if a.quick else a.region
     res = 20.0 if a.quick else a.resolution
     with tempfile.TemporaryDirectory() as tmp, tiled_client(a.dask_address, a.workers) as client:
         tmp = Path(tmp)
-        t = time.perf_counter()
-        region, inputs, index, m = prepare(region_path, res, a.tile, a.halo, tmp)
-        prep_s = time.perf_counter() - t
-        with xr.open_dataset(inputs, engine="netcdf4") as ds:
-            water_cells = int(ds["water"].values.sum())
-            box = int(ds["water"].size)
-        print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {box:,d}-cell box; "
-              f"{len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; ingest + cutting {prep_s:.1f} s",
-              flush=True)  # before the solve: a run cut short still says what it was
+        region, inputs, index, m, st = prepare(region_path, res, a.tile, a.halo, tmp, a.ingest, need_inputs=a.quick)
+        water_cells = st["water_cells"]
+        print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {st['box_cells']:,d}-cell "
+              f"box; {len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; forecast {st['forecast_s']:.1f} s, "
+              f"ingest ({a.ingest}) {st['ingest_s']:.1f} s, its peak RSS {st['ingest_peak_mib']:.0f} MiB "
+              f"(main process)", flush=True)  # before the solve: a run cut short still says what it was
         client.run(lambda: None)
         out = run_tiled(index, m, client)
         peaks = client.run(peak_mib)
         if a.quick:
             check_inputs, check_index, check_m, check = inputs, index, m, out
         else:
-            _, check_inputs, check_index, check_m = prepare(a.check_region, res, a.tile, a.halo, tmp)
+            _, check_inputs, check_index, check_m, _ = prepare(a.check_region, res, a.tile, a.halo, tmp, a.ingest,
+                                                               need_inputs=True)
             check = run_tiled(check_index, check_m, client)
         V, water, whole_s = whole_solve(check_inputs, check_m)
         tiled = assemble(check_index, check["V"])
