@@ -89,6 +89,7 @@ BAD_INPUTS = [
     (["daily", "--variant", "north"], "--variant", "configured: west, east"),
     (["daily", "--workers", "0"], "--workers", "at least 1"),
     (["daily", "--v-shore-threshold", "-1"], "--v-shore-threshold", "> 0"),
+    (["daily", "--method", "fmm"], "--method", "levelset or sweep"),
     (["daily", "--forecast-url", "ftp://example.org/x.nc"], "--forecast-url", "URL"),
     (["daily", "--dask-address", "localhost"], "--dask-address", "tcp://host:8786"),
     (["daily", "--no-such-flag"], "--no-such-flag", "No such option"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -190,3 +191,18 @@ def test_controller_regions_on_a_hand_made_map_show_the_8s_band():
     assert s["target_frac"] == pytest.approx(expect_L.sum() / water.sum())
     assert s["danger_frac"] == pytest.approx(expect_D.sum() / water.sum())
     assert s["target_frac"] > (t_center.sum() / water.sum())   # the 8 s band is visible
+
+
+def test_policy_method_picks_the_solver_of_both_maps():
+    """``method="sweep"`` (region config policy.method, daily --method): both maps are the
+    stationary solver's, exactly as mttr(method="sweep") gives them; the attrs say which."""
+    grid, u, v, t_shore, t_center, land, phase, params = _inputs()
+    ds = _build(params=replace(params, method="sweep"))
+    vs = mttr(t_shore, (u, v), spacing=grid.spacing, control=0.5, horizon=300.0, method="sweep")
+    vc = mttr(t_center, (u, v), spacing=grid.spacing, control=0.6, disturbance=0.1, horizon=400.0, avoid=land,
+              method="sweep")
+    np.testing.assert_array_equal(ds["v_shore"].values, vs)
+    np.testing.assert_array_equal(ds["v_center"].values, vc)
+    assert ds.attrs["method"] == "sweep" and _build().attrs["method"] == "levelset"
+    with pytest.raises(ValueError, match="policy parameter method"):
+        PolicyParams(method="fmm")
