@@ -15,12 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from pyproj import Transformer
 from scipy import ndimage
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK  # re-entrant: tiles_from_inputs writes while it reads
 from tasks.grid import Grid
 from tasks.ingest import adapters, qc
+from tasks.ingest.adapters.base import detect_format, pick_velocity
+from tasks.ingest.adapters.cf_grid import find_velocity, source_crs
 from tasks.ingest.expressions import variant_masks
 from tasks.ingest.inputs import interpolate_in_time
 from tasks.ingest.lanes import derive_lanes
@@ -107,6 +110,42 @@ def tiles_from_inputs(inputs_path: str | Path, folder: str | Path, *, tile: int 
 
 
 
+SOURCE_MARGIN = 3  # source cells kept around a window: bilinear weights + the spike test's neighbours
+
+
+def source_window(fc: xr.Dataset, g: Grid, settings) -> xr.Dataset:
+    """The part of a CF-raster forecast ``fc`` that regridding onto window grid ``g`` reads:
+    the source rows and columns whose centres fall in the window's box (in the source CRS, from
+    points along its edges) plus SOURCE_MARGIN cells, so bilinear weights and the screening's
+    4-neighbour spike test see the same values as on the whole source; the whole of ``fc`` for
+    other formats or when the window falls outside it. Why: the reader converts and screens
+    every source point it is given, so a whole 20 m model day per window is O(box) per tile
+    (3.3 GB and minutes at the Delta's 20 m). ``settings``: the region's ``forecast``."""
+    if detect_format(fc) != "cf_grid":
+        return fc
+    picked = pick_velocity(fc, settings.variables, "forecast")
+    uname = picked[0] if picked else find_velocity(fc)[0]
+    ydim, xdim = fc[uname].dims[-2], fc[uname].dims[-1]
+    if xdim not in fc.coords or ydim not in fc.coords:
+        return fc
+    crs = source_crs(fc, fc[uname], fc[xdim], fc[ydim], settings.crs)
+    ex = np.linspace(g.x0, g.x0 + g.nx * g.dx, 33)
+    ey = np.linspace(g.y0, g.y0 + g.ny * g.dy, 33)
+    bx = np.concatenate([ex, ex, np.full(33, ex[0]), np.full(33, ex[-1])])
+    by = np.concatenate([np.full(33, ey[0]), np.full(33, ey[-1]), ey, ey])
+    qx, qy = Transformer.from_crs(g.crs, crs, always_xy=True).transform(bx, by)
+    if crs.is_geographic and float(np.max(fc[xdim].values)) > 180.0:
+        qx = np.mod(qx, 360.0)
+    sel = {}
+    for dim, q in ((xdim, qx), (ydim, qy)):
+        c = fc[dim].values.astype(np.float64)
+        inside = np.nonzero((c >= np.min(q)) & (c <= np.max(q)))[0]
+        if inside.size == 0:
+            return fc
+        sel[dim] = slice(max(0, int(inside.min()) - SOURCE_MARGIN), int(inside.max()) + SOURCE_MARGIN + 1)
+    return fc.isel(sel)
+
+
 LANE_GRID_MAX_CELLS = 16_000_000  # the lane grid's cap: ~50 bytes a cell while the lanes are derived
 
 
@@ -157,7 +196,7 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     straight from its GIS layers and a forecast file, window by window: each window's layers
     are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
     tasks.ingest.rasterize), its path variants' masks evaluated there, and the forecast
-    regridded onto it (tasks.ingest.adapters.open_forecast) and interpolated to
+    regridded onto it (tasks.ingest.adapters.open_forecast, from :func:`source_window`) and interpolated to
     ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the solve
     grid's bounding raster of a layer or of the flow. Derived lanes (``lanes:`` in the region)
     come from the water rasterised once on :func:`lane_grid` (the solve grid up to 16 M cells:
@@ -195,7 +234,8 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
         data = {"water": water}
         for vname, variant in region.path_variants.items():
             data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
-        fc = adapters.open_forecast(fc_all, grid=g, **qc.open_options(region.forecast))
+        fc = adapters.open_forecast(source_window(fc_all, g, region.forecast), grid=g,
+                                    **qc.open_options(region.forecast))
         fc = qc.standardize(fc, water_shape=water.shape)
         times = fc["time"].values.astype("datetime64[ns]")
         for name in ("u", "v"):
