@@ -108,7 +108,10 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     under ``out/<variant>/<phase>/`` (the parent ``policy.json`` last, so a policy folder with
     one is complete). ``tide_phase``: the phase's windows, for the policy's attributes (the
     parent's ``attrs``, as a whole policy carries them). Returns the parent's content plus per
-    map the run's steps, rounds and tasks and the reachable water cells."""
+    map the run's steps, rounds and tasks and the reachable water cells. The tiled solve is the
+    level set's (``policy.method`` levelset only)."""
+    if params.method != "levelset":
+        raise ValueError(f"policy.method {params.method!r}: the tiled solve is the level set's; set policy.method: levelset")
     base = Path(out) / variant / phase
     runs = {}
     attrs = {"region_id": region_id, "path_variant": variant, "tide_phase": phase}
