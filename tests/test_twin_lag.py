@@ -23,7 +23,9 @@ def frames(path):
 
 def test_a_moved_clock_is_the_lagged_run(tmp_path):
     region = RegionConfig.load(default_region_path())
-    kw = dict(mesh_m=80.0, hours=2.5, wind=None)
+    # 1.5 h past the 1 h spin-up: the frames compared (1:00-1:30 past the start, every 10 min) are
+    # the earliest past the ramp's transient, where the two runs differ most
+    kw = dict(mesh_m=80.0, hours=1.5, wind=None)
     plain = run_region(region, "2026-06-03", out_dir=tmp_path, tide_lag_min=0.0, **kw)["path"]
     late = run_region(region, "2026-06-03", out_dir=tmp_path, tide_lag_min=LAG_MIN, **kw)["path"]
     moved = lagged_copy(plain, LAG_MIN, tmp_path / "moved.sww")
