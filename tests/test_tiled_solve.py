@@ -3,8 +3,8 @@
 A constructed river on a grid small enough to solve whole: a winding channel with a current
 along it, land elsewhere, cut into 64-cell tiles from an inputs file (real netCDF tile files),
 solved on a LocalCluster of 2 workers (threads of this process, which share the compiled
-solver; tests/test_tiles.py starts worker processes). Truth: tasks.solve.mttr.mttr on the whole
-grid with the serial kernel.
+solver; tests/test_tiles_cli.py solves on the default cluster, worker processes). Truth:
+tasks.solve.mttr.mttr on the whole grid with the serial kernel.
 """
 
 from __future__ import annotations
@@ -81,11 +81,12 @@ def test_tiled_equals_whole(tmp_path, client, with_avoid):
     assert np.isinf(whole[~covered]).all()
 
 
-def test_stop_inside_a_round_is_found(tmp_path):
+def test_stop_inside_a_round_is_found(tmp_path, client):
     """All water, a current (0.8 m/s, east) that beats the control (0.5 m/s): east of the
     target nothing is reached, the front stalls and the whole solve stops long before the
     horizon (315 of 900 steps). The tiled solve finds that step inside its round and stops
-    there too, with the same V — here on the default cluster, worker processes."""
+    there too, with the same V (on the module's threads: the stop is found by the driver,
+    whatever the workers; worker processes cost 15 CPU-s more here and are test_tiles_cli's)."""
     grid = Grid("EPSG:32610", 600000.0, 4200000.0, H, H, 120, 30)
     iy, ix = np.mgrid[0:30, 0:120]
     water = np.ones((30, 120), dtype=bool)
@@ -101,8 +102,7 @@ def test_stop_inside_a_round_is_found(tmp_path):
     assert len(index.tiles) == 4
     whole = mttr(target, (u, v), spacing=H, control=0.5, horizon=1500.0, parallel=False)
     m = TiledMap(str(tmp_path / "tiles"), "t_center_x", "p0", control=0.5, horizon=1500.0)
-    with tiled_client(workers=2) as c:
-        out = tiled_mttr(index, m, c)
+    out = tiled_mttr(index, m, client)
     tiled = assemble(index, out["V"])
     assert out["steps"] * out["dt"] < 1500.0 - out["dt"]  # stopped before the horizon
     assert out["steps"] % out["steps_per_round"] != 0 and out["redone"] == 1  # inside a round
