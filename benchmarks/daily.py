@@ -23,7 +23,6 @@ import os
 import statistics
 import sys
 import tempfile
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -35,38 +34,10 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
 import numpy as np  # noqa: E402
-import psutil  # noqa: E402
+
+from benchmarks.peak_rss import PeakRSS  # noqa: E402
 
 DATE = "2026-06-03"
-
-
-class PeakRSS:
-    """Peak resident set size (MiB) of this process while the block runs (sampled every 50 ms)."""
-
-    def __enter__(self):
-        self.proc, self.peak, self._stop = psutil.Process(), 0, threading.Event()
-        self.base = self.proc.memory_info().rss
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-        return self
-
-    def _run(self):
-        while not self._stop.is_set():
-            self.peak = max(self.peak, self.proc.memory_info().rss)
-            time.sleep(0.05)
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._t.join()
-        self.peak = max(self.peak, self.proc.memory_info().rss)
-
-    @property
-    def peak_mib(self) -> float:
-        return self.peak / 2**20
-
-    @property
-    def growth_mib(self) -> float:
-        return (self.peak - self.base) / 2**20
 
 
 def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: str = "levelset") -> dict:

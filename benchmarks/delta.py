@@ -30,7 +30,6 @@ import heapq
 import resource
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -39,7 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != ROOT / "benchmarks"]
 
-import psutil  # noqa: E402
+
+from benchmarks.peak_rss import PeakRSS  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from tasks.ingest.inputs import build_inputs, write_inputs  # noqa: E402
@@ -56,26 +56,6 @@ DATA = ROOT / "tasks/ingest/data"
 
 def peak_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-class PeakRSS:
-    """Peak resident set size (MiB) of this process while the block runs (sampled every 20 ms)."""
-
-    def __enter__(self):
-        self.proc, self.peak, self._stop = psutil.Process(), 0, threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-        return self
-
-    def _run(self):
-        while not self._stop.is_set():
-            self.peak = max(self.peak, self.proc.memory_info().rss)
-            time.sleep(0.02)
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._t.join()
-        self.peak = max(self.peak, self.proc.memory_info().rss)
 
 
 def prepare(region_path, res, tile, halo, tmp: Path, ingest="region", need_inputs=False):
