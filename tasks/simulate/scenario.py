@@ -34,10 +34,11 @@ DEFAULT_RELEASE_RADIUS_M = 20.0
 HYDRO_KEYS = {"mesh_m", "hours", "wind", "friction", "tide_lag_min", "discharge_scale"}  # run_region's settings
 # CPU minutes of one core for a 28-hour day (29 model hours with the spin-up) at 20 m triangles, and
 # how the cost grows as the triangles shrink (cost ~ mesh_m^-HYDRO_COST_EXPONENT): fitted to the
-# measured 20 m (14-17 CPU-min) and 80 m (0.6 CPU-min) days of docs/benchmarks.md ("Hydro model").
+# measured 20 m rate on the quiet machine (80 CPU-s per model hour on one thread: 38.7 CPU-min a
+# day) and the 80 m day run whole (53 CPU-s) of docs/benchmarks.md ("Hydro model").
 # Only for the one-line notice before a run; the run's own stats say what it cost.
-HYDRO_CPU_MIN_20M_DAY = 15.0
-HYDRO_COST_EXPONENT = 2.3
+HYDRO_CPU_MIN_20M_DAY = 38.7
+HYDRO_COST_EXPONENT = 2.7
 
 
 @dataclass(frozen=True)
