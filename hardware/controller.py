@@ -85,8 +85,8 @@ from hardware.regions import controller_masks
 
 FAILSAFE_REASONS = ("no_fix", "bad_hdop", "clock_jump", "stale_fix", "no_policy", "outside_grid", "on_land",
                     "nan_at_cell", "no_bearing")
-AUTOMATA = ("spec", "cross", "dwell")
-DWELL_CLIMBS = 2   # "dwell": climbs per actuation (a climb that meets danger returns to L and may climb once more)   # ControllerConfig.automaton: where an actuation ends (module docstring)
+AUTOMATA = ("spec", "cross", "dwell")   # ControllerConfig.automaton: where an actuation ends (module docstring)
+DWELL_CLIMBS = 2   # "dwell": climbs per actuation (a climb that meets danger returns to L and may climb once more)
 
 
 class Command(NamedTuple):

@@ -452,14 +452,9 @@ class _Problem:
             rf[np.concatenate([te, m + te])] = self.forecast_innovations(rows[te])
         block = np.floor(self.obs_ns[rows] / (self.s.heldout_block_s * 1e9)).astype(np.int64)
         who = pd.factorize(self.drifters[rows])[0] if self.drifters is not None else np.zeros(m, dtype=np.int64)
-        _, g = np.unique(np.stack([who, block, fold], axis=1), axis=0, return_inverse=True)
-        g = np.ravel(g)
-        cnt = np.bincount(g)
-        mean = lambda res, half: np.bincount(g, res[half * m:(half + 1) * m], minlength=cnt.size) / cnt  # noqa: E731
-        ba = np.concatenate([mean(ra, 0), mean(ra, 1)])
-        bf = np.concatenate([mean(rf, 0), mean(rf, 1)])
+        ba, bf, g = block_means(ra, rf, np.stack([who, block, fold], axis=1))
         a, fc = float(np.sqrt(np.mean(ba ** 2))), float(np.sqrt(np.mean(bf ** 2)))
-        return {"folds": len(used), "block_m": float(self.s.space_block_m), "n_obs": int(m), "blocks": int(cnt.size),
+        return {"folds": len(used), "block_m": float(self.s.space_block_m), "n_obs": int(m), "blocks": int(g.max()) + 1,
                 "rms_analysis_ms": a, "rms_forecast_ms": fc, "ratio": a / fc if fc > 0 else float("inf"),
                 "sigma_u_ms": float(hyper[1])}
 
@@ -524,6 +519,20 @@ def release_groups(drifters: np.ndarray, obs_ns: np.ndarray, gap_s: float = 600.
     return groups
 
 
+def block_means(res_a: np.ndarray, res_f: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Along-track block means of two residual vectors (m/s; the u rows of the n observations
+    then their v rows) over the groups of equal ``keys`` rows ((n, k) ints, e.g. drifter and time
+    block): (analysis means, forecast means, each u groups then v groups; the group of each
+    observation). Shared by the drifter and the space hold-outs, which differ only in the keys."""
+    n = keys.shape[0]
+    _, g = np.unique(keys, axis=0, return_inverse=True)
+    g = np.ravel(g)
+    ng = int(g.max()) + 1
+    cnt = np.bincount(g, minlength=ng)
+    mean = lambda res, half: np.bincount(g, res[half * n:(half + 1) * n], minlength=ng) / cnt  # noqa: E731
+    return (np.concatenate([mean(res_a, 0), mean(res_a, 1)]), np.concatenate([mean(res_f, 0), mean(res_f, 1)]), g)
+
+
 def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0, release_gap_s: float = 600.0) -> dict:
     """Held-out innovations, k-fold by drifter: the drifters are dealt into k folds, drifters
     released together (:func:`release_groups`) always into the same fold; for each fold the
@@ -561,13 +570,8 @@ def kfold_scores(problem: _Problem, folds: int, block_s: float = 300.0, release_
                          "leeway": [float(x) for x in fit["leeway"]]})
     # along-track block means: (drifter, time block) groups, u and v rows alike
     block = np.floor(problem.obs_ns / (block_s * 1e9)).astype(np.int64)
-    _, g = np.unique(np.stack([pd.factorize(drifters)[0], block], axis=1), axis=0, return_inverse=True)
-    g = np.ravel(g)
+    ba, bf, g = block_means(res_a, res_f, np.stack([pd.factorize(drifters)[0], block], axis=1))
     ng = int(g.max()) + 1
-    cnt = np.bincount(g, minlength=ng)
-    mean = lambda res, half: np.bincount(g, res[half * problem.n:(half + 1) * problem.n], minlength=ng) / cnt  # noqa: E731
-    ba = np.concatenate([mean(res_a, 0), mean(res_a, 1)])
-    bf = np.concatenate([mean(res_f, 0), mean(res_f, 1)])
     g_drifter = np.empty(ng, dtype=object)
     g_drifter[g] = drifters
     per_drifter = {}
