@@ -124,6 +124,18 @@ def bbox_to_lonlat(bbox, crs: str) -> tuple[float, float, float, float]:
     return tuple(float(v) for v in t.transform_bounds(*bbox, densify_pts=21))
 
 
+@functools.lru_cache(maxsize=32)
+def _from_lonlat(crs: str):
+    return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+
+
+def bbox_from_lonlat(bbox, crs: str) -> tuple[float, float, float, float]:
+    """Projected box (metres of ``crs``) enclosing a lon/lat box (degrees): the inverse of
+    :func:`bbox_to_lonlat`, edges densified the same way."""
+    t = _from_lonlat(normalise_crs(crs))
+    return tuple(float(v) for v in t.transform_bounds(*bbox, densify_pts=21))
+
+
 def name_of(v):
     """A TidePhase/PathVariant (or anything with ``.name``) -> its name; strings pass."""
     if v is None or isinstance(v, str):

@@ -20,11 +20,10 @@ import math
 
 import numpy as np
 import xarray as xr
-from pyproj import Transformer
 
 from hardware.policy_attrs import grid_attrs
 
-from .args import check_lonlat
+from .args import bbox_from_lonlat, check_lonlat
 from .formats import decode_bytes
 
 # what each map's tile file holds beside its V (tasks/solve/tiled_policy.py): one window is the
@@ -44,9 +43,7 @@ def native_bbox(bbox, crs: str, bbox_crs: str = "lonlat") -> tuple[float, float,
         raise ValueError(f"bbox must be (xmin, ymin, xmax, ymax) with min < max, got {tuple(bbox)}")
     if bbox_crs == "native":
         return x0, y0, x1, y1
-    check_lonlat((x0, y0, x1, y1), "bbox")
-    t = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-    return tuple(float(v) for v in t.transform_bounds(x0, y0, x1, y1, densify_pts=21))
+    return bbox_from_lonlat(check_lonlat((x0, y0, x1, y1), "bbox"), crs)
 
 
 def cell_window(grid: dict, bbox) -> tuple[int, int, int, int]:
