@@ -112,6 +112,7 @@ class HilDrifter:
         self._log_f = None
         self._lbuf = ""
         self.sim_t = 0.0
+        self.ready, self._first_mot, self.start_line = False, False, None
 
     # -- the process --------------------------------------------------------------------------
     def start(self, *, start_utc, rate: float, period_s: float) -> None:
@@ -131,21 +132,36 @@ class HilDrifter:
     def _stderr(self) -> str:
         return (self.state / "onboard.stderr").read_text(encoding="utf-8")
 
-    def wait_ready(self) -> str:
-        """The program's start line; then its motors-off command, acknowledged."""
-        end = time.monotonic() + 60.0
-        while "\n" not in self._stderr() and self.proc.poll() is None and time.monotonic() < end:
-            time.sleep(0.02)
-        line = self._stderr().split("\n", 1)[0]
-        if not line.startswith(f"onboard {self.drifter}"):
+    def poll_ready(self, deadline: float) -> bool:
+        """One look (up to ~20 ms) at a starting program: its start line, then its motors-off
+        command, acknowledged at once; True when both came. Every starting drifter is polled in
+        turn (:meth:`HilSimulation.__enter__`), so a slow start of one never leaves another's
+        start-up command unacknowledged past its link timeout (a host stall read as a
+        ``motor_link`` failsafe)."""
+        if self.ready:  # its idle commands (stale_fix, motors off) are answered while others start
+            self._pump_motor(0.0)
+            return True
+        got = self._pump_motor(0.02)
+        if got and float(got[0][0]) != 0.0:
             self.proc.kill()
-            raise RuntimeError(f"driftnav onboard for {self.drifter} did not start: {self._stderr()[-2000:]}")
-        (path,) = [w.split("=", 1)[1] for w in line.split() if w.startswith("log=")]
-        self.log.path = Path(path)
-        first = self._read_mot()
-        if float(first[0]) != 0.0:
-            raise RuntimeError(f"{self.drifter}: the first motor command was {first}, not motors off")
-        return line
+            raise RuntimeError(f"{self.drifter}: the first motor command was {got[0]}, not motors off")
+        self._first_mot = self._first_mot or bool(got)
+        err = self._stderr()
+        if self.log.path is None and "\n" in err:
+            line = err.split("\n", 1)[0]
+            if not line.startswith(f"onboard {self.drifter}"):
+                self.proc.kill()
+                raise RuntimeError(f"driftnav onboard for {self.drifter} did not start: {err[-2000:]}")
+            (path,) = [w.split("=", 1)[1] for w in line.split() if w.startswith("log=")]
+            self.log.path = Path(path)
+            self.start_line = line
+        self.ready = self.log.path is not None and self._first_mot
+        if not self.ready and (self.proc.poll() is not None or time.monotonic() > deadline):
+            self.proc.kill()
+            raise RuntimeError(f"driftnav onboard for {self.drifter} did not start "
+                               f"({'start line' if self.log.path is None else 'motors-off command'} missing): "
+                               f"{err[-2000:]}")
+        return self.ready
 
     def terminate(self) -> None:
         """SIGTERM: the program commands motors off (acknowledged by :meth:`pump`) and exits."""
@@ -271,8 +287,9 @@ class HilSimulation(Simulation):
     def __enter__(self):
         for d in self.hil.values():
             d.start(start_utc=self.t0, rate=self.rate, period_s=self.config.period_s)
-        for d in self.hil.values():
-            d.wait_ready()
+        deadline = time.monotonic() + 60.0
+        while not all([d.poll_ready(deadline) for d in self.hil.values()]):
+            pass
         return self
 
     def __exit__(self, *exc):
