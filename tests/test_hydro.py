@@ -12,14 +12,15 @@ import pytest
 from shapely.geometry import Polygon, box
 
 from tasks.ingest.hydro import forcing
-from tasks.ingest.hydro.mesh import domain_polygon
+from tasks.ingest.hydro.mesh import build_domain, domain_polygon
+from tasks.ingest.layers import read_layer
 from tasks.ingest.hydro.model import (
     evolve_to_sww,
     make_domain,
     section_discharge,
     set_forcing,
 )
-from tasks.ingest.region import OpenSection
+from tasks.ingest.region import OpenSection, RegionConfig, default_region_path
 
 
 def _centroids(dom):
@@ -148,3 +149,18 @@ def test_a_reversing_discharge_passes_through_the_open_boundary():
     q_mid, q_in = np.array(seen).T
     assert (q_in < -0.9 * Q0).any() and (q_in > 0.9 * Q0).any()  # both directions at full strength
     assert np.abs(q_mid - q_in).max() < 0.05 * Q0
+
+
+@pytest.mark.parametrize("mesh_m", [20.0, 40.0])
+def test_mesh_m_is_the_mean_edge_of_the_triangles(mesh_m):
+    """``--mesh-m M`` means triangles of mean edge M metres (the issue's "20 m triangles"),
+    measured on the embedded junction's cleaned polygon from the vertices themselves."""
+    cfg = RegionConfig.load(default_region_path())
+    water = read_layer(cfg.layers_path, cfg.water_layer, cfg.crs).union_all()
+    dp = domain_polygon(water, cfg.bounds, cfg.synthetic.sections, mesh_m=mesh_m)
+    dom = build_domain(dp, mesh_m)
+    v = dom.get_vertex_coordinates().reshape(-1, 3, 2)
+    edges = np.concatenate([np.hypot(*(v[:, i] - v[:, (i + 1) % 3]).T) for i in range(3)])
+    assert edges.mean() == pytest.approx(mesh_m, rel=0.05)
+    # and the mesh covers the water polygon it was built from (no triangle lost or added)
+    assert dom.areas.sum() == pytest.approx(dp.polygon.area, rel=1e-6)

@@ -23,6 +23,7 @@ X0, Y0 = 629000.0, 4233000.0  # the channel's west end (m, EPSG:32610)
 L, W, S, N, Q = 1500.0, 100.0, 1e-4, 0.03, 200.0
 BAY = (600.0, 1000.0, W, W + 80.0)  # a dry side bay north of the channel (x0, x1, y0, y1 m from its corner)
 T0 = 1_780_000_000.0  # model clock (s since 1970 UTC)
+MESH_M = 35.0  # mean triangle edge (m): ~3 triangles across the 100 m channel, Manning's velocity within 2 %
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +38,8 @@ def sww(tmp_path_factory):
     water = box(X0 - 10, Y0, X0 + L + 10, Y0 + W).union(box(X0 + BAY[0], Y0 + BAY[2] - 1, X0 + BAY[1], Y0 + BAY[3]))
     dp = domain_polygon(water, (X0, Y0 - 10, X0 + L, Y0 + BAY[3] + 10),
                         [OpenSection("up", (X0, Y0 + 40), -1.0), OpenSection("down", (X0 + L, Y0 + 40), 1.0)],
-                        mesh_m=40.0)
-    dom = make_domain(dp, depth, mesh_m=40.0, friction_n=N, initial_stage=out_stage, t0=T0)
+                        mesh_m=MESH_M)
+    dom = make_domain(dp, depth, mesh_m=MESH_M, friction_n=N, initial_stage=out_stage, t0=T0)
     set_forcing(dom, inflow={"up": lambda t: Q}, stage={"down": lambda t: out_stage}, ramp=(T0, T0 + 600))
     path = tmp_path_factory.mktemp("sww") / "chan.sww"
     evolve_to_sww(dom, path, t_start=T0 + 1800, t_end=T0 + 2400, output_step_s=300.0,

@@ -16,6 +16,11 @@
   ρ_w = 1023 (kg/m³), so its stress is ~1000× too weak (docs/hydro.md has the measured set-up).
 
 Units: m, m/s, m³/s, s; the wind is given as the vector it blows TOWARD (east, north) in m/s.
+
+The two boundaries' ghost states are numba kernels (``_discharge_ghost``, ``_tide_ghost``): ANUGA
+calls a Python boundary every step, and the same formulas in numpy on a section's ~30 edges were
+~20 small-array calls per boundary, 21 % of a 20 m day's wall time (serial, so it also capped
+what OpenMP's second thread gave).
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
+
 # ANUGA (compiled, ~1 s): this module is the model's forcing, imported only where a model runs
 from anuga.abstract_2d_finite_volumes.generic_boundary_conditions import Boundary
 from anuga.operators.base_operator import Operator
@@ -86,26 +93,40 @@ class DischargeBoundary(SegmentBoundary):
         if segment_edges is None or len(segment_edges) == 0:
             return
         ids, vol, edge, n1, n2, length = _segment_geometry(self, domain, segment_edges)
-        stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
-        xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
-        z = elev.edge_values[vol, edge]
-        h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
-        qx, qy = xmom.edge_values[vol, edge], ymom.edge_values[vol, edge]
-        conv = h ** (5.0 / 3.0)
-        total = float(np.sum(conv * length))
-        q_in = float(self.q_of_t(domain.get_time()))
-        wet = h > H_DRY
-        with np.errstate(invalid="ignore", divide="ignore"):
-            un_i = np.where(wet, (n1 * qx + n2 * qy) / h, 0.0)  # interior outward normal velocity
-            ut_i = np.where(wet, (-n2 * qx + n1 * qy) / h, 0.0)
-            q_edge = q_in * conv / total if total > 0 else np.zeros_like(h)  # m²/s inward
-            un_b = np.where(wet, -q_edge / h, 0.0)
-        r_out = un_i + 2.0 * np.sqrt(G * h)  # the invariant leaving through the boundary
-        h_b = np.maximum((r_out - un_b) / 2.0, 0.0) ** 2 / G
-        ut_b = np.where(un_b < 0.0, 0.0, ut_i)  # inflow brings no tangential momentum
-        stage.boundary_values[ids] = z + h_b
-        xmom.boundary_values[ids] = h_b * (un_b * n1 - ut_b * n2)
-        ymom.boundary_values[ids] = h_b * (un_b * n2 + ut_b * n1)
+        q = domain.quantities
+        _discharge_ghost(q["stage"].edge_values, q["elevation"].edge_values, q["xmomentum"].edge_values,
+                         q["ymomentum"].edge_values, vol, edge, n1, n2, length,
+                         float(self.q_of_t(domain.get_time())), ids, q["stage"].boundary_values,
+                         q["xmomentum"].boundary_values, q["ymomentum"].boundary_values)
+
+
+@njit(cache=True)
+def _discharge_ghost(stage_e, elev_e, xmom_e, ymom_e, vol, edge, n1, n2, length, q_in, ids,
+                     stage_b, xmom_b, ymom_b):
+    """DischargeBoundary's ghost state, in place: ``q_in`` m³/s into the domain shared by the
+    Manning conveyance h^{5/3}·dl of each edge; the ghost depth from the interior's outgoing
+    invariant u_n + 2√(gh); no tangential momentum on inflow (module docstring)."""
+    n = vol.size
+    h = np.empty(n)
+    total = 0.0
+    for k in range(n):
+        h[k] = max(stage_e[vol[k], edge[k]] - elev_e[vol[k], edge[k]], 0.0)
+        total += h[k] ** (5.0 / 3.0) * length[k]
+    for k in range(n):
+        z = elev_e[vol[k], edge[k]]
+        qx, qy = xmom_e[vol[k], edge[k]], ymom_e[vol[k], edge[k]]
+        un_i = ut_i = un_b = 0.0
+        if h[k] > H_DRY:
+            un_i = (n1[k] * qx + n2[k] * qy) / h[k]  # interior outward normal velocity
+            ut_i = (-n2[k] * qx + n1[k] * qy) / h[k]
+            q_edge = q_in * h[k] ** (5.0 / 3.0) / total if total > 0 else 0.0  # m²/s inward
+            un_b = -q_edge / h[k]
+        r_out = un_i + 2.0 * math.sqrt(G * h[k])  # the invariant leaving through the boundary
+        h_b = max((r_out - un_b) / 2.0, 0.0) ** 2 / G
+        ut_b = 0.0 if un_b < 0.0 else ut_i  # inflow brings no tangential momentum
+        stage_b[ids[k]] = z + h_b
+        xmom_b[ids[k]] = h_b * (un_b * n1[k] - ut_b * n2[k])
+        ymom_b[ids[k]] = h_b * (un_b * n2[k] + ut_b * n1[k])
 
 
 class TideBoundary(SegmentBoundary):
@@ -134,25 +155,44 @@ class TideBoundary(SegmentBoundary):
         if segment_edges is None or len(segment_edges) == 0:
             return
         ids, vol, edge, n1, n2, length = _segment_geometry(self, domain, segment_edges)
-        stage, elev = domain.quantities["stage"], domain.quantities["elevation"]
-        xmom, ymom = domain.quantities["xmomentum"], domain.quantities["ymomentum"]
-        z = elev.edge_values[vol, edge]
-        h = np.maximum(stage.edge_values[vol, edge] - z, 0.0)
-        qn = n1 * xmom.edge_values[vol, edge] + n2 * ymom.edge_values[vol, edge]  # outward m²/s
-        eta = float(self.stage_of_t(domain.get_time()))
-        if self.length > 0:
-            area = float(np.sum(h * length))
-            q = float(np.sum(qn * length))
-            self.last_discharge = q
-            if area > 0:
-                radius = area / float(np.sum(length))
-                eta += self.n ** 2 * self.length * q * abs(q) / (area ** 2 * radius ** (4.0 / 3.0))
-        h_b = np.maximum(eta - z, 0.0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            scale = np.where(h > H_DRY, np.minimum(h_b / h, 1.0), 0.0)
-        stage.boundary_values[ids] = eta
-        xmom.boundary_values[ids] = qn * scale * n1
-        ymom.boundary_values[ids] = qn * scale * n2
+        q = domain.quantities
+        self.last_discharge = _tide_ghost(
+            q["stage"].edge_values, q["elevation"].edge_values, q["xmomentum"].edge_values,
+            q["ymomentum"].edge_values, vol, edge, n1, n2, length, float(self.stage_of_t(domain.get_time())),
+            self.n, self.length, ids, q["stage"].boundary_values, q["xmomentum"].boundary_values,
+            q["ymomentum"].boundary_values)
+
+
+@njit(cache=True)
+def _tide_ghost(stage_e, elev_e, xmom_e, ymom_e, vol, edge, n1, n2, length, eta_tide, friction_n,
+                continuation_m, ids, stage_b, xmom_b, ymom_b):
+    """TideBoundary's ghost state, in place: stage = the tide ``eta_tide`` (m) plus the
+    continuation's friction head r·Q|Q|, interior normal momentum (scaled down where the ghost is
+    shallower), no tangential momentum. Returns Q, the discharge leaving (m³/s; 0 without a
+    continuation)."""
+    n = vol.size
+    h, qn = np.empty(n), np.empty(n)
+    area = q = dl = 0.0
+    for k in range(n):
+        h[k] = max(stage_e[vol[k], edge[k]] - elev_e[vol[k], edge[k]], 0.0)
+        qn[k] = n1[k] * xmom_e[vol[k], edge[k]] + n2[k] * ymom_e[vol[k], edge[k]]  # outward m²/s
+        area += h[k] * length[k]
+        q += qn[k] * length[k]
+        dl += length[k]
+    eta = eta_tide
+    if continuation_m > 0:
+        if area > 0:
+            radius = area / dl
+            eta += friction_n ** 2 * continuation_m * q * abs(q) / (area ** 2 * radius ** (4.0 / 3.0))
+    else:
+        q = 0.0
+    for k in range(n):
+        h_b = max(eta - elev_e[vol[k], edge[k]], 0.0)
+        scale = min(h_b / h[k], 1.0) if h[k] > H_DRY else 0.0
+        stage_b[ids[k]] = eta
+        xmom_b[ids[k]] = qn[k] * scale * n1[k]
+        ymom_b[ids[k]] = qn[k] * scale * n2[k]
+    return q
 
 
 class WindStress(Operator):

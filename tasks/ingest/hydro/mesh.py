@@ -22,7 +22,13 @@ import shapely
 from shapely.geometry import LineString, MultiLineString, Point, Polygon, box
 
 BANK = "bank"
-RELAX_PASSES = 4  # mesh smoothing: raises the smallest inscribed radius 2.1 -> 2.7 m at 20 m (the time step)
+RELAX_PASSES = 100  # mesh smoothing, converged: the smallest inscribed radius at 20 m 3.07 m (4 passes) -> 3.90 m (the step)
+# The mesher's area bound per mesh_m²: Triangle's quality mesh under a bound A has triangles of
+# mean edge sqrt(A / 0.63) on a channel polygon (measured on the embedded junction: 0.997·mesh_m
+# at 10, 20 and 40 m, 0.96 at 80 m where the 55 m Georgiana limits it), so ``mesh_m`` is what it
+# says, the triangles' mean edge. The earlier bound mesh_m²/2 gave 0.89·mesh_m edges (4,639
+# triangles at "20 m" where 3,708 are 20 m ones) and cost a day 1.6x the time.
+MAX_AREA_PER_MESH_M2 = 0.63
 
 
 @dataclass(frozen=True)
@@ -127,13 +133,13 @@ def domain_polygon(water, bounds, sections, *, mesh_m: float) -> DomainPolygon:
 
 
 def build_domain(dp: DomainPolygon, mesh_m: float):
-    """An ANUGA domain meshed from ``dp`` with triangles of at most ``mesh_m**2 / 2`` m² (about
-    ``mesh_m`` metres on a side; the convention the measurements in docs/hydro.md use). The
+    """An ANUGA domain meshed from ``dp`` with triangles of mean edge ``mesh_m`` metres (an area
+    bound of ``MAX_AREA_PER_MESH_M2 · mesh_m²`` m²; the convention docs/hydro.md uses). The
     coordinates are stored relative to the mesh's lower-left corner (``domain.geo_reference``)."""
     import anuga  # heavy (compiled extensions, ~1 s import): only when a model is built
 
     holes = [list(map(tuple, h)) for h in dp.holes] or None
     return anuga.create_domain_from_regions(
-        [tuple(p) for p in dp.points], boundary_tags=dp.tags, maximum_triangle_area=mesh_m ** 2 / 2,
+        [tuple(p) for p in dp.points], boundary_tags=dp.tags, maximum_triangle_area=MAX_AREA_PER_MESH_M2 * mesh_m ** 2,
         interior_holes=holes, hole_tags=[{BANK: list(range(len(h)))} for h in dp.holes] or None,
         relax_passes=RELAX_PASSES, use_cache=False, verbose=False)

@@ -36,7 +36,7 @@ from tasks.ingest.layers import read_layer
 from tasks.ingest.synthetic import discharge
 from tasks.ingest.tides import day_window
 
-HYDRO_VERSION = "1"  # bump when the model built from the same inputs changes
+HYDRO_VERSION = "2"  # 2: mean edge = mesh_m (mesh.MAX_AREA_PER_MESH_M2); bump when the model built from the same inputs changes
 START_OFFSET_H = -2.0  # the run starts 2 h before local midnight, like the synthetic forecast
 
 
