@@ -83,10 +83,10 @@ def test_the_hydro_truth_takes_the_true_wind_with_its_direction():
 
 
 def test_the_hydro_cost_estimate_brackets_the_measured_days():
-    """docs/benchmarks.md ("Hydro model"): a 28-hour day costs ~38.7 CPU-min at 20 m (80 CPU-s per model
-    hour on the quiet machine) and 0.9 at 80 m (53 CPU-s, run whole)."""
-    assert 35.0 <= hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) <= 43.0   # 29 h x 80 CPU-s
-    assert 0.7 <= hydro_minutes({"mesh_m": 80.0, "hours": 28.0}, 3600.0) <= 1.1     # run whole: 53 CPU-s
+    """docs/benchmarks.md ("Hydro model", model v2): a 28-hour day run whole costs 989 CPU-s at 20 m
+    (two threads) and 42.4 CPU-s at 80 m (one thread)."""
+    assert 15.0 <= hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) <= 18.0   # 989 CPU-s = 16.5 min
+    assert 0.6 <= hydro_minutes({"mesh_m": 80.0, "hours": 28.0}, 3600.0) <= 0.8     # 42.4 CPU-s = 0.71 min
     assert hydro_minutes({"mesh_m": 20.0, "hours": 13.5}, 3600.0) == pytest.approx(
         hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) / 2)   # model hours 14.5 of 29
 

@@ -32,13 +32,13 @@ from tasks.solve.policy import policy_attrs, read_policy
 
 DEFAULT_RELEASE_RADIUS_M = 20.0
 HYDRO_KEYS = {"mesh_m", "hours", "wind", "friction", "tide_lag_min", "discharge_scale"}  # run_region's settings
-# CPU minutes of one core for a 28-hour day (29 model hours with the spin-up) at 20 m triangles, and
-# how the cost grows as the triangles shrink (cost ~ mesh_m^-HYDRO_COST_EXPONENT): fitted to the
-# measured 20 m rate on the quiet machine (80 CPU-s per model hour on one thread: 38.7 CPU-min a
-# day) and the 80 m day run whole (53 CPU-s) of docs/benchmarks.md ("Hydro model").
+# CPU minutes for a 28-hour day (29 model hours with the spin-up) at 20 m triangles, and how the
+# cost grows as the triangles shrink (cost ~ mesh_m^-HYDRO_COST_EXPONENT): the hydro model v2's
+# 20 m day run whole (2026-12-24, 2 OpenMP threads: 989 CPU-s, 279,403 steps) and the 80 m day
+# run whole (42.4 CPU-s, one thread): 4^2.3 = 24 ~ their ratio 23 (docs/benchmarks.md, "Hydro model").
 # Only for the one-line notice before a run; the run's own stats say what it cost.
-HYDRO_CPU_MIN_20M_DAY = 38.7
-HYDRO_COST_EXPONENT = 2.7
+HYDRO_CPU_MIN_20M_DAY = 16.5
+HYDRO_COST_EXPONENT = 2.3
 
 
 @dataclass(frozen=True)
@@ -146,8 +146,8 @@ def hydro_settings(world: World) -> dict:
 def hydro_minutes(settings: Mapping, spinup_s: float) -> float:
     """Rough CPU minutes of one core for a hydro run with resolved ``settings``
     (:func:`tasks.ingest.hydro.run.run_settings`: ``mesh_m`` metres, ``hours``) and the region's
-    spin-up (s): the measured 20 m day scaled by model time and by mesh_m^-2.3 (triangles ~
-    mesh_m^-2, and the time step shrinks with the smallest triangle)."""
+    spin-up (s): the measured 20 m day scaled by model time and by mesh_m^-HYDRO_COST_EXPONENT
+    (triangles ~ mesh_m^-2, and the time step shrinks with the smallest triangle)."""
     model_h = float(settings["hours"]) + float(spinup_s) / 3600.0
     return HYDRO_CPU_MIN_20M_DAY * model_h / 29.0 * (20.0 / float(settings["mesh_m"])) ** HYDRO_COST_EXPONENT
 
