@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 
-FAMILIES = ("solve-serial", "solve-parallel", "solve-sweep", "celltree")
+FAMILIES = ("solve-serial", "solve-parallel", "solve-sweep", "celltree", "drift")
 
 
 def compile_family(name: str) -> None:
@@ -54,6 +54,15 @@ def compile_family(name: str) -> None:
         if not (V[5, 8] == 0.0 and abs(V[5, 6] - 0.6) < 1e-9 and np.isinf(V[5, 11])):
             raise RuntimeError(f"warm-up stationary solve gave V={V[5, 6]!r} s 1.5 m upstream of the "
                                f"target at 2.5 m/s (expected 0.6 s) and V={V[5, 11]!r} downstream (inf)")
+    elif name == "drift":  # tasks/solve/drift.py: the passive drift time of every daily policy
+        from tasks.solve.drift import passive_drift_time
+
+        target = np.zeros((3, 12), bool)
+        target[:, 10:] = True
+        V = passive_drift_time(np.full((3, 12), 0.5), np.zeros((3, 12)), target, spacing=(1.0, 1.0), max_step_s=0.5)
+        # from the centre of column 2 to the target's face at x = 9.5 cells: 7.5 m at 0.5 m/s
+        if not (V[1, 10] == 0.0 and abs(V[1, 2] - 15.0) <= 0.5):
+            raise RuntimeError(f"warm-up drift time gave V={V[1, 2]!r} s for 7.5 m at 0.5 m/s (expected 15 s)")
     elif name == "celltree":
         from numba_celltree import CellTree2d
 

@@ -13,8 +13,8 @@ control the minimum-time problem is a pure transport equation (w + p)·∇V = -1
 characteristics are the streamlines themselves; a semi-Lagrangian scheme interpolates V between
 neighbours at every cell and smears the front across cells over a channel's width (numerical
 diffusion of first order), while one trajectory per cell is exact up to its time step. It is
-also cheap: a water cell is one vectorised Heun step per ``step`` (5,350 water cells x ~300
-steps for Walnut Grove at 10 m). Target membership uses the solver's and the controller's
+also cheap: one compiled (numba) trajectory per water cell, ~300 Heun steps for Walnut Grove at
+10 m. Target membership uses the solver's and the controller's
 nearest-cell semantics (a target cell belongs to the set as a whole square); the step keeps
 every move below half a cell so a trajectory cannot jump over a one-cell-wide target.
 
@@ -37,10 +37,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
+from numba import njit
 
 DEFAULT_HORIZON_S = 1800.0
+MAX_STEP_S = 10.0       # the longest Heun step (s); a step also moves at most half a cell
 MARGIN_DIRECTIONS = 8   # the steady error pushes tried with a margin (every 45°)
+# The margin (m/s) of every shore-made map, the daily's and the experiments': the wind's and the
+# flow's error the shore cannot know (docs/benchmarks.md, the "dwell" automaton: how it was chosen).
+DRIFT_MARGIN_M_S = 0.05
 
 
 def wind_push(leeway: float, wind_m_s: float, wind_from_deg: float) -> tuple[float, float]:
@@ -51,8 +55,99 @@ def wind_push(leeway: float, wind_m_s: float, wind_from_deg: float) -> tuple[flo
     return s * math.sin(to), s * math.cos(to)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _velocity(u, v, r, c):
+    """(u, v) at fractional cell-centre indices (row r, column c): bilinear between the four
+    centres around it, the coordinates clamped to the grid (the edge values extended, as
+    ``scipy.ndimage.map_coordinates(order=1, mode="nearest")``)."""
+    ny, nx = u.shape
+    r = min(max(r, 0.0), ny - 1.0)
+    c = min(max(c, 0.0), nx - 1.0)
+    r0 = min(int(math.floor(r)), max(ny - 2, 0))
+    c0 = min(int(math.floor(c)), max(nx - 2, 0))
+    r1, c1 = min(r0 + 1, ny - 1), min(c0 + 1, nx - 1)
+    tr, tc = r - r0, c - c0
+    a, b, d, e = (1.0 - tr) * (1.0 - tc), (1.0 - tr) * tc, tr * (1.0 - tc), tr * tc
+    return (a * u[r0, c0] + b * u[r0, c1] + d * u[r1, c0] + e * u[r1, c1],
+            a * v[r0, c0] + b * v[r0, c1] + d * v[r1, c0] + e * v[r1, c1])
+
+
+@njit(cache=True, nogil=True)
+def _trace(cu, cv, target, jj, ii, dt, horizon_s, out):
+    """Heun steps of every start cell (jj[k], ii[k]) until it meets ``target``, leaves the grid
+    or reaches the horizon; ``out`` (s) takes the hit time where it is smaller. A trajectory is
+    followed only while its time is below ``out`` at its start cell: a later hit could not lower
+    it, so a field that starts from an earlier field's times gives exactly their least (the
+    margin's pushes) for a part of the cost. All trajectories step together (one shared clock,
+    the same steps as one at a time): the steps of different cells do not wait on each other.
+    Serial and nogil: the daily's solve threads run it side by side."""
+    ny, nx = target.shape
+    n = jj.size
+    r = np.empty(n)
+    c = np.empty(n)
+    stop = np.empty(n)
+    alive = np.empty(n, dtype=np.int64)
+    m = 0
+    for k in range(n):
+        r[k], c[k] = float(jj[k]), float(ii[k])
+        stop[k] = min(horizon_s, out[jj[k], ii[k]])
+        if stop[k] > 0.0:
+            alive[m] = k
+            m += 1
+    t = 0.0
+    while m > 0 and t < horizon_s:
+        h = min(dt, horizon_s - t)
+        t_new = t + h
+        kept = 0
+        for q in range(m):
+            k = alive[q]
+            rk, ck = r[k], c[k]
+            c1, r1 = _velocity(cu, cv, rk, ck)
+            c2, r2 = _velocity(cu, cv, rk + h * r1, ck + h * c1)
+            rk, ck = rk + 0.5 * h * (r1 + r2), ck + 0.5 * h * (c1 + c2)
+            iy, ix = int(math.floor(rk + 0.5)), int(math.floor(ck + 0.5))
+            if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
+                continue
+            if target[iy, ix]:
+                if t_new < out[jj[k], ii[k]]:
+                    out[jj[k], ii[k]] = t_new
+                continue
+            if t_new >= stop[k]:
+                continue
+            r[k], c[k] = rk, ck
+            alive[kept] = k
+            kept += 1
+        m = kept
+        t = t_new
+
+
+def _checked(u, v, target, push, horizon_s, max_step_s):
+    """(u + push, v + push, target) as contiguous float64 / bool arrays, the shapes and limits checked."""
+    u = np.ascontiguousarray(np.nan_to_num(np.asarray(u, dtype=np.float64)) + float(push[0]))
+    v = np.ascontiguousarray(np.nan_to_num(np.asarray(v, dtype=np.float64)) + float(push[1]))
+    target = np.ascontiguousarray(target, dtype=bool)
+    if u.shape != target.shape or v.shape != target.shape:
+        raise ValueError(f"flow {u.shape}/{v.shape} and target {target.shape} must share the grid shape ([iy, ix])")
+    if not (horizon_s > 0 and max_step_s > 0):
+        raise ValueError(f"horizon_s and max_step_s must be > 0, got {horizon_s}, {max_step_s}")
+    return u, v, target
+
+
+def _lower(out, u, v, target, spacing, push, horizon_s, max_step_s) -> None:
+    """``out`` (s) lowered in place to the drift time under ``(u, v) + push`` where that is smaller."""
+    u, v, target = _checked(u, v, target, push, horizon_s, max_step_s)
+    dy, dx = (float(spacing[0]), float(spacing[1]))
+    jj, ii = np.nonzero(~target)
+    if jj.size == 0:
+        return
+    fastest = float(np.max(np.hypot(u, v)))
+    dt = min(float(max_step_s), 0.5 * min(dx, dy) / fastest) if fastest > 0 else float(max_step_s)
+    # the flow in cells per second (columns east, rows north): no division in the steps
+    _trace(u / dx, v / dy, target, jj.astype(np.int64), ii.astype(np.int64), dt, float(horizon_s), out)
+
+
 def passive_drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float, float] = (0.0, 0.0),
-                       horizon_s: float = DEFAULT_HORIZON_S, max_step_s: float = 10.0) -> np.ndarray:
+                       horizon_s: float = DEFAULT_HORIZON_S, max_step_s: float = MAX_STEP_S) -> np.ndarray:
     """V_drift (s, float64 ``[iy, ix]``) of every cell outside ``target`` (bool ``[iy, ix]``;
     0 on it): the time of the first target cell met along the streamline of ``(u, v) + push``
     from the cell's centre (module docstring), +inf beyond ``horizon_s`` or off the grid.
@@ -60,45 +155,9 @@ def passive_drift_time(u, v, target, *, spacing: tuple[float, float], push: tupl
     u, v: m/s east/north on the cell centres (NaN counts as still water); spacing: (dy, dx) m,
     as :func:`tasks.solve.mttr.mttr` and :attr:`tasks.grid.Grid.spacing` give it.
     Heun steps of at most ``max_step_s`` and at most half a cell at the fastest speed; the
-    velocity between centres is bilinear."""
-    u = np.nan_to_num(np.asarray(u, dtype=np.float64)) + float(push[0])
-    v = np.nan_to_num(np.asarray(v, dtype=np.float64)) + float(push[1])
-    target = np.asarray(target, dtype=bool)
-    if u.shape != target.shape or v.shape != target.shape:
-        raise ValueError(f"flow {u.shape}/{v.shape} and target {target.shape} must share the grid shape ([iy, ix])")
-    if not (horizon_s > 0 and max_step_s > 0):
-        raise ValueError(f"horizon_s and max_step_s must be > 0, got {horizon_s}, {max_step_s}")
-    dy, dx = (float(spacing[0]), float(spacing[1]))
-    ny, nx = target.shape
-    out = np.where(target, 0.0, np.inf)
-    jj, ii = np.nonzero(~target)
-    if jj.size == 0:
-        return out
-    fastest = float(np.max(np.hypot(u, v)))
-    dt = min(float(max_step_s), 0.5 * min(dx, dy) / fastest) if fastest > 0 else float(max_step_s)
-    # positions in fractional cell-centre indices: (row, col) = (iy, ix) at the centre
-    r, c = jj.astype(np.float64), ii.astype(np.float64)
-    alive = np.arange(jj.size)
-    t = 0.0
-
-    def vel(rr, cc):
-        pts = np.vstack([rr, cc])
-        return (ndimage.map_coordinates(u, pts, order=1, mode="nearest") / dx,
-                ndimage.map_coordinates(v, pts, order=1, mode="nearest") / dy)
-
-    while alive.size and t < horizon_s:
-        h = min(dt, horizon_s - t)
-        c1, r1 = vel(r, c)
-        c2, r2 = vel(r + h * r1, c + h * c1)
-        r, c = r + 0.5 * h * (r1 + r2), c + 0.5 * h * (c1 + c2)
-        t += h
-        iy, ix = np.floor(r + 0.5).astype(np.int64), np.floor(c + 0.5).astype(np.int64)
-        off = (iy < 0) | (iy >= ny) | (ix < 0) | (ix >= nx)
-        hit = np.zeros(alive.size, dtype=bool)
-        hit[~off] = target[iy[~off], ix[~off]]
-        out[jj[alive[hit]], ii[alive[hit]]] = t
-        keep = ~(hit | off)
-        alive, r, c = alive[keep], r[keep], c[keep]
+    velocity between centres is bilinear. One trajectory per cell, compiled (numba, nogil)."""
+    out = np.where(np.asarray(target, dtype=bool), 0.0, np.inf)
+    _lower(out, u, v, target, spacing, push, horizon_s, max_step_s)
     return out
 
 
@@ -106,7 +165,9 @@ def drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float,
                margin_m_s: float = 0.0, horizon_s: float = DEFAULT_HORIZON_S) -> np.ndarray:
     """V_drift (s, ``[iy, ix]``): :func:`passive_drift_time` when ``margin_m_s`` is 0, else the
     least over ``push`` itself and ``push`` plus ``margin_m_s`` m/s from each of
-    ``MARGIN_DIRECTIONS`` directions (module docstring). spacing: (dy, dx) m."""
+    ``MARGIN_DIRECTIONS`` directions (module docstring). spacing: (dy, dx) m. Each further push
+    follows a trajectory only while it is shorter than the least so far (the same least, less
+    work)."""
     if not (math.isfinite(margin_m_s) and margin_m_s >= 0):
         raise ValueError(f"margin_m_s must be a finite number >= 0, got {margin_m_s}")
     out = passive_drift_time(u, v, target, spacing=spacing, push=push, horizon_s=horizon_s)
@@ -115,7 +176,7 @@ def drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float,
     for k in range(MARGIN_DIRECTIONS):
         a = 2.0 * math.pi * k / MARGIN_DIRECTIONS
         p = (float(push[0]) + margin_m_s * math.sin(a), float(push[1]) + margin_m_s * math.cos(a))
-        out = np.minimum(out, passive_drift_time(u, v, target, spacing=spacing, push=p, horizon_s=horizon_s))
+        _lower(out, u, v, target, spacing, p, horizon_s, MAX_STEP_S)
     return out
 
 
