@@ -4,6 +4,7 @@ orchestration (Prefect + dask) measured against the same work run as plain funct
     .venv/bin/python benchmarks/daily.py                      # 2 m cells, 12 phases x 2 variants
     .venv/bin/python benchmarks/daily.py --scaling-only --scaling-repeat 5    # 1 vs 2 workers at 5 m
     .venv/bin/python benchmarks/daily.py --method levelset sweep --method-rounds 2   # the solvers
+    .venv/bin/python benchmarks/daily.py --drift-rounds 3 --resolution 10 # what v_drift costs the day
 
 Prints tables: (1) stages of the flow run and of the plain run, overhead = flow - plain;
 (2) solve throughput with 1 and 2 worker threads (plain runs, ``--scaling-repeat`` rounds of
@@ -13,6 +14,9 @@ With two or more ``--method`` values it runs only (3): the plain day once per me
 the methods alternating within a round (same process, same load), medians of the rounds and the
 per-round ratio to the first method, and |ΔV| between each method's policies and the first's
 (cells both reach; round 1).
+With ``--drift-rounds N`` it runs only (4): the plain day with and without the passive drift
+time map (``v_drift``, which the daily writes into every policy), alternating within a round;
+medians, the per-round ratio, and the sum of the jobs' drift-map seconds.
 Each run uses a fresh workspace so nothing is served from the policy cache.
 """
 
@@ -40,13 +44,15 @@ from benchmarks.peak_rss import PeakRSS  # noqa: E402
 DATE = "2026-06-03"
 
 
-def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: str = "levelset") -> dict:
+def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: str = "levelset",
+              drift: bool = True) -> dict:
     """The daily work without Prefect or dask: same functions, a thread pool for the solves;
-    ``method``: the policy solver (PolicyParams.method)."""
+    ``method``: the policy solver (PolicyParams.method); ``drift``: each policy with its passive
+    drift time map, as the daily writes it (False: without, the day before the map)."""
     from flows.policies import policy_params
     from tasks.ingest.region import RegionConfig, default_region_path
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
-    from tasks.solve.jobs import solve_policy_job
+    from tasks.solve.jobs import region_drift_settings, solve_policy_job
     from tasks.solve.plot import plot_policy
     from tasks.solve.policy import read_policy
     from tasks.vocab import PolicyParams
@@ -65,7 +71,8 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: st
     t0 = time.perf_counter()
 
     def solve_and_plot(job):
-        r = solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies")
+        r = solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies",
+                             drift=region_drift_settings(region) if drift else None)
         plot_policy(read_policy(r["path"]), Path(r["path"]).with_suffix(".png"))
         return r
 
@@ -74,6 +81,7 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: st
     t["solve+plot"] = time.perf_counter() - t0
     t["total"] = sum(t.values())
     return {"timings": t, "n": len(jobs), "solve_s": sum(r["seconds"] for r in results),
+            "drift_s": sum(r["drift_seconds"] for r in results),
             "cells": int(inp["grid"]["grid_nx"]) * int(inp["grid"]["grid_ny"]),
             "policies": {(j[0], j[1]): r["path"] for j, r in zip(jobs, results)}}
 
@@ -100,6 +108,9 @@ def warm_up() -> None:
              accuracy=acc, parallel=False)
     mttr(tgt, (np.full((16, 16), 1.5), np.zeros((16, 16))), spacing=1.0, control=1.0, horizon=5.0,
          avoid=np.eye(16, dtype=bool) & ~tgt, method="sweep")   # the stationary kernels, rim included
+    from tasks.solve.drift import drift_time
+
+    drift_time(np.full((16, 16), 0.2), np.zeros((16, 16)), tgt, spacing=(1.0, 1.0), margin_m_s=0.05)   # v_drift
 
 
 def dv_stats(a: str, b: str) -> dict:
@@ -158,6 +169,28 @@ def compare_methods(tmp: Path, a) -> None:
                   f"of {sum(x[5] for x in st)} both")
 
 
+def compare_drift(tmp: Path, a) -> None:
+    """(4): the plain day with and without v_drift, alternating within each round; medians and
+    the per-round ratio with / without."""
+    print(f"\n## daily at {a.resolution:g} m, {a.phases} phases x 2 variants, plain runs, {a.workers} workers, "
+          f"with and without v_drift alternating, {a.drift_rounds} round(s)")
+    print(f"{'round':>6}{'v_drift':>9}{'ingest s':>10}{'solve+plot s':>14}{'total s':>10}{'sum solve s':>13}"
+          f"{'sum drift s':>13}")
+    runs: dict = {False: [], True: []}
+    for k in range(a.drift_rounds):
+        for d in (False, True):
+            r = plain_run(tmp / f"drift-{int(d)}-{k}", a.resolution, a.phases, a.workers, a.method[0], drift=d)
+            runs[d].append(r)
+            t = r["timings"]
+            print(f"{k + 1:>6}{'yes' if d else 'no':>9}{t['ingest']:>10.1f}{t['solve+plot']:>14.1f}{t['total']:>10.1f}"
+                  f"{r['solve_s']:>13.1f}{r['drift_s']:>13.1f}", flush=True)
+    tot = {d: [r["timings"]["total"] for r in runs[d]] for d in runs}
+    ratio = [x / y for x, y in zip(tot[True], tot[False])]
+    print(f"total median: without {statistics.median(tot[False]):.1f} s, with {statistics.median(tot[True]):.1f} s; "
+          f"with / without {statistics.median(ratio):.3f} (per round {min(ratio):.3f}-{max(ratio):.3f}); "
+          f"drift maps {statistics.median(r['drift_s'] for r in runs[True]):.1f} s summed over the jobs (median)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--resolution", type=float, default=2.0)
@@ -170,6 +203,8 @@ def main() -> None:
     ap.add_argument("--method", nargs="+", default=["levelset"], choices=("levelset", "sweep"),
                     help="policy solver(s); two or more: only the alternating comparison (3)")
     ap.add_argument("--method-rounds", type=int, default=1, help="rounds of the comparison (3)")
+    ap.add_argument("--drift-rounds", type=int, default=0,
+                    help="rounds of the day with and without v_drift (4); > 0: only that comparison")
     a = ap.parse_args()
     from prefect.testing.utilities import prefect_test_harness
 
@@ -187,6 +222,8 @@ def main() -> None:
           f"tasks.solve.threads.pool_workers; --workers {a.workers} asked)")
     if len(a.method) > 1:
         return compare_methods(tmp, a)
+    if a.drift_rounds > 0:
+        return compare_drift(tmp, a)
     # The scaling runs are plain calls: they run before the Prefect test server starts, whose
     # process and background loops would otherwise share the 2 cores with them (measured
     # 2026-12-21: 2-worker wall 6.7-8.3 s inside the harness against 5.9-6.5 s outside).

@@ -12,6 +12,7 @@ from typing import List, Optional
 
 import typer
 
+from hardware.controller import AUTOMATA
 from hardware.main_loop import OnboardConfig, run_onboard
 from hardware.motor import MOTOR_PROTOCOLS
 
@@ -44,6 +45,7 @@ def onboard_cmd(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log policy switches and failsafes to stderr."),
     clock_start: Optional[str] = typer.Option(None, "--clock-start", help="Hardware-in-the-loop only (driftnav simulate --hil): the clocks start at this UTC time (ISO 8601)."),
     clock_rate: float = typer.Option(1.0, "--clock-rate", help="Hardware-in-the-loop only: simulated seconds per real second."),
+    controller: Optional[str] = typer.Option(None, "--controller", help="The automaton: dwell (the default: actuate where the policy's forecast drift meets the bank within a minute, then climb its drift-time map; SPEC §6 on a policy without one), spec (SPEC §6 as written) or cross (docs/onboard.md)."),
 ):
     """The drifter's main loop: GPS fixes in, controller, motor commands out, fix log; until
     SIGTERM (motors off first). Prints one line at start and one at exit."""
@@ -57,6 +59,8 @@ def onboard_cmd(
         _fail("--missed must be >= 0 and --fsync-every >= 1")
     if not clock_rate > 0:
         _fail(f"--clock-rate must be > 0, got {clock_rate}")
+    if controller is not None and controller not in AUTOMATA:
+        _fail(f"unknown controller {controller!r}; choose one of {', '.join(AUTOMATA)} (--controller)")
     start = None
     if clock_start is not None:
         try:
@@ -70,7 +74,7 @@ def onboard_cmd(
                         motor_baud=motor_baud, pubkeys=list(pubkey or []), drifter=drifter, period_s=period,
                         missed_periods=missed, max_policy_age_s=max_policy_age * 3600.0,
                         full_thrust_m_s=full_thrust, fsync_every=fsync_every, clock_start=start, clock_rate=clock_rate,
-                        motor_ack_timeout_s=motor_ack_timeout, max_clock_jump_s=max_clock_jump)
+                        motor_ack_timeout_s=motor_ack_timeout, max_clock_jump_s=max_clock_jump, automaton=controller)
 
     def ready(p) -> None:
         typer.echo(f"onboard {p.drifter} region={p.region} crs={p.crs or 'any'} policies={len(p.controller.policies)} "

@@ -34,7 +34,7 @@ def experiment_cmd(
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="World the drifters meet (YAML: truth, wind and the wind forecast, GPS, thrust, inertia; docs/interfaces.md). Default: truth = hydro, the region's ANUGA run of the day (20 m, made once and cached); 'truth: forecast' for the policies' own forecast."),
     hil: bool = typer.Option(False, "--hil", help="Hardware in the loop: the controlled drifters are real driftnav onboard processes on GPS and motor pseudo-terminals (slow: real time / --hil-rate)."),
     hil_rate: float = typer.Option(10.0, "--hil-rate", help="With --hil: simulated seconds per real second."),
-    controller: Optional[str] = typer.Option(None, "--controller", help="The simulated drifters' automaton: dwell (actuate only where the forecast drift meets the bank within a minute, then climb the policy's drift-time map), cross (cross to the far side of the safe water) or spec (SPEC §6: stop on entering L). Default: the controller's default, spec (docs/onboard.md). Not with --hil."),
+    controller: Optional[str] = typer.Option(None, "--controller", help="The simulated drifters' automaton: dwell (actuate only where the forecast drift meets the bank within a minute, then climb the policy's drift-time map), cross (cross to the far side of the safe water) or spec (SPEC §6: stop on entering L). Default: the controller's default, dwell (docs/onboard.md); with --hil the on-board processes get it as their --controller."),
     figures: Optional[Path] = typer.Option(None, "-o", "--output", "--figures", help="Folder for the PNG figures, outside the workspace if you like (default <workspace>/experiments/figures; docs/figures redraws the README's; --figures is its older name)."),
     drifters: Optional[int] = typer.Option(None, "--drifters", help="obstacle / path-selection: controlled drifters (as many passive; path selection sends a third, at least 1, down the side branch). Default 10 / 30, --quick 5 / 10."),
     hours: Optional[float] = typer.Option(None, "--hours", help="obstacle / path-selection: simulated hours. Default 2 / 1.5, --quick 1 / 1.25."),
@@ -60,8 +60,6 @@ def experiment_cmd(
         _fail(f"--hil-rate must be > 0, got {hil_rate}")
     if controller is not None and controller not in AUTOMATA:
         _fail(f"unknown controller {controller!r}; choose one of {', '.join(AUTOMATA)} (--controller)")
-    if controller is not None and hil:
-        _fail("--controller is not passed to the on-board processes of --hil (they fly the default); drop one")
     ws = Workspace.at(workspace)
     work = Path(ws.root) / "experiments"
     figures = figures or work / "figures"

@@ -17,6 +17,7 @@ from flows.progress import stage_progress
 from flows.workspace import Workspace
 from tasks.ingest.region import RegionConfig
 from tasks.solve.checks import check_run
+from tasks.solve.jobs import region_drift_settings
 
 
 def policy_params(region: RegionConfig, thresholds: dict | None) -> dict:
@@ -50,7 +51,10 @@ def build_policies(
     ``region``: the flow's loaded config (None: loaded from ``region_path``), handed to every
     stage; ``phase_count``: that many tide phases by the config's rule (``--phases``);
     ``n_phases``: that many equal clock windows; ``allow_partial``: build the phases a part-day
-    forecast covers (None: the region config's ``forecast.allow_partial_day``)."""
+    forecast covers (None: the region config's ``forecast.allow_partial_day``). Every policy
+    carries the passive drift time ``v_drift`` the drifters' default automaton ("dwell") uses:
+    under the forecast flow plus leeway x the region config's ``policy.wind_forecast`` (calm
+    when it names none), with the drift margin (:func:`tasks.solve.jobs.region_drift_settings`)."""
     timings: dict[str, float] = {}
     region = region or RegionConfig.load(region_path)  # fails early, before anything is written
     chosen = list(region.path_variants) if not variants else list(variants)
@@ -73,7 +77,8 @@ def build_policies(
 
     t0 = time.perf_counter()
     jobs = [(p["name"], v) for v in chosen for p in inputs["phases"]]
-    futures = [T.solve_policy.submit(inputs["inputs_path"], ph, v, params, str(run_dir / "policies"))
+    drift = region_drift_settings(region)
+    futures = [T.solve_policy.submit(inputs["inputs_path"], ph, v, params, str(run_dir / "policies"), drift)
                for ph, v in jobs]
     results, errors = [], []
     with stage_progress(f"solve {len(jobs)} policies", len(jobs), enabled=progress) as advance:

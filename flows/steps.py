@@ -46,12 +46,15 @@ def ingest(region, forecast_path: str, date: str, resolution: float | None,
 
 
 @task(name="solve-policy", task_run_name="solve-{variant}-{phase}", cache_policy=NO_CACHE)
-def solve_policy(inputs_path: str, phase: str, variant: str, params: dict, out_dir: str) -> dict:
-    """V_shore, V_center (reach–avoid) and bearing of one (tide phase, path variant), and its
+def solve_policy(inputs_path: str, phase: str, variant: str, params: dict, out_dir: str,
+                 drift: dict | None = None) -> dict:
+    """V_shore, V_center (reach–avoid) and bearing of one (tide phase, path variant), the passive
+    drift time when ``drift`` gives its settings (:func:`tasks.solve.jobs.drift_settings`), and its
     picture. Plotting here, in the solve's own thread, overlaps the GIL-bound matplotlib work
     with the other threads' nogil solves; a separate parallel plot stage measured twice as slow
     as plotting serially."""
-    result = solve_policy_job(inputs_path, phase, variant, PolicyParams(**params), out_dir, parallel=False)
+    result = solve_policy_job(inputs_path, phase, variant, PolicyParams(**params), out_dir, parallel=False,
+                              drift=drift)
     result["figure"] = plot_policy_file(result["path"])
     return result
 

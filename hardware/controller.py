@@ -5,8 +5,10 @@
     any     -> failsafe (motors off) while a cause below holds; back to the remembered
                         drift/actuate mode by itself when it clears
 
-Two automata share D, the failsafes and the bank rule; they differ only in where an actuation
-ends (``ControllerConfig.automaton``):
+Three automata share D, the failsafes and the bank rule; they differ in where an actuation
+ends and ("dwell") where in D it begins (``ControllerConfig.automaton``; the default is "dwell":
+at least as safe, as successful and richer in passive data than SPEC §6 in every run measured,
+docs/benchmarks.md; on a policy without V_drift it flies SPEC §6 exactly):
 
 - ``"spec"``: SPEC §6 as written, the actuation ends on entering L (or, with
   ``return_v_center_s``, deeper inside it).
@@ -108,8 +110,10 @@ class ControllerConfig:
     motors_enabled=False: a passive drifter (the automaton stays in drift; failsafes still log);
     bank_cells: width (cells) of the land band next to the water where a fix means "drive back
     to the water" rather than motors off (0: always motors off on land);
-    automaton: where an actuation ends — "spec" (SPEC §6: on entering L) or "cross" (on the far
-    side of the path's water, module docstring);
+    automaton: "dwell" (the default: actuate where the forecast drift meets the bank within
+    ``dwell_enter_s``, climb V_drift after L; SPEC §6 on a policy without V_drift), "spec"
+    (SPEC §6 as written: stop on entering L) or "cross" (stop on the far side of the path's
+    water), module docstring;
     return_v_center_s: a deeper return level (s): the return leg that began in D
     ends only where V_center <= this (0: inside T_center itself) within C, deeper than L's edge;
     None keeps SPEC §6's automaton as written (the actuation ends on entering L);
@@ -133,7 +137,7 @@ class ControllerConfig:
     max_clock_jump_s: float = 1.0
     motors_enabled: bool = True  # False: a passive drifter (thrusters disabled): never actuates
     bank_cells: int = 3          # land within this many cells of the water: drive back (leave_bank)
-    automaton: str = "spec"      # "spec": SPEC §6 (stop on entering L); "cross": stop on the far side
+    automaton: str = "dwell"     # "dwell" (default), "spec" (SPEC §6: stop on entering L), "cross" (far side)
     return_v_center_s: float | None = None  # "spec": None stops on entering L; else deeper (see step)
     cross_lookahead_m: float = 15.0  # "cross": end where the point this far ahead leaves the water outside D
     cross_max_s: float = 240.0       # "cross": the longest crossing (s)

@@ -64,7 +64,9 @@ class OnboardConfig:
     seconds a motor command may stay unacknowledged; motor_min_interval_s: the rate limit;
     max_clock_jump_s: the controller's tolerated disagreement of GPS and monotonic time (s);
     clock_start / clock_rate: a simulated clock (:class:`hardware.interfaces.ScaledClock`) for
-    hardware-in-the-loop runs, never on a drifter."""
+    hardware-in-the-loop runs, never on a drifter; automaton: the controller's
+    (:data:`hardware.controller.AUTOMATA`; None: :class:`~hardware.controller.ControllerConfig`'s
+    default, "dwell")."""
 
     state_dir: Path
     gps_port: str
@@ -85,6 +87,7 @@ class OnboardConfig:
     max_clock_jump_s: float = 1.0
     clock_start: datetime | None = None  # hardware-in-the-loop only: UTC the clocks start at
     clock_rate: float = 1.0              # hardware-in-the-loop only: drifter seconds per real second
+    automaton: str | None = None         # ControllerConfig.automaton; None: its default
 
     def __post_init__(self):
         self.state_dir = Path(self.state_dir)
@@ -215,7 +218,8 @@ class OnboardProgram:
             clock = ScaledClock(cfg.clock_start or SystemClock().utc(), cfg.clock_rate)
         self.clock = clock or SystemClock()
         self.controller = Controller([], config=ControllerConfig(period_s=cfg.period_s, missed_periods=cfg.missed_periods,
-                                                                 max_clock_jump_s=cfg.max_clock_jump_s))
+                                                                 max_clock_jump_s=cfg.max_clock_jump_s,
+                                                                 **({"automaton": cfg.automaton} if cfg.automaton else {})))
         self.policies = PolicySet(cfg.state_dir, self.controller, trusted_keys=keys, region_id=region, crs=crs)
         self.gps = gps if gps is not None else SerialGps(cfg.gps_port, baudrate=cfg.gps_baud)
         self.motor = motor if motor is not None else open_motor(

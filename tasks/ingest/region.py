@@ -17,6 +17,7 @@ import yaml
 from pyproj import CRS
 
 from hardware.geodesy import utm_zone
+from tasks.assimilate.windage import parse_wind
 from tasks.grid import Grid
 from tasks.ingest import expressions
 from tasks.ingest.hydro.settings import HydroSettings, parse_hydro
@@ -171,6 +172,7 @@ class RegionConfig:
     branch_sections: dict | None = None   # variant -> the open section its branch leaves by
     hydro: HydroSettings | None = None  # the ANUGA truth model's assumptions (tasks/ingest/hydro)
     source_path: Path | None = field(default=None, compare=False)
+    wind_forecast: tuple[float, float] | None = None  # policy.wind_forecast: (m/s, from compass deg); None: calm
 
     @property
     def layer_names(self) -> tuple[str, ...]:
@@ -195,7 +197,7 @@ class RegionConfig:
         """Validate a parsed config mapping (see :meth:`load`)."""
         if not isinstance(data, dict):
             raise ValueError("region config must be a mapping of keys to values")
-        known = {f.name for f in fields(cls)} - {"source_path"}
+        known = {f.name for f in fields(cls)} - {"source_path", "wind_forecast"}   # wind_forecast: under policy
         _no_unknown(data, known, "region config")
         for key in ("region_id", "crs", "layers_path", "water_layer"):
             if key not in data:
@@ -266,6 +268,7 @@ class RegionConfig:
             timezone=str(tz),
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
+            wind_forecast=_wind_forecast(data.get("policy") or {}),
             synthetic=synthetic,
             checks=_checks(data.get("checks") or {}),
             lanes=derived,
@@ -564,14 +567,31 @@ def _checks(d) -> CheckSettings:
     return CheckSettings(**out)
 
 
+POLICY_EXTRA_KEYS = ("wind_forecast",)   # keys of 'policy' that are not PolicyParams (not in the solve's key)
+
+
 def _policy(d) -> PolicyParams:
     if not isinstance(d, dict):
         raise ValueError("region config key 'policy' must be a mapping of PolicyParams fields")
-    _no_unknown(d, {f.name for f in fields(PolicyParams)}, "region config key 'policy'")
+    _no_unknown(d, {f.name for f in fields(PolicyParams)} | set(POLICY_EXTRA_KEYS), "region config key 'policy'")
     try:
-        return PolicyParams(**d)
+        return PolicyParams(**{k: v for k, v in d.items() if k not in POLICY_EXTRA_KEYS})
     except (TypeError, ValueError) as exc:
         raise ValueError(f"region config key 'policy': {exc}") from None
+
+
+def _wind_forecast(d) -> tuple[float, float] | None:
+    """``policy.wind_forecast: "SPEED@FROM_DEG"`` (m/s @ compass degrees it blows from): the wind
+    the shore expects over the day, whose leeway push the policies' drift-time map includes;
+    absent or null: calm."""
+    spec = d.get("wind_forecast")
+    if spec is None:
+        return None
+    try:
+        w = parse_wind(str(spec))
+    except ValueError as exc:
+        raise ValueError(f"region config key 'policy.wind_forecast': {exc}") from None
+    return float(w.speed_m_s), float(w.from_deg)
 
 
 def _synthetic(d) -> SyntheticSettings:

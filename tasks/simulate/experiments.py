@@ -74,7 +74,7 @@ from tasks.simulate.thresholds import rule_thresholds
 from tasks.simulate.twin import TruthSpec, flows
 from tasks.solve.checks import check_run
 from tasks.solve.jobs import solve_policy_job
-from tasks.solve.drift import wind_push
+from tasks.solve.drift import DRIFT_MARGIN_M_S, wind_push
 from tasks.solve.policy import add_drift_time, read_policy, write_policy
 from tasks.vocab import TidePhase
 
@@ -187,11 +187,6 @@ def truth_of(world: scenario.World, region, date: str, work, *, echo=None):
         raise ValueError(f"scenario truth {world.truth!r} is neither 'forecast', 'hydro' nor an existing file "
                          "(scenario.truth)")
     return scenario.truth(path, region), "hydro" if world.truth == "hydro" else path.name
-
-
-# The extra push (m/s) the shore's drift-time maps allow beyond the forecast wind's
-# (tasks.solve.drift: the wind's and the flow's error it cannot know); docs/benchmarks.md, "dwell".
-DRIFT_MARGIN_M_S = 0.05
 
 
 def needs_drift_time(setup: Setup) -> bool:

@@ -100,8 +100,10 @@ class HilDrifter:
     :class:`tasks.simulate.sim.Simulation` uses of an ``OnboardUnit``: ``on_fix``, ``on_idle``,
     ``controller.mode``, ``log``."""
 
-    def __init__(self, drifter: str, state: Path, *, full_thrust_m_s: float, timeout_s: float = 10.0):
+    def __init__(self, drifter: str, state: Path, *, full_thrust_m_s: float, timeout_s: float = 10.0,
+                 automaton: str | None = None):
         self.drifter, self.state, self.full_thrust_m_s, self.timeout_s = drifter, state, full_thrust_m_s, timeout_s
+        self.automaton = automaton   # the process's --controller (None: its default)
         self.gps, self.motor = Pty(), Pty()
         self.mode = "drift"
         self.controller = self  # the summary asks unit.controller.mode
@@ -126,6 +128,8 @@ class HilDrifter:
                # stall is neither a motor controller that stopped answering nor a clock jump (the
                # simulator's GPS time never jumps)
                "--motor-ack-timeout", f"{2.0 * rate:g}", "--max-clock-jump", f"{1.0 * rate:g}"]
+        if self.automaton:
+            cmd += ["--controller", self.automaton]
         self._err = open(self.state / "onboard.stderr", "w+", encoding="utf-8")  # a file: a pipe could fill and block it
         self.proc = subprocess.Popen(cmd, stderr=self._err, stdin=subprocess.DEVNULL, env=dict(os.environ))
 
@@ -279,7 +283,8 @@ class HilSimulation(Simulation):
             state = Path(state_dir) / i
             install_set(state, files, drifter=i, region_id=region_id, crs=decoded[0].crs, trusted_keys=trusted_keys)
             # throttle 1 = the policies' ā: a command of ā m/s comes back exactly
-            self.hil[i] = HilDrifter(i, state, full_thrust_m_s=max(p.a_center for p in decoded))
+            self.hil[i] = HilDrifter(i, state, full_thrust_m_s=max(p.a_center for p in decoded),
+                                     automaton=config.controller)
         self.units = dict(self.hil)
         self.exit: dict[str, tuple[int, str]] = {}
         self._r0 = None

@@ -19,9 +19,11 @@ import numpy as np
 import xarray as xr
 
 from catalog.ncio import NETCDF_LOCK
+from tasks.assimilate.windage import LeewaySettings
 from tasks.grid import Grid
 from tasks.solve import SOLVER_VERSION
-from tasks.solve.policy import build_policy, read_policy, write_policy
+from tasks.solve.drift import DEFAULT_HORIZON_S, DRIFT_MARGIN_M_S, expected_push
+from tasks.solve.policy import add_drift_time, build_policy, read_policy, write_policy
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams, TidePhase
 
@@ -76,9 +78,29 @@ def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.D
         return ds[names].sel(phase=[phase]).load()
 
 
-def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: PolicyParams) -> str:
+def drift_settings(push: tuple[float, float] | None, margin_m_s: float = DRIFT_MARGIN_M_S) -> dict | None:
+    """The passive drift time map's settings as a job takes them (None: no map): the push (m/s
+    east, north: leeway x the forecast wind), the margin (m/s) and the horizon (s)."""
+    if push is None:
+        return None
+    return {"push_east_m_s": float(push[0]), "push_north_m_s": float(push[1]), "margin_m_s": float(margin_m_s),
+            "horizon_s": DEFAULT_HORIZON_S}
+
+
+def region_drift_settings(region) -> dict:
+    """The drift map of a region's daily policies (:func:`drift_settings`): the push of leeway x
+    the region config's ``policy.wind_forecast`` (calm when it names none; the leeway is the
+    shore's, the assimilation's prior ``LeewaySettings().alpha0``) and the margin
+    :data:`~tasks.solve.drift.DRIFT_MARGIN_M_S`."""
+    return drift_settings(expected_push(region.wind_forecast, LeewaySettings().alpha0))
+
+
+def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: PolicyParams,
+                     drift: dict | None = None) -> str:
     """SHA-256 over everything that determines the policy of (phase, variant): flow (m/s, [iy, ix])
-    of that phase, the variant's masks, grid, parameters, tide-phase window, region, solver version."""
+    of that phase, the variant's masks, grid, parameters, tide-phase window, region, solver version,
+    and the drift map's settings (:func:`drift_settings`) when it has one (a policy without one
+    keeps the key it always had)."""
     h = hashlib.sha256()
     meta = {
         "solver_version": SOLVER_VERSION,
@@ -89,6 +111,8 @@ def policy_cache_key(inputs: xr.Dataset, phase: str, variant: str, params: Polic
         "variant": variant,
         "bounds": phase_bounds(inputs, phase, params).to_dict(),
     }
+    if drift is not None:
+        meta["drift"] = drift
     h.update(json.dumps(meta, sort_keys=True).encode())
     sel = inputs.sel(phase=phase)
     for name in ("u", "v"):
@@ -127,32 +151,38 @@ def solve_policy_job(
     *,
     parallel: bool = False,
     progress: bool = False,
+    drift: dict | None = None,
 ) -> dict:
     """Solve V_shore, V_center and bearing for one (tide phase, path variant), or reuse the file.
 
-    Returns a small dict (path, cache key, whether it was cached, solve seconds) — the only thing
-    an orchestrator needs to hand on. ``parallel=False`` uses the serial ``nogil`` kernels, which
-    is what several dask threads running solves at once need.
+    Returns a small dict (path, cache key, whether it was cached, solve seconds, drift-map
+    seconds) — the only thing an orchestrator needs to hand on. ``parallel=False`` uses the
+    serial ``nogil`` kernels, which is what several dask threads running solves at once need.
+    ``drift`` (:func:`drift_settings`): add the passive drift time ``v_drift`` of the phase's
+    forecast flow (:func:`tasks.solve.policy.add_drift_time`), the map the drifters' default
+    automaton uses; computed here, in the job's own thread, beside the other jobs' solves.
     """
     inputs = read_phase_inputs(inputs_path, phase, variant)
-    key = policy_cache_key(inputs, phase, variant, params)
+    key = policy_cache_key(inputs, phase, variant, params, drift)
     region_id = str(inputs.attrs.get("region_id", "region"))
     path = policy_path(out_dir, region_id, variant, phase, key)
     if path.exists():
         why = cache_entry_problem(path, key)
         if why is None:
-            return {"path": str(path), "key": key, "cached": True, "seconds": 0.0,
+            return {"path": str(path), "key": key, "cached": True, "seconds": 0.0, "drift_seconds": 0.0,
                     "phase": phase, "variant": variant}
         log.warning(f"cached policy {path} is damaged ({why}); solving it again")
         path.unlink(missing_ok=True)
     grid = Grid.from_attrs(inputs.attrs)
     t_shore, t_center, avoid = _variant_masks(inputs, variant)
     sel = inputs.sel(phase=phase)
+    u = np.ascontiguousarray(sel["u"].values, dtype=np.float64)
+    v = np.ascontiguousarray(sel["v"].values, dtype=np.float64)
     t0 = time.perf_counter()
     ds = build_policy(
         grid=grid,
-        u=np.ascontiguousarray(sel["u"].values, dtype=np.float64),
-        v=np.ascontiguousarray(sel["v"].values, dtype=np.float64),
+        u=u,
+        v=v,
         t_shore=t_shore,
         t_center=t_center,
         avoid=avoid,
@@ -170,7 +200,12 @@ def solve_policy_job(
         parallel=parallel,
     )
     seconds = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if drift is not None:
+        ds = add_drift_time(ds, u, v, push=(drift["push_east_m_s"], drift["push_north_m_s"]),
+                            margin_m_s=drift["margin_m_s"], horizon_s=drift["horizon_s"])
+    drift_seconds = time.perf_counter() - t0
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     write_policy(ds, path)
-    return {"path": str(path), "key": key, "cached": False, "seconds": seconds,
+    return {"path": str(path), "key": key, "cached": False, "seconds": seconds, "drift_seconds": drift_seconds,
             "phase": phase, "variant": variant}
