@@ -180,6 +180,15 @@ def drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float,
     return out
 
 
+def expected_push(wind_forecast: tuple[float, float] | None, leeway: float) -> tuple[float, float]:
+    """(east, north) m/s the shore expects the wind to push a drifter: ``leeway`` x the forecast
+    wind (speed m/s, "from" compass degrees), calm (0, 0) when the shore names none."""
+    if wind_forecast is None:
+        return 0.0, 0.0
+    e, n = wind_push(leeway, *wind_forecast)
+    return e + 0.0, n + 0.0   # no -0.0 in names and cache keys
+
+
 def drift_target(t_shore, avoid) -> np.ndarray:
     """The bank a passive drift must not reach: T_shore ∪ the avoid set (bool ``[iy, ix]``)."""
     return np.asarray(t_shore, dtype=bool) | np.asarray(avoid, dtype=bool)
