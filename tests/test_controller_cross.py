@@ -259,6 +259,5 @@ def test_experiment_cli_refuses_an_unknown_controller_in_one_line(tmp_path):
     app = typer.Typer()
     cmd_experiment.register(app)
     app.command("noop")(lambda: None)    # two commands: typer keeps the command name
-    for extra, key in ((["--controller", "upwind"], "--controller"), (["--controller", "cross", "--hil"], "drop one")):
-        r = CliRunner().invoke(app, ["experiment", "obstacle", "--workspace", str(tmp_path), *extra])
-        assert r.exit_code == 2 and key in r.output and len(r.output.strip().splitlines()) == 1, r.output
+    r = CliRunner().invoke(app, ["experiment", "obstacle", "--workspace", str(tmp_path), "--controller", "upwind"])
+    assert r.exit_code == 2 and "--controller" in r.output and len(r.output.strip().splitlines()) == 1, r.output

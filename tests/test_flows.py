@@ -52,16 +52,28 @@ def test_daily_end_to_end(first_run):
     assert windows[0][1] == windows[1][0]
     span = np.datetime64(windows[-1][1][:19]) - np.datetime64(windows[0][0][:19])
     assert span == np.timedelta64(24, "h")
+    # every policy carries the passive drift time of the default automaton: 0 on T_shore and land,
+    # positive elsewhere, for the config's push (no policy.wind_forecast here: calm) and the margin
+    from tasks.solve.drift import DRIFT_MARGIN_M_S
+    from tasks.solve.policy import read_policy
+
+    for r in rows:
+        p = read_policy(r["path"])
+        vd, bank = p["v_drift"].values, p["t_shore"].values.astype(bool) | p["avoid"].values.astype(bool)
+        assert np.all(vd[bank] == 0.0) and np.all(vd[~bank] > 0.0)
+        a = p["v_drift"].attrs
+        assert (a["push_east_m_s"], a["push_north_m_s"], a["margin_m_s"]) == (0.0, 0.0, DRIFT_MARGIN_M_S)
     # lineage of every policy reaches its forecast and the GIS layers
     for pid in policies["id"]:
         kinds = set(cat.lineage(pid)["kind"])
         assert {"regrid", "mask", "forecast", "layers"} <= kinds
     # the orchestrated policy is byte-identical to the plain function run outside Prefect
     r0 = rows[0]
+    from tasks.solve.jobs import region_drift_settings
     from tasks.vocab import PolicyParams
 
     direct = solve_policy_job(result["inputs"], r0["phase"], r0["variant"], PolicyParams(**region.policy.to_dict()),
-                              ws / "direct")
+                              ws / "direct", drift=region_drift_settings(region))
     assert not direct["cached"] and sha(direct["path"]) == sha(r0["path"])
     # no gateway in the test environment: the deploy says so, in the result and the artifact
     from flows.deploy_steps import SKIP_NOTE
@@ -273,7 +285,7 @@ def test_damaged_cache_entry_is_a_miss_solved_again_with_a_warning(first_run, tm
     import shutil
 
     from tasks.ingest.region import RegionConfig, default_region_path
-    from tasks.solve.jobs import solve_policy_job
+    from tasks.solve.jobs import region_drift_settings, solve_policy_job
     from tasks.vocab import PolicyParams
 
     _, result = first_run
@@ -285,9 +297,11 @@ def test_damaged_cache_entry_is_a_miss_solved_again_with_a_warning(first_run, tm
         damaged_chunk(Path(r0["path"]), cached)
     else:
         shutil.copy(r1["path"], cached)  # a sound policy file, but of another phase/variant
-    params = PolicyParams(**RegionConfig.load(default_region_path()).policy.to_dict())
+    region = RegionConfig.load(default_region_path())
+    params = PolicyParams(**region.policy.to_dict())
     with caplog.at_level("WARNING", logger="tasks.solve.jobs"):
-        job = solve_policy_job(result["inputs"], r0["phase"], r0["variant"], params, tmp_path)
+        job = solve_policy_job(result["inputs"], r0["phase"], r0["variant"], params, tmp_path,
+                               drift=region_drift_settings(region))
     assert not job["cached"] and job["path"] == str(cached)
     assert sha(cached) == sha(r0["path"])
     (msg,) = [r.getMessage() for r in caplog.records if "damaged" in r.getMessage()]
