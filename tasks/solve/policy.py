@@ -162,9 +162,10 @@ def add_drift_time(ds: xr.Dataset, u, v, *, push: tuple[float, float], margin_m_
     leeway x the forecast wind) and any further push of at most ``margin_m_s`` (m/s: the error
     the shore cannot know), :func:`tasks.solve.drift.drift_time`. Optional: a policy
     without it is read and used as before (the controllers that need it fall back to SPEC §6).
-    Why here and not in the solve: the solve does not know the day's wind forecast, and the map is
-    cheap beside the solve (one streamline field per push: ~2 s each for Walnut Grove at 10 m on
-    the busy 2-core machine, so ~20 s a policy with the margin's 8 extra pushes)."""
+    Why apart from the solve: the V maps do not depend on the wind forecast; the daily's job
+    (:func:`tasks.solve.jobs.solve_policy_job` with ``drift``) calls this right after the solve.
+    Cost: ~0.3-1.3 s a policy with the margin for Walnut Grove at 10 m on the busy 2-core machine
+    (docs/benchmarks.md, "The daily writes v_drift"), about a quarter of the 10 m day."""
     grid = Grid.from_attrs(ds.attrs)
     target = drift_target(ds["t_shore"].values, ds["avoid"].values)
     t = drift_time(u, v, target, spacing=grid.spacing, push=push, margin_m_s=margin_m_s, horizon_s=horizon_s)
