@@ -9,6 +9,7 @@
   (tests/test_controller_dwell.py), so at the default dwell_enter_s = 60 s only column 28 is
   danger: column 26 (in SPEC §6's D, 150 s of drift left) is drift, and the return that reaches
   L climbs on instead of stopping.
+- ``driftnav onboard --controller`` refuses an unknown automaton in one line.
 - The region config's ``policy.wind_forecast`` gives the daily's push: leeway 0.03 x 4 m/s from
   270° = 0.12 m/s toward the east (none: calm); a bad value is one line naming the key.
 """
@@ -21,7 +22,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import typer
 import yaml
+from typer.testing import CliRunner
+
+from flows import cmd_drifter
 
 from hardware.controller import Controller, ControllerConfig
 from hardware.fixlog import parse_line
@@ -87,6 +92,17 @@ def test_the_default_on_a_policy_with_v_drift_is_dwell():
     assert (c.mode, c.reason, c.heading_deg) == ("actuate", "enter_danger", 270.0)
     c = default.fix(17.5)                                    # L, V_drift 600 s < 900 s: climb on
     assert (c.mode, c.reason) == ("actuate", "climbing")
+
+
+def test_onboard_refuses_an_unknown_controller_in_one_line(tmp_path):
+    """``driftnav onboard --controller`` keeps SPEC §6 selectable on a drifter; a name not in
+    AUTOMATA is refused before any port opens."""
+    app = typer.Typer()
+    cmd_drifter.register(app)
+    app.command("noop")(lambda: None)    # two commands: typer keeps the command name
+    r = CliRunner().invoke(app, ["onboard", "--gps", "/dev/null", "--motor", "/dev/null", "--motor-protocol", "line",
+                                 "--state", str(tmp_path), "--drifter", "fsn-01", "--controller", "upwind"])
+    assert r.exit_code == 2 and "--controller" in r.output and len(r.output.strip().splitlines()) == 1, r.output
 
 
 def _region_with(tmp_path, policy_extra: dict) -> Path:
