@@ -63,7 +63,9 @@ def test_onboard_extra_in_a_clean_venv(tmp_path):
     venv = tmp_path / "venv"
     _run([getattr(sys, "_base_executable", sys.executable), "-m", "venv", "--without-pip", str(venv)])
     assert "include-system-site-packages = false" in (venv / "pyvenv.cfg").read_text()
-    _run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install", "-q",
+    # --no-compile: pip byte-compiling every installed module (pymavlink's generated dialects
+    # most) was two thirds of this test's time; the venv's interpreter compiles what it imports
+    _run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install", "-q", "--no-compile",
           f"driftnav[onboard] @ {wheel.as_uri()}"], env=PIP_ENV)
     t0 = now_s()
     (tmp_path / "p.dnp").write_bytes(pack(expire_window(t0), created=t0 - timedelta(hours=1),
