@@ -31,16 +31,51 @@ os.environ.pop("DRIFTNAV_HOME", None)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+# The longest xdist groups, longest first (seconds of test time summed per group, quiet 2-core
+# EPYC, main 2026-12-24: prefect 182, test_served 168, then 48 ... 10). Under ``--dist loadgroup``
+# the workers take the groups in this order, the other groups after them largest first by test
+# count: pytest-xdist's own order is by test count alone, which queued test_served (5 tests,
+# the second-longest group) behind dozens of short groups, to finish alone at the end of a run.
+LONGEST_GROUPS = ("prefect", "test_served", "test_experiments", "test_onboard_install", "test_assim_twin",
+                  "test_assim_bad_input", "test_tiles_cli", "test_agent", "test_tiled_solve", "test_river_sim",
+                  "test_hw_sim", "test_twin_lag", "test_catalog_api", "test_onboard_hil", "test_river_experiments",
+                  "test_fleet", "test_cli", "test_sim_world", "test_solve_analytic", "test_catalog_roots",
+                  "test_assim_days", "test_gateway", "test_scenario_world", "test_flows_layout", "test_figures_axes",
+                  "test_assim_gate", "test_catalog_stac_cli", "test_hydro", "test_assim_feedback")
+
+
+def pytest_configure(config):
+    """``--dist loadgroup``: the groups go out in collection order (LONGEST_GROUPS first, the order
+    pytest_collection_modifyitems gives the workers), not xdist's by-test-count order."""
+    if getattr(config.option, "dist", "no") == "loadgroup":
+        config.option.loadscopereorder = False
+
+
 def pytest_collection_modifyitems(config, items):
     """xdist groups: "prefect" for every test that uses the session's Prefect harness (one
     harness per run), the module for every other test (its module-scoped fixtures built once per
     group: a module fixture that a Prefect test shares with the module's other tests is built on
-    both workers, e.g. test_assim_bad_input's ``case``, a few seconds). pytest-xdist hands the
-    groups out largest first (by test count), not in collection order."""
+    both workers, e.g. test_assim_bad_input's ``case``, a few seconds). On an xdist worker the
+    items are then ordered by group, LONGEST_GROUPS first and the rest by test count (largest
+    first), each group's tests in their own order: the scheduler hands the groups out in that
+    order (pytest_configure). A plain ``pytest`` keeps the collection order."""
+    groups = []
     for item in items:
-        if item.get_closest_marker("xdist_group") is None:
+        marker = item.get_closest_marker("xdist_group")
+        if marker is None:
             uses_prefect = "prefect_harness" in getattr(item, "fixturenames", ())
-            item.add_marker(pytest.mark.xdist_group("prefect" if uses_prefect else item.module.__name__))
+            decorator = pytest.mark.xdist_group("prefect" if uses_prefect else item.module.__name__)
+            item.add_marker(decorator)
+            marker = decorator.mark
+        groups.append(marker.args[0] if marker.args else marker.kwargs.get("name"))
+    if not (hasattr(config, "workerinput") and getattr(config.option, "loadgroup", False)):  # set on workers
+        return
+    count: dict = {}
+    for g in groups:
+        count[g] = count.get(g, 0) + 1
+    rank = {g: i for i, g in enumerate(LONGEST_GROUPS)}
+    order = sorted(range(len(items)), key=lambda i: (rank.get(groups[i], len(rank)), -count[groups[i]], groups[i], i))
+    items[:] = [items[i] for i in order]
 
 
 @pytest.fixture(scope="session")
