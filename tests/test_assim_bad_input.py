@@ -14,11 +14,17 @@ import pytest
 
 from catalog import Catalog
 from hardware import fixlog
+from tasks.assimilate.analysis import AnalysisSettings
+from tasks.assimilate.pipeline import AssimilateSettings
 from tasks.ingest import synthetic
 from tasks.ingest.region import RegionConfig, stylised_region_path
 
 DATE = "2026-06-03"
 T0 = datetime(2026, 6, 3, 19, 0, 0, tzinfo=timezone.utc)  # 12:00 local
+# The direct assimilate_day calls here and in test_assim_days check what is kept, counted and
+# registered, not the analysis's skill: its hyper-parameters as given, not tuned (the tuning's
+# grid search was 4 of the 7 s of each call; the twin tests and the CLI calls tune)
+UNTUNED = AssimilateSettings(analysis=AnalysisSettings(tune=False))
 
 
 def boot(k):
@@ -78,7 +84,7 @@ def test_every_bad_case_has_an_outcome_and_nothing_is_lost(case):
     tmp = case["tmp"]
     r = assimilate_day(region_path=str(stylised_region_path()), date=DATE, catalog_root=tmp / "cat", out_dir=tmp / "out",
                        forecast_path=case["forecast"], logs=[case["logs"]], known_drifters=case["fleet"],
-                       now="2026-06-04T12:00:00Z")
+                       now="2026-06-04T12:00:00Z", settings=UNTUNED)
     n_lines = 300 + 100 + 40 + 1 + 20 + 20 + 30 + 30
     assert r["lines"] == n_lines and r["fixes"] + r["quarantined"] == n_lines
     assert r["quarantine_reasons"] == {"duplicate": 100, "unknown_drifter": 30, "not_finite": 20}
@@ -106,7 +112,7 @@ def test_every_bad_case_has_an_outcome_and_nothing_is_lost(case):
     # run again: nothing appended twice (exactly once per chunk)
     r2 = assimilate_day(region_path=str(stylised_region_path()), date=DATE, catalog_root=tmp / "cat",
                         out_dir=tmp / "out", forecast_path=case["forecast"], logs=[case["logs"]],
-                        known_drifters=case["fleet"], now="2026-06-04T12:00:00Z")
+                        known_drifters=case["fleet"], now="2026-06-04T12:00:00Z", settings=UNTUNED)
     assert r2["new_chunks"] == 0
     assert cat.sql("SELECT count(*) AS n FROM fixes")["n"].iloc[0] == r["fixes"]
     assert cat.sql("SELECT count(*) AS n FROM velocities")["n"].iloc[0] == 297
@@ -152,7 +158,7 @@ def test_collected_chunks_are_read_from_the_catalog_and_not_appended_again(case)
     n_fixes = cat.sql("SELECT count(*) AS n FROM fixes")["n"].iloc[0]
     r = assimilate_day(region_path=str(stylised_region_path()), date=DATE, catalog_root=tmp / "collected",
                        out_dir=tmp / "out2", forecast_path=case["forecast"], known_drifters=case["fleet"],
-                       now="2026-06-04T12:00:00Z")
+                       now="2026-06-04T12:00:00Z", settings=UNTUNED)
     assert r["log_chunks"] == 8 and r["new_chunks"] == 0 and r["velocities"] == 297
     assert cat.sql("SELECT count(*) AS n FROM fixes")["n"].iloc[0] == n_fixes
     assert set(cat.lineage(r["ids"]["velocities"][0])["kind"]) >= {"fixes"}

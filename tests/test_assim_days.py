@@ -12,7 +12,7 @@ import pytest
 from catalog import Catalog
 from hardware import fixlog
 from tasks.ingest.region import stylised_region_path
-from test_assim_bad_input import DATE, T0, boot, case  # noqa: F401  (the module fixture: logs + forecast)
+from test_assim_bad_input import DATE, T0, UNTUNED, boot, case  # noqa: F401  (the module fixture: logs + forecast)
 
 NEXT_DAY_FIXES = 120
 
@@ -48,7 +48,7 @@ def run_day(case, logs, date, cat):  # noqa: F811
 
     return assimilate_day(region_path=str(stylised_region_path()), date=date, catalog_root=cat,
                           out_dir=case["tmp"] / f"out-{date}", forecast_path=case["forecast"], logs=[logs],
-                          known_drifters=case["fleet"], now="2026-06-05T12:00:00Z")
+                          known_drifters=case["fleet"], now="2026-06-05T12:00:00Z", settings=UNTUNED)
 
 
 def test_a_day_without_fixes_is_refused_and_registers_nothing(case, tmp_path):  # noqa: F811
