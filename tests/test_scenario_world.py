@@ -83,9 +83,9 @@ def test_the_hydro_truth_takes_the_true_wind_with_its_direction():
 
 
 def test_the_hydro_cost_estimate_brackets_the_measured_days():
-    """docs/benchmarks.md ("Hydro model", model v2): a 28-hour day run whole costs 989 CPU-s at 20 m
-    (two threads) and 42.4 CPU-s at 80 m (one thread)."""
-    assert 15.0 <= hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) <= 18.0   # 989 CPU-s = 16.5 min
+    """docs/benchmarks.md ("Hydro model", model v2): a 28-hour day run whole costs 839 CPU-s at 20 m
+    (two threads, quiet machine; 989 under load) and 42.4 CPU-s at 80 m (one thread)."""
+    assert 12.5 <= hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) <= 16.5   # 839 CPU-s = 14.0 min
     assert 0.6 <= hydro_minutes({"mesh_m": 80.0, "hours": 28.0}, 3600.0) <= 0.8     # 42.4 CPU-s = 0.71 min
     assert hydro_minutes({"mesh_m": 20.0, "hours": 13.5}, 3600.0) == pytest.approx(
         hydro_minutes({"mesh_m": 20.0, "hours": 28.0}, 3600.0) / 2)   # model hours 14.5 of 29

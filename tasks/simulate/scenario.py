@@ -34,11 +34,12 @@ DEFAULT_RELEASE_RADIUS_M = 20.0
 HYDRO_KEYS = {"mesh_m", "hours", "wind", "friction", "tide_lag_min", "discharge_scale"}  # run_region's settings
 # CPU minutes for a 28-hour day (29 model hours with the spin-up) at 20 m triangles, and how the
 # cost grows as the triangles shrink (cost ~ mesh_m^-HYDRO_COST_EXPONENT): the hydro model v2's
-# 20 m day run whole (2026-12-24, 2 OpenMP threads: 989 CPU-s, 279,403 steps) and the 80 m day
-# run whole (42.4 CPU-s, one thread): 4^2.3 = 24 ~ their ratio 23 (docs/benchmarks.md, "Hydro model").
+# 20 m day run whole on the quiet machine (2026-12-24, 2 OpenMP threads: 839 CPU-s, 8.5 min wall,
+# 279,403 steps) and the 80 m day run whole (42.4 CPU-s, one thread): 4^2.2 = 21 ~ their ratio 20
+# (docs/benchmarks.md, "Hydro model", model v2).
 # Only for the one-line notice before a run; the run's own stats say what it cost.
-HYDRO_CPU_MIN_20M_DAY = 16.5
-HYDRO_COST_EXPONENT = 2.3
+HYDRO_CPU_MIN_20M_DAY = 14.0
+HYDRO_COST_EXPONENT = 2.2
 
 
 @dataclass(frozen=True)
