@@ -72,7 +72,7 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: st
 
     def solve_and_plot(job):
         r = solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies",
-                             drift=region_drift_settings(region) if drift else None)
+                             drift=region_drift_settings(region, resolution) if drift else None)
         plot_policy(read_policy(r["path"]), Path(r["path"]).with_suffix(".png"))
         return r
 

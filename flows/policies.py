@@ -17,6 +17,7 @@ from flows.progress import stage_progress
 from flows.workspace import Workspace
 from tasks.ingest.region import RegionConfig
 from tasks.solve.checks import check_run
+from tasks.solve.drift import DRIFT_MAP_MIN_SPACING_M
 from tasks.solve.jobs import region_drift_settings
 
 
@@ -77,7 +78,13 @@ def build_policies(
 
     t0 = time.perf_counter()
     jobs = [(p["name"], v) for v in chosen for p in inputs["phases"]]
-    drift = region_drift_settings(region)
+    spacing = float(region.resolution_m if resolution is None else resolution)
+    drift = region_drift_settings(region, spacing)
+    if drift is None:
+        inputs["warnings"] = list(inputs.get("warnings", [])) + [
+            f"policies without the passive drift-time map v_drift: {spacing:g} m cells are finer than "
+            f"{DRIFT_MAP_MIN_SPACING_M:g} m, where the map costs more than the solve; the drifters fly "
+            "SPEC §6 on them (--resolution 5 or coarser gives them the map)"]
     futures = [T.solve_policy.submit(inputs["inputs_path"], ph, v, params, str(run_dir / "policies"), drift)
                for ph, v in jobs]
     results, errors = [], []

@@ -32,7 +32,7 @@ from hardware.controller import Controller, ControllerConfig
 from hardware.fixlog import parse_line
 from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.simulate.sim import Flow, SimConfig, simulate
-from tasks.solve.drift import DRIFT_MARGIN_M_S
+from tasks.solve.drift import DRIFT_MAP_MIN_SPACING_M, DRIFT_MARGIN_M_S
 from tasks.solve.jobs import region_drift_settings
 from tests import hw_support as S
 from tests import test_controller_cross as CH
@@ -127,3 +127,12 @@ def test_the_configured_wind_forecast_is_the_daily_push(tmp_path):
     with pytest.raises(ValueError, match=r"policy\.wind_forecast") as exc:
         RegionConfig.load(_region_with(tmp_path, {"wind_forecast": "fast@west"}))
     assert len(str(exc.value).splitlines()) == 1
+
+
+def test_no_drift_map_on_cells_finer_than_its_minimum():
+    """The map's cost grows as spacing^-3 (199 s a 2 m policy against a 13.5 s solve): the daily
+    gives it to policies of DRIFT_MAP_MIN_SPACING_M (5 m) cells and coarser only."""
+    region = RegionConfig.load(default_region_path())
+    assert region_drift_settings(region, 2.0) is None
+    assert region_drift_settings(region, DRIFT_MAP_MIN_SPACING_M) == region_drift_settings(region)
+    assert region_drift_settings(region, 10.0) == region_drift_settings(region) is not None

@@ -22,7 +22,7 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.assimilate.windage import LeewaySettings
 from tasks.grid import Grid
 from tasks.solve import SOLVER_VERSION
-from tasks.solve.drift import DEFAULT_HORIZON_S, DRIFT_MARGIN_M_S, expected_push
+from tasks.solve.drift import DEFAULT_HORIZON_S, DRIFT_MAP_MIN_SPACING_M, DRIFT_MARGIN_M_S, expected_push
 from tasks.solve.policy import add_drift_time, build_policy, read_policy, write_policy
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams, TidePhase
@@ -87,11 +87,14 @@ def drift_settings(push: tuple[float, float] | None, margin_m_s: float = DRIFT_M
             "horizon_s": DEFAULT_HORIZON_S}
 
 
-def region_drift_settings(region) -> dict:
+def region_drift_settings(region, spacing_m: float | None = None) -> dict | None:
     """The drift map of a region's daily policies (:func:`drift_settings`): the push of leeway x
     the region config's ``policy.wind_forecast`` (calm when it names none; the leeway is the
     shore's, the assimilation's prior ``LeewaySettings().alpha0``) and the margin
-    :data:`~tasks.solve.drift.DRIFT_MARGIN_M_S`."""
+    :data:`~tasks.solve.drift.DRIFT_MARGIN_M_S`. None (no map) on cells of ``spacing_m`` metres
+    finer than :data:`~tasks.solve.drift.DRIFT_MAP_MIN_SPACING_M` (its cost there)."""
+    if spacing_m is not None and spacing_m < DRIFT_MAP_MIN_SPACING_M:
+        return None
     return drift_settings(expected_push(region.wind_forecast, LeewaySettings().alpha0))
 
 
