@@ -48,8 +48,9 @@ DRIFT_MARGIN_M_S = 0.05
 # The daily adds the map only on cells of at least this size (m). Why: its cost grows as
 # spacing^-3 (cells x steps of half a cell), measured 1.26 s a Walnut Grove policy at 10 m against
 # 199 s at 2 m (one policy, busy machine; its solve ~13.5 s) and 4.2 s at 5 m: a 2 m daily of 24
-# policies would spend ~20-25 min on maps on 2 threads (extrapolated, docs/benchmarks.md). Finer policies go out without it, and the default automaton flies
-# SPEC §6 on them (a map on a coarser grid for them is the next step, not measured).
+# policies would spend ~20-25 min on maps on 2 threads (extrapolated, docs/benchmarks.md). Finer
+# policies go out without it, and the default automaton flies SPEC §6 on them (a map on a coarser
+# grid for them is the next step, not measured).
 DRIFT_MAP_MIN_SPACING_M = 5.0
 
 
