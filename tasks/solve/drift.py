@@ -128,29 +128,33 @@ def _trace(cu, cv, target, jj, ii, dt, horizon_s, out):
         t = t_new
 
 
-def _checked(u, v, target, push, horizon_s, max_step_s):
-    """(u + push, v + push, target) as contiguous float64 / bool arrays, the shapes and limits checked."""
-    u = np.ascontiguousarray(np.nan_to_num(np.asarray(u, dtype=np.float64)) + float(push[0]))
-    v = np.ascontiguousarray(np.nan_to_num(np.asarray(v, dtype=np.float64)) + float(push[1]))
+def _prepared(u, v, target, horizon_s, max_step_s):
+    """(u, v, target, start rows, start columns): the flow as contiguous float64 (NaN = still
+    water), the target as contiguous bool and the cells outside it; the shapes and limits
+    checked. Once per map: the margin's pushes share it."""
+    u = np.nan_to_num(np.asarray(u, dtype=np.float64))
+    v = np.nan_to_num(np.asarray(v, dtype=np.float64))
     target = np.ascontiguousarray(target, dtype=bool)
     if u.shape != target.shape or v.shape != target.shape:
         raise ValueError(f"flow {u.shape}/{v.shape} and target {target.shape} must share the grid shape ([iy, ix])")
     if not (horizon_s > 0 and max_step_s > 0):
         raise ValueError(f"horizon_s and max_step_s must be > 0, got {horizon_s}, {max_step_s}")
-    return u, v, target
-
-
-def _lower(out, u, v, target, spacing, push, horizon_s, max_step_s) -> None:
-    """``out`` (s) lowered in place to the drift time under ``(u, v) + push`` where that is smaller."""
-    u, v, target = _checked(u, v, target, push, horizon_s, max_step_s)
-    dy, dx = (float(spacing[0]), float(spacing[1]))
     jj, ii = np.nonzero(~target)
+    return u, v, target, jj.astype(np.int64), ii.astype(np.int64)
+
+
+def _lower(out, prepared, spacing, push, horizon_s, max_step_s) -> None:
+    """``out`` (s) lowered in place to the drift time under the :func:`_prepared` flow + ``push``
+    where that is smaller."""
+    u0, v0, target, jj, ii = prepared
     if jj.size == 0:
         return
+    u, v = u0 + float(push[0]), v0 + float(push[1])
+    dy, dx = (float(spacing[0]), float(spacing[1]))
     fastest = float(np.max(np.hypot(u, v)))
     dt = min(float(max_step_s), 0.5 * min(dx, dy) / fastest) if fastest > 0 else float(max_step_s)
     # the flow in cells per second (columns east, rows north): no division in the steps
-    _trace(u / dx, v / dy, target, jj.astype(np.int64), ii.astype(np.int64), dt, float(horizon_s), out)
+    _trace(u / dx, v / dy, target, jj, ii, dt, float(horizon_s), out)
 
 
 def passive_drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float, float] = (0.0, 0.0),
@@ -163,8 +167,9 @@ def passive_drift_time(u, v, target, *, spacing: tuple[float, float], push: tupl
     as :func:`tasks.solve.mttr.mttr` and :attr:`tasks.grid.Grid.spacing` give it.
     Heun steps of at most ``max_step_s`` and at most half a cell at the fastest speed; the
     velocity between centres is bilinear. One trajectory per cell, compiled (numba, nogil)."""
-    out = np.where(np.asarray(target, dtype=bool), 0.0, np.inf)
-    _lower(out, u, v, target, spacing, push, horizon_s, max_step_s)
+    prepared = _prepared(u, v, target, horizon_s, max_step_s)
+    out = np.where(prepared[2], 0.0, np.inf)
+    _lower(out, prepared, spacing, push, horizon_s, max_step_s)
     return out
 
 
@@ -177,13 +182,15 @@ def drift_time(u, v, target, *, spacing: tuple[float, float], push: tuple[float,
     work)."""
     if not (math.isfinite(margin_m_s) and margin_m_s >= 0):
         raise ValueError(f"margin_m_s must be a finite number >= 0, got {margin_m_s}")
-    out = passive_drift_time(u, v, target, spacing=spacing, push=push, horizon_s=horizon_s)
+    prepared = _prepared(u, v, target, horizon_s, MAX_STEP_S)
+    out = np.where(prepared[2], 0.0, np.inf)
+    _lower(out, prepared, spacing, push, horizon_s, MAX_STEP_S)
     if margin_m_s == 0:
         return out
     for k in range(MARGIN_DIRECTIONS):
         a = 2.0 * math.pi * k / MARGIN_DIRECTIONS
         p = (float(push[0]) + margin_m_s * math.sin(a), float(push[1]) + margin_m_s * math.cos(a))
-        _lower(out, u, v, target, spacing, p, horizon_s, MAX_STEP_S)
+        _lower(out, prepared, spacing, p, horizon_s, MAX_STEP_S)
     return out
 
 

@@ -107,11 +107,12 @@ def _discharge_ghost(stage_e, elev_e, xmom_e, ymom_e, vol, edge, n1, n2, length,
     Manning conveyance h^{5/3}·dl of each edge; the ghost depth from the interior's outgoing
     invariant u_n + 2√(gh); no tangential momentum on inflow (module docstring)."""
     n = vol.size
-    h = np.empty(n)
+    h, conv = np.empty(n), np.empty(n)
     total = 0.0
     for k in range(n):
         h[k] = max(stage_e[vol[k], edge[k]] - elev_e[vol[k], edge[k]], 0.0)
-        total += h[k] ** (5.0 / 3.0) * length[k]
+        conv[k] = h[k] ** (5.0 / 3.0)
+        total += conv[k] * length[k]
     for k in range(n):
         z = elev_e[vol[k], edge[k]]
         qx, qy = xmom_e[vol[k], edge[k]], ymom_e[vol[k], edge[k]]
@@ -119,7 +120,7 @@ def _discharge_ghost(stage_e, elev_e, xmom_e, ymom_e, vol, edge, n1, n2, length,
         if h[k] > H_DRY:
             un_i = (n1[k] * qx + n2[k] * qy) / h[k]  # interior outward normal velocity
             ut_i = (-n2[k] * qx + n1[k] * qy) / h[k]
-            q_edge = q_in * h[k] ** (5.0 / 3.0) / total if total > 0 else 0.0  # m²/s inward
+            q_edge = q_in * conv[k] / total if total > 0 else 0.0  # m²/s inward
             un_b = -q_edge / h[k]
         r_out = un_i + 2.0 * math.sqrt(G * h[k])  # the invariant leaving through the boundary
         h_b = max((r_out - un_b) / 2.0, 0.0) ** 2 / G
