@@ -2,8 +2,8 @@
 ``collect``; plain glue functions for the CLI plus thin Prefect ``@task``s for the flows.
 
 Every run says what happened to its deploy in one line, on stdout, in the run's summary and in
-its Prefect artifact (:func:`deploy_line`): ``deployed: set=N files=F drifters=K`` or
-``deploy skipped: <reason>``. Skipped when no gateway is configured (``DRIFTNAV_GATEWAY_URL``
+its Prefect artifact (:func:`deploy_line`): ``deployed: set=N files=F drifters=K`` (then
+`` reach_files=R`` when a mission's reaches added per-drifter files) or ``deploy skipped: <reason>``. Skipped when no gateway is configured (``DRIFTNAV_GATEWAY_URL``
 unset: a workstation run needs none), when the run says ``--no-deploy``, and for a past day,
 whose policies would reach the drifters already expired (then also one ``warning:`` line).
 The stages register what they make themselves (``tasks.deploy.register``,
@@ -65,11 +65,14 @@ def deploy_decision(date: str, tz: str, *, deploy: bool | None, gateway: bool, n
 def deploy_line(res: dict) -> str:
     """The run's one deploy line (see the module docstring); ``drifters``: those the set
     reaches (``res["reaches"]`` when the set's default variant goes to the whole fleet, else the
-    assigned ones)."""
+    assigned ones); `` reach_files=N`` at the end when the set holds per-drifter reach files
+    (``files`` counts them too)."""
     if res.get("skipped"):
         return res["skipped"]
     s = res["set"]
-    return f"deployed: set={s['id']} files={s['files']} drifters={res.get('reaches', s['drifters'])}"
+    line = f"deployed: set={s['id']} files={s['files']} drifters={res.get('reaches', s['drifters'])}"
+    n = len(res.get("reach_files") or ())
+    return line + (f" reach_files={n}" if n else "")
 
 
 def fleet_size(target) -> int:
@@ -92,12 +95,13 @@ def deploy_day(*, date: str, mission: str | None = None, region=None, out: str |
                gateway: str | None = None, token_file: str | None = None, key: str | None = None,
                policy_paths=None, assignment: dict | None = None, settings: Settings | None = None,
                policy_ids: list[str] | None = None, flow_run_id: str | None = None,
-               catalog: str | None = None) -> dict:
+               catalog: str | None = None, reaches: dict | None = None) -> dict:
     """Publish one day's policies (and the mission's assignment) on the configured gateway;
     ``{"skipped": note}`` when there is none. Registers each signed file (kind ``policy_file``)
     and the publication (kind ``deployment``) in the workspace's catalog
     (``tasks.deploy.register``). ``assignment`` (drifter -> variant) overrides the mission
-    file's (a mission made with ``--assign``); ``region``: RegionConfig or config path;
+    file's (a mission made with ``--assign``); ``reaches`` (drifter -> route, half-width) the
+    mission file's (tasks.mission: per-drifter reach files); ``region``: RegionConfig or config path;
     ``settings``: the environment the caller resolved (default: read now)."""
     s = settings or Settings.from_env()
     target = s.gateway(gateway, token_file)
@@ -119,7 +123,8 @@ def deploy_day(*, date: str, mission: str | None = None, region=None, out: str |
                                 f"{EXPIRY_MARGIN}): a past day is not deployed; run `driftnav daily` for today")
     res = deploy(paths, date=date, out_dir=Path(run_dir) / "deploy", target=target,
                  signing_key=s.signing_key_path(key), mission=mission,
-                 assignment=assignment if assignment is not None else (m.assignment if m else None))
+                 assignment=assignment if assignment is not None else (m.assignment if m else None),
+                 reaches=reaches if reaches is not None else (m.reaches if m else None))
     from catalog import Catalog  # DuckDB and the store: only once something was published
 
     ids = register_deployment(Catalog(ws.catalog_root), res, region_id=cfg.region_id, gateway_url=target.url,
@@ -145,7 +150,8 @@ def collect_logs(*, gateway: str | None = None, token_file: str | None = None, r
 @task(name="deploy", cache_policy=NO_CACHE)
 def deploy_stage(date: str, policy_paths: list[str], region, ws: Workspace, settings: Settings,
                  mission: str | None = None, assignment: dict | None = None, deploy: bool | None = None,
-                 policy_ids: list[str] | None = None, flow_run_id: str | None = None) -> dict:
+                 policy_ids: list[str] | None = None, flow_run_id: str | None = None,
+                 reaches: dict | None = None) -> dict:
     """The flows' deploy stage: publish the policies just built, or skip with the reason
     (:func:`deploy_decision`); the result carries ``line`` (:func:`deploy_line`) and, for a
     past day, ``warning``. ``region``: the flow's loaded RegionConfig."""
@@ -156,7 +162,7 @@ def deploy_stage(date: str, policy_paths: list[str], region, ws: Workspace, sett
     else:
         res = deploy_day(date=date, mission=mission, region=cfg, out=str(ws.root), catalog=ws.catalog_root,
                          policy_paths=policy_paths, assignment=assignment, settings=settings,
-                         policy_ids=policy_ids, flow_run_id=flow_run_id)
+                         policy_ids=policy_ids, flow_run_id=flow_run_id, reaches=reaches)
     res["line"] = deploy_line(res)
     log.info(res["line"])
     return res

@@ -28,7 +28,8 @@ def resolve_mission(name: str, region: str | None, date: str | None, assignments
     if assignments:
         return Mission(name=name, region_path=region, date=date, assignment=parse_assignments(assignments))
     m = load_mission(name)
-    return Mission(name=m.name, region_path=region or m.region_path, date=date or m.date, assignment=m.assignment)
+    return Mission(name=m.name, region_path=region or m.region_path, date=date or m.date, assignment=m.assignment,
+                   reaches=m.reaches)
 
 
 @flow(name="mission", log_prints=True)
@@ -69,7 +70,7 @@ def mission(
         record = Path(ws.run_dir(cfg.region_id, day)) / "missions" / f"{m.name}.json"
         mission_id, policies = register_mission(cat, m, record, built, ids, date=day, flow_run_id=run_id)
         built["deploy"] = deploy_stage(day, [p["path"] for p in built["policies"]], cfg, ws, settings,
-                                       mission=m.name, assignment=m.assignment, deploy=deploy,
+                                       mission=m.name, assignment=m.assignment, reaches=m.reaches, deploy=deploy,
                                        policy_ids=[p["policy"] for p in ids["policies"]], flow_run_id=run_id)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start

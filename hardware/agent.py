@@ -12,7 +12,8 @@ length), all of it or none. Without a root (the simulator) the gateway's unsigne
 only says what to fetch. Either way a file is installed only when its length and SHA-256 match
 AND ``hardware.policy_file.decode`` accepts it with this drifter's trusted Ed25519 keys,
 region, CRS, clock and version floor (the lowest version of the installed set, or any higher
-floor seen before: an older file is a rollback). What each attack gets: docs/fleet.md.
+floor seen before: an older file is a rollback), and, for a reach file (a policy cut to one
+drifter's reach), only when its signed header names this drifter. What each attack gets: docs/fleet.md.
 
 State directory (``--state DIR``), every write atomic (temp file, fsync, ``os.replace``, fsync
 of the directory)::
@@ -393,6 +394,9 @@ class Agent:
             return exc.reason
         if p.policy_version != f["policy_version"]:
             return f"version: file says {p.policy_version}, manifest says {f['policy_version']}"
+        owner = (p.header.get("reach") or {}).get("drifter")
+        if owner is not None and owner != self.cfg.drifter:
+            return f"reach: the file is drifter {owner}'s reach, not {self.cfg.drifter}'s"
         return None
 
     def _fetch(self, sha: str, size: int) -> bytes:

@@ -37,6 +37,10 @@ automaton. It is listed in the header and hashed like the others when the policy
 without it decodes with ``v_drift = None`` (format version unchanged: the header's array list is
 self-describing).
 
+Optional header entry ``reach`` (``{"drifter": id, "of_policy_id": hex}``): the file is a policy
+cut to one drifter's reach (tasks.deploy.reach), signed for that drifter; its agent refuses a
+reach file of another drifter. A reader that does not know it ignores it (format unchanged).
+
 Quantisation steps (documented precision; error <= step / 2): V: 0.05 s, or ``max_finite/65533``
 when larger values must fit; bearing: 0.01 degree (codes 0..35999). Policy id: SHA-256 (hex) of
 a canonical serialisation of the source policy — the JSON of its attributes (sorted) plus the
@@ -390,6 +394,9 @@ def encode(policy, *, signing_key, policy_version: int, expires: datetime,
         "arrays": meta,
         "file_length": 0,
     }
+    if policy.attrs.get("reach_drifter"):  # a reach file (module docstring): whose, cut from which policy
+        header["reach"] = {"drifter": str(policy.attrs["reach_drifter"]),
+                           "of_policy_id": str(policy.attrs.get("reach_of_policy_id", ""))}
     body = sum(len(b) for b in blobs)
     # the file length depends on the header length, which depends on the digits of the length
     for _ in range(3):

@@ -8,8 +8,9 @@ hash and length the timestamp pins, versions never lower: rollback) and the targ
 and length the snapshot pins); every download is bounded by the length the metadata before it
 signed (endless data). The verified metadata is kept in ``STATE/tuf/``, so a rollback is
 caught across reboots. :func:`signed_set` then reads the verified targets: every policy file
-of this drifter's variant (from the signed assignment), with its length and hash, which bound
-and check each download.
+of this drifter's variant (from the signed assignment; a reach file signed for this drifter in
+place of the whole file, and no other drifter's reach file), with its length and hash, which
+bound and check each download.
 
 Depends on ``tuf`` (and its ``securesystemslib``), installed on the drifter.
 """
@@ -85,20 +86,30 @@ def refresh(state_dir, http: httpx.Client, metadata_base_url: str) -> None:
 
 def signed_set(state_dir, drifter: str, now: datetime | None = None) -> SignedSet:
     """The files of ``drifter``'s variant in the last verified targets (after :func:`refresh`),
-    those whose window has not ended by ``now``."""
+    those whose window has not ended by ``now``. A reach file (``custom["drifter"]``: the policy
+    cut to one drifter's reach) is that drifter's alone: it replaces the whole file of the same
+    phase and window for it, and no other drifter is given it."""
     now = now or datetime.now(timezone.utc)
     targets: Targets = Metadata.from_file(str(Path(state_dir) / METADATA_DIR / "targets.json")).signed
     assign = targets.unrecognized_fields.get(ASSIGNMENT_FIELD) or {}
     variant = (assign.get("drifters") or {}).get(drifter, assign.get("default"))
-    files = {}
+    whole, own = {}, {}
     for tf in targets.targets.values():
         custom = tf.unrecognized_fields.get("custom") or {}
         if variant is None or custom.get("variant") != variant or _utc(custom["valid_to"]) <= now:
             continue
+        who = custom.get("drifter")
+        if who is not None and who != drifter:
+            continue
         sha = tf.hashes["sha256"]
-        files[sha] = {"sha256": sha, "size": tf.length, **{k: custom[k] for k in (
+        rec = {"sha256": sha, "size": tf.length, **{k: custom[k] for k in (
             "phase", "policy_id", "policy_version", "valid_from", "valid_to", "expires")}}
-    return SignedSet(targets.version, variant, files)
+        slot = (custom["phase"], custom["valid_from"], custom["valid_to"])
+        (own if who == drifter else whole).setdefault(slot, {})[sha] = rec
+    files = {}
+    for slot in sorted(set(whole) | set(own)):
+        files.update(own.get(slot) or whole[slot])
+    return SignedSet(targets.version, variant, dict(sorted(files.items())))  # by hash, as targets lists them
 
 
 def _utc(s: str) -> datetime:

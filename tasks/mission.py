@@ -4,11 +4,17 @@ A mission file (YAML) names the region config, the day and the assignment, e.g. 
 Walnut Grove path-selection test: 10 drifters down the Georgiana Slough (``east``), 20 down the
 Sacramento (``west``). Assignments are counts (drifters numbered ``fsn-01``, ``fsn-02``, ... in
 order) or explicit drifter ids.
+
+Optional ``reaches:`` give a drifter a *reach* (issue 25, 4): ``{drifter: {route: [[x, y], ...],
+half_width_m: m}}``, the route a polyline in metres of the policy CRS ((x, y) = (east, north)),
+the reach the water within ``half_width_m`` of it. Such a drifter is sent policy files cut to
+the tiles of its reach (tasks.deploy.reach), the others the whole files.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,12 +31,15 @@ class Mission:
     region_path: str | None
     date: str | None
     assignment: dict[str, str] = field(default_factory=dict)  # drifter id -> path variant
+    # drifter id -> {"route": [[x, y], ...] (m, policy CRS), "half_width_m": m}: see the module docstring
+    reaches: dict[str, dict] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not _NAME.match(self.name):
             raise ValueError(f"mission name {self.name!r} must be letters, digits, '.', '_' or '-'")
         if not self.assignment:
             raise ValueError(f"mission {self.name!r} assigns no drifter to any path variant")
+        object.__setattr__(self, "reaches", parse_reaches(self.reaches, self.assignment))
 
     @property
     def variants(self) -> list[str]:
@@ -44,8 +53,56 @@ class Mission:
 
     def to_json(self, policies: dict) -> str:
         """The mission record as it is stored in the catalog (deterministic: sorted keys)."""
-        return json.dumps({"name": self.name, "date": self.date, "assignment": self.assignment,
-                           "counts": self.counts(), "policies": policies}, sort_keys=True, indent=1)
+        rec = {"name": self.name, "date": self.date, "assignment": self.assignment, "counts": self.counts(),
+               "policies": policies}
+        if self.reaches:  # only then: a mission without reaches keeps its record byte for byte
+            rec["reaches"] = self.reaches
+        return json.dumps(rec, sort_keys=True, indent=1)
+
+
+def reach_points(route, half_width_m, key: str = "reach") -> tuple[list[tuple[float, float]], float]:
+    """A reach's route as (x, y) points (metres) and its half-width (metres), checked: at least
+    two finite points, a positive length, a positive finite half-width; else ValueError naming
+    ``<key>.route`` or ``<key>.half_width_m``."""
+    try:
+        pts = [(float(x), float(y)) for x, y in route]
+    except (TypeError, ValueError):
+        raise ValueError(f"{key}.route must be a list of [x, y] points in metres, got {route!r}") from None
+    if len(pts) < 2 or not all(math.isfinite(c) for p in pts for c in p):
+        raise ValueError(f"{key}.route needs at least two finite [x, y] points (metres), got {route!r}")
+    if all(p == pts[0] for p in pts):
+        raise ValueError(f"{key}.route has zero length: give two distinct points (metres)")
+    if isinstance(half_width_m, bool) or not isinstance(half_width_m, (int, float)) \
+            or not math.isfinite(half_width_m) or half_width_m <= 0:
+        raise ValueError(f"{key}.half_width_m must be a positive number of metres, got {half_width_m!r}")
+    return pts, float(half_width_m)
+
+
+def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
+    """``reaches:`` of a mission -> ``{drifter: {"route": [[x, y], ...], "half_width_m": m}}``
+    (floats, metres), each drifter one the assignment names; a bad entry raises one line naming
+    its key (``reaches.<drifter>.route``)."""
+    if spec is None:
+        return {}
+    if not isinstance(spec, dict):
+        raise ValueError(f"reaches must map drifter ids to {{route, half_width_m}}, got {spec!r}")
+    out = {}
+    for drifter, r in spec.items():
+        key = f"reaches.{drifter}"
+        if str(drifter) not in assignment:
+            raise ValueError(f"{key}: drifter {drifter!r} is not in the mission's assignments")
+        if not isinstance(r, dict):
+            raise ValueError(f"{key} must be {{route: [[x, y], ...], half_width_m: m}}, got {r!r}")
+        unknown = sorted(set(r) - {"route", "half_width_m"})
+        if unknown:
+            raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route and half_width_m)")
+        if "route" not in r:
+            raise ValueError(f"{key}.route is missing: a list of [x, y] points in metres (policy CRS)")
+        if "half_width_m" not in r:
+            raise ValueError(f"{key}.half_width_m is missing: metres of water either side of the route")
+        pts, hw = reach_points(r["route"], r["half_width_m"], key)
+        out[str(drifter)] = {"route": [[x, y] for x, y in pts], "half_width_m": hw}
+    return out
 
 
 def parse_assignments(spec: dict) -> dict[str, str]:
@@ -97,4 +154,4 @@ def load_mission(name_or_path: str) -> Mission:
         region = str((path.parent / region).resolve())
     return Mission(name=str(doc.get("name", path.stem)), region_path=region,
                    date=str(doc["date"]) if doc.get("date") else None,
-                   assignment=parse_assignments(doc["assignments"]))
+                   assignment=parse_assignments(doc["assignments"]), reaches=doc.get("reaches") or {})

@@ -49,10 +49,10 @@ def test_schema_is_the_migrations_and_models(gw):
 
     engine = make_engine(gw.db_url)
     with engine.connect() as conn:
-        assert MigrationContext.configure(conn).get_current_revision() == "0002"
+        assert MigrationContext.configure(conn).get_current_revision() == "0003"
         assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
     engine.dispose()
-    assert httpx.get(gw.url + "/healthz").json() == {"ok": True, "schema_revision": "0002"}
+    assert httpx.get(gw.url + "/healthz").json() == {"ok": True, "schema_revision": "0003"}
 
 
 def test_served_openapi_is_the_checked_in_one(gw):

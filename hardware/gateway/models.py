@@ -85,6 +85,8 @@ class PolicySetFile(Base):
     valid_from: Mapped[datetime] = mapped_column(UTCDateTime())
     valid_to: Mapped[datetime] = mapped_column(UTCDateTime())
     expires: Mapped[datetime] = mapped_column(UTCDateTime())
+    # a reach file (the policy cut to one drifter's reach): that drifter only; None: every drifter of the variant
+    drifter: Mapped[str | None] = mapped_column(String(64), nullable=True)
 
 
 class Assignment(Base):

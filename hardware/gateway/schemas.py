@@ -29,6 +29,9 @@ class FileIn(BaseModel):
     valid_from: datetime
     valid_to: datetime
     expires: datetime
+    drifter: Optional[str] = Field(default=None, pattern=DRIFTER,
+                                   description="a reach file's one drifter (null: a whole file, for every drifter "
+                                               "of the variant); the drifter is sent it instead of the whole file")
 
 
 class PolicySetIn(BaseModel):
@@ -52,6 +55,8 @@ class PolicySetOut(BaseModel):
     files: int
     drifters: int
     created: datetime
+    reaches: dict[str, int] = Field(default_factory=dict,
+                                    description="drifter -> its reach files in the set (the files cut to its reach)")
 
 
 class BlobOut(BaseModel):

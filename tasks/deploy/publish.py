@@ -16,40 +16,24 @@ every file expires ``EXPIRY_MARGIN`` after the set's end.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import httpx
 
-from catalog.atomic import atomic_output
 from hardware.gateway.client import GatewayClient
 from hardware.gateway.schemas import FileIn, PolicySetIn
-from hardware.policy_file import encode, load_signing_key, read_header
+from hardware.policy_file import encode, load_signing_key
 from tasks.deploy import tuf_repo
+from tasks.deploy.packed import PackedFile, write_packed
+from tasks.deploy.reach import pack_reaches
 from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
 
 EXPIRY_MARGIN = timedelta(hours=12)
 log = logging.getLogger("driftnav.deploy")
-
-
-@dataclass(frozen=True)
-class PackedFile:
-    """One signed policy file on disk, with what the gateway's publish call needs."""
-
-    variant: str
-    phase: str
-    path: str
-    sha256: str
-    size: int
-    policy_id: str
-    policy_version: int
-    valid_from: str
-    valid_to: str
-    expires: str
 
 
 def policy_version(date: str, published: datetime) -> int:
@@ -71,18 +55,8 @@ def pack_policies(policy_paths, *, signing_key, version: int, out_dir, created: 
         expires = max(ends) + EXPIRY_MARGIN
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    packed = []
-    for ds in datasets:
-        data = encode(ds, signing_key=signing_key, policy_version=version, expires=expires, created=created)
-        h = read_header(data)
-        path = out_dir / f"{h['path_variant']}-{h['tide_phase']}.dnp"
-        with atomic_output(path) as tmp:
-            Path(tmp).write_bytes(data)
-        packed.append(PackedFile(variant=h["path_variant"], phase=h["tide_phase"], path=str(path),
-                                 sha256=hashlib.sha256(data).hexdigest(), size=len(data), policy_id=h["policy_id"],
-                                 policy_version=h["policy_version"], valid_from=h["windows"][0][0],
-                                 valid_to=h["windows"][-1][1], expires=h["expires"]))
-    return packed
+    return [write_packed(encode(ds, signing_key=signing_key, policy_version=version, expires=expires,
+                                created=created), out_dir) for ds in datasets]
 
 
 def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, assignment: dict | None = None,
@@ -102,10 +76,17 @@ def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, a
 
 def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_key, mission: str | None = None,
            assignment: dict | None = None, published: datetime | None = None,
-           transport: httpx.BaseTransport | None = None, repo=None) -> dict:
+           transport: httpx.BaseTransport | None = None, repo=None, reaches: dict | None = None) -> dict:
     """Pack ``policy_paths`` (one day's policies) and publish them; ``assignment`` (drifter ->
     variant, from the mission) or, without one, every drifter gets the day's first variant
-    (alphabetical) as the default. Returns {set, files, version, default_variant, tuf}.
+    (alphabetical) as the default. Returns {set, files, reach_files, version, default_variant, tuf}.
+
+    ``reaches`` (the mission's, ``{drifter: {"route": [[x, y], ...] (m), "half_width_m": m}}``,
+    each drifter one ``assignment`` names): each such drifter also gets its variant's policies
+    cut to its reach (tasks.deploy.reach.pack_reaches, into ``out_dir/<drifter>/``), signed the
+    same way and published in the same set as files for that drifter only (``drifter`` in the
+    gateway's record and in the TUF targets' ``custom``); the whole files stay in the set for
+    the drifters without a reach. ``reach_files``: those files, in ``files``' form.
 
     With a TUF repository (``repo``; by default ``<folder of the signing key>/tuf`` when
     ``signing_key`` is a path, created on the first deploy) the version is the repository's
@@ -124,24 +105,32 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
         log.warning("new TUF repository %s: enrol every drifter with %s (STATE/trusted/root.json) and move "
                     "%s offline", repo, root, Path(repo) / tuf_repo.ROOT_KEY)
     version = tuf_repo.next_version(repo) if repo is not None else policy_version(date, published)
-    packed = pack_policies(policy_paths, signing_key=key, version=version, out_dir=out_dir,
-                           created=published.replace(microsecond=0))
+    if reaches and not assignment:
+        raise ValueError("reaches: a reach is for a drifter the mission's assignment names; this deploy has none")
+    created = published.replace(microsecond=0)
+    packed = pack_policies(policy_paths, signing_key=key, version=version, out_dir=out_dir, created=created)
     variants = sorted({f.variant for f in packed})
     missing = sorted(set((assignment or {}).values()) - set(variants))
     if missing:
         raise ValueError(f"mission {mission!r} assigns variant(s) {missing} but the day's policies have {variants}")
+    cut = []
+    if reaches:
+        expires = datetime.fromisoformat(packed[0].expires.replace("Z", "+00:00"))  # the whole files' expiry
+        by_drifter = pack_reaches(policy_paths, reaches, assignment, signing_key=key, version=version,
+                                  out_dir=out_dir, expires=expires, created=created)
+        cut = [f for d in sorted(by_drifter) for f in by_drifter[d]]
     default = None if assignment else variants[0]
     name = f"{date}" + (f"-{mission}" if mission else "")
-    rec = publish_set(target, packed, name=name, assignment=assignment, default_variant=default, mission=mission,
-                      transport=transport)
+    rec = publish_set(target, packed + cut, name=name, assignment=assignment, default_variant=default,
+                      mission=mission, transport=transport)
     tuf = None
     if repo is not None:
-        tuf_repo.publish(repo, key, [asdict(f) for f in packed], assignment=dict(assignment or {}),
+        tuf_repo.publish(repo, key, [asdict(f) for f in packed + cut], assignment=dict(assignment or {}),
                          default_variant=default)  # metadata expiry runs on the real clock, as on board
         upload_metadata(target, repo, transport=transport)
         tuf = tuf_repo.describe(repo)
-    return {"set": rec, "files": [asdict(f) for f in packed], "version": version, "default_variant": default,
-            "tuf": tuf}
+    return {"set": rec, "files": [asdict(f) for f in packed], "reach_files": [asdict(f) for f in cut],
+            "version": version, "default_variant": default, "tuf": tuf}
 
 
 def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTransport | None = None) -> None:

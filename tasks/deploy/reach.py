@@ -19,7 +19,6 @@ solve, not a new solve on a smaller domain (whose boundary would change V).
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -27,11 +26,11 @@ import numpy as np
 import xarray as xr
 from shapely.geometry import LineString, box
 
-from catalog.atomic import atomic_output
 from catalog.tiled import open_window
 from hardware.policy_attrs import grid_attrs
-from hardware.policy_file import encode, policy_id, read_header
-from tasks.deploy.publish import PackedFile
+from hardware.policy_file import encode, policy_id
+from tasks.deploy.packed import PackedFile, write_packed
+from tasks.mission import reach_points
 from tasks.solve.policy import policy_attrs, read_policy
 from tasks.solve.tiles import DEFAULT_TILE, tile_cores, tile_id
 
@@ -39,21 +38,11 @@ REACH_ATTRS = ("reach_drifter", "reach_route", "reach_half_width_m", "reach_tile
                "reach_of_policy_id", "reach_window")  # + reach_of_asset when cut from a tiled policy
 
 
-def check_route(route, half_width_m) -> LineString:
-    """The route as a LineString (metres); a bad one raises naming ``reach.route`` or
-    ``reach.half_width_m``."""
-    try:
-        pts = [(float(x), float(y)) for x, y in route]
-    except (TypeError, ValueError):
-        raise ValueError(f"reach.route must be a list of [x, y] points in metres, got {route!r}") from None
-    if len(pts) < 2 or not all(np.isfinite(pts).ravel()):
-        raise ValueError(f"reach.route needs at least two finite [x, y] points (metres), got {route!r}")
-    line = LineString(pts)
-    if line.length <= 0:
-        raise ValueError("reach.route has zero length: give two distinct points (metres)")
-    if not (isinstance(half_width_m, (int, float)) and np.isfinite(half_width_m) and half_width_m > 0):
-        raise ValueError(f"reach.half_width_m must be a positive number of metres, got {half_width_m!r}")
-    return line
+def check_route(route, half_width_m, key: str = "reach") -> LineString:
+    """The route as a LineString (metres); a bad one raises naming ``<key>.route`` or
+    ``<key>.half_width_m`` (tasks.mission.reach_points)."""
+    pts, _ = reach_points(route, half_width_m, key)
+    return LineString(pts)
 
 
 def reach_tiles(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAULT_TILE) -> list[tuple[int, int]]:
@@ -165,15 +154,6 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
         for ds in by_variant[variant]:
             cut = reach_policy(ds, r["route"], r["half_width_m"], tile=tile, drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
-            h = read_header(data)
-            path = Path(out_dir) / drifter / f"{h['path_variant']}-{h['tide_phase']}.dnp"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_output(path) as tmp:
-                Path(tmp).write_bytes(data)
-            files.append(PackedFile(variant=h["path_variant"], phase=h["tide_phase"], path=str(path),
-                                    sha256=hashlib.sha256(data).hexdigest(), size=len(data),
-                                    policy_id=h["policy_id"], policy_version=h["policy_version"],
-                                    valid_from=h["windows"][0][0], valid_to=h["windows"][-1][1],
-                                    expires=h["expires"]))
+            files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))
         out[drifter] = files
     return out

@@ -16,20 +16,28 @@ def register_deployment(cat, res: dict, *, region_id: str, gateway_url: str, mis
                         flow_run_id: str | None = None, policy_ids: list[str] | None = None) -> dict:
     """Register ``res`` (what ``tasks.deploy.publish.deploy`` returned: ``files`` in the order
     of the policy paths it packed, ``set``, ``version``); return ``{"policy_files": [ids],
-    "deployment": id}``. ``policy_ids``: the catalog ids of those policies, same order (the
-    flows registered them just before), each file's parent."""
+    "deployment": id}`` (policy_files: the whole files', then ``reach_files``'). ``policy_ids``:
+    the catalog ids of those policies, same order (the flows registered them just before), each
+    file's parent (and each reach file's: the policy of its variant and phase)."""
     parents = list(policy_ids) if policy_ids is not None else [None] * len(res["files"])
     if len(parents) != len(res["files"]):
         raise ValueError(f"{len(parents)} policy ids for {len(res['files'])} packed files")
+    # a reach file (res["reach_files"]) derives from the policy its (variant, phase) whole file packs
+    of = {(f["variant"], f["phase"]): pid for f, pid in zip(res["files"], parents)}
+    reach = list(res.get("reach_files") or ())
     with cat.batch() as b:
-        file_ids = [b.register(f["path"], "policy_file", region=region_id, tide_phase=f["phase"],
-                               path_variant=f["variant"], time_start=f["valid_from"], time_end=f["valid_to"],
-                               flow_run_id=flow_run_id, code_version=code_version(),
-                               derived_from=[pid] if pid else (),
-                               properties={"policy_id": f["policy_id"], "policy_version": f["policy_version"],
-                                           "expires": f["expires"]}) for f, pid in zip(res["files"], parents)]
+        def one(f, pid):
+            props = {"policy_id": f["policy_id"], "policy_version": f["policy_version"], "expires": f["expires"]}
+            if f.get("drifter"):
+                props["drifter"] = f["drifter"]
+            return b.register(f["path"], "policy_file", region=region_id, tide_phase=f["phase"],
+                              path_variant=f["variant"], time_start=f["valid_from"], time_end=f["valid_to"],
+                              flow_run_id=flow_run_id, code_version=code_version(),
+                              derived_from=[pid] if pid else (), properties=props)
+        file_ids = [one(f, pid) for f, pid in zip(res["files"], parents)]
+        file_ids += [one(f, of.get((f["variant"], f["phase"]))) for f in reach]
         dep = b.register_bytes({"gateway": gateway_url, "set": res["set"], "version": res["version"],
-                                "files": [f["sha256"] for f in res["files"]], "mission": mission},
+                                "files": [f["sha256"] for f in res["files"] + reach], "mission": mission},
                                "deployment", region=region_id, mission=mission, flow_run_id=flow_run_id,
                                code_version=code_version(), derived_from=file_ids)
     return {"policy_files": file_ids, "deployment": dep}

@@ -8,7 +8,8 @@ operator should move offline after :func:`init_repo`; :func:`rotate_root` replac
 keys of the other three; ``targets``, ``snapshot`` and ``timestamp`` are signed with the fleet's
 online policy-signing key (the deploy ``--key``). ``targets`` lists every policy file the fleet
 must hold (path = its SHA-256, length, hash, and a ``custom`` record: variant, phase, policy id,
-policy version, window, expiry) plus the signed drifter -> variant assignment; ``snapshot`` pins
+policy version, window, expiry; ``drifter`` too for a reach file, which only that drifter
+installs) plus the signed drifter -> variant assignment; ``snapshot`` pins
 the targets version, hash and length; ``timestamp`` pins the snapshot and expires soon
 (``TIMESTAMP_EXPIRY``), so a gateway that replays old metadata is caught within that time.
 
@@ -139,7 +140,8 @@ def next_version(repo) -> int:
 def publish(repo, online_key: Ed25519PrivateKey, files: list[dict], *, assignment: dict[str, str],
             default_variant: str | None, now: datetime | None = None) -> Published:
     """Sign a new targets version listing ``files`` (dicts with sha256, size, variant, phase,
-    policy_id, policy_version, valid_from, valid_to, expires: ISO strings) together with the
+    policy_id, policy_version, valid_from, valid_to, expires: ISO strings; optional drifter: a
+    reach file's one drifter) together with the
     files of earlier publications still valid at ``now`` (a day's set published ahead of time
     stays listed), then snapshot and timestamp. The assignment and default are those of this
     publication."""
@@ -160,6 +162,8 @@ def publish(repo, online_key: Ed25519PrivateKey, files: list[dict], *, assignmen
     for f in files:
         custom = {k: f[k] for k in ("variant", "phase", "policy_id", "policy_version", "valid_from", "valid_to",
                                     "expires")}
+        if f.get("drifter"):  # a reach file: for this one drifter only (hardware.signed_set)
+            custom["drifter"] = f["drifter"]
         keep[f["sha256"]] = TargetFile(length=int(f["size"]), hashes={"sha256": f["sha256"]}, path=f["sha256"],
                                        unrecognized_fields={"custom": custom})
     targets = Targets(expires=now + TARGETS_EXPIRY, targets=keep, unrecognized_fields={

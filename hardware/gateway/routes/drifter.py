@@ -38,11 +38,16 @@ def _variant(s, ps: PolicySet, drifter: str) -> str | None:
 
 
 def _manifest_set(s, ps: PolicySet, drifter: str) -> ManifestSet | None:
+    """The set's files for ``drifter``: its reach files when the set has some for it, else its
+    variant's whole files (never another drifter's reach files)."""
     variant = _variant(s, ps, drifter)
     if variant is None:
         return None
-    files = s.execute(select(PolicySetFile).where(PolicySetFile.set_id == ps.id, PolicySetFile.variant == variant)
-                      .order_by(PolicySetFile.valid_from, PolicySetFile.phase)).scalars().all()
+    q = select(PolicySetFile).where(PolicySetFile.set_id == ps.id, PolicySetFile.variant == variant)
+    own = s.execute(select(func.count()).select_from(PolicySetFile)
+                    .where(PolicySetFile.set_id == ps.id, PolicySetFile.drifter == drifter)).scalar_one()
+    q = q.where(PolicySetFile.drifter == drifter) if own else q.where(PolicySetFile.drifter.is_(None))
+    files = s.execute(q.order_by(PolicySetFile.valid_from, PolicySetFile.phase)).scalars().all()
     return ManifestSet(set_id=ps.id, name=ps.name, mission=ps.mission, variant=variant, valid_from=ps.valid_from,
                        valid_to=ps.valid_to,
                        files=[ManifestFile(sha256=f.sha256, size=f.size, phase=f.phase, policy_id=f.policy_id,
@@ -75,9 +80,11 @@ def manifest(request: Request, gw: GatewayDep, drifter: str = path_drifter(),
 
 
 def _may_read(s, sha256: str, drifter: str) -> bool:
-    rows = s.execute(select(PolicySetFile.variant, PolicySet).join(PolicySet, PolicySet.id == PolicySetFile.set_id)
+    """A whole file of the drifter's variant in some set, or its own reach file."""
+    rows = s.execute(select(PolicySetFile.variant, PolicySetFile.drifter, PolicySet)
+                     .join(PolicySet, PolicySet.id == PolicySetFile.set_id)
                      .where(PolicySetFile.sha256 == sha256)).all()
-    return any(_variant(s, ps, drifter) == variant for variant, ps in rows)
+    return any(_variant(s, ps, drifter) == variant and who in (None, drifter) for variant, who, ps in rows)
 
 
 @router.get(paths.BLOB, responses={**ERRORS, 200: {"content": {"application/octet-stream": {}}, "description": "the file"},

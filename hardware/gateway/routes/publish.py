@@ -1,5 +1,7 @@
 """Publishing (operator): policy files as content-addressed blobs, and policy sets (a time
-window, the files of each path variant, the mission's drifter -> variant assignment)."""
+window, the files of each path variant, the mission's drifter -> variant assignment, and the
+reach files of single drifters: a file with ``drifter`` set is that drifter's alone, sent to it
+instead of its variant's whole files)."""
 
 from __future__ import annotations
 
@@ -61,6 +63,10 @@ def publish(body: PolicySetIn, gw: GatewayDep, who: Principal = Depends(operator
     bad_ids = [d for d in body.assignment if not re.match(DRIFTER, d)]
     if bad_ids:
         raise HTTPException(422, detail=f"assignment: invalid drifter id(s) {bad_ids[:5]}")
+    for f in body.files:  # a reach file is for a drifter the set assigns, of that drifter's variant
+        if f.drifter is not None and body.assignment.get(f.drifter) != f.variant:
+            raise HTTPException(422, detail=f"file {f.variant}/{f.phase}: reach file of drifter {f.drifter}, whom "
+                                            f"the assignment gives {body.assignment.get(f.drifter)!r}")
     with gw.write() as s, s.begin():
         for f in body.files:
             blob = s.execute(select(Blob.size).where(Blob.sha256 == f.sha256)).scalar_one_or_none()
@@ -77,24 +83,31 @@ def publish(body: PolicySetIn, gw: GatewayDep, who: Principal = Depends(operator
             s.add(PolicySetFile(set_id=ps.id, variant=f.variant, phase=f.phase, sha256=f.sha256, size=f.size,
                                 policy_id=f.policy_id, policy_version=f.policy_version,
                                 valid_from=aware(f.valid_from), valid_to=aware(f.valid_to),
-                                expires=aware(f.expires)))
+                                expires=aware(f.expires), drifter=f.drifter))
         for d, v in body.assignment.items():
             s.add(Assignment(set_id=ps.id, drifter=d, variant=v))
+    reaches: dict[str, int] = {}
+    for f in body.files:
+        if f.drifter is not None:
+            reaches[f.drifter] = reaches.get(f.drifter, 0) + 1
     return PolicySetOut(id=ps.id, name=ps.name, mission=ps.mission, valid_from=vf, valid_to=vt,
                         default_variant=ps.default_variant, files=len(body.files),
-                        drifters=len(body.assignment), created=ps.created)
+                        drifters=len(body.assignment), created=ps.created, reaches=dict(sorted(reaches.items())))
 
 
 @router.get(paths.POLICY_SETS, response_model=list[PolicySetOut], responses=ERRORS)
 def list_sets(s: ReadSession, who: Principal = Depends(operator),
               limit: int = Query(100, ge=1, le=1000)) -> list[PolicySetOut]:
-    """The published policy sets, newest first."""
+    """The published policy sets, newest first; ``reaches``: drifter -> its reach files."""
     sets = s.execute(select(PolicySet).order_by(PolicySet.id.desc()).limit(limit)).scalars().all()
     out = []
     for ps in sets:
         nf = s.execute(select(func.count()).select_from(PolicySetFile).where(PolicySetFile.set_id == ps.id)).scalar_one()
         nd = s.execute(select(func.count()).select_from(Assignment).where(Assignment.set_id == ps.id)).scalar_one()
+        reaches = dict(s.execute(select(PolicySetFile.drifter, func.count())
+                                 .where(PolicySetFile.set_id == ps.id, PolicySetFile.drifter.is_not(None))
+                                 .group_by(PolicySetFile.drifter).order_by(PolicySetFile.drifter)).all())
         out.append(PolicySetOut(id=ps.id, name=ps.name, mission=ps.mission, valid_from=ps.valid_from,
                                 valid_to=ps.valid_to, default_variant=ps.default_variant, files=nf,
-                                drifters=nd, created=ps.created))
+                                drifters=nd, created=ps.created, reaches=reaches))
     return out
