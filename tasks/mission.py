@@ -6,8 +6,9 @@ Sacramento (``west``). Assignments are counts (drifters numbered ``fsn-01``, ``f
 order) or explicit drifter ids.
 
 Optional ``reaches:`` give a drifter a *reach* (issue 25, 4): ``{drifter: {route: [[x, y], ...],
-half_width_m: m}}``, the route a polyline in metres of the policy CRS ((x, y) = (east, north)),
-the reach the water within ``half_width_m`` of it. Such a drifter is sent policy files cut to
+half_width_m: m, tile: cells}}``, the route a polyline in metres of the policy CRS ((x, y) =
+(east, north)), the reach the water of the ``tile × tile``-cell tiles (optional; default 256,
+a tiled policy's own cut) within ``half_width_m`` of it. Such a drifter is sent policy files cut to
 the tiles of its reach (tasks.deploy.reach), the others the whole files.
 """
 
@@ -79,8 +80,8 @@ def reach_points(route, half_width_m, key: str = "reach") -> tuple[list[tuple[fl
 
 
 def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
-    """``reaches:`` of a mission -> ``{drifter: {"route": [[x, y], ...], "half_width_m": m}}``
-    (floats, metres), each drifter one the assignment names; a bad entry raises one line naming
+    """``reaches:`` of a mission -> ``{drifter: {"route": [[x, y], ...], "half_width_m": m[,
+    "tile": cells]}}`` (floats, metres), each drifter one the assignment names; a bad entry raises one line naming
     its key (``reaches.<drifter>.route``)."""
     if spec is None:
         return {}
@@ -93,15 +94,20 @@ def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
             raise ValueError(f"{key}: drifter {drifter!r} is not in the mission's assignments")
         if not isinstance(r, dict):
             raise ValueError(f"{key} must be {{route: [[x, y], ...], half_width_m: m}}, got {r!r}")
-        unknown = sorted(set(r) - {"route", "half_width_m"})
+        unknown = sorted(set(r) - {"route", "half_width_m", "tile"})
         if unknown:
-            raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route and half_width_m)")
+            raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route, half_width_m and optional tile)")
         if "route" not in r:
             raise ValueError(f"{key}.route is missing: a list of [x, y] points in metres (policy CRS)")
         if "half_width_m" not in r:
             raise ValueError(f"{key}.half_width_m is missing: metres of water either side of the route")
         pts, hw = reach_points(r["route"], r["half_width_m"], key)
         out[str(drifter)] = {"route": [[x, y] for x, y in pts], "half_width_m": hw}
+        if "tile" in r:
+            t = r["tile"]
+            if isinstance(t, bool) or not isinstance(t, int) or t < 1:
+                raise ValueError(f"{key}.tile must be a positive whole number of cells, got {t!r}")
+            out[str(drifter)]["tile"] = t
     return out
 
 

@@ -19,6 +19,7 @@ solve, not a new solve on a smaller domain (whose boundary would change V).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -26,7 +27,8 @@ import numpy as np
 import xarray as xr
 from shapely.geometry import LineString, box
 
-from catalog.tiled import open_window
+from catalog.formats import decode_bytes
+from catalog.tiled import cell_window, open_window, window_dataset
 from hardware.policy_attrs import grid_attrs
 from hardware.policy_file import encode, policy_id
 from tasks.deploy.packed import PackedFile, write_packed
@@ -101,6 +103,31 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
     return out
 
 
+def _window_of_reach(parent: dict, route, half_width_m: float) -> tuple[float, float, float, float]:
+    """The bbox (metres) of the cores of a tiled policy's parent (``policy.json``) that the
+    route's ``half_width_m`` buffer meets: the cells whose centres lie inside it are those cores'."""
+    _, g = grid_attrs(parent["grid"])
+    zone = check_route(route, half_width_m).buffer(float(half_width_m))
+    met = [c for c in parent["cores"].values()
+           if zone.intersects(box(g.x0 + c[2] * g.dx, g.y0 + c[0] * g.dy, g.x0 + c[3] * g.dx, g.y0 + c[1] * g.dy))]
+    if not met:
+        raise ValueError("reach.route meets no tile of the tiled policy (metres of its CRS, within reach.half_width_m)")
+    iy0, iy1 = min(c[0] for c in met), max(c[1] for c in met)
+    ix0, ix1 = min(c[2] for c in met), max(c[3] for c in met)
+    return g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy
+
+
+def _cut_window(window: xr.Dataset, parent: dict, route, half_width_m: float, drifter, of_id: str) -> xr.Dataset:
+    if not parent.get("attrs"):
+        raise ValueError("the tiled policy's policy.json has no attrs (windows, thresholds): solve it with its "
+                         "tide phase to pack it")
+    cut = reach_policy(window, route, half_width_m, tile=int(parent["tile"]), drifter=drifter)
+    cut.attrs["reach_of_policy_id"] = of_id
+    for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
+        cut.attrs.pop(k, None)
+    return cut
+
+
 def tiled_reach_policy(cat, asset_id: str, route, half_width_m: float, *, drifter: str | None = None) -> xr.Dataset:
     """The reach policy (:func:`reach_policy`) of a ``tiled_policy`` in the catalog ``cat``, read
     from only the tiles whose core meets the route's ``half_width_m`` buffer (metres of the
@@ -112,34 +139,55 @@ def tiled_reach_policy(cat, asset_id: str, route, half_width_m: float, *, drifte
     if row["kind"] != "tiled_policy":
         raise ValueError(f"{asset_id} is a {row['kind']}; a tiled reach is cut from a tiled_policy")
     parent = cat.open(asset_id)
-    _, g = grid_attrs(parent["grid"])
-    zone = check_route(route, half_width_m).buffer(float(half_width_m))
-    met = [c for c in parent["cores"].values()
-           if zone.intersects(box(g.x0 + c[2] * g.dx, g.y0 + c[0] * g.dy, g.x0 + c[3] * g.dx, g.y0 + c[1] * g.dy))]
-    if not met:
-        raise ValueError("reach.route meets no tile of the tiled policy (metres of its CRS, within reach.half_width_m)")
-    iy0, iy1 = min(c[0] for c in met), max(c[1] for c in met)
-    ix0, ix1 = min(c[2] for c in met), max(c[3] for c in met)
-    # the cells of those cores: their centres lie strictly inside the cores' outer edges
-    bbox = (g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
-    window = open_window(cat, asset_id, bbox, "native")
-    cut = reach_policy(window, route, half_width_m, tile=int(parent["tile"]), drifter=drifter)
-    cut.attrs.update({"reach_of_policy_id": str(row["sha256"]), "reach_of_asset": str(asset_id)})
-    for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
-        cut.attrs.pop(k, None)
+    window = open_window(cat, asset_id, _window_of_reach(parent, route, half_width_m), "native")
+    cut = _cut_window(window, parent, route, half_width_m, drifter, str(row["sha256"]))
+    cut.attrs["reach_of_asset"] = str(asset_id)
     return cut
+
+
+def folder_reach_policy(folder, route, half_width_m: float, *, drifter: str | None = None) -> xr.Dataset:
+    """The reach policy of a tiled policy's folder (``<...>/policies/<variant>/<phase>/`` with
+    its ``policy.json``, tasks.solve.tiled_policy), as :func:`tiled_reach_policy` cuts one from
+    the catalog: only the tile files of the reach's window are read, each checked against the
+    SHA-256 the parent records for it. ``reach_of_policy_id``: the SHA-256 of ``policy.json``."""
+    folder = Path(folder)
+    raw = (folder / "policy.json").read_bytes()
+    parent = json.loads(raw)
+    sums = parent.get("sha256", {})
+
+    def load(m, tid):
+        path = folder / m / f"tile_{tid}.nc"
+        data = path.read_bytes()
+        want = sums.get(m, {}).get(tid)
+        if want is not None and hashlib.sha256(data).hexdigest() != want:
+            raise ValueError(f"{path}: content does not match the SHA-256 its policy.json records")
+        return decode_bytes(data, path.name)
+
+    window = window_dataset(parent, cell_window(parent["grid"], _window_of_reach(parent, route, half_width_m)), load)
+    return _cut_window(window, parent, route, half_width_m, drifter, hashlib.sha256(raw).hexdigest())
+
+
+def is_tiled_policy(path) -> bool:
+    """True for a tiled policy's folder (it holds ``policy.json``), False for a whole policy file."""
+    return Path(path).is_dir() and (Path(path) / "policy.json").is_file()
 
 
 def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
     """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m),
-    "half_width_m": m}}``), the policies of its variant (``assignment``: drifter -> variant) cut to
-    its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
-    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are)."""
+    "half_width_m": m[, "tile": cells]}}``), the policies of its variant (``assignment``: drifter
+    -> variant) cut to its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
+    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
+    ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
+    which only the reach's window of tiles is read (:func:`folder_reach_policy`)."""
     by_variant: dict[str, list] = {}
     for p in policy_paths:
-        ds = read_policy(p)
-        by_variant.setdefault(str(ds.attrs["path_variant"]), []).append(ds)
+        if is_tiled_policy(p):  # read per reach, its window's tiles only
+            variant = json.loads((Path(p) / "policy.json").read_text())["path_variant"]
+            by_variant.setdefault(str(variant), []).append(Path(p))
+        else:
+            ds = read_policy(p)
+            by_variant.setdefault(str(ds.attrs["path_variant"]), []).append(ds)
     out: dict[str, list[PackedFile]] = {}
     for drifter, r in reaches.items():
         if drifter not in assignment:
@@ -152,7 +200,11 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
             raise ValueError(f"reaches[{drifter!r}] needs reach.route and reach.half_width_m")
         files = []
         for ds in by_variant[variant]:
-            cut = reach_policy(ds, r["route"], r["half_width_m"], tile=tile, drifter=drifter)
+            if isinstance(ds, Path):  # a tiled policy: cut on its own tiles (r's tile does not apply)
+                cut = folder_reach_policy(ds, r["route"], r["half_width_m"], drifter=drifter)
+            else:
+                cut = reach_policy(ds, r["route"], r["half_width_m"], tile=int(r.get("tile", tile)),
+                                   drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
             files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))
         out[drifter] = files
