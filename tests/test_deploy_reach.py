@@ -124,3 +124,98 @@ def test_a_drifter_outside_the_assignment_is_refused(policy, tmp_path):
     with pytest.raises(ValueError, match="fsn-99"):
         pack_reaches([src], {"fsn-99": {"route": L_ROUTE, "half_width_m": HALF_WIDTH}}, {"fsn-07": "north"},
                      signing_key=KEY, version=1, out_dir=tmp_path, expires=EXPIRES, created=CREATED, tile=TILE)
+
+
+def write_tiled_folder(policy, folder, tile: int):
+    """The policy stored as a tiled policy's folder (tasks/solve/tiled_policy.py's layout: one
+    file per tile core x map holding catalog.tiled.MAP_VARIABLES, a parent policy.json with the
+    grid, cores, tile, attrs and each file's SHA-256), cut by hand from the whole arrays."""
+    import hashlib
+
+    import xarray as xr
+
+    from catalog.tiled import MAP_VARIABLES
+
+    water = (~policy["avoid"].values.astype(bool)).astype(np.uint8)
+    arrays = {n: policy[n].values for n in ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")}
+    arrays["water"] = water
+    cores, sums = {}, {}
+    for ty in range(-(-NY // tile)):
+        for tx in range(-(-NX // tile)):
+            iy0, iy1, ix0, ix1 = ty * tile, min(NY, (ty + 1) * tile), tx * tile, min(NX, (tx + 1) * tile)
+            tid = f"t{ty:04d}_{tx:04d}"
+            cores[tid] = [iy0, iy1, ix0, ix1]
+            for m, names in MAP_VARIABLES.items():
+                path = folder / m / f"tile_{tid}.nc"
+                path.parent.mkdir(parents=True, exist_ok=True)
+                xr.Dataset({n: (("y", "x"), arrays[n][iy0:iy1, ix0:ix1]) for n in names}).to_netcdf(path)
+                sums.setdefault(m, {})[tid] = hashlib.sha256(path.read_bytes()).hexdigest()
+    grid = {k: policy.attrs[k] for k in policy.attrs if k.startswith("grid_")}
+    attrs = {k: v for k, v in policy.attrs.items() if not k.startswith("grid_")}
+    parent = {"grid": {k: (v.item() if hasattr(v, "item") else v) for k, v in grid.items()}, "cores": cores,
+              "tile": tile, "tiles": sorted(cores), "path_variant": policy.attrs["path_variant"],
+              "attrs": {k: (v.item() if hasattr(v, "item") else v) for k, v in attrs.items()}, "sha256": sums}
+    (folder / "policy.json").write_text(json.dumps(parent, sort_keys=True))
+    return folder
+
+
+def test_a_tiled_policy_folder_is_cut_as_the_whole_policy_is(policy, tmp_path):
+    """pack_reaches on a tiled policy's folder: the same reach as the whole policy's (every
+    variable bit for bit), read from the reach window's tiles only (a garbled tile elsewhere is
+    never opened; one inside is refused by its recorded hash)."""
+    from tasks.deploy.reach import folder_reach_policy
+
+    folder = write_tiled_folder(policy, tmp_path / "policies" / "north" / "p0", TILE)
+    want = reach_policy(policy, L_ROUTE, HALF_WIDTH, tile=TILE, drifter="fsn-07")
+    far = folder / "v_center" / "tile_t0000_0003.nc"  # row 0: below the route's buffer (rows 12..15 and up)
+    far.write_bytes(b"not a tile")
+    got = folder_reach_policy(folder, L_ROUTE, HALF_WIDTH, drifter="fsn-07")
+    assert (got.attrs["grid_x0"], got.attrs["grid_y0"], got.attrs["grid_nx"], got.attrs["grid_ny"]) == \
+        (want.attrs["grid_x0"], want.attrs["grid_y0"], want.attrs["grid_nx"], want.attrs["grid_ny"])
+    assert (got.attrs["reach_tiles"], got.attrs["reach_window"]) == (want.attrs["reach_tiles"], want.attrs["reach_window"])
+    for name in ("v_shore", "v_center", "bearing", "avoid", "t_shore", "t_center"):
+        assert np.array_equal(got[name].values, want[name].values, equal_nan=True), name
+    packed = pack_reaches([folder], {"fsn-07": {"route": L_ROUTE, "half_width_m": HALF_WIDTH}}, {"fsn-07": "north"},
+                          signing_key=KEY, version=3, out_dir=tmp_path / "reach", expires=EXPIRES, created=CREATED)
+    p = decode(open(packed["fsn-07"][0].path, "rb").read(), trusted_keys=[KEY.public_key()], now=NOW)
+    assert p.header["reach"]["drifter"] == "fsn-07" and int((~p.avoid).sum()) == int((~want["avoid"].values.astype(bool)).sum())
+    (folder / "v_shore" / "tile_t0001_0002.nc").write_bytes(b"garbled")  # on the route
+    with pytest.raises(ValueError, match="SHA-256"):
+        folder_reach_policy(folder, L_ROUTE, HALF_WIDTH)
+
+
+@pytest.mark.parametrize("reaches, match", [
+    ({"fsn-99": {"route": L_ROUTE, "half_width_m": 5}}, r"^reaches\.fsn-99: drifter 'fsn-99' is not in"),
+    ({"fsn-01": {"route": [[1, 2]], "half_width_m": 5}}, r"^reaches\.fsn-01\.route needs at least two"),
+    ({"fsn-01": {"route": "a lane", "half_width_m": 5}}, r"^reaches\.fsn-01\.route must be a list"),
+    ({"fsn-01": {"route": L_ROUTE}}, r"^reaches\.fsn-01\.half_width_m is missing"),
+    ({"fsn-01": {"route": L_ROUTE, "half_width_m": 0}}, r"^reaches\.fsn-01\.half_width_m must be a positive"),
+    ({"fsn-01": {"route": L_ROUTE, "half_width_m": 5, "tile": 0}}, r"^reaches\.fsn-01\.tile must be"),
+    ({"fsn-01": {"route": L_ROUTE, "half_width_m": 5, "width": 3}}, r"^reaches\.fsn-01: unknown key"),
+    ([1, 2], r"^reaches must map drifter ids"),
+])
+def test_a_missions_bad_reach_names_its_key(tmp_path, reaches, match):
+    import yaml
+
+    from tasks.mission import load_mission
+
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump({"name": "r", "assignments": {"north": ["fsn-01", "fsn-02"]}, "reaches": reaches}))
+    with pytest.raises(ValueError, match=match) as e:
+        load_mission(str(path))
+    assert "\n" not in str(e.value)
+
+
+def test_a_missions_reaches_are_read_and_recorded(tmp_path):
+    import yaml
+
+    from tasks.mission import load_mission
+
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump({"name": "r", "assignments": {"north": ["fsn-01", "fsn-02"]},
+                                    "reaches": {"fsn-01": {"route": [[1, 2], [3, 4]], "half_width_m": 40}}}))
+    m = load_mission(str(path))
+    assert m.reaches == {"fsn-01": {"route": [[1.0, 2.0], [3.0, 4.0]], "half_width_m": 40.0}}
+    assert json.loads(m.to_json({}))["reaches"] == m.reaches
+    plain = load_mission("walnut-grove-split")
+    assert plain.reaches == {} and "reaches" not in json.loads(plain.to_json({}))

@@ -121,8 +121,14 @@ def _cut_window(window: xr.Dataset, parent: dict, route, half_width_m: float, dr
     if not parent.get("attrs"):
         raise ValueError("the tiled policy's policy.json has no attrs (windows, thresholds): solve it with its "
                          "tide phase to pack it")
-    cut = reach_policy(window, route, half_width_m, tile=int(parent["tile"]), drifter=drifter)
-    cut.attrs["reach_of_policy_id"] = of_id
+    tile = int(parent["tile"])
+    cut = reach_policy(window, route, half_width_m, tile=tile, drifter=drifter)
+    # the window starts on a tile edge of the parent's grid: ids and window in the parent's [iy, ix]
+    wy, _, wx, _ = (int(v) for v in window.attrs["tiled_window"])
+    ids = [(int(t[1:5]) + wy // tile, int(t[6:]) + wx // tile) for t in json.loads(cut.attrs["reach_tiles"])]
+    iy0, iy1, ix0, ix1 = json.loads(cut.attrs["reach_window"])
+    cut.attrs.update({"reach_of_policy_id": of_id, "reach_tiles": json.dumps([tile_id(ty, tx) for ty, tx in ids]),
+                      "reach_window": json.dumps([iy0 + wy, iy1 + wy, ix0 + wx, ix1 + wx])})
     for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
         cut.attrs.pop(k, None)
     return cut
