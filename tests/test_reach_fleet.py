@@ -168,3 +168,34 @@ def test_another_drifters_reach_file_is_refused(fleet, tmp_path):
     assert res.status == "rejected" and res.installed == []
     assert set(res.rejected) == {f["sha256"] for f in m["now"]["files"]}
     assert all(r.startswith("reach: the file is drifter fsn-01's reach") for r in res.rejected.values())
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_migration_0003_keeps_the_files_published_before_as_whole_files(backend, tmp_path):
+    """A 0002 database with a published file: after ``upgrade head`` the file is a whole file
+    (drifter NULL) and the schema is the models'; ``downgrade 0002`` drops the column again."""
+    from alembic import command
+    from sqlalchemy import inspect, text
+
+    from fleet_support import database_url
+    from hardware.gateway.db import alembic_config, make_engine
+
+    engine = make_engine(database_url(backend, tmp_path))
+    cfg = alembic_config(engine)
+    command.upgrade(cfg, "0002")
+    t = "2026-06-03 12:00:00"
+    with engine.begin() as c:
+        c.execute(text("INSERT INTO blobs (sha256, size, data, created) VALUES (:s, 1, :d, :t)"),
+                  {"s": "a" * 64, "d": b"x", "t": t})
+        c.execute(text("INSERT INTO policy_sets (name, valid_from, valid_to, created, published_by) "
+                       "VALUES ('old', :t, :t, :t, 'ops')"), {"t": t})
+        set_id = c.execute(text("SELECT id FROM policy_sets")).scalar_one()
+        c.execute(text("INSERT INTO policy_set_files (set_id, variant, phase, sha256, size, policy_id, policy_version, "
+                       "valid_from, valid_to, expires) VALUES (:i, 'west', 'p0', :s, 1, 'p', 1, :t, :t, :t)"),
+                  {"i": set_id, "s": "a" * 64, "t": t})
+    command.upgrade(cfg, "head")
+    with engine.connect() as c:
+        assert c.execute(text("SELECT variant, drifter FROM policy_set_files")).all() == [("west", None)]
+    command.downgrade(cfg, "0002")
+    assert "drifter" not in {col["name"] for col in inspect(engine).get_columns("policy_set_files")}
+    engine.dispose()
