@@ -3,9 +3,11 @@ for a 5 km reach at 2 m).
 
     PYTHONPATH=. .venv/bin/python benchmarks/reach_files.py --policy P.nc --inputs I.nc
         [--variant V] [--length-m 5000] [--half-width-m 300] [--tile 256 128] [--refine 10]
+        [--project-cells 437000]
 
 ``P.nc``/``I.nc``: one policy and the inputs it was solved from (``driftnav daily``'s work folder).
-The route: the variant's centre lane (``mask_centre_<variant>``) from its far end, ordered by
+The route: the variant's centre lane (``mask_centre_<variant>``; the embedded region, which has
+none: its ``t_center_<variant>``) from its far end, ordered by
 steps along the lane and cut at ``--length-m``. Rows 1: the reach file of the policy itself (its
 resolution, the level-set solve) for each ``--tile``. Rows 2 (``--refine R``): the reach's window
 of the inputs refined R times by nearest neighbour (the 20 m channel outline and flow, 1/R the
@@ -75,6 +77,9 @@ def lane_route(lane: np.ndarray, grid: Grid, length_m: float) -> list:
     return [list(c) for c in line.coords]
 
 
+PROJECT = []  # --project-cells: the stored cells a row's bytes per cell is projected to
+
+
 def row(label, ds, route, hw, tile):
     t0 = time.perf_counter()
     cut = reach_policy(ds, route, hw, tile=tile)
@@ -84,6 +89,8 @@ def row(label, ds, route, hw, tile):
     g = policy_attrs(ds).grid
     print(f"| {label} | {g.dx:g} | {tile} | {tiles} | {stored:,} | {len(data):,} | {len(data) / stored:.2f} | "
           f"{time.perf_counter() - t0:.1f} |", flush=True)
+    for n in PROJECT:
+        print(f"  projected to {n:,} stored cells: {len(data) / stored * n / 1e6:.3f} MB", flush=True)
     return len(data)
 
 
@@ -132,11 +139,15 @@ def main():
     ap.add_argument("--tile", type=int, nargs="+", default=[256, 128])
     ap.add_argument("--refine", type=int, default=0)
     ap.add_argument("--margin-m", type=float, default=100.0, help="refined window: the reach buffer + this (m)")
+    ap.add_argument("--project-cells", type=int, nargs="*", default=[],
+                    help="print each row's bytes per stored cell times these cell counts (e.g. a 5 km 2 m reach)")
     a = ap.parse_args()
+    PROJECT.extend(a.project_cells)
     p = read_policy(a.policy)
     inputs = read_inputs(a.inputs)
     variant = a.variant or str(p.attrs["path_variant"])
-    lane = inputs[f"mask_centre_{variant}"].values.astype(bool)
+    name = f"mask_centre_{variant}" if f"mask_centre_{variant}" in inputs else f"t_center_{variant}"
+    lane = inputs[name].values.astype(bool)  # the derived centre lane, else the path's target (embedded region)
     route = lane_route(lane, Grid.from_attrs(inputs.attrs), a.length_m)
     whole = encode(p, signing_key=KEY, policy_version=1, expires=EXPIRES, created=CREATED)
     print(f"route {LineString(route).length:.0f} m along centre_{variant}, half-width {a.half_width_m:g} m; "
