@@ -208,7 +208,8 @@ def register(app: typer.Typer) -> None:
             _fail(res["skipped"], 2)
         s = res["set"]
         typer.echo(f"deployed set={s['id']} name={s['name']} files={s['files']} drifters={s['drifters']} "
-                   f"version={res['version']} default_variant={res['default_variant']}")
+                   f"version={res['version']} default_variant={res['default_variant']}"
+                   + (f" reach_files={len(res['reach_files'])}" if res.get("reach_files") else ""))
 
     @app.command()
     def collect(

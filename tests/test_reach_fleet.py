@@ -25,7 +25,6 @@ from hardware.agent import Agent, AgentConfig
 from hardware.controller import Controller
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix
-from hardware.policy_file import decode
 from tasks.deploy.publish import deploy
 from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
