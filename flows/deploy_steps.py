@@ -26,12 +26,12 @@ from hardware.gateway.client import GatewayClient
 from hardware.policy_attrs import windows as policy_windows
 from tasks.assimilate.collect import collect
 from tasks.deploy.publish import EXPIRY_MARGIN, day_policy_paths, deploy
+from tasks.deploy.reach import source_attrs
 from tasks.deploy.register import register_deployment
 from tasks.deploy.target import DeployConfigError
 from tasks.ingest.region import default_region_path
 from tasks.ingest.stage import as_region
 from tasks.mission import load_mission
-from tasks.solve.policy import read_policy
 
 log = logging.getLogger("driftnav.deploy")
 
@@ -86,7 +86,7 @@ def expired_already(policy_paths, now: datetime | None = None) -> datetime | Non
     """When the signed files of ``policy_paths`` would expire (their last window's end +
     ``EXPIRY_MARGIN``, UTC), if that is not after ``now``: a past day, which deploy refuses
     before it signs anything; None when they are still good."""
-    ends = [policy_windows(read_policy(p).attrs)[-1][1] for p in policy_paths]
+    ends = [policy_windows(source_attrs(p))[-1][1] for p in policy_paths]  # a whole file or a tiled folder
     expires = max(ends) + EXPIRY_MARGIN
     return expires if expires <= (now or datetime.now(expires.tzinfo)) else None
 

@@ -136,13 +136,14 @@ def write_tiled_folder(policy, folder, tile: int):
 
     from catalog.tiled import MAP_VARIABLES
 
+    ny, nx = policy["avoid"].shape
     water = (~policy["avoid"].values.astype(bool)).astype(np.uint8)
     arrays = {n: policy[n].values for n in ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")}
     arrays["water"] = water
     cores, sums = {}, {}
-    for ty in range(-(-NY // tile)):
-        for tx in range(-(-NX // tile)):
-            iy0, iy1, ix0, ix1 = ty * tile, min(NY, (ty + 1) * tile), tx * tile, min(NX, (tx + 1) * tile)
+    for ty in range(-(-ny // tile)):
+        for tx in range(-(-nx // tile)):
+            iy0, iy1, ix0, ix1 = ty * tile, min(ny, (ty + 1) * tile), tx * tile, min(nx, (tx + 1) * tile)
             tid = f"t{ty:04d}_{tx:04d}"
             cores[tid] = [iy0, iy1, ix0, ix1]
             for m, names in MAP_VARIABLES.items():

@@ -25,6 +25,7 @@ from hardware.agent import Agent, AgentConfig
 from hardware.controller import Controller
 from hardware.geodesy import from_utm, utm_zone
 from hardware.gps import GpsFix
+from hardware.policy_file import decode
 from tasks.deploy.publish import deploy
 from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
@@ -198,3 +199,36 @@ def test_migration_0003_keeps_the_files_published_before_as_whole_files(backend,
     command.downgrade(cfg, "0002")
     assert "drifter" not in {col["name"] for col in inspect(engine).get_columns("policy_set_files")}
     engine.dispose()
+
+
+def test_a_tiled_policy_is_deployed_as_reach_files_only(fleet, tmp_path):
+    """The same policy (phase p00) as a tiled policy's folder: a drifter of its variant without a
+    reach is refused (one line naming its reaches key); with reaches for both, the set holds their
+    reach files and no whole file, and fsn-01 installs its own, equal to the reach cut from the
+    whole policy file, bit for bit."""
+    from tests.test_deploy_reach import write_tiled_folder
+
+    gw = fleet["gw"]
+    if "fsn-03" not in gw.tokens:
+        gw.add("fsn-03")
+    folder = write_tiled_folder(read_policy(fleet["paths"][0]), tmp_path / "policies" / "west" / "p00", TILE)
+    kw = dict(date=hw_support.DATE, out_dir=tmp_path / "deploy", target=GatewayTarget(gw.url, gw.operator),
+              signing_key=signing_key(), mission="tiled", published=T0 - timedelta(hours=1),
+              repo=fleet["tmp"] / "tuf", assignment={"fsn-01": "west", "fsn-03": "west"})
+    r1 = {"route": ROUTE, "half_width_m": HALF_WIDTH}
+    with pytest.raises(ValueError, match=r"^reaches\.fsn-03: drifter fsn-03 takes the tiled variant 'west'"):
+        deploy([folder], reaches={"fsn-01": r1}, **kw)
+    r3 = {"route": [[X0 + 45.5 * D, Y0 + 120.5 * D], [X0 + 60.5 * D, Y0 + 140.5 * D]], "half_width_m": HALF_WIDTH}
+    res = deploy([folder], reaches={"fsn-01": r1, "fsn-03": r3}, **kw)
+    assert res["files"] == [] and res["sources"] == [["west", "p00"]]
+    assert res["set"]["reaches"] == {"fsn-01": 1, "fsn-03": 1} and res["set"]["files"] == 2
+    a = agent(fleet, "fsn-01", tmp_path / "a1")
+    got = a.sync_policies()
+    assert got.status == "installed" and got.installed == [f["sha256"] for f in res["reach_files"]
+                                                            if f["drifter"] == "fsn-01"]
+    (p,) = a.load_policies(T0)
+    (want,) = [f for f in fleet["res"]["reach_files"] if f["phase"] == "p00"]  # cut from the whole .nc
+    q = decode(open(want["path"], "rb").read(), trusted_keys=[public_pem()], now=T0)
+    assert p.grid == q.grid and np.array_equal(p.avoid, q.avoid)
+    for name in ("v_shore", "v_center", "bearing"):
+        assert np.array_equal(getattr(p, name), getattr(q, name), equal_nan=True), name

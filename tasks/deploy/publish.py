@@ -28,7 +28,7 @@ from hardware.gateway.schemas import FileIn, PolicySetIn
 from hardware.policy_file import encode, load_signing_key
 from tasks.deploy import tuf_repo
 from tasks.deploy.packed import PackedFile, write_packed
-from tasks.deploy.reach import pack_reaches
+from tasks.deploy.reach import is_tiled_policy, pack_reaches, source_attrs
 from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
 
@@ -79,7 +79,8 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
            transport: httpx.BaseTransport | None = None, repo=None, reaches: dict | None = None) -> dict:
     """Pack ``policy_paths`` (one day's policies) and publish them; ``assignment`` (drifter ->
     variant, from the mission) or, without one, every drifter gets the day's first variant
-    (alphabetical) as the default. Returns {set, files, reach_files, version, default_variant, tuf}.
+    (alphabetical) as the default. Returns {set, files, reach_files, sources, version,
+    default_variant, tuf} (``sources``: [variant, phase] of each of ``policy_paths``, in order).
 
     ``reaches`` (the mission's, ``{drifter: {"route": [[x, y], ...] (m), "half_width_m": m}}``,
     each drifter one ``assignment`` names): each such drifter also gets its variant's policies
@@ -87,6 +88,8 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
     same way and published in the same set as files for that drifter only (``drifter`` in the
     gateway's record and in the TUF targets' ``custom``); the whole files stay in the set for
     the drifters without a reach. ``reach_files``: those files, in ``files``' form.
+    ``policy_paths`` may name tiled policies' folders (``policy.json``, a network's policy): they
+    are sent as reach files only, so every drifter of their variants needs a reach.
 
     With a TUF repository (``repo``; by default ``<folder of the signing key>/tuf`` when
     ``signing_key`` is a path, created on the first deploy) the version is the repository's
@@ -107,15 +110,31 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
     version = tuf_repo.next_version(repo) if repo is not None else policy_version(date, published)
     if reaches and not assignment:
         raise ValueError("reaches: a reach is for a drifter the mission's assignment names; this deploy has none")
-    created = published.replace(microsecond=0)
-    packed = pack_policies(policy_paths, signing_key=key, version=version, out_dir=out_dir, created=created)
-    variants = sorted({f.variant for f in packed})
+    policy_paths = list(policy_paths)
+    if not policy_paths:
+        raise ValueError("deploy: no policy files to pack (run `driftnav daily --date D` first)")
+    attrs = [source_attrs(p) for p in policy_paths]
+    sources = [[str(a["path_variant"]), str(a["tide_phase"])] for a in attrs]
+    variants = sorted({v for v, _ in sources})
     missing = sorted(set((assignment or {}).values()) - set(variants))
     if missing:
         raise ValueError(f"mission {mission!r} assigns variant(s) {missing} but the day's policies have {variants}")
+    tiled = sorted({v for p, (v, _) in zip(policy_paths, sources) if is_tiled_policy(p)})
+    if tiled:  # a network's tiled policy is sent as reach files only (a whole file would be the network)
+        if not assignment:
+            raise ValueError(f"variant(s) {tiled} are tiled policies, sent as reach files only: give the mission "
+                             f"an assignment and reaches")
+        bare = sorted(d for d, v in assignment.items() if v in tiled and d not in (reaches or {}))
+        if bare:
+            raise ValueError(f"reaches.{bare[0]}: drifter {bare[0]} takes the tiled variant {assignment[bare[0]]!r}, "
+                             f"which is sent as reach files only; give it a reach ({len(bare)} drifter(s) lack one)")
+    created = published.replace(microsecond=0)
+    expires = max(datetime.fromisoformat(str(a["valid_to"]).replace("Z", "+00:00")) for a in attrs) + EXPIRY_MARGIN
+    whole = [p for p in policy_paths if not is_tiled_policy(p)]
+    packed = pack_policies(whole, signing_key=key, version=version, out_dir=out_dir, created=created,
+                           expires=expires) if whole else []
     cut = []
     if reaches:
-        expires = datetime.fromisoformat(packed[0].expires.replace("Z", "+00:00"))  # the whole files' expiry
         by_drifter = pack_reaches(policy_paths, reaches, assignment, signing_key=key, version=version,
                                   out_dir=out_dir, expires=expires, created=created)
         cut = [f for d in sorted(by_drifter) for f in by_drifter[d]]
@@ -130,7 +149,7 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
         upload_metadata(target, repo, transport=transport)
         tuf = tuf_repo.describe(repo)
     return {"set": rec, "files": [asdict(f) for f in packed], "reach_files": [asdict(f) for f in cut],
-            "version": version, "default_variant": default, "tuf": tuf}
+            "sources": sources, "version": version, "default_variant": default, "tuf": tuf}
 
 
 def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTransport | None = None) -> None:
@@ -144,10 +163,10 @@ def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTranspo
 
 
 def day_policy_paths(run_dir, variants: list[str] | None = None) -> list[Path]:
-    """The policy netCDF files of one day's run directory (``<workspace>/work/<region>/<date>``)."""
+    """The policy netCDF files of one day's run directory (``<workspace>/work/<region>/<date>``)
+    and its tiled policies' folders (``policies/<variant>/<phase>/policy.json``)."""
     paths = sorted(Path(run_dir, "policies").glob("*.nc"))
+    paths += sorted(p.parent for p in Path(run_dir, "policies").glob("*/*/policy.json"))
     if variants:
-        from tasks.solve.policy import read_policy  # heavy (xarray, the solver's kernels): only to filter by variant
-
-        paths = [p for p in paths if str(read_policy(p).attrs.get("path_variant")) in variants]
+        return [p for p in paths if str(source_attrs(p).get("path_variant")) in variants]
     return paths

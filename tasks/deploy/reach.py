@@ -178,6 +178,17 @@ def is_tiled_policy(path) -> bool:
     return Path(path).is_dir() and (Path(path) / "policy.json").is_file()
 
 
+def source_attrs(path) -> dict:
+    """The policy attributes (variant, phase, windows: UTC ISO) of a whole policy file or a tiled
+    policy's folder (its ``policy.json``'s ``attrs``), without reading any map."""
+    if is_tiled_policy(path):
+        attrs = json.loads((Path(path) / "policy.json").read_text()).get("attrs")
+        if not attrs:
+            raise ValueError(f"{path}/policy.json has no attrs (windows, thresholds): solve it with its tide phase")
+        return dict(attrs)
+    return dict(read_policy(path).attrs)
+
+
 def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
     """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m),

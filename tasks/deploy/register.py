@@ -14,16 +14,19 @@ from tasks.lineage import code_version
 
 def register_deployment(cat, res: dict, *, region_id: str, gateway_url: str, mission: str | None = None,
                         flow_run_id: str | None = None, policy_ids: list[str] | None = None) -> dict:
-    """Register ``res`` (what ``tasks.deploy.publish.deploy`` returned: ``files`` in the order
-    of the policy paths it packed, ``set``, ``version``); return ``{"policy_files": [ids],
+    """Register ``res`` (what ``tasks.deploy.publish.deploy`` returned: ``files``,
+    ``reach_files``, ``sources`` = [variant, phase] of the policy paths it packed, in order,
+    ``set``, ``version``); return ``{"policy_files": [ids],
     "deployment": id}`` (policy_files: the whole files', then ``reach_files``'). ``policy_ids``:
     the catalog ids of those policies, same order (the flows registered them just before), each
     file's parent (and each reach file's: the policy of its variant and phase)."""
-    parents = list(policy_ids) if policy_ids is not None else [None] * len(res["files"])
-    if len(parents) != len(res["files"]):
-        raise ValueError(f"{len(parents)} policy ids for {len(res['files'])} packed files")
-    # a reach file (res["reach_files"]) derives from the policy its (variant, phase) whole file packs
-    of = {(f["variant"], f["phase"]): pid for f, pid in zip(res["files"], parents)}
+    # the policies deploy packed, in order: [variant, phase] each (res["sources"]; older results: the files)
+    sources = [tuple(s) for s in res.get("sources") or [(f["variant"], f["phase"]) for f in res["files"]]]
+    parents = list(policy_ids) if policy_ids is not None else [None] * len(sources)
+    if len(parents) != len(sources):
+        raise ValueError(f"{len(parents)} policy ids for {len(sources)} packed policies")
+    # every file, whole or reach (res["reach_files"]), derives from the policy of its variant and phase
+    of = dict(zip(sources, parents))
     reach = list(res.get("reach_files") or ())
     with cat.batch() as b:
         def one(f, pid):
@@ -34,8 +37,7 @@ def register_deployment(cat, res: dict, *, region_id: str, gateway_url: str, mis
                               path_variant=f["variant"], time_start=f["valid_from"], time_end=f["valid_to"],
                               flow_run_id=flow_run_id, code_version=code_version(),
                               derived_from=[pid] if pid else (), properties=props)
-        file_ids = [one(f, pid) for f, pid in zip(res["files"], parents)]
-        file_ids += [one(f, of.get((f["variant"], f["phase"]))) for f in reach]
+        file_ids = [one(f, of.get((f["variant"], f["phase"]))) for f in res["files"] + reach]
         dep = b.register_bytes({"gateway": gateway_url, "set": res["set"], "version": res["version"],
                                 "files": [f["sha256"] for f in res["files"] + reach], "mission": mission},
                                "deployment", region=region_id, mission=mission, flow_run_id=flow_run_id,
