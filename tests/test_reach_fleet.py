@@ -75,6 +75,9 @@ def test_the_set_holds_the_reach_files_of_fsn01_only(fleet):
     with gw.client() as c:  # the operator's view of the set
         (s,) = c.get("/v1/policy-sets").json()
     assert s["reaches"] == {"fsn-01": len(cut)} and s["drifters"] == 2
+    with gw.client() as c:  # the fleet page's map draws the whole files (the reach files are cuts of them)
+        layers = c.get("/v1/fleet/regions").json()["layers"]
+    assert sorted(x["sha256"] for x in layers) == sorted(f["sha256"] for f in whole if f["phase"] == "p00")
     with gw.client(gw.tokens["fsn-01"]) as c:
         m = c.get("/v1/drifters/fsn-01/manifest").json()
     assert sorted(f["sha256"] for f in m["now"]["files"]) == sorted(f["sha256"] for f in cut)

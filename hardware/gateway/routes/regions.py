@@ -44,7 +44,7 @@ _CACHE_LOCK = threading.Lock()
 def regions(s: ReadSession, gw: GatewayDep, who: Principal = Depends(operator),
             at: datetime | None = Query(None, description="UTC time the policies serve (default: now)")) -> RegionsOut:
     """Water, danger and lanes of the signed set's policy files that serve at ``at`` (one of
-    their windows holds it)."""
+    their windows holds it); a drifter's reach file only where no whole file covers it."""
     t = aware(at) if at is not None else gw.clock()
     notes: list[str] = []
     signed = signed_targets({r.name: bytes(r.body) for r in s.execute(select(TufMetadata)).scalars()}, notes)
@@ -52,6 +52,11 @@ def regions(s: ReadSession, gw: GatewayDep, who: Principal = Depends(operator),
         return RegionsOut(at=t, targets_version=None, layers=[], notes=notes)
     targets, keys = signed
     layers = []
+    # a reach file (custom "drifter") is a cut of the whole file of its variant, phase and window:
+    # drawn only where the set has no whole file for it (a tiled network's policy)
+    whole = {(c.get("variant"), c.get("phase"), c.get("valid_from"), c.get("valid_to"))
+             for c in ((tf.unrecognized_fields.get("custom") or {}) for tf in targets.targets.values())
+             if not c.get("drifter")}
     for path, tf in sorted(targets.targets.items()):
         custom = tf.unrecognized_fields.get("custom") or {}
         try:
@@ -60,6 +65,9 @@ def regions(s: ReadSession, gw: GatewayDep, who: Principal = Depends(operator),
             notes.append(f"{path[:12]}: the signed targets give no window")
             continue
         if not serving:
+            continue
+        if custom.get("drifter") and (custom.get("variant"), custom.get("phase"), custom.get("valid_from"),
+                                      custom.get("valid_to")) in whole:
             continue
         sha = tf.hashes.get("sha256", "")
         cached = _CACHE.get((sha, keys))
