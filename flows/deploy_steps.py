@@ -3,8 +3,9 @@
 
 Every run says what happened to its deploy in one line, on stdout, in the run's summary and in
 its Prefect artifact (:func:`deploy_line`): ``deployed: set=N files=F drifters=K`` (then
-`` reach_files=R`` when a mission's reaches added per-drifter files) or ``deploy skipped: <reason>``. Skipped when no gateway is configured (``DRIFTNAV_GATEWAY_URL``
-unset: a workstation run needs none), when the run says ``--no-deploy``, and for a past day,
+`` reach_files=R`` when a mission's reaches added per-drifter files) or ``deploy skipped:
+<reason>``. Skipped when no gateway is configured (``DRIFTNAV_GATEWAY_URL`` unset: a
+workstation run needs none), when the run says ``--no-deploy``, and for a past day,
 whose policies would reach the drifters already expired (then also one ``warning:`` line).
 The stages register what they make themselves (``tasks.deploy.register``,
 ``tasks.assimilate.collect``).

@@ -118,9 +118,6 @@ def _window_of_reach(parent: dict, route, half_width_m: float) -> tuple[float, f
 
 
 def _cut_window(window: xr.Dataset, parent: dict, route, half_width_m: float, drifter, of_id: str) -> xr.Dataset:
-    if not parent.get("attrs"):
-        raise ValueError("the tiled policy's policy.json has no attrs (windows, thresholds): solve it with its "
-                         "tide phase to pack it")
     tile = int(parent["tile"])
     cut = reach_policy(window, route, half_width_m, tile=tile, drifter=drifter)
     # the window starts on a tile edge of the parent's grid: ids and window in the parent's [iy, ix]
