@@ -22,7 +22,6 @@ import argparse
 import json
 import sys
 import time
-from collections import deque
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -34,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hardware.policy_file import encode  # noqa: E402
-from tasks.deploy.reach import reach_policy  # noqa: E402
+from tasks.deploy.reach import lane_route, reach_policy  # noqa: E402
 from tasks.grid import Grid  # noqa: E402
 from tasks.ingest.inputs import read_inputs  # noqa: E402
 from tasks.solve.bearing import bearing  # noqa: E402
@@ -45,36 +44,6 @@ from tasks.vocab import PolicyParams, TidePhase  # noqa: E402
 KEY = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
 CREATED = datetime(2026, 1, 1, tzinfo=timezone.utc)
 EXPIRES = datetime(2027, 1, 1, tzinfo=timezone.utc)
-
-
-def lane_route(lane: np.ndarray, grid: Grid, length_m: float) -> list:
-    """Points (m) along a lane mask: breadth-first steps from its far end (the cell farthest
-    from an arbitrary lane cell), the mean cell centre of each step, cut at ``length_m``."""
-    def bfs(start):
-        dist = np.full(lane.shape, -1, int)
-        dist[start] = 0
-        q = deque([start])
-        while q:
-            iy, ix = q.popleft()
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    j, i = iy + dy, ix + dx
-                    if 0 <= j < lane.shape[0] and 0 <= i < lane.shape[1] and lane[j, i] and dist[j, i] < 0:
-                        dist[j, i] = dist[iy, ix] + 1
-                        q.append((j, i))
-        return dist
-    cells = np.argwhere(lane)
-    d0 = bfs(tuple(cells[0]))
-    far = np.unravel_index(np.argmax(d0), d0.shape)
-    dist = bfs(far)
-    pts = []
-    for k in range(0, dist.max() + 1):
-        iy, ix = np.nonzero(dist == k)
-        pts.append((grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy))
-    line = LineString(pts[::3] + [pts[-1]])
-    if line.length > length_m:
-        line = LineString([line.interpolate(s) for s in np.linspace(0.0, length_m, 200)])
-    return [list(c) for c in line.coords]
 
 
 PROJECT = []  # --project-cells: the stored cells a row's bytes per cell is projected to

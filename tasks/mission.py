@@ -7,8 +7,9 @@ order) or explicit drifter ids.
 
 Optional ``reaches:`` give a drifter a *reach* (issue 25, 4): ``{drifter: {route: [[x, y], ...],
 half_width_m: m, tile: cells}}``, the route a polyline in metres of the policy CRS ((x, y) =
-(east, north)), the reach the water of the ``tile × tile``-cell tiles (optional; default 256,
-a tiled policy's own cut) within ``half_width_m`` of it. Such a drifter is sent policy files cut to
+(east, north)) or ``lane`` (the centre lane of the drifter's path variant, followed on each of
+its policies), the reach the water of the ``tile × tile``-cell tiles (optional; default 256, a
+tiled policy's own cut) within ``half_width_m`` of it. Such a drifter is sent policy files cut to
 the tiles of its reach (tasks.deploy.reach), the others the whole files.
 """
 
@@ -68,15 +69,21 @@ def reach_points(route, half_width_m, key: str = "reach") -> tuple[list[tuple[fl
     try:
         pts = [(float(x), float(y)) for x, y in route]
     except (TypeError, ValueError):
-        raise ValueError(f"{key}.route must be a list of [x, y] points in metres, got {route!r}") from None
+        raise ValueError(f"{key}.route must be a list of [x, y] points in metres (or lane), got {route!r}") from None
     if len(pts) < 2 or not all(math.isfinite(c) for p in pts for c in p):
         raise ValueError(f"{key}.route needs at least two finite [x, y] points (metres), got {route!r}")
     if all(p == pts[0] for p in pts):
         raise ValueError(f"{key}.route has zero length: give two distinct points (metres)")
+    return pts, half_width(half_width_m, key)
+
+
+def half_width(half_width_m, key: str = "reach") -> float:
+    """A reach's half-width (metres), checked positive and finite; else ValueError naming
+    ``<key>.half_width_m``."""
     if isinstance(half_width_m, bool) or not isinstance(half_width_m, (int, float)) \
             or not math.isfinite(half_width_m) or half_width_m <= 0:
         raise ValueError(f"{key}.half_width_m must be a positive number of metres, got {half_width_m!r}")
-    return pts, float(half_width_m)
+    return float(half_width_m)
 
 
 def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
@@ -101,8 +108,11 @@ def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
             raise ValueError(f"{key}.route is missing: a list of [x, y] points in metres (policy CRS)")
         if "half_width_m" not in r:
             raise ValueError(f"{key}.half_width_m is missing: metres of water either side of the route")
-        pts, hw = reach_points(r["route"], r["half_width_m"], key)
-        out[str(drifter)] = {"route": [[x, y] for x, y in pts], "half_width_m": hw}
+        if r["route"] == "lane":  # the drifter's variant's centre lane, resolved on each policy
+            out[str(drifter)] = {"route": "lane", "half_width_m": half_width(r["half_width_m"], key)}
+        else:
+            pts, hw = reach_points(r["route"], r["half_width_m"], key)
+            out[str(drifter)] = {"route": [[x, y] for x, y in pts], "half_width_m": hw}
         if "tile" in r:
             t = r["tile"]
             if isinstance(t, bool) or not isinstance(t, int) or t < 1:

@@ -220,3 +220,20 @@ def test_a_missions_reaches_are_read_and_recorded(tmp_path):
     assert json.loads(m.to_json({}))["reaches"] == m.reaches
     plain = load_mission("walnut-grove-split")
     assert plain.reaches == {} and "reaches" not in json.loads(plain.to_json({}))
+
+
+def test_a_reach_along_the_lane(policy, tmp_path):
+    """``route: lane``: the drifter's variant's centre lane (the policy's t_center: row 47,
+    columns 30..37, x from 305 to 375 m), 12 m each side -> tile row 5 (rows 40..47), tile
+    columns 3 and 4 (x in [293, 387] m meets columns 24..39)."""
+    from tasks.mission import parse_reaches
+
+    r = parse_reaches({"fsn-07": {"route": "lane", "half_width_m": 12}}, {"fsn-07": "north"})
+    assert r == {"fsn-07": {"route": "lane", "half_width_m": 12.0}}
+    src = write_policy(policy, tmp_path / "north-p0.nc")
+    (f,) = pack_reaches([src], r, {"fsn-07": "north"}, signing_key=KEY, version=1, out_dir=tmp_path / "reach",
+                        expires=EXPIRES, created=CREATED, tile=TILE)["fsn-07"]
+    p = decode(open(f.path, "rb").read(), trusted_keys=[KEY.public_key()], now=NOW)
+    assert (p.grid.x0, p.grid.y0, p.grid.nx, p.grid.ny) == (X0 + 240.0, Y0 + 400.0, 16, 8)
+    water = ~policy["avoid"].values.astype(bool)
+    assert np.array_equal(~p.avoid, water[40:48, 24:40])

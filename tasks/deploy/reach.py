@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +102,43 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
         "reach_window": json.dumps([int(iy0), int(iy1), int(ix0), int(ix1)]),
     })
     return out
+
+
+def lane_route(lane: np.ndarray, grid, length_m: float | None = None) -> list[list[float]]:
+    """A route (points, metres) along a lane mask ``[iy, ix]`` (e.g. the policy's ``t_center``,
+    the path's centre lane) on ``grid`` (x0, y0, dx, dy): breadth-first steps (8 neighbours) from
+    the lane's far end (the cell farthest from an arbitrary lane cell), the mean cell centre of
+    every third step, cut at ``length_m`` metres when given. One connected part of the lane."""
+    lane = np.asarray(lane, dtype=bool)
+
+    def bfs(start):
+        dist = np.full(lane.shape, -1, int)
+        dist[start] = 0
+        q = deque([start])
+        while q:
+            iy, ix = q.popleft()
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    j, i = iy + dy, ix + dx
+                    if 0 <= j < lane.shape[0] and 0 <= i < lane.shape[1] and lane[j, i] and dist[j, i] < 0:
+                        dist[j, i] = dist[iy, ix] + 1
+                        q.append((j, i))
+        return dist
+    cells = np.argwhere(lane)
+    if not len(cells):
+        raise ValueError("reach.route lane: the policy has no centre lane (t_center) to follow")
+    d0 = bfs(tuple(cells[0]))
+    dist = bfs(np.unravel_index(np.argmax(d0), d0.shape))
+    pts = []
+    for k in range(0, dist.max() + 1):
+        iy, ix = np.nonzero(dist == k)
+        pts.append((grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy))
+    if len(pts) < 2:
+        raise ValueError("reach.route lane: the centre lane is one step long; give the route as [x, y] points")
+    line = LineString(pts[::3] + ([pts[-1]] if (len(pts) - 1) % 3 else []))
+    if length_m is not None and line.length > length_m:
+        line = LineString([line.interpolate(d) for d in np.linspace(0.0, length_m, 200)])
+    return [list(c) for c in line.coords]
 
 
 def _window_of_reach(parent: dict, route, half_width_m: float) -> tuple[float, float, float, float]:
@@ -188,8 +226,9 @@ def source_attrs(path) -> dict:
 
 def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
-    """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m),
-    "half_width_m": m[, "tile": cells]}}``), the policies of its variant (``assignment``: drifter
+    """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m) or "lane"
+    (its variant's centre lane, :func:`lane_route` of the policy's ``t_center``), "half_width_m":
+    m[, "tile": cells]}}``), the policies of its variant (``assignment``: drifter
     -> variant) cut to its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
     UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
     ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
@@ -215,10 +254,15 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
         files = []
         for ds in by_variant[variant]:
             if isinstance(ds, Path):  # a tiled policy: cut on its own tiles (r's tile does not apply)
+                if r["route"] == "lane":
+                    raise ValueError(f"reaches.{drifter}.route: 'lane' follows a whole policy's centre lane; give "
+                                     f"a tiled policy's reach as [x, y] points (metres)")
                 cut = folder_reach_policy(ds, r["route"], r["half_width_m"], drifter=drifter)
             else:
-                cut = reach_policy(ds, r["route"], r["half_width_m"], tile=int(r.get("tile", tile)),
-                                   drifter=drifter)
+                route = r["route"]
+                if route == "lane":  # the variant's centre lane (t_center) of this policy
+                    route = lane_route(ds["t_center"].values, policy_attrs(ds).grid)
+                cut = reach_policy(ds, route, r["half_width_m"], tile=int(r.get("tile", tile)), drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
             files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))
         out[drifter] = files
