@@ -3,9 +3,11 @@ for a 5 km reach at 2 m).
 
     PYTHONPATH=. .venv/bin/python benchmarks/reach_files.py --policy P.nc --inputs I.nc
         [--variant V] [--length-m 5000] [--half-width-m 300] [--tile 256 128] [--refine 10]
+        [--project-cells 437000]
 
 ``P.nc``/``I.nc``: one policy and the inputs it was solved from (``driftnav daily``'s work folder).
-The route: the variant's centre lane (``mask_centre_<variant>``) from its far end, ordered by
+The route: the variant's centre lane (``mask_centre_<variant>``; the embedded region, which has
+none: its ``t_center_<variant>``) from its far end, ordered by
 steps along the lane and cut at ``--length-m``. Rows 1: the reach file of the policy itself (its
 resolution, the level-set solve) for each ``--tile``. Rows 2 (``--refine R``): the reach's window
 of the inputs refined R times by nearest neighbour (the 20 m channel outline and flow, 1/R the
@@ -20,7 +22,6 @@ import argparse
 import json
 import sys
 import time
-from collections import deque
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -32,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hardware.policy_file import encode  # noqa: E402
-from tasks.deploy.reach import reach_policy  # noqa: E402
+from tasks.deploy.reach import lane_route, reach_policy  # noqa: E402
 from tasks.grid import Grid  # noqa: E402
 from tasks.ingest.inputs import read_inputs  # noqa: E402
 from tasks.solve.bearing import bearing  # noqa: E402
@@ -45,34 +46,7 @@ CREATED = datetime(2026, 1, 1, tzinfo=timezone.utc)
 EXPIRES = datetime(2027, 1, 1, tzinfo=timezone.utc)
 
 
-def lane_route(lane: np.ndarray, grid: Grid, length_m: float) -> list:
-    """Points (m) along a lane mask: breadth-first steps from its far end (the cell farthest
-    from an arbitrary lane cell), the mean cell centre of each step, cut at ``length_m``."""
-    def bfs(start):
-        dist = np.full(lane.shape, -1, int)
-        dist[start] = 0
-        q = deque([start])
-        while q:
-            iy, ix = q.popleft()
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    j, i = iy + dy, ix + dx
-                    if 0 <= j < lane.shape[0] and 0 <= i < lane.shape[1] and lane[j, i] and dist[j, i] < 0:
-                        dist[j, i] = dist[iy, ix] + 1
-                        q.append((j, i))
-        return dist
-    cells = np.argwhere(lane)
-    d0 = bfs(tuple(cells[0]))
-    far = np.unravel_index(np.argmax(d0), d0.shape)
-    dist = bfs(far)
-    pts = []
-    for k in range(0, dist.max() + 1):
-        iy, ix = np.nonzero(dist == k)
-        pts.append((grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy))
-    line = LineString(pts[::3] + [pts[-1]])
-    if line.length > length_m:
-        line = LineString([line.interpolate(s) for s in np.linspace(0.0, length_m, 200)])
-    return [list(c) for c in line.coords]
+PROJECT = []  # --project-cells: the stored cells a row's bytes per cell is projected to
 
 
 def row(label, ds, route, hw, tile):
@@ -84,6 +58,8 @@ def row(label, ds, route, hw, tile):
     g = policy_attrs(ds).grid
     print(f"| {label} | {g.dx:g} | {tile} | {tiles} | {stored:,} | {len(data):,} | {len(data) / stored:.2f} | "
           f"{time.perf_counter() - t0:.1f} |", flush=True)
+    for n in PROJECT:
+        print(f"  projected to {n:,} stored cells: {len(data) / stored * n / 1e6:.3f} MB", flush=True)
     return len(data)
 
 
@@ -132,11 +108,15 @@ def main():
     ap.add_argument("--tile", type=int, nargs="+", default=[256, 128])
     ap.add_argument("--refine", type=int, default=0)
     ap.add_argument("--margin-m", type=float, default=100.0, help="refined window: the reach buffer + this (m)")
+    ap.add_argument("--project-cells", type=int, nargs="*", default=[],
+                    help="print each row's bytes per stored cell times these cell counts (e.g. a 5 km 2 m reach)")
     a = ap.parse_args()
+    PROJECT.extend(a.project_cells)
     p = read_policy(a.policy)
     inputs = read_inputs(a.inputs)
     variant = a.variant or str(p.attrs["path_variant"])
-    lane = inputs[f"mask_centre_{variant}"].values.astype(bool)
+    name = f"mask_centre_{variant}" if f"mask_centre_{variant}" in inputs else f"t_center_{variant}"
+    lane = inputs[name].values.astype(bool)  # the derived centre lane, else the path's target (embedded region)
     route = lane_route(lane, Grid.from_attrs(inputs.attrs), a.length_m)
     whole = encode(p, signing_key=KEY, policy_version=1, expires=EXPIRES, created=CREATED)
     print(f"route {LineString(route).length:.0f} m along centre_{variant}, half-width {a.half_width_m:g} m; "

@@ -16,40 +16,24 @@ every file expires ``EXPIRY_MARGIN`` after the set's end.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import httpx
 
-from catalog.atomic import atomic_output
 from hardware.gateway.client import GatewayClient
 from hardware.gateway.schemas import FileIn, PolicySetIn
-from hardware.policy_file import encode, load_signing_key, read_header
+from hardware.policy_file import encode, load_signing_key
 from tasks.deploy import tuf_repo
+from tasks.deploy.packed import PackedFile, write_packed
+from tasks.deploy.reach import is_tiled_policy, pack_reaches, source_attrs
 from tasks.deploy.target import GatewayTarget
 from tasks.solve.policy import read_policy
 
 EXPIRY_MARGIN = timedelta(hours=12)
 log = logging.getLogger("driftnav.deploy")
-
-
-@dataclass(frozen=True)
-class PackedFile:
-    """One signed policy file on disk, with what the gateway's publish call needs."""
-
-    variant: str
-    phase: str
-    path: str
-    sha256: str
-    size: int
-    policy_id: str
-    policy_version: int
-    valid_from: str
-    valid_to: str
-    expires: str
 
 
 def policy_version(date: str, published: datetime) -> int:
@@ -71,18 +55,8 @@ def pack_policies(policy_paths, *, signing_key, version: int, out_dir, created: 
         expires = max(ends) + EXPIRY_MARGIN
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    packed = []
-    for ds in datasets:
-        data = encode(ds, signing_key=signing_key, policy_version=version, expires=expires, created=created)
-        h = read_header(data)
-        path = out_dir / f"{h['path_variant']}-{h['tide_phase']}.dnp"
-        with atomic_output(path) as tmp:
-            Path(tmp).write_bytes(data)
-        packed.append(PackedFile(variant=h["path_variant"], phase=h["tide_phase"], path=str(path),
-                                 sha256=hashlib.sha256(data).hexdigest(), size=len(data), policy_id=h["policy_id"],
-                                 policy_version=h["policy_version"], valid_from=h["windows"][0][0],
-                                 valid_to=h["windows"][-1][1], expires=h["expires"]))
-    return packed
+    return [write_packed(encode(ds, signing_key=signing_key, policy_version=version, expires=expires,
+                                created=created), out_dir) for ds in datasets]
 
 
 def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, assignment: dict | None = None,
@@ -102,10 +76,20 @@ def publish_set(target: GatewayTarget, packed: list[PackedFile], *, name: str, a
 
 def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_key, mission: str | None = None,
            assignment: dict | None = None, published: datetime | None = None,
-           transport: httpx.BaseTransport | None = None, repo=None) -> dict:
+           transport: httpx.BaseTransport | None = None, repo=None, reaches: dict | None = None) -> dict:
     """Pack ``policy_paths`` (one day's policies) and publish them; ``assignment`` (drifter ->
     variant, from the mission) or, without one, every drifter gets the day's first variant
-    (alphabetical) as the default. Returns {set, files, version, default_variant, tuf}.
+    (alphabetical) as the default. Returns {set, files, reach_files, sources, version,
+    default_variant, tuf} (``sources``: [variant, phase] of each of ``policy_paths``, in order).
+
+    ``reaches`` (the mission's, ``{drifter: {"route": [[x, y], ...] (m), "half_width_m": m}}``,
+    each drifter one ``assignment`` names): each such drifter also gets its variant's policies
+    cut to its reach (tasks.deploy.reach.pack_reaches, into ``out_dir/<drifter>/``), signed the
+    same way and published in the same set as files for that drifter only (``drifter`` in the
+    gateway's record and in the TUF targets' ``custom``); the whole files stay in the set for
+    the drifters without a reach. ``reach_files``: those files, in ``files``' form.
+    ``policy_paths`` may name tiled policies' folders (``policy.json``, a network's policy): they
+    are sent as reach files only, so every drifter of their variants needs a reach.
 
     With a TUF repository (``repo``; by default ``<folder of the signing key>/tuf`` when
     ``signing_key`` is a path, created on the first deploy) the version is the repository's
@@ -124,24 +108,48 @@ def deploy(policy_paths, *, date: str, out_dir, target: GatewayTarget, signing_k
         log.warning("new TUF repository %s: enrol every drifter with %s (STATE/trusted/root.json) and move "
                     "%s offline", repo, root, Path(repo) / tuf_repo.ROOT_KEY)
     version = tuf_repo.next_version(repo) if repo is not None else policy_version(date, published)
-    packed = pack_policies(policy_paths, signing_key=key, version=version, out_dir=out_dir,
-                           created=published.replace(microsecond=0))
-    variants = sorted({f.variant for f in packed})
+    if reaches and not assignment:
+        raise ValueError("reaches: a reach is for a drifter the mission's assignment names; this deploy has none")
+    policy_paths = list(policy_paths)
+    if not policy_paths:
+        raise ValueError("deploy: no policy files to pack (run `driftnav daily --date D` first)")
+    attrs = [source_attrs(p) for p in policy_paths]
+    sources = [[str(a["path_variant"]), str(a["tide_phase"])] for a in attrs]
+    variants = sorted({v for v, _ in sources})
     missing = sorted(set((assignment or {}).values()) - set(variants))
     if missing:
         raise ValueError(f"mission {mission!r} assigns variant(s) {missing} but the day's policies have {variants}")
+    tiled = sorted({v for p, (v, _) in zip(policy_paths, sources) if is_tiled_policy(p)})
+    if tiled:  # a network's tiled policy is sent as reach files only (a whole file would be the network)
+        if not assignment:
+            raise ValueError(f"variant(s) {tiled} are tiled policies, sent as reach files only: give the mission "
+                             f"an assignment and reaches")
+        bare = sorted(d for d, v in assignment.items() if v in tiled and d not in (reaches or {}))
+        if bare:
+            raise ValueError(f"reaches.{bare[0]}: drifter {bare[0]} takes the tiled variant {assignment[bare[0]]!r}, "
+                             f"which is sent as reach files only; give it a reach ({len(bare)} drifter(s) lack one)")
+    created = published.replace(microsecond=0)
+    expires = max(datetime.fromisoformat(str(a["valid_to"]).replace("Z", "+00:00")) for a in attrs) + EXPIRY_MARGIN
+    whole = [p for p in policy_paths if not is_tiled_policy(p)]
+    packed = pack_policies(whole, signing_key=key, version=version, out_dir=out_dir, created=created,
+                           expires=expires) if whole else []
+    cut = []
+    if reaches:
+        by_drifter = pack_reaches(policy_paths, reaches, assignment, signing_key=key, version=version,
+                                  out_dir=out_dir, expires=expires, created=created)
+        cut = [f for d in sorted(by_drifter) for f in by_drifter[d]]
     default = None if assignment else variants[0]
     name = f"{date}" + (f"-{mission}" if mission else "")
-    rec = publish_set(target, packed, name=name, assignment=assignment, default_variant=default, mission=mission,
-                      transport=transport)
+    rec = publish_set(target, packed + cut, name=name, assignment=assignment, default_variant=default,
+                      mission=mission, transport=transport)
     tuf = None
     if repo is not None:
-        tuf_repo.publish(repo, key, [asdict(f) for f in packed], assignment=dict(assignment or {}),
+        tuf_repo.publish(repo, key, [asdict(f) for f in packed + cut], assignment=dict(assignment or {}),
                          default_variant=default)  # metadata expiry runs on the real clock, as on board
         upload_metadata(target, repo, transport=transport)
         tuf = tuf_repo.describe(repo)
-    return {"set": rec, "files": [asdict(f) for f in packed], "version": version, "default_variant": default,
-            "tuf": tuf}
+    return {"set": rec, "files": [asdict(f) for f in packed], "reach_files": [asdict(f) for f in cut],
+            "sources": sources, "version": version, "default_variant": default, "tuf": tuf}
 
 
 def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTransport | None = None) -> None:
@@ -155,10 +163,10 @@ def upload_metadata(target: GatewayTarget, repo, *, transport: httpx.BaseTranspo
 
 
 def day_policy_paths(run_dir, variants: list[str] | None = None) -> list[Path]:
-    """The policy netCDF files of one day's run directory (``<workspace>/work/<region>/<date>``)."""
+    """The policy netCDF files of one day's run directory (``<workspace>/work/<region>/<date>``)
+    and its tiled policies' folders (``policies/<variant>/<phase>/policy.json``)."""
     paths = sorted(Path(run_dir, "policies").glob("*.nc"))
+    paths += sorted(p.parent for p in Path(run_dir, "policies").glob("*/*/policy.json"))
     if variants:
-        from tasks.solve.policy import read_policy  # heavy (xarray, the solver's kernels): only to filter by variant
-
-        paths = [p for p in paths if str(read_policy(p).attrs.get("path_variant")) in variants]
+        return [p for p in paths if str(source_attrs(p).get("path_variant")) in variants]
     return paths

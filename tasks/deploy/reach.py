@@ -21,17 +21,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections import deque
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 from shapely.geometry import LineString, box
 
-from catalog.atomic import atomic_output
-from catalog.tiled import open_window
+from catalog.formats import decode_bytes
+from catalog.tiled import cell_window, open_window, window_dataset
 from hardware.policy_attrs import grid_attrs
-from hardware.policy_file import encode, policy_id, read_header
-from tasks.deploy.publish import PackedFile
+from hardware.policy_file import encode, policy_id
+from tasks.deploy.packed import PackedFile, write_packed
+from tasks.mission import reach_points
 from tasks.solve.policy import policy_attrs, read_policy
 from tasks.solve.tiles import DEFAULT_TILE, tile_cores, tile_id
 
@@ -39,21 +41,11 @@ REACH_ATTRS = ("reach_drifter", "reach_route", "reach_half_width_m", "reach_tile
                "reach_of_policy_id", "reach_window")  # + reach_of_asset when cut from a tiled policy
 
 
-def check_route(route, half_width_m) -> LineString:
-    """The route as a LineString (metres); a bad one raises naming ``reach.route`` or
-    ``reach.half_width_m``."""
-    try:
-        pts = [(float(x), float(y)) for x, y in route]
-    except (TypeError, ValueError):
-        raise ValueError(f"reach.route must be a list of [x, y] points in metres, got {route!r}") from None
-    if len(pts) < 2 or not all(np.isfinite(pts).ravel()):
-        raise ValueError(f"reach.route needs at least two finite [x, y] points (metres), got {route!r}")
-    line = LineString(pts)
-    if line.length <= 0:
-        raise ValueError("reach.route has zero length: give two distinct points (metres)")
-    if not (isinstance(half_width_m, (int, float)) and np.isfinite(half_width_m) and half_width_m > 0):
-        raise ValueError(f"reach.half_width_m must be a positive number of metres, got {half_width_m!r}")
-    return line
+def check_route(route, half_width_m, key: str = "reach") -> LineString:
+    """The route as a LineString (metres); a bad one raises naming ``<key>.route`` or
+    ``<key>.half_width_m`` (tasks.mission.reach_points)."""
+    pts, _ = reach_points(route, half_width_m, key)
+    return LineString(pts)
 
 
 def reach_tiles(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAULT_TILE) -> list[tuple[int, int]]:
@@ -112,6 +104,71 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
     return out
 
 
+def lane_route(lane: np.ndarray, grid, length_m: float | None = None) -> list[list[float]]:
+    """A route (points, metres) along a lane mask ``[iy, ix]`` (e.g. the policy's ``t_center``,
+    the path's centre lane) on ``grid`` (x0, y0, dx, dy): breadth-first steps (8 neighbours) from
+    the lane's far end (the cell farthest from an arbitrary lane cell), the mean cell centre of
+    every third step, cut at ``length_m`` metres when given. One connected part of the lane."""
+    lane = np.asarray(lane, dtype=bool)
+
+    def bfs(start):
+        dist = np.full(lane.shape, -1, int)
+        dist[start] = 0
+        q = deque([start])
+        while q:
+            iy, ix = q.popleft()
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    j, i = iy + dy, ix + dx
+                    if 0 <= j < lane.shape[0] and 0 <= i < lane.shape[1] and lane[j, i] and dist[j, i] < 0:
+                        dist[j, i] = dist[iy, ix] + 1
+                        q.append((j, i))
+        return dist
+    cells = np.argwhere(lane)
+    if not len(cells):
+        raise ValueError("reach.route lane: the policy has no centre lane (t_center) to follow")
+    d0 = bfs(tuple(cells[0]))
+    dist = bfs(np.unravel_index(np.argmax(d0), d0.shape))
+    pts = []
+    for k in range(0, dist.max() + 1):
+        iy, ix = np.nonzero(dist == k)
+        pts.append((grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy))
+    if len(pts) < 2:
+        raise ValueError("reach.route lane: the centre lane is one step long; give the route as [x, y] points")
+    line = LineString(pts[::3] + ([pts[-1]] if (len(pts) - 1) % 3 else []))
+    if length_m is not None and line.length > length_m:
+        line = LineString([line.interpolate(d) for d in np.linspace(0.0, length_m, 200)])
+    return [list(c) for c in line.coords]
+
+
+def _window_of_reach(parent: dict, route, half_width_m: float) -> tuple[float, float, float, float]:
+    """The bbox (metres) of the cores of a tiled policy's parent (``policy.json``) that the
+    route's ``half_width_m`` buffer meets: the cells whose centres lie inside it are those cores'."""
+    _, g = grid_attrs(parent["grid"])
+    zone = check_route(route, half_width_m).buffer(float(half_width_m))
+    met = [c for c in parent["cores"].values()
+           if zone.intersects(box(g.x0 + c[2] * g.dx, g.y0 + c[0] * g.dy, g.x0 + c[3] * g.dx, g.y0 + c[1] * g.dy))]
+    if not met:
+        raise ValueError("reach.route meets no tile of the tiled policy (metres of its CRS, within reach.half_width_m)")
+    iy0, iy1 = min(c[0] for c in met), max(c[1] for c in met)
+    ix0, ix1 = min(c[2] for c in met), max(c[3] for c in met)
+    return g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy
+
+
+def _cut_window(window: xr.Dataset, parent: dict, route, half_width_m: float, drifter, of_id: str) -> xr.Dataset:
+    tile = int(parent["tile"])
+    cut = reach_policy(window, route, half_width_m, tile=tile, drifter=drifter)
+    # the window starts on a tile edge of the parent's grid: ids and window in the parent's [iy, ix]
+    wy, _, wx, _ = (int(v) for v in window.attrs["tiled_window"])
+    ids = [(int(t[1:5]) + wy // tile, int(t[6:]) + wx // tile) for t in json.loads(cut.attrs["reach_tiles"])]
+    iy0, iy1, ix0, ix1 = json.loads(cut.attrs["reach_window"])
+    cut.attrs.update({"reach_of_policy_id": of_id, "reach_tiles": json.dumps([tile_id(ty, tx) for ty, tx in ids]),
+                      "reach_window": json.dumps([iy0 + wy, iy1 + wy, ix0 + wx, ix1 + wx])})
+    for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
+        cut.attrs.pop(k, None)
+    return cut
+
+
 def tiled_reach_policy(cat, asset_id: str, route, half_width_m: float, *, drifter: str | None = None) -> xr.Dataset:
     """The reach policy (:func:`reach_policy`) of a ``tiled_policy`` in the catalog ``cat``, read
     from only the tiles whose core meets the route's ``half_width_m`` buffer (metres of the
@@ -123,34 +180,67 @@ def tiled_reach_policy(cat, asset_id: str, route, half_width_m: float, *, drifte
     if row["kind"] != "tiled_policy":
         raise ValueError(f"{asset_id} is a {row['kind']}; a tiled reach is cut from a tiled_policy")
     parent = cat.open(asset_id)
-    _, g = grid_attrs(parent["grid"])
-    zone = check_route(route, half_width_m).buffer(float(half_width_m))
-    met = [c for c in parent["cores"].values()
-           if zone.intersects(box(g.x0 + c[2] * g.dx, g.y0 + c[0] * g.dy, g.x0 + c[3] * g.dx, g.y0 + c[1] * g.dy))]
-    if not met:
-        raise ValueError("reach.route meets no tile of the tiled policy (metres of its CRS, within reach.half_width_m)")
-    iy0, iy1 = min(c[0] for c in met), max(c[1] for c in met)
-    ix0, ix1 = min(c[2] for c in met), max(c[3] for c in met)
-    # the cells of those cores: their centres lie strictly inside the cores' outer edges
-    bbox = (g.x0 + ix0 * g.dx, g.y0 + iy0 * g.dy, g.x0 + ix1 * g.dx, g.y0 + iy1 * g.dy)
-    window = open_window(cat, asset_id, bbox, "native")
-    cut = reach_policy(window, route, half_width_m, tile=int(parent["tile"]), drifter=drifter)
-    cut.attrs.update({"reach_of_policy_id": str(row["sha256"]), "reach_of_asset": str(asset_id)})
-    for k in ("tiled_window", "tiled_tiles"):  # the window's bookkeeping, not the reach's
-        cut.attrs.pop(k, None)
+    window = open_window(cat, asset_id, _window_of_reach(parent, route, half_width_m), "native")
+    cut = _cut_window(window, parent, route, half_width_m, drifter, str(row["sha256"]))
+    cut.attrs["reach_of_asset"] = str(asset_id)
     return cut
+
+
+def folder_reach_policy(folder, route, half_width_m: float, *, drifter: str | None = None) -> xr.Dataset:
+    """The reach policy of a tiled policy's folder (``<...>/policies/<variant>/<phase>/`` with
+    its ``policy.json``, tasks.solve.tiled_policy), as :func:`tiled_reach_policy` cuts one from
+    the catalog: only the tile files of the reach's window are read, each checked against the
+    SHA-256 the parent records for it. ``reach_of_policy_id``: the SHA-256 of ``policy.json``."""
+    folder = Path(folder)
+    raw = (folder / "policy.json").read_bytes()
+    parent = json.loads(raw)
+    sums = parent.get("sha256", {})
+
+    def load(m, tid):
+        path = folder / m / f"tile_{tid}.nc"
+        data = path.read_bytes()
+        want = sums.get(m, {}).get(tid)
+        if want is not None and hashlib.sha256(data).hexdigest() != want:
+            raise ValueError(f"{path}: content does not match the SHA-256 its policy.json records")
+        return decode_bytes(data, path.name)
+
+    window = window_dataset(parent, cell_window(parent["grid"], _window_of_reach(parent, route, half_width_m)), load)
+    return _cut_window(window, parent, route, half_width_m, drifter, hashlib.sha256(raw).hexdigest())
+
+
+def is_tiled_policy(path) -> bool:
+    """True for a tiled policy's folder (it holds ``policy.json``), False for a whole policy file."""
+    return Path(path).is_dir() and (Path(path) / "policy.json").is_file()
+
+
+def source_attrs(path) -> dict:
+    """The policy attributes (variant, phase, windows: UTC ISO) of a whole policy file or a tiled
+    policy's folder (its ``policy.json``'s ``attrs``), without reading any map."""
+    if is_tiled_policy(path):
+        attrs = json.loads((Path(path) / "policy.json").read_text()).get("attrs")
+        if not attrs:
+            raise ValueError(f"{path}/policy.json has no attrs (windows, thresholds): solve it with its tide phase")
+        return dict(attrs)
+    return dict(read_policy(path).attrs)
 
 
 def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, version: int, out_dir,
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
-    """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m),
-    "half_width_m": m}}``), the policies of its variant (``assignment``: drifter -> variant) cut to
-    its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
-    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are)."""
+    """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m) or "lane"
+    (its variant's centre lane, :func:`lane_route` of the policy's ``t_center``), "half_width_m":
+    m[, "tile": cells]}}``), the policies of its variant (``assignment``: drifter
+    -> variant) cut to its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
+    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
+    ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
+    which only the reach's window of tiles is read (:func:`folder_reach_policy`)."""
     by_variant: dict[str, list] = {}
     for p in policy_paths:
-        ds = read_policy(p)
-        by_variant.setdefault(str(ds.attrs["path_variant"]), []).append(ds)
+        if is_tiled_policy(p):  # read per reach, its window's tiles only
+            variant = json.loads((Path(p) / "policy.json").read_text())["path_variant"]
+            by_variant.setdefault(str(variant), []).append(Path(p))
+        else:
+            ds = read_policy(p)
+            by_variant.setdefault(str(ds.attrs["path_variant"]), []).append(ds)
     out: dict[str, list[PackedFile]] = {}
     for drifter, r in reaches.items():
         if drifter not in assignment:
@@ -163,17 +253,17 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
             raise ValueError(f"reaches[{drifter!r}] needs reach.route and reach.half_width_m")
         files = []
         for ds in by_variant[variant]:
-            cut = reach_policy(ds, r["route"], r["half_width_m"], tile=tile, drifter=drifter)
+            if isinstance(ds, Path):  # a tiled policy: cut on its own tiles (r's tile does not apply)
+                if r["route"] == "lane":
+                    raise ValueError(f"reaches.{drifter}.route: 'lane' follows a whole policy's centre lane; give "
+                                     f"a tiled policy's reach as [x, y] points (metres)")
+                cut = folder_reach_policy(ds, r["route"], r["half_width_m"], drifter=drifter)
+            else:
+                route = r["route"]
+                if route == "lane":  # the variant's centre lane (t_center) of this policy
+                    route = lane_route(ds["t_center"].values, policy_attrs(ds).grid)
+                cut = reach_policy(ds, route, r["half_width_m"], tile=int(r.get("tile", tile)), drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
-            h = read_header(data)
-            path = Path(out_dir) / drifter / f"{h['path_variant']}-{h['tide_phase']}.dnp"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_output(path) as tmp:
-                Path(tmp).write_bytes(data)
-            files.append(PackedFile(variant=h["path_variant"], phase=h["tide_phase"], path=str(path),
-                                    sha256=hashlib.sha256(data).hexdigest(), size=len(data),
-                                    policy_id=h["policy_id"], policy_version=h["policy_version"],
-                                    valid_from=h["windows"][0][0], valid_to=h["windows"][-1][1],
-                                    expires=h["expires"]))
+            files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))
         out[drifter] = files
     return out
