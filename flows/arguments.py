@@ -60,6 +60,15 @@ def at_least_one(value: int | None, flag: str) -> int | None:
     return value
 
 
+def tile_size(tile: int | None, halo: int | None, cfg) -> tuple[int, int]:
+    """(tile, halo) in cells: the flags where given, else the region config's ``policy.tiles``,
+    else tasks.ingest.region.TileSettings' defaults (128, 72)."""
+    from tasks.ingest.region import TileSettings  # the stages: imported by the command that runs (above)
+
+    d = cfg.tiles or TileSettings()
+    return (d.tile if tile is None else tile), (d.halo if halo is None else halo)
+
+
 def known_variants(chosen: list[str] | None, configured, region_id: str, flag: str = "--variant") -> list[str] | None:
     """Path variants the region config defines (``path_variants``)."""
     if not chosen:

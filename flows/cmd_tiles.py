@@ -18,6 +18,7 @@ registers nothing new). One line per policy, the catalog line, then
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import List, Optional
 
@@ -42,8 +43,8 @@ def solve(
     resolution: Optional[float] = typer.Option(None, help="Grid cell size in metres, > 0 (default from the region config)."),
     phases: Optional[int] = typer.Option(None, help="Solve that many equal tide-phase windows instead of the config's phases."),
     variant: Optional[List[str]] = typer.Option(None, help="Path variant(s) to solve (default all)."),
-    tile: int = typer.Option(128, help="Tile core, cells per side (>= 16)."),
-    halo: int = typer.Option(72, help="Halo, cells (a round is halo // 9 steps; too small for the solve is refused)."),
+    tile: Optional[int] = typer.Option(None, help="Tile core, cells per side (>= 16; default the config's policy.tiles, else 128)."),
+    halo: Optional[int] = typer.Option(None, help="Halo, cells (a round is halo // 9 steps; too small for the solve is refused; default the config's policy.tiles, else 72)."),
     dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS, else a LocalCluster)."),
     workers: int = typer.Option(2, help="LocalCluster worker processes (one thread each) when no scheduler is given."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data)."),
@@ -55,6 +56,7 @@ def solve(
     res = args.positive(resolution, "--resolution", "m")
     n_phases = args.at_least_one(phases, "--phases")
     variants = args.known_variants(variant, cfg.path_variants, cfg.region_id) or list(cfg.path_variants)
+    tile, halo = args.tile_size(tile, halo, cfg)
     if tile < 16:
         raise typer.BadParameter(f"must be at least 16 cells, got {tile}", param_hint="--tile")
     if halo < 9:
@@ -65,58 +67,33 @@ def solve(
     url = args.forecast_url(forecast_url)
     ws = Workspace.at(args.workspace_root(workspace))
     ws.check_writable()
-    import xarray as xr
-
     from catalog import Catalog
-    from catalog.ncio import NETCDF_LOCK
-    from tasks.ingest.inputs import build_inputs, write_inputs
-    from tasks.ingest.stage import obtain_forecast
+    from tasks.ingest.stage import obtain_forecast, prepare_inputs
     from tasks.lineage import code_version
-    from tasks.solve.jobs import tide_phase_of, phase_bounds
-    from tasks.solve.register import register_tiled
     from tasks.solve.tiled import tiled_client
-    from tasks.solve.tiled_policy import solve_tiled_policy
-    from tasks.solve.tiles_files import tiles_from_inputs
+    from tasks.solve.tiled_run import phase_resolution, register_tiled_day, solve_tiled_day
 
     t0 = time.perf_counter()
     base = ws.run_dir(cfg.region_id, date) / "tiled"
     fc = obtain_forecast(cfg, date, url, str(ws.cache_dir))
-    ds = build_inputs(cfg, fc["path"], date, resolution=res, n_phases=n_phases, forecast_sha256=fc.get("sha256"))
-    inputs = write_inputs(ds, base / "inputs.nc")
-    water_cells = int(ds["water"].values.sum())
-    del ds
-    index = tiles_from_inputs(inputs, base / "tiles", tile=tile, halo=halo)
-    with NETCDF_LOCK, xr.open_dataset(inputs, engine="netcdf4") as ds:
-        names = [str(p) for p in ds["phase"].values]
-        bounds = {p: phase_bounds(ds, p, cfg.policy) for p in names}
-        windows = {p: tide_phase_of(ds, p) for p in names}
-    print(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
-          f"({base / 'tiles'})")
-    parents = []
+    inputs = prepare_inputs(cfg, fc["path"], date, phase_resolution(cfg, res), n_phases, str(base),
+                            forecast_sha256=fc.get("sha256"), forecast_source=fc.get("source"))
+    for w in inputs["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
     with tiled_client(address, workers) as client:
-        for v in variants:
-            for p in names:
-                t = time.perf_counter()
-                r = solve_tiled_policy(index, base / "tiles", base / "policies", region_id=cfg.region_id,
-                                       variant=v, phase=p, params=cfg.policy, bounds=bounds[p], client=client,
-                                       tide_phase=windows[p])
-                parents.append(r)
-                runs = r["runs"]
-                print(f"policy {v} {p:<11}: " + ", ".join(
-                    f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
-                    + f", {time.perf_counter() - t:.1f} s")
+        run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=variants, params=cfg.policy,
+                              client=client, resolution=res, tile=tile, halo=halo, report=print)
     print(f"policies           : {base / 'policies'}")
     cat = Catalog(ws.catalog_root)
     before = int(cat.sql("SELECT count(*) AS n FROM assets")["n"][0]) if cat.exists() else 0
-    common = {"region": cfg.region_id, "crs": str(index.grid.crs), "flow_run_id": None, "code_version": code_version()}
+    common = {"region": cfg.region_id, "crs": str(inputs["crs"]), "flow_run_id": None, "code_version": code_version()}
     with cat.batch() as batch:
-        ids = register_tiled(batch, inputs_path=inputs, tiles_dir=base / "tiles", policies_dir=base / "policies",
-                             parents=parents, common=common, date=date)
+        ids = register_tiled_day(batch, run, common=common, date=date)
     added = int(cat.sql("SELECT count(*) AS n FROM assets")["n"][0]) - before
     first = ids["policies"][0]["policy"] if ids["policies"] else "-"
     print(f"catalog            : {ws.catalog_root}, {added} new asset(s), first policy {first} "
           f"(driftnav catalog ls --kind tiled_policy --catalog {ws.catalog_root})")
-    print(f"tiled policies={len(parents)} tiles={len(index.tiles)} water_cells={water_cells} "
+    print(f"tiled policies={len(run['policies'])} tiles={run['tiles']} water_cells={run['water_cells']} "
           f"wall_s={time.perf_counter() - t0:.1f}")
 
 

@@ -136,6 +136,20 @@ class LaneSettings:
 
 
 @dataclass(frozen=True)
+class TileSettings:
+    """``policy.tiles`` in the region config: the daily and mission flows solve the region's
+    policies in water-only tiles (docs/tiles.md) of ``tile`` × ``tile`` cells with a ``halo`` of
+    cells around each, instead of one whole grid. For a network region, whose bounding raster
+    is mostly land; a junction-sized region solves faster whole (docs/tiles.md, Cost)."""
+
+    tile: int = 128
+    halo: int = 72
+
+    def to_dict(self) -> dict:
+        return {"tile": self.tile, "halo": self.halo}
+
+
+@dataclass(frozen=True)
 class CheckSettings:
     """Shares (0..1) of a path's water above which a policy is warned about before it ships
     (``checks`` in the region config; tasks/solve/checks.py): ``max_unreachable_share`` of the
@@ -173,6 +187,7 @@ class RegionConfig:
     hydro: HydroSettings | None = None  # the ANUGA truth model's assumptions (tasks/ingest/hydro)
     source_path: Path | None = field(default=None, compare=False)
     wind_forecast: tuple[float, float] | None = None  # policy.wind_forecast: (m/s, from compass deg); None: calm
+    tiles: TileSettings | None = None  # policy.tiles: the flows' tiled path (None: whole grids)
 
     @property
     def layer_names(self) -> tuple[str, ...]:
@@ -197,7 +212,7 @@ class RegionConfig:
         """Validate a parsed config mapping (see :meth:`load`)."""
         if not isinstance(data, dict):
             raise ValueError("region config must be a mapping of keys to values")
-        known = {f.name for f in fields(cls)} - {"source_path", "wind_forecast"}   # wind_forecast: under policy
+        known = {f.name for f in fields(cls)} - {"source_path", "wind_forecast", "tiles"}   # both under policy
         _no_unknown(data, known, "region config")
         for key in ("region_id", "crs", "layers_path", "water_layer"):
             if key not in data:
@@ -269,6 +284,7 @@ class RegionConfig:
             forecast=_forecast(data.get("forecast") or {}),
             policy=_policy(data.get("policy") or {}),
             wind_forecast=_wind_forecast(data.get("policy") or {}),
+            tiles=_tiles(data.get("policy") or {}),
             synthetic=synthetic,
             checks=_checks(data.get("checks") or {}),
             lanes=derived,
@@ -567,7 +583,7 @@ def _checks(d) -> CheckSettings:
     return CheckSettings(**out)
 
 
-POLICY_EXTRA_KEYS = ("wind_forecast",)   # keys of 'policy' that are not PolicyParams (not in the solve's key)
+POLICY_EXTRA_KEYS = ("wind_forecast", "tiles")   # keys of 'policy' that are not PolicyParams (not in the solve's key)
 
 
 def _policy(d) -> PolicyParams:
@@ -592,6 +608,26 @@ def _wind_forecast(d) -> tuple[float, float] | None:
     except ValueError as exc:
         raise ValueError(f"region config key 'policy.wind_forecast': {exc}") from None
     return float(w.speed_m_s), float(w.from_deg)
+
+
+def _tiles(d) -> TileSettings | None:
+    """``policy.tiles: {tile: CELLS, halo: CELLS}`` (either may be left out: 128, 72): the flows
+    solve this region tile by tile; absent or null: whole grids."""
+    spec = d.get("tiles")
+    if spec is None:
+        return None
+    where = "region config key 'policy.tiles'"
+    if not isinstance(spec, dict):
+        raise ValueError(f"{where} must be a mapping {{tile: CELLS, halo: CELLS}}, got {spec!r}")
+    _no_unknown(spec, {"tile", "halo"}, where)
+    out = {}
+    for k, least in (("tile", 16), ("halo", 9)):
+        if k in spec:
+            v = spec[k]
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= least):
+                raise ValueError(f"{where[:-1]}.{k}' must be an integer number of cells >= {least}, got {v!r}")
+            out[k] = v
+    return TileSettings(**out)
 
 
 def _synthetic(d) -> SyntheticSettings:

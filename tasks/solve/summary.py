@@ -23,9 +23,29 @@ def controller_regions(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
     return r.target, r.danger
 
 
-def _attr_float(ds: xr.Dataset, key: str, default: float) -> float:
-    v = ds.attrs.get(key)
+def _attr_float(attrs: dict, key: str, default: float) -> float:
+    v = attrs.get(key)
     return default if v is None else float(v)
+
+
+def attribute_summary(a: dict) -> dict:
+    """From a policy's attributes (a whole policy's ``attrs``, a tiled one's parent ``attrs``):
+    the rule that made its tide phase, δ over its windows and the bounds used (m/s)."""
+    a_center = _attr_float(a, "a_center", float("nan"))
+    b_center = _attr_float(a, "b_center", float("nan"))
+    dmax = _attr_float(a, "delta_max_m_s", 0.0)
+    windows = json.loads(a["windows"]) if "windows" in a else [[a.get("valid_from", ""), a.get("valid_to", "")]]
+    return {
+        "phase_rule": str(a.get("phase_rule", "clock")),
+        "phase_note": str(a.get("phase_note", "")),
+        "windows": windows,
+        "delta_p95_m_s": _attr_float(a, "delta_p95_m_s", 0.0),
+        "delta_max_m_s": dmax,
+        "s_worst_m_s": _attr_float(a, "s_worst_m_s", a_center - b_center - dmax),
+        "a_shore_bound_m_s": _attr_float(a, "a_shore_bound_m_s", _attr_float(a, "a_shore", float("nan"))),
+        "b_center_bound_m_s": _attr_float(a, "b_center_bound_m_s", b_center),
+        "bounds_rule": str(a.get("bounds_rule", "off")),
+    }
 
 
 def policy_summary(ds: xr.Dataset) -> dict:
@@ -38,11 +58,6 @@ def policy_summary(ds: xr.Dataset) -> dict:
     target, danger = controller_regions(ds)
     vc = ds["v_center"].values[water]
     finite = np.isfinite(vc)
-    a = ds.attrs
-    a_center = _attr_float(ds, "a_center", float("nan"))
-    b_center = _attr_float(ds, "b_center", float("nan"))
-    dmax = _attr_float(ds, "delta_max_m_s", 0.0)
-    windows = json.loads(a["windows"]) if "windows" in a else [[a.get("valid_from", ""), a.get("valid_to", "")]]
     return {
         "water_cells": int(water.sum()),
         "danger_frac": float((danger & water).sum() / n),
@@ -50,13 +65,5 @@ def policy_summary(ds: xr.Dataset) -> dict:
         "reach_center_frac": float(finite.sum() / n),
         "bearing_frac": float(np.isfinite(ds["bearing"].values[water]).sum() / n),
         "v_center_max_s": float(vc[finite].max()) if finite.any() else float("inf"),
-        "phase_rule": str(a.get("phase_rule", "clock")),
-        "phase_note": str(a.get("phase_note", "")),
-        "windows": windows,
-        "delta_p95_m_s": _attr_float(ds, "delta_p95_m_s", 0.0),
-        "delta_max_m_s": dmax,
-        "s_worst_m_s": _attr_float(ds, "s_worst_m_s", a_center - b_center - dmax),
-        "a_shore_bound_m_s": _attr_float(ds, "a_shore_bound_m_s", _attr_float(ds, "a_shore", float("nan"))),
-        "b_center_bound_m_s": _attr_float(ds, "b_center_bound_m_s", b_center),
-        "bounds_rule": str(a.get("bounds_rule", "off")),
+        **attribute_summary(ds.attrs),
     }

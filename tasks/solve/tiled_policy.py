@@ -34,7 +34,9 @@ from catalog.ncio import NETCDF_LOCK
 from catalog.tiled import cell_window, mosaic
 from tasks.grid import Grid
 from tasks.solve.bearing import bearing
+from hardware.regions import controller_masks, path_water
 from tasks.solve.policy import policy_attributes
+from tasks.solve.summary import attribute_summary
 from tasks.solve.tiled import TiledMap, tiled_mttr
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import read_tile
@@ -158,6 +160,42 @@ def read_tiled_map(out: str | Path, variant: str, phase: str, name: str) -> dict
     return cores
 
 
+def tiled_policy_summary(folder: str | Path) -> dict:
+    """:func:`tasks.solve.summary.policy_summary` of a stored tiled policy (its folder
+    ``<out>/<variant>/<phase>/``), counted tile by tile over the cores, never the whole grid:
+    shares of the water (not in the avoid set) in D and L (SPEC §6, the parent's thresholds),
+    with finite V_center and with a bearing, the largest finite V_center (s), and the phase's
+    rule, δ and bounds from the parent's ``attrs``. Cells of no tile hold no water (docs/tiles.md)
+    and count as the avoid set, as land does in a whole policy."""
+    base = Path(folder)
+    if not (base / "policy.json").exists():
+        raise ValueError(f"no tiled policy at {base} (policy.json missing): solve it first")
+    parent = json.loads((base / "policy.json").read_text())
+    attrs = parent.get("attrs", {})
+    n = danger = target = finite = with_bearing = 0
+    vmax = -np.inf
+    for tid in parent["tiles"]:
+        with NETCDF_LOCK, xr.open_dataset(base / "v_shore" / f"tile_{tid}.nc", engine="netcdf4") as a, \
+                xr.open_dataset(base / "v_center" / f"tile_{tid}.nc", engine="netcdf4") as b:
+            vs, t_shore = a["v_shore"].values, a["t_shore"].values.astype(bool)
+            vc, avoid, brg = b["v_center"].values, b["avoid"].values.astype(bool), b["bearing"].values
+        water = ~avoid
+        r = controller_masks(vs, vc, path_water(t_shore, avoid), v_shore_threshold_s=float(attrs["v_shore_threshold_s"]),
+                             v_center_threshold_s=float(attrs["v_center_threshold_s"]))
+        fin = np.isfinite(vc) & water
+        n += int(water.sum())
+        danger += int((r.danger & water).sum())
+        target += int((r.target & water).sum())
+        finite += int(fin.sum())
+        with_bearing += int((np.isfinite(brg) & water).sum())
+        if fin.any():
+            vmax = max(vmax, float(vc[fin].max()))
+    d = max(n, 1)
+    return {"water_cells": n, "danger_frac": danger / d, "target_frac": target / d, "reach_center_frac": finite / d,
+            "bearing_frac": with_bearing / d, "v_center_max_s": vmax if finite else float("inf"),
+            **attribute_summary(attrs)}
+
+
 def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) -> xr.DataArray:
     """One stored map on the cells whose centres lie in ``bbox`` = (xmin, ymin, xmax, ymax),
     metres of the grid's CRS: ``[iy, ix]`` (y up) with ``y``/``x`` cell centres; only the tiles
@@ -184,4 +222,4 @@ def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) 
 
 
 __all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "ringed", "solve_tiled_policy",
-           "write_core"]
+           "tiled_policy_summary", "write_core"]

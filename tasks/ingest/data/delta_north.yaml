@@ -31,6 +31,11 @@ policy:
   horizon_center_s: 900.0
   accuracy: high
   paper_mode: false
+  # The daily and mission flows solve this region in water-only tiles of 128 cells with a 72-cell
+  # halo over dask.distributed (docs/tiles.md); drop the key (or `driftnav daily --no-tiled`)
+  # for one whole grid. Tiled policies carry no passive drift-time map v_drift: the drifters'
+  # default automaton then flies SPEC §6 on them.
+  tiles: {tile: 128, halo: 72}
 synthetic:
   flow: potential
   # Q_total = the discharge leaving by the south section: the network's (delta.yaml) times the
