@@ -139,6 +139,11 @@ def _deploy_flag(deploy: bool | None) -> bool | None:
 
 def _print_locations(result: dict) -> None:
     ws = result["workspace"]
+    if result.get("tiled"):   # the tiled path: a folder per policy, no plots (docs/tiles.md)
+        print(f"tiled policies     : {ws}/work/{result.get('region_id', '')}/{result['date']}/tiled/policies/")
+        print(f"catalog            : {result['catalog']}  (driftnav catalog ls --kind tiled_policy --catalog "
+              f"{result['catalog']})")
+        return
     print(f"policies and plots : {ws}/work/{result.get('region_id', '')}/{result['date']}/policies/".replace("//", "/"))
     print(f"catalog            : {result['catalog']}  (driftnav catalog ls --kind policy --catalog {result['catalog']})")
 
@@ -148,7 +153,7 @@ def _json_summary(result: dict, **extra) -> None:
     import json
 
     keep = ("region_id", "date", "workspace", "catalog", "ids", "rows", "timings", "inputs", "deploy", "warnings",
-            "mission", "mission_id", "counts", "assignment", "policies", "record")
+            "mission", "mission_id", "counts", "assignment", "policies", "record", "tiled")
     out = {k: result[k] for k in keep if k in result}
     f = result.get("forecast") or {}
     out["forecast"] = {k: f[k] for k in ("path", "sha256", "source", "assimilation") if k in f}
@@ -190,6 +195,7 @@ def daily(
     allow_partial: Optional[bool] = typer.Option(None, "--allow-partial/--strict", help="Build the tide phases a forecast covering part of the day covers (default: the config's forecast.allow_partial_day, strict)."),
     assimilate: bool = typer.Option(False, "--assimilate", help="Use the forecast + the latest corrections from assimilated drifter logs (default: the config's forecast.assimilate)."),
     deploy: Optional[bool] = typer.Option(None, "--deploy/--no-deploy", help=DEPLOY_HELP),
+    tiled: Optional[bool] = typer.Option(None, "--tiled/--no-tiled", help="Solve in water-only tiles over dask.distributed (docs/tiles.md; --workers worker processes) or as one whole grid (default: tiled when the region config sets policy.tiles)."),
     output_format: str = typer.Option("text", "--format", help=FORMAT_HELP, callback=_format),
 ) -> None:
     """Run the daily policy flow once, now; the last line says what happened to the deploy."""
@@ -203,7 +209,8 @@ def daily(
                   variants=args.known_variants(variant, cfg.path_variants, cfg.region_id),
                   thresholds=args.thresholds(v_shore_threshold, v_center_threshold, method),
                   workspace=args.workspace_root(workspace), forecast_url=args.forecast_url(forecast_url),
-                  allow_partial=allow_partial, assimilate=True if assimilate else None, deploy=_deploy_flag(deploy))
+                  allow_partial=allow_partial, assimilate=True if assimilate else None, deploy=_deploy_flag(deploy),
+                  tiled=tiled)
     dask_address, workers = args.dask_address(dask_address), args.at_least_one(workers, "--workers")
     _writable(workspace)
     from flows.daily import run_daily

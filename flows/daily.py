@@ -17,7 +17,7 @@ from prefect.artifacts import create_markdown_artifact
 
 from flows import params as P
 from flows.arguments import check_flow_params
-from flows.deploy_steps import deploy_stage, today_in
+from flows.deploy_steps import NO_DEPLOY_NOTE, deploy_line, deploy_stage, today_in
 from flows.policies import build_policies
 from flows.settings import Settings
 from flows.workspace import Workspace
@@ -26,7 +26,7 @@ from tasks.lineage import register_policies
 from tasks.report import experiment_figures_markdown, policy_rows, summary_markdown
 
 __all__ = ["daily", "run_daily", "today_in", "make_task_runner", "thread_cluster_settings", "run_markdown",
-           "DEPLOY_KEYS"]
+           "tiled_deploy", "TILED_DEPLOY_NOTE", "DEPLOY_KEYS"]
 
 
 # A worker in this process samples every thread's stack (profiler, 10 ms) and the GIL (1 ms);
@@ -84,6 +84,20 @@ def make_task_runner(dask_address: str | None = None, workers: int | None = None
                                           "dashboard_address": None})
 
 
+TILED_DEPLOY_NOTE = ("deploy skipped: {region} is solved in tiles, whose policies go to the drifters only as "
+                     "the reach files of a mission (`driftnav mission` with reaches:); a daily run has none")
+
+
+def tiled_deploy(cfg, deploy: bool | None) -> dict:
+    """The deploy result of a daily run on the tiled path: nothing is published (a network's
+    whole policies are no drifter's file; a mission's reaches are), said in one ``deploy
+    skipped:`` line whether or not a gateway is configured (``--no-deploy`` says its own)."""
+    res = {"skipped": NO_DEPLOY_NOTE if deploy is False else TILED_DEPLOY_NOTE.format(region=cfg.region_id),
+           "warning": None}
+    res["line"] = deploy_line(res)
+    return res
+
+
 DEPLOY_KEYS = ("line", "skipped", "warning", "deployment", "set", "version", "default_variant", "reaches")
 
 
@@ -114,12 +128,15 @@ def daily(
     deploy: P.Deploy = None,
     clock_windows: P.ClockWindows = None,
     out: P.OutAlias = None,
+    tiled: P.Tiled = None,
 ) -> dict:
     """Daily policies for ``region`` on ``date`` (the region's local day; None = today):
     pull, ingest, solve every (tide phase x path variant), register, deploy (or say why not).
     ``resolution`` metres, ``thresholds`` overrides of PolicyParams (seconds, m/s). The region
     config is loaded once here and handed to every stage. Returns ids and paths of what it
-    registered and the deploy line."""
+    registered and the deploy line. ``tiled`` (None: the region config's ``policy.tiles``): the
+    policies in water-only tiles over dask.distributed (flows.policies.build_tiled), deployed
+    only through a mission's reaches (:func:`tiled_deploy`)."""
     t_start = time.perf_counter()
     workspace = workspace or out
     settings = Settings.from_env()
@@ -131,15 +148,18 @@ def daily(
         built = build_policies(region=cfg, region_path=region_path, date=date, ws=ws, variants=variants,
                                n_phases=clock_windows, phase_count=n_phases, resolution=resolution,
                                thresholds=thresholds, forecast_url=forecast_url, progress=progress,
-                               allow_partial=allow_partial, assimilate=assimilate)
+                               allow_partial=allow_partial, assimilate=assimilate, tiled=tiled)
         t0 = time.perf_counter()
         from catalog import Catalog  # DuckDB: loaded once the policies exist
 
         ids = register_policies(Catalog(ws.catalog_root), built, flow_run_id=run_id)
         built["timings"]["register"] = time.perf_counter() - t0
-        built["deploy"] = deploy_stage(date, [p["path"] for p in built["policies"]], cfg, ws, settings,
-                                       deploy=deploy, policy_ids=[p["policy"] for p in ids["policies"]],
-                                       flow_run_id=run_id)
+        if built.get("tiled"):
+            built["deploy"] = tiled_deploy(cfg, deploy)
+        else:
+            built["deploy"] = deploy_stage(date, [p["path"] for p in built["policies"]], cfg, ws, settings,
+                                           deploy=deploy, policy_ids=[p["policy"] for p in ids["policies"]],
+                                           flow_run_id=run_id)
     rows = policy_rows(built["policies"], built["inputs"]["phases"])
     built["timings"]["total"] = time.perf_counter() - t_start
     exp_figs = sorted((ws.experiments_dir() / "figures").glob("*.png"))
@@ -153,7 +173,7 @@ def daily(
             "catalog": ws.catalog_root, "ids": ids, "rows": rows, "timings": built["timings"],
             "inputs": built["inputs"]["inputs_path"], "forecast": built["forecast"],
             "deploy": {k: v for k, v in built["deploy"].items() if k in DEPLOY_KEYS},
-            "warnings": warnings}
+            "warnings": warnings, "tiled": bool(built.get("tiled"))}
 
 
 def run_daily(*, dask_address: str | None = None, workers: int | None = None, **params) -> dict:

@@ -40,6 +40,9 @@ Assimilate = Annotated[bool | None, Field(description="Correct the forecast with
 Deploy = Annotated[bool | None, Field(description="Publish the policies on the gateway: null = when "
                                                   "DRIFTNAV_GATEWAY_URL is set; false = never. A past day is never "
                                                   "deployed.")]
+Tiled = Annotated[bool | None, Field(description="Solve in water-only tiles over dask.distributed (a network "
+                                                "region, docs/tiles.md): true = tiled, false = one whole grid; "
+                                                "null = tiled when the region config sets policy.tiles.")]
 MissionName = Annotated[str, Field(description="Embedded mission name (e.g. walnut-grove-split), a mission YAML "
                                                "path, or a new name with assignments.")]
 Assignments = Annotated[dict | None, Field(description="Drifters per path variant, e.g. {\"east\": 10, \"west\": "

@@ -1,5 +1,8 @@
 """The stages that build a set of policies, shared by the ``daily`` and ``mission`` flows:
-pull -> ingest -> solve + plot (fan-out over tide phase x path variant).
+pull -> ingest -> solve + plot (fan-out over tide phase x path variant), or, on the tiled path
+(a network region's ``policy.tiles``, ``--tiled``), pull -> the phase grid's ingest -> the tiled
+ingest and solve of every policy over dask.distributed (tasks/solve/tiled_run.py, the sequence
+``driftnav tiles solve`` runs; docs/tiles.md).
 
 Runs inside a flow (tasks are submitted to the flow's task runner). Returns only paths and small
 dicts. The deploy stage (signed policy files to the gateway) will follow ``solve`` here.
@@ -10,15 +13,18 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+from prefect.context import FlowRunContext
 from prefect.futures import as_completed
 
 from flows import steps as T
 from flows.progress import stage_progress
 from flows.workspace import Workspace
-from tasks.ingest.region import RegionConfig
+from tasks.ingest.region import RegionConfig, TileSettings
 from tasks.solve.checks import check_run
 from tasks.solve.drift import DRIFT_MAP_MIN_SPACING_M
 from tasks.solve.jobs import region_drift_settings
+from tasks.solve.threads import pool_workers
+from tasks.solve.tiled_run import NO_DRIFT_NOTE, phase_resolution
 
 
 def policy_params(region: RegionConfig, thresholds: dict | None) -> dict:
@@ -30,6 +36,25 @@ def policy_params(region: RegionConfig, thresholds: dict | None) -> dict:
             raise ValueError(f"unknown policy parameter(s) {sorted(unknown)}; known: {sorted(params.to_dict())}")
         params = replace(params, **thresholds)
     return params.to_dict()
+
+
+def tile_settings(region: RegionConfig, tiled: bool | None) -> TileSettings | None:
+    """The tiles the flow solves ``region`` in, or None for whole grids: ``tiled`` (``--tiled``:
+    the config's ``policy.tiles``, else the default tiles; ``--no-tiled``: whole) or, when None,
+    the config's choice (``policy.tiles`` set: tiled)."""
+    if tiled is None:
+        return region.tiles
+    return (region.tiles or TileSettings()) if tiled else None
+
+
+def flow_dask() -> tuple[str | None, int]:
+    """Where the tiled solve runs: (the scheduler address of the running flow's task runner —
+    ``--dask-address`` / ``$DRIFTNAV_DASK_ADDRESS`` — or None, the number of single-threaded
+    worker processes of a LocalCluster otherwise: the flow's worker count, ``--workers``)."""
+    ctx = FlowRunContext.get()
+    runner = getattr(ctx, "task_runner", None)
+    threads = (getattr(runner, "cluster_kwargs", None) or {}).get("threads_per_worker")
+    return getattr(runner, "address", None), int(threads or pool_workers())
 
 
 def build_policies(
@@ -47,6 +72,7 @@ def build_policies(
     allow_partial: bool | None = None,
     assimilate: bool | None = None,
     phase_count: int | None = None,
+    tiled: bool | None = None,
 ) -> dict:
     """Pull, ingest and solve every (tide phase x path variant) of ``variants`` for one day.
     ``region``: the flow's loaded config (None: loaded from ``region_path``), handed to every
@@ -55,7 +81,9 @@ def build_policies(
     forecast covers (None: the region config's ``forecast.allow_partial_day``). Every policy
     carries the passive drift time ``v_drift`` the drifters' default automaton ("dwell") uses:
     under the forecast flow plus leeway x the region config's ``policy.wind_forecast`` (calm
-    when it names none), with the drift margin (:func:`tasks.solve.jobs.region_drift_settings`)."""
+    when it names none), with the drift margin (:func:`tasks.solve.jobs.region_drift_settings`).
+    ``tiled`` (:func:`tile_settings`; None: the region config's ``policy.tiles``): the tiled path
+    (:func:`build_tiled`), whose policies carry no ``v_drift``."""
     timings: dict[str, float] = {}
     region = region or RegionConfig.load(region_path)  # fails early, before anything is written
     chosen = list(region.path_variants) if not variants else list(variants)
@@ -70,8 +98,13 @@ def build_policies(
                                       ws.catalog_root).result()
     timings["pull"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
     run_dir = ws.run_dir(region.region_id, date)
+    tiles = tile_settings(region, tiled)
+    if tiles is not None:
+        return build_tiled(region=region, region_path=region_path, date=date, run_dir=run_dir, variants=chosen,
+                           params=params, forecast=forecast, tiles=tiles, n_phases=n_phases, resolution=resolution,
+                           allow_partial=allow_partial, phase_count=phase_count, timings=timings)
+    t0 = time.perf_counter()
     inputs = T.ingest.submit(region, forecast["path"], date, resolution, n_phases, str(run_dir),
                              allow_partial, forecast["sha256"], forecast["source"], phase_count).result()
     timings["ingest"] = time.perf_counter() - t0
@@ -106,3 +139,33 @@ def build_policies(
     return {"region_id": region.region_id, "region_path": region_path, "date": date,
             "forecast": forecast, "inputs": inputs, "policies": results, "params": params,
             "variants": chosen, "timings": timings}
+
+
+def build_tiled(*, region: RegionConfig, region_path: str, date: str, run_dir, variants: list[str], params: dict,
+                forecast: dict, tiles: TileSettings, n_phases, resolution, allow_partial, phase_count,
+                timings: dict) -> dict:
+    """build_policies' tiled path, after the pull: the tide phases from the whole-grid ingest on
+    the phase grid (tasks.solve.tiled_run.phase_resolution: the solve grid up to 1 M cells),
+    then the tiles and every policy (``steps.solve_tiled``) over the flow's dask
+    (:func:`flow_dask`), under ``<run_dir>/tiled/`` as ``driftnav tiles solve`` writes them.
+    ``policies``: one row per policy whose ``path`` is its folder
+    ``<...>/policies/<variant>/<phase>/`` (``policy.json`` + tiles); not plotted (a network is
+    not one picture: ``driftnav catalog map ID --bbox`` draws a box); ``tiled``: what the
+    catalog registration needs (tasks.lineage.register_policies). The run checks of
+    tasks.solve.checks read whole policies and are not run here."""
+    base = run_dir / "tiled"
+    t0 = time.perf_counter()
+    inputs = T.ingest.submit(region, forecast["path"], date, phase_resolution(region, resolution), n_phases,
+                             str(base), allow_partial, forecast["sha256"], forecast["source"], phase_count).result()
+    timings["ingest"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    address, workers = flow_dask()
+    run = T.solve_tiled(region, forecast["path"], inputs["inputs_path"], str(base), variants, params, resolution,
+                        tiles.tile, tiles.halo, address, workers)
+    timings["tiles"] = run["tiles_s"]
+    timings["solve"] = time.perf_counter() - t0 - run["tiles_s"]
+    inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE]
+    tiled = {k: v for k, v in run.items() if k != "policies"}
+    return {"region_id": region.region_id, "region_path": region_path, "date": date, "forecast": forecast,
+            "inputs": inputs, "policies": run["policies"], "params": params, "variants": variants,
+            "timings": timings, "tiled": tiled}

@@ -17,6 +17,8 @@ from tasks.ingest import stage
 from tasks.solve.jobs import solve_policy_job
 from tasks.solve.plot import plot_policy
 from tasks.solve.policy import read_policy
+from tasks.solve.tiled import tiled_client
+from tasks.solve.tiled_run import solve_tiled_day
 from tasks.vocab import PolicyParams
 
 
@@ -65,3 +67,18 @@ def plot_policy_file(policy_path: str) -> str:
     if not png.exists():
         plot_policy(read_policy(policy_path), png)
     return str(png)
+
+
+@task(name="solve-tiled", cache_policy=NO_CACHE)
+def solve_tiled(region, forecast_path: str, inputs_path: str, base: str, variants: list[str], params: dict,
+                resolution: float | None, tile: int, halo: int, dask_address: str | None, workers: int) -> dict:
+    """A network region's policies in water-only tiles (tasks.solve.tiled_run.solve_tiled_day,
+    the sequence ``driftnav tiles solve`` runs): tiles under ``base`` at ``resolution`` m, every
+    (variant, phase) of ``inputs_path``'s phases solved tile by tile on the scheduler at
+    ``dask_address``, else on a LocalCluster of ``workers`` single-threaded worker processes
+    (the solve's own cluster, started and closed here). Called, not submitted: it drives a
+    cluster, so it runs in the flow's thread, not on a worker of the flow's task runner."""
+    with tiled_client(dask_address, workers) as client:
+        return solve_tiled_day(region, forecast_path, inputs_path, base, variants=variants,
+                               params=PolicyParams(**params), client=client, resolution=resolution, tile=tile,
+                               halo=halo, report=get_run_logger().info)

@@ -17,6 +17,7 @@ from catalog.atomic import atomic_output
 from tasks.ingest.register import register_ingest
 from tasks.solve import SOLVER_VERSION
 from tasks.solve.register import register_solved
+from tasks.solve.tiled_run import register_tiled_day
 
 
 def code_version() -> str:
@@ -26,12 +27,20 @@ def code_version() -> str:
 
 def register_policies(cat, built: dict, *, flow_run_id: str | None) -> dict:
     """Register forecast, layers, config, regrid, masks, policies and figures in one catalog
-    transaction (a reader sees the whole run or none of it); return their ids."""
-    common = {"region": built["region_id"], "crs": built["inputs"]["crs"], "flow_run_id": flow_run_id,
+    transaction (a reader sees the whole run or none of it); return their ids. A tiled run
+    (``built["tiled"]``, flows.policies.build_tiled) registers its phase grid's ingest the same
+    way and its policies as ``driftnav tiles solve`` does (tasks.solve.tiled_run.register_tiled_day:
+    tile index, a ``policy_tile`` per tile x phase x map, a ``tiled_policy`` per policy); its
+    ``policies`` ids are then the ``tiled_policy`` parents (``tiles``: their tiles' ids)."""
+    common = {"region": built["region_id"], "crs": str(built["inputs"]["crs"]), "flow_run_id": flow_run_id,
               "code_version": code_version()}
     with cat.batch() as batch:
         ids = register_ingest(batch, built, common)
-        ids["policies"] = register_solved(batch, built, ids, common)
+        if built.get("tiled"):
+            t = register_tiled_day(batch, built["tiled"], common=common, date=built["date"])
+            ids["tile_index"], ids["policies"] = t["tile_index"], t["policies"]
+        else:
+            ids["policies"] = register_solved(batch, built, ids, common)
     return ids
 
 

@@ -16,6 +16,7 @@ from PIL import Image
 
 from tasks.solve.policy import read_policy
 from tasks.solve.summary import policy_summary
+from tasks.solve.tiled_policy import tiled_policy_summary
 
 # Per-phase fields that tasks.solve.summary may add to a row; printed when present (the
 # terminal table shows the first three, the Markdown summary all of them).
@@ -27,10 +28,12 @@ THUMB_PX = 320  # width of an embedded plot, pixels: readable beside a table, ~1
 
 def policy_rows(policies: list[dict], phases: list[dict]) -> list[dict]:
     """One row per solved policy: its job result (path, figure, cached, seconds, phase,
-    variant), ``policy_summary`` of its file, and its phase's ``valid_from``/``valid_to``."""
+    variant), ``policy_summary`` of its file (of a tiled policy's folder: counted tile by tile,
+    tasks.solve.tiled_policy.tiled_policy_summary), and its phase's ``valid_from``/``valid_to``."""
     by_phase = {p["name"]: p for p in phases}
-    return [{**r, **policy_summary(read_policy(r["path"])), "valid_from": by_phase[r["phase"]]["valid_from"],
-             "valid_to": by_phase[r["phase"]]["valid_to"]} for r in policies]
+    return [{**r, **(tiled_policy_summary(r["path"]) if r.get("tiled") else policy_summary(read_policy(r["path"]))),
+             "valid_from": by_phase[r["phase"]]["valid_from"], "valid_to": by_phase[r["phase"]]["valid_to"]}
+            for r in policies]
 
 
 def phase_rows(rows: list[dict]) -> list[dict]:
@@ -91,6 +94,11 @@ def summary_markdown(title: str, built: dict, rows: list[dict], *, max_plots: in
         lines.append(f"| {p['phase']} | {window_text(p['valid_from'], p['valid_to'])} | "
                      + "".join(c + " | " for c in cells).rstrip())
     lines += ["", "Stage wall times (s): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()), ""]
+    plotted = [r for r in rows if r.get("figure")]   # a tiled policy has none (a network is no one picture)
+    if len(plotted) < len(rows):
+        lines += [f"{len(rows) - len(plotted)} tiled policies, not plotted: `driftnav catalog map ID --bbox "
+                  "XMIN,YMIN,XMAX,YMAX -o FILE.html` draws a box of one.", ""]
+    rows = plotted
     for r in rows[:max_plots]:
         lines.append(f"**{r['variant']} {r['phase']}**  ")
         lines.append(f"![{r['variant']} {r['phase']}]({thumbnail_data_uri(r['figure'])})")

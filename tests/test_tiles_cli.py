@@ -57,9 +57,10 @@ def solved(tmp_path_factory):
                      "--variant", "west", "--tile", "24", "--halo", "45", "--workers", "1", "--workspace", str(ws)])
     assert code == 0, out.getvalue()
     base = ws / "work" / "fork" / rivers.DATE / "tiled"
-    with xr.open_dataset(base / "inputs.nc", engine="netcdf4") as ds:
+    (inputs,) = base.glob("inputs_*.nc")  # the phase grid's inputs: the solve grid here (tasks/solve/tiled_run.py)
+    with xr.open_dataset(inputs, engine="netcdf4") as ds:
         ds.load()
-    return {"ws": ws, "base": base, "out": out.getvalue(), "index": TileIndex.read(base / "tiles"), "inputs": ds,
+    return {"ws": ws, "base": base, "inputs_path": inputs, "out": out.getvalue(), "index": TileIndex.read(base / "tiles"), "inputs": ds,
             "region": RegionConfig.load(region_path), "phase": str(ds["phase"].values[0])}
 
 
@@ -124,7 +125,7 @@ def test_tiles_are_registered_once_with_their_lineage(solved):
     assert {"tile_index", "regrid"} <= set(lin["kind"])
     # registering the same files again (what a rerun writes: content hashes) adds nothing
     with cat.batch() as b:
-        again = register_tiled(b, inputs_path=solved["base"] / "inputs.nc", tiles_dir=solved["base"] / "tiles",
+        again = register_tiled(b, inputs_path=solved["inputs_path"], tiles_dir=solved["base"] / "tiles",
                                policies_dir=solved["base"] / "policies", parents=[parent],
                                common={"region": "fork", "crs": str(g.crs)})
     assert again["policies"][0]["policy"] == pid and len(cat.search()) == len(assets)

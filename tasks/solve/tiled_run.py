@@ -70,11 +70,13 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     ``<base>/tiles/`` at ``resolution`` m (default the config's) of ``tile`` cells with a ``halo``,
     then every (variant, phase) policy over ``client``. ``phase_inputs``: step 1's inputs file;
     ``report``: called with one line per policy solved. Returns paths and small dicts: ``base``,
-    ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``parents``
+    ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
+    tiled ingest's seconds), ``parents``
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
     policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (False),
     ``figure`` (None: a tiled policy is not plotted whole), ``tiled`` (True) and ``runs``."""
     base = Path(base)
+    t0 = time.perf_counter()
     plan = phase_plan(phase_inputs, params)
     tiles_dir, policies_dir = base / "tiles", base / "policies"
     index = tiles_from_region(region, forecast_path, tiles_dir,
@@ -82,6 +84,7 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                               resolution=resolution, tile=tile, halo=halo)
     water_cells = sum(int(read_tile(tiles_dir, tid, ["water"])["water"][t.core_in_window].sum())
                       for tid, t in index.tiles.items())
+    tiles_s = time.perf_counter() - t0
     if report is not None:
         with NETCDF_LOCK, xr.open_dataset(phase_inputs, engine="netcdf4") as ds:
             cell = float(ds.attrs["grid_dx"])
@@ -106,7 +109,7 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                     + f", {seconds:.1f} s")
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
-            "tile": tile, "halo": halo, "parents": parents, "policies": policies}
+            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies}
 
 
 def register_tiled_day(batch, run: dict, *, common: dict, date: str) -> dict:
