@@ -1,18 +1,20 @@
 """``driftnav tiles solve``: a region's policies as water-only tiles, solved tile by tile over
 dask.distributed (docs/tiles.md).
 
-The day's forecast is obtained as the daily flow obtains it, the region's inputs built by the
-whole-grid ingest (a network region's centre lanes are derived from the whole water) and cut into
-tiles (``tiles.json`` + ``tile_<id>.nc``); every policy (path variant × tide phase) is then solved
-on the tiles — each tile a task on a worker, halos exchanged between rounds — by a
-``LocalCluster`` of ``--workers`` single-threaded worker processes, or by the scheduler at
-``--dask-address`` (default ``$DRIFTNAV_DASK_ADDRESS``; its workers must see the workspace at the
-same path). Files under ``<workspace>/work/<region>/<date>/tiled/``: ``inputs.nc``, ``tiles/``,
+The day's forecast is obtained as the daily flow obtains it; then the one tiled sequence of
+tasks/solve/tiled_run.py, which the daily and mission flows run too: the tide phases from the
+whole-grid ingest on the phase grid (the solve grid up to 1 M cells, else coarser), the tiles
+straight from the layers and the forecast window by window (``tiles.json`` + ``tile_<id>.nc``),
+every policy (path variant × tide phase) solved on the tiles — each tile a task on a worker,
+halos exchanged between rounds — by a ``LocalCluster`` of ``--workers`` single-threaded worker
+processes, or by the scheduler at ``--dask-address`` (default ``$DRIFTNAV_DASK_ADDRESS``; its
+workers must see the workspace at the same path). Files under
+``<workspace>/work/<region>/<date>/tiled/``: ``inputs_<key>.nc`` (the phase grid's), ``tiles/``,
 ``policies/<variant>/<phase>/`` (tasks/solve/tiled_policy.py). When every policy is solved the
 run is registered in the workspace's catalog (``$DRIFTNAV_CATALOG``, else
 ``<workspace>/catalog``) in one transaction: inputs, tile index, one ``policy_tile`` per tile ×
-phase × map, one ``tiled_policy`` per policy (tasks.solve.register.register_tiled; a rerun
-registers nothing new). One line per policy, the catalog line, then
+phase × map, one ``tiled_policy`` per policy (tasks.solve.tiled_run.register_tiled_day; a rerun
+registers nothing new). Lines: the phases, the tiles, one per policy, the catalog line, then
 ``tiled policies=P tiles=T water_cells=N wall_s=S``.
 """
 

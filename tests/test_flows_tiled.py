@@ -15,6 +15,7 @@ import contextlib
 import hashlib
 import io
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -53,6 +54,7 @@ def runs(tmp_path_factory):
         code = main(["tiles", "solve", "--region", REGION, "--date", DATE, "--resolution", str(RES), "--phases", "1",
                      "--variant", VARIANT, "--workers", "1", "--workspace", str(tmp / "cli")])
     assert code == 0, out.getvalue()
+    shutil.copytree(tmp / "cli" / "cache", tmp / "flow" / "cache")   # the day's synthetic forecast, made once
     result = run_daily(region=REGION, date=DATE, resolution=RES, clock_windows=1, variants=[VARIANT],
                        workspace=str(tmp / "flow"), workers=2, progress=False)
     return (tmp / "cli" / "work" / "delta_north" / DATE / "tiled", result,
