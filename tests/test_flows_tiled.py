@@ -19,6 +19,7 @@ import shutil
 
 import numpy as np
 import pytest
+import yaml
 
 from catalog import Catalog
 from flows.cli import main
@@ -120,3 +121,12 @@ def test_the_junction_keeps_its_whole_path():
     assert tile_settings(junction, None) is None                     # embedded Walnut Grove: whole
     assert tile_settings(delta, None) == TileSettings(128, 72)        # policy.tiles of the network piece
     assert tile_settings(delta, False) is None and tile_settings(junction, True) == TileSettings()
+
+
+@pytest.mark.parametrize("tiles, key", [({"tile": 8}, "policy.tiles.tile"), ({"halo": 4.5}, "policy.tiles.halo"),
+                                        ({"size": 64}, "policy.tiles"), (128, "policy.tiles")])
+def test_a_bad_tiles_key_is_refused_naming_it(tiles, key):
+    data = yaml.safe_load(open(REGION))
+    data["policy"]["tiles"] = tiles
+    with pytest.raises(ValueError, match=f"'{key}'"):
+        RegionConfig.from_dict(data, base_dir=default_region_path().parent)
