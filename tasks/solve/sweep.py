@@ -69,6 +69,8 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numba import njit
 
@@ -381,6 +383,16 @@ def _sift_down(heap, pos, V, i, size):
     pos[c] = i
 
 
+# A lowering of V by less than V_RTOL·V does not requeue the cell. Where characteristics
+# circle (an eddy at a junction, the drifter of V_shore whose 0.1 m/s push is far below the
+# flow), the cells of the loop lower each other by geometrically shrinking steps; with a
+# tolerance at rounding (1e-13) those steps never end and keep the heap at low V, starving
+# the rest (junction 10 m, phase 7 of 12, west V_shore: 3846 free cells, > 2e7 pops, not
+# finished; 1e-8: 381 pops a cell; 1e-6: 19.5, max |ΔV| 1.6e-3 s; 1e-5: 4.3, 0.019 s;
+# 1e-4: 1.3, 0.12 s against 1e-8; docs/benchmarks.md). 1e-5 keeps that error 1–2 orders
+# below the first-order scheme's own (≥ 0.3 s on the analytic cases).
+V_RTOL = 1e-5
+PSI_TOL_CELLS = 1e-4  # a lowering of ψ by less than this many cells is not made (see _psi_sweeps)
 PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
 FREE, RIM, BLOCKED = 0, 1, 2  # V cell kinds: in R and solved / outside R / target, avoid
 
@@ -561,15 +573,15 @@ def _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix):
 
 
 @njit(cache=True, nogil=True)
-def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps):
+def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
     """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
     only after a neighbour changed), until a sweep changes nothing. ψ is constant along a
     characteristic, so no order by value suits it (a heap keyed by ψ revisits cells
     exponentially often); a sweep carries ψ along every characteristic whose direction stays in
-    its quadrant. Returns the number of sweeps."""
+    its quadrant. A lowering by less than ``tol`` (m) is not made (see :data:`PSI_TOL_CELLS`).
+    Returns the number of sweeps."""
     ny, nx = psi.shape
     s2 = s * s
-    tol = 1e-12 * max(dx, dy)
     live = free.copy()
     sweeps = 0
     while sweeps < max_sweeps:
@@ -600,10 +612,11 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps):
 
 
 @njit(cache=True, nogil=True)
-def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
+def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol):
     """The label-correcting loop over V (``val``, s) in increasing order: the cells of ``free``
     with finite V start on the heap and are the ones updated; ``kind`` and ``psi`` as in
-    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``.
+    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``. A
+    lowering by less than ``rtol``·V does not requeue a cell (see :data:`V_RTOL`).
     A cell of ``near`` (within two cells of the rim) is also the cell "beyond" a vertex in
     the rim extension of cells two away, so its change re-evaluates those in full.
     Returns the number of cells taken off the heap."""
@@ -643,7 +656,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            size = _lower(val, flat, heap, pos, size, yy, yx, cand)
+            size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -652,15 +665,16 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        size = _lower(val, flat, heap, pos, size, yy, yx, cand)
+                        size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
     return pops
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lower(val, flat, heap, pos, size, yy, yx, cand):
-    """Lower V of (yy, yx) to ``cand`` if that is lower (beyond rounding), and (re)queue it."""
+def _lower(val, flat, heap, pos, size, yy, yx, cand, rtol):
+    """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
+    (re)queue it."""
     old = val[yy, yx]
-    if cand < old and old - cand > 1e-13 * cand:
+    if cand < old and old - cand > rtol * cand:
         nx = val.shape[1]
         val[yy, yx] = cand
         cy = yy * nx + yx
@@ -672,7 +686,7 @@ def _lower(val, flat, heap, pos, size, yy, yx, cand):
     return size
 
 
-def reachability(target, u, v, s, spacing, avoid=None):
+def reachability(target, u, v, s, spacing, avoid=None, stats=None):
     """ψ (m): the least signed distance to ``target`` (tasks.solve.signed_distance, negative
     inside) that a drifter starting in a cell can reach at any time, moving with w + a,
     |a| ≤ s, outside ``avoid``; inf on the avoid set. Where ψ ≤ 0 the target is reachable.
@@ -686,7 +700,9 @@ def reachability(target, u, v, s, spacing, avoid=None):
     stencil and loop as V: ψ(x) = min(sd(x), least ψ on the part of each triangle's far edge
     the flow lets the drifter head for).
 
-    target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m."""
+    target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m. ``stats``: optional
+    dict that receives the wall (s) of the signed distance and of the sweeps and the sweep
+    count (what benchmarks/sweep_phases.py logs)."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -694,16 +710,21 @@ def reachability(target, u, v, s, spacing, avoid=None):
     # sign, so the set ψ ≤ 0 and ψ below C do not change; the clamp only spares the loop the
     # target's depth and the far field, which otherwise re-lower cells again and again
     h = min(dx, dy)
+    t0 = time.perf_counter()
     psi = np.clip(signed_distance(target, (dy, dx)), -0.5 * h, PSI_CAP_CELLS * max(dx, dy))
+    t1 = time.perf_counter()
     psi[avoid] = np.inf
     usable = ~avoid
     free = usable & ~target
-    _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
-                np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000)
+    n = _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
+                    np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000,
+                    PSI_TOL_CELLS * max(dx, dy))
+    if stats is not None:
+        stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n))
     return psi
 
 
-def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
+def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -716,16 +737,19 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
 
     ``stop`` (s, default: no limit): the loop ends once every cell left has a tentative V
     above it. A cell's final V may come from a neighbour of larger V (the update is not
-    causal in V under anisotropy), so only ``stop=None`` is the exact fixed point."""
+    causal in V under anisotropy), so only ``stop=None`` is the exact fixed point.
+    ``stats``: optional dict that receives the walls (s) and counts of the stages."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
     u = np.ascontiguousarray(u, dtype=np.float64)
     v = np.ascontiguousarray(v, dtype=np.float64)
-    psi = reachability(target, u, v, s, (dy, dx), avoid)
+    psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
+    t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
     _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
                 ring_reach(u, v, float(s), (dy, dx)))
+    t1 = time.perf_counter()
     V[target] = 0.0
     inside = (psi <= 0.0) | np.isfinite(V)
     kind = np.full(target.shape, RIM, dtype=np.int8)
@@ -741,7 +765,11 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
             for ox in range(5):
                 near |= pad[oy:oy + ny, ox:ox + nx]
         near &= free
+    t2 = time.perf_counter()
     pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      np.inf if stop is None else float(stop))
+                      np.inf if stop is None else float(stop), V_RTOL)
+    if stats is not None:
+        stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
+                     free_cells=int(free.sum()))
     V[V > horizon] = np.inf
     return V, int(pops)
