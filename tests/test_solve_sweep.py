@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tasks.solve import bearing, mttr
-from tasks.solve.sweep import reachability
+from tasks.solve.sweep import reachability, solve_stationary
 from tests.test_solve_analytic import centres, disk_time, square_time
 from tests.test_solve_avoid import plate_problem
 
@@ -149,6 +149,25 @@ def test_plate_obstacle_detour():
     assert np.isinf(V[avoid]).all()
     print("detour relative errors", np.round(errs, 4))
     assert np.abs(errs).max() < 0.03
+
+
+def test_heap_stops_past_the_horizon_with_the_unbounded_loops_values():
+    """|w| < s everywhere: the loop stops STOP_CELLS Lipschitz steps past the horizon (what
+    makes a short horizon cheap) and gives the same V, and the same cells within the horizon,
+    as the loop run to an empty heap (the oracle), also around an avoid set and in a varying
+    flow."""
+    X, Y, h = centres(80)
+    target = np.hypot(X - 30.0, Y - 40.0) <= 6.0
+    avoid = (np.abs(X - 45.0) < 2.0) & (np.abs(Y - 40.0) < 15.0)
+    u = 0.7 * np.cos(Y / 9.0)
+    v = 0.3 * np.sin(X / 7.0)
+    for horizon in (4.0, 15.0):
+        V, pops = solve_stationary(target, u, v, 1.0, (h, h), horizon, avoid)
+        full, pops_full = solve_stationary(target, u, v, 1.0, (h, h), horizon, avoid, stop=np.inf)
+        assert (np.isfinite(V) == np.isfinite(full)).all()
+        fin = np.isfinite(full)
+        assert np.array_equal(V[fin], full[fin])
+        assert pops < pops_full  # it stopped early
 
 
 def test_unknown_method_is_named():

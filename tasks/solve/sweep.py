@@ -392,7 +392,14 @@ def _sift_down(heap, pos, V, i, size):
 # 1e-4: 1.3, 0.12 s against 1e-8; docs/benchmarks.md). 1e-5 keeps that error 1–2 orders
 # below the first-order scheme's own (≥ 0.3 s on the analytic cases).
 V_RTOL = 1e-5
-PSI_TOL_CELLS = 1e-4  # a lowering of ψ by less than this many cells is not made (see _psi_sweeps)
+STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops where |w| < s
+# A lowering of ψ by less than PSI_TOL_CELLS cells is not made. Around an eddy ψ creeps down by
+# geometrically shrinking steps (the interpolation mixing the orbit's least value in), and
+# at rounding (1e-12) that took 30234 sweeps (junction 5 m, p00 of 12, west V_center) and hit
+# the 100000 cap (p01); at 1e-3 the worst phase takes 254 sweeps, and on the three worst
+# phases V and its reachable set within the horizon are the same from 1e-6 to 1e-2 (the
+# cells the creep adds lie beyond the horizon; docs/benchmarks.md).
+PSI_TOL_CELLS = 1e-3
 PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
 FREE, RIM, BLOCKED = 0, 1, 2  # V cell kinds: in R and solved / outside R / target, avoid
 
@@ -735,16 +742,31 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     cells; V is solved on R only, and a triangle with one vertex outside R uses the part of
     its far edge inside R (:func:`_rim`).
 
-    ``stop`` (s, default: no limit): the loop ends once every cell left has a tentative V
-    above it. A cell's final V may come from a neighbour of larger V (the update is not
-    causal in V under anisotropy), so only ``stop=None`` is the exact fixed point.
+    ``stop`` (s, default: no limit where |w| ≥ s somewhere, else the horizon plus
+    STOP_CELLS Lipschitz steps): the loop ends once every cell left has a tentative V above
+    it. A cell's final V may come from a neighbour of larger V (the update is not causal in V
+    under anisotropy); where |w| > s that neighbour can lie far above (junction 5 m, V_shore:
+    a stop at 1.1·horizon loses 9313 of 17271 cells), so there no stop is the default.
     ``stats``: optional dict that receives the walls (s) and counts of the stages."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
     u = np.ascontiguousarray(u, dtype=np.float64)
     v = np.ascontiguousarray(v, dtype=np.float64)
-    psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
+    w2 = float(np.max(u * u + v * v)) if u.size else 0.0
+    if w2 < s * s:
+        # every heading is open: R is every cell the target connects to, which the heap finds
+        # by itself (no RIM cells, so ψ is never read); and V is Lipschitz with constant
+        # 1/(s − |w|), so a neighbour's V exceeds a cell's by at most √2·h/(s − |w|) and the
+        # loop may stop STOP_CELLS such steps past the horizon (tests/test_solve_sweep.py:
+        # the same V as the unbounded loop)
+        psi = np.zeros(target.shape)
+        if stats is not None:
+            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
+        if stop is None:
+            stop = horizon + STOP_CELLS * np.sqrt(2.0) * max(dx, dy) / (s - np.sqrt(w2))
+    else:
+        psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
     t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
     _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
