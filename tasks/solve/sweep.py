@@ -173,6 +173,30 @@ def _rim(V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s, s2):
     val, lam = _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)
     if val < best and lam_lo < lam < lam_hi:
         best = val
+    return _cone_ends(best, V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s2)
+
+
+@njit(cache=True, nogil=True)  # not inlined: at its 8 call sites that multiplies the compile time
+def _cone_ends(best, V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s2):
+    """min(best, the values at the ends of the flow's cone inside λ ∈ [lam_lo, lam_hi]). With
+    |w| > s only the directions in the cone are open, so the open part of the far edge may
+    be an interior interval; the convex minimum over it is the stationary point or an END of
+    it (aim as close to the lower vertex as the flow allows), which no vertex covers (junction
+    5 m, V_shore: cells whose flow passes a bank corner at 8° had no finite candidate)."""
+    if ua * ua + ub * ub <= s2:
+        return best
+    lo, hi = _mu_range(ua, ub, ha, hb, sa, sb, s2)
+    if lo > hi:
+        return best
+    eps = 1e-9 * (hi - lo)  # just inside: τ's discriminant is 0 on the cone's edge
+    for k in range(2):
+        lam = 1.0 - hi + eps if k == 0 else 1.0 - lo - eps
+        if lam_lo <= lam <= lam_hi:
+            t = _segment_time(lam, ua, ub, ha, hb, sa, sb, s2)
+            if t < INF:
+                c = t + lam * V1 + (1.0 - lam) * V2
+                if c < best:
+                    best = c
     return best
 
 
@@ -401,7 +425,7 @@ STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops whe
 # cells the creep adds lie beyond the horizon; docs/benchmarks.md).
 PSI_TOL_CELLS = 1e-3
 PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
-FREE, RIM, BLOCKED = 0, 1, 2  # V cell kinds: in R and solved / outside R / target, avoid
+FREE, RIM, BLOCKED, TARGET = 0, 1, 2, 3  # V cell kinds: in R and solved / outside R / avoid / target
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -434,12 +458,23 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
     none yet (a constant extension underestimates V where V rises toward the rim, and that
     spreads inward, so it is kept to the cells that have no other) — and
     only the part of the far edge inside R counts, where ψ interpolated linearly is ≤ 0
-    (:func:`_rim`). A vertex on the target or the avoid set, or inside R without a value
-    yet: inf."""
+    (:func:`_rim`). A target vertex: the half of the far edge outside its square (below). A
+    vertex on the avoid set, or inside R without a value yet: inf."""
     if k1 == BLOCKED or k2 == BLOCKED:
         return INF
+    # a target vertex: the target's boundary is its square's face, which cuts the far edge
+    # at its midpoint (V = 0 there); V is linear from the free vertex to it (the extension
+    # of V1 or V2 to −V at the target vertex) and only that half counts: the half inside the
+    # square is the first ring's (_first_ring, which hits the squares themselves)
+    if k1 == TARGET and k2 == FREE and V2 < INF:
+        return _rim(-V2, V2, 0.0, 0.5, ua, ub, ha, hb, sa, sb, s, s2)
+    if k2 == TARGET and k1 == FREE and V1 < INF:
+        return _rim(V1, -V1, 0.5, 1.0, ua, ub, ha, hb, sa, sb, s, s2)
+    if k1 == TARGET or k2 == TARGET:
+        return INF
     if V1 < INF and V2 < INF:
-        return _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
+        best = _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
+        return _cone_ends(best, V1, V2, 0.0, 1.0, ua, ub, ha, hb, sa, sb, s2)
     if k1 == RIM and k2 == FREE and V2 < INF and b2 < INF:
         q = min(p2, 0.0)
         V1e = V2 if b2 == NO_CELL else 2.0 * V2 - b2
@@ -776,7 +811,8 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     inside = (psi <= 0.0) | np.isfinite(V)
     kind = np.full(target.shape, RIM, dtype=np.int8)
     kind[inside] = FREE
-    kind[target | avoid] = BLOCKED
+    kind[avoid] = BLOCKED
+    kind[target] = TARGET
     free = kind == FREE
     rim = kind == RIM
     near = np.zeros_like(rim)  # FREE cells within 2 cells (Chebyshev) of a RIM cell
