@@ -64,7 +64,13 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   tests/test_solve_sweep.py sets for a default (a strict xfail), so it is offered beside the
   level-set solver and is a default nowhere;
 - the grid's edge is a wall (a path may not leave the grid), where the level set
-  extrapolates past it.
+  extrapolates past it;
+- both loops stop at a tolerance, not at rounding (:data:`V_RTOL`, :data:`PSI_TOL_CELLS`):
+  where characteristics circle, a fixed point at rounding is approached without end; and
+  where |w| < s everywhere the heap stops a few Lipschitz steps past the horizon
+  (:data:`STOP_CELLS`), so a short horizon costs only the cells it reaches;
+- junction 5 m, the 12-phase day (2026-12-24): V_center within 1.6–3.1 s (median) of the
+  level set, V_shore 6.6–15 s — the level set's own error there not measured.
 """
 
 from __future__ import annotations
