@@ -239,8 +239,8 @@ def setup_hj(n):
 
 def setup_sweep(n):
     """The stationary solver (``mttr(method="sweep")``, tasks/solve/sweep.py) on the same
-    problem: the mask and the flow from which the others build φ0; it solves the whole grid
-    whatever the horizon and cuts V there."""
+    problem: the mask and the flow from which the others build φ0; here |w| < s, so its heap
+    stops a few Lipschitz steps past the horizon (tasks.solve.sweep.STOP_CELLS)."""
     from tasks.solve import mttr
 
     X, Y, h, target = problem(n)
