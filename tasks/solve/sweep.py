@@ -64,10 +64,18 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   tests/test_solve_sweep.py sets for a default (a strict xfail), so it is offered beside the
   level-set solver and is a default nowhere;
 - the grid's edge is a wall (a path may not leave the grid), where the level set
-  extrapolates past it.
+  extrapolates past it;
+- both loops stop at a tolerance, not at rounding (:data:`V_RTOL`, :data:`PSI_TOL_CELLS`):
+  where characteristics circle, a fixed point at rounding is approached without end; and
+  where |w| < s everywhere the heap stops a few Lipschitz steps past the horizon
+  (:data:`STOP_CELLS`), so a short horizon costs only the cells it reaches;
+- junction 5 m, the 12-phase day (2026-12-24): V_center within 1.6–3.1 s (median) of the
+  level set, V_shore 6.6–15 s — the level set's own error there not measured.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from numba import njit
@@ -171,6 +179,30 @@ def _rim(V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s, s2):
     val, lam = _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)
     if val < best and lam_lo < lam < lam_hi:
         best = val
+    return _cone_ends(best, V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s2)
+
+
+@njit(cache=True, nogil=True)  # not inlined: at its 8 call sites that multiplies the compile time
+def _cone_ends(best, V1, V2, lam_lo, lam_hi, ua, ub, ha, hb, sa, sb, s2):
+    """min(best, the values at the ends of the flow's cone inside λ ∈ [lam_lo, lam_hi]). With
+    |w| > s only the directions in the cone are open, so the open part of the far edge may
+    be an interior interval; the convex minimum over it is the stationary point or an END of
+    it (aim as close to the lower vertex as the flow allows), which no vertex covers (junction
+    5 m, V_shore: cells whose flow passes a bank corner at 8° had no finite candidate)."""
+    if ua * ua + ub * ub <= s2:
+        return best
+    lo, hi = _mu_range(ua, ub, ha, hb, sa, sb, s2)
+    if lo > hi:
+        return best
+    eps = 1e-9 * (hi - lo)  # just inside: τ's discriminant is 0 on the cone's edge
+    for k in range(2):
+        lam = 1.0 - hi + eps if k == 0 else 1.0 - lo - eps
+        if lam_lo <= lam <= lam_hi:
+            t = _segment_time(lam, ua, ub, ha, hb, sa, sb, s2)
+            if t < INF:
+                c = t + lam * V1 + (1.0 - lam) * V2
+                if c < best:
+                    best = c
     return best
 
 
@@ -381,8 +413,25 @@ def _sift_down(heap, pos, V, i, size):
     pos[c] = i
 
 
+# A lowering of V by less than V_RTOL·V does not requeue the cell. Where characteristics
+# circle (an eddy at a junction, the drifter of V_shore whose 0.1 m/s push is far below the
+# flow), the cells of the loop lower each other by geometrically shrinking steps; with a
+# tolerance at rounding (1e-13) those steps never end and keep the heap at low V, starving
+# the rest (junction 10 m, phase 7 of 12, west V_shore: 3846 free cells, > 2e7 pops, not
+# finished; 1e-8: 381 pops a cell; 1e-6: 19.5, max |ΔV| 1.6e-3 s; 1e-5: 4.3, 0.019 s;
+# 1e-4: 1.3, 0.12 s against 1e-8; docs/benchmarks.md). 1e-5 keeps that error 1–2 orders
+# below the first-order scheme's own (≥ 0.3 s on the analytic cases).
+V_RTOL = 1e-5
+STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops where |w| < s
+# A lowering of ψ by less than PSI_TOL_CELLS cells is not made. Around an eddy ψ creeps down by
+# geometrically shrinking steps (the interpolation mixing the orbit's least value in), and
+# at rounding (1e-12) that took 30234 sweeps (junction 5 m, p00 of 12, west V_center) and hit
+# the 100000 cap (p01); at 1e-3 the worst phase takes 254 sweeps, and on the three worst
+# phases V and its reachable set within the horizon are the same from 1e-6 to 1e-2 (the
+# cells the creep adds lie beyond the horizon; docs/benchmarks.md).
+PSI_TOL_CELLS = 1e-3
 PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
-FREE, RIM, BLOCKED = 0, 1, 2  # V cell kinds: in R and solved / outside R / target, avoid
+FREE, RIM, BLOCKED, TARGET = 0, 1, 2, 3  # V cell kinds: in R and solved / outside R / avoid / target
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -415,12 +464,23 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
     none yet (a constant extension underestimates V where V rises toward the rim, and that
     spreads inward, so it is kept to the cells that have no other) — and
     only the part of the far edge inside R counts, where ψ interpolated linearly is ≤ 0
-    (:func:`_rim`). A vertex on the target or the avoid set, or inside R without a value
-    yet: inf."""
+    (:func:`_rim`). A target vertex: the half of the far edge outside its square (below). A
+    vertex on the avoid set, or inside R without a value yet: inf."""
     if k1 == BLOCKED or k2 == BLOCKED:
         return INF
+    # a target vertex: the target's boundary is its square's face, which cuts the far edge
+    # at its midpoint (V = 0 there); V is linear from the free vertex to it (the extension
+    # of V1 or V2 to −V at the target vertex) and only that half counts: the half inside the
+    # square is the first ring's (_first_ring, which hits the squares themselves)
+    if k1 == TARGET and k2 == FREE and V2 < INF:
+        return _rim(-V2, V2, 0.0, 0.5, ua, ub, ha, hb, sa, sb, s, s2)
+    if k2 == TARGET and k1 == FREE and V1 < INF:
+        return _rim(V1, -V1, 0.5, 1.0, ua, ub, ha, hb, sa, sb, s, s2)
+    if k1 == TARGET or k2 == TARGET:
+        return INF
     if V1 < INF and V2 < INF:
-        return _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
+        best = _triangle(V1, V2, ua, ub, ha, hb, sa, sb, s, s2)[0]
+        return _cone_ends(best, V1, V2, 0.0, 1.0, ua, ub, ha, hb, sa, sb, s2)
     if k1 == RIM and k2 == FREE and V2 < INF and b2 < INF:
         q = min(p2, 0.0)
         V1e = V2 if b2 == NO_CELL else 2.0 * V2 - b2
@@ -561,15 +621,15 @@ def _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix):
 
 
 @njit(cache=True, nogil=True)
-def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps):
+def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
     """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
     only after a neighbour changed), until a sweep changes nothing. ψ is constant along a
     characteristic, so no order by value suits it (a heap keyed by ψ revisits cells
     exponentially often); a sweep carries ψ along every characteristic whose direction stays in
-    its quadrant. Returns the number of sweeps."""
+    its quadrant. A lowering by less than ``tol`` (m) is not made (see :data:`PSI_TOL_CELLS`).
+    Returns the number of sweeps."""
     ny, nx = psi.shape
     s2 = s * s
-    tol = 1e-12 * max(dx, dy)
     live = free.copy()
     sweeps = 0
     while sweeps < max_sweeps:
@@ -600,10 +660,11 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps):
 
 
 @njit(cache=True, nogil=True)
-def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
+def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol):
     """The label-correcting loop over V (``val``, s) in increasing order: the cells of ``free``
     with finite V start on the heap and are the ones updated; ``kind`` and ``psi`` as in
-    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``.
+    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``. A
+    lowering by less than ``rtol``·V does not requeue a cell (see :data:`V_RTOL`).
     A cell of ``near`` (within two cells of the rim) is also the cell "beyond" a vertex in
     the rim extension of cells two away, so its change re-evaluates those in full.
     Returns the number of cells taken off the heap."""
@@ -643,7 +704,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            size = _lower(val, flat, heap, pos, size, yy, yx, cand)
+            size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -652,15 +713,16 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop):
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        size = _lower(val, flat, heap, pos, size, yy, yx, cand)
+                        size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
     return pops
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lower(val, flat, heap, pos, size, yy, yx, cand):
-    """Lower V of (yy, yx) to ``cand`` if that is lower (beyond rounding), and (re)queue it."""
+def _lower(val, flat, heap, pos, size, yy, yx, cand, rtol):
+    """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
+    (re)queue it."""
     old = val[yy, yx]
-    if cand < old and old - cand > 1e-13 * cand:
+    if cand < old and old - cand > rtol * cand:
         nx = val.shape[1]
         val[yy, yx] = cand
         cy = yy * nx + yx
@@ -672,7 +734,7 @@ def _lower(val, flat, heap, pos, size, yy, yx, cand):
     return size
 
 
-def reachability(target, u, v, s, spacing, avoid=None):
+def reachability(target, u, v, s, spacing, avoid=None, stats=None):
     """ψ (m): the least signed distance to ``target`` (tasks.solve.signed_distance, negative
     inside) that a drifter starting in a cell can reach at any time, moving with w + a,
     |a| ≤ s, outside ``avoid``; inf on the avoid set. Where ψ ≤ 0 the target is reachable.
@@ -686,7 +748,9 @@ def reachability(target, u, v, s, spacing, avoid=None):
     stencil and loop as V: ψ(x) = min(sd(x), least ψ on the part of each triangle's far edge
     the flow lets the drifter head for).
 
-    target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m."""
+    target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m. ``stats``: optional
+    dict that receives the wall (s) of the signed distance and of the sweeps and the sweep
+    count (what benchmarks/sweep_phases.py logs)."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -694,16 +758,21 @@ def reachability(target, u, v, s, spacing, avoid=None):
     # sign, so the set ψ ≤ 0 and ψ below C do not change; the clamp only spares the loop the
     # target's depth and the far field, which otherwise re-lower cells again and again
     h = min(dx, dy)
+    t0 = time.perf_counter()
     psi = np.clip(signed_distance(target, (dy, dx)), -0.5 * h, PSI_CAP_CELLS * max(dx, dy))
+    t1 = time.perf_counter()
     psi[avoid] = np.inf
     usable = ~avoid
     free = usable & ~target
-    _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
-                np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000)
+    n = _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
+                    np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000,
+                    PSI_TOL_CELLS * max(dx, dy))
+    if stats is not None:
+        stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n))
     return psi
 
 
-def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
+def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -714,23 +783,42 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
     cells; V is solved on R only, and a triangle with one vertex outside R uses the part of
     its far edge inside R (:func:`_rim`).
 
-    ``stop`` (s, default: no limit): the loop ends once every cell left has a tentative V
-    above it. A cell's final V may come from a neighbour of larger V (the update is not
-    causal in V under anisotropy), so only ``stop=None`` is the exact fixed point."""
+    ``stop`` (s, default: no limit where |w| ≥ s somewhere, else the horizon plus
+    STOP_CELLS Lipschitz steps): the loop ends once every cell left has a tentative V above
+    it. A cell's final V may come from a neighbour of larger V (the update is not causal in V
+    under anisotropy); where |w| > s that neighbour can lie far above (junction 5 m, V_shore:
+    a stop at 1.1·horizon loses 9313 of 17271 cells), so there no stop is the default.
+    ``stats``: optional dict that receives the walls (s) and counts of the stages."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
     u = np.ascontiguousarray(u, dtype=np.float64)
     v = np.ascontiguousarray(v, dtype=np.float64)
-    psi = reachability(target, u, v, s, (dy, dx), avoid)
+    w2 = float(np.max(u * u + v * v)) if u.size else 0.0
+    if w2 < s * s:
+        # every heading is open: R is every cell the target connects to, which the heap finds
+        # by itself (no RIM cells, so ψ is never read); and V is Lipschitz with constant
+        # 1/(s − |w|), so a neighbour's V exceeds a cell's by at most √2·h/(s − |w|) and the
+        # loop may stop STOP_CELLS such steps past the horizon (tests/test_solve_sweep.py:
+        # the same V as the unbounded loop)
+        psi = np.zeros(target.shape)
+        if stats is not None:
+            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
+        if stop is None:
+            stop = horizon + STOP_CELLS * np.sqrt(2.0) * max(dx, dy) / (s - np.sqrt(w2))
+    else:
+        psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
+    t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
     _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
                 ring_reach(u, v, float(s), (dy, dx)))
+    t1 = time.perf_counter()
     V[target] = 0.0
     inside = (psi <= 0.0) | np.isfinite(V)
     kind = np.full(target.shape, RIM, dtype=np.int8)
     kind[inside] = FREE
-    kind[target | avoid] = BLOCKED
+    kind[avoid] = BLOCKED
+    kind[target] = TARGET
     free = kind == FREE
     rim = kind == RIM
     near = np.zeros_like(rim)  # FREE cells within 2 cells (Chebyshev) of a RIM cell
@@ -741,7 +829,11 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None):
             for ox in range(5):
                 near |= pad[oy:oy + ny, ox:ox + nx]
         near &= free
+    t2 = time.perf_counter()
     pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      np.inf if stop is None else float(stop))
+                      np.inf if stop is None else float(stop), V_RTOL)
+    if stats is not None:
+        stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
+                     free_cells=int(free.sum()))
     V[V > horizon] = np.inf
     return V, int(pops)
