@@ -27,6 +27,7 @@ import pytest
 from pyproj import Transformer
 
 from fleet_support import private_pem, public_pem
+from flows.cli import main as cli_main
 from flows.deploy_steps import today_in
 from hardware import fixlog
 from hardware.agent import Agent, load_config, log_path
@@ -279,7 +280,7 @@ DRIFTERS, FIXES, STAGGER_MIN = 6, 300, 20.0   # the fleet of the two days: 6 rel
 
 
 @pytest.mark.timeout(900)  # three flow runs and six agents; on the shared 2-core machine > 300 s
-def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
+def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served, monkeypatch, capfd):
     """What cron does over two days with the fleet link, through the served deployments and a
     ``driftnav gateway`` process: daily on day 1 (today, the region's time zone, real clock: a
     past day is never deployed) publishes its set; six drifters' real agents install it and
@@ -335,10 +336,17 @@ def test_two_days_in_a_row_the_second_uses_the_first_days_analysis(served):
             agent.close()
         assert (sync.status, up.accepted, up.quarantined) == ("installed", FIXES, 0), (d, sync, up)
 
-    ls = subprocess.run([str(BIN / "driftnav"), "fleet", "ls", "--format", "json"], env=served.env,
-                        capture_output=True, text=True, timeout=60)
-    assert ls.returncode == 0, ls.stderr[-2000:]
-    fleet = {r["drifter"]: r for r in json.loads(ls.stdout)}
+    # ``driftnav fleet ls`` with the serve host's settings (gateway URL, operator token file) in
+    # the environment, in this process: flows.cli.main is what the entry point runs, and a
+    # ``driftnav`` start of its own is ~4.5 CPU-s (benchmarks/cli_startup.py)
+    for k in ("DRIFTNAV_GATEWAY_URL", "DRIFTNAV_GATEWAY_TOKEN_FILE"):
+        monkeypatch.setenv(k, served.env[k])
+    monkeypatch.delenv("DRIFTNAV_GATEWAY_TOKEN", raising=False)
+    capfd.readouterr()
+    code = cli_main(["fleet", "ls", "--format", "json"])
+    out, err = capfd.readouterr()
+    assert code == 0, err[-2000:]
+    fleet = {r["drifter"]: r for r in json.loads(out)}
     signed = sorted((ws / "work" / "walnut_grove" / day1 / "deploy").glob("*.dnp"))   # what day 1's deploy signed
     set1_ids = sorted(read_header(f.read_bytes())["policy_id"] for f in signed)
     assert len(set1_ids) == set1["files"] == 2
