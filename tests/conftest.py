@@ -31,17 +31,19 @@ os.environ.pop("DRIFTNAV_HOME", None)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-# The longest xdist groups, longest first (seconds of test time summed per group, quiet 2-core
-# EPYC, main 2026-12-24: prefect 182, test_served 168, then 48 ... 10). Under ``--dist loadgroup``
+# The longest xdist groups, longest first (seconds of test time summed per group, busy 2-core
+# EPYC at load 3-6, the branch wt-suite 2026-12-24 04:28-04:45 UTC: prefect 385, test_served 369, then
+# test_solve_sweep 76 ... 14; docs/benchmarks.md). Under ``--dist loadgroup``
 # the workers take the groups in this order, the other groups after them largest first by test
 # count: pytest-xdist's own order is by test count alone, which queued test_served (5 tests,
 # the second-longest group) behind dozens of short groups, to finish alone at the end of a run.
-LONGEST_GROUPS = ("prefect", "test_served", "test_experiments", "test_onboard_install", "test_assim_twin",
-                  "test_assim_bad_input", "test_tiles_cli", "test_agent", "test_tiled_solve", "test_river_sim",
-                  "test_hw_sim", "test_twin_lag", "test_catalog_api", "test_onboard_hil", "test_river_experiments",
-                  "test_fleet", "test_cli", "test_sim_world", "test_solve_analytic", "test_catalog_roots",
-                  "test_assim_days", "test_gateway", "test_scenario_world", "test_flows_layout", "test_figures_axes",
-                  "test_assim_gate", "test_catalog_stac_cli", "test_hydro", "test_assim_feedback")
+LONGEST_GROUPS = ("prefect", "test_served", "test_solve_sweep", "test_solve_policy", "test_assim_twin",
+                  "test_tiles_cli", "test_experiments", "test_onboard_install", "test_cli_onboard",
+                  "test_numba_target", "test_agent", "test_fleet", "test_hw_sim", "test_tiled_solve",
+                  "test_gateway_kill", "test_catalog_stac_cli", "test_tiles", "test_assim_feedback",
+                  "test_flows_layout", "test_onboard_hil", "test_catalog_api", "test_reach_fleet",
+                  "test_solve_analytic", "test_sim_world", "test_figures_axes", "test_solve_ahead",
+                  "test_river_sim", "test_river_experiments", "test_agent_wedge", "test_assim_gate")
 
 
 def pytest_configure(config):
