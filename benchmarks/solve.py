@@ -298,11 +298,11 @@ def compare_region(which, resolution, phases):
     difference from V_center."""
     import tempfile
 
-    from tasks.grid import Grid
     from tasks.ingest.region import RegionConfig, default_region_path, stylised_region_path
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
     from tasks.solve import bearing, mttr
-    from tasks.solve.jobs import _variant_masks, phase_bounds, read_phase_inputs
+    from tasks.solve.jobs import phase_bounds, phase_flow, read_phase_inputs
+    from tasks.solve.policy import map_problems
 
     rp = str(default_region_path() if which == "junction" else stylised_region_path())
     region = RegionConfig.load(rp)
@@ -313,22 +313,15 @@ def compare_region(which, resolution, phases):
         phase = inp["phases"][0]["name"]
         for var in region.path_variants:
             ds = read_phase_inputs(inp["inputs_path"], phase, var)
-            grid = Grid.from_attrs(ds.attrs)
-            ts, tc, av = _variant_masks(ds, var)
-            sel = ds.sel(phase=phase)
-            u = np.ascontiguousarray(np.squeeze(sel["u"].values), dtype=np.float64)
-            v = np.ascontiguousarray(np.squeeze(sel["v"].values), dtype=np.float64)
-            b = phase_bounds(ds, phase, params)
-            probs = {"v_shore": (ts, b.a_shore_m_s, 0.0, params.horizon_shore_s, None),
-                     "v_center": (tc, params.a_center, b.b_center_m_s, params.horizon_center_s,
-                                  None if params.paper_mode else av)}
-            for name, (target, control, dist, horizon, avoid) in probs.items():
+            grid, u, v, ts, tc, av = phase_flow(ds, phase, var)
+            probs = map_problems(t_shore=ts, t_center=tc, avoid=av, params=params,
+                                 bounds=phase_bounds(ds, phase, params))
+            for name, (target, kw) in probs.items():
                 out, wall = {}, {}
                 for m in ("levelset", "sweep"):
                     t0 = time.perf_counter()
-                    out[m] = mttr(target, (u, v), spacing=grid.spacing, control=control,
-                                  disturbance=dist, horizon=horizon, avoid=avoid,
-                                  accuracy=params.accuracy, parallel=False, method=m)
+                    out[m] = mttr(target, (u, v), spacing=grid.spacing, accuracy=params.accuracy,
+                                  parallel=False, method=m, **kw)
                     wall[m] = time.perf_counter() - t0
                 L, S_ = out["levelset"], out["sweep"]
                 fl, fs = np.isfinite(L), np.isfinite(S_)

@@ -24,11 +24,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tasks.grid import Grid  # noqa: E402
 from tasks.ingest.region import RegionConfig, default_region_path, stylised_region_path  # noqa: E402
 from tasks.ingest.stage import obtain_forecast, prepare_inputs  # noqa: E402
 from tasks.solve import mttr  # noqa: E402
-from tasks.solve.jobs import _variant_masks, phase_bounds, read_phase_inputs  # noqa: E402
+from tasks.solve.jobs import phase_bounds, phase_flow, read_phase_inputs  # noqa: E402
+from tasks.solve.policy import map_problems  # noqa: E402
 from tasks.solve.mttr import check_inputs  # noqa: E402
 from tasks.solve.sweep import solve_stationary  # noqa: E402
 
@@ -45,19 +45,11 @@ def problems(rp, resolution, phases, ws):
         phase = ph["name"]
         for var in region.path_variants:
             ds = read_phase_inputs(inp["inputs_path"], phase, var)
-            grid = Grid.from_attrs(ds.attrs)
-            ts, tc, av = _variant_masks(ds, var)
-            sel = ds.sel(phase=phase)
-            u = np.ascontiguousarray(np.squeeze(sel["u"].values), dtype=np.float64)
-            v = np.ascontiguousarray(np.squeeze(sel["v"].values), dtype=np.float64)
-            b = phase_bounds(ds, phase, params)
-            yield i, phase, var, "v_shore", grid, u, v, dict(
-                target=ts, control=b.a_shore_m_s, disturbance=0.0,
-                horizon=params.horizon_shore_s, avoid=None, accuracy=params.accuracy)
-            yield i, phase, var, "v_center", grid, u, v, dict(
-                target=tc, control=params.a_center, disturbance=b.b_center_m_s,
-                horizon=params.horizon_center_s, avoid=None if params.paper_mode else av,
-                accuracy=params.accuracy)
+            grid, u, v, ts, tc, av = phase_flow(ds, phase, var)
+            problems = map_problems(t_shore=ts, t_center=tc, avoid=av, params=params,
+                                    bounds=phase_bounds(ds, phase, params))
+            for name, (target, kw) in problems.items():
+                yield i, phase, var, name, grid, u, v, dict(target=target, accuracy=params.accuracy, **kw)
 
 
 def main():

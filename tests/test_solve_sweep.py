@@ -185,10 +185,10 @@ def stylised_problems():
     """V_shore and V_center of both path variants of the stylised region's first tide phase at
     10 m, with the arguments tasks.solve.policy.build_policy passes (through the inputs file
     tasks.ingest.stage.prepare_inputs writes and tasks.solve.jobs reads)."""
-    from tasks.grid import Grid
     from tasks.ingest.region import RegionConfig, stylised_region_path
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
-    from tasks.solve.jobs import _variant_masks, phase_bounds, read_phase_inputs
+    from tasks.solve.jobs import phase_bounds, phase_flow, read_phase_inputs
+    from tasks.solve.policy import map_problems
 
     rp = str(stylised_region_path())
     region = RegionConfig.load(rp)
@@ -200,21 +200,12 @@ def stylised_problems():
         phase = inp["phases"][0]["name"]
         for variant in region.path_variants:
             ds = read_phase_inputs(inp["inputs_path"], phase, variant)
-            grid = Grid.from_attrs(ds.attrs)
-            t_shore, t_center, avoid = _variant_masks(ds, variant)
-            sel = ds.sel(phase=phase)
-            u = np.ascontiguousarray(np.squeeze(sel["u"].values), dtype=np.float64)
-            v = np.ascontiguousarray(np.squeeze(sel["v"].values), dtype=np.float64)
-            b = phase_bounds(ds, phase, params)
-            for name, kw in (
-                    ("v_shore", dict(target=t_shore, control=b.a_shore_m_s, disturbance=0.0,
-                                     horizon=params.horizon_shore_s, avoid=None)),
-                    ("v_center", dict(target=t_center, control=params.a_center,
-                                      disturbance=b.b_center_m_s, horizon=params.horizon_center_s,
-                                      avoid=None if params.paper_mode else avoid))):
-                V = {m: mttr(kw["target"], (u, v), spacing=grid.spacing, control=kw["control"],
-                             disturbance=kw["disturbance"], horizon=kw["horizon"], avoid=kw["avoid"],
-                             accuracy=params.accuracy, parallel=False, method=m)
+            grid, u, v, t_shore, t_center, avoid = phase_flow(ds, phase, variant)
+            problems = map_problems(t_shore=t_shore, t_center=t_center, avoid=avoid, params=params,
+                                    bounds=phase_bounds(ds, phase, params))
+            for name, (target, kw) in problems.items():
+                V = {m: mttr(target, (u, v), spacing=grid.spacing, accuracy=params.accuracy, parallel=False,
+                             method=m, **kw)
                      for m in ("levelset", "sweep")}
                 out.append((variant, name, grid.spacing, kw["horizon"], V["levelset"], V["sweep"]))
     return out

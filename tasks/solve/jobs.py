@@ -78,6 +78,18 @@ def read_phase_inputs(inputs_path: str | Path, phase: str, variant: str) -> xr.D
         return ds[names].sel(phase=[phase]).load()
 
 
+def phase_flow(inputs: xr.Dataset, phase: str, variant: str):
+    """``(grid, u, v, t_shore, t_center, avoid)`` of one (tide phase, path variant) of an inputs
+    Dataset (:func:`read_phase_inputs`): the flow in m/s (east, north) as C-contiguous float64 and
+    the variant's bool masks, all ``[iy, ix]`` on ``grid`` — what a solve of the phase starts from."""
+    grid = Grid.from_attrs(inputs.attrs)
+    t_shore, t_center, avoid = _variant_masks(inputs, variant)
+    sel = inputs.sel(phase=phase)
+    u = np.ascontiguousarray(sel["u"].values, dtype=np.float64)
+    v = np.ascontiguousarray(sel["v"].values, dtype=np.float64)
+    return grid, u, v, t_shore, t_center, avoid
+
+
 def drift_settings(push: tuple[float, float] | None, margin_m_s: float = DRIFT_MARGIN_M_S) -> dict | None:
     """The passive drift time map's settings as a job takes them (None: no map): the push (m/s
     east, north: leeway x the forecast wind), the margin (m/s) and the horizon (s)."""
@@ -176,11 +188,7 @@ def solve_policy_job(
                     "phase": phase, "variant": variant}
         log.warning(f"cached policy {path} is damaged ({why}); solving it again")
         path.unlink(missing_ok=True)
-    grid = Grid.from_attrs(inputs.attrs)
-    t_shore, t_center, avoid = _variant_masks(inputs, variant)
-    sel = inputs.sel(phase=phase)
-    u = np.ascontiguousarray(sel["u"].values, dtype=np.float64)
-    v = np.ascontiguousarray(sel["v"].values, dtype=np.float64)
+    grid, u, v, t_shore, t_center, avoid = phase_flow(inputs, phase, variant)
     t0 = time.perf_counter()
     ds = build_policy(
         grid=grid,

@@ -75,18 +75,30 @@ def build_policy(*, grid: Grid, u, v, t_shore, t_center, avoid, params: PolicyPa
     spacing = grid.spacing
     if bounds is None:
         bounds = window_bounds(params)
-    v_shore = mttr(t_shore, (u, v), spacing=spacing, control=bounds.a_shore_m_s, disturbance=0.0,
-                   horizon=params.horizon_shore_s, accuracy=params.accuracy, parallel=parallel,
-                   progress=progress, method=params.method)
-    v_center = mttr(t_center, (u, v), spacing=spacing, control=params.a_center,
-                    disturbance=bounds.b_center_m_s, horizon=params.horizon_center_s,
-                    avoid=None if params.paper_mode else avoid, accuracy=params.accuracy,
-                    parallel=parallel, progress=progress, method=params.method)
+    solved = {name: mttr(target, (u, v), spacing=spacing, accuracy=params.accuracy, parallel=parallel,
+                         progress=progress, method=params.method, **kw)
+              for name, (target, kw) in map_problems(t_shore=t_shore, t_center=t_center, avoid=avoid,
+                                                     params=params, bounds=bounds).items()}
+    v_shore, v_center = solved["v_shore"], solved["v_center"]
     brg = bearing(v_center, spacing)
     return assemble_policy(grid=grid, v_shore=v_shore, v_center=v_center, bearing_deg=brg,
                            t_shore=t_shore, t_center=t_center, avoid=avoid, params=params,
                            tide_phase=tide_phase, path_variant=path_variant, region_id=region_id,
                            provenance=provenance, bounds=bounds)
+
+
+def map_problems(*, t_shore, t_center, avoid, params: PolicyParams, bounds: WindowBounds) -> dict:
+    """``{"v_shore": (target, kw), "v_center": (target, kw)}``: each map's minimum-time problem as
+    :func:`tasks.solve.mttr.mttr` takes it (``kw``: control ā and disturbance b̄ in m/s, horizon in
+    s, avoid), the one place that says which push each map gets. V_shore: ā = the window bound of
+    a_shore, b̄ = 0, no avoid set; V_center: ā = a_center, b̄ = the window bound of b_center,
+    through water only (``avoid``) unless ``params.paper_mode``. The masks are passed through as
+    given: bool ``[iy, ix]`` arrays (mttr), or their variables' names in a tile folder (TiledMap)."""
+    return {"v_shore": (t_shore, dict(control=bounds.a_shore_m_s, disturbance=0.0,
+                                      horizon=params.horizon_shore_s, avoid=None)),
+            "v_center": (t_center, dict(control=params.a_center, disturbance=bounds.b_center_m_s,
+                                        horizon=params.horizon_center_s,
+                                        avoid=None if params.paper_mode else avoid))}
 
 
 def assemble_policy(*, grid, v_shore, v_center, bearing_deg, t_shore, t_center, avoid, params,

@@ -35,7 +35,7 @@ from catalog.tiled import cell_window, mosaic
 from tasks.grid import Grid
 from tasks.solve.bearing import bearing
 from hardware.regions import controller_masks, path_water
-from tasks.solve.policy import policy_attributes
+from tasks.solve.policy import map_problems, policy_attributes
 from tasks.solve.summary import attribute_summary
 from tasks.solve.tiled import TiledMap, tiled_mttr
 from tasks.solve.tiles import TileIndex
@@ -48,14 +48,10 @@ MAPS = ("v_shore", "v_center")
 
 def policy_maps(folder: str, variant: str, phase: str, params: PolicyParams, bounds: WindowBounds) -> dict:
     """The two :class:`TiledMap` of one policy (as build_policy solves them): map name -> map."""
-    return {
-        "v_shore": TiledMap(str(folder), f"t_shore_{variant}", phase, control=bounds.a_shore_m_s,
-                            disturbance=0.0, horizon=params.horizon_shore_s, accuracy=params.accuracy),
-        "v_center": TiledMap(str(folder), f"t_center_{variant}", phase, control=params.a_center,
-                             disturbance=bounds.b_center_m_s, horizon=params.horizon_center_s,
-                             avoid=None if params.paper_mode else f"avoid_{variant}",
-                             accuracy=params.accuracy),
-    }
+    problems = map_problems(t_shore=f"t_shore_{variant}", t_center=f"t_center_{variant}",
+                            avoid=f"avoid_{variant}", params=params, bounds=bounds)
+    return {name: TiledMap(str(folder), target, phase, accuracy=params.accuracy, **kw)
+            for name, (target, kw) in problems.items()}
 
 
 def write_core(index: TileIndex, tile_id: str, name: str, V: np.ndarray, path: Path, attrs: dict,
