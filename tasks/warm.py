@@ -28,7 +28,7 @@ def compile_family(name: str) -> None:
     the cache); the result is checked so that a broken build fails here, not later."""
     import numpy as np
 
-    if name.startswith("solve-"):
+    if name in ("solve-serial", "solve-parallel"):  # not "solve-sweep": its own branch below
         from tasks.solve import mttr
 
         target = np.zeros((12, 12), bool)
