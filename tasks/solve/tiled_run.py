@@ -24,7 +24,6 @@ map ``v_drift``: the drifters' default automaton flies SPEC §6 on them (:data:`
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -35,7 +34,7 @@ from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
 from tasks.solve.tiled_policy import solve_tiled_policy
-from tasks.solve.tiles_files import read_tile, tiles_from_region
+from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
 
 PHASE_GRID_MAX_CELLS = 1_000_000  # the phase grid's cap: the day's flow on it is ~0.5 GB (29 hourly steps)
@@ -48,13 +47,9 @@ def phase_resolution(region, resolution: float | None = None) -> float:
     """The cell size (m) of the grid the tide phases and their δ are chosen on: the solve
     resolution (``resolution``, default the config's ``resolution_m``) while the solve grid has
     at most PHASE_GRID_MAX_CELLS cells, else k times it for the least integer k that brings the
-    solve grid's cells, k × k to one, under the cap (as ``tiles_files.lane_grid`` coarsens)."""
+    solve grid's cells, k × k to one, under the cap (tasks.solve.tiles_files.coarsening, as the lane grid)."""
     res = float(region.resolution_m if resolution is None else resolution)
-    g = region_grid(region, res)
-    k = 1
-    while math.ceil(g.nx / k) * math.ceil(g.ny / k) > PHASE_GRID_MAX_CELLS:
-        k += 1
-    return res * k
+    return res * coarsening(region_grid(region, res), PHASE_GRID_MAX_CELLS)
 
 
 def phase_plan(phase_inputs: str | Path, params: PolicyParams) -> dict:

@@ -149,6 +149,15 @@ def source_window(fc: xr.Dataset, g: Grid, settings) -> xr.Dataset:
 LANE_GRID_MAX_CELLS = 16_000_000  # the lane grid's cap: ~50 bytes a cell while the lanes are derived
 
 
+def coarsening(grid: Grid, max_cells: int) -> int:
+    """The least integer k for which ``grid`` coarsened k × k to one cell (ceil(nx/k) ×
+    ceil(ny/k) cells) has at most ``max_cells`` cells (1: the grid itself fits)."""
+    k = 1
+    while math.ceil(grid.nx / k) * math.ceil(grid.ny / k) > max_cells:
+        k += 1
+    return k
+
+
 def lane_grid(grid: Grid) -> tuple[Grid, int]:
     """(the grid derived lanes are computed on, its coarsening factor k): ``grid`` itself (k = 1)
     while it has at most LANE_GRID_MAX_CELLS cells, else ``grid`` coarsened by the least integer
@@ -156,9 +165,7 @@ def lane_grid(grid: Grid) -> tuple[Grid, int]:
     medial axis and the path along it need the water as a whole (a skeleton and a shortest path
     are not local), so this one raster of the box stays; at ≤ 16 M cells it is ≤ 0.8 GB while
     :func:`tasks.ingest.lanes.derive_lanes` runs, and the solve grid's own layers never exist."""
-    k = 1
-    while math.ceil(grid.nx / k) * math.ceil(grid.ny / k) > LANE_GRID_MAX_CELLS:
-        k += 1
+    k = coarsening(grid, LANE_GRID_MAX_CELLS)
     if k == 1:
         return grid, 1
     return Grid(grid.crs, grid.x0, grid.y0, grid.dx * k, grid.dy * k, math.ceil(grid.nx / k),
