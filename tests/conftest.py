@@ -1,13 +1,16 @@
 """Shared test set-up. Prefect gets a private PREFECT_HOME and no telemetry; flow tests ask for
-the one session-scoped ``prefect_harness`` (a temporary Prefect server, started once).
+the one session-scoped ``prefect_harness`` (their flows run in the test's process against the
+session's ``prefect_server``, a real ``prefect server start`` started once), and
+tests/test_served.py serves its deployments on that same server.
 
 ``make test`` runs the suite on pytest-xdist workers, one per core up to 4 (``-n auto
 --maxprocesses 4 --dist loadgroup``; 227 s warm on the 2-core EPYC, docs/benchmarks-history.md), where most of the
 time is servers starting and end-to-end runs. Each test module stays on one worker (its
-module-scoped fixtures are built once), and every test that needs the Prefect harness runs on
-the same worker, so the harness starts once per run, not once per worker (it is the most
-expensive set-up of the suite); the other tests of those modules stay in their module's group,
-off the Prefect worker, which is the longest. A plain ``pytest`` (one process) runs the same tests. On a fresh
+module-scoped fixtures are built once), and every test that needs the Prefect server (the
+harness's and test_served's) runs on the same worker, so the server starts once per run, not
+once per worker or module (it is the most expensive set-up of the suite); the other tests of
+the harness modules stay in their module's group, off the Prefect worker, which is the longest.
+A plain ``pytest`` (one process) runs the same tests. On a fresh
 clone numba compiles the solver kernels first (39 s serial + 42 s parallel on the 2-core EPYC),
 in whichever worker solves first, sometimes in both at once.
 
@@ -18,8 +21,15 @@ on the second core libgomp's spinning waits make those runs many times slower
 """
 
 import os
+import signal
+import socket
+import subprocess
+import sys
 import tempfile
+import time
+from pathlib import Path
 
+import httpx
 import pytest
 
 os.environ["PREFECT_HOME"] = tempfile.mkdtemp(prefix="driftnav-prefect-home-")
@@ -30,14 +40,16 @@ os.environ.pop("DRIFTNAV_CATALOG", None)
 os.environ.pop("DRIFTNAV_HOME", None)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+SERVER_START_S = 180   # a Prefect server's start to its health check: ~30 s quiet, minutes at load ~20
+
 
 # The longest xdist groups, longest first (seconds of test time summed per group, busy 2-core
-# EPYC at load 3-6, the branch wt-suite 2026-12-24 04:28-04:45 UTC: prefect 385, test_served 369, then
-# test_solve_sweep 76 ... 14; docs/benchmarks.md). Under ``--dist loadgroup``
-# the workers take the groups in this order, the other groups after them largest first by test
-# count: pytest-xdist's own order is by test count alone, which queued test_served (5 tests,
-# the second-longest group) behind dozens of short groups, to finish alone at the end of a run.
-LONGEST_GROUPS = ("prefect", "test_served", "test_solve_sweep", "test_solve_policy", "test_assim_twin",
+# EPYC at load 3-6, the branch wt-suite 2026-12-24 04:28-04:45 UTC: prefect 385, test_served 369 (one
+# group "prefect" since they share the server), then test_solve_sweep 76 ... 14; docs/benchmarks.md).
+# Under ``--dist loadgroup`` the workers take the groups in this order, the other groups after them
+# largest first by test count: pytest-xdist's own order is by test count alone, which queued a
+# long group of few tests (test_served, 5) behind dozens of short groups, to finish alone at the end.
+LONGEST_GROUPS = ("prefect", "test_solve_sweep", "test_solve_policy", "test_assim_twin",
                   "test_tiles_cli", "test_experiments", "test_onboard_install", "test_cli_onboard",
                   "test_numba_target", "test_agent", "test_fleet", "test_hw_sim", "test_tiled_solve",
                   "test_gateway_kill", "test_catalog_stac_cli", "test_tiles", "test_assim_feedback",
@@ -54,8 +66,8 @@ def pytest_configure(config):
 
 
 def pytest_collection_modifyitems(config, items):
-    """xdist groups: "prefect" for every test that uses the session's Prefect harness (one
-    harness per run), the module for every other test (its module-scoped fixtures built once per
+    """xdist groups: "prefect" for every test that uses the session's Prefect server (the
+    harness's and test_served's: one server per run), the module for every other test (its module-scoped fixtures built once per
     group: a module fixture that a Prefect test shares with the module's other tests is built on
     both workers, e.g. test_assim_bad_input's ``case``, a few seconds). On an xdist worker the
     items are then ordered by group, LONGEST_GROUPS first and the rest by test count (largest
@@ -65,7 +77,7 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         marker = item.get_closest_marker("xdist_group")
         if marker is None:
-            uses_prefect = "prefect_harness" in getattr(item, "fixturenames", ())
+            uses_prefect = "prefect_server" in getattr(item, "fixturenames", ())
             decorator = pytest.mark.xdist_group("prefect" if uses_prefect else item.module.__name__)
             item.add_marker(decorator)
             marker = decorator.mark
@@ -80,12 +92,62 @@ def pytest_collection_modifyitems(config, items):
     items[:] = [items[i] for i in order]
 
 
-@pytest.fixture(scope="session")
-def prefect_harness():
-    from prefect.testing.utilities import prefect_test_harness
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
-    with prefect_test_harness(server_startup_timeout=180):
+
+@pytest.fixture(scope="session")
+def prefect_server(tmp_path_factory):
+    """The API URL of the run's one Prefect server: a real ``prefect server start`` on
+    127.0.0.1 (every service, its own PREFECT_HOME and SQLite database), started when a test
+    first asks and SIGKILLed at the session's end (the database is throw-away). The harness and
+    test_served.py's served deployments share it, in the one xdist group "prefect": a server
+    start is ~30 CPU-s, half of it the database migrations."""
+    tmp = tmp_path_factory.mktemp("prefect-server")
+    port = free_port()
+    api = f"http://127.0.0.1:{port}/api"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("DRIFTNAV_", "PREFECT_"))}
+    env.update(PREFECT_HOME=str(tmp / "home"), PREFECT_SERVER_ANALYTICS_ENABLED="false", PREFECT_LOGGING_LEVEL="INFO")
+    log_path = tmp / "server.log"
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen([str(Path(sys.executable).parent / "prefect"), "server", "start", "--host", "127.0.0.1",
+                                 "--port", str(port), "--no-ui"], env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        deadline = time.monotonic() + SERVER_START_S
+        while True:
+            try:
+                if httpx.get(f"{api}/health", timeout=5.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-40:])
+                raise RuntimeError(f"prefect server on port {port} not healthy within {SERVER_START_S} s "
+                                   f"(exit code {proc.poll()}); log:\n{tail}")
+            time.sleep(0.25)
+        yield api
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+@pytest.fixture(scope="session")
+def prefect_harness(prefect_server):
+    """Flows called in this process run against the session's Prefect server (this process's
+    Prefect settings point at it); its logs and events are sent before the server stops. Prefect
+    is imported here, not at the top: it reads PREFECT_HOME and the rest when first imported."""
+    from prefect.events.worker import EventsWorker
+    from prefect.logging.handlers import APILogWorker
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings(updates={PREFECT_API_URL: prefect_server}):
         yield
+        APILogWorker.drain_all()
+        EventsWorker.drain_all()
 
 
 @pytest.fixture

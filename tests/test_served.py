@@ -5,7 +5,8 @@ runs, each Completed with its policies in the catalog, the serve host set up wit
 ``driftnav gateway`` process (its URL, operator token and signing key in the environment); two
 days in a row with real agents between them; ``prefect deploy --all`` from
 prefect.yaml against the same server; and a run killed with SIGKILL, marked Crashed and cleaned
-up by the next run. The one heavy end-to-end file (one server for the module, coarse grid).
+up by the next run. The one heavy end-to-end file (coarse grid; the Prefect server is the test
+session's, which the harness's flow tests use too, in the same xdist group).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from pyproj import Transformer
 from fleet_support import private_pem, public_pem
 from flows.cli import main as cli_main
 from flows.deploy_steps import today_in
+from flows.zombies import ZOMBIE_AUTOMATION
 from hardware import fixlog
 from hardware.agent import Agent, load_config, log_path
 from hardware.gateway.admin import add_identity
@@ -67,12 +69,12 @@ class RetryBusy(httpx.HTTPTransport):
 
 
 class Served:
-    """A Prefect server and ``driftnav serve`` in subprocesses, and a REST client for both."""
+    """``driftnav gateway`` and ``driftnav serve`` in subprocesses on the session's Prefect server
+    (conftest's ``prefect_server``, a real ``prefect server start``), and a REST client for it."""
 
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, api: str):
         self.tmp = tmp
-        self.port = free_port()
-        self.api = f"http://127.0.0.1:{self.port}/api"
+        self.api = api
         self.env = {k: v for k, v in os.environ.items() if not k.startswith(("DRIFTNAV_", "PREFECT_"))}
         self.env.update(PREFECT_HOME=str(tmp / "prefect-home"), PREFECT_API_URL=self.api,
                         PREFECT_SERVER_ANALYTICS_ENABLED="false", PREFECT_LOGGING_LEVEL="INFO",
@@ -139,7 +141,8 @@ class Served:
                         DRIFTNAV_SIGNING_KEY=str(keys / "signing.key"))
 
     def stop(self) -> None:
-        """SIGKILL: the server's database and the workspaces are throw-away."""
+        """SIGKILL: the gateway's database and the workspaces are throw-away (the Prefect server
+        is the session's, stopped at its end)."""
         self.http.close()
         for p in self.procs:
             if p.poll() is None:
@@ -148,14 +151,13 @@ class Served:
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory):
+def served(tmp_path_factory, prefect_server):
     tmp = tmp_path_factory.mktemp("served")
-    s = Served(tmp)
+    s = Served(tmp, prefect_server)
     try:
-        s.start("server", str(BIN / "prefect"), "server", "start", "--host", "127.0.0.1", "--port", str(s.port),
-                "--no-ui")
-        s.wait_for("prefect server health", lambda: s.http.get("/health").status_code == 200, 180, "server.log")
         s.start_gateway()
+        for auto in s.http.post("/automations/filter", json={"automations": {"name": {"any_": [ZOMBIE_AUTOMATION]}}}).json():
+            s.http.delete(f"/automations/{auto['id']}").raise_for_status()   # the harness's flow runs installed it
         s.start("serve", str(BIN / "driftnav"), "serve")
         s.wait_for("served deployments",
                    lambda: all(s.deployment(f, f) for f in ("daily", "mission", "assimilate")), 60, "serve.log")
@@ -235,8 +237,6 @@ def test_served_mission_completes_with_its_policies_in_the_catalog(served):
 
 
 def test_serve_installs_the_heartbeat_zombie_automation(served):
-    from flows.zombies import ZOMBIE_AUTOMATION
-
     found = served.http.post("/automations/filter", json={"automations": {"name": {"any_": [ZOMBIE_AUTOMATION]}}})
     (auto,) = found.json()
     assert auto["trigger"]["posture"] == "Proactive" and auto["trigger"]["after"] == ["prefect.flow-run.heartbeat"]
