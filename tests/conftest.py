@@ -67,8 +67,8 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     """xdist groups: "prefect" for every test that uses the session's Prefect server (the
-    harness's and test_served's: one server per run), the module for every other test (its module-scoped fixtures built once per
-    group: a module fixture that a Prefect test shares with the module's other tests is built on
+    harness's and test_served's: one server per run), the module for every other test (its
+    module-scoped fixtures built once per group: a module fixture that a Prefect test shares with the module's other tests is built on
     both workers, e.g. test_assim_bad_input's ``case``, a few seconds). On an xdist worker the
     items are then ordered by group, LONGEST_GROUPS first and the rest by test count (largest
     first), each group's tests in their own order: the scheduler hands the groups out in that
@@ -104,7 +104,7 @@ def prefect_server(tmp_path_factory):
     127.0.0.1 (every service, its own PREFECT_HOME and SQLite database), started when a test
     first asks and SIGKILLed at the session's end (the database is throw-away). The harness and
     test_served.py's served deployments share it, in the one xdist group "prefect": a server
-    start is ~30 CPU-s, half of it the database migrations."""
+    start is 17-31 CPU-s on the 2-core EPYC, half of it the database migrations."""
     tmp = tmp_path_factory.mktemp("prefect-server")
     port = free_port()
     api = f"http://127.0.0.1:{port}/api"
