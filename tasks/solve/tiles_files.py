@@ -198,7 +198,7 @@ def _window_lanes(lanes_cfg, lanes: dict, k: int, t: Tile, water: np.ndarray, sp
 
 def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, phase_times: dict, *,
                       resolution: float | None = None, tile: int = DEFAULT_TILE, halo: int = DEFAULT_HALO,
-                      keep: int | None = None) -> TileIndex:
+                      keep: int | None = None, only=None) -> TileIndex:
     """Cut ``region`` (tasks.ingest.region.RegionConfig) into water-only tiles under ``folder``
     straight from its GIS layers and a forecast file, window by window: each window's layers
     are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
@@ -208,7 +208,9 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     grid's bounding raster of a layer or of the flow. Derived lanes (``lanes:`` in the region)
     come from the water rasterised once on :func:`lane_grid` (the solve grid up to 16 M cells:
     then every mask equals the whole-grid ingest's), see :func:`_window_lanes`. Not here: the
-    forecast's quality control of tasks.ingest.qc, which judges the whole day's field."""
+    forecast's quality control of tasks.ingest.qc, which judges the whole day's field.
+    ``only``: cut just these tile ids and write no ``tiles.json`` (a sample, for
+    benchmarks/delta_ingest.py); the index returned still plans every tile."""
 
     if not phase_times:
         raise ValueError("phase_times is empty: name at least one tide phase and its UTC time")
@@ -233,6 +235,8 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     names = list(phase_times)
     at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
     for t in index.tiles.values():
+        if only is not None and t.id not in only:
+            continue
         g = index.window_grid(t)
         layers = {n: rasterize_gdf(gdf, g, all_touched=n in region.obstacle_layers) for n, gdf in gdfs.items()}
         water = layers[region.water_layer]
@@ -253,5 +257,6 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
             f[:, ~water] = 0.0
             data[name] = f
         write_tile(index, t, data, names, folder, {"region_id": region.region_id})
-    index.write(folder)
+    if only is None:
+        index.write(folder)
     return index
