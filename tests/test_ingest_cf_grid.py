@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -12,7 +13,8 @@ import xarray as xr
 from pyproj import CRS, Proj, Transformer
 
 from tasks.grid import Grid
-from tasks.ingest.adapters import ForecastError, open_forecast
+from tasks.ingest import qc
+from tasks.ingest.adapters import ForecastError, cf_grid, open_forecast
 
 GRID = Grid("EPSG:32610", x0=628_000.0, y0=4_233_000.0, dx=10.0, dy=10.0, nx=40, ny=30)
 TIMES = pd.date_range("2026-06-01T00:00", periods=3, freq="1h")
@@ -204,3 +206,24 @@ def test_configured_crs_fills_a_missing_one_but_never_overrides(tmp_path):
     with pytest.raises(ForecastError, match=r"differs from forecast.crs = 'EPSG:32611' in the region config"):
         open_forecast(write_cf(tmp_path / "crs.nc", xs, ys, u, v), grid=GRID,
                       assume_crs="EPSG:32611")
+
+
+@pytest.mark.parametrize("repair", [False, True])
+def test_screening_and_regridding_in_chunks_of_steps_change_no_value(tmp_path, monkeypatch, repair):
+    """The reader screens and regrids a large source a few steps at a time (memory): one step
+    per chunk gives the same bits and the same findings as the whole day at once, with land
+    NaN, a 50 m/s glitch (gross range) on step 1 and a 3 m/s spike on step 2."""
+    xs, ys, u, v = _source_utm(y_descending=True)
+    u[:, :3, :] = np.nan
+    v[:, :3, :] = np.nan
+    u[1, 10, 12], u[2, 14, 9] = 50.0, 3.0
+    path = write_cf(tmp_path / "glitch.nc", xs, ys, u, v, dtype="f4")
+    screen = qc.Screen(repair=repair)
+    whole = open_forecast(path, grid=GRID, screen=screen)
+    monkeypatch.setattr(cf_grid, "SOURCE_CHUNK_VALUES", 1)
+    chunked = open_forecast(path, grid=GRID, screen=screen)
+    for n in ("u", "v"):
+        assert np.array_equal(whole[n].values, chunked[n].values, equal_nan=True)
+    assert whole.attrs["source_qc"] == chunked.attrs["source_qc"]
+    steps = json.loads(chunked.attrs["source_qc"])["steps"]
+    assert [(s["gross_range"], s["spike"]) for s in steps.values()] == [(1, 0), (0, 1)]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+import yaml
 
 from tasks.grid import Grid
 from tasks.ingest.inputs import build_inputs, write_inputs
@@ -130,6 +131,31 @@ def test_tiles_from_region_derive_lanes_as_the_whole_grid_ingest(kind, tmp_path)
     assert index.grid == Grid.from_attrs(ds.attrs)
     _check_against_whole(index, tmp_path / "tiles", ds, 1e-9)
     assert any(ds[f"t_center_{v}"].values.any() for v in region.path_variants)
+
+
+def test_tiles_from_region_repair_nan_water_as_the_whole_grid_ingest(tmp_path, monkeypatch):
+    """A model grid coarser than the cells leaves a few water cells with no wet source point
+    (the Delta at 5 m from its 20 m model: 16 cells): with forecast.allow_nan_repair each
+    window fills them as the whole-grid ingest does (the nearest finite cell), the same values,
+    also when the first repair margin is too small (none: grown until exact); without it
+    the tiled ingest refuses, naming the key. The Rio Vista piece at 20 m from a 40 m model."""
+    cfg = yaml.safe_load((DATA / "delta_north.yaml").read_text())
+    cfg["layers_path"] = str(DATA / "delta.gpkg")
+    cfg["synthetic"]["model_resolution_m"] = 40.0
+    cfg["forecast"]["allow_nan_repair"] = True
+    path = tmp_path / "dn.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    region = RegionConfig.load(path)
+    fc = write_forecast(region, rivers.DATE, tmp_path / "forecast.nc")
+    ds = build_inputs(region, fc, rivers.DATE, n_phases=1)
+    assert json.loads(ds.attrs["forecast_repair"])["nan_water_cells"] > 0
+    times = {str(p): str(t) for p, t in zip(ds["phase"].values, ds["phase_time"].values)}
+    monkeypatch.setattr(tiles_files, "REPAIR_MARGIN", 0)
+    index = tiles_from_region(region, fc, tmp_path / "tiles", times, tile=96, halo=16)
+    _check_against_whole(index, tmp_path / "tiles", ds, 1e-9)
+    strict = RegionConfig.load(DATA / "delta_north.yaml")
+    with pytest.raises(ValueError, match="forecast.allow_nan_repair"):
+        tiles_from_region(strict, fc, tmp_path / "strict", times, tile=96, halo=16)
 
 
 def test_lane_grid_is_the_solve_grid_below_the_cap_and_coarsened_above():

@@ -20,13 +20,23 @@ from tasks.ingest.lanes import derive_lanes
 from tasks.ingest.layers import read_layer
 
 
+def burnable(gdf) -> list[dict]:
+    """``gdf``'s non-empty geometries as the GeoJSON-like mappings rasterio burns (their
+    ``__geo_interface__``), for :func:`rasterize_gdf` on many windows: rasterio converts a
+    shapely geometry point by point in Python on every call (~18 ms for the Delta's 3 431-point
+    water polygon), the mapping once. ``gdf`` must be in the grids' CRS."""
+    return [g.__geo_interface__ for g in getattr(gdf, "geometry", gdf) if g is not None and not g.is_empty]
+
+
 def rasterize_gdf(gdf, grid: Grid, *, all_touched: bool) -> np.ndarray:
     """Boolean mask ``[iy, ix]`` (y up) of the union of ``gdf``'s geometries on ``grid``.
-    ``gdf`` must already be in ``grid.crs`` (a GeoDataFrame or a sequence of geometries)."""
+    ``gdf`` must already be in ``grid.crs`` (a GeoDataFrame, a sequence of geometries, or the
+    mappings of :func:`burnable`)."""
     crs = getattr(gdf, "crs", None)
     if crs is not None and crs.to_epsg() != grid.epsg:
         raise ValueError(f"layer CRS {crs.to_string()} differs from grid CRS {grid.crs}; reproject first")
-    geoms = [g for g in getattr(gdf, "geometry", gdf) if g is not None and not g.is_empty]
+    geoms = [g for g in getattr(gdf, "geometry", gdf)
+             if g is not None and (isinstance(g, dict) or not g.is_empty)]
     if not geoms:
         return np.zeros(grid.shape, dtype=bool)
     raster = features.rasterize(((g, 1) for g in geoms), out_shape=grid.shape, transform=grid.transform,

@@ -16,19 +16,20 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 from pyproj import Transformer
+import shapely
 from scipy import ndimage
 
 from catalog.atomic import atomic_output
 from catalog.ncio import NETCDF_LOCK  # re-entrant: tiles_from_inputs writes while it reads
 from tasks.grid import Grid
 from tasks.ingest import adapters, qc
-from tasks.ingest.adapters.base import detect_format, pick_velocity
+from tasks.ingest.adapters.base import detect_format, pick_velocity, to_utc_datetime64
 from tasks.ingest.adapters.cf_grid import find_velocity, source_crs
 from tasks.ingest.expressions import variant_masks
 from tasks.ingest.inputs import interpolate_in_time
 from tasks.ingest.lanes import derive_lanes
 from tasks.ingest.layers import read_layer
-from tasks.ingest.rasterize import rasterize_gdf
+from tasks.ingest.rasterize import burnable, rasterize_gdf
 from tasks.ingest.region import region_grid
 from tasks.solve.tiles import DEFAULT_HALO, DEFAULT_TILE, Tile, TileIndex, plan_tiles
 
@@ -146,6 +147,66 @@ def source_window(fc: xr.Dataset, g: Grid, settings) -> xr.Dataset:
     return fc.isel(sel)
 
 
+def needed_steps(fc: xr.Dataset, settings, at) -> xr.Dataset:
+    """A CF-raster forecast ``fc`` cut to the time steps linear interpolation at ``at``
+    (datetime64, UTC) reads (tasks.ingest.qc.steps_needed); other formats whole. Exact: the
+    reader screens and regrids each step on its own, and interpolating on the kept steps takes
+    the same bracketing pair. Why: the phase times of a day read ~20 of the model's 29 steps,
+    and every window regrids each step it is given."""
+    if detect_format(fc) != "cf_grid":
+        return fc
+    picked = pick_velocity(fc, settings.variables, "forecast")
+    uname = picked[0] if picked else find_velocity(fc)[0]
+    tdim = next((d for d in fc[uname].dims if d in fc.coords and np.issubdtype(fc[d].dtype, np.datetime64)), None)
+    if tdim is None:
+        return fc
+    return fc.isel({tdim: qc.steps_needed(to_utc_datetime64(fc[tdim].values), at)})
+
+
+REPAIR_MARGIN = 16  # cells beyond a window a NaN repair first looks (doubled until the repair is exact)
+
+
+def _window_flow(fc_all: xr.Dataset, g: Grid, settings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times datetime64[ns], u, v float64 m/s on ``[time, iy, ix]``) of the forecast regridded
+    onto window grid ``g`` (:func:`source_window`), unscreened for NaN."""
+    fc = adapters.open_forecast(source_window(fc_all, g, settings), grid=g, **qc.open_options(settings))
+    fc = qc.standardize(fc, water_shape=g.shape)
+    return (fc["time"].values.astype("datetime64[ns]"), fc["u"].transpose("time", "y", "x").values,
+            fc["v"].transpose("time", "y", "x").values)
+
+
+def _repaired_flow(fc_all: xr.Dataset, index: TileIndex, t: Tile, settings, steps, water: np.ndarray):
+    """(u, v) of tile ``t``'s window with the NaN water cells of ``steps`` filled as the
+    whole-grid ingest fills them (tasks.ingest.qc.validate_forecast, ``allow_nan_repair``: the
+    nearest finite cell of the same step, scipy's EDT over the step's NaN cells). Regridded on
+    the window grown by a margin of m cells (clipped to the grid): a fill found within m cells
+    is the whole grid's (every cell beyond the margin is farther), else m is doubled."""
+    grid, margin = index.grid, REPAIR_MARGIN
+    wy0, wy1, wx0, wx1 = t.window
+    while True:
+        ey0, ey1 = max(0, wy0 - margin), min(grid.ny, wy1 + margin)
+        ex0, ex1 = max(0, wx0 - margin), min(grid.nx, wx1 + margin)
+        ge = Grid(grid.crs, grid.x0 + ex0 * grid.dx, grid.y0 + ey0 * grid.dy, grid.dx, grid.dy, ex1 - ex0, ey1 - ey0)
+        _, ue, ve = _window_flow(fc_all, ge, settings)
+        oy, ox = wy0 - ey0, wx0 - ex0
+        sl = (slice(oy, oy + water.shape[0]), slice(ox, ox + water.shape[1]))
+        u, v = ue[:, sl[0], sl[1]].copy(), ve[:, sl[0], sl[1]].copy()
+        far = 0.0
+        for k in steps:
+            holes = ~(np.isfinite(ue[k]) & np.isfinite(ve[k]))
+            fill = holes[sl] & water
+            if fill.any():
+                _, (iy, ix) = ndimage.distance_transform_edt(holes, return_indices=True)
+                fy, fx = np.nonzero(fill)
+                sy, sx = iy[sl][fill], ix[sl][fill]
+                far = max(far, float(np.max(np.hypot(sy - (fy + oy), sx - (fx + ox)))))
+                u[k][fill] = ue[k][sy, sx]
+                v[k][fill] = ve[k][sy, sx]
+        if far <= margin:
+            return u, v
+        margin = max(1, 2 * margin)
+
+
 LANE_GRID_MAX_CELLS = 16_000_000  # the lane grid's cap: ~50 bytes a cell while the lanes are derived
 
 
@@ -218,8 +279,16 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     grid = region_grid(region, resolution)
     gdfs = {n: read_layer(region.layers_path, n, grid.crs) for n in region.layer_names}
     water_gdf = gdfs[region.water_layer]
-    index = plan_tiles(grid, lambda g: bool(rasterize_gdf(water_gdf, g, all_touched=False).any()),
-                       tile=tile, halo=halo, keep=keep)
+    water_geoms = np.asarray(water_gdf.geometry.values)
+    shapely.prepare(water_geoms)
+    shapes = {n: burnable(gdf) for n, gdf in gdfs.items()}
+
+    def holds_water(g: Grid) -> bool:  # no cell centre is inside water that misses the block's box
+        box = shapely.box(g.x0, g.y0, g.x0 + g.nx * g.dx, g.y0 + g.ny * g.dy)
+        return bool(shapely.intersects(water_geoms, box).any()) and bool(
+            rasterize_gdf(shapes[region.water_layer], g, all_touched=False).any())
+
+    index = plan_tiles(grid, holds_water, tile=tile, halo=halo, keep=keep)
     lanes_cfg = getattr(region, "lanes", None)
     lanes, k = {}, 1
     if lanes_cfg is not None:
@@ -231,32 +300,43 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
                              lanes_cfg.branches, centre_width_m=lanes_cfg.centre_width_m,
                              bank_width_m=lanes_cfg.bank_width_m)
         lanes = {n: m for n, m in lanes.items() if k == 1 or n.startswith(("corridor_", "centre_"))}
-    fc_all = adapters.base.load_netcdf(forecast_path)
     names = list(phase_times)
     at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
+    fc_all = needed_steps(adapters.base.load_netcdf(forecast_path), region.forecast, at)
+    repaired, core_water = 0, 0
     for t in index.tiles.values():
         if only is not None and t.id not in only:
             continue
         g = index.window_grid(t)
-        layers = {n: rasterize_gdf(gdf, g, all_touched=n in region.obstacle_layers) for n, gdf in gdfs.items()}
+        layers = {n: rasterize_gdf(shapes[n], g, all_touched=n in region.obstacle_layers) for n in gdfs}
         water = layers[region.water_layer]
         if lanes_cfg is not None:
             layers.update(_window_lanes(lanes_cfg, lanes, k, t, water, (grid.dy, grid.dx)))
         data = {"water": water}
         for vname, variant in region.path_variants.items():
             data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
-        fc = adapters.open_forecast(source_window(fc_all, g, region.forecast), grid=g,
-                                    **qc.open_options(region.forecast))
-        fc = qc.standardize(fc, water_shape=water.shape)
-        times = fc["time"].values.astype("datetime64[ns]")
-        for name in ("u", "v"):
-            f = interpolate_in_time(times, np.asarray(fc[name].transpose("time", "y", "x").values, dtype=np.float64), at)
+        times, u, v = _window_flow(fc_all, g, region.forecast)
+        steps = qc.steps_needed(times, at)
+        bad = ~(np.isfinite(u[steps]) & np.isfinite(v[steps])).all(axis=0) & water
+        if bad.any():  # model water narrower than the cells' (a coarse model grid): as validate_forecast
+            if not region.forecast.allow_nan_repair:
+                raise ValueError(f"forecast {forecast_path} has NaN inside water in {int(bad.sum())} cells of tile "
+                                 f"{t.id} at the phase times (repair not allowed: forecast.allow_nan_repair)")
+            u, v = _repaired_flow(fc_all, index, t, region.forecast, steps, water)
+        repaired += int(bad[t.core_in_window].sum())
+        core_water += int(water[t.core_in_window].sum())
+        for name, f in (("u", u), ("v", v)):
+            f = interpolate_in_time(times, f, at)
             if not np.isfinite(f[:, water]).all():
                 raise ValueError(f"forecast {forecast_path} is not finite on the water of tile {t.id} "
                                  f"at the phase times; check that it covers them (phase_times)")
             f[:, ~water] = 0.0
             data[name] = f
         write_tile(index, t, data, names, folder, {"region_id": region.region_id})
+    if repaired > region.forecast.max_repair_fraction * core_water and only is None:
+        raise ValueError(f"forecast {forecast_path} has NaN inside water in {repaired} cells, more than "
+                         f"{region.forecast.max_repair_fraction:.0%} of the {core_water} water cells: "
+                         "forecast.max_repair_fraction")
     if only is None:
         index.write(folder)
     return index

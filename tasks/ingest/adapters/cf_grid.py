@@ -47,6 +47,10 @@ _GEO_NAMES = [("eastward_sea_water_velocity", "northward_sea_water_velocity"),
                "barotropic_northward_sea_water_velocity")]
 _GRID_NAMES = [("sea_water_x_velocity", "sea_water_y_velocity"),
                ("barotropic_sea_water_x_velocity", "barotropic_sea_water_y_velocity")]
+# source values screened and regridded at a time (float64, per component): the steps are
+# independent, so a whole day of a large model raster (the Delta's 20 m source: 2.5 M points x
+# 29 steps, 0.58 GB a component in float64, several copies while screening) never exists at once
+SOURCE_CHUNK_VALUES = 4_000_000
 _COMMON = [("u", "v"), ("uo", "vo"), ("water_u", "water_v"), ("ucx", "ucy"),
            ("u_velocity", "v_velocity"), ("U", "V")]
 
@@ -171,7 +175,7 @@ def read_cf_grid(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | Non
         raise ForecastError(f"{path}: {exc}") from None
     basis = velocity_basis(crs)
     xs, ys = xc.values.astype(np.float64), yc.values.astype(np.float64)
-    uvals, vvals = u.values.astype(np.float64), v.values.astype(np.float64)
+    uvals, vvals = u.values, v.values  # the file's dtype: converted to float64 a chunk of steps at a time below
     for axis, c in ((2, xs), (1, ys)):
         d = np.diff(c)
         if not (np.all(d > 0) or np.all(d < 0)):
@@ -190,16 +194,28 @@ def read_cf_grid(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | Non
     nt = uvals.shape[0]
     units = velocity_units(ds, uname, vname, assume_units, path)
     sx, sy = (a.ravel() for a in np.meshgrid(xs, ys))
-    try:
-        uflat, vflat, findings = screen_source(
-            uvals.reshape(nt, -1), vvals.reshape(nt, -1), screen, units=units,
-            neighbours=raster_neighbours(ys.size, xs.size) if screen is not None else None,
-            x=sx, y=sy, times=ds[tdim].values, what="raster point",
-            used=np.unique(weights.indices) if screen is not None else None)
-    except ForecastError as exc:
-        raise ForecastError(f"{path}: {exc}") from None
-    uo = apply_masked(weights, uflat)
-    vo = apply_masked(weights, vflat)
+    neighbours = raster_neighbours(ys.size, xs.size) if screen is not None else None
+    used = np.unique(weights.indices) if screen is not None else None
+    tvals = ds[tdim].values
+    uo = np.empty((nt, weights.shape[0]))
+    vo = np.empty((nt, weights.shape[0]))
+    findings = None
+    step = max(1, SOURCE_CHUNK_VALUES // max(1, xs.size * ys.size))
+    for k0 in range(0, nt, step):  # screening and regridding are per step: chunks change no value
+        k1 = min(nt, k0 + step)
+        try:
+            uflat, vflat, found = screen_source(
+                uvals[k0:k1].astype(np.float64).reshape(k1 - k0, -1),
+                vvals[k0:k1].astype(np.float64).reshape(k1 - k0, -1), screen, units=units,
+                neighbours=neighbours, x=sx, y=sy, times=tvals[k0:k1], what="raster point", used=used)
+        except ForecastError as exc:
+            raise ForecastError(f"{path}: {exc}") from None
+        if findings is None:
+            findings = found
+        elif "steps" in found:
+            findings["steps"].update(found["steps"])
+        uo[k0:k1] = apply_masked(weights, uflat)
+        vo[k0:k1] = apply_masked(weights, vflat)
     angle = component_angle(grid, crs, basis, qx, qy, np.diff(weights.indptr) > 0)
     uo, vo = rotate(uo, vo, angle)
     return wrap_output(uo.reshape(nt, *grid.shape), vo.reshape(nt, *grid.shape),

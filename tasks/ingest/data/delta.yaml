@@ -26,6 +26,10 @@ forecast:
   format: auto
   max_speed_m_s: 5.0
   spike_m_s: 2.0
+  # The synthetic model grid is 20 m: at finer cells a few water cells of the narrowest sloughs
+  # have no wet model point among their four (5 m: 16 of 2.19 M, 2 m: 105 of 13.7 M); they take
+  # the nearest wet cell's flow (tasks.ingest.qc.validate_forecast; the tiled ingest the same).
+  allow_nan_repair: true
 policy:
   a_shore: 0.1
   a_center: 0.6
