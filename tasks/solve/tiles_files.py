@@ -4,7 +4,8 @@ a tile index (tasks/solve/tiles.py, ``tiles.json``).
 ``tile_<id>.nc`` holds, on the window's ``y``/``x`` (cell centres, metres, ascending): the masks
 of the inputs (``water``, ``t_shore_<variant>``, ``t_center_<variant>``, ``avoid_<variant>``,
 uint8) and ``u``/``v`` (m/s, east/north) on ``phase, y, x``, with the window's ``grid_*``
-attributes and the tile's core offsets. Written atomically; read by a worker for one tile.
+attributes and the tile's core offsets. Written atomically (zlib, lossless); read by a worker
+for one tile.
 """
 
 from __future__ import annotations
@@ -56,9 +57,13 @@ def write_tile(index: TileIndex, t: Tile, data: dict, phases, folder: str | Path
     ds = xr.Dataset(vars_, coords=coords, attrs={
         **g.to_attrs(), **(attrs or {}), "tile_id": t.id, "tile_core": json.dumps(list(t.core)),
         "tile_window": json.dumps(list(t.window))})
+    # lossless zlib (level 1, byte shuffle), one chunk per phase: a window is mostly land (flow
+    # 0, masks 0), so a Delta 5 m tile is 2.5 MiB instead of 27, and read_tile's one phase one chunk
+    encoding = {n: {"zlib": True, "complevel": 1, "shuffle": True,
+                    **({"chunksizes": (1, *t.window_shape)} if ds[n].ndim == 3 else {})} for n in ds.data_vars}
     path = tile_path(folder, t.id)
     with NETCDF_LOCK, atomic_output(path, ".nc.part") as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
     return path
 
 
