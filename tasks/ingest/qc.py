@@ -152,7 +152,7 @@ def screen_source(u: np.ndarray, v: np.ndarray, screen: Screen | None, *, units,
     ``u``, ``v``: (time, n) source values in ``units``; ``x``, ``y``: (n,) point coordinates in
     the source CRS; ``what``: "node", "face" or "raster point"; ``used``: indices of the points
     the regridding reads (a glitch elsewhere in a Delta-wide mesh does not concern the region),
-    default all. Gross range:
+    default all (only those holding water at some step, and their neighbours, are computed). Gross range:
     ``ioos_qc.qartod.gross_range_test`` with fail span [0, max_speed_m_s] on the speed; spikes:
     :func:`spike_flags`. With ``screen.repair`` the flagged values become NaN (the masked
     regridding then rebuilds those cells from the neighbours). ``findings`` (JSON-ready):
@@ -164,16 +164,33 @@ def screen_source(u: np.ndarray, v: np.ndarray, screen: Screen | None, *, units,
     if screen is None:
         return u, v, {"screened": False}
     factor = speed_unit_factor(units)
-    speed = np.hypot(u, v) * factor
+    n = u.shape[1]
+    # a point NaN at every step is never flagged (gross range: missing; spike: not finite), so
+    # only the used points finite at some step and their neighbours (what their flags read) are
+    # screened: the same flags, on ~6 % of the Delta's 20 m raster (the rest is land)
+    wet = (np.isfinite(u) | np.isfinite(v)).any(axis=0)
+    if used is not None:
+        used = np.asarray(used, dtype=np.int64)
+        inside = np.zeros(n, dtype=bool)
+        inside[used] = True
+        wet &= inside
+    cand = np.flatnonzero(wet)
+    near = cand if neighbours is None else np.concatenate([cand, neighbours[cand].indices])
+    cols = np.flatnonzero(np.bincount(near, minlength=n))
+    if cols.size == n:
+        cols = None
+    us, vs = (u, v) if cols is None else (u[:, cols], v[:, cols])
+    nb = neighbours if cols is None or neighbours is None else neighbours[cols][:, cols]
+    speed = np.hypot(us, vs) * factor
     gross = np.asarray(gross_range_test(speed, fail_span=(0.0, screen.max_speed_m_s))
                        ) == QartodFlags.FAIL
     # out-of-range points leave the neighbours' mean, so a spike beside a glitch is still seen
-    spikes = (spike_flags(np.where(gross, np.nan, speed), neighbours, screen.spike_m_s)
+    spikes = (spike_flags(np.where(gross, np.nan, speed), nb, screen.spike_m_s)
               if screen.spike_m_s is not None else np.zeros(speed.shape, dtype=bool))
     flagged = gross | spikes
+    point = np.arange(speed.shape[1]) if cols is None else cols  # screened column -> point index
     if used is not None:
-        keep = np.zeros(flagged.shape[1], dtype=bool)
-        keep[np.asarray(used, dtype=np.int64)] = True
+        keep = inside[point]
         flagged &= keep
         gross &= keep
         spikes &= keep
@@ -186,10 +203,14 @@ def screen_source(u: np.ndarray, v: np.ndarray, screen: Screen | None, *, units,
         worst = idx[np.argsort(-speed[k, idx], kind="stable")][:MAX_LISTED]
         findings["steps"][_iso(t[k])] = {
             "gross_range": int(gross[k].sum()), "spike": int(spikes[k].sum()),
-            "points": [{"index": int(i), "x": float(x[i]), "y": float(y[i]),
+            "points": [{"index": int(point[i]), "x": float(x[point[i]]), "y": float(y[point[i]]),
                         "speed_m_s": round(float(speed[k, i]), 3),
                         "test": "gross_range" if gross[k, i] else "spike"} for i in worst]}
     if screen.repair and flagged.any():
+        if cols is not None:
+            whole = np.zeros(u.shape, dtype=bool)
+            whole[:, cols] = flagged
+            flagged = whole
         u = np.where(flagged, np.nan, u)
         v = np.where(flagged, np.nan, v)
     return u, v, findings

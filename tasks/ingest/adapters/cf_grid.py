@@ -195,7 +195,7 @@ def read_cf_grid(ds: xr.Dataset, grid: Grid, *, path: str, assume_crs: str | Non
     units = velocity_units(ds, uname, vname, assume_units, path)
     sx, sy = (a.ravel() for a in np.meshgrid(xs, ys))
     neighbours = raster_neighbours(ys.size, xs.size) if screen is not None else None
-    used = np.unique(weights.indices) if screen is not None else None
+    used = np.flatnonzero(np.bincount(weights.indices, minlength=weights.shape[1])) if screen is not None else None
     tvals = ds[tdim].values
     uo = np.empty((nt, weights.shape[0]))
     vo = np.empty((nt, weights.shape[0]))
