@@ -273,8 +273,11 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     ``phase_times`` (phase name -> UTC time), flow 0 off the water. Nothing holds the solve
     grid's bounding raster of a layer or of the flow. Derived lanes (``lanes:`` in the region)
     come from the water rasterised once on :func:`lane_grid` (the solve grid up to 16 M cells:
-    then every mask equals the whole-grid ingest's), see :func:`_window_lanes`. Not here: the
-    forecast's quality control of tasks.ingest.qc, which judges the whole day's field.
+    then every mask equals the whole-grid ingest's), see :func:`_window_lanes`. Of the
+    forecast's quality control (tasks.ingest.qc, which judges the whole day's field) only the
+    NaN repair is done, with the whole grid's values (``forecast.allow_nan_repair``,
+    :func:`_repaired_flow`); each window regrids only the steps the phase times read
+    (:func:`needed_steps`).
     ``only``: cut just these tile ids and write no ``tiles.json`` (a sample, for
     benchmarks/delta_ingest.py); the index returned still plans every tile."""
 
