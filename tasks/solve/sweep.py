@@ -441,16 +441,37 @@ def _kind(kind, iy, ix, ny, nx):
     return kind[iy, ix]
 
 
-NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R or free cells)
+NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R, avoid)
+ON_TARGET = -2.0  # _val of a target cell
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _val(V, kind, iy, ix):
-    """V of a cell inside R (inf while it has none yet), NO_CELL for any other cell."""
+    """V of a cell inside R (inf while it has none yet), ON_TARGET for a target cell, NO_CELL
+    for any other cell."""
     ny, nx = V.shape
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx or kind[iy, ix] != FREE:
+    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
+        return NO_CELL
+    k = kind[iy, ix]
+    if k == TARGET:
+        return ON_TARGET
+    if k != FREE:
         return NO_CELL
     return V[iy, ix]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _extend(Vin, b):
+    """V extended linearly one cell past a vertex of value Vin (s) away from the cell beyond it
+    (:func:`_val` ``b``): 2·Vin − b; past a target cell, whose face (V = 0) lies half a cell
+    from the vertex, V(beyond) = −Vin, so 3·Vin (exact for V linear across the bank: a constant
+    Vin there made V_shore beside a rim up to 55 % low, benchmarks/sweep_accuracy.py); constant
+    where the beyond cell will never have a value."""
+    if b == ON_TARGET:
+        return 3.0 * Vin
+    if b == NO_CELL:
+        return Vin
+    return 2.0 * Vin - b
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -483,11 +504,11 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
         return _cone_ends(best, V1, V2, 0.0, 1.0, ua, ub, ha, hb, sa, sb, s2)
     if k1 == RIM and k2 == FREE and V2 < INF and b2 < INF:
         q = min(p2, 0.0)
-        V1e = V2 if b2 == NO_CELL else 2.0 * V2 - b2
+        V1e = _extend(V2, b2)
         return _rim(V1e, V2, 0.0, q / (q - p1), ua, ub, ha, hb, sa, sb, s, s2)
     if k2 == RIM and k1 == FREE and V1 < INF and b1 < INF:
         q = min(p1, 0.0)
-        V2e = V1 if b1 == NO_CELL else 2.0 * V1 - b1
+        V2e = _extend(V1, b1)
         return _rim(V1, V2e, 1.0 - q / (q - p2), 1.0, ua, ub, ha, hb, sa, sb, s, s2)
     return INF
 

@@ -1,0 +1,230 @@
+"""Benchmark: who is right where the stationary solver (``mttr(method="sweep")``) and the level
+set disagree — V_shore, the underactuated case (|w| > s).
+
+Two studies, both solvers on each grid:
+
+1. ``analytic``: a straight bank (a half-plane target, its face on y = 0) under a uniform flow
+   faster than the push (U = 0.5 m/s, s = 0.1 m/s, like V_shore's a_shore against the river):
+   along the bank, at 10° toward it, at an angle away from it, and a bank that ends or starts
+   (a quadrant: the reachable set's edge is the cone from its corner). V is exact (uniform flow,
+   convex target: the least t at which the disk of radius s·t about x + w·t meets the target;
+   :func:`quadrant_time`). Errors at h = 10, 5, 2.5 (and 1.25) m give each solver's order and
+   constant.
+2. ``junction``: a window of the junction's 5 m V_shore problem (one tide phase, one path
+   variant) refined by 2 and 4 with the same geometry (each cell split into k × k, the flow
+   interpolated bilinearly), so the continuous problem is the same at every h: each solver
+   against its own finest grid and the two against each other — which converges, and to what.
+
+Run:  PYTHONPATH=. .venv/bin/python benchmarks/sweep_accuracy.py [analytic] [junction]
+      [--hs 10 5 2.5] [--npz FILE] [--window iy0 iy1 ix0 ix1] [--ks 1 2 4]
+(the junction's npz: target, u, v, spacing, control, horizon of one V_shore problem, as
+benchmarks/sweep_phases.py's ``problems`` yields it)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tasks.solve import mttr  # noqa: E402
+
+U, S = 0.5, 0.1  # m/s: the flow's speed and the push (V_shore's a_shore)
+WATER_M, LENGTH_M, BANK_ROWS_M = 50.0, 500.0, 10.0
+HORIZON = 600.0
+
+
+def quadrant_time(px, py, w, s, x0, side):
+    """Exact V (s) to reach the bank quadrant {y ≤ 0, x ≤ x0} (side = −1) or {y ≤ 0, x ≥ x0}
+    (side = +1; x0 = ±inf: the half-plane y ≤ 0) from (px, py) (m) under the uniform flow
+    w (m/s) and push s (m/s). The reachable set at time t is the disk of radius s·t about
+    p + w·t; the first t at which it meets the quadrant has its nearest point on the bottom
+    face (py + w_y·t = s·t, with the centre's x on the bank's side of x0), on the end face
+    (side·(x0 − px − w_x·t) = s·t, centre below y = 0: not for a point above the bank whose
+    flow keeps it above) or at the corner (|p − (x0, 0) + w·t| = s·t, the least root of a
+    quadratic); V is the least of the candidates that hold (inf: none)."""
+    px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
+    wx, wy = w
+    V = np.full(px.shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if s > wy:
+            t = py / (s - wy)
+            cx = px + wx * t
+            ok = (t >= 0) & ((side * (cx - x0) >= 0) if np.isfinite(x0) else True)
+            V = np.where(ok, np.minimum(V, t), V)
+        if np.isfinite(x0):
+            dX, dY = px - x0, py
+            A = wx * wx + wy * wy - s * s
+            B = 2 * (dX * wx + dY * wy)
+            C = dX * dX + dY * dY
+            disc = B * B - 4 * A * C
+            sq = np.sqrt(np.maximum(disc, 0))
+            r = np.stack([(-B - sq) / (2 * A), (-B + sq) / (2 * A)])
+            r = np.where((disc >= 0) & (r >= 0), r, np.inf).min(axis=0)
+            V = np.minimum(V, r)
+    return np.where(py <= 0, 0.0, V)
+
+
+CASES = {  # name: (flow (u, v) m/s, bank end x0 (m), side)
+    "along": ((U, 0.0), np.inf, 1),
+    "toward_10deg": ((U * np.cos(np.radians(10)), -U * np.sin(np.radians(10))), np.inf, 1),
+    "away_w_perp_0.05": ((np.sqrt(U * U - 0.05 ** 2), 0.05), np.inf, 1),
+    "bank_ends": ((U, 0.0), 0.6 * LENGTH_M, -1),
+    "bank_starts": ((U, 0.0), 0.3 * LENGTH_M, 1),
+}
+
+
+def bank_problem(case, h):
+    """(X, Y, target, u, v, exact, judged) of one case on cells of h metres: rows of bank below
+    y = 0 (a face), water above; judged: cells whose optimal path ends 2 cells or more inside
+    the grid (the sweep's grid edge is a wall, the level set's is not) and whose exact V is
+    clearly inside the horizon."""
+    w, x0, side = CASES[case]
+    nb = int(round(BANK_ROWS_M / h))
+    ny, nx = nb + int(round(WATER_M / h)), int(round(LENGTH_M / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) - nb + 0.5) * h)
+    bank = Y < 0
+    if np.isfinite(x0):
+        bank &= (X < x0) if side < 0 else (X > x0)
+    exact = quadrant_time(X, Y, w, S, x0, side)
+    with np.errstate(invalid="ignore"):
+        end_x = X + (w[0] + S) * exact  # the path's end, at most this far downstream
+    judged = (Y > 0) & np.isfinite(exact) & (exact < 0.9 * HORIZON) & (end_x < LENGTH_M - 2 * h)
+    u, v = np.full(X.shape, w[0]), np.full(X.shape, w[1])
+    return X, Y, bank, u, v, exact, judged
+
+
+def solve(method, target, u, v, h, control=S, horizon=HORIZON):
+    t0 = time.perf_counter()
+    V = mttr(target, (u, v), spacing=h, control=control, horizon=horizon, method=method,
+             accuracy="high", parallel=False)
+    return V, time.perf_counter() - t0
+
+
+def analytic(hs):
+    print("## analytic: straight bank, U = 0.5 m/s, s = 0.1 m/s (|V − exact| over judged cells, s)")
+    print("case h_m method | judged | mean max p95 bias | reach wrong (clear) | order(mean) | wall_s")
+    for case in CASES:
+        prev = {}
+        for h in hs:
+            X, Y, bank, u, v, exact, judged = bank_problem(case, h)
+            w, x0, side = CASES[case]
+            clear = (np.isfinite(quadrant_time(X, Y, w, 0.9 * S, x0, side))
+                     == np.isfinite(quadrant_time(X, Y, w, 1.1 * S, x0, side))) & (Y > 0)
+            clear &= ~np.isfinite(exact) | judged
+            for method in ("sweep", "levelset"):
+                V, wall = solve(method, bank, u, v, h)
+                ok = judged & np.isfinite(V)
+                e = (V - exact)[ok]
+                a = np.abs(e)
+                if not ok.any():
+                    e = a = np.array([np.nan])
+                wrong = int(((np.isfinite(V) != np.isfinite(exact)) & clear).sum())
+                missing = int((judged & ~np.isfinite(V)).sum())
+                order = ""
+                if method in prev and np.isfinite(prev[method]):
+                    order = f"{np.log2(prev[method] / a.mean()):.2f}" if a.mean() > 1e-9 else "exact"
+                prev[method] = a.mean()
+                print(f"{case} {h:g} {method} | {judged.sum()} | {a.mean():.3f} {a.max():.3f} "
+                      f"{np.percentile(a, 95):.3f} {e.mean():+.3f} | {wrong} (missing {missing}) | "
+                      f"{order} | {wall:.2f}", flush=True)
+
+
+def refine(a, k, kind):
+    """The field of a grid refined k times: masks split (same squares), flows bilinear."""
+    if k == 1:
+        return a
+    if kind == "mask":
+        return np.repeat(np.repeat(a, k, axis=0), k, axis=1)
+    ny, nx = a.shape
+    # centres of the fine cells in coarse index units
+    fy = (np.arange(ny * k) + 0.5) / k - 0.5
+    fx = (np.arange(nx * k) + 0.5) / k - 0.5
+    FY, FX = np.meshgrid(fy, fx, indexing="ij")
+    return map_coordinates(a, [FY, FX], order=1, mode="nearest")
+
+
+def coarsen(V, k):
+    """V of the fine grid at the coarse cells' centres (the mean of each k × k block's
+    centre cells: k even, the 4 cells around the centre; inf if any is)."""
+    if k == 1:
+        return V
+    ny, nx = V.shape[0] // k, V.shape[1] // k
+    b = V.reshape(ny, k, nx, k)
+    if k % 2:
+        return b[:, k // 2, :, k // 2]
+    c = b[:, k // 2 - 1:k // 2 + 1, :, k // 2 - 1:k // 2 + 1]
+    return c.mean(axis=(1, 3))
+
+
+def junction(npz, window, ks):
+    d = np.load(npz)
+    iy0, iy1, ix0, ix1 = window
+    tgt = d["target"][iy0:iy1, ix0:ix1]
+    u0, v0 = d["u"][iy0:iy1, ix0:ix1], d["v"][iy0:iy1, ix0:ix1]
+    h0 = float(d["spacing"][0])
+    s, horizon = float(d["control"]), float(d["horizon"])
+    print(f"## junction window {window} of {npz}: {tgt.shape} cells of {h0:g} m, s = {s:.3f} m/s, "
+          f"|w| max {np.hypot(u0, v0).max():.2f} m/s, target {tgt.sum()} cells")
+    res = {}
+    for k in ks:
+        t, u, v = refine(tgt, k, "mask"), refine(u0, k, "flow"), refine(v0, k, "flow")
+        for method in ("sweep", "levelset"):
+            V, wall = solve(method, t, u, v, h0 / k, control=s, horizon=horizon)
+            res[method, k] = coarsen(V, k)
+            print(f"# {method} h = {h0 / k:g} m: {t.size} cells, finite {np.isfinite(V).sum()}, "
+                  f"wall {wall:.1f} s", flush=True)
+    kf = max(ks)
+    water = ~tgt
+    print("compare (on the coarse cells) | both finite | |dV| median p95 max (s) | bias | "
+          "finite only in A / only in B")
+
+    def cmp(a, b):
+        A, B = res[a], res[b]
+        both = np.isfinite(A) & np.isfinite(B) & water
+        dd = (A - B)[both]
+        ad = np.abs(dd)
+        print(f"{a[0]}@{h0 / a[1]:g} vs {b[0]}@{h0 / b[1]:g} | {both.sum()} | {np.median(ad):.2f} "
+              f"{np.percentile(ad, 95):.2f} {ad.max():.1f} | {dd.mean():+.2f} | "
+              f"{(np.isfinite(A) & ~np.isfinite(B) & water).sum()} / "
+              f"{(~np.isfinite(A) & np.isfinite(B) & water).sum()}", flush=True)
+
+    for method in ("sweep", "levelset"):
+        for k in ks:
+            if k != kf:
+                cmp((method, k), (method, kf))
+    for k in ks:
+        cmp(("sweep", k), ("levelset", k))
+    for k in ks:
+        cmp(("sweep", k), ("levelset", kf))
+        cmp(("levelset", k), ("sweep", kf))
+    return res
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("studies", nargs="*", default=["analytic"], choices=["analytic", "junction"])
+    ap.add_argument("--hs", type=float, nargs="*", default=[10.0, 5.0, 2.5])
+    ap.add_argument("--npz", help="one V_shore problem (target, u, v, spacing, control, horizon)")
+    ap.add_argument("--window", type=int, nargs=4, metavar=("IY0", "IY1", "IX0", "IX1"))
+    ap.add_argument("--ks", type=int, nargs="*", default=[1, 2, 4])
+    a = ap.parse_args()
+    if "junction" in a.studies and not (a.npz and a.window):
+        ap.error("the junction study needs --npz FILE and --window IY0 IY1 IX0 IX1")
+    print(f"# sweep_accuracy {' '.join(a.studies)}; load {os.getloadavg()[0]:.2f}", flush=True)
+    if "analytic" in a.studies:
+        analytic(a.hs)
+    if "junction" in a.studies:
+        junction(a.npz, a.window, a.ks)
+
+
+if __name__ == "__main__":
+    main()
