@@ -362,14 +362,23 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
 
 def ring_reach(u, v, s, spacing) -> int:
     """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
-    else ⌈½·cot(asin(s/|w|max))·max(h)/min(h)⌉ + 1 (the drift along a bank before a drifter
-    beside it can touch it, see :func:`_first_ring`), at most RING_REACH_MAX."""
+    else the most cells a drifter half a cell from a face drifts along it before it can touch
+    it, + 1 (see :func:`_first_ring`), at most RING_REACH_MAX. Half a cell from a face normal
+    to y it touches after t = ½·dy / (s − |v|) (the flow's part away from the face; where
+    |v| ≥ s only the face the flow carries it toward, t = ½·dy / (s + |v|)) and has drifted
+    |u|·t along x, and likewise for faces normal to x. The flow's part away from the bank
+    counts: against 0.05 m/s of it a 0.1 m/s push needs twice the drift of a parallel flow
+    (benchmarks/sweep_accuracy.py, ``away``: ½·cot(asin(s/|w|)) cells missed the whole ring,
+    and V_shore was inf everywhere)."""
     dy, dx = spacing
-    w2 = float(np.max(u * u + v * v))
-    if w2 <= s * s:
+    au, av = np.abs(u), np.abs(v)
+    if float(np.max(au * au + av * av)) <= s * s:
         return 1
-    cot = np.sqrt(w2 - s * s) / s
-    return int(min(RING_REACH_MAX, np.ceil(0.5 * cot * max(dx, dy) / min(dx, dy)) + 1))
+    with np.errstate(divide="ignore"):
+        ty = np.where(av < s, 0.5 * dy / (s - av), 0.5 * dy / (s + av))
+        tx = np.where(au < s, 0.5 * dx / (s - au), 0.5 * dx / (s + au))
+    cells = max(float(np.max(au * ty)) / dx, float(np.max(av * tx)) / dy)
+    return int(min(RING_REACH_MAX, np.ceil(cells) + 1))
 
 
 RING_REACH_MAX = 16
