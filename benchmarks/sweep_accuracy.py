@@ -183,19 +183,28 @@ def junction(npz, window, ks):
             print(f"# {method} h = {h0 / k:g} m: {t.size} cells, finite {np.isfinite(V).sum()}, "
                   f"wall {wall:.1f} s", flush=True)
     kf = max(ks)
+    # judged: cells whose paths cannot reach the window's edge within their V (the sweep's
+    # edge is a wall, the level set's is not): V·(|w|max + s) below the distance to the edge
+    ny, nx = tgt.shape
+    iy, ix = np.indices(tgt.shape)
+    d_edge = h0 * np.minimum(np.minimum(iy + 0.5, ny - iy - 0.5), np.minimum(ix + 0.5, nx - ix - 0.5))
+    reach_m = (np.hypot(u0, v0).max() + s)
     water = ~tgt
+    print(f"# judged: water cells farther than V x {reach_m:.2f} m/s from the window's edge")
     print("compare (on the coarse cells) | both finite | |dV| median p95 max (s) | bias | "
           "finite only in A / only in B")
 
     def cmp(a, b):
         A, B = res[a], res[b]
-        both = np.isfinite(A) & np.isfinite(B) & water
+        judged = water & (d_edge > np.fmin(np.where(np.isfinite(A), A, np.nan),
+                                           np.where(np.isfinite(B), B, np.nan)) * reach_m)
+        both = np.isfinite(A) & np.isfinite(B) & judged
         dd = (A - B)[both]
         ad = np.abs(dd)
         print(f"{a[0]}@{h0 / a[1]:g} vs {b[0]}@{h0 / b[1]:g} | {both.sum()} | {np.median(ad):.2f} "
               f"{np.percentile(ad, 95):.2f} {ad.max():.1f} | {dd.mean():+.2f} | "
-              f"{(np.isfinite(A) & ~np.isfinite(B) & water).sum()} / "
-              f"{(~np.isfinite(A) & np.isfinite(B) & water).sum()}", flush=True)
+              f"{(np.isfinite(A) & ~np.isfinite(B) & judged).sum()} / "
+              f"{(~np.isfinite(A) & np.isfinite(B) & judged).sum()}", flush=True)
 
     for method in ("sweep", "levelset"):
         for k in ks:

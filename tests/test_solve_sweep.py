@@ -142,6 +142,69 @@ def test_banks_with_varying_parallel_flow_is_distance_over_speed():
     assert err[far].max() < 2e-4  # measured 1.5e-4 (the wedge's pull, decaying upstream)
 
 
+def _bank_grid(h, water_m, length_m, bank_rows=2):
+    """Cell centres (X, Y) m of bank rows below y = 0 (a face) and water above, and the bank."""
+    ny, nx = bank_rows + int(round(water_m / h)), int(round(length_m / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) - bank_rows + 0.5) * h)
+    return X, Y, Y < 0
+
+
+@pytest.mark.parametrize("case", ["along", "toward_10deg", "away"])
+def test_straight_bank_underactuated_is_exact(case):
+    """A straight bank y ≤ 0 under a uniform flow w faster than the push (U = 0.5 m/s, s = 0.1
+    m/s, V_shore's case). Exact: the half-plane is reached first through its face, and the
+    drifter's y moves at most at w_y − s (heading straight at it), so V = y / (s − w_y)
+    whatever w_x (inf where w_y ≥ s). Along the bank V = y/s; at 10° toward it y / (s + U·sin
+    10°); 0.05 m/s away from it y / 0.05 (a drift of ~10 m along per metre across). V is
+    linear across the bank, so a first-order scheme has it exact. Judged: paths that end
+    40 m or more before the grid's downstream edge (a wall for the sweep: the cells whose
+    crossing would leave are unreachable, and the wedge's rim, the edge of a cone like the
+    bank end's below, is beside the judged cells).
+    No cell may be below the exact V (the wall removes paths, it adds none). Failed before
+    the fixes: ``along`` up to 55 % low beside the rim (its extension past the bank was
+    constant), ``away`` inf everywhere (the first ring searched too few cells along the
+    bank). h = 5 m."""
+    U, s, h = 0.5, 0.1, 5.0
+    w = {"along": (U, 0.0), "toward_10deg": (U * np.cos(np.radians(10)), -U * np.sin(np.radians(10))),
+         "away": (np.sqrt(U * U - 0.05 ** 2), 0.05)}[case]
+    X, Y, bank = _bank_grid(h, 20.0 if case == "away" else 30.0, 300.0)
+    exact = np.where(bank, 0.0, Y / (s - w[1]))
+    judged = ~bank & (X + (w[0] + s) * exact < X.max() - 40.0)
+    assert judged.sum() > 100
+    V = mttr(bank, (np.full(X.shape, w[0]), np.full(X.shape, w[1])), spacing=h, control=s,
+             horizon=600.0, method="sweep")
+    np.testing.assert_allclose(V[judged], exact[judged], atol=1e-6)
+    fin = np.isfinite(V)
+    assert (V[fin] >= exact[fin] - 1e-6).all()
+
+
+def test_bank_end_reachable_cone_and_exact_values():
+    """A bank that ends (target {y ≤ 0, x ≤ x0}, flow U = 0.5 m/s along it, s = 0.1 m/s): past
+    the end the drifter is carried away from it; upstream V = y/s where it reaches the face
+    before x0 (x + U·y/s ≤ x0), else it must hit the corner (x0, 0): the least root t of
+    |p − (x0, 0) + w t| = s t (tests.test_solve_analytic.disk_time with r = 0), inf outside
+    the cone of half-angle asin(s/U) upstream of the corner. The sweep's values are exact
+    where it has one, and its reachable set lies inside the exact one; it misses cells by
+    the cone's edge, where ψ (tasks/solve/sweep.py ``reachability``), linear interpolation
+    of the signed distance's kink at the corner, comes out positive: measured here 36 of 164
+    cells; benchmarks/sweep_accuracy.py's ``bank_ends`` (a longer bank): 18 of 90 judged
+    cells at h = 10 m, 61 of 355 at 5 m, 201 of 1420 at 2.5 m, where the level set misses
+    2 / 4 / 9 with a mean error of 2.9 / 0.95 / 0.39 s (max 70 / 42 / 45 s)."""
+    U, s, h, x0 = 0.5, 0.1, 5.0, 200.0
+    X, Y, bank = _bank_grid(h, 30.0, 300.0)
+    bank &= X < x0
+    corner = disk_time(X, Y, (x0, 0.0), 0.0, (U, 0.0), s)
+    exact = np.where(bank, 0.0, np.where(X + U * Y / s <= x0, Y / s, corner))
+    V = mttr(bank, (np.full(X.shape, U), np.zeros(X.shape)), spacing=h, control=s, horizon=600.0,
+             method="sweep")
+    fin = np.isfinite(V)
+    assert fin.sum() > 150
+    np.testing.assert_allclose(V[fin], exact[fin], atol=1e-6)
+    reach = np.isfinite(exact) & ~bank
+    print("bank end: sweep misses", int((reach & ~fin).sum()), "of", int(reach.sum()))
+    assert (reach & ~fin).sum() < 0.25 * reach.sum()
+
+
 def test_plate_obstacle_detour():
     """Reach–avoid: behind a plate V = (shortest path around it) / s. Measured relative errors
     at h = 0.5 m: sweep 0.5–0.8 % (the level set's bound in tests/test_solve_avoid.py: 3 %)."""
