@@ -73,6 +73,64 @@ def quadrant_time(px, py, w, s, x0, side):
     return np.where(py <= 0, 0.0, V)
 
 
+def squares_time(X, Y, squares, h, w, s):
+    """Exact V (s) to reach a union of h-metre squares (centres ``squares``, (n, 2) m) from the
+    cell centres (X, Y) under the uniform flow w and push s (m/s): the least over the squares,
+    each the least t at which p + w·t lies within s·t of it — on a face (the centre's
+    coordinate along the face inside it: a linear equation per face) or at a corner (the
+    least root of |p − corner + w·t| = s·t). Only squares on the union's boundary matter (the
+    first touch is on it), the caller passes those."""
+    wx, wy = w
+    V = np.full(X.shape, np.inf)
+    A = wx * wx + wy * wy - s * s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for cx, cy in squares:
+            x0, x1, y0, y1 = cx - h / 2, cx + h / 2, cy - h / 2, cy + h / 2
+            for face, lo_, hi_ in ((("y", y1, 1), x0, x1), (("y", y0, -1), x0, x1),
+                                   (("x", x1, 1), y0, y1), (("x", x0, -1), y0, y1)):
+                axis, c, n = face  # the face at coordinate c, outward normal n along axis
+                p_n, w_n, p_t, w_t = (Y, wy, X, wx) if axis == "y" else (X, wx, Y, wy)
+                # n·(p_n + w_n t − c) = s t
+                den = s - n * w_n
+                t = n * (p_n - c) / den
+                along = p_t + w_t * t
+                ok = (den > 0) & (t >= 0) & (along >= lo_) & (along <= hi_)
+                V = np.where(ok & (t < V), t, V)
+            for qx, qy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+                dX, dY = X - qx, Y - qy
+                B = 2 * (dX * wx + dY * wy)
+                C = dX * dX + dY * dY
+                disc = B * B - 4 * A * C
+                sq = np.sqrt(np.maximum(disc, 0))
+                for r in ((-B - sq) / (2 * A), (-B + sq) / (2 * A)):
+                    V = np.where((disc >= 0) & (r >= 0) & (r < V), r, V)
+    return V
+
+
+def slanted_problem(h, theta_deg=30.0):
+    """(X, Y, bank, u, v, exact, judged): a straight bank at theta to the grid's x axis, as the
+    mask's staircase (cells whose centre lies below the line through (0, 100 m)), the flow U
+    along the line (V_shore's case on a bank the grid does not follow); exact V of that
+    staircase (:func:`squares_time`); judged: water within 50 m of the line, the path's end
+    (at most (U + s)·V away) 2 cells inside the grid, V clearly inside the horizon."""
+    th = np.radians(theta_deg)
+    nx, ny = int(round(LENGTH_M / h)), int(round((100.0 + LENGTH_M * np.tan(th) + 60.0) / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) + 0.5) * h)
+    off = (Y - 100.0) * np.cos(th) - X * np.sin(th)  # signed distance above the line (m)
+    bank = off < 0
+    p = np.pad(bank, 1, constant_values=True)
+    inner = p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    boundary = bank & ~inner
+    w = (U * np.cos(th), U * np.sin(th))
+    exact = squares_time(X, Y, np.c_[X[boundary], Y[boundary]], h, w, S)
+    exact[bank] = 0.0
+    with np.errstate(invalid="ignore"):
+        ex, ey = X + (U + S) * exact, Y + (U + S) * exact
+    judged = (~bank & (off < 50.0) & np.isfinite(exact) & (exact < 0.9 * HORIZON)
+              & (ex < LENGTH_M - 2 * h) & (ey < ny * h - 2 * h))
+    return X, Y, bank, np.full(X.shape, w[0]), np.full(X.shape, w[1]), exact, judged
+
+
 CASES = {  # name: (flow (u, v) m/s, bank end x0 (m), side)
     "along": ((U, 0.0), np.inf, 1),
     "toward_10deg": ((U * np.cos(np.radians(10)), -U * np.sin(np.radians(10))), np.inf, 1),
@@ -112,14 +170,18 @@ def solve(method, target, u, v, h, control=S, horizon=HORIZON):
 def analytic(hs):
     print("## analytic: straight bank, U = 0.5 m/s, s = 0.1 m/s (|V − exact| over judged cells, s)")
     print("case h_m method | judged | mean max p95 bias | reach wrong (clear) | order(mean) | wall_s")
-    for case in CASES:
+    for case in list(CASES) + ["slanted_30deg"]:
         prev = {}
         for h in hs:
-            X, Y, bank, u, v, exact, judged = bank_problem(case, h)
-            w, x0, side = CASES[case]
-            clear = (np.isfinite(quadrant_time(X, Y, w, 0.9 * S, x0, side))
-                     == np.isfinite(quadrant_time(X, Y, w, 1.1 * S, x0, side))) & (Y > 0)
-            clear &= ~np.isfinite(exact) | judged
+            if case == "slanted_30deg":
+                X, Y, bank, u, v, exact, judged = slanted_problem(h)
+                clear = judged
+            else:
+                X, Y, bank, u, v, exact, judged = bank_problem(case, h)
+                w, x0, side = CASES[case]
+                clear = (np.isfinite(quadrant_time(X, Y, w, 0.9 * S, x0, side))
+                         == np.isfinite(quadrant_time(X, Y, w, 1.1 * S, x0, side))) & (Y > 0)
+                clear &= ~np.isfinite(exact) | judged
             for method in ("sweep", "levelset"):
                 V, wall = solve(method, bank, u, v, h)
                 ok = judged & np.isfinite(V)
@@ -165,7 +227,7 @@ def coarsen(V, k):
     return c.mean(axis=(1, 3))
 
 
-def junction(npz, window, ks):
+def junction(npz, window, ks, save=None):
     d = np.load(npz)
     iy0, iy1, ix0, ix1 = window
     tgt = d["target"][iy0:iy1, ix0:ix1]
@@ -194,6 +256,9 @@ def junction(npz, window, ks):
     print("compare (on the coarse cells) | both finite | |dV| median p95 max (s) | bias | "
           "finite only in A / only in B")
 
+    def label(a):
+        return f"{a[0]}@{h0 / a[1]:g}" if isinstance(a[1], int) else f"{a[0]}@{a[1]}"
+
     def cmp(a, b):
         A, B = res[a], res[b]
         judged = water & (d_edge > np.fmin(np.where(np.isfinite(A), A, np.nan),
@@ -201,7 +266,7 @@ def junction(npz, window, ks):
         both = np.isfinite(A) & np.isfinite(B) & judged
         dd = (A - B)[both]
         ad = np.abs(dd)
-        print(f"{a[0]}@{h0 / a[1]:g} vs {b[0]}@{h0 / b[1]:g} | {both.sum()} | {np.median(ad):.2f} "
+        print(f"{label(a)} vs {label(b)} | {both.sum()} | {np.median(ad):.2f} "
               f"{np.percentile(ad, 95):.2f} {ad.max():.1f} | {dd.mean():+.2f} | "
               f"{(np.isfinite(A) & ~np.isfinite(B) & judged).sum()} / "
               f"{(~np.isfinite(A) & np.isfinite(B) & judged).sum()}", flush=True)
@@ -210,11 +275,24 @@ def junction(npz, window, ks):
         for k in ks:
             if k != kf:
                 cmp((method, k), (method, kf))
+    if len(ks) >= 2:
+        # first order: the limit of each solver ≈ 2·V(h_f) − V(2·h_f) (Richardson); their mean
+        # is the reference each solver's error is measured against
+        k2 = sorted(ks)[-2]
+        for method in ("sweep", "levelset"):
+            res[method, "limit"] = 2.0 * res[method, kf] - res[method, k2]
+        res["ref", "limit"] = 0.5 * (res["sweep", "limit"] + res["levelset", "limit"])
+        cmp(("sweep", "limit"), ("levelset", "limit"))
+        for method in ("sweep", "levelset"):
+            for k in ks:
+                cmp((method, k), ("ref", "limit"))
     for k in ks:
         cmp(("sweep", k), ("levelset", k))
     for k in ks:
         cmp(("sweep", k), ("levelset", kf))
         cmp(("levelset", k), ("sweep", kf))
+    if save:
+        np.savez_compressed(save, **{f"{m}_{k}": a for (m, k), a in res.items()})
     return res
 
 
@@ -225,6 +303,7 @@ def main():
     ap.add_argument("--npz", help="one V_shore problem (target, u, v, spacing, control, horizon)")
     ap.add_argument("--window", type=int, nargs=4, metavar=("IY0", "IY1", "IX0", "IX1"))
     ap.add_argument("--ks", type=int, nargs="*", default=[1, 2, 4])
+    ap.add_argument("--save", help="write every V (on the coarse cells) to this npz")
     a = ap.parse_args()
     if "junction" in a.studies and not (a.npz and a.window):
         ap.error("the junction study needs --npz FILE and --window IY0 IY1 IX0 IX1")
@@ -232,7 +311,7 @@ def main():
     if "analytic" in a.studies:
         analytic(a.hs)
     if "junction" in a.studies:
-        junction(a.npz, a.window, a.ks)
+        junction(a.npz, a.window, a.ks, a.save)
 
 
 if __name__ == "__main__":
