@@ -6,9 +6,10 @@ Two studies, both solvers on each grid:
 1. ``analytic``: a straight bank (a half-plane target, its face on y = 0) under a uniform flow
    faster than the push (U = 0.5 m/s, s = 0.1 m/s, like V_shore's a_shore against the river):
    along the bank, at 10° toward it, at an angle away from it, and a bank that ends or starts
-   (a quadrant: the reachable set's edge is the cone from its corner). V is exact (uniform flow,
-   convex target: the least t at which the disk of radius s·t about x + w·t meets the target;
-   :func:`quadrant_time`). Errors at h = 10, 5, 2.5 (and 1.25) m give each solver's order and
+   (a quadrant: the reachable set's edge is the cone from its corner); a staircase bank at 30°
+   to the grid, and a 60 m channel at 12° under 0.9 m/s along it (its centre a ridge of V).
+   V is exact (uniform flow: the least t at which the disk of radius s·t about x + w·t meets
+   the target; :func:`quadrant_time`, :func:`squares_time` for a union of squares). Errors at h = 10, 5, 2.5 (and 1.25) m give each solver's order and
    constant.
 2. ``junction``: a window of the junction's 5 m V_shore problem (one tide phase, one path
    variant) refined by 2 and 4 with the same geometry (each cell split into k × k, the flow
@@ -107,28 +108,37 @@ def squares_time(X, Y, squares, h, w, s):
     return V
 
 
-def slanted_problem(h, theta_deg=30.0):
+def slanted_problem(h, theta_deg=30.0, width=None, speed=U):
     """(X, Y, bank, u, v, exact, judged): a straight bank at theta to the grid's x axis, as the
-    mask's staircase (cells whose centre lies below the line through (0, 100 m)), the flow U
-    along the line (V_shore's case on a bank the grid does not follow); exact V of that
-    staircase (:func:`squares_time`); judged: water within 50 m of the line, the path's end
-    (at most (U + s)·V away) 2 cells inside the grid, V clearly inside the horizon."""
+    mask's staircase (cells whose centre lies below the line through (0, 20 m)), or a channel
+    of ``width`` m between two such banks; the flow ``speed`` along the line (V_shore's case on
+    banks the grid does not follow; a channel's centre is a ridge of V along the flow); exact
+    V of that staircase (:func:`squares_time`); judged: water within 50 m of the bank, the
+    path's end (at most (speed + s)·V away) 40 m inside the grid, V clearly inside the
+    horizon."""
     th = np.radians(theta_deg)
-    nx, ny = int(round(LENGTH_M / h)), int(round((100.0 + LENGTH_M * np.tan(th) + 60.0) / h))
+    nx = int(round(LENGTH_M / h))
+    ny = int(round((20.0 + LENGTH_M * np.tan(th) + (width or 60.0) + 40.0) / h))
     X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) + 0.5) * h)
-    off = (Y - 100.0) * np.cos(th) - X * np.sin(th)  # signed distance above the line (m)
+    off = (Y - 20.0) * np.cos(th) - X * np.sin(th)  # signed distance above the line (m)
     bank = off < 0
+    if width is not None:
+        bank |= off > width
     p = np.pad(bank, 1, constant_values=True)
     inner = p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
     boundary = bank & ~inner
-    w = (U * np.cos(th), U * np.sin(th))
+    w = (speed * np.cos(th), speed * np.sin(th))
     exact = squares_time(X, Y, np.c_[X[boundary], Y[boundary]], h, w, S)
     exact[bank] = 0.0
     with np.errstate(invalid="ignore"):
-        ex, ey = X + (U + S) * exact, Y + (U + S) * exact
+        ex, ey = X + (speed + S) * exact, Y + (speed + S) * exact
     judged = (~bank & (off < 50.0) & np.isfinite(exact) & (exact < 0.9 * HORIZON)
-              & (ex < LENGTH_M - 2 * h) & (ey < ny * h - 2 * h))
+              & (ex < LENGTH_M - 40.0) & (ey < ny * h - 40.0))
     return X, Y, bank, np.full(X.shape, w[0]), np.full(X.shape, w[1]), exact, judged
+
+
+SLANTED = {"slanted_30deg": dict(theta_deg=30.0),
+           "channel_12deg_60m_0.9m_s": dict(theta_deg=12.0, width=60.0, speed=0.9)}
 
 
 CASES = {  # name: (flow (u, v) m/s, bank end x0 (m), side)
@@ -170,11 +180,11 @@ def solve(method, target, u, v, h, control=S, horizon=HORIZON):
 def analytic(hs):
     print("## analytic: straight bank, U = 0.5 m/s, s = 0.1 m/s (|V − exact| over judged cells, s)")
     print("case h_m method | judged | mean max p95 bias | reach wrong (clear) | order(mean) | wall_s")
-    for case in list(CASES) + ["slanted_30deg"]:
+    for case in list(CASES) + list(SLANTED):
         prev = {}
         for h in hs:
-            if case == "slanted_30deg":
-                X, Y, bank, u, v, exact, judged = slanted_problem(h)
+            if case in SLANTED:
+                X, Y, bank, u, v, exact, judged = slanted_problem(h, **SLANTED[case])
                 clear = judged
             else:
                 X, Y, bank, u, v, exact, judged = bank_problem(case, h)
