@@ -18,8 +18,8 @@ Two studies, both solvers on each grid:
 
 Run:  PYTHONPATH=. .venv/bin/python benchmarks/sweep_accuracy.py [analytic] [junction]
       [--hs 10 5 2.5] [--npz FILE] [--window iy0 iy1 ix0 ix1] [--ks 1 2 4]
-(the junction's npz: target, u, v, spacing, control, horizon of one V_shore problem, as
-benchmarks/sweep_phases.py's ``problems`` yields it)
+(the junction's npz: target, u, v, spacing, control, horizon [, disturbance, avoid] of one
+problem, as benchmarks/sweep_phases.py's ``problems`` yields it)
 """
 
 from __future__ import annotations
@@ -170,10 +170,10 @@ def bank_problem(case, h):
     return X, Y, bank, u, v, exact, judged
 
 
-def solve(method, target, u, v, h, control=S, horizon=HORIZON):
+def solve(method, target, u, v, h, control=S, horizon=HORIZON, avoid=None, disturbance=0.0):
     t0 = time.perf_counter()
-    V = mttr(target, (u, v), spacing=h, control=control, horizon=horizon, method=method,
-             accuracy="high", parallel=False)
+    V = mttr(target, (u, v), spacing=h, control=control, disturbance=disturbance, horizon=horizon,
+             avoid=avoid, method=method, accuracy="high", parallel=False)
     return V, time.perf_counter() - t0
 
 
@@ -244,13 +244,16 @@ def junction(npz, window, ks, save=None):
     u0, v0 = d["u"][iy0:iy1, ix0:ix1], d["v"][iy0:iy1, ix0:ix1]
     h0 = float(d["spacing"][0])
     s, horizon = float(d["control"]), float(d["horizon"])
-    print(f"## junction window {window} of {npz}: {tgt.shape} cells of {h0:g} m, s = {s:.3f} m/s, "
+    b = float(d["disturbance"]) if "disturbance" in d else 0.0
+    av = d["avoid"][iy0:iy1, ix0:ix1] if "avoid" in d else None
+    print(f"## junction window {window} of {npz}: {tgt.shape} cells of {h0:g} m, ā − b̄ = {s - b:.3f} m/s, "
           f"|w| max {np.hypot(u0, v0).max():.2f} m/s, target {tgt.sum()} cells")
     res = {}
     for k in ks:
         t, u, v = refine(tgt, k, "mask"), refine(u0, k, "flow"), refine(v0, k, "flow")
         for method in ("sweep", "levelset"):
-            V, wall = solve(method, t, u, v, h0 / k, control=s, horizon=horizon)
+            V, wall = solve(method, t, u, v, h0 / k, control=s, horizon=horizon, disturbance=b,
+                            avoid=None if av is None else refine(av, k, "mask"))
             res[method, k] = coarsen(V, k)
             print(f"# {method} h = {h0 / k:g} m: {t.size} cells, finite {np.isfinite(V).sum()}, "
                   f"wall {wall:.1f} s", flush=True)
@@ -260,8 +263,8 @@ def junction(npz, window, ks, save=None):
     ny, nx = tgt.shape
     iy, ix = np.indices(tgt.shape)
     d_edge = h0 * np.minimum(np.minimum(iy + 0.5, ny - iy - 0.5), np.minimum(ix + 0.5, nx - ix - 0.5))
-    reach_m = (np.hypot(u0, v0).max() + s)
-    water = ~tgt
+    reach_m = (np.hypot(u0, v0).max() + s - b)
+    water = ~tgt if av is None else ~tgt & ~av
     print(f"# judged: water cells farther than V x {reach_m:.2f} m/s from the window's edge")
     print("compare (on the coarse cells) | both finite | |dV| median p95 max (s) | bias | "
           "finite only in A / only in B")
