@@ -7,7 +7,8 @@ Two studies, both solvers on each grid:
    faster than the push (U = 0.5 m/s, s = 0.1 m/s, like V_shore's a_shore against the river):
    along the bank, at 10° toward it, at an angle away from it, and a bank that ends or starts
    (a quadrant: the reachable set's edge is the cone from its corner); a staircase bank at 30°
-   to the grid, and a 60 m channel at 12° under 0.9 m/s along it (its centre a ridge of V).
+   to the grid, a 60 m channel at 12° under 0.9 m/s along it (its centre a ridge of V), and
+   the same channel under a sheared (parabolic) flow.
    V is exact (uniform flow: the least t at which the disk of radius s·t about x + w·t meets
    the target; :func:`quadrant_time`, :func:`squares_time` for a union of squares). Errors at h = 10, 5, 2.5 (and 1.25) m give each solver's order and
    constant.
@@ -114,8 +115,8 @@ def slanted_problem(h, theta_deg=30.0, width=None, speed=U):
     of ``width`` m between two such banks; the flow ``speed`` along the line (V_shore's case on
     banks the grid does not follow; a channel's centre is a ridge of V along the flow); exact
     V of that staircase (:func:`squares_time`); judged: water within 50 m of the bank, the
-    path's end (at most (speed + s)·V away) 40 m inside the grid, V clearly inside the
-    horizon."""
+    path's end (at most (w_x + s, w_y + s)·V away) 40 m inside the grid, V clearly inside
+    the horizon."""
     th = np.radians(theta_deg)
     nx = int(round(LENGTH_M / h))
     ny = int(round((20.0 + LENGTH_M * np.tan(th) + (width or 60.0) + 40.0) / h))
@@ -131,10 +132,31 @@ def slanted_problem(h, theta_deg=30.0, width=None, speed=U):
     exact = squares_time(X, Y, np.c_[X[boundary], Y[boundary]], h, w, S)
     exact[bank] = 0.0
     with np.errstate(invalid="ignore"):
-        ex, ey = X + (speed + S) * exact, Y + (speed + S) * exact
-    judged = (~bank & (off < 50.0) & np.isfinite(exact) & (exact < 0.9 * HORIZON)
+        ex, ey = X + (w[0] + S) * exact, Y + (w[1] + S) * exact
+    judged = (~bank & (off < 50.0 if width is None else True) & np.isfinite(exact) & (exact < 0.9 * HORIZON)
               & (ex < LENGTH_M - 40.0) & (ey < ny * h - 40.0))
     return X, Y, bank, np.full(X.shape, w[0]), np.full(X.shape, w[1]), exact, judged
+
+
+def sheared_channel_problem(h, theta_deg=12.0, width=60.0, peak=0.9):
+    """(X, Y, bank, u, v, exact, judged): a channel of ``width`` m at theta to the grid (the
+    masks' staircase, as :func:`slanted_problem`) under a sheared flow along it, parabolic
+    across, ``peak`` m/s in the middle and 0 at the banks. Exact for the banks' lines (not
+    the staircase, so both solvers carry the staircase's O(h) offset): a flow parallel to
+    the banks never moves a drifter across, so V = min(d, width − d) / s with d the distance
+    from the lower bank; the middle is a ridge of V along the flow."""
+    th = np.radians(theta_deg)
+    nx = int(round(LENGTH_M / h))
+    ny = int(round((20.0 + LENGTH_M * np.tan(th) + width + 20.0) / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) + 0.5) * h)
+    off = (Y - 20.0) * np.cos(th) - X * np.sin(th)
+    bank = (off < 0) | (off > width)
+    prof = peak * np.clip(4.0 * off * (width - off) / width ** 2, 0.0, None)
+    u, v = prof * np.cos(th), prof * np.sin(th)
+    exact = np.where(bank, 0.0, np.minimum(off, width - off) / S)
+    judged = (~bank & (X + (peak * np.cos(th) + S) * exact < LENGTH_M - 40.0)
+              & (Y + (peak * np.sin(th) + S) * exact < ny * h - 40.0) & (exact < 0.9 * HORIZON))
+    return X, Y, bank, u, v, exact, judged
 
 
 SLANTED = {"slanted_30deg": dict(theta_deg=30.0),
@@ -180,11 +202,12 @@ def solve(method, target, u, v, h, control=S, horizon=HORIZON, avoid=None, distu
 def analytic(hs):
     print("## analytic: straight bank, U = 0.5 m/s, s = 0.1 m/s (|V − exact| over judged cells, s)")
     print("case h_m method | judged | mean max p95 bias | reach wrong (clear) | order(mean) | wall_s")
-    for case in list(CASES) + list(SLANTED):
+    for case in list(CASES) + list(SLANTED) + ["sheared_channel_12deg_60m_0.9m_s"]:
         prev = {}
         for h in hs:
-            if case in SLANTED:
-                X, Y, bank, u, v, exact, judged = slanted_problem(h, **SLANTED[case])
+            if case in SLANTED or case.startswith("sheared"):
+                X, Y, bank, u, v, exact, judged = (slanted_problem(h, **SLANTED[case]) if case in SLANTED
+                                                   else sheared_channel_problem(h))
                 clear = judged
             else:
                 X, Y, bank, u, v, exact, judged = bank_problem(case, h)
