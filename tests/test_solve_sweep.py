@@ -285,9 +285,10 @@ def _boundary_cells(finite):
 def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
     """Same reachable set up to cells on the level set's own boundary of it (within one cell
     of a cell it does not reach) or within 5 % of the horizon (V is cut there, and a first-
-    order V differs from the level set's by up to a few per cent). Measured: the sweep
-    misses 153 / 21 cells of 42312 / 43438 (west / east V_shore), reaches 1 / 5 more of
-    7216 / 4790 (V_center)."""
+    order V differs from the level set's by up to a few per cent). Measured: the sets
+    differ in 178 / 38 cells of 42312 / 43438 (west / east V_shore; 153 / 21 before the rim
+    extension past a bank became linear, 2026-12-24), the sweep reaches 1 / 5 more of 7216 /
+    4790 (V_center)."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         fl, fs = np.isfinite(Vl), np.isfinite(Vs)
         differ = fl != fs
@@ -302,13 +303,16 @@ def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
 
 @pytest.mark.xfail(strict=True, reason="V is not yet within 2 % (median) and 20 % (95th "
                    "percentile) of the level set's on the stylised region: measured median / p95 "
-                   "relative |dV| 0.1 / 7.0 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
-                   "21.6 % (east V_shore), 3.3 / 14.4 % (east V_center)")
+                   "relative |dV| 0.08 / 6.3 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
+                   "20.05 % (east V_shore), 3.3 / 14.4 % (east V_center)")
 def test_stylised_region_values_match_the_level_set(stylised_problems):
     """V within 2 % (median) and 20 % (95th percentile) of the level set's over cells both
-    reach: the bar set for making the sweep a default (the level set's own error on this
-    region is not known, so the bar is a stated one). It does not hold yet (strict xfail:
-    passing turns it red, so the mark comes off when it does)."""
+    reach: the bar set for making the sweep a default. It does not hold yet (strict xfail:
+    passing turns it red, so the mark comes off when it does). The bar is a stated one, and
+    stricter than the level set's own error: on the junction's V_shore at 5 m
+    (benchmarks/sweep_accuracy.py ``junction``, p07 west and p01 east refined to 1.25 m) the
+    level set is 6.6-7.7 % (median relative) from the converged V, the sweep 6.3-7.8 %, with
+    opposite signs, so their disagreement is about both errors added."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         both = np.isfinite(Vl) & np.isfinite(Vs) & (Vl > 0)
         d = np.abs(Vl - Vs)[both]

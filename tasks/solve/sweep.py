@@ -58,6 +58,15 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   and its error against the circle is 3× the level set's (which smooths the corners);
 - underactuated disk: the reachable set as exact as the level set's, V error 4.6× the level
   set's (the rim extension);
+- straight banks under a flow 5× the push (benchmarks/sweep_accuracy.py ``analytic``, U = 0.5,
+  s = 0.1 m/s, h = 10, 5, 2.5 m): exact along the bank, toward it and away from it, like the
+  level set (before 2026-12-24 the extension past a target cell was constant, V up to 55 %
+  low beside a rim, and the first ring missed a bank with flow away from it); a bank's end:
+  exact where finite, but R shrinks along the cone from the corner (17-20 % of the judged
+  cells, ψ's interpolation of the signed distance's kink), where the level set reaches
+  all but 1-2 %; a bank's start (the corner's fan): first order, 2-3× the level set's error;
+  staircase banks and channels at an angle: 0.5-0.8× the level set's mean error under a
+  uniform flow, 1.5-2.6× under a sheared one (and larger on the channel's ridge of V);
 - the stylised region and the junction: the reachable sets agree to within 0.4 % of the
   cells, all on the level set's own boundary of the set or near the horizon; V differs from
   the level set's by 0.1–3 % (median) and 5–22 % (95th percentile) — not yet within the bar
@@ -70,7 +79,13 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   where |w| < s everywhere the heap stops a few Lipschitz steps past the horizon
   (:data:`STOP_CELLS`), so a short horizon costs only the cells it reaches;
 - junction 5 m, the 12-phase day (2026-12-24): V_center within 1.6–3.1 s (median) of the
-  level set, V_shore 6.6–15 s — the level set's own error there not measured.
+  level set, V_shore 6.6–15 s. Who is right (benchmarks/sweep_accuracy.py ``junction``, V_shore
+  of p07 west and p01 east, the same masks and flow refined to 2.5 and 1.25 m): both converge
+  at first order to the same limit, and at 5 m each is 5–8 s (median) from it: the sweep
+  low by 3.5–5 s on average (its worst 5 % on the ridges of V, where interpolation across the
+  kink undershoots: p95 28–31 s), the level set high by 6–6.5 s (p95 22–24 s); their 12–13 s
+  disagreement is the two errors added. Within the level set's own error by the median, not
+  by the p95 (1.3×), so still a default nowhere.
 """
 
 from __future__ import annotations
