@@ -74,7 +74,10 @@ def test_square_target_sweep_error_below_the_level_set():
 def test_underactuated_disk_reachable_set_and_error():
     """|w| = 1.5 > s = 1: V = inf outside the cone of tangents to the disk. "Clearly" reachable
     or not: robust to a 10 % change of s (as tests/test_solve_analytic.py). Measured (h = 1 m)
-    on the clearly reachable cells: sweep max/mean error 0.70/0.097 s, level set 0.43/0.021;
+    on the clearly reachable cells: sweep max/mean error 0.57/0.132 s, level set 0.43/0.021
+    (0.70/0.097 before the rim's extension past a target cell became linear to the face,
+    2026-12-24: exact on a straight bank, where the constant one was up to 55 % low, but
+    +0.14 s on average on 1584 upstream cells here);
     over every cell both reach, 7.1/0.25 against 2.1/0.047 (the sweep's largest along the
     cone's edges, where V is extended from inside the reachable set); cells whose
     reachability differs from the exact one: sweep 30, level set 46 of 4388."""
@@ -92,10 +95,10 @@ def test_underactuated_disk_reachable_set_and_error():
         errs[method] = (e.max(), e.mean())
         wrong[method] = int((np.isfinite(V) != np.isfinite(exact)).sum())
     print(errs, wrong)
-    assert errs["sweep"][0] < 0.75 and errs["sweep"][1] < 0.11
+    assert errs["sweep"][0] < 0.65 and errs["sweep"][1] < 0.145
     assert wrong["sweep"] <= wrong["levelset"]
-    # the loss against the level set here, stated: mean error 4.6x
-    assert errs["sweep"][1] < 5.5 * errs["levelset"][1]
+    # the loss against the level set here, stated: mean error 6.3x (4.6x before)
+    assert errs["sweep"][1] < 7.0 * errs["levelset"][1]
 
 
 def test_reachability_is_the_cone_of_tangents():

@@ -56,8 +56,9 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 - on mask targets whose squares are the exact set (a square) its error is below the level
   set's; on a disk mask it solves the staircase exactly, whose corners stick out of the circle,
   and its error against the circle is 3× the level set's (which smooths the corners);
-- underactuated disk: the reachable set as exact as the level set's, V error 4.6× the level
-  set's (the rim extension);
+- underactuated disk: the reachable set as exact as the level set's, mean V error 6.3× the
+  level set's (the rim extension; 4.6× while the extension past a target cell was constant,
+  which the straight bank below could not keep);
 - straight banks under a flow 5× the push (benchmarks/sweep_accuracy.py ``analytic``, U = 0.5,
   s = 0.1 m/s, h = 10, 5, 2.5 m): exact along the bank, toward it and away from it, like the
   level set (before 2026-12-24 the extension past a target cell was constant, V up to 55 %
@@ -378,7 +379,8 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
 def ring_reach(u, v, s, spacing) -> int:
     """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
     else the most cells a drifter half a cell from a face drifts along it before it can touch
-    it, + 1 (see :func:`_first_ring`), at most RING_REACH_MAX. Half a cell from a face normal
+    it, + 1 (see :func:`_first_ring`), at most RING_REACH_MAX; and at least the drift along
+    a bank at any angle that the flow runs along, ½·cot(asin(s/|w|)) cells, + 1. Half a cell from a face normal
     to y it touches after t = ½·dy / (s − |v|) (the flow's part away from the face; where
     |v| ≥ s only the face the flow carries it toward, t = ½·dy / (s + |v|)) and has drifted
     |u|·t along x, and likewise for faces normal to x. The flow's part away from the bank
@@ -387,12 +389,17 @@ def ring_reach(u, v, s, spacing) -> int:
     and V_shore was inf everywhere)."""
     dy, dx = spacing
     au, av = np.abs(u), np.abs(v)
-    if float(np.max(au * au + av * av)) <= s * s:
+    w2 = float(np.max(au * au + av * av))
+    if w2 <= s * s:
         return 1
     with np.errstate(divide="ignore"):
         ty = np.where(av < s, 0.5 * dy / (s - av), 0.5 * dy / (s + av))
         tx = np.where(au < s, 0.5 * dx / (s - au), 0.5 * dx / (s + au))
     cells = max(float(np.max(au * ty)) / dx, float(np.max(av * tx)) / dy)
+    # a bank at an angle to the grid, the flow along it: ½·cot(asin(s/|w|)) of the bank's
+    # length (benchmarks/sweep_accuracy.py ``slanted_30deg``: without it the reach was 2
+    # cells, not 4, and V a cell from the staircase up to 13 s high)
+    cells = max(cells, 0.5 * np.sqrt(w2 - s * s) / s * max(dx, dy) / min(dx, dy))
     return int(min(RING_REACH_MAX, np.ceil(cells) + 1))
 
 
