@@ -323,13 +323,14 @@ def _segment_enters_box(qx, qy, x0, x1, y0, y1):
 
 
 @njit(cache=True, nogil=True)
-def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
+def _first_ring(V, target, avoid, u, v, s, dy, dx, reach_cells):
     """V of every cell outside target and avoid with a target cell among its 8 neighbours: the
     least hit time of the target squares within ``reach`` cells under the cell's own flow,
     over straight paths that cross no avoid square (SPEC §3: the set's boundary is on faces).
-    ``reach`` > 1 where |w| > s: a drifter beside a bank it is carried along touches the bank
-    only after drifting ½·h·cot(asin(s/|w|)) along it, which can be several cells; a target
-    cell is no vertex of the stencil, so nothing else would give those cells a value."""
+    ``reach_cells`` (int ``[iy, ix]``, :func:`ring_reach`) > 1 where |w| > s: a drifter beside
+    a bank it is carried along touches the bank only after drifting ½·h·cot(asin(s/|w|)) along
+    it, which can be several cells; a target cell is no vertex of the stencil, so nothing else
+    would give those cells a value."""
     ny, nx = V.shape
     for iy in range(ny):
         for ix in range(nx):
@@ -345,6 +346,7 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
             if not ring:
                 continue
             best = INF
+            reach = reach_cells[iy, ix]
             for jy in range(max(0, iy - reach), min(ny, iy + reach + 1)):
                 for jx in range(max(0, ix - reach), min(nx, ix + reach + 1)):
                     if not target[jy, jx]:
@@ -376,31 +378,34 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
             V[iy, ix] = best
 
 
-def ring_reach(u, v, s, spacing) -> int:
-    """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
-    else the most cells a drifter half a cell from a face drifts along it before it can touch
-    it, + 1 (see :func:`_first_ring`), at most RING_REACH_MAX; and at least the drift along
-    a bank at any angle that the flow runs along, ½·cot(asin(s/|w|)) cells, + 1. Half a cell from a face normal
-    to y it touches after t = ½·dy / (s − |v|) (the flow's part away from the face; where
-    |v| ≥ s only the face the flow carries it toward, t = ½·dy / (s + |v|)) and has drifted
-    |u|·t along x, and likewise for faces normal to x. The flow's part away from the bank
-    counts: against 0.05 m/s of it a 0.1 m/s push needs twice the drift of a parallel flow
-    (benchmarks/sweep_accuracy.py, ``away``: ½·cot(asin(s/|w|)) cells missed the whole ring,
-    and V_shore was inf everywhere)."""
+def ring_reach(u, v, s, spacing) -> np.ndarray:
+    """Cells (int ``[iy, ix]``) around each first-ring cell searched for target squares, from
+    the cell's own flow (the flow the ring uses, so a window of the grid gets the same
+    values): 1 when |w| ≤ s everywhere; else the most cells a drifter half a cell from a face
+    drifts along it before it can touch it, + 1 (see :func:`_first_ring`), at most
+    RING_REACH_MAX. Half a cell from a face normal to y it touches after t = ½·dy / (s − |v|)
+    (the flow's part away from the face; where |v| ≥ s only the face the flow carries it
+    toward, t = ½·dy / (s + |v|)) and has drifted |u|·t along x, and likewise for faces
+    normal to x. The flow's part away from the bank counts: against 0.05 m/s of it a 0.1 m/s
+    push needs twice the drift of a parallel flow (benchmarks/sweep_accuracy.py ``away``:
+    ½·cot(asin(s/|w|)) cells missed the whole ring, and V_shore was inf everywhere). And
+    where |w| > s at least the drift along a bank at any angle that the flow runs along,
+    ½·cot(asin(s/|w|)) cells (``slanted_30deg``: without it 2 cells, not 4, and V a cell
+    from the staircase up to 13 s high). Per cell, because one slow cross flow (|v| just
+    below s) would otherwise set the search of the whole grid (junction 5 m: 16 cells
+    everywhere, the ring's cost 3-10×)."""
     dy, dx = spacing
-    au, av = np.abs(u), np.abs(v)
-    w2 = float(np.max(au * au + av * av))
-    if w2 <= s * s:
-        return 1
-    with np.errstate(divide="ignore"):
+    au, av = np.abs(np.asarray(u, dtype=np.float64)), np.abs(np.asarray(v, dtype=np.float64))
+    w2 = au * au + av * av
+    if au.size == 0 or float(np.max(w2)) <= s * s:
+        return np.ones(au.shape, dtype=np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
         ty = np.where(av < s, 0.5 * dy / (s - av), 0.5 * dy / (s + av))
         tx = np.where(au < s, 0.5 * dx / (s - au), 0.5 * dx / (s + au))
-    cells = max(float(np.max(au * ty)) / dx, float(np.max(av * tx)) / dy)
-    # a bank at an angle to the grid, the flow along it: ½·cot(asin(s/|w|)) of the bank's
-    # length (benchmarks/sweep_accuracy.py ``slanted_30deg``: without it the reach was 2
-    # cells, not 4, and V a cell from the staircase up to 13 s high)
-    cells = max(cells, 0.5 * np.sqrt(w2 - s * s) / s * max(dx, dy) / min(dx, dy))
-    return int(min(RING_REACH_MAX, np.ceil(cells) + 1))
+        cells = np.maximum(au * ty / dx, av * tx / dy)
+        along = np.where(w2 > s * s, 0.5 * np.sqrt(np.maximum(w2 - s * s, 0.0)) / s, 0.0)
+    cells = np.maximum(cells, along * max(dx, dy) / min(dx, dy))
+    return np.minimum(RING_REACH_MAX, np.ceil(cells) + 1).astype(np.int64)
 
 
 RING_REACH_MAX = 16
