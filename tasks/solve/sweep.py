@@ -86,7 +86,9 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   low by 3.5–5 s on average (its worst 5 % on the ridges of V, where interpolation across the
   kink undershoots: p95 28–31 s), the level set high by 6–6.5 s (p95 22–24 s); their 12–13 s
   disagreement is the two errors added. Within the level set's own error by the median, not
-  by the p95 (1.3×), so still a default nowhere.
+  by the p95 (1.3×). V_center (same phases): the sweep 1.05 s median, p95 3.9–4.5 s from the
+  limit, the level set 2.2–2.4 s, 4.7–7.1 s: within it by both. A default nowhere yet (one
+  ``policy.method`` for both maps; the stylised agreement bar, a strict xfail, not met).
 """
 
 from __future__ import annotations
