@@ -306,7 +306,7 @@ def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
 
 @pytest.mark.xfail(strict=True, reason="V is not yet within 2 % (median) and 20 % (95th "
                    "percentile) of the level set's on the stylised region: measured median / p95 "
-                   "relative |dV| 0.08 / 6.3 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
+                   "relative |dV| 0.08 / 6.0 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
                    "20.05 % (east V_shore), 3.3 / 14.4 % (east V_center)")
 def test_stylised_region_values_match_the_level_set(stylised_problems):
     """V within 2 % (median) and 20 % (95th percentile) of the level set's over cells both
@@ -314,8 +314,9 @@ def test_stylised_region_values_match_the_level_set(stylised_problems):
     passing turns it red, so the mark comes off when it does). The bar is a stated one, and
     stricter than the level set's own error: on the junction's V_shore at 5 m
     (benchmarks/sweep_accuracy.py ``junction``, p07 west and p01 east refined to 1.25 m) the
-    level set is 6.6-7.7 % (median relative) from the converged V, the sweep 6.3-7.8 %, with
-    opposite signs, so their disagreement is about both errors added."""
+    level set is 6.7-7.7 % (median relative) from the converged V, the sweep 6.4-7.8 %, with
+    opposite signs, so their disagreement is about both errors added; on V_center the level
+    set 4.1-5.1 %, the sweep 2.2-2.7 % (docs/benchmarks.md, vshore's section)."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         both = np.isfinite(Vl) & np.isfinite(Vs) & (Vl > 0)
         d = np.abs(Vl - Vs)[both]

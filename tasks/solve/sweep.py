@@ -63,11 +63,12 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   s = 0.1 m/s, h = 10, 5, 2.5 m): exact along the bank, toward it and away from it, like the
   level set (before 2026-12-24 the extension past a target cell was constant, V up to 55 %
   low beside a rim, and the first ring missed a bank with flow away from it); a bank's end:
-  exact where finite, but R shrinks along the cone from the corner (17-20 % of the judged
+  exact where finite, but R shrinks along the cone from the corner (14-20 % of the judged
   cells, ψ's interpolation of the signed distance's kink), where the level set reaches
-  all but 1-2 %; a bank's start (the corner's fan): first order, 2-3× the level set's error;
-  staircase banks and channels at an angle: 0.5-0.8× the level set's mean error under a
-  uniform flow, 1.5-2.6× under a sheared one (and larger on the channel's ridge of V);
+  all but 1-2 %; a bank's start (the corner's fan): first order, 2-2.8× the level set's
+  error; a staircase bank at 30°: 0.4× the level set's mean error; a channel at 12° (its
+  middle a ridge of V): 1.6 / 0.95 / 0.6× under a uniform flow, 1.6 / 1.5 / 2.6× under a
+  sheared one (h = 10 / 5 / 2.5 m);
 - the stylised region and the junction: the reachable sets agree to within 0.4 % of the
   cells, all on the level set's own boundary of the set or near the horizon; V differs from
   the level set's by 0.1–3 % (median) and 5–22 % (95th percentile) — not yet within the bar
