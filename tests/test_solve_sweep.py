@@ -74,7 +74,10 @@ def test_square_target_sweep_error_below_the_level_set():
 def test_underactuated_disk_reachable_set_and_error():
     """|w| = 1.5 > s = 1: V = inf outside the cone of tangents to the disk. "Clearly" reachable
     or not: robust to a 10 % change of s (as tests/test_solve_analytic.py). Measured (h = 1 m)
-    on the clearly reachable cells: sweep max/mean error 0.70/0.097 s, level set 0.43/0.021;
+    on the clearly reachable cells: sweep max/mean error 0.57/0.132 s, level set 0.43/0.021
+    (0.70/0.097 before the rim's extension past a target cell became linear to the face,
+    2026-12-24: exact on a straight bank, where the constant one was up to 55 % low, but
+    +0.14 s on average on 1584 upstream cells here);
     over every cell both reach, 7.1/0.25 against 2.1/0.047 (the sweep's largest along the
     cone's edges, where V is extended from inside the reachable set); cells whose
     reachability differs from the exact one: sweep 30, level set 46 of 4388."""
@@ -92,10 +95,10 @@ def test_underactuated_disk_reachable_set_and_error():
         errs[method] = (e.max(), e.mean())
         wrong[method] = int((np.isfinite(V) != np.isfinite(exact)).sum())
     print(errs, wrong)
-    assert errs["sweep"][0] < 0.75 and errs["sweep"][1] < 0.11
+    assert errs["sweep"][0] < 0.65 and errs["sweep"][1] < 0.145
     assert wrong["sweep"] <= wrong["levelset"]
-    # the loss against the level set here, stated: mean error 4.6x
-    assert errs["sweep"][1] < 5.5 * errs["levelset"][1]
+    # the loss against the level set here, stated: mean error 6.3x (4.6x before)
+    assert errs["sweep"][1] < 7.0 * errs["levelset"][1]
 
 
 def test_reachability_is_the_cone_of_tangents():
@@ -140,6 +143,69 @@ def test_banks_with_varying_parallel_flow_is_distance_over_speed():
           err[far].max())
     assert stays.sum() > 1000 and err[stays].max() < 0.06
     assert err[far].max() < 2e-4  # measured 1.5e-4 (the wedge's pull, decaying upstream)
+
+
+def _bank_grid(h, water_m, length_m, bank_rows=2):
+    """Cell centres (X, Y) m of bank rows below y = 0 (a face) and water above, and the bank."""
+    ny, nx = bank_rows + int(round(water_m / h)), int(round(length_m / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) - bank_rows + 0.5) * h)
+    return X, Y, Y < 0
+
+
+@pytest.mark.parametrize("case", ["along", "toward_10deg", "away"])
+def test_straight_bank_underactuated_is_exact(case):
+    """A straight bank y ≤ 0 under a uniform flow w faster than the push (U = 0.5 m/s, s = 0.1
+    m/s, V_shore's case). Exact: the half-plane is reached first through its face, and the
+    drifter's y moves at most at w_y − s (heading straight at it), so V = y / (s − w_y)
+    whatever w_x (inf where w_y ≥ s). Along the bank V = y/s; at 10° toward it y / (s + U·sin
+    10°); 0.05 m/s away from it y / 0.05 (a drift of ~10 m along per metre across). V is
+    linear across the bank, so a first-order scheme has it exact. Judged: paths that end
+    40 m or more before the grid's downstream edge (a wall for the sweep: the cells whose
+    crossing would leave are unreachable, and the wedge's rim, the edge of a cone like the
+    bank end's below, is beside the judged cells).
+    No cell may be below the exact V (the wall removes paths, it adds none). Failed before
+    the fixes: ``along`` up to 55 % low beside the rim (its extension past the bank was
+    constant), ``away`` inf everywhere (the first ring searched too few cells along the
+    bank). h = 5 m."""
+    U, s, h = 0.5, 0.1, 5.0
+    w = {"along": (U, 0.0), "toward_10deg": (U * np.cos(np.radians(10)), -U * np.sin(np.radians(10))),
+         "away": (np.sqrt(U * U - 0.05 ** 2), 0.05)}[case]
+    X, Y, bank = _bank_grid(h, 20.0 if case == "away" else 30.0, 300.0)
+    exact = np.where(bank, 0.0, Y / (s - w[1]))
+    judged = ~bank & (X + (w[0] + s) * exact < X.max() - 40.0)
+    assert judged.sum() > 100
+    V = mttr(bank, (np.full(X.shape, w[0]), np.full(X.shape, w[1])), spacing=h, control=s,
+             horizon=600.0, method="sweep")
+    np.testing.assert_allclose(V[judged], exact[judged], atol=1e-6)
+    fin = np.isfinite(V)
+    assert (V[fin] >= exact[fin] - 1e-6).all()
+
+
+def test_bank_end_reachable_cone_and_exact_values():
+    """A bank that ends (target {y ≤ 0, x ≤ x0}, flow U = 0.5 m/s along it, s = 0.1 m/s): past
+    the end the drifter is carried away from it; upstream V = y/s where it reaches the face
+    before x0 (x + U·y/s ≤ x0), else it must hit the corner (x0, 0): the least root t of
+    |p − (x0, 0) + w t| = s t (tests.test_solve_analytic.disk_time with r = 0), inf outside
+    the cone of half-angle asin(s/U) upstream of the corner. The sweep's values are exact
+    where it has one, and its reachable set lies inside the exact one; it misses cells by
+    the cone's edge, where ψ (tasks/solve/sweep.py ``reachability``), linear interpolation
+    of the signed distance's kink at the corner, comes out positive: measured here 36 of 164
+    cells; benchmarks/sweep_accuracy.py's ``bank_ends`` (a longer bank): 18 of 90 judged
+    cells at h = 10 m, 61 of 355 at 5 m, 201 of 1420 at 2.5 m, where the level set misses
+    2 / 4 / 9 with a mean error of 2.9 / 0.95 / 0.39 s (max 70 / 42 / 45 s)."""
+    U, s, h, x0 = 0.5, 0.1, 5.0, 200.0
+    X, Y, bank = _bank_grid(h, 30.0, 300.0)
+    bank &= X < x0
+    corner = disk_time(X, Y, (x0, 0.0), 0.0, (U, 0.0), s)
+    exact = np.where(bank, 0.0, np.where(X + U * Y / s <= x0, Y / s, corner))
+    V = mttr(bank, (np.full(X.shape, U), np.zeros(X.shape)), spacing=h, control=s, horizon=600.0,
+             method="sweep")
+    fin = np.isfinite(V)
+    assert fin.sum() > 150
+    np.testing.assert_allclose(V[fin], exact[fin], atol=1e-6)
+    reach = np.isfinite(exact) & ~bank
+    print("bank end: sweep misses", int((reach & ~fin).sum()), "of", int(reach.sum()))
+    assert (reach & ~fin).sum() < 0.25 * reach.sum()
 
 
 def test_plate_obstacle_detour():
@@ -222,9 +288,10 @@ def _boundary_cells(finite):
 def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
     """Same reachable set up to cells on the level set's own boundary of it (within one cell
     of a cell it does not reach) or within 5 % of the horizon (V is cut there, and a first-
-    order V differs from the level set's by up to a few per cent). Measured: the sweep
-    misses 153 / 21 cells of 42312 / 43438 (west / east V_shore), reaches 1 / 5 more of
-    7216 / 4790 (V_center)."""
+    order V differs from the level set's by up to a few per cent). Measured: the sets
+    differ in 178 / 38 cells of 42312 / 43438 (west / east V_shore; 153 / 21 before the rim
+    extension past a bank became linear, 2026-12-24), the sweep reaches 1 / 5 more of 7216 /
+    4790 (V_center)."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         fl, fs = np.isfinite(Vl), np.isfinite(Vs)
         differ = fl != fs
@@ -239,13 +306,17 @@ def test_stylised_region_reachable_sets_match_the_level_set(stylised_problems):
 
 @pytest.mark.xfail(strict=True, reason="V is not yet within 2 % (median) and 20 % (95th "
                    "percentile) of the level set's on the stylised region: measured median / p95 "
-                   "relative |dV| 0.1 / 7.0 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
-                   "21.6 % (east V_shore), 3.3 / 14.4 % (east V_center)")
+                   "relative |dV| 0.08 / 6.0 % (west V_shore), 2.1 / 5.3 % (west V_center), 0.5 / "
+                   "20.05 % (east V_shore), 3.3 / 14.4 % (east V_center)")
 def test_stylised_region_values_match_the_level_set(stylised_problems):
     """V within 2 % (median) and 20 % (95th percentile) of the level set's over cells both
-    reach: the bar set for making the sweep a default (the level set's own error on this
-    region is not known, so the bar is a stated one). It does not hold yet (strict xfail:
-    passing turns it red, so the mark comes off when it does)."""
+    reach: the bar set for making the sweep a default. It does not hold yet (strict xfail:
+    passing turns it red, so the mark comes off when it does). The bar is a stated one, and
+    stricter than the level set's own error: on the junction's V_shore at 5 m
+    (benchmarks/sweep_accuracy.py ``junction``, p07 west and p01 east refined to 1.25 m) the
+    level set is 6.7-7.7 % (median relative) from the converged V, the sweep 6.4-7.8 %, with
+    opposite signs, so their disagreement is about both errors added; on V_center the level
+    set 4.1-5.1 %, the sweep 2.2-2.7 % (docs/benchmarks.md, vshore's section)."""
     for variant, name, spacing, horizon, Vl, Vs in stylised_problems:
         both = np.isfinite(Vl) & np.isfinite(Vs) & (Vl > 0)
         d = np.abs(Vl - Vs)[both]

@@ -56,8 +56,19 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 - on mask targets whose squares are the exact set (a square) its error is below the level
   set's; on a disk mask it solves the staircase exactly, whose corners stick out of the circle,
   and its error against the circle is 3× the level set's (which smooths the corners);
-- underactuated disk: the reachable set as exact as the level set's, V error 4.6× the level
-  set's (the rim extension);
+- underactuated disk: the reachable set as exact as the level set's, mean V error 6.3× the
+  level set's (the rim extension; 4.6× while the extension past a target cell was constant,
+  which the straight bank below could not keep);
+- straight banks under a flow 5× the push (benchmarks/sweep_accuracy.py ``analytic``, U = 0.5,
+  s = 0.1 m/s, h = 10, 5, 2.5 m): exact along the bank, toward it and away from it, like the
+  level set (before 2026-12-24 the extension past a target cell was constant, V up to 55 %
+  low beside a rim, and the first ring missed a bank with flow away from it); a bank's end:
+  exact where finite, but R shrinks along the cone from the corner (14-20 % of the judged
+  cells, ψ's interpolation of the signed distance's kink), where the level set reaches
+  all but 1-2 %; a bank's start (the corner's fan): first order, 2-2.8× the level set's
+  error; a staircase bank at 30°: 0.4× the level set's mean error; a channel at 12° (its
+  middle a ridge of V): 1.6 / 0.95 / 0.6× under a uniform flow, 1.6 / 1.5 / 2.6× under a
+  sheared one (h = 10 / 5 / 2.5 m);
 - the stylised region and the junction: the reachable sets agree to within 0.4 % of the
   cells, all on the level set's own boundary of the set or near the horizon; V differs from
   the level set's by 0.1–3 % (median) and 5–22 % (95th percentile) — not yet within the bar
@@ -70,7 +81,15 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   where |w| < s everywhere the heap stops a few Lipschitz steps past the horizon
   (:data:`STOP_CELLS`), so a short horizon costs only the cells it reaches;
 - junction 5 m, the 12-phase day (2026-12-24): V_center within 1.6–3.1 s (median) of the
-  level set, V_shore 6.6–15 s — the level set's own error there not measured.
+  level set, V_shore 6.6–15 s. Who is right (benchmarks/sweep_accuracy.py ``junction``, V_shore
+  of p07 west and p01 east, the same masks and flow refined to 2.5 and 1.25 m): both converge
+  at first order to the same limit, and at 5 m each is 5–8 s (median) from it: the sweep
+  low by 3.5–5 s on average (its worst 5 % on the ridges of V, where interpolation across the
+  kink undershoots: p95 28–31 s), the level set high by 6–6.5 s (p95 22–24 s); their 12–13 s
+  disagreement is the two errors added. Within the level set's own error by the median, not
+  by the p95 (1.3×). V_center (same phases): the sweep 1.05 s median, p95 3.9–4.5 s from the
+  limit, the level set 2.2–2.4 s, 4.7–7.1 s: within it by both. A default nowhere yet (one
+  ``policy.method`` for both maps; the stylised agreement bar, a strict xfail, not met).
 """
 
 from __future__ import annotations
@@ -307,13 +326,14 @@ def _segment_enters_box(qx, qy, x0, x1, y0, y1):
 
 
 @njit(cache=True, nogil=True)
-def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
+def _first_ring(V, target, avoid, u, v, s, dy, dx, reach_cells):
     """V of every cell outside target and avoid with a target cell among its 8 neighbours: the
     least hit time of the target squares within ``reach`` cells under the cell's own flow,
     over straight paths that cross no avoid square (SPEC §3: the set's boundary is on faces).
-    ``reach`` > 1 where |w| > s: a drifter beside a bank it is carried along touches the bank
-    only after drifting ½·h·cot(asin(s/|w|)) along it, which can be several cells; a target
-    cell is no vertex of the stencil, so nothing else would give those cells a value."""
+    ``reach_cells`` (int ``[iy, ix]``, :func:`ring_reach`) > 1 where |w| > s: a drifter beside
+    a bank it is carried along touches the bank only after drifting ½·h·cot(asin(s/|w|)) along
+    it, which can be several cells; a target cell is no vertex of the stencil, so nothing else
+    would give those cells a value."""
     ny, nx = V.shape
     for iy in range(ny):
         for ix in range(nx):
@@ -329,6 +349,7 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
             if not ring:
                 continue
             best = INF
+            reach = reach_cells[iy, ix]
             for jy in range(max(0, iy - reach), min(ny, iy + reach + 1)):
                 for jx in range(max(0, ix - reach), min(nx, ix + reach + 1)):
                     if not target[jy, jx]:
@@ -360,16 +381,34 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
             V[iy, ix] = best
 
 
-def ring_reach(u, v, s, spacing) -> int:
-    """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
-    else ⌈½·cot(asin(s/|w|max))·max(h)/min(h)⌉ + 1 (the drift along a bank before a drifter
-    beside it can touch it, see :func:`_first_ring`), at most RING_REACH_MAX."""
+def ring_reach(u, v, s, spacing) -> np.ndarray:
+    """Cells (int ``[iy, ix]``) around each first-ring cell searched for target squares, from
+    the cell's own flow (the flow the ring uses, so a window of the grid gets the same
+    values): 1 when |w| ≤ s everywhere; else the most cells a drifter half a cell from a face
+    drifts along it before it can touch it, + 1 (see :func:`_first_ring`), at most
+    RING_REACH_MAX. Half a cell from a face normal to y it touches after t = ½·dy / (s − |v|)
+    (the flow's part away from the face; where |v| ≥ s only the face the flow carries it
+    toward, t = ½·dy / (s + |v|)) and has drifted |u|·t along x, and likewise for faces
+    normal to x. The flow's part away from the bank counts: against 0.05 m/s of it a 0.1 m/s
+    push needs twice the drift of a parallel flow (benchmarks/sweep_accuracy.py ``away``:
+    ½·cot(asin(s/|w|)) cells missed the whole ring, and V_shore was inf everywhere). And
+    where |w| > s at least the drift along a bank at any angle that the flow runs along,
+    ½·cot(asin(s/|w|)) cells (``slanted_30deg``: without it 2 cells, not 4, and V a cell
+    from the staircase up to 13 s high). Per cell, because one slow cross flow (|v| just
+    below s) would otherwise set the search of the whole grid (junction 5 m: 16 cells
+    everywhere, the ring's cost 3-10×)."""
     dy, dx = spacing
-    w2 = float(np.max(u * u + v * v))
-    if w2 <= s * s:
-        return 1
-    cot = np.sqrt(w2 - s * s) / s
-    return int(min(RING_REACH_MAX, np.ceil(0.5 * cot * max(dx, dy) / min(dx, dy)) + 1))
+    au, av = np.abs(np.asarray(u, dtype=np.float64)), np.abs(np.asarray(v, dtype=np.float64))
+    w2 = au * au + av * av
+    if au.size == 0 or float(np.max(w2)) <= s * s:
+        return np.ones(au.shape, dtype=np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ty = np.where(av < s, 0.5 * dy / (s - av), 0.5 * dy / (s + av))
+        tx = np.where(au < s, 0.5 * dx / (s - au), 0.5 * dx / (s + au))
+        cells = np.maximum(au * ty / dx, av * tx / dy)
+        along = np.where(w2 > s * s, 0.5 * np.sqrt(np.maximum(w2 - s * s, 0.0)) / s, 0.0)
+    cells = np.maximum(cells, along * max(dx, dy) / min(dx, dy))
+    return np.minimum(RING_REACH_MAX, np.ceil(cells) + 1).astype(np.int64)
 
 
 RING_REACH_MAX = 16
@@ -441,16 +480,37 @@ def _kind(kind, iy, ix, ny, nx):
     return kind[iy, ix]
 
 
-NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R or free cells)
+NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R, avoid)
+ON_TARGET = -2.0  # _val of a target cell
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _val(V, kind, iy, ix):
-    """V of a cell inside R (inf while it has none yet), NO_CELL for any other cell."""
+    """V of a cell inside R (inf while it has none yet), ON_TARGET for a target cell, NO_CELL
+    for any other cell."""
     ny, nx = V.shape
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx or kind[iy, ix] != FREE:
+    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
+        return NO_CELL
+    k = kind[iy, ix]
+    if k == TARGET:
+        return ON_TARGET
+    if k != FREE:
         return NO_CELL
     return V[iy, ix]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _extend(Vin, b):
+    """V extended linearly one cell past a vertex of value Vin (s) away from the cell beyond it
+    (:func:`_val` ``b``): 2·Vin − b; past a target cell, whose face (V = 0) lies half a cell
+    from the vertex, V(beyond) = −Vin, so 3·Vin (exact for V linear across the bank: a constant
+    Vin there made V_shore beside a rim up to 55 % low, benchmarks/sweep_accuracy.py); constant
+    where the beyond cell will never have a value."""
+    if b == ON_TARGET:
+        return 3.0 * Vin
+    if b == NO_CELL:
+        return Vin
+    return 2.0 * Vin - b
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -483,11 +543,11 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
         return _cone_ends(best, V1, V2, 0.0, 1.0, ua, ub, ha, hb, sa, sb, s2)
     if k1 == RIM and k2 == FREE and V2 < INF and b2 < INF:
         q = min(p2, 0.0)
-        V1e = V2 if b2 == NO_CELL else 2.0 * V2 - b2
+        V1e = _extend(V2, b2)
         return _rim(V1e, V2, 0.0, q / (q - p1), ua, ub, ha, hb, sa, sb, s, s2)
     if k2 == RIM and k1 == FREE and V1 < INF and b1 < INF:
         q = min(p1, 0.0)
-        V2e = V1 if b1 == NO_CELL else 2.0 * V1 - b1
+        V2e = _extend(V1, b1)
         return _rim(V1, V2e, 1.0 - q / (q - p2), 1.0, ua, ub, ha, hb, sa, sb, s, s2)
     return INF
 
