@@ -360,12 +360,13 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach):
             V[iy, ix] = best
 
 
-def ring_reach(u, v, s, spacing) -> int:
+def ring_reach(u, v, s, spacing, w_max=None) -> int:
     """Cells around a first-ring cell searched for target squares: 1 when |w| ≤ s everywhere,
     else ⌈½·cot(asin(s/|w|max))·max(h)/min(h)⌉ + 1 (the drift along a bank before a drifter
-    beside it can touch it, see :func:`_first_ring`), at most RING_REACH_MAX."""
+    beside it can touch it, see :func:`_first_ring`), at most RING_REACH_MAX. ``w_max`` (m/s):
+    |w|max of the whole grid when u, v are a window of it (a tile's)."""
     dy, dx = spacing
-    w2 = float(np.max(u * u + v * v))
+    w2 = float(np.max(u * u + v * v)) if w_max is None else float(w_max) ** 2
     if w2 <= s * s:
         return 1
     cot = np.sqrt(w2 - s * s) / s
@@ -734,7 +735,7 @@ def _lower(val, flat, heap, pos, size, yy, yx, cand, rtol):
     return size
 
 
-def reachability(target, u, v, s, spacing, avoid=None, stats=None):
+def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, tol=None):
     """ψ (m): the least signed distance to ``target`` (tasks.solve.signed_distance, negative
     inside) that a drifter starting in a cell can reach at any time, moving with w + a,
     |a| ≤ s, outside ``avoid``; inf on the avoid set. Where ψ ≤ 0 the target is reachable.
@@ -750,7 +751,11 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None):
 
     target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m. ``stats``: optional
     dict that receives the wall (s) of the signed distance and of the sweeps and the sweep
-    count (what benchmarks/sweep_phases.py logs)."""
+    count (what benchmarks/sweep_phases.py logs). ``given``: optional ψ (m) ``[iy, ix]``, +inf
+    where none, that every cell starts at or below (ψ only decreases, so any value a solve of a
+    larger grid reached is an upper bound: a tile's halo from its neighbours' cores, or its own
+    last values; tasks/solve/tiled_sweep.py). ``tol`` (m): the least lowering made, default
+    PSI_TOL_CELLS cells."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -761,18 +766,30 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None):
     t0 = time.perf_counter()
     psi = np.clip(signed_distance(target, (dy, dx)), -0.5 * h, PSI_CAP_CELLS * max(dx, dy))
     t1 = time.perf_counter()
+    if given is not None:
+        np.minimum(psi, given, out=psi)
     psi[avoid] = np.inf
     usable = ~avoid
     free = usable & ~target
     n = _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
                     np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000,
-                    PSI_TOL_CELLS * max(dx, dy))
+                    PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol))
     if stats is not None:
         stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n))
     return psi
 
 
-def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None):
+def default_stop(w_max, s, spacing, horizon):
+    """The heap's default stop (s) of :func:`solve_stationary` for |w|max = ``w_max`` m/s: none
+    (inf) where |w| ≥ s somewhere, else the horizon plus STOP_CELLS Lipschitz steps."""
+    dy, dx = spacing
+    if w_max >= s:
+        return np.inf
+    return horizon + STOP_CELLS * np.sqrt(2.0) * max(dx, dy) / (s - w_max)
+
+
+def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None,
+                     given=None, psi=None, w_max=None, rtol=V_RTOL):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -788,14 +805,29 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     it. A cell's final V may come from a neighbour of larger V (the update is not causal in V
     under anisotropy); where |w| > s that neighbour can lie far above (junction 5 m, V_shore:
     a stop at 1.1·horizon loses 9313 of 17271 cells), so there no stop is the default.
-    ``stats``: optional dict that receives the walls (s) and counts of the stages."""
+    ``stats``: optional dict that receives the walls (s) and counts of the stages.
+
+    For a window of a larger grid (a tile's, tasks/solve/tiled_sweep.py): ``given`` V (s)
+    ``[iy, ix]``, +inf where none, that every cell starts at or below (upper bounds: the halo
+    from the neighbours' cores, the window's own last values); ``psi``: ψ of the window already
+    solved (:func:`reachability`), ``w_max`` (m/s): the whole grid's |w|max, which picks the
+    branch below, the ring's reach and the default stop. ``rtol``: the least relative lowering
+    that requeues a cell (:data:`V_RTOL`)."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
     u = np.ascontiguousarray(u, dtype=np.float64)
     v = np.ascontiguousarray(v, dtype=np.float64)
-    w2 = float(np.max(u * u + v * v)) if u.size else 0.0
-    if w2 < s * s:
+    if w_max is None:
+        w2 = float(np.max(u * u + v * v)) if u.size else 0.0
+    else:
+        w2 = float(w_max) ** 2
+    if psi is not None:
+        if stats is not None:
+            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
+        if stop is None:
+            stop = default_stop(np.sqrt(w2), s, (dy, dx), horizon)
+    elif w2 < s * s:
         # every heading is open: R is every cell the target connects to, which the heap finds
         # by itself (no RIM cells, so ψ is never read); and V is Lipschitz with constant
         # 1/(s − |w|), so a neighbour's V exceeds a cell's by at most √2·h/(s − |w|) and the
@@ -811,8 +843,11 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
     _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
-                ring_reach(u, v, float(s), (dy, dx)))
+                ring_reach(u, v, float(s), (dy, dx), None if w_max is None else np.sqrt(w2)))
     t1 = time.perf_counter()
+    if given is not None:
+        np.minimum(V, given, out=V)
+        V[avoid] = np.inf
     V[target] = 0.0
     inside = (psi <= 0.0) | np.isfinite(V)
     kind = np.full(target.shape, RIM, dtype=np.int8)
@@ -831,7 +866,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         near &= free
     t2 = time.perf_counter()
     pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      np.inf if stop is None else float(stop), V_RTOL)
+                      np.inf if stop is None else float(stop), float(rtol))
     if stats is not None:
         stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
                      free_cells=int(free.sum()))

@@ -38,6 +38,7 @@ from hardware.regions import controller_masks, path_water
 from tasks.solve.policy import map_problems, policy_attributes
 from tasks.solve.summary import attribute_summary
 from tasks.solve.tiled import TiledMap, tiled_mttr
+from tasks.solve.tiled_sweep import tiled_sweep
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import read_tile
 from tasks.solve.window import WindowBounds
@@ -106,10 +107,10 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     under ``out/<variant>/<phase>/`` (the parent ``policy.json`` last, so a policy folder with
     one is complete). ``tide_phase``: the phase's windows, for the policy's attributes (the
     parent's ``attrs``, as a whole policy carries them). Returns the parent's content plus per
-    map the run's steps, rounds and tasks and the reachable water cells. The tiled solve is the
-    level set's (``policy.method`` levelset only)."""
-    if params.method != "levelset":
-        raise ValueError(f"policy.method {params.method!r}: the tiled solve is the level set's; set policy.method: levelset")
+    map the run's steps, rounds and tasks and the reachable water cells. ``policy.method`` picks
+    the solver: the level set's rounds (tasks/solve/tiled.py) or the stationary sweep's Schwarz
+    iteration (tasks/solve/tiled_sweep.py; ``steps`` None)."""
+    solve = tiled_sweep if params.method == "sweep" else tiled_mttr
     base = Path(out) / variant / phase
     runs = {}
     attrs = {"region_id": region_id, "path_variant": variant, "tide_phase": phase}
@@ -118,7 +119,7 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     spacing = index.grid.spacing
     files: dict = {}
     for name, m in policy_maps(str(folder), variant, phase, params, bounds).items():
-        r = tiled_mttr(index, m, client)
+        r = solve(index, m, client)
         for tid, V in r["V"].items():
             extra = core_masks(index, folder, tid, masks[name])
             if name == "v_center":

@@ -1,0 +1,268 @@
+"""The stationary sweep (tasks/solve/sweep.py) tile by tile over dask.distributed: a monotone
+Schwarz iteration on the water-only tiles, never the bounding raster.
+
+Why not the level set's rounds (tasks/solve/tiled.py): there a round of k steps reads at most
+9k cells, so a halo of 9k cells bounds what a core can depend on. The sweep has no steps: its
+heap is global (a cell's final V may come from a neighbour of larger V, across the whole grid),
+and V_shore has no stop where |w| > s, so no fixed halo bounds a core's domain of dependence.
+What does hold: every update is a minimum of values that only decrease (ψ: interpolations with
+non-negative weights; V: the semi-Lagrangian update away from the rim), so any value a solve
+reached on part of the grid is an upper bound of the whole grid's fixed point. Hence:
+
+- a *round* solves every dirty tile's window (its core grown by ``halo`` cells) with every cell
+  started at or below the best value known for it (``given=``, tasks.solve.sweep): the window's
+  own last values, lowered to its neighbours' cores where they overlap it; the window's edge is
+  a wall, which only raises values, so the result is still an upper bound;
+- the tile keeps its core and its window; a tile is dirty again when a neighbour's core lowered a
+  cell inside its window; the iteration stops when no tile is dirty. Then every core satisfies
+  its update with its neighbours' final values: the whole grid's fixed point (up to the loop's
+  own tolerances, which is what tests/test_tiled_sweep.py measures).
+
+ψ (the reachable set, only where |w| ≥ s somewhere in the whole grid) is iterated first, the same
+way; V then reads each window's final ψ. The global choices of the whole solve — the branch on
+|w|max against s, the first ring's reach and the heap's stop — take the whole grid's |w|max
+(``w_max=``), gathered from the cores first. The halo needs only the local reach of one update:
+the first ring's search (RING_REACH_MAX + 1 cells) and two stencil cells (:data:`MIN_HALO`).
+
+Arrays ``[iy, ix]`` (y up), metres, m/s, seconds. Tasks are plain functions of small arguments
+and of earlier futures; the coordinator moves only per-tile flags and walls.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import time
+
+import numpy as np
+from distributed import Client
+
+from tasks.solve.sweep import (PSI_TOL_CELLS, RING_REACH_MAX, V_RTOL, default_stop, reachability,
+                               solve_stationary)
+from tasks.solve.tiled import TiledMap
+from tasks.solve.tiles import TileIndex
+from tasks.solve.tiles_files import read_tile
+
+MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
+DEFAULT_SWEEP_HALO = 24
+
+
+def _window(core, halo: int, grid) -> tuple[int, int, int, int]:
+    cy0, cy1, cx0, cx1 = core
+    return max(0, cy0 - halo), min(grid.ny, cy1 + halo), max(0, cx0 - halo), min(grid.nx, cx1 + halo)
+
+
+def _overlap(a, b):
+    """(slices of window ``a``, slices of box ``b``) of their common cells, or None."""
+    y0, y1, x0, x1 = max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), min(a[3], b[3])
+    if y0 >= y1 or x0 >= x1:
+        return None
+    return ((slice(y0 - a[0], y1 - a[0]), slice(x0 - a[2], x1 - a[2])),
+            (slice(y0 - b[0], y1 - b[0]), slice(x0 - b[2], x1 - b[2])))
+
+
+def plan_boxes(index: TileIndex, halo: int) -> dict:
+    """Per tile: ``win`` its solve window (core grown by ``halo``), ``boxes`` [(neighbour, slices
+    of the window, slices of the neighbour's core)] of the neighbours' cells inside it, and
+    ``notify`` [(tile, slices of the core)] of its core cells inside each other tile's window."""
+    g = index.grid
+    win = {i: _window(t.core, halo, g) for i, t in index.tiles.items()}
+    out = {i: {"win": win[i], "boxes": [], "notify": []} for i in index.tiles}
+    for i, t in index.tiles.items():
+        for j in t.neighbours:
+            ov = _overlap(win[i], index.tiles[j].core)
+            if ov is not None:
+                out[i]["boxes"].append((j, *ov))
+                out[j]["notify"].append((i, ov[1]))
+    return out
+
+
+# --- the tasks (run on workers) ------------------------------------------------------------
+
+
+def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict) -> dict:
+    """The tile's constant data: its solve window's target, avoid and flow cut from the tile
+    file's window, the core as slices of it, |w|max of the core (m/s)."""
+    t = index.tiles[tid]
+    a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
+    wy0, wy1, wx0, wx1 = plan["win"]
+    fy0, _, fx0, _ = t.window
+    cut = (slice(wy0 - fy0, wy1 - fy0), slice(wx0 - fx0, wx1 - fx0))
+    for name in ("u", "v"):
+        if not np.isfinite(a[name]).all():
+            raise ValueError(f"flow {name} of tile {tid} (phase {m.phase}) contains NaN or inf; "
+                             "repair the flow before cutting tiles")
+    u = np.ascontiguousarray(a["u"][cut])
+    v = np.ascontiguousarray(a["v"][cut])
+    cy0, cy1, cx0, cx1 = t.core
+    core = (slice(cy0 - wy0, cy1 - wy0), slice(cx0 - wx0, cx1 - wx0))
+    target = np.ascontiguousarray(a[m.target][cut])
+    avoid = np.ascontiguousarray(a[m.avoid][cut]) if m.avoid else None
+    w_max = float(np.sqrt(np.max(u[core] ** 2 + v[core] ** 2)))
+    return {"id": tid, "u": u, "v": v, "target": target, "avoid": avoid, "core": core,
+            "boxes": [(b[1], b[2]) for b in plan["boxes"]], "notify": plan["notify"], "w_max": w_max,
+            "shape": target.shape}
+
+
+def _given(st: dict, own, neighbours) -> np.ndarray:
+    """The best value known for every window cell: the window's last values, lowered to the
+    neighbours' cores where they overlap it (+inf where nothing is known)."""
+    given = np.full(st["shape"], np.inf) if own is None else own["win"].copy()
+    for (mine, theirs), nb in zip(st["boxes"], neighbours):
+        if nb is not None:
+            np.minimum(given[mine], nb["core"][theirs], out=given[mine])
+    return given
+
+
+def _result(st: dict, own, win: np.ndarray, t0: float, work: int) -> dict:
+    core = np.ascontiguousarray(win[st["core"]])
+    old = None if own is None else own["core"]
+    lower = np.isfinite(core) if old is None else core < old
+    notify = [j for j, box in st["notify"] if lower[box].any()]
+    return {"core": core, "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
+            "work": int(work), "wall_s": time.perf_counter() - t0}
+
+
+def psi_solve(st: dict, own, *neighbours, p: dict) -> dict:
+    """ψ (m) of the tile's window (tasks.solve.sweep.reachability) from the best known values."""
+    t0 = time.perf_counter()
+    stats: dict = {}
+    psi = reachability(st["target"], st["u"], st["v"], p["s"], p["spacing"], st["avoid"], stats,
+                       given=_given(st, own, neighbours), tol=p["psi_tol"])
+    return _result(st, own, psi, t0, stats["psi_sweeps"] * psi.size)
+
+
+def psi_window(st: dict, own, *neighbours) -> np.ndarray:
+    """The window's final ψ: its own, lowered to its neighbours' final cores."""
+    return _given(st, own, neighbours)
+
+
+def v_solve(st: dict, psi, own, *neighbours, p: dict) -> dict:
+    """V (s) of the tile's window (tasks.solve.sweep.solve_stationary, no horizon cut: the
+    values above it still feed the neighbours) from the best known values."""
+    t0 = time.perf_counter()
+    if psi is None:  # |w| < s everywhere: every cell is inside R (as the whole solve)
+        psi = np.zeros(st["shape"])
+    stats: dict = {}
+    V, pops = solve_stationary(st["target"], st["u"], st["v"], p["s"], p["spacing"], np.inf, avoid=st["avoid"],
+                               stop=p["stop"], stats=stats, given=_given(st, own, neighbours), psi=psi,
+                               w_max=p["w_max"], rtol=p["rtol"])
+    return _result(st, own, V, t0, pops)
+
+
+def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
+    """The one tile whose window is the whole grid: solve_stationary on its file's arrays."""
+    t0 = time.perf_counter()
+    a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
+    avoid = a[m.avoid] if m.avoid else None
+    target, u, v = a[m.target], a["u"], a["v"]
+    w2 = float(np.max(u * u + v * v))
+    psi = None
+    if w2 >= m.s ** 2:  # the reachable set at this tolerance (solve_stationary's branch)
+        psi = reachability(target, u, v, m.s, spacing, avoid, tol=psi_tol)
+    V, pops = solve_stationary(target, u, v, m.s, spacing, float(m.horizon), avoid=avoid, psi=psi, rtol=rtol)
+    return {"V": V, "pops": pops, "wall_s": time.perf_counter() - t0}
+
+
+def _core_cut(r: dict, horizon: float) -> np.ndarray:
+    V = r["core"].copy()
+    V[V > horizon] = np.inf  # as the whole solve reports
+    return V
+
+
+def _small(r: dict) -> dict:
+    return {k: r[k] for k in ("notify", "lowered", "work", "wall_s")}
+
+
+# --- the coordinator -----------------------------------------------------------------------
+
+
+def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p: dict, cost: dict,
+             trace: list) -> tuple[dict, int, int]:
+    """Rounds of ``task`` over the dirty tiles until none is dirty: (final states, rounds, tasks).
+    ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V."""
+    states = dict.fromkeys(ids)
+    dirty = set(ids)
+    rounds = tasks = 0
+    while dirty:
+        t_round = time.perf_counter()
+        run = sorted(dirty)
+        new = {i: client.submit(task, static[i], *lead.get(i, ()), states[i], *[states[j] for j in nbrs[i]],
+                                p=p, pure=False) for i in run}
+        small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
+        tasks += 2 * len(run)
+        rounds += 1
+        dirty = set()
+        for i in run:
+            r = small[i]
+            states[i] = new[i]
+            dirty.update(r["notify"])
+            c = cost[i]
+            c[0] += r["work"]
+            c[1] += r["wall_s"]
+            c[2] += 1
+        trace.append((time.perf_counter() - t_round, [(i, small[i]["wall_s"]) for i in run]))
+    return states, rounds, tasks
+
+
+def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | None = None, rtol: float = V_RTOL,
+                psi_tol: float | None = None) -> dict:
+    """V (s) per tile core — ``{"V": {tile id: [iy, ix] array of its core}, ...}`` — the fixed
+    point of :func:`tasks.solve.sweep.solve_stationary` on the same grid (V = inf above the
+    horizon, as it reports). ``halo``: cells of each solve window beyond its core (default
+    DEFAULT_SWEEP_HALO, at least MIN_HALO, at most the tile files' halo); ``rtol`` and
+    ``psi_tol`` (m, default PSI_TOL_CELLS cells): the loops' tolerances (tasks.solve.sweep).
+    Also returns rounds (ψ's and V's), tasks, the per-tile cost (cells popped or swept, wall s,
+    solves), the halo cells one full exchange moves, and ``trace`` (per round the coordinator's
+    wall and each task's own). One tile whose window is the whole grid is one task."""
+    if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
+        raise ValueError("control must exceed disturbance >= 0 (m/s) and horizon must be positive (s)")
+    if not index.tiles:
+        raise ValueError("the tile index holds no tile (no water in the grid)")
+    spacing = index.grid.spacing
+    dy, dx = spacing
+    psi_tol = PSI_TOL_CELLS * max(dx, dy) if psi_tol is None else float(psi_tol)
+    ids = sorted(index.tiles)
+    only = index.tiles[ids[0]]
+    if len(ids) == 1 and only.window == (0, index.grid.ny, 0, index.grid.nx):
+        t_round = time.perf_counter()
+        r = client.submit(whole_sweep, m, only.id, spacing, rtol, psi_tol, pure=False).result()
+        return {"V": {only.id: r["V"]}, "steps": None, "rounds": 1, "psi_rounds": 0, "tasks": 1, "dt": None,
+                "steps_per_round": None, "halo": 0, "cost": {only.id: [r["pops"], r["wall_s"], 1]},
+                "halo_cells_per_round": 0,
+                "trace": [(time.perf_counter() - t_round, [(only.id, r["wall_s"])])]}
+    halo = DEFAULT_SWEEP_HALO if halo is None else int(halo)
+    halo = min(halo, index.halo)
+    if halo < MIN_HALO:
+        raise ValueError(f"the tiles' halo of {index.halo} cells is below the sweep's {MIN_HALO} "
+                         "(the first ring's reach and the stencil); cut the tiles with a larger halo")
+    plan = plan_boxes(index, halo)
+    nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
+    static = {i: client.submit(prepare, m, index, i, plan[i], pure=False) for i in ids}
+    w_max = max(client.gather([client.submit(operator.itemgetter("w_max"), static[i], pure=False) for i in ids]))
+    s = m.s
+    p = {"s": s, "spacing": spacing, "psi_tol": psi_tol, "rtol": float(rtol), "w_max": w_max,
+         "stop": float(default_stop(w_max, s, spacing, float(m.horizon)))}
+    cost = {i: [0, 0.0, 0] for i in ids}
+    trace: list = []
+    psi_rounds = tasks = 0
+    lead: dict = {}
+    if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
+        psi, psi_rounds, tasks = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace)
+        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
+                for i in ids}
+        tasks += len(ids)
+    else:
+        lead = {i: (None,) for i in ids}
+    states, rounds, n = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace)
+    tasks += n
+    V = dict(zip(ids, client.gather([client.submit(_core_cut, states[i], float(m.horizon), pure=False)
+                                     for i in ids])))
+    halo_cells = sum((mine[0].stop - mine[0].start) * (mine[1].stop - mine[1].start)
+                     for i in ids for _, mine, _ in plan[i]["boxes"])
+    return {"V": V, "steps": None, "rounds": rounds, "psi_rounds": psi_rounds, "tasks": tasks, "dt": None,
+            "steps_per_round": None, "halo": halo, "cost": cost, "halo_cells_per_round": halo_cells,
+            "trace": trace, "w_max": w_max}
+
+
+__all__ = ["DEFAULT_SWEEP_HALO", "MIN_HALO", "plan_boxes", "tiled_sweep"]

@@ -1,0 +1,61 @@
+"""The tiled sweep (tasks/solve/tiled_sweep.py) equals one stationary solve of the same grid.
+
+tests/test_tiled_solve.py's winding river (200 × 160 cells of 4 m, a 0.4 m/s current along a
+13-cell channel) cut into 64-cell tiles with a 24-cell halo, on a LocalCluster of 2 threads.
+Truth: tasks.solve.sweep.solve_stationary on the whole grid. Two maps: V_center's kind (ā − b̄ =
+0.5 m/s > |w|, water only) and V_shore's (s = 0.1 m/s < |w|: the reachable set ψ is iterated
+too, no avoid set, land reached). The label-correcting loops stop at tolerances (V_RTOL,
+PSI_TOL_CELLS), so two solve orders may differ by about V_RTOL·V: at the defaults V_shore's
+tiled V differs from the whole one's by 0.031 s where V reaches 4000 s (same reachable set);
+with the tolerances tightened (rtol 1e-12, ψ 1e-9 m, both solves) they agree within 1e-6 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tasks.solve.sweep import reachability, solve_stationary
+from tasks.solve.tiled import TiledMap, assemble, tiled_client
+from tasks.solve.tiled_sweep import tiled_sweep
+from tasks.solve.tiles_files import tiles_from_inputs
+from tests.test_tiled_solve import H, write_inputs
+
+
+@pytest.fixture(scope="module")
+def river(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("river")
+    water, target, avoid, u, v = write_inputs(tmp / "inputs.nc")
+    index = tiles_from_inputs(tmp / "inputs.nc", tmp / "tiles", tile=64, halo=24)
+    return tmp / "tiles", index, water, target, avoid, u, v
+
+
+@pytest.fixture(scope="module")
+def client():
+    with tiled_client(workers=2, processes=False) as c:
+        yield c
+
+
+@pytest.mark.parametrize("case", ["center", "shore"])
+def test_tiled_sweep_equals_whole(river, client, case):
+    folder, index, water, target, avoid, u, v = river
+    if case == "center":
+        control, dist, av, horizon, rtol, psi_tol = 0.6, 0.1, avoid, 2000.0, 1e-5, None
+    else:
+        control, dist, av, horizon, rtol, psi_tol = 0.1, 0.0, None, 4000.0, 1e-12, 1e-9
+    s = control - dist
+    psi = None if psi_tol is None else reachability(target, u, v, s, (H, H), av, tol=psi_tol)
+    whole, _ = solve_stationary(target, u, v, s, (H, H), horizon, av, psi=psi, rtol=rtol)
+    m = TiledMap(str(folder), "t_center_x" if case == "center" else "t_shore_x", "p0", control=control,
+                 disturbance=dist, horizon=horizon, avoid="avoid_x" if av is not None else None)
+    out = tiled_sweep(index, m, client, rtol=rtol, psi_tol=psi_tol)
+    tiled = assemble(index, out["V"])
+    covered = np.isfinite(assemble(index, {i: np.zeros(1) for i in index.tiles}))
+    assert len(index.tiles) == 8 and out["rounds"] >= 3  # values crossed tiles, more than once
+    assert (out["psi_rounds"] > 1) == (case == "shore")
+    assert np.array_equal(np.isinf(tiled[covered]), np.isinf(whole[covered]))
+    fin = covered & np.isfinite(whole)
+    assert fin.sum() > (1800 if case == "center" else 20000)
+    assert np.max(np.abs(tiled[fin] - whole[fin])) <= 1e-6
+    if case == "center":  # the tiles left out are land, which V_center never enters
+        assert np.isinf(whole[~covered]).all()
