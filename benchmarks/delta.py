@@ -4,6 +4,7 @@ traffic, a projection to more workers, and the check against one whole solve.
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py --quick            # Rio Vista piece, 20 m
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py [--region PATH] [--resolution M]
         [--workers N] [--tile CELLS] [--halo CELLS] [--check-region PATH] [--dask-address ADDR]
+        [--method levelset|sweep] [--sweep-halo CELLS] [--tiles-dir DIR] [--day]
 
 One map, V_center of the region's first path variant for its first tide phase (ā = a_center,
 b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03, first
@@ -15,6 +16,15 @@ always reads its whole-grid inputs. The forecast, the ingest and the solve are t
 with the main process's peak RSS during the ingest (sampled). ``--quick``: the Rio Vista piece
 (delta_north.yaml) at 20 m, which is also its own check. Otherwise the check region
 (default delta_north.yaml) is solved tiled and whole at the same resolution.
+
+``--method sweep``: the stationary sweep's Schwarz iteration on the tiles
+(tasks/solve/tiled_sweep.py; ψ's rounds, then V's; the whole solve of the check is
+solve_stationary); ``--sweep-halo``: the cells of its solve windows beyond the core (at most the
+tile files' halo). ``--tiles-dir``: solve the tiles already in DIR (``tiles.json`` and tile
+files, e.g. a 5 m ingest made before) instead of ingesting; the region's config still gives the
+maps. ``--day``: every tide phase of the tile files × both maps (V_shore: ā = a_shore, no avoid,
+horizon_shore_s; V_center as above) with the config's fixed a_shore and b_center (no phase's δ
+bounds: those need the phase grid's inputs), wall and rounds per map, the projection over all.
 
 Tables: the tiles (core cells, rounds run, cell-steps, task wall), the run (steps, rounds,
 tasks, halo cells and MiB a full exchange moves), and the projection of wall time to 8 and 32
@@ -48,6 +58,8 @@ from tasks.ingest.synthetic import write_forecast  # noqa: E402
 from tasks.ingest.tides import region_phases  # noqa: E402
 from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import TiledMap, assemble, tiled_client, tiled_mttr  # noqa: E402
+from tasks.solve.tiled_sweep import tiled_sweep  # noqa: E402
+from tasks.solve.tiles import TileIndex  # noqa: E402
 from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region  # noqa: E402
 
 DATE = "2026-06-03"
@@ -91,7 +103,29 @@ def prepare(region_path, res, tile, halo, tmp: Path, ingest="region", need_input
     return region, inputs, index, m, stats
 
 
-def whole_solve(inputs, m: TiledMap):
+def day_maps(region, folder, phases) -> list:
+    """(name, TiledMap) of V_shore and V_center of the first variant for every phase: the
+    config's fixed bounds (tasks.solve.policy.map_problems with δ = 0)."""
+    variant = next(iter(region.path_variants))
+    p = region.policy
+    out = []
+    for ph in phases:
+        out.append((f"{ph} v_shore", TiledMap(str(folder), f"t_shore_{variant}", ph, control=p.a_shore,
+                                              horizon=p.horizon_shore_s, accuracy=p.accuracy)))
+        out.append((f"{ph} v_center", TiledMap(str(folder), f"t_center_{variant}", ph, control=p.a_center,
+                                               disturbance=p.b_center, horizon=p.horizon_center_s,
+                                               avoid=f"avoid_{variant}", accuracy=p.accuracy)))
+    return out
+
+
+def tile_phases(folder) -> list:
+    """The tide phases of a tile folder (those of its first tile file)."""
+    first = next(iter(sorted(Path(folder).glob("tile_*.nc"))))
+    with xr.open_dataset(first, engine="netcdf4") as ds:
+        return [str(x) for x in ds["phase"].values]
+
+
+def whole_solve(inputs, m: TiledMap, method="levelset"):
     with xr.open_dataset(inputs, engine="netcdf4") as ds:
         sel = ds.sel(phase=m.phase)
         target = sel[m.target].values.astype(bool)
@@ -102,15 +136,42 @@ def whole_solve(inputs, m: TiledMap):
         spacing = (float(ds.attrs["grid_dy"]), float(ds.attrs["grid_dx"]))
     t = time.perf_counter()
     V = mttr(target, (u, v), spacing=spacing, control=m.control, disturbance=m.disturbance,
-             horizon=m.horizon, avoid=avoid, accuracy=m.accuracy, parallel=False)
+             horizon=m.horizon, avoid=avoid, accuracy=m.accuracy, parallel=False, method=method)
     return V, water, time.perf_counter() - t
 
 
-def run_tiled(index, m, client):
+def run_tiled(index, m, client, method="levelset", sweep_halo=None):
     t = time.perf_counter()
-    out = tiled_mttr(index, m, client)
+    out = tiled_sweep(index, m, client, halo=sweep_halo) if method == "sweep" else tiled_mttr(index, m, client)
     out["wall_s"] = time.perf_counter() - t
     return out
+
+
+def existing(region_path, folder):
+    """(region, None, tile index, V_center's map of the first phase, stats) of a tile folder."""
+    region = RegionConfig.load(region_path)
+    index = TileIndex.read(folder)
+    variant = next(iter(region.path_variants))
+    p = region.policy
+    m = TiledMap(str(folder), f"t_center_{variant}", tile_phases(folder)[0], control=p.a_center,
+                 disturbance=p.b_center, horizon=p.horizon_center_s, avoid=f"avoid_{variant}", accuracy=p.accuracy)
+    water = sum(int(read_tile(folder, tid, ["water"])["water"][tl.core_in_window].sum())
+                for tid, tl in index.tiles.items())
+    return region, None, index, m, {"water_cells": water, "box_cells": index.grid.nx * index.grid.ny}
+
+
+def merge_runs(outs, wall_s) -> dict:
+    """One run's report from several maps' (summed costs, concatenated traces)."""
+    cost: dict = {}
+    for o in outs:
+        for tid, (c, w, r) in o["cost"].items():
+            x = cost.setdefault(tid, [0, 0.0, 0])
+            x[0] += c
+            x[1] += w
+            x[2] += r
+    return {"steps": None, "rounds": sum(o["rounds"] for o in outs), "steps_per_round": None,
+            "tasks": sum(o["tasks"] for o in outs), "cost": cost, "wall_s": wall_s,
+            "halo_cells_per_round": outs[0]["halo_cells_per_round"], "trace": [t for o in outs for t in o["trace"]]}
 
 
 def makespan(walls, workers: int) -> float:
@@ -145,27 +206,55 @@ def main(argv=None) -> None:
     ap.add_argument("--dask-address", default=None, help="an existing scheduler instead of a LocalCluster")
     ap.add_argument("--ingest", choices=("region", "inputs"), default="region",
                     help="tiles from the layers window by window (region) or cut from the whole-grid inputs")
+    ap.add_argument("--method", choices=("levelset", "sweep"), default="levelset",
+                    help="the tiled solver: the level set's rounds or the stationary sweep's Schwarz iteration")
+    ap.add_argument("--sweep-halo", type=int, default=None,
+                    help="sweep: cells of a solve window beyond its core (default tasks.solve.tiled_sweep's)")
+    ap.add_argument("--tiles-dir", default=None, help="solve the tiles already in this folder (no ingest)")
+    ap.add_argument("--day", action="store_true", help="every phase of the tiles x V_shore and V_center")
     a = ap.parse_args(argv)
     region_path = a.check_region if a.quick else a.region
     res = 20.0 if a.quick else a.resolution
     with tempfile.TemporaryDirectory() as tmp, tiled_client(a.dask_address, a.workers) as client:
         tmp = Path(tmp)
-        region, inputs, index, m, st = prepare(region_path, res, a.tile, a.halo, tmp, a.ingest, need_inputs=a.quick)
+        if a.tiles_dir:
+            region, inputs, index, m, st = existing(region_path, a.tiles_dir)
+            print(f"region {region.region_id}: tiles of {a.tiles_dir} ({index.grid.dx:g} m): {st['water_cells']:,d} "
+                  f"water cells in a {st['box_cells']:,d}-cell box; {len(index.tiles)} tiles of {index.tile} cells, "
+                  f"halo {index.halo}; no ingest", flush=True)
+            res = float(index.grid.dx)
+        else:
+            region, inputs, index, m, st = prepare(region_path, res, a.tile, a.halo, tmp, a.ingest,
+                                                   need_inputs=a.quick)
+            print(f"region {region.region_id} at {res:g} m: {st['water_cells']:,d} water cells in a "
+                  f"{st['box_cells']:,d}-cell box; {len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; "
+                  f"forecast {st['forecast_s']:.1f} s, ingest ({a.ingest}) {st['ingest_s']:.1f} s, its peak RSS "
+                  f"{st['ingest_peak_mib']:.0f} MiB (main process)", flush=True)  # a run cut short says what it was
         water_cells = st["water_cells"]
-        print(f"region {region.region_id} at {res:g} m: {water_cells:,d} water cells in a {st['box_cells']:,d}-cell "
-              f"box; {len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; forecast {st['forecast_s']:.1f} s, "
-              f"ingest ({a.ingest}) {st['ingest_s']:.1f} s, its peak RSS {st['ingest_peak_mib']:.0f} MiB "
-              f"(main process)", flush=True)  # before the solve: a run cut short still says what it was
         client.run(lambda: None)
-        out = run_tiled(index, m, client)
+        if a.day:
+            maps = day_maps(region, m.folder, tile_phases(m.folder))
+            outs = []
+            t_day = time.perf_counter()
+            for name, mm in maps:
+                o = run_tiled(index, mm, client, a.method, a.sweep_halo)
+                reached = sum(int(np.count_nonzero(np.isfinite(x))) for x in o["V"].values())
+                print(f"map {name:<16} wall {o['wall_s']:6.1f} s  rounds {o['rounds']:3d} (psi "
+                      f"{o.get('psi_rounds', 0):3d})  tasks {o['tasks']:5d}  reached {reached:,d} cells", flush=True)
+                o.pop("V")
+                outs.append(o)
+            out = merge_runs(outs, time.perf_counter() - t_day)
+            print(f"the day: {len(maps)} maps in {out['wall_s']:.1f} s", flush=True)
+        else:
+            out = run_tiled(index, m, client, a.method, a.sweep_halo)
         peaks = client.run(peak_mib)
         if a.quick:
             check_inputs, check_index, check_m, check = inputs, index, m, out
         else:
             _, check_inputs, check_index, check_m, _ = prepare(a.check_region, res, a.tile, a.halo, tmp, a.ingest,
                                                                need_inputs=True)
-            check = run_tiled(check_index, check_m, client)
-        V, water, whole_s = whole_solve(check_inputs, check_m)
+            check = run_tiled(check_index, check_m, client, a.method, a.sweep_halo)
+        V, water, whole_s = whole_solve(check_inputs, check_m, a.method)
         tiled = assemble(check_index, check["V"])
         fin = np.isfinite(V) & np.isfinite(tiled)
         max_dv = float(np.max(np.abs(V[fin] - tiled[fin]))) if fin.any() else 0.0
@@ -185,7 +274,7 @@ def main(argv=None) -> None:
     halo_mib = out["halo_cells_per_round"] * 8 / 2**20
     print(f"{'steps':>6} {'rounds':>6} {'k':>3} {'tasks':>6} {'tile_rounds':>11} {'of':>6} {'cell_steps':>11} "
           f"{'task_wall_s':>11} {'halo_cells':>10} {'halo_mib':>8} {'wall_s':>7}")
-    print(f"{out['steps']:6d} {out['rounds']:6d} {out['steps_per_round']:3d} {out['tasks']:6d} {tr:11d} "
+    print(f"{out['steps'] or 0:6d} {out['rounds']:6d} {out['steps_per_round'] or 0:3d} {out['tasks']:6d} {tr:11d} "
           f"{out['rounds'] * len(index.tiles):6d} {cs:11,d} {tw:11.1f} {out['halo_cells_per_round']:10,d} "
           f"{halo_mib:8.2f} {out['wall_s']:7.1f}")
     proj = projection(out, workers_now)
