@@ -1,7 +1,7 @@
 """The embedded junction on the tiled path against one whole solve: is the tiled path slower?
 
     PYTHONPATH=. .venv/bin/python benchmarks/tiled_junction.py [--resolution M] [--repeats N]
-        [--tile CELLS] [--workers N]
+        [--tile CELLS] [--workers N] [--method levelset|sweep]
 
 One policy's two maps (V_shore, V_center of the first path variant, first of 2 tide phases, the
 daily flow's parameters and window bounds) from the synthetic forecast of 2026-06-03. Whole: what
@@ -9,7 +9,8 @@ a daily job does, the phase's slice read from the inputs file (tasks.solve.jobs.
 and mttr with the serial kernel, in this process. Tiled: tasks.solve.tiled.tiled_mttr over a
 LocalCluster of worker processes, with one tile over the grid (``--tile`` default: the grid's
 longer side, solved as one task) and, once, with ``--tile`` 256 tiles (rounds and halos). The two
-are run alternately ``--repeats`` times; medians and the ratio tiled / whole.
+are run alternately ``--repeats`` times; medians and the ratio tiled / whole. ``--method sweep``:
+both sides the stationary sweep (mttr's method, tasks.solve.tiled_sweep.tiled_sweep).
 """
 
 from __future__ import annotations
@@ -36,12 +37,13 @@ from tasks.solve.jobs import phase_bounds, read_phase_inputs  # noqa: E402
 from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import assemble, tiled_client, tiled_mttr  # noqa: E402
 from tasks.solve.tiled_policy import policy_maps  # noqa: E402
+from tasks.solve.tiled_sweep import tiled_sweep  # noqa: E402
 from tasks.solve.tiles_files import tiles_from_inputs  # noqa: E402
 
 DATE = "2026-06-03"
 
 
-def whole(inputs, phase, variant, maps) -> tuple[float, dict]:
+def whole(inputs, phase, variant, maps, method="levelset") -> tuple[float, dict]:
     t = time.perf_counter()
     sel = read_phase_inputs(inputs, phase, variant).isel(phase=0)
     spacing = Grid.from_attrs(sel.attrs).spacing
@@ -51,15 +53,16 @@ def whole(inputs, phase, variant, maps) -> tuple[float, dict]:
     for name, m in maps.items():
         out[name] = mttr(sel[m.target].values.astype(bool), (u, v), spacing=spacing, control=m.control,
                          disturbance=m.disturbance, horizon=m.horizon, accuracy=m.accuracy, parallel=False,
-                         avoid=sel[m.avoid].values.astype(bool) if m.avoid else None, progress=False)
+                         avoid=sel[m.avoid].values.astype(bool) if m.avoid else None, progress=False,
+                         method=method)
     return time.perf_counter() - t, out
 
 
-def tiled(index, maps, client) -> tuple[float, dict, int]:
+def tiled(index, maps, client, method="levelset") -> tuple[float, dict, int]:
     t = time.perf_counter()
     out, tasks = {}, 0
     for name, m in maps.items():
-        r = tiled_mttr(index, m, client)
+        r = tiled_sweep(index, m, client) if method == "sweep" else tiled_mttr(index, m, client)
         out[name] = assemble(index, r["V"])
         tasks += r["tasks"]
     return time.perf_counter() - t, out, tasks
@@ -82,6 +85,7 @@ def main(argv=None) -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tile", type=int, default=None, help="tile core cells (default: one tile over the grid)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--method", choices=("levelset", "sweep"), default="levelset")
     a = ap.parse_args(argv)
     region = RegionConfig.load(default_region_path())
     with tempfile.TemporaryDirectory() as tmp, tiled_client(None, a.workers) as client:
@@ -98,17 +102,17 @@ def main(argv=None) -> None:
         maps_one = policy_maps(str(tmp / "one"), variant, phase, region.policy, bounds)
         maps_many = policy_maps(str(tmp / "many"), variant, phase, region.policy, bounds)
         client.run(lambda: None)
-        whole(inputs, phase, variant, maps_one)  # this process and each worker load the compiled
-        tiled(one, maps_one, client)             # solver once, before the timed runs
+        whole(inputs, phase, variant, maps_one, a.method)  # this process and each worker load the
+        tiled(one, maps_one, client, a.method)             # compiled solver once, before the timed runs
         w_s, t_s = [], []
         for _ in range(a.repeats):
-            s, ref = whole(inputs, phase, variant, maps_one)
+            s, ref = whole(inputs, phase, variant, maps_one, a.method)
             w_s.append(s)
-            s, got, tasks = tiled(one, maps_one, client)
+            s, got, tasks = tiled(one, maps_one, client, a.method)
             t_s.append(s)
-        many_s, got_many, many_tasks = tiled(many, maps_many, client)
+        many_s, got_many, many_tasks = tiled(many, maps_many, client, a.method)
     mw, mt = statistics.median(w_s), statistics.median(t_s)
-    print(f"junction {region.region_id} at {a.resolution:g} m, grid {shape[0]} x {shape[1]}, {variant} {phase}, "
+    print(f"method {a.method}: junction {region.region_id} at {a.resolution:g} m, grid {shape[0]} x {shape[1]}, {variant} {phase}, "
           f"V_shore + V_center, {a.repeats} repeats (s): whole {' '.join(f'{x:.1f}' for x in w_s)}; "
           f"tiled ({len(one.tiles)} tile, {tasks} tasks) {' '.join(f'{x:.1f}' for x in t_s)}")
     print(f"{len(many.tiles)} tiles of 256 cells, halo 72: {many_s:.1f} s ({many_tasks} tasks, "
