@@ -45,6 +45,7 @@ from tasks.solve.tiles_files import read_tile
 
 MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
 DEFAULT_SWEEP_HALO = 24
+STAGE_STOP = 2.0  # horizons: the first stage's stop where the whole solve has none (tiled_sweep)
 
 
 def _window(core, halo: int, grid) -> tuple[int, int, int, int]:
@@ -114,13 +115,13 @@ def _given(st: dict, own, neighbours) -> np.ndarray:
     return given
 
 
-def _result(st: dict, own, win: np.ndarray, t0: float, work: int) -> dict:
+def _result(st: dict, own, win: np.ndarray, t0: float, work: int, truncated: bool = False) -> dict:
     core = np.ascontiguousarray(win[st["core"]])
     old = None if own is None else own["core"]
     lower = np.isfinite(core) if old is None else core < old
     notify = [j for j, box in st["notify"] if lower[box].any()]
     return {"core": core, "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
-            "work": int(work), "wall_s": time.perf_counter() - t0}
+            "work": int(work), "truncated": bool(truncated), "wall_s": time.perf_counter() - t0}
 
 
 def psi_solve(st: dict, own, *neighbours, p: dict) -> dict:
@@ -147,7 +148,7 @@ def v_solve(st: dict, psi, own, *neighbours, p: dict) -> dict:
     V, pops = solve_stationary(st["target"], st["u"], st["v"], p["s"], p["spacing"], np.inf, avoid=st["avoid"],
                                stop=p["stop"], stats=stats, given=_given(st, own, neighbours), psi=psi,
                                w_max=p["w_max"], rtol=p["rtol"])
-    return _result(st, own, V, t0, pops)
+    return _result(st, own, V, t0, pops, truncated=bool(np.any(np.isfinite(V) & (V > p["stop"]))))
 
 
 def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
@@ -171,18 +172,20 @@ def _core_cut(r: dict, horizon: float) -> np.ndarray:
 
 
 def _small(r: dict) -> dict:
-    return {k: r[k] for k in ("notify", "lowered", "work", "wall_s")}
+    return {k: r[k] for k in ("notify", "lowered", "work", "truncated", "wall_s")}
 
 
 # --- the coordinator -----------------------------------------------------------------------
 
 
 def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p: dict, cost: dict,
-             trace: list) -> tuple[dict, int, int]:
-    """Rounds of ``task`` over the dirty tiles until none is dirty: (final states, rounds, tasks).
+             trace: list, states=None, dirty=None) -> tuple[dict, int, int, set]:
+    """Rounds of ``task`` over the dirty tiles (default all) until none is dirty: (final states,
+    rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
     ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V."""
-    states = dict.fromkeys(ids)
-    dirty = set(ids)
+    states = dict.fromkeys(ids) if states is None else dict(states)
+    dirty = set(ids) if dirty is None else set(dirty)
+    truncated: set = set()
     rounds = tasks = 0
     while dirty:
         t_round = time.perf_counter()
@@ -197,12 +200,13 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
             r = small[i]
             states[i] = new[i]
             dirty.update(r["notify"])
+            (truncated.add if r["truncated"] else truncated.discard)(i)
             c = cost[i]
             c[0] += r["work"]
             c[1] += r["wall_s"]
             c[2] += 1
         trace.append((time.perf_counter() - t_round, [(i, small[i]["wall_s"]) for i in run]))
-    return states, rounds, tasks
+    return states, rounds, tasks, truncated
 
 
 def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | None = None, rtol: float = V_RTOL,
@@ -248,14 +252,26 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     psi_rounds = tasks = 0
     lead: dict = {}
     if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
-        psi, psi_rounds, tasks = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace)
+        psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace)
         lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
                 for i in ids}
         tasks += len(ids)
     else:
         lead = {i: (None,) for i in ids}
-    states, rounds, n = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace)
-    tasks += n
+    states = dirty = None
+    rounds = 0
+    if not np.isfinite(p["stop"]):
+        # no stop (|w| ≥ s): first with one at STAGE_STOP horizons, which spares a cold window the
+        # creep of a loop of characteristics cut by its edge (junction 2 m, a 256-cell tile,
+        # halo 24: 2.1 M pops for 23 k cells cold, 23 k warm); a stopped solve is still an upper
+        # bound, so the tiles that stopped with cells above it go on without one, warm
+        states, rounds, tasks_a, dirty = _iterate(client, ids, nbrs, v_solve, static, lead,
+                                                  {**p, "stop": STAGE_STOP * float(m.horizon)}, cost, trace)
+        tasks += tasks_a
+    if dirty is None or dirty:
+        states, rounds_b, n, _ = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace, states, dirty)
+        rounds += rounds_b
+        tasks += n
     V = dict(zip(ids, client.gather([client.submit(_core_cut, states[i], float(m.horizon), pure=False)
                                      for i in ids])))
     halo_cells = sum((mine[0].stop - mine[0].start) * (mine[1].stop - mine[1].start)
