@@ -4,7 +4,7 @@ traffic, a projection to more workers, and the check against one whole solve.
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py --quick            # Rio Vista piece, 20 m
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py [--region PATH] [--resolution M]
         [--workers N] [--tile CELLS] [--halo CELLS] [--check-region PATH] [--dask-address ADDR]
-        [--method levelset|sweep] [--sweep-halo CELLS] [--tiles-dir DIR] [--day]
+        [--method levelset|sweep] [--sweep-halo CELLS] [--tiles-dir DIR] [--day [--phases N]]
 
 One map, V_center of the region's first path variant for its first tide phase (ā = a_center,
 b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03, first
@@ -212,6 +212,7 @@ def main(argv=None) -> None:
                     help="sweep: cells of a solve window beyond its core (default tasks.solve.tiled_sweep's)")
     ap.add_argument("--tiles-dir", default=None, help="solve the tiles already in this folder (no ingest)")
     ap.add_argument("--day", action="store_true", help="every phase of the tiles x V_shore and V_center")
+    ap.add_argument("--phases", type=int, default=None, help="--day: only the first N phases of the tiles")
     a = ap.parse_args(argv)
     region_path = a.check_region if a.quick else a.region
     res = 20.0 if a.quick else a.resolution
@@ -233,7 +234,7 @@ def main(argv=None) -> None:
         water_cells = st["water_cells"]
         client.run(lambda: None)
         if a.day:
-            maps = day_maps(region, m.folder, tile_phases(m.folder))
+            maps = day_maps(region, m.folder, tile_phases(m.folder)[:a.phases])
             outs = []
             t_day = time.perf_counter()
             for name, mm in maps:
