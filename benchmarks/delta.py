@@ -60,6 +60,7 @@ from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import TiledMap, assemble, tiled_client, tiled_mttr  # noqa: E402
 from tasks.solve.tiled_sweep import tiled_sweep  # noqa: E402
 from tasks.solve.tiles import TileIndex  # noqa: E402
+from tasks.warm import compile_family  # noqa: E402
 from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region  # noqa: E402
 
 DATE = "2026-06-03"
@@ -169,7 +170,7 @@ def merge_runs(outs, wall_s) -> dict:
             x[0] += c
             x[1] += w
             x[2] += r
-    return {"steps": None, "rounds": sum(o["rounds"] for o in outs), "steps_per_round": None,
+    return {"steps": None, "rounds": sum(o["rounds"] + o.get("psi_rounds", 0) for o in outs), "steps_per_round": None,
             "tasks": sum(o["tasks"] for o in outs), "cost": cost, "wall_s": wall_s,
             "halo_cells_per_round": outs[0]["halo_cells_per_round"], "trace": [t for o in outs for t in o["trace"]]}
 
@@ -232,7 +233,7 @@ def main(argv=None) -> None:
                   f"forecast {st['forecast_s']:.1f} s, ingest ({a.ingest}) {st['ingest_s']:.1f} s, its peak RSS "
                   f"{st['ingest_peak_mib']:.0f} MiB (main process)", flush=True)  # a run cut short says what it was
         water_cells = st["water_cells"]
-        client.run(lambda: None)
+        client.run(compile_family, "solve-sweep" if a.method == "sweep" else "solve-serial")  # load the kernels
         if a.day:
             maps = day_maps(region, m.folder, tile_phases(m.folder)[:a.phases])
             outs = []
@@ -275,7 +276,7 @@ def main(argv=None) -> None:
     halo_mib = out["halo_cells_per_round"] * 8 / 2**20
     print(f"{'steps':>6} {'rounds':>6} {'k':>3} {'tasks':>6} {'tile_rounds':>11} {'of':>6} {'cell_steps':>11} "
           f"{'task_wall_s':>11} {'halo_cells':>10} {'halo_mib':>8} {'wall_s':>7}")
-    print(f"{out['steps'] or 0:6d} {out['rounds']:6d} {out['steps_per_round'] or 0:3d} {out['tasks']:6d} {tr:11d} "
+    print(f"{out['steps'] or 0:6d} {out['rounds'] + out.get('psi_rounds', 0):6d} {out['steps_per_round'] or 0:3d} {out['tasks']:6d} {tr:11d} "
           f"{out['rounds'] * len(index.tiles):6d} {cs:11,d} {tw:11.1f} {out['halo_cells_per_round']:10,d} "
           f"{halo_mib:8.2f} {out['wall_s']:7.1f}")
     proj = projection(out, workers_now)
