@@ -213,6 +213,7 @@ def main(argv=None) -> None:
                     help="sweep: cells of a solve window beyond its core (default tasks.solve.tiled_sweep's)")
     ap.add_argument("--tiles-dir", default=None, help="solve the tiles already in this folder (no ingest)")
     ap.add_argument("--day", action="store_true", help="every phase of the tiles x V_shore and V_center")
+    ap.add_argument("--no-check", action="store_true", help="skip the check region (max_dv_vs_whole=nan)")
     ap.add_argument("--phases", type=int, default=None, help="--day: only the first N phases of the tiles")
     a = ap.parse_args(argv)
     region_path = a.check_region if a.quick else a.region
@@ -250,17 +251,22 @@ def main(argv=None) -> None:
         else:
             out = run_tiled(index, m, client, a.method, a.sweep_halo)
         peaks = client.run(peak_mib)
-        if a.quick:
+        if a.no_check:
+            check = None
+        elif a.quick:
             check_inputs, check_index, check_m, check = inputs, index, m, out
         else:
             _, check_inputs, check_index, check_m, _ = prepare(a.check_region, res, a.tile, a.halo, tmp, a.ingest,
                                                                need_inputs=True)
             check = run_tiled(check_index, check_m, client, a.method, a.sweep_halo)
-        V, water, whole_s = whole_solve(check_inputs, check_m, a.method)
-        tiled = assemble(check_index, check["V"])
-        fin = np.isfinite(V) & np.isfinite(tiled)
-        max_dv = float(np.max(np.abs(V[fin] - tiled[fin]))) if fin.any() else 0.0
-        inf_diff = int(np.count_nonzero(np.isinf(V[water]) != np.isinf(tiled[water])))
+        if check is not None:
+            V, water, whole_s = whole_solve(check_inputs, check_m, a.method)
+            tiled = assemble(check_index, check["V"])
+            fin = np.isfinite(V) & np.isfinite(tiled)
+            max_dv = float(np.max(np.abs(V[fin] - tiled[fin]))) if fin.any() else 0.0
+            inf_diff = int(np.count_nonzero(np.isinf(V[water]) != np.isinf(tiled[water])))
+        else:
+            max_dv = float("nan")
         workers_now = len(client.scheduler_info()["workers"])
 
     print(f"{'tile':>12} {'cells':>7} {'rounds':>6} {'cell_steps':>11} {'wall_s':>7} {'us/cell-step':>12}")
@@ -286,8 +292,9 @@ def main(argv=None) -> None:
     print(f"{'workers':>8} {'wall_s':>8}")
     for w, s in proj["wall_s"].items():
         print(f"{w:8d} {s:8.1f}")
-    print(f"whole solve of the check grid: {whole_s:.1f} s (serial kernel); tiled {check['wall_s']:.1f} s; "
-          f"V = inf differs in {inf_diff} water cells")
+    if check is not None:
+        print(f"whole solve of the check grid: {whole_s:.1f} s (serial kernel); tiled {check['wall_s']:.1f} s; "
+              f"V = inf differs in {inf_diff} water cells")
     print(f"water_cells={water_cells} tiles={len(index.tiles)} wall_s={out['wall_s']:.1f} "
           f"peak_worker_mib={max(peaks.values()):.0f} max_dv_vs_whole={max_dv:.1e}")
 

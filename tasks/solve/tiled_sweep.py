@@ -107,11 +107,11 @@ def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict) -> dict:
 
 def _given(st: dict, own, neighbours) -> np.ndarray:
     """The best value known for every window cell: the window's last values, lowered to the
-    neighbours' cores where they overlap it (+inf where nothing is known)."""
+    neighbours' cores (arrays, None: none yet) where they overlap it (+inf where nothing is known)."""
     given = np.full(st["shape"], np.inf) if own is None else own["win"].copy()
     for (mine, theirs), nb in zip(st["boxes"], neighbours):
         if nb is not None:
-            np.minimum(given[mine], nb["core"][theirs], out=given[mine])
+            np.minimum(given[mine], nb[theirs], out=given[mine])
     return given
 
 
@@ -184,21 +184,25 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
     ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V."""
     states = dict.fromkeys(ids) if states is None else dict(states)
+    # the neighbours get the cores alone (a key of their own on the same worker), not the windows
+    cores = {i: None if states[i] is None else client.submit(operator.itemgetter("core"), states[i], pure=False)
+             for i in ids}
     dirty = set(ids) if dirty is None else set(dirty)
     truncated: set = set()
     rounds = tasks = 0
     while dirty:
         t_round = time.perf_counter()
         run = sorted(dirty)
-        new = {i: client.submit(task, static[i], *lead.get(i, ()), states[i], *[states[j] for j in nbrs[i]],
+        new = {i: client.submit(task, static[i], *lead.get(i, ()), states[i], *[cores[j] for j in nbrs[i]],
                                 p=p, pure=False) for i in run}
         small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
-        tasks += 2 * len(run)
+        tasks += 3 * len(run)
         rounds += 1
         dirty = set()
         for i in run:
             r = small[i]
             states[i] = new[i]
+            cores[i] = client.submit(operator.itemgetter("core"), new[i], pure=False)
             dirty.update(r["notify"])
             (truncated.add if r["truncated"] else truncated.discard)(i)
             c = cost[i]
@@ -253,9 +257,10 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     lead: dict = {}
     if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
         psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace)
-        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
+        psi_cores = {i: client.submit(operator.itemgetter("core"), psi[i], pure=False) for i in ids}
+        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi_cores[j] for j in nbrs[i]], pure=False),)
                 for i in ids}
-        tasks += len(ids)
+        tasks += 2 * len(ids)
     else:
         lead = {i: (None,) for i in ids}
     states = dirty = None
