@@ -30,7 +30,6 @@ and of earlier futures; the coordinator moves only per-tile flags and walls.
 
 from __future__ import annotations
 
-import math
 import operator
 import time
 
@@ -179,10 +178,17 @@ def _small(r: dict) -> dict:
 
 
 def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p: dict, cost: dict,
-             trace: list, states=None, dirty=None) -> tuple[dict, int, int, set]:
+             trace: list, at: dict, states=None, dirty=None) -> tuple[dict, int, int, set]:
     """Rounds of ``task`` over the dirty tiles (default all) until none is dirty: (final states,
     rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
-    ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V."""
+    ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V; ``at``:
+    per tile its (ty, tx).
+
+    Gauss–Seidel over the tiles, like fast sweeping over cells: round r visits the dirty tiles in
+    one of the four diagonal orders (r mod 4) and a tile takes the *new* core of a neighbour
+    visited before it in the round (a dask dependency; the tiles of one anti-diagonal still run
+    side by side), so values cross many tiles a round along the order instead of one. A
+    neighbour's lowering that a tile has already read this round does not make it dirty."""
     states = dict.fromkeys(ids) if states is None else dict(states)
     # the neighbours get the cores alone (a key of their own on the same worker), not the windows
     cores = {i: None if states[i] is None else client.submit(operator.itemgetter("core"), states[i], pure=False)
@@ -192,9 +198,15 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     rounds = tasks = 0
     while dirty:
         t_round = time.perf_counter()
-        run = sorted(dirty)
-        new = {i: client.submit(task, static[i], *lead.get(i, ()), states[i], *[cores[j] for j in nbrs[i]],
-                                p=p, pure=False) for i in run}
+        oy, ox = ((1, 1), (-1, -1), (1, -1), (-1, 1))[rounds % 4]
+        run = sorted(dirty, key=lambda i: (oy * at[i][0] + ox * at[i][1], i))
+        pos = {i: k for k, i in enumerate(run)}
+        new: dict = {}
+        fresh: dict = {}  # the new cores of the tiles submitted so far this round
+        for i in run:
+            new[i] = client.submit(task, static[i], *lead.get(i, ()), states[i],
+                                   *[fresh.get(j, cores[j]) for j in nbrs[i]], p=p, pure=False)
+            fresh[i] = client.submit(operator.itemgetter("core"), new[i], pure=False)
         small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
         tasks += 3 * len(run)
         rounds += 1
@@ -202,8 +214,9 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
         for i in run:
             r = small[i]
             states[i] = new[i]
-            cores[i] = client.submit(operator.itemgetter("core"), new[i], pure=False)
-            dirty.update(r["notify"])
+            cores[i] = fresh[i]
+            # a tile visited after i this round has read i's new core already
+            dirty.update(j for j in r["notify"] if j not in pos or pos[j] < pos[i])
             (truncated.add if r["truncated"] else truncated.discard)(i)
             c = cost[i]
             c[0] += r["work"]
@@ -246,6 +259,7 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
                          "(the first ring's reach and the stencil); cut the tiles with a larger halo")
     plan = plan_boxes(index, halo)
     nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
+    at = {i: (index.tiles[i].ty, index.tiles[i].tx) for i in ids}
     static = {i: client.submit(prepare, m, index, i, plan[i], pure=False) for i in ids}
     w_max = max(client.gather([client.submit(operator.itemgetter("w_max"), static[i], pure=False) for i in ids]))
     s = m.s
@@ -256,7 +270,7 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     psi_rounds = tasks = 0
     lead: dict = {}
     if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
-        psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace)
+        psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace, at)
         psi_cores = {i: client.submit(operator.itemgetter("core"), psi[i], pure=False) for i in ids}
         lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi_cores[j] for j in nbrs[i]], pure=False),)
                 for i in ids}
@@ -271,10 +285,11 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
         # halo 24: 2.1 M pops for 23 k cells cold, 23 k warm); a stopped solve is still an upper
         # bound, so the tiles that stopped with cells above it go on without one, warm
         states, rounds, tasks_a, dirty = _iterate(client, ids, nbrs, v_solve, static, lead,
-                                                  {**p, "stop": STAGE_STOP * float(m.horizon)}, cost, trace)
+                                                  {**p, "stop": STAGE_STOP * float(m.horizon)}, cost, trace, at)
         tasks += tasks_a
     if dirty is None or dirty:
-        states, rounds_b, n, _ = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace, states, dirty)
+        states, rounds_b, n, _ = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace, at, states,
+                                      dirty)
         rounds += rounds_b
         tasks += n
     V = dict(zip(ids, client.gather([client.submit(_core_cut, states[i], float(m.horizon), pure=False)
