@@ -213,6 +213,8 @@ def main(argv=None) -> None:
                     help="sweep: cells of a solve window beyond its core (default tasks.solve.tiled_sweep's)")
     ap.add_argument("--tiles-dir", default=None, help="solve the tiles already in this folder (no ingest)")
     ap.add_argument("--day", action="store_true", help="every phase of the tiles x V_shore and V_center")
+    ap.add_argument("--check-resolution", type=float, default=None,
+                    help="cell size (m) of the check region (default: --resolution, or the tiles')")
     ap.add_argument("--no-check", action="store_true", help="skip the check region (max_dv_vs_whole=nan)")
     ap.add_argument("--phases", type=int, default=None, help="--day: only the first N phases of the tiles")
     a = ap.parse_args(argv)
@@ -256,8 +258,8 @@ def main(argv=None) -> None:
         elif a.quick:
             check_inputs, check_index, check_m, check = inputs, index, m, out
         else:
-            _, check_inputs, check_index, check_m, _ = prepare(a.check_region, res, a.tile, a.halo, tmp, a.ingest,
-                                                               need_inputs=True)
+            _, check_inputs, check_index, check_m, _ = prepare(a.check_region, a.check_resolution or res, a.tile,
+                                                               a.halo, tmp, a.ingest, need_inputs=True)
             check = run_tiled(check_index, check_m, client, a.method, a.sweep_halo)
         if check is not None:
             V, water, whole_s = whole_solve(check_inputs, check_m, a.method)
@@ -293,7 +295,7 @@ def main(argv=None) -> None:
     for w, s in proj["wall_s"].items():
         print(f"{w:8d} {s:8.1f}")
     if check is not None:
-        print(f"whole solve of the check grid: {whole_s:.1f} s (serial kernel); tiled {check['wall_s']:.1f} s; "
+        print(f"whole solve of the check grid ({a.check_resolution or res:g} m): {whole_s:.1f} s (serial kernel); tiled {check['wall_s']:.1f} s; "
               f"V = inf differs in {inf_diff} water cells")
     print(f"water_cells={water_cells} tiles={len(index.tiles)} wall_s={out['wall_s']:.1f} "
           f"peak_worker_mib={max(peaks.values()):.0f} max_dv_vs_whole={max_dv:.1e}")
