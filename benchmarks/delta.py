@@ -245,7 +245,8 @@ def main(argv=None) -> None:
                 o = run_tiled(index, mm, client, a.method, a.sweep_halo)
                 reached = sum(int(np.count_nonzero(np.isfinite(x))) for x in o["V"].values())
                 print(f"map {name:<16} wall {o['wall_s']:6.1f} s  rounds {o['rounds']:3d} (psi "
-                      f"{o.get('psi_rounds', 0):3d})  tasks {o['tasks']:5d}  reached {reached:,d} cells", flush=True)
+                      f"{o.get('psi_rounds', 0):3d})  tasks {o['tasks']:5d}  reached {reached:,d} cells; tiles a round "
+                      f"{[len(t) for _, t in o['trace']]}", flush=True)
                 o.pop("V")
                 outs.append(o)
             out = merge_runs(outs, time.perf_counter() - t_day)
