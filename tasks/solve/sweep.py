@@ -661,9 +661,9 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
 
 
 @njit(cache=True, nogil=True)
-def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol):
+def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed):
     """The label-correcting loop over V (``val``, s) in increasing order: the cells of ``free``
-    with finite V start on the heap and are the ones updated; ``kind`` and ``psi`` as in
+    and ``seed`` with finite V start on the heap, those of ``free`` are the ones updated; ``kind`` and ``psi`` as in
     :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``. A
     lowering by less than ``rtol``·V does not requeue a cell (see :data:`V_RTOL`).
     A cell of ``near`` (within two cells of the rim) is also the cell "beyond" a vertex in
@@ -677,7 +677,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol):
     for c in range(n):
         iy = c // nx
         ix = c - iy * nx
-        if free[iy, ix] and val[iy, ix] < INF:
+        if free[iy, ix] and seed[iy, ix] and val[iy, ix] < INF:
             heap[size] = c
             pos[c] = size
             size += 1
@@ -789,7 +789,7 @@ def default_stop(w_max, s, spacing, horizon):
 
 
 def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None,
-                     given=None, psi=None, w_max=None, rtol=V_RTOL):
+                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -812,7 +812,9 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     from the neighbours' cores, the window's own last values); ``psi``: ψ of the window already
     solved (:func:`reachability`), ``w_max`` (m/s): the whole grid's |w|max, which picks the
     branch below, the ring's reach and the default stop. ``rtol``: the least relative lowering
-    that requeues a cell (:data:`V_RTOL`)."""
+    that requeues a cell (:data:`V_RTOL`). ``seed``: bool ``[iy, ix]``, the cells that start
+    on the heap (default every cell with a value): a window that was a fixed point before its
+    ``given`` values dropped needs only the cells that dropped."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -866,7 +868,8 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         near &= free
     t2 = time.perf_counter()
     pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      np.inf if stop is None else float(stop), float(rtol))
+                      np.inf if stop is None else float(stop), float(rtol),
+                      free if seed is None else np.ascontiguousarray(seed, dtype=np.bool_))
     if stats is not None:
         stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
                      free_cells=int(free.sum()))

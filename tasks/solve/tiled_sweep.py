@@ -144,9 +144,12 @@ def v_solve(st: dict, psi, own, *neighbours, p: dict) -> dict:
     if psi is None:  # |w| < s everywhere: every cell is inside R (as the whole solve)
         psi = np.zeros(st["shape"])
     stats: dict = {}
+    given = _given(st, own, neighbours)
+    # a window that was a fixed point (its last solve not stopped) needs only the cells that dropped
+    seed = None if own is None or own["truncated"] else given < own["win"]
     V, pops = solve_stationary(st["target"], st["u"], st["v"], p["s"], p["spacing"], np.inf, avoid=st["avoid"],
-                               stop=p["stop"], stats=stats, given=_given(st, own, neighbours), psi=psi,
-                               w_max=p["w_max"], rtol=p["rtol"])
+                               stop=p["stop"], stats=stats, given=given, psi=psi, w_max=p["w_max"], rtol=p["rtol"],
+                               seed=seed)
     return _result(st, own, V, t0, pops, truncated=bool(np.any(np.isfinite(V) & (V > p["stop"]))))
 
 
