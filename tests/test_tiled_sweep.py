@@ -6,7 +6,7 @@ Truth: tasks.solve.sweep.solve_stationary on the whole grid. Two maps: V_center'
 0.5 m/s > |w|, water only) and V_shore's (s = 0.1 m/s < |w|: the reachable set ψ is iterated
 too, no avoid set, land reached). The label-correcting loops stop at tolerances (V_RTOL,
 PSI_TOL_CELLS), so two solve orders may differ by about V_RTOL·V: at the defaults V_shore's
-tiled V differs from the whole one's by 0.031 s where V reaches 4000 s (same reachable set);
+tiled V differs from the whole one's by 0.017 s where V reaches 4000 s (same reachable set);
 with the tolerances tightened (rtol 1e-12, ψ 1e-9 m, both solves) they agree within 1e-6 s.
 """
 
