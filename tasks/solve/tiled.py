@@ -216,6 +216,24 @@ def first_stop(before: int, stats) -> int | None:
     return None
 
 
+def check_map(m: TiledMap, index: TileIndex) -> None:
+    """The checks every tiled solver makes before it submits a task: a map it can solve
+    (control > disturbance ≥ 0 m/s, horizon > 0 s) on an index that holds a tile."""
+    if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
+        raise ValueError("control must exceed disturbance >= 0 (m/s) and horizon must be positive (s)")
+    if not index.tiles:
+        raise ValueError("the tile index holds no tile (no water in the grid)")
+
+
+def single_tile(index: TileIndex) -> Tile | None:
+    """The one tile whose window is the whole grid (a junction-sized region, solved as one
+    task with nothing to exchange), else None."""
+    if len(index.tiles) != 1:
+        return None
+    only = next(iter(index.tiles.values()))
+    return only if only.window == (0, index.grid.ny, 0, index.grid.nx) else None
+
+
 def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round: int | None = None) -> dict:
     """V (s) per tile core — ``{"V": {tile id: [iy, ix] array of its core}, ...}`` — equal to
     :func:`tasks.solve.mttr.mttr` on the same grid (ahead="auto", the serial kernel) up to the
@@ -228,10 +246,7 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
     cost in cells rather than cell-steps)."""
     if m.accuracy not in ACCURACY:
         raise ValueError(f"accuracy must be one of {sorted(ACCURACY)}, got {m.accuracy!r}")
-    if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
-        raise ValueError("control must exceed disturbance >= 0 (m/s) and horizon must be positive (s)")
-    if not index.tiles:
-        raise ValueError("the tile index holds no tile (no water in the grid)")
+    check_map(m, index)
     spacing = index.grid.spacing
     dy, dx = spacing
     k = steps_per_round or index.halo // STEP_REACH
@@ -239,8 +254,8 @@ def tiled_mttr(index: TileIndex, m: TiledMap, client: Client, *, steps_per_round
         raise ValueError(f"halo {index.halo} cells is below one step's reach ({STEP_REACH}); cut the tiles "
                          "with a larger halo")
     ids = sorted(index.tiles)
-    only = index.tiles[ids[0]]
-    if len(ids) == 1 and only.window == (0, index.grid.ny, 0, index.grid.nx):
+    only = single_tile(index)
+    if only is not None:
         # one tile covers the grid (a junction-sized region): no halo to exchange, one task
         t_round = time.perf_counter()
         r = client.submit(solve_whole, m, only, spacing, pure=False).result()
@@ -362,4 +377,4 @@ def tiled_client(dask_address: str | None = None, workers: int = 2, processes: b
         yield c
 
 
-__all__ = ["TiledMap", "tiled_mttr", "tiled_client", "assemble", "needed_halo", "first_stop"]
+__all__ = ["TiledMap", "tiled_mttr", "tiled_client", "assemble", "needed_halo", "first_stop", "check_map", "single_tile"]

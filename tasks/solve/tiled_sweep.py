@@ -38,7 +38,7 @@ from distributed import Client
 
 from tasks.solve.sweep import (PSI_TOL_CELLS, RING_REACH_MAX, V_RTOL, default_stop, reachability,
                                solve_stationary)
-from tasks.solve.tiled import TiledMap
+from tasks.solve.tiled import TiledMap, check_map, single_tile
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import read_tile
 
@@ -239,16 +239,13 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     Also returns rounds (ψ's and V's), tasks, the per-tile cost (cells popped or swept, wall s,
     solves), the halo cells one full exchange moves, and ``trace`` (per round the coordinator's
     wall and each task's own). One tile whose window is the whole grid is one task."""
-    if not (m.control > 0 and 0 <= m.disturbance < m.control and m.horizon > 0):
-        raise ValueError("control must exceed disturbance >= 0 (m/s) and horizon must be positive (s)")
-    if not index.tiles:
-        raise ValueError("the tile index holds no tile (no water in the grid)")
+    check_map(m, index)
     spacing = index.grid.spacing
     dy, dx = spacing
     psi_tol = PSI_TOL_CELLS * max(dx, dy) if psi_tol is None else float(psi_tol)
     ids = sorted(index.tiles)
-    only = index.tiles[ids[0]]
-    if len(ids) == 1 and only.window == (0, index.grid.ny, 0, index.grid.nx):
+    only = single_tile(index)
+    if only is not None:
         t_round = time.perf_counter()
         r = client.submit(whole_sweep, m, only.id, spacing, rtol, psi_tol, pure=False).result()
         return {"V": {only.id: r["V"]}, "steps": None, "rounds": 1, "psi_rounds": 0, "tasks": 1, "dt": None,
