@@ -478,9 +478,9 @@ def validate_forecast(ds: xr.Dataset, *, water: np.ndarray, times_needed=None, s
             holes = ~(np.isfinite(u[k]) & np.isfinite(v[k]))
             fill = holes & water
             if fill.any():
-                _, (iy, ix) = ndimage.distance_transform_edt(holes, return_indices=True)
-                u[k][fill] = u[k][iy[fill], ix[fill]]
-                v[k][fill] = v[k][iy[fill], ix[fill]]
+                sy, sx = nearest_finite(holes, fill)
+                u[k][fill] = u[k][sy, sx]
+                v[k][fill] = v[k][sy, sx]
         cy, cx = np.nonzero(bad_water)
         report["repair"] = {"method": "nearest finite cell of the same time step",
                             "cells": n_bad, "bbox": where,
@@ -490,6 +490,15 @@ def validate_forecast(ds: xr.Dataset, *, water: np.ndarray, times_needed=None, s
     sw = speed[:, water]
     report["max_speed_m_s"] = float(np.nanmax(sw)) if np.isfinite(sw).any() else None
     return out, report
+
+
+def nearest_finite(holes: np.ndarray, fill: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(iy, ix) of the nearest cell outside ``holes`` (bool ``[iy, ix]``, the step's NaN cells;
+    scipy's EDT, ties as it breaks them) for each cell of ``fill`` (⊆ holes), in
+    ``np.nonzero(fill)`` order: the repair ``allow_nan_repair`` makes, the whole grid's here and
+    a tile window's in tasks.solve.tiles_files."""
+    _, (iy, ix) = ndimage.distance_transform_edt(holes, return_indices=True)
+    return iy[fill], ix[fill]
 
 
 def _implausible(ds: xr.Dataset, needed_times) -> dict | None:

@@ -201,9 +201,10 @@ def _repaired_flow(fc_all: xr.Dataset, index: TileIndex, t: Tile, settings, step
             holes = ~(np.isfinite(ue[k]) & np.isfinite(ve[k]))
             fill = holes[sl] & water
             if fill.any():
-                _, (iy, ix) = ndimage.distance_transform_edt(holes, return_indices=True)
+                grown = np.zeros_like(holes)
+                grown[sl] = fill
+                sy, sx = qc.nearest_finite(holes, grown)
                 fy, fx = np.nonzero(fill)
-                sy, sx = iy[sl][fill], ix[sl][fill]
                 far = max(far, float(np.max(np.hypot(sy - (fy + oy), sx - (fx + ox)))))
                 u[k][fill] = ue[k][sy, sx]
                 v[k][fill] = ve[k][sy, sx]
