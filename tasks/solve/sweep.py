@@ -885,22 +885,20 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         w2 = float(np.max(u * u + v * v)) if u.size else 0.0
     else:
         w2 = float(w_max) ** 2
+    if stop is None:
+        stop = default_stop(np.sqrt(w2), s, (dy, dx), horizon)
     if psi is not None:
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
-        if stop is None:
-            stop = default_stop(np.sqrt(w2), s, (dy, dx), horizon)
     elif w2 < s * s:
         # every heading is open: R is every cell the target connects to, which the heap finds
         # by itself (no RIM cells, so ψ is never read); and V is Lipschitz with constant
         # 1/(s − |w|), so a neighbour's V exceeds a cell's by at most √2·h/(s − |w|) and the
-        # loop may stop STOP_CELLS such steps past the horizon (tests/test_solve_sweep.py:
-        # the same V as the unbounded loop)
+        # loop may stop STOP_CELLS such steps past the horizon (default_stop above;
+        # tests/test_solve_sweep.py: the same V as the unbounded loop)
         psi = np.zeros(target.shape)
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
-        if stop is None:
-            stop = horizon + STOP_CELLS * np.sqrt(2.0) * max(dx, dy) / (s - np.sqrt(w2))
     else:
         psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
     t0 = time.perf_counter()
@@ -929,7 +927,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         near &= free
     t2 = time.perf_counter()
     pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      np.inf if stop is None else float(stop), float(rtol),
+                      float(stop), float(rtol),
                       free if seed is None else np.ascontiguousarray(seed, dtype=np.bool_))
     if stats is not None:
         stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
