@@ -85,6 +85,8 @@ def solve(
     with tiled_client(address, workers) as client:
         run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=variants, params=cfg.policy,
                               client=client, resolution=res, tile=tile, halo=halo, report=print)
+    for w in run["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
     print(f"policies           : {base / 'policies'}")
     cat = Catalog(ws.catalog_root)
     before = int(cat.sql("SELECT count(*) AS n FROM assets")["n"][0]) if cat.exists() else 0

@@ -164,7 +164,7 @@ def build_tiled(*, region: RegionConfig, region_path: str, date: str, run_dir, v
                         tiles.tile, tiles.halo, address, workers)
     timings["tiles"] = run["tiles_s"]
     timings["solve"] = time.perf_counter() - t0 - run["tiles_s"]
-    inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE]
+    inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE] + list(run.get("warnings", []))
     tiled = {k: v for k, v in run.items() if k != "policies"}
     return {"region_id": region.region_id, "region_path": region_path, "date": date, "forecast": forecast,
             "inputs": inputs, "policies": run["policies"], "params": params, "variants": variants,

@@ -33,6 +33,7 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
+from tasks.solve.tiled_cache import cached_policies, with_cached
 from tasks.solve.tiled_policy import solve_tiled_policy
 from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
@@ -68,8 +69,10 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
     tiled ingest's seconds), ``parents``
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
-    policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (False),
-    ``figure`` (None: a tiled policy is not plotted whole), ``tiled`` (True) and ``runs``."""
+    policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (True: reused
+    by the content cache, tasks/solve/tiled_cache.py, seconds 0), ``figure`` (None: a tiled
+    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: one line per
+    damaged cached policy solved again."""
     base = Path(base)
     t0 = time.perf_counter()
     plan = phase_plan(phase_inputs, params)
@@ -87,9 +90,13 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                f"({phase_inputs})")
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
                f"({tiles_dir})")
+    cache = cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
+                            params=params, report=report)  # tprod: the content cache (tasks/solve/tiled_cache.py)
     parents, policies = [], []
     for v in variants:
         for p, (tide_phase, bounds) in plan.items():
+            if (v, p) in cache["parents"]:
+                continue
             t0 = time.perf_counter()
             r = solve_tiled_policy(index, tiles_dir, policies_dir, region_id=region.region_id, variant=v, phase=p,
                                    params=params, bounds=bounds, client=client, tide_phase=tide_phase)
@@ -102,9 +109,11 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                 report(f"policy {v} {p:<11}: " + ", ".join(
                     f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
                     + f", {seconds:.1f} s")
+    parents, policies = with_cached(cache, parents, policies, policies_dir, variants, plan)  # tprod: keys + reused
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
-            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies}
+            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies,
+            "warnings": cache["warnings"]}
 
 
 def register_tiled_day(batch, run: dict, *, common: dict, date: str) -> dict:
