@@ -244,6 +244,7 @@ def mission(
     output_format: str = typer.Option("text", "--format", help=FORMAT_HELP, callback=_format),
 ) -> None:
     """Prepare a mission: build or reuse its policies, register the assignment, deploy."""
+    from tasks.deploy.reach import check_reach_bounds
     from tasks.mission import load_mission
 
     date = args.iso_date(date)
@@ -257,6 +258,10 @@ def mission(
         region_path, cfg = args.region_config(region or m.region_path)
         args.known_variants(m.variants, cfg.path_variants, cfg.region_id, flag=f"the mission {name}")
         args.iso_date(m.date, flag=f"the date of mission {name}")
+        try:
+            check_reach_bounds(m.reaches, cfg)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint=f"the mission {name}") from None
     else:
         region_path, cfg = args.region_config(region)
         args.known_variants(list(assignments), cfg.path_variants, cfg.region_id, flag="--assign")

@@ -17,6 +17,7 @@ from flows.policies import build_policies
 from flows.settings import Settings
 from flows.workspace import Workspace
 from flows.zombies import guarded_run
+from tasks.deploy.reach import check_reach_bounds
 from tasks.lineage import register_mission, register_policies
 from tasks.mission import Mission, load_mission, parse_assignments
 from tasks.report import policy_rows
@@ -57,6 +58,7 @@ def mission(
     day, region_path, cfg = check_flow_params(date=m.date, region=m.region_path, n_phases=n_phases,
                                               resolution=resolution, variants=m.variants, workspace=workspace,
                                               clock_windows=clock_windows)
+    check_reach_bounds(m.reaches, cfg)
     day = day or today_in(cfg.timezone)
     ws = Workspace.at(workspace, settings=settings)
     with guarded_run(ws, "mission") as run_id:

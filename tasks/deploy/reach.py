@@ -48,6 +48,21 @@ def check_route(route, half_width_m, key: str = "reach") -> LineString:
     return LineString(pts)
 
 
+def check_reach_bounds(reaches: dict, region) -> None:
+    """Refuse, before anything is solved, a reach whose route and half-width (metres of the
+    region CRS) miss the region's box (its config's ``bounds``; none set: not checked here, the
+    deploy checks the route against the policy grid): one line naming ``reaches.<drifter>.route``."""
+    if region.bounds is None:
+        return
+    area = box(*region.bounds)
+    for drifter, r in (reaches or {}).items():
+        if r["route"] == "lane":
+            continue
+        if not LineString(r["route"]).buffer(float(r["half_width_m"])).intersects(area):
+            raise ValueError(f"reaches.{drifter}.route lies outside the region's bounds {tuple(region.bounds)} "
+                             f"(metres of {region.crs}): give [x, y] points in the region's CRS")
+
+
 def reach_tiles(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFAULT_TILE) -> list[tuple[int, int]]:
     """(ty, tx) of the tiles whose core meets the route's ``half_width_m`` buffer (metres) and
     holds a water cell (outside the policy's avoid set), sorted."""
