@@ -73,6 +73,7 @@ def solve(
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
     from tasks.lineage import code_version
     from tasks.solve.tiled import tiled_client
+    from tasks.solve.tiled_checks import tiled_run_warnings
     from tasks.solve.tiled_run import phase_resolution, register_tiled_day, solve_tiled_day
 
     t0 = time.perf_counter()
@@ -85,7 +86,8 @@ def solve(
     with tiled_client(address, workers) as client:
         run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=variants, params=cfg.policy,
                               client=client, resolution=res, tile=tile, halo=halo, report=print)
-    for w in run["warnings"]:
+    for w in run["warnings"] + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants,
+                                                  **cfg.checks.to_dict()):
         print(f"warning: {w}", file=sys.stderr)
     print(f"policies           : {base / 'policies'}")
     cat = Catalog(ws.catalog_root)

@@ -24,6 +24,7 @@ from tasks.solve.checks import check_run
 from tasks.solve.drift import DRIFT_MAP_MIN_SPACING_M
 from tasks.solve.jobs import region_drift_settings
 from tasks.solve.threads import pool_workers
+from tasks.solve.tiled_checks import tiled_run_warnings
 from tasks.solve.tiled_run import NO_DRIFT_NOTE, phase_resolution
 
 
@@ -151,8 +152,9 @@ def build_tiled(*, region: RegionConfig, region_path: str, date: str, run_dir, v
     ``policies``: one row per policy whose ``path`` is its folder
     ``<...>/policies/<variant>/<phase>/`` (``policy.json`` + tiles); not plotted (a network is
     not one picture: ``driftnav catalog map ID --bbox`` draws a box); ``tiled``: what the
-    catalog registration needs (tasks.lineage.register_policies). The run checks of
-    tasks.solve.checks read whole policies and are not run here."""
+    catalog registration needs (tasks.lineage.register_policies). The run checks are those of
+    the whole path (tasks.solve.checks), counted tile by tile (tasks.solve.tiled_checks): the
+    lane refusals before the solves, the warnings here."""
     base = run_dir / "tiled"
     t0 = time.perf_counter()
     inputs = T.ingest.submit(region, forecast["path"], date, phase_resolution(region, resolution), n_phases,
@@ -164,7 +166,8 @@ def build_tiled(*, region: RegionConfig, region_path: str, date: str, run_dir, v
                         tiles.tile, tiles.halo, address, workers)
     timings["tiles"] = run["tiles_s"]
     timings["solve"] = time.perf_counter() - t0 - run["tiles_s"]
-    inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE] + list(run.get("warnings", []))
+    inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE] + list(run.get("warnings", [])) \
+        + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants, **region.checks.to_dict())
     tiled = {k: v for k, v in run.items() if k != "policies"}
     return {"region_id": region.region_id, "region_path": region_path, "date": date, "forecast": forecast,
             "inputs": inputs, "policies": run["policies"], "params": params, "variants": variants,

@@ -59,9 +59,14 @@ def where(cells: np.ndarray, x: np.ndarray, y: np.ndarray) -> str:
     iy, ix = np.nonzero(cells)
     if not iy.size:
         return "nowhere"
-    cx = 0.5 * (x[ix.min()] + x[ix.max()])
-    cy = 0.5 * (y[iy.min()] + y[iy.max()])
-    return f"around ({cx:.0f}, {cy:.0f}) m"
+    return where_box((int(iy.min()), int(iy.max()), int(ix.min()), int(ix.max())), x, y)
+
+
+def where_box(box, x: np.ndarray, y: np.ndarray) -> str:
+    """:func:`where` of cells whose bounding box is ``box`` = (iy_min, iy_max, ix_min, ix_max),
+    inclusive cell indices of ``x``/``y`` (what a tile-by-tile count keeps instead of the cells)."""
+    iy0, iy1, ix0, ix1 = box
+    return f"around ({0.5 * (x[ix0] + x[ix1]):.0f}, {0.5 * (y[iy0] + y[iy1]):.0f}) m"
 
 
 def lane_refusals(t_shore, t_center, avoid, water, *, variant: str, x, y) -> list[str]:
@@ -69,18 +74,22 @@ def lane_refusals(t_shore, t_center, avoid, water, *, variant: str, x, y) -> lis
     ``x``, ``y``: cell-centre coordinates (m) for the places named."""
     t_shore, t_center, avoid, water = (np.asarray(a, dtype=bool) for a in (t_shore, t_center, avoid, water))
     land = avoid | ~water
+    on_land = t_center & land
+    unseen = touching(path_water(t_shore, avoid, water), land & ~t_shore)
+    return refusal_lines(variant, int(on_land.sum()), where(on_land, x, y), int(unseen.sum()), where(unseen, x, y))
+
+
+def refusal_lines(variant: str, on_land: int, on_land_at: str, unseen: int, unseen_at: str) -> list[str]:
+    """:func:`lane_refusals`' lines from its counts (cells) and places (:func:`where`)."""
     key = f"path_variants.{variant}"
     out = []
-    on_land = t_center & land
-    if on_land.any():
+    if on_land:
         out.append(f"path variant {variant!r}: its centre strip T_center lies on land (the avoid set or "
-                   f"outside the water) in {int(on_land.sum())} cells {where(on_land, x, y)}; draw the "
+                   f"outside the water) in {on_land} cells {on_land_at}; draw the "
                    f"centre lanes in open water ({key}.t_center) or let them be derived")
-    c = path_water(t_shore, avoid, water)
-    unseen = touching(c, land & ~t_shore)
-    if unseen.any():
-        out.append(f"path variant {variant!r}: {int(unseen.sum())} cells of its water touch land that is not "
-                   f"in T_shore {where(unseen, x, y)} (an island in the avoid set only?): V_shore cannot see "
+    if unseen:
+        out.append(f"path variant {variant!r}: {unseen} cells of its water touch land that is not "
+                   f"in T_shore {unseen_at} (an island in the avoid set only?): V_shore cannot see "
                    f"it, so no danger region guards it; add that land to {key}.t_shore")
     return out
 
@@ -100,10 +109,16 @@ def lane_warnings(t_shore, t_center, avoid, water, *, variant: str, x, y) -> lis
         return []
     sizes = np.bincount(lab[cut])
     big = int(np.argmax(sizes))
-    return [f"path variant {variant!r}: {int(cut.sum())} cells ({100 * cut.sum() / c.sum():.1f} %) of its "
-            f"water lie in {len(orphan)} pieces that hold no centre strip (largest {int(sizes[big])} cells "
-            f"{where(lab == big, x, y)}): the lanes or an island cut them off; drifters there cannot get "
-            f"back to the centre"]
+    return [cut_off_line(variant, int(cut.sum()), int(c.sum()), len(orphan), int(sizes[big]), where(lab == big, x, y))]
+
+
+def cut_off_line(variant: str, cut: int, water: int, pieces: int, largest: int, largest_at: str) -> str:
+    """:func:`lane_warnings`' line: ``cut`` cells of the path's ``water`` cells in ``pieces``
+    pieces without a centre strip, the largest ``largest`` cells at ``largest_at``."""
+    return (f"path variant {variant!r}: {cut} cells ({100 * cut / water:.1f} %) of its "
+            f"water lie in {pieces} pieces that hold no centre strip (largest {largest} cells "
+            f"{largest_at}): the lanes or an island cut them off; drifters there cannot get "
+            f"back to the centre")
 
 
 def refuse_lanes(t_shore, t_center, avoid, water, *, variant: str, x, y) -> None:
@@ -131,9 +146,14 @@ def navigability(ds) -> dict:
 def policy_warnings(ds, *, max_unreachable_share: float, max_danger_share: float) -> list[str]:
     """One line per navigability doubt about a solved policy (shares above the configured
     0..1, ``checks`` of the region config), naming it as ``policy VARIANT/PHASE``."""
-    a = ds.attrs
+    return navigability_lines(ds.attrs, navigability(ds), max_unreachable_share=max_unreachable_share,
+                              max_danger_share=max_danger_share)
+
+
+def navigability_lines(a, nav: dict, *, max_unreachable_share: float, max_danger_share: float) -> list[str]:
+    """:func:`policy_warnings`' lines from a policy's attributes ``a`` and its
+    :func:`navigability` shares ``nav`` (however they were counted)."""
     name = f"policy {a.get('path_variant', '?')}/{a.get('tide_phase', '?')}"
-    nav = navigability(ds)
     out = []
     if nav["unreachable"] > max_unreachable_share:
         out.append(f"{name}: {100 * nav['unreachable']:.0f} % of the path's water cannot reach the centre "
@@ -150,12 +170,16 @@ def fixed_bounds_warnings(policies) -> list[str]:
     """One line for the policies of a run solved with the paper's fixed bounds (window_bounds
     off, or ``--phases N``) although the flow changes within their windows: that change is not
     covered by V_shore and V_center (tasks/solve/window.py)."""
-    hit = [ds for ds in policies if str(ds.attrs.get("bounds_rule", "")).startswith("off")
-           and float(ds.attrs.get("delta_max_m_s", 0.0)) > 0.0]
+    return fixed_bounds_lines([ds.attrs for ds in policies])
+
+
+def fixed_bounds_lines(policies) -> list[str]:
+    """:func:`fixed_bounds_warnings` from the policies' attributes (mappings), in run order."""
+    hit = [a for a in policies if str(a.get("bounds_rule", "")).startswith("off")
+           and float(a.get("delta_max_m_s", 0.0)) > 0.0]
     if not hit:
         return []
-    worst = max(hit, key=lambda ds: float(ds.attrs["delta_max_m_s"]))
-    a = worst.attrs
+    a = max(hit, key=lambda a: float(a["delta_max_m_s"]))
     how = "--phases N forces equal clock windows" if "--phases" in str(a["bounds_rule"]) else "policy.window_bounds is off"
     return [f"{len(hit)} of {len(policies)} policies use the paper's fixed bounds ({how}): the flow changes by up "
             f"to {float(a['delta_max_m_s']):.2f} m/s within their windows (policy {a.get('path_variant')}/"
@@ -166,10 +190,15 @@ def fixed_bounds_warnings(policies) -> list[str]:
 def beside_land_warnings(policies) -> list[str]:
     """One line per path variant whose target region L lies next to land in some of its
     policies (one line, not one per policy: it is a property of the lanes and the cells)."""
+    return beside_land_lines([(str(ds.attrs.get("path_variant", "?")), str(ds.attrs.get("tide_phase", "?")),
+                               navigability(ds)["target_next_to_land"]) for ds in policies])
+
+
+def beside_land_lines(rows) -> list[str]:
+    """:func:`beside_land_warnings` from (variant, phase, cells of L beside land) per policy."""
     seen: dict[str, list] = {}
-    for ds in policies:
-        n = navigability(ds)["target_next_to_land"]
-        seen.setdefault(str(ds.attrs.get("path_variant", "?")), []).append((n, str(ds.attrs.get("tide_phase", "?"))))
+    for v, ph, n in rows:
+        seen.setdefault(v, []).append((n, ph))
     out = []
     for v, rows in seen.items():
         hit = [(n, ph) for n, ph in rows if n]

@@ -33,7 +33,8 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
-from tasks.solve.tiled_cache import cached_policies, with_cached
+from tasks.solve.tiled_cache import with_cached
+from tasks.solve.tiled_checks import before_solving
 from tasks.solve.tiled_policy import solve_tiled_policy
 from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
@@ -90,8 +91,8 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                f"({phase_inputs})")
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
                f"({tiles_dir})")
-    cache = cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
-                            params=params, report=report)  # tprod: the content cache (tasks/solve/tiled_cache.py)
+    cache = before_solving(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
+                           params=params, report=report)  # tprod: lane refusals, then the content cache
     parents, policies = [], []
     for v in variants:
         for p, (tide_phase, bounds) in plan.items():

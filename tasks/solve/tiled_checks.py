@@ -1,0 +1,201 @@
+"""The run checks of tasks/solve/checks.py on tiled policies, counted tile by tile, never on the
+whole grid: the same refusals and warning lines a whole run of the same grid gives.
+
+Each check reads one tile at a time: the masks from the tile files (``tiles/tile_<id>.nc``: the
+window, core + halo, so a core's 4-neighbours across its edges are in it) and the maps from the
+policy's tile files (cores). Counts add over the cores; a place (checks.where) is the centre of
+a bounding box, kept as global ``[iy, ix]`` extremes; the pieces of a path's water without a
+centre strip (checks.lane_warnings) are labelled per core (scipy.ndimage.label, 4-neighbours, as
+there) and joined across core edges (scipy's connected_components), the largest tied as
+ndimage.label numbers them (by its first cell in row-major order). Cells of no tile hold no
+water (docs/tiles.md).
+
+- :func:`refuse_tiled_lanes`: checks.lane_refusals per path variant before anything is solved
+  (PolicyRefused with the first reason, as tasks.solve.policy.build_policy refuses);
+  :func:`before_solving` runs it and then the content cache's filter (tasks/solve/tiled_cache.py).
+- :func:`tiled_run_warnings`: checks.run_warnings (pieces cut off, L beside land, fixed bounds,
+  unreachable and danger shares) of a day's tiled policies.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from catalog.ncio import NETCDF_LOCK
+from hardware.regions import controller_masks, path_water
+from tasks.solve.checks import (MIN_CUT_OFF_SHARE, PolicyRefused, beside_land_lines, cut_off_line, fixed_bounds_lines,
+                                navigability_lines, refusal_lines, touching, where_box)
+from tasks.solve.tiled_cache import cached_policies
+from tasks.solve.tiles import TileIndex, tile_id
+from tasks.solve.tiles_files import read_tile
+
+
+class Box:
+    """The bounding box of cells counted tile by tile: global ``[iy, ix]`` extremes, inclusive."""
+
+    def __init__(self):
+        self.box = None
+
+    def add(self, cells: np.ndarray, oy: int, ox: int) -> None:
+        """Cells (bool) of an array whose [0, 0] is global cell (oy, ox)."""
+        iy, ix = np.nonzero(cells)
+        if not iy.size:
+            return
+        b = (int(iy.min()) + oy, int(iy.max()) + oy, int(ix.min()) + ox, int(ix.max()) + ox)
+        self.box = b if self.box is None else (min(self.box[0], b[0]), max(self.box[1], b[1]),
+                                               min(self.box[2], b[2]), max(self.box[3], b[3]))
+
+    def where(self, grid) -> str:
+        return "nowhere" if self.box is None else where_box(self.box, grid.x, grid.y)
+
+
+def _window_masks(index: TileIndex, tiles_dir, tid: str, variant: str, names=("t_shore", "t_center", "avoid")) -> dict:
+    win = read_tile(tiles_dir, tid, ["water"] + [f"{n}_{variant}" for n in names])
+    return {"water": win["water"], **{n: win[f"{n}_{variant}"] for n in names}}
+
+
+def refuse_tiled_lanes(index: TileIndex, tiles_dir: str | Path, variants: list[str]) -> None:
+    """checks.lane_refusals of every path variant on the tiles (the masks build_policy is given:
+    water = not the avoid set); :class:`PolicyRefused` with the first reason, before any solve."""
+    for v in variants:
+        on_land, unseen, at_land, at_unseen = 0, 0, Box(), Box()
+        for tid, t in index.tiles.items():
+            m = _window_masks(index, tiles_dir, tid, v)
+            core = t.core_in_window
+            land = m["avoid"]                                   # water = ~avoid, as build_policy checks it
+            c = path_water(m["t_shore"], m["avoid"], ~m["avoid"])
+            a = (m["t_center"] & land)[core]
+            u = touching(c, land & ~m["t_shore"])[core]         # the window's halo holds the core's neighbours
+            on_land += int(a.sum())
+            unseen += int(u.sum())
+            at_land.add(a, t.core[0], t.core[2])
+            at_unseen.add(u, t.core[0], t.core[2])
+        problems = refusal_lines(v, on_land, at_land.where(index.grid), unseen, at_unseen.where(index.grid))
+        if problems:
+            raise PolicyRefused(problems[0])
+
+
+def before_solving(index: TileIndex, tiles_dir: str | Path, policies_dir: str | Path, plan: dict,
+                   variants: list[str], *, region_id: str, params, report=None) -> dict:
+    """The one step of a tiled day between its tiles and its solves (tasks.solve.tiled_run):
+    :func:`refuse_tiled_lanes`, then the content cache's filter
+    (tasks.solve.tiled_cache.cached_policies, whose result it returns)."""
+    refuse_tiled_lanes(index, tiles_dir, variants)
+    return cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region_id, params=params,
+                           report=report)
+
+
+def tiled_lane_warnings(index: TileIndex, tiles_dir: str | Path, variant: str) -> list[str]:
+    """checks.lane_warnings of one path variant on the tiles: its water C's pieces without a
+    centre strip, labelled per core and joined across core edges."""
+    g, size = index.grid, index.tile
+    labels, first = {}, 0
+    sizes, centre, start, boxes = [], [], [], []
+    for tid in sorted(index.tiles):
+        t = index.tiles[tid]
+        m = _window_masks(index, tiles_dir, tid, variant)
+        core = t.core_in_window
+        c = path_water(m["t_shore"], m["avoid"], m["water"])[core]
+        lab, n = ndimage.label(c)
+        cy0, _, cx0, _ = t.core
+        if n:
+            idx = np.arange(1, n + 1)
+            iy, ix = np.indices(c.shape)
+            flat = (iy + cy0) * g.nx + (ix + cx0)
+            sizes.append(np.bincount(lab.ravel(), minlength=n + 1)[1:])
+            centre.append(np.bincount(lab[m["t_center"][core] & c], minlength=n + 1)[1:] > 0)
+            start.append(ndimage.minimum(flat, lab, idx).astype(np.int64))
+            boxes.append(np.stack([ndimage.minimum(iy, lab, idx) + cy0, ndimage.maximum(iy, lab, idx) + cy0,
+                                   ndimage.minimum(ix, lab, idx) + cx0, ndimage.maximum(ix, lab, idx) + cx0],
+                                  axis=1).astype(np.int64))
+        labels[tid] = np.where(lab > 0, lab + first - 1, -1)   # global label ids, -1 outside C
+        first += n
+    if first == 0:
+        return []
+    pairs = []
+    for tid, lab in labels.items():
+        cy0, _, cx0, _ = index.tiles[tid].core
+        ty, tx = cy0 // size, cx0 // size
+        for nb, mine, theirs in ((tile_id(ty, tx + 1), lab[:, -1], lambda o: o[:, 0]),
+                                 (tile_id(ty + 1, tx), lab[-1, :], lambda o: o[0, :])):
+            if nb in labels:
+                other = theirs(labels[nb])
+                both = (mine >= 0) & (other >= 0)
+                pairs.append(np.stack([mine[both], other[both]]))
+    pairs = np.concatenate(pairs, axis=1) if pairs else np.zeros((2, 0), np.int64)
+    graph = coo_matrix((np.ones(pairs.shape[1]), (pairs[0], pairs[1])), shape=(first, first))
+    _, root = connected_components(graph, directed=False)
+    sizes, centre, start, boxes = (np.concatenate(a) for a in (sizes, centre, start, boxes))
+    k = root.max() + 1
+    p_size = np.bincount(root, weights=sizes, minlength=k).astype(np.int64)
+    p_centre = np.bincount(root, weights=centre, minlength=k) > 0
+    p_start = np.full(k, np.iinfo(np.int64).max)
+    np.minimum.at(p_start, root, start)
+    p_box = np.stack([np.full(k, np.iinfo(np.int64).max), np.full(k, -1), np.full(k, np.iinfo(np.int64).max),
+                      np.full(k, -1)], axis=1)
+    for j, f in ((0, np.minimum), (1, np.maximum), (2, np.minimum), (3, np.maximum)):
+        f.at(p_box[:, j], root, boxes[:, j])
+    orphan = ~p_centre
+    cut, water = int(p_size[orphan].sum()), int(p_size.sum())
+    if cut <= MIN_CUT_OFF_SHARE * water:
+        return []
+    cand = np.nonzero(orphan)[0]
+    big = cand[np.lexsort((p_start[cand], -p_size[cand]))[0]]     # the largest; ties: ndimage.label's order
+    return [cut_off_line(variant, cut, water, int(orphan.sum()), int(p_size[big]),
+                         where_box(tuple(int(b) for b in p_box[big]), g.x, g.y))]
+
+
+def tiled_navigability(index: TileIndex, tiles_dir: str | Path, folder: str | Path) -> tuple[dict, dict]:
+    """(checks.navigability of a stored tiled policy — shares of its path water C — counted tile
+    by tile over the cores, the parent's ``attrs``). The avoid set beside a core comes from its
+    tile file's window, so L beside land across a core edge counts as in a whole policy."""
+    base = Path(folder)
+    parent = json.loads((base / "policy.json").read_text())
+    attrs, v = parent["attrs"], parent["path_variant"]
+    n = unreachable = danger = beside = 0
+    for tid in parent["tiles"]:
+        t = index.tiles[tid]
+        with NETCDF_LOCK, xr.open_dataset(base / "v_shore" / f"tile_{tid}.nc", engine="netcdf4") as a, \
+                xr.open_dataset(base / "v_center" / f"tile_{tid}.nc", engine="netcdf4") as b:
+            vs, t_shore = a["v_shore"].values, a["t_shore"].values.astype(bool)
+            vc, avoid = b["v_center"].values, b["avoid"].values.astype(bool)
+        c = path_water(t_shore, avoid)
+        target, dang = controller_masks(vs, vc, c, v_shore_threshold_s=float(attrs["v_shore_threshold_s"]),
+                                        v_center_threshold_s=float(attrs["v_center_threshold_s"]))
+        n += int(c.sum())
+        unreachable += int(np.isinf(vc[c]).sum())
+        danger += int((dang & c).sum())
+        win_avoid = read_tile(tiles_dir, tid, [f"avoid_{v}"])[f"avoid_{v}"]
+        grown = np.zeros(win_avoid.shape, bool)
+        grown[t.core_in_window] = target
+        beside += int(touching(grown, win_avoid)[t.core_in_window].sum())
+    d = max(n, 1)
+    return {"unreachable": unreachable / d, "danger": danger / d, "target_next_to_land": beside}, attrs
+
+
+def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str], *, max_unreachable_share: float,
+                       max_danger_share: float) -> list[str]:
+    """checks.run_warnings of a tiled day: lane warnings per path variant from the tile files,
+    then, over its policies' folders (``<...>/policies/<variant>/<phase>/``, in run order),
+    L beside land per variant, fixed bounds, and each policy's unreachable and danger shares."""
+    index = TileIndex.read(tiles_dir)
+    out = []
+    for v in variants:
+        out += tiled_lane_warnings(index, tiles_dir, v)
+    navs = [tiled_navigability(index, tiles_dir, f) for f in policy_folders]
+    out += beside_land_lines([(str(a.get("path_variant", "?")), str(a.get("tide_phase", "?")), nav["target_next_to_land"])
+                              for nav, a in navs])
+    out += fixed_bounds_lines([a for _, a in navs])
+    for nav, a in navs:
+        out += navigability_lines(a, nav, max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
+    return out
+
+
+__all__ = ["before_solving", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability", "tiled_run_warnings"]
