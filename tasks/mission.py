@@ -101,15 +101,32 @@ def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
             raise ValueError(f"{key}: drifter {drifter!r} is not in the mission's assignments")
         if not isinstance(r, dict):
             raise ValueError(f"{key} must be {{route: [[x, y], ...], half_width_m: m}}, got {r!r}")
-        unknown = sorted(set(r) - {"route", "half_width_m", "tile"})
+        unknown = sorted(set(r) - {"route", "half_width_m", "tile", "start", "length_m"})
         if unknown:
-            raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route, half_width_m and optional tile)")
+            raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route, half_width_m and optional tile; "
+                             f"a lane also start and length_m)")
+        if ("start" in r or "length_m" in r) and r.get("route") != "lane":
+            raise ValueError(f"{key}.start/length_m go with route: lane only (a route of points is its own reach)")
         if "route" not in r:
             raise ValueError(f"{key}.route is missing: a list of [x, y] points in metres (policy CRS)")
         if "half_width_m" not in r:
             raise ValueError(f"{key}.half_width_m is missing: metres of water either side of the route")
         if r["route"] == "lane":  # the drifter's variant's centre lane, resolved on each policy
             out[str(drifter)] = {"route": "lane", "half_width_m": half_width(r["half_width_m"], key)}
+            if "start" in r:
+                st = r["start"]
+                try:
+                    x, y = (float(c) for c in st)
+                except (TypeError, ValueError):
+                    x = y = math.nan
+                if isinstance(st, (str, bytes)) or not (math.isfinite(x) and math.isfinite(y)):
+                    raise ValueError(f"{key}.start must be one [x, y] point in metres (policy CRS), got {st!r}")
+                out[str(drifter)]["start"] = [x, y]
+            if "length_m" in r:
+                n = r["length_m"]
+                if isinstance(n, bool) or not isinstance(n, (int, float)) or not math.isfinite(n) or n <= 0:
+                    raise ValueError(f"{key}.length_m must be a positive number of metres, got {n!r}")
+                out[str(drifter)]["length_m"] = float(n)
         else:
             pts, hw = reach_points(r["route"], r["half_width_m"], key)
             out[str(drifter)] = {"route": [[x, y] for x, y in pts], "half_width_m": hw}

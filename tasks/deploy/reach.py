@@ -119,41 +119,141 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
     return out
 
 
-def lane_route(lane: np.ndarray, grid, length_m: float | None = None) -> list[list[float]]:
+def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None) -> list[list[float]]:
     """A route (points, metres) along a lane mask ``[iy, ix]`` (e.g. the policy's ``t_center``,
     the path's centre lane) on ``grid`` (x0, y0, dx, dy): breadth-first steps (8 neighbours) from
-    the lane's far end (the cell farthest from an arbitrary lane cell), the mean cell centre of
-    every third step, cut at ``length_m`` metres when given. One connected part of the lane."""
+    the lane's far end (the cell farthest from an arbitrary lane cell) or, given ``start``
+    ((x, y) metres), from the lane cell nearest it; the mean cell centre of every step's cells,
+    every third kept, cut at ``length_m`` metres when given. One connected part of the lane."""
     lane = np.asarray(lane, dtype=bool)
-
-    def bfs(start):
-        dist = np.full(lane.shape, -1, int)
-        dist[start] = 0
-        q = deque([start])
-        while q:
-            iy, ix = q.popleft()
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    j, i = iy + dy, ix + dx
-                    if 0 <= j < lane.shape[0] and 0 <= i < lane.shape[1] and lane[j, i] and dist[j, i] < 0:
-                        dist[j, i] = dist[iy, ix] + 1
-                        q.append((j, i))
-        return dist
     cells = np.argwhere(lane)
     if not len(cells):
         raise ValueError("reach.route lane: the policy has no centre lane (t_center) to follow")
-    d0 = bfs(tuple(cells[0]))
-    dist = bfs(np.unravel_index(np.argmax(d0), d0.shape))
-    pts = []
-    for k in range(0, dist.max() + 1):
-        iy, ix = np.nonzero(dist == k)
-        pts.append((grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy))
+    is_lane = lambda iy, ix: bool(lane[iy, ix])  # noqa: E731
+    if start is None:
+        levels = lane_levels(is_lane, (int(cells[0][0]), int(cells[0][1])), lane.shape)
+        far = levels[-1][int(np.argmin([iy * lane.shape[1] + ix for iy, ix in levels[-1]]))]
+        first = (int(far[0]), int(far[1]))
+    else:
+        d = (grid.x0 + (cells[:, 1] + 0.5) * grid.dx - float(start[0])) ** 2 \
+            + (grid.y0 + (cells[:, 0] + 0.5) * grid.dy - float(start[1])) ** 2
+        first = tuple(int(c) for c in cells[int(np.argmin(d))])  # ties: the first in row-major order, as argwhere lists them
+    return route_of_levels(lane_levels(is_lane, first, lane.shape, grid=grid, length_m=length_m), grid, length_m)
+
+
+def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = None) -> list[list[tuple]]:
+    """The breadth-first levels (8 neighbours) of the lane cells ``is_lane(iy, ix)`` from cell
+    ``first``: level k is the cells k steps away, each sorted ``[iy, ix]``. With ``length_m``
+    (and ``grid``) it stops at the first level k, a multiple of 3, where the route through the
+    levels' mean centres (:func:`route_of_levels`) is longer than ``length_m``: the levels beyond do not
+    change the route's first ``length_m`` metres. ``is_lane`` may read tiles as the front
+    reaches them (:func:`tiled_lane_route`)."""
+    seen = {first}
+    levels = [[first]]
+    pts = [_level_centre(levels[0], grid)] if grid is not None else None
+    length = 0.0
+    while True:
+        nxt = set()
+        for iy, ix in levels[-1]:
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    j, i = iy + dy, ix + dx
+                    if (j, i) not in seen and 0 <= j < shape[0] and 0 <= i < shape[1] and is_lane(j, i):
+                        seen.add((j, i))
+                        nxt.add((j, i))
+        if not nxt:
+            return levels
+        levels.append(sorted(nxt))
+        if length_m is None or grid is None:
+            continue
+        pts.append(_level_centre(levels[-1], grid))
+        k = len(levels) - 1
+        if k % 3 == 0:
+            a, b = pts[k - 3], pts[k]
+            length += float(np.hypot(b[0] - a[0], b[1] - a[1]))
+            if length > length_m:
+                return levels
+
+
+def _level_centre(cells, grid) -> tuple[float, float]:
+    iy = np.array([c[0] for c in cells], dtype=float)
+    ix = np.array([c[1] for c in cells], dtype=float)
+    return grid.x0 + (ix.mean() + 0.5) * grid.dx, grid.y0 + (iy.mean() + 0.5) * grid.dy
+
+
+def route_of_levels(levels, grid, length_m: float | None = None) -> list[list[float]]:
+    """:func:`lane_route`'s route from its levels: every third level's mean cell centre (and
+    the last), cut at ``length_m`` metres (200 points) when longer."""
+    pts = [_level_centre(c, grid) for c in levels]
     if len(pts) < 2:
         raise ValueError("reach.route lane: the centre lane is one step long; give the route as [x, y] points")
     line = LineString(pts[::3] + ([pts[-1]] if (len(pts) - 1) % 3 else []))
     if length_m is not None and line.length > length_m:
         line = LineString([line.interpolate(d) for d in np.linspace(0.0, length_m, 200)])
     return [list(c) for c in line.coords]
+
+
+def tiled_lane_route(folder, start, length_m: float) -> list[list[float]]:
+    """:func:`lane_route` from ``start`` ((x, y) metres) for ``length_m`` metres on a tiled
+    policy's folder: the centre lane ``t_center`` read from the ``v_center`` tile files the
+    search and the front reach (each checked against the SHA-256 its ``policy.json`` records),
+    never the whole grid; the route lane_route gives on the tiles assembled whole."""
+    folder = Path(folder)
+    parent = json.loads((folder / "policy.json").read_text())
+    _, g = grid_attrs(parent["grid"])
+    cores = {tid: tuple(c) for tid, c in parent["cores"].items()}
+    tile = int(parent["tile"])
+    loaded: dict = {}
+
+    def lane_of(tid):
+        if tid not in loaded:
+            loaded[tid] = _verified_tile(folder, parent, "v_center", tid)["t_center"].values.astype(bool)
+        return loaded[tid]
+
+    def is_lane(iy, ix):
+        tid = tile_id(iy // tile, ix // tile)
+        if tid not in cores:
+            return False                                   # cells of no tile hold no water
+        cy0, _, cx0, _ = cores[tid]
+        return bool(lane_of(tid)[iy - cy0, ix - cx0])
+
+    sx, sy = float(start[0]), float(start[1])
+
+    def box_d2(c):  # squared distance from start to the nearest cell centre of core c
+        cy0, cy1, cx0, cx1 = c
+        px = min(max(sx, g.x0 + (cx0 + 0.5) * g.dx), g.x0 + (cx1 - 0.5) * g.dx)
+        py = min(max(sy, g.y0 + (cy0 + 0.5) * g.dy), g.y0 + (cy1 - 0.5) * g.dy)
+        return (px - sx) ** 2 + (py - sy) ** 2
+
+    best = None                                            # (d2, row-major index, cell)
+    for tid in sorted(cores, key=lambda t: box_d2(cores[t])):
+        if best is not None and box_d2(cores[tid]) > best[0]:
+            break
+        cy0, _, cx0, _ = cores[tid]
+        cells = np.argwhere(lane_of(tid))
+        if not len(cells):
+            continue
+        iy, ix = cells[:, 0] + cy0, cells[:, 1] + cx0
+        d = (g.x0 + (ix + 0.5) * g.dx - sx) ** 2 + (g.y0 + (iy + 0.5) * g.dy - sy) ** 2
+        flat = iy * g.nx + ix
+        k = int(np.lexsort((flat, d))[0])
+        cand = (float(d[k]), int(flat[k]), (int(iy[k]), int(ix[k])))
+        if best is None or cand[:2] < best[:2]:
+            best = cand
+    if best is None:
+        raise ValueError("reach.route lane: the policy has no centre lane (t_center) to follow")
+    return route_of_levels(lane_levels(is_lane, best[2], (g.ny, g.nx), grid=g, length_m=length_m), g, length_m)
+
+
+def _verified_tile(folder: Path, parent: dict, m: str, tid: str) -> xr.Dataset:
+    """One tile file of a tiled policy's folder, its bytes checked against the SHA-256 its
+    ``policy.json`` records."""
+    path = folder / m / f"tile_{tid}.nc"
+    data = path.read_bytes()
+    want = parent.get("sha256", {}).get(m, {}).get(tid)
+    if want is not None and hashlib.sha256(data).hexdigest() != want:
+        raise ValueError(f"{path}: content does not match the SHA-256 its policy.json records")
+    return decode_bytes(data, path.name)
 
 
 def _window_of_reach(parent: dict, route, half_width_m: float) -> tuple[float, float, float, float]:
@@ -209,15 +309,9 @@ def folder_reach_policy(folder, route, half_width_m: float, *, drifter: str | No
     folder = Path(folder)
     raw = (folder / "policy.json").read_bytes()
     parent = json.loads(raw)
-    sums = parent.get("sha256", {})
 
     def load(m, tid):
-        path = folder / m / f"tile_{tid}.nc"
-        data = path.read_bytes()
-        want = sums.get(m, {}).get(tid)
-        if want is not None and hashlib.sha256(data).hexdigest() != want:
-            raise ValueError(f"{path}: content does not match the SHA-256 its policy.json records")
-        return decode_bytes(data, path.name)
+        return _verified_tile(folder, parent, m, tid)
 
     window = window_dataset(parent, cell_window(parent["grid"], _window_of_reach(parent, route, half_width_m)), load)
     return _cut_window(window, parent, route, half_width_m, drifter, hashlib.sha256(raw).hexdigest())
@@ -243,7 +337,8 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
     """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m) or "lane"
     (its variant's centre lane, :func:`lane_route` of the policy's ``t_center``), "half_width_m":
-    m[, "tile": cells]}}``), the policies of its variant (``assignment``: drifter
+    m[, "tile": cells][, "start": [x, y] (m), "length_m": m]}}``: a lane followed from ``start``
+    for ``length_m``, which a tiled policy's lane needs, :func:`tiled_lane_route`), the policies of its variant (``assignment``: drifter
     -> variant) cut to its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
     UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
     ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
@@ -269,14 +364,17 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
         files = []
         for ds in by_variant[variant]:
             if isinstance(ds, Path):  # a tiled policy: cut on its own tiles (r's tile does not apply)
-                if r["route"] == "lane":
-                    raise ValueError(f"reaches.{drifter}.route: 'lane' follows a whole policy's centre lane; give "
-                                     f"a tiled policy's reach as [x, y] points (metres)")
-                cut = folder_reach_policy(ds, r["route"], r["half_width_m"], drifter=drifter)
+                route = r["route"]
+                if route == "lane":  # its centre lane from the reach's start, on the tiles it passes
+                    if "start" not in r or "length_m" not in r:
+                        raise ValueError(f"reaches.{drifter}.start: 'lane' on a tiled policy is followed from a "
+                                         f"start for a length; give start: [x, y] (metres) and length_m")
+                    route = tiled_lane_route(ds, r["start"], r["length_m"])
+                cut = folder_reach_policy(ds, route, r["half_width_m"], drifter=drifter)
             else:
                 route = r["route"]
                 if route == "lane":  # the variant's centre lane (t_center) of this policy
-                    route = lane_route(ds["t_center"].values, policy_attrs(ds).grid)
+                    route = lane_route(ds["t_center"].values, policy_attrs(ds).grid, r.get("length_m"), r.get("start"))
                 cut = reach_policy(ds, route, r["half_width_m"], tile=int(r.get("tile", tile)), drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
             files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))

@@ -1,24 +1,37 @@
-"""The run checks on tiled policies (tasks/solve/tiled_checks.py), counted tile by tile: the same
-lines as tasks.solve.checks gives a whole run of the same grid.
+"""The tiled path's products on one small day: the run checks on tiled policies
+(tasks/solve/tiled_checks.py), counted tile by tile, give the same lines as tasks.solve.checks
+gives a whole run of the same grid; a reach's ``route: lane`` on a tiled policy
+(tasks.deploy.reach.tiled_lane_route) is the route lane_route gives on the tiles assembled
+whole, read from the tiles the lane passes only.
 
-delta_north at 40 m (150 x 175 cells, 4 tiles of 128), one clock window, path variant
+delta_north at 40 m (150 x 175 cells, tiles of 64: the lane crosses their edges), one clock window, path variant
 sacramento: one tiled solve on a threaded dask client, and one whole solve of the same inputs
 (tasks.solve.jobs.solve_policy_job, the daily flow's job). Truths: tasks.solve.checks on the whole
 inputs and the whole policy file (check_run, lane_refusals); for pieces and places across tile
-edges, masks edited on the whole grid and cut into 9 tiles (tiles_from_inputs).
+edges, masks edited on the whole grid and cut into 9 tiles (tiles_from_inputs); for the lane,
+lane_route on the assembled t_center, and tile files overwritten (a tile the lane does not reach
+is never read).
 """
 
 from __future__ import annotations
 
+import json
+import shutil
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
 import numpy as np
 import pytest
 import xarray as xr
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
+from tasks.deploy.reach import folder_reach_policy, lane_route, pack_reaches, tiled_lane_route
+from tasks.grid import Grid
 from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.ingest.stage import obtain_forecast, prepare_inputs
 from tasks.solve.checks import PolicyRefused, check_run, lane_refusals, lane_warnings
 from tasks.solve.jobs import solve_policy_job
-from tasks.solve.tiled import tiled_client
+from tasks.solve.tiled import assemble, tiled_client
 from tasks.solve.tiled_checks import refuse_tiled_lanes, tiled_lane_warnings, tiled_run_warnings
 from tasks.solve.tiled_run import solve_tiled_day
 from tasks.solve.tiles import TileIndex
@@ -39,7 +52,7 @@ def day(tmp_path_factory):
                             forecast_source=fc.get("source"))
     with tiled_client(None, 1, processes=False) as client:
         run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=[V], params=cfg.policy,
-                              client=client, resolution=40.0, tile=128, halo=72)
+                              client=client, resolution=40.0, tile=64, halo=72)
     (row,) = run["policies"]
     whole = solve_policy_job(inputs["inputs_path"], row["phase"], V, cfg.policy, tmp / "whole")
     with xr.open_dataset(inputs["inputs_path"], engine="netcdf4") as ds:
@@ -52,7 +65,7 @@ def test_a_tiled_run_warns_as_the_whole_run(day, shares):
     """Shares 0: every policy line shows (both policies' shares are above 0); the defaults of
     the checks; 1: none does."""
     run = day["run"]
-    assert run["tiles"] == 4
+    assert run["tiles"] >= 6
     kw = {"max_unreachable_share": shares[0], "max_danger_share": shares[1]}
     want = check_run(day["inputs_path"], [day["whole"]], [V], **kw)
     got = tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], [V], **kw)
@@ -121,3 +134,59 @@ def test_lane_refusals_name_the_same_cells_and_place(day, what):
     with pytest.raises(PolicyRefused) as exc:
         refuse_tiled_lanes(index, folder, [V])
     assert str(exc.value) == want[0]
+
+
+def assembled_lane(folder: Path):
+    """The policy's t_center on the whole grid from every v_center tile (cells of no tile: no lane)."""
+    parent = json.loads((folder / "policy.json").read_text())
+    index = TileIndex.read(Path(folder).parents[2] / "tiles")
+    cores = {}
+    for tid in parent["tiles"]:
+        with xr.open_dataset(folder / "v_center" / f"tile_{tid}.nc", engine="netcdf4") as ds:
+            cores[tid] = ds["t_center"].values.astype(float)
+    return assemble(index, cores) == 1.0, Grid.from_attrs(parent["grid"])
+
+
+START = (615020.0, 4222100.0)  # the Sacramento's lane at the south edge (Rio Vista), metres
+
+
+@pytest.mark.parametrize("start, length", [(START, 800.0), (START, 3000.0), (START, 1e6), ((619900.0, 4225500.0), 2500.0),
+                                           ((616100.0, 4225000.0), 1500.0)])
+def test_a_tiled_lane_is_the_whole_lane_route(day, start, length):
+    folder = Path(day["run"]["policies"][0]["path"])
+    lane, grid = assembled_lane(folder)
+    want = lane_route(lane, grid, length, start)
+    assert tiled_lane_route(folder, start, length) == want
+    assert len(want) >= 2
+
+
+def test_a_tiled_lane_reads_only_the_tiles_it_passes(day, tmp_path):
+    """From the south edge for 800 m the lane stays in tile t0000_0000: every other tile's
+    v_center file overwritten, it still follows; the whole lane goes on north into the next
+    tile row and refuses the bytes it finds there."""
+    src = Path(day["run"]["policies"][0]["path"])
+    folder = tmp_path / "policies" / V / src.name
+    shutil.copytree(src, folder)
+    short = tiled_lane_route(src, START, 800.0)
+    for tid in set(json.loads((src / "policy.json").read_text())["tiles"]) - {"t0000_0000"}:
+        (folder / "v_center" / f"tile_{tid}.nc").write_bytes(b"not a tile")
+    assert tiled_lane_route(folder, START, 800.0) == short
+    with pytest.raises(ValueError, match="does not match the SHA-256"):
+        tiled_lane_route(folder, START, 1e6)
+
+
+def test_a_lane_reach_of_a_tiled_policy_is_cut_along_it(day, tmp_path):
+    folder = Path(day["run"]["policies"][0]["path"])
+    key = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
+    attrs = json.loads((folder / "policy.json").read_text())["attrs"]
+    created = datetime.fromisoformat(attrs["valid_from"]).astimezone(timezone.utc)
+    reach = {"fsn-01": {"route": "lane", "half_width_m": 40.0, "start": list(START), "length_m": 1500.0}}
+    files = pack_reaches([str(folder)], reach, {"fsn-01": V}, signing_key=key, version=1, out_dir=tmp_path,
+                         expires=created + timedelta(days=2), created=created)
+    (f,) = files["fsn-01"]
+    cut = folder_reach_policy(folder, tiled_lane_route(folder, START, 1500.0), 40.0, drifter="fsn-01")
+    assert json.loads(cut.attrs["reach_tiles"]) == ["t0000_0000"]
+    assert Path(f.path).is_file()
+    with pytest.raises(ValueError, match=r"^reaches.fsn-01.start: "):
+        pack_reaches([str(folder)], {"fsn-01": {"route": "lane", "half_width_m": 40.0}}, {"fsn-01": V},
+                     signing_key=key, version=1, out_dir=tmp_path, expires=created + timedelta(days=2), created=created)
