@@ -11,7 +11,10 @@ and the daily and mission flows (their tiled path) run, as plain functions.
    the phase times of step 1: nothing holds the solve grid's bounding raster.
 3. **Every policy** (path variant × tide phase) is solved tile by tile over a dask client
    (:func:`tasks.solve.tiled_policy.solve_tiled_policy`) and stored under
-   ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last).
+   ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last). Before the solves
+   (:func:`tasks.solve.tiled_checks.before_solving`) the lanes are checked as build_policy checks
+   them (refused: PolicyRefused) and the content cache keeps every sound policy of the same
+   content (tasks/solve/tiled_cache.py); after them each solved parent records its key.
 4. :func:`register_tiled_day` registers the run in one catalog batch
    (:func:`tasks.solve.register.register_tiled`).
 
