@@ -29,10 +29,10 @@ from tasks.deploy.reach import folder_reach_policy, lane_route, pack_reaches, ti
 from tasks.grid import Grid
 from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.ingest.stage import obtain_forecast, prepare_inputs
-from tasks.solve.checks import PolicyRefused, check_run, lane_refusals, lane_warnings
+from tasks.solve.checks import PolicyRefused, check_run, lane_refusals, lane_warnings, navigability
 from tasks.solve.jobs import solve_policy_job
 from tasks.solve.tiled import assemble, tiled_client
-from tasks.solve.tiled_checks import refuse_tiled_lanes, tiled_lane_warnings, tiled_run_warnings
+from tasks.solve.tiled_checks import refuse_tiled_lanes, tiled_lane_warnings, tiled_navigability, tiled_run_warnings
 from tasks.solve.tiled_run import solve_tiled_day
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import tiles_from_inputs
@@ -190,3 +190,42 @@ def test_a_lane_reach_of_a_tiled_policy_is_cut_along_it(day, tmp_path):
     with pytest.raises(ValueError, match=r"^reaches.fsn-01.start: "):
         pack_reaches([str(folder)], {"fsn-01": {"route": "lane", "half_width_m": 40.0}}, {"fsn-01": V},
                      signing_key=key, version=1, out_dir=tmp_path, expires=created + timedelta(days=2), created=created)
+
+
+def test_target_beside_land_is_counted_across_tile_edges(day, tmp_path):
+    """A copy of the policy with a strip of land drawn into the avoid set along column 64 (the
+    edge between tile columns 0 and 1) and every finite V_center in L: the tiled count of L
+    beside land and the shares equal checks.navigability of the tiles assembled whole."""
+    src = Path(day["run"]["policies"][0]["path"])
+    folder = tmp_path / "policies" / V / src.name
+    shutil.copytree(src, folder)
+    parent = json.loads((folder / "policy.json").read_text())
+    parent["attrs"]["v_center_threshold_s"] = 1e9
+    (folder / "policy.json").write_text(json.dumps(parent))
+    index = TileIndex.read(Path(day["run"]["tiles_dir"]))
+    for tid in parent["tiles"]:
+        cy0, cy1, cx0, cx1 = index.tiles[tid].core
+        if cx0 <= 64 < cx1:
+            path = folder / "v_center" / f"tile_{tid}.nc"
+            with xr.open_dataset(path, engine="netcdf4") as ds:
+                ds = ds.load()
+            avoid = ds["avoid"].values.copy()
+            avoid[:, 64 - cx0] = 1
+            ds["avoid"].values[:] = avoid
+            ds.to_netcdf(path, engine="netcdf4")
+    whole = {}
+    for m, names in (("v_shore", ("v_shore", "t_shore")), ("v_center", ("v_center", "avoid"))):
+        for name in names:
+            cores = {}
+            for tid in parent["tiles"]:
+                with xr.open_dataset(folder / m / f"tile_{tid}.nc", engine="netcdf4") as ds:
+                    cores[tid] = ds[name].values.astype(float)
+            whole[name] = assemble(index, cores)
+    avoid = ~(whole["avoid"] == 0.0)                # inf (no tile) -> avoid
+    ds = xr.Dataset({"v_shore": (("y", "x"), whole["v_shore"]), "v_center": (("y", "x"), whole["v_center"]),
+                     "t_shore": (("y", "x"), whole["t_shore"] == 1.0), "avoid": (("y", "x"), avoid)},
+                    attrs=parent["attrs"])
+    want = navigability(ds)
+    got, _ = tiled_navigability(index, folder)
+    assert got["target_next_to_land"] == want["target_next_to_land"] > 0
+    assert got["unreachable"] == want["unreachable"] and got["danger"] == want["danger"]

@@ -22,8 +22,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import netCDF4
 import numpy as np
-import xarray as xr
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
@@ -152,30 +152,56 @@ def tiled_lane_warnings(index: TileIndex, tiles_dir: str | Path, variant: str) -
                          where_box(tuple(int(b) for b in p_box[big]), g.x, g.y))]
 
 
-def tiled_navigability(index: TileIndex, tiles_dir: str | Path, folder: str | Path) -> tuple[dict, dict]:
+def read_core(path: str | Path, names) -> list[np.ndarray]:
+    """Arrays ``names`` of one policy tile file (tiled_policy.write_core: V float64 s, masks
+    uint8), raw: netCDF4 directly, without xarray's decoding (a few ms a file instead of tens;
+    the files hold no scale, offset or fill to decode)."""
+    with NETCDF_LOCK, netCDF4.Dataset(path) as ds:
+        ds.set_auto_mask(False)
+        return [np.asarray(ds[n][:]) for n in names]
+
+
+def tiled_navigability(index: TileIndex, folder: str | Path) -> tuple[dict, dict]:
     """(checks.navigability of a stored tiled policy — shares of its path water C — counted tile
-    by tile over the cores, the parent's ``attrs``). The avoid set beside a core comes from its
-    tile file's window, so L beside land across a core edge counts as in a whole policy."""
+    by tile over the cores, the parent's ``attrs``). L beside land across a core edge is counted
+    from the neighbouring cores' avoid sets (cells of no tile: avoid, as they hold no water),
+    so two files a tile are read, each once."""
     base = Path(folder)
     parent = json.loads((base / "policy.json").read_text())
-    attrs, v = parent["attrs"], parent["path_variant"]
-    n = unreachable = danger = beside = 0
+    attrs = parent["attrs"]
+    g, size = index.grid, index.tile
+    n = unreachable = danger = 0
+    targets, avoids = {}, {}
     for tid in parent["tiles"]:
-        t = index.tiles[tid]
-        with NETCDF_LOCK, xr.open_dataset(base / "v_shore" / f"tile_{tid}.nc", engine="netcdf4") as a, \
-                xr.open_dataset(base / "v_center" / f"tile_{tid}.nc", engine="netcdf4") as b:
-            vs, t_shore = a["v_shore"].values, a["t_shore"].values.astype(bool)
-            vc, avoid = b["v_center"].values, b["avoid"].values.astype(bool)
-        c = path_water(t_shore, avoid)
+        vs, t_shore = read_core(base / "v_shore" / f"tile_{tid}.nc", ["v_shore", "t_shore"])
+        vc, avoid = read_core(base / "v_center" / f"tile_{tid}.nc", ["v_center", "avoid"])
+        c = path_water(t_shore.astype(bool), avoid.astype(bool))
         target, dang = controller_masks(vs, vc, c, v_shore_threshold_s=float(attrs["v_shore_threshold_s"]),
                                         v_center_threshold_s=float(attrs["v_center_threshold_s"]))
         n += int(c.sum())
         unreachable += int(np.isinf(vc[c]).sum())
         danger += int((dang & c).sum())
-        win_avoid = read_tile(tiles_dir, tid, [f"avoid_{v}"])[f"avoid_{v}"]
-        grown = np.zeros(win_avoid.shape, bool)
-        grown[t.core_in_window] = target
-        beside += int(touching(grown, win_avoid)[t.core_in_window].sum())
+        targets[tid], avoids[tid] = target, avoid.astype(bool)
+    beside = 0
+    for tid, target in targets.items():
+        cy0, cy1, cx0, cx1 = index.tiles[tid].core
+        ring = np.ones((cy1 - cy0 + 2, cx1 - cx0 + 2), bool)          # no tile: avoid
+        ring[[0, -1], :] &= np.array([cy0 > 0, cy1 < g.ny])[:, None]   # beyond the grid's edge: nothing
+        ring[:, [0, -1]] &= np.array([cx0 > 0, cx1 < g.nx])[None, :]
+        ty, tx = cy0 // size, cx0 // size
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                nb = tile_id(ty + dy, tx + dx)
+                if nb not in avoids:
+                    continue
+                ny0, ny1, nx0, nx1 = index.tiles[nb].core
+                y0, y1, x0, x1 = max(ny0, cy0 - 1), min(ny1, cy1 + 1), max(nx0, cx0 - 1), min(nx1, cx1 + 1)
+                if y0 < y1 and x0 < x1:
+                    ring[y0 - cy0 + 1:y1 - cy0 + 1, x0 - cx0 + 1:x1 - cx0 + 1] = avoids[nb][y0 - ny0:y1 - ny0,
+                                                                                             x0 - nx0:x1 - nx0]
+        grown = np.zeros(ring.shape, bool)
+        grown[1:-1, 1:-1] = target
+        beside += int(touching(grown, ring)[1:-1, 1:-1].sum())
     d = max(n, 1)
     return {"unreachable": unreachable / d, "danger": danger / d, "target_next_to_land": beside}, attrs
 
@@ -189,7 +215,7 @@ def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str
     out = []
     for v in variants:
         out += tiled_lane_warnings(index, tiles_dir, v)
-    navs = [tiled_navigability(index, tiles_dir, f) for f in policy_folders]
+    navs = [tiled_navigability(index, f) for f in policy_folders]
     out += beside_land_lines([(str(a.get("path_variant", "?")), str(a.get("tide_phase", "?")), nav["target_next_to_land"])
                               for nav, a in navs])
     out += fixed_bounds_lines([a for _, a in navs])
@@ -198,4 +224,5 @@ def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str
     return out
 
 
-__all__ = ["before_solving", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability", "tiled_run_warnings"]
+__all__ = ["before_solving", "read_core", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability",
+           "tiled_run_warnings"]
