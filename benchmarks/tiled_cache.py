@@ -8,7 +8,9 @@ check (hashing the tile files and every policy's tile files) on that day.
 Default: the Rio Vista piece of the Delta (delta_north.yaml, policy.tiles 128/72) at 40 m, one
 clock window, every path variant, 1 worker process. The synthetic forecast is made by the first
 run (cached by the workspace for the second). Last line:
-``policies=P first_s=S rerun_s=S rerun/first=R cached=C new_assets=N check_s=S``.
+``policies=P first_s=S rerun_s=S rerun/first=R cached=C new_assets=N check_s=S warn_s=S``
+(``check_s``: the cache's check of every policy; ``warn_s``: the run checks' warnings,
+tasks.solve.tiled_checks.tiled_run_warnings, on the day's policies).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ sys.path[:] = [str(ROOT)] + [p for p in sys.path if Path(p or ".").resolve() != 
 from flows.cli import main as cli  # noqa: E402
 from tasks.ingest.region import RegionConfig  # noqa: E402
 from tasks.solve.tiled_cache import policy_problem, tiles_digest  # noqa: E402
+from tasks.solve.tiled_checks import tiled_run_warnings  # noqa: E402
 from tasks.solve.tiles import TileIndex  # noqa: E402
 
 
@@ -72,9 +75,13 @@ def main() -> None:
         for parent in base.glob("policies/*/*/policy.json"):  # its own key: every tile file hashed, as a rerun
             policy_problem(parent.parent, json.loads(parent.read_text())["cache_key"])
         check_s = key_s + time.perf_counter() - t0
+        t0 = time.perf_counter()
+        folders = sorted(p.parent for p in base.glob("policies/*/*/policy.json"))
+        tiled_run_warnings(base / "tiles", folders, sorted({f.parent.name for f in folders}), **cfg.checks.to_dict())
+        warn_s = time.perf_counter() - t0
     print(f"region={cfg.region_id} resolution_m={a.resolution:g} tiles={len(index.tiles)}")
     print(f"policies={policies} first_s={first_s:.1f} rerun_s={rerun_s:.1f} rerun/first={rerun_s / first_s:.2f} "
-          f"cached={cached} new_assets={new} check_s={check_s:.2f}")
+          f"cached={cached} new_assets={new} check_s={check_s:.2f} warn_s={warn_s:.2f}")
 
 
 if __name__ == "__main__":
