@@ -57,7 +57,7 @@ def test_a_mission_on_a_tiled_region_sends_each_drifter_its_reach(tmp_path, monk
         ws = tmp_path / "ws"
         capfd.readouterr()
         code = main(["mission", str(mission_file(tmp_path, REACHES, today)), "--resolution", "40",
-                     "--clock-windows", "1", "--workspace", str(ws)])
+                     "--clock-windows", "1", "--workers", "1", "--workspace", str(ws)])
         out, err = capfd.readouterr()
         assert code == 0, err[-3000:]
         with gw.client() as c:
