@@ -15,6 +15,11 @@ stores values only outside the avoid set, so it carries the reach's water alone;
 decodes NaN beyond it, which its controller treats as a failsafe cause, never as safety. Inside,
 V and the bearing are the whole policy's values, unchanged: the reach is a cut of the network's
 solve, not a new solve on a smaller domain (whose boundary would change V).
+
+A route may be ``lane``: the path variant's centre lane (``t_center``) followed breadth-first
+(:func:`lane_route`); on a tiled policy from the reach's ``start`` for ``length_m``, reading only
+the tiles the lane passes (:func:`tiled_lane_route`), the route lane_route gives on the tiles
+assembled whole.
 """
 
 from __future__ import annotations
@@ -136,7 +141,8 @@ def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None
     else:
         d = (grid.x0 + (cells[:, 1] + 0.5) * grid.dx - float(start[0])) ** 2 \
             + (grid.y0 + (cells[:, 0] + 0.5) * grid.dy - float(start[1])) ** 2
-        first = tuple(int(c) for c in cells[int(np.argmin(d))])  # ties: the first in row-major order, as argwhere lists them
+        # ties: the first in row-major order, as argwhere lists them
+        first = tuple(int(c) for c in cells[int(np.argmin(d))])
     return route_of_levels(lane_levels(is_lane, first, lane.shape, grid=grid, length_m=length_m), grid, length_m)
 
 
@@ -337,9 +343,9 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
     """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m) or "lane"
     (its variant's centre lane, :func:`lane_route` of the policy's ``t_center``), "half_width_m":
     m[, "tile": cells][, "start": [x, y] (m), "length_m": m]}}``: a lane followed from ``start``
-    for ``length_m``, which a tiled policy's lane needs, :func:`tiled_lane_route`), the policies of its variant (``assignment``: drifter
-    -> variant) cut to its reach, into ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``:
-    UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
+    for ``length_m``, which a tiled policy's lane needs, :func:`tiled_lane_route`), the policies of
+    its variant (``assignment``: drifter -> variant) cut to its reach, into
+    ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``: UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
     ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
     which only the reach's window of tiles is read (:func:`folder_reach_policy`)."""
     by_variant: dict[str, list] = {}

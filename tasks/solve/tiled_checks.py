@@ -216,11 +216,12 @@ def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str
     for v in variants:
         out += tiled_lane_warnings(index, tiles_dir, v)
     navs = [tiled_navigability(index, f) for f in policy_folders]
-    out += beside_land_lines([(str(a.get("path_variant", "?")), str(a.get("tide_phase", "?")), nav["target_next_to_land"])
-                              for nav, a in navs])
+    out += beside_land_lines([(str(a.get("path_variant", "?")), str(a.get("tide_phase", "?")),
+                               nav["target_next_to_land"]) for nav, a in navs])
     out += fixed_bounds_lines([a for _, a in navs])
     for nav, a in navs:
-        out += navigability_lines(a, nav, max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
+        out += navigability_lines(a, nav, max_unreachable_share=max_unreachable_share,
+                                  max_danger_share=max_danger_share)
     return out
 
 
