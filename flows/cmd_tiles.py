@@ -87,7 +87,7 @@ def solve(
         run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=variants, params=cfg.policy,
                               client=client, resolution=res, tile=tile, halo=halo, report=print)
     for w in run["warnings"] + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants,
-                                                  **cfg.checks.to_dict()):
+                                                  lanes=False, **cfg.checks.to_dict()):
         print(f"warning: {w}", file=sys.stderr)
     print(f"policies           : {base / 'policies'}")
     cat = Catalog(ws.catalog_root)

@@ -167,7 +167,8 @@ def build_tiled(*, region: RegionConfig, region_path: str, date: str, run_dir, v
     timings["tiles"] = run["tiles_s"]
     timings["solve"] = time.perf_counter() - t0 - run["tiles_s"]
     inputs["warnings"] = list(inputs.get("warnings", [])) + [NO_DRIFT_NOTE] + list(run.get("warnings", [])) \
-        + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants, **region.checks.to_dict())
+        + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants, lanes=False,
+                             **region.checks.to_dict())
     tiled = {k: v for k, v in run.items() if k != "policies"}
     return {"region_id": region.region_id, "region_path": region_path, "date": date, "forecast": forecast,
             "inputs": inputs, "policies": run["policies"], "params": params, "variants": variants,

@@ -108,6 +108,7 @@ def test_pieces_cut_off_across_tile_edges_are_counted_as_one_grid(day):
                          x=ds["x"].values, y=ds["y"].values)
     assert len(want) == 1 and "pieces that hold no centre strip" in want[0]
     assert tiled_lane_warnings(index, folder, V) == want
+    assert refuse_tiled_lanes(index, folder, [V]) == want     # the same read: no refusal, the warning
 
 
 @pytest.mark.parametrize("what", ["centre_on_land", "land_not_in_t_shore"])

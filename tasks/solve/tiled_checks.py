@@ -11,10 +11,14 @@ ndimage.label numbers them (by its first cell in row-major order). Cells of no t
 water (docs/tiles.md).
 
 - :func:`refuse_tiled_lanes`: checks.lane_refusals per path variant before anything is solved
-  (PolicyRefused with the first reason, as tasks.solve.policy.build_policy refuses);
+  (PolicyRefused with the first reason, as tasks.solve.policy.build_policy refuses), and from
+  the same read of the tiles (:func:`lane_checks`) checks.lane_warnings' lines;
   :func:`before_solving` runs it and then the content cache's filter (tasks/solve/tiled_cache.py).
 - :func:`tiled_run_warnings`: checks.run_warnings (pieces cut off, L beside land, fixed bounds,
   unreachable and danger shares) of a day's tiled policies.
+
+On the whole Delta at 5 m (196 tiles of 256, /work/wt/_data/delta5) the lane checks read the
+tiles' masks in 5-15 s a path variant (busy machine, ad hoc): no refusal, no warning.
 """
 
 from __future__ import annotations
@@ -61,50 +65,59 @@ def _window_masks(index: TileIndex, tiles_dir, tid: str, variant: str, names=("t
     return {"water": win["water"], **{n: win[f"{n}_{variant}"] for n in names}}
 
 
-def refuse_tiled_lanes(index: TileIndex, tiles_dir: str | Path, variants: list[str]) -> None:
+def refuse_tiled_lanes(index: TileIndex, tiles_dir: str | Path, variants: list[str]) -> list[str]:
     """checks.lane_refusals of every path variant on the tiles (the masks build_policy is given:
-    water = not the avoid set); :class:`PolicyRefused` with the first reason, before any solve."""
+    water = not the avoid set): :class:`PolicyRefused` with the first reason, before any solve.
+    Returns the variants' checks.lane_warnings lines, counted in the same read of the tiles."""
+    out = []
     for v in variants:
-        on_land, unseen, at_land, at_unseen = 0, 0, Box(), Box()
-        for tid, t in index.tiles.items():
-            m = _window_masks(index, tiles_dir, tid, v)
-            core = t.core_in_window
-            land = m["avoid"]                                   # water = ~avoid, as build_policy checks it
-            c = path_water(m["t_shore"], m["avoid"], ~m["avoid"])
-            a = (m["t_center"] & land)[core]
-            u = touching(c, land & ~m["t_shore"])[core]         # the window's halo holds the core's neighbours
-            on_land += int(a.sum())
-            unseen += int(u.sum())
-            at_land.add(a, t.core[0], t.core[2])
-            at_unseen.add(u, t.core[0], t.core[2])
-        problems = refusal_lines(v, on_land, at_land.where(index.grid), unseen, at_unseen.where(index.grid))
-        if problems:
-            raise PolicyRefused(problems[0])
+        refusals, warnings = lane_checks(index, tiles_dir, v)
+        if refusals:
+            raise PolicyRefused(refusals[0])
+        out += warnings
+    return out
 
 
 def before_solving(index: TileIndex, tiles_dir: str | Path, policies_dir: str | Path, plan: dict,
                    variants: list[str], *, region_id: str, params, report=None) -> dict:
     """The one step of a tiled day between its tiles and its solves (tasks.solve.tiled_run):
     :func:`refuse_tiled_lanes`, then the content cache's filter
-    (tasks.solve.tiled_cache.cached_policies, whose result it returns)."""
-    refuse_tiled_lanes(index, tiles_dir, variants)
-    return cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region_id, params=params,
-                           report=report)
+    (tasks.solve.tiled_cache.cached_policies), whose result it returns with the lane warnings
+    first in its ``warnings`` (the run's checks after the solves then leave them out:
+    :func:`tiled_run_warnings` with ``lanes=False``)."""
+    lanes = refuse_tiled_lanes(index, tiles_dir, variants)
+    cache = cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region_id, params=params,
+                            report=report)
+    return {**cache, "warnings": lanes + cache["warnings"]}
 
 
 def tiled_lane_warnings(index: TileIndex, tiles_dir: str | Path, variant: str) -> list[str]:
-    """checks.lane_warnings of one path variant on the tiles: its water C's pieces without a
-    centre strip, labelled per core and joined across core edges."""
+    """checks.lane_warnings of one path variant on the tiles (:func:`lane_checks`)."""
+    return lane_checks(index, tiles_dir, variant)[1]
+
+
+def lane_checks(index: TileIndex, tiles_dir: str | Path, variant: str) -> tuple[list[str], list[str]]:
+    """(checks.lane_refusals' lines, checks.lane_warnings' lines) of one path variant, from one
+    read of every tile's window masks: the refusals' counts and places added over the cores, the
+    path water's pieces without a centre strip labelled per core and joined across core edges."""
     g, size = index.grid, index.tile
     labels, first = {}, 0
     sizes, centre, start, boxes = [], [], [], []
+    on_land, unseen, at_land, at_unseen = 0, 0, Box(), Box()
     for tid in sorted(index.tiles):
         t = index.tiles[tid]
         m = _window_masks(index, tiles_dir, tid, variant)
         core = t.core_in_window
+        cy0, _, cx0, _ = t.core
+        land = m["avoid"]                                       # water = ~avoid, as build_policy checks it
+        a = (m["t_center"] & land)[core]
+        u = touching(path_water(m["t_shore"], m["avoid"], ~m["avoid"]), land & ~m["t_shore"])[core]  # halo: neighbours
+        on_land += int(a.sum())
+        unseen += int(u.sum())
+        at_land.add(a, cy0, cx0)
+        at_unseen.add(u, cy0, cx0)
         c = path_water(m["t_shore"], m["avoid"], m["water"])[core]
         lab, n = ndimage.label(c)
-        cy0, _, cx0, _ = t.core
         if n:
             idx = np.arange(1, n + 1)
             iy, ix = np.indices(c.shape)
@@ -117,8 +130,9 @@ def tiled_lane_warnings(index: TileIndex, tiles_dir: str | Path, variant: str) -
                                   axis=1).astype(np.int64))
         labels[tid] = np.where(lab > 0, lab + first - 1, -1)   # global label ids, -1 outside C
         first += n
+    refusals = refusal_lines(variant, on_land, at_land.where(g), unseen, at_unseen.where(g))
     if first == 0:
-        return []
+        return refusals, []
     pairs = []
     for tid, lab in labels.items():
         cy0, _, cx0, _ = index.tiles[tid].core
@@ -145,11 +159,11 @@ def tiled_lane_warnings(index: TileIndex, tiles_dir: str | Path, variant: str) -
     orphan = ~p_centre
     cut, water = int(p_size[orphan].sum()), int(p_size.sum())
     if cut <= MIN_CUT_OFF_SHARE * water:
-        return []
+        return refusals, []
     cand = np.nonzero(orphan)[0]
     big = cand[np.lexsort((p_start[cand], -p_size[cand]))[0]]     # the largest; ties: ndimage.label's order
-    return [cut_off_line(variant, cut, water, int(orphan.sum()), int(p_size[big]),
-                         where_box(tuple(int(b) for b in p_box[big]), g.x, g.y))]
+    return refusals, [cut_off_line(variant, cut, water, int(orphan.sum()), int(p_size[big]),
+                                   where_box(tuple(int(b) for b in p_box[big]), g.x, g.y))]
 
 
 def read_core(path: str | Path, names) -> list[np.ndarray]:
@@ -207,13 +221,15 @@ def tiled_navigability(index: TileIndex, folder: str | Path) -> tuple[dict, dict
 
 
 def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str], *, max_unreachable_share: float,
-                       max_danger_share: float) -> list[str]:
+                       max_danger_share: float, lanes: bool = True) -> list[str]:
     """checks.run_warnings of a tiled day: lane warnings per path variant from the tile files,
     then, over its policies' folders (``<...>/policies/<variant>/<phase>/``, in run order),
-    L beside land per variant, fixed bounds, and each policy's unreachable and danger shares."""
+    L beside land per variant, fixed bounds, and each policy's unreachable and danger shares.
+    ``lanes=False``: without the lane warnings (a tiled day's run has them from
+    :func:`before_solving`)."""
     index = TileIndex.read(tiles_dir)
     out = []
-    for v in variants:
+    for v in variants if lanes else ():
         out += tiled_lane_warnings(index, tiles_dir, v)
     navs = [tiled_navigability(index, f) for f in policy_folders]
     out += beside_land_lines([(str(a.get("path_variant", "?")), str(a.get("tide_phase", "?")),
@@ -225,5 +241,5 @@ def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str
     return out
 
 
-__all__ = ["before_solving", "read_core", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability",
+__all__ = ["before_solving", "lane_checks", "read_core", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability",
            "tiled_run_warnings"]
