@@ -75,8 +75,9 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
     policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (True: reused
     by the content cache, tasks/solve/tiled_cache.py, seconds 0), ``figure`` (None: a tiled
-    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: one line per
-    damaged cached policy solved again."""
+    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: the lanes'
+    warnings (tasks.solve.tiled_checks.lane_checks), then one line per damaged cached policy
+    solved again."""
     base = Path(base)
     t0 = time.perf_counter()
     plan = phase_plan(phase_inputs, params)
