@@ -6,7 +6,9 @@ files, not rounds, and one tile solves in a second), one clock window, both path
 a threaded dask client. Truths: the files' own bytes and
 modification times (a reused policy is not rewritten; a damaged one solved again is the same
 bytes the first solve wrote), the catalog's asset count (content-addressed: a rerun registers
-nothing new), the keys' inputs changed one at a time.
+nothing new), the keys' inputs changed one at a time. Beside it, the check that runs in the same
+step before the solves (tasks.solve.tiled_checks.before_solving): lanes that cannot be safe
+are refused with checks.lane_refusals' line on the whole grid.
 """
 
 from __future__ import annotations
@@ -17,10 +19,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import xarray as xr
+import yaml
 
 from catalog import Catalog
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.stage import obtain_forecast, prepare_inputs
+from tasks.solve.checks import PolicyRefused, lane_refusals
 from tasks.solve.tiled import tiled_client
 from tasks.solve.tiled_cache import policy_problem, tiled_policy_key, tiles_digest
 from tasks.solve.tiled_run import phase_plan, register_tiled_day, solve_tiled_day
@@ -136,3 +141,27 @@ def test_the_key_changes_with_every_input(day):
     # another key: solved again silently (stale, not damaged)
     run = day["solve"](replace(cfg.policy, horizon_center_s=500.0))
     assert [r["cached"] for r in run["policies"]] == [False, False] and not run["warnings"]
+
+
+def test_lanes_that_cannot_be_safe_are_refused_before_any_solve(day, tmp_path):
+    """west's centre strip drawn onto land: the tiled day refuses as build_policy refuses (the
+    same line as checks.lane_refusals on the whole grid), before any policy is written."""
+    path = rivers.fork(tmp_path / "region")
+    data = yaml.safe_load(path.read_text())
+    data["path_variants"]["west"]["t_center"] = "(centre - east_arm) | R1"
+    path.write_text(yaml.safe_dump(data))
+    cfg = RegionConfig.load(path)
+    base = tmp_path / "tiled"
+    fc = obtain_forecast(cfg, rivers.DATE, None, str(tmp_path / "cache"))
+    inputs = prepare_inputs(cfg, fc["path"], rivers.DATE, None, 1, str(base), forecast_sha256=fc.get("sha256"),
+                            forecast_source=fc.get("source"))
+    with xr.open_dataset(inputs["inputs_path"], engine="netcdf4") as ds:
+        ds.load()
+    avoid = ds["avoid_west"].values.astype(bool)
+    (want, *_) = lane_refusals(ds["t_shore_west"].values, ds["t_center_west"].values, avoid, ~avoid, variant="west",
+                               x=ds["x"].values, y=ds["y"].values)
+    with tiled_client(None, 1, processes=False) as client, pytest.raises(PolicyRefused) as exc:
+        solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=VARIANTS, params=cfg.policy,
+                        client=client, tile=64, halo=45)
+    assert str(exc.value) == want and "path_variants.west.t_center" in want
+    assert not (base / "policies").exists()
