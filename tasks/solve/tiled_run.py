@@ -11,7 +11,10 @@ and the daily and mission flows (their tiled path) run, as plain functions.
    the phase times of step 1: nothing holds the solve grid's bounding raster.
 3. **Every policy** (path variant × tide phase) is solved tile by tile over a dask client
    (:func:`tasks.solve.tiled_policy.solve_tiled_policy`) and stored under
-   ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last).
+   ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last). Before the solves
+   (:func:`tasks.solve.tiled_checks.before_solving`) the lanes are checked as build_policy checks
+   them (refused: PolicyRefused) and the content cache keeps every sound policy of the same
+   content (tasks/solve/tiled_cache.py); after them each solved parent records its key.
 4. :func:`register_tiled_day` registers the run in one catalog batch
    (:func:`tasks.solve.register.register_tiled`).
 
@@ -33,6 +36,8 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
+from tasks.solve.tiled_cache import with_cached
+from tasks.solve.tiled_checks import before_solving
 from tasks.solve.tiled_policy import solve_tiled_policy
 from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
@@ -68,8 +73,11 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
     tiled ingest's seconds), ``parents``
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
-    policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (False),
-    ``figure`` (None: a tiled policy is not plotted whole), ``tiled`` (True) and ``runs``."""
+    policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (True: reused
+    by the content cache, tasks/solve/tiled_cache.py, seconds 0), ``figure`` (None: a tiled
+    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: the lanes'
+    warnings (tasks.solve.tiled_checks.lane_checks), then one line per damaged cached policy
+    solved again."""
     base = Path(base)
     t0 = time.perf_counter()
     plan = phase_plan(phase_inputs, params)
@@ -87,9 +95,13 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                f"({phase_inputs})")
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
                f"({tiles_dir})")
+    cache = before_solving(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
+                           params=params, report=report)  # tprod: lane refusals, then the content cache
     parents, policies = [], []
     for v in variants:
         for p, (tide_phase, bounds) in plan.items():
+            if (v, p) in cache["parents"]:
+                continue
             t0 = time.perf_counter()
             r = solve_tiled_policy(index, tiles_dir, policies_dir, region_id=region.region_id, variant=v, phase=p,
                                    params=params, bounds=bounds, client=client, tide_phase=tide_phase)
@@ -102,9 +114,11 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                 report(f"policy {v} {p:<11}: " + ", ".join(
                     f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
                     + f", {seconds:.1f} s")
+    parents, policies = with_cached(cache, parents, policies, policies_dir, variants, plan)  # tprod: keys + reused
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
-            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies}
+            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies,
+            "warnings": cache["warnings"]}
 
 
 def register_tiled_day(batch, run: dict, *, common: dict, date: str) -> dict:
