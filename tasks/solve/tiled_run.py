@@ -96,7 +96,7 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
                f"({tiles_dir})")
     cache = before_solving(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
-                           params=params, report=report)  # tprod: lane refusals, then the content cache
+                           params=params, report=report)
     parents, policies = [], []
     for v in variants:
         for p, (tide_phase, bounds) in plan.items():
@@ -114,7 +114,7 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                 report(f"policy {v} {p:<11}: " + ", ".join(
                     f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
                     + f", {seconds:.1f} s")
-    parents, policies = with_cached(cache, parents, policies, policies_dir, variants, plan)  # tprod: keys + reused
+    parents, policies = with_cached(cache, parents, policies, policies_dir, variants, plan)
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
             "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies,
