@@ -19,6 +19,7 @@ import httpx
 import pytest
 
 from fleet_support import T0, FlakyLink, Gateway, fix_lines, pack, public_pem, publish, sign_metadata, signing_key
+from flows.cli import main as cli_main
 from hardware.agent import Agent, AgentConfig, log_path
 from tasks.deploy import tuf_repo
 
@@ -312,11 +313,13 @@ def test_gateway_restarted_mid_upload(gw, tmp_path, when):
     assert len(mine) == 6 and sum(ch["quarantined"] for ch in mine) == 0
 
 
-def test_agent_cli_once(gw, tmp_path):
-    """`driftnav agent --once` as a real process: refused before enrolment (no --region, then no
-    --root) with nothing written, then enrolled with --region/--crs/--root it installs the set the
-    signed TUF metadata lists and uploads the log; later runs need no --root, and a --region or a
-    root that disagrees with the enrolment is refused."""
+def test_agent_cli_once(gw, tmp_path, capfd):
+    """`driftnav agent --once`: refused before enrolment (no --region, then no --root) with
+    nothing written, then enrolled with --region/--crs/--root it installs the set the signed TUF
+    metadata lists and uploads the log (that run as a real process, the installed entry point);
+    later runs need no --root, and a --region or a root that disagrees with the enrolment is
+    refused. The runs other than the install are flows.cli.main in this process (what the entry
+    point runs; a ``driftnav`` start is ~4.5 CPU-s, benchmarks/cli_startup.py)."""
     from datetime import datetime, timezone
 
     now = datetime.now(timezone.utc).replace(microsecond=0)
@@ -337,17 +340,21 @@ def test_agent_cli_once(gw, tmp_path):
     write_log(state / "log", "fsn-c1", "c" * 32, 50, T0 - timedelta(hours=1), 2.0)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
+    argv = ["agent", "--gateway", gw.url, "--drifter", "fsn-c1", "--token-file", str(token), "--state", str(state),
+            "--pubkey", str(pub), "--once"]
+
     def agent(*flags):
-        return subprocess.run([str(Path(sys.executable).parent / "driftnav"), "agent", "--gateway", gw.url,
-                               "--drifter", "fsn-c1", "--token-file", str(token), "--state", str(state),
-                               "--pubkey", str(pub), "--once", *flags],
-                              capture_output=True, text=True, timeout=120, env=env)
+        capfd.readouterr()
+        code = cli_main([*argv, *flags])
+        out, err = capfd.readouterr()
+        return subprocess.CompletedProcess(argv, code, out, err)
     p = agent("--root", str(root))
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--region ID" in p.stderr, p.stderr
     p = agent("--region", "walnut_grove", "--crs", "EPSG:32610")
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--root 1.root.json" in p.stderr, p.stderr
     assert not (state / "enrolment.json").exists() and not (state / "trusted").exists()
-    p = agent("--region", "walnut_grove", "--crs", "EPSG:32610", "--root", str(root))
+    p = subprocess.run([str(Path(sys.executable).parent / "driftnav"), *argv, "--region", "walnut_grove", "--crs",
+                        "EPSG:32610", "--root", str(root)], capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stderr[-2000:]
     line = p.stdout.strip().splitlines()[-1]
     assert line == "policies=installed installed=2 rejected=0 chunks=1 pending=0", line
