@@ -6,9 +6,9 @@ cache beside the source (``cache=True``), keyed by the source file's modificatio
 every fresh checkout and every fresh virtual environment starts cold. On the project's 2-core
 EPYC the solver's serial kernel takes 39 s to compile and the parallel one 42 s
 (tasks/solve/levelset.py, one specialisation each: the scheme is a run-time value), and
-numba_celltree's point location (the UGRID adapter) ~20 s more, the stationary solver
-(tasks/solve/sweep.py) ~80 s. Left to the first solve, a test
-run pays that inside its tests, in both pytest-xdist workers at once when both reach a solve
+numba_celltree's point location (the UGRID adapter's quadrilaterals, the hydro model's
+triangles) ~20 s more, the stationary solver (tasks/solve/sweep.py) ~80 s. Left to the first
+solve, a test run pays that inside its tests, in both pytest-xdist workers at once when both reach a solve
 before either has written the cache; a first ``driftnav daily`` pays it inside the run. Here the
 families compile side by side on the machine's cores, once, before anything is timed. A later call
 finds the caches and returns in about a second per family.
@@ -71,6 +71,12 @@ def compile_family(name: str) -> None:
         face, _ = CellTree2d(nodes, faces, -1).compute_barycentric_weights(np.array([[0.5, 0.5], [2.0, 2.0]]))
         if face.tolist() != [0, -1]:
             raise RuntimeError(f"warm-up point location gave faces {face.tolist()}, expected [0, -1]")
+        # a triangle (the hydro model's mesh: its own weights kernel); (0.25, 0.25) weighs 1/2, 1/4, 1/4
+        tri = CellTree2d(nodes, np.array([[0, 1, 3]]), -1)
+        face, w = tri.compute_barycentric_weights(np.array([[0.25, 0.25]]))
+        if face.tolist() != [0] or not np.allclose(w[0], [0.5, 0.25, 0.25]):
+            raise RuntimeError(f"warm-up triangle weights gave face {face.tolist()} weights {w.tolist()}, "
+                               "expected [0] and [0.5, 0.25, 0.25]")
     else:
         raise ValueError(f"unknown family {name!r}: one of {', '.join(FAMILIES)}")
 
