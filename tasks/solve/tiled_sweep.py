@@ -31,7 +31,9 @@ and of earlier futures; the coordinator moves only per-tile flags and walls.
 from __future__ import annotations
 
 import operator
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 from distributed import Client
@@ -44,6 +46,7 @@ from tasks.solve.tiles_files import read_tile
 
 MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
 DEFAULT_SWEEP_HALO = 24
+DEFAULT_MAPS_AT_ONCE = 2  # maps side by side (tiled_sweeps): measured in docs/benchmarks.md
 STAGE_STOP = 2.0  # horizons: the first stage's stop where the whole solve has none (tiled_sweep)
 
 
@@ -80,24 +83,38 @@ def plan_boxes(index: TileIndex, halo: int) -> dict:
 # --- the tasks (run on workers) ------------------------------------------------------------
 
 
-def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict) -> dict:
-    """The tile's constant data: its solve window's target, avoid and flow cut from the tile
-    file's window, the core as slices of it, |w|max of the core (m/s)."""
+def map_names(m: TiledMap) -> list[str]:
+    """The tile-file variables one map reads: its target, the flow, its avoid set."""
+    return [m.target, "u", "v"] + ([m.avoid] if m.avoid else [])
+
+
+def read_window(folder: str, index: TileIndex, tid: str, plan: dict, phase: str, names) -> dict:
+    """The arrays ``names`` of one tile file (masks bool, flow of ``phase`` m/s) cut to the
+    tile's solve window ``plan["win"]``: what every map of that phase on these tiles reads, so
+    the maps of a phase read each file once (:func:`tiled_sweeps`)."""
     t = index.tiles[tid]
-    a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
+    a = read_tile(folder, tid, list(names), phase)
     wy0, wy1, wx0, wx1 = plan["win"]
     fy0, _, fx0, _ = t.window
     cut = (slice(wy0 - fy0, wy1 - fy0), slice(wx0 - fx0, wx1 - fx0))
     for name in ("u", "v"):
-        if not np.isfinite(a[name]).all():
-            raise ValueError(f"flow {name} of tile {tid} (phase {m.phase}) contains NaN or inf; "
+        if name in a and not np.isfinite(a[name]).all():
+            raise ValueError(f"flow {name} of tile {tid} (phase {phase}) contains NaN or inf; "
                              "repair the flow before cutting tiles")
-    u = np.ascontiguousarray(a["u"][cut])
-    v = np.ascontiguousarray(a["v"][cut])
-    cy0, cy1, cx0, cx1 = t.core
+    return {n: np.ascontiguousarray(x[cut]) for n, x in a.items()}
+
+
+def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict, window: dict | None = None) -> dict:
+    """The tile's constant data: its solve window's target, avoid and flow (``window``:
+    :func:`read_window`'s arrays, shared by the maps of a phase; default read here), the core
+    as slices of it, |w|max of the core (m/s)."""
+    a = read_window(m.folder, index, tid, plan, m.phase, map_names(m)) if window is None else window
+    wy0, _, wx0, _ = plan["win"]
+    u, v = a["u"], a["v"]
+    cy0, cy1, cx0, cx1 = index.tiles[tid].core
     core = (slice(cy0 - wy0, cy1 - wy0), slice(cx0 - wx0, cx1 - wx0))
-    target = np.ascontiguousarray(a[m.target][cut])
-    avoid = np.ascontiguousarray(a[m.avoid][cut]) if m.avoid else None
+    target = a[m.target]
+    avoid = a[m.avoid] if m.avoid else None
     w_max = float(np.sqrt(np.max(u[core] ** 2 + v[core] ** 2)))
     return {"id": tid, "u": u, "v": v, "target": target, "avoid": avoid, "core": core,
             "boxes": [(b[1], b[2]) for b in plan["boxes"]], "notify": plan["notify"], "w_max": w_max,
@@ -229,8 +246,18 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     return states, rounds, tasks, truncated
 
 
+def sweep_halo(index: TileIndex, halo: int | None) -> int:
+    """The solve windows' cells beyond the core: ``halo`` (default DEFAULT_SWEEP_HALO) clipped to
+    the tile files' halo, at least MIN_HALO."""
+    halo = min(DEFAULT_SWEEP_HALO if halo is None else int(halo), index.halo)
+    if halo < MIN_HALO:
+        raise ValueError(f"the tiles' halo of {index.halo} cells is below the sweep's {MIN_HALO} "
+                         "(the first ring's reach and the stencil); cut the tiles with a larger halo")
+    return halo
+
+
 def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | None = None, rtol: float = V_RTOL,
-                psi_tol: float | None = None) -> dict:
+                psi_tol: float | None = None, windows: dict | None = None) -> dict:
     """V (s) per tile core — ``{"V": {tile id: [iy, ix] array of its core}, ...}`` — the fixed
     point of :func:`tasks.solve.sweep.solve_stationary` on the same grid (V = inf above the
     horizon, as it reports). ``halo``: cells of each solve window beyond its core (default
@@ -238,7 +265,9 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     ``psi_tol`` (m, default PSI_TOL_CELLS cells): the loops' tolerances (tasks.solve.sweep).
     Also returns rounds (ψ's and V's), tasks, the per-tile cost (cells popped or swept, wall s,
     solves), the halo cells one full exchange moves, and ``trace`` (per round the coordinator's
-    wall and each task's own). One tile whose window is the whole grid is one task."""
+    wall and each task's own). One tile whose window is the whole grid is one task. ``windows``:
+    {tile id: future of :func:`read_window` on these tiles, ``m.phase``, the same halo, with
+    :func:`map_names` of ``m``}, shared with other maps of the phase (default: read here)."""
     check_map(m, index)
     spacing = index.grid.spacing
     dy, dx = spacing
@@ -252,15 +281,12 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
                 "steps_per_round": None, "halo": 0, "cost": {only.id: [r["pops"], r["wall_s"], 1]},
                 "halo_cells_per_round": 0,
                 "trace": [(time.perf_counter() - t_round, [(only.id, r["wall_s"])])]}
-    halo = DEFAULT_SWEEP_HALO if halo is None else int(halo)
-    halo = min(halo, index.halo)
-    if halo < MIN_HALO:
-        raise ValueError(f"the tiles' halo of {index.halo} cells is below the sweep's {MIN_HALO} "
-                         "(the first ring's reach and the stencil); cut the tiles with a larger halo")
+    halo = sweep_halo(index, halo)
     plan = plan_boxes(index, halo)
     nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
     at = {i: (index.tiles[i].ty, index.tiles[i].tx) for i in ids}
-    static = {i: client.submit(prepare, m, index, i, plan[i], pure=False) for i in ids}
+    static = {i: client.submit(prepare, m, index, i, plan[i], None if windows is None else windows[i], pure=False)
+              for i in ids}
     w_max = max(client.gather([client.submit(operator.itemgetter("w_max"), static[i], pure=False) for i in ids]))
     s = m.s
     p = {"s": s, "spacing": spacing, "psi_tol": psi_tol, "rtol": float(rtol), "w_max": w_max,
@@ -301,4 +327,50 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
             "trace": trace, "w_max": w_max}
 
 
-__all__ = ["DEFAULT_SWEEP_HALO", "MIN_HALO", "plan_boxes", "tiled_sweep"]
+def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int = DEFAULT_MAPS_AT_ONCE,
+                 halo: int | None = None, rtol: float = V_RTOL, psi_tol: float | None = None):
+    """:func:`tiled_sweep` of every map of ``maps`` (TiledMap on ``index``), ``at_once`` of them
+    side by side on ``client`` (coordinator threads; one map's idle rounds fill with another's
+    tiles). Yields (position in ``maps``, its result) as each finishes. The maps of one (folder,
+    phase) read each tile file once: one :func:`read_window` per tile for all of them, read when
+    the first of them starts and let go when the last ends. Each map's iteration is the one it
+    runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
+    live on the workers together: each holds ~1 GiB over the network's 196 5 m tiles (docs/tiles.md)."""
+    if at_once < 1:
+        raise ValueError(f"at_once must be at least 1 (got {at_once})")
+    h = sweep_halo(index, halo)
+    plan = None if single_tile(index) is not None else plan_boxes(index, h)
+    groups: dict = {}
+    for k, m in enumerate(maps):
+        g = groups.setdefault((m.folder, m.phase), {"maps": [], "names": [], "left": 0, "windows": None})
+        g["maps"].append(k)
+        g["names"] += [n for n in map_names(m) if n not in g["names"]]
+        g["left"] += 1
+    lock = threading.Lock()
+
+    def one(k: int) -> dict:
+        m = maps[k]
+        g = groups[(m.folder, m.phase)]
+        windows = None
+        if plan is not None:
+            with lock:
+                if g["windows"] is None:
+                    g["windows"] = {i: client.submit(read_window, m.folder, index, i, plan[i], m.phase, g["names"],
+                                                     pure=False) for i in sorted(index.tiles)}
+                windows = g["windows"]
+        try:
+            return tiled_sweep(index, m, client, halo=h, rtol=rtol, psi_tol=psi_tol, windows=windows)
+        finally:
+            with lock:
+                g["left"] -= 1
+                if g["left"] == 0:
+                    g["windows"] = None  # the phase's tile reads, let go on the workers
+
+    with ThreadPoolExecutor(max_workers=at_once, thread_name_prefix="tiled-sweep") as pool:
+        futures = {pool.submit(one, k): k for k in range(len(maps))}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+
+
+__all__ = ["DEFAULT_MAPS_AT_ONCE", "DEFAULT_SWEEP_HALO", "MIN_HALO", "map_names", "plan_boxes", "read_window",
+           "sweep_halo", "tiled_sweep", "tiled_sweeps"]
