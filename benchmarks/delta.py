@@ -58,7 +58,7 @@ from tasks.ingest.synthetic import write_forecast  # noqa: E402
 from tasks.ingest.tides import region_phases  # noqa: E402
 from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import TiledMap, assemble, tiled_client, tiled_mttr  # noqa: E402
-from tasks.solve.tiled_sweep import tiled_sweep  # noqa: E402
+from tasks.solve.tiled_sweep import DEFAULT_MAPS_AT_ONCE, tiled_sweep, tiled_sweeps  # noqa: E402
 from tasks.solve.tiles import TileIndex  # noqa: E402
 from tasks.warm import compile_family  # noqa: E402
 from tasks.solve.tiles_files import read_tile, tiles_from_inputs, tiles_from_region  # noqa: E402
@@ -172,7 +172,8 @@ def merge_runs(outs, wall_s) -> dict:
             x[2] += r
     return {"steps": None, "rounds": sum(o["rounds"] + o.get("psi_rounds", 0) for o in outs), "steps_per_round": None,
             "tasks": sum(o["tasks"] for o in outs), "cost": cost, "wall_s": wall_s,
-            "halo_cells_per_round": outs[0]["halo_cells_per_round"], "trace": [t for o in outs for t in o["trace"]]}
+            "halo_cells_per_round": outs[0]["halo_cells_per_round"], "trace": [t for o in outs for t in o["trace"]],
+            "maps": [(o["wall_s"], o["trace"]) for o in outs]}
 
 
 def makespan(walls, workers: int) -> float:
@@ -183,16 +184,43 @@ def makespan(walls, workers: int) -> float:
     return max(load)
 
 
+def streams(walls, k: int) -> float:
+    """The wall of maps of ``walls`` run in order on ``k`` side-by-side streams (each map starts
+    when a stream is free, as tiled_sweeps' thread pool starts them)."""
+    free = [0.0] * k
+    for w in walls:
+        heapq.heappush(free, heapq.heappop(free) + w)
+    return max(free)
+
+
 def projection(out, workers_now: int, targets=(8, 32)) -> dict:
-    """Projected wall (s) for each worker count: the time outside the rounds (setup, the final
-    gather) plus, per measured round, its tasks list-scheduled on W workers and that round's
-    coordinator overhead (its wall minus their makespan on the workers now)."""
-    trace = out["trace"]
-    over = [max(0.0, wall - makespan([w for _, w in tasks], workers_now)) for wall, tasks in trace]
-    outside = out["wall_s"] - sum(wall for wall, _ in trace)
-    res = {w: outside + sum(makespan([x for _, x in tasks], w) if tasks else 0.0 for _, tasks in trace) + sum(over)
-           for w in (workers_now,) + tuple(targets)}
-    return {"overhead_per_round_s": sum(over) / max(1, len(over)), "outside_s": outside, "wall_s": res}
+    """Projected wall (s) for each worker count W, from the measured rounds. One map at a time
+    (``at_once`` 1): the time outside the rounds (setup, the final gather) plus, per round, its
+    tasks list-scheduled on W workers and that round's coordinator overhead (its wall minus their
+    makespan on the workers now). Maps side by side (``at_once`` k): each map's rounds so on
+    W // k workers (at least 1; the overhead: the round's wall minus its tasks' makespan on
+    workers_now // k, at least 0), the maps run in order on k streams, plus the day's time
+    outside them (its wall minus the measured maps' walls so scheduled); and never below the
+    whole task wall spread on W workers. At W = workers now it is the model's own check."""
+    k = int(out.get("at_once", 1))
+    maps = out.get("maps") or [(out["wall_s"], out["trace"])]
+    over_all = []
+    res = {}
+    for W in (workers_now,) + tuple(targets):
+        walls = []
+        for wall, trace in maps:
+            over = [max(0.0, w - makespan([x for _, x in t], max(1, workers_now // k))) for w, t in trace]
+            if W == workers_now:
+                over_all += over
+            walls.append(wall - sum(w for w, _ in trace) + sum(over)
+                         + sum(makespan([x for _, x in t], max(1, W // k)) if t else 0.0 for _, t in trace))
+        task_wall = sum(x for _, tr in maps for _, t in tr for _, x in t)
+        res[W] = max(streams(walls, k), task_wall / W)
+    outside = out["wall_s"] - streams([w for w, _ in maps], k)
+    res = {W: outside + x for W, x in res.items()}
+    inside = sum(w for _, tr in maps for w, _ in tr)
+    return {"overhead_per_round_s": sum(over_all) / max(1, len(over_all)),
+            "outside_s": out["wall_s"] - inside if k == 1 else outside, "wall_s": res}
 
 
 def main(argv=None) -> None:
@@ -217,6 +245,8 @@ def main(argv=None) -> None:
                     help="cell size (m) of the check region (default: --resolution, or the tiles')")
     ap.add_argument("--no-check", action="store_true", help="skip the check region (max_dv_vs_whole=nan)")
     ap.add_argument("--phases", type=int, default=None, help="--day: only the first N phases of the tiles")
+    ap.add_argument("--maps-at-once", type=int, default=DEFAULT_MAPS_AT_ONCE,
+                    help="--day --method sweep: maps solved side by side (tasks.solve.tiled_sweep.tiled_sweeps)")
     a = ap.parse_args(argv)
     region_path = a.check_region if a.quick else a.region
     res = 20.0 if a.quick else a.resolution
@@ -239,18 +269,22 @@ def main(argv=None) -> None:
         client.run(compile_family, "solve-sweep" if a.method == "sweep" else "solve-serial")  # load the kernels
         if a.day:
             maps = day_maps(region, m.folder, tile_phases(m.folder)[:a.phases])
-            outs = []
+            outs: list = [None] * len(maps)
             t_day = time.perf_counter()
-            for name, mm in maps:
-                o = run_tiled(index, mm, client, a.method, a.sweep_halo)
+            if a.method == "sweep":
+                done = tiled_sweeps(index, [mm for _, mm in maps], client, at_once=a.maps_at_once, halo=a.sweep_halo)
+            else:
+                done = ((k, run_tiled(index, mm, client, a.method)) for k, (_, mm) in enumerate(maps))
+            for k, o in done:
                 reached = sum(int(np.count_nonzero(np.isfinite(x))) for x in o["V"].values())
-                print(f"map {name:<16} wall {o['wall_s']:6.1f} s  rounds {o['rounds']:3d} (psi "
+                print(f"map {maps[k][0]:<16} wall {o['wall_s']:6.1f} s  rounds {o['rounds']:3d} (psi "
                       f"{o.get('psi_rounds', 0):3d})  tasks {o['tasks']:5d}  reached {reached:,d} cells; tiles a round "
                       f"{[len(t) for _, t in o['trace']]}", flush=True)
                 o.pop("V")
-                outs.append(o)
+                outs[k] = o
             out = merge_runs(outs, time.perf_counter() - t_day)
-            print(f"the day: {len(maps)} maps in {out['wall_s']:.1f} s", flush=True)
+            out["at_once"] = a.maps_at_once if a.method == "sweep" else 1
+            print(f"the day: {len(maps)} maps in {out['wall_s']:.1f} s ({out['at_once']} at once)", flush=True)
         else:
             out = run_tiled(index, m, client, a.method, a.sweep_halo)
         peaks = client.run(peak_mib)
@@ -290,8 +324,9 @@ def main(argv=None) -> None:
           f"{halo_mib:8.2f} {out['wall_s']:7.1f}")
     proj = projection(out, workers_now)
     print()
-    print(f"projection from the measured rounds (coordinator overhead {proj['overhead_per_round_s'] * 1e3:.0f} ms "
-          f"a round, {proj['outside_s']:.1f} s outside the rounds):")
+    print(f"projection from the measured rounds ({out.get('at_once', 1)} maps at once; coordinator overhead "
+          f"{proj['overhead_per_round_s'] * 1e3:.0f} ms a round, {proj['outside_s']:.1f} s outside the "
+          f"{'rounds' if out.get('at_once', 1) == 1 else 'maps'}; measured wall {out['wall_s']:.1f} s):")
     print(f"{'workers':>8} {'wall_s':>8}")
     for w, s in proj["wall_s"].items():
         print(f"{w:8d} {s:8.1f}")

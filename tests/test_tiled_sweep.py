@@ -8,8 +8,8 @@ too, no avoid set, land reached). The label-correcting loops stop at tolerances 
 PSI_TOL_CELLS), so two solve orders may differ by about V_RTOL·V: at the defaults V_shore's
 tiled V differs from the whole one's by 0.017 s where V reaches 4000 s (same reachable set);
 with the tolerances tightened (rtol 1e-12, ψ 1e-9 m, both solves) they agree within 1e-6 s.
-Both maps side by side (tiled_sweeps, one read of each tile file for the two) are each the map
-solved alone, bit for bit.
+A policy's two maps solved side by side (solve_tiled_policy by tiled_sweeps, one read of each
+tile file for the two) and stored are each the map solved alone, bit for bit.
 """
 
 from __future__ import annotations
@@ -19,7 +19,10 @@ import pytest
 
 from tasks.solve.sweep import reachability, solve_stationary
 from tasks.solve.tiled import TiledMap, assemble, tiled_client
-from tasks.solve.tiled_sweep import tiled_sweep, tiled_sweeps
+from tasks.solve.tiled_policy import policy_maps, read_tiled_map, solve_tiled_policy
+from tasks.solve.tiled_sweep import tiled_sweep
+from tasks.solve.window import window_bounds
+from tasks.vocab import PolicyParams
 from tasks.solve.tiles_files import tiles_from_inputs
 from tests.test_tiled_solve import H, write_inputs
 
@@ -63,15 +66,17 @@ def test_tiled_sweep_equals_whole(river, client, case):
         assert np.isinf(whole[~covered]).all()
 
 
-def test_maps_side_by_side_are_each_alone(river, client):
+def test_policy_maps_side_by_side_are_each_alone(river, client, tmp_path):
     folder, index = river[:2]
-    maps = [TiledMap(str(folder), "t_center_x", "p0", control=0.6, disturbance=0.1, horizon=2000.0, avoid="avoid_x"),
-            TiledMap(str(folder), "t_shore_x", "p0", control=0.1, horizon=4000.0)]
-    together = dict(tiled_sweeps(index, maps, client, at_once=2))
-    for k, m in enumerate(maps):
+    params = PolicyParams(method="sweep")
+    bounds = window_bounds(params)
+    parent = solve_tiled_policy(index, folder, tmp_path, region_id="test-river", variant="x", phase="p0",
+                                params=params, bounds=bounds, client=client)  # its two maps side by side
+    for name, m in policy_maps(str(folder), "x", "p0", params, bounds).items():
         alone = tiled_sweep(index, m, client)
-        both = together[k]
-        assert (both["rounds"], both["psi_rounds"], both["tasks"]) == (alone["rounds"], alone["psi_rounds"], alone["tasks"])
-        assert {i: c[0::2] for i, c in both["cost"].items()} == {i: c[0::2] for i, c in alone["cost"].items()}
-        assert both["V"].keys() == alone["V"].keys()
-        assert all(np.array_equal(both["V"][i], alone["V"][i]) for i in alone["V"])
+        run = parent["runs"][name]
+        assert (run["rounds"], run["tasks"]) == (alone["rounds"], alone["tasks"])
+        stored = read_tiled_map(tmp_path, "x", "p0", name)
+        assert stored.keys() == alone["V"].keys()
+        assert all(np.array_equal(stored[i], alone["V"][i]) for i in alone["V"])
+    assert parent["runs"]["v_shore"]["reached_cells"] > 0 and parent["runs"]["v_center"]["reached_cells"] > 0

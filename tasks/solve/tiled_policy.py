@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,7 @@ from hardware.regions import controller_masks, path_water
 from tasks.solve.policy import map_problems, policy_attributes
 from tasks.solve.summary import attribute_summary
 from tasks.solve.tiled import TiledMap, tiled_mttr
-from tasks.solve.tiled_sweep import tiled_sweep
+from tasks.solve.tiled_sweep import DEFAULT_MAPS_AT_ONCE, tiled_sweeps
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import read_tile
 from tasks.solve.window import WindowBounds
@@ -109,36 +110,87 @@ def solve_tiled_policy(index: TileIndex, folder: str | Path, out: str | Path, *,
     parent's ``attrs``, as a whole policy carries them). Returns the parent's content plus per
     map the run's steps, rounds and tasks and the reachable water cells. ``policy.method`` picks
     the solver: the level set's rounds (tasks/solve/tiled.py) or the stationary sweep's Schwarz
-    iteration (tasks/solve/tiled_sweep.py; ``steps`` None)."""
-    solve = tiled_sweep if params.method == "sweep" else tiled_mttr
-    base = Path(out) / variant / phase
-    runs = {}
-    attrs = {"region_id": region_id, "path_variant": variant, "tide_phase": phase}
+    iteration (tasks/solve/tiled_sweep.py; ``steps`` None; its two maps side by side)."""
+    one = {"variant": variant, "phase": phase, "bounds": bounds, "tide_phase": tide_phase}
+    for _, parent, _ in solve_tiled_policies(index, folder, out, region_id=region_id, policies=[one], params=params,
+                                             client=client):
+        return parent
+    raise AssertionError("solve_tiled_policies yielded no policy")  # unreachable: one policy in, one out
+
+
+def solve_tiled_policies(index: TileIndex, folder: str | Path, out: str | Path, *, region_id: str, policies: list,
+                         params: PolicyParams, client, at_once: int = DEFAULT_MAPS_AT_ONCE):
+    """:func:`solve_tiled_policy` of every policy of ``policies`` (dicts of ``variant``,
+    ``phase``, ``bounds``, ``tide_phase``), their maps solved ``at_once`` side by side when
+    ``policy.method`` is sweep (tasks.solve.tiled_sweep.tiled_sweeps: the maps of a phase read
+    each tile file once; each map's V is the one it gets alone), else one at a time. Each map's
+    tiles are written as it finishes, a policy's parent when both its maps are. Yields
+    (position in ``policies``, the parent's content, seconds from its first map's start to its
+    parent written: side by side, these overlap) as each policy completes."""
+    maps, owner = [], []
+    for k, pol in enumerate(policies):
+        for name, m in policy_maps(str(folder), pol["variant"], pol["phase"], params, pol["bounds"]).items():
+            maps.append(m)
+            owner.append((k, name))
+    if params.method == "sweep":
+        solved = tiled_sweeps(index, maps, client, at_once=at_once)
+    else:
+        solved = _one_at_a_time(index, maps, client)
+    runs: dict = {k: {} for k in range(len(policies))}
+    files: dict = {k: {} for k in range(len(policies))}
+    first: dict = {}
+    for j, r in solved:
+        k, name = owner[j]
+        pol = policies[k]
+        first[k] = min(first.get(k, r["start_s"]), r["start_s"])
+        files[k][name], runs[k][name] = _write_map(index, folder, Path(out) / pol["variant"] / pol["phase"], name, r,
+                                                   {"region_id": region_id, "path_variant": pol["variant"],
+                                                    "tide_phase": pol["phase"]}, pol["variant"])
+        if len(runs[k]) == len(MAPS):
+            parent = _write_parent(index, Path(out), region_id, pol, params, runs.pop(k), files.pop(k))
+            yield k, parent, time.perf_counter() - first[k]
+
+
+def _one_at_a_time(index: TileIndex, maps: list, client):
+    for j, m in enumerate(maps):
+        t0 = time.perf_counter()
+        r = tiled_mttr(index, m, client)
+        r["start_s"] = t0
+        yield j, r
+
+
+def _write_map(index: TileIndex, folder, base: Path, name: str, r: dict, attrs: dict, variant: str):
+    """One solved map's tile files under ``base/<name>/``: (tile id -> SHA-256, its run's summary)."""
     masks = {"v_shore": {"t_shore": f"t_shore_{variant}", "water": "water"},
-             "v_center": {"t_center": f"t_center_{variant}", "avoid": f"avoid_{variant}"}}
+             "v_center": {"t_center": f"t_center_{variant}", "avoid": f"avoid_{variant}"}}[name]
     spacing = index.grid.spacing
-    files: dict = {}
-    for name, m in policy_maps(str(folder), variant, phase, params, bounds).items():
-        r = solve(index, m, client)
-        for tid, V in r["V"].items():
-            extra = core_masks(index, folder, tid, masks[name])
-            if name == "v_center":
-                a, core = ringed(index, tid, r["V"])
-                extra = {"bearing": bearing(a, spacing)[core], **extra}
-            path = write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
-            files.setdefault(name, {})[tid] = hashlib.sha256(path.read_bytes()).hexdigest()
-        runs[name] = {"steps": r["steps"], "rounds": r["rounds"], "tasks": r["tasks"],
-                      "reached_cells": int(sum(np.count_nonzero(np.isfinite(V)) for V in r["V"].values()))}
+    files = {}
+    for tid, V in r["V"].items():
+        extra = core_masks(index, folder, tid, masks)
+        if name == "v_center":
+            a, core = ringed(index, tid, r["V"])
+            extra = {"bearing": bearing(a, spacing)[core], **extra}
+        path = write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
+        files[tid] = hashlib.sha256(path.read_bytes()).hexdigest()
+    run = {"steps": r["steps"], "rounds": r["rounds"], "tasks": r["tasks"],
+           "reached_cells": int(sum(np.count_nonzero(np.isfinite(V)) for V in r["V"].values()))}
+    return files, run
+
+
+def _write_parent(index: TileIndex, out: Path, region_id: str, pol: dict, params: PolicyParams, runs: dict,
+                  files: dict) -> dict:
+    variant, phase = pol["variant"], pol["phase"]
+    base = out / variant / phase
     parent = {"region_id": region_id, "path_variant": variant, "tide_phase": phase,
               "params": {k: getattr(params, k) for k in ("a_shore", "a_center", "b_center", "horizon_shore_s",
                                                           "horizon_center_s", "accuracy", "paper_mode")},
-              "bounds": bounds.to_dict(), "grid": index.grid.to_attrs(), "tile": index.tile, "halo": index.halo,
-              "maps": list(MAPS), "tiles": sorted(index.tiles),
-              "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)}, "runs": runs,
-              "sha256": files}
-    if tide_phase is not None:
-        parent["attrs"] = policy_attributes(params=params, tide_phase=tide_phase, path_variant=variant,
-                                            region_id=region_id, bounds=bounds)
+              "bounds": pol["bounds"].to_dict(), "grid": index.grid.to_attrs(), "tile": index.tile,
+              "halo": index.halo, "maps": list(MAPS), "tiles": sorted(index.tiles),
+              "cores": {tid: list(index.tiles[tid].core) for tid in sorted(index.tiles)},
+              "runs": {n: runs[n] for n in MAPS}, "sha256": {n: files[n] for n in MAPS}}
+    if pol.get("tide_phase") is not None:
+        parent["attrs"] = policy_attributes(params=params, tide_phase=pol["tide_phase"], path_variant=variant,
+                                            region_id=region_id, bounds=pol["bounds"])
     with atomic_output(base / "policy.json", ".json.part") as tmp:
         Path(tmp).write_text(json.dumps(parent, indent=1, sort_keys=True))
     return parent
@@ -218,5 +270,5 @@ def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) 
     return xr.DataArray(V, dims=("y", "x"), coords={"y": y, "x": x}, name=name, attrs={"units": "s"})
 
 
-__all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "ringed", "solve_tiled_policy",
+__all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "ringed", "solve_tiled_policies", "solve_tiled_policy",
            "tiled_policy_summary", "write_core"]

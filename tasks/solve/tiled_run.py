@@ -10,7 +10,7 @@ and the daily and mission flows (their tiled path) run, as plain functions.
    solve resolution (:func:`tasks.solve.tiles_files.tiles_from_region`), flow interpolated to
    the phase times of step 1: nothing holds the solve grid's bounding raster.
 3. **Every policy** (path variant × tide phase) is solved tile by tile over a dask client
-   (:func:`tasks.solve.tiled_policy.solve_tiled_policy`) and stored under
+   (:func:`tasks.solve.tiled_policy.solve_tiled_policies`, the sweep's maps side by side) and stored under
    ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last).
 4. :func:`register_tiled_day` registers the run in one catalog batch
    (:func:`tasks.solve.register.register_tiled`).
@@ -33,7 +33,8 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
-from tasks.solve.tiled_policy import solve_tiled_policy
+from tasks.solve.tiled_policy import solve_tiled_policies
+from tasks.solve.tiled_sweep import DEFAULT_MAPS_AT_ONCE
 from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
 
@@ -60,11 +61,13 @@ def phase_plan(phase_inputs: str | Path, params: PolicyParams) -> dict:
 
 def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path, base: str | Path, *,
                     variants: list[str], params: PolicyParams, client, resolution: float | None = None,
-                    tile: int, halo: int, report=None) -> dict:
+                    tile: int, halo: int, report=None, maps_at_once: int = DEFAULT_MAPS_AT_ONCE) -> dict:
     """Steps 2 and 3 of the module docstring for ``region`` (a RegionConfig): the tiles under
     ``<base>/tiles/`` at ``resolution`` m (default the config's) of ``tile`` cells with a ``halo``,
     then every (variant, phase) policy over ``client``. ``phase_inputs``: step 1's inputs file;
-    ``report``: called with one line per policy solved. Returns paths and small dicts: ``base``,
+    ``report``: called with one line per policy solved (in the order they finish);
+    ``maps_at_once``: maps solved side by side by the sweep (tasks.solve.tiled_policy.solve_tiled_policies;
+    a policy's ``seconds`` then overlap). Returns paths and small dicts: ``base``,
     ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
     tiled ingest's seconds), ``parents``
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
@@ -87,21 +90,21 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
                f"({phase_inputs})")
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
                f"({tiles_dir})")
-    parents, policies = [], []
-    for v in variants:
-        for p, (tide_phase, bounds) in plan.items():
-            t0 = time.perf_counter()
-            r = solve_tiled_policy(index, tiles_dir, policies_dir, region_id=region.region_id, variant=v, phase=p,
-                                   params=params, bounds=bounds, client=client, tide_phase=tide_phase)
-            seconds = time.perf_counter() - t0
-            parents.append(r)
-            policies.append({"path": str(policies_dir / v / p), "phase": p, "variant": v, "seconds": seconds,
-                             "cached": False, "figure": None, "tiled": True, "runs": r["runs"]})
-            if report is not None:
-                runs = r["runs"]
-                report(f"policy {v} {p:<11}: " + ", ".join(
-                    f"{k} {runs[k]['reached_cells']:,d} cells reached ({runs[k]['rounds']} rounds)" for k in runs)
-                    + f", {seconds:.1f} s")
+    todo = [{"variant": v, "phase": p, "bounds": bounds, "tide_phase": tide_phase}
+            for v in variants for p, (tide_phase, bounds) in plan.items()]
+    done: dict = {}
+    for k, r, seconds in solve_tiled_policies(index, tiles_dir, policies_dir, region_id=region.region_id,
+                                              policies=todo, params=params, client=client, at_once=maps_at_once):
+        v, p = todo[k]["variant"], todo[k]["phase"]
+        done[k] = (r, {"path": str(policies_dir / v / p), "phase": p, "variant": v, "seconds": seconds,
+                       "cached": False, "figure": None, "tiled": True, "runs": r["runs"]})
+        if report is not None:
+            runs = r["runs"]
+            report(f"policy {v} {p:<11}: " + ", ".join(
+                f"{n} {runs[n]['reached_cells']:,d} cells reached ({runs[n]['rounds']} rounds)" for n in runs)
+                + f", {seconds:.1f} s")
+    parents = [done[k][0] for k in sorted(done)]
+    policies = [done[k][1] for k in sorted(done)]
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
             "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies}

@@ -121,22 +121,29 @@ def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict, window: dict | 
             "shape": target.shape}
 
 
+def _core(r: dict) -> np.ndarray:
+    """A tile state's core: a view of its window."""
+    return r["win"][r["core"]]
+
+
 def _given(st: dict, own, neighbours) -> np.ndarray:
     """The best value known for every window cell: the window's last values, lowered to the
-    neighbours' cores (arrays, None: none yet) where they overlap it (+inf where nothing is known)."""
+    neighbours' cores (their states, None: none yet) where they overlap it (+inf where nothing
+    is known)."""
     given = np.full(st["shape"], np.inf) if own is None else own["win"].copy()
     for (mine, theirs), nb in zip(st["boxes"], neighbours):
         if nb is not None:
-            np.minimum(given[mine], nb[theirs], out=given[mine])
+            np.minimum(given[mine], _core(nb)[theirs], out=given[mine])
     return given
 
 
 def _result(st: dict, own, win: np.ndarray, t0: float, work: int, truncated: bool = False) -> dict:
-    core = np.ascontiguousarray(win[st["core"]])
-    old = None if own is None else own["core"]
-    lower = np.isfinite(core) if old is None else core < old
+    core = win[st["core"]]
+    lower = np.isfinite(core) if own is None else core < _core(own)
     notify = [j for j, box in st["notify"] if lower[box].any()]
-    return {"core": core, "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
+    # the neighbours read the core from the state itself (no key of its own: one task a tile a
+    # round less, one scheduler hop less along a round's Gauss–Seidel chain)
+    return {"core": st["core"], "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
             "work": int(work), "truncated": bool(truncated), "wall_s": time.perf_counter() - t0}
 
 
@@ -185,7 +192,7 @@ def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
 
 
 def _core_cut(r: dict, horizon: float) -> np.ndarray:
-    V = r["core"].copy()
+    V = np.array(_core(r))
     V[V > horizon] = np.inf  # as the whole solve reports
     return V
 
@@ -202,7 +209,8 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     """Rounds of ``task`` over the dirty tiles (default all) until none is dirty: (final states,
     rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
     ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V; ``at``:
-    per tile its (ty, tx).
+    per tile its (ty, tx). A task reads its neighbours' cores from their states (window and
+    core slices), on whichever worker holds them.
 
     Gauss–Seidel over the tiles, like fast sweeping over cells: round r visits the dirty tiles in
     one of the four diagonal orders (r mod 4) and a tile takes the *new* core of a neighbour
@@ -210,9 +218,6 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     side by side), so values cross many tiles a round along the order instead of one. A
     neighbour's lowering that a tile has already read this round does not make it dirty."""
     states = dict.fromkeys(ids) if states is None else dict(states)
-    # the neighbours get the cores alone (a key of their own on the same worker), not the windows
-    cores = {i: None if states[i] is None else client.submit(operator.itemgetter("core"), states[i], pure=False)
-             for i in ids}
     dirty = set(ids) if dirty is None else set(dirty)
     truncated: set = set()
     rounds = tasks = 0
@@ -222,19 +227,16 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
         run = sorted(dirty, key=lambda i: (oy * at[i][0] + ox * at[i][1], i))
         pos = {i: k for k, i in enumerate(run)}
         new: dict = {}
-        fresh: dict = {}  # the new cores of the tiles submitted so far this round
-        for i in run:
+        for i in run:  # new[j]: the new state of a tile submitted before i this round
             new[i] = client.submit(task, static[i], *lead.get(i, ()), states[i],
-                                   *[fresh.get(j, cores[j]) for j in nbrs[i]], p=p, pure=False)
-            fresh[i] = client.submit(operator.itemgetter("core"), new[i], pure=False)
+                                   *[new.get(j, states[j]) for j in nbrs[i]], p=p, pure=False)
         small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
-        tasks += 3 * len(run)
+        tasks += 2 * len(run)
         rounds += 1
         dirty = set()
         for i in run:
             r = small[i]
             states[i] = new[i]
-            cores[i] = fresh[i]
             # a tile visited after i this round has read i's new core already
             dirty.update(j for j in r["notify"] if j not in pos or pos[j] < pos[i])
             (truncated.add if r["truncated"] else truncated.discard)(i)
@@ -297,10 +299,9 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     lead: dict = {}
     if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
         psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace, at)
-        psi_cores = {i: client.submit(operator.itemgetter("core"), psi[i], pure=False) for i in ids}
-        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi_cores[j] for j in nbrs[i]], pure=False),)
+        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
                 for i in ids}
-        tasks += 2 * len(ids)
+        tasks += len(ids)
     else:
         lead = {i: (None,) for i in ids}
     states = dirty = None
@@ -331,7 +332,8 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
                  halo: int | None = None, rtol: float = V_RTOL, psi_tol: float | None = None):
     """:func:`tiled_sweep` of every map of ``maps`` (TiledMap on ``index``), ``at_once`` of them
     side by side on ``client`` (coordinator threads; one map's idle rounds fill with another's
-    tiles). Yields (position in ``maps``, its result) as each finishes. The maps of one (folder,
+    tiles). Yields (position in ``maps``, its result) as each finishes; a result also holds
+    ``start_s`` (perf_counter at its start) and ``wall_s``, its own wall side by side. The maps of one (folder,
     phase) read each tile file once: one :func:`read_window` per tile for all of them, read when
     the first of them starts and let go when the last ends. Each map's iteration is the one it
     runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
@@ -359,7 +361,10 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
                                                      pure=False) for i in sorted(index.tiles)}
                 windows = g["windows"]
         try:
-            return tiled_sweep(index, m, client, halo=h, rtol=rtol, psi_tol=psi_tol, windows=windows)
+            t0 = time.perf_counter()
+            out = tiled_sweep(index, m, client, halo=h, rtol=rtol, psi_tol=psi_tol, windows=windows)
+            out.update(start_s=t0, wall_s=time.perf_counter() - t0)
+            return out
         finally:
             with lock:
                 g["left"] -= 1

@@ -14,6 +14,7 @@ import json
 import math
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import xarray as xr
 from pyproj import Transformer
@@ -68,20 +69,29 @@ def write_tile(index: TileIndex, t: Tile, data: dict, phases, folder: str | Path
 
 
 def read_tile(folder: str | Path, tile_id: str, names, phase: str | None = None) -> dict:
-    """The window arrays ``names`` of one tile (masks as bool, flow of ``phase`` as float64)."""
+    """The window arrays ``names`` of one tile (masks as bool, flow of ``phase`` as float64, its
+    fill value NaN). Read by netCDF4 itself, not xarray: the solve reads every tile file once a
+    phase, and xarray's open (coordinates, indexes, decoding) cost about twice the read itself
+    (docs/benchmarks.md, tday)."""
     path = tile_path(folder, tile_id)
     out = {}
-    with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
+    with NETCDF_LOCK, netCDF4.Dataset(path, "r") as ds:
+        have = {n: v for n, v in ds.variables.items() if n not in ds.dimensions}
         for n in names:
-            if n not in ds:
-                raise ValueError(f"tile file {path} has no variable {n!r} (have {sorted(ds.data_vars)})")
-            da = ds[n]
-            if "phase" in da.dims:
-                if phase not in list(ds["phase"].values):
+            if n not in have:
+                raise ValueError(f"tile file {path} has no variable {n!r} (have {sorted(have)})")
+            var = have[n]
+            if "phase" in var.dimensions:
+                phases = [str(x) for x in ds.variables["phase"][:]]
+                if phase not in phases:
                     raise ValueError(f"tide phase {phase!r} is not in tile file {path}")
-                out[n] = np.ascontiguousarray(da.sel(phase=phase).values, dtype=np.float64)
+                var.set_auto_maskandscale(True)  # the fill value (and any scale) as xarray decodes them
+                k = var.dimensions.index("phase")
+                a = var[(slice(None),) * k + (phases.index(phase),)]
+                out[n] = np.ascontiguousarray(np.ma.filled(np.ma.asarray(a, dtype=np.float64), np.nan))
             else:
-                out[n] = np.ascontiguousarray(da.values.astype(bool))
+                var.set_auto_maskandscale(False)  # uint8 masks, no fill value (write_tile)
+                out[n] = np.ascontiguousarray(var[:].astype(bool))
     return out
 
 
