@@ -4,7 +4,8 @@ traffic, a projection to more workers, and the check against one whole solve.
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py --quick            # Rio Vista piece, 20 m
     PYTHONPATH=. .venv/bin/python benchmarks/delta.py [--region PATH] [--resolution M]
         [--workers N] [--tile CELLS] [--halo CELLS] [--check-region PATH] [--dask-address ADDR]
-        [--method levelset|sweep] [--sweep-halo CELLS] [--tiles-dir DIR] [--day [--phases N]]
+        [--method levelset|sweep] [--sweep-halo CELLS] [--tiles-dir DIR] [--day [--phases N]
+        [--maps-at-once K]]
 
 One map, V_center of the region's first path variant for its first tide phase (ā = a_center,
 b̄ = b_center, water only, horizon_center_s), from the synthetic forecast of 2026-06-03, first
@@ -24,12 +25,15 @@ tile files' halo). ``--tiles-dir``: solve the tiles already in DIR (``tiles.json
 files, e.g. a 5 m ingest made before) instead of ingesting; the region's config still gives the
 maps. ``--day``: every tide phase of the tile files × both maps (V_shore: ā = a_shore, no avoid,
 horizon_shore_s; V_center as above) with the config's fixed a_shore and b_center (no phase's δ
-bounds: those need the phase grid's inputs), wall and rounds per map, the projection over all.
+bounds: those need the phase grid's inputs), wall and rounds per map, the projection over all;
+with ``--method sweep`` the maps run ``--maps-at-once`` side by side (tasks.solve.tiled_sweep.
+tiled_sweeps; a map's wall is then its own, overlapping the others').
 
 Tables: the tiles (core cells, rounds run, cell-steps, task wall), the run (steps, rounds,
 tasks, halo cells and MiB a full exchange moves), and the projection of wall time to 8 and 32
 workers: each measured round's tasks list-scheduled (longest first) on W workers, plus the
-measured coordinator overhead per round. Last line:
+measured coordinator overhead per round; maps side by side: each map so on W // K workers, the
+maps on K streams (:func:`projection`). Last line:
 ``water_cells=N tiles=T wall_s=S peak_worker_mib=M max_dv_vs_whole=E``.
 """
 
