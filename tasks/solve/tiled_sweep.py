@@ -46,7 +46,7 @@ from tasks.solve.tiles_files import read_tile
 
 MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
 DEFAULT_SWEEP_HALO = 24
-DEFAULT_MAPS_AT_ONCE = 2  # maps side by side (tiled_sweeps): measured in docs/benchmarks.md
+DEFAULT_MAPS_AT_ONCE = 4  # tiled_sweeps: the 5 m Delta, 2 phases, 152.9 s against 213 s at 1 or 2 (docs/benchmarks.md)
 STAGE_STOP = 2.0  # horizons: the first stage's stop where the whole solve has none (tiled_sweep)
 
 
@@ -337,7 +337,8 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
     phase) read each tile file once: one :func:`read_window` per tile for all of them, read when
     the first of them starts and let go when the last ends. Each map's iteration is the one it
     runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
-    live on the workers together: each holds ~1 GiB over the network's 196 5 m tiles (docs/tiles.md)."""
+    live on the workers together: on the 5 m Delta (196 tiles) the peak worker was 979 MiB at 1,
+    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday)."""
     if at_once < 1:
         raise ValueError(f"at_once must be at least 1 (got {at_once})")
     h = sweep_halo(index, halo)
