@@ -31,7 +31,9 @@ and of earlier futures; the coordinator moves only per-tile flags and walls.
 from __future__ import annotations
 
 import operator
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 from distributed import Client
@@ -44,6 +46,7 @@ from tasks.solve.tiles_files import read_tile
 
 MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
 DEFAULT_SWEEP_HALO = 24
+DEFAULT_MAPS_AT_ONCE = 4  # tiled_sweeps: the 5 m Delta, 2 phases, 152.9 s against 213 s at 1 or 2 (docs/benchmarks.md)
 STAGE_STOP = 2.0  # horizons: the first stage's stop where the whole solve has none (tiled_sweep)
 
 
@@ -80,46 +83,67 @@ def plan_boxes(index: TileIndex, halo: int) -> dict:
 # --- the tasks (run on workers) ------------------------------------------------------------
 
 
-def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict) -> dict:
-    """The tile's constant data: its solve window's target, avoid and flow cut from the tile
-    file's window, the core as slices of it, |w|max of the core (m/s)."""
+def map_names(m: TiledMap) -> list[str]:
+    """The tile-file variables one map reads: its target, the flow, its avoid set."""
+    return [m.target, "u", "v"] + ([m.avoid] if m.avoid else [])
+
+
+def read_window(folder: str, index: TileIndex, tid: str, plan: dict, phase: str, names) -> dict:
+    """The arrays ``names`` of one tile file (masks bool, flow of ``phase`` m/s) cut to the
+    tile's solve window ``plan["win"]``: what every map of that phase on these tiles reads, so
+    the maps of a phase read each file once (:func:`tiled_sweeps`)."""
     t = index.tiles[tid]
-    a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
+    a = read_tile(folder, tid, list(names), phase)
     wy0, wy1, wx0, wx1 = plan["win"]
     fy0, _, fx0, _ = t.window
     cut = (slice(wy0 - fy0, wy1 - fy0), slice(wx0 - fx0, wx1 - fx0))
     for name in ("u", "v"):
-        if not np.isfinite(a[name]).all():
-            raise ValueError(f"flow {name} of tile {tid} (phase {m.phase}) contains NaN or inf; "
+        if name in a and not np.isfinite(a[name]).all():
+            raise ValueError(f"flow {name} of tile {tid} (phase {phase}) contains NaN or inf; "
                              "repair the flow before cutting tiles")
-    u = np.ascontiguousarray(a["u"][cut])
-    v = np.ascontiguousarray(a["v"][cut])
-    cy0, cy1, cx0, cx1 = t.core
+    return {n: np.ascontiguousarray(x[cut]) for n, x in a.items()}
+
+
+def prepare(m: TiledMap, index: TileIndex, tid: str, plan: dict, window: dict | None = None) -> dict:
+    """The tile's constant data: its solve window's target, avoid and flow (``window``:
+    :func:`read_window`'s arrays, shared by the maps of a phase; default read here), the core
+    as slices of it, |w|max of the core (m/s)."""
+    a = read_window(m.folder, index, tid, plan, m.phase, map_names(m)) if window is None else window
+    wy0, _, wx0, _ = plan["win"]
+    u, v = a["u"], a["v"]
+    cy0, cy1, cx0, cx1 = index.tiles[tid].core
     core = (slice(cy0 - wy0, cy1 - wy0), slice(cx0 - wx0, cx1 - wx0))
-    target = np.ascontiguousarray(a[m.target][cut])
-    avoid = np.ascontiguousarray(a[m.avoid][cut]) if m.avoid else None
+    target = a[m.target]
+    avoid = a[m.avoid] if m.avoid else None
     w_max = float(np.sqrt(np.max(u[core] ** 2 + v[core] ** 2)))
     return {"id": tid, "u": u, "v": v, "target": target, "avoid": avoid, "core": core,
             "boxes": [(b[1], b[2]) for b in plan["boxes"]], "notify": plan["notify"], "w_max": w_max,
             "shape": target.shape}
 
 
+def _core(r: dict) -> np.ndarray:
+    """A tile state's core: a view of its window."""
+    return r["win"][r["core"]]
+
+
 def _given(st: dict, own, neighbours) -> np.ndarray:
     """The best value known for every window cell: the window's last values, lowered to the
-    neighbours' cores (arrays, None: none yet) where they overlap it (+inf where nothing is known)."""
+    neighbours' cores (their states, None: none yet) where they overlap it (+inf where nothing
+    is known)."""
     given = np.full(st["shape"], np.inf) if own is None else own["win"].copy()
     for (mine, theirs), nb in zip(st["boxes"], neighbours):
         if nb is not None:
-            np.minimum(given[mine], nb[theirs], out=given[mine])
+            np.minimum(given[mine], _core(nb)[theirs], out=given[mine])
     return given
 
 
 def _result(st: dict, own, win: np.ndarray, t0: float, work: int, truncated: bool = False) -> dict:
-    core = np.ascontiguousarray(win[st["core"]])
-    old = None if own is None else own["core"]
-    lower = np.isfinite(core) if old is None else core < old
+    core = win[st["core"]]
+    lower = np.isfinite(core) if own is None else core < _core(own)
     notify = [j for j, box in st["notify"] if lower[box].any()]
-    return {"core": core, "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
+    # the neighbours read the core from the state itself (no key of its own: one task a tile a
+    # round less, one scheduler hop less along a round's Gauss–Seidel chain)
+    return {"core": st["core"], "win": win, "notify": notify, "lowered": int(np.count_nonzero(lower)),
             "work": int(work), "truncated": bool(truncated), "wall_s": time.perf_counter() - t0}
 
 
@@ -168,7 +192,7 @@ def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
 
 
 def _core_cut(r: dict, horizon: float) -> np.ndarray:
-    V = r["core"].copy()
+    V = np.array(_core(r))
     V[V > horizon] = np.inf  # as the whole solve reports
     return V
 
@@ -185,7 +209,8 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     """Rounds of ``task`` over the dirty tiles (default all) until none is dirty: (final states,
     rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
     ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V; ``at``:
-    per tile its (ty, tx).
+    per tile its (ty, tx). A task reads its neighbours' cores from their states (window and
+    core slices), on whichever worker holds them.
 
     Gauss–Seidel over the tiles, like fast sweeping over cells: round r visits the dirty tiles in
     one of the four diagonal orders (r mod 4) and a tile takes the *new* core of a neighbour
@@ -193,9 +218,6 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     side by side), so values cross many tiles a round along the order instead of one. A
     neighbour's lowering that a tile has already read this round does not make it dirty."""
     states = dict.fromkeys(ids) if states is None else dict(states)
-    # the neighbours get the cores alone (a key of their own on the same worker), not the windows
-    cores = {i: None if states[i] is None else client.submit(operator.itemgetter("core"), states[i], pure=False)
-             for i in ids}
     dirty = set(ids) if dirty is None else set(dirty)
     truncated: set = set()
     rounds = tasks = 0
@@ -205,19 +227,16 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
         run = sorted(dirty, key=lambda i: (oy * at[i][0] + ox * at[i][1], i))
         pos = {i: k for k, i in enumerate(run)}
         new: dict = {}
-        fresh: dict = {}  # the new cores of the tiles submitted so far this round
-        for i in run:
+        for i in run:  # new[j]: the new state of a tile submitted before i this round
             new[i] = client.submit(task, static[i], *lead.get(i, ()), states[i],
-                                   *[fresh.get(j, cores[j]) for j in nbrs[i]], p=p, pure=False)
-            fresh[i] = client.submit(operator.itemgetter("core"), new[i], pure=False)
+                                   *[new.get(j, states[j]) for j in nbrs[i]], p=p, pure=False)
         small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
-        tasks += 3 * len(run)
+        tasks += 2 * len(run)
         rounds += 1
         dirty = set()
         for i in run:
             r = small[i]
             states[i] = new[i]
-            cores[i] = fresh[i]
             # a tile visited after i this round has read i's new core already
             dirty.update(j for j in r["notify"] if j not in pos or pos[j] < pos[i])
             (truncated.add if r["truncated"] else truncated.discard)(i)
@@ -229,8 +248,18 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     return states, rounds, tasks, truncated
 
 
+def sweep_halo(index: TileIndex, halo: int | None) -> int:
+    """The solve windows' cells beyond the core: ``halo`` (default DEFAULT_SWEEP_HALO) clipped to
+    the tile files' halo, at least MIN_HALO."""
+    halo = min(DEFAULT_SWEEP_HALO if halo is None else int(halo), index.halo)
+    if halo < MIN_HALO:
+        raise ValueError(f"the tiles' halo of {index.halo} cells is below the sweep's {MIN_HALO} "
+                         "(the first ring's reach and the stencil); cut the tiles with a larger halo")
+    return halo
+
+
 def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | None = None, rtol: float = V_RTOL,
-                psi_tol: float | None = None) -> dict:
+                psi_tol: float | None = None, windows: dict | None = None) -> dict:
     """V (s) per tile core — ``{"V": {tile id: [iy, ix] array of its core}, ...}`` — the fixed
     point of :func:`tasks.solve.sweep.solve_stationary` on the same grid (V = inf above the
     horizon, as it reports). ``halo``: cells of each solve window beyond its core (default
@@ -238,7 +267,9 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     ``psi_tol`` (m, default PSI_TOL_CELLS cells): the loops' tolerances (tasks.solve.sweep).
     Also returns rounds (ψ's and V's), tasks, the per-tile cost (cells popped or swept, wall s,
     solves), the halo cells one full exchange moves, and ``trace`` (per round the coordinator's
-    wall and each task's own). One tile whose window is the whole grid is one task."""
+    wall and each task's own). One tile whose window is the whole grid is one task. ``windows``:
+    {tile id: future of :func:`read_window` on these tiles, ``m.phase``, the same halo, with
+    :func:`map_names` of ``m``}, shared with other maps of the phase (default: read here)."""
     check_map(m, index)
     spacing = index.grid.spacing
     dy, dx = spacing
@@ -252,15 +283,12 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
                 "steps_per_round": None, "halo": 0, "cost": {only.id: [r["pops"], r["wall_s"], 1]},
                 "halo_cells_per_round": 0,
                 "trace": [(time.perf_counter() - t_round, [(only.id, r["wall_s"])])]}
-    halo = DEFAULT_SWEEP_HALO if halo is None else int(halo)
-    halo = min(halo, index.halo)
-    if halo < MIN_HALO:
-        raise ValueError(f"the tiles' halo of {index.halo} cells is below the sweep's {MIN_HALO} "
-                         "(the first ring's reach and the stencil); cut the tiles with a larger halo")
+    halo = sweep_halo(index, halo)
     plan = plan_boxes(index, halo)
     nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
     at = {i: (index.tiles[i].ty, index.tiles[i].tx) for i in ids}
-    static = {i: client.submit(prepare, m, index, i, plan[i], pure=False) for i in ids}
+    static = {i: client.submit(prepare, m, index, i, plan[i], None if windows is None else windows[i], pure=False)
+              for i in ids}
     w_max = max(client.gather([client.submit(operator.itemgetter("w_max"), static[i], pure=False) for i in ids]))
     s = m.s
     p = {"s": s, "spacing": spacing, "psi_tol": psi_tol, "rtol": float(rtol), "w_max": w_max,
@@ -271,10 +299,9 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     lead: dict = {}
     if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
         psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace, at)
-        psi_cores = {i: client.submit(operator.itemgetter("core"), psi[i], pure=False) for i in ids}
-        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi_cores[j] for j in nbrs[i]], pure=False),)
+        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
                 for i in ids}
-        tasks += 2 * len(ids)
+        tasks += len(ids)
     else:
         lead = {i: (None,) for i in ids}
     states = dirty = None
@@ -301,4 +328,55 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
             "trace": trace, "w_max": w_max}
 
 
-__all__ = ["DEFAULT_SWEEP_HALO", "MIN_HALO", "plan_boxes", "tiled_sweep"]
+def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int = DEFAULT_MAPS_AT_ONCE,
+                 halo: int | None = None, rtol: float = V_RTOL, psi_tol: float | None = None):
+    """:func:`tiled_sweep` of every map of ``maps`` (TiledMap on ``index``), ``at_once`` of them
+    side by side on ``client`` (coordinator threads; one map's idle rounds fill with another's
+    tiles). Yields (position in ``maps``, its result) as each finishes; a result also holds
+    ``start_s`` (perf_counter at its start) and ``wall_s``, its own wall side by side. The maps of one (folder,
+    phase) read each tile file once: one :func:`read_window` per tile for all of them, read when
+    the first of them starts and let go when the last ends. Each map's iteration is the one it
+    runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
+    live on the workers together: on the 5 m Delta (196 tiles) the peak worker was 979 MiB at 1,
+    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday)."""
+    if at_once < 1:
+        raise ValueError(f"at_once must be at least 1 (got {at_once})")
+    h = sweep_halo(index, halo)
+    plan = None if single_tile(index) is not None else plan_boxes(index, h)
+    groups: dict = {}
+    for k, m in enumerate(maps):
+        g = groups.setdefault((m.folder, m.phase), {"maps": [], "names": [], "left": 0, "windows": None})
+        g["maps"].append(k)
+        g["names"] += [n for n in map_names(m) if n not in g["names"]]
+        g["left"] += 1
+    lock = threading.Lock()
+
+    def one(k: int) -> dict:
+        m = maps[k]
+        g = groups[(m.folder, m.phase)]
+        windows = None
+        if plan is not None:
+            with lock:
+                if g["windows"] is None:
+                    g["windows"] = {i: client.submit(read_window, m.folder, index, i, plan[i], m.phase, g["names"],
+                                                     pure=False) for i in sorted(index.tiles)}
+                windows = g["windows"]
+        try:
+            t0 = time.perf_counter()
+            out = tiled_sweep(index, m, client, halo=h, rtol=rtol, psi_tol=psi_tol, windows=windows)
+            out.update(start_s=t0, wall_s=time.perf_counter() - t0)
+            return out
+        finally:
+            with lock:
+                g["left"] -= 1
+                if g["left"] == 0:
+                    g["windows"] = None  # the phase's tile reads, let go on the workers
+
+    with ThreadPoolExecutor(max_workers=at_once, thread_name_prefix="tiled-sweep") as pool:
+        futures = {pool.submit(one, k): k for k in range(len(maps))}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+
+
+__all__ = ["DEFAULT_MAPS_AT_ONCE", "DEFAULT_SWEEP_HALO", "MIN_HALO", "map_names", "plan_boxes", "read_window",
+           "sweep_halo", "tiled_sweep", "tiled_sweeps"]
