@@ -156,7 +156,7 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
                 and math.isfinite(ahead) and ahead >= 10)):
         raise ValueError(f'ahead must be "auto", a number of cells >= 10, or None, got {ahead!r}')
     if method == "sweep":
-        return solve_stationary(target, u, v, s, (dy, dx), horizon, avoid)[0]
+        return solve_stationary(target, u, v, s, (dy, dx), horizon, avoid, rays=True)[0]
     phi0 = signed_distance(target, (dy, dx))
     g = None
     if avoid is not None:

@@ -463,6 +463,24 @@ def _sift_down(heap, pos, V, i, size):
 # 1e-4: 1.3, 0.12 s against 1e-8; docs/benchmarks.md). 1e-5 keeps that error 1–2 orders
 # below the first-order scheme's own (≥ 0.3 s on the analytic cases).
 V_RTOL = 1e-5
+# Straight paths of up to RAY_CELLS cells (a lattice point, no interpolation) are candidates
+# of ψ where |w| > s, and of V for the cells of R the stencil leaves without a value
+# (solve_stationary ``rays``). Where the flow's cone is narrow (V_center at the junction's
+# ebb: |w| 0.86 m/s against s 0.088 m/s, ±6°) and not along a grid direction, every triangle
+# in it interpolates between a vertex nearer the target and one farther out, so the
+# stencil's domain of dependence spreads sideways like a random walk; it reaches the cells
+# beside the avoid set, which no triangle can leave (a land vertex), and V stays inf on
+# the whole channel (2 m, west/ebb6: 36.9 % of the water reached against the level set's
+# 83.1 %), ψ > 0 on a band beside the banks. 6 cells: every cone of ±5° or wider holds a lattice
+# direction (docs/benchmarks.md).
+RAY_CELLS = 6
+# A cell goes on the V heap at most MAX_PUSHES times; a later lowering is left to Gauss–Seidel
+# sweeps (_v_sweeps). Where the update is not causal in V (the characteristic leaves the
+# gradient by far: a narrow cone), the heap, ordered by V, re-pops a cell each time a cell it
+# depends on drops, and those drops cascade (junction 2 m, west/ebb4, 145.9 s of the day's
+# 279.7 s; stylised 10 m west V_shore 31013 pops -> 7138, max |ΔV| 0.012 s, the loop's
+# tolerance); a sweep carries V along the flow in one pass.
+MAX_PUSHES = 4
 STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops where |w| < s
 # A lowering of ψ by less than PSI_TOL_CELLS cells is not made. Around an eddy ψ creeps down by
 # geometrically shrinking steps (the interpolation mixing the orbit's least value in), and
@@ -683,7 +701,7 @@ def _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix):
 
 
 @njit(cache=True, nogil=True)
-def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
+def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
     """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
     only after a neighbour changed), until a sweep changes nothing. ψ is constant along a
     characteristic, so no order by value suits it (a heap keyed by ψ revisits cells
@@ -693,6 +711,7 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
     ny, nx = psi.shape
     s2 = s * s
     live = free.copy()
+    blocked = ~usable
     sweeps = 0
     while sweeps < max_sweeps:
         order = sweeps % 4
@@ -707,14 +726,30 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
                     continue
                 live[iy, ix] = False
                 c = _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix)
+                uu = u[iy, ix]
+                vv = v[iy, ix]
+                if rays > 0 and uu * uu + vv * vv > s2:
+                    # the straight paths of up to ``rays`` cells (RAY_CELLS): ψ ≤ ψ where they end
+                    for oy in range(-rays, rays + 1):
+                        jy = iy + oy
+                        if jy < 0 or jy >= ny:
+                            continue
+                        for ox in range(-rays, rays + 1):
+                            jx = ix + ox
+                            if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
+                                    or not psi[jy, jx] < c - tol:
+                                continue
+                            if _edge_time(ox * dx, oy * dy, uu, vv, s2) < INF \
+                                    and _segment_clear(blocked, iy, ix, oy, ox):
+                                c = psi[jy, jx]
                 if c < psi[iy, ix] - tol:
                     psi[iy, ix] = c
                     changed += 1
-                    for k in range(8):
-                        jy = iy + _DI[k]
-                        jx = ix + _DJ[k]
-                        if 0 <= jy < ny and 0 <= jx < nx and free[jy, jx]:
-                            live[jy, jx] = True
+                    r = max(rays, 1)
+                    for jy in range(max(0, iy - r), min(ny, iy + r + 1)):
+                        for jx in range(max(0, ix - r), min(nx, ix + r + 1)):
+                            if free[jy, jx]:
+                                live[jy, jx] = True
         sweeps += 1
         if changed == 0:
             break
@@ -722,18 +757,40 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol):
 
 
 @njit(cache=True, nogil=True)
-def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed):
+def _segment_clear(blocked, iy, ix, oy, ox):
+    """Whether the straight segment from cell (iy, ix)'s centre to (iy + oy, ix + ox)'s passes
+    through no square of ``blocked`` (bool ``[iy, ix]``, the avoid set; slab test on the cells
+    of its bounding box)."""
+    ny, nx = blocked.shape
+    for my in range(min(0, oy), max(0, oy) + 1):
+        for mx in range(min(0, ox), max(0, ox) + 1):
+            jy = iy + my
+            jx = ix + mx
+            if 0 <= jy < ny and 0 <= jx < nx and blocked[jy, jx] \
+                    and _segment_enters_box(float(ox), float(oy), mx - 0.5, mx + 0.5, my - 0.5, my + 0.5):
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, blocked, rays=0,
+               max_pushes=0):
     """The label-correcting loop over V (``val``, s) in increasing order: the cells of ``free``
-    and ``seed`` with finite V start on the heap, those of ``free`` are the ones updated; ``kind`` and ``psi`` as in
-    :func:`_tri_eval`. Ends when the heap is empty or its least value exceeds ``stop``. A
-    lowering by less than ``rtol``·V does not requeue a cell (see :data:`V_RTOL`).
-    A cell of ``near`` (within two cells of the rim) is also the cell "beyond" a vertex in
-    the rim extension of cells two away, so its change re-evaluates those in full.
-    Returns the number of cells taken off the heap."""
+    and ``seed`` with finite V start on the heap, those of ``free`` are the ones updated;
+    ``kind`` and ``psi`` as in :func:`_tri_eval`. Ends when the heap is empty or its least
+    value exceeds ``stop``. A lowering by less than ``rtol``·V does not requeue a cell (see
+    :data:`V_RTOL`). A cell of ``near`` (within two cells of the rim) is also the cell
+    "beyond" a vertex in the rim extension of cells two away, so its change re-evaluates those
+    in full. ``rays`` > 0 (RAY_CELLS): a cell no triangle or edge has given a value yet also
+    takes the straight paths of up to ``rays`` cells (:func:`_ray_targets`). ``max_pushes`` > 0
+    (MAX_PUSHES): a cell goes on the heap at most that often; a later lowering is made but
+    left to :func:`_v_sweeps` (its cell marked live). Returns (pops, live, by_ray)."""
     ny, nx = val.shape
     n = ny * nx
     heap = np.empty(n, dtype=np.int64)
     pos = np.full(n, -1, dtype=np.int64)
+    pushes = np.zeros(n, dtype=np.int32)
+    live = np.zeros((ny, nx), dtype=np.bool_)
     size = 0
     for c in range(n):
         iy = c // nx
@@ -741,11 +798,14 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed):
         if free[iy, ix] and seed[iy, ix] and val[iy, ix] < INF:
             heap[size] = c
             pos[c] = size
+            pushes[c] = 1
             size += 1
     flat = val.reshape(n)  # a view: the heap works on flat indices
     for i in range(size // 2 - 1, -1, -1):  # heapify
         _sift_down(heap, pos, flat, i, size)
     pops = 0
+    s2 = s * s
+    by_ray = free & (val == INF)  # cells no triangle or edge has given a value yet
     while size > 0:
         c = heap[0]
         if flat[c] > stop:
@@ -766,7 +826,20 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed):
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
+            low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+            if low:
+                by_ray[yy, yx] = False
+        if rays > 0:
+            for oy in range(-rays, rays + 1):
+                yy = iy - oy
+                if yy < 0 or yy >= ny:
+                    continue
+                for ox in range(-rays, rays + 1):
+                    yx = ix - ox
+                    if -1 <= oy <= 1 and -1 <= ox <= 1 or yx < 0 or yx >= nx or not by_ray[yy, yx]:
+                        continue
+                    cand = _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vx, val[yy, yx], rtol)
+                    low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -775,25 +848,129 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed):
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        size = _lower(val, flat, heap, pos, size, yy, yx, cand, rtol)
-    return pops
+                        low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol,
+                                           max_pushes, size)
+                        if low:
+                            by_ray[yy, yx] = False
+    return pops, live, by_ray
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lower(val, flat, heap, pos, size, yy, yx, cand, rtol):
+def _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vc, old, rtol):
+    """V of cell (yy, yx) (s) by the straight path to the cell ``(oy, ox)`` cells away, of
+    value ``vc``: vc + τ, where the flow's cone holds the direction and the segment passes no
+    avoid square (inf otherwise, or where it would not lower ``old`` by more than rtol)."""
+    uu = u[yy, yx]
+    vv = v[yy, yx]
+    if uu * uu + vv * vv <= s2:
+        return INF
+    t = _edge_time(ox * dx, oy * dy, uu, vv, s2)
+    if t == INF:
+        return INF
+    cand = vc + t
+    if cand < old and old - cand > rtol * cand and _segment_clear(blocked, yy, yx, oy, ox):
+        return cand
+    return INF
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
     """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
-    (re)queue it."""
+    (re)queue it — or, once it went on the heap ``max_pushes`` times (0: no limit), mark it
+    live for :func:`_v_sweeps` instead. Returns (whether it was lowered, the heap's size)."""
     old = val[yy, yx]
-    if cand < old and old - cand > rtol * cand:
-        nx = val.shape[1]
-        val[yy, yx] = cand
-        cy = yy * nx + yx
-        if pos[cy] < 0:
-            heap[size] = cy
-            pos[cy] = size
-            size += 1
-        _sift_up(heap, pos, flat, pos[cy])
-    return size
+    if not (cand < old and old - cand > rtol * cand):
+        return False, size
+    nx = val.shape[1]
+    val[yy, yx] = cand
+    cy = yy * nx + yx
+    if pos[cy] < 0:
+        if max_pushes > 0 and pushes[cy] >= max_pushes:
+            live[yy, yx] = True
+            return True, size
+        heap[size] = cy
+        pos[cy] = size
+        pushes[cy] += 1
+        size += 1
+    _sift_up(heap, pos, flat, pos[cy])
+    return True, size
+
+
+@njit(cache=True, nogil=True)
+def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, rtol, blocked,
+              rays, max_sweeps):
+    """Gauss–Seidel sweeps of V in the four diagonal orders over the ``live`` cells (those
+    :func:`_heap_loop` lowered after their last turn on the heap), with locking: a cell is
+    revisited only after a cell it depends on changed (its 8 neighbours; the 5 × 5 ring of a
+    ``near`` cell; the ray sources of a ``by_ray`` cell). The same update and tolerance as the
+    heap, so the same fixed point; a sweep carries V along every characteristic whose
+    direction stays in its quadrant, where the heap, ordered by V, revisits the cells of a
+    slow, non-causal approach again and again. Returns the number of sweeps."""
+    ny, nx = val.shape
+    s2 = s * s
+    sweeps = 0
+    while sweeps < max_sweeps:
+        order = sweeps % 4
+        ydir = 1 if order < 2 else -1
+        xdir = 1 if order % 2 == 0 else -1
+        changed = 0
+        for a in range(ny):
+            iy = a if ydir > 0 else ny - 1 - a
+            for b in range(nx):
+                ix = b if xdir > 0 else nx - 1 - b
+                if not live[iy, ix]:
+                    continue
+                live[iy, ix] = False
+                old = val[iy, ix]
+                c = _full_update(val, kind, psi, u, v, s, dy, dx, iy, ix)
+                low = c < old and old - c > rtol * c
+                if low:
+                    by_ray[iy, ix] = False
+                elif by_ray[iy, ix] and rays > 0:
+                    c = INF
+                    for oy in range(-rays, rays + 1):
+                        jy = iy + oy
+                        if jy < 0 or jy >= ny:
+                            continue
+                        for ox in range(-rays, rays + 1):
+                            jx = ix + ox
+                            if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
+                                    or kind[jy, jx] != FREE or val[jy, jx] == INF:
+                                continue
+                            r = _ray_time(blocked, u, v, s2, dy, dx, iy, ix, oy, ox, val[jy, jx],
+                                          min(old, c), rtol)
+                            if r < c:
+                                c = r
+                    low = c < old and old - c > rtol * c
+                if not low or c > stop:
+                    continue
+                val[iy, ix] = c
+                changed += 1
+                for k in range(8):
+                    jy = iy + _DI[k]
+                    jx = ix + _DJ[k]
+                    if 0 <= jy < ny and 0 <= jx < nx and free[jy, jx]:
+                        live[jy, jx] = True
+                if near[iy, ix]:
+                    for oy in range(-2, 3):
+                        for ox in range(-2, 3):
+                            jy = iy + oy
+                            jx = ix + ox
+                            if 0 <= jy < ny and 0 <= jx < nx and free[jy, jx]:
+                                live[jy, jx] = True
+                if rays > 0:
+                    for oy in range(-rays, rays + 1):
+                        jy = iy - oy
+                        if jy < 0 or jy >= ny:
+                            continue
+                        for ox in range(-rays, rays + 1):
+                            jx = ix - ox
+                            if 0 <= jx < nx and by_ray[jy, jx]:
+                                live[jy, jx] = True
+        sweeps += 1
+        if changed == 0:
+            break
+    return sweeps
 
 
 def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, tol=None):
@@ -834,7 +1011,8 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, t
     free = usable & ~target
     n = _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
                     np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000,
-                    PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol))
+                    PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol),
+                    RAY_CELLS if float(np.max(u * u + v * v, initial=0.0)) > s * s else 0)
     if stats is not None:
         stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n))
     return psi
@@ -850,7 +1028,7 @@ def default_stop(w_max, s, spacing, horizon):
 
 
 def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None,
-                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None):
+                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None, rays=False):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -875,7 +1053,11 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     branch below, the ring's reach and the default stop. ``rtol``: the least relative lowering
     that requeues a cell (:data:`V_RTOL`). ``seed``: bool ``[iy, ix]``, the cells that start
     on the heap (default every cell with a value): a window that was a fixed point before its
-    ``given`` values dropped needs only the cells that dropped."""
+    ``given`` values dropped needs only the cells that dropped. ``rays``: where |w| > s, a
+    second pass in which the cells of R the stencil left without a value also take straight
+    paths of up to RAY_CELLS cells (:func:`mttr` sets it). Which cells those are depends on
+    the grid solved, so a window of a larger grid gets other ones: off by default, and the
+    tiled path (tasks/solve/tiled_sweep.py) does not take it."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -926,11 +1108,24 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
                 near |= pad[oy:oy + ny, ox:ox + nx]
         near &= free
     t2 = time.perf_counter()
-    pops = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                      float(stop), float(rtol),
-                      free if seed is None else np.ascontiguousarray(seed, dtype=np.bool_))
+    under = w2 > s * s
+    blocked = kind == BLOCKED
+    seed = free if seed is None else np.ascontiguousarray(seed, dtype=np.bool_)
+    pops, sweeps = 0, 0
+    for rays in ((0, RAY_CELLS) if under and rays else (0,)):
+        # pass 1: the stencil alone; pass 2 (where |w| > s): the cells of R it left without a
+        # value also take straight paths (RAY_CELLS), from every cell with a value
+        if rays and not (free & (V == np.inf)).any():
+            break
+        p, live, by_ray = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
+                                     float(stop), float(rtol), seed if not rays else free, blocked,
+                                     rays, MAX_PUSHES if under else 0)
+        pops += p
+        if live.any():
+            sweeps += _v_sweeps(V, free, kind, psi, near, by_ray, live, u, v, float(s), float(dy),
+                                float(dx), float(stop), float(rtol), blocked, rays, 100000)
     if stats is not None:
         stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
-                     free_cells=int(free.sum()))
+                     v_sweeps=int(sweeps), free_cells=int(free.sum()))
     V[V > horizon] = np.inf
     return V, int(pops)
