@@ -208,6 +208,48 @@ def test_bank_end_reachable_cone_and_exact_values():
     assert (reach & ~fin).sum() < 0.25 * reach.sum()
 
 
+def test_narrow_cone_lane_between_banks_is_reached():
+    """V_center's case at the junction's ebb (2 m, west/ebb6: |w| 0.86 m/s, s = ā − b̄ = 0.088
+    m/s, a cone of ±6°, the flow 1.8° off the lane): a centre lane 32 m wide in a 60 m
+    channel at 20° to the grid, the banks the avoid set, the flow uniform. Exact (the lane's
+    edge a straight line): the drifter heads straight across, its distance d to the line
+    changing at s ± w⊥ (w⊥ the flow's part across it), so V = d / (s ± w⊥), and its path moves
+    away from the bank it starts beside; the lane's staircase lies within (cos 20° + sin 20°)·h/2
+    of the line, so V within that over s ± w⊥ of it. Judged: cells 2 cells or more from a bank
+    whose crossing ends 40 m or more inside the grid. With the stencil alone (RAY_CELLS = 0, as
+    before 2026-12-24 10:30) the sweep missed 82 of 1066 judged cells (the stencil's spread
+    reaches the banks' cells, which no triangle leaves); measured now 4 (the level set: 0), V
+    within 0.93 of the staircase's bound (the level set: 0.72)."""
+    h, th, off_lane = 2.0, np.radians(20.0), np.radians(-1.8)
+    speed, control, dist = 0.86, 0.6, 0.5116
+    s = control - dist
+    nx, ny = 150, int(round((20.0 + 300.0 * np.tan(th) + 60.0 + 20.0) / h))
+    X, Y = np.meshgrid((np.arange(nx) + 0.5) * h, (np.arange(ny) + 0.5) * h)
+    off = (Y - 20.0) * np.cos(th) - X * np.sin(th)  # m across the channel from its lower bank
+    land = (off < 0) | (off > 60.0)
+    lane = np.abs(off - 30.0) < 16.0
+    u = np.full(X.shape, speed * np.cos(th + off_lane))
+    v = np.full(X.shape, speed * np.sin(th + off_lane))
+    V = mttr(lane, (u, v), spacing=h, control=control, disturbance=dist, horizon=900.0, avoid=land,
+             method="sweep")
+    nrm = (-np.sin(th), np.cos(th))  # unit normal toward larger ``off``
+    toward = np.sign(30.0 - off)  # +1 below the lane: the crossing heads along nrm
+    speed_across = s + toward * (u * nrm[0] + v * nrm[1])
+    exact = (np.abs(off - 30.0) - 16.0) / speed_across
+    ex = X + (u + toward * s * nrm[0]) * exact
+    ey = Y + (v + toward * s * nrm[1]) * exact
+    judged = (~land & ~lane & (np.minimum(off, 60.0 - off) >= 2 * h) & (ex > 40.0) & (ey > 40.0)
+              & (ex < nx * h - 40.0) & (ey < ny * h - 40.0))
+    miss = judged & ~np.isfinite(V)
+    fin = judged & np.isfinite(V)
+    err = np.abs(V - exact)[fin] / ((np.cos(th) + np.sin(th)) * h / 2 / speed_across[fin])
+    print("narrow-cone lane: judged", judged.sum(), "missed", miss.sum(),
+          "max |V - exact| / staircase bound", err.max())
+    assert judged.sum() > 1000
+    assert miss.sum() <= 0.01 * judged.sum()
+    assert err.max() <= 1.0
+
+
 def test_plate_obstacle_detour():
     """Reach–avoid: behind a plate V = (shortest path around it) / s. Measured relative errors
     at h = 0.5 m: sweep 0.5–0.8 % (the level set's bound in tests/test_solve_avoid.py: 3 %)."""

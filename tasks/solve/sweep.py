@@ -34,6 +34,11 @@ strong anisotropy the update is not causal in V (a triangle may take a vertex of
 a cell can come back; every re-evaluation happens with the latest values, so when the heap
 is empty every cell satisfies its update with the final values of its neighbours: the fixed
 point, the same that Gauss–Seidel sweeping converges to, at about one to two visits a cell.
+Where the cone is narrow the update is far from causal and a drop cascades through every
+cell downstream of it again and again (junction 2 m, west/ebb4: 145.9 s of the day's 279.7 s),
+so a cell goes on the heap at most :data:`MAX_PUSHES` times and later drops are finished by
+Gauss–Seidel sweeps in the four diagonal orders (``_v_sweeps``), which carry V along the flow
+in one pass: the same fixed point, to the loop's tolerance.
 
 The target's boundary runs along cell faces (SPEC §3): a target cell is never a vertex (its
 centre is not the set's boundary). Instead a cell with a target cell among its 8 neighbours
@@ -50,6 +55,16 @@ it (as above) makes the computed R shrink by about a cell per cell travelled alo
 So R comes first, from ψ (:func:`reachability`, continuous, solved by sweeping), and a
 triangle with one vertex outside R uses the part of its far edge inside R (ψ interpolated
 ≤ 0), V extended linearly past the inside vertex (``_tri_eval``, ``_rim``).
+
+A narrow cone not along a grid direction (V_center at the junction's ebb: ±6°): every triangle
+in it interpolates between a vertex nearer the target and one farther out, so the stencil's
+domain of dependence spreads sideways like a random walk until it meets the cells beside the
+avoid set, which no triangle leaves (a land vertex); ψ > 0 on a band beside the banks, and V,
+which needs both vertices of a triangle, stayed inf on whole channels (west/ebb6 at 2 m: 36.9 %
+of the water against the level set's 83.1 %). So straight paths of up to :data:`RAY_CELLS`
+cells to a lattice point (no interpolation; exact in a uniform flow, clear of the avoid
+squares) are candidates of ψ, and — in a second pass, for the cells of R the stencil left
+without a value only (``rays``) — of V: west/ebb6 79.3 %.
 
 Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 - first order in h where V is smooth, like any monotone scheme;
