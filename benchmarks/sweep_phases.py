@@ -78,7 +78,7 @@ def main():
             kw["avoid"], kw["accuracy"])
         st = {}
         t0 = time.perf_counter()
-        V, _ = solve_stationary(target, u_, v_, s, spacing, horizon, avoid, stats=st)
+        V, _ = solve_stationary(target, u_, v_, s, spacing, horizon, avoid, stats=st, rays=True)
         wall = time.perf_counter() - t0
         tot += wall
         line = (f"p{i:02d} {var} {name} | {target.size} {st['free_cells']} | {st['sd_s']:.2f} "

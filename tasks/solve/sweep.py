@@ -89,6 +89,11 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
   the level set's by 0.1–3 % (median) and 5–22 % (95th percentile) — not yet within the bar
   tests/test_solve_sweep.py sets for a default (a strict xfail), so it is offered beside the
   level-set solver and is a default nowhere;
+- narrow cones (junction 2 m, V_center, 24 policies; benchmarks.md "The sweep's narrow
+  cones"): with the straight paths (RAY_CELLS) the reachable set is within 0-3.2 points of the
+  level set's (before: west/ebb6 36.9 % against 83.1 %, now 79.3 %), mostly the smaller; a
+  lane along a ±6° cone at 20° to the grid (tests/test_solve_sweep.py): 4 of 1066 judged
+  cells missed (82 before), the level set none;
 - the grid's edge is a wall (a path may not leave the grid), where the level set
   extrapolates past it;
 - both loops stop at a tolerance, not at rounding (:data:`V_RTOL`, :data:`PSI_TOL_CELLS`):
@@ -797,7 +802,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
     :data:`V_RTOL`). A cell of ``near`` (within two cells of the rim) is also the cell
     "beyond" a vertex in the rim extension of cells two away, so its change re-evaluates those
     in full. ``rays`` > 0 (RAY_CELLS): a cell no triangle or edge has given a value yet also
-    takes the straight paths of up to ``rays`` cells (:func:`_ray_targets`). ``max_pushes`` > 0
+    takes the straight paths of up to ``rays`` cells (:func:`_ray_time`). ``max_pushes`` > 0
     (MAX_PUSHES): a cell goes on the heap at most that often; a later lowering is made but
     left to :func:`_v_sweeps` (its cell marked live). Returns (pops, live, by_ray)."""
     ny, nx = val.shape
@@ -1000,7 +1005,8 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, t
     (the boundary is a trajectory along the edge of the cone of reachable headings), so its
     interpolation locates the boundary inside a triangle's far edge to first order. Same
     stencil and loop as V: ψ(x) = min(sd(x), least ψ on the part of each triangle's far edge
-    the flow lets the drifter head for).
+    the flow lets the drifter head for, and where |w| > s ψ at the end of each straight path
+    of up to RAY_CELLS cells the flow allows and the avoid set leaves clear).
 
     target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m. ``stats``: optional
     dict that receives the wall (s) of the signed distance and of the sweeps and the sweep
@@ -1024,8 +1030,9 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, t
     psi[avoid] = np.inf
     usable = ~avoid
     free = usable & ~target
-    n = _psi_sweeps(psi, usable, free, np.ascontiguousarray(u, np.float64),
-                    np.ascontiguousarray(v, np.float64), float(s), float(dy), float(dx), 100000,
+    u = np.ascontiguousarray(u, np.float64)
+    v = np.ascontiguousarray(v, np.float64)
+    n = _psi_sweeps(psi, usable, free, u, v, float(s), float(dy), float(dx), 100000,
                     PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol),
                     RAY_CELLS if float(np.max(u * u + v * v, initial=0.0)) > s * s else 0)
     if stats is not None:
@@ -1127,18 +1134,18 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     blocked = kind == BLOCKED
     seed = free if seed is None else np.ascontiguousarray(seed, dtype=np.bool_)
     pops, sweeps = 0, 0
-    for rays in ((0, RAY_CELLS) if under and rays else (0,)):
-        # pass 1: the stencil alone; pass 2 (where |w| > s): the cells of R it left without a
-        # value also take straight paths (RAY_CELLS), from every cell with a value
-        if rays and not (free & (V == np.inf)).any():
+    for reach in ((0, RAY_CELLS) if under and rays else (0,)):
+        # pass 1: the stencil alone; pass 2 (``rays``, where |w| > s): the cells of R it left
+        # without a value also take straight paths (RAY_CELLS), from every cell with a value
+        if reach and not (free & (V == np.inf)).any():
             break
         p, live, by_ray = _heap_loop(V, free, kind, psi, near, u, v, float(s), float(dy), float(dx),
-                                     float(stop), float(rtol), seed if not rays else free, blocked,
-                                     rays, MAX_PUSHES if under else 0)
+                                     float(stop), float(rtol), free if reach else seed, blocked,
+                                     reach, MAX_PUSHES if under else 0)
         pops += p
-        if live.any():
-            sweeps += _v_sweeps(V, free, kind, psi, near, by_ray, live, u, v, float(s), float(dy),
-                                float(dx), float(stop), float(rtol), blocked, rays, 100000)
+        # always called (one pass when nothing is live), so tasks.warm compiles it
+        sweeps += _v_sweeps(V, free, kind, psi, near, by_ray, live, u, v, float(s), float(dy),
+                            float(dx), float(stop), float(rtol), blocked, reach, 100000)
     if stats is not None:
         stats.update(ring_s=t1 - t0, heap_s=time.perf_counter() - t2, pops=int(pops),
                      v_sweeps=int(sweeps), free_cells=int(free.sum()))
