@@ -13,6 +13,9 @@ from tasks.solve.mttr import mttr
 # last bits only (≤ 1e-14 s).
 # 1.5: the kernels' state as NamedTuples: LLVM's code for WENO5 changed, V of accuracy
 # "very_high" moves by ≤ 1e-13 s (the other schemes are bit-identical).
-SOLVER_VERSION = "mttr-1.5"
+# 1.6: the stationary sweep (method "sweep") gains straight-path candidates in narrow cones and
+# the heap's push cap (Gauss-Seidel sweeps after it): its V changes (junction 2 m: p99 ≤ 0.005 s,
+# max 1.66 s; reach up to 42 points larger); the level set's V is unchanged.
+SOLVER_VERSION = "mttr-1.6"
 
 __all__ = ["mttr", "bearing", "SOLVER_VERSION"]
