@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tasks.solve.mttr import mttr
 from tasks.solve.sweep import reachability, solve_stationary
 from tasks.solve.tiled import TiledMap, assemble, tiled_client
 from tasks.solve.tiled_policy import policy_maps, read_tiled_map, solve_tiled_policy
@@ -80,3 +81,18 @@ def test_policy_maps_side_by_side_are_each_alone(river, client, tmp_path):
         assert stored.keys() == alone["V"].keys()
         assert all(np.array_equal(stored[i], alone["V"][i]) for i in alone["V"])
     assert parent["runs"]["v_shore"]["reached_cells"] > 0 and parent["runs"]["v_center"]["reached_cells"] > 0
+
+
+def test_one_tile_over_the_grid_is_the_whole_policy_solve(tmp_path, client):
+    """A junction-sized region in one tile is solved as mttr solves the whole grid, straight
+    paths of the narrow cones included (bit for bit): V_shore's kind, |w| > s."""
+    water, target, avoid, u, v = write_inputs(tmp_path / "inputs.nc")
+    index = tiles_from_inputs(tmp_path / "inputs.nc", tmp_path / "tiles", tile=256, halo=24)
+    assert len(index.tiles) == 1
+    whole = mttr(target, (u, v), spacing=H, control=0.1, disturbance=0.0, horizon=4000.0, method="sweep")
+    m = TiledMap(str(tmp_path / "tiles"), "t_shore_x", "p0", control=0.1, disturbance=0.0, horizon=4000.0)
+    out = tiled_sweep(index, m, client)
+    assert out["tasks"] == 1
+    tiled = assemble(index, out["V"])
+    assert np.isfinite(whole).sum() > 20000
+    assert np.array_equal(tiled, whole)

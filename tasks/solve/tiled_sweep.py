@@ -178,7 +178,10 @@ def v_solve(st: dict, psi, own, *neighbours, p: dict) -> dict:
 
 
 def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
-    """The one tile whose window is the whole grid: solve_stationary on its file's arrays."""
+    """The one tile whose window is the whole grid: solve_stationary on its file's arrays, with
+    the second pass's straight paths (``rays``) as :func:`tasks.solve.mttr.mttr` runs it — the
+    whole solve exactly. Tiles of a larger grid do without that pass: which cells it touches
+    depends on the window solved (docs/tiles.md)."""
     t0 = time.perf_counter()
     a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
     avoid = a[m.avoid] if m.avoid else None
@@ -187,7 +190,8 @@ def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
     psi = None
     if w2 >= m.s ** 2:  # the reachable set at this tolerance (solve_stationary's branch)
         psi = reachability(target, u, v, m.s, spacing, avoid, tol=psi_tol)
-    V, pops = solve_stationary(target, u, v, m.s, spacing, float(m.horizon), avoid=avoid, psi=psi, rtol=rtol)
+    V, pops = solve_stationary(target, u, v, m.s, spacing, float(m.horizon), avoid=avoid, psi=psi, rtol=rtol,
+                               rays=True)
     return {"V": V, "pops": pops, "wall_s": time.perf_counter() - t0}
 
 
