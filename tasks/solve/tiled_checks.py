@@ -26,17 +26,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import netCDF4
 import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from catalog.ncio import NETCDF_LOCK
 from hardware.regions import controller_masks, path_water
 from tasks.solve.checks import (MIN_CUT_OFF_SHARE, PolicyRefused, beside_land_lines, cut_off_line, fixed_bounds_lines,
                                 navigability_lines, refusal_lines, touching, where_box)
 from tasks.solve.tiled_cache import cached_policies
+from tasks.solve.tiled_policy import read_core
 from tasks.solve.tiles import TileIndex, tile_id
 from tasks.solve.tiles_files import read_tile
 
@@ -166,15 +165,6 @@ def lane_checks(index: TileIndex, tiles_dir: str | Path, variant: str) -> tuple[
                                    where_box(tuple(int(b) for b in p_box[big]), g.x, g.y))]
 
 
-def read_core(path: str | Path, names) -> list[np.ndarray]:
-    """Arrays ``names`` of one policy tile file (tiled_policy.write_core: V float64 s, masks
-    uint8), raw: netCDF4 directly, without xarray's decoding (a few ms a file instead of tens;
-    the files hold no scale, offset or fill to decode)."""
-    with NETCDF_LOCK, netCDF4.Dataset(path) as ds:
-        ds.set_auto_mask(False)
-        return [np.asarray(ds[n][:]) for n in names]
-
-
 def tiled_navigability(index: TileIndex, folder: str | Path) -> tuple[dict, dict]:
     """(checks.navigability of a stored tiled policy — shares of its path water C — counted tile
     by tile over the cores, the parent's ``attrs``). L beside land across a core edge is counted
@@ -241,5 +231,5 @@ def tiled_run_warnings(tiles_dir: str | Path, policy_folders, variants: list[str
     return out
 
 
-__all__ = ["before_solving", "lane_checks", "read_core", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability",
+__all__ = ["before_solving", "lane_checks", "refuse_tiled_lanes", "tiled_lane_warnings", "tiled_navigability",
            "tiled_run_warnings"]

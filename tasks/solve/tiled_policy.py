@@ -27,6 +27,7 @@ import json
 import time
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import xarray as xr
 
@@ -204,9 +205,17 @@ def read_tiled_map(out: str | Path, variant: str, phase: str, name: str) -> dict
     parent = json.loads((base / "policy.json").read_text())
     cores = {}
     for tid in parent["tiles"]:
-        with NETCDF_LOCK, xr.open_dataset(base / name / f"tile_{tid}.nc", engine="netcdf4") as ds:
-            cores[tid] = ds[name].values.astype(np.float64)
+        cores[tid] = read_core(base / name / f"tile_{tid}.nc", [name])[0].astype(np.float64)
     return cores
+
+
+def read_core(path: str | Path, names) -> list[np.ndarray]:
+    """Arrays ``names`` of one policy tile file (tiled_policy.write_core: V float64 s, masks
+    uint8), raw: netCDF4 directly, without xarray's decoding (a few ms a file instead of tens;
+    the files hold no scale, offset or fill to decode)."""
+    with NETCDF_LOCK, netCDF4.Dataset(path) as ds:
+        ds.set_auto_mask(False)
+        return [np.asarray(ds[n][:]) for n in names]
 
 
 def tiled_policy_summary(folder: str | Path) -> dict:
@@ -224,10 +233,9 @@ def tiled_policy_summary(folder: str | Path) -> dict:
     n = danger = target = finite = with_bearing = 0
     vmax = -np.inf
     for tid in parent["tiles"]:
-        with NETCDF_LOCK, xr.open_dataset(base / "v_shore" / f"tile_{tid}.nc", engine="netcdf4") as a, \
-                xr.open_dataset(base / "v_center" / f"tile_{tid}.nc", engine="netcdf4") as b:
-            vs, t_shore = a["v_shore"].values, a["t_shore"].values.astype(bool)
-            vc, avoid, brg = b["v_center"].values, b["avoid"].values.astype(bool), b["bearing"].values
+        vs, t_shore = read_core(base / "v_shore" / f"tile_{tid}.nc", ["v_shore", "t_shore"])
+        vc, avoid, brg = read_core(base / "v_center" / f"tile_{tid}.nc", ["v_center", "avoid", "bearing"])
+        t_shore, avoid = t_shore.astype(bool), avoid.astype(bool)
         water = ~avoid
         r = controller_masks(vs, vc, path_water(t_shore, avoid), v_shore_threshold_s=float(attrs["v_shore_threshold_s"]),
                              v_center_threshold_s=float(attrs["v_center_threshold_s"]))
@@ -270,5 +278,5 @@ def read_tiled_bbox(out: str | Path, variant: str, phase: str, name: str, bbox) 
     return xr.DataArray(V, dims=("y", "x"), coords={"y": y, "x": x}, name=name, attrs={"units": "s"})
 
 
-__all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "ringed", "solve_tiled_policies", "solve_tiled_policy",
+__all__ = ["MAPS", "core_masks", "policy_maps", "read_tiled_bbox", "read_tiled_map", "read_core", "ringed", "solve_tiled_policies", "solve_tiled_policy",
            "tiled_policy_summary", "write_core"]
