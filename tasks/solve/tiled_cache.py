@@ -24,6 +24,7 @@ import logging
 from pathlib import Path
 
 from catalog.atomic import atomic_output
+from catalog.hashing import sha256_file
 from tasks.solve import SOLVER_VERSION
 from tasks.solve.tiles import TileIndex
 from tasks.solve.tiles_files import tile_path
@@ -31,24 +32,13 @@ from tasks.vocab import PolicyParams
 
 log = logging.getLogger(__name__)
 
-CHUNK = 1 << 20  # bytes read at a time when hashing a file
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file, read in 1 MiB chunks (a 5 m tile file is a few MiB)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(CHUNK), b""):
-            h.update(block)
-    return h.hexdigest()
-
 
 def tiles_digest(tiles_dir: str | Path, index: TileIndex) -> str:
     """SHA-256 over the tile index's bytes and every tile file's SHA-256 (by tile id): what every
     policy of the run reads. Computed once per run."""
     h = hashlib.sha256(Path(tiles_dir, "tiles.json").read_bytes())
     for tid in sorted(index.tiles):
-        h.update(f"{tid}:{file_sha256(tile_path(tiles_dir, tid))}\n".encode())
+        h.update(f"{tid}:{sha256_file(tile_path(tiles_dir, tid))}\n".encode())
     return h.hexdigest()
 
 
@@ -82,7 +72,7 @@ def policy_problem(folder: str | Path, key: str) -> tuple[str, str | None]:
             path = folder / m / f"tile_{tid}.nc"
             if not path.exists():
                 return "damaged", f"tile file {m}/{path.name} is missing"
-            if file_sha256(path) != sha.get(m, {}).get(tid):
+            if sha256_file(path) != sha.get(m, {}).get(tid):
                 return "damaged", f"tile file {m}/{path.name} is not the bytes its policy.json records"
     return "sound", None
 
@@ -154,5 +144,5 @@ def with_cached(cache: dict, parents: list[dict], policies: list[dict], policies
     return out_parents, out_rows
 
 
-__all__ = ["cached_policies", "cached_row", "file_sha256", "policy_problem", "record_key", "tiled_policy_key",
+__all__ = ["cached_policies", "cached_row", "policy_problem", "record_key", "tiled_policy_key",
            "tiles_digest", "with_cached"]

@@ -22,7 +22,6 @@ Written atomically; no wall-clock time in a file, so a rerun writes the same byt
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 import xarray as xr
 
 from catalog.atomic import atomic_output
+from catalog.hashing import sha256_file
 from catalog.ncio import NETCDF_LOCK
 from catalog.tiled import cell_window, mosaic
 from tasks.grid import Grid
@@ -172,7 +172,7 @@ def _write_map(index: TileIndex, folder, base: Path, name: str, r: dict, attrs: 
             a, core = ringed(index, tid, r["V"])
             extra = {"bearing": bearing(a, spacing)[core], **extra}
         path = write_core(index, tid, name, V, base / name / f"tile_{tid}.nc", {**attrs, "map": name}, extra)
-        files[tid] = hashlib.sha256(path.read_bytes()).hexdigest()
+        files[tid] = sha256_file(path)
     run = {"steps": r["steps"], "rounds": r["rounds"], "tasks": r["tasks"],
            "reached_cells": int(sum(np.count_nonzero(np.isfinite(V)) for V in r["V"].values()))}
     return files, run
