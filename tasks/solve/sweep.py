@@ -720,6 +720,17 @@ def _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix):
     return best
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _sweep_cell(sweep, a, b, ny, nx):
+    """Cell ``[iy, ix]`` visited at loop position (a, b) of Gauss–Seidel sweep number ``sweep``:
+    the four diagonal orders in turn (rows up then down, each with columns left-right then
+    right-left), as _psi_sweeps and _v_sweeps both sweep."""
+    order = sweep % 4
+    iy = a if order < 2 else ny - 1 - a
+    ix = b if order % 2 == 0 else nx - 1 - b
+    return iy, ix
+
+
 @njit(cache=True, nogil=True)
 def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
     """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
@@ -734,14 +745,10 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
     blocked = ~usable
     sweeps = 0
     while sweeps < max_sweeps:
-        order = sweeps % 4
-        ydir = 1 if order < 2 else -1
-        xdir = 1 if order % 2 == 0 else -1
         changed = 0
         for a in range(ny):
-            iy = a if ydir > 0 else ny - 1 - a
             for b in range(nx):
-                ix = b if xdir > 0 else nx - 1 - b
+                iy, ix = _sweep_cell(sweeps, a, b, ny, nx)
                 if not live[iy, ix]:
                     continue
                 live[iy, ix] = False
@@ -930,14 +937,10 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
     s2 = s * s
     sweeps = 0
     while sweeps < max_sweeps:
-        order = sweeps % 4
-        ydir = 1 if order < 2 else -1
-        xdir = 1 if order % 2 == 0 else -1
         changed = 0
         for a in range(ny):
-            iy = a if ydir > 0 else ny - 1 - a
             for b in range(nx):
-                ix = b if xdir > 0 else nx - 1 - b
+                iy, ix = _sweep_cell(sweeps, a, b, ny, nx)
                 if not live[iy, ix]:
                     continue
                 live[iy, ix] = False
