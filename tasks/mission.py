@@ -101,27 +101,30 @@ def parse_reaches(spec, assignment: dict[str, str]) -> dict[str, dict]:
             raise ValueError(f"{key}: drifter {drifter!r} is not in the mission's assignments")
         if not isinstance(r, dict):
             raise ValueError(f"{key} must be {{route: [[x, y], ...], half_width_m: m}}, got {r!r}")
-        unknown = sorted(set(r) - {"route", "half_width_m", "tile", "start", "length_m"})
+        unknown = sorted(set(r) - {"route", "half_width_m", "tile", "start", "length_m", "toward"})
         if unknown:
             raise ValueError(f"{key}: unknown key(s) {unknown} (a reach has route, half_width_m and optional tile; "
-                             f"a lane also start and length_m)")
+                             f"a lane also start, length_m and toward)")
         if ("start" in r or "length_m" in r) and r.get("route") != "lane":
             raise ValueError(f"{key}.start/length_m go with route: lane only (a route of points is its own reach)")
+        if "toward" in r and "start" not in r:
+            raise ValueError(f"{key}.toward says which way to follow the lane from start: give start: [x, y] too")
         if "route" not in r:
             raise ValueError(f"{key}.route is missing: a list of [x, y] points in metres (policy CRS)")
         if "half_width_m" not in r:
             raise ValueError(f"{key}.half_width_m is missing: metres of water either side of the route")
         if r["route"] == "lane":  # the drifter's variant's centre lane, resolved on each policy
             out[str(drifter)] = {"route": "lane", "half_width_m": half_width(r["half_width_m"], key)}
-            if "start" in r:
-                st = r["start"]
-                try:
-                    x, y = (float(c) for c in st)
-                except (TypeError, ValueError):
-                    x = y = math.nan
-                if isinstance(st, (str, bytes)) or not (math.isfinite(x) and math.isfinite(y)):
-                    raise ValueError(f"{key}.start must be one [x, y] point in metres (policy CRS), got {st!r}")
-                out[str(drifter)]["start"] = [x, y]
+            for name in ("start", "toward"):
+                if name in r:
+                    st = r[name]
+                    try:
+                        x, y = (float(c) for c in st)
+                    except (TypeError, ValueError):
+                        x = y = math.nan
+                    if isinstance(st, (str, bytes)) or not (math.isfinite(x) and math.isfinite(y)):
+                        raise ValueError(f"{key}.{name} must be one [x, y] point in metres (policy CRS), got {st!r}")
+                    out[str(drifter)][name] = [x, y]
             if "length_m" in r:
                 n = r["length_m"]
                 if isinstance(n, bool) or not isinstance(n, (int, float)) or not math.isfinite(n) or n <= 0:

@@ -15,7 +15,7 @@ import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from hardware.policy_file import decode, encode, policy_id
-from tasks.deploy.reach import pack_reaches, reach_policy, reach_tiles
+from tasks.deploy.reach import LaneParts, lane_route, pack_reaches, reach_policy, reach_tiles
 from tasks.grid import Grid
 from tasks.solve.policy import assemble_policy, write_policy
 from tasks.vocab import PolicyParams, TidePhase
@@ -237,3 +237,27 @@ def test_a_reach_along_the_lane(policy, tmp_path):
     assert (p.grid.x0, p.grid.y0, p.grid.nx, p.grid.ny) == (X0 + 240.0, Y0 + 400.0, 16, 8)
     water = ~policy["avoid"].values.astype(bool)
     assert np.array_equal(~p.avoid, water[40:48, 24:40])
+
+
+def test_a_lane_from_mid_lane_is_followed_one_way():
+    """A straight lane (row 20, columns 0..99, 10 m cells): from its middle (x = 505 m) the lane
+    runs both ways, so the route needs ``toward``; with it, the route runs from the start that
+    way for length_m, x monotone and y on the row (the exact line); from an end no way is
+    needed. A fork (a branch leaving the row at column 70 north-east): toward picks the branch."""
+    lane = np.zeros((60, 100), dtype=bool)
+    lane[20, :] = True
+    grid = Grid(x0=0.0, y0=0.0, dx=10.0, dy=10.0, nx=100, ny=60, crs="EPSG:32610")
+    with pytest.raises(LaneParts, match="parts 1 step"):
+        lane_route(lane, grid, 300.0, (505.0, 205.0))
+    for way, sign in (((990.0, 205.0), 1), ((0.0, 205.0), -1)):
+        pts = np.array(lane_route(lane, grid, 300.0, (505.0, 205.0), way))
+        assert np.allclose(pts[:, 1], 205.0)
+        assert sign * np.diff(pts[:, 0]).min() > 0
+        assert pts[0, 0] == pytest.approx(505.0) and pts[-1, 0] == pytest.approx(505.0 + sign * 300.0)
+    assert lane_route(lane, grid, 300.0, (5.0, 205.0)) == lane_route(lane, grid, 300.0, (5.0, 205.0), (990.0, 205.0))
+    for k in range(1, 30):                                 # the branch: (20 + k, 70 + k)
+        lane[20 + k, 70 + k] = True
+    east = np.array(lane_route(lane, grid, 250.0, (505.0, 205.0), (990.0, 205.0)))
+    north = np.array(lane_route(lane, grid, 250.0, (505.0, 205.0), (990.0, 500.0)))
+    assert east[-1] == pytest.approx((755.0, 205.0), abs=1.5)  # on the row: 250 m east (the fork's step: +0.8 m)
+    assert north[-1, 1] > 205.0 + 20.0 and north[-1, 0] < 755.0  # up the branch

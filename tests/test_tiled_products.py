@@ -25,7 +25,7 @@ import pytest
 import xarray as xr
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-from tasks.deploy.reach import folder_reach_policy, lane_route, pack_reaches, tiled_lane_route
+from tasks.deploy.reach import LaneParts, folder_reach_policy, lane_route, pack_reaches, tiled_lane_route
 from tasks.grid import Grid
 from tasks.ingest.region import RegionConfig, default_region_path
 from tasks.ingest.stage import obtain_forecast, prepare_inputs
@@ -151,14 +151,37 @@ def assembled_lane(folder: Path):
 START = (615020.0, 4222100.0)  # the Sacramento's lane at the south edge (Rio Vista), metres
 
 
-@pytest.mark.parametrize("start, length", [(START, 800.0), (START, 3000.0), (START, 1e6), ((619900.0, 4225500.0), 2500.0),
-                                           ((616100.0, 4225000.0), 1500.0)])
-def test_a_tiled_lane_is_the_whole_lane_route(day, start, length):
+MID = (616100.0, 4225000.0)  # mid-lane: the lane runs north and south from here
+
+
+@pytest.mark.parametrize("start, length, toward", [(START, 800.0, None), (START, 3000.0, None), (START, 1e6, None),
+                                                   ((619900.0, 4225500.0), 2500.0, None),
+                                                   (MID, 1500.0, (616100.0, 4230000.0)),
+                                                   (MID, 1500.0, (616100.0, 4220000.0))])
+def test_a_tiled_lane_is_the_whole_lane_route(day, start, length, toward):
     folder = Path(day["run"]["policies"][0]["path"])
     lane, grid = assembled_lane(folder)
-    want = lane_route(lane, grid, length, start)
-    assert tiled_lane_route(folder, start, length) == want
+    want = lane_route(lane, grid, length, start, toward)
+    assert tiled_lane_route(folder, start, length, toward) == want
     assert len(want) >= 2
+    if toward is not None:  # one way: the route leaves the start that way and goes on (a channel's bends
+        # aside: over half its length as the crow flies), never back past the start
+        p = np.array(want) - np.array(want[0])
+        way = np.array(toward) - np.array(want[0])
+        assert np.hypot(*p[-1]) > 0.5 * length and (p[1:] @ way).min() > 0
+
+
+def test_a_lane_from_mid_lane_needs_a_way(day, tmp_path):
+    folder = Path(day["run"]["policies"][0]["path"])
+    with pytest.raises(LaneParts, match="give toward"):
+        tiled_lane_route(folder, MID, 1500.0)
+    key = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
+    created = datetime(2026, 1, 1, tzinfo=timezone.utc)
+    with pytest.raises(ValueError, match=r"^reaches.fsn-01.toward: the centre lane parts"):
+        pack_reaches([str(folder)], {"fsn-01": {"route": "lane", "half_width_m": 40.0, "start": list(MID), "length_m": 1500.0}},
+                     {"fsn-01": V}, signing_key=key, version=1, out_dir=tmp_path, expires=created + timedelta(days=2),
+                     created=created)
+    assert not any(tmp_path.rglob("*.dnp"))
 
 
 def test_a_tiled_lane_reads_only_the_tiles_it_passes(day, tmp_path):

@@ -19,7 +19,10 @@ solve, not a new solve on a smaller domain (whose boundary would change V).
 A route may be ``lane``: the path variant's centre lane (``t_center``) followed breadth-first
 (:func:`lane_route`); on a tiled policy from the reach's ``start`` for ``length_m``, reading only
 the tiles the lane passes (:func:`tiled_lane_route`), the route lane_route gives on the tiles
-assembled whole.
+assembled whole. From a ``start`` the lane is followed one way: where its breadth-first front
+parts (a start mid-lane runs both ways; a fork), the part nearest the reach's ``toward`` point
+is kept, and without ``toward`` the route is refused (:class:`LaneParts`) — the mean of two
+fronts would lie between the branches, on neither.
 """
 
 from __future__ import annotations
@@ -123,12 +126,18 @@ def reach_policy(ds: xr.Dataset, route, half_width_m: float, *, tile: int = DEFA
     return out
 
 
-def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None) -> list[list[float]]:
+class LaneParts(ValueError):
+    """The lane's front parts from a ``start`` (a start mid-lane, a fork) and no ``toward``
+    point says which way to follow it."""
+
+
+def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None, toward=None) -> list[list[float]]:
     """A route (points, metres) along a lane mask ``[iy, ix]`` (e.g. the policy's ``t_center``,
     the path's centre lane) on ``grid`` (x0, y0, dx, dy): breadth-first steps (8 neighbours) from
     the lane's far end (the cell farthest from an arbitrary lane cell) or, given ``start``
-    ((x, y) metres), from the lane cell nearest it; the mean cell centre of every step's cells,
-    every third kept, cut at ``length_m`` metres when given. One connected part of the lane."""
+    ((x, y) metres), from the lane cell nearest it, one way (``toward`` (x, y) metres picks the
+    part where the front parts, :func:`lane_levels`); the mean cell centre of every step's
+    cells, every third kept, cut at ``length_m`` metres when given. One connected part of the lane."""
     lane = np.asarray(lane, dtype=bool)
     cells = np.argwhere(lane)
     if not len(cells):
@@ -143,16 +152,46 @@ def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None
             + (grid.y0 + (cells[:, 0] + 0.5) * grid.dy - float(start[1])) ** 2
         # ties: the first in row-major order, as argwhere lists them
         first = tuple(int(c) for c in cells[int(np.argmin(d))])
-    return route_of_levels(lane_levels(is_lane, first, lane.shape, grid=grid, length_m=length_m), grid, length_m)
+    one_way = start is not None
+    return route_of_levels(lane_levels(is_lane, first, lane.shape, grid=grid, length_m=length_m,
+                                       one_way=one_way, toward=toward), grid, length_m)
 
 
-def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = None) -> list[list[tuple]]:
+def _parts(cells: set) -> list[list[tuple]]:
+    """The 8-connected parts of a set of cells ``(iy, ix)``, each sorted, in the order of their
+    first cell."""
+    left, out = set(cells), []
+    for c in sorted(cells):
+        if c not in left:
+            continue
+        part, todo = [], [c]
+        left.discard(c)
+        while todo:
+            iy, ix = todo.pop()
+            part.append((iy, ix))
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    n = (iy + dy, ix + dx)
+                    if n in left:
+                        left.discard(n)
+                        todo.append(n)
+        out.append(sorted(part))
+    return out
+
+
+def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = None, one_way: bool = False,
+                toward=None) -> list[list[tuple]]:
     """The breadth-first levels (8 neighbours) of the lane cells ``is_lane(iy, ix)`` from cell
     ``first``: level k is the cells k steps away, each sorted ``[iy, ix]``. With ``length_m``
     (and ``grid``) it stops at the first level k, a multiple of 3, where the route through the
     levels' mean centres (:func:`route_of_levels`) is longer than ``length_m``: the levels beyond do not
     change the route's first ``length_m`` metres. ``is_lane`` may read tiles as the front
-    reaches them (:func:`tiled_lane_route`)."""
+    reaches them (:func:`tiled_lane_route`).
+
+    ``one_way``: where a level's cells fall in several 8-connected parts (the front parted: a
+    start mid-lane, a fork), only the part whose mean centre lies nearest ``toward`` ((x, y)
+    metres, with ``grid``) goes on — the others are dropped, so the route follows one branch;
+    without ``toward`` such a parting raises :class:`LaneParts`."""
     seen = {first}
     levels = [[first]]
     pts = [_level_centre(levels[0], grid)] if grid is not None else None
@@ -168,6 +207,16 @@ def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = No
                         nxt.add((j, i))
         if not nxt:
             return levels
+        if one_way:
+            parts = _parts(nxt)
+            if len(parts) > 1:
+                if toward is None or grid is None:
+                    x, y = _level_centre(levels[-1], grid) if grid is not None else (levels[-1][0][1], levels[-1][0][0])
+                    raise LaneParts(f"the centre lane parts {len(levels)} step(s) from start, at about "
+                                    f"({x:.0f}, {y:.0f}) m, into {len(parts)} branches; give toward: [x, y] "
+                                    f"(metres) to say which to follow")
+                tx, ty = float(toward[0]), float(toward[1])
+                nxt = min(parts, key=lambda c: (lambda p: (p[0] - tx) ** 2 + (p[1] - ty) ** 2)(_level_centre(c, grid)))
         levels.append(sorted(nxt))
         if length_m is None or grid is None:
             continue
@@ -198,8 +247,9 @@ def route_of_levels(levels, grid, length_m: float | None = None) -> list[list[fl
     return [list(c) for c in line.coords]
 
 
-def tiled_lane_route(folder, start, length_m: float) -> list[list[float]]:
-    """:func:`lane_route` from ``start`` ((x, y) metres) for ``length_m`` metres on a tiled
+def tiled_lane_route(folder, start, length_m: float, toward=None) -> list[list[float]]:
+    """:func:`lane_route` from ``start`` ((x, y) metres) for ``length_m`` metres (one way:
+    ``toward`` (x, y) metres where the lane parts, :func:`lane_levels`) on a tiled
     policy's folder: the centre lane ``t_center`` read from the ``v_center`` tile files the
     search and the front reach (each checked against the SHA-256 its ``policy.json`` records),
     never the whole grid; the route lane_route gives on the tiles assembled whole."""
@@ -247,7 +297,16 @@ def tiled_lane_route(folder, start, length_m: float) -> list[list[float]]:
             best = cand
     if best is None:
         raise ValueError("reach.route lane: the policy has no centre lane (t_center) to follow")
-    return route_of_levels(lane_levels(is_lane, best[2], (g.ny, g.nx), grid=g, length_m=length_m), g, length_m)
+    return route_of_levels(lane_levels(is_lane, best[2], (g.ny, g.nx), grid=g, length_m=length_m,
+                                       one_way=True, toward=toward), g, length_m)
+
+
+def _lane_or_refuse(drifter, route_of, *args):
+    """``route_of(*args)`` (a lane route), its :class:`LaneParts` named by the reach key that fixes it."""
+    try:
+        return route_of(*args)
+    except LaneParts as e:
+        raise ValueError(f"reaches.{drifter}.toward: {e}") from None
 
 
 def _verified_tile(folder: Path, parent: dict, m: str, tid: str) -> xr.Dataset:
@@ -342,8 +401,9 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
                  expires, created=None, tile: int = DEFAULT_TILE) -> dict[str, list[PackedFile]]:
     """Sign, for every drifter of ``reaches`` (``{drifter: {"route": [[x, y], ...] (m) or "lane"
     (its variant's centre lane, :func:`lane_route` of the policy's ``t_center``), "half_width_m":
-    m[, "tile": cells][, "start": [x, y] (m), "length_m": m]}}``: a lane followed from ``start``
-    for ``length_m``, which a tiled policy's lane needs, :func:`tiled_lane_route`), the policies of
+    m[, "tile": cells][, "start": [x, y] (m), "length_m": m, "toward": [x, y] (m)]}}``: a lane
+    followed from ``start`` for ``length_m``, which a tiled policy's lane needs,
+    :func:`tiled_lane_route`; ``toward`` the way where it parts), the policies of
     its variant (``assignment``: drifter -> variant) cut to its reach, into
     ``out_dir/<drifter>/<variant>-<phase>.dnp`` (atomic). ``expires``/``created``: UTC datetimes, as :func:`hardware.policy_file.encode` (signed as the whole files are).
     ``policy_paths``: whole policy netCDF files or tiled policies' folders (``policy.json``), of
@@ -374,12 +434,13 @@ def pack_reaches(policy_paths, reaches: dict, assignment: dict, *, signing_key, 
                     if "start" not in r or "length_m" not in r:
                         raise ValueError(f"reaches.{drifter}.start: 'lane' on a tiled policy is followed from a "
                                          f"start for a length; give start: [x, y] (metres) and length_m")
-                    route = tiled_lane_route(ds, r["start"], r["length_m"])
+                    route = _lane_or_refuse(drifter, tiled_lane_route, ds, r["start"], r["length_m"], r.get("toward"))
                 cut = folder_reach_policy(ds, route, r["half_width_m"], drifter=drifter)
             else:
                 route = r["route"]
                 if route == "lane":  # the variant's centre lane (t_center) of this policy
-                    route = lane_route(ds["t_center"].values, policy_attrs(ds).grid, r.get("length_m"), r.get("start"))
+                    route = _lane_or_refuse(drifter, lane_route, ds["t_center"].values, policy_attrs(ds).grid,
+                                            r.get("length_m"), r.get("start"), r.get("toward"))
                 cut = reach_policy(ds, route, r["half_width_m"], tile=int(r.get("tile", tile)), drifter=drifter)
             data = encode(cut, signing_key=signing_key, policy_version=version, expires=expires, created=created)
             files.append(write_packed(data, Path(out_dir) / drifter, drifter=drifter))
