@@ -59,7 +59,7 @@ class Box:
         return "nowhere" if self.box is None else where_box(self.box, grid.x, grid.y)
 
 
-def _window_masks(index: TileIndex, tiles_dir, tid: str, variant: str, names=("t_shore", "t_center", "avoid")) -> dict:
+def _window_masks(tiles_dir, tid: str, variant: str, names=("t_shore", "t_center", "avoid")) -> dict:
     win = read_tile(tiles_dir, tid, ["water"] + [f"{n}_{variant}" for n in names])
     return {"water": win["water"], **{n: win[f"{n}_{variant}"] for n in names}}
 
@@ -105,7 +105,7 @@ def lane_checks(index: TileIndex, tiles_dir: str | Path, variant: str) -> tuple[
     on_land, unseen, at_land, at_unseen = 0, 0, Box(), Box()
     for tid in sorted(index.tiles):
         t = index.tiles[tid]
-        m = _window_masks(index, tiles_dir, tid, variant)
+        m = _window_masks(tiles_dir, tid, variant)
         core = t.core_in_window
         cy0, _, cx0, _ = t.core
         land = m["avoid"]                                       # water = ~avoid, as build_policy checks it
