@@ -27,7 +27,7 @@ from tasks.ingest.region import RegionConfig
 from tasks.ingest.stage import obtain_forecast, prepare_inputs
 from tasks.solve.checks import PolicyRefused, lane_refusals
 from tasks.solve.tiled import tiled_client
-from tasks.solve.tiled_cache import policy_problem, tiled_policy_key, tiles_digest
+from tasks.solve.tiled_cache import policy_problem, tiled_policy_key, tiles_cut_key, tiles_digest
 from tasks.solve.tiled_run import phase_plan, register_tiled_day, solve_tiled_day
 from tasks.solve.tiles import TileIndex
 from tests import rivers
@@ -40,10 +40,10 @@ def sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def policy_files(base: Path) -> dict:
-    """Every file under the policies' folder: relative path -> (sha256, mtime_ns)."""
+def policy_files(base: Path, under: str = "policies") -> dict:
+    """Every file under ``base/under``: relative path -> (sha256, mtime_ns)."""
     return {str(p.relative_to(base)): (sha(p), p.stat().st_mtime_ns)
-            for p in sorted((base / "policies").rglob("*")) if p.is_file()}
+            for p in sorted((base / under).rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +63,7 @@ def day(tmp_path_factory):
         return solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=VARIANTS,
                                params=params or cfg.policy, client=client, tile=64, halo=45, report=lines.append)
 
-    yield {"cfg": cfg, "base": base, "solve": solve, "lines": lines, "inputs": inputs["inputs_path"]}
+    yield {"cfg": cfg, "base": base, "solve": solve, "lines": lines, "inputs": inputs["inputs_path"], "forecast": fc["path"]}
     client_cm.__exit__(None, None, None)
 
 
@@ -116,6 +116,40 @@ def test_a_damaged_policy_is_solved_again_with_one_warning(day):
     for folder, _ in victims.values():
         key = json.loads((folder / "policy.json").read_text())["cache_key"]
         assert policy_problem(folder, key) == ("sound", None)
+
+
+def test_a_rerun_cuts_no_tile_and_a_damaged_cut_is_cut_again(day):
+    """The tiles of a rerun on the same inputs are the files the first cut wrote (same bytes,
+    same mtimes; the report says so); a tile file changed: one warning, the tiles cut again —
+    the same bytes (the cut is deterministic) — so every policy is still reused."""
+    base = day["base"]
+    day["solve"]()
+    tiles = policy_files(base, "tiles")
+    assert "tiles/cut.json" in tiles
+    run = day["solve"]()
+    assert run["tiles_cached"] and not run["warnings"] and policy_files(base, "tiles") == tiles
+    assert any(line.startswith("tiles ") and line.endswith(", cached: the same inputs)") for line in day["lines"])
+    victim = base / "tiles" / f"tile_{sorted(TileIndex.read(base / 'tiles').tiles)[0]}.nc"
+    victim.write_bytes(victim.read_bytes() + b"\0")
+    run = day["solve"]()
+    assert not run["tiles_cached"]
+    assert run["warnings"] == [f"cut tiles {base / 'tiles'} are damaged (tile file {victim.name} is not the bytes "
+                               "cut.json records); cutting them again"]
+    assert {k: h for k, (h, _) in policy_files(base, "tiles").items()} == {k: h for k, (h, _) in tiles.items()}
+    assert all(r["cached"] for r in run["policies"])
+
+
+def test_the_cut_key_changes_with_every_input(day, tmp_path):
+    cfg, fc = day["cfg"], day["forecast"]
+    times = {"p0": "2026-06-01T12:00:00"}
+    key = lambda region=cfg, forecast=fc, phase_times=times, **kw: tiles_cut_key(  # noqa: E731
+        region, forecast, phase_times, **{"resolution": None, "tile": 64, "halo": 45, **kw})
+    other_fc = tmp_path / "fc.nc"
+    other_fc.write_bytes(Path(fc).read_bytes() + b"\0")
+    k0 = key()
+    others = [key(forecast=other_fc), key(phase_times={"p0": "2026-06-01T12:30:00"}), key(resolution=5.0),
+              key(tile=32), key(halo=40), key(region=replace(cfg, region_id="other"))]
+    assert k0 == key() and len({k0, *others}) == 1 + len(others)
 
 
 def test_the_key_changes_with_every_input(day):

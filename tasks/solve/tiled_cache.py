@@ -1,4 +1,13 @@
-"""The content cache of tiled policies: a rerun of the same day on the tiled path solves nothing.
+"""The content cache of tiled policies: a rerun of the same day on the tiled path cuts no tile
+and solves nothing.
+
+The tile files themselves (tasks.solve.tiles_files.tiles_from_region: rasterised and regridded
+window by window, minutes on the 5 m network) are keyed by what the cut reads: the region's
+settings, the GIS layers' and the forecast file's bytes, the phase times, resolution, tile,
+halo and CUT_VERSION (:func:`tiles_cut_key`). ``cut.json`` beside ``tiles.json`` records the key
+and every tile file's SHA-256 (:func:`record_cut`); a rerun with the same key reuses the tiles
+when every file is there with those bytes (:func:`reusable_tiles`), and cuts again otherwise
+(one ``warning:`` line when the record is there but a file is not).
 
 The whole path keys a policy by what it reads (tasks/solve/jobs.py ``policy_cache_key``); a tiled
 policy reads the tile files (each window's masks and the flow of every tide phase) through the
@@ -18,6 +27,7 @@ folder never looks complete while its tiles are rewritten.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -26,19 +36,78 @@ from pathlib import Path
 from catalog.atomic import atomic_output
 from catalog.hashing import sha256_file
 from tasks.solve import SOLVER_VERSION
-from tasks.solve.tiles import TileIndex
+from tasks.solve.tiles import INDEX_NAME, TileIndex
 from tasks.solve.tiles_files import tile_path
 from tasks.vocab import PolicyParams
 
 log = logging.getLogger(__name__)
 
 
-def tiles_digest(tiles_dir: str | Path, index: TileIndex) -> str:
+CUT_VERSION = "cut-1"  # bump when tiles_from_region writes other tiles for the same inputs
+CUT_RECORD = "cut.json"
+
+
+def tiles_cut_key(region, forecast_path: str | Path, phase_times: dict, *, resolution: float | None, tile: int,
+                  halo: int) -> str:
+    """The content key of a tile cut (tasks.solve.tiles_files.tiles_from_region's arguments):
+    SHA-256 over the region's settings (every field of its RegionConfig), the layers file's and
+    the forecast file's SHA-256, ``phase_times`` (phase -> UTC time), ``resolution`` (m),
+    ``tile``, ``halo`` (cells) and CUT_VERSION."""
+    meta = {"version": CUT_VERSION, "region": dataclasses.asdict(region), "layers": sha256_file(region.layers_path),
+            "forecast": sha256_file(forecast_path), "phase_times": {str(k): str(v) for k, v in phase_times.items()},
+            "resolution": resolution, "tile": int(tile), "halo": int(halo)}
+    return hashlib.sha256(json.dumps(meta, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def reusable_tiles(tiles_dir: str | Path, key: str) -> tuple[TileIndex | None, dict | None, str | None]:
+    """``(index, sha, None)`` (``sha``: the tile files' SHA-256 by id, as checked) when the tiles under ``tiles_dir`` were cut for content key ``key``
+    (``cut.json``) and every tile file the index lists is there with the SHA-256 recorded;
+    else ``(None, None, why)``, ``why`` None where nothing of this key was recorded (first cut, other
+    inputs) and a phrase where the record is this key's but the files are not (damaged). The
+    record is removed whenever the tiles are not reused, so a re-cut that stops half way is
+    never taken for a finished one."""
+    record_path = Path(tiles_dir) / CUT_RECORD
+    why = None
+    try:
+        record = json.loads(record_path.read_text())
+        if record.get("key") == key:
+            index = TileIndex.read(tiles_dir)
+            sha = record["sha256"]
+            for tid in sorted(index.tiles):
+                path = tile_path(tiles_dir, tid)
+                if not path.exists():
+                    why = f"tile file {path.name} is missing"
+                    break
+                if sha256_file(path) != sha.get(tid):
+                    why = f"tile file {path.name} is not the bytes {CUT_RECORD} records"
+                    break
+            else:
+                return index, sha, None
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        why = f"{CUT_RECORD} or {INDEX_NAME} is unreadable ({type(exc).__name__})"
+    record_path.unlink(missing_ok=True)
+    return None, None, why
+
+
+def record_cut(tiles_dir: str | Path, key: str, index: TileIndex) -> dict:
+    """Write ``cut.json`` (atomically): content key ``key`` and every tile file's SHA-256 (by id).
+    Returns those SHA-256s."""
+    sha = {tid: sha256_file(tile_path(tiles_dir, tid)) for tid in sorted(index.tiles)}
+    with atomic_output(Path(tiles_dir) / CUT_RECORD, ".json.part") as tmp:
+        Path(tmp).write_text(json.dumps({"key": key, "version": CUT_VERSION, "sha256": sha}, indent=1, sort_keys=True))
+    return sha
+
+
+def tiles_digest(tiles_dir: str | Path, index: TileIndex, tile_sha: dict | None = None) -> str:
     """SHA-256 over the tile index's bytes and every tile file's SHA-256 (by tile id): what every
-    policy of the run reads. Computed once per run."""
+    policy of the run reads. Computed once per run; ``tile_sha`` (id -> SHA-256) where the run
+    has just hashed the files (:func:`record_cut`, :func:`reusable_tiles`)."""
     h = hashlib.sha256(Path(tiles_dir, "tiles.json").read_bytes())
     for tid in sorted(index.tiles):
-        h.update(f"{tid}:{sha256_file(tile_path(tiles_dir, tid))}\n".encode())
+        sha = tile_sha[tid] if tile_sha is not None else sha256_file(tile_path(tiles_dir, tid))
+        h.update(f"{tid}:{sha}\n".encode())
     return h.hexdigest()
 
 
@@ -84,14 +153,15 @@ def cached_row(folder: str | Path, parent: dict) -> dict:
 
 
 def cached_policies(index: TileIndex, tiles_dir: str | Path, policies_dir: str | Path, plan: dict,
-                    variants: list[str], *, region_id: str, params: PolicyParams, report=None) -> dict:
+                    variants: list[str], *, region_id: str, params: PolicyParams, report=None,
+                    tile_sha: dict | None = None) -> dict:
     """The cache filter of a tiled day, before its policies are solved: every (variant, phase)
     of ``variants`` × ``plan`` (phase -> (TidePhase, WindowBounds), tasks.solve.tiled_run.phase_plan)
     keyed, the sound ones read back. Returns ``keys`` ((variant, phase) -> key), ``parents``
     ((variant, phase) -> the reused parent's content), ``rows`` ((variant, phase) -> its row) and
     ``warnings`` (one line per damaged policy, solved again). ``report``: called with one line
     per reused policy. The parent of every policy to solve again is removed here."""
-    digest = tiles_digest(tiles_dir, index)
+    digest = tiles_digest(tiles_dir, index, tile_sha)
     out: dict = {"keys": {}, "parents": {}, "rows": {}, "warnings": []}
     for v in variants:
         for p, (tide_phase, bounds) in plan.items():
@@ -144,5 +214,5 @@ def with_cached(cache: dict, parents: list[dict], policies: list[dict], policies
     return out_parents, out_rows
 
 
-__all__ = ["cached_policies", "cached_row", "policy_problem", "record_key", "tiled_policy_key",
-           "tiles_digest", "with_cached"]
+__all__ = ["CUT_RECORD", "CUT_VERSION", "cached_policies", "cached_row", "policy_problem", "record_cut",
+           "record_key", "reusable_tiles", "tiled_policy_key", "tiles_cut_key", "tiles_digest", "with_cached"]

@@ -78,15 +78,16 @@ def refuse_tiled_lanes(index: TileIndex, tiles_dir: str | Path, variants: list[s
 
 
 def before_solving(index: TileIndex, tiles_dir: str | Path, policies_dir: str | Path, plan: dict,
-                   variants: list[str], *, region_id: str, params, report=None) -> dict:
+                   variants: list[str], *, region_id: str, params, report=None, tile_sha=None) -> dict:
     """The one step of a tiled day between its tiles and its solves (tasks.solve.tiled_run):
     :func:`refuse_tiled_lanes`, then the content cache's filter
     (tasks.solve.tiled_cache.cached_policies), whose result it returns with the lane warnings
     first in its ``warnings`` (the run's checks after the solves then leave them out:
-    :func:`tiled_run_warnings` with ``lanes=False``)."""
+    :func:`tiled_run_warnings` with ``lanes=False``). ``tile_sha``: the tile files' SHA-256 by id
+    where the run has them already (tasks.solve.tiled_cache.record_cut)."""
     lanes = refuse_tiled_lanes(index, tiles_dir, variants)
     cache = cached_policies(index, tiles_dir, policies_dir, plan, variants, region_id=region_id, params=params,
-                            report=report)
+                            report=report, tile_sha=tile_sha)
     return {**cache, "warnings": lanes + cache["warnings"]}
 
 

@@ -8,7 +8,8 @@ and the daily and mission flows (their tiled path) run, as plain functions.
    caller builds it (``tasks.ingest.stage.prepare_inputs`` at that resolution).
 2. **The tiles** come straight from the GIS layers and the forecast, window by window at the
    solve resolution (:func:`tasks.solve.tiles_files.tiles_from_region`), flow interpolated to
-   the phase times of step 1: nothing holds the solve grid's bounding raster.
+   the phase times of step 1: nothing holds the solve grid's bounding raster. A rerun on the
+   same inputs reuses the tiles already cut (tasks.solve.tiled_cache.reusable_tiles).
 3. **Every policy** (path variant × tide phase) is solved tile by tile over a dask client
    (:func:`tasks.solve.tiled_policy.solve_tiled_policies`, the sweep's maps side by side) and stored under
    ``<base>/policies/<variant>/<phase>/`` (its parent ``policy.json`` last). Before the solves
@@ -27,6 +28,7 @@ map ``v_drift``: the drifters' default automaton flies SPEC §6 on them (:data:`
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
@@ -36,12 +38,14 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.ingest.region import region_grid
 from tasks.solve.jobs import phase_bounds, tide_phase_of
 from tasks.solve.register import register_tiled
-from tasks.solve.tiled_cache import with_cached
+from tasks.solve.tiled_cache import record_cut, reusable_tiles, tiles_cut_key, with_cached
 from tasks.solve.tiled_checks import before_solving
 from tasks.solve.tiled_policy import solve_tiled_policies
 from tasks.solve.tiled_sweep import DEFAULT_MAPS_AT_ONCE
 from tasks.solve.tiles_files import coarsening, read_tile, tiles_from_region
 from tasks.vocab import PolicyParams
+
+log = logging.getLogger(__name__)
 
 PHASE_GRID_MAX_CELLS = 1_000_000  # the phase grid's cap: the day's flow on it is ~0.5 GB (29 hourly steps)
 
@@ -74,20 +78,31 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     ``maps_at_once``: maps solved side by side by the sweep (tasks.solve.tiled_policy.solve_tiled_policies;
     a policy's ``seconds`` then overlap). Returns paths and small dicts: ``base``,
     ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
-    tiled ingest's seconds), ``parents``
+    tiled ingest's seconds), ``tiles_cached`` (True: the tiles of an earlier cut of the same
+    inputs reused, tasks.solve.tiled_cache.reusable_tiles), ``parents``
     (what solve_tiled_policy returned, for :func:`register_tiled_day`) and ``policies``: per
     policy ``path`` (its folder), ``phase``, ``variant``, ``seconds``, ``cached`` (True: reused
     by the content cache, tasks/solve/tiled_cache.py, seconds 0), ``figure`` (None: a tiled
-    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: the lanes'
-    warnings (tasks.solve.tiled_checks.lane_checks), then one line per damaged cached policy
-    solved again."""
+    policy is not plotted whole), ``tiled`` (True) and ``runs``; ``warnings``: one line if the
+    cut tiles were damaged and cut again, the lanes' warnings (tasks.solve.tiled_checks.lane_checks),
+    then one line per damaged cached policy solved again."""
     base = Path(base)
     t0 = time.perf_counter()
     plan = phase_plan(phase_inputs, params)
     tiles_dir, policies_dir = base / "tiles", base / "policies"
-    index = tiles_from_region(region, forecast_path, tiles_dir,
-                              {p: tp.time.isoformat() for p, (tp, _) in plan.items()},
-                              resolution=resolution, tile=tile, halo=halo)
+    phase_times = {p: tp.time.isoformat() for p, (tp, _) in plan.items()}
+    cut_key = tiles_cut_key(region, forecast_path, phase_times, resolution=resolution, tile=tile, halo=halo)
+    index, tile_sha, damaged = reusable_tiles(tiles_dir, cut_key)
+    tiles_cached = index is not None
+    warnings = []
+    if not tiles_cached:
+        if damaged is not None:
+            line = f"cut tiles {tiles_dir} are damaged ({damaged}); cutting them again"
+            log.warning(line)
+            warnings.append(line)
+        index = tiles_from_region(region, forecast_path, tiles_dir, phase_times, resolution=resolution, tile=tile,
+                                  halo=halo)
+        tile_sha = record_cut(tiles_dir, cut_key, index)
     water_cells = sum(int(read_tile(tiles_dir, tid, ["water"])["water"][t.core_in_window].sum())
                       for tid, t in index.tiles.items())
     tiles_s = time.perf_counter() - t0
@@ -97,9 +112,9 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
         report(f"tide phases        : {len(plan)} ({', '.join(plan)}), chosen on the {cell:g} m phase grid "
                f"({phase_inputs})")
         report(f"tiles              : {len(index.tiles)} of {tile} cells, halo {halo}, {water_cells:,d} water cells "
-               f"({tiles_dir})")
+               f"({tiles_dir}{', cached: the same inputs' if tiles_cached else ''})")
     cache = before_solving(index, tiles_dir, policies_dir, plan, variants, region_id=region.region_id,
-                           params=params, report=report)
+                           params=params, report=report, tile_sha=tile_sha)
     todo = [{"variant": v, "phase": p, "bounds": bounds, "tide_phase": tide_phase}
             for v in variants for p, (tide_phase, bounds) in plan.items() if (v, p) not in cache["parents"]]
     done: dict = {}
@@ -118,8 +133,8 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
     parents, policies = with_cached(cache, parents, policies, policies_dir, variants, plan)
     return {"base": str(base), "inputs_path": str(phase_inputs), "tiles_dir": str(tiles_dir),
             "policies_dir": str(policies_dir), "tiles": len(index.tiles), "water_cells": water_cells,
-            "tile": tile, "halo": halo, "tiles_s": tiles_s, "parents": parents, "policies": policies,
-            "warnings": cache["warnings"]}
+            "tile": tile, "halo": halo, "tiles_s": tiles_s, "tiles_cached": tiles_cached, "parents": parents,
+            "policies": policies, "warnings": warnings + cache["warnings"]}
 
 
 def register_tiled_day(batch, run: dict, *, common: dict, date: str) -> dict:
