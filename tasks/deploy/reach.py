@@ -159,7 +159,8 @@ def lane_route(lane: np.ndarray, grid, length_m: float | None = None, start=None
 
 def _parts(cells: set) -> list[list[tuple]]:
     """The 8-connected parts of a set of cells ``(iy, ix)``, each sorted, in the order of their
-    first cell."""
+    first cell. Written here rather than scipy.ndimage.label: a front is a few cells scattered
+    over a grid that may be tiled and never assembled, so there is no array to label."""
     left, out = set(cells), []
     for c in sorted(cells):
         if c not in left:
