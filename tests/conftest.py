@@ -117,17 +117,20 @@ def prefect_server(tmp_path_factory):
                                 start_new_session=True)
     try:
         deadline = time.monotonic() + SERVER_START_S
-        while True:
-            try:
-                if httpx.get(f"{api}/health", timeout=5.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-40:])
-                raise RuntimeError(f"prefect server on port {port} not healthy within {SERVER_START_S} s "
-                                   f"(exit code {proc.poll()}); log:\n{tail}")
-            time.sleep(0.25)
+        # one client for the whole wait: each bare httpx.get builds a client and loads the CA
+        # bundle (~0.13 CPU-s), which polling every 0.25 s made ~18 CPU-s of the server's start
+        with httpx.Client(timeout=5.0) as http:
+            while True:
+                try:
+                    if http.get(f"{api}/health").status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    pass
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-40:])
+                    raise RuntimeError(f"prefect server on port {port} not healthy within {SERVER_START_S} s "
+                                       f"(exit code {proc.poll()}); log:\n{tail}")
+                time.sleep(0.25)
         yield api
     finally:
         if proc.poll() is None:
