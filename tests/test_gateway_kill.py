@@ -30,12 +30,13 @@ def start(db: str, port: int) -> subprocess.Popen:
     code = f"from hardware.gateway.server import run; run({db!r}, port={port}, log_level='warning')"
     p = subprocess.Popen([sys.executable, "-c", code], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    for _ in range(1200):
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
-                return p
-        except httpx.TransportError:
-            time.sleep(0.05)
+    with httpx.Client(timeout=1) as http:   # one client: a bare httpx.get loads the CA bundle each time (~0.05 CPU-s)
+        for _ in range(1200):
+            try:
+                if http.get(f"http://127.0.0.1:{port}/healthz").status_code == 200:
+                    return p
+            except httpx.TransportError:
+                time.sleep(0.05)
     p.kill()
     raise RuntimeError("gateway process did not start")
 

@@ -130,8 +130,9 @@ class Served:
         self.gw_url = f"http://127.0.0.1:{free_port()}"
         port = self.gw_url.rsplit(":", 1)[1]
         self.start("gateway", str(BIN / "driftnav"), "gateway", "--db", self.gw_db, "--port", port)
-        self.wait_for("gateway health", lambda: httpx.get(f"{self.gw_url}{HEALTH}").status_code == 200, 60,
-                      "gateway.log")
+        with httpx.Client() as http:   # one client for the wait (a bare httpx.get loads the CA bundle each time)
+            self.wait_for("gateway health", lambda: http.get(f"{self.gw_url}{HEALTH}").status_code == 200, 60,
+                          "gateway.log")
         (self.tmp / "operator.token").write_text(add_identity(self.gw_db, "ops", role="operator") + "\n")
         keys = self.tmp / "keys"
         keys.mkdir()
