@@ -84,8 +84,48 @@ def test_the_gate_never_applies_an_analysis_without_observations(tmp_path):
     assert row["id"] == ids[5]          # the newer, empty one is passed over
 
 
+@pytest.fixture(scope="module")
+def json_day(case, prefect_harness, tmp_path_factory):  # noqa: F811
+    """``driftnav assimilate --format json`` of DATE in this process (flows.cli.main, as the entry
+    point runs it), once for the two tests below: (exit code, stdout, stderr, calls), ``calls``
+    counted with a profiler hook on the functions' code objects (every thread, however the modules
+    imported them) across the whole command, the flow inside it. One tuned analysis of the day for
+    both (each was its own run, ~8 CPU-s)."""
+    import contextlib
+    import io
+    import sys
+    import threading
+    from collections import Counter
+
+    from flows.cli import main
+    from tasks.ingest import region as R
+    from tasks.ingest import tides
+
+    ws = tmp_path_factory.mktemp("json-day") / "ws"
+    watched = {R.RegionConfig.load.__func__.__code__: "load", R.region_grid.__code__: "region_grid",
+               tides.region_phases.__code__: "region_phases"}
+    calls: Counter = Counter()
+
+    def hook(frame, event, arg):
+        if event == "call" and frame.f_code in watched:
+            calls[watched[frame.f_code]] += 1
+
+    out, err = io.StringIO(), io.StringIO()
+    threading.setprofile(hook)
+    sys.setprofile(hook)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(["assimilate", "--date", DATE, "--region", str(stylised_region_path()), "--logs",
+                         str(case["logs"]), "--forecast", str(case["forecast"]), "--workspace", str(ws),
+                         "--format", "json", *sum((["--drifter", d] for d in case["fleet"]), [])])
+    finally:
+        sys.setprofile(None)
+        threading.setprofile(None)
+    return code, out.getvalue(), err.getvalue(), calls
+
+
 @pytest.mark.usefixtures("prefect_harness")
-def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_path):  # noqa: F811
+def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, json_day, capfd, tmp_path):  # noqa: F811
     from flows.cli import main
 
     capfd.readouterr()
@@ -97,10 +137,7 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
     # the day that has them, as JSON: the gate and tomorrow's analysis in the summary
     import json
 
-    code = main(["assimilate", "--date", DATE, "--region", str(stylised_region_path()), "--logs", str(case["logs"]),
-                 "--forecast", str(case["forecast"]), "--workspace", str(tmp_path / "ws"), "--format", "json",
-                 *sum((["--drifter", d] for d in case["fleet"]), [])])
-    out, err = capfd.readouterr()
+    code, out, err, _ = json_day
     assert code == 0, err[-2000:]
     r = json.loads(out)
     assert r["velocities"] == 297
@@ -117,33 +154,13 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, capfd, tmp_pat
     assert r["tomorrow"] == expect
 
 
-@pytest.mark.usefixtures("prefect_harness")
-def test_the_assimilate_flow_loads_the_region_and_builds_its_grid_once(case, tmp_path):  # noqa: F811
-    """Counted with a profiler hook on the functions' code objects (every thread, however the
-    modules imported them): one config load, one solve grid, one set of tide phases per run."""
-    import sys
-    import threading
-    from collections import Counter
+def test_the_assimilate_flow_loads_the_region_and_builds_its_grid_once(json_day):
+    """One config load, one solve grid, one set of tide phases per run of the command (the
+    assimilate flow and the CLI around it; json_day counts them)."""
+    import json
 
-    from flows.assimilate import assimilate
-    from tasks.ingest import region as R
-    from tasks.ingest import tides
-
-    watched = {R.RegionConfig.load.__func__.__code__: "load", R.region_grid.__code__: "region_grid",
-               tides.region_phases.__code__: "region_phases"}
-    calls: Counter = Counter()
-
-    def hook(frame, event, arg):
-        if event == "call" and frame.f_code in watched:
-            calls[watched[frame.f_code]] += 1
-
-    threading.setprofile(hook)
-    sys.setprofile(hook)
-    try:
-        r = assimilate(region=str(stylised_region_path()), date=DATE, workspace=str(tmp_path / "ws"),
-                       logs=[str(case["logs"])], forecast=str(case["forecast"]), known_drifters=case["fleet"])
-    finally:
-        sys.setprofile(None)
-        threading.setprofile(None)
+    code, out, err, calls = json_day
+    assert code == 0, err[-2000:]
+    r = json.loads(out)
     assert r["velocities"] == 297 and r["collect"]["line"] == "collect skipped: logs given"
     assert calls == {"load": 1, "region_grid": 1, "region_phases": 1}, calls
