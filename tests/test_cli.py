@@ -5,20 +5,12 @@ server, and the README's commands working straight after the demo."""
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def driftnav(*args, env=None, cwd=None):
-    return subprocess.run([sys.executable, "-m", "flows.cli", *args], capture_output=True, text=True,
-                          env=env, timeout=120, cwd=cwd)
 
 
 def cli(capfd, *argv) -> tuple[int, str, str]:
@@ -141,11 +133,15 @@ def test_unwritable_catalog_is_refused_before_any_solve(capfd, tmp_path, monkeyp
     assert sorted(p.name for p in ws.iterdir()) == ["catalog"]
 
 
-def test_serve_without_server_says_how():
-    env = {**os.environ, "PREFECT_API_URL": "http://127.0.0.1:9/api"}
-    p = driftnav("serve", env=env)
-    assert p.returncode == 2
-    assert "prefect server start" in p.stderr and "not reachable" in p.stderr
+def test_serve_without_server_says_how(capfd):
+    """In this process (a ``driftnav`` subprocess was ~4.5 CPU-s of start-up), PREFECT_API_URL
+    naming a port nobody serves, as the environment variable would set it."""
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings(updates={PREFECT_API_URL: "http://127.0.0.1:9/api"}):
+        code, _, err = cli(capfd, "serve")
+    assert code == 2
+    assert "prefect server start" in err and "not reachable" in err
 
 
 def test_parse_assignments_counts_ranges_and_errors():
