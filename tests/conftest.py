@@ -40,6 +40,14 @@ os.environ.pop("DRIFTNAV_CATALOG", None)
 os.environ.pop("DRIFTNAV_HOME", None)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# The server's polling services that nothing in the suite uses, off: the tests create the flow runs
+# the scheduler would create from the crons (test_served.py), and a cron firing by the clock while
+# ``driftnav serve`` runs would start a full-size daily in the middle of the suite; no run is
+# cancelled or paused, no work-pool worker or concurrency lease exists. Kept: the task-run
+# recorder, the events, triggers and actions (the zombie automation). A start 25.0 -> 20.9
+# CPU-s, idle 2.65 -> 1.44 CPU-s a minute (2-core EPYC, load ~4-6, 2026-12-24).
+IDLE_SERVICES = ("SCHEDULER", "LATE_RUNS", "FOREMAN", "CANCELLATION_CLEANUP", "PAUSE_EXPIRATIONS", "REPOSSESSOR",
+                 "DB_VACUUM", "CLEANUP_RECONCILER")
 SERVER_START_S = 180   # a Prefect server's start to its health check: ~30 s quiet, minutes at load ~20
 
 
@@ -101,7 +109,7 @@ def free_port() -> int:
 @pytest.fixture(scope="session")
 def prefect_server(tmp_path_factory):
     """The API URL of the run's one Prefect server: a real ``prefect server start`` on
-    127.0.0.1 (every service, its own PREFECT_HOME and SQLite database), started when a test
+    127.0.0.1 (every service but IDLE_SERVICES, its own PREFECT_HOME and SQLite database), started when a test
     first asks and SIGKILLed at the session's end (the database is throw-away). The harness and
     test_served.py's served deployments share it, in the one xdist group "prefect": a server
     start is 17-31 CPU-s on the 2-core EPYC, half of it the database migrations."""
@@ -110,6 +118,7 @@ def prefect_server(tmp_path_factory):
     api = f"http://127.0.0.1:{port}/api"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("DRIFTNAV_", "PREFECT_"))}
     env.update(PREFECT_HOME=str(tmp / "home"), PREFECT_SERVER_ANALYTICS_ENABLED="false", PREFECT_LOGGING_LEVEL="INFO")
+    env.update({f"PREFECT_SERVER_SERVICES_{name}_ENABLED": "false" for name in IDLE_SERVICES})
     log_path = tmp / "server.log"
     with open(log_path, "wb") as log:
         proc = subprocess.Popen([str(Path(sys.executable).parent / "prefect"), "server", "start", "--host", "127.0.0.1",
