@@ -5,12 +5,20 @@ and the command exits 1 on an empty day."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import sys
+import threading
+from collections import Counter
 from datetime import timedelta
 
 import pytest
 
 from catalog import Catalog
 from hardware import fixlog
+from tasks.ingest import region as R
+from tasks.ingest import tides
 from tasks.ingest.region import stylised_region_path
 from test_assim_bad_input import DATE, T0, UNTUNED, boot, case  # noqa: F401  (the module fixture: logs + forecast)
 
@@ -20,8 +28,6 @@ NEXT_DAY_FIXES = 120
 @pytest.fixture(scope="module")
 def two_days(case):  # noqa: F811
     """The bad-input logs (all on DATE) plus one passive track of NEXT_DAY_FIXES fixes a day later."""
-    import json
-
     logs = case["tmp"] / "two-days"
     logs.mkdir()
     for f in case["logs"].glob("*.jsonl"):
@@ -90,16 +96,9 @@ def json_day(case, prefect_harness, tmp_path_factory):  # noqa: F811
     point runs it), once for the two tests below: (exit code, stdout, stderr, calls), ``calls``
     counted with a profiler hook on the functions' code objects (every thread, however the modules
     imported them) across the whole command, the flow inside it. One tuned analysis of the day for
-    both (each was its own run, ~8 CPU-s)."""
-    import contextlib
-    import io
-    import sys
-    import threading
-    from collections import Counter
-
+    both (each was its own run, ~8 CPU-s). The CLI (Prefect, typer) is imported here, when the
+    fixture runs, not when a worker collects the module."""
     from flows.cli import main
-    from tasks.ingest import region as R
-    from tasks.ingest import tides
 
     ws = tmp_path_factory.mktemp("json-day") / "ws"
     watched = {R.RegionConfig.load.__func__.__code__: "load", R.region_grid.__code__: "region_grid",
@@ -135,8 +134,6 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, json_day, capf
     assert code == 1 and err.startswith("error: no fixes on 2026-06-10") and len(err.strip().splitlines()) == 1, err
     assert nothing_registered(tmp_path / "ws" / "catalog")
     # the day that has them, as JSON: the gate and tomorrow's analysis in the summary
-    import json
-
     code, out, err, _ = json_day
     assert code == 0, err[-2000:]
     r = json.loads(out)
@@ -157,8 +154,6 @@ def test_cli_assimilate_of_an_empty_day_exits_1_in_one_line(case, json_day, capf
 def test_the_assimilate_flow_loads_the_region_and_builds_its_grid_once(json_day):
     """One config load, one solve grid, one set of tide phases per run of the command (the
     assimilate flow and the CLI around it; json_day counts them)."""
-    import json
-
     code, out, err, calls = json_day
     assert code == 0, err[-2000:]
     r = json.loads(out)
