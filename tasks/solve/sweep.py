@@ -772,11 +772,29 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
                 if c < psi[iy, ix] - tol:
                     psi[iy, ix] = c
                     changed += 1
-                    r = max(rays, 1)
-                    for jy in range(max(0, iy - r), min(ny, iy + r + 1)):
-                        for jx in range(max(0, ix - r), min(nx, ix + r + 1)):
+                    for jy in range(max(0, iy - 1), min(ny, iy + 2)):
+                        for jx in range(max(0, ix - 1), min(nx, ix + 2)):
                             if free[jy, jx]:
                                 live[jy, jx] = True
+                    if rays > 0:
+                        # of the cells farther out, only those whose straight path to this one
+                        # their update tries (the flow's cone, the same test): a cell is
+                        # revisited only when an input of its update changed, so the sweeps
+                        # and ψ are the same as marking all (2·rays + 1)² cells, at a fraction
+                        # of the updates
+                        for oy in range(-rays, rays + 1):
+                            jy = iy - oy
+                            if jy < 0 or jy >= ny:
+                                continue
+                            for ox in range(-rays, rays + 1):
+                                jx = ix - ox
+                                if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
+                                        or not free[jy, jx] or live[jy, jx]:
+                                    continue
+                                uj = u[jy, jx]
+                                vj = v[jy, jx]
+                                if uj * uj + vj * vj > s2 and _edge_time(ox * dx, oy * dy, uj, vj, s2) < INF:
+                                    live[jy, jx] = True
         sweeps += 1
         if changed == 0:
             break

@@ -33,10 +33,12 @@ from __future__ import annotations
 import operator
 import threading
 import time
+import uuid
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
-from distributed import Client
+from dask.task_spec import Task, TaskRef
+from distributed import Client, get_worker
 
 from tasks.solve.sweep import (PSI_TOL_CELLS, RING_REACH_MAX, V_RTOL, default_stop, reachability,
                                solve_stationary)
@@ -205,11 +207,74 @@ def _small(r: dict) -> dict:
     return {k: r[k] for k in ("notify", "lowered", "work", "truncated", "wall_s")}
 
 
+def _reported(task, topic: str, tag: int, st: dict, *args, p: dict) -> dict:
+    """``task``'s state, its small report (:func:`_small`) sent to the coordinator as a worker
+    event on ``topic``: the report takes no task of its own (a task a tile a round less)."""
+    r = task(st, *args, p=p)
+    get_worker().log_event(topic, [tag, st["id"], _small(r)])
+    return r
+
+
 # --- the coordinator -----------------------------------------------------------------------
 
 
+class _Ref(int):
+    """An argument of :func:`_graph`: the result of the task at this position of its list."""
+
+
+def _graph(client: Client, tasks: list) -> list:
+    """Futures of ``tasks`` — [(name, function, args, kwargs)]; an argument that is a
+    :class:`_Ref` is an earlier task's result, a future one already computed or under way —,
+    sent as one graph: one message to the scheduler, not one per task."""
+    keys, dsk = [], {}
+    for name, fn, args, kwargs in tasks:
+        key = f"{name}-{uuid.uuid4().hex}"
+        dsk[key] = Task(key, fn, *[TaskRef(keys[a]) if isinstance(a, _Ref) else a for a in args], **kwargs)
+        keys.append(key)
+    return client.get(dsk, keys, sync=False) if keys else []
+
+
+class _Reports:
+    """The small reports of one map's tasks (:func:`_reported`), received as worker events."""
+
+    def __init__(self, client: Client):
+        self.client = client
+        self.topic = f"tiled-sweep-{uuid.uuid4().hex}"
+        self.got: dict = {}
+        self.tag = 0
+        self.cond = threading.Condition()
+        client.subscribe_topic(self.topic, self._on)
+
+    def _on(self, event) -> None:
+        tag, tid, small = event[1]
+        with self.cond:
+            self.got.setdefault(tag, {})[tid] = small
+            self.cond.notify_all()
+
+    def next_tag(self) -> int:
+        self.tag += 1
+        return self.tag
+
+    def wait(self, tag: int, futures: dict) -> dict:
+        """{tile: report} of round ``tag`` once every tile of ``futures`` reported; a task that
+        failed sends none, so its error is raised here."""
+        while True:
+            with self.cond:
+                if len(self.got.get(tag, ())) == len(futures):
+                    return self.got.pop(tag)
+                self.cond.wait(0.5)
+                if len(self.got.get(tag, ())) == len(futures):
+                    return self.got.pop(tag)
+            for f in futures.values():
+                if f.status in ("error", "cancelled"):
+                    f.result()
+
+    def close(self) -> None:
+        self.client.unsubscribe_topic(self.topic)
+
+
 def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p: dict, cost: dict,
-             trace: list, at: dict, states=None, dirty=None) -> tuple[dict, int, int, set]:
+             trace: list, at: dict, reports: _Reports, states=None, dirty=None) -> tuple[dict, int, int, set]:
     """Rounds of ``task`` over the dirty tiles (default all) until none is dirty: (final states,
     rounds, tasks, the tiles whose last solve stopped at ``p["stop"]`` with cells above it).
     ``lead``: per tile the futures put before (own, neighbours...) — ψ's window for V; ``at``:
@@ -220,7 +285,8 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
     one of the four diagonal orders (r mod 4) and a tile takes the *new* core of a neighbour
     visited before it in the round (a dask dependency; the tiles of one anti-diagonal still run
     side by side), so values cross many tiles a round along the order instead of one. A
-    neighbour's lowering that a tile has already read this round does not make it dirty."""
+    neighbour's lowering that a tile has already read this round does not make it dirty.
+    A round is one graph (:func:`_graph`) and its reports come as worker events (``reports``)."""
     states = dict.fromkeys(ids) if states is None else dict(states)
     dirty = set(ids) if dirty is None else set(dirty)
     truncated: set = set()
@@ -230,12 +296,15 @@ def _iterate(client: Client, ids, nbrs: dict, task, static: dict, lead: dict, p:
         oy, ox = ((1, 1), (-1, -1), (1, -1), (-1, 1))[rounds % 4]
         run = sorted(dirty, key=lambda i: (oy * at[i][0] + ox * at[i][1], i))
         pos = {i: k for k, i in enumerate(run)}
-        new: dict = {}
-        for i in run:  # new[j]: the new state of a tile submitted before i this round
-            new[i] = client.submit(task, static[i], *lead.get(i, ()), states[i],
-                                   *[new.get(j, states[j]) for j in nbrs[i]], p=p, pure=False)
-        small = dict(zip(run, client.gather([client.submit(_small, new[i], pure=False) for i in run])))
-        tasks += 2 * len(run)
+        tag = reports.next_tag()
+        # _Ref(pos[j]): the new state of a tile j put before i this round
+        new = dict(zip(run, _graph(client, [
+            (task.__name__, _reported, (task, reports.topic, tag, static[i], *lead.get(i, ()), states[i],
+                                        *[_Ref(pos[j]) if pos.get(j, len(run)) < pos[i] else states[j]
+                                          for j in nbrs[i]]), {"p": p})
+            for i in run])))
+        small = reports.wait(tag, new)
+        tasks += len(run)
         rounds += 1
         dirty = set()
         for i in run:
@@ -291,9 +360,12 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     plan = plan_boxes(index, halo)
     nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
     at = {i: (index.tiles[i].ty, index.tiles[i].tx) for i in ids}
-    static = {i: client.submit(prepare, m, index, i, plan[i], None if windows is None else windows[i], pure=False)
-              for i in ids}
-    w_max = max(client.gather([client.submit(operator.itemgetter("w_max"), static[i], pure=False) for i in ids]))
+    n = len(ids)
+    fut = _graph(client, [("prepare", prepare, (m, index, i, plan[i], None if windows is None else windows[i]), {})
+                          for i in ids] + [("w_max", operator.itemgetter("w_max"), (_Ref(k),), {}) for k in range(n)])
+    static = dict(zip(ids, fut[:n]))
+    w_max = max(client.gather(fut[n:]))
+    del fut
     s = m.s
     p = {"s": s, "spacing": spacing, "psi_tol": psi_tol, "rtol": float(rtol), "w_max": w_max,
          "stop": float(default_stop(w_max, s, spacing, float(m.horizon)))}
@@ -301,30 +373,36 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     trace: list = []
     psi_rounds = tasks = 0
     lead: dict = {}
-    if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
-        psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace, at)
-        lead = {i: (client.submit(psi_window, static[i], psi[i], *[psi[j] for j in nbrs[i]], pure=False),)
-                for i in ids}
-        tasks += len(ids)
-    else:
-        lead = {i: (None,) for i in ids}
-    states = dirty = None
-    rounds = 0
-    if not np.isfinite(p["stop"]):
-        # no stop (|w| ≥ s): first with one at STAGE_STOP horizons, which spares a cold window the
-        # creep of a loop of characteristics cut by its edge (junction 2 m, a 256-cell tile,
-        # halo 24: 2.1 M pops for 23 k cells cold, 23 k warm); a stopped solve is still an upper
-        # bound, so the tiles that stopped with cells above it go on without one, warm
-        states, rounds, tasks_a, dirty = _iterate(client, ids, nbrs, v_solve, static, lead,
-                                                  {**p, "stop": STAGE_STOP * float(m.horizon)}, cost, trace, at)
-        tasks += tasks_a
-    if dirty is None or dirty:
-        states, rounds_b, n, _ = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace, at, states,
-                                      dirty)
-        rounds += rounds_b
-        tasks += n
-    V = dict(zip(ids, client.gather([client.submit(_core_cut, states[i], float(m.horizon), pure=False)
-                                     for i in ids])))
+    reports = _Reports(client)
+    try:
+        if w_max >= s:  # the reachable set first (tasks.solve.sweep.solve_stationary's branch)
+            psi, psi_rounds, tasks, _ = _iterate(client, ids, nbrs, psi_solve, static, {}, p, cost, trace, at,
+                                                 reports)
+            lead = {i: (f,) for i, f in zip(ids, _graph(client, [
+                ("psi_window", psi_window, (static[i], psi[i], *[psi[j] for j in nbrs[i]]), {}) for i in ids]))}
+            tasks += len(ids)
+        else:
+            lead = {i: (None,) for i in ids}
+        states = dirty = None
+        rounds = 0
+        if not np.isfinite(p["stop"]):
+            # no stop (|w| ≥ s): first with one at STAGE_STOP horizons, which spares a cold window the
+            # creep of a loop of characteristics cut by its edge (junction 2 m, a 256-cell tile,
+            # halo 24: 2.1 M pops for 23 k cells cold, 23 k warm); a stopped solve is still an upper
+            # bound, so the tiles that stopped with cells above it go on without one, warm
+            states, rounds, tasks_a, dirty = _iterate(client, ids, nbrs, v_solve, static, lead,
+                                                      {**p, "stop": STAGE_STOP * float(m.horizon)}, cost, trace, at,
+                                                      reports)
+            tasks += tasks_a
+        if dirty is None or dirty:
+            states, rounds_b, n, _ = _iterate(client, ids, nbrs, v_solve, static, lead, p, cost, trace, at, reports,
+                                              states, dirty)
+            rounds += rounds_b
+            tasks += n
+    finally:
+        reports.close()
+    V = dict(zip(ids, client.gather(_graph(client, [("core_cut", _core_cut, (states[i], float(m.horizon)), {})
+                                                    for i in ids]))))
     halo_cells = sum((mine[0].stop - mine[0].start) * (mine[1].stop - mine[1].start)
                      for i in ids for _, mine, _ in plan[i]["boxes"])
     return {"V": V, "steps": None, "rounds": rounds, "psi_rounds": psi_rounds, "tasks": tasks, "dt": None,
@@ -362,8 +440,10 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
         if plan is not None:
             with lock:
                 if g["windows"] is None:
-                    g["windows"] = {i: client.submit(read_window, m.folder, index, i, plan[i], m.phase, g["names"],
-                                                     pure=False) for i in sorted(index.tiles)}
+                    ids = sorted(index.tiles)
+                    g["windows"] = dict(zip(ids, _graph(client, [
+                        ("read_window", read_window, (m.folder, index, i, plan[i], m.phase, g["names"]), {})
+                        for i in ids])))
                 windows = g["windows"]
         try:
             t0 = time.perf_counter()
