@@ -21,6 +21,7 @@ from tasks.solve.mttr import mttr
 from tasks.solve.sweep import reachability, solve_stationary
 from tasks.solve.tiled import TiledMap, assemble, tiled_client
 from tasks.solve.tiled_policy import policy_maps, read_tiled_map, solve_tiled_policy
+from tasks.solve import tiled_sweep as tiled_sweep_module
 from tasks.solve.tiled_sweep import tiled_sweep
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams
@@ -96,3 +97,16 @@ def test_one_tile_over_the_grid_is_the_whole_policy_solve(tmp_path, client):
     tiled = assemble(index, out["V"])
     assert np.isfinite(whole).sum() > 20000
     assert np.array_equal(tiled, whole)
+
+
+def test_a_round_whose_reports_are_lost_still_ends(river, client, monkeypatch):
+    """Every worker event dropped (as if each were lost after its task): each round takes its
+    reports from the finished states after the grace, and V is the V the events give."""
+    folder, index, *_ = river
+    m = TiledMap(str(folder), "t_center_x", "p0", control=0.6, disturbance=0.1, horizon=2000.0, avoid="avoid_x")
+    want = tiled_sweep(index, m, client)
+    monkeypatch.setattr(tiled_sweep_module, "EVENT_GRACE_S", 0.05)
+    monkeypatch.setattr(tiled_sweep_module._Reports, "_on", lambda self, event: None)
+    got = tiled_sweep(index, m, client)
+    assert got["rounds"] == want["rounds"] and got["rounds"] >= 3
+    assert all(np.array_equal(got["V"][i], want["V"][i]) for i in want["V"])

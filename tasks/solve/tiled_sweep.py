@@ -234,6 +234,9 @@ def _graph(client: Client, tasks: list) -> list:
     return client.get(dsk, keys, sync=False) if keys else []
 
 
+EVENT_GRACE_S = 30.0  # s a finished round waits for its last worker events before asking the states
+
+
 class _Reports:
     """The small reports of one map's tasks (:func:`_reported`), received as worker events."""
 
@@ -257,7 +260,11 @@ class _Reports:
 
     def wait(self, tag: int, futures: dict) -> dict:
         """{tile: report} of round ``tag`` once every tile of ``futures`` reported; a task that
-        failed sends none, so its error is raised here."""
+        failed sends none, so its error is raised here. Where every task has finished and a
+        report is still missing after EVENT_GRACE_S (an event is a message, not a result: a
+        worker lost after its task, say), the missing ones are taken from their states by a task
+        each, so a round never waits for ever."""
+        finished_at = None
         while True:
             with self.cond:
                 if len(self.got.get(tag, ())) == len(futures):
@@ -268,6 +275,15 @@ class _Reports:
             for f in futures.values():
                 if f.status in ("error", "cancelled"):
                     f.result()
+            if all(f.status == "finished" for f in futures.values()):
+                finished_at = time.monotonic() if finished_at is None else finished_at
+                if time.monotonic() - finished_at > EVENT_GRACE_S:
+                    with self.cond:
+                        got = self.got.pop(tag, {})
+                    missing = [i for i in futures if i not in got]
+                    got.update(zip(missing, self.client.gather(
+                        [self.client.submit(_small, futures[i], pure=False) for i in missing])))
+                    return got
 
     def close(self) -> None:
         self.client.unsubscribe_topic(self.topic)
