@@ -31,7 +31,7 @@ import numpy as np
 
 from tasks.solve import levelset
 from tasks.solve.signed_distance import signed_distance
-from tasks.solve.sweep import solve_stationary
+from tasks.solve.sweep import BOUNDARIES, solve_stationary
 from tasks.solve.threads import free_cores
 
 ACCURACY = {  # name -> (upwind scheme code, RK stages), as hj_reachability's with_accuracy
@@ -115,7 +115,8 @@ def check_inputs(target, flow, spacing, control, disturbance, horizon, avoid, ac
 
 def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None,
          accuracy="high", parallel="auto", progress=None, cfl=DEFAULT_CFL,
-         band=DEFAULT_BAND_CELLS, ahead="auto", method="levelset") -> np.ndarray:
+         band=DEFAULT_BAND_CELLS, ahead="auto", method="levelset",
+         boundary="faces") -> np.ndarray:
     """Minimum time (s) to reach ``target`` with propulsion ``control`` against ``disturbance``.
 
     target: bool ``[iy, ix]`` (y increases with the row index); flow: (u, v) m/s, u toward +x
@@ -141,6 +142,11 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
     semi-Lagrangian update in heap order; serial and ``nogil`` whatever ``parallel`` says; no
     time steps, so ``accuracy``, ``cfl``, ``band``, ``ahead`` and ``progress`` do not apply to it,
     though they are still checked).
+
+    boundary: "faces" (default): the target is the union of its mask's squares (SPEC §3);
+    "subcell" (``method="sweep"`` only): the mask read as samples of a smooth set at the cell
+    centres, the sweep started from a sub-cell estimate of its boundary
+    (tasks.solve.sweep.subcell_ring) — for masks rasterised from smooth shapes.
     """
     target, u, v, (dy, dx), s, horizon, avoid = check_inputs(
         target, flow, spacing, control, disturbance, horizon, avoid, accuracy)
@@ -155,8 +161,14 @@ def mttr(target, flow, *, spacing, control, disturbance=0.0, horizon, avoid=None
             or (isinstance(ahead, numbers.Real) and not isinstance(ahead, bool)
                 and math.isfinite(ahead) and ahead >= 10)):
         raise ValueError(f'ahead must be "auto", a number of cells >= 10, or None, got {ahead!r}')
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {', '.join(map(repr, BOUNDARIES))}, got {boundary!r}")
+    if boundary != "faces" and method != "sweep":
+        raise ValueError(f"boundary={boundary!r} needs method='sweep' (the level set starts from the "
+                         "faces' signed distance)")
     if method == "sweep":
-        return solve_stationary(target, u, v, s, (dy, dx), horizon, avoid, rays=True)[0]
+        return solve_stationary(target, u, v, s, (dy, dx), horizon, avoid, rays=True,
+                                boundary=boundary)[0]
     phi0 = signed_distance(target, (dy, dx))
     g = None
     if avoid is not None:

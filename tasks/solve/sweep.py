@@ -118,6 +118,8 @@ import time
 
 import numpy as np
 from numba import njit
+from scipy.ndimage import gaussian_filter
+from scipy.special import ndtri
 
 from tasks.solve.signed_distance import signed_distance
 
@@ -399,6 +401,81 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach_cells):
                     if clear:
                         best = t
             V[iy, ix] = best
+
+
+# The blur (cells) of :func:`subcell_ring`: on the disk of benchmarks/solve.py (radius 10 m,
+# uniform flow 0.54 m/s, s = 1 m/s) the max |V − exact| within 1 s at 401² and within 5.5 s at
+# 101² was 0.204 / 0.445 s at 2 cells, 0.118 / 0.221 at 3, 0.061 s (401²) at 4, against the
+# faces' 0.310 / 1.232 and the level set's 0.200 / 0.776 (very_high); a wider blur averages
+# more of the staircase's steps but erases more of the mask's features narrower than ~4σ.
+SUBCELL_SIGMA_CELLS = 3.0
+BOUNDARIES = ("faces", "subcell")  # solve_stationary ``boundary``
+
+
+def _dilate8(mask):
+    """``mask`` or any of its 8 neighbours (bool ``[iy, ix]``)."""
+    ny, nx = mask.shape
+    pad = np.pad(mask, 1)
+    out = np.zeros_like(mask)
+    for oy in range(3):
+        for ox in range(3):
+            out |= pad[oy:oy + ny, ox:ox + nx]
+    return out
+
+
+def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_CELLS):
+    """Overwrite V (s) of the first ring (cells outside ``target``/``avoid`` with a target
+    cell among their 8 neighbours) with the time to reach a sub-cell estimate of the boundary
+    that the mask's centres sample (:func:`solve_stationary` ``boundary="subcell"``).
+
+    Why: a mask that samples a smooth set (a disk's centres) has squares whose corners stick
+    out of the set by up to ~0.7 h, and near a grid axis a face up to h/2 beyond it; the face
+    convention (SPEC §3, :func:`_first_ring`) solves that staircase exactly and V inherits its
+    O(h) offset. Here the boundary is the ½-level of the mask blurred by a Gaussian of
+    ``sigma_cells`` cells (σ m, over the larger spacing), which averages the staircase's steps
+    along the boundary: across a straight edge the blur is Φ(−d/σ), so d = −σ·Φ⁻¹(χ) m, less
+    the blur's shrink of a curved edge, σ²κ/2 (κ = div n, 1/m, n = −∇χ/|∇χ| the outward
+    normal); V = d / (s − w·n), the time to the edge's half-plane at the cell's own flow
+    (w m/s), as fast marching starts from a level set's sub-cell crossing.
+
+    Kept at the face value (as given in ``V``): cells with an avoid cell among their 8
+    neighbours (the half-plane path is not checked against the avoid set), cells where the
+    flow leaves the half-plane faster than s (s ≤ w·n, an underactuated bank: the faces' ring
+    searches along it, :func:`ring_reach`), and cells whose estimate is farther than the
+    nearest target centre among their neighbours (the boundary lies between a cell's centre
+    and that one's: a mask feature narrower than the blur, a one-cell bank). An estimate
+    that passes the cell's own centre gives V = 0."""
+    dy, dx = spacing
+    ny, nx = target.shape
+    ring = _dilate8(target) & ~target & ~avoid
+    if not ring.any():
+        return
+    iy, ix = np.nonzero(ring)
+    dmax = np.full(iy.shape, np.inf)  # distance (m) to the nearest target centre of the 8
+    for oy in (-1, 0, 1):
+        for ox in (-1, 0, 1):
+            jy, jx = iy + oy, ix + ox
+            ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
+            hit = np.zeros(iy.shape, dtype=bool)
+            hit[ok] = target[jy[ok], jx[ok]]
+            dmax[hit] = np.minimum(dmax[hit], np.hypot(oy * dy, ox * dx))
+    m = int(np.ceil(4.0 * sigma_cells)) + 3  # the blur's support and the differences' stencil
+    y0, y1 = max(0, iy.min() - m), min(ny, iy.max() + m + 1)
+    x0, x1 = max(0, ix.min() - m), min(nx, ix.max() + m + 1)
+    sig = sigma_cells * max(dx, dy)
+    chi = gaussian_filter(target[y0:y1, x0:x1].astype(np.float64), (sig / dy, sig / dx),
+                          mode="nearest")
+    gy, gx = np.gradient(chi, dy, dx)
+    g = np.hypot(gx, gy)
+    ry, rx = iy - y0, ix - x0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nxx, nyy = -gx / g, -gy / g
+        kappa = (np.gradient(nxx, dx, axis=1) + np.gradient(nyy, dy, axis=0))[ry, rx]
+        d = -sig * ndtri(np.clip(chi[ry, rx], 1e-300, 1.0)) - 0.5 * sig * sig * kappa
+        speed = s - (u[iy, ix] * nxx[ry, rx] + v[iy, ix] * nyy[ry, rx])
+        t = np.maximum(d, 0.0) / speed
+    ok = (g[ry, rx] > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~_dilate8(avoid)[iy, ix]
+    V[iy[ok], ix[ok]] = t[ok]
 
 
 def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
@@ -1053,7 +1130,8 @@ def default_stop(w_max, s, spacing, horizon):
 
 
 def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None,
-                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None, rays=False):
+                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None, rays=False,
+                     boundary="faces"):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -1082,7 +1160,17 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     second pass in which the cells of R the stencil left without a value also take straight
     paths of up to RAY_CELLS cells (:func:`mttr` sets it). Which cells those are depends on
     the grid solved, so a window of a larger grid gets other ones: off by default, and the
-    tiled path (tasks/solve/tiled_sweep.py) does not take it."""
+    tiled path (tasks/solve/tiled_sweep.py) does not take it.
+
+    ``boundary``: "faces" (default, SPEC §3: a mask cell belongs to the target as a whole
+    square, and V is that staircase's) or "subcell": the mask read as samples of a smooth set
+    at the cell centres, the first ring started from the sub-cell boundary estimate of
+    :func:`subcell_ring` and no triangle taking a target vertex (the disk of
+    benchmarks/solve.py: max error 0.12 s against the faces' 0.31 s and the level set's
+    0.20 s). Not SPEC §3's convention, so an option, and not the tiled path's (a window's
+    blur would see only its own part of the mask)."""
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {', '.join(map(repr, BOUNDARIES))}, got {boundary!r}")
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -1112,6 +1200,8 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     V = np.full(target.shape, np.inf)
     _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
                 ring_reach(u, v, float(s), (dy, dx), None if w_max is None else np.sqrt(w2)))
+    if boundary == "subcell":
+        subcell_ring(V, target, avoid, u, v, float(s), (dy, dx))  # over the faces' values
     t1 = time.perf_counter()
     if given is not None:
         np.minimum(V, given, out=V)
@@ -1121,7 +1211,9 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     kind = np.full(target.shape, RIM, dtype=np.int8)
     kind[inside] = FREE
     kind[avoid] = BLOCKED
-    kind[target] = TARGET
+    # the sub-cell ring is the boundary condition: no triangle takes a target vertex (that
+    # vertex's triangles put V = 0 on its square's face, where the faces' staircase lies)
+    kind[target] = BLOCKED if boundary == "subcell" else TARGET
     free = kind == FREE
     rim = kind == RIM
     near = np.zeros_like(rim)  # FREE cells within 2 cells (Chebyshev) of a RIM cell
