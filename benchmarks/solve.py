@@ -100,10 +100,42 @@ def exact_disk(X, Y):
     return np.where(C <= 0, 0.0, np.where(disc >= 0, t, np.inf))
 
 
+def judged(X, Y, target):
+    """The cells the error columns judge: outside the target, exact V ≤ min(7, horizon − 0.5) s."""
+    return (exact_disk(X, Y) <= min(7.0, HORIZON - 0.5)) & ~target
+
+
 def max_error(V, X, Y, target):
     ex = exact_disk(X, Y)
-    m = (ex <= min(7.0, HORIZON - 0.5)) & ~target
+    m = judged(X, Y, target)
     return float(np.max(np.abs(V[m] - ex[m])))
+
+
+def exact_squares(X, Y, h, target, cells, chunk=512):
+    """Exact V (s) at ``cells`` (bool ``[iy, ix]``) for the target that SPEC §3 makes of the
+    mask: the union of its squares. Under the uniform flow a drifter's best path is straight,
+    so V = the least, over the squares on the mask's boundary, of the first t with
+    dist(x + w t, square) ≤ s t (convex in t, one crossing: bisection to rounding). Brute
+    force, independent of both solvers' stencils."""
+    ty, tx = np.nonzero(target)
+    pad = np.pad(target, 1)
+    inner = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+    edge = ~inner[ty, tx]
+    cx, cy = X[ty[edge], tx[edge]], Y[ty[edge], tx[edge]]
+    px, py = X[cells], Y[cells]
+    out = np.empty(px.shape)
+    for a in range(0, px.size, chunk):
+        qx0 = px[a:a + chunk, None] + 0.0 * cx - cx
+        qy0 = py[a:a + chunk, None] + 0.0 * cy - cy
+        lo, hi = np.zeros(qx0.shape), np.full(qx0.shape, 4.0 * L / (S - np.hypot(*W)))
+        for _ in range(64):
+            t = 0.5 * (lo + hi)
+            dxg = np.maximum(np.abs(qx0 + W[0] * t) - 0.5 * h, 0.0)
+            dyg = np.maximum(np.abs(qy0 + W[1] * t) - 0.5 * h, 0.0)
+            ok = np.hypot(dxg, dyg) <= S * t
+            hi, lo = np.where(ok, t, hi), np.where(ok, lo, t)
+        out[a:a + chunk] = hi.min(axis=1)
+    return out
 
 
 def rss_mb():
@@ -149,7 +181,7 @@ def setup_ours(n, parallel, ahead):
         out["V"], out["steps"] = solve_phi(phi0, None, u, v, S, (h, h), HORIZON, 5, 3, **kw)
         return time.perf_counter() - t0
 
-    def summary():
+    def summary(with_v=False):
         res = {"steps": out["steps"], "err": max_error(out["V"], X, Y, target),
                "mem": peak_mb() - base, "dt": dt}
         if ahead:  # what the clamp changes: max |ΔV| against the full-grid solve
@@ -158,7 +190,7 @@ def setup_ours(n, parallel, ahead):
             f = np.isfinite(Vf)
             same = bool((np.isfinite(out["V"]) == f).all())
             res["dV"] = float(np.abs(out["V"][f] - Vf[f]).max()) if same else float("inf")
-        return res
+        return dict(res, V=out["V"]) if with_v else res
 
     return run, summary
 
@@ -230,31 +262,35 @@ def setup_hj(n):
         out["V"] = np.asarray(compiled(x0).block_until_ready()).T
         return time.perf_counter() - t0
 
-    def summary():
-        return {"steps": steps, "err": max_error(out["V"], X, Y, target), "mem": peak_mb() - base,
-                "dt": dt}
+    def summary(with_v=False):
+        res = {"steps": steps, "err": max_error(out["V"], X, Y, target), "mem": peak_mb() - base,
+               "dt": dt}
+        return dict(res, V=out["V"]) if with_v else res
 
     return run_once, summary
 
 
-def setup_sweep(n):
+def setup_sweep(n, boundary="faces"):
     """The stationary solver (``mttr(method="sweep")``, tasks/solve/sweep.py) on the same
     problem: the mask and the flow from which the others build φ0; here |w| < s, so its heap
-    stops a few Lipschitz steps past the horizon (tasks.solve.sweep.STOP_CELLS)."""
+    stops a few Lipschitz steps past the horizon (tasks.solve.sweep.STOP_CELLS). ``boundary``:
+    mttr's (``"subcell"``: the first ring from the sub-cell boundary the mask samples)."""
     from tasks.solve import mttr
 
     X, Y, h, target = problem(n)
     u, v = np.full(X.shape, W[0]), np.full(X.shape, W[1])
-    mttr(target, (u, v), spacing=h, control=S, horizon=HORIZON, method="sweep")  # warm-up
+    kw = dict(spacing=h, control=S, horizon=HORIZON, method="sweep", boundary=boundary)
+    mttr(target, (u, v), **kw)  # warm-up
     out = {}
 
     def run_once():
         t0 = time.perf_counter()
-        out["V"] = mttr(target, (u, v), spacing=h, control=S, horizon=HORIZON, method="sweep")
+        out["V"] = mttr(target, (u, v), **kw)
         return time.perf_counter() - t0
 
-    def summary():
-        return {"err": max_error(out["V"], X, Y, target)}
+    def summary(with_v=False):
+        res = {"err": max_error(out["V"], X, Y, target)}
+        return dict(res, V=out["V"]) if with_v else res
 
     return run_once, summary
 
@@ -267,16 +303,22 @@ def run_stationary(a):
     global HORIZON
     HORIZON = a.horizon
     use_hj = not a.no_hj and hj_available()
-    print(f"| grid | horizon (s) | solver | wall, median (s) | min–max ({a.rounds} rounds) | max err (s) | "
-          f"{'hj' if use_hj else 'level set full grid'} / solver |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"| grid | horizon (s) | solver | wall, median (s) | min–max ({a.rounds} rounds) | max err vs circle (s) | "
+          f"max err vs squares (s) | {'hj' if use_hj else 'level set full grid'} / solver |")
+    print("|---|---|---|---|---|---|---|---|")
     for n in a.sizes:
+        X, Y, h, target = problem(n)
+        cells = judged(X, Y, target)
+        squares = exact_squares(X, Y, h, target, cells)
+        print(f"<!-- {n}²: {int(cells.sum())} judged cells; the mask's squares against the circle: max "
+              f"{np.abs(squares - exact_disk(X, Y)[cells]).max():.3f} s -->", flush=True)
         solvers = {}
         if use_hj:
             solvers["hj_reachability 0.7.0"] = setup_hj(n)
         solvers["level set, full grid (serial)"] = setup_ours(n, False, False)
         solvers["level set, narrow band (serial)"] = setup_ours(n, False, True)
         solvers["sweep (stationary)"] = setup_sweep(n)
+        solvers["sweep, boundary=\"subcell\""] = setup_sweep(n, "subcell")
         walls = {k: [] for k in solvers}
         for _ in range(a.rounds):
             for k, (run, _) in solvers.items():
@@ -286,8 +328,10 @@ def run_stationary(a):
         for k, (_, summary) in solvers.items():
             w = walls[k]
             med = float(np.median(w))
+            res = summary(with_v=True)
+            err_sq = float(np.abs(res["V"][cells] - squares).max())
             print(f"| {n}² | {HORIZON:g} | {k} | {med:.4f} | {min(w):.4f}–{max(w):.4f} | "
-                  f"{summary()['err']:.3f} | {base / med:.1f}× |", flush=True)
+                  f"{res['err']:.3f} | {err_sq:.3f} | {base / med:.1f}× |", flush=True)
 
 
 def compare_region(which, resolution, phases):
