@@ -423,6 +423,19 @@ def _dilate8(mask):
     return out
 
 
+def target_window(target, margin):
+    """(row slice, column slice) of the target's bounding box grown by ``margin`` cells and
+    clipped to the grid; None for an empty target. The first ring lies within one cell of the
+    box, so its set-up need not visit the rest of the grid."""
+    rows = np.flatnonzero(target.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(target.any(axis=0))
+    ny, nx = target.shape
+    return (slice(max(0, rows[0] - margin), min(ny, rows[-1] + margin + 1)),
+            slice(max(0, cols[0] - margin), min(nx, cols[-1] + margin + 1)))
+
+
 def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_CELLS):
     """Overwrite V (s) of the first ring (cells outside ``target``/``avoid`` with a target
     cell among their 8 neighbours) with the time to reach a sub-cell estimate of the boundary
@@ -446,10 +459,15 @@ def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_C
     and that one's: a mask feature narrower than the blur, a one-cell bank). An estimate
     that passes the cell's own centre gives V = 0."""
     dy, dx = spacing
-    ny, nx = target.shape
-    ring = _dilate8(target) & ~target & ~avoid
-    if not ring.any():
+    # everything in a window around the target: the blur's support and the differences'
+    # stencil past the ring (nearest-value padding there repeats the window's empty edge,
+    # as the grid beyond it is)
+    win = target_window(target, int(np.ceil(4.0 * sigma_cells)) + 3)
+    if win is None:
         return
+    tw, aw = target[win], avoid[win]
+    ny, nx = tw.shape
+    ring = _dilate8(tw) & ~tw & ~aw
     iy, ix = np.nonzero(ring)
     dmax = np.full(iy.shape, np.inf)  # distance (m) to the nearest target centre of the 8
     for oy in (-1, 0, 1):
@@ -457,25 +475,21 @@ def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_C
             jy, jx = iy + oy, ix + ox
             ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
             hit = np.zeros(iy.shape, dtype=bool)
-            hit[ok] = target[jy[ok], jx[ok]]
+            hit[ok] = tw[jy[ok], jx[ok]]
             dmax[hit] = np.minimum(dmax[hit], np.hypot(oy * dy, ox * dx))
-    m = int(np.ceil(4.0 * sigma_cells)) + 3  # the blur's support and the differences' stencil
-    y0, y1 = max(0, iy.min() - m), min(ny, iy.max() + m + 1)
-    x0, x1 = max(0, ix.min() - m), min(nx, ix.max() + m + 1)
     sig = sigma_cells * max(dx, dy)
-    chi = gaussian_filter(target[y0:y1, x0:x1].astype(np.float64), (sig / dy, sig / dx),
-                          mode="nearest")
+    chi = gaussian_filter(tw.astype(np.float64), (sig / dy, sig / dx), mode="nearest")
     gy, gx = np.gradient(chi, dy, dx)
     g = np.hypot(gx, gy)
-    ry, rx = iy - y0, ix - x0
+    uw, vw = u[win][iy, ix], v[win][iy, ix]
     with np.errstate(divide="ignore", invalid="ignore"):
         nxx, nyy = -gx / g, -gy / g
-        kappa = (np.gradient(nxx, dx, axis=1) + np.gradient(nyy, dy, axis=0))[ry, rx]
-        d = -sig * ndtri(np.clip(chi[ry, rx], 1e-300, 1.0)) - 0.5 * sig * sig * kappa
-        speed = s - (u[iy, ix] * nxx[ry, rx] + v[iy, ix] * nyy[ry, rx])
+        kappa = (np.gradient(nxx, dx, axis=1) + np.gradient(nyy, dy, axis=0))[iy, ix]
+        d = -sig * ndtri(np.clip(chi[iy, ix], 1e-300, 1.0)) - 0.5 * sig * sig * kappa
+        speed = s - (uw * nxx[iy, ix] + vw * nyy[iy, ix])
         t = np.maximum(d, 0.0) / speed
-    ok = (g[ry, rx] > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~_dilate8(avoid)[iy, ix]
-    V[iy[ok], ix[ok]] = t[ok]
+    ok = (g[iy, ix] > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~_dilate8(aw)[iy, ix]
+    V[win][iy[ok], ix[ok]] = t[ok]
 
 
 def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
@@ -1198,8 +1212,18 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
     t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
-    _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
-                ring_reach(u, v, float(s), (dy, dx), None if w_max is None else np.sqrt(w2)))
+    # the ring's cells and every square its paths test lie within 2 cells of the target's box
+    win = target_window(target, 2)
+    if win is not None:
+        if w2 <= s * s:  # ring_reach's own branch, without its passes over the grid
+            reach = np.ones(target[win].shape, dtype=np.int64)
+        else:
+            reach = ring_reach(u[win], v[win], float(s), (dy, dx), np.sqrt(w2))
+        Vw = np.full(target[win].shape, np.inf)
+        _first_ring(Vw, np.ascontiguousarray(target[win]), np.ascontiguousarray(avoid[win]),
+                    np.ascontiguousarray(u[win]), np.ascontiguousarray(v[win]), float(s), float(dy),
+                    float(dx), reach)
+        V[win] = Vw
     if boundary == "subcell":
         subcell_ring(V, target, avoid, u, v, float(s), (dy, dx))  # over the faces' values
     t1 = time.perf_counter()
