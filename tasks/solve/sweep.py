@@ -405,7 +405,7 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach_cells):
 
 # The blur (cells) of :func:`subcell_ring`: on the disk of benchmarks/solve.py (radius 10 m,
 # uniform flow 0.54 m/s, s = 1 m/s) the max |V − exact| within 1 s at 401² and within 5.5 s at
-# 101² was 0.204 / 0.445 s at 2 cells, 0.118 / 0.221 at 3, 0.061 s (401²) at 4, against the
+# 101² was 0.212 / 0.488 s at 2 cells, 0.125 / 0.217 at 3, 0.063 s (401²) at 4, against the
 # faces' 0.310 / 1.232 and the level set's 0.200 / 0.776 (very_high); a wider blur averages
 # more of the staircase's steps but erases more of the mask's features narrower than ~4σ.
 SUBCELL_SIGMA_CELLS = 3.0
@@ -466,29 +466,37 @@ def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_C
     if win is None:
         return
     tw, aw = target[win], avoid[win]
-    ny, nx = tw.shape
     ring = _dilate8(tw) & ~tw & ~aw
     iy, ix = np.nonzero(ring)
     dmax = np.full(iy.shape, np.inf)  # distance (m) to the nearest target centre of the 8
+    by_avoid = np.zeros(iy.shape, dtype=bool)  # an avoid cell among the 8
+    tp, ap = np.pad(tw, 1), np.pad(aw, 1)
     for oy in (-1, 0, 1):
         for ox in (-1, 0, 1):
-            jy, jx = iy + oy, ix + ox
-            ok = (jy >= 0) & (jy < ny) & (jx >= 0) & (jx < nx)
-            hit = np.zeros(iy.shape, dtype=bool)
-            hit[ok] = tw[jy[ok], jx[ok]]
+            hit = tp[iy + 1 + oy, ix + 1 + ox]
             dmax[hit] = np.minimum(dmax[hit], np.hypot(oy * dy, ox * dx))
+            by_avoid |= ap[iy + 1 + oy, ix + 1 + ox]
     sig = sigma_cells * max(dx, dy)
-    chi = gaussian_filter(tw.astype(np.float64), (sig / dy, sig / dx), mode="nearest")
-    gy, gx = np.gradient(chi, dy, dx)
-    g = np.hypot(gx, gy)
+    # χ and its central differences at the ring cells only (edge-padded at the grid's edge)
+    chi = np.pad(gaussian_filter(tw.astype(np.float64), (sig / dy, sig / dx), mode="nearest"), 1,
+                 mode="edge")
+    py, px = iy + 1, ix + 1
+    c = chi[py, px]
+    cx = (chi[py, px + 1] - chi[py, px - 1]) / (2.0 * dx)
+    cy = (chi[py + 1, px] - chi[py - 1, px]) / (2.0 * dy)
+    cxx = (chi[py, px + 1] - 2.0 * c + chi[py, px - 1]) / (dx * dx)
+    cyy = (chi[py + 1, px] - 2.0 * c + chi[py - 1, px]) / (dy * dy)
+    cxy = (chi[py + 1, px + 1] - chi[py + 1, px - 1] - chi[py - 1, px + 1]
+           + chi[py - 1, px - 1]) / (4.0 * dx * dy)
+    g = np.hypot(cx, cy)
     uw, vw = u[win][iy, ix], v[win][iy, ix]
     with np.errstate(divide="ignore", invalid="ignore"):
-        nxx, nyy = -gx / g, -gy / g
-        kappa = (np.gradient(nxx, dx, axis=1) + np.gradient(nyy, dy, axis=0))[iy, ix]
-        d = -sig * ndtri(np.clip(chi[iy, ix], 1e-300, 1.0)) - 0.5 * sig * sig * kappa
-        speed = s - (uw * nxx[iy, ix] + vw * nyy[iy, ix])
+        # κ = div n of n = −∇χ/|∇χ|, the level sets' curvature
+        kappa = -(cxx * cy * cy - 2.0 * cx * cy * cxy + cyy * cx * cx) / (g * g * g)
+        d = -sig * ndtri(np.clip(c, 1e-300, 1.0)) - 0.5 * sig * sig * kappa
+        speed = s + (uw * cx + vw * cy) / g  # s − w·n
         t = np.maximum(d, 0.0) / speed
-    ok = (g[iy, ix] > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~_dilate8(aw)[iy, ix]
+    ok = (g > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~by_avoid
     V[win][iy[ok], ix[ok]] = t[ok]
 
 
