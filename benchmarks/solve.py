@@ -334,12 +334,12 @@ def run_stationary(a):
                   f"{res['err']:.3f} | {err_sq:.3f} | {base / med:.1f}× |", flush=True)
 
 
-def compare_region(which, resolution, phases):
+def compare_region(which, resolution, phases, boundary="faces"):
     """--compare-region: V_shore and V_center of the first tide phase (of ``phases``) of both
     path variants, with the arguments build_policy passes (inputs from prepare_inputs, read as
     tasks.solve.jobs does), by the level set (serial kernel) and the stationary solver; one
     line per map: wall of each, reachable cells, |ΔV| over cells both reach, and the bearing
-    difference from V_center."""
+    difference from V_center. ``boundary``: the sweep's (mttr's ``boundary``)."""
     import tempfile
 
     from tasks.ingest.region import RegionConfig, default_region_path, stylised_region_path
@@ -365,13 +365,15 @@ def compare_region(which, resolution, phases):
                 for m in ("levelset", "sweep"):
                     t0 = time.perf_counter()
                     out[m] = mttr(target, (u, v), spacing=grid.spacing, accuracy=params.accuracy,
-                                  parallel=False, method=m, **kw)
+                                  parallel=False, method=m, **kw,
+                                  **({"boundary": boundary} if m == "sweep" else {}))
                     wall[m] = time.perf_counter() - t0
                 L, S_ = out["levelset"], out["sweep"]
                 fl, fs = np.isfinite(L), np.isfinite(S_)
                 both = fl & fs & (L > 0)
                 d = np.abs(L - S_)[both]
-                line = (f"{which} {resolution:g} m {phase} {var} {name} {grid.shape[0]}x{grid.shape[1]}: "
+                line = (f"{which} {resolution:g} m {phase} {var} {name} {grid.shape[0]}x{grid.shape[1]} "
+                        f"(sweep boundary={boundary}): "
                         f"wall level set {wall['levelset']:.2f} s, sweep {wall['sweep']:.2f} s; reached "
                         f"{fl.sum()} / {fs.sum()} (level set only {(fl & ~fs).sum()}, sweep only "
                         f"{(fs & ~fl).sum()}); |dV| median {np.median(d):.2f} s, p95 "
@@ -593,6 +595,8 @@ def main():
                     help="--compare-region: grid cell size in metres (default %(default)s)")
     ap.add_argument("--phases", type=int, default=1,
                     help="--compare-region: tide phases built (the first is solved; default %(default)s)")
+    ap.add_argument("--boundary", choices=["faces", "subcell"], default="faces",
+                    help="--compare-region: the sweep's target boundary (mttr's boundary=)")
     ap.add_argument("--worker", nargs="*", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -609,7 +613,7 @@ def main():
         run_stationary(a)
         return
     if a.compare_region:
-        compare_region(a.compare_region, a.resolution, a.phases)
+        compare_region(a.compare_region, a.resolution, a.phases, a.boundary)
         return
     if a.pairs:
         print("| grid | machine | default (s) | serial (s) | prange (s) | default / serial, per round "

@@ -49,6 +49,14 @@ function of t), where the straight path to the hit point crosses no square of th
 the stencil may lower it. So the first ring is exact for a locally uniform flow and no
 half-cell shift enters V.
 
+A mask rasterised from a smooth set (a disk's centres) is the SPEC's staircase, not the set:
+its corners stick out by up to ~0.7 h, and the exact staircase's V is up to that far off the
+set's (the disk of benchmarks/solve.py at 401²: 0.310 s). ``boundary="subcell"``
+(:func:`subcell_ring`) reads the mask as samples instead: the first ring from the ½-level of
+the mask blurred over SUBCELL_SIGMA_CELLS cells (the staircase's steps averaged along the
+boundary, curvature-corrected), at the speed the flow and the push give along its normal,
+and no target vertex; an option (SPEC §3 makes the squares the target), off in the tiled path.
+
 The underactuated case |w| > s: V jumps from finite to +inf across the boundary of the
 reachable set R, and a triangle with one vertex outside R has nothing to interpolate; dropping
 it (as above) makes the computed R shrink by about a cell per cell travelled along its edge.
@@ -70,7 +78,10 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 - first order in h where V is smooth, like any monotone scheme;
 - on mask targets whose squares are the exact set (a square) its error is below the level
   set's; on a disk mask it solves the staircase exactly, whose corners stick out of the circle,
-  and its error against the circle is 3× the level set's (which smooths the corners);
+  and its error against the circle is 3× the level set's (which smooths the corners); against
+  the staircase (SPEC §3's target; benchmarks/solve.py ``exact_squares``) 0.062 s max at 401²
+  where the level set is 0.23 s off it; with ``boundary="subcell"`` 0.125 s max against the
+  circle, the level set 0.200 (tests/test_solve_sweep_subcell.py at 101²: 0.22 against 0.75);
 - underactuated disk: the reachable set as exact as the level set's, mean V error 6.3× the
   level set's (the rim extension; 4.6× while the extension past a target cell was constant,
   which the straight bank below could not keep);
