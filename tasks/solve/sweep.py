@@ -1215,6 +1215,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         w2 = float(w_max) ** 2
     if stop is None:
         stop = default_stop(np.sqrt(w2), s, (dy, dx), horizon)
+    all_in = False
     if psi is not None:
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
@@ -1225,6 +1226,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         # loop may stop STOP_CELLS such steps past the horizon (default_stop above;
         # tests/test_solve_sweep.py: the same V as the unbounded loop)
         psi = np.zeros(target.shape)
+        all_in = True
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
     else:
@@ -1250,9 +1252,11 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         np.minimum(V, given, out=V)
         V[avoid] = np.inf
     V[target] = 0.0
-    inside = (psi <= 0.0) | np.isfinite(V)
-    kind = np.full(target.shape, RIM, dtype=np.int8)
-    kind[inside] = FREE
+    if all_in:  # ψ = 0 everywhere: every cell is inside R
+        kind = np.full(target.shape, FREE, dtype=np.int8)
+    else:
+        kind = np.full(target.shape, RIM, dtype=np.int8)
+        kind[(psi <= 0.0) | np.isfinite(V)] = FREE
     kind[avoid] = BLOCKED
     # the sub-cell ring is the boundary condition: no triangle takes a target vertex (that
     # vertex's triangles put V = 0 on its square's face, where the faces' staircase lies)
