@@ -611,7 +611,11 @@ RAY_CELLS = 6
 # 279.7 s; stylised 10 m west V_shore 31013 pops -> 7138, max |ΔV| 0.012 s, the loop's
 # tolerance); a sweep carries V along the flow in one pass.
 MAX_PUSHES = 4
-STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops where |w| < s
+# Lipschitz steps past the horizon at which the heap stops where |w| < s. 4 until 2026-12-24;
+# at 2, 1 and 0.5 the V within the horizon was the same bit for bit (the disk of
+# benchmarks/solve.py at 401², horizon 1.5: 3610 pops against 5748; tests/test_solve_sweep.py
+# test_heap_stops_past_the_horizon..., horizons 4 and 15 s, varying flow and an avoid set).
+STOP_CELLS = 2.0
 # A lowering of ψ by less than PSI_TOL_CELLS cells is not made. Around an eddy ψ creeps down by
 # geometrically shrinking steps (the interpolation mixing the orbit's least value in), and
 # at rounding (1e-12) that took 30234 sweeps (junction 5 m, p00 of 12, west V_center) and hit
