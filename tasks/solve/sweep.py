@@ -49,6 +49,14 @@ function of t), where the straight path to the hit point crosses no square of th
 the stencil may lower it. So the first ring is exact for a locally uniform flow and no
 half-cell shift enters V.
 
+A mask rasterised from a smooth set (a disk's centres) is the SPEC's staircase, not the set:
+its corners stick out by up to ~0.7 h, and the exact staircase's V is up to that far off the
+set's (the disk of benchmarks/solve.py at 401²: 0.310 s). ``boundary="subcell"``
+(:func:`subcell_ring`) reads the mask as samples instead: the first ring from the ½-level of
+the mask blurred over SUBCELL_SIGMA_CELLS cells (the staircase's steps averaged along the
+boundary, curvature-corrected), at the speed the flow and the push give along its normal,
+and no target vertex; an option (SPEC §3 makes the squares the target), off in the tiled path.
+
 The underactuated case |w| > s: V jumps from finite to +inf across the boundary of the
 reachable set R, and a triangle with one vertex outside R has nothing to interpolate; dropping
 it (as above) makes the computed R shrink by about a cell per cell travelled along its edge.
@@ -70,7 +78,10 @@ Accuracy and state (measured, tests/test_solve_sweep.py; docs/benchmarks.md):
 - first order in h where V is smooth, like any monotone scheme;
 - on mask targets whose squares are the exact set (a square) its error is below the level
   set's; on a disk mask it solves the staircase exactly, whose corners stick out of the circle,
-  and its error against the circle is 3× the level set's (which smooths the corners);
+  and its error against the circle is 3× the level set's (which smooths the corners); against
+  the staircase (SPEC §3's target; benchmarks/solve.py ``exact_squares``) 0.062 s max at 401²
+  where the level set is 0.23 s off it; with ``boundary="subcell"`` 0.125 s max against the
+  circle, the level set 0.200 (tests/test_solve_sweep_subcell.py at 101²: 0.22 against 0.75);
 - underactuated disk: the reachable set as exact as the level set's, mean V error 6.3× the
   level set's (the rim extension; 4.6× while the extension past a target cell was constant,
   which the straight bank below could not keep);
@@ -118,6 +129,8 @@ import time
 
 import numpy as np
 from numba import njit
+from scipy.ndimage import gaussian_filter
+from scipy.special import ndtri
 
 from tasks.solve.signed_distance import signed_distance
 
@@ -401,6 +414,103 @@ def _first_ring(V, target, avoid, u, v, s, dy, dx, reach_cells):
             V[iy, ix] = best
 
 
+# The blur (cells) of :func:`subcell_ring`: on the disk of benchmarks/solve.py (radius 10 m,
+# uniform flow 0.54 m/s, s = 1 m/s) the max |V − exact| within 1 s at 401² and within 5.5 s at
+# 101² was 0.212 / 0.488 s at 2 cells, 0.125 / 0.217 at 3, 0.063 s (401²) at 4, against the
+# faces' 0.310 / 1.232 and the level set's 0.200 / 0.776 (very_high); a wider blur averages
+# more of the staircase's steps but erases more of the mask's features narrower than ~4σ.
+SUBCELL_SIGMA_CELLS = 3.0
+BOUNDARIES = ("faces", "subcell")  # solve_stationary ``boundary``
+
+
+def _dilate8(mask):
+    """``mask`` or any of its 8 neighbours (bool ``[iy, ix]``)."""
+    ny, nx = mask.shape
+    pad = np.pad(mask, 1)
+    out = np.zeros_like(mask)
+    for oy in range(3):
+        for ox in range(3):
+            out |= pad[oy:oy + ny, ox:ox + nx]
+    return out
+
+
+def target_window(target, margin):
+    """(row slice, column slice) of the target's bounding box grown by ``margin`` cells and
+    clipped to the grid; None for an empty target. The first ring lies within one cell of the
+    box, so its set-up need not visit the rest of the grid."""
+    rows = np.flatnonzero(target.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(target.any(axis=0))
+    ny, nx = target.shape
+    return (slice(max(0, rows[0] - margin), min(ny, rows[-1] + margin + 1)),
+            slice(max(0, cols[0] - margin), min(nx, cols[-1] + margin + 1)))
+
+
+def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_CELLS):
+    """Overwrite V (s) of the first ring (cells outside ``target``/``avoid`` with a target
+    cell among their 8 neighbours) with the time to reach a sub-cell estimate of the boundary
+    that the mask's centres sample (:func:`solve_stationary` ``boundary="subcell"``).
+
+    Why: a mask that samples a smooth set (a disk's centres) has squares whose corners stick
+    out of the set by up to ~0.7 h, and near a grid axis a face up to h/2 beyond it; the face
+    convention (SPEC §3, :func:`_first_ring`) solves that staircase exactly and V inherits its
+    O(h) offset. Here the boundary is the ½-level of the mask blurred by a Gaussian of
+    ``sigma_cells`` cells (σ m, over the larger spacing), which averages the staircase's steps
+    along the boundary: across a straight edge the blur is Φ(−d/σ), so d = −σ·Φ⁻¹(χ) m, less
+    the blur's shrink of a curved edge, σ²κ/2 (κ = div n, 1/m, n = −∇χ/|∇χ| the outward
+    normal); V = d / (s − w·n), the time to the edge's half-plane at the cell's own flow
+    (w m/s), as fast marching starts from a level set's sub-cell crossing.
+
+    Kept at the face value (as given in ``V``): cells with an avoid cell among their 8
+    neighbours (the half-plane path is not checked against the avoid set), cells where the
+    flow leaves the half-plane faster than s (s ≤ w·n, an underactuated bank: the faces' ring
+    searches along it, :func:`ring_reach`), and cells whose estimate is farther than the
+    nearest target centre among their neighbours (the boundary lies between a cell's centre
+    and that one's: a mask feature narrower than the blur, a one-cell bank). An estimate
+    that passes the cell's own centre gives V = 0."""
+    dy, dx = spacing
+    # everything in a window around the target: the blur's support and the differences'
+    # stencil past the ring (nearest-value padding there repeats the window's empty edge,
+    # as the grid beyond it is)
+    win = target_window(target, int(np.ceil(4.0 * sigma_cells)) + 3)
+    if win is None:
+        return
+    tw, aw = target[win], avoid[win]
+    ring = _dilate8(tw) & ~tw & ~aw
+    iy, ix = np.nonzero(ring)
+    dmax = np.full(iy.shape, np.inf)  # distance (m) to the nearest target centre of the 8
+    by_avoid = np.zeros(iy.shape, dtype=bool)  # an avoid cell among the 8
+    tp, ap = np.pad(tw, 1), np.pad(aw, 1)
+    for oy in (-1, 0, 1):
+        for ox in (-1, 0, 1):
+            hit = tp[iy + 1 + oy, ix + 1 + ox]
+            dmax[hit] = np.minimum(dmax[hit], np.hypot(oy * dy, ox * dx))
+            by_avoid |= ap[iy + 1 + oy, ix + 1 + ox]
+    sig = sigma_cells * max(dx, dy)
+    # χ and its central differences at the ring cells only (edge-padded at the grid's edge)
+    chi = np.pad(gaussian_filter(tw.astype(np.float64), (sig / dy, sig / dx), mode="nearest"), 1,
+                 mode="edge")
+    py, px = iy + 1, ix + 1
+    c = chi[py, px]
+    cx = (chi[py, px + 1] - chi[py, px - 1]) / (2.0 * dx)
+    cy = (chi[py + 1, px] - chi[py - 1, px]) / (2.0 * dy)
+    cxx = (chi[py, px + 1] - 2.0 * c + chi[py, px - 1]) / (dx * dx)
+    cyy = (chi[py + 1, px] - 2.0 * c + chi[py - 1, px]) / (dy * dy)
+    cxy = (chi[py + 1, px + 1] - chi[py + 1, px - 1] - chi[py - 1, px + 1]
+           + chi[py - 1, px - 1]) / (4.0 * dx * dy)
+    g = np.hypot(cx, cy)
+    uw, vw = u[win][iy, ix], v[win][iy, ix]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # κ = div n of n = −∇χ/|∇χ|, the level sets' curvature
+        kappa = -(cxx * cy * cy - 2.0 * cx * cy * cxy + cyy * cx * cx) / (g * g * g)
+        d = -sig * ndtri(np.clip(c, 1e-300, 1.0)) - 0.5 * sig * sig * kappa
+        speed = s + (uw * cx + vw * cy) / g  # s − w·n
+        t = np.maximum(d, 0.0) / speed
+    ok = (g > 0) & (speed > 0) & np.isfinite(t) & (d <= dmax) & ~by_avoid
+    V[win][iy[ok], ix[ok]] = t[ok]
+
+
 def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
     """Cells (int ``[iy, ix]``) around each first-ring cell searched for target squares, from
     the cell's own flow (the flow the ring uses, so a window of the grid gets the same
@@ -501,7 +611,11 @@ RAY_CELLS = 6
 # 279.7 s; stylised 10 m west V_shore 31013 pops -> 7138, max |ΔV| 0.012 s, the loop's
 # tolerance); a sweep carries V along the flow in one pass.
 MAX_PUSHES = 4
-STOP_CELLS = 4.0  # Lipschitz steps past the horizon at which the heap stops where |w| < s
+# Lipschitz steps past the horizon at which the heap stops where |w| < s. 4 until 2026-12-24;
+# at 2, 1 and 0.5 the V within the horizon was the same bit for bit (the disk of
+# benchmarks/solve.py at 401², horizon 1.5: 3610 pops against 5748; tests/test_solve_sweep.py
+# test_heap_stops_past_the_horizon..., horizons 4 and 15 s, varying flow and an avoid set).
+STOP_CELLS = 2.0
 # A lowering of ψ by less than PSI_TOL_CELLS cells is not made. Around an eddy ψ creeps down by
 # geometrically shrinking steps (the interpolation mixing the orbit's least value in), and
 # at rounding (1e-12) that took 30234 sweeps (junction 5 m, p00 of 12, west V_center) and hit
@@ -1071,7 +1185,8 @@ def default_stop(w_max, s, spacing, horizon):
 
 
 def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, stats=None,
-                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None, rays=False):
+                     given=None, psi=None, w_max=None, rtol=V_RTOL, seed=None, rays=False,
+                     boundary="faces"):
     """V (s) of the stationary HJB on a validated problem (see :func:`tasks.solve.mttr.mttr`,
     ``method="sweep"``): ``target``/``avoid`` bool ``[iy, ix]`` (y increasing with the row
     index), u, v m/s (east, north), s = ā − b̄ m/s, spacing (dy, dx) m, horizon s. Returns
@@ -1100,7 +1215,17 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     second pass in which the cells of R the stencil left without a value also take straight
     paths of up to RAY_CELLS cells (:func:`mttr` sets it). Which cells those are depends on
     the grid solved, so a window of a larger grid gets other ones: off by default, and the
-    tiled path (tasks/solve/tiled_sweep.py) does not take it."""
+    tiled path (tasks/solve/tiled_sweep.py) does not take it.
+
+    ``boundary``: "faces" (default, SPEC §3: a mask cell belongs to the target as a whole
+    square, and V is that staircase's) or "subcell": the mask read as samples of a smooth set
+    at the cell centres, the first ring started from the sub-cell boundary estimate of
+    :func:`subcell_ring` and no triangle taking a target vertex (the disk of
+    benchmarks/solve.py: max error 0.12 s against the faces' 0.31 s and the level set's
+    0.20 s). Not SPEC §3's convention, so an option, and not the tiled path's (a window's
+    blur would see only its own part of the mask)."""
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {', '.join(map(repr, BOUNDARIES))}, got {boundary!r}")
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
@@ -1112,6 +1237,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         w2 = float(w_max) ** 2
     if stop is None:
         stop = default_stop(np.sqrt(w2), s, (dy, dx), horizon)
+    all_in = False
     if psi is not None:
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
@@ -1122,24 +1248,41 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         # loop may stop STOP_CELLS such steps past the horizon (default_stop above;
         # tests/test_solve_sweep.py: the same V as the unbounded loop)
         psi = np.zeros(target.shape)
+        all_in = True
         if stats is not None:
             stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
     else:
         psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
     t0 = time.perf_counter()
     V = np.full(target.shape, np.inf)
-    _first_ring(V, target, avoid, u, v, float(s), float(dy), float(dx),
-                ring_reach(u, v, float(s), (dy, dx), None if w_max is None else np.sqrt(w2)))
+    # the ring's cells and every square its paths test lie within 2 cells of the target's box
+    win = target_window(target, 2)
+    if win is not None:
+        if w2 <= s * s:  # ring_reach's own branch, without its passes over the grid
+            reach = np.ones(target[win].shape, dtype=np.int64)
+        else:
+            reach = ring_reach(u[win], v[win], float(s), (dy, dx), np.sqrt(w2))
+        Vw = np.full(target[win].shape, np.inf)
+        _first_ring(Vw, np.ascontiguousarray(target[win]), np.ascontiguousarray(avoid[win]),
+                    np.ascontiguousarray(u[win]), np.ascontiguousarray(v[win]), float(s), float(dy),
+                    float(dx), reach)
+        V[win] = Vw
+    if boundary == "subcell":
+        subcell_ring(V, target, avoid, u, v, float(s), (dy, dx))  # over the faces' values
     t1 = time.perf_counter()
     if given is not None:
         np.minimum(V, given, out=V)
         V[avoid] = np.inf
     V[target] = 0.0
-    inside = (psi <= 0.0) | np.isfinite(V)
-    kind = np.full(target.shape, RIM, dtype=np.int8)
-    kind[inside] = FREE
+    if all_in:  # ψ = 0 everywhere: every cell is inside R
+        kind = np.full(target.shape, FREE, dtype=np.int8)
+    else:
+        kind = np.full(target.shape, RIM, dtype=np.int8)
+        kind[(psi <= 0.0) | np.isfinite(V)] = FREE
     kind[avoid] = BLOCKED
-    kind[target] = TARGET
+    # the sub-cell ring is the boundary condition: no triangle takes a target vertex (that
+    # vertex's triangles put V = 0 on its square's face, where the faces' staircase lies)
+    kind[target] = BLOCKED if boundary == "subcell" else TARGET
     free = kind == FREE
     rim = kind == RIM
     near = np.zeros_like(rim)  # FREE cells within 2 cells (Chebyshev) of a RIM cell
