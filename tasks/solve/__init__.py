@@ -16,6 +16,9 @@ from tasks.solve.mttr import mttr
 # 1.6: the stationary sweep (method "sweep") gains straight-path candidates in narrow cones and
 # the heap's push cap (Gauss-Seidel sweeps after it): its V changes (junction 2 m: p99 ≤ 0.005 s,
 # max 1.66 s; reach up to 42 points larger); the level set's V is unchanged.
-SOLVER_VERSION = "mttr-1.6"
+# 1.7: the sweep's heap stops 2 Lipschitz steps past the horizon (was 4) where |w| < s: V within
+# the horizon bit for bit the same on every case measured (sweepA), bumped so no cached sweep
+# policy rests on that alone; the level set's V is unchanged.
+SOLVER_VERSION = "mttr-1.7"
 
 __all__ = ["mttr", "bearing", "SOLVER_VERSION"]
