@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tasks.solve.signed_distance import signed_distance
 
@@ -52,3 +53,26 @@ def test_random_masks_against_brute_force():
 def test_degenerate_masks_stay_finite():
     assert (signed_distance(np.ones((4, 5), bool), (1.0, 1.0)) < 0).all()
     assert (signed_distance(np.zeros((4, 5), bool), (1.0, 1.0)) > 0).all()
+
+
+def river(ny, nx, width):
+    """A meandering channel (True = water) of ``width`` cells: land is its complement."""
+    yy, xx = np.indices((ny, nx))
+    centre = 0.5 * ny + 0.3 * ny * np.sin(2 * np.pi * xx / nx)
+    return np.abs(yy - centre) < 0.5 * width
+
+
+def test_capped_equals_the_clamped_exact_distance():
+    """cap= is the clamp ψ starts from, bit for bit: on random masks (sparse and dense, unequal
+    spacings, caps from below half a cell to past the grid) and on a river and its land."""
+    rng = np.random.default_rng(1)
+    masks = [rng.random((rng.integers(2, 40), rng.integers(2, 40))) < rng.uniform(0.002, 0.9) for _ in range(40)]
+    masks += [river(37, 53, 5), ~river(37, 53, 5), np.zeros((6, 7), bool), np.ones((6, 7), bool)]
+    for m in masks:
+        dy, dx = rng.uniform(0.3, 3.0, 2)
+        for cap in (0.2 * min(dy, dx), 3.0 * max(dy, dx), rng.uniform(0.5, 10.0) * dx, 1e9):
+            expected = np.clip(signed_distance(m, (dy, dx)), -0.5 * min(dy, dx), cap)
+            got = signed_distance(m, (dy, dx), cap=cap)
+            assert np.array_equal(got, expected), (m.shape, dy, dx, cap)
+    with pytest.raises(ValueError, match="cap must be a positive distance"):
+        signed_distance(masks[0], (1.0, 1.0), cap=0.0)

@@ -1023,10 +1023,10 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, t
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
     # clamped to [−h/2, C]: min over a path commutes with a nondecreasing clamp that keeps the
     # sign, so the set ψ ≤ 0 and ψ below C do not change; the clamp only spares the loop the
-    # target's depth and the far field, which otherwise re-lower cells again and again
-    h = min(dx, dy)
+    # target's depth and the far field, which otherwise re-lower cells again and again (the
+    # capped distance is that clamp, computed only within C of the target)
     t0 = time.perf_counter()
-    psi = np.clip(signed_distance(target, (dy, dx)), -0.5 * h, PSI_CAP_CELLS * max(dx, dy))
+    psi = signed_distance(target, (dy, dx), cap=PSI_CAP_CELLS * max(dx, dy))
     t1 = time.perf_counter()
     if given is not None:
         np.minimum(psi, given, out=psi)
