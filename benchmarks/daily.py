@@ -53,8 +53,6 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: st
     from tasks.ingest.region import RegionConfig, default_region_path
     from tasks.ingest.stage import obtain_forecast, prepare_inputs
     from tasks.solve.jobs import region_drift_settings, solve_policy_job
-    from tasks.solve.plot import plot_policy
-    from tasks.solve.policy import read_policy
     from tasks.vocab import PolicyParams
 
     region_path = str(default_region_path())
@@ -70,11 +68,9 @@ def plain_run(ws: Path, resolution: float, phases: int, workers: int, method: st
     jobs = [(p["name"], v) for v in region.path_variants for p in inp["phases"]]
     t0 = time.perf_counter()
 
-    def solve_and_plot(job):
-        r = solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies",
-                             drift=region_drift_settings(region, resolution) if drift else None)
-        plot_policy(read_policy(r["path"]), Path(r["path"]).with_suffix(".png"))
-        return r
+    def solve_and_plot(job):   # as flows.steps.solve_policy: the job draws its PNG from memory
+        return solve_policy_job(inp["inputs_path"], job[0], job[1], params, ws / "run" / "policies",
+                                drift=region_drift_settings(region, resolution) if drift else None, figure=True)
 
     with ThreadPoolExecutor(workers) as pool:
         results = list(pool.map(solve_and_plot, jobs))

@@ -54,9 +54,10 @@ def solve_policy(inputs_path: str, phase: str, variant: str, params: dict, out_d
     drift time when ``drift`` gives its settings (:func:`tasks.solve.jobs.drift_settings`), and its
     picture. Plotting here, in the solve's own thread, overlaps the GIL-bound matplotlib work
     with the other threads' nogil solves; a separate parallel plot stage measured twice as slow
-    as plotting serially."""
+    as plotting serially. A policy solved here is drawn from memory by the job (``figure``); a
+    cached one without its PNG is read back and drawn."""
     result = solve_policy_job(inputs_path, phase, variant, PolicyParams(**params), out_dir, parallel=False,
-                              drift=drift)
+                              drift=drift, figure=True)
     result["figure"] = plot_policy_file(result["path"])
     return result
 

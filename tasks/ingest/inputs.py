@@ -221,9 +221,22 @@ def phase_rule_attrs(pset) -> dict:
     return attrs
 
 
+PHASE_CHUNK_CELLS = 1 << 21  # at most this many cells a chunk of a per-phase field (16 MB in float64)
+
+
+def phase_chunks(shape) -> tuple[int, ...]:
+    """HDF5 chunk shape of a ``(phase, y, x)`` field: one phase a chunk, whole rows up to
+    PHASE_CHUNK_CELLS cells. Why: a policy job reads one phase; netCDF's default chunks held 4
+    phases, so each job decompressed 4 times the flow it read (junction 2 m: 0.94 s for u and v
+    of one phase, ~0.25 s with one-phase chunks; docs/benchmarks.md, "jday")."""
+    rows = max(1, min(shape[1], PHASE_CHUNK_CELLS // max(shape[2], 1)))
+    return (1, rows, shape[2])
+
+
 def write_inputs(ds: xr.Dataset, path) -> Path:
     """Write ``ds`` as CF netCDF-4, atomically (temp file in the same folder, then rename);
-    times as int64 seconds since 1970 UTC. Deterministic: no wall-clock time in the file."""
+    times as int64 seconds since 1970 UTC; ``(phase, y, x)`` fields chunked one phase a chunk
+    (:func:`phase_chunks`). Deterministic: no wall-clock time in the file."""
     path = Path(path)
     enc = {}
     for name, var in ds.variables.items():
@@ -234,6 +247,8 @@ def write_inputs(ds: xr.Dataset, path) -> Path:
             enc[name] = {"units": units, "calendar": "standard", "dtype": "int64", "_FillValue": None}
         elif var.dtype.kind == "f":
             enc[name] = {"zlib": True, "complevel": 4, "_FillValue": None} if var.ndim else {"_FillValue": None}
+            if var.dims[:1] == ("phase",) and var.ndim == 3 and var.size:
+                enc[name]["chunksizes"] = phase_chunks(var.shape)
         elif var.dtype.kind in "ui" and var.ndim >= 2:
             enc[name] = {"zlib": True, "complevel": 4}
     with atomic_output(path, ".nc.part") as tmp, NETCDF_LOCK:

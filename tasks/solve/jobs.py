@@ -23,6 +23,7 @@ from tasks.assimilate.windage import LeewaySettings
 from tasks.grid import Grid
 from tasks.solve import SOLVER_VERSION
 from tasks.solve.drift import DEFAULT_HORIZON_S, DRIFT_MAP_MIN_SPACING_M, DRIFT_MARGIN_M_S, expected_push
+from tasks.solve.plot import plot_policy
 from tasks.solve.policy import add_drift_time, build_policy, read_policy, write_policy
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams, TidePhase
@@ -167,6 +168,7 @@ def solve_policy_job(
     parallel: bool = False,
     progress: bool = False,
     drift: dict | None = None,
+    figure: bool = False,
 ) -> dict:
     """Solve V_shore, V_center and bearing for one (tide phase, path variant), or reuse the file.
 
@@ -176,6 +178,9 @@ def solve_policy_job(
     ``drift`` (:func:`drift_settings`): add the passive drift time ``v_drift`` of the phase's
     forecast flow (:func:`tasks.solve.policy.add_drift_time`), the map the drifters' default
     automaton uses; computed here, in the job's own thread, beside the other jobs' solves.
+    ``figure``: a policy solved here also gets its PNG beside the file (``.png``,
+    :func:`tasks.solve.plot.plot_policy`), drawn from the dataset in memory rather than read
+    back from the file (0.25-0.4 s a policy at 2 m); a cached one is left to the caller.
     """
     inputs = read_phase_inputs(inputs_path, phase, variant)
     key = policy_cache_key(inputs, phase, variant, params, drift)
@@ -218,5 +223,7 @@ def solve_policy_job(
     drift_seconds = time.perf_counter() - t0
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     write_policy(ds, path)
+    if figure:
+        plot_policy(ds, path.with_suffix(".png"))
     return {"path": str(path), "key": key, "cached": False, "seconds": seconds, "drift_seconds": drift_seconds,
             "phase": phase, "variant": variant}

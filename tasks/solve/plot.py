@@ -41,6 +41,29 @@ def metre_axes(ax, crs=None, *, xticks: int = 4) -> None:
 LAND_GREY = np.array([0.59, 0.59, 0.59])  # matplotlib's "Greys" at 0.5, the land colour
 
 
+def raster_step(shape, box_px) -> int:
+    """The stride of a map's cells drawn in a panel of ``box_px`` = (height, width) pixels: the
+    largest that still leaves at least one cell per pixel both ways (1 when the grid is
+    coarser). Why: the renderer's nearest-neighbour resampling keeps one cell per pixel anyway,
+    and the 2 m junction's 1650 x 900 cells in a ~600 x 330 px panel cost 1.5 s a plot
+    (colours, resampling) at full resolution (docs/benchmarks.md, "jday")."""
+    ny, nx = shape
+    h_px, w_px = box_px
+    return max(1, min(ny // max(int(h_px), 1), nx // max(int(w_px), 1)))
+
+
+def panel_rgb(V, avoid, norm, cmap, step: int) -> np.ndarray:
+    """uint8 RGB ``[iy, ix]`` of every ``step``-th cell of map ``V`` (s): ``cmap`` of ``norm``,
+    white where V is inf or NaN, the land (``avoid``) drawn over it at 60 % opacity in grey."""
+    V = V[::step, ::step]
+    land = avoid[::step, ::step]
+    fin = np.isfinite(V)
+    rgb = np.full(V.shape + (3,), 255, dtype=np.uint8)
+    rgb[fin] = cmap(norm(V[fin]), bytes=True)[:, :3]
+    rgb[land] = (0.4 * rgb[land] + 0.6 * 255 * LAND_GREY + 0.5).astype(np.uint8)
+    return rgb
+
+
 def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     """Write a two-panel PNG of policy ``ds`` to ``path`` (atomic); returns the path.
 
@@ -74,15 +97,21 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
     cmap = colormaps["viridis"]
+    fig_w, fig_h = fig.get_size_inches() * 90  # pixels at the savefig dpi below
     for ax, name, thr_key, color in ((axes[0], "v_shore", "v_shore_threshold_s", "red"),
                                      (axes[1], "v_center", "v_center_threshold_s", "green")):
         V = ds[name].values.astype(float)
         fin = np.isfinite(V)
         norm = Normalize(*(np.min(V[fin]), np.max(V[fin])) if fin.any() else (0.0, 1.0))
-        rgb = np.ones(V.shape + (3,))  # blank (white) where V is inf or NaN
-        rgb[fin] = cmap(norm(V[fin]))[:, :3]
-        rgb[avoid] = 0.4 * rgb[avoid] + 0.6 * LAND_GREY  # land drawn over V at 60 % opacity
-        ax.imshow(rgb, origin="lower", extent=ext, interpolation="nearest")
+        box = ax.get_position()  # the panel before its equal aspect shrinks it: an upper bound
+        k = raster_step(V.shape, (box.height * fig_h, box.width * fig_w))
+        # pixel j covers cells [j·k, (j+1)·k): the last one may reach past the grid's edge, so
+        # the limits are set to the grid's own extent afterwards
+        sub = [ext[0], ext[0] + (ext[1] - ext[0]) * -(-V.shape[1] // k) * k / V.shape[1],
+               ext[2], ext[2] + (ext[3] - ext[2]) * -(-V.shape[0] // k) * k / V.shape[0]]
+        ax.imshow(panel_rgb(V, avoid, norm, cmap, k), origin="lower", extent=sub, interpolation="nearest")
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
         fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
         thr = float(ds.attrs.get(thr_key, np.nan))
         finite = np.where(fin, V, 1e30)
