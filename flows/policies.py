@@ -20,7 +20,7 @@ from flows import steps as T
 from flows.progress import stage_progress
 from flows.workspace import Workspace
 from tasks.ingest.region import RegionConfig, TileSettings
-from tasks.solve.checks import check_run
+from tasks.solve.checks import check_jobs
 from tasks.solve.drift import DRIFT_MAP_MIN_SPACING_M
 from tasks.solve.jobs import region_drift_settings
 from tasks.solve.threads import pool_workers
@@ -135,8 +135,8 @@ def build_policies(
 
     order = {job: i for i, job in enumerate(jobs)}
     results.sort(key=lambda r: order[(r["phase"], r["variant"])])
-    inputs["warnings"] = list(inputs.get("warnings", [])) + check_run(
-        inputs["inputs_path"], [r["path"] for r in results], chosen, **region.checks.to_dict())
+    inputs["warnings"] = list(inputs.get("warnings", [])) + check_jobs(
+        inputs["inputs_path"], results, chosen, **region.checks.to_dict())
     return {"region_id": region.region_id, "region_path": region_path, "date": date,
             "forecast": forecast, "inputs": inputs, "policies": results, "params": params,
             "variants": chosen, "timings": timings}

@@ -26,12 +26,24 @@ PHASE_HEADERS = {"phase_rule": "rule", "delta_p95_m_s": "δ p95 m/s", "delta_max
 THUMB_PX = 320  # width of an embedded plot, pixels: readable beside a table, ~12 kB of base64 each
 
 
+JOB_FACTS = ("summary", "checks")  # what a solve job hands on for the report and the checks, not row columns
+
+
+def row_summary(r: dict) -> dict:
+    """``policy_summary`` of one job result: the one its job computed from the dataset in memory
+    (``summary``, tasks.solve.jobs.solve_policy_job), else of its file (of a tiled policy's
+    folder: counted tile by tile, tasks.solve.tiled_policy.tiled_policy_summary). Why: read back,
+    the 24 policies of the junction's 2 m day took ~13 s after the last solve, one at a time."""
+    if r.get("summary"):
+        return r["summary"]
+    return tiled_policy_summary(r["path"]) if r.get("tiled") else policy_summary(read_policy(r["path"]))
+
+
 def policy_rows(policies: list[dict], phases: list[dict]) -> list[dict]:
     """One row per solved policy: its job result (path, figure, cached, seconds, phase,
-    variant), ``policy_summary`` of its file (of a tiled policy's folder: counted tile by tile,
-    tasks.solve.tiled_policy.tiled_policy_summary), and its phase's ``valid_from``/``valid_to``."""
+    variant), its :func:`row_summary`, and its phase's ``valid_from``/``valid_to``."""
     by_phase = {p["name"]: p for p in phases}
-    return [{**r, **(tiled_policy_summary(r["path"]) if r.get("tiled") else policy_summary(read_policy(r["path"]))),
+    return [{**{k: v for k, v in r.items() if k not in JOB_FACTS}, **row_summary(r),
              "valid_from": by_phase[r["phase"]]["valid_from"], "valid_to": by_phase[r["phase"]]["valid_to"]}
             for r in policies]
 

@@ -1,7 +1,10 @@
-"""The daily run's writes and pictures at fine cells: one-phase chunks of the inputs file, the
-policy picture's raster stride and colours, and the job's PNG drawn from memory."""
+"""The daily run around the solver at fine cells: one-phase chunks of the inputs file, the policy
+picture's raster stride and colours, and what a job hands on from memory for the checks and the
+report (the same as the files read back)."""
 
 from __future__ import annotations
+
+import json
 
 import netCDF4
 import numpy as np
@@ -10,7 +13,12 @@ from matplotlib import colormaps
 from matplotlib.colors import Normalize
 
 from tasks.ingest.inputs import PHASE_CHUNK_CELLS, phase_chunks, write_inputs
+from tasks.report import policy_rows
+from tasks.solve.checks import check_jobs, check_run, policy_facts
 from tasks.solve.plot import LAND_GREY, panel_rgb, raster_step
+from tasks.solve.policy import write_policy
+from tasks.solve.summary import policy_summary
+from tests.test_solve_policy import _build, _inputs
 
 
 def test_per_phase_fields_are_written_one_phase_a_chunk(tmp_path):
@@ -47,3 +55,26 @@ def test_panel_colours_and_stride():
     grey = np.round(0.4 * 255 + 0.6 * 255 * LAND_GREY).astype(int)    # inf on land: white under grey
     assert np.abs(rgb[0, 2].astype(int) - grey).max() <= 1
     assert np.array_equal(panel_rgb(V, land, norm, cmap, 2), rgb[::2, ::2])
+
+
+def test_job_facts_give_the_checks_and_rows_of_the_files(tmp_path):
+    """What a job hands on from memory (``checks``, ``summary``) gives the same warnings and report
+    row as the policy file read back (check_run, policy_rows), and a cached job is read."""
+    grid, _, _, t_shore, t_center, land, phase, _ = _inputs()
+    ds = _build()
+    path = str(write_policy(ds, tmp_path / "policy.nc"))
+    dims = ("y", "x")
+    masks = xr.Dataset({"water": (dims, (~land).astype(np.uint8)), "t_shore_west": (dims, t_shore.astype(np.uint8)),
+                        "t_center_west": (dims, t_center.astype(np.uint8)), "avoid_west": (dims, land.astype(np.uint8))},
+                       coords=grid.coords())
+    masks.to_netcdf(tmp_path / "inputs.nc")
+    job = json.loads(json.dumps({"path": path, "phase": "flood", "variant": "west", "cached": False, "seconds": 1.0,
+                                 "checks": policy_facts(ds), "summary": policy_summary(ds)}))   # as Prefect hands it on
+    kw = dict(max_unreachable_share=0.0, max_danger_share=0.0)   # every doubt is a line
+    want = check_run(tmp_path / "inputs.nc", [path], ["west"], **kw)
+    assert want and check_jobs(tmp_path / "inputs.nc", [job], ["west"], **kw) == want
+    cached = {k: job[k] for k in ("path", "phase", "variant", "cached", "seconds")}
+    assert check_jobs(tmp_path / "inputs.nc", [cached], ["west"], **kw) == want
+    phases = [{"name": "flood", "valid_from": phase.valid_from.isoformat(), "valid_to": phase.valid_to.isoformat()}]
+    (row,) = policy_rows([job], phases)
+    assert row == policy_rows([cached], phases)[0] and "checks" not in row and "summary" not in row

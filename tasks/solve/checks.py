@@ -210,34 +210,66 @@ def beside_land_lines(rows) -> list[str]:
     return out
 
 
+CHECK_ATTRS = ("path_variant", "tide_phase", "a_center", "bounds_rule", "delta_max_m_s")  # what the lines name
+
+
+def policy_facts(ds) -> dict:
+    """What the run's warnings need of one solved policy, small enough to hand on from the job
+    that solved it (plain JSON): ``attrs`` (the :data:`CHECK_ATTRS` it has) and ``nav`` (its
+    :func:`navigability` shares). Why: read back after the solves, the 24 policies of the
+    junction's 2 m day took 6 of the 8.6 s the checks cost, serially after the last solve."""
+    attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in ds.attrs.items() if k in CHECK_ATTRS}
+    return {"attrs": attrs, "nav": navigability(ds)}
+
+
 def run_warnings(masks, variants, policies, *, max_unreachable_share: float, max_danger_share: float) -> list[str]:
     """Every warning of one run before it ships: :func:`lane_warnings` per path variant (from
     ``masks``, a mapping or Dataset with ``water``, ``t_shore_<v>``, ``t_center_<v>``,
     ``avoid_<v>`` and ``x``/``y`` as an inputs file has them) and :func:`policy_warnings` per
     solved policy (``policies``: Datasets)."""
+    return facts_warnings(masks, variants, [policy_facts(ds) for ds in policies],
+                          max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
+
+
+def facts_warnings(masks, variants, facts, *, max_unreachable_share: float, max_danger_share: float) -> list[str]:
+    """:func:`run_warnings` from the policies' :func:`policy_facts` (in run order)."""
     x, y = np.asarray(masks["x"]), np.asarray(masks["y"])
     water = np.asarray(masks["water"], dtype=bool)
     out = []
     for v in variants:
         out += lane_warnings(*(np.asarray(masks[f"{k}_{v}"], dtype=bool) for k in ("t_shore", "t_center", "avoid")),
                              water, variant=v, x=x, y=y)
-    out += beside_land_warnings(policies)
-    out += fixed_bounds_warnings(policies)
-    for ds in policies:
-        out += policy_warnings(ds, max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
+    out += beside_land_lines([(str(f["attrs"].get("path_variant", "?")), str(f["attrs"].get("tide_phase", "?")),
+                               f["nav"]["target_next_to_land"]) for f in facts])
+    out += fixed_bounds_lines([f["attrs"] for f in facts])
+    for f in facts:
+        out += navigability_lines(f["attrs"], f["nav"], max_unreachable_share=max_unreachable_share,
+                                  max_danger_share=max_danger_share)
     return out
+
+
+def _run_masks(inputs_path, variants):
+    names = ["water"] + [f"{k}_{v}" for v in variants for k in ("t_shore", "t_center", "avoid")]
+    with NETCDF_LOCK, xr.open_dataset(inputs_path, engine="netcdf4") as ds:
+        return ds[names].load()
+
+
+def _file_facts(path) -> dict:
+    with NETCDF_LOCK, xr.open_dataset(path, engine="netcdf4") as ds:
+        return policy_facts(ds[["v_shore", "v_center", "t_shore", "avoid"]].load())
 
 
 def check_run(inputs_path, policy_paths, variants, *, max_unreachable_share: float,
               max_danger_share: float) -> list[str]:
     """:func:`run_warnings` from files: the run's inputs file and its policy files (paths)."""
-    names = ["water"] + [f"{k}_{v}" for v in variants for k in ("t_shore", "t_center", "avoid")]
-    with NETCDF_LOCK:
-        with xr.open_dataset(inputs_path, engine="netcdf4") as ds:
-            masks = ds[names].load()
-        policies = []
-        for p in policy_paths:
-            with xr.open_dataset(p, engine="netcdf4") as ds:
-                policies.append(ds[["v_shore", "v_center", "t_shore", "avoid"]].load())
-    return run_warnings(masks, variants, policies, max_unreachable_share=max_unreachable_share,
-                        max_danger_share=max_danger_share)
+    return facts_warnings(_run_masks(inputs_path, variants), variants, [_file_facts(p) for p in policy_paths],
+                          max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)
+
+
+def check_jobs(inputs_path, jobs, variants, *, max_unreachable_share: float, max_danger_share: float) -> list[str]:
+    """:func:`check_run` of a run's solve jobs (tasks.solve.jobs.solve_policy_job results, in run
+    order): a job that solved its policy handed on its :func:`policy_facts` (``checks``), a
+    cached one's file is read."""
+    facts = [j["checks"] if j.get("checks") else _file_facts(j["path"]) for j in jobs]
+    return facts_warnings(_run_masks(inputs_path, variants), variants, facts,
+                          max_unreachable_share=max_unreachable_share, max_danger_share=max_danger_share)

@@ -22,9 +22,11 @@ from catalog.ncio import NETCDF_LOCK
 from tasks.assimilate.windage import LeewaySettings
 from tasks.grid import Grid
 from tasks.solve import SOLVER_VERSION
+from tasks.solve.checks import policy_facts
 from tasks.solve.drift import DEFAULT_HORIZON_S, DRIFT_MAP_MIN_SPACING_M, DRIFT_MARGIN_M_S, expected_push
 from tasks.solve.plot import plot_policy
 from tasks.solve.policy import add_drift_time, build_policy, read_policy, write_policy
+from tasks.solve.summary import policy_summary
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams, TidePhase
 
@@ -173,7 +175,10 @@ def solve_policy_job(
     """Solve V_shore, V_center and bearing for one (tide phase, path variant), or reuse the file.
 
     Returns a small dict (path, cache key, whether it was cached, solve seconds, drift-map
-    seconds) — the only thing an orchestrator needs to hand on. ``parallel=False`` uses the
+    seconds; for a policy solved here ``checks``, its :func:`tasks.solve.checks.policy_facts`
+    for the run's warnings, and ``summary``, its :func:`tasks.solve.summary.policy_summary` for
+    the report, both from the dataset in memory) — the only thing an orchestrator needs to hand
+    on. ``parallel=False`` uses the
     serial ``nogil`` kernels, which is what several dask threads running solves at once need.
     ``drift`` (:func:`drift_settings`): add the passive drift time ``v_drift`` of the phase's
     forecast flow (:func:`tasks.solve.policy.add_drift_time`), the map the drifters' default
@@ -226,4 +231,4 @@ def solve_policy_job(
     if figure:
         plot_policy(ds, path.with_suffix(".png"))
     return {"path": str(path), "key": key, "cached": False, "seconds": seconds, "drift_seconds": drift_seconds,
-            "phase": phase, "variant": variant}
+            "phase": phase, "variant": variant, "checks": policy_facts(ds), "summary": policy_summary(ds)}
