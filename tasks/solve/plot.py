@@ -46,7 +46,8 @@ def raster_step(shape, box_px) -> int:
     largest that still leaves at least one cell per pixel both ways (1 when the grid is
     coarser). Why: the renderer's nearest-neighbour resampling keeps one cell per pixel anyway,
     and the 2 m junction's 1650 x 900 cells in a ~600 x 330 px panel cost 1.5 s a plot
-    (colours, resampling) at full resolution (docs/benchmarks.md, "jday")."""
+    (colours, resampling, the threshold contours) at full resolution (docs/benchmarks.md,
+    "jday"). The colour scale is still the whole map's."""
     ny, nx = shape
     h_px, w_px = box_px
     return max(1, min(ny // max(int(h_px), 1), nx // max(int(w_px), 1)))
@@ -114,9 +115,9 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
         ax.set_ylim(ext[2], ext[3])
         fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
         thr = float(ds.attrs.get(thr_key, np.nan))
-        finite = np.where(fin, V, 1e30)
+        finite = np.where(fin[::k, ::k], V[::k, ::k], 1e30)  # the contour on the drawn cells too
         if np.isfinite(thr) and (finite < thr).any() and (finite > thr).any():
-            ax.contour(x, y, finite, levels=[thr], colors=color, linewidths=1.2)
+            ax.contour(x[::k], y[::k], finite, levels=[thr], colors=color, linewidths=1.2)
         ax.set_title(f"{name}, contour at {thr:g} s", y=1.0, pad=6.0)
         metre_axes(ax, ds.attrs.get("grid_crs"))  # UTM eastings: 4 labels fit side by side
     brg = ds["bearing"].values
