@@ -189,9 +189,9 @@ def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = No
     change the route's first ``length_m`` metres. ``is_lane`` may read tiles as the front
     reaches them (:func:`tiled_lane_route`).
 
-    ``one_way``: where a level's cells fall in several 8-connected parts (the front parted: a
-    start mid-lane, a fork), only the part whose mean centre lies nearest ``toward`` ((x, y)
-    metres, with ``grid``) goes on — the others are dropped, so the route follows one branch;
+    ``one_way`` (needs ``grid``): where a level's cells fall in several 8-connected parts (the
+    front parted: a start mid-lane, a fork), only the part whose mean centre lies nearest
+    ``toward`` ((x, y) metres) goes on — the others are dropped, so the route follows one branch;
     without ``toward`` such a parting raises :class:`LaneParts`."""
     seen = {first}
     levels = [[first]]
@@ -211,8 +211,8 @@ def lane_levels(is_lane, first, shape, *, grid=None, length_m: float | None = No
         if one_way:
             parts = _parts(nxt)
             if len(parts) > 1:
-                if toward is None or grid is None:
-                    x, y = _level_centre(levels[-1], grid) if grid is not None else (levels[-1][0][1], levels[-1][0][0])
+                if toward is None:
+                    x, y = _level_centre(levels[-1], grid)
                     raise LaneParts(f"the centre lane parts {len(levels)} step(s) from start, at about "
                                     f"({x:.0f}, {y:.0f}) m, into {len(parts)} branches; give toward: [x, y] "
                                     f"(metres) to say which to follow")

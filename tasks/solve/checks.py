@@ -187,15 +187,10 @@ def fixed_bounds_lines(policies) -> list[str]:
             f"policy.window_bounds: max) for policies that hold over their windows"]
 
 
-def beside_land_warnings(policies) -> list[str]:
-    """One line per path variant whose target region L lies next to land in some of its
-    policies (one line, not one per policy: it is a property of the lanes and the cells)."""
-    return beside_land_lines([(str(ds.attrs.get("path_variant", "?")), str(ds.attrs.get("tide_phase", "?")),
-                               navigability(ds)["target_next_to_land"]) for ds in policies])
-
-
 def beside_land_lines(rows) -> list[str]:
-    """:func:`beside_land_warnings` from (variant, phase, cells of L beside land) per policy."""
+    """One line per path variant whose target region L lies next to land in some of its
+    policies (one line, not one per policy: it is a property of the lanes and the cells), from
+    (variant, phase, cells of L beside land) per policy."""
     seen: dict[str, list] = {}
     for v, ph, n in rows:
         seen.setdefault(v, []).append((n, ph))

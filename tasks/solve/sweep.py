@@ -129,7 +129,7 @@ import time
 
 import numpy as np
 from numba import njit
-from scipy.ndimage import gaussian_filter
+from scipy.ndimage import binary_dilation, gaussian_filter
 from scipy.special import ndtri
 
 from tasks.solve.signed_distance import signed_distance
@@ -423,17 +423,6 @@ SUBCELL_SIGMA_CELLS = 3.0
 BOUNDARIES = ("faces", "subcell")  # solve_stationary ``boundary``
 
 
-def _dilate8(mask):
-    """``mask`` or any of its 8 neighbours (bool ``[iy, ix]``)."""
-    ny, nx = mask.shape
-    pad = np.pad(mask, 1)
-    out = np.zeros_like(mask)
-    for oy in range(3):
-        for ox in range(3):
-            out |= pad[oy:oy + ny, ox:ox + nx]
-    return out
-
-
 def target_window(target, margin):
     """(row slice, column slice) of the target's bounding box grown by ``margin`` cells and
     clipped to the grid; None for an empty target. The first ring lies within one cell of the
@@ -477,7 +466,7 @@ def subcell_ring(V, target, avoid, u, v, s, spacing, sigma_cells=SUBCELL_SIGMA_C
     if win is None:
         return
     tw, aw = target[win], avoid[win]
-    ring = _dilate8(tw) & ~tw & ~aw
+    ring = binary_dilation(tw, structure=np.ones((3, 3), bool)) & ~tw & ~aw  # an 8-neighbour of the target
     iy, ix = np.nonzero(ring)
     dmax = np.full(iy.shape, np.inf)  # distance (m) to the nearest target centre of the 8
     by_avoid = np.zeros(iy.shape, dtype=bool)  # an avoid cell among the 8
