@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
+from dask.base import tokenize
 
 from tasks.grid import Grid
 from tasks.ingest.inputs import build_inputs, write_inputs
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.synthetic import write_forecast
-from tasks.solve.tiles import TileIndex, plan_tiles
+from tasks.solve.tiles import Tile, TileIndex, plan_tiles
 from tasks.solve import tiles_files
 from tasks.solve.tiles_files import lane_grid, read_tile, tiles_from_inputs, tiles_from_region
 from tests import rivers
@@ -70,6 +71,20 @@ def test_index_round_trip_and_affine(tmp_path):
     assert [r["transform"] for r in stored["tiles"] if r["id"] == t.id][0] == pytest.approx(list(a)[:6])
     with pytest.raises(ValueError, match="no tile index"):
         TileIndex.read(tmp_path / "nothing")
+
+
+def test_index_dask_token_is_its_content():
+    """dask hashes the index by its content (once, not tile by tile): equal indices, equal tokens;
+    a tile moved, a different token (a graph must never reuse another index's results)."""
+    grid = Grid("EPSG:32610", 1000.0, 2000.0, 5.0, 4.0, 70, 50)
+    idx = plan_tiles(grid, lambda g: True, tile=32, halo=8)
+    again = TileIndex.from_dict(json.loads(json.dumps(idx.to_dict())))
+    assert tokenize(again) == tokenize(idx)
+    moved = dict(idx.tiles)
+    t = moved["t0001_0001"]
+    moved[t.id] = Tile(t.id, t.ty, t.tx, t.core, (t.window[0] + 1,) + t.window[1:], t.neighbours)
+    assert tokenize(TileIndex(idx.grid, idx.tile, idx.halo, moved)) != tokenize(idx)
+    assert tokenize(plan_tiles(grid, lambda g: True, tile=32, halo=9)) != tokenize(idx)
 
 
 @pytest.fixture(scope="module")

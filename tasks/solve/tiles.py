@@ -14,9 +14,11 @@ core: the halo must cover the domain of dependence of a round (docs/tiles.md).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Callable
 
@@ -75,6 +77,18 @@ class TileIndex:
     def transform(self, t: Tile):
         """North-up rasterio ``Affine`` of tile ``t``'s window (row 0 = its north edge)."""
         return self.window_grid(t).transform
+
+    @cached_property
+    def token(self) -> str:
+        """SHA-256 of the index's JSON form (the index is not changed once built)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+
+    def __dask_tokenize__(self):
+        """dask hashes every argument of a graph's tasks when it is sent (``tokenize``), on the
+        client and again on the scheduler. Walking the tiles takes ~0.07 s for the 2 m Delta's
+        649, and the index rides in every tile's task, so a round's graph cost O(tiles²): minutes
+        a map on the scheduler (docs/benchmarks.md, the 2 m network). Hashed once instead."""
+        return ("TileIndex", self.token)
 
     def to_dict(self) -> dict:
         return {"grid": self.grid.to_attrs(), "tile": self.tile, "halo": self.halo,
