@@ -535,41 +535,57 @@ def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
 RING_REACH_MAX = 16
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _sift_up(heap, pos, V, i):
+# The helpers below that take arrays are not inlined by numba (``inline="always"``, numba's IR
+# inlining): an inlined copy binds its array arguments to new variables, and numba counts the
+# references of each, an atomic NRT_incref/NRT_decref pair per array per call — in the heap
+# loop 12 atomics per lowering (_lower's 6 arrays) and 2 per straight path tried (_ray_time's
+# ``blocked``), 1/3 of the samples of a V_center solve (perf, junction 2 m, west/ebb6). As plain
+# calls LLVM inlines them all the same, and no count is taken; the arithmetic is the same.
+@njit(cache=True, nogil=True)
+def _sift_up(heap, hkey, pos, i):
+    """Move heap entry i up to its place. The heap holds each entry's key (V, s) beside its cell
+    (``hkey``), so a comparison reads the heap's own, mostly cached, arrays, not V at a random
+    cell; the keys equal V of the cells, so the order is V's, the same comparisons as on V."""
     c = heap[i]
-    key = V[c]
+    key = hkey[i]
     while i > 0:
         parent = (i - 1) >> 1
-        pc = heap[parent]
-        if V[pc] <= key:
+        pk = hkey[parent]
+        if pk <= key:
             break
+        pc = heap[parent]
         heap[i] = pc
+        hkey[i] = pk
         pos[pc] = i
         i = parent
     heap[i] = c
+    hkey[i] = key
     pos[c] = i
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _sift_down(heap, pos, V, i, size):
+@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
+def _sift_down(heap, hkey, pos, i, size):
+    """Move heap entry i down to its place (keys as :func:`_sift_up`)."""
     c = heap[i]
-    key = V[c]
+    key = hkey[i]
     while True:
         left = 2 * i + 1
         if left >= size:
             break
         right = left + 1
         child = left
-        if right < size and V[heap[right]] < V[heap[left]]:
+        if right < size and hkey[right] < hkey[left]:
             child = right
-        cc = heap[child]
-        if V[cc] >= key:
+        ck = hkey[child]
+        if ck >= key:
             break
+        cc = heap[child]
         heap[i] = cc
+        hkey[i] = ck
         pos[cc] = i
         i = child
     heap[i] = c
+    hkey[i] = key
     pos[c] = i
 
 
@@ -616,7 +632,7 @@ PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
 FREE, RIM, BLOCKED, TARGET = 0, 1, 2, 3  # V cell kinds: in R and solved / outside R / avoid / target
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
 def _kind(kind, iy, ix, ny, nx):
     if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
         return BLOCKED
@@ -627,7 +643,7 @@ NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid,
 ON_TARGET = -2.0  # _val of a target cell
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
 def _val(V, kind, iy, ix):
     """V of a cell inside R (inf while it has none yet), ON_TARGET for a target cell, NO_CELL
     for any other cell."""
@@ -747,16 +763,48 @@ def _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, Vx):
 
 @njit(cache=True, nogil=True)
 def _full_update(V, kind, psi, u, v, s, dy, dx, yy, yx):
-    """Least V of cell (yy, yx) over all its triangles and edges with the current values."""
+    """Least V of cell (yy, yx) over all its triangles and edges with the current values: the
+    minimum of :func:`_update_from` over its 8 neighbours that have a value, with each of the 8
+    triangles evaluated once (there, one holding two such neighbours comes twice, with the same
+    arguments) — the same candidates, so the same minimum, at half the triangles."""
     ny, nx = V.shape
+    s2 = s * s
+    uu = u[yy, yx]
+    vv = v[yy, yx]
     best = INF
-    for k in range(8):
+    for k in range(8):  # the edges
         jy = yy + _DI[k]
         jx = yx + _DJ[k]
         if 0 <= jy < ny and 0 <= jx < nx and kind[jy, jx] == FREE and V[jy, jx] < INF:
-            c = _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, V[jy, jx])
+            c = V[jy, jx] + _edge_time(_DJ[k] * dx, _DI[k] * dy, uu, vv, s2)
             if c < best:
                 best = c
+    for sa in (-1, 1):
+        for sb in (-1, 1):
+            # axis neighbour (yy, yx + sa) along x, diagonal (yy + sb, yx + sa) beside it
+            jx = yx + sa
+            jy = yy + sb
+            k1 = _kind(kind, yy, jx, ny, nx)
+            k2 = _kind(kind, jy, jx, ny, nx)
+            if k1 != BLOCKED and k2 != BLOCKED and (k1 == FREE and V[yy, jx] < INF
+                                                    or k2 == FREE and V[jy, jx] < INF):
+                c = _tri_eval(V[yy, jx], k1, psi[yy, jx], V[jy, jx], k2, psi[jy, jx],
+                              _val(V, kind, yy - sb, jx), _val(V, kind, yy + 2 * sb, jx),
+                              uu, vv, dx, dy, sa, sb, s, s2)
+                if c < best:
+                    best = c
+            # axis neighbour (yy + sa, yx) along y, diagonal (yy + sa, yx + sb) beside it
+            jy = yy + sa
+            jx = yx + sb
+            k1 = _kind(kind, jy, yx, ny, nx)
+            k2 = _kind(kind, jy, jx, ny, nx)
+            if k1 != BLOCKED and k2 != BLOCKED and (k1 == FREE and V[jy, yx] < INF
+                                                    or k2 == FREE and V[jy, jx] < INF):
+                c = _tri_eval(V[jy, yx], k1, psi[jy, yx], V[jy, jx], k2, psi[jy, jx],
+                              _val(V, kind, jy, yx - sb), _val(V, kind, jy, yx + 2 * sb),
+                              vv, uu, dy, dx, sa, sb, s, s2)
+                if c < best:
+                    best = c
     return best
 
 
@@ -935,7 +983,14 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
     left to :func:`_v_sweeps` (its cell marked live). Returns (pops, live, by_ray)."""
     ny, nx = val.shape
     n = ny * nx
-    heap = np.empty(n, dtype=np.int64)
+    nfree = 0
+    for iy in range(ny):
+        for ix in range(nx):
+            if free[iy, ix]:
+                nfree += 1
+    # a cell is on the heap at most once at a time, and only cells of ``free`` go on it
+    heap = np.empty(nfree, dtype=np.int64)  # flat cell index of each entry
+    hkey = np.empty(nfree, dtype=np.float64)  # V (s) of each entry's cell
     pos = np.full(n, -1, dtype=np.int64)
     pushes = np.zeros(n, dtype=np.int32)
     live = np.zeros((ny, nx), dtype=np.bool_)
@@ -945,25 +1000,26 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
         ix = c - iy * nx
         if free[iy, ix] and seed[iy, ix] and val[iy, ix] < INF:
             heap[size] = c
+            hkey[size] = val[iy, ix]
             pos[c] = size
             pushes[c] = 1
             size += 1
-    flat = val.reshape(n)  # a view: the heap works on flat indices
     for i in range(size // 2 - 1, -1, -1):  # heapify
-        _sift_down(heap, pos, flat, i, size)
+        _sift_down(heap, hkey, pos, i, size)
     pops = 0
     s2 = s * s
     by_ray = free & (val == INF)  # cells no triangle or edge has given a value yet
     while size > 0:
         c = heap[0]
-        if flat[c] > stop:
+        if hkey[0] > stop:
             break
         size -= 1
         pos[c] = -1
         if size > 0:
             heap[0] = heap[size]
+            hkey[0] = hkey[size]
             pos[heap[0]] = 0
-            _sift_down(heap, pos, flat, 0, size)
+            _sift_down(heap, hkey, pos, 0, size)
         pops += 1
         iy = c // nx
         ix = c - iy * nx
@@ -974,7 +1030,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+            low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
             if low:
                 by_ray[yy, yx] = False
         if rays > 0:
@@ -987,7 +1043,7 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     if -1 <= oy <= 1 and -1 <= ox <= 1 or yx < 0 or yx >= nx or not by_ray[yy, yx]:
                         continue
                     cand = _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vx, val[yy, yx], rtol)
-                    low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+                    low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -996,14 +1052,14 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol,
+                        low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol,
                                            max_pushes, size)
                         if low:
                             by_ray[yy, yx] = False
     return pops, live, by_ray
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
 def _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vc, old, rtol):
     """V of cell (yy, yx) (s) by the straight path to the cell ``(oy, ox)`` cells away, of
     value ``vc``: vc + τ, where the flow's cone holds the direction and the segment passes no
@@ -1021,8 +1077,8 @@ def _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vc, old, rtol):
     return INF
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
+@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
+def _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
     """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
     (re)queue it — or, once it went on the heap ``max_pushes`` times (0: no limit), mark it
     live for :func:`_v_sweeps` instead. Returns (whether it was lowered, the heap's size)."""
@@ -1040,7 +1096,8 @@ def _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, s
         pos[cy] = size
         pushes[cy] += 1
         size += 1
-    _sift_up(heap, pos, flat, pos[cy])
+    hkey[pos[cy]] = cand
+    _sift_up(heap, hkey, pos, pos[cy])
     return True, size
 
 
