@@ -535,12 +535,16 @@ def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
 RING_REACH_MAX = 16
 
 
-# The helpers below that take arrays are not inlined by numba (``inline="always"``, numba's IR
-# inlining): an inlined copy binds its array arguments to new variables, and numba counts the
-# references of each, an atomic NRT_incref/NRT_decref pair per array per call — in the heap
-# loop 12 atomics per lowering (_lower's 6 arrays) and 2 per straight path tried (_ray_time's
-# ``blocked``), 1/3 of the samples of a V_center solve (perf, junction 2 m, west/ebb6). As plain
-# calls LLVM inlines them all the same, and no count is taken; the arithmetic is the same.
+# Arrays in the hot loops: numba counts the references of an array passed to a helper — an
+# atomic NRT_incref/NRT_decref pair per array per call, whether the helper is inlined by numba
+# (``inline="always"``: its parameters become new variables) or called (its entry and exits),
+# unless its reference pruning removes them, which it did not for the small helpers here. Those
+# atomics were 1/3 of the samples of a V_center solve (perf, junction 2 m, west/ebb6; gdb on
+# NRT_incref: _lower's 6 arrays per candidate, the old _val/_kind per triangle vertex,
+# _ray_time's 3 per straight path tried). So the loops read the arrays themselves and call
+# scalar helpers (_val_of, _ray_time, _lowers); the helpers that take arrays (_lower with
+# _sift_up, _sift_down, _segment_clear) are called once per pop or per lowering, not per
+# candidate. The arithmetic and the order of the updates are as before: V is the same bit for bit.
 @njit(cache=True, nogil=True)
 def _sift_up(heap, hkey, pos, i):
     """Move heap entry i up to its place. The heap holds each entry's key (V, s) beside its cell
@@ -563,7 +567,7 @@ def _sift_up(heap, hkey, pos, i):
     pos[c] = i
 
 
-@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
+@njit(cache=True, nogil=True)
 def _sift_down(heap, hkey, pos, i, size):
     """Move heap entry i down to its place (keys as :func:`_sift_up`)."""
     c = heap[i]
@@ -632,30 +636,20 @@ PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
 FREE, RIM, BLOCKED, TARGET = 0, 1, 2, 3  # V cell kinds: in R and solved / outside R / avoid / target
 
 
-@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
-def _kind(kind, iy, ix, ny, nx):
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
-        return BLOCKED
-    return kind[iy, ix]
+NO_CELL = -1.0  # _val_of a cell that will never have a value (outside the grid, R, avoid)
+ON_TARGET = -2.0  # _val_of a target cell
 
 
-NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R, avoid)
-ON_TARGET = -2.0  # _val of a target cell
-
-
-@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
-def _val(V, kind, iy, ix):
-    """V of a cell inside R (inf while it has none yet), ON_TARGET for a target cell, NO_CELL
-    for any other cell."""
-    ny, nx = V.shape
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
-        return NO_CELL
-    k = kind[iy, ix]
+@njit(cache=True, nogil=True, inline="always")
+def _val_of(k, Vc):
+    """V of a cell inside R (``Vc``, inf while it has none yet) from its kind ``k``, ON_TARGET
+    for a target cell, NO_CELL for any other (a cell outside the grid: NO_CELL, by the caller).
+    Scalars, not the arrays: see "Arrays in the hot loops" above _sift_up."""
     if k == TARGET:
         return ON_TARGET
     if k != FREE:
         return NO_CELL
-    return V[iy, ix]
+    return Vc
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -714,50 +708,49 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
 @njit(cache=True, nogil=True)
 def _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, Vx):
     """Least V of cell (yy, yx) over the edge and the two triangles that contain its neighbour
-    x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s)."""
+    x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s). The arrays are read here, not in helpers
+    (see "Arrays in the hot loops" above _sift_up)."""
     ny, nx = V.shape
     s2 = s * s
     di = _DI[k]
     dj = _DJ[k]
     uu = u[yy, yx]
     vv = v[yy, yx]
-    px = psi[yy + di, yx + dj]
     best = Vx + _edge_time(dj * dx, di * dy, uu, vv, s2)
-    if di == 0:  # x is the axis neighbour along x; the diagonals beside it
-        for sb in (-1, 1):
-            jy, jx = yy + sb, yx + dj
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k2 != BLOCKED:
-                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, yy - sb, jx), _val(V, kind, yy + 2 * sb, jx),
-                              uu, vv, dx, dy, dj, sb, s, s2)
-                if c < best:
-                    best = c
-    elif dj == 0:  # axis neighbour along y
-        for sb in (-1, 1):
-            jy, jx = yy + di, yx + sb
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k2 != BLOCKED:
-                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, jy, yx - sb), _val(V, kind, jy, yx + 2 * sb),
-                              vv, uu, dy, dx, di, sb, s, s2)
-                if c < best:
-                    best = c
-    else:  # x is a diagonal: the triangles with the x-axis and with the y-axis neighbour
-        k1 = _kind(kind, yy, yx + dj, ny, nx)
-        if k1 != BLOCKED:
-            c = _tri_eval(V[yy, yx + dj], k1, psi[yy, yx + dj], Vx, FREE, px,
-                          _val(V, kind, yy - di, yx + dj), _val(V, kind, yy + 2 * di, yx + dj),
-                          uu, vv, dx, dy, dj, di, s, s2)
-            if c < best:
-                best = c
-        k1 = _kind(kind, yy + di, yx, ny, nx)
-        if k1 != BLOCKED:
-            c = _tri_eval(V[yy + di, yx], k1, psi[yy + di, yx], Vx, FREE, px,
-                          _val(V, kind, yy + di, yx - dj), _val(V, kind, yy + di, yx + 2 * dj),
-                          vv, uu, dy, dx, di, dj, s, s2)
-            if c < best:
-                best = c
+    for t in range(2):
+        # the triangle (cell, x1 its axis vertex, x2 its diagonal one; x is one of them) in its
+        # frame (a along the axis to x1, b across); b1, b2: the cells beyond x1 and x2 on the
+        # far edge's line
+        if di == 0:  # x is the axis neighbour along x; the diagonals beside it
+            sb = 2 * t - 1
+            iy1, ix1, iy2, ix2 = yy, yx + dj, yy + sb, yx + dj
+            ib1, jb1, ib2, jb2 = yy - sb, yx + dj, yy + 2 * sb, yx + dj
+            ua, ub, ha, hb, sa = uu, vv, dx, dy, dj
+        elif dj == 0:  # axis neighbour along y
+            sb = 2 * t - 1
+            iy1, ix1, iy2, ix2 = yy + di, yx, yy + di, yx + sb
+            ib1, jb1, ib2, jb2 = yy + di, yx - sb, yy + di, yx + 2 * sb
+            ua, ub, ha, hb, sa = vv, uu, dy, dx, di
+        elif t == 0:  # x is a diagonal: the triangle with the x-axis neighbour
+            sb = di
+            iy1, ix1, iy2, ix2 = yy, yx + dj, yy + di, yx + dj
+            ib1, jb1, ib2, jb2 = yy - di, yx + dj, yy + 2 * di, yx + dj
+            ua, ub, ha, hb, sa = uu, vv, dx, dy, dj
+        else:  # and with the y-axis neighbour
+            sb = dj
+            iy1, ix1, iy2, ix2 = yy + di, yx, yy + di, yx + dj
+            ib1, jb1, ib2, jb2 = yy + di, yx - dj, yy + di, yx + 2 * dj
+            ua, ub, ha, hb, sa = vv, uu, dy, dx, di
+        k1 = kind[iy1, ix1] if 0 <= iy1 < ny and 0 <= ix1 < nx else BLOCKED
+        k2 = kind[iy2, ix2] if 0 <= iy2 < ny and 0 <= ix2 < nx else BLOCKED
+        if k1 == BLOCKED or k2 == BLOCKED:
+            continue
+        b1 = _val_of(kind[ib1, jb1], V[ib1, jb1]) if 0 <= ib1 < ny and 0 <= jb1 < nx else NO_CELL
+        b2 = _val_of(kind[ib2, jb2], V[ib2, jb2]) if 0 <= ib2 < ny and 0 <= jb2 < nx else NO_CELL
+        c = _tri_eval(V[iy1, ix1], k1, psi[iy1, ix1], V[iy2, ix2], k2, psi[iy2, ix2], b1, b2,
+                      ua, ub, ha, hb, sa, sb, s, s2)
+        if c < best:
+            best = c
     return best
 
 
@@ -779,32 +772,31 @@ def _full_update(V, kind, psi, u, v, s, dy, dx, yy, yx):
             c = V[jy, jx] + _edge_time(_DJ[k] * dx, _DI[k] * dy, uu, vv, s2)
             if c < best:
                 best = c
-    for sa in (-1, 1):
-        for sb in (-1, 1):
-            # axis neighbour (yy, yx + sa) along x, diagonal (yy + sb, yx + sa) beside it
-            jx = yx + sa
-            jy = yy + sb
-            k1 = _kind(kind, yy, jx, ny, nx)
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k1 != BLOCKED and k2 != BLOCKED and (k1 == FREE and V[yy, jx] < INF
-                                                    or k2 == FREE and V[jy, jx] < INF):
-                c = _tri_eval(V[yy, jx], k1, psi[yy, jx], V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, yy - sb, jx), _val(V, kind, yy + 2 * sb, jx),
-                              uu, vv, dx, dy, sa, sb, s, s2)
-                if c < best:
-                    best = c
-            # axis neighbour (yy + sa, yx) along y, diagonal (yy + sa, yx + sb) beside it
-            jy = yy + sa
-            jx = yx + sb
-            k1 = _kind(kind, jy, yx, ny, nx)
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k1 != BLOCKED and k2 != BLOCKED and (k1 == FREE and V[jy, yx] < INF
-                                                    or k2 == FREE and V[jy, jx] < INF):
-                c = _tri_eval(V[jy, yx], k1, psi[jy, yx], V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, jy, yx - sb), _val(V, kind, jy, yx + 2 * sb),
-                              vv, uu, dy, dx, sa, sb, s, s2)
-                if c < best:
-                    best = c
+    for t in range(8):  # the triangles, in the frames of _update_from
+        sa = 1 if t & 1 else -1
+        sb = 1 if t & 2 else -1
+        if t < 4:  # axis vertex (yy, yx + sa) along x, diagonal (yy + sb, yx + sa)
+            iy1, ix1, iy2, ix2 = yy, yx + sa, yy + sb, yx + sa
+            ib1, jb1, ib2, jb2 = yy - sb, yx + sa, yy + 2 * sb, yx + sa
+            ua, ub, ha, hb = uu, vv, dx, dy
+        else:  # axis vertex (yy + sa, yx) along y, diagonal (yy + sa, yx + sb)
+            iy1, ix1, iy2, ix2 = yy + sa, yx, yy + sa, yx + sb
+            ib1, jb1, ib2, jb2 = yy + sa, yx - sb, yy + sa, yx + 2 * sb
+            ua, ub, ha, hb = vv, uu, dy, dx
+        k1 = kind[iy1, ix1] if 0 <= iy1 < ny and 0 <= ix1 < nx else BLOCKED
+        k2 = kind[iy2, ix2] if 0 <= iy2 < ny and 0 <= ix2 < nx else BLOCKED
+        if k1 == BLOCKED or k2 == BLOCKED:
+            continue
+        V1 = V[iy1, ix1]
+        V2 = V[iy2, ix2]
+        if not (k1 == FREE and V1 < INF or k2 == FREE and V2 < INF):
+            continue
+        b1 = _val_of(kind[ib1, jb1], V[ib1, jb1]) if 0 <= ib1 < ny and 0 <= jb1 < nx else NO_CELL
+        b2 = _val_of(kind[ib2, jb2], V[ib2, jb2]) if 0 <= ib2 < ny and 0 <= jb2 < nx else NO_CELL
+        c = _tri_eval(V1, k1, psi[iy1, ix1], V2, k2, psi[iy2, ix2], b1, b2, ua, ub, ha, hb, sa, sb,
+                      s, s2)
+        if c < best:
+            best = c
     return best
 
 
@@ -1030,9 +1022,10 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
-            if low:
-                by_ray[yy, yx] = False
+            if _lowers(cand, val[yy, yx], rtol):
+                low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+                if low:
+                    by_ray[yy, yx] = False
         if rays > 0:
             for oy in range(-rays, rays + 1):
                 yy = iy - oy
@@ -1042,8 +1035,10 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     yx = ix - ox
                     if -1 <= oy <= 1 and -1 <= ox <= 1 or yx < 0 or yx >= nx or not by_ray[yy, yx]:
                         continue
-                    cand = _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vx, val[yy, yx], rtol)
-                    low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+                    cand = _ray_time(u[yy, yx], v[yy, yx], s2, dy, dx, oy, ox, vx)
+                    if _lowers(cand, val[yy, yx], rtol) and _segment_clear(blocked, yy, yx, oy, ox):
+                        low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes,
+                                           size)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -1052,38 +1047,41 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol,
-                                           max_pushes, size)
-                        if low:
-                            by_ray[yy, yx] = False
+                        if _lowers(cand, val[yy, yx], rtol):
+                            low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol,
+                                               max_pushes, size)
+                            if low:
+                                by_ray[yy, yx] = False
     return pops, live, by_ray
 
 
-@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
-def _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vc, old, rtol):
-    """V of cell (yy, yx) (s) by the straight path to the cell ``(oy, ox)`` cells away, of
-    value ``vc``: vc + τ, where the flow's cone holds the direction and the segment passes no
-    avoid square (inf otherwise, or where it would not lower ``old`` by more than rtol)."""
-    uu = u[yy, yx]
-    vv = v[yy, yx]
+@njit(cache=True, nogil=True, inline="always")
+def _ray_time(uu, vv, s2, dy, dx, oy, ox, vc):
+    """V (s) of a cell of flow (uu, vv) m/s by the straight path to the cell ``(oy, ox)`` cells
+    away, of value ``vc``: vc + τ where |w| > s and the flow's cone holds the direction (inf
+    otherwise). Whether the path is clear of the avoid squares is the caller's test
+    (:func:`_segment_clear`, made only for a candidate that lowers; scalars here: see "Arrays in
+    the hot loops" above _sift_up)."""
     if uu * uu + vv * vv <= s2:
         return INF
     t = _edge_time(ox * dx, oy * dy, uu, vv, s2)
     if t == INF:
         return INF
-    cand = vc + t
-    if cand < old and old - cand > rtol * cand and _segment_clear(blocked, yy, yx, oy, ox):
-        return cand
-    return INF
+    return vc + t
 
 
-@njit(cache=True, nogil=True)  # not inline="always": see _sift_up
+@njit(cache=True, nogil=True, inline="always")
+def _lowers(cand, old, rtol):
+    """Whether ``cand`` lowers V from ``old`` (s) by more than ``rtol``·cand (:data:`V_RTOL`)."""
+    return cand < old and old - cand > rtol * cand
+
+
+@njit(cache=True, nogil=True)
 def _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
     """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
     (re)queue it — or, once it went on the heap ``max_pushes`` times (0: no limit), mark it
     live for :func:`_v_sweeps` instead. Returns (whether it was lowered, the heap's size)."""
-    old = val[yy, yx]
-    if not (cand < old and old - cand > rtol * cand):
+    if not _lowers(cand, val[yy, yx], rtol):
         return False, size
     nx = val.shape[1]
     val[yy, yx] = cand
@@ -1124,11 +1122,13 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
                 live[iy, ix] = False
                 old = val[iy, ix]
                 c = _full_update(val, kind, psi, u, v, s, dy, dx, iy, ix)
-                low = c < old and old - c > rtol * c
+                low = _lowers(c, old, rtol)
                 if low:
                     by_ray[iy, ix] = False
                 elif by_ray[iy, ix] and rays > 0:
                     c = INF
+                    uu = u[iy, ix]
+                    vv = v[iy, ix]
                     for oy in range(-rays, rays + 1):
                         jy = iy + oy
                         if jy < 0 or jy >= ny:
@@ -1138,11 +1138,11 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
                             if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
                                     or kind[jy, jx] != FREE or val[jy, jx] == INF:
                                 continue
-                            r = _ray_time(blocked, u, v, s2, dy, dx, iy, ix, oy, ox, val[jy, jx],
-                                          min(old, c), rtol)
-                            if r < c:
+                            r = _ray_time(uu, vv, s2, dy, dx, oy, ox, val[jy, jx])
+                            if r < c and _lowers(r, min(old, c), rtol) \
+                                    and _segment_clear(blocked, iy, ix, oy, ox):
                                 c = r
-                    low = c < old and old - c > rtol * c
+                    low = _lowers(c, old, rtol)
                 if not low or c > stop:
                     continue
                 val[iy, ix] = c
