@@ -88,7 +88,7 @@ def compare(Va: np.ndarray, Vb: np.ndarray) -> tuple[float, float, int, int]:
     """(max |ΔV| s, max |ΔV|/V, cells finite in a only, in b only)."""
     fa, fb = np.isfinite(Va), np.isfinite(Vb)
     both = fa & fb
-    d = np.abs(Va - Vb)[both]
+    d = np.abs(Va[both] - Vb[both])
     rel = d / np.maximum(np.maximum(Va[both], Vb[both]), 1e-300)
     return (float(d.max()) if d.size else 0.0, float(rel.max()) if d.size else 0.0,
             int((fa & ~fb).sum()), int((fb & ~fa).sum()))

@@ -542,34 +542,17 @@ RING_REACH_MAX = 16
 # atomics were 1/3 of the samples of a V_center solve (perf, junction 2 m, west/ebb6; gdb on
 # NRT_incref: _lower's 6 arrays per candidate, the old _val/_kind per triangle vertex,
 # _ray_time's 3 per straight path tried). So the loops read the arrays themselves and call
-# scalar helpers (_val_of, _ray_time, _lowers); the helpers that take arrays (_lower with
-# _sift_up, _sift_down, _segment_clear) are called once per pop or per lowering, not per
-# candidate. The arithmetic and the order of the updates are as before: V is the same bit for bit.
-@njit(cache=True, nogil=True)
-def _sift_up(heap, hkey, pos, i):
-    """Move heap entry i up to its place. The heap holds each entry's key (V, s) beside its cell
-    (``hkey``), so a comparison reads the heap's own, mostly cached, arrays, not V at a random
-    cell; the keys equal V of the cells, so the order is V's, the same comparisons as on V."""
-    c = heap[i]
-    key = hkey[i]
-    while i > 0:
-        parent = (i - 1) >> 1
-        pk = hkey[parent]
-        if pk <= key:
-            break
-        pc = heap[parent]
-        heap[i] = pc
-        hkey[i] = pk
-        pos[pc] = i
-        i = parent
-    heap[i] = c
-    hkey[i] = key
-    pos[c] = i
-
-
+# scalar helpers (_val_of, _ray_time, _lowers), and the heap's steps are written out where
+# they are taken (the pop's steps down, _lower's steps up); the helpers that take arrays
+# (_lower, _segment_clear, _update_from, _full_update) are called once per lowering or per
+# neighbour, not per candidate or per step. The arithmetic and the order of the updates are as before: V is the same bit for bit.
 @njit(cache=True, nogil=True)
 def _sift_down(heap, hkey, pos, i, size):
-    """Move heap entry i down to its place (keys as :func:`_sift_up`)."""
+    """Move heap entry i down to its place. The heap holds each entry's key (V, s) beside its
+    cell (``hkey``), so a comparison reads the heap's own, mostly cached, arrays, not V at a
+    random cell; the keys equal V of the cells, so the order is V's, the same comparisons as on
+    V. The same steps are written out in :func:`_heap_loop`'s pop (see "Arrays in the hot
+    loops"), and the steps up in :func:`_lower`."""
     c = heap[i]
     key = hkey[i]
     while True:
@@ -644,7 +627,7 @@ ON_TARGET = -2.0  # _val_of a target cell
 def _val_of(k, Vc):
     """V of a cell inside R (``Vc``, inf while it has none yet) from its kind ``k``, ON_TARGET
     for a target cell, NO_CELL for any other (a cell outside the grid: NO_CELL, by the caller).
-    Scalars, not the arrays: see "Arrays in the hot loops" above _sift_up."""
+    Scalars, not the arrays: see "Arrays in the hot loops" above _sift_down."""
     if k == TARGET:
         return ON_TARGET
     if k != FREE:
@@ -709,7 +692,7 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
 def _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, Vx):
     """Least V of cell (yy, yx) over the edge and the two triangles that contain its neighbour
     x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s). The arrays are read here, not in helpers
-    (see "Arrays in the hot loops" above _sift_up)."""
+    (see "Arrays in the hot loops" above _sift_down)."""
     ny, nx = V.shape
     s2 = s * s
     di = _DI[k]
@@ -1007,11 +990,29 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
             break
         size -= 1
         pos[c] = -1
-        if size > 0:
-            heap[0] = heap[size]
-            hkey[0] = hkey[size]
-            pos[heap[0]] = 0
-            _sift_down(heap, hkey, pos, 0, size)
+        if size > 0:  # the last entry to the root, and its steps down (see _sift_down)
+            cl = heap[size]
+            key = hkey[size]
+            i = 0
+            while True:
+                left = 2 * i + 1
+                if left >= size:
+                    break
+                right = left + 1
+                child = left
+                if right < size and hkey[right] < hkey[left]:
+                    child = right
+                ck = hkey[child]
+                if ck >= key:
+                    break
+                cc = heap[child]
+                heap[i] = cc
+                hkey[i] = ck
+                pos[cc] = i
+                i = child
+            heap[i] = cl
+            hkey[i] = key
+            pos[cl] = i
         pops += 1
         iy = c // nx
         ix = c - iy * nx
@@ -1061,7 +1062,7 @@ def _ray_time(uu, vv, s2, dy, dx, oy, ox, vc):
     away, of value ``vc``: vc + τ where |w| > s and the flow's cone holds the direction (inf
     otherwise). Whether the path is clear of the avoid squares is the caller's test
     (:func:`_segment_clear`, made only for a candidate that lowers; scalars here: see "Arrays in
-    the hot loops" above _sift_up)."""
+    the hot loops" above _sift_down)."""
     if uu * uu + vv * vv <= s2:
         return INF
     t = _edge_time(ox * dx, oy * dy, uu, vv, s2)
@@ -1094,8 +1095,21 @@ def _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, s
         pos[cy] = size
         pushes[cy] += 1
         size += 1
-    hkey[pos[cy]] = cand
-    _sift_up(heap, hkey, pos, pos[cy])
+    # the entry's steps up to its place (see _sift_down)
+    i = pos[cy]
+    while i > 0:
+        parent = (i - 1) >> 1
+        pk = hkey[parent]
+        if pk <= cand:
+            break
+        pc = heap[parent]
+        heap[i] = pc
+        hkey[i] = pk
+        pos[pc] = i
+        i = parent
+    heap[i] = cy
+    hkey[i] = cand
+    pos[cy] = i
     return True, size
 
 
