@@ -545,7 +545,8 @@ RING_REACH_MAX = 16
 # scalar helpers (_val_of, _ray_time, _lowers), and the heap's steps are written out where
 # they are taken (the pop's steps down, _lower's steps up); the helpers that take arrays
 # (_lower, _segment_clear, _update_from, _full_update) are called once per lowering or per
-# neighbour, not per candidate or per step. The arithmetic and the order of the updates are as before: V is the same bit for bit.
+# neighbour, not per candidate or per step. The arithmetic and the order of the updates are
+# as before: V is the same bit for bit (benchmarks/sweep_kernels.py, junction 2 m).
 @njit(cache=True, nogil=True)
 def _sift_down(heap, hkey, pos, i, size):
     """Move heap entry i down to its place. The heap holds each entry's key (V, s) beside its
