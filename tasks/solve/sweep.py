@@ -535,41 +535,45 @@ def ring_reach(u, v, s, spacing, w_max=None) -> np.ndarray:
 RING_REACH_MAX = 16
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _sift_up(heap, pos, V, i):
+# Arrays in the hot loops: numba counts the references of an array passed to a helper — an
+# atomic NRT_incref/NRT_decref pair per array per call, whether the helper is inlined by numba
+# (``inline="always"``: its parameters become new variables) or called (its entry and exits),
+# unless its reference pruning removes them, which it did not for the small helpers here. Those
+# atomics were 1/3 of the samples of a V_center solve (perf, junction 2 m, west/ebb6; gdb on
+# NRT_incref: _lower's 6 arrays per candidate, the old _val/_kind per triangle vertex,
+# _ray_time's 3 per straight path tried). So the loops read the arrays themselves and call
+# scalar helpers (_val_of, _ray_time, _lowers), and the heap's steps are written out where
+# they are taken (the pop's steps down, _lower's steps up); the helpers that take arrays
+# (_lower, _segment_clear, _update_from, _full_update) are called once per lowering or per
+# neighbour, not per candidate or per step. The arithmetic and the order of the updates are
+# as before: V is the same bit for bit (benchmarks/sweep_kernels.py, junction 2 m).
+@njit(cache=True, nogil=True)
+def _sift_down(heap, hkey, pos, i, size):
+    """Move heap entry i down to its place. The heap holds each entry's key (V, s) beside its
+    cell (``hkey``), so a comparison reads the heap's own, mostly cached, arrays, not V at a
+    random cell; the keys equal V of the cells, so the order is V's, the same comparisons as on
+    V. The same steps are written out in :func:`_heap_loop`'s pop (see "Arrays in the hot
+    loops"), and the steps up in :func:`_lower`."""
     c = heap[i]
-    key = V[c]
-    while i > 0:
-        parent = (i - 1) >> 1
-        pc = heap[parent]
-        if V[pc] <= key:
-            break
-        heap[i] = pc
-        pos[pc] = i
-        i = parent
-    heap[i] = c
-    pos[c] = i
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _sift_down(heap, pos, V, i, size):
-    c = heap[i]
-    key = V[c]
+    key = hkey[i]
     while True:
         left = 2 * i + 1
         if left >= size:
             break
         right = left + 1
         child = left
-        if right < size and V[heap[right]] < V[heap[left]]:
+        if right < size and hkey[right] < hkey[left]:
             child = right
-        cc = heap[child]
-        if V[cc] >= key:
+        ck = hkey[child]
+        if ck >= key:
             break
+        cc = heap[child]
         heap[i] = cc
+        hkey[i] = ck
         pos[cc] = i
         i = child
     heap[i] = c
+    hkey[i] = key
     pos[c] = i
 
 
@@ -616,30 +620,20 @@ PSI_CAP_CELLS = 3.0  # ψ is clamped at this many cells (only ψ near 0 is used)
 FREE, RIM, BLOCKED, TARGET = 0, 1, 2, 3  # V cell kinds: in R and solved / outside R / avoid / target
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _kind(kind, iy, ix, ny, nx):
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
-        return BLOCKED
-    return kind[iy, ix]
-
-
-NO_CELL = -1.0  # _val of a cell that will never have a value (outside the grid, R, avoid)
-ON_TARGET = -2.0  # _val of a target cell
+NO_CELL = -1.0  # _val_of a cell that will never have a value (outside the grid, R, avoid)
+ON_TARGET = -2.0  # _val_of a target cell
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _val(V, kind, iy, ix):
-    """V of a cell inside R (inf while it has none yet), ON_TARGET for a target cell, NO_CELL
-    for any other cell."""
-    ny, nx = V.shape
-    if iy < 0 or iy >= ny or ix < 0 or ix >= nx:
-        return NO_CELL
-    k = kind[iy, ix]
+def _val_of(k, Vc):
+    """V of a cell inside R (``Vc``, inf while it has none yet) from its kind ``k``, ON_TARGET
+    for a target cell, NO_CELL for any other (a cell outside the grid: NO_CELL, by the caller).
+    Scalars, not the arrays: see "Arrays in the hot loops" above _sift_down."""
     if k == TARGET:
         return ON_TARGET
     if k != FREE:
         return NO_CELL
-    return V[iy, ix]
+    return Vc
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -698,65 +692,95 @@ def _tri_eval(V1, k1, p1, V2, k2, p2, b1, b2, ua, ub, ha, hb, sa, sb, s, s2):
 @njit(cache=True, nogil=True)
 def _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, Vx):
     """Least V of cell (yy, yx) over the edge and the two triangles that contain its neighbour
-    x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s)."""
+    x = (yy, yx) + (_DI[k], _DJ[k]), of value Vx (s). The arrays are read here, not in helpers
+    (see "Arrays in the hot loops" above _sift_down)."""
     ny, nx = V.shape
     s2 = s * s
     di = _DI[k]
     dj = _DJ[k]
     uu = u[yy, yx]
     vv = v[yy, yx]
-    px = psi[yy + di, yx + dj]
     best = Vx + _edge_time(dj * dx, di * dy, uu, vv, s2)
-    if di == 0:  # x is the axis neighbour along x; the diagonals beside it
-        for sb in (-1, 1):
-            jy, jx = yy + sb, yx + dj
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k2 != BLOCKED:
-                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, yy - sb, jx), _val(V, kind, yy + 2 * sb, jx),
-                              uu, vv, dx, dy, dj, sb, s, s2)
-                if c < best:
-                    best = c
-    elif dj == 0:  # axis neighbour along y
-        for sb in (-1, 1):
-            jy, jx = yy + di, yx + sb
-            k2 = _kind(kind, jy, jx, ny, nx)
-            if k2 != BLOCKED:
-                c = _tri_eval(Vx, FREE, px, V[jy, jx], k2, psi[jy, jx],
-                              _val(V, kind, jy, yx - sb), _val(V, kind, jy, yx + 2 * sb),
-                              vv, uu, dy, dx, di, sb, s, s2)
-                if c < best:
-                    best = c
-    else:  # x is a diagonal: the triangles with the x-axis and with the y-axis neighbour
-        k1 = _kind(kind, yy, yx + dj, ny, nx)
-        if k1 != BLOCKED:
-            c = _tri_eval(V[yy, yx + dj], k1, psi[yy, yx + dj], Vx, FREE, px,
-                          _val(V, kind, yy - di, yx + dj), _val(V, kind, yy + 2 * di, yx + dj),
-                          uu, vv, dx, dy, dj, di, s, s2)
-            if c < best:
-                best = c
-        k1 = _kind(kind, yy + di, yx, ny, nx)
-        if k1 != BLOCKED:
-            c = _tri_eval(V[yy + di, yx], k1, psi[yy + di, yx], Vx, FREE, px,
-                          _val(V, kind, yy + di, yx - dj), _val(V, kind, yy + di, yx + 2 * dj),
-                          vv, uu, dy, dx, di, dj, s, s2)
-            if c < best:
-                best = c
+    for t in range(2):
+        # the triangle (cell, x1 its axis vertex, x2 its diagonal one; x is one of them) in its
+        # frame (a along the axis to x1, b across); b1, b2: the cells beyond x1 and x2 on the
+        # far edge's line
+        if di == 0:  # x is the axis neighbour along x; the diagonals beside it
+            sb = 2 * t - 1
+            iy1, ix1, iy2, ix2 = yy, yx + dj, yy + sb, yx + dj
+            ib1, jb1, ib2, jb2 = yy - sb, yx + dj, yy + 2 * sb, yx + dj
+            ua, ub, ha, hb, sa = uu, vv, dx, dy, dj
+        elif dj == 0:  # axis neighbour along y
+            sb = 2 * t - 1
+            iy1, ix1, iy2, ix2 = yy + di, yx, yy + di, yx + sb
+            ib1, jb1, ib2, jb2 = yy + di, yx - sb, yy + di, yx + 2 * sb
+            ua, ub, ha, hb, sa = vv, uu, dy, dx, di
+        elif t == 0:  # x is a diagonal: the triangle with the x-axis neighbour
+            sb = di
+            iy1, ix1, iy2, ix2 = yy, yx + dj, yy + di, yx + dj
+            ib1, jb1, ib2, jb2 = yy - di, yx + dj, yy + 2 * di, yx + dj
+            ua, ub, ha, hb, sa = uu, vv, dx, dy, dj
+        else:  # and with the y-axis neighbour
+            sb = dj
+            iy1, ix1, iy2, ix2 = yy + di, yx, yy + di, yx + dj
+            ib1, jb1, ib2, jb2 = yy + di, yx - dj, yy + di, yx + 2 * dj
+            ua, ub, ha, hb, sa = vv, uu, dy, dx, di
+        k1 = kind[iy1, ix1] if 0 <= iy1 < ny and 0 <= ix1 < nx else BLOCKED
+        k2 = kind[iy2, ix2] if 0 <= iy2 < ny and 0 <= ix2 < nx else BLOCKED
+        if k1 == BLOCKED or k2 == BLOCKED:
+            continue
+        b1 = _val_of(kind[ib1, jb1], V[ib1, jb1]) if 0 <= ib1 < ny and 0 <= jb1 < nx else NO_CELL
+        b2 = _val_of(kind[ib2, jb2], V[ib2, jb2]) if 0 <= ib2 < ny and 0 <= jb2 < nx else NO_CELL
+        c = _tri_eval(V[iy1, ix1], k1, psi[iy1, ix1], V[iy2, ix2], k2, psi[iy2, ix2], b1, b2,
+                      ua, ub, ha, hb, sa, sb, s, s2)
+        if c < best:
+            best = c
     return best
 
 
 @njit(cache=True, nogil=True)
 def _full_update(V, kind, psi, u, v, s, dy, dx, yy, yx):
-    """Least V of cell (yy, yx) over all its triangles and edges with the current values."""
+    """Least V of cell (yy, yx) over all its triangles and edges with the current values: the
+    minimum of :func:`_update_from` over its 8 neighbours that have a value, with each of the 8
+    triangles evaluated once (there, one holding two such neighbours comes twice, with the same
+    arguments) — the same candidates, so the same minimum, at half the triangles."""
     ny, nx = V.shape
+    s2 = s * s
+    uu = u[yy, yx]
+    vv = v[yy, yx]
     best = INF
-    for k in range(8):
+    for k in range(8):  # the edges
         jy = yy + _DI[k]
         jx = yx + _DJ[k]
         if 0 <= jy < ny and 0 <= jx < nx and kind[jy, jx] == FREE and V[jy, jx] < INF:
-            c = _update_from(V, kind, psi, u, v, s, dy, dx, yy, yx, k, V[jy, jx])
+            c = V[jy, jx] + _edge_time(_DJ[k] * dx, _DI[k] * dy, uu, vv, s2)
             if c < best:
                 best = c
+    for t in range(8):  # the triangles, in the frames of _update_from
+        sa = 1 if t & 1 else -1
+        sb = 1 if t & 2 else -1
+        if t < 4:  # axis vertex (yy, yx + sa) along x, diagonal (yy + sb, yx + sa)
+            iy1, ix1, iy2, ix2 = yy, yx + sa, yy + sb, yx + sa
+            ib1, jb1, ib2, jb2 = yy - sb, yx + sa, yy + 2 * sb, yx + sa
+            ua, ub, ha, hb = uu, vv, dx, dy
+        else:  # axis vertex (yy + sa, yx) along y, diagonal (yy + sa, yx + sb)
+            iy1, ix1, iy2, ix2 = yy + sa, yx, yy + sa, yx + sb
+            ib1, jb1, ib2, jb2 = yy + sa, yx - sb, yy + sa, yx + 2 * sb
+            ua, ub, ha, hb = vv, uu, dy, dx
+        k1 = kind[iy1, ix1] if 0 <= iy1 < ny and 0 <= ix1 < nx else BLOCKED
+        k2 = kind[iy2, ix2] if 0 <= iy2 < ny and 0 <= ix2 < nx else BLOCKED
+        if k1 == BLOCKED or k2 == BLOCKED:
+            continue
+        V1 = V[iy1, ix1]
+        V2 = V[iy2, ix2]
+        if not (k1 == FREE and V1 < INF or k2 == FREE and V2 < INF):
+            continue
+        b1 = _val_of(kind[ib1, jb1], V[ib1, jb1]) if 0 <= ib1 < ny and 0 <= jb1 < nx else NO_CELL
+        b2 = _val_of(kind[ib2, jb2], V[ib2, jb2]) if 0 <= ib2 < ny and 0 <= jb2 < nx else NO_CELL
+        c = _tri_eval(V1, k1, psi[iy1, ix1], V2, k2, psi[iy2, ix2], b1, b2, ua, ub, ha, hb, sa, sb,
+                      s, s2)
+        if c < best:
+            best = c
     return best
 
 
@@ -935,7 +959,14 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
     left to :func:`_v_sweeps` (its cell marked live). Returns (pops, live, by_ray)."""
     ny, nx = val.shape
     n = ny * nx
-    heap = np.empty(n, dtype=np.int64)
+    nfree = 0
+    for iy in range(ny):
+        for ix in range(nx):
+            if free[iy, ix]:
+                nfree += 1
+    # a cell is on the heap at most once at a time, and only cells of ``free`` go on it
+    heap = np.empty(nfree, dtype=np.int64)  # flat cell index of each entry
+    hkey = np.empty(nfree, dtype=np.float64)  # V (s) of each entry's cell
     pos = np.full(n, -1, dtype=np.int64)
     pushes = np.zeros(n, dtype=np.int32)
     live = np.zeros((ny, nx), dtype=np.bool_)
@@ -945,25 +976,44 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
         ix = c - iy * nx
         if free[iy, ix] and seed[iy, ix] and val[iy, ix] < INF:
             heap[size] = c
+            hkey[size] = val[iy, ix]
             pos[c] = size
             pushes[c] = 1
             size += 1
-    flat = val.reshape(n)  # a view: the heap works on flat indices
     for i in range(size // 2 - 1, -1, -1):  # heapify
-        _sift_down(heap, pos, flat, i, size)
+        _sift_down(heap, hkey, pos, i, size)
     pops = 0
     s2 = s * s
     by_ray = free & (val == INF)  # cells no triangle or edge has given a value yet
     while size > 0:
         c = heap[0]
-        if flat[c] > stop:
+        if hkey[0] > stop:
             break
         size -= 1
         pos[c] = -1
-        if size > 0:
-            heap[0] = heap[size]
-            pos[heap[0]] = 0
-            _sift_down(heap, pos, flat, 0, size)
+        if size > 0:  # the last entry to the root, and its steps down (see _sift_down)
+            cl = heap[size]
+            key = hkey[size]
+            i = 0
+            while True:
+                left = 2 * i + 1
+                if left >= size:
+                    break
+                right = left + 1
+                child = left
+                if right < size and hkey[right] < hkey[left]:
+                    child = right
+                ck = hkey[child]
+                if ck >= key:
+                    break
+                cc = heap[child]
+                heap[i] = cc
+                hkey[i] = ck
+                pos[cc] = i
+                i = child
+            heap[i] = cl
+            hkey[i] = key
+            pos[cl] = i
         pops += 1
         iy = c // nx
         ix = c - iy * nx
@@ -974,9 +1024,10 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
             if yy < 0 or yy >= ny or yx < 0 or yx >= nx or not free[yy, yx]:
                 continue
             cand = _update_from(val, kind, psi, u, v, s, dy, dx, yy, yx, k, vx)
-            low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
-            if low:
-                by_ray[yy, yx] = False
+            if _lowers(cand, val[yy, yx], rtol):
+                low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+                if low:
+                    by_ray[yy, yx] = False
         if rays > 0:
             for oy in range(-rays, rays + 1):
                 yy = iy - oy
@@ -986,8 +1037,10 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     yx = ix - ox
                     if -1 <= oy <= 1 and -1 <= ox <= 1 or yx < 0 or yx >= nx or not by_ray[yy, yx]:
                         continue
-                    cand = _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vx, val[yy, yx], rtol)
-                    low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size)
+                    cand = _ray_time(u[yy, yx], v[yy, yx], s2, dy, dx, oy, ox, vx)
+                    if _lowers(cand, val[yy, yx], rtol) and _segment_clear(blocked, yy, yx, oy, ox):
+                        low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes,
+                                           size)
         if near[iy, ix]:
             for oy in range(-2, 3):
                 for ox in range(-2, 3):
@@ -996,38 +1049,41 @@ def _heap_loop(val, free, kind, psi, near, u, v, s, dy, dx, stop, rtol, seed, bl
                     if (oy == 2 or oy == -2 or ox == 2 or ox == -2) and 0 <= yy < ny \
                             and 0 <= yx < nx and free[yy, yx]:
                         cand = _full_update(val, kind, psi, u, v, s, dy, dx, yy, yx)
-                        low, size = _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol,
-                                           max_pushes, size)
-                        if low:
-                            by_ray[yy, yx] = False
+                        if _lowers(cand, val[yy, yx], rtol):
+                            low, size = _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol,
+                                               max_pushes, size)
+                            if low:
+                                by_ray[yy, yx] = False
     return pops, live, by_ray
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _ray_time(blocked, u, v, s2, dy, dx, yy, yx, oy, ox, vc, old, rtol):
-    """V of cell (yy, yx) (s) by the straight path to the cell ``(oy, ox)`` cells away, of
-    value ``vc``: vc + τ, where the flow's cone holds the direction and the segment passes no
-    avoid square (inf otherwise, or where it would not lower ``old`` by more than rtol)."""
-    uu = u[yy, yx]
-    vv = v[yy, yx]
+def _ray_time(uu, vv, s2, dy, dx, oy, ox, vc):
+    """V (s) of a cell of flow (uu, vv) m/s by the straight path to the cell ``(oy, ox)`` cells
+    away, of value ``vc``: vc + τ where |w| > s and the flow's cone holds the direction (inf
+    otherwise). Whether the path is clear of the avoid squares is the caller's test
+    (:func:`_segment_clear`, made only for a candidate that lowers; scalars here: see "Arrays in
+    the hot loops" above _sift_down)."""
     if uu * uu + vv * vv <= s2:
         return INF
     t = _edge_time(ox * dx, oy * dy, uu, vv, s2)
     if t == INF:
         return INF
-    cand = vc + t
-    if cand < old and old - cand > rtol * cand and _segment_clear(blocked, yy, yx, oy, ox):
-        return cand
-    return INF
+    return vc + t
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
+def _lowers(cand, old, rtol):
+    """Whether ``cand`` lowers V from ``old`` (s) by more than ``rtol``·cand (:data:`V_RTOL`)."""
+    return cand < old and old - cand > rtol * cand
+
+
+@njit(cache=True, nogil=True)
+def _lower(val, heap, hkey, pos, pushes, live, yy, yx, cand, rtol, max_pushes, size):
     """Lower V of (yy, yx) to ``cand`` if that is lower by more than ``rtol``·cand, and
     (re)queue it — or, once it went on the heap ``max_pushes`` times (0: no limit), mark it
     live for :func:`_v_sweeps` instead. Returns (whether it was lowered, the heap's size)."""
-    old = val[yy, yx]
-    if not (cand < old and old - cand > rtol * cand):
+    if not _lowers(cand, val[yy, yx], rtol):
         return False, size
     nx = val.shape[1]
     val[yy, yx] = cand
@@ -1040,7 +1096,21 @@ def _lower(val, flat, heap, pos, pushes, live, yy, yx, cand, rtol, max_pushes, s
         pos[cy] = size
         pushes[cy] += 1
         size += 1
-    _sift_up(heap, pos, flat, pos[cy])
+    # the entry's steps up to its place (see _sift_down)
+    i = pos[cy]
+    while i > 0:
+        parent = (i - 1) >> 1
+        pk = hkey[parent]
+        if pk <= cand:
+            break
+        pc = heap[parent]
+        heap[i] = pc
+        hkey[i] = pk
+        pos[pc] = i
+        i = parent
+    heap[i] = cy
+    hkey[i] = cand
+    pos[cy] = i
     return True, size
 
 
@@ -1067,11 +1137,13 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
                 live[iy, ix] = False
                 old = val[iy, ix]
                 c = _full_update(val, kind, psi, u, v, s, dy, dx, iy, ix)
-                low = c < old and old - c > rtol * c
+                low = _lowers(c, old, rtol)
                 if low:
                     by_ray[iy, ix] = False
                 elif by_ray[iy, ix] and rays > 0:
                     c = INF
+                    uu = u[iy, ix]
+                    vv = v[iy, ix]
                     for oy in range(-rays, rays + 1):
                         jy = iy + oy
                         if jy < 0 or jy >= ny:
@@ -1081,11 +1153,11 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
                             if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
                                     or kind[jy, jx] != FREE or val[jy, jx] == INF:
                                 continue
-                            r = _ray_time(blocked, u, v, s2, dy, dx, iy, ix, oy, ox, val[jy, jx],
-                                          min(old, c), rtol)
-                            if r < c:
+                            r = _ray_time(uu, vv, s2, dy, dx, oy, ox, val[jy, jx])
+                            if r < c and _lowers(r, min(old, c), rtol) \
+                                    and _segment_clear(blocked, iy, ix, oy, ox):
                                 c = r
-                    low = c < old and old - c > rtol * c
+                    low = _lowers(c, old, rtol)
                 if not low or c > stop:
                     continue
                 val[iy, ix] = c
