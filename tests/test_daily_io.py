@@ -78,3 +78,34 @@ def test_job_facts_give_the_checks_and_rows_of_the_files(tmp_path):
     phases = [{"name": "flood", "valid_from": phase.valid_from.isoformat(), "valid_to": phase.valid_to.isoformat()}]
     (row,) = policy_rows([job], phases)
     assert row == policy_rows([cached], phases)[0] and "checks" not in row and "summary" not in row
+
+
+def _awkward_floats(rng, shape):
+    """Mostly zeros and inf (as land and unreached cells), NaN, -0.0, a subnormal and noise."""
+    a = rng.normal(size=shape) * 300.0
+    a[rng.random(shape) < 0.6] = 0.0
+    a.flat[:5] = [np.inf, np.nan, -0.0, 5e-324, -np.inf]
+    return a
+
+
+def test_policy_and_inputs_files_hold_the_values_bit_for_bit(tmp_path):
+    """The writers' compression (zlib level 1) stores every float and mask value as it was
+    computed: the file's raw values, read by netCDF4 itself, have the same bytes."""
+    rng = np.random.default_rng(3)
+    dims = ("y", "x")
+    maps = {n: _awkward_floats(rng, (9, 7)) for n in ("v_shore", "v_center", "bearing")}
+    masks = {n: (rng.random((9, 7)) < 0.3).astype(np.uint8) for n in ("t_shore", "t_center", "avoid")}
+    pol = xr.Dataset({n: (dims, a) for n, a in {**maps, **masks}.items()},
+                     coords={"y": np.arange(9.0), "x": np.arange(7.0)}, attrs={"solver_version": "test"})
+    flow = _awkward_floats(rng, (3, 9, 7))
+    inp = xr.Dataset({"u": (("phase", "y", "x"), flow), "water": (dims, masks["avoid"])},
+                     coords={"phase": ["a", "b", "c"], "y": np.arange(9.0), "x": np.arange(7.0)})
+    for path, want in ((write_policy(pol, tmp_path / "p.nc"), {**maps, **masks}),
+                       (write_inputs(inp, tmp_path / "i.nc"), {"u": flow, "water": masks["avoid"]})):
+        with netCDF4.Dataset(path) as nc:
+            nc.set_auto_maskandscale(False)
+            for name, a in want.items():
+                got = np.asarray(nc[name][...])
+                assert got.dtype == a.dtype and got.tobytes() == a.tobytes(), name
+                assert nc[name].filters()["zlib"], name
+

@@ -221,6 +221,13 @@ def phase_rule_attrs(pset) -> dict:
     return attrs
 
 
+# zlib level of the fields and masks, the float fields without the byte shuffle. Why: the fields
+# are ~90 % exact zeros (land) at the junction, and at level 1 without shuffle a field writes in
+# ~0.35 s and reads in ~0.11 s against 0.6 / 0.26 s at level 4 with shuffle (2 m junction, 11.9 MB
+# a field, busy machine), 16 % larger; each policy job reads its phase's u and v and its masks
+# (docs/benchmarks.md, "jday2"). The same values either way.
+FIELD_COMPLEVEL = 1
+
 PHASE_CHUNK_CELLS = 1 << 21  # at most this many cells a chunk of a per-phase field (16 MB in float64)
 
 
@@ -236,7 +243,7 @@ def phase_chunks(shape) -> tuple[int, ...]:
 def write_inputs(ds: xr.Dataset, path) -> Path:
     """Write ``ds`` as CF netCDF-4, atomically (temp file in the same folder, then rename);
     times as int64 seconds since 1970 UTC; ``(phase, y, x)`` fields chunked one phase a chunk
-    (:func:`phase_chunks`). Deterministic: no wall-clock time in the file."""
+    (:func:`phase_chunks`), zlib level :data:`FIELD_COMPLEVEL`. Deterministic: no wall-clock time in the file."""
     path = Path(path)
     enc = {}
     for name, var in ds.variables.items():
@@ -246,11 +253,12 @@ def write_inputs(ds: xr.Dataset, path) -> Path:
             units = TIME_UNITS if np.all(ns % 1_000_000_000 == 0) else TIME_UNITS.replace("seconds", "microseconds")
             enc[name] = {"units": units, "calendar": "standard", "dtype": "int64", "_FillValue": None}
         elif var.dtype.kind == "f":
-            enc[name] = {"zlib": True, "complevel": 4, "_FillValue": None} if var.ndim else {"_FillValue": None}
+            enc[name] = ({"zlib": True, "complevel": FIELD_COMPLEVEL, "shuffle": False, "_FillValue": None}
+                         if var.ndim else {"_FillValue": None})
             if var.dims[:1] == ("phase",) and var.ndim == 3 and var.size:
                 enc[name]["chunksizes"] = phase_chunks(var.shape)
         elif var.dtype.kind in "ui" and var.ndim >= 2:
-            enc[name] = {"zlib": True, "complevel": 4}
+            enc[name] = {"zlib": True, "complevel": FIELD_COMPLEVEL}
     with atomic_output(path, ".nc.part") as tmp, NETCDF_LOCK:
         ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=enc)
     return path

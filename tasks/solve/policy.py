@@ -28,6 +28,10 @@ from tasks.vocab import PolicyParams, TidePhase
 
 POLICY_VARIABLES = ("v_shore", "v_center", "bearing", "t_shore", "t_center", "avoid")
 OPTIONAL_VARIABLES = ("v_drift",)   # present only where the shore knew the wind to expect
+# zlib level of a policy's maps. Why 1, not 4: the same values in 8 % more bytes (2 m junction:
+# 2.36 against 2.18 MB a policy) for about half the compression time (0.43 against 0.77 s a
+# policy, the write holding the netCDF lock; docs/benchmarks.md, "jday2"). The tiles' files use 1 too.
+POLICY_COMPLEVEL = 1
 
 
 def policy_attrs(ds) -> PolicyAttrs:
@@ -194,14 +198,14 @@ def add_drift_time(ds: xr.Dataset, u, v, *, push: tuple[float, float], margin_m_
 def write_policy(ds: xr.Dataset, path) -> Path:
     """Write a policy as netCDF4 atomically (temp file in the same directory, then os.replace).
 
-    Encoding is fixed (zlib level 4, no _FillValue on data, no time stamps), so identical
-    datasets give identical bytes."""
+    Encoding is fixed (zlib level :data:`POLICY_COMPLEVEL` with shuffle, no _FillValue on data,
+    no time stamps), so identical datasets give identical bytes."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     enc = {}
     for name in ds.data_vars:
         if ds[name].ndim == 2:
-            enc[name] = {"zlib": True, "complevel": 4, "shuffle": True, "_FillValue": None}
+            enc[name] = {"zlib": True, "complevel": POLICY_COMPLEVEL, "shuffle": True, "_FillValue": None}
         else:
             enc[name] = {"_FillValue": None}
     for name in ds.coords:
