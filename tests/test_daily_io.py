@@ -5,17 +5,19 @@ report (the same as the files read back)."""
 from __future__ import annotations
 
 import json
+import threading
 
 import netCDF4
 import numpy as np
 import xarray as xr
 from matplotlib import colormaps
 from matplotlib.colors import Normalize
+from matplotlib.image import imread
 
 from tasks.ingest.inputs import PHASE_CHUNK_CELLS, phase_chunks, write_inputs
 from tasks.report import policy_rows
 from tasks.solve.checks import check_jobs, check_run, policy_facts
-from tasks.solve.plot import LAND_GREY, panel_rgb, raster_step
+from tasks.solve.plot import LAND_GREY, panel_rgb, plot_policy, raster_step
 from tasks.solve.policy import write_policy
 from tasks.solve.summary import policy_summary
 from tests.test_solve_policy import _build, _inputs
@@ -109,3 +111,68 @@ def test_policy_and_inputs_files_hold_the_values_bit_for_bit(tmp_path):
                 assert got.dtype == a.dtype and got.tobytes() == a.tobytes(), name
                 assert nc[name].filters()["zlib"], name
 
+
+def _picture_policy(shift: float, ny: int = 36, nx: int = 24) -> xr.Dataset:
+    """A small policy to draw: V maps rising from a bank, unreached (inf) and land cells, bearings."""
+    yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
+    land = xx < 3 + shift
+    v_shore = np.where(land, 0.0, 40.0 * (xx - 3) + 5.0 * yy * shift)
+    v_center = np.where(yy > ny - 6 - shift, np.inf, 2.0 * np.abs(xx - nx / 2) + yy * (1 + shift))
+    bearing = np.where(np.isfinite(v_center) & ~land, (45.0 * shift + 10.0 * yy) % 360.0, np.nan)
+    dims = ("y", "x")
+    return xr.Dataset({"v_shore": (dims, v_shore), "v_center": (dims, v_center), "bearing": (dims, bearing),
+                       "avoid": (dims, land.astype(np.uint8))},
+                      coords={"y": 4_232_301.0 + 2.0 * np.arange(ny), "x": 628_901.0 + 2.0 * np.arange(nx)},
+                      attrs={"title": f"policy {shift}", "grid_crs": "EPSG:32610",
+                             "v_shore_threshold_s": 300.0 if shift else 1e9, "v_center_threshold_s": 8.0 + shift})
+
+
+def test_policy_plot_on_a_thread_s_last_figure_has_the_pixels_of_a_new_one(tmp_path):
+    """plot_policy draws a thread's next policy on the same grid on its last figure: the same
+    pixels as that policy drawn on a new figure (another thread's first), whatever the policy
+    before it drew (a contour the next has not, other colour scales, arrows and titles)."""
+    a, b = _picture_policy(0.0), _picture_policy(2.0)
+
+    def in_new_thread(ds, path):
+        t = threading.Thread(target=plot_policy, args=(ds, path))
+        t.start()
+        t.join()
+
+    plot_policy(b, tmp_path / "first.png")          # b has a V_shore contour, a has none
+    plot_policy(a, tmp_path / "reused.png")
+    in_new_thread(a, tmp_path / "new.png")
+    assert np.array_equal(imread(tmp_path / "reused.png"), imread(tmp_path / "new.png"))
+    other = _picture_policy(1.0, ny=30, nx=30)          # another grid: a figure of its own
+    plot_policy(other, tmp_path / "other.png")
+    in_new_thread(other, tmp_path / "other_new.png")
+    assert np.array_equal(imread(tmp_path / "other.png"), imread(tmp_path / "other_new.png"))
+
+
+def _panel_rgb_cell_by_cell(V, avoid, norm, cmap, step):
+    """The panel's colours as drawn before the table (the oracle): each finite cell coloured by
+    the colormap, white elsewhere, land blended in float."""
+    V = V[::step, ::step]
+    land = avoid[::step, ::step]
+    fin = np.isfinite(V)
+    rgb = np.full(V.shape + (3,), 255, dtype=np.uint8)
+    rgb[fin] = cmap(norm(V[fin]), bytes=True)[:, :3]
+    rgb[land] = (0.4 * rgb[land] + 0.6 * 255 * LAND_GREY + 0.5).astype(np.uint8)
+    return rgb
+
+
+def test_panel_table_colours_every_cell_as_the_colormap():
+    """panel_rgb's table gives the bytes of colouring cell by cell: the map's own scale, a flat
+    map (vmin = vmax) and values past vmax (the colormap's last colour, its default "over")."""
+    rng = np.random.default_rng(5)
+    V = _awkward_floats(rng, (61, 47))
+    V[rng.random(V.shape) < 0.2] = np.inf
+    land = rng.random(V.shape) < 0.5
+    fin = V[np.isfinite(V)]
+    lo, hi = fin.min(), fin.max()
+    for name in ("viridis", "magma"):
+        cmap = colormaps[name]
+        for norm in (Normalize(lo, hi), Normalize(0.0, 0.0), Normalize(lo, lo + (hi - lo) / 256)):
+            for step in (1, 3):
+                got = panel_rgb(V, land, norm, cmap, step)
+                want = _panel_rgb_cell_by_cell(V, land, norm, cmap, step)
+                assert got.dtype == np.uint8 and np.array_equal(got, want), (name, norm.vmin, norm.vmax, step)

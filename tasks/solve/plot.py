@@ -3,6 +3,8 @@ bearing arrows and the masks (PNG, for humans checking a policy; not read by any
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,14 +57,42 @@ def raster_step(shape, box_px) -> int:
 
 def panel_rgb(V, avoid, norm, cmap, step: int) -> np.ndarray:
     """uint8 RGB ``[iy, ix]`` of every ``step``-th cell of map ``V`` (s): ``cmap`` of ``norm``,
-    white where V is inf or NaN, the land (``avoid``) drawn over it at 60 % opacity in grey."""
+    white where V is inf or NaN, the land (``avoid``) drawn over it at 60 % opacity in grey.
+    By a table of the colormap's colours, white, and both over land, indexed per cell (the
+    colormap's own index of ``norm(V)``): the same bytes as colouring the cells one by one
+    (tests/test_daily_io.py) in a tenth of the time (~0.1 s a 2 m map before)."""
     V = V[::step, ::step]
     land = avoid[::step, ::step]
     fin = np.isfinite(V)
-    rgb = np.full(V.shape + (3,), 255, dtype=np.uint8)
-    rgb[fin] = cmap(norm(V[fin]), bytes=True)[:, :3]
-    rgb[land] = (0.4 * rgb[land] + 0.6 * 255 * LAND_GREY + 0.5).astype(np.uint8)
-    return rgb
+    n = cmap.N
+    table = np.empty((2, n + 1, 3), dtype=np.uint8)
+    table[0, :n] = cmap(np.arange(n), bytes=True)[:, :3]
+    table[0, n] = 255
+    table[1] = (0.4 * table[0] + 0.6 * 255 * LAND_GREY + 0.5).astype(np.uint8)
+    idx = np.full(V.shape, n, dtype=np.intp)
+    # matplotlib's Colormap: index int(x · N), x = 1 the last colour; norm(V) of a finite V in
+    # [vmin, vmax] lies in [0, 1], so no under/over colour is needed
+    idx[fin] = np.minimum((np.asarray(norm(V[fin]), dtype=np.float64) * n).astype(np.intp), n - 1)
+    return np.take(table.reshape(-1, 3), land * (n + 1) + idx, axis=0)   # (a flat take: 5x fancy indexing)
+
+
+# The last policy figure each thread drew (see plot_policy); a thread of its own draws its own.
+_FIGURES = threading.local()
+
+
+@dataclass
+class _PolicyFigure:
+    """A drawn policy figure kept for the next policy on the same grid: the figure, its panels,
+    their images, colour bars and raster strides, and the artists that belong to one policy
+    (threshold contours, arrows), removed before the next is drawn."""
+
+    key: tuple
+    fig: object
+    axes: list
+    images: list = field(default_factory=list)
+    colorbars: list = field(default_factory=list)
+    steps: list = field(default_factory=list)
+    drawn: list = field(default_factory=list)
 
 
 def plot_policy(ds, path, *, arrows: int = 25) -> Path:
@@ -79,6 +109,10 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     # cut a plot at 5 m from 1.2-1.5 s to ~0.6 s (docs/benchmarks-history.md, "The solver under a busy machine"). A title at a
     # fixed height skips matplotlib's search for a free place (a tight bbox of the axes per
     # draw), and zlib level 1 writes the PNG 13 % larger in less time: 0.42 -> 0.39 s.
+    # The figure of a thread's last policy on the same grid (same extent, cells and CRS) is drawn
+    # again with the new policy's images, colour scales, contours, arrows and titles: the panels,
+    # axes, ticks and colour bars are made once a thread, not once a policy (the same pixels as a
+    # new figure, tests/test_daily_io.py; about a third of a plot, docs/benchmarks.md, "jday2").
     from matplotlib import colormaps
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.cm import ScalarMappable
@@ -90,46 +124,65 @@ def plot_policy(ds, path, *, arrows: int = 25) -> Path:
     ext = [x[0] - 0.5 * (x[1] - x[0] if x.size > 1 else 1), x[-1] + 0.5 * (x[1] - x[0] if x.size > 1 else 1),
            y[0] - 0.5 * (y[1] - y[0] if y.size > 1 else 1), y[-1] + 0.5 * (y[1] - y[0] if y.size > 1 else 1)]
     avoid = ds["avoid"].values.astype(bool)
-    aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)  # height / width of the domain
-    height = 8.0 if aspect >= 1 else max(3.5, 5.5 * aspect + 1.5)
-    panel = min(6.0, height / max(aspect, 1e-9))
-    fig = Figure(figsize=(2 * panel + 3.2, height))
-    fig.subplots_adjust(left=0.07, right=0.97, bottom=0.08, top=0.92, wspace=0.3)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2)
+    key = (tuple(float(e) for e in ext), ds["v_shore"].shape, str(ds.attrs.get("grid_crs")))
+    pf = getattr(_FIGURES, "last", None)
+    _FIGURES.last = None   # kept again only once this policy is drawn and written
+    if pf is None or pf.key != key:
+        aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)  # height / width of the domain
+        height = 8.0 if aspect >= 1 else max(3.5, 5.5 * aspect + 1.5)
+        panel = min(6.0, height / max(aspect, 1e-9))
+        fig = Figure(figsize=(2 * panel + 3.2, height))
+        fig.subplots_adjust(left=0.07, right=0.97, bottom=0.08, top=0.92, wspace=0.3)
+        FigureCanvasAgg(fig)
+        pf = _PolicyFigure(key, fig, list(fig.subplots(1, 2)))
+    fig, axes = pf.fig, pf.axes
+    for artist in pf.drawn:
+        artist.remove()
+    pf.drawn = []
     cmap = colormaps["viridis"]
     fig_w, fig_h = fig.get_size_inches() * 90  # pixels at the savefig dpi below
-    for ax, name, thr_key, color in ((axes[0], "v_shore", "v_shore_threshold_s", "red"),
-                                     (axes[1], "v_center", "v_center_threshold_s", "green")):
+    for i, (ax, name, thr_key, color) in enumerate(((axes[0], "v_shore", "v_shore_threshold_s", "red"),
+                                                    (axes[1], "v_center", "v_center_threshold_s", "green"))):
         V = ds[name].values.astype(float)
         fin = np.isfinite(V)
         norm = Normalize(*(np.min(V[fin]), np.max(V[fin])) if fin.any() else (0.0, 1.0))
-        box = ax.get_position()  # the panel before its equal aspect shrinks it: an upper bound
-        k = raster_step(V.shape, (box.height * fig_h, box.width * fig_w))
-        # pixel j covers cells [j·k, (j+1)·k): the last one may reach past the grid's edge, so
-        # the limits are set to the grid's own extent afterwards
-        sub = [ext[0], ext[0] + (ext[1] - ext[0]) * -(-V.shape[1] // k) * k / V.shape[1],
-               ext[2], ext[2] + (ext[3] - ext[2]) * -(-V.shape[0] // k) * k / V.shape[0]]
-        ax.imshow(panel_rgb(V, avoid, norm, cmap, k), origin="lower", extent=sub, interpolation="nearest")
-        ax.set_xlim(ext[0], ext[1])
-        ax.set_ylim(ext[2], ext[3])
-        fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.8, label=f"{name} (s); blank = inf")
+        first = len(pf.images) <= i
+        if first:
+            box = ax.get_position()  # the panel before its equal aspect shrinks it: an upper bound
+            k = raster_step(V.shape, (box.height * fig_h, box.width * fig_w))
+            # pixel j covers cells [j·k, (j+1)·k): the last one may reach past the grid's edge, so
+            # the limits are set to the grid's own extent afterwards
+            sub = [ext[0], ext[0] + (ext[1] - ext[0]) * -(-V.shape[1] // k) * k / V.shape[1],
+                   ext[2], ext[2] + (ext[3] - ext[2]) * -(-V.shape[0] // k) * k / V.shape[0]]
+            pf.steps.append(k)
+            pf.images.append(ax.imshow(panel_rgb(V, avoid, norm, cmap, k), origin="lower", extent=sub,
+                                       interpolation="nearest"))
+            ax.set_xlim(ext[0], ext[1])
+            ax.set_ylim(ext[2], ext[3])
+            pf.colorbars.append(fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.8,
+                                             label=f"{name} (s); blank = inf"))
+        else:
+            k = pf.steps[i]
+            pf.images[i].set_data(panel_rgb(V, avoid, norm, cmap, k))
+            pf.colorbars[i].mappable.set_norm(norm)   # the colour bar follows its mappable's scale
         thr = float(ds.attrs.get(thr_key, np.nan))
         finite = np.where(fin[::k, ::k], V[::k, ::k], 1e30)  # the contour on the drawn cells too
         if np.isfinite(thr) and (finite < thr).any() and (finite > thr).any():
-            ax.contour(x[::k], y[::k], finite, levels=[thr], colors=color, linewidths=1.2)
+            pf.drawn.append(ax.contour(x[::k], y[::k], finite, levels=[thr], colors=color, linewidths=1.2))
         ax.set_title(f"{name}, contour at {thr:g} s", y=1.0, pad=6.0)
-        metre_axes(ax, ds.attrs.get("grid_crs"))  # UTM eastings: 4 labels fit side by side
+        if first:
+            metre_axes(ax, ds.attrs.get("grid_crs"))  # UTM eastings: 4 labels fit side by side
     brg = ds["bearing"].values
     sy = max(1, brg.shape[0] // arrows)
     sx = max(1, brg.shape[1] // arrows)
     b = np.radians(brg[::sy, ::sx])
     X, Y = np.meshgrid(x[::sx], y[::sy])
     ok = np.isfinite(b)
-    axes[1].quiver(X[ok], Y[ok], np.sin(b[ok]), np.cos(b[ok]), color="white", scale=arrows * 1.5,
-                   width=0.003)
+    pf.drawn.append(axes[1].quiver(X[ok], Y[ok], np.sin(b[ok]), np.cos(b[ok]), color="white", scale=arrows * 1.5,
+                                   width=0.003))
     fig.suptitle(str(ds.attrs.get("title", "policy")))
     path = Path(path)
     with atomic_output(path, ".png") as tmp:
         fig.savefig(tmp, dpi=90, format="png", pil_kwargs={"compress_level": 1})
+    _FIGURES.last = pf
     return path
