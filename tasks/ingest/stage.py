@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -136,21 +137,30 @@ def prepare_inputs(region_path: "RegionConfig | str", forecast_path: str, date: 
     out.mkdir(parents=True, exist_ok=True)
     inputs_path = out / f"inputs_{key[:16]}.nc"
     masks_path = out / f"masks_{key[:16]}.nc"
-    if inputs_path.exists():
-        ds = read_inputs(inputs_path)
-    else:
+    fresh = not inputs_path.exists()
+    if fresh:
         ds = build_inputs(with_phase_count(region, phase_count), forecast_path, date, resolution=resolution, n_phases=n_phases,
                           allow_partial=partial, forecast_sha256=forecast_sha256,
                           forecast_source=forecast_source)
         ds.attrs["layers_sha256"] = layers_sha256(region.layers_path)
-        write_inputs(ds, inputs_path)
-    if not masks_path.exists():
-        mask_vars = [n for n in ds.data_vars if ds[n].dims == ("y", "x") and n not in ("u", "v")]
-        masks = xr.Dataset({n: ds[n] for n in mask_vars}, attrs=dict(ds.attrs))
-        if "crs" in ds:
-            masks["crs"] = ds["crs"]
-        write_inputs(masks, masks_path)
+    else:
+        ds = read_inputs(inputs_path)
     grid = Grid.from_attrs(ds.attrs)
+    # The path-width check beside the files' writes: netCDF's compression releases the GIL and the
+    # check (scipy's distance transform, ~1-2 s a variant at the 2 m junction) holds it, so the two
+    # share the cores instead of taking turns (docs/benchmarks.md, "jday2"). Same lines either way.
+    with ThreadPoolExecutor(1, thread_name_prefix="path-width") as pool:
+        widths = pool.submit(path_width_warnings, ds, list(region.path_variants), float(grid.dx),
+                             remask=lambda cell_m: variant_masks_at(region, cell_m))
+        if fresh:
+            write_inputs(ds, inputs_path)
+        if not masks_path.exists():
+            mask_vars = [n for n in ds.data_vars if ds[n].dims == ("y", "x") and n not in ("u", "v")]
+            masks = xr.Dataset({n: ds[n] for n in mask_vars}, attrs=dict(ds.attrs))
+            if "crs" in ds:
+                masks["crs"] = ds["crs"]
+            write_inputs(masks, masks_path)
+        width_lines = widths.result()
     lanes_png = out / f"lanes_{key[:16]}.png"
     if region.lanes is not None and not lanes_png.exists():   # derived lanes: drawn for a human to check
         from tasks.ingest.lane_plot import plot_lanes
@@ -158,9 +168,7 @@ def prepare_inputs(region_path: "RegionConfig | str", forecast_path: str, date: 
         plot_lanes(ds, list(region.path_variants), grid.x, grid.y, lanes_png,
                    title=f"{region.region_id}: derived lanes at {grid.dx:g} m")
 
-    warnings = report_warnings(json.loads(ds.attrs.get("forecast_repair", "{}")))
-    warnings += path_width_warnings(ds, list(region.path_variants), float(grid.dx),
-                                    remask=lambda cell_m: variant_masks_at(region, cell_m))
+    warnings = report_warnings(json.loads(ds.attrs.get("forecast_repair", "{}"))) + width_lines
     iso = lambda v: str(v)[:19] + "+00:00"  # noqa: E731  (datetime64 -> ISO UTC)
     phases = [
         {"name": str(p), "time": iso(ds["phase_time"].values[i]),
