@@ -14,6 +14,7 @@ from matplotlib import colormaps
 from matplotlib.colors import Normalize
 from matplotlib.image import imread
 
+from tasks.ingest.deviation import water_flow, window_deviation
 from tasks.ingest.inputs import PHASE_CHUNK_CELLS, phase_chunks, write_inputs
 from tasks.report import policy_rows
 from tasks.solve.checks import check_jobs, check_run, policy_facts
@@ -176,3 +177,17 @@ def test_panel_table_colours_every_cell_as_the_colormap():
                 got = panel_rgb(V, land, norm, cmap, step)
                 want = _panel_rgb_cell_by_cell(V, land, norm, cmap, step)
                 assert got.dtype == np.uint8 and np.array_equal(got, want), (name, norm.vmin, norm.vmax, step)
+
+
+def test_window_deviation_from_the_gathered_water_flow_is_the_same():
+    """The tide rule gathers the water's flow once (water_flow) for all its candidates: δ of a
+    window is the same bit for bit as from the whole grid's flow."""
+    rng = np.random.default_rng(7)
+    t = np.arange(9) * 3600.0
+    u, v = rng.normal(size=(2, 9, 13, 11))
+    water = rng.random((13, 11)) < 0.4
+    at = water_flow(u, v, water)
+    for rep, wins in ((5000.0, [(3600.0, 3 * 3600.0)]), (7200.0, [(0.0, 1800.0), (5 * 3600.0, 8 * 3600.0)])):
+        a = window_deviation(t, u, v, water, rep, wins)
+        b = window_deviation(t, u, v, water, rep, wins, at_water=at)
+        assert a.field.tobytes() == b.field.tobytes() and (a.max_m_s, a.p95_m_s) == (b.max_m_s, b.p95_m_s)

@@ -51,12 +51,21 @@ def window_times(times_s, windows_s) -> np.ndarray:
     return np.unique(np.asarray(pts, dtype=np.float64))
 
 
-def window_deviation(times_s, u, v, water, rep_s: float, windows_s) -> Deviation:
-    """δ of a phase with representative time ``rep_s`` serving ``windows_s`` (s since 1970
-    UTC). ``u``, ``v``: forecast flow (time, iy, ix), m/s; ``water``: bool ``[iy, ix]``."""
+def water_flow(u, v, water) -> tuple[np.ndarray, np.ndarray]:
+    """The forecast flow (time, iy, ix; m/s) at the ``water`` cells (bool ``[iy, ix]``): two
+    (time, n) arrays, the cells in C order — what :func:`window_deviation` reads."""
     water = np.asarray(water, dtype=bool)
-    uw = np.asarray(u)[:, water]
-    vw = np.asarray(v)[:, water]
+    return np.asarray(u)[:, water], np.asarray(v)[:, water]
+
+
+def window_deviation(times_s, u, v, water, rep_s: float, windows_s, *, at_water=None) -> Deviation:
+    """δ of a phase with representative time ``rep_s`` serving ``windows_s`` (s since 1970
+    UTC). ``u``, ``v``: forecast flow (time, iy, ix), m/s; ``water``: bool ``[iy, ix]``.
+    ``at_water``: :func:`water_flow` of the same (u, v, water), when the caller evaluates many
+    windows of one forecast (the tide rule's candidates: the whole grid's gather was ~60 % of a
+    call at the 2 m junction); the same δ bit for bit."""
+    water = np.asarray(water, dtype=bool)
+    uw, vw = water_flow(u, v, water) if at_water is None else at_water
     ur = interpolate_steps(times_s, uw, [rep_s])[0]
     vr = interpolate_steps(times_s, vw, [rep_s])[0]
     ks = window_times(times_s, windows_s)

@@ -18,7 +18,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 
 from tasks.ingest import tidal_signal as ts
-from tasks.ingest.deviation import window_deviation
+from tasks.ingest.deviation import water_flow, window_deviation
 from tasks.vocab import TidePhase
 
 _HHMM = re.compile(r"^(\d{1,2}):(\d{2})(?::(\d{2}))?$")
@@ -231,6 +231,7 @@ def _tide_rule(region, count, times_s, u, v, water, grid, start, end):
     min_s = float(getattr(tp, "min_headway_m_s", 0.05))
     max_splits = int(getattr(tp, "max_splits", 3))
     splits: dict[str, int] = {}
+    at_water = water_flow(u, v, water)      # once for every candidate's δ below
     while True:
         bins = ts.stage_bins(sig, fit, count, level=level, splits=splits)
         groups = _phases_from_bins(bins, s0, s1)
@@ -239,7 +240,7 @@ def _tide_rule(region, count, times_s, u, v, water, grid, start, end):
             spans = [(a, b) for a, b, _ in wins]
             best = None
             for a, b, c in wins:
-                dev = window_deviation(times_s, u, v, water, c, spans)
+                dev = window_deviation(times_s, u, v, water, c, spans, at_water=at_water)
                 score = dev.p95_m_s if mode == "p95" else dev.max_m_s
                 if best is None or score < best[0] - 1e-12:
                     best = (score, c, dev)
