@@ -10,11 +10,13 @@ fresh one, so nothing is served from the policy cache). ``--code``: the checkout
 (default: this one), so another branch is profiled by the same script. The stages are the
 functions the job module (tasks.solve.jobs) calls, wrapped here by name where that checkout has
 them (read the phase, solve both maps and the bearing, write, plot, the report and check facts),
-plus the run's checks (flows.policies' check_run or check_jobs); a checkout that plots in
+plus the run's checks (flows.policies' check_run or check_jobs) and the ingest's parts (build the
+inputs, write the inputs and masks files, the path-width check: tasks.ingest.stage); a checkout that plots in
 flows.steps after the job (main before jday) has no plot stage here — a wrapper placed in
 flows.steps records nothing (the task runner runs a copy of it, log and all). Prints the command's own output,
 then one line per job (worker, start/end s from the first job's start, stage walls), each
-worker's busy time and span, the sums per stage, and the stage walls the flow itself reports.
+worker's busy time and span, the sums per stage, the ingest's parts, and the stage walls the flow
+itself reports.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 JOB_STAGES = ("read_phase_inputs", "policy_cache_key", "build_policy", "write_policy", "plot_policy",
               "policy_summary", "policy_facts")
 RUN_STAGES = ("check_run", "check_jobs")
+INGEST_STAGES = ("build_inputs", "read_inputs", "write_inputs", "path_width_warnings")  # in tasks.ingest.stage
 SHORT = {"read_phase_inputs": "read", "policy_cache_key": "key", "build_policy": "solve", "write_policy": "write",
          "plot_policy": "plot", "policy_summary": "summary", "policy_facts": "facts"}
 
@@ -80,6 +83,7 @@ def main() -> None:
     os.chdir(code)
     jobs_mod = importlib.import_module("tasks.solve.jobs")
     runs_mod = importlib.import_module("flows.policies")
+    stage_mod = importlib.import_module("tasks.ingest.stage")
     log: list = []
     for name in JOB_STAGES:
         if hasattr(jobs_mod, name):
@@ -87,6 +91,9 @@ def main() -> None:
     for name in RUN_STAGES:
         if hasattr(runs_mod, name):
             timed(runs_mod, name, log, job_arg=False)
+    for name in INGEST_STAGES:
+        if hasattr(stage_mod, name):
+            timed(stage_mod, name, log, job_arg=False)
     cli = importlib.import_module("flows.cli")
     print(f"code {code} ({importlib.import_module('tasks').__file__}); driftnav daily {' '.join(rest)}", flush=True)
     t0 = time.perf_counter()
@@ -113,6 +120,12 @@ def main() -> None:
           + f"; jobs' walls {sum(j['end'] - j['start'] for j in jobs):.1f}")
     after = [e for e in log if e["what"] in RUN_STAGES]
     print("  run stages (s): " + ", ".join(f"{e['what']} {e['end'] - e['start']:.1f}" for e in after))
+    ingest = [e for e in log if e["what"] in INGEST_STAGES]
+    if ingest:
+        span = max(e["end"] for e in ingest) - min(e["start"] for e in ingest)
+        print("  ingest stages (s, in tasks.ingest.stage; a stage in a thread of its own overlaps the others): "
+              + ", ".join(f"{e['what']} {e['end'] - e['start']:.1f}" for e in sorted(ingest, key=lambda e: e["start"]))
+              + f"; first start to last end {span:.1f}")
     if a.json:
         Path(a.json).write_text(json.dumps({"wall": wall, "jobs": jobs, "log": log}, indent=1))
 
