@@ -113,8 +113,9 @@ def test_policy_and_inputs_files_hold_the_values_bit_for_bit(tmp_path):
                 assert nc[name].filters()["zlib"], name
 
 
-def _picture_policy(shift: float, ny: int = 36, nx: int = 24) -> xr.Dataset:
-    """A small policy to draw: V maps rising from a bank, unreached (inf) and land cells, bearings."""
+def _picture_policy(shift: float, ny: int = 12, nx: int = 30) -> xr.Dataset:
+    """A small policy to draw (wider than tall: a low figure): V maps rising from a bank,
+    unreached (inf) and land cells, bearings."""
     yy, xx = np.mgrid[0:ny, 0:nx].astype(float)
     land = xx < 3 + shift
     v_shore = np.where(land, 0.0, 40.0 * (xx - 3) + 5.0 * yy * shift)
@@ -143,7 +144,7 @@ def test_policy_plot_on_a_thread_s_last_figure_has_the_pixels_of_a_new_one(tmp_p
     plot_policy(a, tmp_path / "reused.png")
     in_new_thread(a, tmp_path / "new.png")
     assert np.array_equal(imread(tmp_path / "reused.png"), imread(tmp_path / "new.png"))
-    other = _picture_policy(1.0, ny=30, nx=30)          # another grid: a figure of its own
+    other = _picture_policy(1.0, ny=10, nx=30)          # another grid: a figure of its own
     plot_policy(other, tmp_path / "other.png")
     in_new_thread(other, tmp_path / "other_new.png")
     assert np.array_equal(imread(tmp_path / "other.png"), imread(tmp_path / "other_new.png"))
