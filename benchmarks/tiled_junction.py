@@ -10,7 +10,10 @@ and mttr with the serial kernel, in this process. Tiled: tasks.solve.tiled.tiled
 LocalCluster of worker processes, with one tile over the grid (``--tile`` default: the grid's
 longer side, solved as one task) and, once, with ``--tile`` 256 tiles (rounds and halos). The two
 are run alternately ``--repeats`` times; medians and the ratio tiled / whole. ``--method sweep``:
-both sides the stationary sweep (mttr's method, tasks.solve.tiled_sweep.tiled_sweep).
+both sides the stationary sweep (mttr's method); the one-tile runs solve the policy as the tiled
+day does (tasks.solve.tiled_sweep.tiled_sweeps, as tasks.solve.tiled_policy.solve_tiled_policies
+calls it: on one tile the two maps in one task, one read of the tile file as the whole side's one
+read of the phase), the 256-cell tiles one tiled_sweep a map, one after the other.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from tasks.solve.jobs import phase_bounds, read_phase_inputs  # noqa: E402
 from tasks.solve.mttr import mttr  # noqa: E402
 from tasks.solve.tiled import assemble, tiled_client, tiled_mttr  # noqa: E402
 from tasks.solve.tiled_policy import policy_maps  # noqa: E402
-from tasks.solve.tiled_sweep import tiled_sweep  # noqa: E402
+from tasks.solve.tiled_sweep import tiled_sweep, tiled_sweeps  # noqa: E402
 from tasks.solve.tiles_files import tiles_from_inputs  # noqa: E402
 
 DATE = "2026-06-03"
@@ -58,11 +61,19 @@ def whole(inputs, phase, variant, maps, method="levelset") -> tuple[float, dict]
     return time.perf_counter() - t, out
 
 
-def tiled(index, maps, client, method="levelset") -> tuple[float, dict, int]:
+def tiled(index, maps, client, method="levelset", policy=True) -> tuple[float, dict, int]:
+    """``policy``: the two maps as the tiled day solves a policy (the sweep by tiled_sweeps, whose
+    single tile solves them in one task; the level set one map at a time); else one tiled_sweep
+    call a map, one after the other."""
     t = time.perf_counter()
     out, tasks = {}, 0
-    for name, m in maps.items():
-        r = tiled_sweep(index, m, client) if method == "sweep" else tiled_mttr(index, m, client)
+    if method == "sweep" and policy:
+        names = list(maps)
+        solved = ((names[j], r) for j, r in tiled_sweeps(index, [maps[n] for n in names], client))
+    else:
+        solved = ((name, tiled_sweep(index, m, client) if method == "sweep" else tiled_mttr(index, m, client))
+                  for name, m in maps.items())
+    for name, r in solved:
         out[name] = assemble(index, r["V"])
         tasks += r["tasks"]
     return time.perf_counter() - t, out, tasks
@@ -110,7 +121,7 @@ def main(argv=None) -> None:
             w_s.append(s)
             s, got, tasks = tiled(one, maps_one, client, a.method)
             t_s.append(s)
-        many_s, got_many, many_tasks = tiled(many, maps_many, client, a.method)
+        many_s, got_many, many_tasks = tiled(many, maps_many, client, a.method, policy=False)
     mw, mt = statistics.median(w_s), statistics.median(t_s)
     print(f"method {a.method}: junction {region.region_id} at {a.resolution:g} m, grid {shape[0]} x {shape[1]}, {variant} {phase}, "
           f"V_shore + V_center, {a.repeats} repeats (s): whole {' '.join(f'{x:.1f}' for x in w_s)}; "

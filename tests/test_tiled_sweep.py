@@ -14,6 +14,8 @@ tile file for the two) and stored are each the map solved alone, bit for bit.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -22,7 +24,7 @@ from tasks.solve.sweep import reachability, solve_stationary
 from tasks.solve.tiled import TiledMap, assemble, tiled_client
 from tasks.solve.tiled_policy import policy_maps, read_tiled_map, solve_tiled_policy
 from tasks.solve import tiled_sweep as tiled_sweep_module
-from tasks.solve.tiled_sweep import tiled_sweep
+from tasks.solve.tiled_sweep import tiled_sweep, tiled_sweeps
 from tasks.solve.window import window_bounds
 from tasks.vocab import PolicyParams
 from tasks.solve.tiles_files import tiles_from_inputs
@@ -110,3 +112,24 @@ def test_a_round_whose_reports_are_lost_still_ends(river, client, monkeypatch):
     got = tiled_sweep(index, m, client)
     assert got["rounds"] == want["rounds"] and got["rounds"] >= 3
     assert all(np.array_equal(got["V"][i], want["V"][i]) for i in want["V"])
+
+
+def test_a_policys_pair_on_one_tile_is_one_task_each_map_as_alone(tmp_path, client, monkeypatch):
+    """tiled_sweeps on the single tile: consecutive maps of one phase two at a time (a policy's
+    V_shore and V_center) in one task that reads the tile file once; each map's V is the one
+    tiled_sweep gives it alone, bit for bit. Two policies' maps: two tasks, two reads."""
+    write_inputs(tmp_path / "inputs.nc")
+    index = tiles_from_inputs(tmp_path / "inputs.nc", tmp_path / "tiles", tile=256, halo=24)
+    (tid,) = index.tiles
+    params = PolicyParams(method="sweep")
+    maps = list(policy_maps(str(tmp_path / "tiles"), "x", "p0", params, window_bounds(params)).values())
+    maps += [replace(m, horizon=0.5 * m.horizon) for m in maps]  # a second policy of the same phase
+    reads = []
+    real_read = tiled_sweep_module.read_tile
+    monkeypatch.setattr(tiled_sweep_module, "read_tile", lambda *a, **k: reads.append(a[1]) or real_read(*a, **k))
+    got = dict(tiled_sweeps(index, maps, client, at_once=1))
+    assert [got[j]["tasks"] for j in range(4)] == [1, 0, 1, 0] and reads == [tid, tid]
+    for j, m in enumerate(maps):
+        alone = tiled_sweep(index, m, client)
+        assert np.isfinite(alone["V"][tid]).sum() > 100
+        assert np.array_equal(got[j]["V"][tid], alone["V"][tid])

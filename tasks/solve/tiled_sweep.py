@@ -49,6 +49,7 @@ from tasks.solve.tiles_files import read_tile
 MIN_HALO = RING_REACH_MAX + 3  # cells: the first ring's search (reach + 1) and the stencil's 2
 DEFAULT_SWEEP_HALO = 24
 DEFAULT_MAPS_AT_ONCE = 4  # tiled_sweeps: the 5 m Delta, 2 phases, 152.9 s against 213 s at 1 or 2 (docs/benchmarks.md)
+SHARED_MAPS = 2  # tiled_sweeps on the single tile: maps of one phase a task (a policy's V_shore and V_center)
 STAGE_STOP = 2.0  # horizons: the first stage's stop where the whole solve has none (tiled_sweep)
 
 
@@ -179,13 +180,10 @@ def v_solve(st: dict, psi, own, *neighbours, p: dict) -> dict:
     return _result(st, own, V, t0, pops, truncated=bool(np.any(np.isfinite(V) & (V > p["stop"]))))
 
 
-def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
-    """The one tile whose window is the whole grid: solve_stationary on its file's arrays, with
-    the second pass's straight paths (``rays``) as :func:`tasks.solve.mttr.mttr` runs it — the
-    whole solve exactly. Tiles of a larger grid do without that pass: which cells it touches
-    depends on the window solved (docs/tiles.md)."""
+def _whole_solve(m: TiledMap, a: dict, spacing, rtol: float, psi_tol) -> dict:
+    """One map on the single tile's arrays ``a`` (:func:`read_tile`'s): ψ where |w| reaches s,
+    then solve_stationary with ``rays`` — what :func:`tasks.solve.mttr.mttr` runs."""
     t0 = time.perf_counter()
-    a = read_tile(m.folder, tid, [m.target, "u", "v"] + ([m.avoid] if m.avoid else []), m.phase)
     avoid = a[m.avoid] if m.avoid else None
     target, u, v = a[m.target], a["u"], a["v"]
     w2 = float(np.max(u * u + v * v))
@@ -195,6 +193,39 @@ def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
     V, pops = solve_stationary(target, u, v, m.s, spacing, float(m.horizon), avoid=avoid, psi=psi, rtol=rtol,
                                rays=True)
     return {"V": V, "pops": pops, "wall_s": time.perf_counter() - t0}
+
+
+def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
+    """The one tile whose window is the whole grid: solve_stationary on its file's arrays, with
+    the second pass's straight paths (``rays``) as :func:`tasks.solve.mttr.mttr` runs it — the
+    whole solve exactly. Tiles of a larger grid do without that pass: which cells it touches
+    depends on the window solved (docs/tiles.md)."""
+    t0 = time.perf_counter()
+    r = _whole_solve(m, read_tile(m.folder, tid, map_names(m), m.phase), spacing, rtol, psi_tol)
+    r["wall_s"] = time.perf_counter() - t0
+    return r
+
+
+def whole_sweeps(maps: list, tid: str, spacing, rtol: float, psi_tol) -> list[dict]:
+    """:func:`whole_sweep` of each map of ``maps`` (one folder and phase) in one task, the tile
+    file read once for them all: what a whole job does with its phase (one read for V_shore and
+    V_center), where two tasks read the file twice and make two round trips (the junction at
+    2 m: ~0.15 s a read, docs/benchmarks.md, tfix). The read's wall is in the first map's."""
+    t0 = time.perf_counter()
+    names: list = []
+    for m in maps:
+        names += [n for n in map_names(m) if n not in names]
+    a = read_tile(maps[0].folder, tid, names, maps[0].phase)
+    out = [_whole_solve(m, a, spacing, rtol, psi_tol) for m in maps]
+    out[0]["wall_s"] += time.perf_counter() - t0 - sum(r["wall_s"] for r in out)
+    return out
+
+
+def _whole_result(tid: str, r: dict, t_round: float) -> dict:
+    """:func:`tiled_sweep`'s result for the single tile solved as one task."""
+    return {"V": {tid: r["V"]}, "steps": None, "rounds": 1, "psi_rounds": 0, "tasks": 1, "dt": None,
+            "steps_per_round": None, "halo": 0, "cost": {tid: [r["pops"], r["wall_s"], 1]},
+            "halo_cells_per_round": 0, "trace": [(time.perf_counter() - t_round, [(tid, r["wall_s"])])]}
 
 
 def _core_cut(r: dict, horizon: float) -> np.ndarray:
@@ -368,10 +399,7 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
     if only is not None:
         t_round = time.perf_counter()
         r = client.submit(whole_sweep, m, only.id, spacing, rtol, psi_tol, pure=False).result()
-        return {"V": {only.id: r["V"]}, "steps": None, "rounds": 1, "psi_rounds": 0, "tasks": 1, "dt": None,
-                "steps_per_round": None, "halo": 0, "cost": {only.id: [r["pops"], r["wall_s"], 1]},
-                "halo_cells_per_round": 0,
-                "trace": [(time.perf_counter() - t_round, [(only.id, r["wall_s"])])]}
+        return _whole_result(only.id, r, t_round)
     halo = sweep_halo(index, halo)
     plan = plan_boxes(index, halo)
     nbrs = {i: [b[0] for b in plan[i]["boxes"]] for i in ids}
@@ -426,6 +454,23 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
             "trace": trace, "w_max": w_max}
 
 
+def _pairs(maps: list) -> dict:
+    """Position in ``maps`` -> its unit on the single tile: runs of consecutive maps of one
+    (folder, phase) cut SHARED_MAPS at a time (a policy's V_shore and V_center, as
+    tasks.solve.tiled_policy lists them), each unit {"maps": positions, "future", "left"}."""
+    units: dict = {}
+    k = 0
+    while k < len(maps):
+        run = [k]
+        while (len(run) < SHARED_MAPS and run[-1] + 1 < len(maps)
+               and (maps[run[-1] + 1].folder, maps[run[-1] + 1].phase) == (maps[k].folder, maps[k].phase)):
+            run.append(run[-1] + 1)
+        unit = {"maps": run, "future": None, "left": len(run), "start_s": None}
+        units.update(dict.fromkeys(run, unit))
+        k = run[-1] + 1
+    return units
+
+
 def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int = DEFAULT_MAPS_AT_ONCE,
                  halo: int | None = None, rtol: float = V_RTOL, psi_tol: float | None = None):
     """:func:`tiled_sweep` of every map of ``maps`` (TiledMap on ``index``), ``at_once`` of them
@@ -436,11 +481,17 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
     the first of them starts and let go when the last ends. Each map's iteration is the one it
     runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
     live on the workers together: on the 5 m Delta (196 tiles) the peak worker was 979 MiB at 1,
-    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday)."""
+    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday). On the single tile (a junction-sized grid)
+    consecutive maps of one (folder, phase), SHARED_MAPS at a time (a policy's pair), are solved
+    in one task (:func:`whole_sweeps`: one read of the file, as a whole job reads its phase once),
+    each map's V fetched on its own; that task counts in the first map's ``tasks``, 0 in the
+    other's."""
     if at_once < 1:
         raise ValueError(f"at_once must be at least 1 (got {at_once})")
     h = sweep_halo(index, halo)
-    plan = None if single_tile(index) is not None else plan_boxes(index, h)
+    only = single_tile(index)
+    plan = None if only is not None else plan_boxes(index, h)
+    units = _pairs(maps) if only is not None else {}
     groups: dict = {}
     for k, m in enumerate(maps):
         g = groups.setdefault((m.folder, m.phase), {"maps": [], "names": [], "left": 0, "windows": None})
@@ -449,7 +500,33 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
         g["left"] += 1
     lock = threading.Lock()
 
+    def whole(k: int) -> dict:
+        u = units[k]
+        with lock:
+            if u["future"] is None:
+                pair = [maps[j] for j in u["maps"]]
+                for m in pair:
+                    check_map(m, index)
+                dy, dx = index.grid.spacing
+                tol = PSI_TOL_CELLS * max(dx, dy) if psi_tol is None else float(psi_tol)
+                u["start_s"] = time.perf_counter()
+                u["future"] = client.submit(whole_sweeps, pair, only.id, index.grid.spacing, rtol, tol, pure=False)
+            fut, t0 = u["future"], u["start_s"]
+        try:
+            r = client.submit(operator.itemgetter(u["maps"].index(k)), fut, pure=False).result()
+        finally:
+            with lock:
+                u["left"] -= 1
+                if u["left"] == 0:
+                    u["future"] = None  # the pair's V, let go on the worker
+        out = _whole_result(only.id, r, t0)
+        out["tasks"] = int(k == u["maps"][0])
+        out.update(start_s=t0, wall_s=time.perf_counter() - t0)
+        return out
+
     def one(k: int) -> dict:
+        if only is not None:
+            return whole(k)
         m = maps[k]
         g = groups[(m.folder, m.phase)]
         windows = None
@@ -478,5 +555,5 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
             yield futures[f], f.result()
 
 
-__all__ = ["DEFAULT_MAPS_AT_ONCE", "DEFAULT_SWEEP_HALO", "MIN_HALO", "map_names", "plan_boxes", "read_window",
-           "sweep_halo", "tiled_sweep", "tiled_sweeps"]
+__all__ = ["DEFAULT_MAPS_AT_ONCE", "DEFAULT_SWEEP_HALO", "MIN_HALO", "SHARED_MAPS", "map_names", "plan_boxes",
+           "read_window", "sweep_halo", "tiled_sweep", "tiled_sweeps", "whole_sweeps"]
