@@ -30,6 +30,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 
+import dask
 import numpy as np
 from distributed import Client, LocalCluster
 
@@ -363,18 +364,30 @@ def assemble(index: TileIndex, cores: dict, fill=np.inf) -> np.ndarray:
     return out
 
 
+# distributed's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in every worker process it spawns (its
+# "pre-spawn-environ": freed memory back to the OS at once). Any M_* setting also freezes glibc's
+# mmap threshold at 128 KiB, so every grid-sized array a solve allocates is a fresh mmap whose pages
+# fault in again (the junction at 5 m, V_shore: 23,493 minor faults in a worker, 0 in this process,
+# and ~1.5-2x the CPU; docs/benchmarks.md, tfix). Unset here, the workers allocate as the process
+# of a whole solve does (glibc's own thresholds); a value in this process's environment still wins.
+WORKER_ENV_UNSET = ("MALLOC_TRIM_THRESHOLD_",)
+
+
 @contextmanager
 def tiled_client(dask_address: str | None = None, workers: int = 2, processes: bool = True):
     """A dask.distributed Client: of the scheduler at ``dask_address`` (its workers must see the
     tile folder at the same path), else of a LocalCluster of ``workers`` single-threaded worker
-    processes (``processes=False``: threads of this process, which share its compiled solver)."""
+    processes (``processes=False``: threads of this process, which share its compiled solver),
+    spawned without :data:`WORKER_ENV_UNSET`."""
     if dask_address:
         with Client(dask_address) as c:
             yield c
         return
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes,
-                      dashboard_address=None) as cluster, Client(cluster) as c:
+    with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": None for k in WORKER_ENV_UNSET}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=processes, dashboard_address=None)
+    with cluster, Client(cluster) as c:
         yield c
 
 
-__all__ = ["TiledMap", "tiled_mttr", "tiled_client", "assemble", "needed_halo", "first_stop", "check_map", "single_tile"]
+__all__ = ["TiledMap", "WORKER_ENV_UNSET", "tiled_mttr", "tiled_client", "assemble", "needed_halo", "first_stop",
+           "check_map", "single_tile"]
