@@ -130,4 +130,4 @@ def test_a_policys_pair_on_one_tile_is_one_task_each_map_as_alone(tmp_path, clie
     for j, m in enumerate(maps[:2]):
         alone = tiled_sweep(index, m, client)
         assert np.isfinite(alone["V"][tid]).sum() > 100
-        assert np.array_equal(got[j]["V"][tid], alone["V"][tid]) and np.array_equal(got[j + 2]["V"][tid], alone["V"][tid])
+        assert all(np.array_equal(got[i]["V"][tid], alone["V"][tid]) for i in (j, j + 2))
