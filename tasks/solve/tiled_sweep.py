@@ -457,7 +457,9 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
 def _pairs(maps: list) -> dict:
     """Position in ``maps`` -> its unit on the single tile: runs of consecutive maps of one
     (folder, phase) cut SHARED_MAPS at a time (a policy's V_shore and V_center, as
-    tasks.solve.tiled_policy lists them), each unit {"maps": positions, "future", "left"}."""
+    tasks.solve.tiled_policy lists them), each unit {"maps": positions, "future" (of
+    :func:`whole_sweeps`, None until its first map starts), "left" (maps not yet fetched),
+    "start_s"}."""
     units: dict = {}
     k = 0
     while k < len(maps):
