@@ -210,7 +210,8 @@ def whole_sweeps(maps: list, tid: str, spacing, rtol: float, psi_tol) -> list[di
     """:func:`whole_sweep` of each map of ``maps`` (one folder and phase) in one task, the tile
     file read once for them all: what a whole job does with its phase (one read for V_shore and
     V_center), where two tasks read the file twice and make two round trips (the junction at
-    2 m: ~0.15 s a read, docs/benchmarks.md, tfix). The read's wall is in the first map's."""
+    2 m: 0.11-0.24 s of CPU a read, busy; docs/benchmarks.md, tfix). The read's wall is in the
+    first map's."""
     t0 = time.perf_counter()
     names: list = []
     for m in maps:
