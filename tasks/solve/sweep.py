@@ -639,7 +639,7 @@ def _val_of(k, Vc):
 @njit(cache=True, nogil=True, inline="always")
 def _extend(Vin, b):
     """V extended linearly one cell past a vertex of value Vin (s) away from the cell beyond it
-    (:func:`_val` ``b``): 2·Vin − b; past a target cell, whose face (V = 0) lies half a cell
+    (:func:`_val_of` ``b``): 2·Vin − b; past a target cell, whose face (V = 0) lies half a cell
     from the vertex, V(beyond) = −Vin, so 3·Vin (exact for V linear across the bank: a constant
     Vin there made V_shore beside a rim up to 55 % low, benchmarks/sweep_accuracy.py); constant
     where the beyond cell will never have a value."""

@@ -200,10 +200,7 @@ def whole_sweep(m: TiledMap, tid: str, spacing, rtol: float, psi_tol) -> dict:
     the second pass's straight paths (``rays``) as :func:`tasks.solve.mttr.mttr` runs it — the
     whole solve exactly. Tiles of a larger grid do without that pass: which cells it touches
     depends on the window solved (docs/tiles.md)."""
-    t0 = time.perf_counter()
-    r = _whole_solve(m, read_tile(m.folder, tid, map_names(m), m.phase), spacing, rtol, psi_tol)
-    r["wall_s"] = time.perf_counter() - t0
-    return r
+    return whole_sweeps([m], tid, spacing, rtol, psi_tol)[0]
 
 
 def whole_sweeps(maps: list, tid: str, spacing, rtol: float, psi_tol) -> list[dict]:
