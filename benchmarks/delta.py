@@ -25,7 +25,9 @@ tile files' halo). ``--tiles-dir``: solve the tiles already in DIR (``tiles.json
 files, e.g. a 5 m ingest made before) instead of ingesting; the region's config still gives the
 maps. ``--day``: every tide phase of the tile files × both maps (V_shore: ā = a_shore, no avoid,
 horizon_shore_s; V_center as above) with the config's fixed a_shore and b_center (no phase's δ
-bounds: those need the phase grid's inputs), wall and rounds per map, the projection over all;
+bounds: those need the phase grid's inputs), wall, rounds and the tasks' wall in ψ's rounds and
+in V's per map, with a digest of its V (:func:`v_digest`: runs to compare bit for bit), the
+projection over all;
 with ``--method sweep`` the maps run ``--maps-at-once`` side by side (tasks.solve.tiled_sweep.
 tiled_sweeps; a map's wall is then its own, overlapping the others').
 
@@ -40,6 +42,7 @@ maps on K streams (:func:`projection`). Last line:
 from __future__ import annotations
 
 import argparse
+import hashlib
 import heapq
 import resource
 import sys
@@ -121,6 +124,16 @@ def day_maps(region, folder, phases) -> list:
                                                disturbance=p.b_center, horizon=p.horizon_center_s,
                                                avoid=f"avoid_{variant}", accuracy=p.accuracy)))
     return out
+
+
+def v_digest(V: dict) -> str:
+    """The first 12 hex digits of the SHA-256 of a map's V (s), its tiles' cores in id order:
+    two runs (checkouts, orders) with the same digest have the same V bit for bit."""
+    h = hashlib.sha256()
+    for tid in sorted(V):
+        h.update(tid.encode())
+        h.update(np.ascontiguousarray(V[tid], dtype=np.float64).tobytes())
+    return h.hexdigest()[:12]
 
 
 def tile_phases(folder) -> list:
@@ -281,9 +294,13 @@ def main(argv=None) -> None:
                 done = ((k, run_tiled(index, mm, client, a.method)) for k, (_, mm) in enumerate(maps))
             for k, o in done:
                 reached = sum(int(np.count_nonzero(np.isfinite(x))) for x in o["V"].values())
+                npsi = o.get("psi_rounds", 0)
+                psi_s = sum(w for _, t in o["trace"][:npsi] for _, w in t)
+                v_s = sum(w for _, t in o["trace"][npsi:] for _, w in t)
                 print(f"map {maps[k][0]:<16} wall {o['wall_s']:6.1f} s  rounds {o['rounds']:3d} (psi "
-                      f"{o.get('psi_rounds', 0):3d})  tasks {o['tasks']:5d}  reached {reached:,d} cells; tiles a round "
-                      f"{[len(t) for _, t in o['trace']]}", flush=True)
+                      f"{npsi:3d})  tasks {o['tasks']:5d}  task wall psi {psi_s:6.1f} s V {v_s:6.1f} s  reached "
+                      f"{reached:,d} cells  V {v_digest(o['V'])}; tiles a round {[len(t) for _, t in o['trace']]}",
+                      flush=True)
                 o.pop("V")
                 outs[k] = o
             out = merge_runs(outs, time.perf_counter() - t_day)

@@ -118,6 +118,46 @@ def test_reachability_is_the_cone_of_tangents():
     assert (psi[target] < 0).all() and (psi[~exact & clear] > 0).all()
 
 
+@pytest.mark.parametrize("lowering", ["neighbour", "patch"])
+def test_reachability_seeded_from_its_fixed_point_is_bit_for_bit(lowering):
+    """A window's ψ lowered at some cells and solved again from only those cells' dependents
+    (``seed=``, tiled_sweep's rounds after a window's first) equals the same solve with every
+    cell live, bit for bit. A flow faster than s (the straight paths' cone) with a plate in the
+    way; the window is the grid's left 60 columns. "neighbour": the whole grid's ψ on its last
+    12 columns (a neighbour's core), which travels through most of the window; "patch": cells at
+    the window's upstream edge lowered by 1 cm, which few cells' cones of headings reach (the
+    flow is along +x, the cone ±50° about it), so the sweeps revisit a few of the cells."""
+    X, Y, h = centres(100)
+    target = np.hypot(X - 70.0, Y - 50.0) <= 6.0
+    u = 1.2 + 0.3 * np.sin(Y / 9.0)
+    v = 0.4 * np.cos(X / 13.0)
+    avoid = (np.abs(X - 40.0) < 1.5) & (np.abs(Y - 50.0) < 20.0)
+    s = 1.0
+    win = np.s_[:, :60]
+    tw, uw, vw, aw = target[win], u[win], v[win], avoid[win]
+    own = reachability(tw, uw, vw, s, (h, h), aw)
+    given = own.copy()
+    if lowering == "neighbour":
+        whole = reachability(target, u, v, s, (h, h), avoid)
+        np.minimum(given[:, 48:], whole[win][:, 48:], out=given[:, 48:])
+    else:
+        given[80:83, 0:3] -= 0.01
+    seed = given < own
+    assert seed.sum() >= 9
+    every_stats, seeded_stats = {}, {}
+    every = reachability(tw, uw, vw, s, (h, h), aw, every_stats, given=given)
+    seeded = reachability(tw, uw, vw, s, (h, h), aw, seeded_stats, given=given, seed=seed)
+    assert np.array_equal(every, seeded)
+    if lowering == "neighbour":
+        assert (seeded < given).sum() > 1000  # the lowering travelled upstream
+    assert seeded_stats["psi_sweeps"] == every_stats["psi_sweeps"]
+    free = int((~aw & ~tw).sum())
+    assert every_stats["psi_updates"] >= free  # its first sweep visits every free cell
+    assert seeded_stats["psi_updates"] < (every_stats["psi_updates"] if lowering == "neighbour" else free // 4)
+    with pytest.raises(ValueError, match="seed= needs given="):
+        reachability(tw, uw, vw, s, (h, h), aw, seed=seed)
+
+
 def test_banks_with_varying_parallel_flow_is_distance_over_speed():
     """Flow along the banks (faster than s, varying along x): V = d / s exactly wherever the
     crossing stays on the grid and away from the downstream edge. The grid's edge is a wall for

@@ -858,19 +858,63 @@ def _sweep_cell(sweep, a, b, ny, nx):
     return iy, ix
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _mark_dependents(live, free, u, v, s2, dy, dx, iy, ix, rays):
+    """Mark live the free cells whose ψ update reads cell (iy, ix): its 3 × 3 block and, with
+    ``rays`` > 0, of the cells farther out only those whose straight path to it their update
+    tries (the flow's cone, :func:`_psi_sweeps`' own test). A cell is revisited only when an
+    input of its update changed, so the sweeps and ψ are those of marking all (2·rays + 1)²
+    cells, at a fraction of the updates."""
+    ny, nx = live.shape
+    for jy in range(max(0, iy - 1), min(ny, iy + 2)):
+        for jx in range(max(0, ix - 1), min(nx, ix + 2)):
+            if free[jy, jx]:
+                live[jy, jx] = True
+    if rays > 0:
+        for oy in range(-rays, rays + 1):
+            jy = iy - oy
+            if jy < 0 or jy >= ny:
+                continue
+            for ox in range(-rays, rays + 1):
+                jx = ix - ox
+                if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
+                        or not free[jy, jx] or live[jy, jx]:
+                    continue
+                uj = u[jy, jx]
+                vj = v[jy, jx]
+                if uj * uj + vj * vj > s2 and _edge_time(ox * dx, oy * dy, uj, vj, s2) < INF:
+                    live[jy, jx] = True
+
+
 @njit(cache=True, nogil=True)
-def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
+def _psi_seed_live(seed, free, u, v, s, dy, dx, rays):
+    """The cells live at the start of :func:`_psi_sweeps` from a fixed point whose ψ then
+    dropped at the cells of ``seed`` (bool ``[iy, ix]``): their dependents, as the loop marks
+    a cell's when it lowers it."""
+    ny, nx = free.shape
+    live = np.zeros((ny, nx), dtype=np.bool_)
+    s2 = s * s
+    for iy in range(ny):
+        for ix in range(nx):
+            if seed[iy, ix]:
+                _mark_dependents(live, free, u, v, s2, dy, dx, iy, ix, rays)
+    return live
+
+
+@njit(cache=True, nogil=True)
+def _psi_sweeps(psi, usable, free, live, u, v, s, dy, dx, max_sweeps, tol, rays=0):
     """Gauss–Seidel sweeps of ψ in the four diagonal orders, with locking (a cell is revisited
     only after a neighbour changed), until a sweep changes nothing. ψ is constant along a
     characteristic, so no order by value suits it (a heap keyed by ψ revisits cells
     exponentially often); a sweep carries ψ along every characteristic whose direction stays in
     its quadrant. A lowering by less than ``tol`` (m) is not made (see :data:`PSI_TOL_CELLS`).
-    Returns the number of sweeps."""
+    ``live`` (bool ``[iy, ix]``, changed in place): the cells to visit first — every free cell,
+    or :func:`_psi_seed_live`'s. Returns (sweeps, cell updates)."""
     ny, nx = psi.shape
     s2 = s * s
-    live = free.copy()
     blocked = ~usable
     sweeps = 0
+    updates = 0
     while sweeps < max_sweeps:
         changed = 0
         for a in range(ny):
@@ -879,6 +923,7 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
                 if not live[iy, ix]:
                     continue
                 live[iy, ix] = False
+                updates += 1
                 c = _psi_update(psi, usable, u, v, s2, dy, dx, iy, ix)
                 uu = u[iy, ix]
                 vv = v[iy, ix]
@@ -899,33 +944,11 @@ def _psi_sweeps(psi, usable, free, u, v, s, dy, dx, max_sweeps, tol, rays=0):
                 if c < psi[iy, ix] - tol:
                     psi[iy, ix] = c
                     changed += 1
-                    for jy in range(max(0, iy - 1), min(ny, iy + 2)):
-                        for jx in range(max(0, ix - 1), min(nx, ix + 2)):
-                            if free[jy, jx]:
-                                live[jy, jx] = True
-                    if rays > 0:
-                        # of the cells farther out, only those whose straight path to this one
-                        # their update tries (the flow's cone, the same test): a cell is
-                        # revisited only when an input of its update changed, so the sweeps
-                        # and ψ are the same as marking all (2·rays + 1)² cells, at a fraction
-                        # of the updates
-                        for oy in range(-rays, rays + 1):
-                            jy = iy - oy
-                            if jy < 0 or jy >= ny:
-                                continue
-                            for ox in range(-rays, rays + 1):
-                                jx = ix - ox
-                                if -1 <= oy <= 1 and -1 <= ox <= 1 or jx < 0 or jx >= nx \
-                                        or not free[jy, jx] or live[jy, jx]:
-                                    continue
-                                uj = u[jy, jx]
-                                vj = v[jy, jx]
-                                if uj * uj + vj * vj > s2 and _edge_time(ox * dx, oy * dy, uj, vj, s2) < INF:
-                                    live[jy, jx] = True
+                    _mark_dependents(live, free, u, v, s2, dy, dx, iy, ix, rays)
         sweeps += 1
         if changed == 0:
             break
-    return sweeps
+    return sweeps, updates
 
 
 @njit(cache=True, nogil=True)
@@ -1189,7 +1212,7 @@ def _v_sweeps(val, free, kind, psi, near, by_ray, live, u, v, s, dy, dx, stop, r
     return sweeps
 
 
-def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, tol=None):
+def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, tol=None, seed=None):
     """ψ (m): the least signed distance to ``target`` (tasks.solve.signed_distance, negative
     inside) that a drifter starting in a cell can reach at any time, moving with w + a,
     |a| ≤ s, outside ``avoid``; inf on the avoid set. Where ψ ≤ 0 the target is reachable.
@@ -1205,34 +1228,47 @@ def reachability(target, u, v, s, spacing, avoid=None, stats=None, given=None, t
     of up to RAY_CELLS cells the flow allows and the avoid set leaves clear).
 
     target/avoid: bool ``[iy, ix]``; u, v m/s; s m/s; spacing (dy, dx) m. ``stats``: optional
-    dict that receives the wall (s) of the signed distance and of the sweeps and the sweep
-    count (what benchmarks/sweep_phases.py logs). ``given``: optional ψ (m) ``[iy, ix]``, +inf
-    where none, that every cell starts at or below (ψ only decreases, so any value a solve of a
-    larger grid reached is an upper bound: a tile's halo from its neighbours' cores, or its own
-    last values; tasks/solve/tiled_sweep.py). ``tol`` (m): the least lowering made, default
-    PSI_TOL_CELLS cells."""
+    dict that receives the wall (s) of the signed distance and of the sweeps, the sweep count
+    and the cell updates (what benchmarks/sweep_phases.py logs). ``given``: optional ψ (m)
+    ``[iy, ix]``, +inf where none, that every cell starts at or below (ψ only decreases, so any
+    value a solve of a larger grid reached is an upper bound: a tile's halo from its
+    neighbours' cores, or its own last values; tasks/solve/tiled_sweep.py). ``tol`` (m): the
+    least lowering made, default PSI_TOL_CELLS cells. ``seed`` (bool ``[iy, ix]``, with
+    ``given``): ``given`` is this function's result on these same inputs and tolerance, lowered
+    at the cells of ``seed`` only; the sweeps then start from those cells' dependents instead
+    of every cell, and the capped distance is not recomputed (that result is already at most
+    it) — the same ψ, bit for bit, as starting every cell live (a cell whose inputs did not
+    change repeats its last update, which lowered nothing), at the cost of what changed: a
+    tile's ψ rounds after its first (tiled_sweep)."""
     dy, dx = spacing
     target = np.ascontiguousarray(target, dtype=np.bool_)
     avoid = np.zeros_like(target) if avoid is None else np.ascontiguousarray(avoid & ~target)
+    if seed is not None and given is None:
+        raise ValueError("reachability: seed= needs given= (the last ψ, lowered at the seed cells)")
     # clamped to [−h/2, C]: min over a path commutes with a nondecreasing clamp that keeps the
     # sign, so the set ψ ≤ 0 and ψ below C do not change; the clamp only spares the loop the
     # target's depth and the far field, which otherwise re-lower cells again and again (the
     # capped distance is that clamp, computed only within C of the target)
     t0 = time.perf_counter()
-    psi = signed_distance(target, (dy, dx), cap=PSI_CAP_CELLS * max(dx, dy))
+    if seed is None:
+        psi = signed_distance(target, (dy, dx), cap=PSI_CAP_CELLS * max(dx, dy))
+        if given is not None:
+            np.minimum(psi, given, out=psi)
+    else:
+        psi = np.array(given, dtype=np.float64)
     t1 = time.perf_counter()
-    if given is not None:
-        np.minimum(psi, given, out=psi)
     psi[avoid] = np.inf
     usable = ~avoid
     free = usable & ~target
     u = np.ascontiguousarray(u, np.float64)
     v = np.ascontiguousarray(v, np.float64)
-    n = _psi_sweeps(psi, usable, free, u, v, float(s), float(dy), float(dx), 100000,
-                    PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol),
-                    RAY_CELLS if float(np.max(u * u + v * v, initial=0.0)) > s * s else 0)
+    rays = RAY_CELLS if float(np.max(u * u + v * v, initial=0.0)) > s * s else 0
+    live = free.copy() if seed is None else _psi_seed_live(np.ascontiguousarray(seed, dtype=np.bool_), free, u, v,
+                                                            float(s), float(dy), float(dx), rays)
+    n, updates = _psi_sweeps(psi, usable, free, live, u, v, float(s), float(dy), float(dx), 100000,
+                             PSI_TOL_CELLS * max(dx, dy) if tol is None else float(tol), rays)
     if stats is not None:
-        stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n))
+        stats.update(sd_s=t1 - t0, psi_s=time.perf_counter() - t1, psi_sweeps=int(n), psi_updates=int(updates))
     return psi
 
 
@@ -1301,7 +1337,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
     all_in = False
     if psi is not None:
         if stats is not None:
-            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
+            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0, psi_updates=0)
     elif w2 < s * s:
         # every heading is open: R is every cell the target connects to, which the heap finds
         # by itself (no RIM cells, so ψ is never read); and V is Lipschitz with constant
@@ -1311,7 +1347,7 @@ def solve_stationary(target, u, v, s, spacing, horizon, avoid=None, stop=None, s
         psi = np.zeros(target.shape)
         all_in = True
         if stats is not None:
-            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0)
+            stats.update(sd_s=0.0, psi_s=0.0, psi_sweeps=0, psi_updates=0)
     else:
         psi = reachability(target, u, v, s, (dy, dx), avoid, stats)
     t0 = time.perf_counter()

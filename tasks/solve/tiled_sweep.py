@@ -151,12 +151,17 @@ def _result(st: dict, own, win: np.ndarray, t0: float, work: int, truncated: boo
 
 
 def psi_solve(st: dict, own, *neighbours, p: dict) -> dict:
-    """ψ (m) of the tile's window (tasks.solve.sweep.reachability) from the best known values."""
+    """ψ (m) of the tile's window (tasks.solve.sweep.reachability) from the best known values.
+    After its first round a window is a fixed point of its last values, so only the cells that
+    its neighbours lowered seed the sweeps (the same ψ as every cell live, at a fraction of the
+    updates: the 5 m Delta's ψ rounds, docs/benchmarks.md)."""
     t0 = time.perf_counter()
     stats: dict = {}
+    given = _given(st, own, neighbours)
+    seed = None if own is None else given < own["win"]
     psi = reachability(st["target"], st["u"], st["v"], p["s"], p["spacing"], st["avoid"], stats,
-                       given=_given(st, own, neighbours), tol=p["psi_tol"])
-    return _result(st, own, psi, t0, stats["psi_sweeps"] * psi.size)
+                       given=given, tol=p["psi_tol"], seed=seed)
+    return _result(st, own, psi, t0, stats["psi_updates"])
 
 
 def psi_window(st: dict, own, *neighbours) -> np.ndarray:
@@ -422,6 +427,7 @@ def tiled_sweep(index: TileIndex, m: TiledMap, client: Client, *, halo: int | No
                                                  reports)
             lead = {i: (f,) for i, f in zip(ids, _graph(client, [
                 ("psi_window", psi_window, (static[i], psi[i], *[psi[j] for j in nbrs[i]]), {}) for i in ids]))}
+            del psi  # ψ's states, let go on the workers once the windows are cut (V reads only those)
             tasks += len(ids)
         else:
             lead = {i: (None,) for i in ids}
