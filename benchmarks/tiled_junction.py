@@ -9,7 +9,13 @@ a daily job does, the phase's slice read from the inputs file (tasks.solve.jobs.
 and mttr with the serial kernel, in this process. Tiled: tasks.solve.tiled.tiled_mttr over a
 LocalCluster of worker processes, with one tile over the grid (``--tile`` default: the grid's
 longer side, solved as one task) and, once, with ``--tile`` 256 tiles (rounds and halos). The two
-are run alternately ``--repeats`` times; medians and the ratio tiled / whole. ``--method sweep``:
+are run in pairs ``--repeats`` times, the order within a pair alternated (whole first, then
+tiled first: a burst of the host's load, or whatever the first of two runs pays, falls on both
+sides alike); medians, the ratio of the medians and the median of the pairs' ratios, and the
+tiled side's overhead: its wall less its tasks' own (the task dispatch, the V sent back and
+assembled; the tile file's read is inside the task, as the whole side's read is in its wall).
+On this 2-core host one solve's wall moves by ±20 % from run to run (docs/benchmarks.md), so a
+5 % question needs ~15 pairs. ``--method sweep``:
 both sides the stationary sweep (mttr's method); the one-tile runs solve the policy as the tiled
 day does (tasks.solve.tiled_sweep.tiled_sweeps, as tasks.solve.tiled_policy.solve_tiled_policies
 calls it: on one tile the two maps in one task, one read of the tile file as the whole side's one
@@ -42,6 +48,7 @@ from tasks.solve.tiled import assemble, tiled_client, tiled_mttr  # noqa: E402
 from tasks.solve.tiled_policy import policy_maps  # noqa: E402
 from tasks.solve.tiled_sweep import tiled_sweep, tiled_sweeps  # noqa: E402
 from tasks.solve.tiles_files import tiles_from_inputs  # noqa: E402
+from tasks.warm import compile_family  # noqa: E402
 
 DATE = "2026-06-03"
 
@@ -61,12 +68,12 @@ def whole(inputs, phase, variant, maps, method="levelset") -> tuple[float, dict]
     return time.perf_counter() - t, out
 
 
-def tiled(index, maps, client, method="levelset", policy=True) -> tuple[float, dict, int]:
-    """``policy``: the two maps as the tiled day solves a policy (the sweep by tiled_sweeps, whose
-    single tile solves them in one task; the level set one map at a time); else one tiled_sweep
-    call a map, one after the other."""
+def tiled(index, maps, client, method="levelset", policy=True) -> tuple[float, dict, int, float]:
+    """(wall s, V per map, tasks, the tasks' own wall s). ``policy``: the two maps as the tiled
+    day solves a policy (the sweep by tiled_sweeps, whose single tile solves them in one task;
+    the level set one map at a time); else one tiled_sweep call a map, one after the other."""
     t = time.perf_counter()
-    out, tasks = {}, 0
+    out, tasks, own = {}, 0, 0.0
     if method == "sweep" and policy:
         names = list(maps)
         solved = ((names[j], r) for j, r in tiled_sweeps(index, [maps[n] for n in names], client))
@@ -76,7 +83,8 @@ def tiled(index, maps, client, method="levelset", policy=True) -> tuple[float, d
     for name, r in solved:
         out[name] = assemble(index, r["V"])
         tasks += r["tasks"]
-    return time.perf_counter() - t, out, tasks
+        own += sum(c[1] for c in r["cost"].values())
+    return time.perf_counter() - t, out, tasks, own
 
 
 def max_dv(a: dict, b: dict) -> float:
@@ -112,20 +120,27 @@ def main(argv=None) -> None:
         many = tiles_from_inputs(inputs, tmp / "many", tile=256, halo=72)
         maps_one = policy_maps(str(tmp / "one"), variant, phase, region.policy, bounds)
         maps_many = policy_maps(str(tmp / "many"), variant, phase, region.policy, bounds)
-        client.run(lambda: None)
-        whole(inputs, phase, variant, maps_one, a.method)  # this process and each worker load the
-        tiled(one, maps_one, client, a.method)             # compiled solver once, before the timed runs
-        w_s, t_s = [], []
-        for _ in range(a.repeats):
-            s, ref = whole(inputs, phase, variant, maps_one, a.method)
-            w_s.append(s)
-            s, got, tasks = tiled(one, maps_one, client, a.method)
-            t_s.append(s)
-        many_s, got_many, many_tasks = tiled(many, maps_many, client, a.method, policy=False)
+        client.run(compile_family, "solve-sweep" if a.method == "sweep" else "solve-serial")  # every worker's
+        whole(inputs, phase, variant, maps_one, a.method)  # kernels, and this process's, loaded before
+        tiled(one, maps_one, client, a.method)             # the timed runs
+        w_s, t_s, over = [], [], []
+        for k in range(a.repeats):
+            for side in ("whole", "tiled") if k % 2 == 0 else ("tiled", "whole"):
+                if side == "whole":
+                    s, ref = whole(inputs, phase, variant, maps_one, a.method)
+                    w_s.append(s)
+                else:
+                    s, got, tasks, own = tiled(one, maps_one, client, a.method)
+                    t_s.append(s)
+                    over.append(s - own)
+        many_s, got_many, many_tasks, _ = tiled(many, maps_many, client, a.method, policy=False)
     mw, mt = statistics.median(w_s), statistics.median(t_s)
     print(f"method {a.method}: junction {region.region_id} at {a.resolution:g} m, grid {shape[0]} x {shape[1]}, {variant} {phase}, "
-          f"V_shore + V_center, {a.repeats} repeats (s): whole {' '.join(f'{x:.1f}' for x in w_s)}; "
-          f"tiled ({len(one.tiles)} tile, {tasks} tasks) {' '.join(f'{x:.1f}' for x in t_s)}")
+          f"V_shore + V_center, {a.repeats} pairs (s): whole {' '.join(f'{x:.2f}' for x in w_s)}; "
+          f"tiled ({len(one.tiles)} tile, {tasks} tasks) {' '.join(f'{x:.2f}' for x in t_s)}")
+    print(f"median of the pairs' ratios {statistics.median(t / w for t, w in zip(t_s, w_s)):.3f}; the tiled side's "
+          f"overhead (wall less its tasks' own) median {statistics.median(over):.3f} s "
+          f"({' '.join(f'{x:.2f}' for x in over)})")
     print(f"{len(many.tiles)} tiles of 256 cells, halo 72: {many_s:.1f} s ({many_tasks} tasks, "
           f"{many_s / mw:.2f} x whole), max |dV| {max_dv(ref, got_many):.1e} s")
     print(f"whole_s={mw:.2f} tiled_s={mt:.2f} ratio={mt / mw:.3f} max_dv={max_dv(ref, got):.1e}")

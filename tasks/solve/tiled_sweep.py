@@ -462,8 +462,8 @@ def _pairs(maps: list) -> dict:
     """Position in ``maps`` -> its unit on the single tile: runs of consecutive maps of one
     (folder, phase) cut SHARED_MAPS at a time (a policy's V_shore and V_center, as
     tasks.solve.tiled_policy lists them), each unit {"maps": positions, "future" (of
-    :func:`whole_sweeps`, None until its first map starts), "left" (maps not yet fetched),
-    "start_s"}."""
+    :func:`whole_sweeps`, None until its first map starts), "result" (its list, fetched once
+    under "fetch" by the first of its maps to ask), "left" (maps not yet taken), "start_s"}."""
     units: dict = {}
     k = 0
     while k < len(maps):
@@ -471,7 +471,8 @@ def _pairs(maps: list) -> dict:
         while (len(run) < SHARED_MAPS and run[-1] + 1 < len(maps)
                and (maps[run[-1] + 1].folder, maps[run[-1] + 1].phase) == (maps[k].folder, maps[k].phase)):
             run.append(run[-1] + 1)
-        unit = {"maps": run, "future": None, "left": len(run), "start_s": None}
+        unit = {"maps": run, "future": None, "result": None, "fetch": threading.Lock(), "left": len(run),
+                "start_s": None}
         units.update(dict.fromkeys(run, unit))
         k = run[-1] + 1
     return units
@@ -519,12 +520,17 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
                 u["future"] = client.submit(whole_sweeps, pair, only.id, index.grid.spacing, rtol, tol, pure=False)
             fut, t0 = u["future"], u["start_s"]
         try:
-            r = client.submit(operator.itemgetter(u["maps"].index(k)), fut, pure=False).result()
+            # the pair's V in one transfer, by the first of its maps to ask (a task a map to pick
+            # each out cost a scheduler round trip more: 2 m junction, docs/benchmarks.md)
+            with u["fetch"]:
+                if u["result"] is None:
+                    u["result"] = fut.result()
+                r = u["result"][u["maps"].index(k)]
         finally:
             with lock:
                 u["left"] -= 1
                 if u["left"] == 0:
-                    u["future"] = None  # the pair's V, let go on the worker
+                    u["future"] = u["result"] = None  # the pair's V, let go on the worker and here
         out = _whole_result(only.id, r, t0)
         out["tasks"] = int(k == u["maps"][0])
         out.update(start_s=t0, wall_s=time.perf_counter() - t0)
