@@ -4,7 +4,7 @@ tasks/solve/tiled_run.py), timed stage by stage with the main process's peak RSS
     PYTHONPATH=. .venv/bin/python benchmarks/delta_ingest.py --resolution 5 --tile 256 --halo 72 \\
         --out /work/wt/_data/delta5            # the whole network, 12 tide phases
     PYTHONPATH=. .venv/bin/python benchmarks/delta_ingest.py --resolution 2 --sample 12   # a window sample
-        [--region PATH] [--date D] [--profile FILE]
+        [--region PATH] [--date D] [--profile FILE] [--workers N]
 
 Stages: the synthetic forecast (tasks.ingest.stage.obtain_forecast, cached under
 ``<out>/cache``), the phase grid's whole-grid ingest (tasks.ingest.stage.prepare_inputs at
@@ -13,7 +13,9 @@ the tiles at ``--resolution`` straight from the layers and the forecast window b
 (tasks.solve.tiles_files.tiles_from_region, flow at the phase times). ``--sample N``: only N
 tiles spread evenly over the index (no tiles.json), and the whole run projected from their
 mean window time — a projection, labelled so. ``--profile FILE``: cProfile of the tile stage
-(pstats file; the 25 costliest calls by cumulative time printed). Layout of ``--out`` (the
+(pstats file; the 25 costliest calls by cumulative time printed; this process's windows only:
+use it with ``--workers 1``). ``--workers N``: the windows cut by N processes
+(tiles_from_region ``workers``, as the daily flow's ``--workers``; default 1). Layout of ``--out`` (the
 daily flow's ``tiled/`` folder): ``inputs_<key>.nc`` + ``masks_<key>.nc`` (the phase grid),
 ``tiles/`` (``tiles.json`` + ``tile_<id>.nc``), ``cache/`` (the forecast). Last line:
 ``water_cells=N tiles=T ingest_s=S peak_main_mib=M``.
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import pstats
+import resource
 import sys
 import tempfile
 import time
@@ -53,6 +56,7 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default=None, help="folder for the run (default: a temporary one, removed)")
     ap.add_argument("--sample", type=int, default=0, help="cut only this many tiles, spread over the index")
     ap.add_argument("--profile", default=None, help="write a cProfile of the tile stage here")
+    ap.add_argument("--workers", type=int, default=1, help="processes that cut the windows (tiles_from_region)")
     a = ap.parse_args(argv)
     region = RegionConfig.load(a.region)
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,7 +91,7 @@ def main(argv=None) -> None:
             if prof:
                 prof.enable()
             index = tiles_from_region(region, fc["path"], base / "tiles", times, resolution=a.resolution,
-                                      tile=a.tile, halo=a.halo, only=only)
+                                      tile=a.tile, halo=a.halo, only=only, workers=a.workers)
             if prof:
                 prof.disable()
         tiles_s = time.perf_counter() - t
@@ -98,7 +102,8 @@ def main(argv=None) -> None:
         print(f"region {region.region_id} at {a.resolution:g} m: {index.grid.ny} x {index.grid.nx} = {box:,d}-cell box, "
               f"{len(index.tiles)} tiles of {a.tile} cells, halo {a.halo}; cut {len(cut)} in {tiles_s:.1f} s "
               f"({tiles_s / max(1, len(cut)):.2f} s a tile), {water:,d} water cells in their cores; "
-              f"tile stage peak {m_t.peak / 2**20:.0f} MiB (main process)", flush=True)
+              f"tile stage peak {m_t.peak / 2**20:.0f} MiB (main process), the largest cutting process's "
+              f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024:.0f} MiB", flush=True)
         if prof:
             prof.dump_stats(a.profile)
             pstats.Stats(a.profile).sort_stats("cumulative").print_stats(25)

@@ -191,7 +191,7 @@ def daily(
     workspace: Optional[str] = typer.Option(None, "--workspace", "--out", help=WORKSPACE_HELP),
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL (file://, http(s)://, s3://) or file; default from the config."),
     dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS)."),
-    workers: Optional[int] = typer.Option(None, help="Local dask worker threads (default $DRIFTNAV_WORKERS, else the CPU count)."),
+    workers: Optional[int] = typer.Option(None, help="Local dask worker threads (default $DRIFTNAV_WORKERS, else the CPU count); on the tiled path also the processes that cut the tiles."),
     allow_partial: Optional[bool] = typer.Option(None, "--allow-partial/--strict", help="Build the tide phases a forecast covering part of the day covers (default: the config's forecast.allow_partial_day, strict)."),
     assimilate: bool = typer.Option(False, "--assimilate", help="Use the forecast + the latest corrections from assimilated drifter logs (default: the config's forecast.assimilate)."),
     deploy: Optional[bool] = typer.Option(None, "--deploy/--no-deploy", help=DEPLOY_HELP),

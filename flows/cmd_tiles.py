@@ -48,7 +48,7 @@ def solve(
     tile: Optional[int] = typer.Option(None, help="Tile core, cells per side (>= 16; default the config's policy.tiles, else 128)."),
     halo: Optional[int] = typer.Option(None, help="Halo, cells (a round is halo // 9 steps; too small for the solve is refused; default the config's policy.tiles, else 72)."),
     dask_address: Optional[str] = typer.Option(None, help="Existing dask scheduler, e.g. tcp://host:8786 (default $DRIFTNAV_DASK_ADDRESS, else a LocalCluster)."),
-    workers: int = typer.Option(2, help="LocalCluster worker processes (one thread each) when no scheduler is given."),
+    workers: int = typer.Option(2, help="LocalCluster worker processes (one thread each) when no scheduler is given; also the processes that cut the tiles."),
     workspace: Optional[str] = typer.Option(None, "--workspace", help="Workspace root (default $DRIFTNAV_HOME or ./driftnav-data)."),
     forecast_url: Optional[str] = typer.Option(None, help="Forecast URL or file; default from the config (else the synthetic forecast)."),
 ) -> None:
@@ -85,7 +85,8 @@ def solve(
         print(f"warning: {w}", file=sys.stderr)
     with tiled_client(address, workers) as client:
         run = solve_tiled_day(cfg, fc["path"], inputs["inputs_path"], base, variants=variants, params=cfg.policy,
-                              client=client, resolution=res, tile=tile, halo=halo, report=print)
+                              client=client, resolution=res, tile=tile, halo=halo, report=print,
+                              cut_workers=workers)
     for w in run["warnings"] + tiled_run_warnings(run["tiles_dir"], [r["path"] for r in run["policies"]], variants,
                                                   lanes=False, **cfg.checks.to_dict()):
         print(f"warning: {w}", file=sys.stderr)

@@ -77,9 +77,10 @@ def solve_tiled(region, forecast_path: str, inputs_path: str, base: str, variant
     the sequence ``driftnav tiles solve`` runs): tiles under ``base`` at ``resolution`` m, every
     (variant, phase) of ``inputs_path``'s phases solved tile by tile on the scheduler at
     ``dask_address``, else on a LocalCluster of ``workers`` single-threaded worker processes
-    (the solve's own cluster, started and closed here). Called, not submitted: it drives a
+    (the solve's own cluster, started and closed here; ``workers`` processes also cut the
+    tiles, None: the CPU count). Called, not submitted: it drives a
     cluster, so it runs in the flow's thread, not on a worker of the flow's task runner."""
     with tiled_client(dask_address, workers) as client:
         return solve_tiled_day(region, forecast_path, inputs_path, base, variants=variants,
                                params=PolicyParams(**params), client=client, resolution=resolution, tile=tile,
-                               halo=halo, report=get_run_logger().info)
+                               halo=halo, report=get_run_logger().info, cut_workers=workers)

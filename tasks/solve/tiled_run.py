@@ -70,13 +70,16 @@ def phase_plan(phase_inputs: str | Path, params: PolicyParams) -> dict:
 
 def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path, base: str | Path, *,
                     variants: list[str], params: PolicyParams, client, resolution: float | None = None,
-                    tile: int, halo: int, report=None, maps_at_once: int = DEFAULT_MAPS_AT_ONCE) -> dict:
+                    tile: int, halo: int, report=None, maps_at_once: int = DEFAULT_MAPS_AT_ONCE,
+                    cut_workers: int | None = 1) -> dict:
     """Steps 2 and 3 of the module docstring for ``region`` (a RegionConfig): the tiles under
     ``<base>/tiles/`` at ``resolution`` m (default the config's) of ``tile`` cells with a ``halo``,
     then every (variant, phase) policy over ``client``. ``phase_inputs``: step 1's inputs file;
     ``report``: called with one line per policy solved (in the order they finish);
     ``maps_at_once``: maps solved side by side by the sweep (tasks.solve.tiled_policy.solve_tiled_policies;
-    a policy's ``seconds`` then overlap). Returns paths and small dicts: ``base``,
+    a policy's ``seconds`` then overlap); ``cut_workers``: the processes that cut the tiles
+    (tasks.solve.tiles_files.tiles_from_region ``workers``; None: the CPU count). Returns paths
+    and small dicts: ``base``,
     ``inputs_path``, ``tiles_dir``, ``policies_dir``, ``tiles``, ``water_cells``, ``tiles_s`` (the
     tiled ingest's seconds), ``tiles_cached`` (True: the tiles of an earlier cut of the same
     inputs reused, tasks.solve.tiled_cache.reusable_tiles), ``parents``
@@ -101,7 +104,7 @@ def solve_tiled_day(region, forecast_path: str | Path, phase_inputs: str | Path,
             log.warning(line)
             warnings.append(line)
         index = tiles_from_region(region, forecast_path, tiles_dir, phase_times, resolution=resolution, tile=tile,
-                                  halo=halo)
+                                  halo=halo, workers=cut_workers)
         tile_sha = record_cut(tiles_dir, cut_key, index)
     water_cells = sum(int(read_tile(tiles_dir, tid, ["water"])["water"][t.core_in_window].sum())
                       for tid, t in index.tiles.items())

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import netCDF4
@@ -273,9 +277,103 @@ def _window_lanes(lanes_cfg, lanes: dict, k: int, t: Tile, water: np.ndarray, sp
     return out
 
 
+@dataclass
+class _Cut:
+    """What every window of :func:`tiles_from_region` reads: plain data, sent once to each
+    process of its pool (``fc_all``, the forecast cut to the needed steps, is opened by each
+    process itself from ``forecast_path``: it is the largest piece, and a file)."""
+
+    region: object
+    forecast_path: str
+    folder: Path
+    index: TileIndex
+    shapes: dict
+    lanes_cfg: object
+    lanes: dict
+    k: int
+    names: list
+    at: np.ndarray
+    fc_all: xr.Dataset | None = None
+
+    def opened(self) -> "_Cut":
+        """This cut with its forecast loaded (``fc_all``), once."""
+        if self.fc_all is None:
+            self.fc_all = needed_steps(adapters.base.load_netcdf(self.forecast_path), self.region.forecast, self.at)
+        return self
+
+
+def _cut_window(c: _Cut, tid: str) -> tuple[int, int]:
+    """Write tile ``tid``'s file (its window's layers, variant masks and flow at the phase
+    times) and return (its core's NaN-repaired water cells, its core's water cells)."""
+    region, t = c.region, c.index.tiles[tid]
+    g = c.index.window_grid(t)
+    layers = {n: rasterize_gdf(c.shapes[n], g, all_touched=n in region.obstacle_layers) for n in c.shapes}
+    water = layers[region.water_layer]
+    if c.lanes_cfg is not None:
+        layers.update(_window_lanes(c.lanes_cfg, c.lanes, c.k, t, water, (c.index.grid.dy, c.index.grid.dx)))
+    data = {"water": water}
+    for vname, variant in region.path_variants.items():
+        data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
+    times, u, v = _window_flow(c.fc_all, g, region.forecast)
+    steps = qc.steps_needed(times, c.at)
+    bad = ~(np.isfinite(u[steps]) & np.isfinite(v[steps])).all(axis=0) & water
+    if bad.any():  # model water narrower than the cells' (a coarse model grid): as validate_forecast
+        if not region.forecast.allow_nan_repair:
+            raise ValueError(f"forecast {c.forecast_path} has NaN inside water in {int(bad.sum())} cells of tile "
+                             f"{t.id} at the phase times (repair not allowed: forecast.allow_nan_repair)")
+        u, v = _repaired_flow(c.fc_all, c.index, t, region.forecast, steps, water)
+    for name, f in (("u", u), ("v", v)):
+        f = interpolate_in_time(times, f, c.at)
+        if not np.isfinite(f[:, water]).all():
+            raise ValueError(f"forecast {c.forecast_path} is not finite on the water of tile {t.id} "
+                             f"at the phase times; check that it covers them (phase_times)")
+        f[:, ~water] = 0.0
+        data[name] = f
+    write_tile(c.index, t, data, c.names, c.folder, {"region_id": region.region_id})
+    return int(bad[t.core_in_window].sum()), int(water[t.core_in_window].sum())
+
+
+_PROCESS_CUT: _Cut | None = None  # a pool process's cut (:func:`_start_cutting`)
+
+
+def _start_cutting(c: _Cut) -> None:
+    """A pool process's initializer: keep the cut (its forecast is loaded by the first window,
+    so that a bad file raises its own error there, not a broken pool)."""
+    global _PROCESS_CUT
+    _PROCESS_CUT = c
+
+
+def _cut_in_process(tid: str) -> tuple[int, int]:
+    return _cut_window(_PROCESS_CUT.opened(), tid)
+
+
+CUT_PROCESSES_MIN = 50_000_000  # window cells × phases below which the windows are cut in this process
+
+
+def cut_windows(c: _Cut, ids: list, workers: int) -> tuple[int, int]:
+    """:func:`_cut_window` of every tile of ``ids``; (repaired, water) summed over them. With
+    ``workers`` > 1 the windows are cut by up to that many spawned processes (the windows are
+    independent: the lanes and the plan are the only whole-box steps, done before), unless the
+    cut is smaller than CUT_PROCESSES_MIN cells × phases (~20 s of one core): a process's start
+    (its imports, ~3 s) would cost more than it saves. A window's error is raised here, and the
+    tile files already written stay (each written atomically) with no ``tiles.json`` naming
+    them. Why a process pool of its own, not the solve's dask workers: each process holds the
+    forecast (the Delta's 20 m source, ~1 GB) only while it cuts, and exits with it before the
+    solve's states need the memory."""
+    work = sum(c.index.tiles[tid].window_shape[0] * c.index.tiles[tid].window_shape[1] for tid in ids) * len(c.names)
+    if workers <= 1 or len(ids) <= 1 or work < CUT_PROCESSES_MIN:
+        c.opened()
+        done = [_cut_window(c, tid) for tid in ids]
+    else:
+        with ProcessPoolExecutor(min(workers, len(ids)), mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_start_cutting, initargs=(c,)) as pool:
+            done = list(pool.map(_cut_in_process, ids))
+    return sum(r for r, _ in done), sum(w for _, w in done)
+
+
 def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, phase_times: dict, *,
                       resolution: float | None = None, tile: int = DEFAULT_TILE, halo: int = DEFAULT_HALO,
-                      keep: int | None = None, only=None) -> TileIndex:
+                      keep: int | None = None, only=None, workers: int | None = 1) -> TileIndex:
     """Cut ``region`` (tasks.ingest.region.RegionConfig) into water-only tiles under ``folder``
     straight from its GIS layers and a forecast file, window by window: each window's layers
     are rasterised on that window's grid (obstacles all-touched, the rest by cell centre, as
@@ -290,7 +388,9 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
     :func:`_repaired_flow`); each window regrids only the steps the phase times read
     (:func:`needed_steps`).
     ``only``: cut just these tile ids and write no ``tiles.json`` (a sample, for
-    benchmarks/delta_ingest.py); the index returned still plans every tile."""
+    benchmarks/delta_ingest.py); the index returned still plans every tile. ``workers``: the
+    windows cut by that many processes (:func:`cut_windows`; None: the CPU count); the files
+    are the same bytes."""
 
     if not phase_times:
         raise ValueError("phase_times is empty: name at least one tide phase and its UTC time")
@@ -321,37 +421,9 @@ def tiles_from_region(region, forecast_path: str | Path, folder: str | Path, pha
         lanes = {n: m for n, m in lanes.items() if k == 1 or n.startswith(("corridor_", "centre_"))}
     names = list(phase_times)
     at = np.array([np.datetime64(str(phase_times[n]).replace("+00:00", ""), "ns") for n in names])
-    fc_all = needed_steps(adapters.base.load_netcdf(forecast_path), region.forecast, at)
-    repaired, core_water = 0, 0
-    for t in index.tiles.values():
-        if only is not None and t.id not in only:
-            continue
-        g = index.window_grid(t)
-        layers = {n: rasterize_gdf(shapes[n], g, all_touched=n in region.obstacle_layers) for n in gdfs}
-        water = layers[region.water_layer]
-        if lanes_cfg is not None:
-            layers.update(_window_lanes(lanes_cfg, lanes, k, t, water, (grid.dy, grid.dx)))
-        data = {"water": water}
-        for vname, variant in region.path_variants.items():
-            data[f"t_shore_{vname}"], data[f"t_center_{vname}"], data[f"avoid_{vname}"] = variant_masks(variant, layers)
-        times, u, v = _window_flow(fc_all, g, region.forecast)
-        steps = qc.steps_needed(times, at)
-        bad = ~(np.isfinite(u[steps]) & np.isfinite(v[steps])).all(axis=0) & water
-        if bad.any():  # model water narrower than the cells' (a coarse model grid): as validate_forecast
-            if not region.forecast.allow_nan_repair:
-                raise ValueError(f"forecast {forecast_path} has NaN inside water in {int(bad.sum())} cells of tile "
-                                 f"{t.id} at the phase times (repair not allowed: forecast.allow_nan_repair)")
-            u, v = _repaired_flow(fc_all, index, t, region.forecast, steps, water)
-        repaired += int(bad[t.core_in_window].sum())
-        core_water += int(water[t.core_in_window].sum())
-        for name, f in (("u", u), ("v", v)):
-            f = interpolate_in_time(times, f, at)
-            if not np.isfinite(f[:, water]).all():
-                raise ValueError(f"forecast {forecast_path} is not finite on the water of tile {t.id} "
-                                 f"at the phase times; check that it covers them (phase_times)")
-            f[:, ~water] = 0.0
-            data[name] = f
-        write_tile(index, t, data, names, folder, {"region_id": region.region_id})
+    cut = _Cut(region, str(forecast_path), folder, index, shapes, lanes_cfg, lanes, k, names, at)
+    ids = [tid for tid in index.tiles if only is None or tid in only]
+    repaired, core_water = cut_windows(cut, ids, (os.cpu_count() or 1) if workers is None else int(workers))
     if repaired > region.forecast.max_repair_fraction * core_water and only is None:
         raise ValueError(f"forecast {forecast_path} has NaN inside water in {repaired} cells, more than "
                          f"{region.forecast.max_repair_fraction:.0%} of the {core_water} water cells: "
