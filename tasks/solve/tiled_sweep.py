@@ -491,7 +491,7 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
     1410 at 2, 2154 at 4 (docs/benchmarks.md, tday). On the single tile (a junction-sized grid)
     consecutive maps of one (folder, phase), SHARED_MAPS at a time (a policy's pair), are solved
     in one task (:func:`whole_sweeps`: one read of the file, as a whole job reads its phase once),
-    each map's V fetched on its own; that task counts in the first map's ``tasks``, 0 in the
+    the pair's V fetched once; that task counts in the first map's ``tasks``, 0 in the
     other's."""
     if at_once < 1:
         raise ValueError(f"at_once must be at least 1 (got {at_once})")
