@@ -488,7 +488,8 @@ def tiled_sweeps(index: TileIndex, maps: list, client: Client, *, at_once: int =
     the first of them starts and let go when the last ends. Each map's iteration is the one it
     runs alone (same rounds, orders and V, bit for bit). ``at_once`` bounds the maps whose states
     live on the workers together: on the 5 m Delta (196 tiles) the peak worker was 979 MiB at 1,
-    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday). On the single tile (a junction-sized grid)
+    1410 at 2, 2154 at 4 (docs/benchmarks.md, tday); on the 2 m Delta (649 tiles) 7152 MiB at 4.
+    On the single tile (a junction-sized grid)
     consecutive maps of one (folder, phase), SHARED_MAPS at a time (a policy's pair), are solved
     in one task (:func:`whole_sweeps`: one read of the file, as a whole job reads its phase once),
     the pair's V fetched once; that task counts in the first map's ``tasks``, 0 in the
