@@ -13,6 +13,7 @@ import yaml
 from dask.base import tokenize
 
 from tasks.grid import Grid
+from tasks.ingest.errors import ForecastError
 from tasks.ingest.inputs import build_inputs, write_inputs
 from tasks.ingest.region import RegionConfig
 from tasks.ingest.synthetic import write_forecast
@@ -175,10 +176,11 @@ def test_tiles_from_region_repair_nan_water_as_the_whole_grid_ingest(tmp_path, m
 
 def test_tiles_cut_by_two_processes_are_the_serial_files(fork, tmp_path, monkeypatch):
     """``workers=2``: the windows cut by two spawned processes write the same tile files, byte
-    for byte, and the same index as one process; a window's error (here the strict region's
-    NaN water, which only the forecast of a coarser model has) comes back as its own one-line
-    error naming the key, not as a broken pool. (The test regions are far below the size at
-    which processes pay for their start, CUT_PROCESSES_MIN, so it is lowered here.)"""
+    for byte, and the same index as one process; a window's error (here a phase time the
+    forecast does not cover, found where each process opens the forecast) comes back as its
+    own error, not as a broken pool, and no ``tiles.json`` is written. (The test regions are far
+    below the size at which processes pay for their start, CUT_PROCESSES_MIN, so it is lowered
+    here.)"""
     monkeypatch.setattr(tiles_files, "CUT_PROCESSES_MIN", 0)
     region, fc, inputs, ds = fork
     times = {str(p): str(t) for p, t in zip(ds["phase"].values, ds["phase_time"].values)}
@@ -187,17 +189,10 @@ def test_tiles_cut_by_two_processes_are_the_serial_files(fork, tmp_path, monkeyp
     assert one == two and len(one.tiles) > 2
     for tid in one.tiles:
         assert tile_path(tmp_path / "one", tid).read_bytes() == tile_path(tmp_path / "two", tid).read_bytes()
-    cfg = yaml.safe_load((DATA / "delta_north.yaml").read_text())
-    cfg["layers_path"] = str(DATA / "delta.gpkg")
-    cfg["synthetic"]["model_resolution_m"] = 40.0
-    path = tmp_path / "dn.yaml"
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    strict = RegionConfig.load(path)
-    coarse = write_forecast(strict, rivers.DATE, tmp_path / "coarse.nc")
-    at = {"p0": f"{rivers.DATE}T06:00:00+00:00"}
-    with pytest.raises(ValueError, match="forecast.allow_nan_repair"):
-        tiles_from_region(strict, coarse, tmp_path / "strict", at, tile=96, halo=16, workers=2)
-    assert not (tmp_path / "strict" / "tiles.json").exists()
+    with pytest.raises(ForecastError, match="does not cover 1 needed time"):
+        tiles_from_region(region, fc, tmp_path / "late", {"p0": "2030-01-01T00:00:00+00:00"}, tile=40, halo=12,
+                          workers=2)
+    assert not (tmp_path / "late" / "tiles.json").exists()
 
 
 def test_lane_grid_is_the_solve_grid_below_the_cap_and_coarsened_above():
