@@ -365,9 +365,12 @@ def cut_windows(c: _Cut, ids: list, workers: int) -> tuple[int, int]:
         c.opened()
         done = [_cut_window(c, tid) for tid in ids]
     else:
-        with ProcessPoolExecutor(min(workers, len(ids)), mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_start_cutting, initargs=(c,)) as pool:
+        pool = ProcessPoolExecutor(min(workers, len(ids)), mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_start_cutting, initargs=(c,))
+        try:
             done = list(pool.map(_cut_in_process, ids))
+        finally:  # after an error the windows not yet started are not cut: the error comes now
+            pool.shutdown(wait=True, cancel_futures=True)
     return sum(r for r, _ in done), sum(w for _, w in done)
 
 
